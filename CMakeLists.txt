@@ -1,0 +1,78 @@
+cmake_minimum_required(VERSION 3.20)
+project(mocapdb VERSION 0.1.0 LANGUAGES CXX)
+
+option(MOCAPDB_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(MOCAPDB_BUILD_BENCHMARKS "Build the benchmark programs" ON)
+option(MOCAPDB_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
+option(MOCAPDB_WERROR "Treat warnings as errors" OFF)
+option(MOCAPDB_FUZZ "Build libFuzzer targets (needs clang)" OFF)
+set(MOCAPDB_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH
+    "Shared BVH data read in place by tests and benchmarks")
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")
+endif()
+
+add_compile_options(-Wall -Wextra)
+if(MOCAPDB_WERROR)
+  add_compile_options(-Werror)
+endif()
+if(MOCAPDB_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all
+                      -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+if(MOCAPDB_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "MOCAPDB_FUZZ needs clang: -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(Boost 1.74 REQUIRED COMPONENTS program_options)
+find_package(nlohmann_json 3 REQUIRED)
+
+# ---- engine ---------------------------------------------------------------
+add_library(mocapdb_motion STATIC
+  engine/motion/analysis.cc
+  engine/motion/bvh_reader.cc
+  engine/motion/bvh_writer.cc
+  engine/motion/motion_ops.cc
+)
+target_include_directories(mocapdb_motion PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(mocapdb_motion PUBLIC Eigen3::Eigen)
+
+# ---- runtime side -----------------------------------------------------------
+add_library(mocapdb_query STATIC
+  query/inspect.cc
+)
+target_link_libraries(mocapdb_query PUBLIC mocapdb_motion
+                      PRIVATE nlohmann_json::nlohmann_json)
+
+# ---- the CLI ----------------------------------------------------------------
+add_executable(mocapdb
+  app/main.cc
+  app/cmd_inspect.cc
+)
+target_compile_definitions(mocapdb PRIVATE
+  MOCAPDB_VERSION="${PROJECT_VERSION}")
+target_link_libraries(mocapdb PRIVATE mocapdb_query Boost::program_options)
+
+if(MOCAPDB_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(MOCAPDB_BUILD_BENCHMARKS)
+  add_subdirectory(benchmarks)
+endif()

@@ -1,0 +1,16 @@
+// Subcommands of the mocapdb CLI. Each parses its own flags and returns a
+// process exit code (see ExitCode).
+#pragma once
+
+namespace mocapdb::cli {
+
+// Documented in README.md ("Exit codes").
+enum ExitCode : int {
+  kExitOk = 0,
+  kExitDataError = 1,  // bad or missing input data; the message says which
+  kExitUsage = 2,      // bad command line
+};
+
+int RunInspect(int argc, char** argv);
+
+}  // namespace mocapdb::cli

@@ -1,0 +1,58 @@
+// mocapdb: git-style subcommands over the engine's library calls.
+#include <cstdio>
+#include <cstring>
+#include <string_view>
+
+#include "app/commands.h"
+
+namespace {
+
+struct Command {
+  const char* name;
+  const char* summary;
+  int (*run)(int argc, char** argv);
+};
+
+constexpr Command kCommands[] = {
+    {"inspect", "describe BVH files: skeleton, channels, fps, up axis, units",
+     mocapdb::cli::RunInspect},
+};
+
+void PrintTour() {
+  std::printf(
+      "mocapdb %s — a motion retrieval database for BVH capture libraries\n\n"
+      "usage: mocapdb <command> [options]\n\ncommands:\n",
+      MOCAPDB_VERSION);
+  for (const Command& c : kCommands) {
+    std::printf("  %-10s %s\n", c.name, c.summary);
+  }
+  std::printf(
+      "\nRun 'mocapdb <command> --help' for a command's options.\n"
+      "Exit codes: 0 success, 1 bad or missing input data, 2 bad usage.\n");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    PrintTour();
+    return mocapdb::cli::kExitUsage;
+  }
+  const std::string_view arg = argv[1];
+  if (arg == "--help" || arg == "-h" || arg == "help") {
+    PrintTour();
+    return mocapdb::cli::kExitOk;
+  }
+  if (arg == "--version") {
+    std::printf("mocapdb %s\n", MOCAPDB_VERSION);
+    return mocapdb::cli::kExitOk;
+  }
+  for (const Command& c : kCommands) {
+    if (arg == c.name) return c.run(argc - 1, argv + 1);
+  }
+  std::fprintf(stderr,
+               "mocapdb: unknown command '%s'; run 'mocapdb --help' for the "
+               "list\n",
+               argv[1]);
+  return mocapdb::cli::kExitUsage;
+}

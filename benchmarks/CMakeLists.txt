@@ -1,0 +1,5 @@
+add_executable(bvh_parse_bench bvh_parse_bench.cc)
+target_link_libraries(bvh_parse_bench PRIVATE mocapdb_motion)
+target_compile_definitions(bvh_parse_bench PRIVATE
+  MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}"
+  MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -1,0 +1,169 @@
+#include "query/inspect.h"
+
+#include <cstdio>
+#include <nlohmann/json.hpp>
+
+#include "engine/motion/bvh_reader.h"
+
+namespace mocapdb {
+namespace {
+
+std::string AxisLabel(const UpAxis& up) {
+  return std::string(up.sign > 0 ? "+" : "-") + "XYZ"[up.axis];
+}
+
+std::string Printf(const char* fmt, double a, double b, double c) {
+  char buf[128];
+  std::snprintf(buf, sizeof buf, fmt, a, b, c);
+  return buf;
+}
+
+std::string Vec(const Eigen::Vector3d& v) {
+  return Printf("(%.3f, %.3f, %.3f)", v.x(), v.y(), v.z());
+}
+
+std::string ChannelList(const Joint& joint) {
+  std::string s;
+  for (ChannelType c : joint.channels) {
+    if (!s.empty()) s += ' ';
+    s += ChannelName(c);
+  }
+  return s.empty() ? "(none)" : s;
+}
+
+nlohmann::json JsonVec(const Eigen::Vector3d& v) {
+  return nlohmann::json::array({v.x(), v.y(), v.z()});
+}
+
+}  // namespace
+
+Result<InspectReport> InspectBvhFile(const std::string& path) {
+  Result<std::string> text = ReadFileToString(path);
+  if (!text.ok()) return text.status();
+  InspectReport r;
+  r.path = path;
+  r.file_bytes = text->size();
+  Result<Motion> motion = ParseBvh(*text, path, {}, &r.warnings);
+  if (!motion.ok()) return motion.status();
+  r.motion = std::move(motion).value();
+  r.up = DetectUpAxis(r.motion);
+  r.units = GuessUnits(r.motion, r.up);
+  r.bounds = ComputeBoundingBox(r.motion);
+  r.reference_joint = FindReferenceJoint(r.motion.skeleton);
+  r.mirror = BuildMirrorMap(r.motion, r.up.axis);
+  return r;
+}
+
+std::string FormatInspectText(const InspectReport& r) {
+  const Motion& m = r.motion;
+  const Skeleton& s = m.skeleton;
+  std::string out;
+  char buf[512];
+  std::snprintf(buf, sizeof buf, "file        %s (%llu bytes)\n",
+                r.path.c_str(), static_cast<unsigned long long>(r.file_bytes));
+  out += buf;
+  std::snprintf(buf, sizeof buf,
+                "frames      %d at %g fps (Frame Time %.7g s), %.3f s\n",
+                m.num_frames, m.fps, 1.0 / m.fps, m.duration_s());
+  out += buf;
+  std::snprintf(buf, sizeof buf,
+                "skeleton    %d joints, %zu end sites, %d channels; reference "
+                "joint '%s'\n",
+                s.num_joints(), s.end_sites.size(), s.num_channels(),
+                s.joints[r.reference_joint].name.c_str());
+  out += buf;
+  std::snprintf(buf, sizeof buf, "up axis     %s (%s; confidence %.2f)\n",
+                AxisLabel(r.up).c_str(), r.up.method.c_str(), r.up.confidence);
+  out += buf;
+  if (r.units.unit == "unknown") {
+    std::snprintf(buf, sizeof buf,
+                  "units       unknown (body height %.3f file units matches "
+                  "no common unit)\n",
+                  r.units.stature);
+  } else {
+    std::snprintf(buf, sizeof buf,
+                  "units       probably %s (body height %.3f %s = %.2f m)\n",
+                  r.units.unit.c_str(), r.units.stature, r.units.unit.c_str(),
+                  r.units.stature * r.units.meters_per_unit);
+  }
+  out += buf;
+  out += "bounds      min " + Vec(r.bounds.min) + " max " + Vec(r.bounds.max) +
+         " size " + Vec(r.bounds.max - r.bounds.min) + "\n";
+  std::snprintf(buf, sizeof buf,
+                "mirror      %d left/right pairs; mirrored through the world plane normal to %c\n",
+                r.mirror.num_pairs, "XYZ"[r.mirror.world_axis]);
+  out += buf;
+  out += "\nhierarchy   (joint: channels in file order [Euler order]; offset)\n";
+  for (int j = 0; j < s.num_joints(); ++j) {
+    const Joint& joint = s.joints[j];
+    const std::string indent(2 * (s.Depth(j) + 1), ' ');
+    std::string order;
+    if (joint.num_rotation_channels() > 0) {
+      order = " [" + std::string(EulerOrderName(joint.rotation_order)) + "]";
+    }
+    out += indent + joint.name + ": " + ChannelList(joint) + order + "; " +
+           Vec(joint.offset) + "\n";
+    for (const EndSite& e : s.end_sites) {
+      if (e.parent == j) {
+        out += indent + "  (End Site) " + Vec(e.offset) + "\n";
+      }
+    }
+  }
+  for (const std::string& w : r.warnings) out += w + "\n";
+  return out;
+}
+
+std::string FormatInspectJson(const InspectReport& r) {
+  const Motion& m = r.motion;
+  const Skeleton& s = m.skeleton;
+  nlohmann::json j;
+  j["file"] = r.path;
+  j["bytes"] = r.file_bytes;
+  j["frames"] = m.num_frames;
+  j["fps"] = m.fps;
+  j["frame_time_s"] = 1.0 / m.fps;
+  j["duration_s"] = m.duration_s();
+  j["num_joints"] = s.num_joints();
+  j["num_end_sites"] = s.end_sites.size();
+  j["num_channels"] = s.num_channels();
+  j["reference_joint"] = s.joints[r.reference_joint].name;
+  nlohmann::json joints = nlohmann::json::array();
+  for (int i = 0; i < s.num_joints(); ++i) {
+    const Joint& joint = s.joints[i];
+    nlohmann::json channels = nlohmann::json::array();
+    for (ChannelType c : joint.channels) channels.push_back(ChannelName(c));
+    joints.push_back({
+        {"name", joint.name},
+        {"parent", joint.parent < 0 ? nlohmann::json(nullptr)
+                                    : nlohmann::json(s.joints[joint.parent].name)},
+        {"depth", s.Depth(i)},
+        {"offset", JsonVec(joint.offset)},
+        {"channels", channels},
+        {"rotation_order", joint.num_rotation_channels() > 0
+                               ? nlohmann::json(EulerOrderName(joint.rotation_order))
+                               : nlohmann::json(nullptr)},
+    });
+  }
+  j["joints"] = joints;
+  nlohmann::json sites = nlohmann::json::array();
+  for (const EndSite& e : s.end_sites) {
+    sites.push_back({{"parent", s.joints[e.parent].name},
+                     {"offset", JsonVec(e.offset)}});
+  }
+  j["end_sites"] = sites;
+  j["up_axis"] = {{"axis", AxisLabel(r.up)},
+                  {"confidence", r.up.confidence},
+                  {"method", r.up.method}};
+  j["units"] = {{"guess", r.units.unit},
+                {"stature", r.units.stature},
+                {"meters_per_unit", r.units.meters_per_unit}};
+  j["bounding_box"] = {{"min", JsonVec(r.bounds.min)},
+                       {"max", JsonVec(r.bounds.max)},
+                       {"size", JsonVec(r.bounds.max - r.bounds.min)}};
+  j["mirror"] = {{"pairs", r.mirror.num_pairs},
+                 {"world_plane_normal", std::string(1, "XYZ"[r.mirror.world_axis])}};
+  j["warnings"] = r.warnings;
+  return j.dump(2) + "\n";
+}
+
+}  // namespace mocapdb

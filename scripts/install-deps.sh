@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Installs every Debian 12 package mocapdb needs to build, test and fuzz.
+# Idempotent: packages already present are skipped; safe to run repeatedly.
+set -euo pipefail
+
+PACKAGES=(
+  build-essential cmake ninja-build ccache pkg-config git
+  clang libclang-rt-14-dev          # libFuzzer target and sanitizer builds
+  libeigen3-dev                     # header-only math (rotations, FK)
+  libboost-program-options-dev      # CLI
+  libsqlite3-dev                    # the library store
+  libtorch-dev                      # key-framing model (CPU LibTorch 1.13)
+  libflann-dev liblz4-dev           # nearest-neighbour search (FLANN is header-only; it needs lz4)
+  nlohmann-json3-dev                # --json output and JSON sidecars, header-only
+  libxxhash-dev                     # content hashes of ingested takes
+  libcairo2-dev                     # PNG contact sheets and plots
+  libgtest-dev libgmock-dev libbenchmark-dev
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "install-deps: all ${#PACKAGES[@]} packages present"
+  exit 0
+fi
+
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+echo "install-deps: installing ${missing[*]}"
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -qq
+$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
