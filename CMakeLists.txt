@@ -30,6 +30,12 @@ if(MOCAPDB_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all
                       -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
+  # GCC 12 reports -Wmaybe-uninitialized false positives inside libstdc++
+  # (<regex>, <functional>) once ASan instruments it; the Release build keeps
+  # the warning as an error.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    add_compile_options(-Wno-maybe-uninitialized)
+  endif()
 endif()
 if(MOCAPDB_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")

@@ -90,10 +90,12 @@ std::string FormatInspectText(const InspectReport& r) {
   out += "bounds      min " + Vec(r.bounds.min) + " max " + Vec(r.bounds.max) +
          " size " + Vec(r.bounds.max - r.bounds.min) + "\n";
   std::snprintf(buf, sizeof buf,
-                "mirror      %d left/right pairs; mirrored through the world plane normal to %c\n",
+                "mirror      %d left/right pairs; mirrored through the world "
+                "plane normal to %c\n",
                 r.mirror.num_pairs, "XYZ"[r.mirror.world_axis]);
   out += buf;
-  out += "\nhierarchy   (joint: channels in file order [Euler order]; offset)\n";
+  out +=
+      "\nhierarchy   (joint: channels in file order [Euler order]; offset)\n";
   for (int j = 0; j < s.num_joints(); ++j) {
     const Joint& joint = s.joints[j];
     const std::string indent(2 * (s.Depth(j) + 1), ' ');
@@ -134,21 +136,23 @@ std::string FormatInspectJson(const InspectReport& r) {
     for (ChannelType c : joint.channels) channels.push_back(ChannelName(c));
     joints.push_back({
         {"name", joint.name},
-        {"parent", joint.parent < 0 ? nlohmann::json(nullptr)
-                                    : nlohmann::json(s.joints[joint.parent].name)},
+        {"parent", joint.parent < 0
+                       ? nlohmann::json(nullptr)
+                       : nlohmann::json(s.joints[joint.parent].name)},
         {"depth", s.Depth(i)},
         {"offset", JsonVec(joint.offset)},
         {"channels", channels},
-        {"rotation_order", joint.num_rotation_channels() > 0
-                               ? nlohmann::json(EulerOrderName(joint.rotation_order))
-                               : nlohmann::json(nullptr)},
+        {"rotation_order",
+         joint.num_rotation_channels() > 0
+             ? nlohmann::json(EulerOrderName(joint.rotation_order))
+             : nlohmann::json(nullptr)},
     });
   }
   j["joints"] = joints;
   nlohmann::json sites = nlohmann::json::array();
   for (const EndSite& e : s.end_sites) {
-    sites.push_back({{"parent", s.joints[e.parent].name},
-                     {"offset", JsonVec(e.offset)}});
+    sites.push_back(
+        {{"parent", s.joints[e.parent].name}, {"offset", JsonVec(e.offset)}});
   }
   j["end_sites"] = sites;
   j["up_axis"] = {{"axis", AxisLabel(r.up)},
@@ -160,8 +164,9 @@ std::string FormatInspectJson(const InspectReport& r) {
   j["bounding_box"] = {{"min", JsonVec(r.bounds.min)},
                        {"max", JsonVec(r.bounds.max)},
                        {"size", JsonVec(r.bounds.max - r.bounds.min)}};
-  j["mirror"] = {{"pairs", r.mirror.num_pairs},
-                 {"world_plane_normal", std::string(1, "XYZ"[r.mirror.world_axis])}};
+  j["mirror"] = {
+      {"pairs", r.mirror.num_pairs},
+      {"world_plane_normal", std::string(1, "XYZ"[r.mirror.world_axis])}};
   j["warnings"] = r.warnings;
   return j.dump(2) + "\n";
 }

@@ -16,7 +16,8 @@ std::vector<std::string> BvhIn(const std::string& dir) {
   std::vector<std::string> out;
   std::error_code ec;
   for (const auto& entry : fs::directory_iterator(dir, ec)) {
-    if (entry.path().extension() == ".bvh") out.push_back(entry.path().string());
+    if (entry.path().extension() == ".bvh")
+      out.push_back(entry.path().string());
   }
   std::sort(out.begin(), out.end());
   if (out.empty()) {
@@ -41,7 +42,9 @@ std::string SharedDataDir() {
 std::vector<std::string> BandaiFiles() {
   return BvhIn(SharedDataDir() + "/bandai1/data");
 }
-std::vector<std::string> CmuFiles() { return BvhIn(SharedDataDir() + "/cmu131"); }
+std::vector<std::string> CmuFiles() {
+  return BvhIn(SharedDataDir() + "/cmu131");
+}
 
 std::vector<std::string> AllSharedBvhFiles() {
   std::vector<std::string> all = BandaiFiles();

@@ -33,8 +33,8 @@ struct UpAxis {
 UpAxis DetectUpAxis(const Motion& motion);
 
 struct UnitsGuess {
-  double stature = 0;          // median per-frame extent along up, file units
-  std::string unit;  // "m", "cm", "mm", "in", "cmu" (1/0.45 in), "unknown"
+  double stature = 0;  // median per-frame extent along up, file units
+  std::string unit;    // "m", "cm", "mm", "in", "cmu" (1/0.45 in), "unknown"
   double meters_per_unit = 0;  // 0 when unknown
 };
 

@@ -91,8 +91,8 @@ class BvhParser {
     const std::size_t end = std::min(offset, text_.size());
     for (std::size_t i = 0; i < end; ++i) {
       const char c = text_[i];
-      if (c == '\n' || (c == '\r' && (i + 1 >= text_.size() ||
-                                      text_[i + 1] != '\n'))) {
+      if (c == '\n' ||
+          (c == '\r' && (i + 1 >= text_.size() || text_[i + 1] != '\n'))) {
         ++line;
         line_start = i + 1;
       }
@@ -115,8 +115,8 @@ class BvhParser {
   void Warn(std::size_t offset, const std::string& what) {
     if (warnings_ != nullptr) {
       warnings_->push_back(std::string(source_) + ":" +
-                           std::to_string(LineOf(offset)) + ": warning: " +
-                           what);
+                           std::to_string(LineOf(offset)) +
+                           ": warning: " + what);
     }
   }
 
@@ -147,7 +147,7 @@ class BvhParser {
 
   // ---- header -------------------------------------------------------------
   struct OpenBlock {
-    int joint;           // joint index, or the parent joint for an End Site
+    int joint;  // joint index, or the parent joint for an End Site
     bool is_end_site;
     std::size_t brace_offset;
     bool has_offset = false;
@@ -155,9 +155,9 @@ class BvhParser {
   };
 
   std::string BlockName(const OpenBlock& b, const Skeleton& s) const {
-    return b.is_end_site ? "the End Site of joint '" + s.joints[b.joint].name +
-                               "'"
-                         : "joint '" + s.joints[b.joint].name + "'";
+    return b.is_end_site
+               ? "the End Site of joint '" + s.joints[b.joint].name + "'"
+               : "joint '" + s.joints[b.joint].name + "'";
   }
 
   Status ParseHeader(Skeleton* skeleton) {
@@ -170,13 +170,15 @@ class BvhParser {
     Token t = NextToken();
     if (t.eof()) return Error(t.offset, "empty file: expected 'HIERARCHY'");
     if (!EqualsIgnoreCase(t.text, "HIERARCHY")) {
-      return Error(t.offset, "expected 'HIERARCHY' at the start of a BVH "
-                             "file, found " + Describe(t));
+      return Error(t.offset,
+                   "expected 'HIERARCHY' at the start of a BVH "
+                   "file, found " +
+                       Describe(t));
     }
     t = NextToken();
     if (!EqualsIgnoreCase(t.text, "ROOT")) {
-      return Error(t.offset, "expected 'ROOT' after 'HIERARCHY', found " +
-                                 Describe(t));
+      return Error(t.offset,
+                   "expected 'ROOT' after 'HIERARCHY', found " + Describe(t));
     }
     std::unordered_set<std::string> names;
     std::vector<OpenBlock> stack;
@@ -281,8 +283,7 @@ class BvhParser {
     t = NextToken();
     if (EqualsIgnoreCase(t.text, "MOTION")) return Status::Ok();
     if (t.eof()) {
-      return Error(t.offset,
-                   "missing MOTION section after the hierarchy");
+      return Error(t.offset, "missing MOTION section after the hierarchy");
     }
     if (EqualsIgnoreCase(t.text, "ROOT")) {
       return Error(t.offset,
@@ -290,8 +291,9 @@ class BvhParser {
                    "file (split the file, one ROOT each)");
     }
     if (t.text == "}") {
-      return Error(t.offset, "unbalanced '}': the ROOT joint is already "
-                             "closed");
+      return Error(t.offset,
+                   "unbalanced '}': the ROOT joint is already "
+                   "closed");
     }
     return Error(t.offset, "unknown keyword " + Describe(t) +
                                " after the hierarchy (expected 'MOTION')");
@@ -313,13 +315,13 @@ class BvhParser {
     }
     const std::string kw(keyword.text);
     if (name.text.empty()) {
-      return Error(keyword.offset, "'" + kw + "' needs a joint name on the "
-                                   "same line");
+      return Error(keyword.offset, "'" + kw +
+                                       "' needs a joint name on the "
+                                       "same line");
     }
     if (skeleton->num_joints() >= kBvhMaxJoints) {
-      return Error(keyword.offset, "more than " +
-                                       std::to_string(kBvhMaxJoints) +
-                                       " joints");
+      return Error(keyword.offset,
+                   "more than " + std::to_string(kBvhMaxJoints) + " joints");
     }
     if (static_cast<int>(stack->size()) >= kBvhMaxDepth) {
       return Error(keyword.offset, "hierarchy nested deeper than " +
@@ -343,7 +345,8 @@ class BvhParser {
     joint.name = std::move(joint_name);
     joint.parent = parent;
     skeleton->joints.push_back(std::move(joint));
-    stack->push_back(OpenBlock{skeleton->num_joints() - 1, false, brace_offset});
+    stack->push_back(
+        OpenBlock{skeleton->num_joints() - 1, false, brace_offset});
     return Status::Ok();
   }
 
@@ -373,9 +376,9 @@ class BvhParser {
                                          Describe(count_tok));
     }
     if (count < 0 || count > 6) {
-      return Error(count_tok.offset,
-                   "CHANNELS count " + Quote(count_tok.text) + " of joint '" +
-                       joint->name + "' is outside 0..6");
+      return Error(count_tok.offset, "CHANNELS count " + Quote(count_tok.text) +
+                                         " of joint '" + joint->name +
+                                         "' is outside 0..6");
     }
     int rot_axes[3];
     int num_rot = 0;
@@ -443,25 +446,23 @@ class BvhParser {
   Status ParseMotion(Motion* motion) {
     Token t = NextToken();
     if (!StartsWithIgnoreCase(t.text, "Frames")) {
-      return Error(t.offset, "expected 'Frames:' after MOTION, found " +
-                                 Describe(t));
+      return Error(t.offset,
+                   "expected 'Frames:' after MOTION, found " + Describe(t));
     }
     Token frames_tok = ValueAfterLabel(t, 6);
     long long declared = -1;
     if (!ParseIntegerToken(frames_tok.text, &declared)) {
-      return Error(frames_tok.offset,
-                   "'Frames:' needs a whole number, found " +
-                       Describe(frames_tok));
+      return Error(frames_tok.offset, "'Frames:' needs a whole number, found " +
+                                          Describe(frames_tok));
     }
     if (declared < 0) {
-      return Error(frames_tok.offset, "negative frame count " +
-                                          Quote(frames_tok.text));
+      return Error(frames_tok.offset,
+                   "negative frame count " + Quote(frames_tok.text));
     }
     if (declared > kBvhMaxFrames) {
-      return Error(frames_tok.offset,
-                   "frame count " + Quote(frames_tok.text) +
-                       " exceeds the supported maximum of " +
-                       std::to_string(kBvhMaxFrames));
+      return Error(frames_tok.offset, "frame count " + Quote(frames_tok.text) +
+                                          " exceeds the supported maximum of " +
+                                          std::to_string(kBvhMaxFrames));
     }
     t = NextToken();
     Token time_tok;
@@ -470,19 +471,23 @@ class BvhParser {
     } else if (EqualsIgnoreCase(t.text, "Frame")) {
       Token t2 = NextToken();
       if (!StartsWithIgnoreCase(t2.text, "Time")) {
-        return Error(t2.offset, "expected 'Frame Time:', found 'Frame' " +
-                                    Describe(t2));
+        return Error(t2.offset,
+                     "expected 'Frame Time:', found 'Frame' " + Describe(t2));
       }
       time_tok = ValueAfterLabel(t2, 4);
     } else {
-      return Error(t.offset, "expected 'Frame Time:' after the Frames line, "
-                             "found " + Describe(t));
+      return Error(t.offset,
+                   "expected 'Frame Time:' after the Frames line, "
+                   "found " +
+                       Describe(t));
     }
     double frame_time = 0;
     if (!ParseNumberToken(time_tok.text, &frame_time) ||
         !std::isfinite(frame_time)) {
-      return Error(time_tok.offset, "'Frame Time:' needs a finite number of "
-                                    "seconds, found " + Describe(time_tok));
+      return Error(time_tok.offset,
+                   "'Frame Time:' needs a finite number of "
+                   "seconds, found " +
+                       Describe(time_tok));
     }
     if (frame_time <= 0) {
       return Error(time_tok.offset, "Frame Time " + Quote(time_tok.text) +
@@ -515,8 +520,10 @@ class BvhParser {
       for (int c = 0; c < p.num_channels; ++c) {
         const ChannelType type = joint.channels[c];
         const int axis = ChannelAxis(type);
-        p.slot[c] = static_cast<std::uint8_t>(IsPosition(type) ? axis : 3 + axis);
-        if (!IsPosition(type)) p.rot_axes[p.num_rot++] = static_cast<std::uint8_t>(axis);
+        p.slot[c] =
+            static_cast<std::uint8_t>(IsPosition(type) ? axis : 3 + axis);
+        if (!IsPosition(type))
+          p.rot_axes[p.num_rot++] = static_cast<std::uint8_t>(axis);
       }
     }
     const bool trust_data = options_.frame_count_policy ==
@@ -524,8 +531,9 @@ class BvhParser {
     // Each value needs at least two bytes (a digit and a separator), so the
     // remaining bytes bound how many frames can really follow.
     if (channels == 0) {
-      return Error(pos_, "the skeleton has no channels, so there is no "
-                         "motion to read");
+      return Error(pos_,
+                   "the skeleton has no channels, so there is no "
+                   "motion to read");
     }
     const std::size_t remaining = text_.size() - pos_;
     const long long capacity = std::min<long long>(
@@ -550,9 +558,9 @@ class BvhParser {
                            "); the Frames count or the data is wrong");
         }
         if (frame >= kBvhMaxFrames) {
-          return Error(static_cast<std::size_t>(p - begin),
-                       "more than " + std::to_string(kBvhMaxFrames) +
-                           " frames of data");
+          return Error(
+              static_cast<std::size_t>(p - begin),
+              "more than " + std::to_string(kBvhMaxFrames) + " frames of data");
         }
       }
       for (int j = 0; j < num_joints; ++j) {
@@ -563,10 +571,9 @@ class BvhParser {
           if (p >= end) {
             if (j == 0 && c == 0 && trust_data) {
               if (frame < declared) {
-                Warn(text_.size(), "'Frames:' declares " +
-                                       std::to_string(declared) +
-                                       " frames but the data holds " +
-                                       std::to_string(frame));
+                Warn(text_.size(),
+                     "'Frames:' declares " + std::to_string(declared) +
+                         " frames but the data holds " + std::to_string(frame));
               }
               return Finish(motion, frame);
             }
@@ -601,8 +608,11 @@ class BvhParser {
           }
         }
         Eigen::Quaterniond q = Eigen::Quaterniond::Identity();
-        for (int k = 0; k < plan.num_rot; ++k) {
-          q = q * AxisQuaternion(plan.rot_axes[k], DegToRad(angle[k]));
+        if (plan.num_rot > 0) {
+          q = AxisQuaternion(plan.rot_axes[0], DegToRad(angle[0]));
+          for (int k = 1; k < plan.num_rot; ++k) {
+            q = q * AxisQuaternion(plan.rot_axes[k], DegToRad(angle[k]));
+          }
         }
         motion->rotations.push_back(q);
         motion->translations.push_back(translation);

@@ -57,10 +57,9 @@ Result<Motion> Resample(const Motion& m, double target_fps) {
         out.rotation(i, j) = m.rotation(i0, j);
         out.translation(i, j) = m.translation(i0, j);
       } else {
-        out.rotation(i, j) =
-            Slerp(m.rotation(i0, j), m.rotation(i0 + 1, j), t);
-        out.translation(i, j) = (1 - t) * m.translation(i0, j) +
-                                t * m.translation(i0 + 1, j);
+        out.rotation(i, j) = Slerp(m.rotation(i0, j), m.rotation(i0 + 1, j), t);
+        out.translation(i, j) =
+            (1 - t) * m.translation(i0, j) + t * m.translation(i0 + 1, j);
       }
     }
   }
@@ -219,8 +218,8 @@ std::vector<int> FindMirrorPartners(const Skeleton& skeleton) {
     const int k = partner[j];
     if (k == j) continue;
     const int pj = skeleton.joints[j].parent, pk = skeleton.joints[k].parent;
-    const bool parents_match = (pj < 0 && pk < 0) ||
-                               (pj >= 0 && pk >= 0 && partner[pj] == pk);
+    const bool parents_match =
+        (pj < 0 && pk < 0) || (pj >= 0 && pk >= 0 && partner[pj] == pk);
     if (!parents_match) {
       partner[j] = j;
       partner[k] = k;
@@ -271,8 +270,8 @@ MirrorMap BuildMirrorMap(const Motion& m, int up_axis) {
   std::vector<int> samples;
   const int n_samples = std::min(m.num_frames, 64);
   for (int i = 0; i < n_samples; ++i) {
-    samples.push_back(n_samples == 1 ? 0 : i * (m.num_frames - 1) /
-                                               (n_samples - 1));
+    samples.push_back(
+        n_samples == 1 ? 0 : i * (m.num_frames - 1) / (n_samples - 1));
   }
   std::vector<bool> done(nj, false);
   for (int j = 0; j < nj; ++j) {
@@ -287,7 +286,8 @@ MirrorMap BuildMirrorMap(const Motion& m, int up_axis) {
     for (int cand = 0; cand < 4; ++cand) {
       for (int joint : {j, k}) {
         for (const auto& [mine, theirs] : constraints[joint]) {
-          mismatch[cand] += (ApplyMirrorReflection(cand - 1, mine) - theirs).norm();
+          mismatch[cand] +=
+              (ApplyMirrorReflection(cand - 1, mine) - theirs).norm();
           if (cand == 0) scale += mine.norm();
         }
         if (k == j) break;
@@ -344,8 +344,9 @@ Motion Mirror(const Motion& m, const MirrorMap& map) {
       const int src = map.partner[j];
       out.rotation(f, j) = parent[j] * m.rotation(f, src) * own[j];
       out.translation(f, j) =
-          has_position[j] ? ApplyMirrorReflection(parent_flip[j], m.translation(f, src))
-                          : s.joints[j].offset;
+          has_position[j]
+              ? ApplyMirrorReflection(parent_flip[j], m.translation(f, src))
+              : s.joints[j].offset;
     }
   }
   return out;

@@ -1,7 +1,7 @@
-// Fast decimal parsing for BVH values. Ordinary decimals (<= 15 significant
-// digits, |exponent| <= 22) take an exact fast path: the digits form an
-// integer below 2^53 and one multiplication or division by an exactly
-// representable power of ten rounds correctly (Clinger). Everything else
+// Fast decimal parsing for BVH values. Ordinary decimals (digits forming an
+// integer <= 2^53, |exponent| <= 22) take an exact fast path: one
+// multiplication or division by an exactly representable power of ten rounds
+// correctly (Clinger). Everything else
 // falls back to std::from_chars, so results always equal from_chars.
 #pragma once
 
@@ -17,7 +17,14 @@ namespace mocapdb {
 // "1.87e-05" are valid. Also "inf"/"nan" (via from_chars), so callers must
 // check finiteness. Returns the position after the number, or nullptr.
 // Does not check what follows the number.
-inline const char* ParseNumber(const char* p, const char* end, double* out) {
+#if defined(__GNUC__)
+#define MOCAPDB_ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define MOCAPDB_ALWAYS_INLINE inline
+#endif
+
+MOCAPDB_ALWAYS_INLINE const char* ParseNumber(const char* p, const char* end,
+                                              double* out) {
   static constexpr double kPow10[] = {
       1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
       1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
@@ -27,44 +34,26 @@ inline const char* ParseNumber(const char* p, const char* end, double* out) {
     ++p;
   }
   const char* const digits_start = p;
+  // Every digit goes into the mantissa (leading zeros too); more than 19
+  // digits may wrap, and such numbers take the from_chars path.
   std::uint64_t mantissa = 0;
-  int significant = 0;
-  int exp10 = 0;
-  bool any_digit = false;
-  bool slow = false;
   while (p < end && static_cast<unsigned>(*p - '0') < 10u) {
-    any_digit = true;
-    const unsigned d = static_cast<unsigned>(*p - '0');
-    if (mantissa != 0 || d != 0) {
-      if (significant < 19) {
-        mantissa = mantissa * 10 + d;
-        ++significant;
-      } else {
-        slow = true;
-      }
-    }
+    mantissa = mantissa * 10 + static_cast<unsigned>(*p - '0');
     ++p;
   }
+  int num_digits = static_cast<int>(p - digits_start);
+  int exp10 = 0;
   if (p < end && *p == '.') {
     ++p;
+    const char* const fraction_start = p;
     while (p < end && static_cast<unsigned>(*p - '0') < 10u) {
-      any_digit = true;
-      const unsigned d = static_cast<unsigned>(*p - '0');
-      if (mantissa != 0 || d != 0) {
-        if (significant < 19) {
-          mantissa = mantissa * 10 + d;
-          ++significant;
-          --exp10;
-        } else {
-          slow = true;
-        }
-      } else {
-        --exp10;  // leading zero after the point
-      }
+      mantissa = mantissa * 10 + static_cast<unsigned>(*p - '0');
       ++p;
     }
+    exp10 = -static_cast<int>(p - fraction_start);
+    num_digits -= exp10;
   }
-  if (!any_digit) {
+  if (num_digits == 0) {
     // Not a decimal; let from_chars recognise inf/nan (and nothing else).
     if (p != digits_start || p >= end ||
         (*p != 'i' && *p != 'I' && *p != 'n' && *p != 'N')) {
@@ -91,7 +80,8 @@ inline const char* ParseNumber(const char* p, const char* end, double* out) {
     exp10 += exp_negative ? -exponent : exponent;
     p = e;
   }
-  if (!slow && significant <= 15 && exp10 >= -22 && exp10 <= 22) {
+  if (num_digits <= 19 && mantissa <= (std::uint64_t{1} << 53) &&
+      exp10 >= -22 && exp10 <= 22) {
     double v = static_cast<double>(mantissa);
     v = exp10 < 0 ? v / kPow10[-exp10] : v * kPow10[exp10];
     *out = negative ? -v : v;

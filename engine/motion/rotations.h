@@ -32,24 +32,36 @@ constexpr std::array<EulerOrder, 6> kAllEulerOrders = {
 // Axis indices (0 = X, 1 = Y, 2 = Z) in application order.
 constexpr std::array<int, 3> EulerAxes(EulerOrder order) {
   switch (order) {
-    case EulerOrder::kXYZ: return {0, 1, 2};
-    case EulerOrder::kXZY: return {0, 2, 1};
-    case EulerOrder::kYXZ: return {1, 0, 2};
-    case EulerOrder::kYZX: return {1, 2, 0};
-    case EulerOrder::kZXY: return {2, 0, 1};
-    case EulerOrder::kZYX: return {2, 1, 0};
+    case EulerOrder::kXYZ:
+      return {0, 1, 2};
+    case EulerOrder::kXZY:
+      return {0, 2, 1};
+    case EulerOrder::kYXZ:
+      return {1, 0, 2};
+    case EulerOrder::kYZX:
+      return {1, 2, 0};
+    case EulerOrder::kZXY:
+      return {2, 0, 1};
+    case EulerOrder::kZYX:
+      return {2, 1, 0};
   }
   return {0, 1, 2};
 }
 
 constexpr std::string_view EulerOrderName(EulerOrder order) {
   switch (order) {
-    case EulerOrder::kXYZ: return "XYZ";
-    case EulerOrder::kXZY: return "XZY";
-    case EulerOrder::kYXZ: return "YXZ";
-    case EulerOrder::kYZX: return "YZX";
-    case EulerOrder::kZXY: return "ZXY";
-    case EulerOrder::kZYX: return "ZYX";
+    case EulerOrder::kXYZ:
+      return "XYZ";
+    case EulerOrder::kXZY:
+      return "XZY";
+    case EulerOrder::kYXZ:
+      return "YXZ";
+    case EulerOrder::kYZX:
+      return "YZX";
+    case EulerOrder::kZXY:
+      return "ZXY";
+    case EulerOrder::kZYX:
+      return "ZYX";
   }
   return "?";
 }
@@ -85,9 +97,9 @@ inline Eigen::Matrix3d EulerToMatrix(const Eigen::Vector3d& angles_in_order_rad,
   const auto ax = EulerAxes(order);
   Eigen::Matrix3d r = Eigen::Matrix3d::Identity();
   for (int i = 0; i < 3; ++i) {
-    r = r * Eigen::AngleAxisd(angles_in_order_rad[i],
-                              Eigen::Vector3d::Unit(ax[i]))
-                .toRotationMatrix();
+    r = r *
+        Eigen::AngleAxisd(angles_in_order_rad[i], Eigen::Vector3d::Unit(ax[i]))
+            .toRotationMatrix();
   }
   return r;
 }
@@ -150,8 +162,8 @@ inline double QuaternionAngleBetween(const Eigen::Quaterniond& a,
   // the quaternions; the rotation angle is 2 phi. Unlike 2 acos(dot), this
   // stays accurate near 0.
   const Eigen::Vector4d va = a.coeffs();
-  const Eigen::Vector4d vb = a.dot(b) < 0 ? Eigen::Vector4d(-b.coeffs())
-                                          : Eigen::Vector4d(b.coeffs());
+  const Eigen::Vector4d vb =
+      a.dot(b) < 0 ? Eigen::Vector4d(-b.coeffs()) : Eigen::Vector4d(b.coeffs());
   return 4.0 * std::atan2((va - vb).norm(), (va + vb).norm());
 }
 

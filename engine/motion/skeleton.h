@@ -12,10 +12,17 @@
 namespace mocapdb {
 
 enum class ChannelType : std::uint8_t {
-  kXposition, kYposition, kZposition, kXrotation, kYrotation, kZrotation
+  kXposition,
+  kYposition,
+  kZposition,
+  kXrotation,
+  kYrotation,
+  kZrotation
 };
 
-constexpr bool IsPosition(ChannelType c) { return c <= ChannelType::kZposition; }
+constexpr bool IsPosition(ChannelType c) {
+  return c <= ChannelType::kZposition;
+}
 // Coordinate axis (0 = X, 1 = Y, 2 = Z) a channel acts on.
 constexpr int ChannelAxis(ChannelType c) { return static_cast<int>(c) % 3; }
 constexpr std::string_view ChannelName(ChannelType c) {

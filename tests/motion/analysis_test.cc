@@ -26,7 +26,8 @@ TEST(AnalysisTest, SharedFilesAreYUpWithKnownUnits) {
     EXPECT_GT(up.confidence, 0.5) << path;
     const UnitsGuess units = GuessUnits(*m, up);
     const bool bandai = path.find("bandai1") != std::string::npos;
-    EXPECT_EQ(units.unit, bandai ? "cm" : "cmu") << path << " " << units.stature;
+    EXPECT_EQ(units.unit, bandai ? "cm" : "cmu")
+        << path << " " << units.stature;
     EXPECT_EQ(m->skeleton.joints[FindReferenceJoint(m->skeleton)].name, "Hips");
   }
 }
@@ -35,13 +36,13 @@ TEST(AnalysisTest, DetectsZUpAndRescaledUnits) {
   Result<Motion> m = ReadBvhFile(::mocapdb::testing::BandaiFiles().at(10));
   ASSERT_TRUE(m.ok());
   // Rotating +90 deg about X takes +Y to +Z.
-  const Motion z_up = TransformWorld(*m, AxisQuaternion(0, kPi / 2),
-                                     Eigen::Vector3d::Zero());
+  const Motion z_up =
+      TransformWorld(*m, AxisQuaternion(0, kPi / 2), Eigen::Vector3d::Zero());
   const UpAxis up = DetectUpAxis(z_up);
   EXPECT_EQ(up.axis, 2);
   EXPECT_EQ(up.sign, 1);
-  const Motion upside_down = TransformWorld(*m, AxisQuaternion(0, kPi),
-                                            Eigen::Vector3d::Zero());
+  const Motion upside_down =
+      TransformWorld(*m, AxisQuaternion(0, kPi), Eigen::Vector3d::Zero());
   EXPECT_EQ(DetectUpAxis(upside_down).sign, -1);
   EXPECT_EQ(GuessUnits(Scaled(*m, 0.01), DetectUpAxis(*m)).unit, "m");
   EXPECT_EQ(GuessUnits(Scaled(*m, 10), DetectUpAxis(*m)).unit, "mm");

@@ -17,7 +17,8 @@ const std::vector<std::string> kBase = {
     /* 2 */ "ROOT Hips",
     /* 3 */ "{",
     /* 4 */ "  OFFSET 0 0 0",
-    /* 5 */ "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation",
+    /* 5 */
+    "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation",
     /* 6 */ "  JOINT Chest",
     /* 7 */ "  {",
     /* 8 */ "    OFFSET 0 10 0",
@@ -68,7 +69,9 @@ struct Case {
 };
 
 std::string DeepNesting(int depth) {
-  std::string s = "HIERARCHY\nROOT j0\n{\nOFFSET 0 0 0\nCHANNELS 3 Xrotation Yrotation Zrotation\n";
+  std::string s =
+      "HIERARCHY\nROOT j0\n{\nOFFSET 0 0 0\nCHANNELS 3 Xrotation Yrotation "
+      "Zrotation\n";
   for (int i = 1; i < depth; ++i) {
     s += "JOINT j" + std::to_string(i) + "\n{\nOFFSET 0 1 0\nCHANNELS 0\n";
   }
@@ -81,7 +84,10 @@ std::vector<Case> Cases() {
       {"whitespace only", "  \n\n", 3, "empty file"},
       {"wrong first keyword", With(1, "HIERARCHYY"), 1,
        "expected 'HIERARCHY' at the start of a BVH file, found 'HIERARCHYY'"},
-      {"utf16", "\xFF\xFE" "H\0I\0", 1, "UTF-16"},
+      {"utf16",
+       "\xFF\xFE"
+       "H\0I\0",
+       1, "UTF-16"},
       {"missing ROOT", With(2, "JOINT Hips"), 2,
        "expected 'ROOT' after 'HIERARCHY', found 'JOINT'"},
       {"ROOT without name", With(2, "ROOT"), 2, "'ROOT' needs a joint name"},
@@ -110,10 +116,11 @@ std::vector<Case> Cases() {
        "CHANNELS count '7' of joint 'Chest' is outside 0..6"},
       {"CHANNELS count negative", With(9, "    CHANNELS -1"), 9,
        "is outside 0..6"},
-      {"CHANNELS count absurd", With(9, "    CHANNELS 99999999999999999999"),
-       9, "needs a channel count"},
-      {"unknown channel", With(9, "    CHANNELS 3 Zrotation Wrotation Yrotation"),
-       9, "'Wrotation' is not a channel name", 26},
+      {"CHANNELS count absurd", With(9, "    CHANNELS 99999999999999999999"), 9,
+       "needs a channel count"},
+      {"unknown channel",
+       With(9, "    CHANNELS 3 Zrotation Wrotation Yrotation"), 9,
+       "'Wrotation' is not a channel name", 26},
       {"duplicate channel",
        With(9, "    CHANNELS 3 Zrotation Zrotation Yrotation"), 9,
        "duplicate channel 'Zrotation' in joint 'Chest'"},
@@ -123,8 +130,8 @@ std::vector<Case> Cases() {
       {"second CHANNELS",
        InsertAfter(9, "    CHANNELS 3 Zrotation Xrotation Yrotation"), 10,
        "second CHANNELS line in joint 'Chest'"},
-      {"CHANNELS in End Site", InsertAfter(12, "      CHANNELS 1 Xrotation"), 13,
-       "an End Site holds only an OFFSET"},
+      {"CHANNELS in End Site", InsertAfter(12, "      CHANNELS 1 Xrotation"),
+       13, "an End Site holds only an OFFSET"},
       {"End without Site", With(10, "    End Sight"), 10,
        "expected 'Site' after 'End', found 'Sight'"},
       {"End Site without OFFSET", Without(12, 12), 12,
@@ -168,9 +175,9 @@ std::vector<Case> Cases() {
        "implausibly small"},
       {"huge Frame Time", With(18, "Frame Time: 1e300"), 18,
        "implausibly large"},
-      {"Frame Time at end of file", Join({kBase.begin(), kBase.begin() + 17}) +
-                                        "Frame Time:",
-       18, "found end of file"},
+      {"Frame Time at end of file",
+       Join({kBase.begin(), kBase.begin() + 17}) + "Frame Time:", 18,
+       "found end of file"},
       {"non-numeric value", With(20, "1 91 1 x 1 1 11 21 31"), 20,
        "invalid number 'x' in frame 2 (Zrotation of joint 'Hips')", 8},
       {"infinite value", With(19, "0 90 0 0 inf 0 10 20 30"), 19,

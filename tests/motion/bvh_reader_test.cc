@@ -27,9 +27,9 @@ Declared ScanDeclared(const std::string& path) {
   const std::string text = ss.str();
   Declared d;
   static const std::regex kJoint(R"((^|\n)\s*(ROOT|JOINT)\s)");
-  d.joints = static_cast<int>(std::distance(
-      std::sregex_iterator(text.begin(), text.end(), kJoint),
-      std::sregex_iterator()));
+  d.joints = static_cast<int>(
+      std::distance(std::sregex_iterator(text.begin(), text.end(), kJoint),
+                    std::sregex_iterator()));
   std::smatch m;
   static const std::regex kFrames(R"(Frames:\s*(\d+))");
   if (std::regex_search(text, m, kFrames)) d.frames = std::stoi(m[1]);
@@ -72,8 +72,9 @@ TEST(BvhReaderTest, DecodesCmuChannelsAndFirstFrame) {
   EXPECT_EQ(hips.rotation_order, EulerOrder::kZYX);
   EXPECT_EQ(m->skeleton.joints[1].channels.size(), 3u);
   // 131_01 frame 1 starts "5.2300 16.9002 -33.8986 -5.4029 9.8098 10.4956".
-  EXPECT_NEAR((m->translation(0, 0) - Eigen::Vector3d(5.23, 16.9002, -33.8986))
-                  .norm(), 0, 1e-12);
+  EXPECT_NEAR(
+      (m->translation(0, 0) - Eigen::Vector3d(5.23, 16.9002, -33.8986)).norm(),
+      0, 1e-12);
   const Eigen::Quaterniond want = EulerToQuaternion(
       Eigen::Vector3d(DegToRad(-5.4029), DegToRad(9.8098), DegToRad(10.4956)),
       EulerOrder::kZYX);
@@ -133,8 +134,7 @@ void ExpectTinyMotion(const Result<Motion>& m, const std::string& label) {
   EXPECT_EQ(m->skeleton.end_sites[0].parent, 2);
   EXPECT_EQ(m->translation(1, 2), Eigen::Vector3d(-5, -6, -7)) << label;
   EXPECT_EQ(m->translation(0, 1), Eigen::Vector3d(1, -2, 0)) << label;
-  const Eigen::Quaterniond want =
-      AxisQuaternion(1, DegToRad(-90));
+  const Eigen::Quaterniond want = AxisQuaternion(1, DegToRad(-90));
   EXPECT_LT(QuaternionAngleBetween(m->rotation(1, 2), want), 1e-12) << label;
 }
 
@@ -205,7 +205,8 @@ TEST(BvhReaderTest, FrameCountPolicy) {
 
 TEST(BvhReaderTest, ZeroFramesIsAValidRestPose) {
   std::string text = kTiny;
-  text = text.substr(0, text.find("Frames: 2")) + "Frames: 0\nFrame Time: 0.01\n";
+  text =
+      text.substr(0, text.find("Frames: 2")) + "Frames: 0\nFrame Time: 0.01\n";
   Result<Motion> m = ParseBvh(text, "rest.bvh");
   ASSERT_TRUE(m.ok()) << m.status().message();
   EXPECT_EQ(m->num_frames, 0);

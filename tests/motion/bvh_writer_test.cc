@@ -23,7 +23,8 @@ TEST(BvhWriterTest, EverySharedFileRoundTrips) {
     ASSERT_TRUE(back.ok()) << back.status().message();
     ExpectSameSkeleton(m->skeleton, back->skeleton, 1e-5);
     for (int j = 0; j < m->num_joints(); ++j) {
-      ASSERT_EQ(m->skeleton.joints[j].channels, back->skeleton.joints[j].channels)
+      ASSERT_EQ(m->skeleton.joints[j].channels,
+                back->skeleton.joints[j].channels)
           << path << " joint " << j;
     }
     EXPECT_EQ(back->num_frames, m->num_frames) << path;
@@ -74,8 +75,8 @@ TEST(BvhWriterTest, AddsChannelsForMotionTheLayoutCannotHold) {
   Result<Motion> m = ParseBvh(kHinge, "hinge.bvh");
   ASSERT_TRUE(m.ok()) << m.status().message();
   // Moving the root and bending the hinge about X need channels it lacks.
-  Motion moved = TransformWorld(*m, AxisQuaternion(1, 0.3),
-                                Eigen::Vector3d(100, 0, -50));
+  Motion moved =
+      TransformWorld(*m, AxisQuaternion(1, 0.3), Eigen::Vector3d(100, 0, -50));
   moved.rotation(1, 1) = AxisQuaternion(0, 0.2) * moved.rotation(1, 1);
   Result<Motion> back = ParseBvh(WriteBvh(moved), "moved.bvh");
   ASSERT_TRUE(back.ok()) << back.status().message();

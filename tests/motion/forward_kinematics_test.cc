@@ -58,10 +58,9 @@ TEST(ForwardKinematicsTest, BoneLengthsEqualOffsetsOnEveryFrame) {
       }
       for (std::size_t e = 0; e < s.end_sites.size(); ++e) {
         const EndSite& site = s.end_sites[e];
-        const double got =
-            (gp.at(f, s.num_joints() + static_cast<int>(e)) -
-             gp.at(f, site.parent))
-                .norm();
+        const double got = (gp.at(f, s.num_joints() + static_cast<int>(e)) -
+                            gp.at(f, site.parent))
+                               .norm();
         ASSERT_NEAR(got, site.offset.norm(), 1e-9 + 1e-9 * got);
       }
     }

@@ -22,8 +22,9 @@ inline MotionDiff CompareMotions(const Motion& a, const Motion& b) {
       d.max_angle_deg = std::max(
           d.max_angle_deg,
           RadToDeg(QuaternionAngleBetween(a.rotation(f, j), b.rotation(f, j))));
-      d.max_translation = std::max(
-          d.max_translation, (a.translation(f, j) - b.translation(f, j)).norm());
+      d.max_translation =
+          std::max(d.max_translation,
+                   (a.translation(f, j) - b.translation(f, j)).norm());
     }
   }
   return d;

@@ -98,15 +98,17 @@ TEST(ResampleTest, DownAndUpStaysWithinStatedBound) {
     long long n = 0;
     for (int f = 0; f < up->num_frames; ++f) {
       for (int j = 0; j < m.num_joints(); ++j) {
-        const double e = (a.at(f, j) - b.at(f, j)).norm() * units.meters_per_unit;
+        const double e =
+            (a.at(f, j) - b.at(f, j)).norm() * units.meters_per_unit;
         sum += e;
         worst = std::max(worst, e);
         ++n;
       }
     }
     const double mean_cm = 100 * sum / n, worst_cm = 100 * worst;
-    std::printf("%s: 120->30->120 Hz position error mean %.3f cm, max %.3f cm\n",
-                path.c_str(), mean_cm, worst_cm);
+    std::printf(
+        "%s: 120->30->120 Hz position error mean %.3f cm, max %.3f cm\n",
+        path.c_str(), mean_cm, worst_cm);
     EXPECT_LT(mean_cm, 0.15) << path;
     EXPECT_LT(worst_cm, 4.0) << path;
   }
@@ -147,19 +149,20 @@ TEST(TrimTest, FramesAndSeconds) {
 // The canonical form of a window must not depend on where in the world, or
 // facing which way, the take was captured.
 TEST(CanonicalizeTest, InvariantToYawAndGroundTranslation) {
-  for (const std::string& path :
-       {::mocapdb::testing::BandaiFiles().at(40),
-        ::mocapdb::testing::BandaiFiles().at(150),
-        ::mocapdb::testing::CmuFiles().at(2)}) {
+  for (const std::string& path : {::mocapdb::testing::BandaiFiles().at(40),
+                                  ::mocapdb::testing::BandaiFiles().at(150),
+                                  ::mocapdb::testing::CmuFiles().at(2)}) {
     const Motion m = Load(path);
     const UpAxis up = DetectUpAxis(m);
     const UnitsGuess units = GuessUnits(m, up);
     ASSERT_GT(units.meters_per_unit, 0) << path;
     const int ref = FindReferenceJoint(m.skeleton);
     // 90 degrees about up, 3 m along each ground axis.
-    Eigen::Vector3d shift = Eigen::Vector3d::Constant(3.0 / units.meters_per_unit);
+    Eigen::Vector3d shift =
+        Eigen::Vector3d::Constant(3.0 / units.meters_per_unit);
     shift -= up.up * up.up.dot(shift);
-    const Motion moved = TransformWorld(m, YawQuaternion(kPi / 2, up.up), shift);
+    const Motion moved =
+        TransformWorld(m, YawQuaternion(kPi / 2, up.up), shift);
     const int window = static_cast<int>(2 * m.fps);
     const int stride = static_cast<int>(0.5 * m.fps);
     int windows = 0;
@@ -173,9 +176,9 @@ TEST(CanonicalizeTest, InvariantToYawAndGroundTranslation) {
       const auto diff = CompareMotions(ca, cb);
       ASSERT_LE(DegToRad(diff.max_angle_deg), 1e-4) << path << " @" << start;
       ASSERT_LE(diff.max_translation, 1e-4) << path << " @" << start;
-      EXPECT_NEAR(std::remainder(frame_b.heading_rad - frame_a.heading_rad,
-                                 2 * kPi),
-                  kPi / 2, 1e-9);
+      EXPECT_NEAR(
+          std::remainder(frame_b.heading_rad - frame_a.heading_rad, 2 * kPi),
+          kPi / 2, 1e-9);
       // The reference joint starts on the up axis, with zero heading.
       std::vector<Eigen::Vector3d> pos(ca.num_joints());
       std::vector<Eigen::Quaterniond> rot(ca.num_joints());
@@ -255,10 +258,11 @@ TEST(MirrorTest, PositionsAreReflectedPartnersWithinSkeletonAsymmetry) {
         worst_excess = std::max(worst_excess, error - bound[j]);
       }
     }
-    std::printf("%s: mirrored positions within %.4f units of the reflected "
-                "partners (largest asymmetry bound %.4f)\n",
-                path.c_str(), worst_error,
-                *std::max_element(bound.begin(), bound.end()));
+    std::printf(
+        "%s: mirrored positions within %.4f units of the reflected "
+        "partners (largest asymmetry bound %.4f)\n",
+        path.c_str(), worst_error,
+        *std::max_element(bound.begin(), bound.end()));
     EXPECT_LE(worst_excess, 1e-9) << path;
   }
 }
@@ -281,8 +285,7 @@ TEST(MirrorTest, MirroredRotationsResembleTheOtherSide) {
     for (int f = 0; f < m.num_frames; ++f) {
       sum += QuaternionAngleBetween(mirrored.rotation(f, j), m.rotation(f, j));
     }
-    EXPECT_LT(RadToDeg(sum / m.num_frames), 45.0)
-        << m.skeleton.joints[j].name;
+    EXPECT_LT(RadToDeg(sum / m.num_frames), 45.0) << m.skeleton.joints[j].name;
   }
 }
 

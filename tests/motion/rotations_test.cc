@@ -92,8 +92,7 @@ INSTANTIATE_TEST_SUITE_P(AllOrders, EulerOrderTest,
 TEST(RotationsTest, SixDRoundTripAndGramSchmidt) {
   std::mt19937_64 rng(3);
   for (int i = 0; i < 500; ++i) {
-    const Eigen::Matrix3d r =
-        RandomQuaternion(rng).toRotationMatrix();
+    const Eigen::Matrix3d r = RandomQuaternion(rng).toRotationMatrix();
     ASSERT_TRUE(MatrixFrom6d(MatrixTo6d(r)).isApprox(r, 1e-12));
     // A perturbed, unnormalised 6D vector still maps to a proper rotation
     // whose first column is the normalised first half.
@@ -108,8 +107,10 @@ TEST(RotationsTest, SixDRoundTripAndGramSchmidt) {
 }
 
 TEST(RotationsTest, SlerpEndpointsMidpointAndShortestArc) {
-  const Eigen::Quaterniond a = EulerToQuaternion({0.2, 0.1, -0.3}, EulerOrder::kXYZ);
-  const Eigen::Quaterniond b = EulerToQuaternion({1.2, -0.4, 0.5}, EulerOrder::kXYZ);
+  const Eigen::Quaterniond a =
+      EulerToQuaternion({0.2, 0.1, -0.3}, EulerOrder::kXYZ);
+  const Eigen::Quaterniond b =
+      EulerToQuaternion({1.2, -0.4, 0.5}, EulerOrder::kXYZ);
   EXPECT_LT(QuaternionAngleBetween(Slerp(a, b, 0.0), a), 1e-12);
   EXPECT_LT(QuaternionAngleBetween(Slerp(a, b, 1.0), b), 1e-12);
   const double full = QuaternionAngleBetween(a, b);
@@ -123,7 +124,8 @@ TEST(RotationsTest, SlerpEndpointsMidpointAndShortestArc) {
 }
 
 TEST(RotationsTest, SlerpIsStableNearZeroAndHalfTurn) {
-  const Eigen::Quaterniond a = EulerToQuaternion({0.5, 0.2, 0.1}, EulerOrder::kZXY);
+  const Eigen::Quaterniond a =
+      EulerToQuaternion({0.5, 0.2, 0.1}, EulerOrder::kZXY);
   for (double eps : {1e-15, 1e-10, 1e-7, 1e-4}) {
     const Eigen::Quaterniond b = a * AxisQuaternion(1, eps);
     const Eigen::Quaterniond m = Slerp(a, b, 0.25);
@@ -143,8 +145,8 @@ TEST(RotationsTest, SlerpIsStableNearZeroAndHalfTurn) {
 TEST(RotationsTest, HeadingIsYawEquivariant) {
   std::mt19937_64 rng(11);
   std::uniform_real_distribution<double> yaw(-3.0, 3.0);
-  for (const Eigen::Vector3d& up : {Eigen::Vector3d::UnitY().eval(),
-                                    Eigen::Vector3d::UnitZ().eval()}) {
+  for (const Eigen::Vector3d& up :
+       {Eigen::Vector3d::UnitY().eval(), Eigen::Vector3d::UnitZ().eval()}) {
     for (int i = 0; i < 500; ++i) {
       const Eigen::Quaterniond q = RandomQuaternion(rng);
       const double h = yaw(rng);
@@ -161,7 +163,8 @@ TEST(RotationsTest, HeadingIsYawEquivariant) {
 }
 
 TEST(RotationsTest, AngleBetweenIsAccurateForTinyAngles) {
-  const Eigen::Quaterniond a = EulerToQuaternion({0.5, 0.2, 0.1}, EulerOrder::kZXY);
+  const Eigen::Quaterniond a =
+      EulerToQuaternion({0.5, 0.2, 0.1}, EulerOrder::kZXY);
   const Eigen::Quaterniond b = a * AxisQuaternion(0, 1e-9);
   EXPECT_NEAR(QuaternionAngleBetween(a, b), 1e-9, 1e-15);
   Eigen::Quaterniond neg = a;

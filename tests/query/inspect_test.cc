@@ -26,7 +26,8 @@ RunResult RunCli(const std::string& args, bool merge_stderr = false) {
   if (pipe == nullptr) return r;
   std::array<char, 4096> buf;
   std::size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), pipe)) > 0) r.out.append(buf.data(), n);
+  while ((n = fread(buf.data(), 1, buf.size(), pipe)) > 0)
+    r.out.append(buf.data(), n);
   const int status = pclose(pipe);
   r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   return r;
@@ -36,8 +37,10 @@ TEST(InspectCliTest, TextReportOnCmu) {
   const std::string path = ::mocapdb::testing::CmuFiles().at(0);
   const RunResult r = RunCli("inspect " + path);
   ASSERT_EQ(r.exit_code, 0) << r.out;
-  EXPECT_NE(r.out.find("frames      994 at 120 fps"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("31 joints, 7 end sites, 96 channels"), std::string::npos);
+  EXPECT_NE(r.out.find("frames      994 at 120 fps"), std::string::npos)
+      << r.out;
+  EXPECT_NE(r.out.find("31 joints, 7 end sites, 96 channels"),
+            std::string::npos);
   EXPECT_NE(r.out.find("up axis     +Y"), std::string::npos);
   EXPECT_NE(r.out.find("probably cmu"), std::string::npos);
   EXPECT_NE(r.out.find("Hips: Xposition Yposition Zposition Zrotation "
@@ -55,7 +58,8 @@ TEST(InspectCliTest, JsonOnEverySharedFile) {
   ASSERT_TRUE(j.is_array());
   ASSERT_EQ(j.size(), files.size());
   for (const auto& o : j) {
-    const bool bandai = o["file"].get<std::string>().find("bandai1") != std::string::npos;
+    const bool bandai =
+        o["file"].get<std::string>().find("bandai1") != std::string::npos;
     EXPECT_EQ(o["num_joints"], bandai ? 22 : 31);
     EXPECT_EQ(o["fps"], bandai ? 30.0 : 120.0);
     EXPECT_EQ(o["up_axis"]["axis"], "+Y");
@@ -104,7 +108,8 @@ TEST(InspectCliTest, UsageErrorsExitTwo) {
   EXPECT_EQ(RunCli("frobnicate").exit_code, 2);
   const RunResult missing = RunCli("inspect /nonexistent.bvh", true);
   EXPECT_EQ(missing.exit_code, 1);
-  EXPECT_NE(missing.out.find("/nonexistent.bvh: cannot open"), std::string::npos);
+  EXPECT_NE(missing.out.find("/nonexistent.bvh: cannot open"),
+            std::string::npos);
   const RunResult help = RunCli("--help");
   EXPECT_EQ(help.exit_code, 0);
   EXPECT_NE(help.out.find("inspect"), std::string::npos);
@@ -112,7 +117,8 @@ TEST(InspectCliTest, UsageErrorsExitTwo) {
 }
 
 TEST(InspectLibraryTest, ReportMatchesMotion) {
-  Result<InspectReport> r = InspectBvhFile(::mocapdb::testing::BandaiFiles().at(0));
+  Result<InspectReport> r =
+      InspectBvhFile(::mocapdb::testing::BandaiFiles().at(0));
   ASSERT_TRUE(r.ok()) << r.status().message();
   EXPECT_EQ(r->motion.skeleton.joints[r->reference_joint].name, "Hips");
   EXPECT_EQ(r->mirror.num_pairs, 8);
