@@ -10,9 +10,15 @@ namespace mocapdb {
 namespace {
 
 void AppendNumber(std::string* out, double v, int decimals) {
-  char buf[64];
+  // Fixed notation of the largest double needs 309 digits plus decimals.
+  char buf[400];
   auto r = std::to_chars(buf, buf + sizeof buf, v, std::chars_format::fixed,
                          decimals);
+  if (r.ec != std::errc()) {
+    r = std::to_chars(buf, buf + sizeof buf, v);  // shortest round trip
+    out->append(buf, r.ptr);
+    return;
+  }
   char* end = r.ptr;
   if (decimals > 0) {
     while (end > buf && end[-1] == '0') --end;

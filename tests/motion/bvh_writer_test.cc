@@ -87,6 +87,21 @@ TEST(BvhWriterTest, AddsChannelsForMotionTheLayoutCannotHold) {
   EXPECT_LE(diff.max_translation, 1e-5);
 }
 
+// Found by the fuzzer: huge values overflowed the number buffer.
+TEST(BvhWriterTest, HugeAndTinyValuesRoundTrip) {
+  std::string text = kHinge;
+  text.replace(text.find("10 20 30 45.5"), 13, "1e300 -1e-300 1.5e16 -9e307");
+  Result<Motion> m = ParseBvh(text, "huge.bvh");
+  ASSERT_TRUE(m.ok()) << m.status().message();
+  m->translation(1, 0) = Eigen::Vector3d(1e300, -1e-300, 1.7e308);
+  const std::string written = WriteBvh(*m);
+  EXPECT_EQ(written.find('\0'), std::string::npos);
+  Result<Motion> back = ParseBvh(written, "rewritten.bvh");
+  ASSERT_TRUE(back.ok()) << back.status().message();
+  EXPECT_EQ(back->translation(1, 0).x(), 1e300);
+  EXPECT_EQ(back->translation(1, 0).z(), 1.7e308);
+}
+
 TEST(BvhWriterTest, WriteFileReportsUnwritablePath) {
   Result<Motion> m = ParseBvh(kHinge, "hinge.bvh");
   ASSERT_TRUE(m.ok());
