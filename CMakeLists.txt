@@ -59,6 +59,25 @@ add_library(mocapdb_motion STATIC
 target_include_directories(mocapdb_motion PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(mocapdb_motion PUBLIC Eigen3::Eigen)
 
+# Model: LibTorch is confined to these translation units (torch_net.h is
+# internal); the public headers are torch-free.
+find_package(Torch REQUIRED)
+find_library(XXHASH_LIBRARY xxhash REQUIRED)
+add_library(mocapdb_features STATIC
+  engine/model/features.cc
+  engine/model/model_config.cc
+)
+target_link_libraries(mocapdb_features PUBLIC mocapdb_motion
+                      PRIVATE nlohmann_json::nlohmann_json)
+add_library(mocapdb_model STATIC
+  engine/model/keyframe_model.cc
+  engine/model/torch_net.cc
+)
+target_link_libraries(mocapdb_model PUBLIC mocapdb_features
+                      PRIVATE ${TORCH_LIBRARIES} ${XXHASH_LIBRARY}
+                              nlohmann_json::nlohmann_json)
+target_include_directories(mocapdb_model SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
+
 # ---- runtime side -----------------------------------------------------------
 add_library(mocapdb_query STATIC
   query/inspect.cc

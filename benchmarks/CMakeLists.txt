@@ -3,3 +3,9 @@ target_link_libraries(bvh_parse_bench PRIVATE mocapdb_motion)
 target_compile_definitions(bvh_parse_bench PRIVATE
   MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}"
   MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+
+add_executable(model_speed_bench model_speed_bench.cc)
+target_link_libraries(model_speed_bench PRIVATE mocapdb_model)
+target_compile_definitions(model_speed_bench PRIVATE
+  MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}"
+  MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -10,6 +10,7 @@ PACKAGES=(
   libboost-program-options-dev      # CLI
   libsqlite3-dev                    # the library store
   libtorch-dev                      # key-framing model (CPU LibTorch 1.13)
+  libopenblas0-pthread              # fast BLAS for LibTorch (else netlib BLAS: ~4x slower)
   libflann-dev liblz4-dev           # nearest-neighbour search (FLANN is header-only; it needs lz4)
   nlohmann-json3-dev                # --json output and JSON sidecars, header-only
   libxxhash-dev                     # content hashes of ingested takes

@@ -34,3 +34,15 @@ if(MOCAPDB_FUZZ)
   target_link_libraries(bvh_reader_fuzzer PRIVATE mocapdb_motion)
   target_link_options(bvh_reader_fuzzer PRIVATE -fsanitize=fuzzer)
 endif()
+
+add_executable(model_tests
+  model/features_test.cc
+  model/model_test.cc
+  test_data.cc
+)
+target_link_libraries(model_tests PRIVATE mocapdb_model ${TORCH_LIBRARIES} ${XXHASH_LIBRARY}
+                      GTest::gtest_main)
+target_include_directories(model_tests SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
+target_compile_definitions(model_tests PRIVATE
+  MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
+gtest_discover_tests(model_tests DISCOVERY_TIMEOUT 120)

@@ -1,0 +1,514 @@
+#include "engine/model/keyframe_model.h"
+
+#include <xxhash.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <nlohmann/json.hpp>
+
+#include "engine/model/torch_net.h"
+#include "engine/motion/bvh_reader.h"
+
+namespace mocapdb {
+
+using model_internal::ForwardOutput;
+using model_internal::KeyframeNet;
+
+struct KeyframeModel::Impl {
+  ModelConfig config;
+  FeatureLayout layout;
+  std::string signature;
+  std::string training_stats = "{}";
+  KeyframeNet net{nullptr};
+  std::unique_ptr<torch::optim::Adam> optimizer;
+  torch::Tensor usage;  // codes chosen since the last dead-code restart
+
+  torch::Tensor Normalised(const float* windows, int64_t n) const {
+    const torch::Tensor raw = torch::from_blob(
+        const_cast<float*>(windows), {n, config.window.frames(), layout.dim()},
+        torch::kFloat);
+    return (raw - net->mean) / net->std;
+  }
+};
+
+namespace {
+
+Status TorchError(const char* what, const std::exception& e) {
+  std::string msg = e.what();
+  const std::size_t nl = msg.find('\n');
+  if (nl != std::string::npos) msg.resize(nl);
+  return Status(StatusCode::kInternal, std::string(what) + ": " + msg);
+}
+
+// Little-endian byte writer/reader for the model file.
+void PutBytes(std::string* out, const void* p, std::size_t n) {
+  out->append(static_cast<const char*>(p), n);
+}
+template <typename T>
+void Put(std::string* out, T v) {
+  PutBytes(out, &v, sizeof v);
+}
+
+class Reader {
+ public:
+  explicit Reader(std::string_view data) : data_(data) {}
+  bool Get(void* p, std::size_t n) {
+    if (n > data_.size() - pos_) return false;
+    std::memcpy(p, data_.data() + pos_, n);
+    pos_ += n;
+    return true;
+  }
+  template <typename T>
+  bool Get(T* v) {
+    return Get(v, sizeof *v);
+  }
+  std::size_t remaining() const { return data_.size() - pos_; }
+  std::string_view Take(std::size_t n) {
+    const std::string_view s = data_.substr(pos_, n);
+    pos_ += n;
+    return s;
+  }
+
+ private:
+  std::string_view data_;
+  std::size_t pos_ = 0;
+};
+
+std::vector<std::pair<std::string, torch::Tensor>> NamedState(
+    KeyframeNet& net) {
+  std::vector<std::pair<std::string, torch::Tensor>> out;
+  for (const auto& p : net->named_parameters(true))
+    out.emplace_back(p.key(), p.value());
+  for (const auto& b : net->named_buffers(true))
+    out.emplace_back(b.key(), b.value());
+  return out;
+}
+
+}  // namespace
+
+KeyframeModel::KeyframeModel(std::unique_ptr<Impl> impl)
+    : impl_(std::move(impl)) {}
+KeyframeModel::~KeyframeModel() = default;
+
+void SetModelThreads(int threads) {
+  if (threads > 0) at::set_num_threads(threads);
+}
+
+Result<std::unique_ptr<KeyframeModel>> KeyframeModel::Create(
+    const ModelConfig& config, const FeatureLayout& layout,
+    const std::string& skeleton_signature, const FeatureStats& stats,
+    std::uint64_t seed) {
+  if (Status s = ValidateConfig(config); !s.ok()) return s;
+  if (static_cast<int>(stats.mean.size()) != layout.dim() ||
+      static_cast<int>(stats.std.size()) != layout.dim()) {
+    return InvalidArgument(
+        "normalisation statistics have " + std::to_string(stats.mean.size()) +
+        " channels, the features " + std::to_string(layout.dim()));
+  }
+  auto impl = std::make_unique<Impl>();
+  impl->config = config;
+  impl->layout = layout;
+  impl->signature = skeleton_signature;
+  try {
+    torch::manual_seed(seed);
+    impl->net = KeyframeNet(config, layout.dim());
+    torch::NoGradGuard no_grad;
+    impl->net->mean.copy_(torch::tensor(stats.mean));
+    impl->net->std.copy_(torch::tensor(stats.std));
+  } catch (const std::exception& e) {
+    return TorchError("building the model", e);
+  }
+  return std::unique_ptr<KeyframeModel>(new KeyframeModel(std::move(impl)));
+}
+
+const ModelConfig& KeyframeModel::config() const { return impl_->config; }
+const FeatureLayout& KeyframeModel::layout() const { return impl_->layout; }
+const std::string& KeyframeModel::skeleton_signature() const {
+  return impl_->signature;
+}
+void KeyframeModel::set_training_stats(const std::string& json) {
+  impl_->training_stats = json;
+}
+const std::string& KeyframeModel::training_stats() const {
+  return impl_->training_stats;
+}
+
+Status KeyframeModel::CheckSkeleton(const Skeleton& skeleton) const {
+  const std::string sig = SkeletonSignature(skeleton);
+  if (sig == impl_->signature) return Status::Ok();
+  return InvalidArgument(
+      "skeleton does not match the model: the take has " +
+      std::to_string(skeleton.num_joints()) + " joints (signature " + sig +
+      "), the model was trained on " +
+      std::to_string(impl_->layout.num_joints) + " joints (signature " +
+      impl_->signature +
+      "); train a model on this skeleton or map the joints first");
+}
+
+Result<KeyframeEncoding> KeyframeModel::Encode(const float* windows, int n,
+                                               int batch_size) const {
+  KeyframeEncoding e;
+  e.num_windows = n;
+  e.keyframes = keyframes();
+  e.channels = impl_->config.channels;
+  const int kf = e.keyframes, c = e.channels;
+  e.times.resize(static_cast<std::size_t>(n) * kf);
+  e.latents.resize(static_cast<std::size_t>(n) * kf * c);
+  if (impl_->config.uses_vq()) e.codes.resize(static_cast<std::size_t>(n) * kf);
+  try {
+    c10::InferenceMode guard;
+    impl_->net->eval();
+    const std::size_t window_floats =
+        static_cast<std::size_t>(frames()) * dim();
+    for (int start = 0; start < n; start += batch_size) {
+      const int b = std::min(batch_size, n - start);
+      const torch::Tensor x =
+          impl_->Normalised(windows + start * window_floats, b);
+      const torch::Tensor z_e = impl_->net->Encode(x).contiguous();
+      torch::Tensor z = z_e;
+      if (impl_->config.uses_vq()) {
+        auto q = impl_->net->Quantize(z_e);
+        z = q.straight_through;
+        const torch::Tensor idx = q.indices.to(torch::kInt32).contiguous();
+        const int32_t* ip = idx.data_ptr<int32_t>();
+        for (int64_t i = 0; i < static_cast<int64_t>(b) * kf; ++i) {
+          e.codes[static_cast<std::size_t>(start) * kf + i] =
+              static_cast<std::uint16_t>(ip[i]);
+        }
+      }
+      auto decoded = impl_->net->Decode(z);
+      const torch::Tensor times =
+          impl_->net->Times(decoded.second).contiguous();
+      std::memcpy(&e.times[static_cast<std::size_t>(start) * kf],
+                  times.data_ptr<float>(), sizeof(float) * b * kf);
+      std::memcpy(&e.latents[static_cast<std::size_t>(start) * kf * c],
+                  z_e.data_ptr<float>(), sizeof(float) * b * kf * c);
+    }
+  } catch (const std::exception& ex) {
+    return TorchError("encoding", ex);
+  }
+  return e;
+}
+
+Result<std::vector<float>> KeyframeModel::DecodeKeyPoses(
+    const KeyframeEncoding& e) const {
+  const int kf = keyframes(), c = impl_->config.channels;
+  if (e.keyframes != kf || e.channels != c) {
+    return InvalidArgument("encoding has " + std::to_string(e.keyframes) +
+                           " key-frames x " + std::to_string(e.channels) +
+                           " channels; the model " + std::to_string(kf) +
+                           " x " + std::to_string(c));
+  }
+  std::vector<float> out(static_cast<std::size_t>(e.num_windows) * kf * dim());
+  try {
+    c10::InferenceMode guard;
+    impl_->net->eval();
+    torch::Tensor z;
+    if (impl_->config.uses_vq() && !e.codes.empty()) {
+      std::vector<int64_t> idx(e.codes.begin(), e.codes.end());
+      for (int64_t i : idx) {
+        if (i >= impl_->config.codebook_size) {
+          return InvalidArgument("code " + std::to_string(i) +
+                                 " is outside the codebook");
+        }
+      }
+      z = impl_->net->codebook.index_select(0, torch::tensor(idx))
+              .view({e.num_windows, kf, c});
+    } else {
+      z = torch::from_blob(const_cast<float*>(e.latents.data()),
+                           {e.num_windows, kf, c}, torch::kFloat);
+    }
+    const torch::Tensor poses =
+        (impl_->net->Decode(z).first * impl_->net->std + impl_->net->mean)
+            .contiguous();
+    std::memcpy(out.data(), poses.data_ptr<float>(),
+                sizeof(float) * out.size());
+  } catch (const std::exception& ex) {
+    return TorchError("decoding", ex);
+  }
+  return out;
+}
+
+Result<std::vector<float>> KeyframeModel::Reconstruct(const float* windows,
+                                                      int n) const {
+  std::vector<float> out(static_cast<std::size_t>(n) * frames() * dim());
+  try {
+    c10::InferenceMode guard;
+    impl_->net->eval();
+    ForwardOutput f = model_internal::RunForward(impl_->net, impl_->layout,
+                                                 impl_->Normalised(windows, n));
+    const torch::Tensor raw =
+        (f.reconstruction * impl_->net->std + impl_->net->mean).contiguous();
+    std::memcpy(out.data(), raw.data_ptr<float>(), sizeof(float) * out.size());
+  } catch (const std::exception& ex) {
+    return TorchError("reconstructing", ex);
+  }
+  return out;
+}
+
+Result<TrainLosses> KeyframeModel::TrainStep(const float* windows, int n,
+                                             double entropy_lambda) {
+  TrainLosses l;
+  try {
+    Impl& m = *impl_;
+    if (!m.optimizer) {
+      m.optimizer = std::make_unique<torch::optim::Adam>(
+          m.net->parameters(),
+          torch::optim::AdamOptions(m.config.learning_rate));
+    }
+    m.net->train();
+    ForwardOutput f =
+        model_internal::RunForward(m.net, m.layout, m.Normalised(windows, n));
+    const torch::Tensor loss =
+        model_internal::TotalLoss(f, m.config, entropy_lambda);
+    m.optimizer->zero_grad();
+    loss.backward();
+    m.optimizer->step();
+    if (f.indices.defined()) {
+      const torch::Tensor counts =
+          torch::bincount(f.indices.reshape({-1}), {}, m.config.codebook_size);
+      m.usage = m.usage.defined() ? m.usage + counts : counts;
+    }
+    l.total = loss.item<double>();
+    l.recon = f.recon_loss.item<double>();
+    l.codebook = f.codebook_loss.item<double>();
+    l.commit = f.commit_loss.item<double>();
+    l.entropy = f.entropy.item<double>();
+  } catch (const std::exception& ex) {
+    return TorchError("training step", ex);
+  }
+  return l;
+}
+
+Result<TrainLosses> KeyframeModel::Evaluate(const float* windows, int n) const {
+  TrainLosses sum;
+  try {
+    torch::NoGradGuard no_grad;
+    impl_->net->eval();
+    const std::size_t window_floats =
+        static_cast<std::size_t>(frames()) * dim();
+    const int batch = 256;
+    for (int start = 0; start < n; start += batch) {
+      const int b = std::min(batch, n - start);
+      ForwardOutput f = model_internal::RunForward(
+          impl_->net, impl_->layout,
+          impl_->Normalised(windows + start * window_floats, b));
+      const double w = static_cast<double>(b) / n;
+      sum.recon += w * f.recon_loss.item<double>();
+      sum.codebook += w * f.codebook_loss.item<double>();
+      sum.commit += w * f.commit_loss.item<double>();
+      sum.entropy += w * f.entropy.item<double>();
+    }
+    sum.total = sum.recon + sum.codebook + impl_->config.beta * sum.commit;
+  } catch (const std::exception& ex) {
+    return TorchError("evaluation", ex);
+  }
+  return sum;
+}
+
+Result<CodebookUsage> KeyframeModel::MeasureCodebook(const float* windows,
+                                                     int n) const {
+  CodebookUsage u;
+  u.size = impl_->config.codebook_size;
+  if (!impl_->config.uses_vq()) return u;
+  Result<KeyframeEncoding> e = Encode(windows, n);
+  if (!e.ok()) return e.status();
+  std::vector<double> hist(u.size, 0.0);
+  for (std::uint16_t c : e->codes) hist[c] += 1;
+  double entropy = 0;
+  const double total = static_cast<double>(e->codes.size());
+  for (double h : hist) {
+    if (h > 0) {
+      ++u.used;
+      entropy -= (h / total) * std::log(h / total);
+    }
+  }
+  u.perplexity = std::exp(entropy);
+  return u;
+}
+
+Result<int> KeyframeModel::RestartDeadCodes(const float* windows, int n) {
+  Impl& m = *impl_;
+  if (!m.config.uses_vq() || !m.usage.defined() || n == 0) return 0;
+  int restarted = 0;
+  try {
+    torch::NoGradGuard no_grad;
+    const torch::Tensor dead = (m.usage == 0).nonzero().reshape({-1});
+    restarted = static_cast<int>(dead.size(0));
+    if (restarted > 0) {
+      m.net->eval();
+      const torch::Tensor z = m.net->Encode(m.Normalised(windows, n))
+                                  .reshape({-1, m.config.channels});
+      const torch::Tensor pick =
+          torch::randint(z.size(0), {restarted}, torch::kLong);
+      const torch::Tensor fresh =
+          z.index_select(0, pick) +
+          0.01 * torch::randn({restarted, m.config.channels});
+      m.net->codebook.index_copy_(0, dead, fresh);
+    }
+    m.usage = torch::zeros({m.config.codebook_size}, torch::kLong);
+  } catch (const std::exception& ex) {
+    return TorchError("restarting dead codes", ex);
+  }
+  return restarted;
+}
+
+std::string KeyframeModel::ToBytes() const {
+  const Impl& m = *impl_;
+  nlohmann::json header = {
+      {"config", nlohmann::json::parse(ConfigToJson(m.config))},
+      {"layout",
+       {{"num_joints", m.layout.num_joints},
+        {"reference_joint", m.layout.reference_joint},
+        {"up", {m.layout.up.x(), m.layout.up.y(), m.layout.up.z()}}}},
+      {"skeleton_signature", m.signature},
+      {"training_stats",
+       nlohmann::json::parse(m.training_stats, nullptr, false)},
+  };
+  const std::string header_text = header.dump();
+  std::string out;
+  PutBytes(&out, kModelMagic, sizeof kModelMagic);
+  Put<std::uint32_t>(&out, kModelFormatVersion);
+  Put<std::uint32_t>(&out, 0);
+  Put<std::uint64_t>(&out, header_text.size());
+  out += header_text;
+  auto state = NamedState(impl_->net);
+  Put<std::uint32_t>(&out, static_cast<std::uint32_t>(state.size()));
+  for (auto& [name, tensor] : state) {
+    const torch::Tensor t = tensor.detach().to(torch::kFloat).contiguous();
+    Put<std::uint16_t>(&out, static_cast<std::uint16_t>(name.size()));
+    out += name;
+    Put<std::uint8_t>(&out, static_cast<std::uint8_t>(t.dim()));
+    for (int64_t d : t.sizes()) Put<std::int64_t>(&out, d);
+    PutBytes(&out, t.data_ptr<float>(), sizeof(float) * t.numel());
+  }
+  Put<std::uint64_t>(&out, XXH64(out.data(), out.size(), 0));
+  return out;
+}
+
+Status KeyframeModel::Save(const std::string& path) const {
+  const std::string bytes = ToBytes();
+  const std::string tmp = path + ".tmp";
+  std::FILE* f = std::fopen(tmp.c_str(), "wb");
+  if (f == nullptr)
+    return IoError(path + ": cannot write: " + std::strerror(errno));
+  const bool ok = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
+  if (std::fclose(f) != 0 || !ok) return IoError(path + ": write failed");
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    return IoError(path + ": cannot rename: " + std::strerror(errno));
+  }
+  return Status::Ok();
+}
+
+Result<std::unique_ptr<KeyframeModel>> KeyframeModel::Load(
+    const std::string& path) {
+  Result<std::string> bytes = ReadFileToString(path);
+  if (!bytes.ok()) return bytes.status();
+  return FromBytes(*bytes, path);
+}
+
+Result<std::unique_ptr<KeyframeModel>> KeyframeModel::FromBytes(
+    std::string_view bytes, const std::string& source) {
+  auto corrupt = [&](const std::string& why) {
+    return Status(StatusCode::kCorrupt,
+                  source + ": not a usable mocapdb model: " + why);
+  };
+  if (bytes.size() < 32 || std::memcmp(bytes.data(), kModelMagic, 8) != 0) {
+    return corrupt("missing the MOCAPDBM magic (a foreign or empty file)");
+  }
+  std::uint64_t stored_sum;
+  std::memcpy(&stored_sum, bytes.data() + bytes.size() - 8, 8);
+  if (XXH64(bytes.data(), bytes.size() - 8, 0) != stored_sum) {
+    return corrupt("checksum mismatch (the file is truncated or damaged)");
+  }
+  Reader r(bytes.substr(0, bytes.size() - 8));
+  char magic[8];
+  std::uint32_t version = 0, reserved = 0;
+  std::uint64_t header_len = 0;
+  r.Get(magic, 8);
+  r.Get(&version);
+  r.Get(&reserved);
+  if (version != kModelFormatVersion) {
+    return corrupt("format version " + std::to_string(version) +
+                   "; this mocapdb reads version " +
+                   std::to_string(kModelFormatVersion));
+  }
+  if (!r.Get(&header_len) || header_len > r.remaining()) {
+    return corrupt("header length out of range");
+  }
+  const nlohmann::json header =
+      nlohmann::json::parse(r.Take(header_len), nullptr, false);
+  if (header.is_discarded() || !header.is_object()) {
+    return corrupt("header is not JSON");
+  }
+  ModelConfig config;
+  FeatureLayout layout;
+  std::string signature, training_stats;
+  try {
+    Result<ModelConfig> c = ConfigFromJson(header.at("config").dump());
+    if (!c.ok()) return corrupt(c.status().message());
+    config = *c;
+    layout.num_joints = header.at("layout").at("num_joints").get<int>();
+    layout.reference_joint =
+        header.at("layout").at("reference_joint").get<int>();
+    const auto& up = header.at("layout").at("up");
+    layout.up = Eigen::Vector3d(up.at(0).get<double>(), up.at(1).get<double>(),
+                                up.at(2).get<double>());
+    signature = header.at("skeleton_signature").get<std::string>();
+    training_stats = header.at("training_stats").dump();
+  } catch (const nlohmann::json::exception& e) {
+    return corrupt(std::string("header: ") + e.what());
+  }
+  if (layout.num_joints < 1 || layout.num_joints > kBvhMaxJoints ||
+      layout.reference_joint < 0 ||
+      layout.reference_joint >= layout.num_joints) {
+    return corrupt("joint layout out of range");
+  }
+  FeatureStats identity;
+  identity.mean.assign(layout.dim(), 0.0f);
+  identity.std.assign(layout.dim(), 1.0f);
+  Result<std::unique_ptr<KeyframeModel>> model =
+      Create(config, layout, signature, identity, 0);
+  if (!model.ok()) return corrupt(model.status().message());
+  (*model)->impl_->training_stats = training_stats;
+  try {
+    torch::NoGradGuard no_grad;
+    auto state = NamedState((*model)->impl_->net);
+    std::uint32_t count = 0;
+    if (!r.Get(&count) || count != state.size()) {
+      return corrupt("expected " + std::to_string(state.size()) + " tensors");
+    }
+    for (auto& [name, tensor] : state) {
+      std::uint16_t name_len = 0;
+      std::uint8_t rank = 0;
+      if (!r.Get(&name_len) || name_len > r.remaining())
+        return corrupt("tensor name");
+      const std::string_view stored_name = r.Take(name_len);
+      if (stored_name != name) {
+        return corrupt("tensor '" + std::string(stored_name) + "' where '" +
+                       name + "' was expected");
+      }
+      if (!r.Get(&rank) || rank != tensor.dim())
+        return corrupt("rank of " + name);
+      for (int d = 0; d < rank; ++d) {
+        std::int64_t size = 0;
+        if (!r.Get(&size) || size != tensor.size(d)) {
+          return corrupt("shape of " + name + " does not match the config");
+        }
+      }
+      const std::size_t n = sizeof(float) * tensor.numel();
+      if (n > r.remaining())
+        return corrupt("data of " + name + " is cut short");
+      torch::Tensor loaded = torch::empty_like(tensor);
+      r.Get(loaded.data_ptr<float>(), n);
+      tensor.copy_(loaded);
+    }
+    if (r.remaining() != 0) return corrupt("trailing bytes after the tensors");
+  } catch (const std::exception& e) {
+    return TorchError("loading the model", e);
+  }
+  return model;
+}
+
+}  // namespace mocapdb

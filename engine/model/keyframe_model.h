@@ -1,0 +1,107 @@
+// The key-framing model: encode windows into key-frame times, codes and
+// latents, decode them back to key poses, train, save and load. LibTorch
+// stays behind the pimpl; exceptions from it are caught and returned as
+// Status.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "engine/base/status.h"
+#include "engine/model/features.h"
+#include "engine/model/model_config.h"
+
+namespace mocapdb {
+
+// Model file: "MOCAPDBM", format version (uint32), reserved (uint32), header
+// length (uint64), header JSON (config, layout, skeleton signature,
+// normalisation, training stats), tensor count (uint32), per tensor: name
+// length (uint16), name, rank (uint8), dims (int64 each), float32 data; then
+// an XXH64 checksum (uint64) of everything before it. Little-endian.
+constexpr char kModelMagic[8] = {'M', 'O', 'C', 'A', 'P', 'D', 'B', 'M'};
+constexpr std::uint32_t kModelFormatVersion = 1;
+
+struct KeyframeEncoding {
+  int num_windows = 0;
+  int keyframes = 0;
+  int channels = 0;
+  std::vector<float> times;          // [window][KF], normalised 0..1
+  std::vector<std::uint16_t> codes;  // [window][KF]; empty for AE models
+  std::vector<float> latents;        // [window][KF][C], continuous z_e
+};
+
+struct TrainLosses {
+  double total = 0, recon = 0, codebook = 0, commit = 0, entropy = 0;
+};
+
+struct CodebookUsage {
+  int used = 0;  // codes chosen at least once
+  int size = 0;
+  double perplexity = 0;  // exp(entropy of the code histogram)
+};
+
+class KeyframeModel {
+ public:
+  ~KeyframeModel();
+  KeyframeModel(const KeyframeModel&) = delete;
+  KeyframeModel& operator=(const KeyframeModel&) = delete;
+
+  // A fresh, randomly initialised model (seeded) with the given
+  // normalisation statistics (from the training split).
+  static Result<std::unique_ptr<KeyframeModel>> Create(
+      const ModelConfig& config, const FeatureLayout& layout,
+      const std::string& skeleton_signature, const FeatureStats& stats,
+      std::uint64_t seed);
+  static Result<std::unique_ptr<KeyframeModel>> Load(const std::string& path);
+  static Result<std::unique_ptr<KeyframeModel>> FromBytes(
+      std::string_view bytes, const std::string& source_name);
+  Status Save(const std::string& path) const;
+  std::string ToBytes() const;
+
+  const ModelConfig& config() const;
+  const FeatureLayout& layout() const;
+  const std::string& skeleton_signature() const;
+  int dim() const { return layout().dim(); }
+  int frames() const { return config().window.frames(); }
+  int keyframes() const { return config().window.keyframes(); }
+
+  // A clear error when takes of this skeleton cannot be encoded.
+  Status CheckSkeleton(const Skeleton& skeleton) const;
+
+  // windows: n x T x D raw features (ExtractWindow). Inference mode.
+  Result<KeyframeEncoding> Encode(const float* windows, int n,
+                                  int batch_size = 256) const;
+  // Raw key poses, [window][KF][D], from the encoding's codes (VQ) or
+  // latents (AE).
+  Result<std::vector<float>> DecodeKeyPoses(const KeyframeEncoding& e) const;
+  // Full reconstruction n x T x D through the LibTorch interpolator.
+  Result<std::vector<float>> Reconstruct(const float* windows, int n) const;
+
+  // ---- training --------------------------------------------------------
+  // One optimiser step on a batch of raw windows.
+  Result<TrainLosses> TrainStep(const float* windows, int n,
+                                double entropy_lambda);
+  // Mean losses over windows, no gradients (lambda 0).
+  Result<TrainLosses> Evaluate(const float* windows, int n) const;
+  // Codes chosen over these windows.
+  Result<CodebookUsage> MeasureCodebook(const float* windows, int n) const;
+  // Re-seeds codes unused since the last call from the given windows'
+  // latents; returns how many were restarted.
+  Result<int> RestartDeadCodes(const float* windows, int n);
+  // Free-form JSON stored in the model file (validation loss, usage, ...).
+  void set_training_stats(const std::string& json);
+  const std::string& training_stats() const;
+
+ private:
+  struct Impl;
+  explicit KeyframeModel(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+// Sets LibTorch's intra-op thread count (process-wide).
+void SetModelThreads(int threads);
+
+}  // namespace mocapdb

@@ -1,0 +1,52 @@
+// Every hyper-parameter of a key-framing model, in one place. Stored inside
+// the model file as JSON.
+#pragma once
+
+#include <string>
+
+#include "engine/base/status.h"
+#include "engine/model/features.h"
+
+namespace mocapdb {
+
+enum class EncoderVariant { kTransformerVq, kTransformerAe, kCnnVq };
+enum class Spacing { kLearned, kUniform };
+
+struct ModelConfig {
+  EncoderVariant variant = EncoderVariant::kTransformerVq;
+  Spacing spacing = Spacing::kLearned;
+  WindowSpec window;    // fps, window seconds, kf/s
+  int channels = 32;    // C: embedding, query tokens, latents, codes
+  int cross_heads = 1;  // cross-attention: 1 layer
+  int self_heads = 4;   // self-attention: self_layers layers
+  int self_layers = 2;
+  int feedforward = 64;     // attention blocks' feed-forward width
+  int decoder_hidden = 64;  // 1D CNN decoder, kernel 15, stride 1
+  int decoder_kernel = 15;
+  int codebook_size = 1024;  // K
+  double beta = 0.25;        // commitment weight
+  // Entropy regularisation of the spacing: weight lambda, decayed linearly to
+  // 0 over the first entropy_decay_fraction of training.
+  double entropy_lambda = 0.05;
+  double entropy_decay_fraction = 0.5;
+  double learning_rate = 1e-3;
+  int batch_size = 64;
+  double train_stride_s = 0.1;  // window stride when cutting training data
+  int dead_code_restart_steps = 100;  // unused codes re-seeded this often
+
+  bool uses_vq() const { return variant != EncoderVariant::kTransformerAe; }
+  bool is_transformer() const { return variant != EncoderVariant::kCnnVq; }
+};
+
+std::string VariantName(EncoderVariant v);  // "vq", "ae", "cnn-vq"
+std::string SpacingName(Spacing s);         // "learned", "uniform"
+Result<EncoderVariant> ParseVariant(const std::string& name);
+Result<Spacing> ParseSpacing(const std::string& name);
+
+// Range checks with messages naming the field; KF >= 2, T > KF, and so on.
+Status ValidateConfig(const ModelConfig& config);
+
+std::string ConfigToJson(const ModelConfig& config);
+Result<ModelConfig> ConfigFromJson(const std::string& json);
+
+}  // namespace mocapdb
