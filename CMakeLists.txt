@@ -51,6 +51,7 @@ find_package(nlohmann_json 3 REQUIRED)
 
 # ---- engine ---------------------------------------------------------------
 add_library(mocapdb_motion STATIC
+  engine/base/progress.cc
   engine/motion/analysis.cc
   engine/motion/bvh_reader.cc
   engine/motion/bvh_writer.cc
@@ -78,6 +79,13 @@ target_link_libraries(mocapdb_model PUBLIC mocapdb_features
                               nlohmann_json::nlohmann_json)
 target_include_directories(mocapdb_model SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
 
+# ---- offline side -----------------------------------------------------------
+add_library(mocapdb_indexer STATIC
+  indexer/train.cc
+)
+target_link_libraries(mocapdb_indexer PUBLIC mocapdb_model
+                      PRIVATE nlohmann_json::nlohmann_json)
+
 # ---- runtime side -----------------------------------------------------------
 add_library(mocapdb_query STATIC
   query/inspect.cc
@@ -89,10 +97,12 @@ target_link_libraries(mocapdb_query PUBLIC mocapdb_motion
 add_executable(mocapdb
   app/main.cc
   app/cmd_inspect.cc
+  app/cmd_train.cc
 )
 target_compile_definitions(mocapdb PRIVATE
   MOCAPDB_VERSION="${PROJECT_VERSION}")
-target_link_libraries(mocapdb PRIVATE mocapdb_query Boost::program_options)
+target_link_libraries(mocapdb PRIVATE mocapdb_query mocapdb_indexer
+                      Boost::program_options)
 
 if(MOCAPDB_BUILD_TESTS)
   enable_testing()

@@ -12,5 +12,6 @@ enum ExitCode : int {
 };
 
 int RunInspect(int argc, char** argv);
+int RunTrain(int argc, char** argv);
 
 }  // namespace mocapdb::cli

@@ -16,6 +16,8 @@ struct Command {
 constexpr Command kCommands[] = {
     {"inspect", "describe BVH files: skeleton, channels, fps, up axis, units",
      mocapdb::cli::RunInspect},
+    {"train", "train a key-framing model on a folder of BVH takes",
+     mocapdb::cli::RunTrain},
 };
 
 void PrintTour() {

@@ -1,11 +1,14 @@
 #include "engine/model/keyframe_model.h"
 
+#include <dlfcn.h>
 #include <xxhash.h>
 
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <nlohmann/json.hpp>
+#include <thread>
 
 #include "engine/model/torch_net.h"
 #include "engine/motion/bvh_reader.h"
@@ -23,6 +26,8 @@ struct KeyframeModel::Impl {
   KeyframeNet net{nullptr};
   std::unique_ptr<torch::optim::Adam> optimizer;
   torch::Tensor usage;  // codes chosen since the last dead-code restart
+  bool codebook_seeded = false;       // set from data on the first step
+  std::vector<KeyframeNet> replicas;  // data-parallel training copies
 
   torch::Tensor Normalised(const float* windows, int64_t n) const {
     const torch::Tensor raw = torch::from_blob(
@@ -87,12 +92,63 @@ std::vector<std::pair<std::string, torch::Tensor>> NamedState(
 
 }  // namespace
 
+namespace {
+void EnsureOptimizer(KeyframeModel::Impl& m) {
+  if (!m.optimizer) {
+    m.optimizer = std::make_unique<torch::optim::Adam>(
+        m.net->parameters(), torch::optim::AdamOptions(m.config.learning_rate));
+  }
+}
+}  // namespace
+
 KeyframeModel::KeyframeModel(std::unique_ptr<Impl> impl)
     : impl_(std::move(impl)) {}
 KeyframeModel::~KeyframeModel() = default;
 
+namespace {
+std::atomic<int> g_model_threads{1};
+
+// The model's ops are small: LibTorch's intra-op threads and OpenBLAS's own
+// pool only fight each other (measured: 2x slower). mocapdb runs them single
+// threaded and parallelises across batch slices instead.
+void PinLibraryThreads() {
+  at::set_num_threads(1);
+  using SetThreads = void (*)(int);
+  if (auto f = reinterpret_cast<SetThreads>(
+          dlsym(RTLD_DEFAULT, "openblas_set_num_threads"))) {
+    f(1);
+  }
+}
+
+// Runs fn(slice, begin, end) over [0, n) split into up to `threads` slices,
+// each on its own thread (the first on the caller's). Returns the first error.
+template <typename Fn>
+Status ParallelSlices(int n, int threads, Fn&& fn) {
+  const int k = std::max(1, std::min(threads, n));
+  std::vector<Status> status(k);
+  std::vector<std::thread> workers;
+  auto run = [&](int i) {
+    const int begin = static_cast<int>(static_cast<long long>(n) * i / k);
+    const int end = static_cast<int>(static_cast<long long>(n) * (i + 1) / k);
+    try {
+      status[i] = fn(i, begin, end);
+    } catch (const std::exception& e) {
+      status[i] = Status(StatusCode::kInternal, e.what());
+    }
+  };
+  for (int i = 1; i < k; ++i) workers.emplace_back(run, i);
+  run(0);
+  for (auto& w : workers) w.join();
+  for (const Status& s : status) {
+    if (!s.ok()) return s;
+  }
+  return Status::Ok();
+}
+}  // namespace
+
 void SetModelThreads(int threads) {
-  if (threads > 0) at::set_num_threads(threads);
+  if (threads > 0) g_model_threads = threads;
+  PinLibraryThreads();
 }
 
 Result<std::unique_ptr<KeyframeModel>> KeyframeModel::Create(
@@ -110,6 +166,7 @@ Result<std::unique_ptr<KeyframeModel>> KeyframeModel::Create(
   impl->config = config;
   impl->layout = layout;
   impl->signature = skeleton_signature;
+  PinLibraryThreads();
   try {
     torch::manual_seed(seed);
     impl->net = KeyframeNet(config, layout.dim());
@@ -156,38 +213,42 @@ Result<KeyframeEncoding> KeyframeModel::Encode(const float* windows, int n,
   e.times.resize(static_cast<std::size_t>(n) * kf);
   e.latents.resize(static_cast<std::size_t>(n) * kf * c);
   if (impl_->config.uses_vq()) e.codes.resize(static_cast<std::size_t>(n) * kf);
-  try {
-    c10::InferenceMode guard;
-    impl_->net->eval();
-    const std::size_t window_floats =
-        static_cast<std::size_t>(frames()) * dim();
-    for (int start = 0; start < n; start += batch_size) {
-      const int b = std::min(batch_size, n - start);
-      const torch::Tensor x =
-          impl_->Normalised(windows + start * window_floats, b);
-      const torch::Tensor z_e = impl_->net->Encode(x).contiguous();
-      torch::Tensor z = z_e;
-      if (impl_->config.uses_vq()) {
-        auto q = impl_->net->Quantize(z_e);
-        z = q.straight_through;
-        const torch::Tensor idx = q.indices.to(torch::kInt32).contiguous();
-        const int32_t* ip = idx.data_ptr<int32_t>();
-        for (int64_t i = 0; i < static_cast<int64_t>(b) * kf; ++i) {
-          e.codes[static_cast<std::size_t>(start) * kf + i] =
-              static_cast<std::uint16_t>(ip[i]);
+  if (n == 0) return e;
+  batch_size = std::max(1, batch_size);
+  impl_->net->eval();
+  const std::size_t window_floats = static_cast<std::size_t>(frames()) * dim();
+  KeyframeNet& net = impl_->net;
+  const bool vq = impl_->config.uses_vq();
+  // Slices of the windows run concurrently (the network is read-only here).
+  const Status st =
+      ParallelSlices(n, g_model_threads, [&](int, int begin, int end) {
+        c10::InferenceMode guard;
+        for (int start = begin; start < end; start += batch_size) {
+          const int b = std::min(batch_size, end - start);
+          const torch::Tensor z_e =
+              net->Encode(impl_->Normalised(windows + start * window_floats, b))
+                  .contiguous();
+          torch::Tensor z = z_e;
+          if (vq) {
+            auto q = net->Quantize(z_e);
+            z = q.straight_through;
+            const torch::Tensor idx = q.indices.to(torch::kInt32).contiguous();
+            const int32_t* ip = idx.data_ptr<int32_t>();
+            for (int64_t i = 0; i < static_cast<int64_t>(b) * kf; ++i) {
+              e.codes[static_cast<std::size_t>(start) * kf + i] =
+                  static_cast<std::uint16_t>(ip[i]);
+            }
+          }
+          const torch::Tensor times =
+              net->Times(net->TimeLogits(z)).contiguous();
+          std::memcpy(&e.times[static_cast<std::size_t>(start) * kf],
+                      times.data_ptr<float>(), sizeof(float) * b * kf);
+          std::memcpy(&e.latents[static_cast<std::size_t>(start) * kf * c],
+                      z_e.data_ptr<float>(), sizeof(float) * b * kf * c);
         }
-      }
-      auto decoded = impl_->net->Decode(z);
-      const torch::Tensor times =
-          impl_->net->Times(decoded.second).contiguous();
-      std::memcpy(&e.times[static_cast<std::size_t>(start) * kf],
-                  times.data_ptr<float>(), sizeof(float) * b * kf);
-      std::memcpy(&e.latents[static_cast<std::size_t>(start) * kf * c],
-                  z_e.data_ptr<float>(), sizeof(float) * b * kf * c);
-    }
-  } catch (const std::exception& ex) {
-    return TorchError("encoding", ex);
-  }
+        return Status::Ok();
+      });
+  if (!st.ok()) return Status(st.code(), "encoding: " + st.message());
   return e;
 }
 
@@ -250,31 +311,93 @@ Result<std::vector<float>> KeyframeModel::Reconstruct(const float* windows,
 Result<TrainLosses> KeyframeModel::TrainStep(const float* windows, int n,
                                              double entropy_lambda) {
   TrainLosses l;
+  Impl& m = *impl_;
+  const std::size_t window_floats = static_cast<std::size_t>(frames()) * dim();
   try {
-    Impl& m = *impl_;
-    if (!m.optimizer) {
-      m.optimizer = std::make_unique<torch::optim::Adam>(
-          m.net->parameters(),
-          torch::optim::AdamOptions(m.config.learning_rate));
+    EnsureOptimizer(m);
+    if (m.config.uses_vq() && !m.codebook_seeded) {
+      // Seed the codebook with encoder outputs of real windows, so that codes
+      // start where the latents are instead of collapsing onto a few.
+      torch::NoGradGuard no_grad;
+      m.net->eval();
+      const torch::Tensor z = m.net->Encode(m.Normalised(windows, n))
+                                  .reshape({-1, m.config.channels});
+      const torch::Tensor pick =
+          torch::randint(z.size(0), {m.config.codebook_size}, torch::kLong);
+      m.net->codebook.copy_(
+          z.index_select(0, pick) +
+          0.05 * torch::randn({m.config.codebook_size, m.config.channels}));
+      m.codebook_seeded = true;
     }
-    m.net->train();
-    ForwardOutput f =
-        model_internal::RunForward(m.net, m.layout, m.Normalised(windows, n));
-    const torch::Tensor loss =
-        model_internal::TotalLoss(f, m.config, entropy_lambda);
+    // Synchronous data parallelism: slice k runs forward and backward on its
+    // own replica; gradients are summed in slice order (deterministic).
+    const int k = std::max(1, std::min<int>(g_model_threads, n / 2));
+    while (static_cast<int>(m.replicas.size()) < k - 1) {
+      m.replicas.push_back(KeyframeNet(m.config, dim()));
+    }
+    std::vector<KeyframeNet*> nets = {&m.net};
+    for (int i = 0; i < k - 1; ++i) nets.push_back(&m.replicas[i]);
+    const auto master = m.net->named_parameters(true);
+    {
+      torch::NoGradGuard no_grad;
+      for (int i = 1; i < k; ++i) {
+        const auto rp = (*nets[i])->named_parameters(true);
+        for (const auto& p : master) rp[p.key()].copy_(p.value());
+        const auto rb = (*nets[i])->named_buffers(true);
+        for (const auto& b : m.net->named_buffers(true))
+          rb[b.key()].copy_(b.value());
+      }
+    }
     m.optimizer->zero_grad();
-    loss.backward();
-    m.optimizer->step();
-    if (f.indices.defined()) {
-      const torch::Tensor counts =
-          torch::bincount(f.indices.reshape({-1}), {}, m.config.codebook_size);
-      m.usage = m.usage.defined() ? m.usage + counts : counts;
+    std::vector<TrainLosses> parts(k);
+    std::vector<torch::Tensor> indices(k);
+    const Status st = ParallelSlices(n, k, [&](int i, int begin, int end) {
+      KeyframeNet& net = *nets[i];
+      net->train();
+      if (i > 0) net->zero_grad();
+      ForwardOutput f = model_internal::RunForward(
+          net, m.layout,
+          m.Normalised(windows + begin * window_floats, end - begin));
+      const double w = static_cast<double>(end - begin) / n;
+      const torch::Tensor loss =
+          model_internal::TotalLoss(f, m.config, entropy_lambda);
+      (loss * w).backward();
+      parts[i] = {w * loss.item<double>(), w * f.recon_loss.item<double>(),
+                  w * f.codebook_loss.item<double>(),
+                  w * f.commit_loss.item<double>(),
+                  w * f.entropy.item<double>()};
+      if (f.indices.defined()) indices[i] = f.indices.reshape({-1});
+      return Status::Ok();
+    });
+    if (!st.ok()) return Status(st.code(), "training step: " + st.message());
+    {
+      torch::NoGradGuard no_grad;
+      for (int i = 1; i < k; ++i) {
+        const auto rp = (*nets[i])->named_parameters(true);
+        for (const auto& p : master) {
+          const torch::Tensor& g = rp[p.key()].grad();
+          if (!g.defined()) continue;
+          if (p.value().grad().defined()) {
+            p.value().mutable_grad().add_(g);
+          } else {
+            p.value().mutable_grad() = g.clone();
+          }
+        }
+      }
     }
-    l.total = loss.item<double>();
-    l.recon = f.recon_loss.item<double>();
-    l.codebook = f.codebook_loss.item<double>();
-    l.commit = f.commit_loss.item<double>();
-    l.entropy = f.entropy.item<double>();
+    m.optimizer->step();
+    for (int i = 0; i < k; ++i) {
+      l.total += parts[i].total;
+      l.recon += parts[i].recon;
+      l.codebook += parts[i].codebook;
+      l.commit += parts[i].commit;
+      l.entropy += parts[i].entropy;
+      if (indices[i].defined()) {
+        const torch::Tensor counts =
+            torch::bincount(indices[i], {}, m.config.codebook_size);
+        m.usage = m.usage.defined() ? m.usage + counts : counts;
+      }
+    }
   } catch (const std::exception& ex) {
     return TorchError("training step", ex);
   }
@@ -283,27 +406,34 @@ Result<TrainLosses> KeyframeModel::TrainStep(const float* windows, int n,
 
 Result<TrainLosses> KeyframeModel::Evaluate(const float* windows, int n) const {
   TrainLosses sum;
-  try {
+  if (n == 0) return sum;
+  impl_->net->eval();
+  const std::size_t window_floats = static_cast<std::size_t>(frames()) * dim();
+  const int k = std::max(1, std::min<int>(g_model_threads, n));
+  std::vector<TrainLosses> parts(k);
+  const Status st = ParallelSlices(n, k, [&](int i, int begin, int end) {
     torch::NoGradGuard no_grad;
-    impl_->net->eval();
-    const std::size_t window_floats =
-        static_cast<std::size_t>(frames()) * dim();
-    const int batch = 256;
-    for (int start = 0; start < n; start += batch) {
-      const int b = std::min(batch, n - start);
+    for (int start = begin; start < end; start += 256) {
+      const int b = std::min(256, end - start);
       ForwardOutput f = model_internal::RunForward(
           impl_->net, impl_->layout,
           impl_->Normalised(windows + start * window_floats, b));
       const double w = static_cast<double>(b) / n;
-      sum.recon += w * f.recon_loss.item<double>();
-      sum.codebook += w * f.codebook_loss.item<double>();
-      sum.commit += w * f.commit_loss.item<double>();
-      sum.entropy += w * f.entropy.item<double>();
+      parts[i].recon += w * f.recon_loss.item<double>();
+      parts[i].codebook += w * f.codebook_loss.item<double>();
+      parts[i].commit += w * f.commit_loss.item<double>();
+      parts[i].entropy += w * f.entropy.item<double>();
     }
-    sum.total = sum.recon + sum.codebook + impl_->config.beta * sum.commit;
-  } catch (const std::exception& ex) {
-    return TorchError("evaluation", ex);
+    return Status::Ok();
+  });
+  if (!st.ok()) return Status(st.code(), "evaluation: " + st.message());
+  for (const TrainLosses& p : parts) {
+    sum.recon += p.recon;
+    sum.codebook += p.codebook;
+    sum.commit += p.commit;
+    sum.entropy += p.entropy;
   }
+  sum.total = sum.recon + sum.codebook + impl_->config.beta * sum.commit;
   return sum;
 }
 
@@ -352,6 +482,29 @@ Result<int> KeyframeModel::RestartDeadCodes(const float* windows, int n) {
     return TorchError("restarting dead codes", ex);
   }
   return restarted;
+}
+
+Status KeyframeModel::SaveOptimizerState(const std::string& path) const {
+  try {
+    EnsureOptimizer(*impl_);
+    torch::save(*impl_->optimizer, path);
+  } catch (const std::exception& e) {
+    return IoError(path + ": cannot save the optimiser state: " + e.what());
+  }
+  return Status::Ok();
+}
+
+Status KeyframeModel::LoadOptimizerState(const std::string& path) {
+  try {
+    EnsureOptimizer(*impl_);
+    torch::load(*impl_->optimizer, path);
+  } catch (const std::exception& e) {
+    std::string msg = e.what();
+    msg.resize(std::min<std::size_t>(msg.find('\n'), msg.size()));
+    return Status(StatusCode::kCorrupt,
+                  path + ": cannot load the optimiser state: " + msg);
+  }
+  return Status::Ok();
 }
 
 std::string KeyframeModel::ToBytes() const {

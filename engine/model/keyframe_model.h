@@ -91,12 +91,17 @@ class KeyframeModel {
   // Re-seeds codes unused since the last call from the given windows'
   // latents; returns how many were restarted.
   Result<int> RestartDeadCodes(const float* windows, int n);
+  // Optimiser moments for --resume (LibTorch's own format, in a side file
+  // next to the checkpoint). A missing or unreadable file is an error.
+  Status SaveOptimizerState(const std::string& path) const;
+  Status LoadOptimizerState(const std::string& path);
   // Free-form JSON stored in the model file (validation loss, usage, ...).
   void set_training_stats(const std::string& json);
   const std::string& training_stats() const;
 
+  struct Impl;  // opaque: LibTorch lives here
+
  private:
-  struct Impl;
   explicit KeyframeModel(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };

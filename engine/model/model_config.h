@@ -31,8 +31,8 @@ struct ModelConfig {
   double entropy_decay_fraction = 0.5;
   double learning_rate = 1e-3;
   int batch_size = 64;
-  double train_stride_s = 0.1;  // window stride when cutting training data
-  int dead_code_restart_steps = 100;  // unused codes re-seeded this often
+  double train_stride_s = 0.1;       // window stride when cutting training data
+  int dead_code_restart_steps = 20;  // unused codes re-seeded this often
 
   bool uses_vq() const { return variant != EncoderVariant::kTransformerAe; }
   bool is_transformer() const { return variant != EncoderVariant::kCnnVq; }

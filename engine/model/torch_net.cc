@@ -147,6 +147,18 @@ std::pair<torch::Tensor, torch::Tensor> KeyframeNetImpl::Decode(
   return {y.narrow(2, 0, dim), y.select(2, dim).narrow(1, 0, keyframes - 1)};
 }
 
+torch::Tensor KeyframeNetImpl::TimeLogits(const torch::Tensor& z) {
+  if (config.spacing == Spacing::kUniform) {
+    return torch::zeros({z.size(0), keyframes - 1});  // unused by Times
+  }
+  const torch::Tensor h = torch::relu(dec1(z.transpose(1, 2)));
+  const torch::Tensor row = F::conv1d(h, dec2->weight.narrow(0, dim, 1),
+                                      F::Conv1dFuncOptions()
+                                          .bias(dec2->bias.narrow(0, dim, 1))
+                                          .padding(config.decoder_kernel / 2));
+  return row.select(1, 0).narrow(1, 0, keyframes - 1);
+}
+
 torch::Tensor KeyframeNetImpl::Times(const torch::Tensor& logits) {
   const int64_t b = logits.size(0);
   if (config.spacing == Spacing::kUniform) {

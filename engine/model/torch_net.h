@@ -41,6 +41,9 @@ struct KeyframeNetImpl : torch::nn::Module {
   Quantized Quantize(const torch::Tensor& z_e);
   // z: (B, KF, C) -> normalised key poses (B, KF, D), time logits (B, KF-1).
   std::pair<torch::Tensor, torch::Tensor> Decode(const torch::Tensor& z);
+  // Only the time logits (B, KF-1): the decoder's last output channel, for
+  // encoding without computing the key poses.
+  torch::Tensor TimeLogits(const torch::Tensor& z);
   // Normalised key-frame times (B, KF): t_0 = 0, t_KF-1 = 1, each gap at
   // least 0.1 frame: gap_i = g + (1 - (KF-1) g) softmax(logits)_i.
   torch::Tensor Times(const torch::Tensor& logits);

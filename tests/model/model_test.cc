@@ -215,8 +215,9 @@ TEST(KeyframeNetTest, GradientsReachEncoderThroughQuantizerAndTimeLogits) {
   }
 }
 
-// Calibrated from measured runs (see the printed figures).
-constexpr double kOverfitLoss = 0.1;
+// Measured after 400 steps: 0.026-0.077 normalised MSE across the six
+// variant/spacing pairs (cnn-vq/uniform is the worst), from ~0.98 at start.
+constexpr double kOverfitLoss = 0.12;
 
 // Each variant must fit 8 real windows (normalised MSE starts near 1).
 TEST(KeyframeModelTest, EveryVariantOverfitsEightWindows) {

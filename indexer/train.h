@@ -1,0 +1,53 @@
+// Offline training of key-framing models from BVH folders.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "engine/base/status.h"
+#include "engine/model/keyframe_model.h"
+#include "engine/model/model_config.h"
+
+namespace mocapdb {
+
+struct TrainOptions {
+  std::vector<std::string> data_paths;  // .bvh files or folders (recursive)
+  std::string out;                      // model file to write
+  ModelConfig config;
+  int epochs = 0;          // 0: until max_minutes
+  double max_minutes = 0;  // 0: until epochs
+  int threads = 2;
+  std::uint64_t seed = 1;
+  double test_fraction = 0.2;
+  bool resume = false;     // continue from out + ".ckpt"
+  bool progress = true;    // progress bar (only drawn on a terminal)
+  bool log_epochs = true;  // one summary line per epoch on stderr
+};
+
+struct TrainReport {
+  int files = 0, failed_files = 0, other_skeleton = 0, too_short = 0;
+  int train_takes = 0, test_takes = 0;
+  std::string split_by;  // "subject" or "take"
+  std::int64_t train_windows = 0, test_windows = 0;
+  int epochs = 0;
+  std::int64_t steps = 0;
+  double seconds = 0, windows_per_s = 0;
+  TrainLosses last_train, validation;
+  CodebookUsage usage;
+  std::vector<std::string> problems;  // failed files with reasons
+};
+
+// Subject of a take from its file name: CMU-style "131_02.bvh" gives "131";
+// others have none (empty), and are split by take.
+std::string SubjectFromPath(const std::string& path);
+
+// Every .bvh (any case) under the paths, sorted; plain files are kept.
+Result<std::vector<std::string>> CollectBvhFiles(
+    const std::vector<std::string>& paths);
+
+Result<TrainReport> TrainModel(const TrainOptions& options);
+
+std::string TrainReportJson(const TrainReport& report);
+
+}  // namespace mocapdb
