@@ -4,6 +4,7 @@
 #include <string>
 #include <vector>
 
+#include "app/cli_util.h"
 #include "app/commands.h"
 #include "query/inspect.h"
 
@@ -28,20 +29,10 @@ int RunInspect(int argc, char** argv) {
   po::positional_options_description positional;
   positional.add("file", -1);
   po::variables_map vm;
-  try {
-    po::store(po::command_line_parser(argc, argv)
-                  .options(all)
-                  .positional(positional)
-                  .run(),
-              vm);
-    po::notify(vm);
-  } catch (const po::error& e) {
-    std::fprintf(stderr, "mocapdb inspect: %s\n", e.what());
-    return kExitUsage;
-  }
-  if (vm.count("help")) {
-    std::cout << visible << "\n";
-    return kExitOk;
+  int exit_code = kExitOk;
+  if (!ParseCommandLine("inspect", argc, argv, all, visible, &positional, &vm,
+                        &exit_code)) {
+    return exit_code;
   }
   if (!vm.count("file")) {
     std::fprintf(stderr,

@@ -4,6 +4,7 @@
 #include <string>
 #include <vector>
 
+#include "app/cli_util.h"
 #include "app/commands.h"
 #include "indexer/train.h"
 
@@ -57,16 +58,10 @@ int RunTrain(int argc, char** argv) {
       "quiet,q", po::bool_switch(&quiet), "no progress bar or epoch lines")(
       "json", po::bool_switch(&json), "print the training report as JSON");
   po::variables_map vm;
-  try {
-    po::store(po::parse_command_line(argc, argv, visible), vm);
-    po::notify(vm);
-  } catch (const po::error& e) {
-    std::fprintf(stderr, "mocapdb train: %s\n", e.what());
-    return kExitUsage;
-  }
-  if (vm.count("help")) {
-    std::cout << visible << "\n";
-    return kExitOk;
+  int exit_code = kExitOk;
+  if (!ParseCommandLine("train", argc, argv, visible, visible, nullptr, &vm,
+                        &exit_code)) {
+    return exit_code;
   }
   Result<EncoderVariant> v = ParseVariant(variant);
   Result<Spacing> s = ParseSpacing(spacing);

@@ -58,6 +58,8 @@ Status ValidateConfig(const ModelConfig& c) {
   if (c.batch_size < 1) return bad("batch size must be at least 1");
   if (!(c.train_stride_s > 0)) return bad("train stride must be positive");
   if (c.entropy_lambda < 0) return bad("entropy lambda must be >= 0");
+  if (!(c.position_loss_weight >= 0))
+    return bad("position loss weight must be >= 0");
   return Status::Ok();
 }
 
@@ -77,6 +79,7 @@ std::string ConfigToJson(const ModelConfig& c) {
       {"decoder_kernel", c.decoder_kernel},
       {"codebook_size", c.codebook_size},
       {"beta", c.beta},
+      {"position_loss_weight", c.position_loss_weight},
       {"entropy_lambda", c.entropy_lambda},
       {"entropy_decay_fraction", c.entropy_decay_fraction},
       {"learning_rate", c.learning_rate},
@@ -112,6 +115,7 @@ Result<ModelConfig> ConfigFromJson(const std::string& text) {
     c.decoder_kernel = j.at("decoder_kernel").get<int>();
     c.codebook_size = j.at("codebook_size").get<int>();
     c.beta = j.at("beta").get<double>();
+    c.position_loss_weight = j.at("position_loss_weight").get<double>();
     c.entropy_lambda = j.at("entropy_lambda").get<double>();
     c.entropy_decay_fraction = j.at("entropy_decay_fraction").get<double>();
     c.learning_rate = j.at("learning_rate").get<double>();

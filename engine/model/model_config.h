@@ -25,6 +25,11 @@ struct ModelConfig {
   int decoder_kernel = 15;
   int codebook_size = 1024;  // K
   double beta = 0.25;        // commitment weight
+  // Reconstruction = MSE over the 6D rotation channels + this weight times
+  // the MSE over the 3 hips-position channels. Equal channel weights would
+  // give the root trajectory 3/(6J+3) of the loss, and a model that drifts
+  // by metres (measured: 1.5 m over a 4 s walk at weight 3/135).
+  double position_loss_weight = 4.0;
   // Entropy regularisation of the spacing: weight lambda, decayed linearly to
   // 0 over the first entropy_decay_fraction of training.
   double entropy_lambda = 0.05;

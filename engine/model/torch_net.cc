@@ -316,7 +316,12 @@ ForwardOutput RunForward(KeyframeNet& net, const FeatureLayout& layout,
   const torch::Tensor raw =
       InterpolateBatch(layout, raw_poses, out.times, net->frames);
   out.reconstruction = (raw - net->mean) / net->std;
-  out.recon_loss = F::mse_loss(out.reconstruction, x);
+  const int64_t rot = 6 * layout.num_joints;
+  out.recon_loss =
+      F::mse_loss(out.reconstruction.narrow(2, 0, rot), x.narrow(2, 0, rot)) +
+      net->config.position_loss_weight *
+          F::mse_loss(out.reconstruction.narrow(2, rot, 3),
+                      x.narrow(2, rot, 3));
   if (net->config.spacing == Spacing::kLearned) {
     const torch::Tensor p = torch::softmax(logits, 1);
     out.entropy = -(p * torch::log(p.clamp_min(1e-12))).sum(1).mean();

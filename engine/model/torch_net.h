@@ -86,7 +86,8 @@ struct ForwardOutput {
 ForwardOutput RunForward(KeyframeNet& net, const FeatureLayout& layout,
                          const torch::Tensor& x);
 
-// Total training loss: recon + codebook + beta * commit - lambda * entropy.
+// Total training loss: recon + codebook + beta * commit - lambda * entropy,
+// where recon = MSE(rotation channels) + w * MSE(position channels).
 torch::Tensor TotalLoss(const ForwardOutput& out, const ModelConfig& config,
                         double entropy_lambda);
 

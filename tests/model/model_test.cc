@@ -31,6 +31,9 @@ ModelConfig SmallConfig(EncoderVariant v, Spacing s) {
   c.window.window_s = 2;
   c.window.keyframes_per_s = 4;
   c.codebook_size = 128;
+  // The thresholds below were measured with equal weight on the rotation and
+  // position groups; the default (4) trades them for a better trajectory.
+  c.position_loss_weight = 1.0;
   return c;
 }
 
@@ -215,9 +218,11 @@ TEST(KeyframeNetTest, GradientsReachEncoderThroughQuantizerAndTimeLogits) {
   }
 }
 
-// Measured after 400 steps: 0.026-0.077 normalised MSE across the six
-// variant/spacing pairs (cnn-vq/uniform is the worst), from ~0.98 at start.
-constexpr double kOverfitLoss = 0.12;
+// Reconstruction loss (rotation MSE + position MSE, normalised) after 400
+// steps, from ~1.98 at the start. Measured: transformer VQ/AE 0.036-0.048;
+// the 1D-CNN baseline fits the hips trajectory more slowly, 0.127-0.236.
+constexpr double kOverfitLossTransformer = 0.1;
+constexpr double kOverfitLossCnn = 0.35;
 
 // Each variant must fit 8 real windows (normalised MSE starts near 1).
 TEST(KeyframeModelTest, EveryVariantOverfitsEightWindows) {
@@ -241,8 +246,10 @@ TEST(KeyframeModelTest, EveryVariantOverfitsEightWindows) {
       last = model->Evaluate(w.data.data(), w.n)->recon;
       std::printf("%s/%s: recon %.4f -> %.4f after 400 steps\n",
                   VariantName(v).c_str(), SpacingName(s).c_str(), first, last);
-      EXPECT_LT(last, 0.25 * first) << VariantName(v) << "/" << SpacingName(s);
-      EXPECT_LT(last, kOverfitLoss) << VariantName(v) << "/" << SpacingName(s);
+      EXPECT_LT(last, 0.2 * first) << VariantName(v) << "/" << SpacingName(s);
+      EXPECT_LT(last,
+                c.is_transformer() ? kOverfitLossTransformer : kOverfitLossCnn)
+          << VariantName(v) << "/" << SpacingName(s);
     }
   }
 }

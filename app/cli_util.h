@@ -1,0 +1,41 @@
+// Shared command-line handling for the subcommands.
+#pragma once
+
+#include <boost/program_options.hpp>
+#include <cstdio>
+#include <iostream>
+
+#include "app/commands.h"
+
+namespace mocapdb::cli {
+
+// Parses argv against `options` (and positionals, if any). Returns true to
+// go on; false with *exit_code set after printing --help (0) or a usage
+// error naming the command (2).
+inline bool ParseCommandLine(
+    const char* command, int argc, char** argv,
+    const boost::program_options::options_description& options,
+    const boost::program_options::options_description& visible,
+    const boost::program_options::positional_options_description* positional,
+    boost::program_options::variables_map* vm, int* exit_code) {
+  namespace po = boost::program_options;
+  try {
+    po::command_line_parser parser(argc, argv);
+    parser.options(options);
+    if (positional != nullptr) parser.positional(*positional);
+    po::store(parser.run(), *vm);
+    if (vm->count("help")) {
+      std::cout << visible << "\n";
+      *exit_code = kExitOk;
+      return false;
+    }
+    po::notify(*vm);
+  } catch (const po::error& e) {
+    std::fprintf(stderr, "mocapdb %s: %s\n", command, e.what());
+    *exit_code = kExitUsage;
+    return false;
+  }
+  return true;
+}
+
+}  // namespace mocapdb::cli
