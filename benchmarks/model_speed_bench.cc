@@ -34,6 +34,7 @@ int main(int argc, char** argv) {
   int threads = 2;
   double seconds = 5;
   std::string variants = "vq,ae,cnn-vq";
+  int batch = 0;  // 0: the config's default
   std::string out =
       std::string(MOCAPDB_SOURCE_DIR) + "/benchmarks/results/model_speed.md";
   for (int i = 1; i < argc; ++i) {
@@ -46,17 +47,21 @@ int main(int argc, char** argv) {
       variants = argv[++i];
     else if (a == "--out" && i + 1 < argc)
       out = argv[++i];
+    else if (a == "--batch" && i + 1 < argc)
+      batch = std::atoi(argv[++i]);
     else {
-      std::fprintf(stderr,
-                   "usage: %s [--threads N] [--seconds S] [--variants LIST] "
-                   "[--out FILE.md]\n",
-                   argv[0]);
+      std::fprintf(
+          stderr,
+          "usage: %s [--threads N] [--seconds S] [--variants LIST] [--batch B] "
+          "[--out FILE.md]\n",
+          argv[0]);
       return 2;
     }
   }
   SetModelThreads(threads);
   // Real windows: every Bandai take, stride 0.5 s.
   ModelConfig base;
+  if (batch > 0) base.batch_size = batch;
   const int t = base.window.frames();
   std::vector<std::string> files;
   for (const auto& e : fs::directory_iterator(std::string(MOCAPDB_DATA_DIR) +
