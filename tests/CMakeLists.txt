@@ -31,7 +31,7 @@ if(MOCAPDB_FUZZ)
 endif()
 
 mocapdb_test(feature_tests
-  SOURCES model/features_test.cc eval/metrics_test.cc
+  SOURCES model/features_test.cc eval/metrics_test.cc eval/references_test.cc
   LIBS mocapdb_features)
 
 # LibTorch is not built with sanitizers, and its tests are slow under them:
