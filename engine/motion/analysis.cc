@@ -31,30 +31,13 @@ int FindCentreJointNamed(const Skeleton& skeleton,
   return -1;
 }
 
-// Frame indices spread evenly over the take.
-std::vector<int> SampleFrames(int num_frames, int max_samples) {
-  std::vector<int> out;
-  const int n = std::min(num_frames, max_samples);
-  for (int i = 0; i < n; ++i) {
-    out.push_back(n == 1 ? 0
-                         : static_cast<int>(static_cast<long long>(i) *
-                                            (num_frames - 1) / (n - 1)));
-  }
-  return out;
-}
-
 std::vector<Eigen::Vector3d> FramePoints(const Motion& m, int frame) {
   const Skeleton& s = m.skeleton;
-  const int nj = s.num_joints();
-  std::vector<Eigen::Vector3d> pos(nj + s.end_sites.size());
-  std::vector<Eigen::Quaterniond> rot(nj);
-  ForwardKinematicsFrame(s, &m.rotations[m.index(frame, 0)],
-                         &m.translations[m.index(frame, 0)], pos.data(),
-                         rot.data());
-  for (std::size_t e = 0; e < s.end_sites.size(); ++e) {
-    const EndSite& site = s.end_sites[e];
-    pos[nj + e] = pos[site.parent] + rot[site.parent] * site.offset;
-  }
+  std::vector<Eigen::Vector3d> pos(s.num_joints() + s.end_sites.size());
+  std::vector<Eigen::Quaterniond> rot(s.num_joints());
+  ForwardKinematicsFrameWithEndSites(s, &m.rotations[m.index(frame, 0)],
+                                     &m.translations[m.index(frame, 0)],
+                                     pos.data(), rot.data());
   return pos;
 }
 
@@ -77,7 +60,7 @@ UpAxis DetectUpAxis(const Motion& m) {
   const int ref = FindReferenceJoint(m.skeleton);
   if (head < 0 || ref < 0 || head == ref || m.num_frames == 0) return result;
   Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-  for (int f : SampleFrames(m.num_frames, 64)) {
+  for (int f : SampleFrameIndices(m.num_frames, 64)) {
     const auto pos = FramePoints(m, f);
     sum += pos[head] - pos[ref];
   }
@@ -97,7 +80,7 @@ UnitsGuess GuessUnits(const Motion& m, const UpAxis& up) {
   UnitsGuess g;
   g.unit = "unknown";
   std::vector<double> extents;
-  for (int f : SampleFrames(m.num_frames, 64)) {
+  for (int f : SampleFrameIndices(m.num_frames, 64)) {
     const auto pos = FramePoints(m, f);
     double lo = 1e300, hi = -1e300;
     for (const auto& p : pos) {

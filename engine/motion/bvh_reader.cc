@@ -85,31 +85,33 @@ class BvhParser {
 
  private:
   // ---- errors -------------------------------------------------------------
-  Status Error(std::size_t offset, const std::string& reason) const {
-    int line = 1;
-    std::size_t line_start = 0;
+  // 1-based line of a byte offset, and where that line starts. CRLF, LF and
+  // CR-only line breaks all count once.
+  void Locate(std::size_t offset, int* line, std::size_t* line_start) const {
+    *line = 1;
+    *line_start = 0;
     const std::size_t end = std::min(offset, text_.size());
     for (std::size_t i = 0; i < end; ++i) {
       const char c = text_[i];
       if (c == '\n' ||
           (c == '\r' && (i + 1 >= text_.size() || text_[i + 1] != '\n'))) {
-        ++line;
-        line_start = i + 1;
+        ++*line;
+        *line_start = i + 1;
       }
     }
-    const std::size_t column = end - line_start + 1;
+  }
+  Status Error(std::size_t offset, const std::string& reason) const {
+    int line;
+    std::size_t line_start;
+    Locate(offset, &line, &line_start);
+    const std::size_t column = std::min(offset, text_.size()) - line_start + 1;
     return ParseError(std::string(source_) + ":" + std::to_string(line) + ":" +
                       std::to_string(column) + ": " + reason);
   }
   int LineOf(std::size_t offset) const {
-    int line = 1;
-    for (std::size_t i = 0; i < offset && i < text_.size(); ++i) {
-      const char c = text_[i];
-      if (c == '\n' ||
-          (c == '\r' && (i + 1 >= text_.size() || text_[i + 1] != '\n'))) {
-        ++line;
-      }
-    }
+    int line;
+    std::size_t line_start;
+    Locate(offset, &line, &line_start);
     return line;
   }
   void Warn(std::size_t offset, const std::string& what) {

@@ -37,6 +37,22 @@ inline void ForwardKinematicsFrame(const Skeleton& skeleton,
   }
 }
 
+// One frame including end sites: positions has J + E entries (joints, then
+// end sites in skeleton order); rotations has J entries.
+inline void ForwardKinematicsFrameWithEndSites(
+    const Skeleton& skeleton, const Eigen::Quaterniond* local_rotations,
+    const Eigen::Vector3d* local_translations, Eigen::Vector3d* positions,
+    Eigen::Quaterniond* rotations) {
+  ForwardKinematicsFrame(skeleton, local_rotations, local_translations,
+                         positions, rotations);
+  const int nj = skeleton.num_joints();
+  for (std::size_t e = 0; e < skeleton.end_sites.size(); ++e) {
+    const EndSite& site = skeleton.end_sites[e];
+    positions[nj + e] =
+        positions[site.parent] + rotations[site.parent] * site.offset;
+  }
+}
+
 // Global positions of every frame. With include_end_sites, each frame holds
 // the joints followed by the end sites (points_per_frame = J + E).
 struct GlobalPositions {
@@ -68,11 +84,13 @@ inline GlobalPositions ComputeGlobalPositions(
         global_rotations_out != nullptr
             ? &(*global_rotations_out)[static_cast<std::size_t>(f) * nj]
             : rotations.data();
-    ForwardKinematicsFrame(s, &m.rotations[m.index(f, 0)],
-                           &m.translations[m.index(f, 0)], pos, rot);
-    for (int e = 0; e < ne; ++e) {
-      const EndSite& site = s.end_sites[e];
-      pos[nj + e] = pos[site.parent] + rot[site.parent] * site.offset;
+    if (include_end_sites) {
+      ForwardKinematicsFrameWithEndSites(s, &m.rotations[m.index(f, 0)],
+                                         &m.translations[m.index(f, 0)], pos,
+                                         rot);
+    } else {
+      ForwardKinematicsFrame(s, &m.rotations[m.index(f, 0)],
+                             &m.translations[m.index(f, 0)], pos, rot);
     }
   }
   return out;

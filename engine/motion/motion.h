@@ -3,6 +3,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -55,6 +56,19 @@ struct Motion {
     }
   }
 };
+
+// Up to max_samples frame indices spread evenly over [0, num_frames), first
+// and last included; analyses use it to look at long takes cheaply.
+inline std::vector<int> SampleFrameIndices(int num_frames, int max_samples) {
+  std::vector<int> out;
+  const int n = std::min(num_frames, max_samples);
+  for (int i = 0; i < n; ++i) {
+    out.push_back(n == 1 ? 0
+                         : static_cast<int>(static_cast<long long>(i) *
+                                            (num_frames - 1) / (n - 1)));
+  }
+  return out;
+}
 
 // Frames per second from a BVH Frame Time, snapped to the nearest multiple of
 // 1/1000 fps when within 1e-4 relative (1/0.0083333 -> 120).

@@ -267,12 +267,7 @@ MirrorMap BuildMirrorMap(const Motion& m, int up_axis) {
     constraints[s.end_sites[e].parent].push_back(
         {s.end_sites[e].offset, s.end_sites[map.end_site_partner[e]].offset});
   }
-  std::vector<int> samples;
-  const int n_samples = std::min(m.num_frames, 64);
-  for (int i = 0; i < n_samples; ++i) {
-    samples.push_back(
-        n_samples == 1 ? 0 : i * (m.num_frames - 1) / (n_samples - 1));
-  }
+  const std::vector<int> samples = SampleFrameIndices(m.num_frames, 64);
   std::vector<bool> done(nj, false);
   for (int j = 0; j < nj; ++j) {
     if (done[j]) continue;
