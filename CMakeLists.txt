@@ -79,12 +79,40 @@ target_link_libraries(mocapdb_model PUBLIC mocapdb_features
                               nlohmann_json::nlohmann_json)
 target_include_directories(mocapdb_model SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
 
+# Store: SQLite is confined to library.cc; migrations from schema/ are
+# embedded at build time.
+find_package(SQLite3 REQUIRED)
+file(GLOB MOCAPDB_MIGRATIONS CONFIGURE_DEPENDS
+     "${CMAKE_SOURCE_DIR}/schema/[0-9][0-9][0-9]_*.sql")
+set(MOCAPDB_MIGRATIONS_INC "${CMAKE_BINARY_DIR}/generated/schema_migrations.inc")
+add_custom_command(
+  OUTPUT "${MOCAPDB_MIGRATIONS_INC}"
+  COMMAND ${CMAKE_COMMAND} -DSCHEMA_DIR=${CMAKE_SOURCE_DIR}/schema
+          -DOUT=${MOCAPDB_MIGRATIONS_INC}
+          -P ${CMAKE_SOURCE_DIR}/cmake/embed_schema.cmake
+  DEPENDS ${MOCAPDB_MIGRATIONS} ${CMAKE_SOURCE_DIR}/cmake/embed_schema.cmake
+  COMMENT "Embedding schema migrations")
+add_library(mocapdb_store STATIC
+  engine/store/library.cc
+  engine/store/motion_blob.cc
+  "${MOCAPDB_MIGRATIONS_INC}"
+)
+target_include_directories(mocapdb_store PRIVATE "${CMAKE_BINARY_DIR}/generated")
+target_link_libraries(mocapdb_store PUBLIC mocapdb_features
+                      PRIVATE SQLite::SQLite3 ${XXHASH_LIBRARY})
+
 # ---- offline side -----------------------------------------------------------
+# Synthetic takes: motion only, so torch-free tests can use them.
+add_library(mocapdb_synth STATIC indexer/synth.cc)
+target_link_libraries(mocapdb_synth PUBLIC mocapdb_motion)
+
 add_library(mocapdb_indexer STATIC
+  indexer/encode.cc
+  indexer/ingest.cc
   indexer/train.cc
 )
-target_link_libraries(mocapdb_indexer PUBLIC mocapdb_model
-                      PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(mocapdb_indexer PUBLIC mocapdb_model mocapdb_store
+                      mocapdb_synth PRIVATE nlohmann_json::nlohmann_json)
 
 # ---- runtime side -----------------------------------------------------------
 add_library(mocapdb_query STATIC
@@ -97,12 +125,13 @@ target_link_libraries(mocapdb_query PUBLIC mocapdb_motion
 add_executable(mocapdb
   app/main.cc
   app/cmd_inspect.cc
+  app/cmd_library.cc
   app/cmd_train.cc
 )
 target_compile_definitions(mocapdb PRIVATE
   MOCAPDB_VERSION="${PROJECT_VERSION}")
 target_link_libraries(mocapdb PRIVATE mocapdb_query mocapdb_indexer
-                      Boost::program_options)
+                      Boost::program_options nlohmann_json::nlohmann_json)
 
 if(MOCAPDB_BUILD_TESTS)
   enable_testing()

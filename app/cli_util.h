@@ -3,9 +3,12 @@
 
 #include <boost/program_options.hpp>
 #include <cstdio>
+#include <cstdlib>
 #include <iostream>
+#include <string>
 
 #include "app/commands.h"
+#include "engine/base/status.h"
 
 namespace mocapdb::cli {
 
@@ -36,6 +39,17 @@ inline bool ParseCommandLine(
     return false;
   }
   return true;
+}
+
+// The library file when --db is not given: $MOCAPDB_DB, else ./mocapdb.db.
+inline std::string DefaultDbPath() {
+  const char* env = std::getenv("MOCAPDB_DB");
+  return env != nullptr && *env != '\0' ? env : "mocapdb.db";
+}
+
+// Exit code for an error Status: usage for bad arguments, data otherwise.
+inline int ExitCodeFor(StatusCode code) {
+  return code == StatusCode::kInvalidArgument ? kExitUsage : kExitDataError;
 }
 
 }  // namespace mocapdb::cli

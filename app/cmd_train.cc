@@ -6,6 +6,7 @@
 
 #include "app/cli_util.h"
 #include "app/commands.h"
+#include "indexer/encode.h"
 #include "indexer/train.h"
 
 namespace po = boost::program_options;
@@ -16,20 +17,32 @@ int RunTrain(int argc, char** argv) {
   TrainOptions opt;
   ModelConfig& c = opt.config;
   std::string variant = "vq", spacing = "learned";
-  bool quiet = false, json = false;
+  bool quiet = false, json = false, activate = false;
+  std::string db, name;
   po::options_description visible(
-      "usage: mocapdb train --data DIR... --out MODEL [options]\n\n"
-      "Trains a key-framing model on the BVH takes under DIR (recursive) and\n"
-      "writes MODEL. Takes are resampled to --fps, cut into --window second\n"
-      "windows, and split 80/20 by subject (CMU-style names) or by take.\n"
+      "usage: mocapdb train --data DIR... --out MODEL [options]\n"
+      "       mocapdb train --db LIB [--session S] [--activate] [options]\n\n"
+      "Trains a key-framing model on the BVH takes under DIR (recursive), or\n"
+      "on the library's takes, and writes MODEL. With --db the model is also\n"
+      "registered in the library (and made active with --activate).\n"
+      "Takes are resampled to --fps, cut into --window second windows, and\n"
+      "split 80/20 by subject (session subject or CMU-style names) or take.\n"
       "A checkpoint MODEL.ckpt is written every epoch; --resume continues "
       "it.\n\n"
       "options");
   visible.add_options()("help,h", "show this help")(
       "data",
       po::value<std::vector<std::string>>(&opt.data_paths)->multitoken(),
-      "BVH files or folders")("out", po::value<std::string>(&opt.out),
-                              "model file to write")(
+      "BVH files or folders")("db", po::value<std::string>(&db),
+                              "train on this library's takes")(
+      "session", po::value<std::string>(&opt.session),
+      "with --db: only this session's takes")(
+      "activate", po::bool_switch(&activate),
+      "with --db: make the new model the active one")(
+      "name", po::value<std::string>(&name),
+      "with --db: the model's name (default variant-spacing-KFkfps)")(
+      "out", po::value<std::string>(&opt.out),
+      "model file to write (with --db default LIB.train.mkf)")(
       "variant", po::value<std::string>(&variant)->default_value("vq"),
       "vq | ae | cnn-vq")(
       "spacing", po::value<std::string>(&spacing)->default_value("learned"),
@@ -72,9 +85,20 @@ int RunTrain(int argc, char** argv) {
   }
   c.variant = *v;
   c.spacing = *s;
-  if (opt.data_paths.empty() || opt.out.empty()) {
+  if (!db.empty() && !opt.data_paths.empty()) {
+    std::fprintf(stderr, "mocapdb train: give --data or --db, not both\n");
+    return kExitUsage;
+  }
+  if (db.empty() && (activate || !opt.session.empty() || !name.empty())) {
     std::fprintf(stderr,
-                 "mocapdb train: --data and --out are required (see --help)\n");
+                 "mocapdb train: --activate, --session and --name need --db\n");
+    return kExitUsage;
+  }
+  if (!db.empty() && opt.out.empty()) opt.out = db + ".train.mkf";
+  if ((db.empty() && opt.data_paths.empty()) || opt.out.empty()) {
+    std::fprintf(stderr,
+                 "mocapdb train: give --data DIR --out MODEL, or --db LIB "
+                 "(see --help)\n");
     return kExitUsage;
   }
   if (opt.epochs <= 0 && opt.max_minutes <= 0) {
@@ -83,6 +107,17 @@ int RunTrain(int argc, char** argv) {
   }
   opt.progress = !quiet;
   opt.log_epochs = !quiet;
+  std::unique_ptr<Library> lib;
+  if (!db.empty()) {
+    Result<std::unique_ptr<Library>> l =
+        Library::Open(db, LibraryMode::kReadWrite);
+    if (!l.ok()) {
+      std::fprintf(stderr, "mocapdb train: %s\n", l.status().message().c_str());
+      return kExitDataError;
+    }
+    lib = std::move(l).value();
+    opt.library = lib.get();
+  }
   Result<TrainReport> r = TrainModel(opt);
   if (!r.ok()) {
     std::fprintf(stderr, "mocapdb train: %s\n", r.status().message().c_str());
@@ -101,6 +136,39 @@ int RunTrain(int argc, char** argv) {
         opt.out.c_str(), r->epochs, static_cast<long long>(r->steps),
         r->seconds, r->windows_per_s, r->validation.recon, r->usage.used,
         r->usage.size, r->usage.perplexity);
+  }
+  if (lib) {
+    Result<std::unique_ptr<KeyframeModel>> model = KeyframeModel::Load(opt.out);
+    if (!model.ok()) {
+      std::fprintf(stderr, "mocapdb train: %s\n",
+                   model.status().message().c_str());
+      return kExitDataError;
+    }
+    if (name.empty()) {
+      char buf[64];
+      std::snprintf(buf, sizeof buf, "%s-%s-%gkfps", variant.c_str(),
+                    spacing.c_str(), c.window.keyframes_per_s);
+      name = buf;
+    }
+    Result<std::int64_t> id = RegisterModel(lib.get(), **model, name);
+    if (!id.ok()) {
+      std::fprintf(stderr, "mocapdb train: %s\n",
+                   id.status().message().c_str());
+      return kExitDataError;
+    }
+    if (activate) {
+      if (Status s = lib->SetActiveModel(*id); !s.ok()) {
+        std::fprintf(stderr, "mocapdb train: %s\n", s.message().c_str());
+        return kExitDataError;
+      }
+    }
+    if (!json) {
+      std::printf("registered as model %lld '%s' in %s%s\n",
+                  static_cast<long long>(*id), name.c_str(), db.c_str(),
+                  activate ? " (active; run 'mocapdb reindex' to encode the "
+                             "library)"
+                           : "");
+    }
   }
   return r->failed_files > 0 ? kExitDataError : kExitOk;
 }

@@ -13,5 +13,12 @@ enum ExitCode : int {
 
 int RunInspect(int argc, char** argv);
 int RunTrain(int argc, char** argv);
+int RunIngest(int argc, char** argv);
+int RunSynth(int argc, char** argv);
+int RunStats(int argc, char** argv);
+int RunSessions(int argc, char** argv);
+int RunTakes(int argc, char** argv);
+int RunModels(int argc, char** argv);
+int RunReindex(int argc, char** argv);
 
 }  // namespace mocapdb::cli

@@ -16,8 +16,21 @@ struct Command {
 constexpr Command kCommands[] = {
     {"inspect", "describe BVH files: skeleton, channels, fps, up axis, units",
      mocapdb::cli::RunInspect},
-    {"train", "train a key-framing model on a folder of BVH takes",
+    {"synth", "write procedurally animated, labelled BVH takes",
+     mocapdb::cli::RunSynth},
+    {"ingest", "add a capture session's BVH files to the library",
+     mocapdb::cli::RunIngest},
+    {"sessions", "list the library's capture sessions",
+     mocapdb::cli::RunSessions},
+    {"takes", "list takes, by session or label", mocapdb::cli::RunTakes},
+    {"stats", "library counts, hours, bytes, windows per model",
+     mocapdb::cli::RunStats},
+    {"train", "train a key-framing model on BVH folders or the library",
      mocapdb::cli::RunTrain},
+    {"models", "list the library's models; --activate one",
+     mocapdb::cli::RunModels},
+    {"reindex", "encode every take not yet encoded by the model",
+     mocapdb::cli::RunReindex},
 };
 
 void PrintTour() {

@@ -9,3 +9,9 @@ target_link_libraries(model_speed_bench PRIVATE mocapdb_model)
 target_compile_definitions(model_speed_bench PRIVATE
   MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}"
   MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+
+add_executable(ingest_bench ingest_bench.cc)
+target_link_libraries(ingest_bench PRIVATE mocapdb_indexer)
+target_compile_definitions(ingest_bench PRIVATE
+  MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}"
+  MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -1,5 +1,7 @@
 #include "indexer/train.h"
 
+#include <glob.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -72,7 +74,7 @@ std::string SubjectFromPath(const std::string& path) {
 }
 
 Result<std::vector<std::string>> CollectBvhFiles(
-    const std::vector<std::string>& paths) {
+    const std::vector<std::string>& paths, std::vector<std::string>* missing) {
   std::vector<std::string> files;
   for (const std::string& p : paths) {
     std::error_code ec;
@@ -84,10 +86,30 @@ Result<std::vector<std::string>> CollectBvhFiles(
         }
       }
       if (ec) return IoError(p + ": cannot list: " + ec.message());
-    } else if (fs::is_regular_file(p, ec)) {
+      continue;
+    }
+    if (fs::is_regular_file(p, ec)) {
       files.push_back(p);
-    } else {
-      return NotFound(p + ": no such file or folder");
+      continue;
+    }
+    std::size_t matched = 0;
+    if (p.find_first_of("*?[") != std::string::npos) {
+      glob_t g{};
+      if (glob(p.c_str(), 0, nullptr, &g) == 0) {
+        for (std::size_t i = 0; i < g.gl_pathc; ++i) {
+          const fs::path m = g.gl_pathv[i];
+          if (fs::is_regular_file(m, ec) && HasBvhExtension(m)) {
+            files.push_back(m.string());
+            ++matched;
+          }
+        }
+      }
+      globfree(&g);
+    }
+    if (matched == 0) {
+      const std::string why = p + ": no such file or folder";
+      if (missing == nullptr) return NotFound(why);
+      missing->push_back(why);
     }
   }
   std::sort(files.begin(), files.end());
@@ -107,22 +129,55 @@ Result<TrainReport> TrainModel(const TrainOptions& opt) {
   const double t_start = Now();
 
   // ---- data ------------------------------------------------------------
-  Result<std::vector<std::string>> files = CollectBvhFiles(opt.data_paths);
-  if (!files.ok()) return files.status();
-  if (files->empty()) return NotFound("no .bvh files under the given --data");
-  report.files = static_cast<int>(files->size());
+  // Sources: BVH files, or the library's takes (--db).
+  std::vector<std::string> files;
+  std::vector<std::int64_t> take_ids;
+  std::map<std::int64_t, std::string> take_names, take_subjects;
+  if (opt.library != nullptr) {
+    TakeFilter filter;
+    filter.session = opt.session;
+    Result<std::vector<TakeInfo>> listed = opt.library->ListTakes(filter);
+    if (!listed.ok()) return listed.status();
+    Result<std::vector<SessionInfo>> sessions = opt.library->ListSessions();
+    if (!sessions.ok()) return sessions.status();
+    std::map<std::int64_t, std::string> session_subject;
+    for (const SessionInfo& si : *sessions) session_subject[si.id] = si.subject;
+    for (const TakeInfo& ti : *listed) {
+      take_ids.push_back(ti.id);
+      take_names[ti.id] = ti.session + "/" + ti.name;
+      const std::string& subj = session_subject[ti.session_id];
+      take_subjects[ti.id] = !subj.empty() ? subj : SubjectFromPath(ti.name);
+    }
+    if (take_ids.empty()) {
+      return NotFound(opt.session.empty()
+                          ? opt.library->path() + ": the library has no takes"
+                          : opt.library->path() + ": no takes in session '" +
+                                opt.session + "'");
+    }
+    report.files = static_cast<int>(take_ids.size());
+  } else {
+    Result<std::vector<std::string>> found = CollectBvhFiles(opt.data_paths);
+    if (!found.ok()) return found.status();
+    files = std::move(found).value();
+    if (files.empty()) return NotFound("no .bvh files under the given --data");
+    report.files = static_cast<int>(files.size());
+  }
   const int t = config.window.frames();
   std::vector<Take> takes;
   std::string signature;
   FeatureLayout layout;
   Skeleton skeleton;
   {
-    ProgressBar bar("reading", report.files, "files",
+    ProgressBar bar("reading", report.files, "takes",
                     opt.progress && StderrIsTerminal());
-    int done = 0;
-    for (const std::string& path : *files) {
-      bar.Update(done++);
-      Result<Motion> raw = ReadBvhFile(path);
+    for (int done = 0; done < report.files; ++done) {
+      bar.Update(done);
+      const bool from_library = opt.library != nullptr;
+      const std::string path =
+          from_library ? take_names[take_ids[done]] : files[done];
+      Result<Motion> raw = from_library
+                               ? opt.library->LoadMotion(take_ids[done])
+                               : ReadBvhFile(path);
       if (!raw.ok()) {
         ++report.failed_files;
         report.problems.push_back(raw.status().message());
@@ -148,7 +203,8 @@ Result<TrainReport> TrainModel(const TrainOptions& opt) {
       }
       Take take;
       take.path = path;
-      take.subject = SubjectFromPath(path);
+      take.subject =
+          from_library ? take_subjects[take_ids[done]] : SubjectFromPath(path);
       take.starts = WindowStarts(
           m->num_frames, t,
           std::max(1, static_cast<int>(std::lround(config.train_stride_s *

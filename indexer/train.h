@@ -8,12 +8,16 @@
 #include "engine/base/status.h"
 #include "engine/model/keyframe_model.h"
 #include "engine/model/model_config.h"
+#include "engine/store/library.h"
 
 namespace mocapdb {
 
 struct TrainOptions {
   std::vector<std::string> data_paths;  // .bvh files or folders (recursive)
-  std::string out;                      // model file to write
+  // Or: train on the library's takes (all, or one session's). Not owned.
+  const Library* library = nullptr;
+  std::string session;
+  std::string out;  // model file to write
   ModelConfig config;
   int epochs = 0;          // 0: until max_minutes
   double max_minutes = 0;  // 0: until epochs
@@ -42,9 +46,14 @@ struct TrainReport {
 // others have none (empty), and are split by take.
 std::string SubjectFromPath(const std::string& path);
 
-// Every .bvh (any case) under the paths, sorted; plain files are kept.
+// Every .bvh (any case) under the paths, sorted and deduplicated: folders
+// are walked recursively, plain files are kept, and a path that does not
+// exist is expanded as a glob pattern (`takes/*_walk_*.bvh`). A path that
+// matches nothing is an error, or, when `missing` is given, is appended to it
+// ("PATH: no such file or folder") and skipped.
 Result<std::vector<std::string>> CollectBvhFiles(
-    const std::vector<std::string>& paths);
+    const std::vector<std::string>& paths,
+    std::vector<std::string>* missing = nullptr);
 
 Result<TrainReport> TrainModel(const TrainOptions& options);
 

@@ -24,6 +24,17 @@ mocapdb_test(cli_tests
 target_compile_definitions(cli_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(cli_tests mocapdb)
 
+mocapdb_test(store_tests
+  SOURCES store/library_test.cc
+  LIBS mocapdb_store mocapdb_synth SQLite::SQLite3)
+
+# Ingest drives the mocapdb binary too (kill -9 trials, exit codes).
+mocapdb_test(ingest_tests
+  SOURCES indexer/ingest_test.cc indexer/library_fixtures.cc
+  LIBS mocapdb_indexer)
+target_compile_definitions(ingest_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
+add_dependencies(ingest_tests mocapdb)
+
 if(MOCAPDB_FUZZ)
   add_executable(bvh_reader_fuzzer fuzz/bvh_reader_fuzzer.cc)
   target_link_libraries(bvh_reader_fuzzer PRIVATE mocapdb_motion)
@@ -40,7 +51,10 @@ mocapdb_test(feature_tests
 if(NOT MOCAPDB_SANITIZE)
 mocapdb_test(model_tests
   SOURCES model/model_test.cc indexer/train_test.cc
+          indexer/ingest_model_test.cc indexer/library_fixtures.cc
   LIBS mocapdb_indexer ${TORCH_LIBRARIES} ${XXHASH_LIBRARY}
        nlohmann_json::nlohmann_json)
 target_include_directories(model_tests SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
+target_compile_definitions(model_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
+add_dependencies(model_tests mocapdb)
 endif()

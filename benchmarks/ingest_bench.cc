@@ -1,0 +1,258 @@
+// End-to-end ingest throughput into a fresh library, and what the library
+// costs on disk per hour of motion.
+//
+// Per run, on the same files: the single-threaded cost of each per-file
+// phase (read, hash, parse, labels, storable BLOB), so the pipeline can be
+// judged against its own parts; then a full ingest (open, ingest, close:
+// WAL checkpoint included) without a model and, with --model FILE, with
+// that model registered and active (encoding at --stride seconds).
+//
+//   build/benchmarks/ingest_bench [--data DIR] [--model FILE.mkf]
+//       [--threads N] [--repeats N] [--stride S] [--out FILE.md]
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "engine/model/keyframe_model.h"
+#include "engine/motion/bvh_reader.h"
+#include "engine/store/library.h"
+#include "indexer/encode.h"
+#include "indexer/ingest.h"
+#include "indexer/train.h"
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+using namespace mocapdb;
+
+namespace {
+
+double Since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+void RemoveLibrary(const std::string& path) {
+  for (const char* s : {"", "-wal", "-shm"}) fs::remove(path + s);
+}
+
+struct Run {
+  double seconds = 0, write_seconds = 0;
+  IngestReport report;
+  LibraryStats stats;
+};
+
+Result<Run> IngestOnce(const std::string& db, const std::string& data,
+                       const std::string& model_path, int threads,
+                       double stride) {
+  RemoveLibrary(db);
+  if (!model_path.empty()) {
+    auto lib = Library::Open(db, LibraryMode::kReadWrite);
+    if (!lib.ok()) return lib.status();
+    auto model = KeyframeModel::Load(model_path);
+    if (!model.ok()) return model.status();
+    auto id = RegisterModel(lib->get(), **model, "bench");
+    if (!id.ok()) return id.status();
+    if (Status s = (*lib)->SetActiveModel(*id); !s.ok()) return s;
+  }
+  Run run;
+  const auto t0 = Clock::now();
+  {
+    auto lib = Library::Open(db, LibraryMode::kReadWrite);
+    if (!lib.ok()) return lib.status();
+    IngestOptions opt;
+    opt.session.name = "bench";
+    opt.paths = {data};
+    opt.threads = threads;
+    opt.stride_s = stride;
+    opt.progress = false;
+    auto r = Ingest(lib->get(), opt);
+    if (!r.ok()) return r.status();
+    run.report = *r;
+  }  // closing checkpoints the WAL into the main file
+  run.seconds = Since(t0);
+  auto lib = Library::Open(db, LibraryMode::kReadOnly);
+  if (!lib.ok()) return lib.status();
+  auto st = (*lib)->Stats();
+  if (!st.ok()) return st.status();
+  run.stats = *st;
+  return run;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string data = std::string(MOCAPDB_DATA_DIR) + "/bandai1/data";
+  std::string model, out;
+  int threads = 2, repeats = 3;
+  double stride = kDefaultLibraryStrideS;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto next = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "%s needs a value\n", a.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (a == "--data")
+      data = next();
+    else if (a == "--model")
+      model = next();
+    else if (a == "--threads")
+      threads = std::stoi(next());
+    else if (a == "--repeats")
+      repeats = std::stoi(next());
+    else if (a == "--stride")
+      stride = std::stod(next());
+    else if (a == "--out")
+      out = next();
+    else {
+      std::fprintf(
+          stderr,
+          "usage: ingest_bench [--data DIR] [--model FILE.mkf] "
+          "[--threads N] [--repeats N] [--stride S] [--out FILE.md]\n");
+      return 2;
+    }
+  }
+  auto files = CollectBvhFiles({data});
+  if (!files.ok() || files->empty()) {
+    std::fprintf(stderr, "no BVH files under %s\n", data.c_str());
+    return 1;
+  }
+
+  // ---- per-file phases, one thread ---------------------------------------
+  double t_read = 0, t_hash = 0, t_parse = 0, t_labels = 0, t_store = 0;
+  std::int64_t frames = 0, bytes = 0;
+  for (const std::string& f : *files) {
+    auto t0 = Clock::now();
+    auto text = ReadFileToString(f);
+    t_read += Since(t0);
+    if (!text.ok()) continue;
+    bytes += static_cast<std::int64_t>(text->size());
+    t0 = Clock::now();
+    const std::string h = ContentHash(*text);
+    t_hash += Since(t0);
+    t0 = Clock::now();
+    auto m = ParseBvh(*text, f);
+    t_parse += Since(t0);
+    if (!m.ok()) continue;
+    frames += m->num_frames;
+    std::vector<std::string> warnings;
+    t0 = Clock::now();
+    auto labels = SidecarLabels(f, &warnings);
+    t_labels += Since(t0);
+    t0 = Clock::now();
+    StorableMotion s = MakeStorable(*m);
+    t_store += Since(t0);
+  }
+  const double t_phases = t_read + t_hash + t_parse + t_labels + t_store;
+
+  const std::string db =
+      (fs::temp_directory_path() / "mocapdb_ingest_bench.db").string();
+  auto best_of = [&](const std::string& model_path) -> Result<Run> {
+    std::optional<Run> best;
+    for (int r = 0; r < repeats; ++r) {
+      auto run = IngestOnce(db, data, model_path, threads, stride);
+      if (!run.ok()) return run.status();
+      if (!best || run->seconds < best->seconds) best = *run;
+    }
+    return *best;
+  };
+  auto plain = best_of("");
+  if (!plain.ok()) {
+    std::fprintf(stderr, "%s\n", plain.status().message().c_str());
+    return 1;
+  }
+  std::optional<Run> encoded;
+  if (!model.empty()) {
+    SetModelThreads(1);
+    auto e = best_of(model);
+    if (!e.ok()) {
+      std::fprintf(stderr, "%s\n", e.status().message().c_str());
+      return 1;
+    }
+    encoded = *e;
+  }
+  RemoveLibrary(db);
+
+  const double hours = plain->stats.hours;
+  char buf[8192];
+  std::string md = "# Ingest throughput\n\n";
+  md += "Command: `build/benchmarks/ingest_bench --data " + data +
+        (model.empty() ? "" : " --model " + model) + " --threads " +
+        std::to_string(threads) + " --repeats " + std::to_string(repeats) +
+        "`\n\n";
+  std::snprintf(buf, sizeof buf,
+                "Data: %zu files, %lld frames (%.3f h of motion), %.1f MB of "
+                "BVH. Best of %d runs; a run opens a fresh library, ingests "
+                "with %d threads and closes it (WAL checkpoint included).\n\n",
+                files->size(), static_cast<long long>(frames), hours,
+                bytes / 1e6, repeats, threads);
+  md += buf;
+  md += "## Per-file phases, one thread (the pipeline's parts)\n\n";
+  md += "| phase | seconds | frames/s | share |\n|---|---|---|---|\n";
+  auto phase = [&](const char* name, double t) {
+    std::snprintf(buf, sizeof buf, "| %s | %.3f | %.0f | %.0f%% |\n", name, t,
+                  frames / std::max(t, 1e-12), 100 * t / t_phases);
+    md += buf;
+  };
+  phase("read file", t_read);
+  phase("content hash (XXH3-128)", t_hash);
+  phase("parse BVH", t_parse);
+  phase("sidecar labels", t_labels);
+  phase("motion BLOB + skeleton text", t_store);
+  phase("all phases", t_phases);
+  md += "\n## End to end\n\n";
+  md +=
+      "| run | seconds | frames/s | MB/s | of which writer in "
+      "transactions | windows | vs. phases on one thread |\n"
+      "|---|---|---|---|---|---|---|\n";
+  auto row = [&](const char* name, const Run& r) {
+    std::snprintf(buf, sizeof buf,
+                  "| %s | %.3f | %.0f | %.1f | %.3f s | %lld | %.2fx |\n", name,
+                  r.seconds, frames / r.seconds, bytes / 1e6 / r.seconds,
+                  r.report.write_seconds,
+                  static_cast<long long>(r.report.windows),
+                  t_phases / r.seconds);
+    md += buf;
+  };
+  row("ingest, no model", *plain);
+  if (encoded) {
+    std::snprintf(buf, sizeof buf, "ingest + encode (stride %.2f s)", stride);
+    row(buf, *encoded);
+  }
+  md += "\n## Bytes per hour of motion\n\n";
+  md += "| what | bytes | MB per hour | vs. source BVH |\n|---|---|---|---|\n";
+  auto size_row = [&](const char* name, double b) {
+    std::snprintf(buf, sizeof buf, "| %s | %.0f | %.1f | %.2f |\n", name, b,
+                  b / 1e6 / hours, b / bytes);
+    md += buf;
+  };
+  size_row("source BVH", static_cast<double>(bytes));
+  size_row("raw motion BLOBs", static_cast<double>(plain->stats.motion_bytes));
+  size_row("library file, no model",
+           static_cast<double>(plain->stats.db_bytes));
+  if (encoded) {
+    const auto& pm = encoded->stats.per_model;
+    if (!pm.empty()) {
+      size_row("encodings (times, codes, latents)",
+               static_cast<double>(pm[0].encoding_bytes));
+    }
+    size_row("library file with encodings",
+             static_cast<double>(encoded->stats.db_bytes));
+  }
+  std::fputs(md.c_str(), stdout);
+  if (!out.empty()) {
+    std::ofstream f(out);
+    f << md;
+    if (!f) {
+      std::fprintf(stderr, "cannot write %s\n", out.c_str());
+      return 1;
+    }
+  }
+  return 0;
+}

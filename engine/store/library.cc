@@ -1,0 +1,921 @@
+#include "engine/store/library.h"
+
+#include <sqlite3.h>
+#include <xxhash.h>
+
+#include <cstring>
+#include <filesystem>
+#include <set>
+
+#include "engine/model/features.h"
+#include "engine/motion/bvh_reader.h"
+#include "engine/motion/bvh_writer.h"
+#include "engine/store/motion_blob.h"
+
+namespace fs = std::filesystem;
+
+namespace mocapdb {
+namespace {
+#include "schema_migrations.inc"
+
+int LatestSchemaVersion() {
+  int v = 0;
+  for (const EmbeddedMigration& m : kMigrations) v = std::max(v, m.version);
+  return v;
+}
+
+// A prepared statement; finalized on scope exit.
+class Stmt {
+ public:
+  Stmt(sqlite3* db, const char* sql) : db_(db) {
+    prepare_rc_ = rc_ = sqlite3_prepare_v2(db, sql, -1, &s_, nullptr);
+  }
+  ~Stmt() { sqlite3_finalize(s_); }
+  Stmt(const Stmt&) = delete;
+  Stmt& operator=(const Stmt&) = delete;
+  bool prepared() const { return prepare_rc_ == SQLITE_OK; }
+  Stmt& Bind(int i, std::int64_t v) {
+    sqlite3_bind_int64(s_, i, v);
+    return *this;
+  }
+  Stmt& Bind(int i, int v) { return Bind(i, static_cast<std::int64_t>(v)); }
+  Stmt& Bind(int i, double v) {
+    sqlite3_bind_double(s_, i, v);
+    return *this;
+  }
+  Stmt& Bind(int i, const std::string& v) {
+    sqlite3_bind_text(s_, i, v.data(), static_cast<int>(v.size()),
+                      SQLITE_TRANSIENT);
+    return *this;
+  }
+  Stmt& Bind(int i, const char* v) { return Bind(i, std::string(v)); }
+  Stmt& BindBlob(int i, const void* data, std::size_t n) {
+    sqlite3_bind_blob64(s_, i, n == 0 ? "" : data, n, SQLITE_TRANSIENT);
+    return *this;
+  }
+  Stmt& BindNull(int i) {
+    sqlite3_bind_null(s_, i);
+    return *this;
+  }
+  // SQLITE_ROW, SQLITE_DONE or an error code.
+  int Step() { return rc_ = prepared() ? sqlite3_step(s_) : rc_; }
+  void Reset() {
+    sqlite3_reset(s_);
+    sqlite3_clear_bindings(s_);
+  }
+  int rc() const { return rc_; }
+  std::int64_t Int(int c) const { return sqlite3_column_int64(s_, c); }
+  double Double(int c) const { return sqlite3_column_double(s_, c); }
+  bool IsNull(int c) const { return sqlite3_column_type(s_, c) == SQLITE_NULL; }
+  std::string Text(int c) const {
+    const auto* p = sqlite3_column_text(s_, c);
+    return p ? std::string(reinterpret_cast<const char*>(p),
+                           sqlite3_column_bytes(s_, c))
+             : std::string();
+  }
+  std::string_view Blob(int c) const {
+    const void* p = sqlite3_column_blob(s_, c);
+    return p ? std::string_view(static_cast<const char*>(p),
+                                sqlite3_column_bytes(s_, c))
+             : std::string_view();
+  }
+
+ private:
+  sqlite3* db_;
+  sqlite3_stmt* s_ = nullptr;
+  int prepare_rc_, rc_;
+};
+
+}  // namespace
+
+struct Library::Impl {
+  sqlite3* db = nullptr;
+  std::string path;
+  LibraryMode mode = LibraryMode::kReadWrite;
+  int schema_version = 0;
+
+  ~Impl() {
+    cache.clear();  // finalize before closing
+    if (db != nullptr) sqlite3_close_v2(db);
+  }
+
+  // An error naming the library and SQLite's reason, with a code a caller
+  // can branch on.
+  Status Error(const std::string& what, int rc) const {
+    const int primary = rc & 0xff;
+    std::string reason =
+        db != nullptr ? sqlite3_errmsg(db) : sqlite3_errstr(rc);
+    if (primary == SQLITE_NOTADB) {
+      return Status(StatusCode::kCorrupt,
+                    path + ": not a mocapdb library (not an SQLite database)");
+    }
+    if (primary == SQLITE_CORRUPT) {
+      return Status(StatusCode::kCorrupt,
+                    path + ": the library file is damaged (" + reason +
+                        "); restore it from a backup");
+    }
+    if (primary == SQLITE_BUSY || primary == SQLITE_LOCKED) {
+      return IoError(path + ": " + what +
+                     ": the library is locked by another process (" + reason +
+                     ")");
+    }
+    if (primary == SQLITE_READONLY) {
+      return IoError(path + ": " + what + ": the library is read-only (" +
+                     reason + ")");
+    }
+    if (primary == SQLITE_FULL) {
+      return IoError(path + ": " + what + ": disk full");
+    }
+    return IoError(path + ": " + what + ": " + reason);
+  }
+
+  Status Exec(const char* sql, const std::string& what) {
+    char* err = nullptr;
+    const int rc = sqlite3_exec(db, sql, nullptr, nullptr, &err);
+    sqlite3_free(err);
+    return rc == SQLITE_OK ? Status::Ok() : Error(what, rc);
+  }
+
+  Result<std::int64_t> QueryInt(const char* sql,
+                                const std::string& what) const {
+    Stmt s(db, sql);
+    const int rc = s.Step();
+    if (rc == SQLITE_ROW) return s.Int(0);
+    if (rc == SQLITE_DONE) return std::int64_t{0};
+    return Error(what, rc);
+  }
+
+  // Runs fn inside BEGIN IMMEDIATE ... COMMIT; rolls back on any error.
+  template <typename Fn>
+  Status Transaction(const std::string& what, Fn&& fn) {
+    if (Status s = Exec("BEGIN IMMEDIATE", what); !s.ok()) return s;
+    Status s = fn();
+    if (s.ok()) s = Exec("COMMIT", what);
+    if (!s.ok()) sqlite3_exec(db, "ROLLBACK", nullptr, nullptr, nullptr);
+    return s;
+  }
+
+  // Statements of the ingest hot path, prepared once per connection.
+  std::map<const char*, std::unique_ptr<Stmt>> cache;
+  Stmt& Cached(const char* sql) {
+    std::unique_ptr<Stmt>& s = cache[sql];
+    if (!s) s = std::make_unique<Stmt>(db, sql);
+    s->Reset();
+    return *s;
+  }
+
+  Status Migrate();
+  Result<std::int64_t> EnsureSkeleton(const Skeleton& skeleton,
+                                      const StorableMotion& storable);
+  std::map<std::string, std::int64_t> skeleton_ids;  // by hierarchy hash
+  Status InsertWindows(std::int64_t model_id, std::int64_t take_id,
+                       const TakeEncoding& e);
+  Status DeleteTake(std::int64_t take_id);
+  Status FillTakeDetails(std::vector<TakeInfo>* takes) const;
+};
+
+namespace {
+
+std::string HierarchyText(const Skeleton& skeleton) {
+  Motion empty;
+  empty.skeleton = skeleton;
+  empty.fps = 30;
+  empty.Resize(0);
+  return WriteBvh(empty);
+}
+
+}  // namespace
+
+std::string ContentHash(std::string_view bytes) {
+  const XXH128_hash_t h = XXH3_128bits(bytes.data(), bytes.size());
+  char buf[33];
+  std::snprintf(buf, sizeof buf, "%016llx%016llx",
+                static_cast<unsigned long long>(h.high64),
+                static_cast<unsigned long long>(h.low64));
+  return buf;
+}
+
+Status Library::Impl::Migrate() {
+  Result<std::int64_t> app =
+      QueryInt("PRAGMA application_id", "reading header");
+  if (!app.ok()) return app.status();
+  Result<std::int64_t> version =
+      QueryInt("PRAGMA user_version", "reading header");
+  if (!version.ok()) return version.status();
+  Result<std::int64_t> tables =
+      QueryInt("SELECT count(*) FROM sqlite_schema WHERE type = 'table'",
+               "reading schema");
+  if (!tables.ok()) return tables.status();
+  const bool empty = *tables == 0 && *version == 0 && *app == 0;
+  if (!empty && static_cast<std::uint32_t>(*app) != kLibraryApplicationId) {
+    return Status(StatusCode::kCorrupt,
+                  path + ": an SQLite database, but not a mocapdb library");
+  }
+  const int latest = LatestSchemaVersion();
+  if (*version > latest) {
+    return Unsupported(path + ": made by a newer mocapdb (schema version " +
+                       std::to_string(*version) + "; this build knows up to " +
+                       std::to_string(latest) +
+                       "); upgrade mocapdb to open it");
+  }
+  schema_version = static_cast<int>(*version);
+  if (schema_version == latest) return Status::Ok();
+  if (mode == LibraryMode::kReadOnly) {
+    return Unsupported(path + ": library schema version " +
+                       std::to_string(schema_version) + " needs upgrading to " +
+                       std::to_string(latest) +
+                       "; run any writing command on it (e.g. mocapdb ingest)");
+  }
+  for (const EmbeddedMigration& m : kMigrations) {
+    if (m.version <= schema_version) continue;
+    Status s = Transaction(std::string("applying ") + m.name, [&]() {
+      if (Status e = Exec(m.sql, std::string("applying ") + m.name); !e.ok())
+        return e;
+      const std::string bump =
+          "PRAGMA user_version = " + std::to_string(m.version) +
+          "; PRAGMA application_id = " + std::to_string(kLibraryApplicationId);
+      return Exec(bump.c_str(), "setting the schema version");
+    });
+    if (!s.ok()) return s;
+    schema_version = m.version;
+  }
+  return Status::Ok();
+}
+
+Library::Library(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Library::~Library() = default;
+const std::string& Library::path() const { return impl_->path; }
+int Library::schema_version() const { return impl_->schema_version; }
+
+Result<std::unique_ptr<Library>> Library::Open(const std::string& path,
+                                               LibraryMode mode) {
+  auto impl = std::make_unique<Impl>();
+  impl->path = path;
+  impl->mode = mode;
+  std::error_code ec;
+  if (mode == LibraryMode::kReadOnly && !fs::exists(path, ec)) {
+    return NotFound(path +
+                    ": no library here; create one with 'mocapdb ingest --db " +
+                    path + " --session NAME FILES...'");
+  }
+  if (fs::is_directory(path, ec)) {
+    return InvalidArgument(path + ": is a folder; --db needs a library file");
+  }
+  const int flags = mode == LibraryMode::kReadOnly
+                        ? SQLITE_OPEN_READONLY
+                        : SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE;
+  const int rc = sqlite3_open_v2(path.c_str(), &impl->db,
+                                 flags | SQLITE_OPEN_NOMUTEX, nullptr);
+  if (rc != SQLITE_OK) return impl->Error("opening", rc);
+  sqlite3_extended_result_codes(impl->db, 1);
+  sqlite3_busy_timeout(impl->db, 10000);
+  // The header check first: anything but an SQLite file fails here, before
+  // any pragma could write to it.
+  if (Result<std::int64_t> r = impl->QueryInt(
+          "SELECT count(*) FROM sqlite_schema", "reading header");
+      !r.ok()) {
+    return r.status();
+  }
+  if (Status s = impl->Exec("PRAGMA foreign_keys = ON", "configuring");
+      !s.ok()) {
+    return s;
+  }
+  if (mode == LibraryMode::kReadWrite) {
+    // 16 KB pages suit the motion and window BLOBs (fewer overflow pages);
+    // it only takes effect on a new, empty file.
+    if (Status s = impl->Exec("PRAGMA page_size = 16384", "configuring");
+        !s.ok()) {
+      return s;
+    }
+    if (Status s = impl->Migrate(); !s.ok()) return s;
+    if (Status s = impl->Exec("PRAGMA journal_mode = WAL; PRAGMA synchronous = "
+                              "NORMAL; PRAGMA wal_autocheckpoint = 2048",
+                              "configuring");
+        !s.ok()) {
+      return s;
+    }
+  } else if (Status s = impl->Migrate(); !s.ok()) {
+    return s;
+  }
+  return std::unique_ptr<Library>(new Library(std::move(impl)));
+}
+
+Result<std::int64_t> Library::EnsureSession(const SessionSpec& spec) {
+  if (spec.name.empty()) return InvalidArgument("a session needs a name");
+  std::int64_t id = 0;
+  Status st = impl_->Transaction("saving session " + spec.name, [&]() {
+    Stmt ins(impl_->db,
+             "INSERT INTO sessions(name, subject, capture_date, notes) "
+             "VALUES (?1, ?2, ?3, ?4) ON CONFLICT(name) DO UPDATE SET "
+             "subject = CASE WHEN ?2 = '' THEN subject ELSE ?2 END, "
+             "capture_date = CASE WHEN ?3 = '' THEN capture_date ELSE ?3 END, "
+             "notes = CASE WHEN ?4 = '' THEN notes ELSE ?4 END");
+    ins.Bind(1, spec.name)
+        .Bind(2, spec.subject)
+        .Bind(3, spec.capture_date)
+        .Bind(4, spec.notes);
+    if (int rc = ins.Step(); rc != SQLITE_DONE)
+      return impl_->Error("saving session", rc);
+    Stmt q(impl_->db, "SELECT id FROM sessions WHERE name = ?1");
+    q.Bind(1, spec.name);
+    if (int rc = q.Step(); rc != SQLITE_ROW)
+      return impl_->Error("saving session", rc);
+    id = q.Int(0);
+    return Status::Ok();
+  });
+  if (!st.ok()) return st;
+  return id;
+}
+
+Result<KnownFiles> Library::LoadKnownFiles() const {
+  KnownFiles k;
+  Stmt s(impl_->db, "SELECT id, content_hash, source_path FROM takes");
+  int rc;
+  while ((rc = s.Step()) == SQLITE_ROW) {
+    k.take_by_hash[s.Text(1)] = s.Int(0);
+    k.take_by_path[s.Text(2)] = {s.Int(0), s.Text(1)};
+  }
+  if (rc != SQLITE_DONE) return impl_->Error("listing takes", rc);
+  return k;
+}
+
+StorableMotion MakeStorable(const Motion& motion) {
+  StorableMotion s;
+  s.motion_blob = EncodeMotionBlob(motion);
+  s.hierarchy = HierarchyText(motion.skeleton);
+  s.hierarchy_hash = ContentHash(s.hierarchy);
+  return s;
+}
+
+Result<std::int64_t> Library::Impl::EnsureSkeleton(
+    const Skeleton& skeleton, const StorableMotion& storable) {
+  const std::string& text = storable.hierarchy;
+  const std::string& hash = storable.hierarchy_hash;
+  // Only committed ids are cached (see InsertTake), so a rolled-back take
+  // cannot leave a dangling one here.
+  if (auto it = skeleton_ids.find(hash); it != skeleton_ids.end())
+    return it->second;
+  Stmt q(db, "SELECT id FROM skeletons WHERE hash = ?1");
+  q.Bind(1, hash);
+  int rc = q.Step();
+  if (rc == SQLITE_ROW) return q.Int(0);
+  if (rc != SQLITE_DONE) return Error("saving skeleton", rc);
+  Stmt ins(db,
+           "INSERT INTO skeletons(hash, signature, num_joints, hierarchy) "
+           "VALUES (?1, ?2, ?3, ?4)");
+  ins.Bind(1, hash)
+      .Bind(2, SkeletonSignature(skeleton))
+      .Bind(3, skeleton.num_joints())
+      .Bind(4, text);
+  if ((rc = ins.Step()) != SQLITE_DONE) return Error("saving skeleton", rc);
+  return sqlite3_last_insert_rowid(db);
+}
+
+Status Library::Impl::InsertWindows(std::int64_t model_id, std::int64_t take_id,
+                                    const TakeEncoding& e) {
+  const int n = e.num_windows();
+  const std::size_t kf = e.keyframes, c = e.channels;
+  if (e.times.size() != n * kf || e.latents.size() != n * kf * c ||
+      (!e.codes.empty() && e.codes.size() != n * kf)) {
+    return Status(StatusCode::kInternal, "encoding arrays of the wrong size");
+  }
+  Stmt& del =
+      Cached("DELETE FROM windows WHERE model_id = ?1 AND take_id = ?2");
+  del.Bind(1, model_id).Bind(2, take_id);
+  if (int rc = del.Step(); rc != SQLITE_DONE)
+    return Error("replacing windows", rc);
+  Stmt& ins = Cached(
+      "INSERT INTO windows(model_id, take_id, start_frame, times, codes, "
+      "latents) VALUES (?1, ?2, ?3, ?4, ?5, ?6)");
+  for (int w = 0; w < n; ++w) {
+    ins.Bind(1, model_id).Bind(2, take_id).Bind(3, e.start_frames[w]);
+    ins.BindBlob(4, e.times.data() + w * kf, kf * sizeof(float));
+    if (e.codes.empty()) {
+      ins.BindNull(5);
+    } else {
+      ins.BindBlob(5, e.codes.data() + w * kf, kf * sizeof(std::uint16_t));
+    }
+    ins.BindBlob(6, e.latents.data() + w * kf * c, kf * c * sizeof(float));
+    if (int rc = ins.Step(); rc != SQLITE_DONE)
+      return Error("storing windows", rc);
+    ins.Reset();
+  }
+  Stmt& mark = Cached(
+      "INSERT OR REPLACE INTO encoded_takes(model_id, take_id, "
+      "stride_frames, num_windows) VALUES (?1, ?2, ?3, ?4)");
+  mark.Bind(1, model_id).Bind(2, take_id).Bind(3, e.stride_frames).Bind(4, n);
+  if (int rc = mark.Step(); rc != SQLITE_DONE)
+    return Error("storing windows", rc);
+  return Status::Ok();
+}
+
+Status Library::Impl::DeleteTake(std::int64_t take_id) {
+  Stmt del(db, "DELETE FROM takes WHERE id = ?1");
+  del.Bind(1, take_id);
+  if (int rc = del.Step(); rc != SQLITE_DONE)
+    return Error("replacing take", rc);
+  return Status::Ok();
+}
+
+Result<std::int64_t> Library::InsertTake(const NewTake& t) {
+  if (t.motion == nullptr) return InvalidArgument("InsertTake needs a motion");
+  std::int64_t take_id = 0;
+  StorableMotion computed;
+  if (t.storable == nullptr) computed = MakeStorable(*t.motion);
+  const StorableMotion& storable = t.storable ? *t.storable : computed;
+  const std::string& blob = storable.motion_blob;
+  std::int64_t skeleton_id = 0;
+  Status st = impl_->Transaction("storing " + t.source_path, [&]() -> Status {
+    if (t.replaces_take) {
+      if (Status s = impl_->DeleteTake(*t.replaces_take); !s.ok()) return s;
+    }
+    Result<std::int64_t> skel =
+        impl_->EnsureSkeleton(t.motion->skeleton, storable);
+    if (!skel.ok()) return skel.status();
+    skeleton_id = *skel;
+    Stmt& ins = impl_->Cached(
+        "INSERT INTO takes(session_id, name, source_path, content_hash, "
+        "source_bytes, skeleton_id, fps, num_frames) "
+        "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)");
+    ins.Bind(1, t.session_id)
+        .Bind(2, t.name)
+        .Bind(3, t.source_path)
+        .Bind(4, t.content_hash)
+        .Bind(5, t.source_bytes)
+        .Bind(6, *skel)
+        .Bind(7, t.motion->fps)
+        .Bind(8, t.motion->num_frames);
+    if (int rc = ins.Step(); rc != SQLITE_DONE)
+      return impl_->Error("storing take " + t.name, rc);
+    take_id = sqlite3_last_insert_rowid(impl_->db);
+    Stmt& mot =
+        impl_->Cached("INSERT INTO take_motion(take_id, data) VALUES (?1, ?2)");
+    mot.Bind(1, take_id).BindBlob(2, blob.data(), blob.size());
+    if (int rc = mot.Step(); rc != SQLITE_DONE)
+      return impl_->Error("storing motion of " + t.name, rc);
+    Stmt& lab = impl_->Cached(
+        "INSERT OR IGNORE INTO take_labels(take_id, key, value) "
+        "VALUES (?1, ?2, ?3)");
+    for (const Label& l : t.labels) {
+      lab.Bind(1, take_id).Bind(2, l.key).Bind(3, l.value);
+      if (int rc = lab.Step(); rc != SQLITE_DONE)
+        return impl_->Error("storing labels of " + t.name, rc);
+      lab.Reset();
+    }
+    if (t.model_id && t.encoding != nullptr) {
+      return impl_->InsertWindows(*t.model_id, take_id, *t.encoding);
+    }
+    return Status::Ok();
+  });
+  if (!st.ok()) return st;
+  impl_->skeleton_ids[storable.hierarchy_hash] = skeleton_id;
+  return take_id;
+}
+
+Result<std::vector<SessionInfo>> Library::ListSessions() const {
+  Stmt s(impl_->db,
+         "SELECT s.id, s.name, s.subject, s.capture_date, s.notes, "
+         "s.created_at, count(t.id), coalesce(sum(t.num_frames), 0), "
+         "coalesce(sum(max(t.num_frames - 1, 0) / t.fps), 0) "
+         "FROM sessions s LEFT JOIN takes t ON t.session_id = s.id "
+         "GROUP BY s.id ORDER BY s.name");
+  std::vector<SessionInfo> out;
+  int rc;
+  while ((rc = s.Step()) == SQLITE_ROW) {
+    SessionInfo i;
+    i.id = s.Int(0);
+    i.name = s.Text(1);
+    i.subject = s.Text(2);
+    i.capture_date = s.Text(3);
+    i.notes = s.Text(4);
+    i.created_at = s.Text(5);
+    i.takes = s.Int(6);
+    i.frames = s.Int(7);
+    i.seconds = s.Double(8);
+    out.push_back(std::move(i));
+  }
+  if (rc != SQLITE_DONE) return impl_->Error("listing sessions", rc);
+  return out;
+}
+
+Status Library::Impl::FillTakeDetails(std::vector<TakeInfo>* takes) const {
+  std::map<std::int64_t, TakeInfo*> by_id;
+  for (TakeInfo& t : *takes) by_id[t.id] = &t;
+  Stmt l(db,
+         "SELECT take_id, key, value FROM take_labels ORDER BY take_id, key, "
+         "value");
+  int rc;
+  while ((rc = l.Step()) == SQLITE_ROW) {
+    auto it = by_id.find(l.Int(0));
+    if (it != by_id.end()) it->second->labels.push_back({l.Text(1), l.Text(2)});
+  }
+  if (rc != SQLITE_DONE) return Error("listing labels", rc);
+  Stmt e(db, "SELECT take_id, model_id FROM encoded_takes ORDER BY model_id");
+  while ((rc = e.Step()) == SQLITE_ROW) {
+    auto it = by_id.find(e.Int(0));
+    if (it != by_id.end()) it->second->encoded_by.push_back(e.Int(1));
+  }
+  if (rc != SQLITE_DONE) return Error("listing encodings", rc);
+  return Status::Ok();
+}
+
+namespace {
+constexpr const char* kTakeColumns =
+    "SELECT t.id, t.session_id, s.name, t.name, t.source_path, "
+    "t.content_hash, t.source_bytes, t.skeleton_id, t.fps, t.num_frames, "
+    "t.ingested_at FROM takes t JOIN sessions s ON s.id = t.session_id ";
+
+TakeInfo ReadTake(const Stmt& s) {
+  TakeInfo t;
+  t.id = s.Int(0);
+  t.session_id = s.Int(1);
+  t.session = s.Text(2);
+  t.name = s.Text(3);
+  t.source_path = s.Text(4);
+  t.content_hash = s.Text(5);
+  t.source_bytes = s.Int(6);
+  t.skeleton_id = s.Int(7);
+  t.fps = s.Double(8);
+  t.num_frames = static_cast<int>(s.Int(9));
+  t.ingested_at = s.Text(10);
+  return t;
+}
+}  // namespace
+
+Result<std::vector<TakeInfo>> Library::ListTakes(const TakeFilter& f) const {
+  std::string sql =
+      std::string(kTakeColumns) + "WHERE (?1 = '' OR s.name = ?1)";
+  std::string key, value = f.label;
+  if (const auto eq = f.label.find('='); eq != std::string::npos) {
+    key = f.label.substr(0, eq);
+    value = f.label.substr(eq + 1);
+  }
+  if (!f.label.empty()) {
+    sql +=
+        " AND t.id IN (SELECT take_id FROM take_labels WHERE value = ?2 AND "
+        "(?3 = '' OR key = ?3))";
+  }
+  sql += " ORDER BY s.name, t.name";
+  Stmt s(impl_->db, sql.c_str());
+  s.Bind(1, f.session);
+  if (!f.label.empty()) s.Bind(2, value).Bind(3, key);
+  std::vector<TakeInfo> out;
+  int rc;
+  while ((rc = s.Step()) == SQLITE_ROW) out.push_back(ReadTake(s));
+  if (rc != SQLITE_DONE) return impl_->Error("listing takes", rc);
+  if (Status st = impl_->FillTakeDetails(&out); !st.ok()) return st;
+  return out;
+}
+
+Result<TakeInfo> Library::FindTake(const std::string& ref) const {
+  std::vector<TakeInfo> found;
+  auto run = [&](const std::string& where, auto bind) -> Status {
+    Stmt s(impl_->db, (std::string(kTakeColumns) + where).c_str());
+    bind(s);
+    int rc;
+    while ((rc = s.Step()) == SQLITE_ROW) found.push_back(ReadTake(s));
+    return rc == SQLITE_DONE ? Status::Ok() : impl_->Error("finding take", rc);
+  };
+  Status st;
+  if (const auto slash = ref.find('/'); slash != std::string::npos) {
+    st = run("WHERE s.name = ?1 AND t.name = ?2", [&](Stmt& s) {
+      s.Bind(1, ref.substr(0, slash)).Bind(2, ref.substr(slash + 1));
+    });
+  } else {
+    st = run("WHERE t.name = ?1", [&](Stmt& s) { s.Bind(1, ref); });
+    if (st.ok() && found.empty() && !ref.empty() &&
+        ref.find_first_not_of("0123456789") == std::string::npos &&
+        ref.size() < 19) {
+      st = run("WHERE t.id = ?1",
+               [&](Stmt& s) { s.Bind(1, std::int64_t{std::stoll(ref)}); });
+    }
+  }
+  if (!st.ok()) return st;
+  if (found.empty()) {
+    return NotFound("no take '" + ref +
+                    "' in the library (see 'mocapdb takes'; use SESSION/NAME "
+                    "or the take id)");
+  }
+  if (found.size() > 1) {
+    std::string sessions;
+    for (const TakeInfo& t : found) sessions += " " + t.session + "/" + t.name;
+    return InvalidArgument("take name '" + ref +
+                           "' is in several sessions; say which:" + sessions);
+  }
+  if (Status s = impl_->FillTakeDetails(&found); !s.ok()) return s;
+  return found.front();
+}
+
+Result<Skeleton> Library::LoadSkeleton(std::int64_t skeleton_id) const {
+  Stmt s(impl_->db, "SELECT hierarchy FROM skeletons WHERE id = ?1");
+  s.Bind(1, skeleton_id);
+  const int rc = s.Step();
+  if (rc == SQLITE_DONE)
+    return NotFound("skeleton " + std::to_string(skeleton_id) + " missing");
+  if (rc != SQLITE_ROW) return impl_->Error("reading skeleton", rc);
+  Result<Motion> m = ParseBvh(
+      s.Text(0), impl_->path + ": skeleton " + std::to_string(skeleton_id));
+  if (!m.ok()) return Status(StatusCode::kCorrupt, m.status().message());
+  return m->skeleton;
+}
+
+Result<Motion> Library::LoadMotion(std::int64_t take_id) const {
+  Stmt s(impl_->db,
+         "SELECT t.skeleton_id, t.fps, m.data FROM takes t JOIN take_motion m "
+         "ON m.take_id = t.id WHERE t.id = ?1");
+  s.Bind(1, take_id);
+  const int rc = s.Step();
+  if (rc == SQLITE_DONE)
+    return NotFound("take " + std::to_string(take_id) + " has no motion");
+  if (rc != SQLITE_ROW) return impl_->Error("reading motion", rc);
+  Result<Skeleton> skel = LoadSkeleton(s.Int(0));
+  if (!skel.ok()) return skel.status();
+  Result<Motion> m = DecodeMotionBlob(s.Blob(2), *skel, s.Double(1));
+  if (!m.ok()) {
+    return Status(m.status().code(), impl_->path + ": take " +
+                                         std::to_string(take_id) + ": " +
+                                         m.status().message());
+  }
+  return m;
+}
+
+Result<LibraryStats> Library::Stats() const {
+  LibraryStats st;
+  {
+    Stmt s(impl_->db,
+           "SELECT (SELECT count(*) FROM sessions), count(*), "
+           "coalesce(sum(num_frames), 0), "
+           "coalesce(sum(max(num_frames - 1, 0) / fps), 0), "
+           "coalesce(sum(source_bytes), 0), "
+           "(SELECT count(*) FROM skeletons), (SELECT count(*) FROM models), "
+           "(SELECT coalesce(sum(length(data)), 0) FROM take_motion) "
+           "FROM takes");
+    if (int rc = s.Step(); rc != SQLITE_ROW)
+      return impl_->Error("reading stats", rc);
+    st.sessions = s.Int(0);
+    st.takes = s.Int(1);
+    st.frames = s.Int(2);
+    st.hours = s.Double(3) / 3600.0;
+    st.source_bytes = s.Int(4);
+    st.skeletons = s.Int(5);
+    st.models = s.Int(6);
+    st.motion_bytes = s.Int(7);
+  }
+  Result<std::optional<std::int64_t>> active = ActiveModel();
+  if (!active.ok()) return active.status();
+  st.active_model = *active;
+  Stmt m(impl_->db,
+         "SELECT m.id, m.name, "
+         "(SELECT count(*) FROM encoded_takes e WHERE e.model_id = m.id), "
+         "(SELECT count(*) FROM windows w WHERE w.model_id = m.id), "
+         "(SELECT coalesce(sum(length(times) + coalesce(length(codes), 0) + "
+         "length(latents)), 0) FROM windows w WHERE w.model_id = m.id) "
+         "FROM models m ORDER BY m.id");
+  int rc;
+  while ((rc = m.Step()) == SQLITE_ROW) {
+    st.per_model.push_back({m.Int(0), m.Text(1), m.Int(3), m.Int(2), m.Int(4)});
+  }
+  if (rc != SQLITE_DONE) return impl_->Error("reading stats", rc);
+  std::error_code ec;
+  for (const char* suffix : {"", "-wal"}) {
+    const auto n = fs::file_size(impl_->path + suffix, ec);
+    if (!ec) st.db_bytes += static_cast<std::int64_t>(n);
+  }
+  return st;
+}
+
+// ---- models -------------------------------------------------------------
+
+Result<std::int64_t> Library::AddModel(const NewModel& m) {
+  std::int64_t id = 0;
+  Status st = impl_->Transaction("registering model " + m.name, [&]() {
+    Stmt s(impl_->db,
+           "INSERT INTO models(name, variant, spacing, fps, window_frames, "
+           "keyframes, channels, skeleton_signature, config, training_stats, "
+           "data) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)");
+    s.Bind(1, m.name)
+        .Bind(2, m.variant)
+        .Bind(3, m.spacing)
+        .Bind(4, m.fps)
+        .Bind(5, m.window_frames)
+        .Bind(6, m.keyframes)
+        .Bind(7, m.channels)
+        .Bind(8, m.skeleton_signature)
+        .Bind(9, m.config_json)
+        .Bind(10, m.training_stats_json.empty() ? std::string("{}")
+                                                : m.training_stats_json)
+        .BindBlob(11, m.bytes.data(), m.bytes.size());
+    if (int rc = s.Step(); rc != SQLITE_DONE)
+      return impl_->Error("registering model", rc);
+    id = sqlite3_last_insert_rowid(impl_->db);
+    return Status::Ok();
+  });
+  if (!st.ok()) return st;
+  return id;
+}
+
+Status Library::SetActiveModel(std::int64_t model_id) {
+  if (Result<ModelRecord> m = GetModel(model_id); !m.ok()) return m.status();
+  return impl_->Transaction("activating model", [&]() {
+    Stmt s(impl_->db,
+           "INSERT OR REPLACE INTO settings(key, value) VALUES "
+           "('active_model', ?1)");
+    s.Bind(1, std::to_string(model_id));
+    const int rc = s.Step();
+    return rc == SQLITE_DONE ? Status::Ok()
+                             : impl_->Error("activating model", rc);
+  });
+}
+
+Result<std::optional<std::int64_t>> Library::ActiveModel() const {
+  Stmt s(impl_->db, "SELECT value FROM settings WHERE key = 'active_model'");
+  const int rc = s.Step();
+  if (rc == SQLITE_DONE) return std::optional<std::int64_t>();
+  if (rc != SQLITE_ROW) return impl_->Error("reading settings", rc);
+  const std::string v = s.Text(0);
+  char* end = nullptr;
+  const long long id = std::strtoll(v.c_str(), &end, 10);
+  if (v.empty() || *end != '\0') {
+    return Status(
+        StatusCode::kCorrupt,
+        impl_->path + ": settings.active_model is not an id: '" + v + "'");
+  }
+  return std::optional<std::int64_t>(id);
+}
+
+namespace {
+constexpr const char* kModelColumns =
+    "SELECT m.id, m.name, m.variant, m.spacing, m.skeleton_signature, "
+    "m.config, m.training_stats, m.created_at, m.fps, m.window_frames, "
+    "m.keyframes, m.channels, length(m.data), "
+    "(SELECT count(*) FROM windows w WHERE w.model_id = m.id), "
+    "(SELECT count(*) FROM encoded_takes e WHERE e.model_id = m.id) "
+    "FROM models m ";
+
+ModelRecord ReadModel(const Stmt& s, std::optional<std::int64_t> active) {
+  ModelRecord r;
+  r.id = s.Int(0);
+  r.name = s.Text(1);
+  r.variant = s.Text(2);
+  r.spacing = s.Text(3);
+  r.skeleton_signature = s.Text(4);
+  r.config_json = s.Text(5);
+  r.training_stats_json = s.Text(6);
+  r.created_at = s.Text(7);
+  r.fps = s.Double(8);
+  r.window_frames = static_cast<int>(s.Int(9));
+  r.keyframes = static_cast<int>(s.Int(10));
+  r.channels = static_cast<int>(s.Int(11));
+  r.bytes = s.Int(12);
+  r.windows = s.Int(13);
+  r.encoded_takes = s.Int(14);
+  r.active = active && *active == r.id;
+  return r;
+}
+}  // namespace
+
+Result<std::vector<ModelRecord>> Library::ListModels() const {
+  Result<std::optional<std::int64_t>> active = ActiveModel();
+  if (!active.ok()) return active.status();
+  Stmt s(impl_->db, (std::string(kModelColumns) + "ORDER BY m.id").c_str());
+  std::vector<ModelRecord> out;
+  int rc;
+  while ((rc = s.Step()) == SQLITE_ROW) out.push_back(ReadModel(s, *active));
+  if (rc != SQLITE_DONE) return impl_->Error("listing models", rc);
+  return out;
+}
+
+Result<ModelRecord> Library::GetModel(std::int64_t model_id) const {
+  Result<std::optional<std::int64_t>> active = ActiveModel();
+  if (!active.ok()) return active.status();
+  Stmt s(impl_->db, (std::string(kModelColumns) + "WHERE m.id = ?1").c_str());
+  s.Bind(1, model_id);
+  const int rc = s.Step();
+  if (rc == SQLITE_DONE) {
+    return NotFound("no model " + std::to_string(model_id) +
+                    " in the library (see 'mocapdb models')");
+  }
+  if (rc != SQLITE_ROW) return impl_->Error("reading model", rc);
+  return ReadModel(s, *active);
+}
+
+Result<std::string> Library::ModelBytes(std::int64_t model_id) const {
+  Stmt s(impl_->db, "SELECT data FROM models WHERE id = ?1");
+  s.Bind(1, model_id);
+  const int rc = s.Step();
+  if (rc == SQLITE_DONE)
+    return NotFound("no model " + std::to_string(model_id) + " in the library");
+  if (rc != SQLITE_ROW) return impl_->Error("reading model", rc);
+  return std::string(s.Blob(0));
+}
+
+Result<std::vector<std::int64_t>> Library::TakesNotEncodedBy(
+    std::int64_t model_id) const {
+  Stmt s(impl_->db,
+         "SELECT t.id FROM takes t WHERE NOT EXISTS (SELECT 1 FROM "
+         "encoded_takes e WHERE e.take_id = t.id AND e.model_id = ?1) "
+         "ORDER BY t.id");
+  s.Bind(1, model_id);
+  std::vector<std::int64_t> out;
+  int rc;
+  while ((rc = s.Step()) == SQLITE_ROW) out.push_back(s.Int(0));
+  if (rc != SQLITE_DONE) return impl_->Error("listing takes", rc);
+  return out;
+}
+
+Status Library::StoreEncoding(std::int64_t model_id, std::int64_t take_id,
+                              const TakeEncoding& encoding) {
+  return impl_->Transaction("storing windows", [&]() {
+    return impl_->InsertWindows(model_id, take_id, encoding);
+  });
+}
+
+Result<TakeEncoding> Library::LoadEncoding(std::int64_t model_id,
+                                           std::int64_t take_id) const {
+  Result<ModelRecord> model = GetModel(model_id);
+  if (!model.ok()) return model.status();
+  TakeEncoding e;
+  e.keyframes = model->keyframes;
+  e.channels = model->channels;
+  {
+    Stmt s(impl_->db,
+           "SELECT stride_frames FROM encoded_takes WHERE model_id = ?1 AND "
+           "take_id = ?2");
+    s.Bind(1, model_id).Bind(2, take_id);
+    const int rc = s.Step();
+    if (rc == SQLITE_DONE) {
+      return NotFound("take " + std::to_string(take_id) +
+                      " is not encoded by model " + std::to_string(model_id) +
+                      "; run 'mocapdb reindex' to encode it");
+    }
+    if (rc != SQLITE_ROW) return impl_->Error("reading windows", rc);
+    e.stride_frames = static_cast<int>(s.Int(0));
+  }
+  Stmt s(impl_->db,
+         "SELECT start_frame, times, codes, latents FROM windows WHERE "
+         "model_id = ?1 AND take_id = ?2 ORDER BY start_frame");
+  s.Bind(1, model_id).Bind(2, take_id);
+  const std::size_t kf = e.keyframes, c = e.channels;
+  int rc;
+  while ((rc = s.Step()) == SQLITE_ROW) {
+    const std::string_view times = s.Blob(1), codes = s.Blob(2),
+                           latents = s.Blob(3);
+    if (times.size() != kf * 4 || latents.size() != kf * c * 4 ||
+        (!codes.empty() && codes.size() != kf * 2)) {
+      return Status(StatusCode::kCorrupt, impl_->path + ": a window of take " +
+                                              std::to_string(take_id) +
+                                              " has the wrong size");
+    }
+    e.start_frames.push_back(static_cast<int>(s.Int(0)));
+    const std::size_t w = e.start_frames.size() - 1;
+    e.times.resize((w + 1) * kf);
+    std::memcpy(e.times.data() + w * kf, times.data(), times.size());
+    e.latents.resize((w + 1) * kf * c);
+    std::memcpy(e.latents.data() + w * kf * c, latents.data(), latents.size());
+    if (!codes.empty()) {
+      e.codes.resize((w + 1) * kf);
+      std::memcpy(e.codes.data() + w * kf, codes.data(), codes.size());
+    }
+  }
+  if (rc != SQLITE_DONE) return impl_->Error("reading windows", rc);
+  return e;
+}
+
+Result<std::vector<std::string>> Library::CheckConsistency() const {
+  std::vector<std::string> problems;
+  {
+    Stmt s(impl_->db, "PRAGMA integrity_check");
+    int rc;
+    while ((rc = s.Step()) == SQLITE_ROW) {
+      if (s.Text(0) != "ok") problems.push_back("integrity: " + s.Text(0));
+    }
+    if (rc != SQLITE_DONE) return impl_->Error("checking integrity", rc);
+  }
+  struct Check {
+    const char* what;
+    const char* sql;
+  };
+  const Check checks[] = {
+      {"takes without motion",
+       "SELECT count(*) FROM takes t WHERE NOT EXISTS (SELECT 1 FROM "
+       "take_motion m WHERE m.take_id = t.id)"},
+      {"encoded takes whose window count differs",
+       "SELECT count(*) FROM encoded_takes e WHERE e.num_windows != (SELECT "
+       "count(*) FROM windows w WHERE w.model_id = e.model_id AND w.take_id = "
+       "e.take_id)"},
+      {"windows of takes not marked encoded",
+       "SELECT count(*) FROM windows w WHERE NOT EXISTS (SELECT 1 FROM "
+       "encoded_takes e WHERE e.model_id = w.model_id AND e.take_id = "
+       "w.take_id)"},
+      {"foreign key violations",
+       "SELECT count(*) FROM pragma_foreign_key_check"},
+  };
+  for (const Check& c : checks) {
+    Result<std::int64_t> n = impl_->QueryInt(c.sql, "checking consistency");
+    if (!n.ok()) return n.status();
+    if (*n != 0) problems.push_back(std::to_string(*n) + " " + c.what);
+  }
+  return problems;
+}
+
+}  // namespace mocapdb

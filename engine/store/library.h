@@ -1,0 +1,204 @@
+// The SQLite library: sessions, takes and their raw motion, skeletons,
+// labels, models and per-(model, window) encodings. sqlite3 stays behind the
+// pimpl; every error comes back as a Status naming the library file.
+//
+// Durability: WAL, synchronous=NORMAL, foreign keys on, a busy timeout, and
+// one transaction per take (its row, motion, labels and, when encoded, all
+// of its windows), so a crash or kill leaves either all of a take or none.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "engine/base/status.h"
+#include "engine/motion/motion.h"
+
+namespace mocapdb {
+
+constexpr std::uint32_t kLibraryApplicationId = 0x4D434442;  // 'MCDB'
+
+enum class LibraryMode {
+  kReadWrite,  // creates the file and applies migrations as needed
+  kReadOnly,   // never writes; the file must exist and be current
+};
+
+struct SessionSpec {
+  std::string name;
+  // Empty fields leave an existing session's value unchanged.
+  std::string subject, capture_date, notes;
+};
+
+struct SessionInfo {
+  std::int64_t id = 0;
+  std::string name, subject, capture_date, notes, created_at;
+  std::int64_t takes = 0, frames = 0;
+  double seconds = 0;  // sum of take durations
+};
+
+struct Label {
+  std::string key, value;
+  bool operator==(const Label&) const = default;
+};
+
+struct TakeInfo {
+  std::int64_t id = 0, session_id = 0, skeleton_id = 0;
+  std::string session, name, source_path, content_hash, ingested_at;
+  std::int64_t source_bytes = 0;
+  double fps = 0;
+  int num_frames = 0;
+  double duration_s() const {
+    return num_frames > 1 ? (num_frames - 1) / fps : 0;
+  }
+  std::vector<Label> labels;
+  std::vector<std::int64_t> encoded_by;  // model ids
+};
+
+// Windows of one take under one model, as the indexer computed them.
+struct TakeEncoding {
+  int stride_frames = 0;  // at the model's fps
+  int keyframes = 0, channels = 0;
+  std::vector<int> start_frames;     // [window]
+  std::vector<float> times;          // [window][KF]
+  std::vector<std::uint16_t> codes;  // [window][KF]; empty for AE models
+  std::vector<float> latents;        // [window][KF][C]
+  int num_windows() const { return static_cast<int>(start_frames.size()); }
+};
+
+// The CPU-heavy part of storing a take (motion BLOB, skeleton text and
+// hash), computable on any thread before the write.
+struct StorableMotion {
+  std::string motion_blob, hierarchy, hierarchy_hash;
+};
+StorableMotion MakeStorable(const Motion& motion);
+
+struct NewTake {
+  std::int64_t session_id = 0;
+  std::string name, source_path, content_hash;
+  std::int64_t source_bytes = 0;
+  const Motion* motion = nullptr;  // not owned
+  // Optional precomputed MakeStorable(*motion); computed when null.
+  const StorableMotion* storable = nullptr;
+  std::vector<Label> labels;
+  // When set, this take (a changed file at a known path) is deleted in the
+  // same transaction.
+  std::optional<std::int64_t> replaces_take;
+  // When set, the encoding is stored in the same transaction.
+  std::optional<std::int64_t> model_id;
+  const TakeEncoding* encoding = nullptr;
+};
+
+struct NewModel {
+  std::string name, variant, spacing, skeleton_signature, config_json,
+      training_stats_json;
+  double fps = 0;
+  int window_frames = 0, keyframes = 0, channels = 0;
+  std::string bytes;  // the model file
+};
+
+struct ModelRecord {
+  std::int64_t id = 0;
+  std::string name, variant, spacing, skeleton_signature, config_json,
+      training_stats_json, created_at;
+  double fps = 0;
+  int window_frames = 0, keyframes = 0, channels = 0;
+  std::int64_t bytes = 0;
+  bool active = false;
+  std::int64_t windows = 0, encoded_takes = 0;
+};
+
+struct LibraryStats {
+  std::int64_t sessions = 0, takes = 0, frames = 0, skeletons = 0, models = 0;
+  double hours = 0;
+  std::int64_t db_bytes = 0;      // main file + WAL on disk
+  std::int64_t motion_bytes = 0;  // raw motion BLOBs
+  std::int64_t source_bytes = 0;  // the ingested BVH files
+  std::optional<std::int64_t> active_model;
+  struct PerModel {
+    std::int64_t model_id = 0;
+    std::string name;
+    std::int64_t windows = 0, encoded_takes = 0, encoding_bytes = 0;
+  };
+  std::vector<PerModel> per_model;
+};
+
+struct TakeFilter {
+  std::string session;  // exact session name; empty: all
+  std::string label;    // "value" or "key=value"; empty: all
+};
+
+// What ingest needs to know up front to skip work: content hashes and source
+// paths already in the library.
+struct KnownFiles {
+  std::map<std::string, std::int64_t> take_by_hash;
+  struct AtPath {
+    std::int64_t take_id;
+    std::string content_hash;
+  };
+  std::map<std::string, AtPath> take_by_path;
+};
+
+class Library {
+ public:
+  ~Library();
+  Library(const Library&) = delete;
+  Library& operator=(const Library&) = delete;
+
+  // A non-SQLite file, another application's database, a library from a
+  // newer mocapdb, or a damaged file is an error (kCorrupt / kUnsupported),
+  // and the file is left untouched.
+  static Result<std::unique_ptr<Library>> Open(const std::string& path,
+                                               LibraryMode mode);
+  const std::string& path() const;
+  int schema_version() const;
+
+  // ---- sessions and takes ---------------------------------------------
+  // Creates the session, or updates the non-empty fields of an existing one.
+  Result<std::int64_t> EnsureSession(const SessionSpec& spec);
+  Result<KnownFiles> LoadKnownFiles() const;
+  // One transaction: skeleton (deduplicated), take, motion, labels and the
+  // optional encoding. Returns the take id.
+  Result<std::int64_t> InsertTake(const NewTake& take);
+  Result<std::vector<SessionInfo>> ListSessions() const;
+  Result<std::vector<TakeInfo>> ListTakes(const TakeFilter& filter = {}) const;
+  // By id, by "session/name", or by a name unique in the library.
+  Result<TakeInfo> FindTake(const std::string& ref) const;
+  Result<Motion> LoadMotion(std::int64_t take_id) const;
+  Result<Skeleton> LoadSkeleton(std::int64_t skeleton_id) const;
+  Result<LibraryStats> Stats() const;
+
+  // ---- models and encodings --------------------------------------------
+  Result<std::int64_t> AddModel(const NewModel& model);
+  Status SetActiveModel(std::int64_t model_id);
+  Result<std::optional<std::int64_t>> ActiveModel() const;
+  Result<std::vector<ModelRecord>> ListModels() const;
+  Result<ModelRecord> GetModel(std::int64_t model_id) const;
+  Result<std::string> ModelBytes(std::int64_t model_id) const;
+  // Takes without a complete encoding by this model, in id order.
+  Result<std::vector<std::int64_t>> TakesNotEncodedBy(
+      std::int64_t model_id) const;
+  // Replaces the take's windows for this model, in one transaction.
+  Status StoreEncoding(std::int64_t model_id, std::int64_t take_id,
+                       const TakeEncoding& encoding);
+  Result<TakeEncoding> LoadEncoding(std::int64_t model_id,
+                                    std::int64_t take_id) const;
+
+  // PRAGMA integrity_check plus mocapdb's own invariants (every take has
+  // its motion, every encoded take has exactly its windows, no orphan
+  // windows). An empty list means healthy.
+  Result<std::vector<std::string>> CheckConsistency() const;
+
+  struct Impl;
+
+ private:
+  explicit Library(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+// XXH3-128 of bytes, as 32 lowercase hex digits.
+std::string ContentHash(std::string_view bytes);
+
+}  // namespace mocapdb

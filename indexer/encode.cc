@@ -1,0 +1,133 @@
+#include "indexer/encode.h"
+
+#include <chrono>
+#include <cmath>
+
+#include "engine/base/progress.h"
+#include "engine/model/features.h"
+#include "engine/motion/motion_ops.h"
+
+namespace mocapdb {
+
+int LibraryStrideFrames(const KeyframeModel& model, double stride_s) {
+  return std::max(
+      1, static_cast<int>(std::lround(stride_s * model.config().window.fps)));
+}
+
+Result<TakeEncoding> EncodeTake(const KeyframeModel& model,
+                                const Motion& motion, double stride_s) {
+  if (Status s = model.CheckSkeleton(motion.skeleton); !s.ok()) return s;
+  Result<Motion> resampled = Resample(motion, model.config().window.fps);
+  if (!resampled.ok()) return resampled.status();
+  TakeEncoding out;
+  out.stride_frames = LibraryStrideFrames(model, stride_s);
+  out.keyframes = model.keyframes();
+  out.channels = model.config().channels;
+  const int t = model.frames();
+  out.start_frames = WindowStarts(resampled->num_frames, t, out.stride_frames);
+  const int n = out.num_windows();
+  if (n == 0) return out;
+  const PreparedTake prepared = PrepareTake(*resampled, model.layout());
+  const std::size_t wf = static_cast<std::size_t>(t) * model.dim();
+  std::vector<float> windows(n * wf);
+  for (int w = 0; w < n; ++w) {
+    ExtractWindow(prepared, out.start_frames[w], t, windows.data() + w * wf);
+  }
+  Result<KeyframeEncoding> e = model.Encode(windows.data(), n);
+  if (!e.ok()) return e.status();
+  out.times = std::move(e->times);
+  out.codes = std::move(e->codes);
+  out.latents = std::move(e->latents);
+  return out;
+}
+
+Result<std::unique_ptr<KeyframeModel>> LoadLibraryModel(const Library& library,
+                                                        std::int64_t model_id) {
+  Result<std::string> bytes = library.ModelBytes(model_id);
+  if (!bytes.ok()) return bytes.status();
+  return KeyframeModel::FromBytes(
+      *bytes, library.path() + ": model " + std::to_string(model_id));
+}
+
+Result<std::int64_t> RegisterModel(Library* library, const KeyframeModel& model,
+                                   const std::string& name) {
+  const ModelConfig& c = model.config();
+  NewModel m;
+  m.name = name;
+  m.variant = VariantName(c.variant);
+  m.spacing = SpacingName(c.spacing);
+  m.fps = c.window.fps;
+  m.window_frames = c.window.frames();
+  m.keyframes = c.window.keyframes();
+  m.channels = c.channels;
+  m.skeleton_signature = model.skeleton_signature();
+  m.config_json = ConfigToJson(c);
+  m.training_stats_json = model.training_stats();
+  m.bytes = model.ToBytes();
+  return library->AddModel(m);
+}
+
+Result<ReindexReport> Reindex(Library* library, const ReindexOptions& opt) {
+  const auto t0 = std::chrono::steady_clock::now();
+  ReindexReport report;
+  if (opt.model_id) {
+    report.model_id = *opt.model_id;
+  } else {
+    Result<std::optional<std::int64_t>> active = library->ActiveModel();
+    if (!active.ok()) return active.status();
+    if (!*active) {
+      return NotFound(
+          "the library has no active model; train one with 'mocapdb train "
+          "--db " +
+          library->path() + " --activate' or pass --model ID");
+    }
+    report.model_id = **active;
+  }
+  Result<std::unique_ptr<KeyframeModel>> model =
+      LoadLibraryModel(*library, report.model_id);
+  if (!model.ok()) return model.status();
+  SetModelThreads(opt.threads);
+  Result<std::vector<std::int64_t>> todo =
+      library->TakesNotEncodedBy(report.model_id);
+  if (!todo.ok()) return todo.status();
+  Result<std::vector<TakeInfo>> all = library->ListTakes();
+  if (!all.ok()) return all.status();
+  report.already_encoded = static_cast<int>(all->size() - todo->size());
+  std::int64_t total_frames = 0;
+  std::map<std::int64_t, int> frames_of;
+  for (const TakeInfo& t : *all) frames_of[t.id] = t.num_frames;
+  for (std::int64_t id : *todo) total_frames += frames_of[id];
+  ProgressBar bar("reindex", total_frames, "frames",
+                  opt.progress && StderrIsTerminal());
+  for (std::int64_t id : *todo) {
+    Result<Motion> m = library->LoadMotion(id);
+    if (!m.ok()) return m.status();
+    if (Status s = (*model)->CheckSkeleton(m->skeleton); !s.ok()) {
+      ++report.other_skeleton;
+      report.problems.push_back("take " + std::to_string(id) + ": " +
+                                s.message());
+      report.frames += m->num_frames;
+      bar.Update(report.frames);
+      continue;
+    }
+    Result<TakeEncoding> e = EncodeTake(**model, *m, opt.stride_s);
+    if (!e.ok()) return e.status();
+    if (Status s = library->StoreEncoding(report.model_id, id, *e); !s.ok())
+      return s;
+    ++report.encoded;
+    if (e->num_windows() == 0) ++report.too_short;
+    report.windows += e->num_windows();
+    report.frames += m->num_frames;
+    char status[96];
+    std::snprintf(status, sizeof status, "| %d takes, %lld windows",
+                  report.encoded, static_cast<long long>(report.windows));
+    bar.Update(report.frames, status);
+  }
+  bar.Finish();
+  report.seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+          .count();
+  return report;
+}
+
+}  // namespace mocapdb

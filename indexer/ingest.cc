@@ -1,0 +1,435 @@
+#include "indexer/ingest.h"
+
+#include <chrono>
+#include <condition_variable>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <regex>
+#include <set>
+#include <thread>
+
+#include "engine/base/progress.h"
+#include "engine/motion/bvh_reader.h"
+#include "indexer/train.h"
+
+namespace fs = std::filesystem;
+
+namespace mocapdb {
+namespace {
+
+// Lines of a cfg/<key>_label.txt, with a prefix shared by all of them (up to
+// and including its last '_') removed. Cached: every take of a folder reads
+// the same file.
+std::vector<std::string> LabelNames(const fs::path& file) {
+  static std::mutex mu;
+  static std::map<std::string, std::vector<std::string>> cache;
+  std::lock_guard<std::mutex> lock(mu);
+  auto it = cache.find(file.string());
+  if (it != cache.end()) return it->second;
+  std::vector<std::string> lines;
+  std::ifstream in(file);
+  std::string line;
+  while (lines.size() < 100000 && std::getline(in, line)) {
+    while (!line.empty() && (line.back() == '\r' || line.back() == ' '))
+      line.pop_back();
+    lines.push_back(line);
+  }
+  while (!lines.empty() && lines.back().empty()) lines.pop_back();
+  if (lines.size() > 1) {
+    std::string prefix = lines[0];
+    for (const std::string& l : lines) {
+      std::size_t k = 0;
+      while (k < prefix.size() && k < l.size() && prefix[k] == l[k]) ++k;
+      prefix.resize(k);
+    }
+    const std::size_t cut = prefix.rfind('_');
+    if (cut != std::string::npos) {
+      for (std::string& l : lines) l = l.substr(cut + 1);
+    }
+  }
+  cache[file.string()] = lines;
+  return lines;
+}
+
+fs::path FindLabelFile(const fs::path& bvh, const std::string& key) {
+  fs::path dir = bvh.parent_path();
+  for (int up = 0; up < 3; ++up) {
+    const fs::path candidate = dir / "cfg" / (key + "_label.txt");
+    std::error_code ec;
+    if (fs::is_regular_file(candidate, ec)) return candidate;
+    if (!dir.has_parent_path() || dir.parent_path() == dir) break;
+    dir = dir.parent_path();
+  }
+  return {};
+}
+
+struct Parsed {
+  enum class Kind { kFailed, kDuplicate, kChangedKept, kReady } kind;
+  std::string path, abs_path, hash, message;
+  std::int64_t bytes = 0;
+  std::optional<std::int64_t> existing_take;  // duplicate of / replaces
+  bool replaces = false;
+  std::optional<Motion> motion;
+  StorableMotion storable;
+  std::vector<Label> labels;
+  std::vector<std::string> warnings;
+  std::optional<TakeEncoding> encoding;
+  bool other_skeleton = false;
+};
+
+std::string AbsolutePath(const std::string& p) {
+  std::error_code ec;
+  fs::path a = fs::absolute(p, ec);
+  return ec ? p : a.lexically_normal().string();
+}
+
+}  // namespace
+
+Result<OnChange> ParseOnChange(const std::string& s) {
+  if (s == "replace") return OnChange::kReplace;
+  if (s == "skip") return OnChange::kSkip;
+  if (s == "keep-both") return OnChange::kKeepBoth;
+  return InvalidArgument(
+      "--on-change must be replace, skip or keep-both, not '" + s + "'");
+}
+
+std::vector<Label> SidecarLabels(const std::string& bvh_path,
+                                 std::vector<std::string>* warnings) {
+  std::vector<Label> labels;
+  fs::path sidecar = bvh_path;
+  sidecar.replace_extension(".json");
+  std::error_code ec;
+  if (!fs::is_regular_file(sidecar, ec)) return labels;
+  if (fs::file_size(sidecar, ec) > (1 << 20)) {
+    warnings->push_back(sidecar.string() + ": sidecar over 1 MB; ignored");
+    return labels;
+  }
+  std::ifstream in(sidecar, std::ios::binary);
+  const std::string text((std::istreambuf_iterator<char>(in)),
+                         std::istreambuf_iterator<char>());
+  const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
+  if (!j.is_object()) {
+    warnings->push_back(sidecar.string() +
+                        ": not a JSON object; no labels taken from it");
+    return labels;
+  }
+  for (const auto& [key, v] : j.items()) {
+    if (v.is_string()) {
+      labels.push_back({key, v.get<std::string>()});
+    } else if (v.is_number_integer()) {
+      const fs::path file = FindLabelFile(bvh_path, key);
+      const long long index = v.get<long long>();
+      const std::vector<std::string> names =
+          file.empty() ? std::vector<std::string>() : LabelNames(file);
+      if (index >= 0 && index < static_cast<long long>(names.size()) &&
+          !names[index].empty()) {
+        labels.push_back({key, names[index]});
+      } else {
+        warnings->push_back(
+            sidecar.string() + ": " + key + " = " + std::to_string(index) +
+            (file.empty() ? " but no cfg/" + key + "_label.txt was found"
+                          : " is not a line of " + file.string()) +
+            "; label kept as a number");
+        labels.push_back({key, std::to_string(index)});
+      }
+    } else if (v.is_array()) {
+      for (const auto& e : v) {
+        if (e.is_string()) labels.push_back({key, e.get<std::string>()});
+      }
+    }
+  }
+  return labels;
+}
+
+Result<NameLabeler> NameLabeler::Create(const std::string& spec) {
+  NameLabeler l;
+  std::string pattern = spec;
+  static const std::regex kKeys(
+      R"(^([A-Za-z_][A-Za-z0-9_]*(,[A-Za-z_][A-Za-z0-9_]*)*)=)");
+  std::smatch m;
+  if (std::regex_search(spec, m, kKeys)) {
+    std::string keys = m[1].str();
+    pattern = spec.substr(m[0].length());
+    std::size_t start = 0;
+    while (true) {
+      const std::size_t comma = keys.find(',', start);
+      l.keys_.push_back(keys.substr(start, comma - start));
+      if (comma == std::string::npos) break;
+      start = comma + 1;
+    }
+  }
+  try {
+    l.regex_ = std::make_shared<const std::regex>(pattern);
+  } catch (const std::regex_error& e) {
+    return InvalidArgument("--label-from-name: '" + pattern +
+                           "' is not a valid regular expression (" + e.what() +
+                           ")");
+  }
+  return l;
+}
+
+std::vector<Label> NameLabeler::Labels(const std::string& stem) const {
+  std::vector<Label> out;
+  if (!regex_) return out;
+  const auto& re = *static_cast<const std::regex*>(regex_.get());
+  std::smatch m;
+  if (!std::regex_search(stem, m, re)) return out;
+  for (std::size_t g = 1; g < m.size(); ++g) {
+    if (!m[g].matched || m[g].length() == 0) continue;
+    const std::string key = g - 1 < keys_.size() ? keys_[g - 1] : "name";
+    out.push_back({key, m[g].str()});
+  }
+  if (m.size() == 1 && m[0].length() > 0) out.push_back({"name", m[0].str()});
+  return out;
+}
+
+Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
+  const auto t0 = std::chrono::steady_clock::now();
+  IngestReport report;
+  if (opt.session.name.empty())
+    return InvalidArgument("--session NAME is required");
+  if (opt.paths.empty())
+    return InvalidArgument("give files or folders to ingest");
+  NameLabeler labeler;
+  if (!opt.label_from_name.empty()) {
+    Result<NameLabeler> l = NameLabeler::Create(opt.label_from_name);
+    if (!l.ok()) return l.status();
+    labeler = std::move(l).value();
+  }
+  std::vector<std::string> missing;
+  Result<std::vector<std::string>> files = CollectBvhFiles(opt.paths, &missing);
+  if (!files.ok()) return files.status();
+  for (const std::string& m : missing) {
+    report.failures.push_back({m.substr(0, m.find(':')), m});
+  }
+  report.failed = static_cast<int>(missing.size());
+  report.files = static_cast<int>(files->size());
+
+  std::unique_ptr<KeyframeModel> model;
+  if (opt.encode) {
+    Result<std::optional<std::int64_t>> active = library->ActiveModel();
+    if (!active.ok()) return active.status();
+    if (*active) {
+      Result<std::unique_ptr<KeyframeModel>> m =
+          LoadLibraryModel(*library, **active);
+      if (!m.ok()) return m.status();
+      model = std::move(m).value();
+      report.model_id = *active;
+    }
+  }
+  Result<std::int64_t> session = library->EnsureSession(opt.session);
+  if (!session.ok()) return session.status();
+  Result<KnownFiles> known_r = library->LoadKnownFiles();
+  if (!known_r.ok()) return known_r.status();
+  const KnownFiles known = std::move(known_r).value();
+  std::set<std::string> names;
+  {
+    TakeFilter f;
+    f.session = opt.session.name;
+    Result<std::vector<TakeInfo>> in_session = library->ListTakes(f);
+    if (!in_session.ok()) return in_session.status();
+    for (const TakeInfo& t : *in_session) names.insert(t.name);
+  }
+  const int threads = std::max(1, opt.threads);
+  // Workers encode a take each; the model's own data parallelism would only
+  // oversubscribe the cores.
+  SetModelThreads(1);
+
+  auto process = [&](const std::string& path) {
+    Parsed p;
+    p.path = path;
+    p.abs_path = AbsolutePath(path);
+    Result<std::string> bytes = ReadFileToString(path);
+    if (!bytes.ok()) {
+      p.kind = Parsed::Kind::kFailed;
+      p.message = bytes.status().message();
+      return p;
+    }
+    p.bytes = static_cast<std::int64_t>(bytes->size());
+    p.hash = ContentHash(*bytes);
+    if (auto it = known.take_by_hash.find(p.hash);
+        it != known.take_by_hash.end()) {
+      p.kind = Parsed::Kind::kDuplicate;
+      p.existing_take = it->second;
+      return p;
+    }
+    if (auto it = known.take_by_path.find(p.abs_path);
+        it != known.take_by_path.end()) {
+      if (opt.on_change == OnChange::kSkip) {
+        p.kind = Parsed::Kind::kChangedKept;
+        p.existing_take = it->second.take_id;
+        return p;
+      }
+      if (opt.on_change == OnChange::kReplace) {
+        p.replaces = true;
+        p.existing_take = it->second.take_id;
+      }
+    }
+    Result<Motion> m = ParseBvh(*bytes, path, {}, &p.warnings);
+    if (!m.ok()) {
+      p.kind = Parsed::Kind::kFailed;
+      p.message = m.status().message();
+      return p;
+    }
+    p.labels = SidecarLabels(path, &p.warnings);
+    for (Label& l : labeler.Labels(fs::path(path).stem().string()))
+      p.labels.push_back(std::move(l));
+    if (model) {
+      if (!model->CheckSkeleton(m->skeleton).ok()) {
+        p.other_skeleton = true;
+      } else {
+        Result<TakeEncoding> e = EncodeTake(*model, *m, opt.stride_s);
+        if (!e.ok()) {
+          p.kind = Parsed::Kind::kFailed;
+          p.message = path + ": encoding failed: " + e.status().message();
+          return p;
+        }
+        p.encoding = std::move(e).value();
+      }
+    }
+    p.storable = MakeStorable(*m);
+    p.motion = std::move(m).value();
+    p.kind = Parsed::Kind::kReady;
+    return p;
+  };
+
+  // Workers claim files in order and run at most `ahead` files past the
+  // writer, so memory stays bounded; the writer commits in file order.
+  const int n = report.files;
+  const int ahead = 2 * threads + 2;
+  std::mutex mu;
+  std::condition_variable cv;
+  std::map<int, Parsed> ready;
+  int next_claim = 0, written = 0;
+  bool stop = false;
+  auto worker = [&]() {
+    while (true) {
+      int i;
+      {
+        std::unique_lock<std::mutex> lock(mu);
+        cv.wait(lock, [&] {
+          return stop || next_claim >= n || next_claim < written + ahead;
+        });
+        if (stop || next_claim >= n) return;
+        i = next_claim++;
+      }
+      Parsed p = process((*files)[i]);
+      std::lock_guard<std::mutex> lock(mu);
+      ready.emplace(i, std::move(p));
+      cv.notify_all();
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
+
+  ProgressBar bar("ingest", n, "files", opt.progress && StderrIsTerminal());
+  std::map<std::string, std::int64_t> hashes_this_run;
+  Status fatal;
+  for (int i = 0; i < n && fatal.ok(); ++i) {
+    Parsed p;
+    {
+      std::unique_lock<std::mutex> lock(mu);
+      cv.wait(lock, [&] { return ready.count(i) > 0; });
+      p = std::move(ready.at(i));
+      ready.erase(i);
+      written = i + 1;
+      cv.notify_all();
+    }
+    for (const std::string& w : p.warnings) report.notes.push_back({p.path, w});
+    switch (p.kind) {
+      case Parsed::Kind::kFailed:
+        ++report.failed;
+        report.failures.push_back({p.path, p.message});
+        break;
+      case Parsed::Kind::kDuplicate:
+        ++report.duplicates;
+        report.duplicates_of.push_back(
+            {p.path, "same content as take " +
+                         std::to_string(*p.existing_take) +
+                         " already in the library"});
+        break;
+      case Parsed::Kind::kChangedKept:
+        ++report.changed_kept;
+        report.notes.push_back(
+            {p.path, "changed since it was ingested as take " +
+                         std::to_string(*p.existing_take) +
+                         "; kept the library's version (--on-change skip)"});
+        break;
+      case Parsed::Kind::kReady: {
+        if (auto it = hashes_this_run.find(p.hash);
+            it != hashes_this_run.end()) {
+          ++report.duplicates;
+          report.duplicates_of.push_back(
+              {p.path, "same content as take " + std::to_string(it->second) +
+                           " ingested earlier in this run"});
+          break;
+        }
+        const std::string stem = fs::path(p.path).stem().string();
+        std::string name = stem;
+        if (names.count(name) && !p.replaces)
+          name = stem + "~" + p.hash.substr(0, 8);
+        NewTake t;
+        t.session_id = *session;
+        t.name = name;
+        t.source_path = p.abs_path;
+        t.content_hash = p.hash;
+        t.source_bytes = p.bytes;
+        t.motion = &*p.motion;
+        t.storable = &p.storable;
+        t.labels = p.labels;
+        if (p.replaces) t.replaces_take = p.existing_take;
+        if (p.encoding) {
+          t.model_id = report.model_id;
+          t.encoding = &*p.encoding;
+        }
+        const auto w0 = std::chrono::steady_clock::now();
+        Result<std::int64_t> id = library->InsertTake(t);
+        report.write_seconds +=
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - w0)
+                .count();
+        if (!id.ok()) {
+          fatal = id.status();
+          break;
+        }
+        names.insert(name);
+        hashes_this_run[p.hash] = *id;
+        ++report.ingested;
+        if (p.replaces) ++report.replaced;
+        report.frames += p.motion->num_frames;
+        report.bytes += p.bytes;
+        if (p.encoding) {
+          ++report.encoded;
+          if (p.encoding->num_windows() == 0) ++report.too_short;
+          report.windows += p.encoding->num_windows();
+        }
+        if (p.other_skeleton) ++report.other_skeleton;
+        break;
+      }
+    }
+    const double secs =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+            .count();
+    char status[128];
+    std::snprintf(status, sizeof status, "| %lld frames, %.0f frames/s",
+                  static_cast<long long>(report.frames),
+                  report.frames / std::max(secs, 1e-9));
+    bar.Update(i + 1, status);
+  }
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    stop = true;
+    cv.notify_all();
+  }
+  for (std::thread& t : pool) t.join();
+  bar.Finish();
+  if (!fatal.ok()) return fatal;
+  report.seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+          .count();
+  return report;
+}
+
+}  // namespace mocapdb

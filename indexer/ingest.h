@@ -1,0 +1,77 @@
+// `mocapdb ingest`: BVH files into the library, deduplicated by content,
+// parsed on N threads, written by one thread in file order, one transaction
+// per take (and, with an active model, its windows in that transaction).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "engine/base/status.h"
+#include "engine/store/library.h"
+#include "indexer/encode.h"
+
+namespace mocapdb {
+
+// A file at a path the library already holds, with different bytes.
+enum class OnChange {
+  kReplace,   // the default: the new bytes replace the take (same name)
+  kSkip,      // keep the library's version; report the file as changed
+  kKeepBoth,  // ingest the new bytes as another take
+};
+Result<OnChange> ParseOnChange(const std::string& s);
+
+struct IngestOptions {
+  SessionSpec session;
+  std::vector<std::string> paths;  // files, folders (recursive), globs
+  // Optional "key1,key2=REGEX" (or just REGEX, keys "name"): the capture
+  // groups of REGEX searched in the file stem become labels.
+  std::string label_from_name;
+  OnChange on_change = OnChange::kReplace;
+  int threads = 2;
+  bool encode = true;  // with the active model, when there is one
+  double stride_s = kDefaultLibraryStrideS;
+  bool progress = true;
+};
+
+struct IngestReport {
+  int files = 0, ingested = 0, replaced = 0, duplicates = 0, changed_kept = 0,
+      failed = 0;
+  int encoded = 0, too_short = 0, other_skeleton = 0;
+  std::int64_t frames = 0, bytes = 0, windows = 0;
+  double seconds = 0;
+  double write_seconds = 0;  // of which the writer spent in transactions
+  std::optional<std::int64_t> model_id;  // the model that encoded
+  struct Item {
+    std::string path, message;
+  };
+  std::vector<Item> failures;       // file:line:column: reason
+  std::vector<Item> duplicates_of;  // path, "already in the library as ..."
+  std::vector<Item> notes;          // changed files kept, label warnings, ...
+};
+
+// Labels of a BVH file from its JSON sidecar (same stem, .json): each key
+// with a string value is a label; an integer value indexes the lines of
+// cfg/<key>_label.txt in the file's folder or up to two above it (Bandai's
+// layout; a prefix shared by every line, like "dataset-1_", is dropped).
+// Problems with a sidecar are warnings: the take still goes in.
+std::vector<Label> SidecarLabels(const std::string& bvh_path,
+                                 std::vector<std::string>* warnings);
+
+// Labels from the file stem by the --label-from-name spec; an invalid regex
+// is kInvalidArgument.
+class NameLabeler {
+ public:
+  static Result<NameLabeler> Create(const std::string& spec);
+  std::vector<Label> Labels(const std::string& stem) const;
+
+ private:
+  std::vector<std::string> keys_;
+  std::shared_ptr<const void> regex_;  // std::regex, kept out of the header
+};
+
+// Never aborts for one bad file: failures are reported and the rest go in.
+// Errors are only those that stop the whole run (library, model, options).
+Result<IngestReport> Ingest(Library* library, const IngestOptions& options);
+
+}  // namespace mocapdb

@@ -1,0 +1,131 @@
+// Ingest and reindex with a model (LibTorch): windows go in with their take,
+// kill -9 keeps them whole, reindex resumes, train --db registers a model.
+#include <gtest/gtest.h>
+
+#include "indexer/encode.h"
+#include "indexer/ingest.h"
+#include "tests/indexer/library_fixtures.h"
+
+namespace mocapdb {
+namespace {
+
+using testing_support::FreshDir;
+using testing_support::LibraryAt;
+using testing_support::RunBinary;
+using testing_support::SynthDir;
+
+TEST(IngestKill, WithModelTenTrials) { KillTrials("kill_model", 10, true); }
+
+TEST(IngestWithModel, EncodesNewTakesWithAllTheirWindows) {
+  const std::string data = SynthDir("enc", 10, 21, 3, 9);
+  const std::string db = FreshDir("enc_db") + "/lib.db";
+  testing_support::PrepareLibrary(db, data, true);
+  auto lib = LibraryAt(db);
+  IngestOptions o;
+  o.session.name = "s";
+  o.paths = {data};
+  o.progress = false;
+  auto r = Ingest(lib.get(), o);
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  EXPECT_EQ(r->ingested, 10);
+  EXPECT_EQ(r->encoded, 10);
+  // 4 s windows every 0.5 s plus one flush with the end: a take of d
+  // seconds gives floor((d - 4) / 0.5) + 1 (+1) windows; shorter gives 0.
+  std::int64_t expected = 0;
+  auto listed = lib->ListTakes();
+  ASSERT_TRUE(listed.ok());
+  for (const TakeInfo& t : *listed) {
+    const int frames = t.num_frames, window = 120, stride = 15;
+    if (frames < window) continue;
+    const int regular = (frames - window) / stride + 1;
+    expected += regular + ((frames - window) % stride != 0 ? 1 : 0);
+    auto e = lib->LoadEncoding(**lib->ActiveModel(), t.id);
+    ASSERT_TRUE(e.ok());
+    EXPECT_EQ(e->start_frames.back(), frames - window);
+    for (float x : e->times) {
+      EXPECT_GE(x, 0.0f);
+      EXPECT_LE(x, 1.0f);
+    }
+  }
+  EXPECT_EQ(r->windows, expected);
+  EXPECT_GT(r->too_short, 0);  // 3-9 s takes include some under 4 s
+  EXPECT_TRUE(lib->CheckConsistency()->empty());
+}
+
+TEST(Reindex, EncodesWhatIsMissingAndResumes) {
+  const std::string data = SynthDir("reindex", 12, 31);
+  const std::string db = FreshDir("reindex_db") + "/lib.db";
+  testing_support::PrepareLibrary(db, data, false);
+  auto plain =
+      RunBinary({"ingest", "--db", db, "--session", "s", "--quiet", data});
+  ASSERT_EQ(plain.exit_code, 0) << plain.output;
+  auto none = RunBinary({"reindex", "--db", db, "--quiet"});
+  EXPECT_EQ(none.exit_code, 1);
+  EXPECT_NE(none.output.find("no active model"), std::string::npos)
+      << none.output;
+  // Register a model, then interrupt a reindex and finish it.
+  const std::string with_model = FreshDir("reindex_model") + "/m.db";
+  testing_support::PrepareLibrary(with_model, data, true);
+  std::int64_t model_id = 0;
+  {
+    auto src = LibraryAt(with_model);
+    model_id = **src->ActiveModel();
+    auto bytes = src->ModelBytes(model_id);
+    auto lib = LibraryAt(db);
+    auto model = KeyframeModel::FromBytes(*bytes, "m");
+    auto id = RegisterModel(lib.get(), **model, "random");
+    ASSERT_TRUE(id.ok());
+    ASSERT_TRUE(lib->SetActiveModel(*id).ok());
+    model_id = *id;
+    // Encode part of the library, as an interrupted run would leave it.
+    auto todo = lib->TakesNotEncodedBy(model_id);
+    ASSERT_EQ(todo->size(), 12u);
+    for (int i = 0; i < 5; ++i) {
+      auto m = lib->LoadMotion((*todo)[i]);
+      auto e = EncodeTake(**model, *m, kDefaultLibraryStrideS);
+      ASSERT_TRUE(e.ok());
+      ASSERT_TRUE(lib->StoreEncoding(model_id, (*todo)[i], *e).ok());
+    }
+  }
+  auto rest = RunBinary({"reindex", "--db", db, "--quiet", "--json"});
+  ASSERT_EQ(rest.exit_code, 0) << rest.output;
+  EXPECT_NE(rest.output.find("\"encoded\": 7"), std::string::npos)
+      << rest.output;
+  EXPECT_NE(rest.output.find("\"already_encoded\": 5"), std::string::npos);
+  auto lib = LibraryAt(db, LibraryMode::kReadOnly);
+  EXPECT_TRUE(lib->TakesNotEncodedBy(model_id)->empty());
+  EXPECT_TRUE(lib->CheckConsistency()->empty());
+  auto again = RunBinary({"reindex", "--db", db, "--quiet", "--json"});
+  EXPECT_NE(again.output.find("\"encoded\": 0"), std::string::npos);
+}
+
+TEST(TrainFromLibrary, RegistersAndActivatesTheModel) {
+  const std::string data = SynthDir("train_db", 10, 41, 5, 8);
+  const std::string db = FreshDir("train_db_lib") + "/lib.db";
+  ASSERT_EQ(RunBinary({"ingest", "--db", db, "--session", "s", "--quiet", data})
+                .exit_code,
+            0);
+  auto r = RunBinary({"train", "--db", db, "--activate", "--epochs", "1",
+                      "--quiet", "--batch", "16", "--stride", "0.5"});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("registered as model 1"), std::string::npos)
+      << r.output;
+  auto lib = LibraryAt(db, LibraryMode::kReadOnly);
+  auto models = lib->ListModels();
+  ASSERT_EQ(models->size(), 1u);
+  EXPECT_TRUE(models->at(0).active);
+  EXPECT_EQ(models->at(0).keyframes, 16);
+  EXPECT_NE(models->at(0).training_stats_json.find("\"epochs\":1"),
+            std::string::npos);
+  auto list = RunBinary({"models", "--db", db, "--json"});
+  EXPECT_NE(list.output.find("\"active\": true"), std::string::npos);
+  // A new ingest now encodes.
+  const std::string more = SynthDir("train_db_more", 3, 42, 5, 6);
+  auto ing =
+      RunBinary({"ingest", "--db", db, "--session", "s2", "--quiet", more});
+  EXPECT_NE(ing.output.find("encoded 3 takes with model 1"), std::string::npos)
+      << ing.output;
+}
+
+}  // namespace
+}  // namespace mocapdb

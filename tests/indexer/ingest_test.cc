@@ -1,0 +1,263 @@
+// Ingest: idempotence, bad files among good ones, labels, change policy,
+// kill -9 at random moments, and a reader during an ingest.
+#include "indexer/ingest.h"
+
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <thread>
+
+#include "engine/motion/bvh_reader.h"
+#include "engine/motion/bvh_writer.h"
+#include "indexer/synth.h"
+#include "tests/indexer/library_fixtures.h"
+#include "tests/test_data.h"
+
+namespace fs = std::filesystem;
+
+namespace mocapdb {
+namespace {
+
+using testing_support::FreshDir;
+using testing_support::LibraryAt;
+using testing_support::RunBinary;
+using testing_support::SynthDir;
+
+IngestOptions Options(const std::string& session,
+                      std::vector<std::string> paths) {
+  IngestOptions o;
+  o.session.name = session;
+  o.paths = std::move(paths);
+  o.progress = false;
+  return o;
+}
+
+TEST(Ingest, SameFolderTwiceAddsNothing) {
+  const std::string data = SynthDir("twice", 12, 5);
+  auto lib = LibraryAt(FreshDir("twice_db") + "/lib.db");
+  auto first = Ingest(lib.get(), Options("s", {data}));
+  ASSERT_TRUE(first.ok()) << first.status().message();
+  EXPECT_EQ(first->ingested, 12);
+  EXPECT_EQ(first->failed, 0);
+  auto second = Ingest(lib.get(), Options("s", {data}));
+  ASSERT_TRUE(second.ok());
+  EXPECT_EQ(second->ingested, 0);
+  EXPECT_EQ(second->duplicates, 12);
+  // Same bytes under another path and session: still a duplicate.
+  const std::string copy = FreshDir("twice_copy");
+  auto takes = lib->ListTakes();
+  ASSERT_TRUE(takes.ok());
+  fs::copy_file(takes->at(0).source_path, copy + "/renamed.bvh");
+  auto third = Ingest(lib.get(), Options("other", {copy}));
+  ASSERT_TRUE(third.ok());
+  EXPECT_EQ(third->duplicates, 1);
+  EXPECT_EQ(third->ingested, 0);
+  EXPECT_EQ(lib->Stats()->takes, 12);
+  EXPECT_TRUE(lib->CheckConsistency()->empty());
+}
+
+TEST(Ingest, BadFilesAreReportedWithLineAndGoodOnesGoIn) {
+  const std::string data = SynthDir("mixed", 6, 7);
+  std::ofstream(data + "/broken_header.bvh")
+      << "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n";
+  std::ofstream(data + "/bad_number.BVH")
+      << "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 3 Zrotation "
+         "Xrotation Yrotation\n  End Site\n  {\n    OFFSET 0 1 0\n  }\n}\n"
+         "MOTION\nFrames: 2\nFrame Time: 0.0333333\n1 2 3\n4 oops 6\n";
+  std::ofstream(data + "/empty.bvh") << "";
+  auto lib = LibraryAt(FreshDir("mixed_db") + "/lib.db");
+  auto r = Ingest(lib.get(), Options("s", {data, data + "/no_such.bvh"}));
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  EXPECT_EQ(r->ingested, 6);
+  EXPECT_EQ(r->failed, 4);
+  bool saw_line = false, saw_missing = false;
+  for (const auto& f : r->failures) {
+    if (f.message.find("bad_number.BVH:15:3: invalid number 'oops'") !=
+        std::string::npos) {
+      saw_line = true;
+    }
+    if (f.message.find("no_such.bvh: no such file") != std::string::npos)
+      saw_missing = true;
+  }
+  EXPECT_TRUE(saw_line);
+  EXPECT_TRUE(saw_missing);
+  EXPECT_EQ(lib->Stats()->takes, 6);
+}
+
+TEST(Ingest, CliExitCodesAndSummary) {
+  const std::string data = SynthDir("cli", 4, 9);
+  const std::string db = FreshDir("cli_db") + "/lib.db";
+  auto ok =
+      RunBinary({"ingest", "--db", db, "--session", "s", "--quiet", data});
+  EXPECT_EQ(ok.exit_code, 0) << ok.output;
+  EXPECT_NE(ok.output.find("4 ingested"), std::string::npos) << ok.output;
+  std::ofstream(data + "/bad.bvh") << "HIERARCHY\nROOT x\n";
+  auto bad =
+      RunBinary({"ingest", "--db", db, "--session", "s", "--quiet", data});
+  EXPECT_EQ(bad.exit_code, 1) << bad.output;
+  EXPECT_NE(bad.output.find("bad.bvh:"), std::string::npos) << bad.output;
+  EXPECT_NE(bad.output.find("4 already present"), std::string::npos);
+  auto usage = RunBinary({"ingest", "--db", db, data});
+  EXPECT_EQ(usage.exit_code, 2);
+  auto json = RunBinary({"stats", "--db", db, "--json"});
+  EXPECT_EQ(json.exit_code, 0);
+  for (const char* key : {"\"sessions\"", "\"takes\"", "\"frames\"",
+                          "\"hours\"", "\"db_bytes\"", "\"windows\""}) {
+    EXPECT_NE(json.output.find(key), std::string::npos) << key;
+  }
+}
+
+TEST(Ingest, LabelsFromSidecarsCfgFilesAndNames) {
+  // Bandai: integer sidecars resolved through cfg/*_label.txt.
+  const std::string bandai = testing::SharedDataDir() + "/bandai1/data";
+  auto lib = LibraryAt(FreshDir("labels_db") + "/lib.db");
+  IngestOptions o =
+      Options("bandai", {bandai + "/dataset-1_walk*_normal_*.bvh",
+                         bandai + "/dataset-1_bow_happy_001.bvh"});
+  o.label_from_name = "motion,mood=^dataset-1_([a-z-]+)_([a-z-]+)_";
+  auto r = Ingest(lib.get(), o);
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  EXPECT_GE(r->ingested, 5);
+  auto takes = lib->ListTakes();
+  ASSERT_TRUE(takes.ok());
+  for (const TakeInfo& t : *takes) {
+    std::map<std::string, std::string> l;
+    for (const Label& x : t.labels) l[x.key] = x.value;
+    // The file name and the sidecar agree on every Bandai take.
+    EXPECT_EQ(l["content"], l["motion"]) << t.name;
+    EXPECT_EQ(l["style"], l["mood"]) << t.name;
+    if (t.name == "dataset-1_bow_happy_001") {
+      EXPECT_EQ(l["content"], "bow");
+      EXPECT_EQ(l["style"], "happy");
+    }
+  }
+  TakeFilter f;
+  f.label = "content=walk";
+  EXPECT_EQ(lib->ListTakes(f)->size(), 2u);  // walk_normal_001 and _002
+  EXPECT_FALSE(NameLabeler::Create("([unclosed").ok());
+}
+
+TEST(Ingest, ChangedFileFollowsTheOnChangePolicy) {
+  const std::string dir = FreshDir("changed");
+  const std::string path = dir + "/take.bvh";
+  auto write = [&](std::uint64_t seed) {
+    auto m = SynthesizeTake("walk", "normal", 5, 30, seed);
+    ASSERT_TRUE(m.ok());
+    std::ofstream(path) << WriteBvh(*m);
+  };
+  write(1);
+  auto lib = LibraryAt(dir + "/lib.db");
+  ASSERT_EQ(Ingest(lib.get(), Options("s", {path}))->ingested, 1);
+  const std::string hash1 = lib->ListTakes()->at(0).content_hash;
+  write(2);
+  IngestOptions skip = Options("s", {path});
+  skip.on_change = OnChange::kSkip;
+  auto r = Ingest(lib.get(), skip);
+  EXPECT_EQ(r->changed_kept, 1);
+  EXPECT_EQ(lib->ListTakes()->at(0).content_hash, hash1);
+  r = Ingest(lib.get(), Options("s", {path}));  // default: replace
+  EXPECT_EQ(r->replaced, 1);
+  auto takes = lib->ListTakes();
+  ASSERT_EQ(takes->size(), 1u);
+  EXPECT_NE(takes->at(0).content_hash, hash1);
+  EXPECT_EQ(takes->at(0).name, "take");
+  write(3);
+  IngestOptions both = Options("s", {path});
+  both.on_change = OnChange::kKeepBoth;
+  r = Ingest(lib.get(), both);
+  EXPECT_EQ(r->ingested, 1);
+  EXPECT_EQ(lib->ListTakes()->size(), 2u);
+  EXPECT_TRUE(lib->CheckConsistency()->empty());
+}
+
+TEST(Synth, CoversEveryContentAndIsDeterministic) {
+  const std::string a = FreshDir("synth_a"), b = FreshDir("synth_b");
+  SynthOptions o;
+  o.takes = 10;
+  o.seed = 5;
+  auto ra = WriteSynthTakes(a, o);
+  auto rb = WriteSynthTakes(b, o);
+  ASSERT_TRUE(ra.ok() && rb.ok());
+  ASSERT_EQ(ra->files.size(), 10u);
+  std::set<std::string> contents;
+  for (std::size_t i = 0; i < ra->files.size(); ++i) {
+    auto ta = ReadFileToString(ra->files[i]);
+    auto tb = ReadFileToString(rb->files[i]);
+    EXPECT_EQ(*ta, *tb);
+    auto m = ParseBvh(*ta, ra->files[i]);
+    ASSERT_TRUE(m.ok()) << m.status().message();
+    EXPECT_GE(m->duration_s(), 4 - 1e-9);
+    EXPECT_LE(m->duration_s(), 10 + 1e-9);
+    std::vector<std::string> warnings;
+    for (const Label& l : SidecarLabels(ra->files[i], &warnings))
+      if (l.key == "content") contents.insert(l.value);
+  }
+  EXPECT_EQ(contents.size(), SynthContents().size());
+}
+
+TEST(Synth, ContentsMoveDifferently) {
+  // Root speed separates locomotion from in-place motion; the jump leaves
+  // the ground; the wave raises the right hand above the head.
+  auto speed = [](const Motion& m) {
+    const Eigen::Vector3d d =
+        m.translation(m.num_frames - 1, 0) - m.translation(0, 0);
+    return Eigen::Vector2d(d.x(), d.z()).norm() / m.duration_s();
+  };
+  auto walk = SynthesizeTake("walk", "normal", 6, 30, 1);
+  auto run = SynthesizeTake("run", "normal", 6, 30, 1);
+  auto jump = SynthesizeTake("jump", "normal", 6, 30, 1);
+  auto wave = SynthesizeTake("wave", "normal", 6, 30, 1);
+  ASSERT_TRUE(walk.ok() && run.ok() && jump.ok() && wave.ok());
+  EXPECT_GT(speed(*walk), 80);
+  EXPECT_GT(speed(*run), 2 * speed(*walk));
+  EXPECT_LT(speed(*wave), 5);
+  double top = 0;
+  for (int f = 0; f < jump->num_frames; ++f)
+    top = std::max(top, jump->translation(f, 0).y());
+  EXPECT_GT(top, 110);
+  EXPECT_FALSE(SynthesizeTake("swim", "normal", 6, 30, 1).ok());
+}
+
+TEST(IngestKill, NoModelTwentyTrials) { KillTrials("kill_plain", 20, false); }
+
+TEST(Ingest, ReaderDuringIngestSeesConsistentData) {
+  const int kTakes = 80;
+  const std::string data = SynthDir("reader", kTakes, 13, 2, 5);
+  const std::string db = FreshDir("reader_db") + "/lib.db";
+  testing_support::PrepareLibrary(db, data, false);
+  const pid_t pid =
+      testing_support::Spawn({"ingest", "--db", db, "--session", "s", "--quiet",
+                              "--threads", "1", data});
+  int reads = 0, mid = 0;
+  std::int64_t last = 0;
+  int status = 0;
+  while (waitpid(pid, &status, WNOHANG) == 0) {
+    auto lib = Library::Open(db, LibraryMode::kReadOnly);
+    if (!lib.ok()) continue;
+    auto takes = (*lib)->ListTakes();
+    ASSERT_TRUE(takes.ok()) << takes.status().message();
+    const std::int64_t n = static_cast<std::int64_t>(takes->size());
+    EXPECT_GE(n, last);  // takes only ever appear, whole
+    last = n;
+    if (n > 0 && n < kTakes) ++mid;
+    for (const TakeInfo& t : *takes) {
+      auto m = (*lib)->LoadMotion(t.id);
+      ASSERT_TRUE(m.ok()) << m.status().message();
+      EXPECT_EQ(m->num_frames, t.num_frames);
+    }
+    ++reads;
+  }
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+  EXPECT_GT(reads, 0);
+  EXPECT_GT(mid, 0) << "no read landed during the ingest";
+  EXPECT_EQ(LibraryAt(db)->Stats()->takes, kTakes);
+}
+
+}  // namespace
+}  // namespace mocapdb
