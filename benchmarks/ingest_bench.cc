@@ -222,8 +222,9 @@ int main(int argc, char** argv) {
   };
   row("ingest, no model", *plain);
   if (encoded) {
-    std::snprintf(buf, sizeof buf, "ingest + encode (stride %.2f s)", stride);
-    row(buf, *encoded);
+    char name[64];
+    std::snprintf(name, sizeof name, "ingest + encode (stride %.2f s)", stride);
+    row(name, *encoded);
   }
   md += "\n## Bytes per hour of motion\n\n";
   md += "| what | bytes | MB per hour | vs. source BVH |\n|---|---|---|---|\n";

@@ -281,16 +281,13 @@ Result<std::unique_ptr<Library>> Library::Open(const std::string& path,
     return s;
   }
   if (mode == LibraryMode::kReadWrite) {
-    // 16 KB pages suit the motion and window BLOBs (fewer overflow pages);
-    // it only takes effect on a new, empty file.
-    if (Status s = impl->Exec("PRAGMA page_size = 16384", "configuring");
-        !s.ok()) {
-      return s;
-    }
+    // Page size and WAL auto-checkpoint stay at SQLite's defaults (4 KB,
+    // 1000 pages): 8 and 16 KB pages were slower for ingest (every commit
+    // appends each touched index page to the WAL; benchmarks/ingest_bench).
     if (Status s = impl->Migrate(); !s.ok()) return s;
-    if (Status s = impl->Exec("PRAGMA journal_mode = WAL; PRAGMA synchronous = "
-                              "NORMAL; PRAGMA wal_autocheckpoint = 2048",
-                              "configuring");
+    if (Status s =
+            impl->Exec("PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL",
+                       "configuring");
         !s.ok()) {
       return s;
     }
