@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "benchmarks/bench_util.h"
 #include "engine/model/keyframe_model.h"
 #include "engine/motion/bvh_reader.h"
 #include "engine/store/library.h"
@@ -26,14 +27,11 @@
 #include "indexer/train.h"
 
 namespace fs = std::filesystem;
-using Clock = std::chrono::steady_clock;
 using namespace mocapdb;
+using bench::Clock;
+using bench::Since;
 
 namespace {
-
-double Since(Clock::time_point t0) {
-  return std::chrono::duration<double>(Clock::now() - t0).count();
-}
 
 void RemoveLibrary(const std::string& path) {
   for (const char* s : {"", "-wal", "-shm"}) fs::remove(path + s);

@@ -14,21 +14,17 @@
 #include <string>
 #include <vector>
 
+#include "benchmarks/bench_util.h"
 #include "engine/model/keyframe_model.h"
 #include "engine/motion/analysis.h"
 #include "engine/motion/bvh_reader.h"
 
 namespace fs = std::filesystem;
-using Clock = std::chrono::steady_clock;
 using namespace mocapdb;
+using bench::Clock;
+using bench::Since;
 
-namespace {
-
-double Since(Clock::time_point t0) {
-  return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
-}  // namespace
+namespace {}  // namespace
 
 int main(int argc, char** argv) {
   int threads = 2;

@@ -2,6 +2,8 @@
 // kill -9 keeps them whole, reindex resumes, train --db registers a model.
 #include <gtest/gtest.h>
 
+#include <filesystem>
+
 #include "indexer/encode.h"
 #include "indexer/ingest.h"
 #include "tests/indexer/library_fixtures.h"
@@ -97,6 +99,50 @@ TEST(Reindex, EncodesWhatIsMissingAndResumes) {
   EXPECT_TRUE(lib->CheckConsistency()->empty());
   auto again = RunBinary({"reindex", "--db", db, "--quiet", "--json"});
   EXPECT_NE(again.output.find("\"encoded\": 0"), std::string::npos);
+}
+
+TEST(Reindex, KilledRunsResumeToTheSameWindows) {
+  const std::string data = SynthDir("reindex_kill", 60, 51, 4, 8);
+  const std::string dir = FreshDir("reindex_kill_db");
+  // The reference: one uninterrupted reindex.
+  auto prepare = [&](const std::string& db) {
+    testing_support::PrepareLibrary(db, data, true);
+    auto r = RunBinary({"ingest", "--db", db, "--session", "s", "--quiet",
+                        "--no-encode", data});
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+  };
+  const std::string ref = dir + "/ref.db";
+  prepare(ref);
+  ASSERT_EQ(RunBinary({"reindex", "--db", ref, "--quiet"}).exit_code, 0);
+  const std::int64_t expected =
+      LibraryAt(ref, LibraryMode::kReadOnly)->Stats()->per_model.at(0).windows;
+  ASSERT_GT(expected, 0);
+  int partial = 0;
+  for (int trial = 0; trial < 4; ++trial) {
+    const std::string db = dir + "/t" + std::to_string(trial) + ".db";
+    prepare(db);
+    const std::string wal = db + "-wal";
+    testing_support::RunAndKill(
+        {"reindex", "--db", db, "--quiet"}, 40 + 60 * trial, [&] {
+          std::error_code ec;
+          const auto n = std::filesystem::file_size(wal, ec);
+          return !ec && n > 0;
+        });
+    {
+      auto lib = LibraryAt(db, LibraryMode::kReadOnly);
+      EXPECT_TRUE(lib->CheckConsistency()->empty()) << "trial " << trial;
+      const auto done = lib->Stats()->per_model.at(0).encoded_takes;
+      if (done > 0 && done < 60) ++partial;
+    }
+    ASSERT_EQ(RunBinary({"reindex", "--db", db, "--quiet"}).exit_code, 0);
+    auto lib = LibraryAt(db, LibraryMode::kReadOnly);
+    EXPECT_EQ(lib->Stats()->per_model.at(0).windows, expected);
+    EXPECT_EQ(lib->Stats()->per_model.at(0).encoded_takes, 60);
+    EXPECT_TRUE(lib->CheckConsistency()->empty());
+  }
+  std::printf("reindex kill trials: %d of 4 left a partial encoding\n",
+              partial);
+  EXPECT_GE(partial, 1);
 }
 
 TEST(TrainFromLibrary, RegistersAndActivatesTheModel) {
