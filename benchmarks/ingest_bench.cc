@@ -191,6 +191,13 @@ int main(int argc, char** argv) {
                 files->size(), static_cast<long long>(frames), hours,
                 bytes / 1e6, repeats, threads);
   md += buf;
+  if (!model.empty()) {
+    md += "Model: `" + model +
+          "`, the README's default (`mocapdb train --data "
+          "../shared/data/bandai1/data --out bandai-vq.mkf --max-minutes "
+          "14`: transformer-VQ, learned spacing, 4 s windows at 30 fps, 16 "
+          "key-frames), encoding every take at the given stride.\n\n";
+  }
   md += "## Per-file phases, one thread (the pipeline's parts)\n\n";
   md += "| phase | seconds | frames/s | share |\n|---|---|---|---|\n";
   auto phase = [&](const char* name, double t) {

@@ -31,7 +31,7 @@ mocapdb_test(store_tests
 # Ingest drives the mocapdb binary too (kill -9 trials, exit codes).
 mocapdb_test(ingest_tests
   SOURCES indexer/ingest_test.cc indexer/library_fixtures.cc
-  LIBS mocapdb_indexer)
+  LIBS mocapdb_indexer SQLite::SQLite3)
 target_compile_definitions(ingest_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(ingest_tests mocapdb)
 
@@ -52,7 +52,7 @@ if(NOT MOCAPDB_SANITIZE)
 mocapdb_test(model_tests
   SOURCES model/model_test.cc indexer/train_test.cc
           indexer/ingest_model_test.cc indexer/library_fixtures.cc
-  LIBS mocapdb_indexer ${TORCH_LIBRARIES} ${XXHASH_LIBRARY}
+  LIBS mocapdb_indexer SQLite::SQLite3 ${TORCH_LIBRARIES} ${XXHASH_LIBRARY}
        nlohmann_json::nlohmann_json)
 target_include_directories(model_tests SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
 target_compile_definitions(model_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")

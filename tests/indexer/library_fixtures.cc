@@ -1,5 +1,7 @@
 #include "tests/indexer/library_fixtures.h"
 
+#include <sqlite3.h>
+
 #include <random>
 
 #include "engine/model/features.h"
@@ -78,21 +80,34 @@ void KillTrials(const std::string& name, int trials, bool with_model) {
   for (int trial = 0; trial < trials; ++trial) {
     const std::string db = dir + "/t" + std::to_string(trial) + ".db";
     testing_support::PrepareLibrary(db, data, with_model);
-    // Most kills land inside the ingest: counted from its first write to
-    // the WAL. Every fifth counts from the spawn (start-up, opening).
+    // Most kills land inside the ingest: once a reader sees a random number
+    // of takes committed, after a random 0-20 ms more (so at any point of
+    // the next transactions). Every fifth is timed from the spawn instead
+    // (start-up, opening, the first takes).
     const bool from_spawn = trial % 5 == 4;
-    const double span =
-        from_spawn ? startup_s : std::max(0.05, full_s - startup_s);
-    std::uniform_real_distribution<double> when(0, span);
+    std::uniform_int_distribution<int> after_takes(1, kTakes - 10);
+    const int target = after_takes(rng);
+    std::uniform_real_distribution<double> when(0, from_spawn ? full_s : 0.02);
     const int killed_after_ms = static_cast<int>(1000 * when(rng));
-    const std::string wal = db + "-wal";
+    sqlite3* reader = nullptr;
+    ASSERT_EQ(
+        sqlite3_open_v2(db.c_str(), &reader, SQLITE_OPEN_READONLY, nullptr),
+        SQLITE_OK);
     testing_support::RunAndKill(
         {"ingest", "--db", db, "--session", "s", "--quiet", data},
         killed_after_ms, [&] {
-          std::error_code ec;
-          const auto size = std::filesystem::file_size(wal, ec);
-          return from_spawn || (!ec && size > 0);
+          if (from_spawn) return true;
+          sqlite3_stmt* q = nullptr;
+          int n = 0;
+          if (sqlite3_prepare_v2(reader, "SELECT count(*) FROM takes", -1, &q,
+                                 nullptr) == SQLITE_OK &&
+              sqlite3_step(q) == SQLITE_ROW) {
+            n = sqlite3_column_int(q, 0);
+          }
+          sqlite3_finalize(q);
+          return n >= target;
         });
+    sqlite3_close(reader);
     {
       auto lib = LibraryAt(db, LibraryMode::kReadOnly);
       auto problems = lib->CheckConsistency();
