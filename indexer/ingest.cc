@@ -203,7 +203,7 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
   Result<std::vector<std::string>> files = CollectBvhFiles(opt.paths, &missing);
   if (!files.ok()) return files.status();
   for (const std::string& m : missing) {
-    report.failures.push_back({m.substr(0, m.find(':')), m});
+    report.failures.push_back({m, m + ": no such file or folder"});
   }
   report.failed = static_cast<int>(missing.size());
   report.files = static_cast<int>(files->size());
@@ -339,17 +339,18 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
       cv.notify_all();
     }
     for (const std::string& w : p.warnings) report.notes.push_back({p.path, w});
+    auto duplicate_of = [&](std::int64_t take, const char* where) {
+      ++report.duplicates;
+      report.duplicates_of.push_back(
+          {p.path, "same content as take " + std::to_string(take) + where});
+    };
     switch (p.kind) {
       case Parsed::Kind::kFailed:
         ++report.failed;
         report.failures.push_back({p.path, p.message});
         break;
       case Parsed::Kind::kDuplicate:
-        ++report.duplicates;
-        report.duplicates_of.push_back(
-            {p.path, "same content as take " +
-                         std::to_string(*p.existing_take) +
-                         " already in the library"});
+        duplicate_of(*p.existing_take, " already in the library");
         break;
       case Parsed::Kind::kChangedKept:
         ++report.changed_kept;
@@ -361,10 +362,7 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
       case Parsed::Kind::kReady: {
         if (auto it = hashes_this_run.find(p.hash);
             it != hashes_this_run.end()) {
-          ++report.duplicates;
-          report.duplicates_of.push_back(
-              {p.path, "same content as take " + std::to_string(it->second) +
-                           " ingested earlier in this run"});
+          duplicate_of(it->second, " ingested earlier in this run");
           break;
         }
         const std::string stem = fs::path(p.path).stem().string();

@@ -107,9 +107,8 @@ Result<std::vector<std::string>> CollectBvhFiles(
       globfree(&g);
     }
     if (matched == 0) {
-      const std::string why = p + ": no such file or folder";
-      if (missing == nullptr) return NotFound(why);
-      missing->push_back(why);
+      if (missing == nullptr) return NotFound(p + ": no such file or folder");
+      missing->push_back(p);
     }
   }
   std::sort(files.begin(), files.end());
@@ -131,8 +130,11 @@ Result<TrainReport> TrainModel(const TrainOptions& opt) {
   // ---- data ------------------------------------------------------------
   // Sources: BVH files, or the library's takes (--db).
   std::vector<std::string> files;
-  std::vector<std::int64_t> take_ids;
-  std::map<std::int64_t, std::string> take_names, take_subjects;
+  struct LibraryTake {
+    std::int64_t id;
+    std::string name, subject;
+  };
+  std::vector<LibraryTake> library_takes;
   if (opt.library != nullptr) {
     TakeFilter filter;
     filter.session = opt.session;
@@ -143,18 +145,18 @@ Result<TrainReport> TrainModel(const TrainOptions& opt) {
     std::map<std::int64_t, std::string> session_subject;
     for (const SessionInfo& si : *sessions) session_subject[si.id] = si.subject;
     for (const TakeInfo& ti : *listed) {
-      take_ids.push_back(ti.id);
-      take_names[ti.id] = ti.session + "/" + ti.name;
       const std::string& subj = session_subject[ti.session_id];
-      take_subjects[ti.id] = !subj.empty() ? subj : SubjectFromPath(ti.name);
+      library_takes.push_back(
+          {ti.id, ti.session + "/" + ti.name,
+           !subj.empty() ? subj : SubjectFromPath(ti.name)});
     }
-    if (take_ids.empty()) {
+    if (library_takes.empty()) {
       return NotFound(opt.session.empty()
                           ? opt.library->path() + ": the library has no takes"
                           : opt.library->path() + ": no takes in session '" +
                                 opt.session + "'");
     }
-    report.files = static_cast<int>(take_ids.size());
+    report.files = static_cast<int>(library_takes.size());
   } else {
     Result<std::vector<std::string>> found = CollectBvhFiles(opt.data_paths);
     if (!found.ok()) return found.status();
@@ -174,9 +176,9 @@ Result<TrainReport> TrainModel(const TrainOptions& opt) {
       bar.Update(done);
       const bool from_library = opt.library != nullptr;
       const std::string path =
-          from_library ? take_names[take_ids[done]] : files[done];
+          from_library ? library_takes[done].name : files[done];
       Result<Motion> raw = from_library
-                               ? opt.library->LoadMotion(take_ids[done])
+                               ? opt.library->LoadMotion(library_takes[done].id)
                                : ReadBvhFile(path);
       if (!raw.ok()) {
         ++report.failed_files;
@@ -204,7 +206,7 @@ Result<TrainReport> TrainModel(const TrainOptions& opt) {
       Take take;
       take.path = path;
       take.subject =
-          from_library ? take_subjects[take_ids[done]] : SubjectFromPath(path);
+          from_library ? library_takes[done].subject : SubjectFromPath(path);
       take.starts = WindowStarts(
           m->num_frames, t,
           std::max(1, static_cast<int>(std::lround(config.train_stride_s *

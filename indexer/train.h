@@ -50,7 +50,7 @@ std::string SubjectFromPath(const std::string& path);
 // are walked recursively, plain files are kept, and a path that does not
 // exist is expanded as a glob pattern (`takes/*_walk_*.bvh`). A path that
 // matches nothing is an error, or, when `missing` is given, is appended to it
-// ("PATH: no such file or folder") and skipped.
+// and skipped.
 Result<std::vector<std::string>> CollectBvhFiles(
     const std::vector<std::string>& paths,
     std::vector<std::string>* missing = nullptr);

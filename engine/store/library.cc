@@ -27,7 +27,7 @@ int LatestSchemaVersion() {
 // A prepared statement; finalized on scope exit.
 class Stmt {
  public:
-  Stmt(sqlite3* db, const char* sql) : db_(db) {
+  Stmt(sqlite3* db, const char* sql) {
     prepare_rc_ = rc_ = sqlite3_prepare_v2(db, sql, -1, &s_, nullptr);
   }
   ~Stmt() { sqlite3_finalize(s_); }
@@ -81,7 +81,6 @@ class Stmt {
   }
 
  private:
-  sqlite3* db_;
   sqlite3_stmt* s_ = nullptr;
   int prepare_rc_, rc_;
 };
@@ -280,19 +279,17 @@ Result<std::unique_ptr<Library>> Library::Open(const std::string& path,
       !s.ok()) {
     return s;
   }
+  if (Status s = impl->Migrate(); !s.ok()) return s;
   if (mode == LibraryMode::kReadWrite) {
     // Page size and WAL auto-checkpoint stay at SQLite's defaults (4 KB,
     // 1000 pages): 8 and 16 KB pages were slower for ingest (every commit
     // appends each touched index page to the WAL; benchmarks/ingest_bench).
-    if (Status s = impl->Migrate(); !s.ok()) return s;
     if (Status s =
             impl->Exec("PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL",
                        "configuring");
         !s.ok()) {
       return s;
     }
-  } else if (Status s = impl->Migrate(); !s.ok()) {
-    return s;
   }
   return std::unique_ptr<Library>(new Library(std::move(impl)));
 }

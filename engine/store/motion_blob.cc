@@ -44,8 +44,8 @@ std::string EncodeMotionBlob(const Motion& m) {
     translated.push_back(j);
     bool moves = false;
     for (int f = 1; f < m.num_frames && !moves; ++f) {
-      moves = static_cast<Eigen::Vector3f>(m.translation(f, j).cast<float>()) !=
-              static_cast<Eigen::Vector3f>(m.translation(0, j).cast<float>());
+      moves = m.translation(f, j).cast<float>() !=
+              m.translation(0, j).cast<float>();
     }
     animated.push_back(moves ? 1 : 0);
   }
