@@ -72,6 +72,7 @@ struct Parsed {
   std::int64_t bytes = 0;
   std::optional<std::int64_t> existing_take;  // duplicate of / replaces
   bool replaces = false;
+  std::string replaced_name;  // of the replaced take, if in this session
   std::optional<Motion> motion;
   StorableMotion storable;
   std::vector<Label> labels;
@@ -266,6 +267,8 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
       if (opt.on_change == OnChange::kReplace) {
         p.replaces = true;
         p.existing_take = it->second.take_id;
+        if (it->second.session_id == *session)
+          p.replaced_name = it->second.name;
       }
     }
     Result<Motion> m = ParseBvh(*bytes, path, {}, &p.warnings);
@@ -367,7 +370,8 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
         }
         const std::string stem = fs::path(p.path).stem().string();
         std::string name = stem;
-        if (names.count(name) && !p.replaces)
+        // A replaced take of this session frees its own name, no other.
+        if (names.count(name) && p.replaced_name != name)
           name = stem + "~" + p.hash.substr(0, 8);
         NewTake t;
         t.session_id = *session;

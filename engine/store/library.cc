@@ -323,11 +323,12 @@ Result<std::int64_t> Library::EnsureSession(const SessionSpec& spec) {
 
 Result<KnownFiles> Library::LoadKnownFiles() const {
   KnownFiles k;
-  Stmt s(impl_->db, "SELECT id, content_hash, source_path FROM takes");
+  Stmt s(impl_->db,
+         "SELECT id, content_hash, source_path, session_id, name FROM takes");
   int rc;
   while ((rc = s.Step()) == SQLITE_ROW) {
     k.take_by_hash[s.Text(1)] = s.Int(0);
-    k.take_by_path[s.Text(2)] = {s.Int(0), s.Text(1)};
+    k.take_by_path[s.Text(2)] = {s.Int(0), s.Text(1), s.Int(3), s.Text(4)};
   }
   if (rc != SQLITE_DONE) return impl_->Error("listing takes", rc);
   return k;

@@ -137,6 +137,8 @@ struct KnownFiles {
   struct AtPath {
     std::int64_t take_id;
     std::string content_hash;
+    std::int64_t session_id;
+    std::string name;
   };
   std::map<std::string, AtPath> take_by_path;
 };

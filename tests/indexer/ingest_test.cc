@@ -176,6 +176,35 @@ TEST(Ingest, ChangedFileFollowsTheOnChangePolicy) {
   EXPECT_TRUE(lib->CheckConsistency()->empty());
 }
 
+TEST(Ingest, ReplacingATakeOfAnotherSessionKeepsNamesUnique) {
+  const std::string dir = FreshDir("changed_across");
+  std::filesystem::create_directories(dir + "/a");
+  std::filesystem::create_directories(dir + "/b");
+  auto write = [&](const std::string& path, std::uint64_t seed) {
+    auto m = SynthesizeTake("run", "normal", 5, 30, seed);
+    ASSERT_TRUE(m.ok());
+    std::ofstream(path) << WriteBvh(*m);
+  };
+  write(dir + "/a/take.bvh", 1);
+  write(dir + "/b/take.bvh", 2);
+  auto lib = LibraryAt(dir + "/lib.db");
+  ASSERT_EQ(Ingest(lib.get(), Options("A", {dir + "/a"}))->ingested, 1);
+  ASSERT_EQ(Ingest(lib.get(), Options("B", {dir + "/b"}))->ingested, 1);
+  write(dir + "/a/take.bvh", 3);
+  // The changed file replaces A's take but lands in B, which already has a
+  // take of that name.
+  auto r = Ingest(lib.get(), Options("B", {dir + "/a"}));
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  EXPECT_EQ(r->replaced, 1);
+  TakeFilter b;
+  b.session = "B";
+  auto in_b = lib->ListTakes(b);
+  ASSERT_EQ(in_b->size(), 2u);
+  EXPECT_NE(in_b->at(0).name, in_b->at(1).name);
+  EXPECT_EQ(lib->Stats()->takes, 2);
+  EXPECT_TRUE(lib->CheckConsistency()->empty());
+}
+
 TEST(Synth, CoversEveryContentAndIsDeterministic) {
   const std::string a = FreshDir("synth_a"), b = FreshDir("synth_b");
   SynthOptions o;
