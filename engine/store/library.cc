@@ -167,6 +167,9 @@ struct Library::Impl {
   Result<std::int64_t> EnsureSkeleton(const Skeleton& skeleton,
                                       const StorableMotion& storable);
   std::map<std::string, std::int64_t> skeleton_ids;  // by hierarchy hash
+  // Parsed hierarchies by id: skeleton rows are never changed, and every
+  // LoadMotion needs one.
+  std::map<std::int64_t, Skeleton> skeletons;
   Status InsertWindows(std::int64_t model_id, std::int64_t take_id,
                        const TakeEncoding& e);
   Status DeleteTake(std::int64_t take_id);
@@ -323,8 +326,11 @@ Result<std::int64_t> Library::EnsureSession(const SessionSpec& spec) {
 
 Result<KnownFiles> Library::LoadKnownFiles() const {
   KnownFiles k;
+  // In id order, so that of several takes from one path (keep-both) the
+  // newest is the one kept per path.
   Stmt s(impl_->db,
-         "SELECT id, content_hash, source_path, session_id, name FROM takes");
+         "SELECT id, content_hash, source_path, session_id, name FROM takes "
+         "ORDER BY id");
   int rc;
   while ((rc = s.Step()) == SQLITE_ROW) {
     k.take_by_hash[s.Text(1)] = s.Int(0);
@@ -602,6 +608,10 @@ Result<TakeInfo> Library::FindTake(const std::string& ref) const {
 }
 
 Result<Skeleton> Library::LoadSkeleton(std::int64_t skeleton_id) const {
+  if (auto it = impl_->skeletons.find(skeleton_id);
+      it != impl_->skeletons.end()) {
+    return it->second;
+  }
   Stmt s(impl_->db, "SELECT hierarchy FROM skeletons WHERE id = ?1");
   s.Bind(1, skeleton_id);
   const int rc = s.Step();
@@ -611,6 +621,7 @@ Result<Skeleton> Library::LoadSkeleton(std::int64_t skeleton_id) const {
   Result<Motion> m = ParseBvh(
       s.Text(0), impl_->path + ": skeleton " + std::to_string(skeleton_id));
   if (!m.ok()) return Status(StatusCode::kCorrupt, m.status().message());
+  impl_->skeletons[skeleton_id] = m->skeleton;
   return m->skeleton;
 }
 
@@ -827,11 +838,21 @@ Status Library::StoreEncoding(std::int64_t model_id, std::int64_t take_id,
 
 Result<TakeEncoding> Library::LoadEncoding(std::int64_t model_id,
                                            std::int64_t take_id) const {
-  Result<ModelRecord> model = GetModel(model_id);
-  if (!model.ok()) return model.status();
+  // Only the shape: GetModel would also count the model's windows, which
+  // is linear in the library and wrong for a per-take read.
   TakeEncoding e;
-  e.keyframes = model->keyframes;
-  e.channels = model->channels;
+  {
+    Stmt m(impl_->db, "SELECT keyframes, channels FROM models WHERE id = ?1");
+    m.Bind(1, model_id);
+    const int rc = m.Step();
+    if (rc == SQLITE_DONE) {
+      return NotFound("no model " + std::to_string(model_id) +
+                      " in the library (see 'mocapdb models')");
+    }
+    if (rc != SQLITE_ROW) return impl_->Error("reading model", rc);
+    e.keyframes = static_cast<int>(m.Int(0));
+    e.channels = static_cast<int>(m.Int(1));
+  }
   {
     Stmt s(impl_->db,
            "SELECT stride_frames FROM encoded_takes WHERE model_id = ?1 AND "

@@ -5,6 +5,9 @@
 // Durability: WAL, synchronous=NORMAL, foreign keys on, a busy timeout, and
 // one transaction per take (its row, motion, labels and, when encoded, all
 // of its windows), so a crash or kill leaves either all of a take or none.
+//
+// A Library (one SQLite connection) is used by one thread at a time; other
+// threads and processes open their own.
 #pragma once
 
 #include <cstdint>
@@ -140,7 +143,7 @@ struct KnownFiles {
     std::int64_t session_id;
     std::string name;
   };
-  std::map<std::string, AtPath> take_by_path;
+  std::map<std::string, AtPath> take_by_path;  // the newest take per path
 };
 
 class Library {
