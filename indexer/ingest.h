@@ -15,7 +15,8 @@ namespace mocapdb {
 
 // A file at a path the library already holds, with different bytes.
 enum class OnChange {
-  kReplace,   // the default: the new bytes replace the take (same name)
+  kReplace,   // the default: the new bytes replace the take, in the session
+              // ingested into, keeping its name where that is free
   kSkip,      // keep the library's version; report the file as changed
   kKeepBoth,  // ingest the new bytes as another take
 };
