@@ -101,6 +101,17 @@ target_include_directories(mocapdb_store PRIVATE "${CMAKE_BINARY_DIR}/generated"
 target_link_libraries(mocapdb_store PUBLIC mocapdb_features
                       PRIVATE SQLite::SQLite3 ${XXHASH_LIBRARY})
 
+# Search: FLANN is header-only and confined to ann_index.cc; it needs lz4
+# (not its pkg-config line, which drags in hdf5).
+find_library(LZ4_LIBRARY lz4 REQUIRED)
+add_library(mocapdb_search STATIC
+  engine/search/ann_index.cc
+  engine/search/pq_scan.cc
+  engine/search/space_index.cc
+)
+target_link_libraries(mocapdb_search PUBLIC mocapdb_store
+                      PRIVATE ${LZ4_LIBRARY} ${XXHASH_LIBRARY})
+
 # ---- offline side -----------------------------------------------------------
 # Synthetic takes: motion only, so torch-free tests can use them.
 add_library(mocapdb_synth STATIC indexer/synth.cc)
@@ -112,20 +123,22 @@ add_library(mocapdb_indexer STATIC
   indexer/train.cc
 )
 target_link_libraries(mocapdb_indexer PUBLIC mocapdb_model mocapdb_store
-                      mocapdb_synth PRIVATE nlohmann_json::nlohmann_json)
+                      mocapdb_search mocapdb_synth PRIVATE nlohmann_json::nlohmann_json)
 
 # ---- runtime side -----------------------------------------------------------
 add_library(mocapdb_query STATIC
   query/inspect.cc
+  query/search_query.cc
 )
-target_link_libraries(mocapdb_query PUBLIC mocapdb_motion
-                      PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(mocapdb_query PUBLIC mocapdb_motion mocapdb_search
+                      mocapdb_indexer PRIVATE nlohmann_json::nlohmann_json)
 
 # ---- the CLI ----------------------------------------------------------------
 add_executable(mocapdb
   app/main.cc
   app/cmd_inspect.cc
   app/cmd_library.cc
+  app/cmd_query.cc
   app/cmd_train.cc
 )
 target_compile_definitions(mocapdb PRIVATE

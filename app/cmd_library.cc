@@ -167,7 +167,9 @@ int RunIngest(int argc, char** argv) {
               {"other_skeleton", rep.other_skeleton},
               {"failures", items(rep.failures)},
               {"duplicates_of", items(rep.duplicates_of)},
-              {"notes", items(rep.notes)}};
+              {"notes", items(rep.notes)},
+              {"index_notes", rep.index_notes},
+              {"index_seconds", rep.index_seconds}};
     std::printf("%s\n", j.dump(2).c_str());
   } else {
     for (const auto& i : rep.failures)
@@ -175,6 +177,8 @@ int RunIngest(int argc, char** argv) {
     for (const auto& i : rep.notes)
       std::fprintf(stderr, "note: %s: %s\n", i.path.c_str(), i.message.c_str());
     if (!quiet) {
+      for (const std::string& n : rep.index_notes)
+        std::fprintf(stderr, "search index: %s\n", n.c_str());
       constexpr std::size_t kShown = 5;
       for (std::size_t k = 0; k < rep.duplicates_of.size() && k < kShown; ++k) {
         std::fprintf(stderr, "already present: %s (%s)\n",
@@ -610,12 +614,15 @@ int RunReindex(int argc, char** argv) {
                               {"windows", r->windows},
                               {"frames", r->frames},
                               {"seconds", r->seconds},
-                              {"problems", r->problems}})
+                              {"problems", r->problems},
+                              {"index_notes", r->index_notes}})
                             .dump(2)
                             .c_str());
   } else {
     for (const std::string& p : r->problems)
       std::fprintf(stderr, "skipped: %s\n", p.c_str());
+    for (const std::string& n : r->index_notes)
+      std::fprintf(stderr, "search index: %s\n", n.c_str());
     std::printf(
         "model %lld: encoded %d takes (%lld windows, %d shorter than the "
         "window), %d already encoded, %d with another skeleton, in %.1f s\n",

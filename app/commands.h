@@ -20,5 +20,6 @@ int RunSessions(int argc, char** argv);
 int RunTakes(int argc, char** argv);
 int RunModels(int argc, char** argv);
 int RunReindex(int argc, char** argv);
+int RunQuery(int argc, char** argv);
 
 }  // namespace mocapdb::cli

@@ -31,6 +31,8 @@ constexpr Command kCommands[] = {
      mocapdb::cli::RunModels},
     {"reindex", "encode every take not yet encoded by the model",
      mocapdb::cli::RunReindex},
+    {"query", "find library motion like an example clip",
+     mocapdb::cli::RunQuery},
 };
 
 void PrintTour() {

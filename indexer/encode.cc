@@ -6,6 +6,7 @@
 #include "engine/base/progress.h"
 #include "engine/model/features.h"
 #include "engine/motion/motion_ops.h"
+#include "engine/search/space_index.h"
 
 namespace mocapdb {
 
@@ -124,6 +125,13 @@ Result<ReindexReport> Reindex(Library* library, const ReindexOptions& opt) {
     bar.Update(report.frames, status);
   }
   bar.Finish();
+  if (report.windows > 0) {
+    Result<std::vector<std::string>> notes = search::UpdateSearchIndexes(
+        *library, report.model_id, (*model)->Codebook(),
+        search::IndexOptions{});
+    if (!notes.ok()) return notes.status();
+    report.index_notes = std::move(*notes);
+  }
   report.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
           .count();

@@ -13,6 +13,7 @@
 
 #include "engine/base/progress.h"
 #include "engine/motion/bvh_reader.h"
+#include "engine/search/space_index.h"
 #include "indexer/train.h"
 
 namespace fs = std::filesystem;
@@ -428,6 +429,17 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
   for (std::thread& t : pool) t.join();
   bar.Finish();
   if (!fatal.ok()) return fatal;
+  if (model && opt.update_indexes &&
+      (report.windows > 0 || report.replaced > 0)) {
+    const auto ti = std::chrono::steady_clock::now();
+    Result<std::vector<std::string>> notes = search::UpdateSearchIndexes(
+        *library, *report.model_id, model->Codebook(), search::IndexOptions{});
+    if (!notes.ok()) return notes.status();
+    report.index_notes = std::move(*notes);
+    report.index_seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - ti)
+            .count();
+  }
   report.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
           .count();

@@ -33,6 +33,8 @@ struct IngestOptions {
   bool encode = true;  // with the active model, when there is one
   double stride_s = kDefaultLibraryStrideS;
   bool progress = true;
+  // After encoding, bring the model's search index files up to date.
+  bool update_indexes = true;
 };
 
 struct IngestReport {
@@ -49,6 +51,8 @@ struct IngestReport {
   std::vector<Item> failures;       // file:line:column: reason
   std::vector<Item> duplicates_of;  // path, "already in the library as ..."
   std::vector<Item> notes;          // changed files kept, label warnings, ...
+  std::vector<std::string> index_notes;  // indexes built, grown or rebuilt
+  double index_seconds = 0;
 };
 
 // Labels of a BVH file from its JSON sidecar (same stem, .json): each key

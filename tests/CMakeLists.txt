@@ -35,6 +35,17 @@ mocapdb_test(ingest_tests
 target_compile_definitions(ingest_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(ingest_tests mocapdb)
 
+mocapdb_test(search_tests
+  SOURCES search/search_test.cc
+  LIBS mocapdb_search)
+
+if(NOT MOCAPDB_SANITIZE)
+  # Trains a model on bandai1 and searches it (LibTorch is not instrumented).
+  mocapdb_test(query_tests
+    SOURCES query/search_query_test.cc
+    LIBS mocapdb_query)
+endif()
+
 if(MOCAPDB_FUZZ)
   add_executable(bvh_reader_fuzzer fuzz/bvh_reader_fuzzer.cc)
   target_link_libraries(bvh_reader_fuzzer PRIVATE mocapdb_motion)
@@ -52,7 +63,8 @@ if(NOT MOCAPDB_SANITIZE)
 mocapdb_test(model_tests
   SOURCES model/model_test.cc indexer/train_test.cc
           indexer/ingest_model_test.cc indexer/library_fixtures.cc
-  LIBS mocapdb_indexer SQLite::SQLite3 ${TORCH_LIBRARIES} ${XXHASH_LIBRARY}
+          query/query_cli_test.cc
+  LIBS mocapdb_indexer mocapdb_query SQLite::SQLite3 ${TORCH_LIBRARIES} ${XXHASH_LIBRARY}
        nlohmann_json::nlohmann_json)
 target_include_directories(model_tests SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
 target_compile_definitions(model_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")

@@ -252,6 +252,24 @@ Result<KeyframeEncoding> KeyframeModel::Encode(const float* windows, int n,
   return e;
 }
 
+FeatureStats KeyframeModel::normalisation() const {
+  c10::InferenceMode guard;
+  const torch::Tensor mean = impl_->net->mean.detach().contiguous();
+  const torch::Tensor std = impl_->net->std.detach().contiguous();
+  FeatureStats s;
+  s.mean.assign(mean.data_ptr<float>(), mean.data_ptr<float>() + mean.numel());
+  s.std.assign(std.data_ptr<float>(), std.data_ptr<float>() + std.numel());
+  return s;
+}
+
+std::vector<float> KeyframeModel::Codebook() const {
+  if (!impl_->config.uses_vq()) return {};
+  c10::InferenceMode guard;
+  const torch::Tensor cb = impl_->net->codebook.detach().contiguous();
+  return std::vector<float>(cb.data_ptr<float>(),
+                            cb.data_ptr<float>() + cb.numel());
+}
+
 Result<std::vector<float>> KeyframeModel::DecodeKeyPoses(
     const KeyframeEncoding& e) const {
   const int kf = keyframes(), c = impl_->config.channels;

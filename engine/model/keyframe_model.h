@@ -77,6 +77,10 @@ class KeyframeModel {
   // Raw key poses, [window][KF][D], from the encoding's codes (VQ) or
   // latents (AE).
   Result<std::vector<float>> DecodeKeyPoses(const KeyframeEncoding& e) const;
+  // Per-channel normalisation of the raw features (from the training split).
+  FeatureStats normalisation() const;
+  // The VQ codebook, [codebook_size][C] (row i is code i); empty for AE.
+  std::vector<float> Codebook() const;
   // Full reconstruction n x T x D through the LibTorch interpolator.
   Result<std::vector<float>> Reconstruct(const float* windows, int n) const;
 

@@ -836,6 +836,56 @@ Status Library::StoreEncoding(std::int64_t model_id, std::int64_t take_id,
   });
 }
 
+Result<ModelWindows> Library::LoadModelWindows(std::int64_t model_id) const {
+  ModelWindows w;
+  Stmt m(impl_->db, "SELECT keyframes, channels FROM models WHERE id = ?1");
+  m.Bind(1, model_id);
+  int rc = m.Step();
+  if (rc == SQLITE_DONE) {
+    return NotFound("no model " + std::to_string(model_id) +
+                    " in the library (see 'mocapdb models')");
+  }
+  if (rc != SQLITE_ROW) return impl_->Error("reading model", rc);
+  w.keyframes = static_cast<int>(m.Int(0));
+  w.channels = static_cast<int>(m.Int(1));
+  const std::size_t kf = w.keyframes, kfc = kf * w.channels;
+  // One statement is one read transaction: a concurrent ingest's takes are
+  // either wholly in it or not at all.
+  Stmt s(impl_->db,
+         "SELECT id, take_id, start_frame, codes, latents FROM windows WHERE "
+         "model_id = ?1 ORDER BY id");
+  s.Bind(1, model_id);
+  bool has_codes = true;
+  while ((rc = s.Step()) == SQLITE_ROW) {
+    const std::string_view codes = s.Blob(3), latents = s.Blob(4);
+    if (latents.size() != kfc * 4 ||
+        (!codes.empty() && codes.size() != kf * 2)) {
+      return Status(StatusCode::kCorrupt, impl_->path + ": window " +
+                                              std::to_string(s.Int(0)) +
+                                              " has the wrong size");
+    }
+    if (w.window_ids.empty()) has_codes = !codes.empty();
+    if (has_codes == codes.empty()) {
+      return Status(StatusCode::kCorrupt,
+                    impl_->path + ": window " + std::to_string(s.Int(0)) +
+                        " lacks the codes its model's other windows have");
+    }
+    w.window_ids.push_back(s.Int(0));
+    w.take_ids.push_back(s.Int(1));
+    w.start_frames.push_back(static_cast<int>(s.Int(2)));
+    const std::size_t at = w.latents.size();
+    w.latents.resize(at + kfc);
+    std::memcpy(w.latents.data() + at, latents.data(), latents.size());
+    if (has_codes) {
+      const std::size_t c = w.codes.size();
+      w.codes.resize(c + kf);
+      std::memcpy(w.codes.data() + c, codes.data(), codes.size());
+    }
+  }
+  if (rc != SQLITE_DONE) return impl_->Error("reading windows", rc);
+  return w;
+}
+
 Result<TakeEncoding> Library::LoadEncoding(std::int64_t model_id,
                                            std::int64_t take_id) const {
   // Only the shape: GetModel would also count the model's windows, which

@@ -71,6 +71,18 @@ struct TakeEncoding {
   int num_windows() const { return static_cast<int>(start_frames.size()); }
 };
 
+// Every window of one model in window-id order, which is insertion order:
+// windows of takes ingested later come last. The search indexes are built
+// from this.
+struct ModelWindows {
+  int keyframes = 0, channels = 0;
+  std::vector<std::int64_t> window_ids, take_ids;
+  std::vector<int> start_frames;     // at the model's fps
+  std::vector<float> latents;        // [window][KF][C]
+  std::vector<std::uint16_t> codes;  // [window][KF]; empty for AE models
+  std::size_t size() const { return window_ids.size(); }
+};
+
 // The CPU-heavy part of storing a take (motion BLOB, skeleton text and
 // hash), computable on any thread before the write.
 struct StorableMotion {
@@ -190,6 +202,9 @@ class Library {
                        const TakeEncoding& encoding);
   Result<TakeEncoding> LoadEncoding(std::int64_t model_id,
                                     std::int64_t take_id) const;
+  // All of the model's windows, read in one snapshot (consistent while
+  // another process ingests).
+  Result<ModelWindows> LoadModelWindows(std::int64_t model_id) const;
 
   // PRAGMA integrity_check plus mocapdb's own invariants (every take has
   // its motion, every encoded take has exactly its windows, no orphan

@@ -1,0 +1,309 @@
+// mocapdb query: find library motion like an example clip.
+#include <boost/program_options.hpp>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "app/cli_util.h"
+#include "app/commands.h"
+#include "query/search_query.h"
+
+namespace po = boost::program_options;
+using nlohmann::json;
+
+namespace mocapdb::cli {
+namespace {
+
+// The per-query options, shared by the command line and --batch lines.
+struct QueryArgs {
+  std::string clip, take, start, end, space = "latent", session, label,
+                                      export_dir;
+  int k = 10;
+  bool exclude_take = false, mirror = false;
+};
+
+void AddQueryOptions(po::options_description* d, QueryArgs* a) {
+  d->add_options()("take", po::value<std::string>(&a->take),
+                   "query with a library take (id, session/name or name)")(
+      "start", po::value<std::string>(&a->start),
+      "clip start: seconds (2.5) or frames (120f)")(
+      "end", po::value<std::string>(&a->end), "clip end (exclusive)")(
+      ",k", po::value<int>(&a->k)->default_value(10), "hits to return")(
+      "space", po::value<std::string>(&a->space)->default_value("latent"),
+      "latent, codes or both")("exclude-take",
+                               po::bool_switch(&a->exclude_take),
+                               "no hits on the clip's own take")(
+      "session", po::value<std::string>(&a->session), "only this session")(
+      "label", po::value<std::string>(&a->label),
+      "only takes with this label (value or key=value)")(
+      "mirror", po::bool_switch(&a->mirror),
+      "search for the clip's left/right mirror image")(
+      "export", po::value<std::string>(&a->export_dir),
+      "write each hit as a trimmed BVH into this folder");
+}
+
+Result<QueryRequest> ToRequest(const QueryArgs& a) {
+  QueryRequest r;
+  r.clip_path = a.clip;
+  r.take = a.take;
+  if (!a.start.empty()) {
+    Result<ClipTime> t = ParseClipTime(a.start);
+    if (!t.ok()) return t.status();
+    r.start = *t;
+  }
+  if (!a.end.empty()) {
+    Result<ClipTime> t = ParseClipTime(a.end);
+    if (!t.ok()) return t.status();
+    r.end = *t;
+  }
+  r.k = a.k;
+  if (a.space == "both") {
+    r.spaces = {search::Space::kLatent, search::Space::kCodes};
+  } else {
+    Result<search::Space> s = search::ParseSpace(a.space);
+    if (!s.ok()) return s.status();
+    r.spaces = {*s};
+  }
+  r.exclude_take = a.exclude_take;
+  r.session = a.session;
+  r.label = a.label;
+  r.mirror = a.mirror;
+  r.export_dir = a.export_dir;
+  return r;
+}
+
+json ResultJson(const QueryResult& r) {
+  json hits = json::array();
+  for (const QueryHit& h : r.hits) {
+    json j = {{"rank", h.rank},
+              {"session", h.session},
+              {"take", h.take},
+              {"take_id", h.take_id},
+              {"start_s", h.start_s},
+              {"end_s", h.end_s},
+              {"start_frame", h.start_frame},
+              {"end_frame", h.end_frame},
+              {"distance", h.distance},
+              {"score", h.score},
+              {"space", h.space}};
+    if (!h.exported.empty()) j["exported"] = h.exported;
+    hits.push_back(j);
+  }
+  return {{"hits", hits},
+          {"clip_seconds", r.clip_seconds},
+          {"query_windows", r.query_windows},
+          {"notes", r.notes},
+          {"timings_ms",
+           {{"load", r.timings.load_ms},
+            {"encode", r.timings.encode_ms},
+            {"search", r.timings.search_ms},
+            {"vote", r.timings.vote_ms},
+            {"total", r.timings.total_ms}}}};
+}
+
+void PrintText(const QueryResult& r, const std::string& what) {
+  for (const std::string& n : r.notes)
+    std::fprintf(stderr, "note: %s\n", n.c_str());
+  std::printf("query: %s (%.2f s, %d windows)\n", what.c_str(), r.clip_seconds,
+              r.query_windows);
+  if (r.hits.empty()) {
+    std::printf("no hits\n");
+  } else {
+    std::printf("%4s  %-12s %-36s %15s %13s %9s %6s  %s\n", "rank", "session",
+                "take", "start-end (s)", "frames", "distance", "score",
+                "space");
+  }
+  for (const QueryHit& h : r.hits) {
+    char secs[32], frames[32];
+    std::snprintf(secs, sizeof secs, "%.2f-%.2f", h.start_s, h.end_s);
+    std::snprintf(frames, sizeof frames, "%d-%d", h.start_frame, h.end_frame);
+    std::printf("%4d  %-12s %-36s %15s %13s %9.4f %6.3f  %s\n", h.rank,
+                h.session.c_str(), h.take.c_str(), secs, frames, h.distance,
+                h.score, h.space.c_str());
+    if (!h.exported.empty()) std::printf("      -> %s\n", h.exported.c_str());
+  }
+  std::printf(
+      "timings: load %.1f ms, encode %.1f ms, search %.1f ms, vote %.1f ms, "
+      "total %.1f ms\n",
+      r.timings.load_ms, r.timings.encode_ms, r.timings.search_ms,
+      r.timings.vote_ms, r.timings.total_ms);
+}
+
+// Splits a --batch line into arguments: whitespace-separated, with "..." or
+// '...' quoting.
+std::vector<std::string> SplitArgs(const std::string& line) {
+  std::vector<std::string> out;
+  std::string cur;
+  bool in_arg = false;
+  char quote = 0;
+  for (char c : line) {
+    if (quote) {
+      if (c == quote) {
+        quote = 0;
+      } else {
+        cur += c;
+      }
+    } else if (c == '"' || c == '\'') {
+      quote = c;
+      in_arg = true;
+    } else if (std::isspace(static_cast<unsigned char>(c))) {
+      if (in_arg) out.push_back(cur);
+      cur.clear();
+      in_arg = false;
+    } else {
+      cur += c;
+      in_arg = true;
+    }
+  }
+  if (in_arg) out.push_back(cur);
+  return out;
+}
+
+}  // namespace
+
+int RunQuery(int argc, char** argv) {
+  std::string db = DefaultDbPath(), batch;
+  bool json_out = false;
+  std::int64_t model = 0;
+  int threads = 2;
+  QueryArgs a;
+  po::options_description visible(
+      "usage: mocapdb query [--db LIB] (CLIP.bvh | --take NAME) [--start T "
+      "--end T]\n"
+      "                     [-k 10] [--space latent|codes|both] "
+      "[--exclude-take]\n"
+      "                     [--session S] [--label L] [--mirror] [--json] "
+      "[--export DIR]\n"
+      "       mocapdb query [--db LIB] --batch FILE [--json]\n\n"
+      "Finds the library segments most like the clip. The clip is cut into\n"
+      "windows, each is encoded by the model and looked up in the space's\n"
+      "index, and the neighbours vote for (take, offset) alignments. A clip\n"
+      "shorter than the model's window is padded by holding its last pose.\n"
+      "--batch answers one query per line (the same options) in one process.\n"
+      "\noptions");
+  visible.add_options()("help,h", "show this help")(
+      "db", po::value<std::string>(&db),
+      "library file (default $MOCAPDB_DB or ./mocapdb.db)")(
+      "json", po::bool_switch(&json_out),
+      "print JSON (--batch: one object per line)")(
+      "model", po::value<std::int64_t>(&model),
+      "model id (default: the active model)")(
+      "batch", po::value<std::string>(&batch),
+      "a file of queries, one per line")(
+      "threads", po::value<int>(&threads)->default_value(2), "CPU threads");
+  AddQueryOptions(&visible, &a);
+  po::options_description all = visible;
+  all.add_options()("clip", po::value<std::string>(&a.clip));
+  po::positional_options_description pos;
+  pos.add("clip", 1);
+  po::variables_map vm;
+  int exit_code = kExitOk;
+  if (!ParseCommandLine("query", argc, argv, all, visible, &pos, &vm,
+                        &exit_code)) {
+    return exit_code;
+  }
+  std::vector<QueryRequest> requests;
+  std::vector<std::string> labels;
+  if (!batch.empty()) {
+    std::ifstream in(batch);
+    if (!in) {
+      std::fprintf(stderr, "mocapdb query: %s: cannot read the batch file\n",
+                   batch.c_str());
+      return kExitDataError;
+    }
+    std::string line;
+    int line_no = 0;
+    while (std::getline(in, line)) {
+      ++line_no;
+      std::vector<std::string> args = SplitArgs(line);
+      if (args.empty() || args[0][0] == '#') continue;
+      QueryArgs qa;
+      po::options_description d;
+      AddQueryOptions(&d, &qa);
+      d.add_options()("clip", po::value<std::string>(&qa.clip));
+      po::variables_map bvm;
+      try {
+        po::store(
+            po::command_line_parser(args).options(d).positional(pos).run(),
+            bvm);
+        po::notify(bvm);
+      } catch (const po::error& e) {
+        std::fprintf(stderr, "mocapdb query: %s:%d: %s\n", batch.c_str(),
+                     line_no, e.what());
+        return kExitUsage;
+      }
+      Result<QueryRequest> r = ToRequest(qa);
+      if (!r.ok()) {
+        std::fprintf(stderr, "mocapdb query: %s:%d: %s\n", batch.c_str(),
+                     line_no, r.status().message().c_str());
+        return kExitUsage;
+      }
+      requests.push_back(*r);
+      labels.push_back(batch + ":" + std::to_string(line_no) + ": " + line);
+    }
+  } else {
+    Result<QueryRequest> r = ToRequest(a);
+    if (!r.ok()) {
+      std::fprintf(stderr, "mocapdb query: %s\n", r.status().message().c_str());
+      return kExitUsage;
+    }
+    if (r->clip_path.empty() == r->take.empty()) {
+      std::fprintf(stderr,
+                   "mocapdb query: give a clip (a BVH file) or --take NAME\n");
+      return kExitUsage;
+    }
+    requests.push_back(*r);
+    labels.push_back(a.take.empty() ? a.clip : "take " + a.take);
+  }
+  QueryEngineOptions eo;
+  if (vm.count("model")) eo.model_id = model;
+  eo.threads = threads;
+  // Load only the spaces some query asks for.
+  eo.spaces.clear();
+  for (const QueryRequest& r : requests) {
+    for (search::Space s : r.spaces) {
+      if (std::find(eo.spaces.begin(), eo.spaces.end(), s) == eo.spaces.end())
+        eo.spaces.push_back(s);
+    }
+  }
+  Result<std::unique_ptr<QueryEngine>> engine = QueryEngine::Open(db, eo);
+  if (!engine.ok()) {
+    std::fprintf(stderr, "mocapdb query: %s\n",
+                 engine.status().message().c_str());
+    return ExitCodeFor(engine.status().code());
+  }
+  for (const std::string& n : (*engine)->notes()) {
+    std::fprintf(stderr, "mocapdb query: %s\n", n.c_str());
+  }
+  int failures = 0;
+  for (std::size_t i = 0; i < requests.size(); ++i) {
+    Result<QueryResult> r = (*engine)->Run(requests[i]);
+    if (!r.ok()) {
+      std::fprintf(stderr, "mocapdb query: %s%s\n",
+                   batch.empty() ? "" : (labels[i] + ": ").c_str(),
+                   r.status().message().c_str());
+      if (batch.empty()) return ExitCodeFor(r.status().code());
+      ++failures;
+      continue;
+    }
+    if (json_out) {
+      json j = ResultJson(*r);
+      j["model"] = (*engine)->model_id();
+      j["timings_ms"]["engine_open"] = (*engine)->open_ms();
+      std::printf("%s\n", batch.empty() ? j.dump(2).c_str() : j.dump().c_str());
+    } else {
+      PrintText(*r, labels[i]);
+      if (i + 1 < requests.size()) std::printf("\n");
+    }
+  }
+  if (!json_out && requests.size() == 1) {
+    std::printf("(library and indexes loaded in %.0f ms)\n",
+                (*engine)->open_ms());
+  }
+  return failures > 0 ? kExitDataError : kExitOk;
+}
+
+}  // namespace mocapdb::cli

@@ -1,0 +1,88 @@
+#include "engine/search/pq_scan.h"
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cstring>
+#include <thread>
+
+namespace mocapdb::search {
+
+PqScanner::PqScanner(std::vector<float> codebook, int codebook_size,
+                     int channels, int keyframes)
+    : codebook_(std::move(codebook)),
+      codebook_size_(codebook_size),
+      channels_(channels),
+      keyframes_(keyframes) {}
+
+std::vector<float> PqScanner::LookupTable(const float* query) const {
+  using RowMatrix =
+      Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  const Eigen::Map<const RowMatrix> cb(codebook_.data(), codebook_size_,
+                                       channels_);
+  const Eigen::Map<const RowMatrix> q(query, keyframes_, channels_);
+  const Eigen::VectorXf cb_sq = cb.rowwise().squaredNorm();
+  RowMatrix lut = (-2 * q * cb.transpose()).rowwise() + cb_sq.transpose();
+  lut.colwise() += q.rowwise().squaredNorm();
+  lut = lut.cwiseMax(0.0f);
+  return std::vector<float>(lut.data(), lut.data() + lut.size());
+}
+
+namespace {
+
+void ScanRange(const float* lut, const std::uint16_t* codes, std::size_t begin,
+               std::size_t end, int keyframes, int codebook_size, TopK* top) {
+  float bound = top->bound();
+  for (std::size_t i = begin; i < end; ++i) {
+    const std::uint16_t* c = codes + i * keyframes;
+    float d = 0;
+    for (int k = 0; k < keyframes; ++k) d += lut[k * codebook_size + c[k]];
+    if (d <= bound) {
+      top->Push(static_cast<std::int64_t>(i), d);
+      bound = top->bound();
+    }
+  }
+}
+
+}  // namespace
+
+std::vector<Neighbor> PqScanner::Scan(const std::vector<float>& lut,
+                                      const std::uint16_t* codes, std::size_t n,
+                                      int k, int threads) const {
+  // Codes come from our own windows table, validated on load to be below
+  // the codebook size, so the lookups stay inside the table.
+  threads =
+      std::max(1, std::min<int>(threads, static_cast<int>(n / 65536) + 1));
+  std::vector<TopK> partial(threads, TopK(k));
+  const std::size_t per = (n + threads - 1) / threads;
+  std::vector<std::thread> pool;
+  for (int t = 1; t < threads; ++t) {
+    pool.emplace_back(ScanRange, lut.data(), codes, std::min(n, t * per),
+                      std::min(n, (t + 1) * per), keyframes_, codebook_size_,
+                      &partial[t]);
+  }
+  ScanRange(lut.data(), codes, 0, std::min(n, per), keyframes_, codebook_size_,
+            &partial[0]);
+  for (std::thread& t : pool) t.join();
+  TopK merged(k);
+  for (TopK& p : partial) {
+    for (const Neighbor& nb : p.Take()) merged.Push(nb.point, nb.distance_sq);
+  }
+  return merged.Take();
+}
+
+std::vector<float> PqScanner::Materialise(const std::uint16_t* codes,
+                                          std::size_t n) const {
+  std::vector<float> out(n * keyframes_ * channels_);
+  for (std::size_t i = 0; i < n; ++i) {
+    for (int k = 0; k < keyframes_; ++k) {
+      std::memcpy(
+          out.data() + (i * keyframes_ + k) * channels_,
+          codebook_.data() +
+              static_cast<std::size_t>(codes[i * keyframes_ + k]) * channels_,
+          channels_ * sizeof(float));
+    }
+  }
+  return out;
+}
+
+}  // namespace mocapdb::search

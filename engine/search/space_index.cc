@@ -1,0 +1,343 @@
+#include "engine/search/space_index.h"
+
+#include <xxhash.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace mocapdb::search {
+
+const char* SpaceName(Space space) {
+  return space == Space::kLatent ? "latent" : "codes";
+}
+
+Result<Space> ParseSpace(const std::string& name) {
+  if (name == "latent") return Space::kLatent;
+  if (name == "codes") return Space::kCodes;
+  return InvalidArgument("unknown space '" + name +
+                         "' (expected latent, codes or both)");
+}
+
+std::string IndexDir(const std::string& library_path) {
+  return library_path + ".index";
+}
+
+std::string IndexFile(const std::string& dir, std::int64_t model_id,
+                      Space space) {
+  return dir + "/model-" + std::to_string(model_id) + "-" + SpaceName(space) +
+         ".idx";
+}
+
+namespace {
+
+std::uint64_t IdsHash(const std::vector<std::int64_t>& ids, std::size_t n) {
+  return XXH64(ids.data(), n * sizeof(std::int64_t), 0);
+}
+
+template <typename T>
+void Put(std::string* out, const T& v) {
+  out->append(reinterpret_cast<const char*>(&v), sizeof v);
+}
+template <typename T>
+T Get(std::string_view in, std::size_t at) {
+  T v;
+  std::memcpy(&v, in.data() + at, sizeof v);
+  return v;
+}
+
+struct FileHeader {
+  std::uint32_t version = 0, space = 0, method = 0;
+  std::int64_t model_id = 0;
+  std::uint64_t windows = 0, ids_hash = 0;
+  std::string_view payload;
+};
+constexpr std::size_t kHeaderBytes = 8 + 4 * 3 + 8 * 4;
+
+// The file's header and payload, or why it cannot be used.
+Result<FileHeader> ParseIndexFile(std::string_view bytes) {
+  if (bytes.size() < kHeaderBytes + 8 ||
+      std::memcmp(bytes.data(), kIndexMagic, 8) != 0) {
+    return Status(StatusCode::kCorrupt, "not a mocapdb index file");
+  }
+  const std::uint64_t stored = Get<std::uint64_t>(bytes, bytes.size() - 8);
+  if (XXH64(bytes.data(), bytes.size() - 8, 0) != stored) {
+    return Status(StatusCode::kCorrupt, "checksum mismatch (damaged file)");
+  }
+  FileHeader h;
+  h.version = Get<std::uint32_t>(bytes, 8);
+  if (h.version != kIndexFormatVersion) {
+    return Status(StatusCode::kUnsupported,
+                  "index format version " + std::to_string(h.version) +
+                      ", this mocapdb reads " +
+                      std::to_string(kIndexFormatVersion));
+  }
+  h.space = Get<std::uint32_t>(bytes, 12);
+  h.method = Get<std::uint32_t>(bytes, 16);
+  h.model_id = Get<std::int64_t>(bytes, 20);
+  h.windows = Get<std::uint64_t>(bytes, 28);
+  h.ids_hash = Get<std::uint64_t>(bytes, 36);
+  const std::uint64_t length = Get<std::uint64_t>(bytes, 44);
+  if (length != bytes.size() - kHeaderBytes - 8) {
+    return Status(StatusCode::kCorrupt, "payload length mismatch");
+  }
+  h.payload = bytes.substr(kHeaderBytes, length);
+  return h;
+}
+
+Status WriteFileAtomically(const std::string& path, const std::string& bytes) {
+  std::error_code ec;
+  std::filesystem::create_directories(std::filesystem::path(path).parent_path(),
+                                      ec);
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+    out.flush();
+    if (!out) return IoError(tmp + ": could not write the index file");
+  }
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) return IoError(path + ": " + ec.message());
+  return Status::Ok();
+}
+
+std::vector<SpaceHit> ToHits(const std::vector<Neighbor>& n) {
+  std::vector<SpaceHit> out;
+  out.reserve(n.size());
+  for (const Neighbor& x : n)
+    out.push_back({x.point, std::sqrt(x.distance_sq)});
+  return out;
+}
+
+class FlannSpaceIndex : public SpaceIndex {
+ public:
+  FlannSpaceIndex(Space space, std::unique_ptr<AnnIndex> ann)
+      : space_(space), ann_(std::move(ann)) {}
+  Space space() const override { return space_; }
+  std::string method() const override { return "flann"; }
+  std::vector<SpaceHit> Search(const float* q, int k) const override {
+    return ToHits(ann_->Search(q, k));
+  }
+  std::vector<SpaceHit> SearchExact(const float* q, int k) const override {
+    return ToHits(ann_->SearchExact(q, k));
+  }
+  std::size_t size() const override { return ann_->size(); }
+  std::size_t memory_bytes() const override { return ann_->memory_bytes(); }
+  std::string describe() const override {
+    const AnnParams& p = ann_->params();
+    const AnnTuning& t = ann_->tuning();
+    std::ostringstream s;
+    s << "FLANN kd-trees " << p.trees << ", checks " << p.checks << ", "
+      << (p.reduced_dim > 0 ? "PCA " + std::to_string(p.reduced_dim) + " of " +
+                                  std::to_string(ann_->dim())
+                            : "all " + std::to_string(ann_->dim())) +
+             " dims, re-rank "
+      << p.rerank << "k; recall@" << t.k << " " << t.recall << " on "
+      << t.sample_queries << " sample queries";
+    return s.str();
+  }
+  AnnIndex& ann() { return *ann_; }
+
+ private:
+  Space space_;
+  std::unique_ptr<AnnIndex> ann_;
+};
+
+class AdcSpaceIndex : public SpaceIndex {
+ public:
+  AdcSpaceIndex(PqScanner scanner, std::vector<std::uint16_t> codes,
+                int threads)
+      : scanner_(std::move(scanner)),
+        codes_(std::move(codes)),
+        threads_(threads) {}
+  Space space() const override { return Space::kCodes; }
+  std::string method() const override { return "adc"; }
+  std::vector<SpaceHit> Search(const float* q, int k) const override {
+    return ToHits(scanner_.Scan(scanner_.LookupTable(q), codes_.data(), size(),
+                                k, threads_));
+  }
+  // The reference: blocked exact L2 over the materialised codebook vectors.
+  std::vector<SpaceHit> SearchExact(const float* q, int k) const override {
+    const int kf = scanner_.keyframes(), dim = kf * scanner_.channels();
+    TopK top(k);
+    constexpr std::size_t kBlock = 4096;
+    for (std::size_t b = 0; b < size(); b += kBlock) {
+      const std::size_t rows = std::min(kBlock, size() - b);
+      const std::vector<float> v =
+          scanner_.Materialise(codes_.data() + b * kf, rows);
+      const std::vector<float> norms = SquaredNorms(v.data(), rows, dim);
+      const std::vector<std::vector<Neighbor>> found =
+          ExactKnn(v.data(), norms.data(), rows, dim, q, 1, k);
+      for (const Neighbor& n : found[0]) {
+        top.Push(static_cast<std::int64_t>(b) + n.point, n.distance_sq);
+      }
+    }
+    return ToHits(top.Take());
+  }
+  std::size_t size() const override {
+    return codes_.size() / scanner_.keyframes();
+  }
+  std::size_t memory_bytes() const override {
+    return codes_.size() * sizeof(std::uint16_t) +
+           static_cast<std::size_t>(scanner_.codebook_size()) *
+               scanner_.channels() * sizeof(float);
+  }
+  std::string describe() const override {
+    return "asymmetric-distance scan of " +
+           std::to_string(scanner_.keyframes()) +
+           " uint16 codes a window (exact)";
+  }
+
+ private:
+  PqScanner scanner_;
+  std::vector<std::uint16_t> codes_;
+  int threads_;
+};
+
+// Builds, tunes and (when allowed) saves a FLANN index over `vectors`.
+Result<std::unique_ptr<AnnIndex>> BuildAnn(const std::vector<float>& vectors,
+                                           std::size_t n, int dim,
+                                           const IndexOptions& o) {
+  Result<std::unique_ptr<AnnIndex>> ann =
+      AnnIndex::Build(vectors.data(), n, dim, o.ann, o.seed);
+  if (!ann.ok()) return ann.status();
+  Result<AnnTuning> t =
+      (*ann)->Tune(10, o.target_recall, o.tune_queries, o.seed);
+  if (!t.ok()) return t.status();
+  return ann;
+}
+
+}  // namespace
+
+Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
+    const std::string& library_path, std::int64_t model_id, Space space,
+    const ModelWindows& w, const std::vector<float>& codebook,
+    const IndexOptions& o, std::vector<std::string>* notes) {
+  const int kf = w.keyframes, c = w.channels, dim = kf * c;
+  const std::size_t n = w.size();
+  if (n == 0) {
+    return NotFound("model " + std::to_string(model_id) +
+                    " has encoded no windows yet; run 'mocapdb reindex'");
+  }
+  std::vector<float> materialised;
+  const std::vector<float>* vectors = &w.latents;
+  if (space == Space::kCodes) {
+    if (codebook.empty() || w.codes.empty()) {
+      return Unsupported("model " + std::to_string(model_id) +
+                         " has no codebook (an AE model): use --space latent");
+    }
+    const int cb_size = static_cast<int>(codebook.size() / c);
+    for (std::uint16_t code : w.codes) {
+      if (code >= cb_size) {
+        return Status(StatusCode::kCorrupt,
+                      library_path + ": a window has code " +
+                          std::to_string(code) + ", outside the codebook");
+      }
+    }
+    PqScanner scanner(codebook, cb_size, c, kf);
+    if (o.codes_method == CodesMethod::kAdc) {
+      return std::unique_ptr<SpaceIndex>(
+          new AdcSpaceIndex(std::move(scanner), w.codes, o.threads));
+    }
+    materialised = scanner.Materialise(w.codes.data(), n);
+    vectors = &materialised;
+  }
+
+  const std::string dir = o.dir.empty() ? IndexDir(library_path) : o.dir;
+  const std::string file = IndexFile(dir, model_id, space);
+  const std::string what = std::string(SpaceName(space)) + " index of model " +
+                           std::to_string(model_id);
+  // Latent indexes are always FLANN; codes ones record the method.
+  const std::uint32_t method =
+      space == Space::kLatent ? static_cast<std::uint32_t>(CodesMethod::kFlann)
+                              : static_cast<std::uint32_t>(o.codes_method);
+  std::unique_ptr<AnnIndex> ann;
+  std::size_t saved_windows = 0;
+  bool must_save = false;
+  std::ifstream in(file, std::ios::binary);
+  if (in) {
+    std::string bytes((std::istreambuf_iterator<char>(in)),
+                      std::istreambuf_iterator<char>());
+    Result<FileHeader> h = ParseIndexFile(bytes);
+    std::string problem;
+    if (!h.ok()) {
+      problem = h.status().message();
+    } else if (h->space != static_cast<std::uint32_t>(space) ||
+               h->model_id != model_id || h->method != method) {
+      problem = "it belongs to another model or space";
+    } else if (h->windows > n ||
+               IdsHash(w.window_ids, h->windows) != h->ids_hash) {
+      problem = "stale: windows were replaced or removed since it was built";
+    } else {
+      Result<std::unique_ptr<AnnIndex>> loaded =
+          AnnIndex::Deserialize(h->payload, vectors->data(), n, dim);
+      if (!loaded.ok()) {
+        problem = loaded.status().message();
+      } else if (n > 2 * (*loaded)->size_at_build()) {
+        problem = "grown from " + std::to_string((*loaded)->size_at_build()) +
+                  " to " + std::to_string(n) + " windows since its last build";
+      } else {
+        ann = std::move(*loaded);
+        saved_windows = h->windows;
+      }
+    }
+    if (!ann)
+      notes->push_back(file + ": " + problem + "; rebuilding the " + what);
+  } else {
+    notes->push_back("building the " + what + " (" + std::to_string(n) +
+                     " windows)");
+  }
+  if (!ann) {
+    Result<std::unique_ptr<AnnIndex>> built = BuildAnn(*vectors, n, dim, o);
+    if (!built.ok()) return built.status();
+    ann = std::move(*built);
+    must_save = true;
+  } else if (n > saved_windows) {
+    must_save = true;  // the windows added since were appended on load
+  }
+  if (must_save && o.write) {
+    Result<std::string> payload = ann->Serialize();
+    if (!payload.ok()) return payload.status();
+    std::string out(kIndexMagic, 8);
+    Put<std::uint32_t>(&out, kIndexFormatVersion);
+    Put<std::uint32_t>(&out, static_cast<std::uint32_t>(space));
+    Put<std::uint32_t>(&out, method);
+    Put<std::int64_t>(&out, model_id);
+    Put<std::uint64_t>(&out, n);
+    Put<std::uint64_t>(&out, IdsHash(w.window_ids, n));
+    Put<std::uint64_t>(&out, payload->size());
+    out += *payload;
+    Put<std::uint64_t>(&out, XXH64(out.data(), out.size(), 0));
+    if (Status s = WriteFileAtomically(file, out); !s.ok()) {
+      notes->push_back(s.message() + "; the index is kept in memory only");
+    }
+  }
+  return std::unique_ptr<SpaceIndex>(
+      new FlannSpaceIndex(space, std::move(ann)));
+}
+
+Result<std::vector<std::string>> UpdateSearchIndexes(
+    const Library& library, std::int64_t model_id,
+    const std::vector<float>& codebook, const IndexOptions& options) {
+  Result<ModelWindows> w = library.LoadModelWindows(model_id);
+  if (!w.ok()) return w.status();
+  std::vector<std::string> notes;
+  if (w->size() == 0) return notes;
+  // Only FLANN indexes have files; the ADC scan reads the codes as they are.
+  std::vector<Space> spaces = {Space::kLatent};
+  if (options.codes_method == CodesMethod::kFlann && !codebook.empty() &&
+      !w->codes.empty()) {
+    spaces.push_back(Space::kCodes);
+  }
+  for (Space space : spaces) {
+    Result<std::unique_ptr<SpaceIndex>> index = OpenSpaceIndex(
+        library.path(), model_id, space, *w, codebook, options, &notes);
+    if (!index.ok()) return index.status();
+  }
+  return notes;
+}
+
+}  // namespace mocapdb::search

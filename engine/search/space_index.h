@@ -1,0 +1,89 @@
+// The search indexes of one model: one per space.
+//  - latent: each window's KF x C continuous latents, concatenated;
+//  - codes: each window's codebook vectors, scored from its uint16 codes by
+//    an asymmetric-distance scan (PqScanner), or by a FLANN index over the
+//    materialised codebook vectors (CodesMethod::kFlann).
+// FLANN indexes live in files next to the library (IndexDir); their vectors
+// come from SQLite. A missing, stale or corrupt file is rebuilt with a note;
+// windows added since it was saved are appended, with a full rebuild once
+// the index has grown past twice its size at the last build.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "engine/base/status.h"
+#include "engine/search/ann_index.h"
+#include "engine/search/pq_scan.h"
+#include "engine/store/library.h"
+
+namespace mocapdb::search {
+
+enum class Space { kLatent, kCodes };
+const char* SpaceName(Space space);
+Result<Space> ParseSpace(const std::string& name);
+
+enum class CodesMethod { kAdc = 0, kFlann = 1 };
+
+// Index file: "MCDBIDX1", format version (uint32), space (uint32), method
+// (uint32), model id (int64), window count (uint64), XXH64 of those windows'
+// ids (uint64), payload length (uint64), payload (AnnIndex::Serialize), then
+// an XXH64 of everything before it. Little-endian.
+constexpr char kIndexMagic[8] = {'M', 'C', 'D', 'B', 'I', 'D', 'X', '1'};
+constexpr std::uint32_t kIndexFormatVersion = 1;
+
+struct IndexOptions {
+  std::string dir;              // empty: IndexDir(library path)
+  bool write = true;            // save built or grown indexes
+  double target_recall = 0.97;  // tuned on build, margin over the 0.95 goal
+  int tune_queries = 200;
+  std::uint64_t seed = 1;
+  CodesMethod codes_method = CodesMethod::kAdc;
+  AnnParams ann;    // checks are tuned at build
+  int threads = 2;  // for the ADC scan
+};
+
+// "<library>.index": where a library's index files are kept.
+std::string IndexDir(const std::string& library_path);
+std::string IndexFile(const std::string& dir, std::int64_t model_id,
+                      Space space);
+
+struct SpaceHit {
+  std::int64_t point = 0;  // window position in ModelWindows
+  float distance = 0;      // L2 in the space
+};
+
+class SpaceIndex {
+ public:
+  virtual ~SpaceIndex() = default;
+  virtual Space space() const = 0;
+  virtual std::string method() const = 0;  // "flann", "adc"
+  // query: the window's latents, KF x C.
+  virtual std::vector<SpaceHit> Search(const float* query, int k) const = 0;
+  virtual std::vector<SpaceHit> SearchExact(const float* query,
+                                            int k) const = 0;
+  virtual std::size_t size() const = 0;
+  virtual std::size_t memory_bytes() const = 0;
+  // What the FLANN parameters are and how they were measured ("" for ADC).
+  virtual std::string describe() const = 0;
+};
+
+// Opens (loading, growing or rebuilding its file as needed) the index of
+// `space` over the model's windows. codebook: [1024][C] for the codes space
+// (empty for AE models, which have none). Notes say what was rebuilt and why.
+Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
+    const std::string& library_path, std::int64_t model_id, Space space,
+    const ModelWindows& windows, const std::vector<float>& codebook,
+    const IndexOptions& options, std::vector<std::string>* notes);
+
+// Brings the model's index files up to date with the library's windows
+// (after ingest or reindex): builds missing ones, appends new windows,
+// rebuilds stale ones. codebook: as for OpenSpaceIndex. Returns what was
+// done, one line each.
+Result<std::vector<std::string>> UpdateSearchIndexes(
+    const Library& library, std::int64_t model_id,
+    const std::vector<float>& codebook, const IndexOptions& options);
+
+}  // namespace mocapdb::search

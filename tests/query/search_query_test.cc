@@ -1,0 +1,314 @@
+// mocapdb query on the real Bandai library: cuts come back at their place
+// (plain, moved and turned, mirrored), FLANN agrees with exact search, and
+// label retrieval beats chance by a margin.
+//
+// The library is built once: a model trained for a fixed number of epochs on
+// bandai1 (or $MOCAPDB_TEST_MODEL, to iterate faster), then an ingest.
+#include "query/search_query.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <random>
+#include <set>
+
+#include "engine/model/keyframe_model.h"
+#include "engine/motion/motion_ops.h"
+#include "engine/search/exact_search.h"
+#include "indexer/encode.h"
+#include "indexer/ingest.h"
+#include "indexer/train.h"
+#include "tests/test_data.h"
+
+namespace mocapdb {
+namespace {
+
+using search::Space;
+
+struct Shared {
+  std::string db;
+  std::unique_ptr<QueryEngine> engine;
+  std::vector<TakeInfo> encoded;  // takes with at least one window
+};
+
+Shared* shared = nullptr;
+
+class BandaiLibrary : public ::testing::Environment {
+ public:
+  void SetUp() override {
+    shared = new Shared;
+    const std::string dir =
+        (std::filesystem::temp_directory_path() / "mocapdb_query_test")
+            .string();
+    std::filesystem::remove_all(dir);
+    std::filesystem::create_directories(dir);
+    const std::string bandai = testing::SharedDataDir() + "/bandai1";
+    std::string model_path;
+    if (const char* env = std::getenv("MOCAPDB_TEST_MODEL"); env && *env) {
+      model_path = env;
+    } else {
+      TrainOptions t;
+      t.data_paths = {bandai + "/data"};
+      t.out = dir + "/model.mkf";
+      t.epochs = 10;
+      t.threads = 2;
+      t.seed = 1;
+      t.progress = false;
+      t.log_epochs = false;
+      Result<TrainReport> r = TrainModel(t);
+      ASSERT_TRUE(r.ok()) << r.status().message();
+      std::printf("test model: %d epochs in %.0f s, validation recon %.3f\n",
+                  r->epochs, r->seconds, r->validation.recon);
+      model_path = t.out;
+    }
+    shared->db = dir + "/bandai.db";
+    {
+      auto lib = Library::Open(shared->db, LibraryMode::kReadWrite);
+      ASSERT_TRUE(lib.ok()) << lib.status().message();
+      auto model = KeyframeModel::Load(model_path);
+      ASSERT_TRUE(model.ok()) << model.status().message();
+      auto id = RegisterModel(lib->get(), **model, "test");
+      ASSERT_TRUE(id.ok());
+      ASSERT_TRUE((*lib)->SetActiveModel(*id).ok());
+      IngestOptions o;
+      o.session.name = "bandai1";
+      o.paths = {bandai};
+      o.progress = false;
+      auto report = Ingest(lib->get(), o);
+      ASSERT_TRUE(report.ok()) << report.status().message();
+      ASSERT_EQ(report->failed, 0);
+      auto takes = (*lib)->ListTakes();
+      ASSERT_TRUE(takes.ok());
+      for (const TakeInfo& t : *takes) {
+        if (!t.encoded_by.empty() && t.duration_s() >= 4) {
+          shared->encoded.push_back(t);
+        }
+      }
+    }
+    auto engine = QueryEngine::Open(shared->db, {});
+    ASSERT_TRUE(engine.ok()) << engine.status().message();
+    shared->engine = std::move(*engine);
+  }
+  void TearDown() override { delete shared; }
+};
+
+const auto* const kEnv = ::testing::AddGlobalTestEnvironment(new BandaiLibrary);
+
+struct Cut {
+  TakeInfo take;
+  double start_s = 0, length_s = 0;
+  Motion motion;
+};
+
+// Random takes, offsets and lengths (1-8 s) of the encoded library.
+std::vector<Cut> MakeCuts(int n, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::vector<Cut> cuts;
+  const Library& lib = shared->engine->library();
+  while (static_cast<int>(cuts.size()) < n) {
+    Cut c;
+    c.length_s = std::uniform_real_distribution<double>(1, 8)(rng);
+    std::vector<const TakeInfo*> long_enough;
+    for (const TakeInfo& t : shared->encoded) {
+      if (t.duration_s() >= c.length_s) long_enough.push_back(&t);
+    }
+    c.take = *long_enough[rng() % long_enough.size()];
+    Result<Motion> m = lib.LoadMotion(c.take.id);
+    EXPECT_TRUE(m.ok());
+    const int len = static_cast<int>(std::lround(c.length_s * m->fps));
+    const int begin = static_cast<int>(
+        rng() % static_cast<std::uint64_t>(m->num_frames - len + 1));
+    c.start_s = begin / m->fps;
+    c.motion = *TrimFrames(*m, begin, begin + len);
+    cuts.push_back(std::move(c));
+  }
+  return cuts;
+}
+
+// Share of cuts whose rank-1 hit is their own take within 0.25 s.
+double FoundAtPlace(const std::vector<Cut>& cuts, Space space, bool mirror,
+                    const std::vector<Motion>* clips = nullptr) {
+  int found = 0;
+  for (std::size_t i = 0; i < cuts.size(); ++i) {
+    QueryRequest rq;
+    rq.clip = clips ? &(*clips)[i] : &cuts[i].motion;
+    rq.spaces = {space};
+    rq.mirror = mirror;
+    rq.k = 5;
+    Result<QueryResult> r = shared->engine->Run(rq);
+    EXPECT_TRUE(r.ok()) << r.status().message();
+    if (!r.ok() || r->hits.empty()) continue;
+    const QueryHit& h = r->hits[0];
+    if (h.take_id == cuts[i].take.id &&
+        std::abs(h.start_s - cuts[i].start_s) <= 0.25) {
+      ++found;
+    } else if (std::getenv("MOCAPDB_TEST_VERBOSE")) {
+      std::printf("miss: %.2f s cut of %s at %.2f s -> %s at %.2f s\n",
+                  cuts[i].length_s, cuts[i].take.name.c_str(), cuts[i].start_s,
+                  h.take.c_str(), h.start_s);
+    }
+  }
+  return static_cast<double>(found) / cuts.size();
+}
+
+TEST(SearchQuery, CutsComeBackAtTheirPlaceInBothSpaces) {
+  const std::vector<Cut> cuts = MakeCuts(200, 1);
+  for (Space space : {Space::kLatent, Space::kCodes}) {
+    const double rate = FoundAtPlace(cuts, space, false);
+    std::printf("%s: %.1f%% of 200 cuts (1-8 s) at rank 1 within 0.25 s\n",
+                search::SpaceName(space), 100 * rate);
+    EXPECT_GE(rate, 0.95) << search::SpaceName(space);
+  }
+}
+
+TEST(SearchQuery, TurnedAndMovedCutsComeBackToo) {
+  const std::vector<Cut> cuts = MakeCuts(200, 2);
+  std::mt19937_64 rng(3);
+  const Eigen::Vector3d up = shared->engine->model().layout().up;
+  std::vector<Motion> moved;
+  for (const Cut& c : cuts) {
+    const double angle =
+        std::uniform_real_distribution<double>(-M_PI, M_PI)(rng);
+    Eigen::Vector3d shift = Eigen::Vector3d::Random() * 500;
+    shift -= shift.dot(up) * up;  // on the ground plane
+    moved.push_back(TransformWorld(
+        c.motion, Eigen::Quaterniond(Eigen::AngleAxisd(angle, up)), shift));
+  }
+  for (Space space : {Space::kLatent, Space::kCodes}) {
+    const double rate = FoundAtPlace(cuts, space, false, &moved);
+    std::printf("%s: %.1f%% of 200 turned and moved cuts at rank 1\n",
+                search::SpaceName(space), 100 * rate);
+    EXPECT_GE(rate, 0.95) << search::SpaceName(space);
+  }
+}
+
+TEST(SearchQuery, MirrorFindsAMirroredCut) {
+  const std::vector<Cut> cuts = MakeCuts(60, 4);
+  const int up_axis = 1;  // Bandai is Y-up
+  std::vector<Motion> mirrored;
+  for (const Cut& c : cuts) {
+    mirrored.push_back(Mirror(c.motion, BuildMirrorMap(c.motion, up_axis)));
+  }
+  const double with = FoundAtPlace(cuts, Space::kLatent, true, &mirrored);
+  const double without = FoundAtPlace(cuts, Space::kLatent, false, &mirrored);
+  std::printf("mirrored cuts at rank 1: %.1f%% with --mirror, %.1f%% without\n",
+              100 * with, 100 * without);
+  EXPECT_GE(with, 0.95);
+  EXPECT_GT(with, without);
+}
+
+TEST(SearchQuery, FlannRecallAgainstExactOnRealQueries) {
+  const std::vector<Cut> cuts = MakeCuts(200, 5);
+  const KeyframeModel& model = shared->engine->model();
+  for (Space space : {Space::kLatent, Space::kCodes}) {
+    const search::SpaceIndex* index = shared->engine->index(space);
+    ASSERT_NE(index, nullptr);
+    double sum = 0;
+    int n = 0;
+    for (const Cut& c : cuts) {
+      if (c.length_s < 4) continue;
+      auto e = EncodeTake(model, c.motion, 4.0);
+      ASSERT_TRUE(e.ok());
+      for (int w = 0; w < e->num_windows(); ++w) {
+        const float* q = e->latents.data() + static_cast<std::size_t>(w) *
+                                                 e->keyframes * e->channels;
+        std::vector<search::Neighbor> exact, approx;
+        for (const auto& h : index->SearchExact(q, 10))
+          exact.push_back({h.point, h.distance * h.distance});
+        for (const auto& h : index->Search(q, 10))
+          approx.push_back({h.point, h.distance * h.distance});
+        sum += search::RecallAtK(exact, approx);
+        ++n;
+      }
+    }
+    std::printf("%s (%s): recall@10 %.3f over %d query windows\n",
+                search::SpaceName(space), index->method().c_str(), sum / n, n);
+    EXPECT_GE(sum / n, 0.95);
+  }
+}
+
+std::string Content(const TakeInfo& t) {
+  for (const Label& l : t.labels) {
+    if (l.key == "content") return l.value;
+  }
+  return "";
+}
+
+// Floors: chance (a random other take shares the content label) is 0.115 on
+// bandai1. The 10-epoch test model measures P@1 0.78-0.80, P@5 0.63-0.64,
+// P@10 0.51, mAP@10 0.50 (refined ranking); the floors sit about 0.15 below,
+// so a real regression fails and seed-to-seed noise does not. Unrefined
+// (learned-space ranking alone) is held to 3x chance at rank 1.
+TEST(SearchQuery, LabelRetrievalLeaveOneTakeOut) {
+  std::map<std::string, int> per_content;
+  for (const TakeInfo& t : shared->encoded) ++per_content[Content(t)];
+  for (bool refine : {true, false})
+    for (Space space : {Space::kLatent, Space::kCodes}) {
+      double p1 = 0, p5 = 0, p10 = 0, map = 0, chance = 0;
+      int queries = 0;
+      for (const TakeInfo& t : shared->encoded) {
+        const int relevant_total = per_content[Content(t)] - 1;
+        if (relevant_total == 0) continue;
+        QueryRequest rq;
+        rq.take = std::to_string(t.id);
+        rq.exclude_take = true;
+        rq.spaces = {space};
+        rq.k = 10;
+        rq.refine = refine;
+        Result<QueryResult> r = shared->engine->Run(rq);
+        ASSERT_TRUE(r.ok()) << r.status().message();
+        // One hit per take: relevance is about takes, not segments.
+        std::vector<bool> rel;
+        std::set<std::int64_t> seen;
+        for (const QueryHit& h : r->hits) {
+          if (!seen.insert(h.take_id).second) continue;
+          const auto it = std::find_if(
+              shared->encoded.begin(), shared->encoded.end(),
+              [&](const TakeInfo& x) { return x.id == h.take_id; });
+          rel.push_back(it != shared->encoded.end() &&
+                        Content(*it) == Content(t));
+        }
+        const auto precision = [&](std::size_t k) {
+          int hits = 0;
+          for (std::size_t i = 0; i < k && i < rel.size(); ++i) hits += rel[i];
+          return static_cast<double>(hits) / k;
+        };
+        p1 += precision(1);
+        p5 += precision(5);
+        p10 += precision(10);
+        double ap = 0;
+        int hits = 0;
+        for (std::size_t i = 0; i < rel.size(); ++i) {
+          if (rel[i]) ap += static_cast<double>(++hits) / (i + 1);
+        }
+        map += ap / std::min<int>(relevant_total, 10);
+        chance +=
+            static_cast<double>(relevant_total) / (shared->encoded.size() - 1);
+        ++queries;
+      }
+      p1 /= queries;
+      p5 /= queries;
+      p10 /= queries;
+      map /= queries;
+      chance /= queries;
+      std::printf(
+          "%s, %s: %d queries, P@1 %.3f, P@5 %.3f, P@10 %.3f, mAP@10 %.3f "
+          "(chance %.3f)\n",
+          search::SpaceName(space), refine ? "refined" : "unrefined", queries,
+          p1, p5, p10, map, chance);
+      if (refine) {
+        EXPECT_GE(p1, 0.60);
+        EXPECT_GE(p5, 0.45);
+        EXPECT_GE(p10, 0.35);
+        EXPECT_GE(map, 0.35);
+      } else {
+        EXPECT_GE(p1, 3 * chance);
+      }
+    }
+}
+
+}  // namespace
+}  // namespace mocapdb

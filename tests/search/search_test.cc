@@ -1,0 +1,336 @@
+// The search structures against their exact references, and the index
+// files' life cycle (build, reuse, grow, rebuild when stale or corrupt).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include "engine/search/ann_index.h"
+#include "engine/search/exact_search.h"
+#include "engine/search/pq_scan.h"
+#include "engine/search/space_index.h"
+
+namespace mocapdb::search {
+namespace {
+
+std::vector<float> Clustered(std::size_t n, int dim, int clusters,
+                             std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<float> g(0, 1);
+  std::vector<float> centres(static_cast<std::size_t>(clusters) * dim);
+  for (float& c : centres) c = 4 * g(rng);
+  std::vector<float> v(n * dim);
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t c = rng() % clusters;
+    for (int d = 0; d < dim; ++d) {
+      v[i * dim + d] = centres[c * dim + d] + g(rng);
+    }
+  }
+  return v;
+}
+
+std::vector<Neighbor> Naive(const std::vector<float>& v, int dim,
+                            const float* q, int k) {
+  std::vector<Neighbor> all;
+  for (std::size_t i = 0; i < v.size() / dim; ++i) {
+    double d = 0;
+    for (int j = 0; j < dim; ++j) {
+      const double x = v[i * dim + j] - q[j];
+      d += x * x;
+    }
+    all.push_back({static_cast<std::int64_t>(i), static_cast<float>(d)});
+  }
+  std::sort(all.begin(), all.end());
+  all.resize(k);
+  return all;
+}
+
+TEST(ExactKnn, MatchesANaiveScanAcrossBlocks) {
+  const int dim = 24;
+  const std::vector<float> v = Clustered(9000, dim, 30, 1);  // > 2 blocks
+  const std::vector<float> norms = SquaredNorms(v.data(), 9000, dim);
+  const std::vector<float> q = Clustered(5, dim, 30, 2);
+  const auto got = ExactKnn(v.data(), norms.data(), 9000, dim, q.data(), 5, 10);
+  for (int j = 0; j < 5; ++j) {
+    const auto want = Naive(v, dim, q.data() + j * dim, 10);
+    ASSERT_EQ(got[j].size(), 10u);
+    for (int i = 0; i < 10; ++i) {
+      EXPECT_EQ(got[j][i].point, want[i].point);
+      EXPECT_NEAR(got[j][i].distance_sq, want[i].distance_sq,
+                  1e-3 * want[i].distance_sq + 1e-3);
+    }
+  }
+}
+
+TEST(RecallAtK, CountsTiesAndMisses) {
+  const std::vector<Neighbor> exact = {{1, 1}, {2, 2}, {3, 3}, {4, 4}};
+  EXPECT_DOUBLE_EQ(RecallAtK(exact, exact), 1.0);
+  // Point 9 at the same distance as the 4th: a tie, not a miss.
+  EXPECT_DOUBLE_EQ(RecallAtK(exact, {{1, 1}, {2, 2}, {3, 3}, {9, 4}}), 1.0);
+  EXPECT_DOUBLE_EQ(RecallAtK(exact, {{1, 1}, {2, 2}, {7, 5}, {8, 6}}), 0.5);
+}
+
+TEST(PqScanner, ScanEqualsExactSearchOverTheCodebookVectors) {
+  const int kf = 6, c = 8, cb = 64;
+  std::mt19937_64 rng(3);
+  std::normal_distribution<float> g(0, 1);
+  std::vector<float> codebook(cb * c);
+  for (float& x : codebook) x = g(rng);
+  const std::size_t n = 70000;  // scanned on 2 threads
+  std::vector<std::uint16_t> codes(n * kf);
+  for (auto& x : codes) x = static_cast<std::uint16_t>(rng() % cb);
+  PqScanner pq(codebook, cb, c, kf);
+  const std::vector<float> mat = pq.Materialise(codes.data(), n);
+  const std::vector<float> norms = SquaredNorms(mat.data(), n, kf * c);
+  for (int trial = 0; trial < 5; ++trial) {
+    std::vector<float> q(kf * c);
+    for (float& x : q) x = g(rng);
+    const auto want =
+        ExactKnn(mat.data(), norms.data(), n, kf * c, q.data(), 1, 10)[0];
+    for (int threads : {1, 2}) {
+      const auto got =
+          pq.Scan(pq.LookupTable(q.data()), codes.data(), n, 10, threads);
+      ASSERT_EQ(got.size(), 10u);
+      EXPECT_DOUBLE_EQ(RecallAtK(want, got), 1.0);
+      for (int i = 0; i < 10; ++i) {
+        EXPECT_NEAR(got[i].distance_sq, want[i].distance_sq,
+                    1e-4 * want[i].distance_sq);
+      }
+    }
+  }
+}
+
+double MeanRecall(const AnnIndex& index, const std::vector<float>& queries,
+                  int dim) {
+  double sum = 0;
+  const std::size_t nq = queries.size() / dim;
+  for (std::size_t i = 0; i < nq; ++i) {
+    sum += RecallAtK(index.SearchExact(queries.data() + i * dim, 10),
+                     index.Search(queries.data() + i * dim, 10));
+  }
+  return sum / nq;
+}
+
+// Clustered points on a 12-dimensional subspace of R^dim plus a little
+// noise: what PCA can reduce without losing the neighbours.
+std::vector<float> LowRank(std::size_t n, int dim, std::uint64_t seed) {
+  const std::vector<float> z = Clustered(n, 12, 50, seed);
+  std::mt19937_64 rng(99);  // the same subspace for every call
+  std::normal_distribution<float> g(0, 1);
+  std::vector<float> a(12 * dim);
+  for (float& x : a) x = g(rng) / std::sqrt(12.0f);
+  std::mt19937_64 noise(seed + 1);
+  std::vector<float> v(n * dim);
+  for (std::size_t i = 0; i < n; ++i) {
+    for (int d = 0; d < dim; ++d) {
+      float x = 0.05f * g(noise);
+      for (int j = 0; j < 12; ++j) x += a[j * dim + d] * z[i * 12 + j];
+      v[i * dim + d] = x;
+    }
+  }
+  return v;
+}
+
+TEST(AnnIndex, TunedChecksReachTheTargetRecallOnNewQueries) {
+  const int dim = 64;
+  const std::size_t n = 20000, nq = 300;
+  for (int reduced : {0, 16}) {
+    // The last nq points are held out as queries.
+    const std::vector<float> v =
+        reduced == 0 ? Clustered(n + nq, dim, 100, 4) : LowRank(n + nq, dim, 4);
+    AnnParams p;
+    p.reduced_dim = reduced;
+    auto index = AnnIndex::Build(v.data(), n, dim, p, 1);
+    ASSERT_TRUE(index.ok()) << index.status().message();
+    auto t = (*index)->Tune(10, 0.97, 200, 2);
+    ASSERT_TRUE(t.ok());
+    EXPECT_GE(t->recall, 0.97);
+    const std::vector<float> queries(v.begin() + n * dim, v.end());
+    const double recall = MeanRecall(**index, queries, dim);
+    std::printf("PCA %d: checks %d, tuned recall %.3f, held-out queries %.3f\n",
+                reduced, (*index)->params().checks, t->recall, recall);
+    EXPECT_GE(recall, 0.95);
+  }
+}
+
+TEST(AnnIndex, SerialisedTreesGiveTheSameAnswers) {
+  const int dim = 32;
+  const std::vector<float> v = Clustered(5000, dim, 40, 6);
+  AnnParams p;
+  p.reduced_dim = 12;
+  p.checks = 64;
+  auto index = AnnIndex::Build(v.data(), 5000, dim, p, 1);
+  ASSERT_TRUE(index.ok());
+  auto bytes = (*index)->Serialize();
+  ASSERT_TRUE(bytes.ok());
+  auto loaded = AnnIndex::Deserialize(*bytes, v.data(), 5000, dim);
+  ASSERT_TRUE(loaded.ok()) << loaded.status().message();
+  const std::vector<float> q = Clustered(50, dim, 40, 7);
+  for (int i = 0; i < 50; ++i) {
+    const auto a = (*index)->Search(q.data() + i * dim, 10);
+    const auto b = (*loaded)->Search(q.data() + i * dim, 10);
+    ASSERT_EQ(a.size(), b.size());
+    for (std::size_t j = 0; j < a.size(); ++j)
+      EXPECT_EQ(a[j].point, b[j].point);
+  }
+  // Fewer vectors than it was built over, or other dimensions: refused.
+  EXPECT_EQ(AnnIndex::Deserialize(*bytes, v.data(), 4000, dim).status().code(),
+            StatusCode::kCorrupt);
+  EXPECT_EQ(
+      AnnIndex::Deserialize(*bytes, v.data(), 5000, dim - 1).status().code(),
+      StatusCode::kCorrupt);
+  EXPECT_FALSE(
+      AnnIndex::Deserialize(bytes->substr(0, 40), v.data(), 5000, dim).ok());
+}
+
+TEST(AnnIndex, AddedPointsAreFound) {
+  const int dim = 16;
+  const std::vector<float> v = Clustered(3000, dim, 20, 8);
+  auto index = AnnIndex::Build(v.data(), 2000, dim, AnnParams{}, 1);
+  ASSERT_TRUE(index.ok());
+  ASSERT_TRUE((*index)->Add(v.data() + 2000 * dim, 1000).ok());
+  EXPECT_EQ((*index)->size(), 3000u);
+  EXPECT_EQ((*index)->size_at_build(), 2000u);
+  (*index)->set_checks(512);
+  int self = 0;
+  for (int i = 2000; i < 3000; ++i) {
+    const auto hits = (*index)->Search(v.data() + i * dim, 1);
+    self += !hits.empty() && hits[0].point == i;
+  }
+  EXPECT_GE(self, 990);
+}
+
+// ---- index files --------------------------------------------------------
+
+ModelWindows FakeWindows(std::size_t n, std::int64_t first_id,
+                         std::uint64_t seed) {
+  ModelWindows w;
+  w.keyframes = 4;
+  w.channels = 8;
+  w.latents = Clustered(n, 32, 10, seed);
+  for (std::size_t i = 0; i < n; ++i) {
+    w.window_ids.push_back(first_id + static_cast<std::int64_t>(i));
+    w.take_ids.push_back(1 + static_cast<std::int64_t>(i / 10));
+    w.start_frames.push_back(static_cast<int>(i % 10) * 15);
+  }
+  return w;
+}
+
+void Append(ModelWindows* w, const ModelWindows& more) {
+  w->window_ids.insert(w->window_ids.end(), more.window_ids.begin(),
+                       more.window_ids.end());
+  w->take_ids.insert(w->take_ids.end(), more.take_ids.begin(),
+                     more.take_ids.end());
+  w->start_frames.insert(w->start_frames.end(), more.start_frames.begin(),
+                         more.start_frames.end());
+  w->latents.insert(w->latents.end(), more.latents.begin(), more.latents.end());
+}
+
+class IndexFiles : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ =
+        (std::filesystem::temp_directory_path() /
+         ("mocapdb_index_" +
+          std::string(
+              ::testing::UnitTest::GetInstance()->current_test_info()->name())))
+            .string();
+    std::filesystem::remove_all(dir_);
+    options_.dir = dir_;
+    options_.tune_queries = 50;
+  }
+  std::vector<std::string> Open(const ModelWindows& w, bool expect_ok = true) {
+    std::vector<std::string> notes;
+    auto index = OpenSpaceIndex(dir_ + "/lib.db", 3, Space::kLatent, w, {},
+                                options_, &notes);
+    EXPECT_EQ(index.ok(), expect_ok) << index.status().message();
+    if (index.ok()) {
+      EXPECT_EQ((*index)->size(), w.size());
+    }
+    return notes;
+  }
+  std::string File() const { return IndexFile(dir_, 3, Space::kLatent); }
+  std::string dir_;
+  IndexOptions options_;
+};
+
+std::string Joined(const std::vector<std::string>& v) {
+  std::string s;
+  for (const auto& x : v) s += x + "\n";
+  return s;
+}
+
+TEST_F(IndexFiles, BuiltOnceThenReused) {
+  const ModelWindows w = FakeWindows(500, 1, 1);
+  auto notes = Open(w);
+  ASSERT_EQ(notes.size(), 1u);
+  EXPECT_NE(notes[0].find("building the latent index of model 3"),
+            std::string::npos);
+  ASSERT_TRUE(std::filesystem::exists(File()));
+  const auto written = std::filesystem::last_write_time(File());
+  EXPECT_TRUE(Open(w).empty()) << Joined(Open(w));
+  EXPECT_EQ(std::filesystem::last_write_time(File()), written);
+}
+
+TEST_F(IndexFiles, CorruptTruncatedOrForeignFilesAreRebuilt) {
+  const ModelWindows w = FakeWindows(500, 1, 1);
+  Open(w);
+  std::string bytes;
+  {
+    std::ifstream in(File(), std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  const auto rewrite = [&](const std::string& b) {
+    std::ofstream(File(), std::ios::binary | std::ios::trunc) << b;
+  };
+  std::string flipped = bytes;
+  flipped[flipped.size() / 2] ^= 0x10;
+  rewrite(flipped);
+  std::string n = Joined(Open(w));
+  EXPECT_NE(n.find("checksum mismatch"), std::string::npos) << n;
+  EXPECT_NE(n.find("rebuilding"), std::string::npos) << n;
+  EXPECT_TRUE(Open(w).empty());  // the rebuilt file is good again
+
+  rewrite(bytes.substr(0, bytes.size() / 3));
+  n = Joined(Open(w));
+  EXPECT_NE(n.find("rebuilding"), std::string::npos) << n;
+
+  rewrite("\x89PNG\r\n\x1a\n not an index at all");
+  n = Joined(Open(w));
+  EXPECT_NE(n.find("not a mocapdb index file"), std::string::npos) << n;
+}
+
+TEST_F(IndexFiles, ReplacedWindowsMakeItStale) {
+  ModelWindows w = FakeWindows(500, 1, 1);
+  Open(w);
+  w.window_ids[10] = 9999;  // a take was replaced: its windows got new ids
+  const std::string n = Joined(Open(w));
+  EXPECT_NE(n.find("stale"), std::string::npos) << n;
+}
+
+TEST_F(IndexFiles, GrowthIsAppendedUntilTwiceTheBuildSize) {
+  ModelWindows w = FakeWindows(400, 1, 1);
+  Open(w);
+  Append(&w, FakeWindows(300, 401, 2));  // 700 < 2 x 400: appended
+  EXPECT_TRUE(Open(w).empty()) << Joined(Open(w));
+  Append(&w, FakeWindows(200, 701, 3));  // 900 > 2 x 400: rebuilt
+  const std::string n = Joined(Open(w));
+  EXPECT_NE(n.find("grown from 400 to 900 windows"), std::string::npos) << n;
+  EXPECT_TRUE(Open(w).empty());
+}
+
+TEST_F(IndexFiles, AnotherModelsFileIsNotUsed) {
+  const ModelWindows w = FakeWindows(300, 1, 1);
+  Open(w);
+  std::filesystem::copy_file(File(), IndexFile(dir_, 4, Space::kLatent));
+  std::vector<std::string> notes;
+  auto index = OpenSpaceIndex(dir_ + "/lib.db", 4, Space::kLatent, w, {},
+                              options_, &notes);
+  ASSERT_TRUE(index.ok());
+  EXPECT_NE(Joined(notes).find("another model"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace mocapdb::search
