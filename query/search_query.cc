@@ -392,7 +392,7 @@ Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
       rq.query_stride_s > 0
           ? std::max(1, static_cast<int>(std::lround(
                             rq.query_stride_s * m.model->config().window.fps)))
-          : std::max(1, m.stride_frames / 15);
+          : std::max(1, m.stride_frames / 5);
   const std::vector<int> starts =
       WindowStarts(q.num_frames, t_frames, q_stride);
   const PreparedTake prepared = PrepareTake(q, m.model->layout());

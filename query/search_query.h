@@ -46,8 +46,10 @@ struct QueryRequest {
   std::string session;        // only hits in this session
   std::string label;          // only hits with this label ("v" or "k=v")
   bool mirror = false;        // search for the clip's mirror image
-  // Query windows start this often; 0: a third of the library stride, so
-  // that one of them lies within 1/6 stride of any library window.
+  // Query windows start this often; 0: a fifth of the library stride
+  // (0.1 s at 0.5 s), so that one of them lies within a tenth of a stride
+  // of any library window. Every frame (1/30 s) measured no better on the
+  // 200-cut test and costs 3x the encoding.
   double query_stride_s = 0;
   int neighbours_per_window = 32;
   // Verify the best alignments against the stored motion: each is re-scored
