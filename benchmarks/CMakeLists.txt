@@ -15,3 +15,15 @@ target_link_libraries(ingest_bench PRIVATE mocapdb_indexer)
 target_compile_definitions(ingest_bench PRIVATE
   MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}"
   MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+
+# Query latency and index cost (real library, synthetic growth to 1M).
+add_executable(query_bench query_bench.cc)
+target_link_libraries(query_bench PRIVATE mocapdb_query)
+target_compile_definitions(query_bench PRIVATE
+  MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
+
+# Label retrieval: learned spaces against DTW and raw-feature kNN.
+add_executable(retrieval_bench retrieval_bench.cc)
+target_link_libraries(retrieval_bench PRIVATE mocapdb_query)
+target_compile_definitions(retrieval_bench PRIVATE
+  MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")

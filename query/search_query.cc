@@ -13,6 +13,7 @@
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/bvh_writer.h"
 #include "engine/motion/motion_ops.h"
+#include "engine/motion/rotations.h"
 #include "indexer/encode.h"
 
 namespace mocapdb {
@@ -72,30 +73,68 @@ struct Alignment {
   Space space = Space::kLatent;
 };
 
-// Mean squared difference of normalised features between frames
-// [clip_start, clip_start + n) of the clip and [take_start, take_start + n)
-// of the take, each canonicalised at its first frame, on every
-// `frame_step`-th frame.
-double PoseDistance(const PreparedTake& clip, int clip_start,
-                    const PreparedTake& take, int take_start, int n, int dim,
-                    const std::vector<float>& weight, int frame_step,
-                    std::vector<float>* a_buf, std::vector<float>* b_buf) {
-  a_buf->resize(static_cast<std::size_t>(n) * dim);
-  b_buf->resize(a_buf->size());
-  ExtractWindow(clip, clip_start, n, a_buf->data());
-  ExtractWindow(take, take_start, n, b_buf->data());
-  double sum = 0;
-  int frames = 0;
-  for (int f = 0; f < n; f += frame_step, ++frames) {
-    const float* a = a_buf->data() + static_cast<std::size_t>(f) * dim;
-    const float* b = b_buf->data() + static_cast<std::size_t>(f) * dim;
-    for (int c = 0; c < dim; ++c) {
-      const float d = a[c] - b[c];
-      sum += weight[c] * d * d;
+// Weighted mean squared difference of the raw features between the clip's
+// frames [clip_start, clip_start + n) and the take's [take_start,
+// take_start + n), each canonicalised at its first frame (as ExtractWindow
+// does), on every `step`-th frame. The take's window is not materialised:
+// only its root rotation and reference position depend on the window start.
+// Returns infinity as soon as the mean must exceed `bound`.
+class PoseMatcher {
+ public:
+  PoseMatcher(const PreparedTake& clip, const std::vector<float>& weight)
+      : clip_(clip), weight_(weight) {}
+
+  double Distance(int clip_start, const PreparedTake& take, int take_start,
+                  int n, int step, double bound) {
+    const FeatureLayout& L = take.layout;
+    const int nj = L.num_joints, dim = L.dim(), pos = L.position_offset();
+    const float* a = ClipFeatures(clip_start, n);
+    const Eigen::Vector3d& up = L.up;
+    const Eigen::Matrix3d undo_yaw =
+        YawQuaternion(-take.reference_heading[take_start], up).toRotationMatrix();
+    const Eigen::Vector3d& p0 = take.reference_position[take_start];
+    const Eigen::Vector3d ground = p0 - up * up.dot(p0);
+    const int frames = (n + step - 1) / step;
+    const double limit = bound * frames * dim;
+    double sum = 0;
+    for (int i = 0; i < n; i += step) {
+      const int f = take_start + i;
+      const float* row = a + static_cast<std::size_t>(i) * dim;
+      const float* local = &take.local_6d[static_cast<std::size_t>(f) * nj * 6];
+      for (int c = 6; c < 6 * nj; ++c) {
+        const float d = row[c] - local[c];
+        sum += weight_[c] * d * d;
+      }
+      const Eigen::Matrix3d root = undo_yaw * take.root_rotation[f].toRotationMatrix();
+      const Eigen::Vector3d p = undo_yaw * (take.reference_position[f] - ground);
+      for (int k = 0; k < 3; ++k) {
+        const double d0 = row[k] - root(k, 0), d1 = row[3 + k] - root(k, 1),
+                     dp = row[pos + k] - p[k];
+        sum += weight_[k] * d0 * d0 + weight_[3 + k] * d1 * d1 +
+               weight_[pos + k] * dp * dp;
+      }
+      if (sum > limit) return std::numeric_limits<double>::infinity();
     }
+    return sum / (static_cast<double>(frames) * dim);
   }
-  return sum / (static_cast<double>(frames) * dim);
-}
+
+ private:
+  // The clip's canonicalised features from clip_start (cached: most
+  // candidates compare the clip from its first frame).
+  const float* ClipFeatures(int clip_start, int n) {
+    if (clip_start != cached_start_ || n != cached_n_) {
+      cache_.resize(static_cast<std::size_t>(n) * clip_.layout.dim());
+      ExtractWindow(clip_, clip_start, n, cache_.data());
+      cached_start_ = clip_start;
+      cached_n_ = n;
+    }
+    return cache_.data();
+  }
+  const PreparedTake& clip_;
+  const std::vector<float>& weight_;
+  std::vector<float> cache_;
+  int cached_start_ = -1, cached_n_ = -1;
+};
 
 }  // namespace
 
@@ -238,9 +277,13 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
   if (!model.ok()) return model.status();
   impl->model = std::move(*model);
   SetModelThreads(o.threads);
-  Result<ModelWindows> w = impl->library->LoadModelWindows(impl->model_id);
-  if (!w.ok()) return w.status();
-  impl->windows = std::move(*w);
+  if (o.windows_override != nullptr) {
+    impl->windows = *o.windows_override;
+  } else {
+    Result<ModelWindows> w = impl->library->LoadModelWindows(impl->model_id);
+    if (!w.ok()) return w.status();
+    impl->windows = std::move(*w);
+  }
   if (impl->windows.size() == 0) {
     return NotFound(path + ": model " + std::to_string(impl->model_id) +
                     " has encoded no windows; run 'mocapdb reindex --db " +
@@ -266,6 +309,7 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
   }
   search::IndexOptions io = o.index;
   io.threads = o.threads;
+  if (o.windows_override != nullptr) io.write = false;
   const std::vector<float> codebook = impl->model->Codebook();
   for (Space space : o.spaces) {
     if (space == Space::kCodes && codebook.empty()) continue;  // AE model
@@ -545,8 +589,16 @@ Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
       picked.push_back(a);
       if (!near(groups, q_frames / 2)) groups.push_back(a);
     }
-    std::vector<float> a_buf, b_buf;
-    const int dim = m.model->dim();
+    PoseMatcher matcher(prepared, m.feature_weight);
+    // Candidates that cannot make the best 2k are abandoned early: the
+    // bound is twice the 2k-th best distance so far (the coarse pass
+    // samples every 2nd frame, so it only approximates the final figure).
+    std::vector<double> done;  // final squared distances, ascending
+    const auto bound = [&]() {
+      return done.size() < static_cast<std::size_t>(2 * rq.k)
+                 ? std::numeric_limits<double>::infinity()
+                 : 2 * done[2 * rq.k - 1];
+    };
     for (Alignment& a : picked) {
       Result<std::shared_ptr<const PreparedTake>> take = m.Prepared(a.take_id);
       if (!take.ok()) return take.status();
@@ -567,26 +619,31 @@ Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
       // Coarse every 3 frames on every 2nd frame, then every frame near the
       // three best coarse offsets: periodic motion (a walk) has near-equal
       // minima a cycle apart, and the coarse grid may favour the wrong one.
-      const auto dist = [&](int o, int step) {
-        return PoseDistance(prepared, std::max(0, -o), **take, std::max(0, o),
-                            n, dim, m.feature_weight, step, &a_buf, &b_buf);
+      const auto dist = [&](int o, int step, double bound) {
+        return matcher.Distance(std::max(0, -o), **take, std::max(0, o), n,
+                                step, bound);
       };
+      const double inf = std::numeric_limits<double>::infinity();
       std::vector<std::pair<double, int>> coarse;
-      for (int o = lo; o <= hi; o += 3) coarse.push_back({dist(o, 2), o});
+      for (int o = lo; o <= hi; o += 3) coarse.push_back({dist(o, 2, bound()), o});
       const std::size_t seeds = std::min<std::size_t>(3, coarse.size());
       std::partial_sort(coarse.begin(), coarse.begin() + seeds, coarse.end());
+      if (seeds == 0 || !std::isfinite(coarse[0].first)) continue;  // hopeless
       int best = lo;
-      double best_d = std::numeric_limits<double>::infinity();
+      double best_d = inf;
       for (std::size_t i = 0; i < seeds; ++i) {
         const int c = coarse[i].second;
         for (int o = std::max(lo, c - 2); o <= std::min(hi, c + 2); ++o) {
-          const double d = dist(o, 1);
+          const double d = dist(o, 2, best_d);
           if (d < best_d) best_d = d, best = o;
         }
       }
+      best_d = dist(best, 1, inf);  // reported on every frame
+      done.insert(std::upper_bound(done.begin(), done.end(), best_d), best_d);
       a.offset = best;
       a.motion_distance = std::sqrt(best_d);
     }
+    std::erase_if(picked, [](const Alignment& a) { return a.motion_distance < 0; });
     std::sort(picked.begin(), picked.end(),
               [](const Alignment& a, const Alignment& b) {
                 return a.motion_distance != b.motion_distance

@@ -95,6 +95,9 @@ struct QueryEngineOptions {
                                        search::Space::kCodes};
   search::IndexOptions index;
   int threads = 2;
+  // Benchmarks: search these windows (which must point at the library's
+  // takes) instead of the library's own; index files are then not written.
+  const ModelWindows* windows_override = nullptr;
 };
 
 // The library, its model and its indexes, loaded once for many queries.

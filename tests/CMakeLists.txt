@@ -41,9 +41,14 @@ mocapdb_test(search_tests
 
 if(NOT MOCAPDB_SANITIZE)
   # Trains a model on bandai1 and searches it (LibTorch is not instrumented).
-  mocapdb_test(query_tests
-    SOURCES query/search_query_test.cc
-    LIBS mocapdb_query)
+  # One ctest entry, not one per case: the model is trained once per
+  # process (about 70 s), shared by all cases.
+  add_executable(query_tests query/search_query_test.cc test_data.cc)
+  target_link_libraries(query_tests PRIVATE mocapdb_query GTest::gtest_main)
+  target_compile_definitions(query_tests PRIVATE
+    MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
+  add_test(NAME query_tests COMMAND query_tests)
+  set_tests_properties(query_tests PROPERTIES TIMEOUT 900)
 endif()
 
 if(MOCAPDB_FUZZ)

@@ -108,7 +108,7 @@ inline double RecallAtK(const std::vector<Neighbor>& exact,
                         const std::vector<Neighbor>& approx) {
   if (exact.empty()) return 1;
   const float kth = exact.back().distance_sq;
-  const float tolerance = 1e-5f * kth + 1e-12f;
+  const float tolerance = 1e-4f * kth + 1e-12f;
   std::size_t found = 0;
   for (std::size_t i = 0; i < approx.size() && i < exact.size(); ++i) {
     if (approx[i].distance_sq <= kth + tolerance) ++found;

@@ -7,6 +7,7 @@
 #include "query/search_query.h"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
@@ -29,7 +30,7 @@ namespace {
 using search::Space;
 
 struct Shared {
-  std::string db;
+  std::string dir, db;
   std::unique_ptr<QueryEngine> engine;
   std::vector<TakeInfo> encoded;  // takes with at least one window
 };
@@ -40,11 +41,12 @@ class BandaiLibrary : public ::testing::Environment {
  public:
   void SetUp() override {
     shared = new Shared;
-    const std::string dir =
-        (std::filesystem::temp_directory_path() / "mocapdb_query_test")
-            .string();
+    const std::string dir = (std::filesystem::path(::testing::TempDir()) /
+                             ("mocapdb_query_test_" + std::to_string(getpid())))
+                                .string();
     std::filesystem::remove_all(dir);
     std::filesystem::create_directories(dir);
+    shared->dir = dir;
     const std::string bandai = testing::SharedDataDir() + "/bandai1";
     std::string model_path;
     if (const char* env = std::getenv("MOCAPDB_TEST_MODEL"); env && *env) {
@@ -92,7 +94,11 @@ class BandaiLibrary : public ::testing::Environment {
     ASSERT_TRUE(engine.ok()) << engine.status().message();
     shared->engine = std::move(*engine);
   }
-  void TearDown() override { delete shared; }
+  void TearDown() override {
+    shared->engine.reset();
+    std::filesystem::remove_all(shared->dir);
+    delete shared;
+  }
 };
 
 const auto* const kEnv = ::testing::AddGlobalTestEnvironment(new BandaiLibrary);
