@@ -119,6 +119,7 @@ target_link_libraries(mocapdb_synth PUBLIC mocapdb_motion)
 
 add_library(mocapdb_indexer STATIC
   indexer/encode.cc
+  indexer/evaluate.cc
   indexer/ingest.cc
   indexer/train.cc
 )
@@ -137,6 +138,7 @@ target_link_libraries(mocapdb_query PUBLIC mocapdb_motion mocapdb_search
 add_executable(mocapdb
   app/main.cc
   app/cmd_inspect.cc
+  app/cmd_eval.cc
   app/cmd_library.cc
   app/cmd_query.cc
   app/cmd_train.cc

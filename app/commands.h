@@ -21,5 +21,6 @@ int RunTakes(int argc, char** argv);
 int RunModels(int argc, char** argv);
 int RunReindex(int argc, char** argv);
 int RunQuery(int argc, char** argv);
+int RunEval(int argc, char** argv);
 
 }  // namespace mocapdb::cli

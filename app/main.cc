@@ -33,6 +33,8 @@ constexpr Command kCommands[] = {
      mocapdb::cli::RunReindex},
     {"query", "find library motion like an example clip",
      mocapdb::cli::RunQuery},
+    {"eval", "reconstruction metrics of a model next to the references",
+     mocapdb::cli::RunEval},
 };
 
 void PrintTour() {

@@ -20,6 +20,7 @@
 //       [--out FILE.md] [--quick]
 #include <sys/resource.h>
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -32,8 +33,6 @@
 #include <sstream>
 #include <string>
 #include <vector>
-
-#include <Eigen/Eigenvalues>
 
 #include "benchmarks/bench_util.h"
 #include "engine/model/features.h"
@@ -185,11 +184,13 @@ Latency RunQueries(const QueryEngine& e, const std::vector<Cut>& cuts,
 }
 
 // Real query windows: the encodings of cuts of 4 s or more.
-std::vector<float> QueryWindows(const QueryEngine& e, int n, std::uint64_t seed) {
+std::vector<float> QueryWindows(const QueryEngine& e, int n,
+                                std::uint64_t seed) {
   std::vector<float> out;
   for (const Cut& c : MakeCuts(e, 4.0, n, seed)) {
     auto enc = EncodeTake(e.model(), c.motion, 4.0);
-    if (enc.ok()) out.insert(out.end(), enc->latents.begin(), enc->latents.end());
+    if (enc.ok())
+      out.insert(out.end(), enc->latents.begin(), enc->latents.end());
   }
   return out;
 }
@@ -214,7 +215,8 @@ PerWindow TimeSearch(const search::SpaceIndex& index,
       std::vector<search::Neighbor> a, b;
       for (const auto& h : reference->SearchExact(q, 10))
         a.push_back({h.point, h.distance * h.distance});
-      for (const auto& h : hits) b.push_back({h.point, h.distance * h.distance});
+      for (const auto& h : hits)
+        b.push_back({h.point, h.distance * h.distance});
       recall += search::RecallAtK(a, b);
     }
   }
@@ -269,7 +271,8 @@ ModelWindows Grow(const ModelWindows& real, const std::vector<float>& codebook,
       d.push_back({s, j});
     }
     std::partial_sort(d.begin(), d.begin() + 8, d.end());
-    for (int k = 0; k < 8; ++k) near[i][k] = static_cast<std::uint16_t>(d[k].second);
+    for (int k = 0; k < 8; ++k)
+      near[i][k] = static_cast<std::uint16_t>(d[k].second);
   }
   ModelWindows w = real;
   w.window_ids.reserve(size);
@@ -321,26 +324,34 @@ int main(int argc, char** argv) {
       }
       return argv[++i];
     };
-    if (k == "--data") a.data = next();
-    else if (k == "--model") a.model = next();
-    else if (k == "--binary") a.binary = next();
-    else if (k == "--out") a.out = next();
-    else if (k == "--queries") a.queries = std::stoi(next());
-    else if (k == "--quick") a.quick = true;
+    if (k == "--data")
+      a.data = next();
+    else if (k == "--model")
+      a.model = next();
+    else if (k == "--binary")
+      a.binary = next();
+    else if (k == "--out")
+      a.out = next();
+    else if (k == "--queries")
+      a.queries = std::stoi(next());
+    else if (k == "--quick")
+      a.quick = true;
     else if (k == "--reduced") {
       a.reduced.clear();
       std::stringstream s(next());
-      for (std::string x; std::getline(s, x, ',');) a.reduced.push_back(std::stoi(x));
-    }
-    else if (k == "--sizes") {
+      for (std::string x; std::getline(s, x, ',');)
+        a.reduced.push_back(std::stoi(x));
+    } else if (k == "--sizes") {
       a.sizes.clear();
       std::stringstream s(next());
-      for (std::string x; std::getline(s, x, ',');) a.sizes.push_back(std::stoull(x));
+      for (std::string x; std::getline(s, x, ',');)
+        a.sizes.push_back(std::stoull(x));
     } else {
-      std::fprintf(stderr,
-                   "usage: query_bench [--data DIR] [--model FILE.mkf] "
-                   "[--sizes N,N] [--queries N] [--binary FILE] [--out FILE.md] "
-                   "[--quick]\n");
+      std::fprintf(
+          stderr,
+          "usage: query_bench [--data DIR] [--model FILE.mkf] "
+          "[--sizes N,N] [--queries N] [--binary FILE] [--out FILE.md] "
+          "[--quick]\n");
       return 2;
     }
   }
@@ -350,7 +361,8 @@ int main(int argc, char** argv) {
   }
   std::string cmd = "build/benchmarks/query_bench";
   for (int i = 1; i < argc; ++i) cmd += std::string(" ") + argv[i];
-  const std::string dir = (fs::temp_directory_path() / "mocapdb_query_bench").string();
+  const std::string dir =
+      (fs::temp_directory_path() / "mocapdb_query_bench").string();
   fs::create_directories(dir);
   auto db = BuildLibrary(a, dir);
   if (!db.ok()) {
@@ -359,7 +371,8 @@ int main(int argc, char** argv) {
   }
   std::ostringstream md;
   md << "# Query\n\nMade by `" << cmd << "` (Release, 2 threads"
-     << (a.model.empty() ? ", a random untrained model" : ", model " + fs::path(a.model).filename().string())
+     << (a.model.empty() ? ", a random untrained model"
+                         : ", model " + fs::path(a.model).filename().string())
      << ") on " << fs::path(a.data).filename().string()
      << ". Times in ms, p50 / p95, in a warm process (library open, index "
         "loaded) unless marked cold.\n\n";
@@ -378,7 +391,8 @@ int main(int argc, char** argv) {
   md << "## Real library: " << n_real << " windows\n\n"
      << "Engine open (model, windows, index build and tuning): "
      << static_cast<int>(1000 * open_s) << " ms.\n\n"
-     << "| query | space | total | encode | search | vote + refine | rank 1 = source take |\n"
+     << "| query | space | total | encode | search | vote + refine | rank 1 = "
+        "source take |\n"
      << "|---|---|---:|---:|---:|---:|---:|\n";
   for (double secs : {2.0, 4.0, 8.0}) {
     const auto cuts = MakeCuts(e, secs, a.queries, 11 + static_cast<int>(secs));
@@ -386,8 +400,9 @@ int main(int argc, char** argv) {
     for (Space space : {Space::kLatent, Space::kCodes}) {
       const Latency l = RunQueries(e, cuts, space);
       char row[400];
-      std::snprintf(row, sizeof row, "| %.0f s | %s | %s | %s | %s | %s | %d/%zu |\n",
-                    secs, search::SpaceName(space), Ms(l.total).c_str(),
+      std::snprintf(row, sizeof row,
+                    "| %.0f s | %s | %s | %s | %s | %s | %d/%zu |\n", secs,
+                    search::SpaceName(space), Ms(l.total).c_str(),
                     Ms(l.encode).c_str(), Ms(l.search).c_str(),
                     Ms(l.refine_vote).c_str(), l.rank1, l.total.size());
       md << row;
@@ -398,7 +413,8 @@ int main(int argc, char** argv) {
     const std::vector<float> q = QueryWindows(e, a.queries, 5);
     const int dim = e.windows().keyframes * e.windows().channels;
     md << "\nPer query window (" << q.size() / dim << " real windows):\n\n"
-       << "| space | method | search | exact | recall@10 |\n|---|---|---:|---:|---:|\n";
+       << "| space | method | search | exact | recall@10 "
+          "|\n|---|---|---:|---:|---:|\n";
     for (Space space : {Space::kLatent, Space::kCodes}) {
       const search::SpaceIndex* index = e.index(space);
       if (index == nullptr) continue;
@@ -416,9 +432,10 @@ int main(int argc, char** argv) {
     const std::string take = std::to_string(MakeCuts(e, 4.0, 1, 3)[0].take);
     for (int i = 0; i < 5; ++i) {
       const auto t0 = Clock::now();
-      const std::string c = a.binary + " query --db " + *db + " --take " + take +
-                            " --end 4 --json > /dev/null 2>&1";
-      if (std::system(c.c_str()) != 0) std::fprintf(stderr, "cold query failed\n");
+      const std::string c = a.binary + " query --db " + *db + " --take " +
+                            take + " --end 4 --json > /dev/null 2>&1";
+      if (std::system(c.c_str()) != 0)
+        std::fprintf(stderr, "cold query failed\n");
       cold.push_back(1000 * Since(t0));
     }
     md << "\nCold CLI, `mocapdb query --take T --end 4` (a 4 s query, fresh "
@@ -446,10 +463,12 @@ int main(int argc, char** argv) {
       int reduced;
     };
     std::vector<Variant> variants;
-    for (int r : a.reduced) variants.push_back({Space::kLatent, search::CodesMethod::kFlann, r});
+    for (int r : a.reduced)
+      variants.push_back({Space::kLatent, search::CodesMethod::kFlann, r});
     if (!codebook.empty()) {
       variants.push_back({Space::kCodes, search::CodesMethod::kAdc, -1});
-      for (int r : a.reduced) variants.push_back({Space::kCodes, search::CodesMethod::kFlann, r});
+      for (int r : a.reduced)
+        variants.push_back({Space::kCodes, search::CodesMethod::kFlann, r});
     }
     for (const Variant& v : variants) {
       QueryEngineOptions go;
@@ -469,13 +488,14 @@ int main(int argc, char** argv) {
       const PerWindow ex = TimeSearch(*index, q, dim, true);
       const Latency l = RunQueries(**ge, cuts4, v.space);
       char row[512];
-      std::snprintf(row, sizeof row,
-                    "| %zu | %s | %s | %.1f | %.0f | %.3f | %s | %s | %.0fx | %s |\n",
-                    size, search::SpaceName(v.space), index->describe().c_str(),
-                    build_s, index->memory_bytes() / 1e6, ap.recall,
-                    Ms(ap.ms).c_str(), Ms(ex.ms).c_str(),
-                    Percentile(ex.ms, 0.5) / std::max(1e-9, Percentile(ap.ms, 0.5)),
-                    Ms(l.total).c_str());
+      std::snprintf(
+          row, sizeof row,
+          "| %zu | %s | %s | %.1f | %.0f | %.3f | %s | %s | %.0fx | %s |\n",
+          size, search::SpaceName(v.space), index->describe().c_str(), build_s,
+          index->memory_bytes() / 1e6, ap.recall, Ms(ap.ms).c_str(),
+          Ms(ex.ms).c_str(),
+          Percentile(ex.ms, 0.5) / std::max(1e-9, Percentile(ap.ms, 0.5)),
+          Ms(l.total).c_str());
       md << row;
       std::fputs(row, stdout);
       std::fflush(stdout);

@@ -52,8 +52,8 @@ struct Scores {
 
 // ranked: other takes, best first (distinct).
 void Add(Scores* s, const std::vector<std::int64_t>& ranked,
-         const std::map<std::int64_t, std::string>& content,
-         std::int64_t query, int relevant_total) {
+         const std::map<std::int64_t, std::string>& content, std::int64_t query,
+         int relevant_total) {
   std::vector<bool> rel;
   for (std::int64_t id : ranked) {
     if (rel.size() == 10) break;
@@ -136,10 +136,14 @@ int main(int argc, char** argv) {
   bool quick = false;
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
-    if (k == "--data" && i + 1 < argc) data = argv[++i];
-    else if (k == "--model" && i + 1 < argc) model_path = argv[++i];
-    else if (k == "--out" && i + 1 < argc) out = argv[++i];
-    else if (k == "--quick") quick = true;
+    if (k == "--data" && i + 1 < argc)
+      data = argv[++i];
+    else if (k == "--model" && i + 1 < argc)
+      model_path = argv[++i];
+    else if (k == "--out" && i + 1 < argc)
+      out = argv[++i];
+    else if (k == "--quick")
+      quick = true;
     else {
       std::fprintf(stderr,
                    "usage: retrieval_bench [--data DIR] --model FILE.mkf "
@@ -213,7 +217,8 @@ int main(int argc, char** argv) {
   std::set<std::int64_t> in_set;
   for (const TakeInfo& t : takes) in_set.insert(t.id);
   for (bool refine : {true, false}) {
-    for (search::Space space : {search::Space::kLatent, search::Space::kCodes}) {
+    for (search::Space space :
+         {search::Space::kLatent, search::Space::kCodes}) {
       Scores s;
       for (const TakeInfo& q : queries) {
         QueryRequest rq;
@@ -228,15 +233,15 @@ int main(int argc, char** argv) {
         if (!r.ok()) return 1;
         std::vector<std::int64_t> ranked;
         for (const QueryHit& h : r->hits) {
-          if (in_set.count(h.take_id) &&
-              std::find(ranked.begin(), ranked.end(), h.take_id) == ranked.end())
+          if (in_set.count(h.take_id) && std::find(ranked.begin(), ranked.end(),
+                                                   h.take_id) == ranked.end())
             ranked.push_back(h.take_id);
         }
         Add(&s, ranked, content, q.id, per_content[content[q.id]] - 1);
       }
-      const std::string name = std::string("mocapdb query, ") +
-                               search::SpaceName(space) +
-                               (refine ? ", refined" : ", learned ranking only");
+      const std::string name =
+          std::string("mocapdb query, ") + search::SpaceName(space) +
+          (refine ? ", refined" : ", learned ranking only");
       md << Row(name, s);
       std::fputs(Row(name, s).c_str(), stdout);
     }
@@ -248,7 +253,8 @@ int main(int argc, char** argv) {
   for (const TakeInfo& t : takes) motions[t.id] = *e.library().LoadMotion(t.id);
   {
     std::map<std::int64_t, std::vector<std::vector<float>>> pos;
-    for (const TakeInfo& t : takes) pos[t.id] = CanonicalPositions(motions[t.id], L);
+    for (const TakeInfo& t : takes)
+      pos[t.id] = CanonicalPositions(motions[t.id], L);
     Scores s;
     for (const TakeInfo& q : queries) {
       const auto t0 = Clock::now();
@@ -307,8 +313,8 @@ int main(int argc, char** argv) {
     std::fputs(Row("raw kNN", s).c_str(), stdout);
   }
   char c[128];
-  std::snprintf(c, sizeof c, "\nChance (a random other take is relevant): %.3f.\n",
-                chance);
+  std::snprintf(c, sizeof c,
+                "\nChance (a random other take is relevant): %.3f.\n", chance);
   md << c;
   std::printf("%s", md.str().c_str());
   if (!out.empty()) std::ofstream(out) << md.str();

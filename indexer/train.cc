@@ -116,6 +116,35 @@ Result<std::vector<std::string>> CollectBvhFiles(
   return files;
 }
 
+std::vector<bool> SplitTestTakes(const std::vector<std::string>& names,
+                                 const std::vector<std::string>& subjects,
+                                 std::uint64_t seed, double test_fraction,
+                                 std::string* split_by) {
+  std::set<std::string> known;
+  for (const std::string& s : subjects)
+    if (!s.empty()) known.insert(s);
+  const bool by_subject = known.size() >= 2;
+  *split_by = by_subject ? "subject" : "take";
+  std::map<std::string, std::vector<std::size_t>> groups;
+  for (std::size_t i = 0; i < names.size(); ++i) {
+    const std::string key = by_subject && !subjects[i].empty()
+                                ? "s:" + subjects[i]
+                                : "t:" + names[i];
+    groups[key].push_back(i);
+  }
+  std::vector<std::string> keys;
+  for (auto& [k, v] : groups) keys.push_back(k);
+  std::mt19937_64 rng(seed);
+  std::shuffle(keys.begin(), keys.end(), rng);
+  const int n_test =
+      std::max(1, static_cast<int>(std::lround(test_fraction * keys.size())));
+  std::vector<bool> is_test(names.size(), false);
+  for (int g = 0; g < n_test && g < static_cast<int>(keys.size()); ++g) {
+    for (std::size_t i : groups[keys[g]]) is_test[i] = true;
+  }
+  return is_test;
+}
+
 Result<TrainReport> TrainModel(const TrainOptions& opt) {
   TrainReport report;
   ModelConfig config = opt.config;
@@ -235,30 +264,19 @@ Result<TrainReport> TrainModel(const TrainOptions& opt) {
   }
 
   // ---- split by subject where known, else by take (seeded) -------------
-  std::map<std::string, std::vector<int>> groups;
-  std::set<std::string> subjects;
-  for (int i = 0; i < static_cast<int>(takes.size()); ++i) {
-    if (!takes[i].subject.empty()) subjects.insert(takes[i].subject);
-  }
-  const bool by_subject = subjects.size() >= 2;
-  report.split_by = by_subject ? "subject" : "take";
-  for (int i = 0; i < static_cast<int>(takes.size()); ++i) {
-    const std::string key = by_subject && !takes[i].subject.empty()
-                                ? "s:" + takes[i].subject
-                                : "t:" + takes[i].path;
-    groups[key].push_back(i);
-  }
-  std::vector<std::string> keys;
-  for (auto& [k, v] : groups) keys.push_back(k);
-  std::mt19937_64 rng(opt.seed);
-  std::shuffle(keys.begin(), keys.end(), rng);
-  const int n_test = std::max(
-      1, static_cast<int>(std::lround(opt.test_fraction * keys.size())));
   std::vector<const Take*> train_takes, test_takes;
-  for (int g = 0; g < static_cast<int>(keys.size()); ++g) {
-    for (int i : groups[keys[g]]) {
-      (g < n_test ? test_takes : train_takes).push_back(&takes[i]);
+  {
+    std::vector<std::string> names, subjects;
+    for (const Take& tk : takes) {
+      names.push_back(tk.path);
+      subjects.push_back(tk.subject);
     }
+    const std::vector<bool> is_test = SplitTestTakes(
+        names, subjects, opt.seed, opt.test_fraction, &report.split_by);
+    report.seed = opt.seed;
+    report.test_fraction = opt.test_fraction;
+    for (std::size_t i = 0; i < takes.size(); ++i)
+      (is_test[i] ? test_takes : train_takes).push_back(&takes[i]);
   }
   if (train_takes.empty())
     return InvalidArgument("the split left no training takes");
@@ -434,6 +452,8 @@ std::string TrainReportJson(const TrainReport& r) {
       {"train_takes", r.train_takes},
       {"test_takes", r.test_takes},
       {"split_by", r.split_by},
+      {"seed", r.seed},
+      {"test_fraction", r.test_fraction},
       {"train_windows", r.train_windows},
       {"test_windows", r.test_windows},
       {"epochs", r.epochs},

@@ -32,7 +32,9 @@ struct TrainOptions {
 struct TrainReport {
   int files = 0, failed_files = 0, other_skeleton = 0, too_short = 0;
   int train_takes = 0, test_takes = 0;
-  std::string split_by;  // "subject" or "take"
+  std::string split_by;    // "subject" or "take"
+  std::uint64_t seed = 1;  // of the split (and initialisation)
+  double test_fraction = 0.2;
   std::int64_t train_windows = 0, test_windows = 0;
   int epochs = 0;
   std::int64_t steps = 0;
@@ -54,6 +56,16 @@ std::string SubjectFromPath(const std::string& path);
 Result<std::vector<std::string>> CollectBvhFiles(
     const std::vector<std::string>& paths,
     std::vector<std::string>* missing = nullptr);
+
+// The 80/20 (test_fraction) split of `train` and `eval`: takes are grouped
+// by subject when at least two subjects are known (else each take is its
+// own group), groups are shuffled with the seed and the first
+// round(fraction * groups) (at least 1) are the test split. Returns, per
+// take, whether it is a test take; *split_by is "subject" or "take".
+std::vector<bool> SplitTestTakes(const std::vector<std::string>& names,
+                                 const std::vector<std::string>& subjects,
+                                 std::uint64_t seed, double test_fraction,
+                                 std::string* split_by);
 
 Result<TrainReport> TrainModel(const TrainOptions& options);
 

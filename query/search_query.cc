@@ -91,7 +91,8 @@ class PoseMatcher {
     const float* a = ClipFeatures(clip_start, n);
     const Eigen::Vector3d& up = L.up;
     const Eigen::Matrix3d undo_yaw =
-        YawQuaternion(-take.reference_heading[take_start], up).toRotationMatrix();
+        YawQuaternion(-take.reference_heading[take_start], up)
+            .toRotationMatrix();
     const Eigen::Vector3d& p0 = take.reference_position[take_start];
     const Eigen::Vector3d ground = p0 - up * up.dot(p0);
     const int frames = (n + step - 1) / step;
@@ -101,12 +102,16 @@ class PoseMatcher {
       const int f = take_start + i;
       const float* row = a + static_cast<std::size_t>(i) * dim;
       const float* local = &take.local_6d[static_cast<std::size_t>(f) * nj * 6];
+      float joints = 0;  // float, so the loop vectorises
       for (int c = 6; c < 6 * nj; ++c) {
         const float d = row[c] - local[c];
-        sum += weight_[c] * d * d;
+        joints += weight_[c] * d * d;
       }
-      const Eigen::Matrix3d root = undo_yaw * take.root_rotation[f].toRotationMatrix();
-      const Eigen::Vector3d p = undo_yaw * (take.reference_position[f] - ground);
+      sum += joints;
+      const Eigen::Matrix3d root =
+          undo_yaw * take.root_rotation[f].toRotationMatrix();
+      const Eigen::Vector3d p =
+          undo_yaw * (take.reference_position[f] - ground);
       for (int k = 0; k < 3; ++k) {
         const double d0 = row[k] - root(k, 0), d1 = row[3 + k] - root(k, 1),
                      dp = row[pos + k] - p[k];
@@ -564,9 +569,11 @@ Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
   };
   if (rq.refine && !alignments.empty()) {
     const bool short_clip = q_frames < t_frames;
+    // A clip as long as the window votes reliably; a shorter one (padded)
+    // needs a wider net.
     const int want = rq.refine_candidates > 0
                          ? rq.refine_candidates
-                         : std::max(short_clip ? 48 : 24, 3 * rq.k);
+                         : std::max(short_clip ? 48 : 16, 2 * rq.k);
     // Candidates: the best alignments, one per library stride of a take (so
     // refinement can reach the true offset), until there are `want` of them
     // and 2k that cannot merge into one hit (so k hits survive suppression).
@@ -616,16 +623,18 @@ Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
       const int hi = short_clip
                          ? last
                          : std::clamp(a.offset + m.stride_frames, first, last);
-      // Coarse every 3 frames on every 2nd frame, then every frame near the
-      // three best coarse offsets: periodic motion (a walk) has near-equal
-      // minima a cycle apart, and the coarse grid may favour the wrong one.
+      // Coarse every 3 frames on every 4th frame, then every frame near the
+      // three best coarse offsets (on every 2nd frame): periodic motion (a
+      // walk) has near-equal minima a cycle apart, and the coarse grid may
+      // favour the wrong one.
       const auto dist = [&](int o, int step, double bound) {
         return matcher.Distance(std::max(0, -o), **take, std::max(0, o), n,
                                 step, bound);
       };
       const double inf = std::numeric_limits<double>::infinity();
       std::vector<std::pair<double, int>> coarse;
-      for (int o = lo; o <= hi; o += 3) coarse.push_back({dist(o, 2, bound()), o});
+      for (int o = lo; o <= hi; o += 3)
+        coarse.push_back({dist(o, 4, bound()), o});
       const std::size_t seeds = std::min<std::size_t>(3, coarse.size());
       std::partial_sort(coarse.begin(), coarse.begin() + seeds, coarse.end());
       if (seeds == 0 || !std::isfinite(coarse[0].first)) continue;  // hopeless
@@ -643,7 +652,8 @@ Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
       a.offset = best;
       a.motion_distance = std::sqrt(best_d);
     }
-    std::erase_if(picked, [](const Alignment& a) { return a.motion_distance < 0; });
+    std::erase_if(picked,
+                  [](const Alignment& a) { return a.motion_distance < 0; });
     std::sort(picked.begin(), picked.end(),
               [](const Alignment& a, const Alignment& b) {
                 return a.motion_distance != b.motion_distance

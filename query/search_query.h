@@ -58,7 +58,7 @@ struct QueryRequest {
   // whole take for a clip shorter than the window), and hits are ranked by
   // it. Off: hits are ranked by the vote score in the learned space alone.
   bool refine = true;
-  int refine_candidates = 0;  // 0: max(24, 3k)
+  int refine_candidates = 0;  // 0: max(16, 2k); clips under the window 48
   std::string export_dir;     // write each hit as a trimmed BVH here
 };
 

@@ -13,6 +13,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <random>
 #include <set>
 
@@ -20,6 +21,7 @@
 #include "engine/motion/motion_ops.h"
 #include "engine/search/exact_search.h"
 #include "indexer/encode.h"
+#include "indexer/evaluate.h"
 #include "indexer/ingest.h"
 #include "indexer/train.h"
 #include "tests/test_data.h"
@@ -30,7 +32,7 @@ namespace {
 using search::Space;
 
 struct Shared {
-  std::string dir, db;
+  std::string dir, db, model_path;
   std::unique_ptr<QueryEngine> engine;
   std::vector<TakeInfo> encoded;  // takes with at least one window
 };
@@ -66,6 +68,7 @@ class BandaiLibrary : public ::testing::Environment {
                   r->epochs, r->seconds, r->validation.recon);
       model_path = t.out;
     }
+    shared->model_path = model_path;
     shared->db = dir + "/bandai.db";
     {
       auto lib = Library::Open(shared->db, LibraryMode::kReadWrite);
@@ -314,6 +317,57 @@ TEST(SearchQuery, LabelRetrievalLeaveOneTakeOut) {
         EXPECT_GE(p1, 3 * chance);
       }
     }
+}
+
+// ---- mocapdb eval on the same model ---------------------------------------
+
+EvalReport Evaluate(int max_windows) {
+  auto model = KeyframeModel::Load(shared->model_path);
+  EXPECT_TRUE(model.ok());
+  EvalOptions o;
+  o.data_paths = {testing::SharedDataDir() + "/bandai1/data"};
+  o.max_windows = max_windows;
+  o.progress = false;
+  const auto stats =
+      nlohmann::json::parse((*model)->training_stats(), nullptr, false);
+  o.seed = stats.is_object() ? stats.value("seed", std::uint64_t{1}) : 1;
+  auto r = EvaluateModel(**model, o);
+  EXPECT_TRUE(r.ok()) << r.status().message();
+  return r.ok() ? *r : EvalReport{};
+}
+
+const MethodMetrics& Method(const EvalReport& r, const std::string& name) {
+  for (const MethodMetrics& m : r.methods)
+    if (m.name == name) return m;
+  static const MethodMetrics none;
+  ADD_FAILURE() << "no method " << name;
+  return none;
+}
+
+TEST(Eval, TrainedModelBeatsTheMeanPoseOnTheTestSplit) {
+  const EvalReport r = Evaluate(0);
+  ASSERT_GT(r.windows, 20);
+  EXPECT_EQ(r.split, "test");
+  std::printf("%s", EvalReportText(r).c_str());
+  const MethodMetrics& model = Method(r, "model");
+  const MethodMetrics& mean = Method(r, "mean pose");
+  const MethodMetrics& uniform = Method(r, "uniform");
+  const MethodMetrics& best = Method(r, "best placement (DP)");
+  EXPECT_LT(model.mpjpe, 0.8 * mean.mpjpe);
+  EXPECT_LT(model.ade, 0.8 * mean.ade);
+  // On the same windows, the best placement is never worse than uniform
+  // subsampling (the DP minimises exactly this error).
+  EXPECT_LE(best.mpjpe, uniform.mpjpe + 1e-9);
+  EXPECT_TRUE(model.has_spacing);
+  EXPECT_GE(model.spacing.min, 0.0);
+  EXPECT_NEAR(uniform.spacing.median, (r.frames - 1.0) / (r.keyframes - 1),
+              1.0);
+}
+
+TEST(Eval, OutputIsStableForAFixedSeed) {
+  EvalReport a = Evaluate(40), b = Evaluate(40);
+  a.seconds = b.seconds = 0;
+  EXPECT_EQ(EvalReportJson(a), EvalReportJson(b));
 }
 
 }  // namespace

@@ -1,0 +1,61 @@
+// `mocapdb eval`: how well a model reconstructs motion, next to the
+// non-learned references on the same windows and key-frame count (thesis
+// chapter 4): uniform subsampling of the true poses + SLERP, the best
+// placement of true poses (dynamic programming: the ceiling of any key-frame
+// representation with this interpolator), and the mean pose of the training
+// split (the floor a model must beat).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "engine/base/status.h"
+#include "engine/eval/metrics.h"
+#include "engine/model/keyframe_model.h"
+#include "engine/store/library.h"
+
+namespace mocapdb {
+
+struct EvalOptions {
+  std::vector<std::string> data_paths;  // .bvh files or folders, or
+  const Library* library = nullptr;     // the library's takes (not owned)
+  std::string session;                  // with library: one session only
+  bool test_split = true;               // false: every take
+  // The split must be the one training used: same takes, seed and fraction.
+  std::uint64_t seed = 1;
+  double test_fraction = 0.2;
+  double stride_s = 1.0;  // between evaluated windows
+  int max_windows = 0;    // 0: all; else the first N in take order
+  // Longest segment the best-placement search considers, in frames (0: a
+  // third of the window): bounds its O(KF * T * gap) cost at high rates.
+  int dp_max_gap = 0;
+  int threads = 2;
+  bool progress = true;
+};
+
+struct MethodMetrics {
+  std::string name;
+  double ade = 0, mpjpe = 0;               // data units (cm for Bandai)
+  double kl_velocity = 0, kl_angular = 0;  // extremity joints, 200 bins
+  bool has_spacing = false;
+  SpacingStats spacing;  // key-frame gaps in frames
+};
+
+struct EvalReport {
+  std::string split, split_by;
+  int takes = 0, skipped_takes = 0;
+  int windows = 0, frames = 0, keyframes = 0;
+  double fps = 0;
+  std::vector<std::string> extremity_joints;
+  std::vector<MethodMetrics> methods;  // model, uniform, best placement, mean
+  double seconds = 0;
+  std::vector<std::string> problems;
+};
+
+Result<EvalReport> EvaluateModel(const KeyframeModel& model,
+                                 const EvalOptions& options);
+std::string EvalReportJson(const EvalReport& report);
+std::string EvalReportText(const EvalReport& report);
+
+}  // namespace mocapdb
