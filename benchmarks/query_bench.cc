@@ -224,8 +224,11 @@ PerWindow TimeSearch(const search::SpaceIndex& index,
   return p;
 }
 
+// scatter: each copy points at a random real window's take and start, not
+// its source's, so a query's candidates spread over the library as they
+// would among a million real windows (latency only; rank 1 is meaningless).
 ModelWindows Grow(const ModelWindows& real, const std::vector<float>& codebook,
-                  std::size_t size, std::uint64_t seed) {
+                  std::size_t size, std::uint64_t seed, bool scatter = false) {
   const int kf = real.keyframes, c = real.channels, dim = kf * c;
   const std::size_t n0 = real.size();
   std::vector<float> mean(dim, 0), sd(dim, 0);
@@ -285,8 +288,9 @@ ModelWindows Grow(const ModelWindows& real, const std::vector<float>& codebook,
     const std::size_t src = rng() % n0;
     const float scale = 0.1f + 0.4f * u(rng);
     w.window_ids.push_back(next_id++);
-    w.take_ids.push_back(real.take_ids[src]);
-    w.start_frames.push_back(real.start_frames[src]);
+    const std::size_t at = scatter ? rng() % n0 : src;
+    w.take_ids.push_back(real.take_ids[at]);
+    w.start_frames.push_back(real.start_frames[at]);
     Eigen::VectorXf z(r);
     for (int j = 0; j < r; ++j) z[j] = g(rng);
     const Eigen::VectorXf noise = directions * z;
@@ -452,9 +456,12 @@ int main(int argc, char** argv) {
   md << "\n## Synthetic growth (perturbed copies)\n\n"
      << "Per query window, " << q.size() / dim << " real query windows; "
      << "pipeline = the whole 4 s query (encode, search, vote, refine).\n\n"
+     << "The last column re-points every copy at a random take (see Grow): "
+        "the query's candidates then spread over the library as among real "
+        "windows, which is what refinement costs.\n\n"
      << "| windows | space | method | build s | index MB | recall@10 | "
-        "search | exact | speed-up | 4 s query |\n"
-     << "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|\n";
+        "search | exact | speed-up | 4 s query | 4 s query, scattered |\n"
+     << "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
   for (std::size_t size : a.sizes) {
     ModelWindows grown = Grow(real, codebook, size, 99);
     struct Variant {
@@ -487,15 +494,27 @@ int main(int argc, char** argv) {
       const PerWindow ap = TimeSearch(*index, q, dim, false, index);
       const PerWindow ex = TimeSearch(*index, q, dim, true);
       const Latency l = RunQueries(**ge, cuts4, v.space);
-      char row[512];
+      const std::string described = index->describe();
+      const double index_mb = index->memory_bytes() / 1e6;
+      ge->reset();  // one engine's copy of the windows at a time
+      std::vector<double> scattered_ms;
+      if (v.space == Space::kLatent || v.method == search::CodesMethod::kAdc) {
+        ModelWindows spread = Grow(real, codebook, size, 99, /*scatter=*/true);
+        QueryEngineOptions so = go;
+        so.windows_override = &spread;
+        auto se = QueryEngine::Open(*db, so);
+        if (se.ok()) scattered_ms = RunQueries(**se, cuts4, v.space).total;
+      }
+      char row[640];
       std::snprintf(
           row, sizeof row,
-          "| %zu | %s | %s | %.1f | %.0f | %.3f | %s | %s | %.0fx | %s |\n",
-          size, search::SpaceName(v.space), index->describe().c_str(), build_s,
-          index->memory_bytes() / 1e6, ap.recall, Ms(ap.ms).c_str(),
-          Ms(ex.ms).c_str(),
+          "| %zu | %s | %s | %.1f | %.0f | %.3f | %s | %s | %.0fx | %s | %s "
+          "|\n",
+          size, search::SpaceName(v.space), described.c_str(), build_s,
+          index_mb, ap.recall, Ms(ap.ms).c_str(), Ms(ex.ms).c_str(),
           Percentile(ex.ms, 0.5) / std::max(1e-9, Percentile(ap.ms, 0.5)),
-          Ms(l.total).c_str());
+          Ms(l.total).c_str(),
+          scattered_ms.empty() ? "-" : Ms(scattered_ms).c_str());
       md << row;
       std::fputs(row, stdout);
       std::fflush(stdout);
