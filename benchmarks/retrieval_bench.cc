@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "benchmarks/bench_util.h"
+#include "engine/eval/retrieval_metrics.h"
 #include "engine/model/features.h"
 #include "engine/model/keyframe_model.h"
 #include "engine/motion/forward_kinematics.h"
@@ -59,19 +60,11 @@ void Add(Scores* s, const std::vector<std::int64_t>& ranked,
     if (rel.size() == 10) break;
     rel.push_back(content.at(id) == content.at(query));
   }
-  const auto precision = [&](std::size_t k) {
-    int h = 0;
-    for (std::size_t i = 0; i < k && i < rel.size(); ++i) h += rel[i];
-    return static_cast<double>(h) / k;
-  };
-  double ap = 0;
-  int hits = 0;
-  for (std::size_t i = 0; i < rel.size(); ++i)
-    if (rel[i]) ap += static_cast<double>(++hits) / (i + 1);
-  s->p1 += precision(1);
-  s->p5 += precision(5);
-  s->p10 += precision(10);
-  s->map += ap / std::min(relevant_total, 10);
+  const RankingScores r = ScoreRanking(rel, relevant_total);
+  s->p1 += r.p1;
+  s->p5 += r.p5;
+  s->p10 += r.p10;
+  s->map += r.ap;
   ++s->queries;
 }
 
@@ -247,7 +240,23 @@ int main(int argc, char** argv) {
     }
   }
 
-  // ---- baselines ----------------------------------------------------------
+  // ---- baselines: every other take ranked by a distance ---------------------
+  const auto rank_all =
+      [&](const std::function<double(std::int64_t, std::int64_t)>& distance) {
+        Scores s;
+        for (const TakeInfo& q : queries) {
+          const auto t0 = Clock::now();
+          std::vector<std::pair<double, std::int64_t>> d;
+          for (const TakeInfo& t : takes)
+            if (t.id != q.id) d.push_back({distance(q.id, t.id), t.id});
+          std::sort(d.begin(), d.end());
+          s.ms += 1000 * Since(t0);
+          std::vector<std::int64_t> ranked;
+          for (const auto& x : d) ranked.push_back(x.second);
+          Add(&s, ranked, content, q.id, per_content[content[q.id]] - 1);
+        }
+        return s;
+      };
   const FeatureLayout& L = e.model().layout();
   std::map<std::int64_t, Motion> motions;
   for (const TakeInfo& t : takes) motions[t.id] = *e.library().LoadMotion(t.id);
@@ -255,18 +264,8 @@ int main(int argc, char** argv) {
     std::map<std::int64_t, std::vector<std::vector<float>>> pos;
     for (const TakeInfo& t : takes)
       pos[t.id] = CanonicalPositions(motions[t.id], L);
-    Scores s;
-    for (const TakeInfo& q : queries) {
-      const auto t0 = Clock::now();
-      std::vector<std::pair<double, std::int64_t>> d;
-      for (const TakeInfo& t : takes)
-        if (t.id != q.id) d.push_back({Dtw(pos[q.id], pos[t.id]), t.id});
-      std::sort(d.begin(), d.end());
-      s.ms += 1000 * Since(t0);
-      std::vector<std::int64_t> ranked;
-      for (const auto& x : d) ranked.push_back(x.second);
-      Add(&s, ranked, content, q.id, per_content[content[q.id]] - 1);
-    }
+    const Scores s = rank_all(
+        [&](std::int64_t a, std::int64_t b) { return Dtw(pos[a], pos[b]); });
     md << Row("DTW, canonicalised joint positions (15 fps)", s);
     std::fputs(Row("DTW", s).c_str(), stdout);
   }
@@ -285,30 +284,19 @@ int main(int argc, char** argv) {
         win[t.id].push_back(std::move(f));
       }
     }
-    Scores s;
-    for (const TakeInfo& q : queries) {
-      const auto t0 = Clock::now();
-      std::vector<std::pair<double, std::int64_t>> d;
-      for (const TakeInfo& t : takes) {
-        if (t.id == q.id) continue;
-        double best = std::numeric_limits<double>::infinity();
-        for (const auto& a : win[q.id])
-          for (const auto& b : win[t.id]) {
-            double x = 0;
-            for (std::size_t i = 0; i < a.size(); ++i) {
-              const double y = a[i] - b[i];
-              x += y * y;
-            }
-            best = std::min(best, x);
+    const Scores s = rank_all([&](std::int64_t qa, std::int64_t tb) {
+      double best = std::numeric_limits<double>::infinity();
+      for (const auto& a : win[qa])
+        for (const auto& b : win[tb]) {
+          double x = 0;
+          for (std::size_t i = 0; i < a.size(); ++i) {
+            const double y = a[i] - b[i];
+            x += y * y;
           }
-        d.push_back({best, t.id});
-      }
-      std::sort(d.begin(), d.end());
-      s.ms += 1000 * Since(t0);
-      std::vector<std::int64_t> ranked;
-      for (const auto& x : d) ranked.push_back(x.second);
-      Add(&s, ranked, content, q.id, per_content[content[q.id]] - 1);
-    }
+          best = std::min(best, x);
+        }
+      return best;
+    });
     md << Row("kNN on raw pose features (4 s windows, exact)", s);
     std::fputs(Row("raw kNN", s).c_str(), stdout);
   }

@@ -104,20 +104,11 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
     takes.push_back({name, subject, std::move(*m)});
   };
   if (opt.library != nullptr) {
-    TakeFilter f;
-    f.session = opt.session;
-    Result<std::vector<TakeInfo>> listed = opt.library->ListTakes(f);
+    Result<std::vector<SplitTake>> listed =
+        LibraryTakesForSplit(*opt.library, opt.session);
     if (!listed.ok()) return listed.status();
-    Result<std::vector<SessionInfo>> sessions = opt.library->ListSessions();
-    if (!sessions.ok()) return sessions.status();
-    std::map<std::int64_t, std::string> subject_of;
-    for (const SessionInfo& s : *sessions) subject_of[s.id] = s.subject;
-    for (const TakeInfo& ti : *listed) {
-      const std::string& subj = subject_of[ti.session_id];
-      consider(ti.session + "/" + ti.name,
-               !subj.empty() ? subj : SubjectFromPath(ti.name),
-               opt.library->LoadMotion(ti.id));
-    }
+    for (const SplitTake& st : *listed)
+      consider(st.name, st.subject, opt.library->LoadMotion(st.id));
   } else {
     Result<std::vector<std::string>> files = CollectBvhFiles(opt.data_paths);
     if (!files.ok()) return files.status();

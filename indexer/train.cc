@@ -145,6 +145,25 @@ std::vector<bool> SplitTestTakes(const std::vector<std::string>& names,
   return is_test;
 }
 
+Result<std::vector<SplitTake>> LibraryTakesForSplit(
+    const Library& library, const std::string& session) {
+  TakeFilter filter;
+  filter.session = session;
+  Result<std::vector<TakeInfo>> listed = library.ListTakes(filter);
+  if (!listed.ok()) return listed.status();
+  Result<std::vector<SessionInfo>> sessions = library.ListSessions();
+  if (!sessions.ok()) return sessions.status();
+  std::map<std::int64_t, std::string> session_subject;
+  for (const SessionInfo& si : *sessions) session_subject[si.id] = si.subject;
+  std::vector<SplitTake> out;
+  for (const TakeInfo& ti : *listed) {
+    const std::string& subj = session_subject[ti.session_id];
+    out.push_back({ti.id, ti.session + "/" + ti.name,
+                   !subj.empty() ? subj : SubjectFromPath(ti.name)});
+  }
+  return out;
+}
+
 Result<TrainReport> TrainModel(const TrainOptions& opt) {
   TrainReport report;
   ModelConfig config = opt.config;
@@ -159,26 +178,12 @@ Result<TrainReport> TrainModel(const TrainOptions& opt) {
   // ---- data ------------------------------------------------------------
   // Sources: BVH files, or the library's takes (--db).
   std::vector<std::string> files;
-  struct LibraryTake {
-    std::int64_t id;
-    std::string name, subject;
-  };
-  std::vector<LibraryTake> library_takes;
+  std::vector<SplitTake> library_takes;
   if (opt.library != nullptr) {
-    TakeFilter filter;
-    filter.session = opt.session;
-    Result<std::vector<TakeInfo>> listed = opt.library->ListTakes(filter);
+    Result<std::vector<SplitTake>> listed =
+        LibraryTakesForSplit(*opt.library, opt.session);
     if (!listed.ok()) return listed.status();
-    Result<std::vector<SessionInfo>> sessions = opt.library->ListSessions();
-    if (!sessions.ok()) return sessions.status();
-    std::map<std::int64_t, std::string> session_subject;
-    for (const SessionInfo& si : *sessions) session_subject[si.id] = si.subject;
-    for (const TakeInfo& ti : *listed) {
-      const std::string& subj = session_subject[ti.session_id];
-      library_takes.push_back(
-          {ti.id, ti.session + "/" + ti.name,
-           !subj.empty() ? subj : SubjectFromPath(ti.name)});
-    }
+    library_takes = std::move(*listed);
     if (library_takes.empty()) {
       return NotFound(opt.session.empty()
                           ? opt.library->path() + ": the library has no takes"

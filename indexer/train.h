@@ -67,6 +67,16 @@ std::vector<bool> SplitTestTakes(const std::vector<std::string>& names,
                                  std::uint64_t seed, double test_fraction,
                                  std::string* split_by);
 
+// The library's takes (all, or one session's) as train and eval split them:
+// "session/name", and the subject: the session's --subject, else one from
+// the take's name (SubjectFromPath).
+struct SplitTake {
+  std::int64_t id = 0;
+  std::string name, subject;
+};
+Result<std::vector<SplitTake>> LibraryTakesForSplit(const Library& library,
+                                                    const std::string& session);
+
 Result<TrainReport> TrainModel(const TrainOptions& options);
 
 std::string TrainReportJson(const TrainReport& report);

@@ -128,6 +128,22 @@ struct Library::Impl {
     return IoError(path + ": " + what + ": " + reason);
   }
 
+  // Key-frames and channels of a model: the shape of its windows.
+  Status ModelShape(std::int64_t model_id, int* keyframes,
+                    int* channels) const {
+    Stmt m(db, "SELECT keyframes, channels FROM models WHERE id = ?1");
+    m.Bind(1, model_id);
+    const int rc = m.Step();
+    if (rc == SQLITE_DONE) {
+      return NotFound("no model " + std::to_string(model_id) +
+                      " in the library (see 'mocapdb models')");
+    }
+    if (rc != SQLITE_ROW) return Error("reading model", rc);
+    *keyframes = static_cast<int>(m.Int(0));
+    *channels = static_cast<int>(m.Int(1));
+    return Status::Ok();
+  }
+
   Status Exec(const char* sql, const std::string& what) {
     char* err = nullptr;
     const int rc = sqlite3_exec(db, sql, nullptr, nullptr, &err);
@@ -838,16 +854,10 @@ Status Library::StoreEncoding(std::int64_t model_id, std::int64_t take_id,
 
 Result<ModelWindows> Library::LoadModelWindows(std::int64_t model_id) const {
   ModelWindows w;
-  Stmt m(impl_->db, "SELECT keyframes, channels FROM models WHERE id = ?1");
-  m.Bind(1, model_id);
-  int rc = m.Step();
-  if (rc == SQLITE_DONE) {
-    return NotFound("no model " + std::to_string(model_id) +
-                    " in the library (see 'mocapdb models')");
-  }
-  if (rc != SQLITE_ROW) return impl_->Error("reading model", rc);
-  w.keyframes = static_cast<int>(m.Int(0));
-  w.channels = static_cast<int>(m.Int(1));
+  if (Status st = impl_->ModelShape(model_id, &w.keyframes, &w.channels);
+      !st.ok())
+    return st;
+  int rc;
   const std::size_t kf = w.keyframes, kfc = kf * w.channels;
   // One statement is one read transaction: a concurrent ingest's takes are
   // either wholly in it or not at all.
@@ -891,18 +901,9 @@ Result<TakeEncoding> Library::LoadEncoding(std::int64_t model_id,
   // Only the shape: GetModel would also count the model's windows, which
   // is linear in the library and wrong for a per-take read.
   TakeEncoding e;
-  {
-    Stmt m(impl_->db, "SELECT keyframes, channels FROM models WHERE id = ?1");
-    m.Bind(1, model_id);
-    const int rc = m.Step();
-    if (rc == SQLITE_DONE) {
-      return NotFound("no model " + std::to_string(model_id) +
-                      " in the library (see 'mocapdb models')");
-    }
-    if (rc != SQLITE_ROW) return impl_->Error("reading model", rc);
-    e.keyframes = static_cast<int>(m.Int(0));
-    e.channels = static_cast<int>(m.Int(1));
-  }
+  if (Status st = impl_->ModelShape(model_id, &e.keyframes, &e.channels);
+      !st.ok())
+    return st;
   {
     Stmt s(impl_->db,
            "SELECT stride_frames FROM encoded_takes WHERE model_id = ?1 AND "

@@ -17,6 +17,7 @@
 #include <random>
 #include <set>
 
+#include "engine/eval/retrieval_metrics.h"
 #include "engine/model/keyframe_model.h"
 #include "engine/motion/motion_ops.h"
 #include "engine/search/exact_search.h"
@@ -280,20 +281,11 @@ TEST(SearchQuery, LabelRetrievalLeaveOneTakeOut) {
           rel.push_back(it != shared->encoded.end() &&
                         Content(*it) == Content(t));
         }
-        const auto precision = [&](std::size_t k) {
-          int hits = 0;
-          for (std::size_t i = 0; i < k && i < rel.size(); ++i) hits += rel[i];
-          return static_cast<double>(hits) / k;
-        };
-        p1 += precision(1);
-        p5 += precision(5);
-        p10 += precision(10);
-        double ap = 0;
-        int hits = 0;
-        for (std::size_t i = 0; i < rel.size(); ++i) {
-          if (rel[i]) ap += static_cast<double>(++hits) / (i + 1);
-        }
-        map += ap / std::min<int>(relevant_total, 10);
+        const RankingScores scores = ScoreRanking(rel, relevant_total);
+        p1 += scores.p1;
+        p5 += scores.p5;
+        p10 += scores.p10;
+        map += scores.ap;
         chance +=
             static_cast<double>(relevant_total) / (shared->encoded.size() - 1);
         ++queries;

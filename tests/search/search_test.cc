@@ -7,6 +7,7 @@
 #include <fstream>
 #include <random>
 
+#include "engine/eval/retrieval_metrics.h"
 #include "engine/search/ann_index.h"
 #include "engine/search/exact_search.h"
 #include "engine/search/pq_scan.h"
@@ -334,3 +335,21 @@ TEST_F(IndexFiles, AnotherModelsFileIsNotUsed) {
 
 }  // namespace
 }  // namespace mocapdb::search
+
+namespace mocapdb {
+namespace {
+
+TEST(ScoreRanking, KnownAnswers) {
+  const RankingScores s =
+      ScoreRanking({true, false, true, false, false, false, false, false}, 2);
+  EXPECT_DOUBLE_EQ(s.p1, 1.0);
+  EXPECT_DOUBLE_EQ(s.p5, 0.4);
+  EXPECT_DOUBLE_EQ(s.p10, 0.2);  // eight answers still count out of ten
+  EXPECT_NEAR(s.ap, (1.0 / 1 + 2.0 / 3) / 2, 1e-12);
+  EXPECT_DOUBLE_EQ(ScoreRanking({false, false}, 3).ap, 0.0);
+  // More relevant answers than the depth: AP divides by the depth.
+  EXPECT_DOUBLE_EQ(ScoreRanking(std::vector<bool>(10, true), 40).ap, 1.0);
+}
+
+}  // namespace
+}  // namespace mocapdb
