@@ -117,14 +117,20 @@ target_link_libraries(mocapdb_search PUBLIC mocapdb_store
 add_library(mocapdb_synth STATIC indexer/synth.cc)
 target_link_libraries(mocapdb_synth PUBLIC mocapdb_motion)
 
+# PNG plots (eval) and contact sheets (browse).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(Cairo REQUIRED IMPORTED_TARGET cairo)
+
 add_library(mocapdb_indexer STATIC
   indexer/encode.cc
+  indexer/eval_plots.cc
   indexer/evaluate.cc
   indexer/ingest.cc
   indexer/train.cc
 )
 target_link_libraries(mocapdb_indexer PUBLIC mocapdb_model mocapdb_store
-                      mocapdb_search mocapdb_synth PRIVATE nlohmann_json::nlohmann_json)
+                      mocapdb_search mocapdb_synth
+                      PRIVATE nlohmann_json::nlohmann_json PkgConfig::Cairo)
 
 # ---- runtime side -----------------------------------------------------------
 add_library(mocapdb_query STATIC

@@ -9,6 +9,7 @@
 #include "app/cli_util.h"
 #include "app/commands.h"
 #include "indexer/encode.h"
+#include "indexer/eval_plots.h"
 #include "indexer/evaluate.h"
 
 namespace po = boost::program_options;
@@ -16,7 +17,7 @@ namespace po = boost::program_options;
 namespace mocapdb::cli {
 
 int RunEval(int argc, char** argv) {
-  std::string model_arg, db, session, split = "test";
+  std::string model_arg, db, session, split = "test", plots;
   std::vector<std::string> data;
   EvalOptions opt;
   bool json_out = false, quiet = false;
@@ -24,7 +25,7 @@ int RunEval(int argc, char** argv) {
   po::options_description visible(
       "usage: mocapdb eval --model MODEL (--data DIR... | --db LIB [--session "
       "S])\n"
-      "                    [--split test|all] [--json]\n\n"
+      "                    [--split test|all] [--json] [--plots DIR]\n\n"
       "Reconstructs windows with the model and, on the same windows and\n"
       "key-frame count, with uniform subsampling of the true poses, with the\n"
       "best placement of true poses (dynamic programming; the ceiling of any\n"
@@ -48,6 +49,8 @@ int RunEval(int argc, char** argv) {
       "max-windows", po::value<int>(&opt.max_windows)->default_value(0),
       "evaluate at most N windows (0: all)")(
       "threads", po::value<int>(&opt.threads)->default_value(2), "CPU threads")(
+      "plots", po::value<std::string>(&plots),
+      "write speed_histograms.png and keyframe_speeds.png into this folder")(
       "json", po::bool_switch(&json_out), "print JSON")(
       "quiet,q", po::bool_switch(&quiet), "no progress bar");
   po::variables_map vm;
@@ -108,12 +111,30 @@ int RunEval(int argc, char** argv) {
     std::fprintf(stderr, "mocapdb eval: %s\n", r.status().message().c_str());
     return ExitCodeFor(r.status().code());
   }
+  std::vector<std::string> written;
+  if (!plots.empty()) {
+    const ModelConfig& mc = (*model)->config();
+    Result<std::vector<std::string>> w =
+        WriteEvalPlots(*r,
+                       std::filesystem::path(model_arg).filename().string() +
+                           ": " + VariantName(mc.variant) + ", " +
+                           SpacingName(mc.spacing) + " spacing",
+                       plots);
+    if (!w.ok()) {
+      std::fprintf(stderr, "mocapdb eval: %s\n", w.status().message().c_str());
+      return ExitCodeFor(w.status().code());
+    }
+    written = *w;
+  }
   if (json_out) {
-    std::printf("%s\n", EvalReportJson(*r).c_str());
+    auto j = nlohmann::json::parse(EvalReportJson(*r));
+    j["plots"] = written;
+    std::printf("%s\n", j.dump(2).c_str());
   } else {
     for (const std::string& p : r->problems)
       std::fprintf(stderr, "skipped: %s\n", p.c_str());
     std::printf("%s", EvalReportText(*r).c_str());
+    for (const std::string& f : written) std::printf("wrote %s\n", f.c_str());
   }
   return kExitOk;
 }

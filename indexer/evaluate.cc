@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -166,6 +167,23 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
     report.extremity_joints.push_back(skeleton.joints[j].name);
   const int max_gap = opt.dp_max_gap > 0 ? opt.dp_max_gap : std::max(4, t / 3);
   const int nj = skeleton.num_joints();
+  // The plotted window and joints: the middle window; the first extremity
+  // joint named like a hand and like a heel (foot, ankle, heel, toe).
+  const int example = n / 2;
+  report.plots.window = example;
+  const auto named = [&](std::initializer_list<const char*> parts) {
+    for (int j : joints) {
+      std::string name = skeleton.joints[j].name;
+      for (char& ch : name) ch = static_cast<char>(std::tolower(ch));
+      for (const char* part : parts)
+        if (name.find(part) != std::string::npos) return j;
+    }
+    return joints.empty() ? 0 : joints.front();
+  };
+  const int hand = named({"hand", "wrist"});
+  const int heel = named({"heel", "foot", "ankle", "toe"});
+  report.plots.hand = skeleton.joints[hand].name;
+  report.plots.heel = skeleton.joints[heel].name;
 
   // ---- per window, on threads ---------------------------------------------
   const int threads = std::max(1, opt.threads);
@@ -200,9 +218,19 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
       method_f[kUniform] = FromPlacement(layout, truth_f, t, uniform);
       method_f[kBest] = FromPlacement(layout, truth_f, t, best);
       method_f[kMean] = mean_window;
+      if (w == example) {
+        report.plots.hand_truth = JointSpeeds(truth.p, {hand}, report.fps);
+        report.plots.heel_truth = JointSpeeds(truth.p, {heel}, report.fps);
+        report.plots.model_times.assign(enc->times.begin() + w * kf,
+                                        enc->times.begin() + (w + 1) * kf);
+      }
       for (int k = 0; k < kMethods; ++k) {
         const Positions p =
             PositionsOf(skeleton, layout, report.fps, method_f[k].data(), t);
+        if (w == example && k == kModel) {
+          report.plots.hand_model = JointSpeeds(p.p, {hand}, report.fps);
+          report.plots.heel_model = JointSpeeds(p.p, {heel}, report.fps);
+        }
         ade[w * kMethods + k] = AverageDisplacementError(truth.p, p.p, nj);
         mpjpe[w * kMethods + k] = MeanPerJointPositionError(truth.p, p.p, nj);
         const std::vector<double> s = JointSpeeds(p.p, joints, report.fps);
@@ -260,14 +288,17 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
   const double hi_angular = std::max(
       1e-9, *std::max_element(truth_angular.begin(), truth_angular.end()));
   const Histogram hs = MakeHistogram(truth_speed, 0, hi_speed);
+  report.plots.speed_hi = hi_speed;
+  report.plots.truth_histogram = hs.counts;
   const Histogram ha = MakeHistogram(truth_angular, 0, hi_angular);
   for (int k = 0; k < kMethods; ++k) {
     MethodMetrics mm;
     mm.name = kMethodNames[k];
     mm.ade = ade_sum[k] / n;
     mm.mpjpe = mpjpe_sum[k] / n;
-    mm.kl_velocity =
-        KlDivergence(hs, MakeHistogram(total[k].speed, 0, hi_speed));
+    const Histogram mh = MakeHistogram(total[k].speed, 0, hi_speed);
+    report.plots.method_histograms.push_back(mh.counts);
+    mm.kl_velocity = KlDivergence(hs, mh);
     mm.kl_angular =
         KlDivergence(ha, MakeHistogram(total[k].angular, 0, hi_angular));
     if (k != kMean) {

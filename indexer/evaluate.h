@@ -49,6 +49,18 @@ struct EvalReport {
   double fps = 0;
   std::vector<std::string> extremity_joints;
   std::vector<MethodMetrics> methods;  // model, uniform, best placement, mean
+  // What the plots show: speed histograms of the extremity joints (all
+  // windows, 200 bins on [0, speed_hi) units/s), and one window's hand and
+  // heel speeds per frame with the model's key-frame times.
+  struct PlotData {
+    double speed_hi = 0;
+    std::vector<double> truth_histogram;
+    std::vector<std::vector<double>> method_histograms;  // as `methods`
+    int window = -1;  // which evaluated window
+    std::string hand, heel;
+    std::vector<double> hand_truth, heel_truth, hand_model, heel_model;
+    std::vector<float> model_times;  // normalised 0..1
+  } plots;
   double seconds = 0;
   std::vector<std::string> problems;
 };

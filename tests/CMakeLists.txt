@@ -45,7 +45,7 @@ if(NOT MOCAPDB_SANITIZE)
   # process (about 70 s), shared by all cases.
   add_executable(query_tests query/search_query_test.cc test_data.cc)
   target_link_libraries(query_tests PRIVATE mocapdb_query GTest::gtest_main
-                        nlohmann_json::nlohmann_json)
+                        nlohmann_json::nlohmann_json PkgConfig::Cairo)
   target_compile_definitions(query_tests PRIVATE
     MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
   add_test(NAME query_tests COMMAND query_tests)

@@ -6,6 +6,7 @@
 // bandai1 (or $MOCAPDB_TEST_MODEL, to iterate faster), then an ingest.
 #include "query/search_query.h"
 
+#include <cairo.h>
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -22,6 +23,7 @@
 #include "engine/motion/motion_ops.h"
 #include "engine/search/exact_search.h"
 #include "indexer/encode.h"
+#include "indexer/eval_plots.h"
 #include "indexer/evaluate.h"
 #include "indexer/ingest.h"
 #include "indexer/train.h"
@@ -360,6 +362,52 @@ TEST(Eval, OutputIsStableForAFixedSeed) {
   EvalReport a = Evaluate(40), b = Evaluate(40);
   a.seconds = b.seconds = 0;
   EXPECT_EQ(EvalReportJson(a), EvalReportJson(b));
+}
+
+// Share of pixels that are not white, and the image size.
+struct PngStats {
+  int width = 0, height = 0;
+  double inked = 0;
+};
+PngStats ReadPng(const std::string& path) {
+  PngStats p;
+  cairo_surface_t* s = cairo_image_surface_create_from_png(path.c_str());
+  if (cairo_surface_status(s) == CAIRO_STATUS_SUCCESS) {
+    p.width = cairo_image_surface_get_width(s);
+    p.height = cairo_image_surface_get_height(s);
+    const int stride = cairo_image_surface_get_stride(s);
+    const unsigned char* data = cairo_image_surface_get_data(s);
+    long inked = 0;
+    for (int y = 0; y < p.height; ++y)
+      for (int x = 0; x < p.width; ++x) {
+        const unsigned char* px = data + y * stride + 4 * x;
+        inked += px[0] < 200 || px[1] < 200 || px[2] < 200;
+      }
+    p.inked = static_cast<double>(inked) / (p.width * p.height);
+  }
+  cairo_surface_destroy(s);
+  return p;
+}
+
+TEST(Eval, PlotsArePngsWithContent) {
+  const EvalReport r = Evaluate(20);
+  const std::string dir = shared->dir + "/plots";
+  auto written = WriteEvalPlots(r, "test model", dir);
+  ASSERT_TRUE(written.ok()) << written.status().message();
+  ASSERT_EQ(written->size(), 2u);
+  const PngStats h = ReadPng(dir + "/speed_histograms.png");
+  EXPECT_EQ(h.width, 1000);
+  EXPECT_EQ(h.height, 600);
+  const PngStats k = ReadPng(dir + "/keyframe_speeds.png");
+  EXPECT_EQ(k.width, 1000);
+  EXPECT_EQ(k.height, 700);
+  // Curves, grid and text, but mostly background: 2-40% of the pixels.
+  for (double inked : {h.inked, k.inked}) {
+    EXPECT_GT(inked, 0.02);
+    EXPECT_LT(inked, 0.40);
+  }
+  EXPECT_EQ(r.plots.hand_truth.size(), static_cast<std::size_t>(r.frames - 1));
+  EXPECT_EQ(r.plots.model_times.size(), static_cast<std::size_t>(r.keyframes));
 }
 
 }  // namespace
