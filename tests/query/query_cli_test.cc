@@ -3,6 +3,7 @@
 // skeleton the model does not know, --export, --batch, and ingest keeping
 // the index files current.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
@@ -28,14 +29,18 @@ using testing_support::SynthDir;
 class QueryCli : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    data_ = new std::string(SynthDir("query_cli", 12, 5, 5, 9));
-    db_ = new std::string(FreshDir("query_cli_db") + "/lib.db");
+    // Per process: ctest runs each case in its own process, two at a time.
+    const std::string tag = "query_cli_" + std::to_string(getpid());
+    data_ = new std::string(SynthDir(tag, 12, 5, 5, 9));
+    db_ = new std::string(FreshDir(tag + "_db") + "/lib.db");
     testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/true);
     auto r = RunBinary({"ingest", "--db", *db_, "--session", "synth", "--quiet",
                         "--json", *data_});
     ASSERT_EQ(r.exit_code, 0) << r.output;
   }
   static void TearDownTestSuite() {
+    std::filesystem::remove_all(*data_);
+    std::filesystem::remove_all(std::filesystem::path(*db_).parent_path());
     delete data_;
     delete db_;
   }
@@ -50,7 +55,9 @@ class QueryCli : public ::testing::Test {
   }
   static std::string FirstTake() {
     auto lib = LibraryAt(*db_, LibraryMode::kReadOnly);
-    return lib->ListTakes()->front().name;
+    if (!lib) return "";
+    auto takes = lib->ListTakes();
+    return takes.ok() && !takes->empty() ? takes->front().name : "";
   }
   static std::string* data_;
   static std::string* db_;
@@ -166,7 +173,8 @@ TEST_F(QueryCli, JointsAreMappedByName) {
   ASSERT_FALSE(bad.ok());
   EXPECT_NE(bad.status().message().find("NoSuchJoint"), std::string::npos);
 
-  const std::string clip = FreshDir("query_cli_mapped") + "/extra.bvh";
+  const std::string clip =
+      FreshDir("query_cli_mapped" + std::to_string(getpid())) + "/extra.bvh";
   ASSERT_TRUE(WriteBvhFile(extra, clip).ok());
   const json j = Query({clip, "--start", "1", "--end", "5"});
   ASSERT_FALSE(j["hits"].empty());
@@ -175,7 +183,8 @@ TEST_F(QueryCli, JointsAreMappedByName) {
 }
 
 TEST_F(QueryCli, ExportWritesEachHitAsABvhOfItsSegment) {
-  const std::string dir = FreshDir("query_cli_export");
+  const std::string dir =
+      FreshDir("query_cli_export" + std::to_string(getpid()));
   const json j = Query({"--take", FirstTake(), "--start", "1", "--end", "5",
                         "-k", "3", "--export", dir});
   ASSERT_FALSE(j["hits"].empty());
@@ -189,7 +198,8 @@ TEST_F(QueryCli, ExportWritesEachHitAsABvhOfItsSegment) {
 }
 
 TEST_F(QueryCli, BatchAnswersEveryLineAndNamesTheBadOne) {
-  const std::string file = FreshDir("query_cli_batch") + "/queries.txt";
+  const std::string file =
+      FreshDir("query_cli_batch" + std::to_string(getpid())) + "/queries.txt";
   {
     std::ofstream out(file);
     out << "# one query per line\n"
@@ -213,7 +223,8 @@ TEST_F(QueryCli, BatchAnswersEveryLineAndNamesTheBadOne) {
 }
 
 TEST_F(QueryCli, IngestAppendsNewWindowsToTheIndex) {
-  const std::string more = SynthDir("query_cli_more", 3, 77, 5, 6);
+  const std::string more =
+      SynthDir("query_cli_more" + std::to_string(getpid()), 3, 77, 5, 6);
   auto r = RunBinary(
       {"ingest", "--db", *db_, "--session", "more", "--json", "--quiet", more});
   ASSERT_EQ(r.exit_code, 0) << r.output;
