@@ -27,3 +27,9 @@ add_executable(retrieval_bench retrieval_bench.cc)
 target_link_libraries(retrieval_bench PRIVATE mocapdb_query)
 target_compile_definitions(retrieval_bench PRIVATE
   MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
+
+# The thesis grid: train and evaluate every variant and spacing.
+add_executable(reconstruction_bench reconstruction_bench.cc)
+target_link_libraries(reconstruction_bench PRIVATE mocapdb_indexer)
+target_compile_definitions(reconstruction_bench PRIVATE
+  MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")

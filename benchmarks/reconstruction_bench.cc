@@ -1,0 +1,214 @@
+// The thesis grid (tables 4.4/4.5): train and evaluate transformer-VQ,
+// transformer-AE and the 1D-CNN VQ-VAE, each with regular (uniform) and
+// irregular (learned) key-frame spacing, on 4 s windows:
+//  - bandai1 at 30 Hz, at 2, 4 and 6 kf/s;
+//  - cmu131 at 120 Hz, at 4 kf/s.
+// Each model trains for a stated time budget (--minutes, at most 10) on the
+// 80/20 split, and is evaluated on its held-out takes with the non-learned
+// references on the same windows (`mocapdb eval`'s code).
+//
+//   build/benchmarks/reconstruction_bench [--minutes M] [--configs
+//       bandai:2,bandai:4,bandai:6,cmu:4] [--out FILE.md] [--quick]
+//
+// --quick: one epoch per model, bandai1 at 4 kf/s only, 20 windows: CI-sized.
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "benchmarks/bench_util.h"
+#include "indexer/evaluate.h"
+#include "indexer/train.h"
+
+namespace fs = std::filesystem;
+using namespace mocapdb;
+
+namespace {
+
+struct GridConfig {
+  std::string dataset;  // bandai or cmu
+  double kfps = 4;
+};
+
+// The thesis' LAFAN1 figures at 4 s (tables 4.4 and 4.5), reg / irreg.
+struct Thesis {
+  double ade_reg, ade_irr, mpjpe_reg, mpjpe_irr;
+};
+const std::map<std::string, std::map<int, Thesis>> kThesis = {
+    {"cnn-vq",
+     {{2, {53.53, 46.55, 7.80, 7.21}},
+      {4, {32.55, 32.75, 5.10, 5.18}},
+      {6, {27.10, 27.93, 4.31, 4.45}}}},
+    {"ae",
+     {{2, {37.94, 36.30, 5.64, 5.45}},
+      {4, {23.45, 22.17, 3.61, 3.41}},
+      {6, {17.08, 16.56, 2.73, 2.64}}}},
+    {"vq",
+     {{2, {44.03, 44.11, 6.64, 6.65}},
+      {4, {30.78, 30.40, 4.81, 4.79}},
+      {6, {25.75, 24.87, 4.04, 3.91}}}},
+};
+
+const MethodMetrics& Find(const EvalReport& r, const std::string& name) {
+  for (const MethodMetrics& m : r.methods)
+    if (m.name == name) return m;
+  return r.methods.front();
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  double minutes = 10;
+  bool quick = false;
+  std::string out, configs_arg = "bandai:2,bandai:4,bandai:6,cmu:4";
+  for (int i = 1; i < argc; ++i) {
+    const std::string k = argv[i];
+    if (k == "--minutes" && i + 1 < argc)
+      minutes = std::stod(argv[++i]);
+    else if (k == "--configs" && i + 1 < argc)
+      configs_arg = argv[++i];
+    else if (k == "--out" && i + 1 < argc)
+      out = argv[++i];
+    else if (k == "--quick")
+      quick = true;
+    else {
+      std::fprintf(stderr,
+                   "usage: reconstruction_bench [--minutes M] [--configs "
+                   "bandai:2,...] [--out FILE.md] [--quick]\n");
+      return 2;
+    }
+  }
+  if (!(minutes > 0) || minutes > 10) {
+    std::fprintf(stderr, "--minutes must be in (0, 10]\n");
+    return 2;
+  }
+  std::vector<GridConfig> configs;
+  {
+    std::stringstream s(quick ? std::string("bandai:4") : configs_arg);
+    for (std::string item; std::getline(s, item, ',');) {
+      const std::size_t colon = item.find(':');
+      if (colon == std::string::npos) {
+        std::fprintf(stderr, "bad config '%s' (dataset:kfps)\n", item.c_str());
+        return 2;
+      }
+      configs.push_back(
+          {item.substr(0, colon), std::stod(item.substr(colon + 1))});
+    }
+  }
+  std::string cmd = "build/benchmarks/reconstruction_bench";
+  for (int i = 1; i < argc; ++i) cmd += std::string(" ") + argv[i];
+  const std::string dir =
+      (fs::temp_directory_path() / "mocapdb_reconstruction_bench").string();
+  fs::create_directories(dir);
+
+  std::ostringstream md;
+  md << "# Reconstruction: the thesis grid\n\nMade by `" << cmd
+     << "` (Release, 2 threads). Every model trains for "
+     << (quick ? std::string("one epoch (--quick)")
+               : std::to_string(minutes) + " minutes")
+     << " on the 80/20 split (seed 1) and is evaluated on the held-out takes' "
+        "4 s windows every 1 s; the references are computed on the same "
+        "windows with the same key-frame count. ADE and MPJPE in the data's "
+        "units (cm for Bandai; CMU's ASF units, 1 unit = 5.64 cm, for cmu131). "
+        "Reg = uniform spacing, Irreg = learned. The thesis columns are its "
+        "LAFAN1 4 s figures (tables 4.4/4.5, cm): other data, other "
+        "training budgets; context, not a like-for-like comparison.\n\n";
+  for (const GridConfig& g : configs) {
+    const bool cmu = g.dataset == "cmu";
+    const std::string data =
+        std::string(MOCAPDB_DATA_DIR) + (cmu ? "/cmu131" : "/bandai1/data");
+    const double fps = cmu ? 120 : 30;
+    md << "## " << (cmu ? "cmu131" : "bandai1") << ", " << fps << " Hz, 4 s, "
+       << g.kfps << " kf/s\n\n"
+       << "| model | ADE Reg | ADE Irreg | MPJPE Reg | MPJPE Irreg | KL vel "
+          "Reg "
+          "| KL vel Irreg | thesis ADE Reg/Irreg | thesis MPJPE Reg/Irreg |\n"
+       << "|---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+    EvalReport refs;
+    for (const char* variant : {"cnn-vq", "ae", "vq"}) {
+      MethodMetrics result[2];  // uniform, learned
+      for (int learned = 0; learned < 2; ++learned) {
+        TrainOptions t;
+        t.data_paths = {data};
+        t.out = dir + "/" + g.dataset + "_" + variant +
+                (learned ? "_learned" : "_uniform") + ".mkf";
+        t.config.window.fps = fps;
+        t.config.window.window_s = 4;
+        t.config.window.keyframes_per_s = g.kfps;
+        auto v = ParseVariant(variant);
+        auto sp = ParseSpacing(learned ? "learned" : "uniform");
+        if (!v.ok() || !sp.ok()) return 2;
+        t.config.variant = *v;
+        t.config.spacing = *sp;
+        if (quick) {
+          t.epochs = 1;
+        } else {
+          t.max_minutes = minutes;
+        }
+        t.threads = 2;
+        t.progress = false;
+        t.log_epochs = false;
+        std::fprintf(stderr, "training %s %s at %.0f kf/s on %s...\n", variant,
+                     learned ? "learned" : "uniform", g.kfps,
+                     g.dataset.c_str());
+        auto trained = TrainModel(t);
+        if (!trained.ok()) {
+          std::fprintf(stderr, "%s\n", trained.status().message().c_str());
+          return 1;
+        }
+        auto model = KeyframeModel::Load(t.out);
+        if (!model.ok()) return 1;
+        EvalOptions e;
+        e.data_paths = {data};
+        e.progress = false;
+        if (quick) e.max_windows = 20;
+        auto r = EvaluateModel(**model, e);
+        if (!r.ok()) {
+          std::fprintf(stderr, "%s\n", r.status().message().c_str());
+          return 1;
+        }
+        result[learned] = Find(*r, "model");
+        refs = *r;
+        std::fprintf(stderr, "  %d epochs, MPJPE %.2f\n", trained->epochs,
+                     result[learned].mpjpe);
+      }
+      const auto th = kThesis.at(variant).find(static_cast<int>(g.kfps));
+      char row[512], thesis[128] = "—", thesis2[64] = "—";
+      if (th != kThesis.at(variant).end()) {
+        std::snprintf(thesis, sizeof thesis, "%.2f / %.2f", th->second.ade_reg,
+                      th->second.ade_irr);
+        std::snprintf(thesis2, sizeof thesis2, "%.2f / %.2f",
+                      th->second.mpjpe_reg, th->second.mpjpe_irr);
+      }
+      std::snprintf(
+          row, sizeof row,
+          "| %s | %.2f | %.2f | %.2f | %.2f | %.3f | %.3f | %s | %s |\n",
+          variant, result[0].ade, result[1].ade, result[0].mpjpe,
+          result[1].mpjpe, result[0].kl_velocity, result[1].kl_velocity, thesis,
+          thesis2);
+      md << row;
+      std::fputs(row, stdout);
+    }
+    const MethodMetrics& u = Find(refs, "uniform");
+    const MethodMetrics& b = Find(refs, "best placement (DP)");
+    char r1[256], r2[256];
+    std::snprintf(
+        r1, sizeof r1,
+        "| uniform true poses + SLERP (reference) | %.2f | | %.2f | | "
+        "%.3f | | | |\n",
+        u.ade, u.mpjpe, u.kl_velocity);
+    std::snprintf(r2, sizeof r2,
+                  "| best placement of true poses, DP (ceiling) | | %.2f | | "
+                  "%.2f | | %.3f | | |\n",
+                  b.ade, b.mpjpe, b.kl_velocity);
+    md << r1 << r2 << "\n"
+       << refs.windows << " test windows from " << refs.takes
+       << " takes (split by " << refs.split_by << ").\n\n";
+  }
+  std::printf("%s", md.str().c_str());
+  if (!out.empty()) std::ofstream(out) << md.str();
+  return 0;
+}
