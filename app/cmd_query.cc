@@ -180,8 +180,10 @@ int RunQuery(int argc, char** argv) {
       "       mocapdb query [--db LIB] --batch FILE [--json]\n\n"
       "Finds the library segments most like the clip. The clip is cut into\n"
       "windows, each is encoded by the model and looked up in the space's\n"
-      "index, and the neighbours vote for (take, offset) alignments. A clip\n"
-      "shorter than the model's window is padded by holding its last pose.\n"
+      "index, and the neighbours vote for (take, offset) alignments; the\n"
+      "best are verified against the stored motion, which ranks the hits. A\n"
+      "clip shorter than the model's window is padded by holding its last\n"
+      "pose.\n"
       "--batch answers one query per line (the same options) in one process.\n"
       "\noptions");
   visible.add_options()("help,h", "show this help")(
