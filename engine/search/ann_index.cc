@@ -34,7 +34,8 @@ class Writer {
   }
   void PutFloats(const std::vector<float>& v) {
     Put<std::uint64_t>(v.size());
-    out.append(reinterpret_cast<const char*>(v.data()), v.size() * 4);
+    if (!v.empty())
+      out.append(reinterpret_cast<const char*>(v.data()), v.size() * 4);
   }
   std::string out;
 };
@@ -54,7 +55,7 @@ class Reader {
     std::uint64_t n;
     if (!Get(&n) || n > (in_.size() - at_) / 4) return false;
     v->resize(n);
-    std::memcpy(v->data(), in_.data() + at_, n * 4);
+    if (n > 0) std::memcpy(v->data(), in_.data() + at_, n * 4);
     at_ += n * 4;
     return true;
   }
