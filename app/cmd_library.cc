@@ -509,10 +509,9 @@ int RunModels(int argc, char** argv) {
       &exit_code);
   if (!lib) return exit_code;
   if (!add.empty()) {
-    Result<std::unique_ptr<KeyframeModel>> model = KeyframeModel::Load(add);
-    if (!model.ok()) return Fail("models", model.status());
     if (name.empty()) name = std::filesystem::path(add).stem().string();
-    Result<std::int64_t> id = RegisterModel(lib.get(), **model, name);
+    Result<std::int64_t> id =
+        RegisterModelFile(lib.get(), add, name, /*activate=*/false);
     if (!id.ok()) return Fail("models", id.status());
     if (!a.json) {
       std::printf("registered %s as model %lld '%s'\n", add.c_str(),

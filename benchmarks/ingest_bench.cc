@@ -50,11 +50,8 @@ Result<Run> IngestOnce(const std::string& db, const std::string& data,
   if (!model_path.empty()) {
     auto lib = Library::Open(db, LibraryMode::kReadWrite);
     if (!lib.ok()) return lib.status();
-    auto model = KeyframeModel::Load(model_path);
-    if (!model.ok()) return model.status();
-    auto id = RegisterModel(lib->get(), **model, "bench");
+    auto id = RegisterModelFile(lib->get(), model_path, "bench", true);
     if (!id.ok()) return id.status();
-    if (Status s = (*lib)->SetActiveModel(*id); !s.ok()) return s;
   }
   Run run;
   const auto t0 = Clock::now();

@@ -111,11 +111,8 @@ Result<std::string> BuildLibrary(const Args& a, const std::string& dir) {
   }
   auto lib = Library::Open(db, LibraryMode::kReadWrite);
   if (!lib.ok()) return lib.status();
-  auto model = KeyframeModel::Load(model_path);
-  if (!model.ok()) return model.status();
-  auto id = RegisterModel(lib->get(), **model, "bench");
+  auto id = RegisterModelFile(lib->get(), model_path, "bench", true);
   if (!id.ok()) return id.status();
-  if (Status s = (*lib)->SetActiveModel(*id); !s.ok()) return s;
   IngestOptions o;
   o.session.name = "bench";
   o.paths = {a.data};

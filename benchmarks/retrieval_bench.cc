@@ -158,13 +158,15 @@ int main(int argc, char** argv) {
   fs::remove_all(search::IndexDir(db));
   {
     auto lib = Library::Open(db, LibraryMode::kReadWrite);
-    auto model = KeyframeModel::Load(model_path);
-    if (!lib.ok() || !model.ok()) {
-      std::fprintf(stderr, "cannot open the library or the model\n");
+    if (!lib.ok()) {
+      std::fprintf(stderr, "%s\n", lib.status().message().c_str());
       return 1;
     }
-    auto id = RegisterModel(lib->get(), **model, "bench");
-    (void)(*lib)->SetActiveModel(*id);
+    auto id = RegisterModelFile(lib->get(), model_path, "bench", true);
+    if (!id.ok()) {
+      std::fprintf(stderr, "%s\n", id.status().message().c_str());
+      return 1;
+    }
     IngestOptions o;
     o.session.name = "bench";
     o.paths = {data};

@@ -68,6 +68,19 @@ Result<std::int64_t> RegisterModel(Library* library, const KeyframeModel& model,
   return library->AddModel(m);
 }
 
+Result<std::int64_t> RegisterModelFile(Library* library,
+                                       const std::string& path,
+                                       const std::string& name, bool activate) {
+  Result<std::unique_ptr<KeyframeModel>> model = KeyframeModel::Load(path);
+  if (!model.ok()) return model.status();
+  Result<std::int64_t> id = RegisterModel(library, **model, name);
+  if (!id.ok()) return id.status();
+  if (activate) {
+    if (Status s = library->SetActiveModel(*id); !s.ok()) return s;
+  }
+  return id;
+}
+
 Result<ReindexReport> Reindex(Library* library, const ReindexOptions& opt) {
   const auto t0 = std::chrono::steady_clock::now();
   ReindexReport report;

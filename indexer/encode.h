@@ -31,6 +31,11 @@ Result<std::unique_ptr<KeyframeModel>> LoadLibraryModel(const Library& library,
 // Registers a model file's contents in the library; returns its id.
 Result<std::int64_t> RegisterModel(Library* library, const KeyframeModel& model,
                                    const std::string& name);
+// Loads the .mkf at path, registers it under name and, when asked, makes it
+// the active model. Returns its id.
+Result<std::int64_t> RegisterModelFile(Library* library,
+                                       const std::string& path,
+                                       const std::string& name, bool activate);
 
 struct ReindexOptions {
   std::optional<std::int64_t> model_id;  // default: the active model

@@ -76,11 +76,8 @@ class BandaiLibrary : public ::testing::Environment {
     {
       auto lib = Library::Open(shared->db, LibraryMode::kReadWrite);
       ASSERT_TRUE(lib.ok()) << lib.status().message();
-      auto model = KeyframeModel::Load(model_path);
-      ASSERT_TRUE(model.ok()) << model.status().message();
-      auto id = RegisterModel(lib->get(), **model, "test");
-      ASSERT_TRUE(id.ok());
-      ASSERT_TRUE((*lib)->SetActiveModel(*id).ok());
+      auto id = RegisterModelFile(lib->get(), model_path, "test", true);
+      ASSERT_TRUE(id.ok()) << id.status().message();
       IngestOptions o;
       o.session.name = "bandai1";
       o.paths = {bandai};
