@@ -399,6 +399,7 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
         }
         names.insert(name);
         hashes_this_run[p.hash] = *id;
+        if (opt.after_commit) opt.after_commit(i, *id);
         ++report.ingested;
         if (p.replaces) ++report.replaced;
         report.frames += p.motion->num_frames;

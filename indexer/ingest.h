@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -35,6 +36,10 @@ struct IngestOptions {
   bool progress = true;
   // After encoding, bring the model's search index files up to date.
   bool update_indexes = true;
+  // Called on the writer thread after each take's transaction committed
+  // (index among the files, take id). Lets a caller or test observe a
+  // half-done ingest; it must not write to the library.
+  std::function<void(int file_index, std::int64_t take_id)> after_commit;
 };
 
 struct IngestReport {

@@ -8,8 +8,10 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <condition_variable>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <random>
 #include <thread>
 
@@ -256,35 +258,84 @@ TEST(Synth, ContentsMoveDifferently) {
 TEST(IngestKill, NoModelTwentyTrials) { KillTrials("kill_plain", 20, false); }
 
 TEST(Ingest, ReaderDuringIngestSeesConsistentData) {
-  const int kTakes = 80;
+  // A reader on its own connection polls the library while an ingest writes.
+  // After its 10th take the writer waits until the reader has seen that
+  // half-done state, so the test does not depend on timing; the reader keeps
+  // polling, overlapping the writer's transactions, until the ingest ends.
+  const int kTakes = 40, kPauseAfter = 10;
   const std::string data = SynthDir("reader", kTakes, 13, 2, 5);
   const std::string db = FreshDir("reader_db") + "/lib.db";
-  testing_support::PrepareLibrary(db, data, false);
-  const pid_t pid =
-      testing_support::Spawn({"ingest", "--db", db, "--session", "s", "--quiet",
-                              "--threads", "1", data});
+  auto writer_lib = LibraryAt(db);
+  std::mutex mu;
+  std::condition_variable cv;
+  bool paused = false, seen_paused = false, done = false;
   int reads = 0, mid = 0;
-  std::int64_t last = 0;
-  int status = 0;
-  while (waitpid(pid, &status, WNOHANG) == 0) {
+  std::string reader_error;
+  std::thread reader([&] {
     auto lib = Library::Open(db, LibraryMode::kReadOnly);
-    if (!lib.ok()) continue;
-    auto takes = (*lib)->ListTakes();
-    ASSERT_TRUE(takes.ok()) << takes.status().message();
-    const std::int64_t n = static_cast<std::int64_t>(takes->size());
-    EXPECT_GE(n, last);  // takes only ever appear, whole
-    last = n;
-    if (n > 0 && n < kTakes) ++mid;
-    for (const TakeInfo& t : *takes) {
-      auto m = (*lib)->LoadMotion(t.id);
-      ASSERT_TRUE(m.ok()) << m.status().message();
-      EXPECT_EQ(m->num_frames, t.num_frames);
+    if (!lib.ok()) {
+      std::lock_guard<std::mutex> lock(mu);
+      reader_error = lib.status().message();
+      seen_paused = true;
+      cv.notify_all();
+      return;
     }
-    ++reads;
+    std::int64_t last = 0;
+    while (true) {
+      bool was_paused, finished;
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        was_paused = paused;
+        finished = done;
+      }
+      auto takes = (*lib)->ListTakes();
+      std::string error;
+      const std::int64_t n =
+          takes.ok() ? static_cast<std::int64_t>(takes->size()) : -1;
+      if (!takes.ok()) error = takes.status().message();
+      if (n >= 0 && n < last) error = "takes went from " +
+                                      std::to_string(last) + " to " +
+                                      std::to_string(n);
+      if (takes.ok()) {
+        last = n;
+        for (const TakeInfo& t : *takes) {
+          auto m = (*lib)->LoadMotion(t.id);
+          if (!m.ok()) error = t.name + ": " + m.status().message();
+          else if (m->num_frames != t.num_frames)
+            error = t.name + ": motion has " + std::to_string(m->num_frames) +
+                    " frames, the row says " + std::to_string(t.num_frames);
+        }
+      }
+      std::lock_guard<std::mutex> lock(mu);
+      ++reads;
+      if (n > 0 && n < kTakes) ++mid;
+      if (!error.empty() && reader_error.empty()) reader_error = error;
+      if (was_paused && n == kPauseAfter + 1) seen_paused = true;
+      cv.notify_all();
+      if (!reader_error.empty() || finished) return;
+    }
+  });
+  IngestOptions o = Options("s", {data});
+  o.threads = 1;
+  o.after_commit = [&](int file_index, std::int64_t) {
+    if (file_index != kPauseAfter) return;
+    std::unique_lock<std::mutex> lock(mu);
+    paused = true;
+    cv.wait(lock, [&] { return seen_paused; });
+    paused = false;
+  };
+  auto r = Ingest(writer_lib.get(), o);
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    done = true;
   }
-  EXPECT_EQ(WEXITSTATUS(status), 0);
-  EXPECT_GT(reads, 0);
-  EXPECT_GT(mid, 0) << "no read landed during the ingest";
+  reader.join();
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  EXPECT_EQ(r->ingested, kTakes);
+  EXPECT_EQ(reader_error, "");
+  EXPECT_TRUE(seen_paused);
+  EXPECT_GT(mid, 0);
+  EXPECT_GT(reads, 1);
   EXPECT_EQ(LibraryAt(db)->Stats()->takes, kTakes);
 }
 
