@@ -120,6 +120,9 @@ target_link_libraries(mocapdb_synth PUBLIC mocapdb_motion)
 # PNG plots (eval) and contact sheets (browse).
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(Cairo REQUIRED IMPORTED_TARGET cairo)
+add_library(mocapdb_plot STATIC engine/plot/canvas.cc)
+target_link_libraries(mocapdb_plot PUBLIC mocapdb_motion
+                      PRIVATE PkgConfig::Cairo)
 
 add_library(mocapdb_indexer STATIC
   indexer/encode.cc
@@ -129,8 +132,8 @@ add_library(mocapdb_indexer STATIC
   indexer/train.cc
 )
 target_link_libraries(mocapdb_indexer PUBLIC mocapdb_model mocapdb_store
-                      mocapdb_search mocapdb_synth
-                      PRIVATE nlohmann_json::nlohmann_json PkgConfig::Cairo)
+                      mocapdb_search mocapdb_synth mocapdb_plot
+                      PRIVATE nlohmann_json::nlohmann_json)
 
 # ---- runtime side -----------------------------------------------------------
 add_library(mocapdb_query STATIC
