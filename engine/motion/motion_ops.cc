@@ -66,6 +66,51 @@ Result<Motion> Resample(const Motion& m, double target_fps) {
   return out;
 }
 
+Result<Motion> InterpolateKeyPoses(const Motion& keys,
+                                   const std::vector<int>& key_frames,
+                                   double fps) {
+  if (key_frames.empty() ||
+      static_cast<int>(key_frames.size()) != keys.num_frames) {
+    return InvalidArgument("key poses: " + std::to_string(keys.num_frames) +
+                           " poses for " + std::to_string(key_frames.size()) +
+                           " key-frame times");
+  }
+  if (key_frames.front() != 0)
+    return InvalidArgument("key poses: the first key-frame must be frame 0");
+  for (std::size_t i = 1; i < key_frames.size(); ++i) {
+    if (key_frames[i] <= key_frames[i - 1])
+      return InvalidArgument("key poses: key-frame " + std::to_string(i) +
+                             " (frame " + std::to_string(key_frames[i]) +
+                             ") does not come after the one before it");
+  }
+  if (!(fps > 0)) return InvalidArgument("key poses: fps must be positive");
+  Motion out;
+  out.skeleton = keys.skeleton;
+  out.fps = fps;
+  out.Resize(key_frames.back() + 1);
+  const int nj = keys.num_joints();
+  std::size_t k = 0;
+  for (int f = 0; f < out.num_frames; ++f) {
+    while (k + 2 < key_frames.size() && key_frames[k + 1] <= f) ++k;
+    const int a = static_cast<int>(k),
+              b = key_frames.size() > 1 ? a + 1 : a;
+    const double span = key_frames[b] - key_frames[a];
+    const double t = span > 0 ? (f - key_frames[a]) / span : 0.0;
+    for (int j = 0; j < nj; ++j) {
+      if (t == 0.0 || t == 1.0) {
+        const int src = t == 0.0 ? a : b;
+        out.rotation(f, j) = keys.rotation(src, j);
+        out.translation(f, j) = keys.translation(src, j);
+        continue;
+      }
+      out.rotation(f, j) = Slerp(keys.rotation(a, j), keys.rotation(b, j), t);
+      out.translation(f, j) = (1 - t) * keys.translation(a, j) +
+                              t * keys.translation(b, j);
+    }
+  }
+  return out;
+}
+
 Result<Motion> TrimFrames(const Motion& m, int begin, int end) {
   if (begin < 0 || end > m.num_frames || begin >= end) {
     return InvalidArgument("frame range [" + std::to_string(begin) + ", " +

@@ -18,6 +18,15 @@ namespace mocapdb {
 // 1e-9 frames) that frame is copied exactly.
 Result<Motion> Resample(const Motion& motion, double target_fps);
 
+// The motion through key poses, as animation tools interpolate key-frames:
+// output frame key_frames[i] is key pose i (frame i of key_poses) exactly;
+// between two keys every joint's local rotation is SLERPed and every local
+// translation lerped, linearly in frames. key_frames (at `fps`) must start
+// at 0 and increase strictly; the output has key_frames.back() + 1 frames.
+Result<Motion> InterpolateKeyPoses(const Motion& key_poses,
+                                   const std::vector<int>& key_frames,
+                                   double fps);
+
 // Frames [begin, end) as a new Motion.
 Result<Motion> TrimFrames(const Motion& motion, int begin, int end);
 

@@ -289,5 +289,74 @@ TEST(MirrorTest, MirroredRotationsResembleTheOtherSide) {
   }
 }
 
+// Key poses every `step` frames of a real take (and its last frame).
+Motion KeyPosesOf(const Motion& m, int step, std::vector<int>* frames) {
+  for (int f = 0; f < m.num_frames; f += step) frames->push_back(f);
+  if (frames->back() != m.num_frames - 1) frames->push_back(m.num_frames - 1);
+  Motion keys;
+  keys.skeleton = m.skeleton;
+  keys.fps = m.fps;
+  keys.Resize(static_cast<int>(frames->size()));
+  for (std::size_t i = 0; i < frames->size(); ++i) {
+    for (int j = 0; j < m.num_joints(); ++j) {
+      keys.rotation(static_cast<int>(i), j) = m.rotation((*frames)[i], j);
+      keys.translation(static_cast<int>(i), j) = m.translation((*frames)[i], j);
+    }
+  }
+  return keys;
+}
+
+TEST(InterpolateKeyPosesTest, KeysExactlyAndSlerpBetween) {
+  const Motion m = Load(::mocapdb::testing::BandaiFiles().front());
+  std::vector<int> frames;
+  const Motion keys = KeyPosesOf(m, 8, &frames);
+  Result<Motion> r = InterpolateKeyPoses(keys, frames, m.fps);
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  ASSERT_EQ(r->num_frames, m.num_frames);
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    for (int j = 0; j < m.num_joints(); ++j) {
+      EXPECT_EQ(r->rotation(frames[i], j).coeffs(),
+                keys.rotation(static_cast<int>(i), j).coeffs());
+      EXPECT_EQ(r->translation(frames[i], j),
+                keys.translation(static_cast<int>(i), j));
+    }
+  }
+  // Frame 2 of 8 between keys 0 and 1: SLERP at 0.25, lerp at 0.25.
+  for (int j = 0; j < m.num_joints(); ++j) {
+    const Eigen::Quaterniond want =
+        Slerp(keys.rotation(0, j), keys.rotation(1, j), 0.25);
+    EXPECT_LT(QuaternionAngleBetween(r->rotation(2, j), want), 1e-9);
+    EXPECT_LT((r->translation(2, j) - (0.75 * keys.translation(0, j) +
+                                       0.25 * keys.translation(1, j)))
+                  .norm(),
+              1e-9);
+  }
+  // Keys at every frame give the take back.
+  frames.clear();
+  const Motion all = KeyPosesOf(m, 1, &frames);
+  Result<Motion> same = InterpolateKeyPoses(all, frames, m.fps);
+  ASSERT_TRUE(same.ok());
+  EXPECT_TRUE(IdenticalUpToQuaternionSign(*same, m));
+}
+
+TEST(InterpolateKeyPosesTest, RejectsBadKeyFrames) {
+  const Motion m = Load(::mocapdb::testing::BandaiFiles().front());
+  std::vector<int> frames;
+  const Motion keys = KeyPosesOf(m, 10, &frames);
+  std::vector<int> late = frames;
+  late[0] = 1;
+  EXPECT_NE(InterpolateKeyPoses(keys, late, 30).status().message().find(
+                "frame 0"),
+            std::string::npos);
+  std::vector<int> back = frames;
+  back[2] = back[1];
+  EXPECT_NE(InterpolateKeyPoses(keys, back, 30).status().message().find(
+                "does not come after"),
+            std::string::npos);
+  frames.pop_back();
+  EXPECT_EQ(InterpolateKeyPoses(keys, frames, 30).status().code(),
+            StatusCode::kInvalidArgument);
+}
+
 }  // namespace
 }  // namespace mocapdb
