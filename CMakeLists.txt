@@ -137,15 +137,18 @@ target_link_libraries(mocapdb_indexer PUBLIC mocapdb_model mocapdb_store
 
 # ---- runtime side -----------------------------------------------------------
 add_library(mocapdb_query STATIC
+  query/browse.cc
+  query/browse_render.cc
   query/inspect.cc
   query/search_query.cc
 )
 target_link_libraries(mocapdb_query PUBLIC mocapdb_motion mocapdb_search
-                      mocapdb_indexer PRIVATE nlohmann_json::nlohmann_json)
+                      mocapdb_indexer mocapdb_plot PRIVATE nlohmann_json::nlohmann_json)
 
 # ---- the CLI ----------------------------------------------------------------
 add_executable(mocapdb
   app/main.cc
+  app/cmd_browse.cc
   app/cmd_inspect.cc
   app/cmd_eval.cc
   app/cmd_library.cc

@@ -5,10 +5,13 @@
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
+#include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 
 #include "app/commands.h"
 #include "engine/base/status.h"
+#include "engine/store/library.h"
 
 namespace mocapdb::cli {
 
@@ -50,6 +53,45 @@ inline std::string DefaultDbPath() {
 // Exit code for an error Status: usage for bad arguments, data otherwise.
 inline int ExitCodeFor(StatusCode code) {
   return code == StatusCode::kInvalidArgument ? kExitUsage : kExitDataError;
+}
+
+// Opens the library or prints why not (and sets *exit_code).
+inline std::unique_ptr<Library> OpenOrReport(const char* command,
+                                      const std::string& path, LibraryMode mode,
+                                      int* exit_code) {
+  Result<std::unique_ptr<Library>> lib = Library::Open(path, mode);
+  if (!lib.ok()) {
+    std::fprintf(stderr, "mocapdb %s: %s\n", command,
+                 lib.status().message().c_str());
+    *exit_code = ExitCodeFor(lib.status().code());
+    return nullptr;
+  }
+  return std::move(lib).value();
+}
+
+// Prints "mocapdb COMMAND: message"; returns the exit code for it.
+inline int Fail(const char* command, const Status& s) {
+  std::fprintf(stderr, "mocapdb %s: %s\n", command, s.message().c_str());
+  return ExitCodeFor(s.code());
+}
+
+// Labels as {"key": ["value", ...]} and as "key=value key=value".
+inline nlohmann::json LabelsJson(const std::vector<Label>& labels) {
+  nlohmann::json j = nlohmann::json::object();
+  for (const Label& l : labels) {
+    if (!j.contains(l.key)) j[l.key] = nlohmann::json::array();
+    j[l.key].push_back(l.value);
+  }
+  return j;
+}
+
+inline std::string LabelsText(const std::vector<Label>& labels) {
+  std::string s;
+  for (const Label& l : labels) {
+    if (!s.empty()) s += ' ';
+    s += l.key + "=" + l.value;
+  }
+  return s;
 }
 
 }  // namespace mocapdb::cli

@@ -20,42 +20,6 @@ using nlohmann::json;
 namespace mocapdb::cli {
 namespace {
 
-std::unique_ptr<Library> OpenOrReport(const char* command,
-                                      const std::string& path, LibraryMode mode,
-                                      int* exit_code) {
-  Result<std::unique_ptr<Library>> lib = Library::Open(path, mode);
-  if (!lib.ok()) {
-    std::fprintf(stderr, "mocapdb %s: %s\n", command,
-                 lib.status().message().c_str());
-    *exit_code = ExitCodeFor(lib.status().code());
-    return nullptr;
-  }
-  return std::move(lib).value();
-}
-
-int Fail(const char* command, const Status& s) {
-  std::fprintf(stderr, "mocapdb %s: %s\n", command, s.message().c_str());
-  return ExitCodeFor(s.code());
-}
-
-json LabelsJson(const std::vector<Label>& labels) {
-  json j = json::object();
-  for (const Label& l : labels) {
-    if (!j.contains(l.key)) j[l.key] = json::array();
-    j[l.key].push_back(l.value);
-  }
-  return j;
-}
-
-std::string LabelsText(const std::vector<Label>& labels) {
-  std::string s;
-  for (const Label& l : labels) {
-    if (!s.empty()) s += ' ';
-    s += l.key + "=" + l.value;
-  }
-  return s;
-}
-
 std::string HumanBytes(double b) {
   const char* units[] = {"B", "KB", "MB", "GB", "TB"};
   int u = 0;

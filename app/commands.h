@@ -22,5 +22,6 @@ int RunModels(int argc, char** argv);
 int RunReindex(int argc, char** argv);
 int RunQuery(int argc, char** argv);
 int RunEval(int argc, char** argv);
+int RunBrowse(int argc, char** argv);
 
 }  // namespace mocapdb::cli

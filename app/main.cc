@@ -33,6 +33,8 @@ constexpr Command kCommands[] = {
      mocapdb::cli::RunReindex},
     {"query", "find library motion like an example clip",
      mocapdb::cli::RunQuery},
+    {"browse", "sessions and takes; a take's key-frames, contact sheet, exports",
+     mocapdb::cli::RunBrowse},
     {"eval", "reconstruction metrics of a model next to the references",
      mocapdb::cli::RunEval},
 };

@@ -1,0 +1,350 @@
+// `mocapdb browse`: the merged key-frame timeline, key poses placed back in
+// the take's world, the exports (parsed back), the contact sheet's pixels,
+// the offline page, and the messages for takes without an encoding.
+#include "query/browse.h"
+
+#include <cairo.h>
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <cstring>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "engine/motion/analysis.h"
+#include "engine/motion/bvh_reader.h"
+#include "engine/motion/forward_kinematics.h"
+#include "engine/motion/motion_ops.h"
+#include "tests/indexer/library_fixtures.h"
+
+namespace mocapdb {
+namespace {
+
+using nlohmann::json;
+using testing_support::FreshDir;
+using testing_support::LibraryAt;
+using testing_support::RunBinary;
+using testing_support::SynthDir;
+
+double MaxPositionError(const Motion& a, const Motion& b) {
+  const GlobalPositions pa = ComputeGlobalPositions(a, true);
+  const GlobalPositions pb = ComputeGlobalPositions(b, true);
+  EXPECT_EQ(pa.xyz.size(), pb.xyz.size());
+  double worst = 0;
+  for (std::size_t i = 0; i < std::min(pa.xyz.size(), pb.xyz.size()); ++i)
+    worst = std::max(worst, (pa.xyz[i] - pb.xyz[i]).norm());
+  return worst;
+}
+
+// With the true poses as "decoded" key poses, the merge must put each one
+// back exactly where it was in the world (heading and ground position of
+// its window restored), and the reconstruction must be close to the take.
+TEST(BrowseAssembly, GroundTruthKeyPosesLandWhereTheyWere) {
+  Result<Motion> m = SynthesizeTake("turn", "normal", 9, 30, 3);
+  ASSERT_TRUE(m.ok()) << m.status().message();
+  FeatureLayout layout;
+  layout.num_joints = m->num_joints();
+  layout.reference_joint = FindReferenceJoint(m->skeleton);
+  layout.up = DetectUpAxis(*m).up;
+  const int t = 120, kf = 16, dim = layout.dim();
+  TakeEncoding enc;
+  enc.stride_frames = 15;
+  enc.keyframes = kf;
+  enc.channels = 4;
+  enc.start_frames = WindowStarts(m->num_frames, t, enc.stride_frames);
+  ASSERT_GE(enc.num_windows(), 8);
+  const PreparedTake prepared = PrepareTake(*m, layout);
+  std::vector<float> window(static_cast<std::size_t>(t) * dim), poses;
+  for (int start : enc.start_frames) {
+    ExtractWindow(prepared, start, t, window.data());
+    for (int k = 0; k < kf; ++k) {
+      const int frame = static_cast<int>(std::lround(k * (t - 1.0) / (kf - 1)));
+      enc.times.push_back(static_cast<float>(frame) / (t - 1));
+      poses.insert(poses.end(), window.begin() + frame * dim,
+                   window.begin() + (frame + 1) * dim);
+    }
+  }
+  TakeSummary s;
+  s.take.name = "turn";
+  s.take.fps = 30;
+  s.take.num_frames = m->num_frames;
+  s.truth = *m;
+  s.fps = 30;
+  s.up = layout.up;
+  s.window_frames = t;
+  s.window_keyframes = kf;
+  ASSERT_TRUE(AssembleTakeSummary(layout, enc, poses, &s).ok());
+
+  ASSERT_GE(s.keyframes.size(), 2u);
+  EXPECT_EQ(s.keyframes.front().frame, 0);
+  EXPECT_EQ(s.keyframes.back().frame, m->num_frames - 1);
+  std::vector<bool> window_used(enc.num_windows(), false);
+  for (std::size_t i = 0; i < s.keyframes.size(); ++i) {
+    const TakeKeyframe& k = s.keyframes[i];
+    if (i > 0) {
+      EXPECT_GT(k.frame, s.keyframes[i - 1].frame);
+    }
+    EXPECT_FALSE(k.windows.empty());
+    for (int w : k.windows) window_used[w] = true;
+    EXPECT_DOUBLE_EQ(k.time_s, k.frame / 30.0);
+  }
+  for (int w = 0; w < enc.num_windows(); ++w)
+    EXPECT_TRUE(window_used[w]) << "window " << w << " joined no key-frame";
+  // 4 kf/s in every window; merged, between 0.6x and the 1/0.6 cap.
+  EXPECT_GT(s.keyframes_per_s, 0.6 * 4);
+  EXPECT_LT(s.keyframes_per_s, 4 / 0.6 + 0.1);
+
+  // Every key pose is the take's pose at its frame (float 6D: 1e-2 cm).
+  Result<Motion> at_keys = InterpolateKeyPoses(s.key_poses, s.key_frames(), 30);
+  ASSERT_TRUE(at_keys.ok());
+  const GlobalPositions truth = ComputeGlobalPositions(*m);
+  const GlobalPositions keys = ComputeGlobalPositions(s.key_poses);
+  double worst = 0;
+  for (std::size_t i = 0; i < s.keyframes.size(); ++i)
+    for (int j = 0; j < truth.points_per_frame; ++j)
+      worst = std::max(worst, (keys.at(static_cast<int>(i), j) -
+                               truth.at(s.keyframes[i].frame, j))
+                                  .norm());
+  EXPECT_LT(worst, 1e-2);
+  // Between keys ~8 frames apart the SLERP of a smooth synthetic take stays
+  // within a few centimetres (bandai1's uniform reference is 1.6 cm).
+  EXPECT_LT(s.mpjpe, 3.0);
+  EXPECT_GT(s.mpjpe, 0.0);
+}
+
+class Browse : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    const std::string tag = "browse_" + std::to_string(getpid());
+    data_ = new std::string(SynthDir(tag, 6, 17, 5, 9));
+    raw_ = new std::string(SynthDir(tag + "_raw", 1, 23, 5, 6));
+    db_ = new std::string(FreshDir(tag + "_db") + "/lib.db");
+    out_ = new std::string(FreshDir(tag + "_out"));
+    testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/true);
+    auto r = RunBinary({"ingest", "--db", *db_, "--session", "synth", "--quiet",
+                        *data_});
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    r = RunBinary({"ingest", "--db", *db_, "--session", "raw", "--quiet",
+                   "--no-encode", *raw_});
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+  }
+  static void TearDownTestSuite() {
+    for (const std::string* d : {data_, raw_, out_})
+      std::filesystem::remove_all(*d);
+    std::filesystem::remove_all(std::filesystem::path(*db_).parent_path());
+    delete data_;
+    delete raw_;
+    delete db_;
+    delete out_;
+  }
+  static std::string TakeOf(const std::string& session) {
+    auto lib = LibraryAt(*db_, LibraryMode::kReadOnly);
+    TakeFilter f;
+    f.session = session;
+    auto takes = lib->ListTakes(f);
+    return takes.ok() && !takes->empty() ? session + "/" + takes->front().name
+                                          : "";
+  }
+  static TakeSummary Summary(const std::string& take) {
+    auto lib = LibraryAt(*db_, LibraryMode::kReadOnly);
+    Result<TakeSummary> s = SummarizeTake(*lib, take, std::nullopt);
+    EXPECT_TRUE(s.ok()) << s.status().message();
+    return s.ok() ? std::move(s).value() : TakeSummary();
+  }
+  static std::string* data_;
+  static std::string* raw_;
+  static std::string* db_;
+  static std::string* out_;
+};
+std::string* Browse::data_ = nullptr;
+std::string* Browse::raw_ = nullptr;
+std::string* Browse::db_ = nullptr;
+std::string* Browse::out_ = nullptr;
+
+TEST_F(Browse, SummaryOfAnEncodedTake) {
+  const TakeSummary s = Summary(TakeOf("synth"));
+  ASSERT_FALSE(s.keyframes.empty());
+  EXPECT_EQ(s.keyframes.front().frame, 0);
+  EXPECT_EQ(s.keyframes.back().frame, s.truth.num_frames - 1);
+  EXPECT_EQ(s.key_poses.num_frames, static_cast<int>(s.keyframes.size()));
+  EXPECT_EQ(s.reconstruction.num_frames, s.truth.num_frames);
+  for (const TakeKeyframe& k : s.keyframes) {
+    EXPECT_GE(k.code, 0);
+    EXPECT_LT(k.code, 1024);
+    EXPECT_FALSE(k.windows.empty());
+    EXPECT_NEAR(k.time_s, k.frame / s.fps, 1e-12);
+  }
+  EXPECT_TRUE(std::isfinite(s.mpjpe));
+  EXPECT_GT(s.mpjpe, 0);
+}
+
+TEST_F(Browse, KeyframeExportParsesBackAndRebuildsTheReconstruction) {
+  const TakeSummary s = Summary(TakeOf("synth"));
+  const std::string keys = *out_ + "/keys/take.bvh";
+  const std::string recon = *out_ + "/recon.bvh";
+  ASSERT_TRUE(WriteKeyframeExport(s, keys).ok());
+  ASSERT_TRUE(WriteReconstructionBvh(s, recon).ok());
+  EXPECT_EQ(KeyframeSidecarPath(keys), *out_ + "/keys/take.keyframes.json");
+
+  Result<KeyframeExport> e = ReadKeyframeExport(keys);
+  ASSERT_TRUE(e.ok()) << e.status().message();
+  EXPECT_EQ(e->frames, s.key_frames());
+  ASSERT_EQ(e->times_s.size(), s.keyframes.size());
+  for (std::size_t i = 0; i < s.keyframes.size(); ++i)
+    EXPECT_NEAR(e->times_s[i], s.keyframes[i].time_s, 1e-9);
+  EXPECT_EQ(e->num_frames, s.truth.num_frames);
+  EXPECT_DOUBLE_EQ(e->fps, s.fps);
+  // The poses, to the BVH text's precision (1e-6 degrees and units).
+  EXPECT_LT(MaxPositionError(e->key_poses, s.key_poses), 1e-3);
+  // Rebuilt from the export: the browse reconstruction, and the written one.
+  Result<Motion> rebuilt = InterpolateKeyPoses(e->key_poses, e->frames, e->fps);
+  ASSERT_TRUE(rebuilt.ok()) << rebuilt.status().message();
+  EXPECT_LT(MaxPositionError(*rebuilt, s.reconstruction), 1e-3);
+  Result<Motion> written = ReadBvhFile(recon);
+  ASSERT_TRUE(written.ok()) << written.status().message();
+  EXPECT_LT(MaxPositionError(*written, s.reconstruction), 1e-3);
+
+  // A sidecar that does not match its BVH is refused, naming the file.
+  const std::string sidecar = KeyframeSidecarPath(keys);
+  json doc = json::parse(std::ifstream(sidecar));
+  doc["keyframes"].erase(doc["keyframes"].size() - 1);
+  std::ofstream(sidecar) << doc.dump();
+  Result<KeyframeExport> bad = ReadKeyframeExport(keys);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find(sidecar), std::string::npos);
+  std::ofstream(sidecar) << "{\"format\": \"mocapdb-keyframes\", \"vers";
+  EXPECT_FALSE(ReadKeyframeExport(keys).ok());
+}
+
+struct Ink {
+  double non_white = 0;  // share of pixels
+  int blue = 0, orange = 0, green = 0;
+};
+
+Ink MeasurePng(const std::string& path, int* width, int* height) {
+  cairo_surface_t* png = cairo_image_surface_create_from_png(path.c_str());
+  Ink ink;
+  *width = *height = 0;
+  if (cairo_surface_status(png) != CAIRO_STATUS_SUCCESS) {
+    cairo_surface_destroy(png);
+    return ink;
+  }
+  *width = cairo_image_surface_get_width(png);
+  *height = cairo_image_surface_get_height(png);
+  const int stride = cairo_image_surface_get_stride(png);
+  const unsigned char* data = cairo_image_surface_get_data(png);
+  long long drawn = 0;
+  for (int y = 0; y < *height; ++y) {
+    for (int x = 0; x < *width; ++x) {
+      std::uint32_t p;
+      std::memcpy(&p, data + y * stride + 4 * x, 4);
+      const int r = (p >> 16) & 255, g = (p >> 8) & 255, b = p & 255;
+      if (r < 245 || g < 245 || b < 245) ++drawn;
+      if (b > r + 80 && b > g) ++ink.blue;
+      if (r > b + 80 && r > g + 40) ++ink.orange;
+      if (g > r + 30 && g > b + 60) ++ink.green;
+    }
+  }
+  ink.non_white = static_cast<double>(drawn) / (*width * *height);
+  cairo_surface_destroy(png);
+  return ink;
+}
+
+TEST_F(Browse, ContactSheetHasTheExpectedSizeAndContent) {
+  const TakeSummary s = Summary(TakeOf("synth"));
+  const std::string path = *out_ + "/sheet.png";
+  ASSERT_TRUE(WriteContactSheet(s, path).ok());
+  int w = 0, h = 0;
+  const Ink ink = MeasurePng(path, &w, &h);
+  EXPECT_EQ(w, kContactSheetWidth);
+  // Header, rows of 12 poses, the speed plot.
+  const int rows = (static_cast<int>(s.keyframes.size()) + 11) / 12;
+  EXPECT_EQ(h, static_cast<int>(78 + rows * 214.0 + 30 + 300 + 90));
+  EXPECT_GT(ink.non_white, 0.03) << "too little drawn";
+  EXPECT_LT(ink.non_white, 0.6) << "mostly ink: not a readable sheet";
+  // Left limbs blue, right limbs orange, key-frame lines green.
+  EXPECT_GT(ink.blue, 2000);
+  EXPECT_GT(ink.orange, 2000);
+  EXPECT_GT(ink.green, 300);
+}
+
+TEST_F(Browse, HtmlPageIsSelfContained) {
+  const TakeSummary s = Summary(TakeOf("synth"));
+  const std::string path = *out_ + "/page.html";
+  ASSERT_TRUE(WriteHtmlPage(s, path).ok());
+  std::ifstream in(path);
+  const std::string html((std::istreambuf_iterator<char>(in)), {});
+  EXPECT_GT(html.size(), 10000u);
+  for (const char* remote : {"http://", "https://", "src=", "<link"})
+    EXPECT_EQ(html.find(remote), std::string::npos) << remote;
+  EXPECT_NE(html.find("<canvas"), std::string::npos);
+  EXPECT_NE(html.find(s.take.name), std::string::npos);
+  EXPECT_NE(html.find("\"reconstruction\""), std::string::npos);
+}
+
+TEST_F(Browse, ATakeWithoutEncodingSaysHowToEncodeIt) {
+  auto lib = LibraryAt(*db_, LibraryMode::kReadOnly);
+  Result<TakeSummary> s = SummarizeTake(*lib, TakeOf("raw"), std::nullopt);
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(s.status().message().find("mocapdb reindex"), std::string::npos)
+      << s.status().message();
+  auto r = RunBinary({"browse", "--db", *db_, "--take", TakeOf("raw")});
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.output.find("mocapdb reindex"), std::string::npos) << r.output;
+
+  // A library without any model says how to get one.
+  const std::string bare = FreshDir("browse_bare_" + std::to_string(getpid())) +
+                           "/lib.db";
+  testing_support::PrepareLibrary(bare, *raw_, /*with_model=*/false);
+  ASSERT_EQ(RunBinary({"ingest", "--db", bare, "--session", "s", "--quiet",
+                       *raw_})
+                .exit_code,
+            0);
+  auto b = LibraryAt(bare, LibraryMode::kReadOnly);
+  auto takes = b->ListTakes();
+  ASSERT_TRUE(takes.ok() && !takes->empty());
+  Result<TakeSummary> none =
+      SummarizeTake(*b, takes->front().name, std::nullopt);
+  ASSERT_FALSE(none.ok());
+  EXPECT_NE(none.status().message().find("mocapdb train"), std::string::npos)
+      << none.status().message();
+}
+
+TEST_F(Browse, CliListingAndSummaryJson) {
+  auto r = RunBinary({"browse", "--db", *db_, "--json"});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json j = json::parse(r.output.substr(r.output.find('{')));
+  ASSERT_EQ(j["sessions"].size(), 2u);
+  int encoded = 0, takes = 0;
+  for (const json& s : j["sessions"]) {
+    for (const json& t : s["takes"]) {
+      ++takes;
+      for (const char* key : {"name", "duration_s", "fps", "labels"})
+        EXPECT_TRUE(t.contains(key)) << key;
+      encoded += t["encoded_by"].empty() ? 0 : 1;
+    }
+  }
+  EXPECT_EQ(takes, 7);
+  EXPECT_EQ(encoded, 6);  // all but the --no-encode one
+
+  const std::string png = *out_ + "/cli.png";
+  r = RunBinary({"browse", "--db", *db_, "--take", TakeOf("synth"), "--json",
+                 "--png", png});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json t = json::parse(r.output.substr(r.output.find('{')));
+  EXPECT_GE(t["keyframes"].size(), 2u);
+  EXPECT_TRUE(t.contains("mpjpe"));
+  EXPECT_TRUE(t.contains("keyframes_per_s"));
+  EXPECT_EQ(t["written"]["png"], png);
+  EXPECT_TRUE(std::filesystem::exists(png));
+
+  EXPECT_EQ(RunBinary({"browse", "--db", *db_, "--png", png}).exit_code, 2);
+  EXPECT_EQ(RunBinary({"browse", "--db", *db_, "--take", "no-such-take"})
+                .exit_code,
+            1);
+}
+
+}  // namespace
+}  // namespace mocapdb
