@@ -57,8 +57,8 @@ inline int ExitCodeFor(StatusCode code) {
 
 // Opens the library or prints why not (and sets *exit_code).
 inline std::unique_ptr<Library> OpenOrReport(const char* command,
-                                      const std::string& path, LibraryMode mode,
-                                      int* exit_code) {
+                                             const std::string& path,
+                                             LibraryMode mode, int* exit_code) {
   Result<std::unique_ptr<Library>> lib = Library::Open(path, mode);
   if (!lib.ok()) {
     std::fprintf(stderr, "mocapdb %s: %s\n", command,

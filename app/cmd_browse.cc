@@ -127,8 +127,7 @@ void PrintSummary(const TakeSummary& s) {
       "%zu key-frames on the take's timeline: %.2f per s (the model places "
       "%g per s in a window)\n",
       s.keyframes.size(), s.keyframes_per_s, s.model_keyframes_per_s);
-  std::printf("reconstruction from them: MPJPE %.2f (data units)\n\n",
-              s.mpjpe);
+  std::printf("reconstruction from them: MPJPE %.2f (data units)\n\n", s.mpjpe);
   std::printf("%4s %9s %7s %8s %6s  %s\n", "#", "time (s)", "frame", "source",
               "code", "windows");
   for (std::size_t i = 0; i < s.keyframes.size(); ++i) {
@@ -178,8 +177,8 @@ int RunBrowse(int argc, char** argv) {
       "keyframes-bvh", po::value<std::string>(&keyframes_bvh),
       "write the key poses (BVH + .keyframes.json)")(
       "reconstruction-bvh", po::value<std::string>(&reconstruction_bvh),
-      "write the reconstruction (BVH)")(
-      "png", po::value<std::string>(&png), "write the contact sheet (PNG)")(
+      "write the reconstruction (BVH)")("png", po::value<std::string>(&png),
+                                        "write the contact sheet (PNG)")(
       "html", po::value<std::string>(&html), "write the offline page (HTML)");
   po::variables_map vm;
   int exit_code = kExitOk;
@@ -224,7 +223,9 @@ int RunBrowse(int argc, char** argv) {
             return st;
           }) &&
       run(reconstruction_bvh, "reconstruction_bvh",
-          [&](const std::string& p) { return WriteReconstructionBvh(*s, p); }) &&
+          [&](const std::string& p) {
+            return WriteReconstructionBvh(*s, p);
+          }) &&
       run(png, "png",
           [&](const std::string& p) { return WriteContactSheet(*s, p); }) &&
       run(html, "html",

@@ -191,14 +191,13 @@ void PlaceKeyPose(const FeatureLayout& layout, const PreparedTake& take,
 
 }  // namespace
 
-Status AssembleTakeSummary(const FeatureLayout& layout,
-                           const TakeEncoding& enc,
+Status AssembleTakeSummary(const FeatureLayout& layout, const TakeEncoding& enc,
                            const std::vector<float>& window_key_poses,
                            TakeSummary* s) {
   const int n = s->truth.num_frames, dim = layout.dim(), kf = enc.keyframes;
-  if (enc.num_windows() == 0 || window_key_poses.size() !=
-                                    static_cast<std::size_t>(enc.num_windows()) *
-                                        kf * dim) {
+  if (enc.num_windows() == 0 ||
+      window_key_poses.size() !=
+          static_cast<std::size_t>(enc.num_windows()) * kf * dim) {
     return InvalidArgument("key poses do not match the take's windows");
   }
   for (int start : enc.start_frames) {
@@ -206,7 +205,8 @@ Status AssembleTakeSummary(const FeatureLayout& layout,
       return Status(StatusCode::kCorrupt,
                     "take '" + s->take.name + "': a stored window (frame " +
                         std::to_string(start) + ") runs past the take's " +
-                        std::to_string(n) + " frames at the model's rate; "
+                        std::to_string(n) +
+                        " frames at the model's rate; "
                         "run mocapdb reindex to encode it again");
     }
   }
@@ -327,7 +327,8 @@ std::string KeyframeSidecarPath(const std::string& bvh_path) {
 namespace {
 Status WriteText(const std::string& path, const std::string& text) {
   std::error_code ec;
-  const std::filesystem::path parent = std::filesystem::path(path).parent_path();
+  const std::filesystem::path parent =
+      std::filesystem::path(path).parent_path();
   if (!parent.empty()) std::filesystem::create_directories(parent, ec);
   std::ofstream out(path, std::ios::binary);
   out << text;
@@ -354,9 +355,12 @@ Status WriteKeyframeExport(const TakeSummary& s, const std::string& bvh_path) {
       {"format", "mocapdb-keyframes"},
       {"version", 1},
       {"bvh", std::filesystem::path(bvh_path).filename().string()},
-      {"take", {{"id", s.take.id}, {"session", s.take.session},
-                {"name", s.take.name}, {"fps", s.take.fps},
-                {"frames", s.take.num_frames}}},
+      {"take",
+       {{"id", s.take.id},
+        {"session", s.take.session},
+        {"name", s.take.name},
+        {"fps", s.take.fps},
+        {"frames", s.take.num_frames}}},
       {"model", {{"id", s.model.id}, {"name", s.model.name}}},
       {"fps", s.fps},
       {"num_frames", s.truth.num_frames},

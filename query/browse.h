@@ -79,8 +79,7 @@ Result<TakeSummary> SummarizeTake(const Library& library,
 // window's canonical frame, as KeyframeModel::DecodeKeyPoses returns them.
 // s->take, truth, fps, up and window_frames must be set. Torch-free, so tests
 // can feed it ground-truth poses.
-Status AssembleTakeSummary(const FeatureLayout& layout,
-                           const TakeEncoding& enc,
+Status AssembleTakeSummary(const FeatureLayout& layout, const TakeEncoding& enc,
                            const std::vector<float>& window_key_poses,
                            TakeSummary* s);
 

@@ -152,9 +152,10 @@ std::string Format(const char* fmt, double a) {
 Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
   const int total = static_cast<int>(s.keyframes.size());
   if (total == 0) return InvalidArgument("the take has no key-frames to draw");
-  std::vector<int> shown = total <= kContactSheetMaxPoses
-                               ? SampleFrameIndices(total, total)
-                               : SampleFrameIndices(total, kContactSheetMaxPoses);
+  std::vector<int> shown =
+      total <= kContactSheetMaxPoses
+          ? SampleFrameIndices(total, total)
+          : SampleFrameIndices(total, kContactSheetMaxPoses);
   const GlobalPositions keys = ComputeGlobalPositions(s.key_poses, true);
   const GlobalPositions truth = ComputeGlobalPositions(s.truth, true);
   const Camera cam = ChooseCamera(s, keys, truth);
@@ -189,16 +190,17 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
              Format("%g fps", s.take.fps),
          20, 0, true);
   char line[512];
-  std::snprintf(line, sizeof line,
-                "%d key-frames (%.2f per s; the model places %g per s in each "
-                "window), merged from %zu windows of model %lld \"%s\" (%s, "
-                "%s spacing). Reconstruction MPJPE %.2f (data units). Grey: the "
-                "original pose at each key-frame's time.%s",
-                total, s.keyframes_per_s, s.model_keyframes_per_s,
-                s.window_starts.size(), static_cast<long long>(s.model.id),
-                s.model.name.c_str(), s.model.variant.c_str(),
-                s.model.spacing.c_str(), s.mpjpe,
-                static_cast<int>(shown.size()) < total ? " Evenly chosen poses shown." : "");
+  std::snprintf(
+      line, sizeof line,
+      "%d key-frames (%.2f per s; the model places %g per s in each "
+      "window), merged from %zu windows of model %lld \"%s\" (%s, "
+      "%s spacing). Reconstruction MPJPE %.2f (data units). Grey: the "
+      "original pose at each key-frame's time.%s",
+      total, s.keyframes_per_s, s.model_keyframes_per_s, s.window_starts.size(),
+      static_cast<long long>(s.model.id), s.model.name.c_str(),
+      s.model.variant.c_str(), s.model.spacing.c_str(), s.mpjpe,
+      static_cast<int>(shown.size()) < total ? " Evenly chosen poses shown."
+                                             : "");
   c.Color({0.25, 0.25, 0.25});
   c.Text(margin, 56, line, 13);
 
@@ -245,10 +247,11 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
            Format("%.2f s", k.time_s) + "  f" + std::to_string(k.source_frame),
            12, 0.5, true);
     c.Color({0.35, 0.35, 0.35});
-    c.Text(x0 + cell_w / 2, y0 + figure_h + 31,
-           (k.code >= 0 ? "code " + std::to_string(k.code) : std::string("AE")) +
-               "  #" + std::to_string(i + 1),
-           11, 0.5);
+    c.Text(
+        x0 + cell_w / 2, y0 + figure_h + 31,
+        (k.code >= 0 ? "code " + std::to_string(k.code) : std::string("AE")) +
+            "  #" + std::to_string(i + 1),
+        11, 0.5);
   }
 
   // Hands and feet speed over the take, key-frame times marked.
@@ -268,8 +271,7 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
   const double seconds = std::max(s.truth.duration_s(), 1e-6);
   const double left = 90, right = kContactSheetWidth - 30;
   c.Frame(left, plot_top, right, plot_top + plot_h, 0, seconds, 0, top * 1.05);
-  c.Axes(16, 5, false, "time in the take (s)",
-         "speed (data units / s)");
+  c.Axes(16, 5, false, "time in the take (s)", "speed (data units / s)");
   for (const TakeKeyframe& k : s.keyframes) {
     c.Color(kKeyLine);
     c.Line(c.X(k.time_s), plot_top, c.X(k.time_s), plot_top + plot_h, 1.2);
@@ -314,7 +316,8 @@ Status WriteHtmlPage(const TakeSummary& s, const std::string& path) {
       json pts = json::array();
       for (int j = 0; j < g.points_per_frame; ++j) {
         pts.push_back(std::round(g.at(f, j).dot(cam.right) * 10) / 10);
-        pts.push_back(std::round((g.at(f, j).dot(cam.up) - cam.floor) * 10) / 10);
+        pts.push_back(std::round((g.at(f, j).dot(cam.up) - cam.floor) * 10) /
+                      10);
       }
       frames.push_back(pts);
     }
@@ -322,9 +325,10 @@ Status WriteHtmlPage(const TakeSummary& s, const std::string& path) {
   };
   json bone_list = json::array();
   for (const Bone& b : bones)
-    bone_list.push_back({b.from, b.to, b.side == Side::kLeft    ? 1
-                                       : b.side == Side::kRight ? 2
-                                                                : 0});
+    bone_list.push_back({b.from, b.to,
+                         b.side == Side::kLeft    ? 1
+                         : b.side == Side::kRight ? 2
+                                                  : 0});
   json key_list = json::array();
   for (const TakeKeyframe& k : s.keyframes)
     key_list.push_back({{"time_s", k.time_s},

@@ -92,8 +92,7 @@ Result<Motion> InterpolateKeyPoses(const Motion& keys,
   std::size_t k = 0;
   for (int f = 0; f < out.num_frames; ++f) {
     while (k + 2 < key_frames.size() && key_frames[k + 1] <= f) ++k;
-    const int a = static_cast<int>(k),
-              b = key_frames.size() > 1 ? a + 1 : a;
+    const int a = static_cast<int>(k), b = key_frames.size() > 1 ? a + 1 : a;
     const double span = key_frames[b] - key_frames[a];
     const double t = span > 0 ? (f - key_frames[a]) / span : 0.0;
     for (int j = 0; j < nj; ++j) {
@@ -104,8 +103,8 @@ Result<Motion> InterpolateKeyPoses(const Motion& keys,
         continue;
       }
       out.rotation(f, j) = Slerp(keys.rotation(a, j), keys.rotation(b, j), t);
-      out.translation(f, j) = (1 - t) * keys.translation(a, j) +
-                              t * keys.translation(b, j);
+      out.translation(f, j) =
+          (1 - t) * keys.translation(a, j) + t * keys.translation(b, j);
     }
   }
   return out;

@@ -293,14 +293,15 @@ TEST(Ingest, ReaderDuringIngestSeesConsistentData) {
       const std::int64_t n =
           takes.ok() ? static_cast<std::int64_t>(takes->size()) : -1;
       if (!takes.ok()) error = takes.status().message();
-      if (n >= 0 && n < last) error = "takes went from " +
-                                      std::to_string(last) + " to " +
-                                      std::to_string(n);
+      if (n >= 0 && n < last)
+        error = "takes went from " + std::to_string(last) + " to " +
+                std::to_string(n);
       if (takes.ok()) {
         last = n;
         for (const TakeInfo& t : *takes) {
           auto m = (*lib)->LoadMotion(t.id);
-          if (!m.ok()) error = t.name + ": " + m.status().message();
+          if (!m.ok())
+            error = t.name + ": " + m.status().message();
           else if (m->num_frames != t.num_frames)
             error = t.name + ": motion has " + std::to_string(m->num_frames) +
                     " frames, the row says " + std::to_string(t.num_frames);

@@ -326,8 +326,8 @@ TEST(InterpolateKeyPosesTest, KeysExactlyAndSlerpBetween) {
     const Eigen::Quaterniond want =
         Slerp(keys.rotation(0, j), keys.rotation(1, j), 0.25);
     EXPECT_LT(QuaternionAngleBetween(r->rotation(2, j), want), 1e-9);
-    EXPECT_LT((r->translation(2, j) - (0.75 * keys.translation(0, j) +
-                                       0.25 * keys.translation(1, j)))
+    EXPECT_LT((r->translation(2, j) -
+               (0.75 * keys.translation(0, j) + 0.25 * keys.translation(1, j)))
                   .norm(),
               1e-9);
   }
@@ -345,13 +345,15 @@ TEST(InterpolateKeyPosesTest, RejectsBadKeyFrames) {
   const Motion keys = KeyPosesOf(m, 10, &frames);
   std::vector<int> late = frames;
   late[0] = 1;
-  EXPECT_NE(InterpolateKeyPoses(keys, late, 30).status().message().find(
-                "frame 0"),
-            std::string::npos);
+  EXPECT_NE(
+      InterpolateKeyPoses(keys, late, 30).status().message().find("frame 0"),
+      std::string::npos);
   std::vector<int> back = frames;
   back[2] = back[1];
-  EXPECT_NE(InterpolateKeyPoses(keys, back, 30).status().message().find(
-                "does not come after"),
+  EXPECT_NE(InterpolateKeyPoses(keys, back, 30)
+                .status()
+                .message()
+                .find("does not come after"),
             std::string::npos);
   frames.pop_back();
   EXPECT_EQ(InterpolateKeyPoses(keys, frames, 30).status().code(),

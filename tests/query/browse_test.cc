@@ -7,8 +7,8 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
-#include <filesystem>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -122,8 +122,8 @@ class Browse : public ::testing::Test {
     db_ = new std::string(FreshDir(tag + "_db") + "/lib.db");
     out_ = new std::string(FreshDir(tag + "_out"));
     testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/true);
-    auto r = RunBinary({"ingest", "--db", *db_, "--session", "synth", "--quiet",
-                        *data_});
+    auto r = RunBinary(
+        {"ingest", "--db", *db_, "--session", "synth", "--quiet", *data_});
     ASSERT_EQ(r.exit_code, 0) << r.output;
     r = RunBinary({"ingest", "--db", *db_, "--session", "raw", "--quiet",
                    "--no-encode", *raw_});
@@ -144,7 +144,7 @@ class Browse : public ::testing::Test {
     f.session = session;
     auto takes = lib->ListTakes(f);
     return takes.ok() && !takes->empty() ? session + "/" + takes->front().name
-                                          : "";
+                                         : "";
   }
   static TakeSummary Summary(const std::string& take) {
     auto lib = LibraryAt(*db_, LibraryMode::kReadOnly);
@@ -295,13 +295,13 @@ TEST_F(Browse, ATakeWithoutEncodingSaysHowToEncodeIt) {
   EXPECT_NE(r.output.find("mocapdb reindex"), std::string::npos) << r.output;
 
   // A library without any model says how to get one.
-  const std::string bare = FreshDir("browse_bare_" + std::to_string(getpid())) +
-                           "/lib.db";
+  const std::string bare =
+      FreshDir("browse_bare_" + std::to_string(getpid())) + "/lib.db";
   testing_support::PrepareLibrary(bare, *raw_, /*with_model=*/false);
-  ASSERT_EQ(RunBinary({"ingest", "--db", bare, "--session", "s", "--quiet",
-                       *raw_})
-                .exit_code,
-            0);
+  ASSERT_EQ(
+      RunBinary({"ingest", "--db", bare, "--session", "s", "--quiet", *raw_})
+          .exit_code,
+      0);
   auto b = LibraryAt(bare, LibraryMode::kReadOnly);
   auto takes = b->ListTakes();
   ASSERT_TRUE(takes.ok() && !takes->empty());
@@ -341,9 +341,9 @@ TEST_F(Browse, CliListingAndSummaryJson) {
   EXPECT_TRUE(std::filesystem::exists(png));
 
   EXPECT_EQ(RunBinary({"browse", "--db", *db_, "--png", png}).exit_code, 2);
-  EXPECT_EQ(RunBinary({"browse", "--db", *db_, "--take", "no-such-take"})
-                .exit_code,
-            1);
+  EXPECT_EQ(
+      RunBinary({"browse", "--db", *db_, "--take", "no-such-take"}).exit_code,
+      1);
 }
 
 }  // namespace
