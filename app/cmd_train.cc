@@ -62,7 +62,8 @@ int RunTrain(int argc, char** argv) {
       "lr", po::value<double>(&c.learning_rate)->default_value(c.learning_rate),
       "learning rate")(
       "stride",
-      po::value<double>(&c.train_stride_s)->default_value(c.train_stride_s),
+      po::value<double>(&c.train_stride_s)
+          ->default_value(c.train_stride_s, "0.1"),
       "window stride in seconds when cutting training data")(
       "threads", po::value<int>(&opt.threads)->default_value(2), "CPU threads")(
       "seed", po::value<std::uint64_t>(&opt.seed)->default_value(1),

@@ -75,4 +75,12 @@ mocapdb_test(model_tests
 target_include_directories(model_tests SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
 target_compile_definitions(model_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(model_tests mocapdb)
+
+# The README quickstart flow at a small size (trains a model: no sanitizers).
+mocapdb_test(quickstart_tests
+  SOURCES app/quickstart_test.cc
+  LIBS mocapdb_store nlohmann_json::nlohmann_json)
+target_compile_definitions(quickstart_tests PRIVATE
+  MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>" MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(quickstart_tests mocapdb)
 endif()
