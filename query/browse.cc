@@ -157,11 +157,16 @@ std::vector<TakeKeyframe> MergeKeyframes(const TakeEncoding& e,
 
 // A decoded key pose (raw features in its window's canonical frame) as a
 // frame of `out` in the take's world: the window's heading and ground
-// position put back, the root placed so that the reference joint lands on
-// the decoded position; other translations stay at the rest offsets.
+// position put back, and the reference joint placed on the decoded
+// position. When the reference joint is the root, that is the root's
+// translation; otherwise the root (a marker such as Bandai's joint_Root)
+// keeps its translation at the take's first frame, `root_at_start`, and the
+// reference joint's local translation is solved. Other translations stay
+// at the rest offsets.
 void PlaceKeyPose(const FeatureLayout& layout, const PreparedTake& take,
-                  int window_start, const float* row, Motion* out, int frame) {
-  const int nj = layout.num_joints;
+                  const Eigen::Vector3d& root_at_start, int window_start,
+                  const float* row, Motion* out, int frame) {
+  const int nj = layout.num_joints, ref = layout.reference_joint;
   const Eigen::Vector3d& up = layout.up;
   const Eigen::Quaterniond yaw =
       YawQuaternion(take.reference_heading[window_start], up);
@@ -180,13 +185,18 @@ void PlaceKeyPose(const FeatureLayout& layout, const PreparedTake& take,
                             row[layout.position_offset() + 1],
                             row[layout.position_offset() + 2]) +
       ground;
-  out->translation(frame, 0) = Eigen::Vector3d::Zero();
+  if (ref == 0) {
+    out->translation(frame, 0) = p;
+    return;
+  }
+  out->translation(frame, 0) = root_at_start;
   std::vector<Eigen::Vector3d> pos(nj);
   std::vector<Eigen::Quaterniond> rot(nj);
   ForwardKinematicsFrame(out->skeleton, &out->rotations[out->index(frame, 0)],
                          &out->translations[out->index(frame, 0)], pos.data(),
                          rot.data());
-  out->translation(frame, 0) = p - pos[layout.reference_joint];
+  const int parent = out->skeleton.joints[ref].parent;
+  out->translation(frame, ref) = rot[parent].inverse() * (p - pos[parent]);
 }
 
 }  // namespace
@@ -222,7 +232,8 @@ Status AssembleTakeSummary(const FeatureLayout& layout, const TakeEncoding& enc,
     TakeKeyframe& k = s->keyframes[i];
     const std::size_t slot =
         static_cast<std::size_t>(k.pose_window) * kf + k.pose_keyframe;
-    PlaceKeyPose(layout, prepared, s->window_starts[k.pose_window],
+    PlaceKeyPose(layout, prepared, s->truth.translation(0, 0),
+                 s->window_starts[k.pose_window],
                  window_key_poses.data() + slot * dim, &s->key_poses,
                  static_cast<int>(i));
     k.time_s = k.frame / s->fps;

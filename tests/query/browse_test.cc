@@ -17,6 +17,7 @@
 #include "engine/motion/forward_kinematics.h"
 #include "engine/motion/motion_ops.h"
 #include "tests/indexer/library_fixtures.h"
+#include "tests/test_data.h"
 
 namespace mocapdb {
 namespace {
@@ -40,9 +41,10 @@ double MaxPositionError(const Motion& a, const Motion& b) {
 // With the true poses as "decoded" key poses, the merge must put each one
 // back exactly where it was in the world (heading and ground position of
 // its window restored), and the reconstruction must be close to the take.
-TEST(BrowseAssembly, GroundTruthKeyPosesLandWhereTheyWere) {
-  Result<Motion> m = SynthesizeTake("turn", "normal", 9, 30, 3);
+void CheckGroundTruthAssembly(const Result<Motion>& m,
+                              const std::string& name) {
   ASSERT_TRUE(m.ok()) << m.status().message();
+  ASSERT_DOUBLE_EQ(m->fps, 30);
   FeatureLayout layout;
   layout.num_joints = m->num_joints();
   layout.reference_joint = FindReferenceJoint(m->skeleton);
@@ -53,7 +55,7 @@ TEST(BrowseAssembly, GroundTruthKeyPosesLandWhereTheyWere) {
   enc.keyframes = kf;
   enc.channels = 4;
   enc.start_frames = WindowStarts(m->num_frames, t, enc.stride_frames);
-  ASSERT_GE(enc.num_windows(), 8);
+  ASSERT_GE(enc.num_windows(), 5);
   const PreparedTake prepared = PrepareTake(*m, layout);
   std::vector<float> window(static_cast<std::size_t>(t) * dim), poses;
   for (int start : enc.start_frames) {
@@ -66,7 +68,7 @@ TEST(BrowseAssembly, GroundTruthKeyPosesLandWhereTheyWere) {
     }
   }
   TakeSummary s;
-  s.take.name = "turn";
+  s.take.name = name;
   s.take.fps = 30;
   s.take.num_frames = m->num_frames;
   s.truth = *m;
@@ -109,8 +111,30 @@ TEST(BrowseAssembly, GroundTruthKeyPosesLandWhereTheyWere) {
   EXPECT_LT(worst, 1e-2);
   // Between keys ~8 frames apart the SLERP of a smooth synthetic take stays
   // within a few centimetres (bandai1's uniform reference is 1.6 cm).
-  EXPECT_LT(s.mpjpe, 3.0);
+  EXPECT_LT(s.mpjpe, 3.0) << s.take.name;
   EXPECT_GT(s.mpjpe, 0.0);
+  std::printf("%s: %zu key-frames, %.2f per s, MPJPE %.3f\n",
+              s.take.name.c_str(), s.keyframes.size(), s.keyframes_per_s,
+              s.mpjpe);
+}
+
+TEST(BrowseAssembly, GroundTruthKeyPosesLandWhereTheyWere) {
+  // A synthetic turn (the root is the reference joint; heading changes).
+  CheckGroundTruthAssembly(SynthesizeTake("turn", "normal", 9, 30, 3), "turn");
+}
+
+TEST(BrowseAssembly, GroundTruthKeyPosesOnABandaiTake) {
+  // Bandai: a floor marker root under the hips, which are the reference
+  // joint, so the root is placed to put the hips where they belong.
+  for (const std::string& f : ::mocapdb::testing::BandaiFiles()) {
+    if (f.find("walk_normal") == std::string::npos) continue;
+    Result<Motion> m = ReadBvhFile(f);
+    ASSERT_TRUE(m.ok());
+    ASSERT_NE(FindReferenceJoint(m->skeleton), 0);
+    CheckGroundTruthAssembly(m, std::filesystem::path(f).stem().string());
+    return;
+  }
+  FAIL() << "no bandai1 walk_normal take";
 }
 
 class Browse : public ::testing::Test {
