@@ -72,12 +72,14 @@ int FindJoint(const Skeleton& s, const std::vector<Side>& sides, Side side,
 struct Camera {
   Eigen::Vector3d right, up;
   double floor = 0;  // lowest height of any joint over the take
+  int centre = 0;    // figures are centred on this joint (the hips)
 };
 
 Camera ChooseCamera(const TakeSummary& s, const GlobalPositions& keys,
                     const GlobalPositions& truth) {
   Camera c;
   c.up = s.up.normalized();
+  c.centre = std::max(FindReferenceJoint(s.truth.skeleton), 0);
   Eigen::Vector3d a = std::abs(c.up.x()) < 0.9 ? Eigen::Vector3d::UnitX()
                                                : Eigen::Vector3d::UnitZ();
   Eigen::Vector3d e1 = (a - c.up * c.up.dot(a)).normalized();
@@ -85,7 +87,7 @@ Camera ChooseCamera(const TakeSummary& s, const GlobalPositions& keys,
   const int np = keys.points_per_frame;
   std::vector<Eigen::Vector2d> mean(np, Eigen::Vector2d::Zero());
   auto offset = [&](int f, int j) {
-    const Eigen::Vector3d d = keys.at(f, j) - keys.at(f, 0);
+    const Eigen::Vector3d d = keys.at(f, j) - keys.at(f, c.centre);
     return Eigen::Vector2d(d.dot(e1), d.dot(e2));
   };
   for (int f = 0; f < keys.num_frames; ++f)
@@ -166,7 +168,7 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
   // highest point above the floor over the shown poses.
   double reach = 1, height = 1;
   for (int i : shown) {
-    const double rx = keys.at(i, 0).dot(cam.right);
+    const double rx = keys.at(i, cam.centre).dot(cam.right);
     for (int j = 0; j < keys.points_per_frame; ++j) {
       reach = std::max(reach, std::abs(keys.at(i, j).dot(cam.right) - rx));
       height = std::max(height, keys.at(i, j).dot(cam.up) - cam.floor);
@@ -214,7 +216,7 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
     const double ground_y = y0 + figure_h - 6;
     c.Color(kGround);
     c.Line(x0 + 6, ground_y, x0 + cell_w - 6, ground_y, 1.5);
-    const double rx = keys.at(i, 0).dot(cam.right);
+    const double rx = keys.at(i, cam.centre).dot(cam.right);
     auto px = [&](int j) {
       return x0 + cell_w / 2 + (keys.at(i, j).dot(cam.right) - rx) * scale;
     };
@@ -223,7 +225,7 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
     };
     // The original pose at that frame, faint, behind the key pose.
     const int tf = k.frame;
-    const double trx = truth.at(tf, 0).dot(cam.right);
+    const double trx = truth.at(tf, cam.centre).dot(cam.right);
     for (const Bone& b : bones) {
       auto tx = [&](int j) {
         return x0 + cell_w / 2 + (truth.at(tf, j).dot(cam.right) - trx) * scale;
@@ -340,6 +342,7 @@ Status WriteHtmlPage(const TakeSummary& s, const std::string& path) {
                      {"model", s.model.name + " (" + s.model.variant + ", " +
                                    s.model.spacing + ")"},
                      {"fps", s.fps},
+                     {"centre", cam.centre},
                      {"mpjpe", s.mpjpe},
                      {"kfps", s.keyframes_per_s},
                      {"bones", bone_list},
@@ -401,10 +404,10 @@ D.keyframes.forEach((k, i) => {
   const ctx = cv.getContext('2d'); ctx.lineCap = 'round';
   const p = D.key_poses[i];
   let reach = 1;
-  for (let j = 0; j < p.length; j += 2) reach = Math.max(reach, Math.abs(p[j] - p[0]));
+  for (let j = 0; j < p.length; j += 2) reach = Math.max(reach, Math.abs(p[j] - p[2 * D.centre]));
   const s = Math.min(80 / (2 * reach), 115 / top);
   ctx.strokeStyle = '#aaa'; ctx.beginPath(); ctx.moveTo(4, 122); ctx.lineTo(86, 122); ctx.stroke();
-  draw(ctx, p, 90, 130, s, 45 - p[0] * s, null, 2);
+  draw(ctx, p, 90, 130, s, 45 - p[2 * D.centre] * s, null, 2);
   div.appendChild(cv);
   div.appendChild(document.createElement('br'));
   div.appendChild(document.createTextNode(k.time_s.toFixed(2) + ' s' +
