@@ -52,6 +52,12 @@ const std::map<std::string, std::map<int, Thesis>> kThesis = {
       {6, {25.75, 24.87, 4.04, 3.91}}}},
 };
 
+std::string FormatMinutes(double m) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%g minute%s", m, m == 1 ? "" : "s");
+  return b;
+}
+
 const MethodMetrics& Find(const EvalReport& r, const std::string& name) {
   for (const MethodMetrics& m : r.methods)
     if (m.name == name) return m;
@@ -108,7 +114,7 @@ int main(int argc, char** argv) {
   md << "# Reconstruction: the thesis grid\n\nMade by `" << cmd
      << "` (Release, 2 threads). Every model trains for "
      << (quick ? std::string("one epoch (--quick)")
-               : std::to_string(minutes) + " minutes")
+               : FormatMinutes(minutes) + " (wall clock)")
      << " on the 80/20 split (seed 1) and is evaluated on the held-out takes' "
         "4 s windows every 1 s; the references are computed on the same "
         "windows with the same key-frame count. ADE and MPJPE in the data's "
@@ -125,11 +131,13 @@ int main(int argc, char** argv) {
        << g.kfps << " kf/s\n\n"
        << "| model | ADE Reg | ADE Irreg | MPJPE Reg | MPJPE Irreg | KL vel "
           "Reg "
-          "| KL vel Irreg | thesis ADE Reg/Irreg | thesis MPJPE Reg/Irreg |\n"
-       << "|---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+          "| KL vel Irreg | epochs Reg/Irreg | thesis ADE Reg/Irreg | thesis "
+          "MPJPE Reg/Irreg |\n"
+       << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
     EvalReport refs;
     for (const char* variant : {"cnn-vq", "ae", "vq"}) {
       MethodMetrics result[2];  // uniform, learned
+      int epochs[2] = {0, 0};
       for (int learned = 0; learned < 2; ++learned) {
         TrainOptions t;
         t.data_paths = {data};
@@ -171,6 +179,7 @@ int main(int argc, char** argv) {
           return 1;
         }
         result[learned] = Find(*r, "model");
+        epochs[learned] = trained->epochs;
         refs = *r;
         std::fprintf(stderr, "  %d epochs, MPJPE %.2f\n", trained->epochs,
                      result[learned].mpjpe);
@@ -185,10 +194,11 @@ int main(int argc, char** argv) {
       }
       std::snprintf(
           row, sizeof row,
-          "| %s | %.2f | %.2f | %.2f | %.2f | %.3f | %.3f | %s | %s |\n",
+          "| %s | %.2f | %.2f | %.2f | %.2f | %.3f | %.3f | %d / %d | %s | %s "
+          "|\n",
           variant, result[0].ade, result[1].ade, result[0].mpjpe,
-          result[1].mpjpe, result[0].kl_velocity, result[1].kl_velocity, thesis,
-          thesis2);
+          result[1].mpjpe, result[0].kl_velocity, result[1].kl_velocity,
+          epochs[0], epochs[1], thesis, thesis2);
       md << row;
       std::fputs(row, stdout);
     }
@@ -198,11 +208,11 @@ int main(int argc, char** argv) {
     std::snprintf(
         r1, sizeof r1,
         "| uniform true poses + SLERP (reference) | %.2f | | %.2f | | "
-        "%.3f | | | |\n",
+        "%.3f | | | | |\n",
         u.ade, u.mpjpe, u.kl_velocity);
     std::snprintf(r2, sizeof r2,
                   "| best placement of true poses, DP (ceiling) | | %.2f | | "
-                  "%.2f | | %.3f | | |\n",
+                  "%.2f | | %.3f | | | |\n",
                   b.ade, b.mpjpe, b.kl_velocity);
     md << r1 << r2 << "\n"
        << refs.windows << " test windows from " << refs.takes
