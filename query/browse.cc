@@ -335,22 +335,26 @@ std::string KeyframeSidecarPath(const std::string& bvh_path) {
   return (p.parent_path() / (p.stem().string() + ".keyframes.json")).string();
 }
 
-namespace {
-Status WriteText(const std::string& path, const std::string& text) {
-  std::error_code ec;
+Status PrepareOutputPath(const std::string& path) {
   const std::filesystem::path parent =
       std::filesystem::path(path).parent_path();
+  std::error_code ec;
   if (!parent.empty()) std::filesystem::create_directories(parent, ec);
+  if (ec) return IoError(parent.string() + ": " + ec.message());
+  return Status::Ok();
+}
+
+Status WriteTextFile(const std::string& path, const std::string& text) {
+  if (Status st = PrepareOutputPath(path); !st.ok()) return st;
   std::ofstream out(path, std::ios::binary);
   out << text;
   out.close();
   if (!out) return IoError(path + ": could not write");
   return Status::Ok();
 }
-}  // namespace
 
 Status WriteKeyframeExport(const TakeSummary& s, const std::string& bvh_path) {
-  if (Status st = WriteText(bvh_path, ""); !st.ok()) return st;
+  if (Status st = PrepareOutputPath(bvh_path); !st.ok()) return st;
   if (Status st = WriteBvhFile(s.key_poses, bvh_path); !st.ok()) return st;
   json keys = json::array();
   for (std::size_t i = 0; i < s.keyframes.size(); ++i) {
@@ -379,7 +383,7 @@ Status WriteKeyframeExport(const TakeSummary& s, const std::string& bvh_path) {
        "key pose i at frame keyframes[i].frame (at fps); between keys SLERP "
        "each joint's local rotation and lerp its local translation"},
       {"keyframes", keys}};
-  return WriteText(KeyframeSidecarPath(bvh_path), doc.dump(2) + "\n");
+  return WriteTextFile(KeyframeSidecarPath(bvh_path), doc.dump(2) + "\n");
 }
 
 Result<KeyframeExport> ReadKeyframeExport(const std::string& bvh_path) {
@@ -428,7 +432,7 @@ Result<KeyframeExport> ReadKeyframeExport(const std::string& bvh_path) {
 }
 
 Status WriteReconstructionBvh(const TakeSummary& s, const std::string& path) {
-  if (Status st = WriteText(path, ""); !st.ok()) return st;
+  if (Status st = PrepareOutputPath(path); !st.ok()) return st;
   return WriteBvhFile(s.reconstruction, path);
 }
 

@@ -105,6 +105,11 @@ struct KeyframeExport {
 // Reads an export back (both files), validating the sidecar against the BVH.
 Result<KeyframeExport> ReadKeyframeExport(const std::string& bvh_path);
 
+// Creates the folder an output file goes in (an error names it), and
+// writes a text file there.
+Status PrepareOutputPath(const std::string& path);
+Status WriteTextFile(const std::string& path, const std::string& text);
+
 Status WriteReconstructionBvh(const TakeSummary& summary,
                               const std::string& path);
 

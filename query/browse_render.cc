@@ -297,9 +297,7 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
     c.Legend(lx, plot_top - 10, {item});
     lx += 130;
   }
-  std::error_code ec;
-  const auto parent = std::filesystem::path(path).parent_path();
-  if (!parent.empty()) std::filesystem::create_directories(parent, ec);
+  if (Status st = PrepareOutputPath(path); !st.ok()) return st;
   return c.Write(path);
 }
 
@@ -450,14 +448,7 @@ function tick(t) {
 update(); requestAnimationFrame(tick);
 </script></body></html>
 )HTML";
-  std::error_code ec;
-  const auto parent = std::filesystem::path(path).parent_path();
-  if (!parent.empty()) std::filesystem::create_directories(parent, ec);
-  std::ofstream out(path, std::ios::binary);
-  out << page;
-  out.close();
-  if (!out) return IoError(path + ": could not write");
-  return Status::Ok();
+  return WriteTextFile(path, page);
 }
 
 }  // namespace mocapdb
