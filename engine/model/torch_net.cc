@@ -36,16 +36,20 @@ AttentionLayerImpl::AttentionLayerImpl(int channels, int heads_,
       "norm2", torch::nn::LayerNorm(torch::nn::LayerNormOptions({channels})));
 }
 
-torch::Tensor AttentionLayerImpl::forward(const torch::Tensor& query,
-                                          const torch::Tensor& context) {
-  const int64_t b = query.size(0), lq = query.size(1), lk = context.size(1);
+std::pair<torch::Tensor, torch::Tensor> AttentionLayerImpl::KeysValues(
+    const torch::Tensor& context) {
+  const int64_t b = context.size(0), lk = context.size(1);
+  const int64_t c = context.size(2), dh = c / heads;
+  return {k(context).view({b, lk, heads, dh}).transpose(1, 2),
+          v(context).view({b, lk, heads, dh}).transpose(1, 2)};
+}
+
+torch::Tensor AttentionLayerImpl::Attend(const torch::Tensor& query,
+                                         const torch::Tensor& kh,
+                                         const torch::Tensor& vh) {
+  const int64_t b = query.size(0), lq = query.size(1);
   const int64_t c = query.size(2), dh = c / heads;
-  auto split = [&](const torch::Tensor& t, int64_t len) {
-    return t.view({b, len, heads, dh}).transpose(1, 2);  // (B, H, L, dh)
-  };
-  const torch::Tensor qh = split(q(query), lq);
-  const torch::Tensor kh = split(k(context), lk);
-  const torch::Tensor vh = split(v(context), lk);
+  const torch::Tensor qh = q(query).view({b, lq, heads, dh}).transpose(1, 2);
   const torch::Tensor attn =
       torch::softmax(torch::matmul(qh, kh.transpose(-2, -1)) /
                          std::sqrt(static_cast<double>(dh)),
@@ -54,6 +58,12 @@ torch::Tensor AttentionLayerImpl::forward(const torch::Tensor& query,
       torch::matmul(attn, vh).transpose(1, 2).reshape({b, lq, c});
   torch::Tensor x = norm1(query + o(mixed));
   return norm2(x + ff2(torch::relu(ff1(x))));
+}
+
+torch::Tensor AttentionLayerImpl::forward(const torch::Tensor& query,
+                                          const torch::Tensor& context) {
+  auto [kh, vh] = KeysValues(context);
+  return Attend(query, kh, vh);
 }
 
 KeyframeNetImpl::KeyframeNetImpl(const ModelConfig& cfg, int dim_)
@@ -114,9 +124,11 @@ torch::Tensor KeyframeNetImpl::Encode(const torch::Tensor& x) {
   const int64_t b = x.size(0);
   const torch::Tensor e = embed(x) + frame_pe;
   torch::Tensor tokens = queries.unsqueeze(0).expand({b, keyframes, -1});
-  // Two rounds of cross- then self-attention; the rounds share weights.
+  // Two rounds of cross- then self-attention; the rounds share weights, so
+  // the frames' keys and values are the same in both.
+  auto [frame_keys, frame_values] = cross->KeysValues(e);
   for (int round = 0; round < 2; ++round) {
-    tokens = cross(tokens + token_pe, e);
+    tokens = cross->Attend(tokens + token_pe, frame_keys, frame_values);
     for (const auto& layer : *self_layers) {
       const torch::Tensor t = tokens + token_pe;
       tokens = layer->as<AttentionLayer>()->forward(t, t);
@@ -232,6 +244,20 @@ torch::Tensor QuaternionToMatrix(const torch::Tensor& q) {
   return torch::stack({r0, r1, r2}, -2);
 }
 
+// The first two columns of each quaternion's rotation matrix, laid out as
+// the 6D features are: (c0x, c0y, c0z, c1x, c1y, c1z). Only what the loss
+// needs, in one stack.
+torch::Tensor QuaternionTo6d(const torch::Tensor& q) {
+  const torch::Tensor w = q.select(-1, 0), x = q.select(-1, 1),
+                      y = q.select(-1, 2), z = q.select(-1, 3);
+  const torch::Tensor xx = x * x, yy = y * y, zz = z * z;
+  const torch::Tensor xy = x * y, xz = x * z, yz = y * z;
+  const torch::Tensor wx = w * x, wy = w * y, wz = w * z;
+  return torch::stack({1 - 2 * (yy + zz), 2 * (xy + wz), 2 * (xz - wy),
+                       2 * (xy - wz), 1 - 2 * (xx + zz), 2 * (yz + wx)},
+                      -1);
+}
+
 torch::Tensor InterpolateBatch(const FeatureLayout& layout,
                                const torch::Tensor& key_poses,
                                const torch::Tensor& times, int frames) {
@@ -261,31 +287,42 @@ torch::Tensor InterpolateBatch(const FeatureLayout& layout,
       span > 1e-6, ((tau - t_left) / span.clamp_min(1e-6)).clamp(0, 1),
       torch::zeros_like(span));
 
-  const torch::Tensor idx4 =
-      left.view({b, frames, 1, 1}).expand({b, frames, nj, 4});
-  const torch::Tensor q_left = quats.gather(1, idx4);
-  torch::Tensor q_right = quats.gather(1, idx4 + 1);
-  torch::Tensor dot = (q_left * q_right).sum(-1, true);
+  // What SLERP needs of each pair of consecutive key poses, computed once
+  // per pair (KF - 1 of them) rather than once per frame (T): the
+  // shortest-arc right quaternion, the arc and its sine.
+  const torch::Tensor q0 = quats.narrow(1, 0, kf - 1);
+  torch::Tensor q1 = quats.narrow(1, 1, kf - 1);
+  torch::Tensor dot = (q0 * q1).sum(-1, true);
   const torch::Tensor sign =
       torch::where(dot < 0, -torch::ones_like(dot), torch::ones_like(dot));
-  q_right = q_right * sign;
+  q1 = q1 * sign;
   dot = dot * sign;
   // Near-identical rotations: normalised lerp. The other branch is fed a
   // harmless angle there so that no NaN reaches the gradients.
   const torch::Tensor near = dot > 1 - 1e-5;
   const torch::Tensor theta = torch::where(
       near, torch::full_like(dot, 0.5), torch::acos(dot.clamp(-1, 1 - 1e-7)));
+  const torch::Tensor inv_sin = 1 / torch::sin(theta);
+  // Per pair and joint: q0, q1, theta, 1/sin(theta), near as one tensor, so
+  // one gather brings a frame everything it needs.
+  const torch::Tensor pair =
+      torch::cat({q0, q1, theta, inv_sin, near.to(torch::kFloat)}, -1);
+  const int64_t width = pair.size(-1);  // 11
+  const torch::Tensor per_frame = pair.gather(
+      1, left.view({b, frames, 1, 1}).expand({b, frames, nj, width}));
+  const torch::Tensor f_q0 = per_frame.narrow(-1, 0, 4);
+  const torch::Tensor f_q1 = per_frame.narrow(-1, 4, 4);
+  const torch::Tensor f_theta = per_frame.narrow(-1, 8, 1);
+  const torch::Tensor f_inv_sin = per_frame.narrow(-1, 9, 1);
+  const torch::Tensor f_near = per_frame.narrow(-1, 10, 1) > 0.5;
   const torch::Tensor a = alpha.view({b, frames, 1, 1});
-  const torch::Tensor sin_theta = torch::sin(theta);
   const torch::Tensor w_left =
-      torch::where(near, 1 - a, torch::sin((1 - a) * theta) / sin_theta);
+      torch::where(f_near, 1 - a, torch::sin((1 - a) * f_theta) * f_inv_sin);
   const torch::Tensor w_right =
-      torch::where(near, a, torch::sin(a * theta) / sin_theta);
-  const torch::Tensor q = F::normalize(w_left * q_left + w_right * q_right,
+      torch::where(f_near, a, torch::sin(a * f_theta) * f_inv_sin);
+  const torch::Tensor q = F::normalize(w_left * f_q0 + w_right * f_q1,
                                        F::NormalizeFuncOptions().dim(-1));
-  const torch::Tensor m = QuaternionToMatrix(q);  // (B, T, J, 3, 3)
-  const torch::Tensor r6 = torch::cat({m.select(-1, 0), m.select(-1, 1)}, -1)
-                               .reshape({b, frames, 6 * nj});
+  const torch::Tensor r6 = QuaternionTo6d(q).reshape({b, frames, 6 * nj});
 
   const torch::Tensor idx3 = left.unsqueeze(-1).expand({b, frames, 3});
   const torch::Tensor p_left = positions.gather(1, idx3);

@@ -19,6 +19,12 @@ struct AttentionLayerImpl : torch::nn::Module {
   AttentionLayerImpl(int channels, int heads, int feedforward);
   torch::Tensor forward(const torch::Tensor& query,
                         const torch::Tensor& context);
+  // The context's keys and values, split into heads (B, H, L, dh): a
+  // context attended to more than once is projected once.
+  std::pair<torch::Tensor, torch::Tensor> KeysValues(
+      const torch::Tensor& context);
+  torch::Tensor Attend(const torch::Tensor& query, const torch::Tensor& keys,
+                       const torch::Tensor& values);
   int heads;
   torch::nn::Linear q{nullptr}, k{nullptr}, v{nullptr}, o{nullptr};
   torch::nn::Linear ff1{nullptr}, ff2{nullptr};
