@@ -96,9 +96,12 @@ int main(int argc, char** argv) {
   const std::size_t wf = static_cast<std::size_t>(t) * layout.dim();
 
   std::ostringstream table;
-  table << "| variant | spacing | train windows/s (batch " << base.batch_size
-        << ") | encode batch 1 | encode batch 64 | encode batch 256 "
-           "|\n|---|---|---:|---:|---:|---:|\n";
+  // Training at batch 1, the configured batch (64 unless --batch) and 256.
+  const int train_batches[3] = {1, base.batch_size, 256};
+  table << "| variant | spacing | train batch 1 | train batch "
+        << base.batch_size
+        << " | train batch 256 | encode batch 1 | encode batch 64 | encode "
+           "batch 256 |\n|---|---|---:|---:|---:|---:|---:|---:|\n";
   std::stringstream vs(variants);
   std::string vname;
   while (std::getline(vs, vname, ',')) {
@@ -116,18 +119,23 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "%s\n", model.status().message().c_str());
         return 1;
       }
-      // Training.
-      long long trained = 0;
+      // Training (windows/s over `seconds` at each batch size).
+      double train_rate[3];
       int offset = 0;
       auto t0 = Clock::now();
-      while (Since(t0) < seconds) {
-        const int b = c.batch_size;
-        if (offset + b > n) offset = 0;
-        if (!(*model)->TrainStep(&data[offset * wf], b, 0.01).ok()) return 1;
-        offset += b;
-        trained += b;
+      for (int k = 0; k < 3; ++k) {
+        long long trained = 0;
+        offset = 0;
+        t0 = Clock::now();
+        while (Since(t0) < seconds) {
+          const int b = train_batches[k];
+          if (offset + b > n) offset = 0;
+          if (!(*model)->TrainStep(&data[offset * wf], b, 0.01).ok()) return 1;
+          offset += b;
+          trained += b;
+        }
+        train_rate[k] = trained / Since(t0);
       }
-      const double train_rate = trained / Since(t0);
       double enc[3];
       const int batches[3] = {1, 64, 256};
       for (int k = 0; k < 3; ++k) {
@@ -145,9 +153,9 @@ int main(int argc, char** argv) {
       }
       char row[256];
       std::snprintf(row, sizeof row,
-                    "| %s | %s | %.0f | %.0f | %.0f | %.0f |\n", vname.c_str(),
-                    SpacingName(sp).c_str(), train_rate, enc[0], enc[1],
-                    enc[2]);
+                    "| %s | %s | %.0f | %.0f | %.0f | %.0f | %.0f | %.0f |\n",
+                    vname.c_str(), SpacingName(sp).c_str(), train_rate[0],
+                    train_rate[1], train_rate[2], enc[0], enc[1], enc[2]);
       std::fputs(row, stdout);
       std::fflush(stdout);
       table << row;
@@ -163,7 +171,8 @@ int main(int argc, char** argv) {
          << table.str()
          << "\nTargets (default model, transformer-VQ): encoding >= 5,000 "
             "windows/s, "
-            "training >= 1,000 windows/s, on 2 cores.\n";
+            "training >= 1,000 windows/s (at the default batch, 64), on 2 "
+            "cores.\n";
   std::ofstream(out) << report.str();
   std::printf("\nwritten to %s\n", out.c_str());
   return 0;
