@@ -4,9 +4,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <map>
 #include <nlohmann/json.hpp>
-#include <set>
 
 #include "engine/eval/metrics.h"
 #include "engine/model/features.h"
@@ -122,17 +120,15 @@ std::vector<TakeKeyframe> MergeKeyframes(const TakeEncoding& e,
     TakeKeyframe k;
     // The pose: at the take's ends the window key-frame that sits there
     // exactly; elsewhere the one most central in its window.
+    const auto distance = [&](const Candidate* c) {
+      if (i == 0) return c->frame;
+      if (i + 1 == chosen.size()) return (take_frames - 1) - c->frame;
+      return std::abs(c->keyframe - centre);
+    };
     const Candidate* pose = nullptr;
     for (const Candidate* c : members[i]) {
       k.windows.push_back(c->window);
-      double score = std::abs(c->keyframe - centre);
-      if (i == 0) score = c->frame;
-      if (i + 1 == chosen.size()) score = (take_frames - 1) - c->frame;
-      double best = pose == nullptr ? 1e300 : std::abs(pose->keyframe - centre);
-      if (pose != nullptr && i == 0) best = pose->frame;
-      if (pose != nullptr && i + 1 == chosen.size())
-        best = (take_frames - 1) - pose->frame;
-      if (score < best) pose = c;
+      if (pose == nullptr || distance(c) < distance(pose)) pose = c;
     }
     if (pose == nullptr) continue;  // no window key-frame near this peak
     // At the shown pose's own frame, so the pose and its time agree.
@@ -157,46 +153,37 @@ std::vector<TakeKeyframe> MergeKeyframes(const TakeEncoding& e,
 
 // A decoded key pose (raw features in its window's canonical frame) as a
 // frame of `out` in the take's world: the window's heading and ground
-// position put back, and the reference joint placed on the decoded
-// position. When the reference joint is the root, that is the root's
-// translation; otherwise the root (a marker such as Bandai's joint_Root)
-// keeps its translation at the take's first frame, `root_at_start`, and the
-// reference joint's local translation is solved. Other translations stay
-// at the rest offsets.
+// position put back on the root rotation and the reference position, then
+// MotionFromFeatures places the reference joint. When it is not the root,
+// the root (a marker such as Bandai's joint_Root) keeps its translation at
+// the take's first frame, `root_at_start`.
 void PlaceKeyPose(const FeatureLayout& layout, const PreparedTake& take,
                   const Eigen::Vector3d& root_at_start, int window_start,
                   const float* row, Motion* out, int frame) {
-  const int nj = layout.num_joints, ref = layout.reference_joint;
   const Eigen::Vector3d& up = layout.up;
-  const Eigen::Quaterniond yaw =
-      YawQuaternion(take.reference_heading[window_start], up);
+  const Eigen::Matrix3d yaw =
+      YawQuaternion(take.reference_heading[window_start], up)
+          .toRotationMatrix();
   const Eigen::Vector3d& p0 = take.reference_position[window_start];
   const Eigen::Vector3d ground = p0 - up * up.dot(p0);
-  for (int j = 0; j < nj; ++j) {
-    Rotation6d v;
-    for (int k = 0; k < 6; ++k) v[k] = row[6 * j + k];
-    Eigen::Quaterniond q = Eigen::Quaterniond(MatrixFrom6d(v)).normalized();
-    if (j == 0) q = (yaw * q).normalized();
-    out->rotation(frame, j) = q;
-    out->translation(frame, j) = out->skeleton.joints[j].offset;
-  }
+  std::vector<float> world(row, row + layout.dim());
+  Rotation6d root;
+  for (int k = 0; k < 6; ++k) root[k] = row[k];
+  const Eigen::Matrix3d r = yaw * MatrixFrom6d(root);
+  const int pos = layout.position_offset();
   const Eigen::Vector3d p =
-      yaw * Eigen::Vector3d(row[layout.position_offset()],
-                            row[layout.position_offset() + 1],
-                            row[layout.position_offset() + 2]) +
-      ground;
-  if (ref == 0) {
-    out->translation(frame, 0) = p;
-    return;
+      yaw * Eigen::Vector3d(row[pos], row[pos + 1], row[pos + 2]) + ground;
+  for (int k = 0; k < 3; ++k) {
+    world[k] = static_cast<float>(r(k, 0));
+    world[3 + k] = static_cast<float>(r(k, 1));
+    world[pos + k] = static_cast<float>(p[k]);
   }
-  out->translation(frame, 0) = root_at_start;
-  std::vector<Eigen::Vector3d> pos(nj);
-  std::vector<Eigen::Quaterniond> rot(nj);
-  ForwardKinematicsFrame(out->skeleton, &out->rotations[out->index(frame, 0)],
-                         &out->translations[out->index(frame, 0)], pos.data(),
-                         rot.data());
-  const int parent = out->skeleton.joints[ref].parent;
-  out->translation(frame, ref) = rot[parent].inverse() * (p - pos[parent]);
+  const Motion m = MotionFromFeatures(out->skeleton, layout, out->fps,
+                                      world.data(), 1, root_at_start);
+  for (int j = 0; j < layout.num_joints; ++j) {
+    out->rotation(frame, j) = m.rotation(0, j);
+    out->translation(frame, j) = m.translation(0, j);
+  }
 }
 
 }  // namespace

@@ -105,7 +105,8 @@ std::vector<int> WindowStarts(int take_frames, int window_frames, int stride) {
 }
 
 Motion MotionFromFeatures(const Skeleton& skeleton, const FeatureLayout& L,
-                          double fps, const float* features, int num_frames) {
+                          double fps, const float* features, int num_frames,
+                          const Eigen::Vector3d& root_translation) {
   Motion m;
   m.skeleton = skeleton;
   m.fps = fps;
@@ -127,9 +128,9 @@ Motion MotionFromFeatures(const Skeleton& skeleton, const FeatureLayout& L,
       m.translation(f, 0) = p;
       continue;
     }
-    m.translation(f, 0) = Eigen::Vector3d::Zero();
+    m.translation(f, 0) = root_translation;
     // Place the reference joint: its parent's world transform with the root
-    // at the origin, then solve for its local translation.
+    // where it was given, then solve for its local translation.
     ForwardKinematicsFrame(m.skeleton, &m.rotations[m.index(f, 0)],
                            &m.translations[m.index(f, 0)], pos.data(),
                            rot.data());

@@ -65,12 +65,14 @@ void ExtractWindow(const PreparedTake& take, int start, int num_frames,
 // Empty when the take is shorter than the window.
 std::vector<int> WindowStarts(int take_frames, int window_frames, int stride);
 
-// Back from features to a motion on `skeleton` (in the canonical frame):
+// Back from features to a motion on `skeleton` (in the features' frame):
 // rotations by Gram–Schmidt from 6D, the reference joint placed at the
-// feature position, the root at the origin when it is not the reference,
-// other joints at their rest offsets.
-Motion MotionFromFeatures(const Skeleton& skeleton, const FeatureLayout& layout,
-                          double fps, const float* features, int num_frames);
+// feature position, the root at `root_translation` (dataset units) when it
+// is not the reference, other joints at their rest offsets.
+Motion MotionFromFeatures(
+    const Skeleton& skeleton, const FeatureLayout& layout, double fps,
+    const float* features, int num_frames,
+    const Eigen::Vector3d& root_translation = Eigen::Vector3d::Zero());
 
 // Per-channel statistics for normalisation (std floored so that constant
 // channels stay finite).
