@@ -106,6 +106,7 @@ target_link_libraries(mocapdb_store PUBLIC mocapdb_features
 find_library(LZ4_LIBRARY lz4 REQUIRED)
 add_library(mocapdb_search STATIC
   engine/search/ann_index.cc
+  engine/search/ivf_adc.cc
   engine/search/pq_scan.cc
   engine/search/space_index.cc
 )

@@ -471,6 +471,7 @@ int main(int argc, char** argv) {
       variants.push_back({Space::kLatent, search::CodesMethod::kFlann, r});
     if (!codebook.empty()) {
       variants.push_back({Space::kCodes, search::CodesMethod::kAdc, -1});
+      variants.push_back({Space::kCodes, search::CodesMethod::kIvfAdc, -1});
       for (int r : a.reduced)
         variants.push_back({Space::kCodes, search::CodesMethod::kFlann, r});
     }
@@ -495,7 +496,8 @@ int main(int argc, char** argv) {
       const double index_mb = index->memory_bytes() / 1e6;
       ge->reset();  // one engine's copy of the windows at a time
       std::vector<double> scattered_ms;
-      if (v.space == Space::kLatent || v.method == search::CodesMethod::kAdc) {
+      if (v.space == Space::kLatent ||
+          v.method != search::CodesMethod::kFlann) {
         ModelWindows spread = Grow(real, codebook, size, 99, /*scatter=*/true);
         QueryEngineOptions so = go;
         so.windows_override = &spread;

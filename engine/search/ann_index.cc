@@ -8,12 +8,14 @@
 #include <flann/flann.hpp>
 #include <random>
 
+#include "engine/search/byte_io.h"
+#include "engine/search/pca.h"
+
 namespace mocapdb::search {
 
 namespace {
 
-using RowMatrix =
-    Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using RowMatrix = RowMatrixF;
 using Tree = flann::KDTreeIndex<flann::L2<float>>;
 
 constexpr char kAnnMagic[4] = {'A', 'N', 'N', '1'};
@@ -24,46 +26,6 @@ struct Chunk {
   std::vector<float> full;
   std::vector<float> reduced;  // empty when FLANN searches the full vectors
   std::size_t rows = 0;
-};
-
-class Writer {
- public:
-  template <typename T>
-  void Put(const T& v) {
-    out.append(reinterpret_cast<const char*>(&v), sizeof v);
-  }
-  void PutFloats(const std::vector<float>& v) {
-    Put<std::uint64_t>(v.size());
-    if (!v.empty())
-      out.append(reinterpret_cast<const char*>(v.data()), v.size() * 4);
-  }
-  std::string out;
-};
-
-class Reader {
- public:
-  explicit Reader(std::string_view in) : in_(in) {}
-  template <typename T>
-  bool Get(T* v) {
-    if (in_.size() - at_ < sizeof *v) return false;
-    std::memcpy(v, in_.data() + at_, sizeof *v);
-    at_ += sizeof *v;
-    return true;
-  }
-  // Bounded by the bytes left, never by the count read.
-  bool GetFloats(std::vector<float>* v) {
-    std::uint64_t n;
-    if (!Get(&n) || n > (in_.size() - at_) / 4) return false;
-    v->resize(n);
-    if (n > 0) std::memcpy(v->data(), in_.data() + at_, n * 4);
-    at_ += n * 4;
-    return true;
-  }
-  std::string_view Rest() const { return in_.substr(at_); }
-
- private:
-  std::string_view in_;
-  std::size_t at_ = 0;
 };
 
 }  // namespace
@@ -99,30 +61,10 @@ struct AnnIndex::Impl {
   }
 
   void FitProjection(const float* vectors, std::size_t n) {
-    // The covariance of up to 50,000 points is plenty for the directions.
-    const std::size_t sample = std::min<std::size_t>(n, 50000);
-    const std::size_t step = std::max<std::size_t>(1, n / sample);
-    Eigen::VectorXd m = Eigen::VectorXd::Zero(dim);
-    std::size_t used = 0;
-    for (std::size_t i = 0; i < n; i += step, ++used) {
-      m += Eigen::Map<const Eigen::VectorXf>(vectors + i * dim, dim)
-               .cast<double>();
-    }
-    m /= static_cast<double>(used);
-    Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(dim, dim);
-    for (std::size_t i = 0; i < n; i += step) {
-      const Eigen::VectorXd d =
-          Eigen::Map<const Eigen::VectorXf>(vectors + i * dim, dim)
-              .cast<double>() -
-          m;
-      cov.selfadjointView<Eigen::Lower>().rankUpdate(d);
-    }
-    cov = cov.selfadjointView<Eigen::Lower>();
-    Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(cov);
-    // Eigenvalues ascending: the last columns span the most variance.
-    const int r = params.reduced_dim;
-    mean = m.cast<float>();
-    basis = eig.eigenvectors().rightCols(r).rowwise().reverse().cast<float>();
+    PcaProjection p = FitPca([&](std::size_t i) { return vectors + i * dim; },
+                             n, dim, params.reduced_dim);
+    mean = std::move(p.mean);
+    basis = std::move(p.basis);
   }
 
   std::vector<Neighbor> Rerank(const float* query, const std::size_t* ids,
@@ -284,7 +226,7 @@ std::size_t AnnIndex::memory_bytes() const {
 
 Result<std::string> AnnIndex::Serialize() const {
   const Impl& m = *impl_;
-  Writer w;
+  ByteWriter w;
   w.out.append(kAnnMagic, 4);
   w.Put<std::int32_t>(m.dim);
   w.Put<std::int32_t>(m.params.reduced_dim);
@@ -297,8 +239,8 @@ Result<std::string> AnnIndex::Serialize() const {
   w.Put<double>(m.tuning.recall);
   w.Put<std::uint64_t>(m.rows.size());
   w.Put<std::uint64_t>(m.built);
-  w.PutFloats(std::vector<float>(m.mean.data(), m.mean.data() + m.mean.size()));
-  w.PutFloats(
+  w.PutArray(std::vector<float>(m.mean.data(), m.mean.data() + m.mean.size()));
+  w.PutArray(
       std::vector<float>(m.basis.data(), m.basis.data() + m.basis.size()));
   char* buffer = nullptr;
   std::size_t length = 0;
@@ -328,7 +270,7 @@ Result<std::unique_ptr<AnnIndex>> AnnIndex::Deserialize(std::string_view bytes,
   if (bytes.size() < 4 || std::memcmp(bytes.data(), kAnnMagic, 4) != 0) {
     return corrupt("does not start with its magic");
   }
-  Reader r(bytes.substr(4));
+  ByteReader r(bytes.substr(4));
   auto impl = std::make_unique<Impl>();
   std::int32_t d, reduced, trees, checks, rerank, k, samples;
   std::uint64_t indexed, built;
@@ -336,8 +278,8 @@ Result<std::unique_ptr<AnnIndex>> AnnIndex::Deserialize(std::string_view bytes,
   if (!r.Get(&d) || !r.Get(&reduced) || !r.Get(&trees) || !r.Get(&checks) ||
       !r.Get(&rerank) || !r.Get(&k) || !r.Get(&samples) ||
       !r.Get(&impl->tuning.target_recall) || !r.Get(&impl->tuning.recall) ||
-      !r.Get(&indexed) || !r.Get(&built) || !r.GetFloats(&mean) ||
-      !r.GetFloats(&basis)) {
+      !r.Get(&indexed) || !r.Get(&built) || !r.GetArray(&mean) ||
+      !r.GetArray(&basis)) {
     return corrupt("is truncated");
   }
   if (d != dim) {

@@ -26,9 +26,9 @@ struct AnnParams {
   // latents grown to 100k windows (results/query.md): recall@10 0.978 at
   // 0.66 ms, against 0.928 for all 512 and 0.980 at 1.38 ms for 64.
   int reduced_dim = 32;
-  int trees = 4;        // randomised kd-trees
-  int checks = 64;      // leaves visited per query (FLANN "checks")
-  int rerank = 4;       // candidates re-scored exactly: rerank * k
+  int trees = 4;    // randomised kd-trees
+  int checks = 64;  // leaves visited per query (FLANN "checks")
+  int rerank = 4;   // candidates re-scored exactly: rerank * k
 };
 
 // What Tune() measured, kept in the index file.

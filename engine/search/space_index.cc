@@ -7,6 +7,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <sstream>
 
 namespace mocapdb::search {
@@ -161,21 +162,8 @@ class AdcSpaceIndex : public SpaceIndex {
   }
   // The reference: blocked exact L2 over the materialised codebook vectors.
   std::vector<SpaceHit> SearchExact(const float* q, int k) const override {
-    const int kf = scanner_.keyframes(), dim = kf * scanner_.channels();
-    TopK top(k);
-    constexpr std::size_t kBlock = 4096;
-    for (std::size_t b = 0; b < size(); b += kBlock) {
-      const std::size_t rows = std::min(kBlock, size() - b);
-      const std::vector<float> v =
-          scanner_.Materialise(codes_.data() + b * kf, rows);
-      const std::vector<float> norms = SquaredNorms(v.data(), rows, dim);
-      const std::vector<std::vector<Neighbor>> found =
-          ExactKnn(v.data(), norms.data(), rows, dim, q, 1, k);
-      for (const Neighbor& n : found[0]) {
-        top.Push(static_cast<std::int64_t>(b) + n.point, n.distance_sq);
-      }
-    }
-    return ToHits(top.Take());
+    return ToHits(
+        ExactOverCodebookVectors(scanner_, codes_.data(), size(), q, k));
   }
   std::size_t size() const override {
     return codes_.size() / scanner_.keyframes();
@@ -197,20 +185,117 @@ class AdcSpaceIndex : public SpaceIndex {
   int threads_;
 };
 
-// Builds, tunes and (when allowed) saves a FLANN index over `vectors`.
-Result<std::unique_ptr<AnnIndex>> BuildAnn(const std::vector<float>& vectors,
-                                           std::size_t n, int dim,
-                                           const IndexOptions& o) {
-  Result<std::unique_ptr<AnnIndex>> ann =
-      AnnIndex::Build(vectors.data(), n, dim, o.ann, o.seed);
-  if (!ann.ok()) return ann.status();
-  Result<AnnTuning> t =
-      (*ann)->Tune(10, o.target_recall, o.tune_queries, o.seed);
-  if (!t.ok()) return t.status();
-  return ann;
+class IvfSpaceIndex : public SpaceIndex {
+ public:
+  explicit IvfSpaceIndex(std::unique_ptr<IvfAdcIndex> ivf)
+      : ivf_(std::move(ivf)) {}
+  Space space() const override { return Space::kCodes; }
+  std::string method() const override { return "ivf-adc"; }
+  std::vector<SpaceHit> Search(const float* q, int k) const override {
+    return ToHits(ivf_->Search(q, k));
+  }
+  std::vector<SpaceHit> SearchExact(const float* q, int k) const override {
+    return ToHits(ivf_->SearchExact(q, k));
+  }
+  std::size_t size() const override { return ivf_->size(); }
+  std::size_t memory_bytes() const override { return ivf_->memory_bytes(); }
+  std::string describe() const override {
+    const IvfParams& p = ivf_->params();
+    const AnnTuning& t = ivf_->tuning();
+    std::ostringstream s;
+    s << "inverted file, " << p.lists << " lists (k-means on PCA "
+      << p.reduced_dim << "), " << p.probes
+      << " probed, asymmetric-distance scan of their codes; recall@" << t.k
+      << " " << t.recall << " on " << t.sample_queries << " sample queries";
+    return s.str();
+  }
+
+ private:
+  std::unique_ptr<IvfAdcIndex> ivf_;
+};
+
+// One index kind's part in the file life cycle: load a payload over all n
+// windows (returning the window count at its last build), build afresh, or
+// serialise what is held.
+struct IndexKind {
+  std::function<Result<std::size_t>(std::string_view payload)> load;
+  std::function<Status()> build;
+  std::function<Result<std::string>()> serialize;
+};
+
+// Loads `file` when it is this model's and space's, current and not grown
+// past twice its build size; otherwise builds. Saves what changed.
+Status LoadOrBuild(const std::string& file, const std::string& what,
+                   Space space, std::uint32_t method, std::int64_t model_id,
+                   const ModelWindows& w, const IndexOptions& o,
+                   const IndexKind& kind, std::vector<std::string>* notes) {
+  const std::size_t n = w.size();
+  bool loaded = false, must_save = false;
+  std::size_t saved_windows = 0;
+  std::ifstream in(file, std::ios::binary);
+  if (in) {
+    std::string bytes((std::istreambuf_iterator<char>(in)),
+                      std::istreambuf_iterator<char>());
+    Result<FileHeader> h = ParseIndexFile(bytes);
+    std::string problem;
+    if (!h.ok()) {
+      problem = h.status().message();
+    } else if (h->space != static_cast<std::uint32_t>(space) ||
+               h->model_id != model_id || h->method != method) {
+      problem = "it belongs to another model, space or method";
+    } else if (h->windows > n ||
+               IdsHash(w.window_ids, h->windows) != h->ids_hash) {
+      problem = "stale: windows were replaced or removed since it was built";
+    } else {
+      Result<std::size_t> built = kind.load(h->payload);
+      if (!built.ok()) {
+        problem = built.status().message();
+      } else if (n > 2 * *built) {
+        problem = "grown from " + std::to_string(*built) + " to " +
+                  std::to_string(n) + " windows since its last build";
+      } else {
+        loaded = true;
+        saved_windows = h->windows;
+      }
+    }
+    if (!loaded)
+      notes->push_back(file + ": " + problem + "; rebuilding the " + what);
+  } else {
+    notes->push_back("building the " + what + " (" + std::to_string(n) +
+                     " windows)");
+  }
+  if (!loaded) {
+    if (Status s = kind.build(); !s.ok()) return s;
+    must_save = true;
+  } else if (n > saved_windows) {
+    must_save = true;  // the windows added since were appended on load
+  }
+  if (must_save && o.write) {
+    Result<std::string> payload = kind.serialize();
+    if (!payload.ok()) return payload.status();
+    std::string out(kIndexMagic, 8);
+    Put<std::uint32_t>(&out, kIndexFormatVersion);
+    Put<std::uint32_t>(&out, static_cast<std::uint32_t>(space));
+    Put<std::uint32_t>(&out, method);
+    Put<std::int64_t>(&out, model_id);
+    Put<std::uint64_t>(&out, n);
+    Put<std::uint64_t>(&out, IdsHash(w.window_ids, n));
+    Put<std::uint64_t>(&out, payload->size());
+    out += *payload;
+    Put<std::uint64_t>(&out, XXH64(out.data(), out.size(), 0));
+    if (Status s = WriteFileAtomically(file, out); !s.ok()) {
+      notes->push_back(s.message() + "; the index is kept in memory only");
+    }
+  }
+  return Status::Ok();
 }
 
 }  // namespace
+
+CodesMethod ResolveCodesMethod(const IndexOptions& o, std::size_t n) {
+  if (o.codes_method != CodesMethod::kAuto) return o.codes_method;
+  return n >= o.ivf_min_windows ? CodesMethod::kIvfAdc : CodesMethod::kAdc;
+}
 
 Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
     const std::string& library_path, std::int64_t model_id, Space space,
@@ -222,6 +307,15 @@ Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
     return NotFound("model " + std::to_string(model_id) +
                     " has encoded no windows yet; run 'mocapdb reindex'");
   }
+  const std::string dir = o.dir.empty() ? IndexDir(library_path) : o.dir;
+  const std::string file = IndexFile(dir, model_id, space);
+  const std::string what = std::string(SpaceName(space)) + " index of model " +
+                           std::to_string(model_id);
+  // Latent indexes are always FLANN; codes ones record the method.
+  const CodesMethod codes_method = ResolveCodesMethod(o, n);
+  const std::uint32_t method = static_cast<std::uint32_t>(
+      space == Space::kLatent ? CodesMethod::kFlann : codes_method);
+
   std::vector<float> materialised;
   const std::vector<float>* vectors = &w.latents;
   if (space == Space::kCodes) {
@@ -238,82 +332,62 @@ Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
       }
     }
     PqScanner scanner(codebook, cb_size, c, kf);
-    if (o.codes_method == CodesMethod::kAdc) {
+    if (codes_method == CodesMethod::kAdc) {
       return std::unique_ptr<SpaceIndex>(
           new AdcSpaceIndex(std::move(scanner), w.codes, o.threads));
+    }
+    if (codes_method == CodesMethod::kIvfAdc) {
+      std::unique_ptr<IvfAdcIndex> ivf;
+      IndexKind kind;
+      kind.load = [&](std::string_view payload) -> Result<std::size_t> {
+        auto r = IvfAdcIndex::Deserialize(payload, scanner, w.codes.data(), n);
+        if (!r.ok()) return r.status();
+        ivf = std::move(*r);
+        return ivf->size_at_build();
+      };
+      kind.build = [&]() -> Status {
+        auto r = IvfAdcIndex::Build(scanner, w.codes.data(), n, o.ivf, o.seed);
+        if (!r.ok()) return r.status();
+        ivf = std::move(*r);
+        // Tuned with the windows' own latents as queries: a query is a
+        // window's continuous latents, not its codebook vectors.
+        ivf->Tune(10, o.target_recall, o.tune_queries, o.seed,
+                  w.latents.size() == n * dim ? w.latents.data() : nullptr);
+        return Status::Ok();
+      };
+      kind.serialize = [&]() { return ivf->Serialize(); };
+      if (Status s = LoadOrBuild(file, what, space, method, model_id, w, o,
+                                 kind, notes);
+          !s.ok()) {
+        return s;
+      }
+      return std::unique_ptr<SpaceIndex>(new IvfSpaceIndex(std::move(ivf)));
     }
     materialised = scanner.Materialise(w.codes.data(), n);
     vectors = &materialised;
   }
 
-  const std::string dir = o.dir.empty() ? IndexDir(library_path) : o.dir;
-  const std::string file = IndexFile(dir, model_id, space);
-  const std::string what = std::string(SpaceName(space)) + " index of model " +
-                           std::to_string(model_id);
-  // Latent indexes are always FLANN; codes ones record the method.
-  const std::uint32_t method =
-      space == Space::kLatent ? static_cast<std::uint32_t>(CodesMethod::kFlann)
-                              : static_cast<std::uint32_t>(o.codes_method);
   std::unique_ptr<AnnIndex> ann;
-  std::size_t saved_windows = 0;
-  bool must_save = false;
-  std::ifstream in(file, std::ios::binary);
-  if (in) {
-    std::string bytes((std::istreambuf_iterator<char>(in)),
-                      std::istreambuf_iterator<char>());
-    Result<FileHeader> h = ParseIndexFile(bytes);
-    std::string problem;
-    if (!h.ok()) {
-      problem = h.status().message();
-    } else if (h->space != static_cast<std::uint32_t>(space) ||
-               h->model_id != model_id || h->method != method) {
-      problem = "it belongs to another model or space";
-    } else if (h->windows > n ||
-               IdsHash(w.window_ids, h->windows) != h->ids_hash) {
-      problem = "stale: windows were replaced or removed since it was built";
-    } else {
-      Result<std::unique_ptr<AnnIndex>> loaded =
-          AnnIndex::Deserialize(h->payload, vectors->data(), n, dim);
-      if (!loaded.ok()) {
-        problem = loaded.status().message();
-      } else if (n > 2 * (*loaded)->size_at_build()) {
-        problem = "grown from " + std::to_string((*loaded)->size_at_build()) +
-                  " to " + std::to_string(n) + " windows since its last build";
-      } else {
-        ann = std::move(*loaded);
-        saved_windows = h->windows;
-      }
-    }
-    if (!ann)
-      notes->push_back(file + ": " + problem + "; rebuilding the " + what);
-  } else {
-    notes->push_back("building the " + what + " (" + std::to_string(n) +
-                     " windows)");
-  }
-  if (!ann) {
-    Result<std::unique_ptr<AnnIndex>> built = BuildAnn(*vectors, n, dim, o);
-    if (!built.ok()) return built.status();
-    ann = std::move(*built);
-    must_save = true;
-  } else if (n > saved_windows) {
-    must_save = true;  // the windows added since were appended on load
-  }
-  if (must_save && o.write) {
-    Result<std::string> payload = ann->Serialize();
-    if (!payload.ok()) return payload.status();
-    std::string out(kIndexMagic, 8);
-    Put<std::uint32_t>(&out, kIndexFormatVersion);
-    Put<std::uint32_t>(&out, static_cast<std::uint32_t>(space));
-    Put<std::uint32_t>(&out, method);
-    Put<std::int64_t>(&out, model_id);
-    Put<std::uint64_t>(&out, n);
-    Put<std::uint64_t>(&out, IdsHash(w.window_ids, n));
-    Put<std::uint64_t>(&out, payload->size());
-    out += *payload;
-    Put<std::uint64_t>(&out, XXH64(out.data(), out.size(), 0));
-    if (Status s = WriteFileAtomically(file, out); !s.ok()) {
-      notes->push_back(s.message() + "; the index is kept in memory only");
-    }
+  IndexKind kind;
+  kind.load = [&](std::string_view payload) -> Result<std::size_t> {
+    auto r = AnnIndex::Deserialize(payload, vectors->data(), n, dim);
+    if (!r.ok()) return r.status();
+    ann = std::move(*r);
+    return ann->size_at_build();
+  };
+  kind.build = [&]() -> Status {
+    auto r = AnnIndex::Build(vectors->data(), n, dim, o.ann, o.seed);
+    if (!r.ok()) return r.status();
+    ann = std::move(*r);
+    Result<AnnTuning> t =
+        ann->Tune(10, o.target_recall, o.tune_queries, o.seed);
+    return t.ok() ? Status::Ok() : t.status();
+  };
+  kind.serialize = [&]() { return ann->Serialize(); };
+  if (Status s =
+          LoadOrBuild(file, what, space, method, model_id, w, o, kind, notes);
+      !s.ok()) {
+    return s;
   }
   return std::unique_ptr<SpaceIndex>(
       new FlannSpaceIndex(space, std::move(ann)));
@@ -326,10 +400,10 @@ Result<std::vector<std::string>> UpdateSearchIndexes(
   if (!w.ok()) return w.status();
   std::vector<std::string> notes;
   if (w->size() == 0) return notes;
-  // Only FLANN indexes have files; the ADC scan reads the codes as they are.
+  // The full ADC scan has no file: it reads the codes as they are.
   std::vector<Space> spaces = {Space::kLatent};
-  if (options.codes_method == CodesMethod::kFlann && !codebook.empty() &&
-      !w->codes.empty()) {
+  if (ResolveCodesMethod(options, w->size()) != CodesMethod::kAdc &&
+      !codebook.empty() && !w->codes.empty()) {
     spaces.push_back(Space::kCodes);
   }
   for (Space space : spaces) {

@@ -1,12 +1,15 @@
 // The search indexes of one model: one per space.
 //  - latent: each window's KF x C continuous latents, concatenated;
 //  - codes: each window's codebook vectors, scored from its uint16 codes by
-//    an asymmetric-distance scan (PqScanner), or by a FLANN index over the
+//    an asymmetric-distance scan (PqScanner) of every window, or of the
+//    nearest lists of an inverted file (IvfAdcIndex) in large libraries;
+//    or, for the benchmark's comparison, by a FLANN index over the
 //    materialised codebook vectors (CodesMethod::kFlann).
-// FLANN indexes live in files next to the library (IndexDir); their vectors
-// come from SQLite. A missing, stale or corrupt file is rebuilt with a note;
-// windows added since it was saved are appended, with a full rebuild once
-// the index has grown past twice its size at the last build.
+// FLANN indexes and inverted files live in files next to the library
+// (IndexDir); their vectors and codes come from SQLite. A missing, stale or
+// corrupt file is rebuilt with a note; windows added since it was saved are
+// appended, with a full rebuild once the index has grown past twice its size at
+// the last build.
 #pragma once
 
 #include <cstdint>
@@ -16,6 +19,7 @@
 
 #include "engine/base/status.h"
 #include "engine/search/ann_index.h"
+#include "engine/search/ivf_adc.h"
 #include "engine/search/pq_scan.h"
 #include "engine/store/library.h"
 
@@ -25,7 +29,10 @@ enum class Space { kLatent, kCodes };
 const char* SpaceName(Space space);
 Result<Space> ParseSpace(const std::string& name);
 
-enum class CodesMethod { kAdc = 0, kFlann = 1 };
+// How the codes space is searched. The first three are recorded in index
+// files; kAuto picks the full scan below IndexOptions::ivf_min_windows and
+// the inverted file from there.
+enum class CodesMethod { kAdc = 0, kFlann = 1, kIvfAdc = 2, kAuto = 3 };
 
 // Index file: "MCDBIDX1", format version (uint32), space (uint32), method
 // (uint32), model id (int64), window count (uint64), XXH64 of those windows'
@@ -40,10 +47,18 @@ struct IndexOptions {
   double target_recall = 0.97;  // tuned on build, margin over the 0.95 goal
   int tune_queries = 200;
   std::uint64_t seed = 1;
-  CodesMethod codes_method = CodesMethod::kAdc;
+  CodesMethod codes_method = CodesMethod::kAuto;
+  // The full ADC scan is exact and needs no file; past 100,000 windows it
+  // costs over 1 ms a query window, rising linearly (4.3 ms at 1M,
+  // results/query.md), and the inverted file takes over.
+  std::size_t ivf_min_windows = 100000;
   AnnParams ann;    // checks are tuned at build
+  IvfParams ivf;    // probes are tuned at build
   int threads = 2;  // for the ADC scan
 };
+
+// The codes method `options` gives for n windows (kAuto resolved).
+CodesMethod ResolveCodesMethod(const IndexOptions& options, std::size_t n);
 
 // "<library>.index": where a library's index files are kept.
 std::string IndexDir(const std::string& library_path);
@@ -59,14 +74,14 @@ class SpaceIndex {
  public:
   virtual ~SpaceIndex() = default;
   virtual Space space() const = 0;
-  virtual std::string method() const = 0;  // "flann", "adc"
+  virtual std::string method() const = 0;  // "flann", "adc", "ivf-adc"
   // query: the window's latents, KF x C.
   virtual std::vector<SpaceHit> Search(const float* query, int k) const = 0;
   virtual std::vector<SpaceHit> SearchExact(const float* query,
                                             int k) const = 0;
   virtual std::size_t size() const = 0;
   virtual std::size_t memory_bytes() const = 0;
-  // What the FLANN parameters are and how they were measured ("" for ADC).
+  // The method, its parameters and how they were measured.
   virtual std::string describe() const = 0;
 };
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -10,6 +11,7 @@
 #include "engine/eval/retrieval_metrics.h"
 #include "engine/search/ann_index.h"
 #include "engine/search/exact_search.h"
+#include "engine/search/ivf_adc.h"
 #include "engine/search/pq_scan.h"
 #include "engine/search/space_index.h"
 
@@ -203,6 +205,156 @@ TEST(AnnIndex, AddedPointsAreFound) {
   EXPECT_GE(self, 990);
 }
 
+// ---- inverted file over the codes ---------------------------------------
+
+// Windows of product-quantised motion: each a copy of one of `motifs`
+// prototype code sequences with a fifth of its codes re-drawn, like takes
+// that repeat a few movements. Queries (continuous latents) are a window's
+// codebook vectors plus noise.
+struct CodedSet {
+  static constexpr int kKf = 8, kC = 8, kCb = 256;
+  std::vector<float> codebook;
+  std::vector<std::uint16_t> codes;
+  std::mt19937_64 rng{17};
+
+  CodedSet() {
+    std::normal_distribution<float> g(0, 1);
+    codebook.resize(kCb * kC);
+    for (float& x : codebook) x = g(rng);
+    for (int m = 0; m < 300; ++m) {
+      for (int k = 0; k < kKf; ++k)
+        motifs.push_back(static_cast<std::uint16_t>(rng() % kCb));
+    }
+  }
+  std::vector<std::uint16_t> Draw(std::size_t n) {
+    std::vector<std::uint16_t> out(n * kKf);
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::size_t m = rng() % (motifs.size() / kKf);
+      for (int k = 0; k < kKf; ++k) {
+        out[i * kKf + k] = rng() % 5 == 0
+                               ? static_cast<std::uint16_t>(rng() % kCb)
+                               : motifs[m * kKf + k];
+      }
+    }
+    return out;
+  }
+  std::vector<float> Queries(const std::vector<std::uint16_t>& of) {
+    std::normal_distribution<float> g(0, 0.3f);
+    std::vector<float> q = Scanner().Materialise(of.data(), of.size() / kKf);
+    for (float& x : q) x += g(rng);
+    return q;
+  }
+  PqScanner Scanner() const { return PqScanner(codebook, kCb, kC, kKf); }
+  std::vector<std::uint16_t> motifs;
+};
+
+TEST(IvfAdc, TunedProbesReachTheTargetRecallOnNewQueries) {
+  CodedSet set;
+  const std::size_t n = 40000;
+  const std::vector<std::uint16_t> codes = set.Draw(n);
+  const std::vector<float> own = set.Queries(codes);  // tuning queries
+  auto index =
+      IvfAdcIndex::Build(set.Scanner(), codes.data(), n, IvfParams{}, 1);
+  ASSERT_TRUE(index.ok()) << index.status().message();
+  IvfAdcIndex& ivf = **index;
+  EXPECT_EQ(ivf.params().lists, 256);  // about sqrt(40,000), a power of two
+  EXPECT_LT(ivf.largest_list(), n / 20) << "the k-means left lists unbalanced";
+  const AnnTuning t = ivf.Tune(10, 0.97, 200, 2, own.data());
+  EXPECT_GE(t.recall, 0.97);
+  // It must prune: a quarter of the lists at most on this data.
+  EXPECT_LE(ivf.params().probes, ivf.params().lists / 4);
+
+  const std::vector<float> q = set.Queries(set.Draw(200));  // not indexed
+  const int dim = CodedSet::kKf * CodedSet::kC;
+  double recall = 0;
+  for (int i = 0; i < 200; ++i) {
+    const float* x = q.data() + i * dim;
+    const auto exact = ivf.SearchExact(x, 10);
+    const auto got = ivf.Search(x, 10);
+    ASSERT_EQ(got.size(), 10u);
+    recall += RecallAtK(exact, got);
+    // The full scan is the exact answer, and what is found is scored exactly.
+    EXPECT_DOUBLE_EQ(RecallAtK(exact, ivf.SearchFull(x, 10)), 1.0);
+    const std::vector<float> v = set.Scanner().Materialise(
+        codes.data() + got[0].point * CodedSet::kKf, 1);
+    float d = 0;
+    for (int j = 0; j < dim; ++j) d += (v[j] - x[j]) * (v[j] - x[j]);
+    EXPECT_NEAR(got[0].distance_sq, d, 1e-4 * d);
+  }
+  std::printf("IVF: %d lists, %d probed, tuned recall %.3f, new queries %.3f\n",
+              ivf.params().lists, ivf.params().probes, t.recall, recall / 200);
+  EXPECT_GE(recall / 200, 0.95);
+}
+
+TEST(IvfAdc, SerialisedListsGiveTheSameAnswersAndAddedWindowsAreFound) {
+  CodedSet set;
+  const std::vector<std::uint16_t> codes = set.Draw(6000);
+  const int kf = CodedSet::kKf, dim = kf * CodedSet::kC;
+  IvfParams p;
+  p.probes = 6;
+  auto index = IvfAdcIndex::Build(set.Scanner(), codes.data(), 5000, p, 1);
+  ASSERT_TRUE(index.ok());
+  auto bytes = (*index)->Serialize();
+  ASSERT_TRUE(bytes.ok());
+  // Loaded over more windows than it was saved with: the rest are added.
+  auto loaded =
+      IvfAdcIndex::Deserialize(*bytes, set.Scanner(), codes.data(), 6000);
+  ASSERT_TRUE(loaded.ok()) << loaded.status().message();
+  EXPECT_EQ((*loaded)->size(), 6000u);
+  EXPECT_EQ((*loaded)->size_at_build(), 5000u);
+  ASSERT_TRUE((*index)->size() == 5000u);
+  (*index)->Add(codes.data() + 5000 * kf, 1000);
+  const std::vector<float> q = set.Queries(set.Draw(50));
+  for (int i = 0; i < 50; ++i) {
+    const auto a = (*index)->Search(q.data() + i * dim, 10);
+    const auto b = (*loaded)->Search(q.data() + i * dim, 10);
+    ASSERT_EQ(a.size(), b.size());
+    for (std::size_t j = 0; j < a.size(); ++j)
+      EXPECT_EQ(a[j].point, b[j].point);
+  }
+  // An added window queried by its own codebook vectors is at distance 0.
+  const std::vector<float> own =
+      set.Scanner().Materialise(codes.data() + 5000 * kf, 1000);
+  for (int i = 0; i < 1000; i += 10) {
+    const auto hits = (*loaded)->Search(own.data() + i * dim, 1);
+    ASSERT_EQ(hits.size(), 1u);
+    EXPECT_NEAR(hits[0].distance_sq, 0, 1e-3);
+  }
+}
+
+TEST(IvfAdc, MalformedBytesAreRefusedNotTrusted) {
+  CodedSet set;
+  const std::vector<std::uint16_t> codes = set.Draw(3000);
+  auto index =
+      IvfAdcIndex::Build(set.Scanner(), codes.data(), 3000, IvfParams{}, 1);
+  ASSERT_TRUE(index.ok());
+  const std::string bytes = *(*index)->Serialize();
+  const auto open = [&](const std::string& b, std::size_t n = 3000) {
+    return IvfAdcIndex::Deserialize(b, set.Scanner(), codes.data(), n).status();
+  };
+  EXPECT_TRUE(open(bytes).ok());
+  EXPECT_EQ(open(bytes, 2999).code(), StatusCode::kCorrupt);  // fewer windows
+  for (std::size_t cut : {std::size_t{3}, std::size_t{40}, bytes.size() - 1}) {
+    const Status s = open(bytes.substr(0, cut));
+    EXPECT_EQ(s.code(), StatusCode::kCorrupt) << cut;
+  }
+  // The last window's list (the final uint32) pointed past the lists.
+  std::string bad = bytes;
+  const std::uint32_t huge = 1u << 30;
+  std::memcpy(&bad[bad.size() - 4], &huge, 4);
+  EXPECT_NE(open(bad).message().find("a list it does not have"),
+            std::string::npos)
+      << open(bad).message();
+  // Another code layout (a model with a different codebook size).
+  std::vector<float> other(128 * CodedSet::kC, 0.5f);
+  EXPECT_EQ(IvfAdcIndex::Deserialize(
+                bytes, PqScanner(other, 128, CodedSet::kC, CodedSet::kKf),
+                codes.data(), 3000)
+                .status()
+                .code(),
+            StatusCode::kCorrupt);
+}
+
 // ---- index files --------------------------------------------------------
 
 ModelWindows FakeWindows(std::size_t n, std::int64_t first_id,
@@ -320,6 +472,56 @@ TEST_F(IndexFiles, GrowthIsAppendedUntilTwiceTheBuildSize) {
   const std::string n = Joined(Open(w));
   EXPECT_NE(n.find("grown from 400 to 900 windows"), std::string::npos) << n;
   EXPECT_TRUE(Open(w).empty());
+}
+
+// The codes space in a large library: an inverted file, kept like the
+// FLANN ones; below the size threshold, the plain scan and no file.
+TEST_F(IndexFiles, CodesSpaceUsesAnInvertedFilePastTheThreshold) {
+  CodedSet set;
+  ModelWindows w = FakeWindows(3000, 1, 1);
+  w.keyframes = CodedSet::kKf;
+  w.channels = CodedSet::kC;
+  w.codes = set.Draw(3000);
+  w.latents = set.Queries(w.codes);
+  const auto open = [&](const IndexOptions& o, std::string* method) {
+    std::vector<std::string> notes;
+    auto index = OpenSpaceIndex(dir_ + "/lib.db", 3, Space::kCodes, w,
+                                set.codebook, o, &notes);
+    EXPECT_TRUE(index.ok()) << index.status().message();
+    if (index.ok()) *method = (*index)->method();
+    return Joined(notes);
+  };
+  const std::string file = IndexFile(dir_, 3, Space::kCodes);
+  std::string method;
+  EXPECT_EQ(open(options_, &method), "");
+  EXPECT_EQ(method, "adc");
+  EXPECT_FALSE(std::filesystem::exists(file));
+
+  IndexOptions large = options_;
+  large.ivf_min_windows = 2000;
+  std::string n = open(large, &method);
+  EXPECT_EQ(method, "ivf-adc");
+  EXPECT_NE(n.find("building the codes index of model 3"), std::string::npos)
+      << n;
+  ASSERT_TRUE(std::filesystem::exists(file));
+  EXPECT_EQ(open(large, &method), "");  // reused
+  // A FLANN file of the same space is another method: rebuilt, not misread.
+  IndexOptions flann = options_;
+  flann.codes_method = CodesMethod::kFlann;
+  n = open(flann, &method);
+  EXPECT_EQ(method, "flann");
+  EXPECT_NE(n.find("another model, space or method"), std::string::npos) << n;
+  n = open(large, &method);
+  EXPECT_NE(n.find("rebuilding"), std::string::npos) << n;
+  // Damaged: rebuilt with the reason.
+  {
+    std::fstream f(file, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(100);
+    f.put('\x7f');
+  }
+  n = open(large, &method);
+  EXPECT_NE(n.find("checksum mismatch"), std::string::npos) << n;
+  EXPECT_EQ(method, "ivf-adc");
 }
 
 TEST_F(IndexFiles, AnotherModelsFileIsNotUsed) {
