@@ -449,16 +449,20 @@ int main(int argc, char** argv) {
   ModelWindows real = *e.library().LoadModelWindows(e.model_id());
   const std::vector<float> q = QueryWindows(e, a.queries, 7);
   const int dim = real.keyframes * real.channels;
+  const auto cuts2 = MakeCuts(e, 2.0, a.queries, 22);
   const auto cuts4 = MakeCuts(e, 4.0, a.queries, 21);
+  const auto cuts8 = MakeCuts(e, 8.0, a.queries, 23);
   md << "\n## Synthetic growth (perturbed copies)\n\n"
      << "Per query window, " << q.size() / dim << " real query windows; "
-     << "pipeline = the whole 4 s query (encode, search, vote, refine).\n\n"
+     << "a whole query = encode, search, vote, refine (2, 4 and 8 s "
+        "cuts).\n\n"
      << "The last column re-points every copy at a random take (see Grow): "
         "the query's candidates then spread over the library as among real "
         "windows, which is what refinement costs.\n\n"
      << "| windows | space | method | build s | index MB | recall@10 | "
-        "search | exact | speed-up | 4 s query | 4 s query, scattered |\n"
-     << "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+        "search | exact | speed-up | 2 s query | 4 s query | 8 s query | "
+        "4 s query, scattered |\n"
+     << "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
   for (std::size_t size : a.sizes) {
     ModelWindows grown = Grow(real, codebook, size, 99);
     struct Variant {
@@ -492,27 +496,36 @@ int main(int argc, char** argv) {
       const PerWindow ap = TimeSearch(*index, q, dim, false, index);
       const PerWindow ex = TimeSearch(*index, q, dim, true);
       const Latency l = RunQueries(**ge, cuts4, v.space);
+      // FLANN over the codebook vectors is here for its recall and cost per
+      // window; its whole-query figures at other lengths add nothing.
+      const bool compared_only =
+          v.space == Space::kCodes && v.method == search::CodesMethod::kFlann;
+      std::vector<double> ms2, ms8;
+      if (!compared_only) {
+        ms2 = RunQueries(**ge, cuts2, v.space).total;
+        ms8 = RunQueries(**ge, cuts8, v.space).total;
+      }
       const std::string described = index->describe();
       const double index_mb = index->memory_bytes() / 1e6;
       ge->reset();  // one engine's copy of the windows at a time
       std::vector<double> scattered_ms;
-      if (v.space == Space::kLatent ||
-          v.method != search::CodesMethod::kFlann) {
+      if (!compared_only) {
         ModelWindows spread = Grow(real, codebook, size, 99, /*scatter=*/true);
         QueryEngineOptions so = go;
         so.windows_override = &spread;
         auto se = QueryEngine::Open(*db, so);
         if (se.ok()) scattered_ms = RunQueries(**se, cuts4, v.space).total;
       }
-      char row[640];
+      char row[900];
       std::snprintf(
           row, sizeof row,
-          "| %zu | %s | %s | %.1f | %.0f | %.3f | %s | %s | %.0fx | %s | %s "
-          "|\n",
+          "| %zu | %s | %s | %.1f | %.0f | %.3f | %s | %s | %.0fx | %s | %s | "
+          "%s | %s |\n",
           size, search::SpaceName(v.space), described.c_str(), build_s,
           index_mb, ap.recall, Ms(ap.ms).c_str(), Ms(ex.ms).c_str(),
           Percentile(ex.ms, 0.5) / std::max(1e-9, Percentile(ap.ms, 0.5)),
-          Ms(l.total).c_str(),
+          ms2.empty() ? "-" : Ms(ms2).c_str(), Ms(l.total).c_str(),
+          ms8.empty() ? "-" : Ms(ms8).c_str(),
           scattered_ms.empty() ? "-" : Ms(scattered_ms).c_str());
       md << row;
       std::fputs(row, stdout);
