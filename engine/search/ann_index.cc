@@ -167,30 +167,19 @@ Result<AnnTuning> AnnIndex::Tune(int k, double target, int samples,
   AnnTuning t;
   t.k = k;
   t.target_recall = target;
-  std::mt19937_64 rng(seed);
-  std::vector<std::size_t> picks;
-  for (int i = 0; i < samples && n > 1; ++i) picks.push_back(rng() % n);
+  const std::vector<std::size_t> picks = SampleQueryPoints(n, samples, seed);
   t.sample_queries = static_cast<int>(picks.size());
   // The exact answers once; each query's own point left out of both.
   std::vector<std::vector<Neighbor>> exact;
   for (std::size_t p : picks) {
-    std::vector<Neighbor> e = SearchExact(vector(p), k + 1);
-    std::erase_if(e, [&](const Neighbor& nb) {
-      return nb.point == static_cast<std::int64_t>(p);
-    });
-    e.resize(std::min<std::size_t>(e.size(), k));
-    exact.push_back(std::move(e));
+    exact.push_back(WithoutPoint(SearchExact(vector(p), k + 1), p, k));
   }
   for (int checks = 16;; checks *= 2) {
     impl_->params.checks = checks;
     double sum = 0;
     for (std::size_t i = 0; i < picks.size(); ++i) {
-      std::vector<Neighbor> a = Search(vector(picks[i]), k + 1);
-      std::erase_if(a, [&](const Neighbor& nb) {
-        return nb.point == static_cast<std::int64_t>(picks[i]);
-      });
-      a.resize(std::min<std::size_t>(a.size(), k));
-      sum += RecallAtK(exact[i], a);
+      sum += RecallAtK(
+          exact[i], WithoutPoint(Search(vector(picks[i]), k + 1), picks[i], k));
     }
     t.recall = picks.empty() ? 1 : sum / picks.size();
     if (t.recall >= target || static_cast<std::size_t>(checks) >= 2 * n ||

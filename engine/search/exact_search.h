@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <limits>
 #include <queue>
+#include <random>
 #include <vector>
 
 namespace mocapdb::search {
@@ -99,6 +100,25 @@ inline std::vector<std::vector<Neighbor>> ExactKnn(const float* base,
   out.reserve(nq);
   for (TopK& t : best) out.push_back(t.Take());
   return out;
+}
+
+// Tuning a structure queries it with its own points: up to `samples` of n
+// drawn by `seed` (repeats allowed; none when n < 2), and each answer read
+// without the query's own point, cut to k.
+inline std::vector<std::size_t> SampleQueryPoints(std::size_t n, int samples,
+                                                  std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::vector<std::size_t> picks;
+  for (int i = 0; i < samples && n > 1; ++i) picks.push_back(rng() % n);
+  return picks;
+}
+inline std::vector<Neighbor> WithoutPoint(std::vector<Neighbor> answer,
+                                          std::size_t self, int k) {
+  std::erase_if(answer, [&](const Neighbor& nb) {
+    return nb.point == static_cast<std::int64_t>(self);
+  });
+  answer.resize(std::min<std::size_t>(answer.size(), k));
+  return answer;
 }
 
 // Fraction of the exact top-k found by an approximate answer (recall@k).

@@ -262,9 +262,7 @@ AnnTuning IvfAdcIndex::Tune(int k, double target, int samples,
   AnnTuning t;
   t.k = k;
   t.target_recall = target;
-  std::mt19937_64 rng(seed);
-  std::vector<std::size_t> picks;
-  for (int i = 0; i < samples && n > 1; ++i) picks.push_back(rng() % n);
+  const std::vector<std::size_t> picks = SampleQueryPoints(n, samples, seed);
   t.sample_queries = static_cast<int>(picks.size());
   std::vector<float> q(picks.size() * dim);
   for (std::size_t i = 0; i < picks.size(); ++i) {
@@ -275,24 +273,17 @@ AnnTuning IvfAdcIndex::Tune(int k, double target, int samples,
             : m.scanner.Materialise(m.codes.data() + picks[i] * m.kf, 1);
     std::copy(v.begin(), v.end(), q.begin() + i * dim);
   }
-  const auto without_self = [&](std::vector<Neighbor> a, std::size_t self) {
-    std::erase_if(a, [&](const Neighbor& nb) {
-      return nb.point == static_cast<std::int64_t>(self);
-    });
-    a.resize(std::min<std::size_t>(a.size(), k));
-    return a;
-  };
   std::vector<std::vector<Neighbor>> exact;
   for (std::size_t i = 0; i < picks.size(); ++i) {
     exact.push_back(
-        without_self(SearchFull(q.data() + i * dim, k + 1), picks[i]));
+        WithoutPoint(SearchFull(q.data() + i * dim, k + 1), picks[i], k));
   }
   const auto recall = [&](int probes) {
     double sum = 0;
     for (std::size_t i = 0; i < picks.size(); ++i) {
-      sum += RecallAtK(
-          exact[i],
-          without_self(m.Search(q.data() + i * dim, k + 1, probes), picks[i]));
+      sum += RecallAtK(exact[i],
+                       WithoutPoint(m.Search(q.data() + i * dim, k + 1, probes),
+                                    picks[i], k));
     }
     return picks.empty() ? 1.0 : sum / picks.size();
   };

@@ -158,6 +158,20 @@ TEST(AnnIndex, TunedChecksReachTheTargetRecallOnNewQueries) {
   }
 }
 
+// Two indexes (an original and its serialised copy) give the same points
+// for every query.
+template <typename Index>
+void ExpectSameAnswers(const Index& a, const Index& b,
+                       const std::vector<float>& queries, int dim) {
+  for (std::size_t i = 0; i < queries.size() / dim; ++i) {
+    const auto x = a.Search(queries.data() + i * dim, 10);
+    const auto y = b.Search(queries.data() + i * dim, 10);
+    ASSERT_EQ(x.size(), y.size());
+    for (std::size_t j = 0; j < x.size(); ++j)
+      EXPECT_EQ(x[j].point, y[j].point);
+  }
+}
+
 TEST(AnnIndex, SerialisedTreesGiveTheSameAnswers) {
   const int dim = 32;
   const std::vector<float> v = Clustered(5000, dim, 40, 6);
@@ -170,14 +184,7 @@ TEST(AnnIndex, SerialisedTreesGiveTheSameAnswers) {
   ASSERT_TRUE(bytes.ok());
   auto loaded = AnnIndex::Deserialize(*bytes, v.data(), 5000, dim);
   ASSERT_TRUE(loaded.ok()) << loaded.status().message();
-  const std::vector<float> q = Clustered(50, dim, 40, 7);
-  for (int i = 0; i < 50; ++i) {
-    const auto a = (*index)->Search(q.data() + i * dim, 10);
-    const auto b = (*loaded)->Search(q.data() + i * dim, 10);
-    ASSERT_EQ(a.size(), b.size());
-    for (std::size_t j = 0; j < a.size(); ++j)
-      EXPECT_EQ(a[j].point, b[j].point);
-  }
+  ExpectSameAnswers(**index, **loaded, Clustered(50, dim, 40, 7), dim);
   // Fewer vectors than it was built over, or other dimensions: refused.
   EXPECT_EQ(AnnIndex::Deserialize(*bytes, v.data(), 4000, dim).status().code(),
             StatusCode::kCorrupt);
@@ -304,14 +311,7 @@ TEST(IvfAdc, SerialisedListsGiveTheSameAnswersAndAddedWindowsAreFound) {
   EXPECT_EQ((*loaded)->size_at_build(), 5000u);
   ASSERT_TRUE((*index)->size() == 5000u);
   (*index)->Add(codes.data() + 5000 * kf, 1000);
-  const std::vector<float> q = set.Queries(set.Draw(50));
-  for (int i = 0; i < 50; ++i) {
-    const auto a = (*index)->Search(q.data() + i * dim, 10);
-    const auto b = (*loaded)->Search(q.data() + i * dim, 10);
-    ASSERT_EQ(a.size(), b.size());
-    for (std::size_t j = 0; j < a.size(); ++j)
-      EXPECT_EQ(a[j].point, b[j].point);
-  }
+  ExpectSameAnswers(**index, **loaded, set.Queries(set.Draw(50)), dim);
   // An added window queried by its own codebook vectors is at distance 0.
   const std::vector<float> own =
       set.Scanner().Materialise(codes.data() + 5000 * kf, 1000);
