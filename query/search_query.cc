@@ -7,6 +7,7 @@
 #include <map>
 #include <mutex>
 #include <set>
+#include <unordered_map>
 
 #include "engine/model/features.h"
 #include "engine/model/keyframe_model.h"
@@ -206,11 +207,17 @@ Result<Motion> MapByJointNames(const Motion& motion, const Skeleton& target) {
   return out;
 }
 
+// A filter that leaves the nearest windows thin is searched exactly up to
+// this many allowed windows (about 25 ms a query window in the latent space).
+constexpr std::size_t kMaxExactFilterWindows = 50000;
+
 struct QueryEngine::Impl {
   std::unique_ptr<Library> library;
   std::unique_ptr<KeyframeModel> model;
   std::int64_t model_id = 0;
   ModelWindows windows;  // take ids and start frames (vectors freed)
+  // Window positions of each take, for searching inside a filter.
+  std::unordered_map<std::int64_t, std::vector<std::int64_t>> windows_of_take;
   std::map<std::int64_t, TakeInfo> takes;
   Skeleton model_skeleton;  // a library skeleton the model encodes
   std::map<Space, std::unique_ptr<SpaceIndex>> indexes;
@@ -322,6 +329,10 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
         path, impl->model_id, space, impl->windows, codebook, io, &impl->notes);
     if (!index.ok()) return index.status();
     impl->indexes[space] = std::move(*index);
+  }
+  for (std::size_t i = 0; i < impl->windows.size(); ++i) {
+    impl->windows_of_take[impl->windows.take_ids[i]].push_back(
+        static_cast<std::int64_t>(i));
   }
   // The indexes hold their own copies; keep only where each window is.
   impl->windows.latents = {};
@@ -488,6 +499,40 @@ Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
     auto& lists = found[space];
     for (std::size_t w = 0; w < starts.size(); ++w) {
       lists.push_back(index->Search(enc->latents.data() + w * kfc, per_window));
+    }
+  }
+  if (filtered) {
+    // A selective filter (a small session, a rare label) can leave few or
+    // none of the nearest windows overall. Then the windows it allows are
+    // searched exactly instead, when there are few enough of them.
+    std::size_t kept = 0, lists_n = 0;
+    for (const auto& [space, lists] : found) {
+      for (const std::vector<SpaceHit>& hits : lists) {
+        ++lists_n;
+        for (const SpaceHit& h : hits)
+          kept += allowed(m.windows.take_ids[h.point]);
+      }
+    }
+    if (kept <
+        lists_n * static_cast<std::size_t>(rq.neighbours_per_window) / 2) {
+      std::vector<std::int64_t> points;
+      for (const auto& [take, at] : m.windows_of_take) {
+        if (points.size() > kMaxExactFilterWindows) break;
+        if (allowed(take)) points.insert(points.end(), at.begin(), at.end());
+      }
+      if (!points.empty() && points.size() <= kMaxExactFilterWindows) {
+        std::sort(points.begin(), points.end());
+        for (auto& [space, lists] : found) {
+          const SpaceIndex* index = this->index(space);
+          for (std::size_t w = 0; w < starts.size(); ++w) {
+            lists[w] = index->SearchAmong(enc->latents.data() + w * kfc,
+                                          per_window, points);
+          }
+        }
+        out.notes.push_back(
+            "few of the nearest windows pass the filter: searched the " +
+            std::to_string(points.size()) + " windows it allows exactly");
+      }
     }
   }
   out.timings.search_ms = MsSince(t2);

@@ -161,6 +161,18 @@ std::vector<Neighbor> AnnIndex::SearchExact(const float* query, int k) const {
   return top.Take();
 }
 
+std::vector<Neighbor> AnnIndex::SearchAmong(
+    const float* query, int k, const std::vector<std::int64_t>& points) const {
+  TopK top(k);
+  const Eigen::Map<const Eigen::VectorXf> q(query, impl_->dim);
+  for (std::int64_t p : points) {
+    top.Push(p,
+             (Eigen::Map<const Eigen::VectorXf>(impl_->rows[p], impl_->dim) - q)
+                 .squaredNorm());
+  }
+  return top.Take();
+}
+
 Result<AnnTuning> AnnIndex::Tune(int k, double target, int samples,
                                  std::uint64_t seed) {
   const std::size_t n = size();

@@ -61,6 +61,9 @@ class AnnIndex {
   // space either way.
   std::vector<Neighbor> Search(const float* query, int k) const;
   std::vector<Neighbor> SearchExact(const float* query, int k) const;
+  // Exact, among `points` (each < size()) only.
+  std::vector<Neighbor> SearchAmong(
+      const float* query, int k, const std::vector<std::int64_t>& points) const;
 
   std::size_t size() const;
   int dim() const;

@@ -323,6 +323,13 @@ std::vector<Neighbor> IvfAdcIndex::SearchExact(const float* query,
                                   query, k);
 }
 
+std::vector<Neighbor> IvfAdcIndex::SearchAmong(
+    const float* query, int k, const std::vector<std::int64_t>& points) const {
+  const Impl& m = *impl_;
+  return m.scanner.ScanAmong(m.scanner.LookupTable(query), m.codes.data(),
+                             points, k);
+}
+
 std::size_t IvfAdcIndex::size() const { return impl_->assignment.size(); }
 std::size_t IvfAdcIndex::size_at_build() const { return impl_->built; }
 const IvfParams& IvfAdcIndex::params() const { return impl_->params; }

@@ -61,6 +61,9 @@ class IvfAdcIndex {
   std::vector<Neighbor> SearchFull(const float* query, int k) const;
   // The reference: blocked exact L2 over the materialised codebook vectors.
   std::vector<Neighbor> SearchExact(const float* query, int k) const;
+  // Exact, among `points` (each < size()) only.
+  std::vector<Neighbor> SearchAmong(
+      const float* query, int k, const std::vector<std::int64_t>& points) const;
 
   std::size_t size() const;
   std::size_t size_at_build() const;  // windows when the lists were built

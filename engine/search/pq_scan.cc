@@ -70,6 +70,19 @@ std::vector<Neighbor> PqScanner::Scan(const std::vector<float>& lut,
   return merged.Take();
 }
 
+std::vector<Neighbor> PqScanner::ScanAmong(
+    const std::vector<float>& lut, const std::uint16_t* codes,
+    const std::vector<std::int64_t>& points, int k) const {
+  TopK top(k);
+  for (std::int64_t p : points) {
+    const std::uint16_t* c = codes + p * keyframes_;
+    float d = 0;
+    for (int j = 0; j < keyframes_; ++j) d += lut[j * codebook_size_ + c[j]];
+    top.Push(p, d);
+  }
+  return top.Take();
+}
+
 std::vector<float> PqScanner::Materialise(const std::uint16_t* codes,
                                           std::size_t n) const {
   std::vector<float> out(n * keyframes_ * channels_);

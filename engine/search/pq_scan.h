@@ -34,6 +34,12 @@ class PqScanner {
                              const std::uint16_t* codes, std::size_t n, int k,
                              int threads) const;
 
+  // The k nearest among `points` (window positions into codes).
+  std::vector<Neighbor> ScanAmong(const std::vector<float>& lut,
+                                  const std::uint16_t* codes,
+                                  const std::vector<std::int64_t>& points,
+                                  int k) const;
+
   // The windows' codebook vectors, n x (KF * C): what a float index over the
   // codes space stores.
   std::vector<float> Materialise(const std::uint16_t* codes,

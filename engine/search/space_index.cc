@@ -125,6 +125,11 @@ class FlannSpaceIndex : public SpaceIndex {
   std::vector<SpaceHit> SearchExact(const float* q, int k) const override {
     return ToHits(ann_->SearchExact(q, k));
   }
+  std::vector<SpaceHit> SearchAmong(
+      const float* q, int k,
+      const std::vector<std::int64_t>& points) const override {
+    return ToHits(ann_->SearchAmong(q, k, points));
+  }
   std::size_t size() const override { return ann_->size(); }
   std::size_t memory_bytes() const override { return ann_->memory_bytes(); }
   std::string describe() const override {
@@ -165,6 +170,12 @@ class AdcSpaceIndex : public SpaceIndex {
     return ToHits(
         ExactOverCodebookVectors(scanner_, codes_.data(), size(), q, k));
   }
+  std::vector<SpaceHit> SearchAmong(
+      const float* q, int k,
+      const std::vector<std::int64_t>& points) const override {
+    return ToHits(
+        scanner_.ScanAmong(scanner_.LookupTable(q), codes_.data(), points, k));
+  }
   std::size_t size() const override {
     return codes_.size() / scanner_.keyframes();
   }
@@ -196,6 +207,11 @@ class IvfSpaceIndex : public SpaceIndex {
   }
   std::vector<SpaceHit> SearchExact(const float* q, int k) const override {
     return ToHits(ivf_->SearchExact(q, k));
+  }
+  std::vector<SpaceHit> SearchAmong(
+      const float* q, int k,
+      const std::vector<std::int64_t>& points) const override {
+    return ToHits(ivf_->SearchAmong(q, k, points));
   }
   std::size_t size() const override { return ivf_->size(); }
   std::size_t memory_bytes() const override { return ivf_->memory_bytes(); }

@@ -79,6 +79,12 @@ class SpaceIndex {
   virtual std::vector<SpaceHit> Search(const float* query, int k) const = 0;
   virtual std::vector<SpaceHit> SearchExact(const float* query,
                                             int k) const = 0;
+  // Exact k-NN among `points` only (window positions, each < size()): for
+  // filters that allow few windows, where the nearest ones overall may all
+  // be filtered out. Costs one distance per point.
+  virtual std::vector<SpaceHit> SearchAmong(
+      const float* query, int k,
+      const std::vector<std::int64_t>& points) const = 0;
   virtual std::size_t size() const = 0;
   virtual std::size_t memory_bytes() const = 0;
   // The method, its parameters and how they were measured.

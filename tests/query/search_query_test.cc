@@ -173,6 +173,51 @@ TEST(SearchQuery, CutsComeBackAtTheirPlaceInBothSpaces) {
   }
 }
 
+// A label few windows carry (content "call": 2 takes, 7 windows) is far
+// from a walk, so none of the walk's nearest windows may pass it; the
+// windows the filter allows are then searched themselves.
+TEST(SearchQuery, ASelectiveFilterIsSearchedInsideIt) {
+  const std::string label = "content=call";
+  const auto has = [&](const TakeInfo& t) {
+    for (const Label& l : t.labels)
+      if (l.key == "content" && l.value == "call") return true;
+    return false;
+  };
+  std::map<std::int64_t, bool> labelled;
+  const std::vector<TakeInfo> takes = *shared->engine->library().ListTakes();
+  for (const TakeInfo& t : takes) labelled[t.id] = has(t);
+  std::size_t allowed = 0;
+  for (std::int64_t take : shared->engine->windows().take_ids)
+    allowed += labelled[take];
+  ASSERT_GT(allowed, 0u);
+  ASSERT_LT(allowed, 16u);  // fewer than half a window's neighbours
+  const TakeInfo* walk = nullptr;
+  for (const TakeInfo& t : shared->encoded) {
+    if (t.name.find("walk_normal") != std::string::npos) walk = &t;
+  }
+  ASSERT_NE(walk, nullptr);
+  for (Space space : {Space::kLatent, Space::kCodes}) {
+    QueryRequest rq;
+    rq.take = std::to_string(walk->id);
+    rq.end = ClipTime{4.0, false};
+    rq.label = label;
+    rq.spaces = {space};
+    rq.k = 3;
+    Result<QueryResult> r = shared->engine->Run(rq);
+    ASSERT_TRUE(r.ok()) << r.status().message();
+    ASSERT_FALSE(r->hits.empty()) << search::SpaceName(space);
+    for (const QueryHit& h : r->hits) {
+      EXPECT_TRUE(labelled[h.take_id]) << h.take << " is not " << label;
+    }
+    std::string notes;
+    for (const std::string& n : r->notes) notes += n + "\n";
+    EXPECT_NE(notes.find("searched the " + std::to_string(allowed) +
+                         " windows it allows exactly"),
+              std::string::npos)
+        << notes;
+  }
+}
+
 TEST(SearchQuery, TurnedAndMovedCutsComeBackToo) {
   const std::vector<Cut> cuts = MakeCuts(200, 2);
   std::mt19937_64 rng(3);

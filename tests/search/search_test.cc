@@ -355,6 +355,43 @@ TEST(IvfAdc, MalformedBytesAreRefusedNotTrusted) {
             StatusCode::kCorrupt);
 }
 
+// Searching among a subset of the windows is exact over that subset, in
+// every structure.
+TEST(SearchAmong, EqualsANaiveScanOfTheSubset) {
+  CodedSet set;
+  const std::size_t n = 5000;
+  const int dim = CodedSet::kKf * CodedSet::kC;
+  const std::vector<std::uint16_t> codes = set.Draw(n);
+  const std::vector<float> mat = set.Scanner().Materialise(codes.data(), n);
+  std::vector<std::int64_t> subset;
+  for (std::size_t i = 0; i < n; i += 7) subset.push_back(i);
+  std::vector<float> sub_mat;
+  for (std::int64_t p : subset)
+    sub_mat.insert(sub_mat.end(), mat.begin() + p * dim,
+                   mat.begin() + (p + 1) * dim);
+  auto ann = AnnIndex::Build(mat.data(), n, dim, AnnParams{}, 1);
+  auto ivf = IvfAdcIndex::Build(set.Scanner(), codes.data(), n, IvfParams{}, 1);
+  ASSERT_TRUE(ann.ok() && ivf.ok());
+  const PqScanner pq = set.Scanner();
+  const std::vector<float> q = set.Queries(set.Draw(20));
+  for (int i = 0; i < 20; ++i) {
+    const float* x = q.data() + i * dim;
+    std::vector<Neighbor> want = Naive(sub_mat, dim, x, 10);
+    for (Neighbor& nb : want) nb.point = subset[nb.point];
+    for (const auto& got :
+         {(*ann)->SearchAmong(x, 10, subset),
+          (*ivf)->SearchAmong(x, 10, subset),
+          pq.ScanAmong(pq.LookupTable(x), codes.data(), subset, 10)}) {
+      ASSERT_EQ(got.size(), 10u);
+      for (int j = 0; j < 10; ++j) {
+        EXPECT_EQ(got[j].point % 7, 0);  // only the subset
+        EXPECT_NEAR(got[j].distance_sq, want[j].distance_sq,
+                    1e-3 * want[j].distance_sq);
+      }
+    }
+  }
+}
+
 // ---- index files --------------------------------------------------------
 
 ModelWindows FakeWindows(std::size_t n, std::int64_t first_id,
