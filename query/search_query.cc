@@ -208,7 +208,8 @@ Result<Motion> MapByJointNames(const Motion& motion, const Skeleton& target) {
 }
 
 // A filter that leaves the nearest windows thin is searched exactly up to
-// this many allowed windows (about 25 ms a query window in the latent space).
+// this many allowed windows: one distance each, so 50,000 latent windows
+// are 25.6 M multiply-adds a query window.
 constexpr std::size_t kMaxExactFilterWindows = 50000;
 
 struct QueryEngine::Impl {
