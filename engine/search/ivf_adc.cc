@@ -131,8 +131,9 @@ struct IvfAdcIndex::Impl {
     list_points.assign(centroids.rows(), {});
   }
 
-  // Lloyd's k-means on a sample of the projected windows.
-  RowMatrixF KMeans(std::size_t n, int lists, std::uint64_t seed) const {
+  // Lloyd's k-means on a sample of the n windows (codes), projected.
+  RowMatrixF KMeans(const std::uint16_t* codes, std::size_t n, int lists,
+                    std::uint64_t seed) const {
     std::mt19937_64 rng(seed);
     const std::size_t sample_n =
         std::min<std::size_t>(n, static_cast<std::size_t>(lists) * 64);
@@ -142,8 +143,7 @@ struct IvfAdcIndex::Impl {
     picks.resize(sample_n);
     std::vector<std::uint16_t> sample_codes(sample_n * kf);
     for (std::size_t i = 0; i < sample_n; ++i) {
-      std::copy(codes.begin() + picks[i] * kf,
-                codes.begin() + (picks[i] + 1) * kf,
+      std::copy(codes + picks[i] * kf, codes + (picks[i] + 1) * kf,
                 sample_codes.begin() + i * kf);
     }
     const RowMatrixF x = Project(sample_codes.data(), 0, sample_n);
@@ -193,8 +193,7 @@ struct IvfAdcIndex::Impl {
       const std::uint16_t* c = list_codes[l].data();
       const std::vector<std::uint32_t>& points = list_points[l];
       for (std::size_t i = 0; i < points.size(); ++i, c += kf) {
-        float d = 0;
-        for (int j = 0; j < kf; ++j) d += lut[j * cb + c[j]];
+        const float d = scanner.Distance(lut.data(), c);
         if (d <= bound) {
           top.Push(points[i], d);
           bound = top.bound();
@@ -229,22 +228,15 @@ Result<std::unique_ptr<IvfAdcIndex>> IvfAdcIndex::Build(
       n,
       params.lists > 0 ? std::min(params.lists, kMaxLists) : DefaultLists(n)));
   m.params.lists = lists;
-  m.codes.assign(codes, codes + n * m.kf);
-  std::vector<float> buffer(dim);
+  std::vector<float> row;  // FitPca reads each row before asking the next
   m.pca = FitPca(
       [&](std::size_t i) {
-        for (int k = 0; k < m.kf; ++k) {
-          const float* v =
-              m.scanner.codebook() +
-              static_cast<std::size_t>(codes[i * m.kf + k]) * m.channels;
-          std::copy(v, v + m.channels, buffer.data() + k * m.channels);
-        }
-        return buffer.data();
+        row = m.scanner.Materialise(codes + i * m.kf, 1);
+        return row.data();
       },
       n, dim, r);
   m.PrepareProjection();
-  m.SetCentroids(m.KMeans(n, lists, seed));
-  m.codes.clear();  // Append() refills it with the lists
+  m.SetCentroids(m.KMeans(codes, n, lists, seed));
   m.Append(codes, n);
   m.built = n;
   return std::unique_ptr<IvfAdcIndex>(new IvfAdcIndex(std::move(impl)));
@@ -255,7 +247,7 @@ void IvfAdcIndex::Add(const std::uint16_t* codes, std::size_t n) {
 }
 
 AnnTuning IvfAdcIndex::Tune(int k, double target, int samples,
-                            std::uint64_t seed, const float* queries) {
+                            std::uint64_t seed, const float* latents) {
   Impl& m = *impl_;
   const std::size_t n = size();
   const int dim = m.dim();
@@ -266,12 +258,8 @@ AnnTuning IvfAdcIndex::Tune(int k, double target, int samples,
   t.sample_queries = static_cast<int>(picks.size());
   std::vector<float> q(picks.size() * dim);
   for (std::size_t i = 0; i < picks.size(); ++i) {
-    const std::vector<float> v =
-        queries != nullptr
-            ? std::vector<float>(queries + picks[i] * dim,
-                                 queries + (picks[i] + 1) * dim)
-            : m.scanner.Materialise(m.codes.data() + picks[i] * m.kf, 1);
-    std::copy(v.begin(), v.end(), q.begin() + i * dim);
+    std::copy(latents + picks[i] * dim, latents + (picks[i] + 1) * dim,
+              q.begin() + i * dim);
   }
   std::vector<std::vector<Neighbor>> exact;
   for (std::size_t i = 0; i < picks.size(); ++i) {
@@ -439,25 +427,6 @@ Result<std::unique_ptr<IvfAdcIndex>> IvfAdcIndex::Deserialize(
   m.built = std::min<std::uint64_t>(built, indexed);
   m.Append(codes + indexed * kf, n - indexed);
   return std::unique_ptr<IvfAdcIndex>(new IvfAdcIndex(std::move(impl)));
-}
-
-std::vector<Neighbor> ExactOverCodebookVectors(const PqScanner& scanner,
-                                               const std::uint16_t* codes,
-                                               std::size_t n,
-                                               const float* query, int k) {
-  const int kf = scanner.keyframes(), dim = kf * scanner.channels();
-  TopK top(k);
-  for (std::size_t b = 0; b < n; b += kBlock) {
-    const std::size_t rows = std::min(kBlock, n - b);
-    const std::vector<float> v = scanner.Materialise(codes + b * kf, rows);
-    const std::vector<float> norms = SquaredNorms(v.data(), rows, dim);
-    const std::vector<std::vector<Neighbor>> found =
-        ExactKnn(v.data(), norms.data(), rows, dim, query, 1, k);
-    for (const Neighbor& nb : found[0]) {
-      top.Push(static_cast<std::int64_t>(b) + nb.point, nb.distance_sq);
-    }
-  }
-  return top.Take();
 }
 
 }  // namespace mocapdb::search

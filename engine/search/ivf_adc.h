@@ -47,11 +47,11 @@ class IvfAdcIndex {
   void Add(const std::uint16_t* codes, std::size_t n);
 
   // Smallest `probes` whose recall@k against the full scan reaches target,
-  // on up to `samples` indexed windows, each queried by queries[point] (its
-  // continuous latents, keyframes x channels floats; nullptr: its codebook
-  // vectors) with its own point left out. Sets params().probes.
+  // on up to `samples` indexed windows, each queried by its continuous
+  // latents (latents: size() x keyframes x channels floats) with its own
+  // point left out. Sets params().probes.
   AnnTuning Tune(int k, double target, int samples, std::uint64_t seed,
-                 const float* queries);
+                 const float* latents);
 
   // query: keyframes x channels continuous latents. Distances are squared
   // L2 to the windows' codebook vectors, exact for the windows scanned.
@@ -86,12 +86,5 @@ class IvfAdcIndex {
   explicit IvfAdcIndex(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };
-
-// The k windows (codes: n x KF) nearest to query by exact L2 over their
-// materialised codebook vectors, in blocks: the codes space's reference.
-std::vector<Neighbor> ExactOverCodebookVectors(const PqScanner& scanner,
-                                               const std::uint16_t* codes,
-                                               std::size_t n,
-                                               const float* query, int k);
 
 }  // namespace mocapdb::search

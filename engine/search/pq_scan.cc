@@ -3,6 +3,7 @@
 #include <Eigen/Core>
 #include <algorithm>
 #include <cstring>
+#include <functional>
 #include <thread>
 
 namespace mocapdb::search {
@@ -29,13 +30,14 @@ std::vector<float> PqScanner::LookupTable(const float* query) const {
 
 namespace {
 
-void ScanRange(const float* lut, const std::uint16_t* codes, std::size_t begin,
-               std::size_t end, int keyframes, int codebook_size, TopK* top) {
+constexpr std::size_t kExactBlock = 4096;  // rows materialised at a time
+
+void ScanRange(const PqScanner& pq, const float* lut,
+               const std::uint16_t* codes, std::size_t begin, std::size_t end,
+               TopK* top) {
   float bound = top->bound();
   for (std::size_t i = begin; i < end; ++i) {
-    const std::uint16_t* c = codes + i * keyframes;
-    float d = 0;
-    for (int k = 0; k < keyframes; ++k) d += lut[k * codebook_size + c[k]];
+    const float d = pq.Distance(lut, codes + i * pq.keyframes());
     if (d <= bound) {
       top->Push(static_cast<std::int64_t>(i), d);
       bound = top->bound();
@@ -56,12 +58,11 @@ std::vector<Neighbor> PqScanner::Scan(const std::vector<float>& lut,
   const std::size_t per = (n + threads - 1) / threads;
   std::vector<std::thread> pool;
   for (int t = 1; t < threads; ++t) {
-    pool.emplace_back(ScanRange, lut.data(), codes, std::min(n, t * per),
-                      std::min(n, (t + 1) * per), keyframes_, codebook_size_,
+    pool.emplace_back(ScanRange, std::cref(*this), lut.data(), codes,
+                      std::min(n, t * per), std::min(n, (t + 1) * per),
                       &partial[t]);
   }
-  ScanRange(lut.data(), codes, 0, std::min(n, per), keyframes_, codebook_size_,
-            &partial[0]);
+  ScanRange(*this, lut.data(), codes, 0, std::min(n, per), &partial[0]);
   for (std::thread& t : pool) t.join();
   TopK merged(k);
   for (TopK& p : partial) {
@@ -74,12 +75,8 @@ std::vector<Neighbor> PqScanner::ScanAmong(
     const std::vector<float>& lut, const std::uint16_t* codes,
     const std::vector<std::int64_t>& points, int k) const {
   TopK top(k);
-  for (std::int64_t p : points) {
-    const std::uint16_t* c = codes + p * keyframes_;
-    float d = 0;
-    for (int j = 0; j < keyframes_; ++j) d += lut[j * codebook_size_ + c[j]];
-    top.Push(p, d);
-  }
+  for (std::int64_t p : points)
+    top.Push(p, Distance(lut.data(), codes + p * keyframes_));
   return top.Take();
 }
 
@@ -96,6 +93,25 @@ std::vector<float> PqScanner::Materialise(const std::uint16_t* codes,
     }
   }
   return out;
+}
+
+std::vector<Neighbor> ExactOverCodebookVectors(const PqScanner& scanner,
+                                               const std::uint16_t* codes,
+                                               std::size_t n,
+                                               const float* query, int k) {
+  const int kf = scanner.keyframes(), dim = kf * scanner.channels();
+  TopK top(k);
+  for (std::size_t b = 0; b < n; b += kExactBlock) {
+    const std::size_t rows = std::min(kExactBlock, n - b);
+    const std::vector<float> v = scanner.Materialise(codes + b * kf, rows);
+    const std::vector<float> norms = SquaredNorms(v.data(), rows, dim);
+    const std::vector<std::vector<Neighbor>> found =
+        ExactKnn(v.data(), norms.data(), rows, dim, query, 1, k);
+    for (const Neighbor& nb : found[0]) {
+      top.Push(static_cast<std::int64_t>(b) + nb.point, nb.distance_sq);
+    }
+  }
+  return top.Take();
 }
 
 }  // namespace mocapdb::search

@@ -28,6 +28,14 @@ class PqScanner {
   // every code. query: KF x C floats.
   std::vector<float> LookupTable(const float* query) const;
 
+  // One window's squared distance: KF entries of `lut`, one per code.
+  float Distance(const float* lut, const std::uint16_t* window_codes) const {
+    float d = 0;
+    for (int k = 0; k < keyframes_; ++k)
+      d += lut[k * codebook_size_ + window_codes[k]];
+    return d;
+  }
+
   // The k windows (codes: n x KF, row-major) nearest to the query behind
   // `lut`, scanning on `threads` threads.
   std::vector<Neighbor> Scan(const std::vector<float>& lut,
@@ -49,5 +57,12 @@ class PqScanner {
   std::vector<float> codebook_;
   int codebook_size_, channels_, keyframes_;
 };
+
+// The k windows (codes: n x KF) nearest to query by exact L2 over their
+// materialised codebook vectors, in blocks: the codes space's reference.
+std::vector<Neighbor> ExactOverCodebookVectors(const PqScanner& scanner,
+                                               const std::uint16_t* codes,
+                                               std::size_t n,
+                                               const float* query, int k);
 
 }  // namespace mocapdb::search

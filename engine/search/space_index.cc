@@ -368,7 +368,7 @@ Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
         // Tuned with the windows' own latents as queries: a query is a
         // window's continuous latents, not its codebook vectors.
         ivf->Tune(10, o.target_recall, o.tune_queries, o.seed,
-                  w.latents.size() == n * dim ? w.latents.data() : nullptr);
+                  w.latents.data());
         return Status::Ok();
       };
       kind.serialize = [&]() { return ivf->Serialize(); };
