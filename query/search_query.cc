@@ -228,6 +228,9 @@ struct QueryEngine::Impl {
   int threads = 2;
   std::vector<float> feature_weight;  // 1 / std^2 per channel
 
+  // One SQLite connection serves every thread that runs queries: calls on
+  // it after Open hold this mutex (Run may be called concurrently).
+  mutable std::mutex library_mutex;
   // Library takes at the model's rate, prepared for cutting windows; kept
   // across queries (a batch revisits the same takes).
   mutable std::mutex cache_mutex;
@@ -236,7 +239,10 @@ struct QueryEngine::Impl {
       std::int64_t take) const {
     std::lock_guard<std::mutex> lock(cache_mutex);
     if (auto it = prepared.find(take); it != prepared.end()) return it->second;
-    Result<Motion> m = library->LoadMotion(take);
+    Result<Motion> m = [&] {
+      std::lock_guard<std::mutex> db(library_mutex);
+      return library->LoadMotion(take);
+    }();
     if (!m.ok()) return m.status();
     Result<Motion> r = Resample(*m, model->config().window.fps);
     if (!r.ok()) return r.status();
@@ -358,6 +364,7 @@ Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
     clip = *rq.clip;
     clip_name = "the clip";
   } else if (!rq.take.empty()) {
+    std::lock_guard<std::mutex> db(m.library_mutex);
     Result<TakeInfo> t = m.library->FindTake(rq.take);
     if (!t.ok()) return t.status();
     Result<Motion> mo = m.library->LoadMotion(t->id);
@@ -751,7 +758,10 @@ Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
     std::filesystem::create_directories(rq.export_dir, ec);
     if (ec) return IoError(rq.export_dir + ": " + ec.message());
     for (QueryHit& h : out.hits) {
-      Result<Motion> mo = m.library->LoadMotion(h.take_id);
+      Result<Motion> mo = [&] {
+        std::lock_guard<std::mutex> db(m.library_mutex);
+        return m.library->LoadMotion(h.take_id);
+      }();
       if (!mo.ok()) return mo.status();
       Result<Motion> seg = TrimFrames(*mo, h.start_frame, h.end_frame);
       if (!seg.ok()) return seg.status();

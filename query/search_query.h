@@ -106,6 +106,7 @@ class QueryEngine {
   ~QueryEngine();
   static Result<std::unique_ptr<QueryEngine>> Open(
       const std::string& library_path, const QueryEngineOptions& options);
+  // Thread-safe: several threads may run queries on one engine at once.
   Result<QueryResult> Run(const QueryRequest& request) const;
 
   // What opening did (indexes built or grown) and how long it took.
