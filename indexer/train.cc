@@ -164,19 +164,22 @@ Result<std::vector<SplitTake>> LibraryTakesForSplit(
   return out;
 }
 
-Result<TrainReport> TrainModel(const TrainOptions& opt) {
-  TrainReport report;
-  ModelConfig config = opt.config;
-  if (Status s = ValidateConfig(config); !s.ok()) return s;
-  if (opt.out.empty()) return InvalidArgument("--out MODEL is required");
-  if (opt.epochs <= 0 && opt.max_minutes <= 0) {
-    return InvalidArgument("give --epochs N or --max-minutes M");
-  }
-  SetModelThreads(opt.threads);
-  const double t_start = Now();
+namespace {
 
-  // ---- data ------------------------------------------------------------
-  // Sources: BVH files, or the library's takes (--db).
+// Takes read and prepared for cutting windows, all on one skeleton.
+struct TrainingData {
+  std::vector<Take> takes;
+  std::string signature;
+  FeatureLayout layout;
+  Skeleton skeleton;
+};
+
+// Stage 1: read the sources (BVH files or the library's takes), resample to
+// the model's rate, keep the takes on the first take's skeleton that hold a
+// window. Problems are counted in the report.
+Result<TrainingData> ReadTrainingTakes(const TrainOptions& opt,
+                                       const ModelConfig& config,
+                                       TrainReport* report) {
   std::vector<std::string> files;
   std::vector<SplitTake> library_takes;
   if (opt.library != nullptr) {
@@ -190,205 +193,248 @@ Result<TrainReport> TrainModel(const TrainOptions& opt) {
                           : opt.library->path() + ": no takes in session '" +
                                 opt.session + "'");
     }
-    report.files = static_cast<int>(library_takes.size());
+    report->files = static_cast<int>(library_takes.size());
   } else {
     Result<std::vector<std::string>> found = CollectBvhFiles(opt.data_paths);
     if (!found.ok()) return found.status();
     files = std::move(found).value();
     if (files.empty()) return NotFound("no .bvh files under the given --data");
-    report.files = static_cast<int>(files.size());
+    report->files = static_cast<int>(files.size());
   }
   const int t = config.window.frames();
-  std::vector<Take> takes;
-  std::string signature;
-  FeatureLayout layout;
-  Skeleton skeleton;
-  {
-    ProgressBar bar("reading", report.files, "takes",
-                    opt.progress && StderrIsTerminal());
-    for (int done = 0; done < report.files; ++done) {
-      bar.Update(done);
-      const bool from_library = opt.library != nullptr;
-      const std::string path =
-          from_library ? library_takes[done].name : files[done];
-      Result<Motion> raw = from_library
-                               ? opt.library->LoadMotion(library_takes[done].id)
-                               : ReadBvhFile(path);
-      if (!raw.ok()) {
-        ++report.failed_files;
-        report.problems.push_back(raw.status().message());
-        continue;
-      }
-      Result<Motion> m = Resample(*raw, config.window.fps);
-      if (!m.ok()) {
-        ++report.failed_files;
-        report.problems.push_back(path + ": " + m.status().message());
-        continue;
-      }
-      if (signature.empty()) {
-        signature = SkeletonSignature(m->skeleton);
-        skeleton = m->skeleton;
-        layout.num_joints = m->num_joints();
-        layout.reference_joint = FindReferenceJoint(m->skeleton);
-        layout.up = DetectUpAxis(*m).up;
-      } else if (SkeletonSignature(m->skeleton) != signature) {
-        ++report.other_skeleton;
-        report.problems.push_back(
-            path + ": skeleton differs from the first take's; skipped");
-        continue;
-      }
-      Take take;
-      take.path = path;
-      take.subject =
-          from_library ? library_takes[done].subject : SubjectFromPath(path);
-      take.starts = WindowStarts(
-          m->num_frames, t,
-          std::max(1, static_cast<int>(std::lround(config.train_stride_s *
-                                                   config.window.fps))));
-      if (take.starts.empty()) {
-        ++report.too_short;
-        continue;
-      }
-      take.prepared = PrepareTake(*m, layout);
-      takes.push_back(std::move(take));
+  TrainingData data;
+  ProgressBar bar("reading", report->files, "takes",
+                  opt.progress && StderrIsTerminal());
+  for (int done = 0; done < report->files; ++done) {
+    bar.Update(done);
+    const bool from_library = opt.library != nullptr;
+    const std::string path =
+        from_library ? library_takes[done].name : files[done];
+    Result<Motion> raw = from_library
+                             ? opt.library->LoadMotion(library_takes[done].id)
+                             : ReadBvhFile(path);
+    if (!raw.ok()) {
+      ++report->failed_files;
+      report->problems.push_back(raw.status().message());
+      continue;
     }
-    bar.Finish();
+    Result<Motion> m = Resample(*raw, config.window.fps);
+    if (!m.ok()) {
+      ++report->failed_files;
+      report->problems.push_back(path + ": " + m.status().message());
+      continue;
+    }
+    if (data.signature.empty()) {
+      data.signature = SkeletonSignature(m->skeleton);
+      data.skeleton = m->skeleton;
+      data.layout.num_joints = m->num_joints();
+      data.layout.reference_joint = FindReferenceJoint(m->skeleton);
+      data.layout.up = DetectUpAxis(*m).up;
+    } else if (SkeletonSignature(m->skeleton) != data.signature) {
+      ++report->other_skeleton;
+      report->problems.push_back(
+          path + ": skeleton differs from the first take's; skipped");
+      continue;
+    }
+    Take take;
+    take.path = path;
+    take.subject =
+        from_library ? library_takes[done].subject : SubjectFromPath(path);
+    take.starts = WindowStarts(
+        m->num_frames, t,
+        std::max(1, static_cast<int>(std::lround(config.train_stride_s *
+                                                 config.window.fps))));
+    if (take.starts.empty()) {
+      ++report->too_short;
+      continue;
+    }
+    take.prepared = PrepareTake(*m, data.layout);
+    data.takes.push_back(std::move(take));
   }
-  if (opt.log_epochs && report.too_short > 0) {
+  bar.Finish();
+  if (opt.log_epochs && report->too_short > 0) {
     std::fprintf(
         stderr,
         "train: %d take(s) shorter than the %.2f s window were skipped\n",
-        report.too_short, config.window.window_s);
+        report->too_short, config.window.window_s);
   }
-  if (takes.size() < 2) {
+  if (data.takes.size() < 2) {
     return InvalidArgument(
         "need at least 2 takes of at least " +
         std::to_string(config.window.window_s) +
         " s with one skeleton to train and validate; found " +
-        std::to_string(takes.size()));
+        std::to_string(data.takes.size()));
   }
+  return data;
+}
 
-  // ---- split by subject where known, else by take (seeded) -------------
+struct WindowSets {
+  std::vector<float> train, test;  // [window][T][D]
+};
+
+// Stage 2: the seeded split by subject where known, else by take, and the
+// windows of each side.
+Result<WindowSets> SplitAndCut(const TrainingData& data,
+                               const TrainOptions& opt, int t,
+                               TrainReport* report) {
   std::vector<const Take*> train_takes, test_takes;
-  {
-    std::vector<std::string> names, subjects;
-    for (const Take& tk : takes) {
-      names.push_back(tk.path);
-      subjects.push_back(tk.subject);
-    }
-    const std::vector<bool> is_test = SplitTestTakes(
-        names, subjects, opt.seed, opt.test_fraction, &report.split_by);
-    report.seed = opt.seed;
-    report.test_fraction = opt.test_fraction;
-    for (std::size_t i = 0; i < takes.size(); ++i)
-      (is_test[i] ? test_takes : train_takes).push_back(&takes[i]);
+  std::vector<std::string> names, subjects;
+  for (const Take& tk : data.takes) {
+    names.push_back(tk.path);
+    subjects.push_back(tk.subject);
   }
+  const std::vector<bool> is_test = SplitTestTakes(
+      names, subjects, opt.seed, opt.test_fraction, &report->split_by);
+  report->seed = opt.seed;
+  report->test_fraction = opt.test_fraction;
+  for (std::size_t i = 0; i < data.takes.size(); ++i)
+    (is_test[i] ? test_takes : train_takes).push_back(&data.takes[i]);
   if (train_takes.empty())
     return InvalidArgument("the split left no training takes");
-  report.train_takes = static_cast<int>(train_takes.size());
-  report.test_takes = static_cast<int>(test_takes.size());
-  std::vector<float> train, test;
-  CutWindows(train_takes, t, layout.dim(), &train);
-  CutWindows(test_takes, t, layout.dim(), &test);
-  const std::size_t wf = static_cast<std::size_t>(t) * layout.dim();
-  report.train_windows = static_cast<std::int64_t>(train.size() / wf);
-  report.test_windows = static_cast<std::int64_t>(test.size() / wf);
+  report->train_takes = static_cast<int>(train_takes.size());
+  report->test_takes = static_cast<int>(test_takes.size());
+  WindowSets sets;
+  CutWindows(train_takes, t, data.layout.dim(), &sets.train);
+  CutWindows(test_takes, t, data.layout.dim(), &sets.test);
+  const std::size_t wf = static_cast<std::size_t>(t) * data.layout.dim();
+  report->train_windows = static_cast<std::int64_t>(sets.train.size() / wf);
+  report->test_windows = static_cast<std::int64_t>(sets.test.size() / wf);
   if (opt.log_epochs) {
     std::fprintf(stderr,
                  "train: %d takes (%d train / %d test, split by %s), %lld / "
                  "%lld windows of %d frames\n",
-                 static_cast<int>(takes.size()), report.train_takes,
-                 report.test_takes, report.split_by.c_str(),
-                 static_cast<long long>(report.train_windows),
-                 static_cast<long long>(report.test_windows), t);
+                 static_cast<int>(data.takes.size()), report->train_takes,
+                 report->test_takes, report->split_by.c_str(),
+                 static_cast<long long>(report->train_windows),
+                 static_cast<long long>(report->test_windows), t);
   }
+  return sets;
+}
 
-  // ---- model -----------------------------------------------------------
-  const std::string checkpoint = opt.out + ".ckpt";
-  const std::string optimizer_state = opt.out + ".ckpt.optim";
+struct ModelStart {
   std::unique_ptr<KeyframeModel> model;
-  int start_epoch = 0;
+  int epoch = 0;
   std::int64_t step = 0;
+};
+
+// Stage 3: a fresh model (normalisation from the training windows), or the
+// checkpoint with its optimiser state for --resume.
+Result<ModelStart> CreateOrResume(const TrainOptions& opt,
+                                  const TrainingData& data,
+                                  const WindowSets& sets,
+                                  const TrainReport& report,
+                                  ModelConfig* config) {
+  ModelStart start;
+  const std::string checkpoint = opt.out + ".ckpt";
   if (opt.resume) {
     Result<std::unique_ptr<KeyframeModel>> loaded =
         KeyframeModel::Load(checkpoint);
     if (!loaded.ok()) return loaded.status();
-    model = std::move(loaded).value();
-    if (Status s = model->CheckSkeleton(skeleton); !s.ok()) return s;
-    if (Status s = model->LoadOptimizerState(optimizer_state); !s.ok())
+    start.model = std::move(loaded).value();
+    if (Status s = start.model->CheckSkeleton(data.skeleton); !s.ok()) return s;
+    if (Status s = start.model->LoadOptimizerState(checkpoint + ".optim");
+        !s.ok())
       return s;
     const auto stats =
-        nlohmann::json::parse(model->training_stats(), nullptr, false);
+        nlohmann::json::parse(start.model->training_stats(), nullptr, false);
     if (stats.is_object()) {
-      start_epoch = stats.value("epochs", 0);
-      step = stats.value("steps", 0);
+      start.epoch = stats.value("epochs", 0);
+      start.step = stats.value("steps", 0);
     }
-    config = model->config();
+    *config = start.model->config();
     if (opt.log_epochs) {
       std::fprintf(stderr, "train: resuming %s after epoch %d (step %lld)\n",
-                   checkpoint.c_str(), start_epoch,
-                   static_cast<long long>(step));
+                   checkpoint.c_str(), start.epoch,
+                   static_cast<long long>(start.step));
     }
-  } else {
-    const FeatureStats stats = ComputeFeatureStats(
-        train.data(), report.train_windows * t, layout.dim());
-    Result<std::unique_ptr<KeyframeModel>> created =
-        KeyframeModel::Create(config, layout, signature, stats, opt.seed);
-    if (!created.ok()) return created.status();
-    model = std::move(created).value();
+    return start;
+  }
+  const FeatureStats stats = ComputeFeatureStats(
+      sets.train.data(), report.train_windows * config->window.frames(),
+      data.layout.dim());
+  Result<std::unique_ptr<KeyframeModel>> created = KeyframeModel::Create(
+      *config, data.layout, data.signature, stats, opt.seed);
+  if (!created.ok()) return created.status();
+  start.model = std::move(created).value();
+  return start;
+}
+
+// Stage 4: the epochs. Each shuffles the training windows, steps through
+// them in batches, then measures validation and codebook usage and writes
+// the checkpoint.
+class TrainingLoop {
+ public:
+  TrainingLoop(const TrainOptions& opt, const ModelConfig& config,
+               const WindowSets& sets, double t_start, ModelStart* start,
+               TrainReport* report)
+      : opt_(opt),
+        config_(config),
+        sets_(sets),
+        model_(*start->model),
+        report_(*report),
+        t_start_(t_start),
+        epoch_(start->epoch),
+        step_(start->step) {
+    wf_ = static_cast<std::size_t>(config.window.frames()) * model_.dim();
+    batch_ = config.batch_size;
+    steps_per_epoch_ =
+        std::max<std::int64_t>(1, report_.train_windows / batch_);
+    planned_steps_ = opt.epochs > 0 ? steps_per_epoch_ * opt.epochs : 0;
+    deadline_ = opt.max_minutes > 0 ? t_start + 60 * opt.max_minutes : 1e300;
+    batch_data_.resize(static_cast<std::size_t>(batch_) * wf_);
+    order_.resize(report_.train_windows);
+    for (int i = 0; i < static_cast<int>(order_.size()); ++i) order_[i] = i;
+    shuffle_rng_.seed(opt.seed * 7919 + epoch_);
   }
 
-  // ---- loop ------------------------------------------------------------
-  const int batch = config.batch_size;
-  const std::int64_t steps_per_epoch =
-      std::max<std::int64_t>(1, report.train_windows / batch);
-  const std::int64_t planned_steps =
-      opt.epochs > 0 ? steps_per_epoch * opt.epochs : 0;
-  const double deadline =
-      opt.max_minutes > 0 ? t_start + 60 * opt.max_minutes : 1e300;
-  std::vector<float> batch_data(static_cast<std::size_t>(batch) * wf);
-  std::vector<int> order(report.train_windows);
-  for (int i = 0; i < static_cast<int>(order.size()); ++i) order[i] = i;
-  std::mt19937_64 shuffle_rng(opt.seed * 7919 + start_epoch);
-  const bool bar_on = opt.progress && StderrIsTerminal();
-  const double loop_start = Now();
-  std::int64_t windows_seen = 0;
-  int epoch = start_epoch;
-  bool out_of_time = false;
-  while ((opt.epochs <= 0 || epoch < opt.epochs) && !out_of_time) {
-    std::shuffle(order.begin(), order.end(), shuffle_rng);
-    ProgressBar bar("epoch " + std::to_string(epoch + 1),
-                    steps_per_epoch * batch, "windows", bar_on);
+  Status Run() {
+    loop_start_ = Now();
+    while ((opt_.epochs <= 0 || epoch_ < opt_.epochs) && !out_of_time_) {
+      if (Status s = RunEpoch(); !s.ok()) return s;
+      if (Status s = MeasureEpoch(); !s.ok()) return s;
+      if (Status s = Checkpoint(); !s.ok()) return s;
+    }
+    return Status::Ok();
+  }
+
+ private:
+  // Entropy weight: linear decay to 0 over the first part of training.
+  double EntropyLambda() const {
+    const double progress = planned_steps_ > 0
+                                ? static_cast<double>(step_) / planned_steps_
+                                : (Now() - t_start_) / (deadline_ - t_start_);
+    return config_.entropy_lambda *
+           std::max(
+               0.0,
+               1.0 - progress / std::max(1e-9, config_.entropy_decay_fraction));
+  }
+
+  Status RunEpoch() {
+    std::shuffle(order_.begin(), order_.end(), shuffle_rng_);
+    ProgressBar bar("epoch " + std::to_string(epoch_ + 1),
+                    steps_per_epoch_ * batch_, "windows",
+                    opt_.progress && StderrIsTerminal());
     TrainLosses sum;
     std::int64_t epoch_steps = 0;
-    for (std::int64_t s = 0; s < steps_per_epoch; ++s) {
-      for (int b = 0; b < batch; ++b) {
-        const int w = order[(s * batch + b) % order.size()];
-        std::copy_n(&train[w * wf], wf, &batch_data[b * wf]);
+    for (std::int64_t s = 0; s < steps_per_epoch_; ++s) {
+      for (int b = 0; b < batch_; ++b) {
+        const int w = order_[(s * batch_ + b) % order_.size()];
+        std::copy_n(&sets_.train[w * wf_], wf_, &batch_data_[b * wf_]);
       }
-      // Entropy weight: linear decay to 0 over the first part of training.
-      const double progress = planned_steps > 0
-                                  ? static_cast<double>(step) / planned_steps
-                                  : (Now() - t_start) / (deadline - t_start);
-      const double lambda =
-          config.entropy_lambda *
-          std::max(
-              0.0,
-              1.0 - progress / std::max(1e-9, config.entropy_decay_fraction));
       Result<TrainLosses> l =
-          model->TrainStep(batch_data.data(), batch, lambda);
+          model_.TrainStep(batch_data_.data(), batch_, EntropyLambda());
       if (!l.ok()) return l.status();
-      ++step;
+      ++step_;
       ++epoch_steps;
-      windows_seen += batch;
+      windows_seen_ += batch_;
       sum.total += l->total;
       sum.recon += l->recon;
       sum.codebook += l->codebook;
       sum.commit += l->commit;
       sum.entropy += l->entropy;
-      if (config.uses_vq() && config.dead_code_restart_steps > 0 &&
-          step % config.dead_code_restart_steps == 0) {
-        if (Result<int> r = model->RestartDeadCodes(batch_data.data(), batch);
+      if (config_.uses_vq() && config_.dead_code_restart_steps > 0 &&
+          step_ % config_.dead_code_restart_steps == 0) {
+        if (Result<int> r = model_.RestartDeadCodes(batch_data_.data(), batch_);
             !r.ok()) {
           return r.status();
         }
@@ -396,55 +442,105 @@ Result<TrainReport> TrainModel(const TrainOptions& opt) {
       char status[200];
       std::snprintf(status, sizeof status,
                     "| step %lld loss %.4f recon %.4f vq %.4f H %.3f",
-                    static_cast<long long>(step), l->total, l->recon,
-                    l->codebook + config.beta * l->commit, l->entropy);
-      bar.Update((s + 1) * batch, status);
-      if (Now() > deadline) {
-        out_of_time = true;
+                    static_cast<long long>(step_), l->total, l->recon,
+                    l->codebook + config_.beta * l->commit, l->entropy);
+      bar.Update((s + 1) * batch_, status);
+      if (Now() > deadline_) {
+        out_of_time_ = true;
         break;
       }
     }
     bar.Finish();
-    ++epoch;
+    ++epoch_;
     const double n =
         static_cast<double>(std::max<std::int64_t>(epoch_steps, 1));
-    report.last_train = {sum.total / n, sum.recon / n, sum.codebook / n,
-                         sum.commit / n, sum.entropy / n};
-    if (report.test_windows > 0) {
-      Result<TrainLosses> v =
-          model->Evaluate(test.data(), static_cast<int>(report.test_windows));
+    report_.last_train = {sum.total / n, sum.recon / n, sum.codebook / n,
+                          sum.commit / n, sum.entropy / n};
+    return Status::Ok();
+  }
+
+  Status MeasureEpoch() {
+    if (report_.test_windows > 0) {
+      Result<TrainLosses> v = model_.Evaluate(
+          sets_.test.data(), static_cast<int>(report_.test_windows));
       if (!v.ok()) return v.status();
-      report.validation = *v;
+      report_.validation = *v;
     }
-    if (config.uses_vq()) {
+    if (config_.uses_vq()) {
       const int sample =
-          static_cast<int>(std::min<std::int64_t>(report.train_windows, 4096));
-      Result<CodebookUsage> u = model->MeasureCodebook(train.data(), sample);
+          static_cast<int>(std::min<std::int64_t>(report_.train_windows, 4096));
+      Result<CodebookUsage> u =
+          model_.MeasureCodebook(sets_.train.data(), sample);
       if (!u.ok()) return u.status();
-      report.usage = *u;
+      report_.usage = *u;
     }
-    report.epochs = epoch;
-    report.steps = step;
-    report.seconds = Now() - t_start;
-    report.windows_per_s = windows_seen / std::max(1e-9, Now() - loop_start);
-    if (opt.log_epochs) {
+    report_.epochs = epoch_;
+    report_.steps = step_;
+    report_.seconds = Now() - t_start_;
+    report_.windows_per_s = windows_seen_ / std::max(1e-9, Now() - loop_start_);
+    if (opt_.log_epochs) {
       std::fprintf(
           stderr,
           "epoch %d: train loss %.4f (recon %.4f) | validation recon %.4f | "
           "codes used %d/%d, perplexity %.1f | %.0f windows/s, %s elapsed\n",
-          epoch, report.last_train.total, report.last_train.recon,
-          report.validation.recon, report.usage.used, report.usage.size,
-          report.usage.perplexity, report.windows_per_s,
-          ProgressBar::FormatDuration(report.seconds).c_str());
+          epoch_, report_.last_train.total, report_.last_train.recon,
+          report_.validation.recon, report_.usage.used, report_.usage.size,
+          report_.usage.perplexity, report_.windows_per_s,
+          ProgressBar::FormatDuration(report_.seconds).c_str());
     }
-    // Checkpoint every epoch; the final model is written below.
-    model->set_training_stats(TrainReportJson(report));
-    if (Status s = model->Save(checkpoint); !s.ok()) return s;
-    if (Status s = model->SaveOptimizerState(optimizer_state); !s.ok())
-      return s;
+    return Status::Ok();
   }
-  model->set_training_stats(TrainReportJson(report));
-  if (Status s = model->Save(opt.out); !s.ok()) return s;
+
+  // Every epoch; the final model is written by TrainModel.
+  Status Checkpoint() {
+    const std::string checkpoint = opt_.out + ".ckpt";
+    model_.set_training_stats(TrainReportJson(report_));
+    if (Status s = model_.Save(checkpoint); !s.ok()) return s;
+    return model_.SaveOptimizerState(checkpoint + ".optim");
+  }
+
+  const TrainOptions& opt_;
+  const ModelConfig& config_;
+  const WindowSets& sets_;
+  KeyframeModel& model_;
+  TrainReport& report_;
+  const double t_start_;
+  int epoch_;
+  std::int64_t step_;
+  std::size_t wf_ = 0;
+  int batch_ = 1;
+  std::int64_t steps_per_epoch_ = 1, planned_steps_ = 0;
+  double deadline_ = 1e300, loop_start_ = 0;
+  std::vector<float> batch_data_;
+  std::vector<int> order_;
+  std::mt19937_64 shuffle_rng_;
+  std::int64_t windows_seen_ = 0;
+  bool out_of_time_ = false;
+};
+
+}  // namespace
+
+Result<TrainReport> TrainModel(const TrainOptions& opt) {
+  TrainReport report;
+  ModelConfig config = opt.config;
+  if (Status s = ValidateConfig(config); !s.ok()) return s;
+  if (opt.out.empty()) return InvalidArgument("--out MODEL is required");
+  if (opt.epochs <= 0 && opt.max_minutes <= 0) {
+    return InvalidArgument("give --epochs N or --max-minutes M");
+  }
+  SetModelThreads(opt.threads);
+  const double t_start = Now();
+  Result<TrainingData> data = ReadTrainingTakes(opt, config, &report);
+  if (!data.ok()) return data.status();
+  Result<WindowSets> sets =
+      SplitAndCut(*data, opt, config.window.frames(), &report);
+  if (!sets.ok()) return sets.status();
+  Result<ModelStart> start = CreateOrResume(opt, *data, *sets, report, &config);
+  if (!start.ok()) return start.status();
+  TrainingLoop loop(opt, config, *sets, t_start, &*start, &report);
+  if (Status s = loop.Run(); !s.ok()) return s;
+  start->model->set_training_stats(TrainReportJson(report));
+  if (Status s = start->model->Save(opt.out); !s.ok()) return s;
   return report;
 }
 
