@@ -51,6 +51,7 @@ find_package(nlohmann_json 3 REQUIRED)
 
 # ---- engine ---------------------------------------------------------------
 add_library(mocapdb_motion STATIC
+  engine/base/file_io.cc
   engine/base/progress.cc
   engine/motion/analysis.cc
   engine/motion/bvh_reader.cc

@@ -60,11 +60,10 @@ int RunTrain(int argc, char** argv) {
       "batch", po::value<int>(&c.batch_size)->default_value(c.batch_size),
       "batch size")(
       "lr", po::value<double>(&c.learning_rate)->default_value(c.learning_rate),
-      "learning rate")(
-      "stride",
-      po::value<double>(&c.train_stride_s)
-          ->default_value(c.train_stride_s, "0.1"),
-      "window stride in seconds when cutting training data")(
+      "learning rate")("stride",
+                       po::value<double>(&c.train_stride_s)
+                           ->default_value(c.train_stride_s, "0.1"),
+                       "window stride in seconds when cutting training data")(
       "threads", po::value<int>(&opt.threads)->default_value(2), "CPU threads")(
       "seed", po::value<std::uint64_t>(&opt.seed)->default_value(1),
       "random seed")("resume", po::bool_switch(&opt.resume),
@@ -131,12 +130,18 @@ int RunTrain(int argc, char** argv) {
     std::printf("%s\n", TrainReportJson(*r).c_str());
   } else {
     std::printf(
-        "wrote %s: %d epochs, %lld steps in %.0f s (%.0f windows/s); "
-        "validation recon %.4f; "
-        "codes used %d/%d (perplexity %.1f)\n",
-        opt.out.c_str(), r->epochs, static_cast<long long>(r->steps),
-        r->seconds, r->windows_per_s, r->validation.recon, r->usage.used,
-        r->usage.size, r->usage.perplexity);
+        "wrote %s: the best of %d epochs, epoch %d: validation recon %.4f, "
+        "codes used %d/%d (perplexity %.1f); last epoch: validation recon "
+        "%.4f, codes used %d; %lld steps in %.0f s (%.0f windows/s)",
+        opt.out.c_str(), r->epochs, r->best_epoch, r->validation.recon,
+        r->usage.used, r->usage.size, r->usage.perplexity,
+        r->last.validation.recon, r->last.usage.used,
+        static_cast<long long>(r->steps), r->seconds, r->windows_per_s);
+    if (r->divergences > 0) {
+      std::printf("; %d divergence(s) restored (learning rate x%.3g)",
+                  r->divergences, r->lr_scale);
+    }
+    std::printf("\n");
   }
   if (lib) {
     Result<std::unique_ptr<KeyframeModel>> model = KeyframeModel::Load(opt.out);

@@ -4,7 +4,9 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
+#include <deque>
 #include <filesystem>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -12,6 +14,7 @@
 #include <regex>
 #include <set>
 
+#include "engine/base/file_io.h"
 #include "engine/base/progress.h"
 #include "engine/model/features.h"
 #include "engine/motion/analysis.h"
@@ -57,11 +60,33 @@ void CutWindows(const std::vector<const Take*>& takes, int t, int dim,
 }
 
 nlohmann::json LossesJson(const TrainLosses& l) {
-  return {{"total", l.total},
-          {"recon", l.recon},
-          {"codebook", l.codebook},
-          {"commit", l.commit},
-          {"entropy", l.entropy}};
+  return {{"total", l.total},       {"recon", l.recon},
+          {"codebook", l.codebook}, {"commit", l.commit},
+          {"entropy", l.entropy},   {"grad_norm", l.grad_norm}};
+}
+
+TrainLosses LossesFromJson(const nlohmann::json& j) {
+  TrainLosses l;
+  l.total = j.value("total", 0.0);
+  l.recon = j.value("recon", 0.0);
+  l.codebook = j.value("codebook", 0.0);
+  l.commit = j.value("commit", 0.0);
+  l.entropy = j.value("entropy", 0.0);
+  l.grad_norm = j.value("grad_norm", 0.0);
+  return l;
+}
+
+nlohmann::json UsageJson(const CodebookUsage& u) {
+  return {{"used", u.used}, {"size", u.size}, {"perplexity", u.perplexity}};
+}
+
+nlohmann::json EpochJson(const EpochRecord& e) {
+  return {{"epoch", e.epoch},
+          {"train", LossesJson(e.train)},
+          {"validation", LossesJson(e.validation)},
+          {"codebook", UsageJson(e.usage)},
+          {"learning_rate", e.learning_rate},
+          {"divergences", e.divergences}};
 }
 
 }  // namespace
@@ -359,9 +384,10 @@ Result<ModelStart> CreateOrResume(const TrainOptions& opt,
   return start;
 }
 
-// Stage 4: the epochs. Each shuffles the training windows, steps through
-// them in batches, then measures validation and codebook usage and writes
-// the checkpoint.
+// Stage 4: the epochs. Each shuffles the training windows and steps through
+// them in batches under the learning-rate schedule and the divergence
+// guard, then measures validation and codebook usage, keeps the best epoch
+// and writes the checkpoint.
 class TrainingLoop {
  public:
   TrainingLoop(const TrainOptions& opt, const ModelConfig& config,
@@ -387,9 +413,35 @@ class TrainingLoop {
     shuffle_rng_.seed(opt.seed * 7919 + epoch_);
   }
 
+  // Resuming: the best epoch so far and the back-off, from the checkpoint.
+  void Resume(const std::string& stats_json) {
+    const auto stats = nlohmann::json::parse(stats_json, nullptr, false);
+    if (!stats.is_object()) return;
+    report_.lr_scale = stats.value("lr_scale", 1.0);
+    report_.divergences = stats.value("divergences", 0);
+    Result<std::string> best = ReadFileToString(BestPath());
+    if (stats.value("best_epoch", 0) <= 0 || !best.ok()) return;
+    report_.best_epoch = stats.value("best_epoch", 0);
+    best_bytes_ = std::move(*best);
+    best_criterion_ = stats.value("best_criterion", kNone);
+    if (auto v = stats.find("validation"); v != stats.end() && v->is_object())
+      report_.validation = LossesFromJson(*v);
+    if (auto u = stats.find("codebook"); u != stats.end() && u->is_object()) {
+      report_.usage = {u->value("used", 0), u->value("size", 0),
+                       u->value("perplexity", 0.0)};
+      best_used_ = report_.usage.used;
+    }
+  }
+
   Status Run() {
     loop_start_ = Now();
-    while ((opt_.epochs <= 0 || epoch_ < opt_.epochs) && !out_of_time_) {
+    if (Result<std::string> s = model_.SaveTrainingState(); s.ok()) {
+      good_state_ = std::move(*s);
+    } else {
+      return s.status();
+    }
+    while ((opt_.epochs <= 0 || epoch_ < opt_.epochs) && !out_of_time_ &&
+           !gave_up_) {
       if (Status s = RunEpoch(); !s.ok()) return s;
       if (Status s = MeasureEpoch(); !s.ok()) return s;
       if (Status s = Checkpoint(); !s.ok()) return s;
@@ -397,16 +449,103 @@ class TrainingLoop {
     return Status::Ok();
   }
 
+  // The model to write: the best epoch's (the last one when none was
+  // measured), with the final report as its training stats.
+  Result<std::unique_ptr<KeyframeModel>> BestModel() const {
+    if (best_bytes_.empty()) return Status(StatusCode::kNotFound, "no epoch");
+    return KeyframeModel::FromBytes(best_bytes_, "the best epoch");
+  }
+
+  static constexpr double kNone = 1e300;
+
  private:
+  std::string BestPath() const { return opt_.out + ".ckpt.best"; }
+
+  double Progress() const {
+    const double p = planned_steps_ > 0
+                         ? static_cast<double>(step_) / planned_steps_
+                         : (Now() - t_start_) / (deadline_ - t_start_);
+    return std::clamp(p, 0.0, 1.0);
+  }
+
   // Entropy weight: linear decay to 0 over the first part of training.
   double EntropyLambda() const {
-    const double progress = planned_steps_ > 0
-                                ? static_cast<double>(step_) / planned_steps_
-                                : (Now() - t_start_) / (deadline_ - t_start_);
     return config_.entropy_lambda *
-           std::max(
-               0.0,
-               1.0 - progress / std::max(1e-9, config_.entropy_decay_fraction));
+           std::max(0.0,
+                    1.0 - Progress() /
+                              std::max(1e-9, config_.entropy_decay_fraction));
+  }
+
+  // Linear warm-up, then cosine to the floor; times the guard's back-off.
+  double LearningRate() const {
+    const double p = Progress(), w = config_.warmup_fraction;
+    const double floor = config_.min_lr_fraction;
+    double f = 1;
+    if (p < w) {
+      f = std::max(0.02, p / w);
+    } else {
+      const double q = (p - w) / std::max(1e-9, 1 - w);
+      f = floor + (1 - floor) * 0.5 * (1 + std::cos(M_PI * q));
+    }
+    return config_.learning_rate * f * report_.lr_scale;
+  }
+
+  // The median of the recent healthy steps' losses (0 until there are 50).
+  double RecentMedian() const {
+    if (recent_.size() < 50) return 0;
+    std::vector<double> v(recent_.begin(), recent_.end());
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  }
+
+  // The guard: true when this step's loss says training diverged.
+  bool Diverged(double loss) const {
+    if (!std::isfinite(loss)) return true;
+    const double median = RecentMedian();
+    return config_.divergence_factor > 0 && median > 0 &&
+           loss > config_.divergence_factor * median;
+  }
+
+  // Every period of healthy steps (100, or half an epoch when epochs are
+  // short) the state two snapshots back becomes the one a divergence
+  // restores: a slow blow-up inside the last period is not kept.
+  Status MaybeSnapshot() {
+    const std::int64_t period =
+        std::clamp<std::int64_t>(steps_per_epoch_ / 2, 10, 100);
+    if (++since_snapshot_ < period) return Status::Ok();
+    since_snapshot_ = 0;
+    Result<std::string> now = model_.SaveTrainingState();
+    if (!now.ok()) return now.status();
+    if (!pending_state_.empty()) good_state_ = std::move(pending_state_);
+    pending_state_ = std::move(*now);
+    return Status::Ok();
+  }
+
+  Status Recover(double loss, int* epoch_divergences) {
+    const double median = RecentMedian();
+    if (Status s = model_.RestoreTrainingState(good_state_); !s.ok()) return s;
+    pending_state_.clear();
+    since_snapshot_ = 0;
+    report_.lr_scale *= config_.lr_backoff;
+    ++report_.divergences;
+    ++*epoch_divergences;
+    if (opt_.log_epochs) {
+      char why[120];
+      if (std::isfinite(loss)) {
+        std::snprintf(why, sizeof why, "is over %.3g x the recent median %.4g",
+                      config_.divergence_factor, median);
+      } else {
+        std::snprintf(why, sizeof why, "is not finite");
+      }
+      std::fprintf(stderr,
+                   "\nstep %lld: loss %.4g %s: training diverged; restored "
+                   "the last good state, learning rate x%.3g from now on\n",
+                   static_cast<long long>(step_), loss, why, report_.lr_scale);
+    }
+    // Halving past 1/1000 of the rate means the data or settings are the
+    // problem, not the step size: stop with the best epoch so far.
+    if (report_.lr_scale < 1e-3) gave_up_ = true;
+    return Status::Ok();
   }
 
   Status RunEpoch() {
@@ -416,22 +555,35 @@ class TrainingLoop {
                     opt_.progress && StderrIsTerminal());
     TrainLosses sum;
     std::int64_t epoch_steps = 0;
-    for (std::int64_t s = 0; s < steps_per_epoch_; ++s) {
+    int epoch_divergences = 0;
+    double lr = 0;
+    for (std::int64_t s = 0; s < steps_per_epoch_ && !gave_up_; ++s) {
       for (int b = 0; b < batch_; ++b) {
         const int w = order_[(s * batch_ + b) % order_.size()];
         std::copy_n(&sets_.train[w * wf_], wf_, &batch_data_[b * wf_]);
       }
+      lr = LearningRate() * (opt_.lr_fault ? opt_.lr_fault(step_) : 1.0);
+      model_.set_learning_rate(lr);
       Result<TrainLosses> l =
           model_.TrainStep(batch_data_.data(), batch_, EntropyLambda());
       if (!l.ok()) return l.status();
       ++step_;
-      ++epoch_steps;
       windows_seen_ += batch_;
+      if (Diverged(l->total)) {
+        if (Status st = Recover(l->total, &epoch_divergences); !st.ok())
+          return st;
+        continue;
+      }
+      recent_.push_back(l->total);
+      if (recent_.size() > 200) recent_.pop_front();
+      if (Status st = MaybeSnapshot(); !st.ok()) return st;
+      ++epoch_steps;
       sum.total += l->total;
       sum.recon += l->recon;
       sum.codebook += l->codebook;
       sum.commit += l->commit;
       sum.entropy += l->entropy;
+      sum.grad_norm += l->grad_norm;
       if (config_.uses_vq() && config_.dead_code_restart_steps > 0 &&
           step_ % config_.dead_code_restart_steps == 0) {
         if (Result<int> r = model_.RestartDeadCodes(batch_data_.data(), batch_);
@@ -441,9 +593,9 @@ class TrainingLoop {
       }
       char status[200];
       std::snprintf(status, sizeof status,
-                    "| step %lld loss %.4f recon %.4f vq %.4f H %.3f",
+                    "| step %lld loss %.4f recon %.4f vq %.4f H %.3f lr %.2g",
                     static_cast<long long>(step_), l->total, l->recon,
-                    l->codebook + config_.beta * l->commit, l->entropy);
+                    l->codebook + config_.beta * l->commit, l->entropy, lr);
       bar.Update((s + 1) * batch_, status);
       if (Now() > deadline_) {
         out_of_time_ = true;
@@ -454,8 +606,13 @@ class TrainingLoop {
     ++epoch_;
     const double n =
         static_cast<double>(std::max<std::int64_t>(epoch_steps, 1));
-    report_.last_train = {sum.total / n, sum.recon / n, sum.codebook / n,
-                          sum.commit / n, sum.entropy / n};
+    report_.last_train = {sum.total / n,  sum.recon / n,   sum.codebook / n,
+                          sum.commit / n, sum.entropy / n, sum.grad_norm / n};
+    current_ = EpochRecord{};
+    current_.epoch = epoch_;
+    current_.train = report_.last_train;
+    current_.learning_rate = lr;
+    current_.divergences = epoch_divergences;
     return Status::Ok();
   }
 
@@ -464,7 +621,7 @@ class TrainingLoop {
       Result<TrainLosses> v = model_.Evaluate(
           sets_.test.data(), static_cast<int>(report_.test_windows));
       if (!v.ok()) return v.status();
-      report_.validation = *v;
+      current_.validation = *v;
     }
     if (config_.uses_vq()) {
       const int sample =
@@ -472,29 +629,61 @@ class TrainingLoop {
       Result<CodebookUsage> u =
           model_.MeasureCodebook(sets_.train.data(), sample);
       if (!u.ok()) return u.status();
-      report_.usage = *u;
+      current_.usage = *u;
     }
     report_.epochs = epoch_;
     report_.steps = step_;
     report_.seconds = Now() - t_start_;
     report_.windows_per_s = windows_seen_ / std::max(1e-9, Now() - loop_start_);
+    report_.last = current_;
+    report_.history.push_back(current_);
+    // Best: lowest validation recon (training recon without a test split);
+    // a tie goes to the epoch that uses more codes.
+    const double criterion = report_.test_windows > 0
+                                 ? current_.validation.recon
+                                 : current_.train.recon;
+    const bool better = std::isfinite(criterion) &&
+                        (criterion < best_criterion_ * (1 - 1e-9) ||
+                         (criterion <= best_criterion_ * (1 + 1e-9) &&
+                          current_.usage.used > best_used_));
+    if (better) {
+      best_criterion_ = criterion;
+      best_used_ = current_.usage.used;
+      report_.best_epoch = epoch_;
+      report_.validation = current_.validation;
+      report_.usage = current_.usage;
+      best_bytes_ = model_.ToBytes();
+      if (Status s = WriteFileAtomically(BestPath(), best_bytes_); !s.ok())
+        return s;
+    }
     if (opt_.log_epochs) {
+      char extra[160] = "";
+      if (current_.divergences > 0) {
+        std::snprintf(extra, sizeof extra,
+                      " | %d divergence(s) restored, lr now %.2g",
+                      current_.divergences, current_.learning_rate);
+      }
       std::fprintf(
           stderr,
-          "epoch %d: train loss %.4f (recon %.4f) | validation recon %.4f | "
-          "codes used %d/%d, perplexity %.1f | %.0f windows/s, %s elapsed\n",
-          epoch_, report_.last_train.total, report_.last_train.recon,
-          report_.validation.recon, report_.usage.used, report_.usage.size,
-          report_.usage.perplexity, report_.windows_per_s,
-          ProgressBar::FormatDuration(report_.seconds).c_str());
+          "epoch %d: train loss %.4f (recon %.4f) | validation recon %.4f%s | "
+          "codes used %d/%d, perplexity %.1f | lr %.2g | %.0f windows/s, %s "
+          "elapsed%s\n",
+          epoch_, current_.train.total, current_.train.recon,
+          current_.validation.recon, better ? " (best)" : "",
+          current_.usage.used, current_.usage.size, current_.usage.perplexity,
+          current_.learning_rate, report_.windows_per_s,
+          ProgressBar::FormatDuration(report_.seconds).c_str(), extra);
     }
     return Status::Ok();
   }
 
-  // Every epoch; the final model is written by TrainModel.
+  // Every epoch: the current state, to resume from; the best epoch is in
+  // its own file (BestPath) and is what TrainModel writes at the end.
   Status Checkpoint() {
     const std::string checkpoint = opt_.out + ".ckpt";
-    model_.set_training_stats(TrainReportJson(report_));
+    nlohmann::json stats = nlohmann::json::parse(TrainReportJson(report_));
+    stats["best_criterion"] = best_criterion_;
+    model_.set_training_stats(stats.dump());
     if (Status s = model_.Save(checkpoint); !s.ok()) return s;
     return model_.SaveOptimizerState(checkpoint + ".optim");
   }
@@ -515,7 +704,14 @@ class TrainingLoop {
   std::vector<int> order_;
   std::mt19937_64 shuffle_rng_;
   std::int64_t windows_seen_ = 0;
-  bool out_of_time_ = false;
+  bool out_of_time_ = false, gave_up_ = false;
+  EpochRecord current_;
+  std::deque<double> recent_;  // healthy steps' total losses
+  std::string good_state_, pending_state_;
+  int since_snapshot_ = 0;
+  std::string best_bytes_;
+  double best_criterion_ = kNone;
+  int best_used_ = -1;
 };
 
 }  // namespace
@@ -538,9 +734,12 @@ Result<TrainReport> TrainModel(const TrainOptions& opt) {
   Result<ModelStart> start = CreateOrResume(opt, *data, *sets, report, &config);
   if (!start.ok()) return start.status();
   TrainingLoop loop(opt, config, *sets, t_start, &*start, &report);
+  if (opt.resume) loop.Resume(start->model->training_stats());
   if (Status s = loop.Run(); !s.ok()) return s;
-  start->model->set_training_stats(TrainReportJson(report));
-  if (Status s = start->model->Save(opt.out); !s.ok()) return s;
+  Result<std::unique_ptr<KeyframeModel>> best = loop.BestModel();
+  if (!best.ok()) return best.status();
+  (*best)->set_training_stats(TrainReportJson(report));
+  if (Status s = (*best)->Save(opt.out); !s.ok()) return s;
   return report;
 }
 
@@ -561,13 +760,17 @@ std::string TrainReportJson(const TrainReport& r) {
       {"steps", r.steps},
       {"seconds", r.seconds},
       {"windows_per_s", r.windows_per_s},
+      {"best_epoch", r.best_epoch},
       {"last_train", LossesJson(r.last_train)},
       {"validation", LossesJson(r.validation)},
-      {"codebook",
-       {{"used", r.usage.used},
-        {"size", r.usage.size},
-        {"perplexity", r.usage.perplexity}}},
+      {"codebook", UsageJson(r.usage)},
+      {"last_epoch", EpochJson(r.last)},
+      {"divergences", r.divergences},
+      {"lr_scale", r.lr_scale},
   };
+  nlohmann::json history = nlohmann::json::array();
+  for (const EpochRecord& e : r.history) history.push_back(EpochJson(e));
+  j["history"] = std::move(history);
   return j.dump();
 }
 

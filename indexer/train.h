@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -27,6 +28,18 @@ struct TrainOptions {
   bool resume = false;     // continue from out + ".ckpt"
   bool progress = true;    // progress bar (only drawn on a terminal)
   bool log_epochs = true;  // one summary line per epoch on stderr
+  // Tests only: multiplies the scheduled learning rate at a step (1 = none),
+  // to force a divergence and watch the guard recover from it.
+  std::function<double(std::int64_t step)> lr_fault;
+};
+
+// One epoch as training saw it.
+struct EpochRecord {
+  int epoch = 0;
+  TrainLosses train, validation;
+  CodebookUsage usage;
+  double learning_rate = 0;  // at the epoch's last step
+  int divergences = 0;       // restores during the epoch
 };
 
 struct TrainReport {
@@ -39,8 +52,16 @@ struct TrainReport {
   int epochs = 0;
   std::int64_t steps = 0;
   double seconds = 0, windows_per_s = 0;
+  // The written model is the epoch with the best validation reconstruction
+  // (training reconstruction when nothing is held out), ties broken by
+  // codebook usage: best_epoch, and its figures in validation and usage.
+  int best_epoch = 0;
   TrainLosses last_train, validation;
   CodebookUsage usage;
+  EpochRecord last;  // the last epoch run, beside the best
+  std::vector<EpochRecord> history;
+  int divergences = 0;     // restores of the last good state, in all
+  double lr_scale = 1;     // product of the back-offs so far
   std::vector<std::string> problems;  // failed files with reasons
 };
 

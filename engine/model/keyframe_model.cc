@@ -8,8 +8,10 @@
 #include <cstdio>
 #include <cstring>
 #include <nlohmann/json.hpp>
+#include <sstream>
 #include <thread>
 
+#include "engine/base/file_io.h"
 #include "engine/model/torch_net.h"
 #include "engine/motion/bvh_reader.h"
 
@@ -403,6 +405,21 @@ Result<TrainLosses> KeyframeModel::TrainStep(const float* windows, int n,
         }
       }
     }
+    std::vector<torch::Tensor> grads;
+    for (const auto& p : master) {
+      if (p.value().grad().defined()) grads.push_back(p.value().grad());
+    }
+    if (!grads.empty()) {
+      std::vector<torch::Tensor> norms;
+      for (const torch::Tensor& g : grads) norms.push_back(g.norm());
+      l.grad_norm = torch::stack(norms).norm().item<double>();
+      if (m.config.grad_clip > 0 && std::isfinite(l.grad_norm) &&
+          l.grad_norm > m.config.grad_clip) {
+        torch::NoGradGuard no_grad;
+        const double scale = m.config.grad_clip / (l.grad_norm + 1e-12);
+        for (torch::Tensor& g : grads) g.mul_(scale);
+      }
+    }
     m.optimizer->step();
     for (int i = 0; i < k; ++i) {
       l.total += parts[i].total;
@@ -502,6 +519,73 @@ Result<int> KeyframeModel::RestartDeadCodes(const float* windows, int n) {
   return restarted;
 }
 
+void KeyframeModel::set_learning_rate(double lr) {
+  EnsureOptimizer(*impl_);
+  for (auto& group : impl_->optimizer->param_groups()) {
+    static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
+  }
+}
+
+// State: "MCTS" magic, the model bytes (ToBytes), then LibTorch's archive
+// of the optimiser; lengths as uint64. In memory only, never on disk.
+Result<std::string> KeyframeModel::SaveTrainingState() const {
+  std::string out = "MCTS";
+  const std::string weights = ToBytes();
+  Put<std::uint64_t>(&out, weights.size());
+  out += weights;
+  try {
+    EnsureOptimizer(*impl_);
+    std::ostringstream optim;
+    torch::save(*impl_->optimizer, optim);
+    const std::string o = optim.str();
+    Put<std::uint64_t>(&out, o.size());
+    out += o;
+  } catch (const std::exception& e) {
+    return TorchError("saving the training state", e);
+  }
+  Put<std::uint8_t>(&out, impl_->codebook_seeded ? 1 : 0);
+  return out;
+}
+
+Status KeyframeModel::RestoreTrainingState(const std::string& state) {
+  Reader r(state);
+  char magic[4];
+  std::uint64_t n = 0;
+  if (!r.Get(magic, 4) || std::memcmp(magic, "MCTS", 4) != 0 || !r.Get(&n) ||
+      n > r.remaining()) {
+    return Status(StatusCode::kCorrupt, "not a training state");
+  }
+  Result<std::unique_ptr<KeyframeModel>> saved =
+      FromBytes(r.Take(n), "training state");
+  if (!saved.ok()) return saved.status();
+  Impl& m = *impl_;
+  try {
+    torch::NoGradGuard no_grad;
+    auto mine = NamedState(m.net);
+    auto theirs = NamedState((*saved)->impl_->net);
+    if (mine.size() != theirs.size()) {
+      return Status(StatusCode::kCorrupt, "training state of another model");
+    }
+    for (std::size_t i = 0; i < mine.size(); ++i)
+      mine[i].second.copy_(theirs[i].second);
+    if (!r.Get(&n) || n > r.remaining()) {
+      return Status(StatusCode::kCorrupt, "training state: optimiser cut");
+    }
+    EnsureOptimizer(m);
+    std::istringstream optim(std::string(r.Take(n)));
+    torch::load(*m.optimizer, optim);
+  } catch (const std::exception& e) {
+    return TorchError("restoring the training state", e);
+  }
+  std::uint8_t seeded = 0;
+  if (!r.Get(&seeded)) {
+    return Status(StatusCode::kCorrupt, "training state: flags cut");
+  }
+  m.codebook_seeded = seeded != 0;
+  m.usage = torch::Tensor();  // dead-code bookkeeping starts afresh
+  return Status::Ok();
+}
+
 Status KeyframeModel::SaveOptimizerState(const std::string& path) const {
   try {
     EnsureOptimizer(*impl_);
@@ -559,17 +643,7 @@ std::string KeyframeModel::ToBytes() const {
 }
 
 Status KeyframeModel::Save(const std::string& path) const {
-  const std::string bytes = ToBytes();
-  const std::string tmp = path + ".tmp";
-  std::FILE* f = std::fopen(tmp.c_str(), "wb");
-  if (f == nullptr)
-    return IoError(path + ": cannot write: " + std::strerror(errno));
-  const bool ok = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
-  if (std::fclose(f) != 0 || !ok) return IoError(path + ": write failed");
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    return IoError(path + ": cannot rename: " + std::strerror(errno));
-  }
-  return Status::Ok();
+  return WriteFileAtomically(path, ToBytes());
 }
 
 Result<std::unique_ptr<KeyframeModel>> KeyframeModel::Load(

@@ -35,6 +35,7 @@ struct KeyframeEncoding {
 
 struct TrainLosses {
   double total = 0, recon = 0, codebook = 0, commit = 0, entropy = 0;
+  double grad_norm = 0;  // global L2 norm before clipping (TrainStep only)
 };
 
 struct CodebookUsage {
@@ -85,9 +86,16 @@ class KeyframeModel {
   Result<std::vector<float>> Reconstruct(const float* windows, int n) const;
 
   // ---- training --------------------------------------------------------
-  // One optimiser step on a batch of raw windows.
+  // One optimiser step on a batch of raw windows, the gradients' global
+  // norm clipped to config().grad_clip (when > 0) first.
   Result<TrainLosses> TrainStep(const float* windows, int n,
                                 double entropy_lambda);
+  // The optimiser's learning rate from the next step on.
+  void set_learning_rate(double lr);
+  // Weights, codebook bookkeeping and optimiser moments in memory, for the
+  // divergence guard: RestoreTrainingState puts a snapshot back exactly.
+  Result<std::string> SaveTrainingState() const;
+  Status RestoreTrainingState(const std::string& state);
   // Mean losses over windows, no gradients (lambda 0).
   Result<TrainLosses> Evaluate(const float* windows, int n) const;
   // Codes chosen over these windows.

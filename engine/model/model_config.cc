@@ -55,6 +55,15 @@ Status ValidateConfig(const ModelConfig& c) {
   if (c.decoder_kernel < 1 || c.decoder_kernel % 2 == 0)
     return bad("decoder_kernel must be odd");
   if (!(c.learning_rate > 0)) return bad("learning rate must be positive");
+  if (!(c.warmup_fraction >= 0 && c.warmup_fraction < 1))
+    return bad("warm-up fraction must be in [0, 1)");
+  if (!(c.min_lr_fraction >= 0 && c.min_lr_fraction <= 1))
+    return bad("minimum learning-rate fraction must be in [0, 1]");
+  if (!(c.grad_clip >= 0)) return bad("gradient clip must be >= 0");
+  if (!(c.divergence_factor == 0 || c.divergence_factor > 1))
+    return bad("divergence factor must be 0 (off) or above 1");
+  if (!(c.lr_backoff > 0 && c.lr_backoff < 1))
+    return bad("learning-rate back-off must be in (0, 1)");
   if (c.batch_size < 1) return bad("batch size must be at least 1");
   if (!(c.train_stride_s > 0)) return bad("train stride must be positive");
   if (c.entropy_lambda < 0) return bad("entropy lambda must be >= 0");
@@ -83,6 +92,11 @@ std::string ConfigToJson(const ModelConfig& c) {
       {"entropy_lambda", c.entropy_lambda},
       {"entropy_decay_fraction", c.entropy_decay_fraction},
       {"learning_rate", c.learning_rate},
+      {"warmup_fraction", c.warmup_fraction},
+      {"min_lr_fraction", c.min_lr_fraction},
+      {"grad_clip", c.grad_clip},
+      {"divergence_factor", c.divergence_factor},
+      {"lr_backoff", c.lr_backoff},
       {"batch_size", c.batch_size},
       {"train_stride_s", c.train_stride_s},
       {"dead_code_restart_steps", c.dead_code_restart_steps},
@@ -119,6 +133,13 @@ Result<ModelConfig> ConfigFromJson(const std::string& text) {
     c.entropy_lambda = j.at("entropy_lambda").get<double>();
     c.entropy_decay_fraction = j.at("entropy_decay_fraction").get<double>();
     c.learning_rate = j.at("learning_rate").get<double>();
+    // Training-schedule fields arrived after format 1's first models: a
+    // missing one takes its default (they do not change what a model reads).
+    c.warmup_fraction = j.value("warmup_fraction", c.warmup_fraction);
+    c.min_lr_fraction = j.value("min_lr_fraction", c.min_lr_fraction);
+    c.grad_clip = j.value("grad_clip", c.grad_clip);
+    c.divergence_factor = j.value("divergence_factor", c.divergence_factor);
+    c.lr_backoff = j.value("lr_backoff", c.lr_backoff);
     c.batch_size = j.at("batch_size").get<int>();
     c.train_stride_s = j.at("train_stride_s").get<double>();
     c.dead_code_restart_steps = j.at("dead_code_restart_steps").get<int>();

@@ -34,7 +34,18 @@ struct ModelConfig {
   // 0 over the first entropy_decay_fraction of training.
   double entropy_lambda = 0.05;
   double entropy_decay_fraction = 0.5;
-  double learning_rate = 1e-3;
+  double learning_rate = 1e-3;  // peak, after warm-up
+  // Schedule over training progress p (steps done / planned, or time spent /
+  // budget): linear warm-up to learning_rate over the first warmup_fraction,
+  // then cosine decay to learning_rate * min_lr_fraction at p = 1.
+  double warmup_fraction = 0.03;
+  double min_lr_fraction = 0.05;
+  double grad_clip = 1.0;  // global gradient-norm clip; 0: off
+  // Divergence guard: a step whose loss is non-finite or above this factor
+  // times the median of the recent healthy steps restores the last good
+  // state and multiplies the learning rate by lr_backoff. 0: off.
+  double divergence_factor = 4.0;
+  double lr_backoff = 0.5;
   int batch_size = 64;
   double train_stride_s = 0.1;       // window stride when cutting training data
   int dead_code_restart_steps = 20;  // unused codes re-seeded this often

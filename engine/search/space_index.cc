@@ -10,6 +10,8 @@
 #include <functional>
 #include <sstream>
 
+#include "engine/base/file_io.h"
+
 namespace mocapdb::search {
 
 const char* SpaceName(Space space) {
@@ -87,22 +89,6 @@ Result<FileHeader> ParseIndexFile(std::string_view bytes) {
   }
   h.payload = bytes.substr(kHeaderBytes, length);
   return h;
-}
-
-Status WriteFileAtomically(const std::string& path, const std::string& bytes) {
-  std::error_code ec;
-  std::filesystem::create_directories(std::filesystem::path(path).parent_path(),
-                                      ec);
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    out.flush();
-    if (!out) return IoError(tmp + ": could not write the index file");
-  }
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) return IoError(path + ": " + ec.message());
-  return Status::Ok();
 }
 
 std::vector<SpaceHit> ToHits(const std::vector<Neighbor>& n) {

@@ -2,9 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
+#include <limits>
 #include <nlohmann/json.hpp>
 
+#include "indexer/evaluate.h"
 #include "tests/test_data.h"
 
 namespace mocapdb {
@@ -125,6 +128,88 @@ TEST(TrainTest, BadInputsAreReported) {
   TrainOptions nodata = SmallRun("x.mkf");
   nodata.data_paths = {"/nonexistent/folder"};
   EXPECT_EQ(TrainModel(nodata).status().code(), StatusCode::kNotFound);
+}
+
+double MinValidationRecon(const TrainReport& r) {
+  double best = 1e300;
+  for (const EpochRecord& e : r.history)
+    best = std::min(best, e.validation.recon);
+  return best;
+}
+
+double TestMpjpe(const KeyframeModel& model, const TrainOptions& o) {
+  EvalOptions eo;
+  eo.data_paths = o.data_paths;
+  eo.seed = o.seed;
+  eo.progress = false;
+  Result<EvalReport> r = EvaluateModel(model, eo);
+  EXPECT_TRUE(r.ok()) << r.status().message();
+  return r.ok() ? r->methods[0].mpjpe : 0;
+}
+
+// A learning rate 1000x too high for five steps in the middle of training
+// blows the model up. With the guard, training restores the last good state
+// and carries on; without it, the damage stays, and only the best-epoch
+// selection keeps the written model sane. Either way the file written is
+// the epoch with the best validation reconstruction.
+TEST(TrainTest, ForcedDivergenceIsRestoredAndTheBestEpochIsWritten) {
+  const auto spike = [](std::int64_t step) {
+    return step >= 70 && step < 75 ? 1000.0 : 1.0;
+  };
+  TrainOptions guarded =
+      SmallRun(::mocapdb::testing::WriteTempFile("diverge_on.mkf", ""));
+  guarded.epochs = 15;
+  guarded.config.batch_size = 8;  // 8 steps an epoch
+  guarded.lr_fault = spike;
+  TrainOptions unguarded = guarded;
+  unguarded.out = ::mocapdb::testing::WriteTempFile("diverge_off.mkf", "");
+  unguarded.config.divergence_factor = 0;
+  Result<TrainReport> on = TrainModel(guarded);
+  ASSERT_TRUE(on.ok()) << on.status().message();
+  Result<TrainReport> off = TrainModel(unguarded);
+  ASSERT_TRUE(off.ok()) << off.status().message();
+  ASSERT_GT(on->steps, 100);  // the spike lands mid-run, after 50 healthy steps
+
+  EXPECT_GE(on->divergences, 1);
+  EXPECT_EQ(off->divergences, 0);
+  EXPECT_LT(on->lr_scale, 1.0);
+  for (const TrainReport* r : {&*on, &*off}) {
+    ASSERT_EQ(static_cast<int>(r->history.size()), 15);
+    EXPECT_DOUBLE_EQ(r->validation.recon, MinValidationRecon(*r));
+    EXPECT_DOUBLE_EQ(r->history[r->best_epoch - 1].validation.recon,
+                     r->validation.recon);
+  }
+  // Measured (2026-12-15, seed 1): guarded last/best validation recon 1.05
+  // (3 restores), unguarded 6.7e5 (the damage is never trained away). The
+  // bound of 2 sits far from both.
+  EXPECT_LT(on->last.validation.recon, 2.0 * on->validation.recon);
+  EXPECT_GT(off->last.validation.recon, 2.0 * off->validation.recon);
+
+  // The written file is the best epoch, not the last: its test MPJPE beats
+  // the last epoch's checkpoint in the unguarded run.
+  Result<std::unique_ptr<KeyframeModel>> written =
+      KeyframeModel::Load(unguarded.out);
+  Result<std::unique_ptr<KeyframeModel>> last =
+      KeyframeModel::Load(unguarded.out + ".ckpt");
+  ASSERT_TRUE(written.ok() && last.ok());
+  const auto stats = nlohmann::json::parse((*written)->training_stats());
+  EXPECT_EQ(stats["best_epoch"], off->best_epoch);
+  EXPECT_EQ(stats["last_epoch"]["epoch"], 15);
+  EXPECT_LT(TestMpjpe(**written, unguarded), TestMpjpe(**last, unguarded));
+}
+
+TEST(TrainTest, ANonFiniteLossIsRestored) {
+  TrainOptions o = SmallRun(::mocapdb::testing::WriteTempFile("nan.mkf", ""));
+  o.epochs = 12;
+  o.config.batch_size = 8;
+  o.lr_fault = [](std::int64_t step) {
+    return step == 70 ? std::numeric_limits<double>::quiet_NaN() : 1.0;
+  };
+  Result<TrainReport> r = TrainModel(o);
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  EXPECT_EQ(r->divergences, 1);
+  EXPECT_TRUE(std::isfinite(r->last.validation.recon));
+  EXPECT_TRUE(std::isfinite(r->last.train.total));
 }
 
 TEST(TrainTest, SubjectsComeFromCmuStyleNames) {
