@@ -377,6 +377,7 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
         NewTake t;
         t.session_id = *session;
         t.name = name;
+        t.name_if_taken = stem + "~" + p.hash.substr(0, 8);
         t.source_path = p.abs_path;
         t.content_hash = p.hash;
         t.source_bytes = p.bytes;
@@ -393,6 +394,14 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
         report.write_seconds +=
             std::chrono::duration<double>(std::chrono::steady_clock::now() - w0)
                 .count();
+        if (id.status().code() == StatusCode::kAlreadyExists) {
+          // Another writer stored the same bytes after this run started.
+          ++report.duplicates;
+          report.duplicates_of.push_back(
+              {p.path, id.status().message() + " (stored by another writer "
+                                               "during this run)"});
+          break;
+        }
         if (!id.ok()) {
           fatal = id.status();
           break;

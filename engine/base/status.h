@@ -18,6 +18,7 @@ enum class StatusCode {
   kIoError,
   kCorrupt,      // an on-disk artefact failed its magic/version/checksum
   kUnsupported,  // valid input that mocapdb chooses not to handle
+  kAlreadyExists,  // the thing to add is there already (another writer?)
   kInternal,
 };
 

@@ -3,9 +3,12 @@
 #include <sqlite3.h>
 #include <xxhash.h>
 
+#include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <set>
+#include <thread>
 
 #include "engine/model/features.h"
 #include "engine/motion/bvh_reader.h"
@@ -98,6 +101,34 @@ struct Library::Impl {
     if (db != nullptr) sqlite3_close_v2(db);
   }
 
+  // SQLite's busy handler: called while another connection holds the lock
+  // (count = calls so far in this wait). Sleeps a little longer each time,
+  // says once after a few seconds that it is waiting, gives up at the
+  // timeout (SQLITE_BUSY then reaches Error above).
+  static int WaitWhileBusy(void* self, int count) {
+    auto* impl = static_cast<Impl*>(self);
+    const auto now = std::chrono::steady_clock::now();
+    if (count == 0) {
+      impl->busy_since = now;
+      impl->busy_said = false;
+    }
+    const double waited =
+        std::chrono::duration<double>(now - impl->busy_since).count();
+    if (waited > kBusyTimeoutSeconds) return 0;
+    if (waited > kBusyMessageSeconds && !impl->busy_said) {
+      std::fprintf(stderr,
+                   "mocapdb: %s is busy: another process is writing to it; "
+                   "waiting (up to %.0f s)\n",
+                   impl->path.c_str(), kBusyTimeoutSeconds);
+      impl->busy_said = true;
+    }
+    std::this_thread::sleep_for(
+        std::chrono::milliseconds(std::min(1 + count, 50)));
+    return 1;
+  }
+  std::chrono::steady_clock::time_point busy_since;
+  bool busy_said = false;
+
   // An error naming the library and SQLite's reason, with a code a caller
   // can branch on.
   Status Error(const std::string& what, int rc) const {
@@ -114,9 +145,12 @@ struct Library::Impl {
                         "); restore it from a backup");
     }
     if (primary == SQLITE_BUSY || primary == SQLITE_LOCKED) {
-      return IoError(path + ": " + what +
-                     ": the library is locked by another process (" + reason +
-                     ")");
+      char waited[200];
+      std::snprintf(waited, sizeof waited,
+                    ": another process kept the library locked for over %.0f "
+                    "s (%s); try again when it has finished",
+                    kBusyTimeoutSeconds, reason.c_str());
+      return IoError(path + ": " + what + waited);
     }
     if (primary == SQLITE_READONLY) {
       return IoError(path + ": " + what + ": the library is read-only (" +
@@ -247,6 +281,12 @@ Status Library::Impl::Migrate() {
   for (const EmbeddedMigration& m : kMigrations) {
     if (m.version <= schema_version) continue;
     Status s = Transaction(std::string("applying ") + m.name, [&]() {
+      // Another process may have applied it while this one waited for the
+      // write lock (two commands creating one library at once).
+      Result<std::int64_t> now =
+          QueryInt("PRAGMA user_version", "reading header");
+      if (!now.ok()) return now.status();
+      if (*now >= m.version) return Status::Ok();
       if (Status e = Exec(m.sql, std::string("applying ") + m.name); !e.ok())
         return e;
       const std::string bump =
@@ -286,7 +326,7 @@ Result<std::unique_ptr<Library>> Library::Open(const std::string& path,
                                  flags | SQLITE_OPEN_NOMUTEX, nullptr);
   if (rc != SQLITE_OK) return impl->Error("opening", rc);
   sqlite3_extended_result_codes(impl->db, 1);
-  sqlite3_busy_timeout(impl->db, 10000);
+  sqlite3_busy_handler(impl->db, &Impl::WaitWhileBusy, impl.get());
   // The header check first: anything but an SQLite file fails here, before
   // any pragma could write to it.
   if (Result<std::int64_t> r = impl->QueryInt(
@@ -446,6 +486,28 @@ Result<std::int64_t> Library::InsertTake(const NewTake& t) {
     if (t.replaces_take) {
       if (Status s = impl_->DeleteTake(*t.replaces_take); !s.ok()) return s;
     }
+    // Inside the write lock: what another writer stored meanwhile counts.
+    Stmt& same = impl_->Cached(
+        "SELECT t.id, s.name, t.name FROM takes t JOIN sessions s ON "
+        "s.id = t.session_id WHERE t.content_hash = ?1");
+    same.Bind(1, t.content_hash);
+    if (int rc = same.Step(); rc == SQLITE_ROW) {
+      const std::string msg =
+          "same content as take " + std::to_string(same.Int(0)) + " (" +
+          same.Text(1) + "/" + same.Text(2) + ") already in the library";
+      same.Reset();
+      return Status(StatusCode::kAlreadyExists, msg);
+    } else if (rc != SQLITE_DONE) {
+      return impl_->Error("looking up " + t.content_hash, rc);
+    }
+    std::string name = t.name;
+    if (!t.name_if_taken.empty()) {
+      Stmt& taken = impl_->Cached(
+          "SELECT 1 FROM takes WHERE session_id = ?1 AND name = ?2");
+      taken.Bind(1, t.session_id).Bind(2, t.name);
+      if (taken.Step() == SQLITE_ROW) name = t.name_if_taken;
+      taken.Reset();
+    }
     Result<std::int64_t> skel =
         impl_->EnsureSkeleton(t.motion->skeleton, storable);
     if (!skel.ok()) return skel.status();
@@ -455,7 +517,7 @@ Result<std::int64_t> Library::InsertTake(const NewTake& t) {
         "source_bytes, skeleton_id, fps, num_frames) "
         "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)");
     ins.Bind(1, t.session_id)
-        .Bind(2, t.name)
+        .Bind(2, name)
         .Bind(3, t.source_path)
         .Bind(4, t.content_hash)
         .Bind(5, t.source_bytes)

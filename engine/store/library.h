@@ -2,12 +2,14 @@
 // labels, models and per-(model, window) encodings. sqlite3 stays behind the
 // pimpl; every error comes back as a Status naming the library file.
 //
-// Durability: WAL, synchronous=NORMAL, foreign keys on, a busy timeout, and
-// one transaction per take (its row, motion, labels and, when encoded, all
+// Durability: WAL, synchronous=NORMAL, foreign keys on, and one transaction
+// per take (its row, motion, labels and, when encoded, all
 // of its windows), so a crash or kill leaves either all of a take or none.
 //
 // A Library (one SQLite connection) is used by one thread at a time; other
-// threads and processes open their own.
+// threads and processes open their own. Writers queue: a transaction that
+// finds the file locked waits (saying so on stderr after
+// kBusyMessageSeconds) up to kBusyTimeoutSeconds, then fails with a message.
 #pragma once
 
 #include <cstdint>
@@ -23,6 +25,8 @@
 namespace mocapdb {
 
 constexpr std::uint32_t kLibraryApplicationId = 0x4D434442;  // 'MCDB'
+constexpr double kBusyMessageSeconds = 3;
+constexpr double kBusyTimeoutSeconds = 120;
 
 enum class LibraryMode {
   kReadWrite,  // creates the file and applies migrations as needed
@@ -93,6 +97,9 @@ StorableMotion MakeStorable(const Motion& motion);
 struct NewTake {
   std::int64_t session_id = 0;
   std::string name, source_path, content_hash;
+  // Used instead of `name` when the session has a take of that name by the
+  // time the transaction runs (another writer may have added one).
+  std::string name_if_taken;
   std::int64_t source_bytes = 0;
   const Motion* motion = nullptr;  // not owned
   // Optional precomputed MakeStorable(*motion); computed when null.
@@ -177,7 +184,9 @@ class Library {
   Result<std::int64_t> EnsureSession(const SessionSpec& spec);
   Result<KnownFiles> LoadKnownFiles() const;
   // One transaction: skeleton (deduplicated), take, motion, labels and the
-  // optional encoding. Returns the take id.
+  // optional encoding. Returns the take id. The same content already in the
+  // library (checked inside the transaction, so a concurrent writer's take
+  // counts) is kAlreadyExists, naming that take; nothing is written.
   Result<std::int64_t> InsertTake(const NewTake& take);
   Result<std::vector<SessionInfo>> ListSessions() const;
   Result<std::vector<TakeInfo>> ListTakes(const TakeFilter& filter = {}) const;

@@ -13,6 +13,7 @@
 #include <fstream>
 #include <mutex>
 #include <random>
+#include <set>
 #include <thread>
 
 #include "engine/motion/bvh_reader.h"
@@ -256,6 +257,125 @@ TEST(Synth, ContentsMoveDifferently) {
 }
 
 TEST(IngestKill, NoModelTwentyTrials) { KillTrials("kill_plain", 20, false); }
+
+// Two writers whose views of the library are stale: A pauses after its
+// first take; B starts (knowing only that one), stores its first take and
+// pauses until A has finished; then B writes the takes A stored meanwhile.
+// Each reports the other's takes as already present (not an SQL constraint
+// error), and every take is stored once.
+TEST(Ingest, TwoWritersAtOnceStoreEveryTakeOnce) {
+  const std::string data = SynthDir("two_writers", 12, 21, 2, 4);
+  std::vector<std::string> files;
+  for (const auto& e : fs::directory_iterator(data)) {
+    if (e.path().extension() == ".bvh") files.push_back(e.path().string());
+  }
+  std::sort(files.begin(), files.end());
+  ASSERT_EQ(files.size(), 12u);
+  // A: files 0-7, B: files 4-11; 4-7 overlap.
+  const std::vector<std::string> a_files(files.begin(), files.begin() + 8);
+  const std::vector<std::string> b_files(files.begin() + 4, files.end());
+  const std::string db = FreshDir("two_writers_db") + "/lib.db";
+  auto a_lib = LibraryAt(db);
+  auto b_lib = LibraryAt(db);
+  ASSERT_TRUE(a_lib && b_lib);
+  std::mutex mu;
+  std::condition_variable cv;
+  bool a_paused = false, b_started = false, a_done = false;
+  IngestOptions a = Options("a", a_files);
+  a.threads = 1;
+  a.after_commit = [&](int file, std::int64_t) {
+    if (file != 0) return;
+    std::unique_lock<std::mutex> lock(mu);
+    a_paused = true;
+    cv.notify_all();
+    cv.wait(lock, [&] { return b_started; });
+  };
+  IngestOptions b = Options("b", b_files);
+  b.threads = 1;
+  b.after_commit = [&](int file, std::int64_t) {
+    if (file != 0) return;
+    std::unique_lock<std::mutex> lock(mu);
+    b_started = true;
+    cv.notify_all();
+    cv.wait(lock, [&] { return a_done; });
+  };
+  Result<IngestReport> a_report = Status::Ok();
+  std::thread a_thread([&] {
+    a_report = Ingest(a_lib.get(), a);
+    std::lock_guard<std::mutex> lock(mu);
+    a_done = true;
+    cv.notify_all();
+  });
+  {
+    std::unique_lock<std::mutex> lock(mu);
+    cv.wait(lock, [&] { return a_paused; });
+  }
+  Result<IngestReport> b_report = Ingest(b_lib.get(), b);
+  a_thread.join();
+  ASSERT_TRUE(a_report.ok()) << a_report.status().message();
+  ASSERT_TRUE(b_report.ok()) << b_report.status().message();
+  // B stored file 4 first (its first file) while A was paused, so A finds it
+  // present; A stored 5-7 before B reached them.
+  EXPECT_EQ(a_report->ingested, 7);
+  EXPECT_EQ(a_report->duplicates, 1);
+  EXPECT_EQ(b_report->ingested, 5);
+  EXPECT_EQ(b_report->duplicates, 3);
+  EXPECT_EQ(a_report->failed + b_report->failed, 0);
+  for (const IngestReport* r : {&*a_report, &*b_report}) {
+    for (const auto& d : r->duplicates_of) {
+      EXPECT_NE(d.message.find("already in the library (stored by another "
+                               "writer during this run)"),
+                std::string::npos)
+          << d.message;
+    }
+  }
+  auto check = LibraryAt(db, LibraryMode::kReadOnly);
+  auto takes = check->ListTakes();
+  ASSERT_TRUE(takes.ok());
+  EXPECT_EQ(takes->size(), 12u);
+  std::set<std::string> hashes;
+  for (const TakeInfo& t : *takes) hashes.insert(t.content_hash);
+  EXPECT_EQ(hashes.size(), 12u);
+  EXPECT_TRUE(check->CheckConsistency()->empty());
+}
+
+// The same through the CLI: two processes started together on overlapping
+// folders into two sessions. Whatever the interleaving, both exit 0 and
+// every take is stored once.
+TEST(IngestCli, TwoProcessesOnOverlappingFoldersBothSucceed) {
+  const std::string data = SynthDir("two_procs", 30, 23, 2, 4);
+  std::vector<std::string> files;
+  for (const auto& e : fs::directory_iterator(data)) {
+    if (e.path().extension() == ".bvh") files.push_back(e.path().string());
+  }
+  std::sort(files.begin(), files.end());
+  const std::string x = FreshDir("two_procs_x"), y = FreshDir("two_procs_y");
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    const fs::path f = files[i];
+    // x: 0-19, y: 10-29, as links to the same bytes.
+    if (i < 20) fs::create_symlink(f, fs::path(x) / f.filename());
+    if (i >= 10) fs::create_symlink(f, fs::path(y) / f.filename());
+  }
+  const std::string db = FreshDir("two_procs_db") + "/lib.db";
+  testing_support::RunResult rx, ry;
+  std::thread tx([&] {
+    rx = RunBinary({"ingest", "--db", db, "--session", "x", "--quiet", x});
+  });
+  std::thread ty([&] {
+    ry = RunBinary({"ingest", "--db", db, "--session", "y", "--quiet", y});
+  });
+  tx.join();
+  ty.join();
+  EXPECT_EQ(rx.exit_code, 0) << rx.output;
+  EXPECT_EQ(ry.exit_code, 0) << ry.output;
+  EXPECT_EQ(rx.output.find("UNIQUE"), std::string::npos) << rx.output;
+  EXPECT_EQ(ry.output.find("UNIQUE"), std::string::npos) << ry.output;
+  auto lib = LibraryAt(db, LibraryMode::kReadOnly);
+  auto stats = lib->Stats();
+  ASSERT_TRUE(stats.ok());
+  EXPECT_EQ(stats->takes, 30);
+  EXPECT_TRUE(lib->CheckConsistency()->empty());
+}
 
 TEST(Ingest, ReaderDuringIngestSeesConsistentData) {
   // A reader on its own connection polls the library while an ingest writes.

@@ -3,8 +3,10 @@
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 
+#include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <thread>
 
 #include "engine/motion/bvh_reader.h"
 #include "engine/store/motion_blob.h"
@@ -35,6 +37,37 @@ Motion SynthMotion(const std::string& content, std::uint64_t seed,
   auto m = SynthesizeTake(content, "normal", seconds, 30, seed);
   EXPECT_TRUE(m.ok());
   return *m;
+}
+
+// A writer that finds the file locked waits for the other writer, says so
+// after a few seconds, and then does its work.
+TEST(Library, ASecondWriterWaitsForTheFirstAndSaysSo) {
+  const std::string path = FreshPath("busy.db");
+  auto lib = OpenRw(path);
+  ASSERT_TRUE(lib);
+  sqlite3* other = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &other), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(other, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr),
+            SQLITE_OK);
+  const double hold_s = kBusyMessageSeconds + 1;
+  std::thread holder([&] {
+    std::this_thread::sleep_for(std::chrono::duration<double>(hold_s));
+    sqlite3_exec(other, "COMMIT", nullptr, nullptr, nullptr);
+  });
+  ::testing::internal::CaptureStderr();
+  const auto t0 = std::chrono::steady_clock::now();
+  auto s = lib->EnsureSession({"waited", "", "", ""});
+  const double waited =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+          .count();
+  const std::string said = ::testing::internal::GetCapturedStderr();
+  holder.join();
+  sqlite3_close(other);
+  ASSERT_TRUE(s.ok()) << s.status().message();
+  EXPECT_GE(waited, hold_s - 0.5);  // it did wait for the lock
+  EXPECT_NE(said.find("busy: another process is writing to it; waiting"),
+            std::string::npos)
+      << said;
 }
 
 TEST(MotionBlob, RoundTripsBandaiAndCmuWithinFloatPrecision) {
@@ -284,7 +317,11 @@ TEST(Library, DuplicateContentHashIsRefusedAndRollsBackWholeTake) {
   ASSERT_TRUE(lib->InsertTake(t).ok());
   t.name = "b";
   t.source_path = "/b.bvh";
-  EXPECT_FALSE(lib->InsertTake(t).ok());
+  auto dup = lib->InsertTake(t);
+  EXPECT_EQ(dup.status().code(), StatusCode::kAlreadyExists);
+  EXPECT_NE(dup.status().message().find("same content as take 1 (s/a)"),
+            std::string::npos)
+      << dup.status().message();
   auto st = lib->Stats();
   EXPECT_EQ(st->takes, 1);
   EXPECT_TRUE(lib->CheckConsistency()->empty());
