@@ -139,7 +139,9 @@ TEST(BrowseAssembly, GroundTruthKeyPosesOnABandaiTake) {
 
 class Browse : public ::testing::Test {
  protected:
-  static void SetUpTestSuite() {
+  // Made by the first case to run, not in SetUpTestSuite: a failure there
+  // makes gtest report every case as skipped, which ctest counts as passed.
+  static void MakeShared() {
     const std::string tag = "browse_" + std::to_string(getpid());
     data_ = new std::string(SynthDir(tag, 6, 17, 5, 9));
     raw_ = new std::string(SynthDir(tag + "_raw", 1, 23, 5, 6));
@@ -148,12 +150,23 @@ class Browse : public ::testing::Test {
     testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/true);
     auto r = RunBinary(
         {"ingest", "--db", *db_, "--session", "synth", "--quiet", *data_});
-    ASSERT_EQ(r.exit_code, 0) << r.output;
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+    suite_ok_ = r.exit_code == 0;
     r = RunBinary({"ingest", "--db", *db_, "--session", "raw", "--quiet",
                    "--no-encode", *raw_});
-    ASSERT_EQ(r.exit_code, 0) << r.output;
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+    suite_ok_ = suite_ok_ && r.exit_code == 0 && !HasFailure();
   }
+  void SetUp() override {
+    if (!made_) {
+      made_ = true;
+      MakeShared();
+    }
+    ASSERT_TRUE(suite_ok_) << "the fixture's library could not be made";
+  }
+  static inline bool made_ = false;
   static void TearDownTestSuite() {
+    if (!made_) return;
     for (const std::string* d : {data_, raw_, out_})
       std::filesystem::remove_all(*d);
     std::filesystem::remove_all(std::filesystem::path(*db_).parent_path());
@@ -162,6 +175,7 @@ class Browse : public ::testing::Test {
     delete db_;
     delete out_;
   }
+  static inline bool suite_ok_ = false;
   static std::string TakeOf(const std::string& session) {
     auto lib = LibraryAt(*db_, LibraryMode::kReadOnly);
     TakeFilter f;

@@ -28,7 +28,9 @@ using testing_support::SynthDir;
 
 class QueryCli : public ::testing::Test {
  protected:
-  static void SetUpTestSuite() {
+  // Made by the first case to run, not in SetUpTestSuite: a failure there
+  // makes gtest report every case as skipped, which ctest counts as passed.
+  static void MakeShared() {
     // Per process: ctest runs each case in its own process, two at a time.
     const std::string tag = "query_cli_" + std::to_string(getpid());
     data_ = new std::string(SynthDir(tag, 12, 5, 5, 9));
@@ -36,9 +38,20 @@ class QueryCli : public ::testing::Test {
     testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/true);
     auto r = RunBinary({"ingest", "--db", *db_, "--session", "synth", "--quiet",
                         "--json", *data_});
-    ASSERT_EQ(r.exit_code, 0) << r.output;
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+    suite_ok_ = r.exit_code == 0 && !HasFailure();
   }
+  void SetUp() override {
+    if (!made_) {
+      made_ = true;
+      MakeShared();
+    }
+    ASSERT_TRUE(suite_ok_) << "the fixture's library could not be made";
+  }
+  static inline bool made_ = false;
+  static inline bool suite_ok_ = false;
   static void TearDownTestSuite() {
+    if (!made_) return;
     std::filesystem::remove_all(*data_);
     std::filesystem::remove_all(std::filesystem::path(*db_).parent_path());
     delete data_;
