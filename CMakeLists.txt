@@ -55,10 +55,14 @@ add_library(mocapdb_motion STATIC
   engine/motion/analysis.cc
   engine/motion/bvh_reader.cc
   engine/motion/bvh_writer.cc
+  engine/motion/canonical_body.cc
   engine/motion/motion_ops.cc
+  engine/motion/skeleton_map.cc
+  engine/motion/skeleton_map_names.cc
 )
 target_include_directories(mocapdb_motion PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(mocapdb_motion PUBLIC Eigen3::Eigen)
+target_link_libraries(mocapdb_motion PUBLIC Eigen3::Eigen
+                      PRIVATE nlohmann_json::nlohmann_json)
 
 # Model: LibTorch is confined to these translation units (torch_net.h is
 # internal); the public headers are torch-free.

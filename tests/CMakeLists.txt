@@ -16,7 +16,13 @@ mocapdb_test(motion_tests
           motion/bvh_reader_test.cc motion/bvh_writer_test.cc
           motion/forward_kinematics_test.cc motion/motion_ops_test.cc
           motion/number_parse_test.cc motion/rotations_test.cc
+          motion/canonical_body_test.cc
   LIBS mocapdb_motion)
+
+# The skeleton mapper on the shared takes and on every synth convention.
+mocapdb_test(skeleton_map_tests
+  SOURCES motion/skeleton_map_test.cc
+  LIBS mocapdb_motion mocapdb_synth)
 
 mocapdb_test(cli_tests
   SOURCES query/inspect_test.cc

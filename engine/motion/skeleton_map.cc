@@ -1,0 +1,1507 @@
+#include "engine/motion/skeleton_map.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+
+#include "engine/motion/forward_kinematics.h"
+#include "engine/motion/skeleton_map_names.h"
+
+namespace mocapdb {
+namespace {
+
+using skeleton_names::NameInfo;
+using skeleton_names::Role;
+using skeleton_names::Side;
+using P = BodyPart;
+using Vec = Eigen::Vector3d;
+
+// Weight of a name's say against geometry in chain labelling: names win
+// whenever they speak, geometry breaks ties and labels unnamed chains.
+constexpr double kNameWeight = 3.0;
+constexpr double kSkipPenalty = 1.5;
+// A limb chain needs at least this many counted joints to be a leg or an
+// arm (thigh, shin, foot; upper arm, forearm, hand).
+constexpr int kLimbDepth = 3;
+constexpr int kGeometryFrames = 16;
+
+std::string Fmt(const char* fmt, double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, fmt, v);
+  return buf;
+}
+
+// ---------------------------------------------------------------------------
+// What the skeleton is: names, tree, positions, per joint.
+struct Model {
+  const Skeleton* s = nullptr;
+  int nj = 0, ne = 0;
+  std::vector<std::vector<int>> kids;
+  std::vector<std::vector<int>> sites;  // end-site indices per joint
+  std::vector<NameInfo> names;
+  std::vector<Vec> rest;         // rest-pose points (joints, then end sites)
+  std::vector<Vec> geo;          // the pose geometry is read from
+  std::vector<char> coincident;  // zero offset: at its parent's position
+  std::vector<double> longest;   // longest downward path, preferring unflagged
+  std::vector<int> depth;        // counted joints on the deepest path
+  bool standing = false;
+  std::string pose_source = "the rest pose";
+  bool any_names = false;  // some joint's name plays a body role
+
+  const Vec& pos(int point) const { return geo[point]; }
+  bool counted(int j) const { return !coincident[j] && !names[j].flagged(); }
+};
+
+Model BuildModel(const Skeleton& s) {
+  Model m;
+  m.s = &s;
+  m.nj = s.num_joints();
+  m.ne = static_cast<int>(s.end_sites.size());
+  m.kids.resize(m.nj);
+  m.sites.resize(m.nj);
+  for (int j = 1; j < m.nj; ++j) {
+    if (s.joints[j].parent >= 0) m.kids[s.joints[j].parent].push_back(j);
+  }
+  for (int e = 0; e < m.ne; ++e) m.sites[s.end_sites[e].parent].push_back(e);
+  const std::string prefix = skeleton_names::CommonPrefix(s);
+  for (const Joint& j : s.joints) {
+    m.names.push_back(skeleton_names::AnalyseName(j.name, prefix));
+    if (m.names.back().any_role()) m.any_names = true;
+  }
+  // Rest pose: identity rotations, offsets as declared.
+  std::vector<Eigen::Quaterniond> rot(m.nj, Eigen::Quaterniond::Identity());
+  std::vector<Vec> trans(m.nj);
+  for (int j = 0; j < m.nj; ++j) trans[j] = s.joints[j].offset;
+  m.rest.resize(m.nj + m.ne);
+  std::vector<Eigen::Quaterniond> grot(m.nj);
+  if (m.nj > 0) {
+    ForwardKinematicsFrameWithEndSites(s, rot.data(), trans.data(),
+                                       m.rest.data(), grot.data());
+  }
+  m.geo = m.rest;
+  std::vector<double> lengths;
+  for (int j = 1; j < m.nj; ++j) {
+    const double l = s.joints[j].offset.norm();
+    if (l > 0) lengths.push_back(l);
+  }
+  std::sort(lengths.begin(), lengths.end());
+  const double scale = lengths.empty() ? 1.0 : lengths[lengths.size() / 2];
+  m.coincident.assign(m.nj, 0);
+  for (int j = 1; j < m.nj; ++j) {
+    m.coincident[j] = s.joints[j].offset.norm() <= 1e-3 * scale;
+  }
+  m.longest.assign(m.nj, 0);
+  m.depth.assign(m.nj, 0);
+  for (int j = m.nj - 1; j >= 0; --j) {  // children follow their parents
+    double best = 0;
+    int best_depth = 0;
+    for (int e : m.sites[j])
+      best = std::max(best, s.end_sites[e].offset.norm());
+    for (int c : m.kids[j]) {
+      const double l = s.joints[c].offset.norm() + m.longest[c];
+      if (!m.names[c].flagged()) best = std::max(best, l);
+      best_depth = std::max(best_depth, m.depth[c]);
+    }
+    m.longest[j] = best;
+    m.depth[j] = best_depth + (m.counted(j) ? 1 : 0);
+  }
+  return m;
+}
+
+std::vector<int> LimbChildren(const Model& m, int j) {
+  std::vector<int> out;
+  for (int c : m.kids[j]) {
+    if (m.depth[c] >= kLimbDepth) out.push_back(c);
+  }
+  return out;
+}
+
+bool SubtreeHasJunction(const Model& m, int j) {
+  if (LimbChildren(m, j).size() >= 2) return true;
+  for (int c : m.kids[j]) {
+    if (SubtreeHasJunction(m, c)) return true;
+  }
+  return false;
+}
+
+// Joints along the longest path down from `start` (unflagged children
+// first), with the last joint's longest end site appended as a point.
+std::vector<int> MainPath(const Model& m, int start) {
+  std::vector<int> path;
+  int x = start;
+  while (true) {
+    path.push_back(x);
+    int next = -1;
+    double best = -1;
+    bool best_flagged = true;
+    for (int c : m.kids[x]) {
+      const double l = m.s->joints[c].offset.norm() + m.longest[c];
+      const bool flagged = m.names[c].flagged();
+      if (next < 0 || (best_flagged && !flagged) ||
+          (flagged == best_flagged && l > best)) {
+        next = c;
+        best = l;
+        best_flagged = flagged;
+      }
+    }
+    if (next < 0) break;
+    x = next;
+  }
+  int site = -1;
+  for (int e : m.sites[x]) {
+    if (site < 0 ||
+        m.s->end_sites[e].offset.norm() > m.s->end_sites[site].offset.norm()) {
+      site = e;
+    }
+  }
+  if (site >= 0) path.push_back(m.nj + site);
+  return path;
+}
+
+bool InSubtree(const Skeleton& s, int joint, int root) {
+  for (int p = joint; p >= 0; p = s.joints[p].parent) {
+    if (p == root) return true;
+  }
+  return false;
+}
+
+double BranchNameScore(const Model& m, int root,
+                       std::initializer_list<Role> roles) {
+  double sum = 0;
+  for (int j = root; j < m.nj; ++j) {
+    if (!InSubtree(*m.s, j, root)) continue;
+    for (Role r : roles) sum += m.names[j].role[r];
+  }
+  return sum;
+}
+
+// ---------------------------------------------------------------------------
+// Stage 1: the hips and the three chains that leave them.
+struct Trunk {
+  int hips = -1;      // the pelvis joint
+  int junction = -1;  // where the legs leave (the hips, or Biped's Spine)
+  int legs[2] = {-1, -1};
+  int spine = -1;  // first joint of the spine branch below the junction
+  int chest = -1;  // where the arms leave
+  int arms[2] = {-1, -1};
+  int head_branch = -1;  // child of chest the head hangs from, or -1
+  std::string error;
+};
+
+// Descends from the hips through single limb children to the joint where
+// the legs and the spine part.
+int LegJunction(const Model& m, int hips) {
+  int x = hips;
+  while (true) {
+    const std::vector<int> limbs = LimbChildren(m, x);
+    if (limbs.size() != 1) return x;
+    x = limbs[0];
+  }
+}
+
+// Splits a junction's limb children into the spine branch (the one with a
+// further junction: the arms) and two legs (names first, lowest end next).
+bool SplitTrunk(const Model& m, int junction, Trunk* t) {
+  std::vector<int> limbs = LimbChildren(m, junction);
+  if (limbs.size() < 2) return false;
+  int spine = -1;
+  double spine_score = -1;
+  for (int c : limbs) {
+    if (!SubtreeHasJunction(m, c)) continue;
+    const double s =
+        BranchNameScore(m, c,
+                        {skeleton_names::kRoleSpine, skeleton_names::kRoleHead,
+                         skeleton_names::kRoleNeck}) +
+        BranchNameScore(
+            m, c, {skeleton_names::kRoleUpperArm, skeleton_names::kRoleHand});
+    if (s > spine_score) {
+      spine = c;
+      spine_score = s;
+    }
+  }
+  if (spine < 0) return false;
+  std::vector<std::pair<double, int>> legs;
+  for (int c : limbs) {
+    if (c == spine) continue;
+    const double names =
+        BranchNameScore(m, c,
+                        {skeleton_names::kRoleThigh, skeleton_names::kRoleShin,
+                         skeleton_names::kRoleFoot, skeleton_names::kRoleToe});
+    legs.push_back({-names, c});
+  }
+  if (legs.size() < 2) {
+    t->spine = spine;
+    if (legs.size() == 1) t->legs[0] = legs[0].second;
+    return false;
+  }
+  std::stable_sort(legs.begin(), legs.end(), [](const auto& a, const auto& b) {
+    return a.first < b.first;
+  });
+  t->spine = spine;
+  t->legs[0] = legs[0].second;
+  t->legs[1] = legs[1].second;
+  return true;
+}
+
+Trunk FindTrunk(const Model& m, int pelvis_override) {
+  Trunk t;
+  std::vector<int> candidates;
+  if (pelvis_override >= 0) {
+    candidates.push_back(pelvis_override);
+  } else {
+    for (int j = 0; j < m.nj; ++j) {
+      if (m.names[j].role[skeleton_names::kRolePelvis] > 0 &&
+          m.names[j].side == Side::kNone) {
+        candidates.push_back(j);
+      }
+    }
+    // Topology: every joint, nearest the root first.
+    for (int j = 0; j < m.nj; ++j) candidates.push_back(j);
+  }
+  for (int h : candidates) {
+    Trunk attempt;
+    const int junction = LegJunction(m, h);
+    if (!SplitTrunk(m, junction, &attempt)) {
+      if (t.spine < 0 && attempt.spine >= 0) {
+        t = attempt;
+        t.hips = h;
+        t.junction = junction;
+      }
+      if (pelvis_override >= 0) break;
+      continue;
+    }
+    attempt.hips = h;
+    attempt.junction = junction;
+    return attempt;
+  }
+  if (t.hips >= 0 && t.legs[0] >= 0) {
+    t.error = "only one leg chain leaves the hips ('" +
+              m.s->joints[t.hips].name + "')";
+  } else if (t.hips >= 0) {
+    t.error =
+        "no leg chains leave the hips ('" + m.s->joints[t.hips].name + "')";
+  } else {
+    t.error =
+        "no joint from which two leg chains and a spine chain leave (the "
+        "hips of a humanoid)";
+  }
+  t.legs[1] = -1;
+  return t;
+}
+
+double SubtreeSize(const Model& m, int root) {
+  int n = 0;
+  for (int j = root; j < m.nj; ++j) n += InSubtree(*m.s, j, root) ? 1 : 0;
+  return n;
+}
+
+// Stage 2: up the spine branch to the joint the arms leave from; picks the
+// two arms among its limb children (arm names, else the most alike pair)
+// and the branch the head hangs from.
+void FindArms(const Model& m, Trunk* t) {
+  int x = t->spine;
+  while (true) {
+    const std::vector<int> limbs = LimbChildren(m, x);
+    if (limbs.size() >= 2) break;
+    if (limbs.empty()) {
+      t->error = "no arm chains leave the spine";
+      return;
+    }
+    x = limbs[0];
+  }
+  t->chest = x;
+  std::vector<int> limbs = LimbChildren(m, x);
+  auto arm_names = [&](int c) {
+    return BranchNameScore(
+        m, c,
+        {skeleton_names::kRoleClavicle, skeleton_names::kRoleUpperArm,
+         skeleton_names::kRoleForearm, skeleton_names::kRoleHand});
+  };
+  auto head_names = [&](int c) {
+    return BranchNameScore(
+        m, c, {skeleton_names::kRoleHead, skeleton_names::kRoleNeck});
+  };
+  int a = -1, b = -1;
+  double best = -1e300;
+  for (std::size_t i = 0; i < limbs.size(); ++i) {
+    for (std::size_t k = i + 1; k < limbs.size(); ++k) {
+      const int ci = limbs[i], ck = limbs[k];
+      // Alike: same depth, length and size (mirror images).
+      const double li = m.longest[ci] + m.s->joints[ci].offset.norm();
+      const double lk = m.longest[ck] + m.s->joints[ck].offset.norm();
+      const double alike =
+          -std::abs(std::log((li + 1e-9) / (lk + 1e-9))) -
+          0.2 * std::abs(m.depth[ci] - m.depth[ck]) -
+          0.1 * std::abs(std::log(SubtreeSize(m, ci) / SubtreeSize(m, ck)));
+      const double score =
+          kNameWeight * (arm_names(ci) + arm_names(ck) - 2 * head_names(ci) -
+                         2 * head_names(ck)) +
+          alike;
+      if (score > best) {
+        best = score;
+        a = ci;
+        b = ck;
+      }
+    }
+  }
+  t->arms[0] = a;
+  t->arms[1] = b;
+  // The head: the remaining child with head names, else the longest.
+  double head_best = -1;
+  for (int c : m.kids[x]) {
+    if (c == a || c == b) continue;
+    const double s = 1000 * head_names(c) + m.longest[c] +
+                     m.s->joints[c].offset.norm() -
+                     (m.names[c].flagged() ? 1e6 : 0);
+    if (s > head_best) {
+      head_best = s;
+      t->head_branch = c;
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------
+// Stage 3: a pose to read geometry from. The rest pose when it stands (legs
+// opposite the spine); else the most standing of a few frames.
+struct Pose {
+  Vec up = Vec::UnitY();  // unit, pelvis -> head in this pose
+  bool standing = false;
+};
+
+double StandingScore(const std::vector<Vec>& pts, int hips, int head,
+                     int foot_a, int foot_b) {
+  const Vec up = pts[head] - pts[hips];
+  if (up.norm() < 1e-12) return -1;
+  double worst = 1;
+  for (int f : {foot_a, foot_b}) {
+    const Vec d = pts[f] - pts[hips];
+    if (d.norm() < 1e-12) return -1;
+    worst = std::min(worst, -up.normalized().dot(d.normalized()));
+  }
+  return worst;  // cos of (180 deg - angle between spine and leg)
+}
+
+Pose ChoosePose(Model* m, const Motion* motion, int hips, int head, int foot_a,
+                int foot_b) {
+  Pose pose;
+  // cos 120 deg: each leg points at least 120 degrees away from the spine.
+  constexpr double kStanding = 0.5;
+  double score = StandingScore(m->rest, hips, head, foot_a, foot_b);
+  if (score < kStanding && motion != nullptr && motion->num_frames > 0 &&
+      motion->num_joints() == m->nj) {
+    std::vector<Vec> pts(m->nj + m->ne);
+    std::vector<Eigen::Quaterniond> rot(m->nj);
+    for (int f : SampleFrameIndices(motion->num_frames, kGeometryFrames)) {
+      ForwardKinematicsFrameWithEndSites(
+          *m->s, &motion->rotations[motion->index(f, 0)],
+          &motion->translations[motion->index(f, 0)], pts.data(), rot.data());
+      const double sc = StandingScore(pts, hips, head, foot_a, foot_b);
+      if (sc > score + 1e-9) {
+        score = sc;
+        m->geo = pts;
+        m->pose_source = "frame " + std::to_string(f);
+      }
+    }
+  }
+  m->standing = score >= kStanding;
+  const Vec up = m->geo[head] - m->geo[hips];
+  if (up.norm() > 1e-12) pose.up = up.normalized();
+  pose.standing = m->standing;
+  return pose;
+}
+
+Vec Horizontal(const Vec& v, const Vec& up) { return v - v.dot(up) * up; }
+
+// ---------------------------------------------------------------------------
+// Stage 4: labelling a limb chain. Picks increasing points for the four
+// labels, scoring names (weighted) and geometry (proportions, where a
+// clavicle sits).
+struct ChainPt {
+  int point = -1;
+  bool site = false;
+  bool skippable = false;  // coincident or flagged: free to pass over
+  bool coincident = false;
+};
+
+std::vector<ChainPt> ChainPoints(const Model& m, int root) {
+  std::vector<ChainPt> pts;
+  for (int p : MainPath(m, root)) {
+    ChainPt c;
+    c.point = p;
+    c.site = p >= m.nj;
+    if (!c.site) {
+      c.coincident = m.coincident[p];
+      c.skippable = c.coincident || m.names[p].flagged();
+    }
+    pts.push_back(c);
+  }
+  return pts;
+}
+
+struct ChainLabels {
+  int idx[4] = {-1, -1, -1, -1};  // into the chain points; idx[0] may be -1
+  double score = -1e300;
+  double name_total = 0;  // the names' say: negative when they contradict
+  bool named[4] = {};     // the label's own name supports it
+};
+
+double NameSay(const Model& m, Role role, const ChainPt& p) {
+  if (p.site) return 0;
+  const NameInfo& n = m.names[p.point];
+  if (n.flagged()) return -1;
+  if (n.role[role] > 0) return n.role[role];
+  float s;
+  n.best_role(&s);
+  return s >= 0.9f ? -1 : 0;
+}
+
+enum class LimbKind { kArm, kLeg };
+
+ChainLabels LabelLimb(const Model& m, const std::vector<ChainPt>& pts,
+                      LimbKind kind, int attach, const Vec& up) {
+  using namespace skeleton_names;
+  const Role roles[4] = {kind == LimbKind::kArm ? kRoleClavicle : kRoleThigh,
+                         kind == LimbKind::kArm ? kRoleUpperArm : kRoleShin,
+                         kind == LimbKind::kArm ? kRoleForearm : kRoleFoot,
+                         kind == LimbKind::kArm ? kRoleHand : kRoleToe};
+  const bool first_optional = kind == LimbKind::kArm;
+  const int n = static_cast<int>(pts.size());
+  ChainLabels best;
+  auto len = [&](int a, int b) {
+    return (m.pos(pts[a].point) - m.pos(pts[b].point)).norm();
+  };
+  for (int i0 = first_optional ? -1 : 0; i0 < n; ++i0) {
+    for (int i1 = i0 + 1; i1 < n; ++i1) {
+      for (int i2 = i1 + 1; i2 < n; ++i2) {
+        for (int i3 = i2 + 1; i3 < n; ++i3) {
+          const int idx[4] = {i0, i1, i2, i3};
+          double score = 0, names = 0;
+          bool ok = true;
+          for (int k = 0; k < 4 && ok; ++k) {
+            if (idx[k] < 0) continue;
+            const ChainPt& p = pts[idx[k]];
+            if (p.site && k < 3)
+              ok = false;  // only the last may be an end site
+            const double say = NameSay(m, roles[k], p);
+            names += say;
+            score += kNameWeight * say;
+            if (p.site) score -= 0.3;
+            if (p.coincident && say <= 0 && !(k == 0 && idx[k] == 0)) {
+              score -= 2;
+            }
+          }
+          if (!ok) continue;
+          for (int q = 0; q < i3; ++q) {
+            const bool assigned = q == i0 || q == i1 || q == i2;
+            if (assigned || pts[q].skippable) continue;
+            score -= kSkipPenalty;  // passed over, before or between labels
+          }
+          const double a = len(i1, i2), b = len(i2, i3);
+          if (a <= 0 || b <= 0) continue;
+          if (kind == LimbKind::kArm) {
+            score -= 0.5 * std::abs(std::log(a / b / 1.08));
+            // A clavicle starts near the midline, a shoulder joint well
+            // out to the side (both relative to the upper arm's length).
+            if (i0 >= 0) {
+              const Vec off = m.pos(pts[i0].point) - m.pos(attach);
+              if (Horizontal(off, up).norm() > 0.35 * a) score -= 1.0;
+            } else {
+              const Vec off = m.pos(pts[i1].point) - m.pos(attach);
+              if (Horizontal(off, up).norm() < 0.2 * a) score -= 1.0;
+            }
+          } else {
+            score -= 0.5 * std::abs(std::log(a / b / 1.02));
+            const double toe = std::max(len(i2, i3), 0.01 * b);
+            score -= 0.3 * std::abs(std::log(toe / b / 0.33));
+          }
+          if (score > best.score) {
+            best.score = score;
+            best.name_total = names;
+            for (int k = 0; k < 4; ++k) {
+              best.idx[k] = idx[k];
+              best.named[k] =
+                  idx[k] >= 0 && NameSay(m, roles[k], pts[idx[k]]) > 0;
+            }
+          }
+        }
+      }
+    }
+  }
+  return best;
+}
+
+// Side a chain's names give: the majority of its joints' side tokens.
+Side NameSide(const Model& m, const std::vector<ChainPt>& pts) {
+  int left = 0, right = 0;
+  for (const ChainPt& p : pts) {
+    if (p.site) continue;
+    if (m.names[p.point].side == Side::kLeft) ++left;
+    if (m.names[p.point].side == Side::kRight) ++right;
+  }
+  if (left > right) return Side::kLeft;
+  if (right > left) return Side::kRight;
+  return Side::kNone;
+}
+
+// ---------------------------------------------------------------------------
+// Stage 5: the spine, neck and head along the path hips -> chest -> head.
+struct SpineLabels {
+  std::vector<int> spine;  // spine joints used, bottom-up (1..3 of them)
+  std::vector<char> spine_named;
+  int neck = -1, head = -1;  // points; head may be an end site
+  bool neck_named = false, head_named = false;
+  std::vector<std::pair<int, std::string>> skipped;  // joint, reason
+  std::string error;
+};
+
+double Dist(const Model& m, int a, int b) {
+  return (m.pos(a) - m.pos(b)).norm();
+}
+
+SpineLabels LabelSpine(const Model& m, const Trunk& t) {
+  using namespace skeleton_names;
+  SpineLabels out;
+  std::vector<int> path;  // hips (exclusive) .. chest
+  for (int x = t.chest; x >= 0 && x != t.hips; x = m.s->joints[x].parent) {
+    path.push_back(x);
+  }
+  std::reverse(path.begin(), path.end());
+  const int chest_idx = static_cast<int>(path.size()) - 1;
+  int tail_site = -1;
+  if (t.head_branch >= 0) {
+    for (int p : MainPath(m, t.head_branch)) {
+      if (p < m.nj) {
+        path.push_back(p);
+      } else {
+        tail_site = p;
+      }
+    }
+  }
+  const int n = static_cast<int>(path.size());
+  // Head: the last joint named so; else the last joint of the head branch
+  // once end markers (HeadTop_End, an unnamed joint at the top of a long
+  // last bone) are dropped.
+  int head_idx = -1;
+  for (int i = n - 1; i > chest_idx; --i) {
+    if (m.names[path[i]].role[kRoleHead] > 0) {
+      head_idx = i;
+      out.head_named = true;
+      break;
+    }
+  }
+  int last = n - 1;
+  while (head_idx < 0 && last > chest_idx && m.names[path[last]].flagged()) {
+    out.skipped.push_back({path[last], m.names[path[last]].flag_reason()});
+    --last;
+  }
+  if (head_idx < 0 && last > chest_idx) {
+    const int l = path[last];
+    const int p = path[last - 1];
+    double site_len = 0;
+    for (int e : m.sites[l]) {
+      site_len = std::max(site_len, m.s->end_sites[e].offset.norm());
+    }
+    // The bone below p: to the nearest point under it that is not at p.
+    int gp = t.hips;
+    for (int k = last - 2; k >= 0; --k) {
+      if (Dist(m, path[k], p) > 0) {
+        gp = path[k];
+        break;
+      }
+    }
+    const double last_bone = Dist(m, l, p);
+    const double prev_bone = Dist(m, p, gp);
+    if (last > chest_idx + 1 && !m.names[l].any_role() && m.kids[l].empty() &&
+        site_len <= 0.1 * last_bone && last_bone > 1.4 * prev_bone) {
+      out.skipped.push_back({l, "end joint"});
+      --last;
+    }
+    head_idx = last;
+  }
+  if (head_idx > chest_idx) {
+    out.head = path[head_idx];
+  } else if (tail_site >= 0 && t.head_branch >= 0) {
+    out.head = tail_site;
+  } else {
+    int site = -1;
+    for (int e : m.sites[t.chest]) {
+      if (site < 0 || m.s->end_sites[e].offset.norm() >
+                          m.s->end_sites[site].offset.norm()) {
+        site = e;
+      }
+    }
+    if (site >= 0) out.head = m.nj + site;
+  }
+  const int head_limit = head_idx > chest_idx ? head_idx : n;
+  // Neck: the lowest joint named so with an offset of its own (CMU's
+  // zero-offset "lowerneck" and PFNN's "Neck" give way to the next); else
+  // the first joint above the chest.
+  int neck_idx = -1;
+  for (int i = 0; i < head_limit; ++i) {
+    if (m.names[path[i]].role[kRoleNeck] > 0 && !m.coincident[path[i]]) {
+      neck_idx = i;
+      out.neck_named = true;
+      break;
+    }
+  }
+  if (neck_idx < 0) {
+    for (int i = chest_idx + 1; i < head_limit; ++i) {
+      if (m.counted(path[i])) {
+        neck_idx = i;
+        break;
+      }
+    }
+  }
+  if (neck_idx >= 0) out.neck = path[neck_idx];
+  // Spine: joints below the neck (or up to the chest), with offsets of
+  // their own, not named neck or head.
+  const int spine_end = neck_idx >= 0 ? neck_idx : chest_idx + 1;
+  std::vector<int> cands;
+  for (int i = 0; i < spine_end; ++i) {
+    const int j = path[i];
+    if (m.coincident[j]) {
+      out.skipped.push_back({j, "zero offset"});
+      continue;
+    }
+    if (m.names[j].flagged()) {
+      out.skipped.push_back({j, m.names[j].flag_reason()});
+      continue;
+    }
+    if (m.names[j].role[kRoleNeck] > 0 || m.names[j].role[kRoleHead] > 0) {
+      out.skipped.push_back({j, "neck joint between mapped parts"});
+      continue;
+    }
+    cands.push_back(j);
+  }
+  for (int i = spine_end; i < head_limit; ++i) {
+    if (i != neck_idx) {
+      out.skipped.push_back({path[i], m.coincident[path[i]]
+                                          ? "zero offset"
+                                          : "neck joint between mapped parts"});
+    }
+  }
+  if (cands.empty()) {
+    out.error = "no spine joint between the hips and the arms";
+    return out;
+  }
+  if (cands.size() <= 2) {
+    out.spine = cands;
+  } else {
+    // Lowest and highest; spine_mid the one nearest the canonical fraction
+    // of the way up (by length along the chain).
+    std::vector<double> arc(cands.size(), 0);
+    for (std::size_t i = 1; i < cands.size(); ++i) {
+      arc[i] = arc[i - 1] + Dist(m, cands[i], cands[i - 1]);
+    }
+    const double want =
+        RestFractionBetween(P::kSpineMid, P::kSpineLower, P::kSpineUpper);
+    std::size_t mid = 1;
+    for (std::size_t i = 1; i + 1 < cands.size(); ++i) {
+      if (std::abs(arc[i] / arc.back() - want) <
+          std::abs(arc[mid] / arc.back() - want)) {
+        mid = i;
+      }
+    }
+    out.spine = {cands.front(), cands[mid], cands.back()};
+    for (std::size_t i = 1; i + 1 < cands.size(); ++i) {
+      if (i != mid)
+        out.skipped.push_back({cands[i], "spine joint between mapped parts"});
+    }
+  }
+  for (int j : out.spine) {
+    out.spine_named.push_back(m.names[j].role[kRoleSpine] > 0 ||
+                              m.names[j].role[kRolePelvis] > 0);
+  }
+  return out;
+}
+
+// ---------------------------------------------------------------------------
+// Stage 6: left and right, and the whole mapping.
+struct Limb {
+  int root = -1;
+  std::vector<ChainPt> pts;
+  ChainLabels labels;
+  Side name_side = Side::kNone;
+  double lateral = 0;  // along the body's left axis, geometry pose
+  bool usable = false;
+  bool by_geometry = false;  // side decided by geometry alone
+};
+
+constexpr BodyPart kArmParts[2][4] = {
+    {P::kClavicleL, P::kUpperArmL, P::kForearmL, P::kHandL},
+    {P::kClavicleR, P::kUpperArmR, P::kForearmR, P::kHandR}};
+constexpr BodyPart kLegParts[2][4] = {
+    {P::kThighL, P::kShinL, P::kFootL, P::kToeL},
+    {P::kThighR, P::kShinR, P::kFootR, P::kToeR}};
+
+// Forward (horizontal, unit) from the feet: heel/ankle to toe; failing that,
+// where the knees bend to in the frames. Zero when neither tells.
+Vec FacingDirection(const Model& m, const Limb* legs, const Vec& up,
+                    const Motion* motion) {
+  Vec fwd = Vec::Zero();
+  double foot_len = 0;
+  for (int i = 0; i < 2; ++i) {
+    const Limb& l = legs[i];
+    if (!l.usable) continue;
+    const int foot = l.pts[l.labels.idx[2]].point;
+    const int toe = l.pts[l.labels.idx[3]].point;
+    fwd += Horizontal(m.pos(toe) - m.pos(foot), up);
+    foot_len += (m.pos(toe) - m.pos(foot)).norm();
+  }
+  if (fwd.norm() > 0.2 * foot_len && fwd.norm() > 0) return fwd.normalized();
+  if (motion == nullptr || motion->num_joints() != m.nj) return Vec::Zero();
+  fwd.setZero();
+  std::vector<Vec> pts(m.nj + m.ne);
+  std::vector<Eigen::Quaterniond> rot(m.nj);
+  for (int f : SampleFrameIndices(motion->num_frames, kGeometryFrames)) {
+    ForwardKinematicsFrameWithEndSites(
+        *m.s, &motion->rotations[motion->index(f, 0)],
+        &motion->translations[motion->index(f, 0)], pts.data(), rot.data());
+    for (int i = 0; i < 2; ++i) {
+      const Limb& l = legs[i];
+      if (!l.usable) continue;
+      const Vec hip = pts[l.pts[l.labels.idx[0]].point];
+      const Vec knee = pts[l.pts[l.labels.idx[1]].point];
+      const Vec ankle = pts[l.pts[l.labels.idx[2]].point];
+      const Vec axis = (ankle - hip).normalized();
+      const Vec bend = (knee - hip) - (knee - hip).dot(axis) * axis;
+      fwd += Horizontal(bend, up);
+    }
+  }
+  return fwd.norm() > 1e-9 ? Vec(fwd.normalized()) : Vec::Zero();
+}
+
+struct Check {
+  double factor = 1;
+  std::vector<std::string> warnings;
+  void Fail(std::string w) {
+    factor *= 0.8;
+    warnings.push_back(std::move(w));
+  }
+};
+
+// Decides which of two limbs is the left one. Names decide when they name
+// opposite sides; geometry checks them, or decides alone.
+bool AssignSides(const Model& m, Limb* pair, const char* what, bool geometry,
+                 double min_separation, Check* check, std::string* error) {
+  Limb& a = pair[0];
+  Limb& b = pair[1];
+  const bool named = a.name_side != Side::kNone && b.name_side != Side::kNone &&
+                     a.name_side != b.name_side;
+  const bool geo_ok =
+      geometry && std::abs(a.lateral - b.lateral) > min_separation;
+  if (named) {
+    const bool a_left = a.name_side == Side::kLeft;
+    if (geo_ok && (a.lateral > b.lateral) != a_left) {
+      check->Fail(std::string("the ") + what +
+                  " named left sits on the right in " + m.pose_source +
+                  " (names kept)");
+    }
+    if (!a_left) std::swap(a, b);
+    return true;
+  }
+  if (!geo_ok) {
+    *error = std::string("cannot tell the left ") + what +
+             " from the right: the names carry no side and " +
+             (geometry ? "the " + std::string(what) +
+                             " are not apart sideways in " + m.pose_source
+                       : std::string("no standing pose gives a facing "
+                                     "direction"));
+    return false;
+  }
+  if (a.lateral < b.lateral) std::swap(a, b);
+  a.by_geometry = b.by_geometry = true;
+  if (m.any_names) {
+    check->warnings.push_back(std::string("the ") + what +
+                              " carry no side in their names; sides from "
+                              "the pose");
+  }
+  return true;
+}
+
+double PartScoreForMethod(const std::string& method, bool trap) {
+  if (method == "override") return 1.0;
+  if (method == "name") return trap ? 0.95 : 1.0;
+  if (method == "interpolated") return 0.85;
+  if (method == "topology") return 0.8;
+  return 0.7;  // geometry
+}
+
+void SetPart(SkeletonMapping* map, BodyPart part, int point,
+             const std::string& method, double confidence) {
+  PartSource& s = map->parts[PartIndex(part)];
+  s.joint = point;
+  s.blend_joint = -1;
+  s.blend = 0;
+  s.method = method;
+  s.confidence = confidence;
+}
+
+// A missing part between two mapped neighbours becomes their blend.
+void Interpolate(SkeletonMapping* map, BodyPart part, BodyPart from,
+                 BodyPart to) {
+  PartSource& s = map->parts[PartIndex(part)];
+  const PartSource& a = map->parts[PartIndex(from)];
+  const PartSource& b = map->parts[PartIndex(to)];
+  if (s.joint >= 0 || a.joint < 0 || b.joint < 0 || a.blend_joint >= 0 ||
+      b.blend_joint >= 0) {
+    return;
+  }
+  s.joint = a.joint;
+  s.blend_joint = b.joint;
+  s.blend = RestFractionBetween(part, from, to);
+  s.method = "interpolated";
+  s.confidence = PartScoreForMethod(s.method, false);
+}
+
+// Best guess at the convention from names each one is known by.
+std::string GuessConvention(const Model& m) {
+  std::set<std::string> raw, norm;
+  bool mixamo_ns = false;
+  for (const NameInfo& n : m.names) {
+    raw.insert(n.raw);
+    std::string s = n.raw;
+    const std::size_t cut = s.find_last_of(":|");
+    if (cut != std::string::npos) s = s.substr(cut + 1);
+    norm.insert(s);
+    if (n.raw.rfind("mixamorig", 0) == 0) mixamo_ns = true;
+  }
+  const std::string prefix = skeleton_names::CommonPrefix(*m.s);
+  std::set<std::string> stripped;
+  for (const std::string& s : norm) {
+    std::string low = s;
+    for (char& c : low)
+      c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    stripped.insert(!prefix.empty() && low.rfind(prefix, 0) == 0
+                        ? s.substr(prefix.size())
+                        : s);
+  }
+  auto has = [&](std::initializer_list<const char*> names) {
+    for (const char* n : names) {
+      if (!stripped.count(n)) return false;
+    }
+    return true;
+  };
+  const int nj = m.nj;
+  if (mixamo_ns || has({"HeadTop_End", "LeftHandThumb1", "LeftToeBase"}))
+    return "mixamo";
+  if (has({"joint_Root", "UpperLeg_L", "LowerArm_R"})) return "bandai";
+  if (has({"LHipJoint", "lowerback", "LeftCollar", "LeftHip"})) return "cmu";
+  if (has({"LHipJoint", "LowerBack", "LeftUpLeg", "Neck1"})) return "pfnn";
+  if (has({"spine_01", "clavicle_l", "upperarm_l", "calf_l"})) return "unreal";
+  if (has({"left_collar", "left_ankle", "spine3"}) ||
+      has({"L_Collar", "L_Ankle", "Spine3"}))
+    return "smpl";
+  if (has({"LeftArmRoll", "LeftUpLegRoll"}) ||
+      (has({"Reference", "LeftHandThumb1"}) &&
+       prefix.rfind("character", 0) == 0))
+    return "humanik";
+  if (has({"Chest4", "RightCollar", "RightHip"})) return "xsens";
+  if (has({"LeftThigh", "LeftShin", "Spine4"})) return "rokoko";
+  if (has({"Ab", "LUArm", "LFArm", "LThigh"})) return "optitrack";
+  if (has({"L Thigh", "L Calf", "Pelvis"}) || prefix == "bip01 " ||
+      prefix == "bip001 ")
+    return "max";
+  if (has({"LeftCollar", "LeftShoulder", "LeftElbow", "LeftWrist", "LeftHip",
+           "LeftKnee", "LeftAnkle", "Chest"}))
+    return "max";
+  if (has({"ToSpine", "LeftToeBase"})) return "accad";
+  if (has({"Spine3", "LeftToeBase", "LeftUpLeg"}) && !has({"Spine4"}) &&
+      nj == 23)
+    return "totalcapture";
+  if (has({"LeftUpLeg", "LeftToe", "Spine2", "LeftShoulder"}) && nj == 22)
+    return "lafan1";
+  if (has({"LeftUpLeg", "LeftToeBase", "Spine2", "LeftShoulder"}) && nj == 22)
+    return "mocapdb";
+  if (has({"LeftUpLeg", "LeftToeBase", "Spine1", "LeftShoulder"}) &&
+      !has({"Spine2"}) && nj == 21)
+    return "sfu";
+  return "unknown";
+}
+
+// Source units from leg length (the canonical 0.93 m): the common unit that
+// puts it nearest, within a plausible adult range.
+double UnitsFromLegLength(double leg) {
+  if (!(leg > 0)) return 0;
+  static const double kUnits[] = {1.0,    0.1,    0.01,         0.001,
+                                  0.0254, 0.3048, 0.0254 / 0.45};
+  double best = 0, best_err = 1e300;
+  for (double u : kUnits) {
+    const double err = std::abs(std::log(leg * u / kCanonicalLegLengthM));
+    if (err < best_err) {
+      best_err = err;
+      best = u;
+    }
+  }
+  return best_err < std::log(1.6) ? best : 0;
+}
+
+int FindPoint(const Skeleton& s, const std::string& name) {
+  return s.FindJoint(name);
+}
+
+// A quadruped in its rest pose: spine horizontal, and the limbs leaving the
+// chest point down like the legs (a humanoid's arms do so only when the
+// spine stands above the legs, which ChoosePose would have called standing).
+bool LooksQuadruped(const Model& m, const Trunk& t, const Limb* arms,
+                    const Limb* legs) {
+  auto end_of = [&](const Limb& l) {
+    return m.pos(l.pts[l.labels.idx[3]].point);
+  };
+  const Vec spine = m.pos(t.chest) - m.pos(t.hips);
+  const Vec leg = 0.5 * (end_of(legs[0]) + end_of(legs[1])) - m.pos(t.hips);
+  const Vec arm = 0.5 * (end_of(arms[0]) + end_of(arms[1])) - m.pos(t.chest);
+  if (spine.norm() <= 0 || leg.norm() <= 0 || arm.norm() <= 0) return false;
+  const double spine_leg = spine.normalized().dot(leg.normalized());
+  const double arm_leg = arm.normalized().dot(leg.normalized());
+  return std::abs(spine_leg) < 0.5 && arm_leg > 0.7;
+}
+
+// Why each unused joint was left out, for SkeletonMapping::skipped.
+std::vector<std::string> SkippedJoints(const Model& m, const Trunk& t,
+                                       const SpineLabels& spine,
+                                       const Limb* legs, const Limb* arms,
+                                       const SkeletonMapping& map) {
+  std::vector<char> used(m.nj, 0);
+  for (const PartSource& p : map.parts) {
+    if (p.joint >= 0 && p.joint < m.nj) used[p.joint] = 1;
+    if (p.blend_joint >= 0 && p.blend_joint < m.nj) used[p.blend_joint] = 1;
+  }
+  std::map<int, std::string> why;
+  auto note = [&](int j, const std::string& reason) {
+    if (j >= 0 && j < m.nj && !used[j] && !why.count(j)) why[j] = reason;
+  };
+  if (t.hips >= 0) {
+    for (int p = m.s->joints[t.hips].parent; p >= 0;
+         p = m.s->joints[p].parent) {
+      note(p, "extra root above the hips");
+    }
+  }
+  for (const auto& [j, reason] : spine.skipped) note(j, reason);
+  auto limb = [&](const Limb& l, bool arm) {
+    if (!l.usable) return;
+    const int last = l.labels.idx[3];
+    for (int q = 0; q < static_cast<int>(l.pts.size()); ++q) {
+      const ChainPt& p = l.pts[q];
+      if (p.site) continue;
+      const NameInfo& n = m.names[p.point];
+      if (q < last) {
+        note(p.point, p.coincident  ? "zero offset"
+                      : n.flagged() ? n.flag_reason()
+                                    : "between mapped parts");
+      } else {
+        note(p.point, n.flagged() ? n.flag_reason()
+                      : arm       ? "beyond the hand"
+                                  : "beyond the toe");
+      }
+    }
+  };
+  for (int i = 0; i < 2; ++i) {
+    limb(legs[i], false);
+    limb(arms[i], true);
+  }
+  const int head = map.parts[PartIndex(P::kHead)].joint;
+  for (int j = 0; j < m.nj; ++j) {
+    if (head >= 0 && head < m.nj && j != head && InSubtree(*m.s, j, head)) {
+      note(j,
+           m.names[j].flagged() ? m.names[j].flag_reason() : "above the head");
+    }
+  }
+  for (int j = 0; j < m.nj; ++j) {
+    note(j, m.names[j].flagged() ? m.names[j].flag_reason()
+            : m.coincident[j]    ? "zero offset"
+                                 : "not on a body chain");
+  }
+  std::vector<std::string> out;
+  for (const auto& [j, reason] : why) {
+    out.push_back(m.s->joints[j].name + " (" + reason + ")");
+  }
+  return out;
+}
+
+// Up axis, leg length, units, consistency checks, confidence, convention.
+void FinishMapping(const Model& m, const Pose& pose, const Motion* motion,
+                   Check* check, SkeletonMapping* map) {
+  // World up: pelvis -> head over the frames when there are frames, else in
+  // the standing pose.
+  Vec up_sum = Vec::Zero();
+  std::string up_from;
+  if (motion != nullptr && motion->num_frames > 0) {
+    std::vector<Vec> pts(m.nj + m.ne);
+    std::vector<Eigen::Quaterniond> rot(m.nj);
+    for (int f : SampleFrameIndices(motion->num_frames, kGeometryFrames)) {
+      ForwardKinematicsFrameWithEndSites(
+          *m.s, &motion->rotations[motion->index(f, 0)],
+          &motion->translations[motion->index(f, 0)], pts.data(), rot.data());
+      const auto parts = PartPositions(*map, pts.data());
+      up_sum += parts[PartIndex(P::kHead)] - parts[PartIndex(P::kPelvis)];
+    }
+    up_from = "the frames";
+  } else if (pose.standing) {
+    up_sum = pose.up;
+    up_from = "the rest pose";
+  }
+  if (up_sum.norm() > 0) {
+    int axis = 0;
+    up_sum.cwiseAbs().maxCoeff(&axis);
+    map->up_axis = axis;
+    map->up_sign = up_sum[axis] >= 0 ? 1 : -1;
+    if (std::abs(up_sum[axis]) < 0.6 * up_sum.norm()) {
+      check->warnings.push_back(
+          "up is not along a coordinate axis in " + up_from + "; taken as " +
+          std::string(map->up_sign > 0 ? "+" : "-") + "XYZ"[axis]);
+    }
+  } else {
+    check->warnings.push_back(
+        "no frames and no standing rest pose: world up "
+        "taken as +Y");
+  }
+  const auto parts = PartPositions(*map, m.geo.data());
+  auto at = [&](BodyPart p) { return parts[PartIndex(p)]; };
+  const Vec up = pose.up;
+  // Leg length: thigh -> shin -> foot, plus the ankle's height above the
+  // lowest point of the foot (toe, end sites) in the standing pose.
+  double legs_len[2] = {0, 0};
+  for (int s = 0; s < 2; ++s) {
+    const BodyPart thigh = s == 0 ? P::kThighL : P::kThighR;
+    const BodyPart shin = s == 0 ? P::kShinL : P::kShinR;
+    const BodyPart foot = s == 0 ? P::kFootL : P::kFootR;
+    double len = (at(shin) - at(thigh)).norm() + (at(foot) - at(shin)).norm();
+    const int foot_joint = map->parts[PartIndex(foot)].joint;
+    double ankle = 0;
+    if (foot_joint >= 0 && foot_joint < m.nj && pose.standing) {
+      for (int p = 0; p < m.nj + m.ne; ++p) {
+        const int owner = p < m.nj ? p : m.s->end_sites[p - m.nj].parent;
+        if (!InSubtree(*m.s, owner, foot_joint)) continue;
+        ankle = std::max(ankle, (at(foot) - m.geo[p]).dot(up));
+      }
+    } else {
+      ankle = (kCanonicalLegLengthM - 0.85) / 0.85 * len;  // canonical share
+    }
+    legs_len[s] = len + ankle;
+  }
+  map->leg_length = 0.5 * (legs_len[0] + legs_len[1]);
+  map->units_to_m = UnitsFromLegLength(map->leg_length);
+  if (map->units_to_m == 0) {
+    check->warnings.push_back("leg length " + Fmt("%.4g", map->leg_length) +
+                              " file units matches no common unit");
+  }
+  auto ratio_check = [&](double a, double b, const char* what) {
+    if (a > 0 && b > 0 && std::abs(std::log(a / b)) > std::log(1.15)) {
+      check->Fail(std::string("left and right ") + what +
+                  " differ in length (" + Fmt("%.3g", a) + " vs " +
+                  Fmt("%.3g", b) + ")");
+    }
+  };
+  ratio_check((at(P::kShinL) - at(P::kThighL)).norm() +
+                  (at(P::kFootL) - at(P::kShinL)).norm(),
+              (at(P::kShinR) - at(P::kThighR)).norm() +
+                  (at(P::kFootR) - at(P::kShinR)).norm(),
+              "legs");
+  ratio_check((at(P::kForearmL) - at(P::kUpperArmL)).norm() +
+                  (at(P::kHandL) - at(P::kForearmL)).norm(),
+              (at(P::kForearmR) - at(P::kUpperArmR)).norm() +
+                  (at(P::kHandR) - at(P::kForearmR)).norm(),
+              "arms");
+  if (pose.standing) {
+    for (BodyPart f : {P::kFootL, P::kFootR}) {
+      if ((at(f) - at(P::kPelvis)).dot(up) >= 0) {
+        check->Fail(std::string(BodyPartName(f)) +
+                    " is not below the pelvis in " + m.pose_source);
+      }
+    }
+  } else {
+    check->factor *= 0.9;
+    check->warnings.push_back(
+        "no standing pose (the rest pose is not one" +
+        std::string(motion != nullptr ? " and no frame is"
+                                      : "; no frames given") +
+        "): sides and proportions come from the names alone");
+  }
+  double sum = 0;
+  for (const PartSource& p : map->parts) sum += p.confidence;
+  map->confidence = sum / kNumBodyParts * check->factor;
+  for (std::string& w : check->warnings) map->warnings.push_back(std::move(w));
+  if (!m.any_names) {
+    map->warnings.push_back(
+        "no joint name says which part it is: mapped by topology and geometry "
+        "alone");
+  }
+  map->convention = GuessConvention(m);
+}
+
+}  // namespace
+
+bool SkeletonMapping::complete() const {
+  for (const PartSource& p : parts) {
+    if (p.joint < 0) return false;
+  }
+  return true;
+}
+
+std::string PointName(const Skeleton& skeleton, int point) {
+  if (point < 0) return "-";
+  if (point < skeleton.num_joints()) return skeleton.joints[point].name;
+  const int e = point - skeleton.num_joints();
+  if (e >= static_cast<int>(skeleton.end_sites.size())) return "?";
+  return skeleton.joints[skeleton.end_sites[e].parent].name + " (end site)";
+}
+
+Result<SkeletonMapOverride> ParseSkeletonMap(const std::string& text,
+                                             const std::string& source) {
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(text);
+  } catch (const nlohmann::json::parse_error& e) {
+    return ParseError(source + ": malformed JSON: " + e.what());
+  }
+  if (!j.is_object()) {
+    return ParseError(source +
+                      ": a skeleton map is a JSON object of part -> joint "
+                      "name, e.g. {\"hand_l\": \"LeftWrist\"}");
+  }
+  SkeletonMapOverride out;
+  out.source = source;
+  std::set<std::string> seen;
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    const std::optional<BodyPart> part = ParseBodyPart(it.key());
+    if (!part) {
+      std::string names;
+      for (BodyPart p : AllBodyParts()) {
+        names += (names.empty() ? "" : ", ") + std::string(BodyPartName(p));
+      }
+      return ParseError(source + ": unknown part '" + it.key() +
+                        "' (parts: " + names + ")");
+    }
+    if (!it.value().is_string()) {
+      return ParseError(source + ": part '" + it.key() +
+                        "' must name a joint as a string");
+    }
+    if (!seen.insert(it.key()).second) {
+      return ParseError(source + ": part '" + it.key() + "' is given twice");
+    }
+    out.parts.push_back({*part, it.value().get<std::string>()});
+  }
+  return out;
+}
+
+Result<SkeletonMapOverride> ReadSkeletonMapFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return IoError(path + ": cannot open the skeleton map");
+  std::stringstream buf;
+  buf << in.rdbuf();
+  return ParseSkeletonMap(buf.str(), path);
+}
+
+Result<SkeletonMapping> MapSkeleton(const Motion& motion, MapOptions options) {
+  options.motion = &motion;
+  return MapSkeleton(motion.skeleton, options);
+}
+
+Result<SkeletonMapping> MapSkeleton(const Skeleton& skeleton,
+                                    const MapOptions& options) {
+  using namespace skeleton_names;
+  if (skeleton.num_joints() == 0) {
+    return InvalidArgument("cannot map a skeleton without joints");
+  }
+  // The override's joints first: a name the skeleton lacks is the user's
+  // mistake, reported before anything else.
+  std::vector<std::pair<BodyPart, int>> overrides;
+  for (const auto& [part, name] : options.override_map.parts) {
+    const int j = FindPoint(skeleton, name);
+    if (j < 0) {
+      return InvalidArgument(options.override_map.source + ": part '" +
+                             std::string(BodyPartName(part)) +
+                             "' names joint '" + name +
+                             "', which the skeleton does not have");
+    }
+    overrides.push_back({part, j});
+  }
+  const Motion* motion = options.motion;
+  if (motion != nullptr && motion->num_joints() != skeleton.num_joints()) {
+    motion = nullptr;
+  }
+
+  Model m = BuildModel(skeleton);
+  SkeletonMapping map;
+  map.num_joints = m.nj;
+  Check check;
+  std::vector<std::string> problems;
+  int pelvis_override = -1;
+  for (const auto& [part, j] : overrides) {
+    if (part == P::kPelvis) pelvis_override = j;
+  }
+
+  // Stage 1-2: trunk, arms.
+  Trunk t = FindTrunk(m, pelvis_override);
+  if (!t.error.empty()) problems.push_back(t.error);
+  if (t.spine >= 0) {
+    FindArms(m, &t);
+    if (t.chest < 0 && !t.error.empty() &&
+        std::find(problems.begin(), problems.end(), t.error) ==
+            problems.end()) {
+      problems.push_back(t.error);
+    }
+  }
+  // Stage 3: the pose geometry is read from.
+  Limb legs[2], arms[2];
+  for (int i = 0; i < 2; ++i) {
+    if (t.legs[i] >= 0) legs[i].pts = ChainPoints(m, t.legs[i]);
+    if (t.arms[i] >= 0) arms[i].pts = ChainPoints(m, t.arms[i]);
+    legs[i].root = t.legs[i];
+    arms[i].root = t.arms[i];
+  }
+  SpineLabels spine;
+  if (t.chest >= 0) {
+    spine = LabelSpine(m, t);
+    if (!spine.error.empty()) problems.push_back(spine.error);
+  }
+  Pose pose;
+  if (t.hips >= 0 && spine.head >= 0 && !legs[0].pts.empty() &&
+      !legs[1].pts.empty()) {
+    pose = ChoosePose(&m, motion, t.hips, spine.head, legs[0].pts.back().point,
+                      legs[1].pts.back().point);
+  }
+  // Stage 4: label the limbs.
+  for (int i = 0; i < 2; ++i) {
+    for (Limb* l : {&legs[i], &arms[i]}) {
+      if (l->pts.size() < 4) continue;
+      const bool arm = l == &arms[i];
+      l->labels = LabelLimb(m, l->pts, arm ? LimbKind::kArm : LimbKind::kLeg,
+                            arm ? t.chest : t.hips, pose.up);
+      l->usable = l->labels.idx[1] >= 0;
+      if (l->usable && l->labels.name_total < 0) {
+        problems.push_back("the chain from '" + skeleton.joints[l->root].name +
+                           "' is named unlike " + (arm ? "an arm" : "a leg"));
+        l->usable = false;
+      }
+      l->name_side = NameSide(m, l->pts);
+      // Quadruped limbs: front/hind legs, paws, hooves.
+      for (const ChainPt& p : l->pts) {
+        if (!p.site && m.names[p.point].animal && l->usable) {
+          problems.push_back("the chain from '" +
+                             skeleton.joints[l->root].name +
+                             "' is named like an animal's limb");
+          l->usable = false;
+        }
+      }
+    }
+  }
+  if (arms[0].usable && arms[1].usable && legs[0].usable && legs[1].usable &&
+      !pose.standing && LooksQuadruped(m, t, arms, legs)) {
+    problems.push_back(
+        "the spine is horizontal and the limbs leaving the chest point down "
+        "like the legs: not a humanoid (a quadruped?)");
+    arms[0].usable = arms[1].usable = false;
+  }
+  // Stage 5: sides.
+  Vec left = Vec::Zero();
+  bool geometry = false;
+  if (t.hips >= 0) {
+    const Vec fwd = FacingDirection(m, legs, pose.up, motion);
+    if (fwd.norm() > 0.5 && pose.standing) {
+      left = pose.up.cross(fwd).normalized();
+      geometry = true;
+    }
+  }
+  double leg_scale = 0;
+  for (Limb* l : {&legs[0], &legs[1], &arms[0], &arms[1]}) {
+    if (!l->usable) continue;
+    const bool arm = l == &arms[0] || l == &arms[1];
+    double lat = 0;
+    int count = 0;
+    for (int k = arm ? 1 : 0; k < (arm ? 4 : 3); ++k) {
+      lat += (m.pos(l->pts[l->labels.idx[k]].point) - m.pos(t.hips)).dot(left);
+      ++count;
+    }
+    l->lateral = lat / count;
+    if (!arm) {
+      leg_scale += Dist(m, l->pts[l->labels.idx[0]].point,
+                        l->pts[l->labels.idx[2]].point);
+    }
+  }
+  std::string side_error;
+  bool arms_sided = false, legs_sided = false;
+  if (legs[0].usable && legs[1].usable) {
+    legs_sided = AssignSides(m, legs, "legs", geometry, 0.05 * leg_scale,
+                             &check, &side_error);
+    if (!legs_sided) problems.push_back(side_error);
+  }
+  if (arms[0].usable && arms[1].usable) {
+    arms_sided = AssignSides(m, arms, "arms", geometry, 0.05 * leg_scale,
+                             &check, &side_error);
+    if (!arms_sided) problems.push_back(side_error);
+  }
+  // A lone leg or arm: its names or the pose say which side it is.
+  for (Limb* pair : {legs, arms}) {
+    for (int i = 0; i < 2; ++i) {
+      if (!pair[i].usable || pair[1 - i].usable) continue;
+      if (pair[i].name_side == Side::kRight ||
+          (pair[i].name_side == Side::kNone && geometry &&
+           pair[i].lateral < 0)) {
+        std::swap(pair[0], pair[1]);
+      }
+      if (pair == legs)
+        legs_sided = true;
+      else
+        arms_sided = true;
+      break;
+    }
+  }
+
+  // Stage 6: fill the parts.
+  if (t.hips >= 0) {
+    SetPart(&map, P::kPelvis, t.hips,
+            m.names[t.hips].role[kRolePelvis] > 0 ? "name" : "topology",
+            m.names[t.hips].role[kRolePelvis] > 0 ? 1.0 : 0.8);
+  }
+  const int ns = static_cast<int>(spine.spine.size());
+  const BodyPart spine_parts_1[] = {P::kSpineUpper};
+  const BodyPart spine_parts_2[] = {P::kSpineLower, P::kSpineUpper};
+  const BodyPart spine_parts_3[] = {P::kSpineLower, P::kSpineMid,
+                                    P::kSpineUpper};
+  const BodyPart* sp = ns == 1   ? spine_parts_1
+                       : ns == 2 ? spine_parts_2
+                                 : spine_parts_3;
+  for (int i = 0; i < ns; ++i) {
+    const bool named = spine.spine_named[i];
+    SetPart(&map, sp[i], spine.spine[i], named ? "name" : "topology",
+            named ? 1.0 : 0.8);
+  }
+  if (spine.neck >= 0) {
+    SetPart(&map, P::kNeck, spine.neck, spine.neck_named ? "name" : "topology",
+            spine.neck_named ? 1.0 : 0.8);
+  }
+  if (spine.head >= 0) {
+    const bool site = spine.head >= m.nj;
+    SetPart(&map, P::kHead, spine.head, spine.head_named ? "name" : "topology",
+            spine.head_named ? 1.0
+            : site           ? 0.75
+                             : 0.8);
+    if (site) {
+      check.warnings.push_back("no head joint: the head is the end site of '" +
+                               PointName(skeleton, spine.head) + "'");
+    }
+  }
+  auto fill_limb = [&](const Limb& l, const BodyPart(&parts)[4], bool arm) {
+    if (!l.usable) return;
+    for (int k = 0; k < 4; ++k) {
+      if (l.labels.idx[k] < 0) continue;
+      const ChainPt& p = l.pts[l.labels.idx[k]];
+      std::string method;
+      double conf;
+      if (l.labels.named[k] && !l.by_geometry) {
+        const float say = m.names[p.point].role[static_cast<Role>(
+            arm ? kRoleClavicle + k : kRoleThigh + k)];
+        method = "name";
+        conf = PartScoreForMethod(method, say < 0.9f);
+      } else if (p.site) {
+        method = "topology";
+        conf = 0.75;
+      } else if (l.by_geometry || (arm && k == 0)) {
+        method = "geometry";
+        conf = PartScoreForMethod(method, false);
+      } else {
+        method = "topology";
+        conf = PartScoreForMethod(method, false);
+      }
+      SetPart(&map, parts[k], p.point, method, conf);
+    }
+  };
+  if (legs_sided) {
+    fill_limb(legs[0], kLegParts[0], false);
+    fill_limb(legs[1], kLegParts[1], false);
+  }
+  if (arms_sided) {
+    fill_limb(arms[0], kArmParts[0], true);
+    fill_limb(arms[1], kArmParts[1], true);
+  }
+
+  // Overrides win over everything they name; a joint they take is released
+  // by any other part that had it.
+  for (const auto& [part, j] : overrides) {
+    for (BodyPart other : AllBodyParts()) {
+      PartSource& o = map.parts[PartIndex(other)];
+      if (other != part && (o.joint == j || o.blend_joint == j) &&
+          o.method != "override") {
+        map.warnings.push_back(std::string(BodyPartName(other)) + " gave '" +
+                               skeleton.joints[j].name +
+                               "' up to the override of " +
+                               std::string(BodyPartName(part)));
+        o = PartSource();
+      }
+    }
+    SetPart(&map, part, j, "override", 1.0);
+  }
+
+  // Interpolated parts: between their mapped neighbours.
+  Interpolate(&map, P::kSpineLower, P::kPelvis, P::kSpineUpper);
+  if (map.parts[PartIndex(P::kSpineLower)].blend_joint >= 0) {
+    Interpolate(&map, P::kSpineMid, P::kPelvis, P::kSpineUpper);
+  } else {
+    Interpolate(&map, P::kSpineMid, P::kSpineLower, P::kSpineUpper);
+  }
+  Interpolate(&map, P::kNeck, P::kSpineUpper, P::kHead);
+  Interpolate(&map, P::kClavicleL, P::kSpineUpper, P::kUpperArmL);
+  Interpolate(&map, P::kClavicleR, P::kSpineUpper, P::kUpperArmR);
+
+  if (!map.complete()) {
+    std::string missing;
+    for (BodyPart part : AllBodyParts()) {
+      if (map.parts[PartIndex(part)].joint < 0) {
+        missing +=
+            (missing.empty() ? "" : ", ") + std::string(BodyPartName(part));
+      }
+    }
+    std::string why;
+    for (const std::string& p : problems) why += "; " + p;
+    return InvalidArgument(
+        "cannot map the skeleton onto the canonical body: "
+        "missing parts " +
+        missing + why + " (map them with --skeleton-map FILE.json)");
+  }
+  for (const std::string& p : problems) check.Fail(p);
+  map.skipped = SkippedJoints(m, t, spine, legs, arms, map);
+  FinishMapping(m, pose, motion, &check, &map);
+  return map;
+}
+
+}  // namespace mocapdb
+
+namespace mocapdb {
+
+std::array<Eigen::Vector3d, kNumBodyParts> PartPositions(
+    const SkeletonMapping& mapping, const Eigen::Vector3d* points) {
+  std::array<Eigen::Vector3d, kNumBodyParts> out;
+  for (int i = 0; i < kNumBodyParts; ++i) {
+    const PartSource& s = mapping.parts[i];
+    if (s.joint < 0) {
+      out[i].setZero();
+    } else if (s.blend_joint >= 0) {
+      out[i] =
+          (1 - s.blend) * points[s.joint] + s.blend * points[s.blend_joint];
+    } else {
+      out[i] = points[s.joint];
+    }
+  }
+  return out;
+}
+
+std::vector<std::array<Eigen::Vector3d, kNumBodyParts>> ComputePartPositions(
+    const Motion& motion, const SkeletonMapping& mapping) {
+  const GlobalPositions gp = ComputeGlobalPositions(motion, true);
+  std::vector<std::array<Eigen::Vector3d, kNumBodyParts>> out(
+      motion.num_frames);
+  for (int f = 0; f < motion.num_frames; ++f) {
+    out[f] = PartPositions(
+        mapping, &gp.xyz[static_cast<std::size_t>(f) * gp.points_per_frame]);
+  }
+  return out;
+}
+
+}  // namespace mocapdb
