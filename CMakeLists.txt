@@ -119,7 +119,7 @@ target_link_libraries(mocapdb_search PUBLIC mocapdb_store
 
 # ---- offline side -----------------------------------------------------------
 # Synthetic takes: motion only, so torch-free tests can use them.
-add_library(mocapdb_synth STATIC indexer/synth.cc)
+add_library(mocapdb_synth STATIC indexer/synth.cc indexer/synth_skeletons.cc)
 target_link_libraries(mocapdb_synth PUBLIC mocapdb_motion)
 
 # PNG plots (eval) and contact sheets (browse).

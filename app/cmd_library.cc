@@ -186,11 +186,14 @@ int RunSynth(int argc, char** argv) {
   std::string out;
   bool json_out = false;
   po::options_description visible(
-      "usage: mocapdb synth OUT_DIR [--takes N] [--seed S]\n\n"
+      "usage: mocapdb synth OUT_DIR [--takes N] [--seed S] [--skeleton "
+      "NAME]\n\n"
       "Writes procedurally animated BVH takes (walk, run, jump, wave, turn;\n"
       "styles normal, happy, tired, proud) on a 22-joint humanoid (Y-up, cm,\n"
       "30 fps), each with a JSON sidecar of its labels, for demos and "
-      "tests.\n\n"
+      "tests.\n"
+      "--skeleton writes the same motion on another convention's hierarchy,\n"
+      "names, rest pose, axes, channels and units (--skeleton list).\n\n"
       "options");
   visible.add_options()("help,h", "show this help")(
       "takes", po::value<int>(&opt.takes)->default_value(opt.takes),
@@ -200,8 +203,11 @@ int RunSynth(int argc, char** argv) {
       "min-seconds", po::value<double>(&opt.min_seconds)->default_value(4),
       "shortest take")("max-seconds",
                        po::value<double>(&opt.max_seconds)->default_value(10),
-                       "longest take")("json", po::bool_switch(&json_out),
-                                       "print the files written as JSON");
+                       "longest take")(
+      "skeleton",
+      po::value<std::string>(&opt.skeleton)->default_value("default"),
+      "skeleton convention, or 'list' to print them")(
+      "json", po::bool_switch(&json_out), "print the files written as JSON");
   po::options_description all;
   all.add(visible).add_options()("out", po::value<std::string>(&out));
   po::positional_options_description positional;
@@ -211,6 +217,20 @@ int RunSynth(int argc, char** argv) {
   if (!ParseCommandLine("synth", argc, argv, all, visible, &positional, &vm,
                         &exit_code)) {
     return exit_code;
+  }
+  if (opt.skeleton == "list") {
+    if (json_out) {
+      json list = json::array();
+      for (const SynthSkeletonInfo& s : SynthSkeletons()) {
+        list.push_back({{"name", s.name}, {"description", s.description}});
+      }
+      std::printf("%s\n", list.dump(2).c_str());
+    } else {
+      for (const SynthSkeletonInfo& s : SynthSkeletons()) {
+        std::printf("%-10s %s\n", s.name.c_str(), s.description.c_str());
+      }
+    }
+    return kExitOk;
   }
   if (out.empty()) {
     std::fprintf(stderr, "mocapdb synth: give OUT_DIR (see --help)\n");

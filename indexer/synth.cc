@@ -8,6 +8,7 @@
 
 #include "engine/motion/bvh_writer.h"
 #include "engine/motion/rotations.h"
+#include "indexer/synth_skeletons.h"
 
 namespace fs = std::filesystem;
 
@@ -143,9 +144,37 @@ Skeleton SynthSkeleton() {
   return s;
 }
 
+const std::vector<SynthSkeletonInfo>& SynthSkeletons() {
+  static const std::vector<SynthSkeletonInfo> k = [] {
+    std::vector<SynthSkeletonInfo> out = {
+        {"default",
+         "mocapdb's own 22-joint humanoid: one joint per canonical part, "
+         "T-pose, Y-up, ZXY, cm"}};
+    for (const auto& c : synth_skeletons::Conventions()) {
+      out.push_back({c.name, c.description});
+    }
+    return out;
+  }();
+  return k;
+}
+
+Result<Skeleton> SynthSkeleton(const std::string& name) {
+  if (name == "default") return SynthSkeleton();
+  return synth_skeletons::ConventionSkeleton(name);
+}
+
 Result<Motion> SynthesizeTake(const std::string& content,
                               const std::string& style, double seconds,
-                              double fps, std::uint64_t seed) {
+                              double fps, std::uint64_t seed,
+                              const std::string& skeleton) {
+  if (skeleton != "default") {
+    // Checked first so that a bad name is reported without the work.
+    if (Result<Skeleton> s = SynthSkeleton(skeleton); !s.ok())
+      return s.status();
+    Result<Motion> m = SynthesizeTake(content, style, seconds, fps, seed);
+    if (!m.ok()) return m.status();
+    return synth_skeletons::Retarget(*m, skeleton);
+  }
   const auto& contents = SynthContents();
   if (std::find(contents.begin(), contents.end(), content) == contents.end())
     return InvalidArgument("synth: unknown content '" + content + "'");
@@ -294,6 +323,9 @@ Result<SynthReport> WriteSynthTakes(const std::string& out_dir,
     return InvalidArgument("synth: --takes must be between 1 and 100000");
   if (!(opt.min_seconds > 0) || opt.max_seconds < opt.min_seconds)
     return InvalidArgument("synth: need 0 < min seconds <= max seconds");
+  if (Result<Skeleton> s = SynthSkeleton(opt.skeleton); !s.ok()) {
+    return s.status();
+  }
   std::error_code ec;
   fs::create_directories(out_dir, ec);
   if (ec) return IoError(out_dir + ": cannot create: " + ec.message());
@@ -308,7 +340,8 @@ Result<SynthReport> WriteSynthTakes(const std::string& out_dir,
     const std::string& style = styles[rng() % styles.size()];
     const double seconds =
         opt.min_seconds + (opt.max_seconds - opt.min_seconds) * u(rng);
-    Result<Motion> m = SynthesizeTake(content, style, seconds, opt.fps, rng());
+    Result<Motion> m =
+        SynthesizeTake(content, style, seconds, opt.fps, rng(), opt.skeleton);
     if (!m.ok()) return m.status();
     char stem[128];
     std::snprintf(stem, sizeof stem, "synth_%s_%s_%03d", content.c_str(),
@@ -319,8 +352,10 @@ Result<SynthReport> WriteSynthTakes(const std::string& out_dir,
     w.position_decimals = 4;
     if (Status s = WriteBvhFile(*m, bvh.string(), w); !s.ok()) return s;
     std::ofstream side(fs::path(out_dir) / (std::string(stem) + ".json"));
-    side << "{\"content\": \"" << content << "\", \"style\": \"" << style
-         << "\"}\n";
+    side << "{\"content\": \"" << content << "\", \"style\": \"" << style;
+    if (opt.skeleton != "default")
+      side << "\", \"skeleton\": \"" << opt.skeleton;
+    side << "\"}\n";
     if (!side) return IoError(bvh.string() + ": cannot write its sidecar");
     report.files.push_back(bvh.string());
     report.frames += m->num_frames;

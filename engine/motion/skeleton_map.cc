@@ -51,6 +51,7 @@ struct Model {
   std::vector<int> depth;        // counted joints on the deepest path
   bool standing = false;
   std::string pose_source = "the rest pose";
+  bool pose_from_frame = false;
   bool any_names = false;  // some joint's name plays a body role
 
   const Vec& pos(int point) const { return geo[point]; }
@@ -250,32 +251,36 @@ bool SplitTrunk(const Model& m, int junction, Trunk* t) {
 
 Trunk FindTrunk(const Model& m, int pelvis_override) {
   Trunk t;
-  std::vector<int> candidates;
+  // Named (or overridden) pelvis joints first, kept even when the legs
+  // leave a joint below them (Biped's Pelvis -> Spine -> thighs); then, by
+  // topology, every joint nearest the root first, taken as the junction
+  // itself so that dummy roots above it stay out.
+  std::vector<std::pair<int, bool>> candidates;  // joint, named
   if (pelvis_override >= 0) {
-    candidates.push_back(pelvis_override);
+    candidates.push_back({pelvis_override, true});
   } else {
     for (int j = 0; j < m.nj; ++j) {
       if (m.names[j].role[skeleton_names::kRolePelvis] > 0 &&
           m.names[j].side == Side::kNone) {
-        candidates.push_back(j);
+        candidates.push_back({j, true});
       }
     }
-    // Topology: every joint, nearest the root first.
-    for (int j = 0; j < m.nj; ++j) candidates.push_back(j);
+    for (int j = 0; j < m.nj; ++j) candidates.push_back({j, false});
   }
-  for (int h : candidates) {
+  for (const auto& [h, named] : candidates) {
     Trunk attempt;
     const int junction = LegJunction(m, h);
+    const int hips = named ? h : junction;
     if (!SplitTrunk(m, junction, &attempt)) {
       if (t.spine < 0 && attempt.spine >= 0) {
         t = attempt;
-        t.hips = h;
+        t.hips = hips;
         t.junction = junction;
       }
       if (pelvis_override >= 0) break;
       continue;
     }
-    attempt.hips = h;
+    attempt.hips = hips;
     attempt.junction = junction;
     return attempt;
   }
@@ -405,6 +410,7 @@ Pose ChoosePose(Model* m, const Motion* motion, int hips, int head, int foot_a,
         score = sc;
         m->geo = pts;
         m->pose_source = "frame " + std::to_string(f);
+        m->pose_from_frame = true;
       }
     }
   }
@@ -491,9 +497,12 @@ ChainLabels LabelLimb(const Model& m, const std::vector<ChainPt>& pts,
             names += say;
             score += kNameWeight * say;
             if (p.site) score -= 0.3;
-            if (p.coincident && say <= 0 && !(k == 0 && idx[k] == 0)) {
-              score -= 2;
-            }
+            // A zero-offset joint adds no bone; only a clavicle at the
+            // chain's start (at the spine, like CMU's LeftCollar) is one
+            // without its name saying so.
+            const bool clavicle_start =
+                kind == LimbKind::kArm && k == 0 && idx[k] == 0;
+            if (p.coincident && say <= 0 && !clavicle_start) score -= 2;
           }
           if (!ok) continue;
           for (int q = 0; q < i3; ++q) {
@@ -503,13 +512,18 @@ ChainLabels LabelLimb(const Model& m, const std::vector<ChainPt>& pts,
           }
           const double a = len(i1, i2), b = len(i2, i3);
           if (a <= 0 || b <= 0) continue;
+          // Past the hand or toe only a short stretch is left (fingers, a
+          // toe tip), never another limb bone.
+          double rest = 0;
+          for (int q = i3 + 1; q < n; ++q) rest += len(q - 1, q);
+          if (rest > 1.2 * b) score -= 1.5;
           if (kind == LimbKind::kArm) {
             score -= 0.5 * std::abs(std::log(a / b / 1.08));
             // A clavicle starts near the midline, a shoulder joint well
             // out to the side (both relative to the upper arm's length).
             if (i0 >= 0) {
               const Vec off = m.pos(pts[i0].point) - m.pos(attach);
-              if (Horizontal(off, up).norm() > 0.35 * a) score -= 1.0;
+              score += Horizontal(off, up).norm() < 0.5 * a ? 0.5 : -1.0;
             } else {
               const Vec off = m.pos(pts[i1].point) - m.pos(attach);
               if (Horizontal(off, up).norm() < 0.2 * a) score -= 1.0;
@@ -617,7 +631,7 @@ SpineLabels LabelSpine(const Model& m, const Trunk& t) {
     const double last_bone = Dist(m, l, p);
     const double prev_bone = Dist(m, p, gp);
     if (last > chest_idx + 1 && !m.names[l].any_role() && m.kids[l].empty() &&
-        site_len <= 0.1 * last_bone && last_bone > 1.4 * prev_bone) {
+        site_len <= 0.3 * last_bone && last_bone > 1.4 * prev_bone) {
       out.skipped.push_back({l, "end joint"});
       --last;
     }
@@ -1063,9 +1077,13 @@ void FinishMapping(const Model& m, const Pose& pose, const Motion* motion,
   }
   const auto parts = PartPositions(*map, m.geo.data());
   auto at = [&](BodyPart p) { return parts[PartIndex(p)]; };
-  const Vec up = pose.up;
-  // Leg length: thigh -> shin -> foot, plus the ankle's height above the
-  // lowest point of the foot (toe, end sites) in the standing pose.
+  // Heights in the standing pose: along the world's up in a frame, along the
+  // body's own up in a rest pose (TotalCapture's rest lies along -Z).
+  const Vec up = m.pose_from_frame ? map->up() : pose.up;
+  // Leg length: thigh -> shin -> foot, plus the ankle's height: how far the
+  // foot's lowest point (toe, end sites) lies beyond the ankle along the
+  // shin, which is the height above the ground when standing and changes
+  // with the pose only as much as the ankle bends.
   double legs_len[2] = {0, 0};
   for (int s = 0; s < 2; ++s) {
     const BodyPart thigh = s == 0 ? P::kThighL : P::kThighR;
@@ -1073,12 +1091,14 @@ void FinishMapping(const Model& m, const Pose& pose, const Motion* motion,
     const BodyPart foot = s == 0 ? P::kFootL : P::kFootR;
     double len = (at(shin) - at(thigh)).norm() + (at(foot) - at(shin)).norm();
     const int foot_joint = map->parts[PartIndex(foot)].joint;
+    const Vec down = (at(foot) - at(shin)).normalized();
     double ankle = 0;
-    if (foot_joint >= 0 && foot_joint < m.nj && pose.standing) {
+    if (foot_joint >= 0 && foot_joint < m.nj &&
+        (pose.standing || m.pose_from_frame)) {
       for (int p = 0; p < m.nj + m.ne; ++p) {
         const int owner = p < m.nj ? p : m.s->end_sites[p - m.nj].parent;
         if (!InSubtree(*m.s, owner, foot_joint)) continue;
-        ankle = std::max(ankle, (at(foot) - m.geo[p]).dot(up));
+        ankle = std::max(ankle, (m.geo[p] - at(foot)).dot(down));
       }
     } else {
       ankle = (kCanonicalLegLengthM - 0.85) / 0.85 * len;  // canonical share

@@ -10,8 +10,10 @@
 #include <sstream>
 
 #include "engine/motion/bvh_reader.h"
+#include "engine/motion/bvh_writer.h"
 #include "engine/motion/forward_kinematics.h"
 #include "engine/motion/skeleton_map_names.h"
+#include "indexer/synth.h"
 #include "tests/test_data.h"
 
 namespace mocapdb {
@@ -279,6 +281,308 @@ TEST(SkeletonMapTest, EverySharedTakeMapsCompletelyAsExpected) {
     EXPECT_LT(leg_m, 1.05);
     ExpectTable(m.skeleton, *map, Table(c.table), c.file);
   }
+}
+
+// Without frames a Bandai rest pose (every bone along local X) gives no
+// geometry: the names still map it, with a warning and less confidence.
+TEST(SkeletonMapTest, SkeletonAloneMapsByNamesWhenTheRestPoseDoesNotStand) {
+  const Motion m = Load(::mocapdb::testing::BandaiFiles().at(0));
+  Result<SkeletonMapping> map = MapSkeleton(m.skeleton);
+  ASSERT_TRUE(map.ok()) << map.status().message();
+  ExpectTable(m.skeleton, *map, Table(kBandaiTable), "bandai, no frames");
+  bool said = false;
+  for (const std::string& w : map->warnings) {
+    said = said || w.find("no standing pose") != std::string::npos;
+  }
+  EXPECT_TRUE(said);
+  EXPECT_LT(map->confidence, 0.95);
+  EXPECT_GT(map->confidence, 0.8);
+}
+
+// A synth take as its file reads back (4 decimals, as `mocapdb synth`
+// writes them).
+Motion SynthFile(const std::string& content, const std::string& style,
+                 double seconds, std::uint64_t seed,
+                 const std::string& skeleton) {
+  Result<Motion> m =
+      SynthesizeTake(content, style, seconds, 30, seed, skeleton);
+  EXPECT_TRUE(m.ok()) << m.status().message();
+  if (!m.ok()) return Motion();
+  BvhWriteOptions w;
+  w.angle_decimals = 4;
+  w.position_decimals = 4;
+  Result<Motion> back = ParseBvh(WriteBvh(*m, w), skeleton + ".bvh");
+  EXPECT_TRUE(back.ok()) << back.status().message();
+  return back.ok() ? std::move(back).value() : Motion();
+}
+
+// ---------------------------------------------------------------------------
+// Synth on every convention: each maps completely, to the joints written
+// out here, with the convention, up axis and units it was written in.
+
+struct ConventionCase {
+  std::string name;
+  int up_axis;
+  double units_to_m;
+  std::string table;
+};
+
+const std::vector<ConventionCase>& ConventionCases() {
+  static const std::vector<ConventionCase> k = {
+      {"default", 1, 0.01,
+       "Hips Spine Spine1 Spine2 Neck Head LeftShoulder LeftArm LeftForeArm "
+       "LeftHand RightShoulder RightArm RightForeArm RightHand LeftUpLeg "
+       "LeftLeg LeftFoot LeftToeBase RightUpLeg RightLeg RightFoot "
+       "RightToeBase"},
+      {"bandai", 1, 0.01, kBandaiTable},
+      {"cmu", 1, 0.0254 / 0.45, SharedCases()[0].table},
+      {"lafan1", 1, 0.01, SharedCases()[1].table},
+      {"pfnn", 1, 0.01, SharedCases()[2].table},
+      {"mixamo", 1, 0.01,
+       "mixamorig:Hips mixamorig:Spine mixamorig:Spine1 mixamorig:Spine2 "
+       "mixamorig:Neck mixamorig:Head mixamorig:LeftShoulder "
+       "mixamorig:LeftArm mixamorig:LeftForeArm mixamorig:LeftHand "
+       "mixamorig:RightShoulder mixamorig:RightArm mixamorig:RightForeArm "
+       "mixamorig:RightHand mixamorig:LeftUpLeg mixamorig:LeftLeg "
+       "mixamorig:LeftFoot mixamorig:LeftToeBase mixamorig:RightUpLeg "
+       "mixamorig:RightLeg mixamorig:RightFoot mixamorig:RightToeBase"},
+      {"smpl", 1, 1.0,
+       "pelvis spine1 spine2 spine3 neck head left_collar left_shoulder "
+       "left_elbow left_wrist right_collar right_shoulder right_elbow "
+       "right_wrist left_hip left_knee left_ankle left_foot right_hip "
+       "right_knee right_ankle right_foot"},
+      {"unreal", 2, 0.01,
+       "pelvis spine_01 spine_02 spine_03 neck_01 head clavicle_l upperarm_l "
+       "lowerarm_l hand_l clavicle_r upperarm_r lowerarm_r hand_r thigh_l "
+       "calf_l foot_l ball_l thigh_r calf_r foot_r ball_r"},
+      {"humanik", 1, 0.01,
+       "Character1_Hips Character1_Spine Character1_Spine1 Character1_Spine2 "
+       "Character1_Neck Character1_Head Character1_LeftShoulder "
+       "Character1_LeftArm Character1_LeftForeArm Character1_LeftHand "
+       "Character1_RightShoulder Character1_RightArm Character1_RightForeArm "
+       "Character1_RightHand Character1_LeftUpLeg Character1_LeftLeg "
+       "Character1_LeftFoot Character1_LeftToeBase Character1_RightUpLeg "
+       "Character1_RightLeg Character1_RightFoot Character1_RightToeBase"},
+      {"max", 2, 0.0254,
+       "Hips Chest Chest+Chest2 Chest2 Neck Head LeftCollar LeftShoulder "
+       "LeftElbow LeftWrist RightCollar RightShoulder RightElbow RightWrist "
+       "LeftHip LeftKnee LeftAnkle LeftToe RightHip RightKnee RightAnkle "
+       "RightToe"},
+      {"rokoko", 1, 0.01,
+       "Hips Spine1 Spine2 Spine4 Neck Head LeftShoulder LeftArm LeftForeArm "
+       "LeftHand RightShoulder RightArm RightForeArm RightHand LeftThigh "
+       "LeftShin LeftFoot LeftToe RightThigh RightShin RightFoot RightToe"},
+      {"optitrack", 1, 0.01,
+       "Skeleton_Hip Skeleton_Ab Skeleton_Ab+Skeleton_Chest Skeleton_Chest "
+       "Skeleton_Neck Skeleton_Head Skeleton_LShoulder Skeleton_LUArm "
+       "Skeleton_LFArm Skeleton_LHand Skeleton_RShoulder Skeleton_RUArm "
+       "Skeleton_RFArm Skeleton_RHand Skeleton_LThigh Skeleton_LShin "
+       "Skeleton_LFoot Skeleton_LToe Skeleton_RThigh Skeleton_RShin "
+       "Skeleton_RFoot Skeleton_RToe"},
+      {"xsens", 1, 0.01,
+       "Hips Chest Chest2 Chest4 Neck Head LeftCollar LeftShoulder LeftElbow "
+       "LeftWrist RightCollar RightShoulder RightElbow RightWrist LeftHip "
+       "LeftKnee LeftAnkle LeftToe RightHip RightKnee RightAnkle RightToe"},
+  };
+  return k;
+}
+
+TEST(SkeletonMapTest, EverySynthConventionMapsCompletelyAsExpected) {
+  ASSERT_EQ(ConventionCases().size(), SynthSkeletons().size());
+  for (std::size_t i = 0; i < ConventionCases().size(); ++i) {
+    const ConventionCase& c = ConventionCases()[i];
+    SCOPED_TRACE(c.name);
+    ASSERT_EQ(SynthSkeletons()[i].name, c.name);
+    const Motion m = SynthFile("walk", "normal", 3, 5, c.name);
+    Result<SkeletonMapping> map = MapSkeleton(m);
+    ASSERT_TRUE(map.ok()) << map.status().message();
+    EXPECT_TRUE(map->complete());
+    EXPECT_GE(map->confidence, 0.95);
+    EXPECT_TRUE(map->warnings.empty()) << map->warnings.front();
+    EXPECT_EQ(map->convention, c.name == "default" ? "mocapdb" : c.name);
+    EXPECT_EQ(map->up_axis, c.up_axis);
+    EXPECT_EQ(map->up_sign, 1);
+    EXPECT_NEAR(map->units_to_m, c.units_to_m, 1e-9);
+    ExpectTable(m.skeleton, *map, Table(c.table), c.name);
+    for (const PartSource& p : map->parts) {
+      EXPECT_TRUE(p.method == "name" || p.method == "interpolated") << p.method;
+    }
+  }
+}
+
+// What each convention reproduces, checked on the written skeleton rather
+// than taken on trust from the tables.
+TEST(SkeletonMapTest, SynthConventionsCarryTheirConventionsTraits) {
+  auto skel = [](const std::string& name) { return *SynthSkeleton(name); };
+  // Bandai: a dummy root, 6 channels everywhere, bones along local X with
+  // the right side negated.
+  const Skeleton bandai = skel("bandai");
+  EXPECT_EQ(bandai.joints[0].name, "joint_Root");
+  for (const Joint& j : bandai.joints)
+    EXPECT_EQ(j.channels.size(), 6u) << j.name;
+  const Joint& lower_leg_r = bandai.joints[bandai.FindJoint("LowerLeg_R")];
+  EXPECT_LT(lower_leg_r.offset.x(), -30);
+  EXPECT_NEAR(lower_leg_r.offset.y(), 0, 1e-6);
+  EXPECT_GT(bandai.joints[bandai.FindJoint("LowerLeg_L")].offset.x(), 30);
+  // CMU: zero-offset pass-through joints, arms hanging down at rest, ZXY
+  // arms under ZYX collars.
+  const Skeleton cmu = skel("cmu");
+  EXPECT_EQ(cmu.joints[cmu.FindJoint("LHipJoint")].offset.norm(), 0);
+  EXPECT_EQ(cmu.joints[cmu.FindJoint("lowerback")].offset.norm(), 0);
+  EXPECT_LT(cmu.joints[cmu.FindJoint("LeftElbow")].offset.y(), -4);
+  EXPECT_EQ(cmu.joints[cmu.FindJoint("LeftElbow")].rotation_order,
+            EulerOrder::kZXY);
+  EXPECT_EQ(cmu.joints[cmu.FindJoint("LeftCollar")].rotation_order,
+            EulerOrder::kZYX);
+  // Unreal: Z-up with the arms in an A-pose (the hand below the shoulder
+  // along Z in the rest pose), a root on the ground.
+  const Skeleton ue = skel("unreal");
+  Motion rest;
+  rest.skeleton = ue;
+  rest.Resize(1);
+  const GlobalPositions gp = ComputeGlobalPositions(rest);
+  const Eigen::Vector3d shoulder = gp.at(0, ue.FindJoint("upperarm_l"));
+  const Eigen::Vector3d hand = gp.at(0, ue.FindJoint("hand_l"));
+  EXPECT_EQ(ue.joints[0].name, "root");
+  EXPECT_LT(hand.z() - shoulder.z(), -30);  // 45 degrees down over ~57 cm
+  // SMPL in metres, 3ds Max in inches along Z.
+  EXPECT_LT(
+      skel("smpl").joints[skel("smpl").FindJoint("left_knee")].offset.norm(),
+      0.5);
+  EXPECT_LT(skel("max").joints[skel("max").FindJoint("LeftKnee")].offset.z(),
+            -15);
+  // Xsens lists the right side first.
+  const Skeleton xsens = skel("xsens");
+  EXPECT_LT(xsens.FindJoint("RightCollar"), xsens.FindJoint("LeftCollar"));
+  EXPECT_LT(xsens.FindJoint("RightHip"), xsens.FindJoint("LeftHip"));
+  EXPECT_FALSE(SynthSkeleton("nosuch").ok());
+}
+
+// ---------------------------------------------------------------------------
+// The key invariant: the same synth motion on two conventions gives the
+// same canonical part positions (pelvis heading frame, leg lengths) up to
+// the conventions' proportions, and the same limb bone directions.
+
+using PartTrack = std::vector<std::array<Eigen::Vector3d, kNumBodyParts>>;
+
+// Largest distance between the same part on the same frame, leg lengths.
+double MaxPartDistance(const PartTrack& a, const PartTrack& b) {
+  double worst = 0;
+  for (std::size_t f = 0; f < a.size() && f < b.size(); ++f) {
+    for (int p = 0; p < kNumBodyParts; ++p) {
+      worst = std::max(worst, (a[f][p] - b[f][p]).norm());
+    }
+  }
+  return worst;
+}
+
+// Largest angle (degrees) between the same limb bone (upper arm, forearm,
+// thigh, shin, foot, both sides) on the same frame.
+double MaxLimbAngleDeg(const PartTrack& a, const PartTrack& b) {
+  using P = BodyPart;
+  const std::pair<P, P> bones[] = {
+      {P::kUpperArmL, P::kForearmL}, {P::kForearmL, P::kHandL},
+      {P::kUpperArmR, P::kForearmR}, {P::kForearmR, P::kHandR},
+      {P::kThighL, P::kShinL},       {P::kShinL, P::kFootL},
+      {P::kFootL, P::kToeL},         {P::kThighR, P::kShinR},
+      {P::kShinR, P::kFootR},        {P::kFootR, P::kToeR}};
+  double worst = 0;
+  for (std::size_t f = 0; f < a.size() && f < b.size(); ++f) {
+    for (const auto& [from, to] : bones) {
+      const Eigen::Vector3d da =
+          (a[f][PartIndex(to)] - a[f][PartIndex(from)]).normalized();
+      const Eigen::Vector3d db =
+          (b[f][PartIndex(to)] - b[f][PartIndex(from)]).normalized();
+      worst = std::max(worst,
+                       RadToDeg(std::atan2(da.cross(db).norm(), da.dot(db))));
+    }
+  }
+  return worst;
+}
+
+// Measured maxima (leg lengths) over every content and style, seed 11, 4 s,
+// rounded up by about 10%: the whole difference is proportions (the arm's
+// length against the leg, where shoulders and neck sit), so CMU-derived
+// skeletons (cmu, pfnn) are furthest from the rest and nearest each other.
+// Order as SynthSkeletons(); upper triangle, row by row.
+const std::vector<std::vector<double>>& PositionTolerance();
+
+TEST(SkeletonMapTest,
+     SameSynthMotionOnEveryConventionGivesTheSameCanonicalParts) {
+  const auto& convs = SynthSkeletons();
+  const std::size_t n = convs.size();
+  std::vector<std::vector<double>> worst(n, std::vector<double>(n, 0));
+  double worst_angle = 0;
+  for (const std::string& content : SynthContents()) {
+    for (const std::string& style : SynthStyles()) {
+      std::vector<PartTrack> tracks;
+      for (const auto& c : convs) {
+        const Motion m = SynthFile(content, style, 4, 11, c.name);
+        Result<SkeletonMapping> map = MapSkeleton(m);
+        ASSERT_TRUE(map.ok()) << c.name << ": " << map.status().message();
+        tracks.push_back(NormalisedParts(m, *map));
+      }
+      for (std::size_t a = 0; a < n; ++a) {
+        for (std::size_t b = a + 1; b < n; ++b) {
+          worst[a][b] =
+              std::max(worst[a][b], MaxPartDistance(tracks[a], tracks[b]));
+          worst_angle =
+              std::max(worst_angle, MaxLimbAngleDeg(tracks[a], tracks[b]));
+        }
+      }
+    }
+  }
+  const auto& tol = PositionTolerance();
+  ASSERT_EQ(tol.size(), n);
+  std::string table;
+  for (std::size_t a = 0; a < n; ++a) {
+    for (std::size_t b = a + 1; b < n; ++b) {
+      EXPECT_LE(worst[a][b], tol[a][b])
+          << convs[a].name << " vs " << convs[b].name;
+      char buf[32];
+      std::snprintf(buf, sizeof buf, " %.3f", worst[a][b]);
+      table += buf;
+    }
+    table += "\n";
+  }
+  // Limb bones point the same way to a fraction of a degree (BVH rounding):
+  // a wrong joint or a left/right swap would be tens of degrees off.
+  EXPECT_LT(worst_angle, 0.5);
+  std::printf(
+      "max part distance per pair (leg lengths):\n%s"
+      "max limb bone angle %.3f deg\n",
+      table.c_str(), worst_angle);
+}
+
+const std::vector<std::vector<double>>& PositionTolerance() {
+  static const std::vector<std::vector<double>> kUpper = {
+      /* default   */ {0.14, 0.30, 0.13, 0.29, 0.04, 0.10, 0.26, 0.05, 0.05,
+                       0.06, 0.08, 0.09},
+      /* bandai    */
+      {0.26, 0.23, 0.29, 0.15, 0.18, 0.36, 0.16, 0.13, 0.16, 0.12, 0.20},
+      /* cmu       */
+      {0.41, 0.07, 0.29, 0.29, 0.54, 0.34, 0.30, 0.32, 0.27, 0.38},
+      /* lafan1    */ {0.37, 0.16, 0.17, 0.18, 0.12, 0.15, 0.11, 0.18, 0.13},
+      /* pfnn      */ {0.31, 0.30, 0.49, 0.33, 0.29, 0.34, 0.29, 0.34},
+      /* mixamo    */ {0.10, 0.26, 0.06, 0.06, 0.08, 0.10, 0.12},
+      /* smpl      */ {0.26, 0.10, 0.10, 0.11, 0.14, 0.16},
+      /* unreal    */ {0.23, 0.26, 0.24, 0.31, 0.18},
+      /* humanik   */ {0.06, 0.06, 0.10, 0.11},
+      /* max       */ {0.11, 0.07, 0.14},
+      /* rokoko    */ {0.14, 0.10},
+      /* optitrack */ {0.17},
+      /* xsens     */ {},
+  };
+  static const std::vector<std::vector<double>> k = [] {
+    const std::size_t n = kUpper.size();
+    std::vector<std::vector<double>> t(n, std::vector<double>(n, 0));
+    for (std::size_t a = 0; a < n; ++a) {
+      for (std::size_t b = a + 1; b < n; ++b)
+        t[a][b] = t[b][a] = kUpper[a][b - a - 1];
+    }
+    return t;
+  }();
+  return k;
 }
 
 }  // namespace

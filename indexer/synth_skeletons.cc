@@ -1,0 +1,1054 @@
+#include "indexer/synth_skeletons.h"
+
+#include <Eigen/Geometry>
+#include <Eigen/SVD>
+#include <cctype>
+#include <cmath>
+#include <map>
+
+#include "engine/motion/forward_kinematics.h"
+#include "engine/motion/rotations.h"
+
+namespace mocapdb::synth_skeletons {
+namespace {
+
+using Vec = Eigen::Vector3d;
+using Mat = Eigen::Matrix3d;
+
+// Canonical part indices, short for the tables.
+constexpr int kNo = -1;
+constexpr int PEL = 0, SPL = 1, SPM = 2, SPU = 3, NEK = 4, HED = 5, CLA = 6,
+              UAR = 7, FAR = 8, HAN = 9, THI = 14, SHI = 15, FOO = 16, TOE = 17;
+
+// One joint: its parent, the canonical part it stands for, and its offset
+// from the parent in the T-pose, in canonical axes (left +X, up +Y, forward
+// +Z) and the table's units. Left-side limbs only: the right side is
+// mirrored (see Sided).
+struct J {
+  std::string name, parent;
+  int part;
+  double x, y, z;
+};
+struct E {
+  std::string parent;
+  double x, y, z;
+};
+
+enum class Frames {
+  kWorld,  // local axes = the file's world axes at rest (most BVH exports)
+  kBoneX,  // local +X along the bone (Bandai, LAFAN1, UE, Biped rigs)
+  kBoneY,  // local +Y along the bone (Maya-style rigs)
+};
+enum class RootMotion {
+  kPelvis,  // the root is the pelvis
+  kFixed,   // a root above the pelvis stays at the origin
+  kGround,  // ... follows the pelvis on the ground with its heading (UE)
+};
+
+struct Def {
+  std::string name, description;
+  double table_cm = 1;  // cm per table unit
+  double file_cm = 1;   // cm per file unit
+  // Where the canonical up and forward point in the file's axes.
+  int up_axis = 1, fwd_axis = 2, fwd_sign = 1;
+  Frames frames = Frames::kWorld;
+  bool mirror_right_axis = false;  // right-side bone axis points to the parent
+  Vec hint = Vec::UnitZ();         // canonical direction for local Z
+  Vec pelvis_hint = Vec::UnitZ();
+  double a_pose_deg = 0;  // arms below the T-pose at rest
+  EulerOrder root_order = EulerOrder::kZXY, order = EulerOrder::kZXY;
+  EulerOrder arm_order = EulerOrder::kZXY;  // upper arm and below
+  bool arm_order_set = false;
+  bool all_six = false;  // position channels on every joint (Bandai)
+  RootMotion root = RootMotion::kPelvis;
+  std::vector<J> joints;
+  std::vector<E> ends;
+};
+
+// Right-side name of a left-side joint: Left/Right, left_/right_, _L/_R and
+// _l/_r suffixes, " L " (Biped), and glued L/l prefixes (LHipJoint, lhand,
+// Skeleton_LThigh).
+std::string MirrorName(const std::string& n) {
+  std::string s = n;
+  auto replace = [&](const std::string& from, const std::string& to) {
+    const std::size_t at = s.find(from);
+    if (at == std::string::npos) return false;
+    s.replace(at, from.size(), to);
+    return true;
+  };
+  if (replace("Left", "Right") || replace("left", "right")) return s;
+  const std::size_t len = s.size();
+  if (len >= 2 && (s[len - 2] == '_' || s[len - 2] == '.') &&
+      (s[len - 1] == 'L' || s[len - 1] == 'l')) {
+    s[len - 1] = s[len - 1] == 'L' ? 'R' : 'r';
+    return s;
+  }
+  if (replace(" L ", " R ")) return s;
+  for (std::size_t i = 0; i + 1 < len; ++i) {
+    const bool start = i == 0 || s[i - 1] == '_';
+    if (!start) continue;
+    if (s[i] == 'L' && std::isupper(static_cast<unsigned char>(s[i + 1]))) {
+      s[i] = 'R';
+      return s;
+    }
+    if (s[i] == 'l' && std::islower(static_cast<unsigned char>(s[i + 1])) &&
+        i == 0) {
+      s[i] = 'r';
+      return s;
+    }
+  }
+  return s;
+}
+
+int MirrorPartIndex(int part) {
+  return part < 0 ? part : PartIndex(MirrorPart(PartAt(part)));
+}
+
+// Appends a left limb's joints and end sites, then the mirrored right limb.
+void Sided(Def* d, const std::vector<J>& left, const std::vector<E>& ends) {
+  std::map<std::string, bool> in_limb;
+  for (const J& j : left) in_limb[j.name] = true;
+  for (const J& j : left) d->joints.push_back(j);
+  for (const E& e : ends) d->ends.push_back(e);
+  for (const J& j : left) {
+    d->joints.push_back(
+        {MirrorName(j.name),
+         in_limb.count(j.parent) ? MirrorName(j.parent) : j.parent,
+         MirrorPartIndex(j.part), -j.x, j.y, j.z});
+  }
+  for (const E& e : ends)
+    d->ends.push_back({MirrorName(e.parent), -e.x, e.y, e.z});
+}
+
+// A finger of `n` bones from `hand`: first bone at (x, y, z), then bones of
+// the given lengths along +X, and an end site.
+void Finger(std::vector<J>* js, std::vector<E>* es, const std::string& hand,
+            const std::vector<std::string>& names, Vec first,
+            const std::vector<double>& lengths, double tip) {
+  std::string parent = hand;
+  for (std::size_t i = 0; i < names.size(); ++i) {
+    const Vec o = i == 0 ? first : Vec(lengths[i - 1], 0, 0);
+    js->push_back({names[i], parent, kNo, o.x(), o.y(), o.z()});
+    parent = names[i];
+  }
+  es->push_back({parent, tip, 0, 0});
+}
+
+// ---------------------------------------------------------------------------
+// The conventions. Offsets come from the shared takes where there is one
+// (bandai1, cmu131, LAFAN1, PFNN, Xsens MVN's published layout), otherwise
+// plausible adult proportions in the exporter's units.
+
+Def Bandai() {
+  Def d;
+  d.name = "bandai";
+  d.description =
+      "Bandai Namco motion dataset: joint_Root above Hips, 6 channels on "
+      "every joint, ZXY, cm, bones along local X (right side mirrored)";
+  d.frames = Frames::kBoneX;
+  d.mirror_right_axis = true;
+  d.hint = Vec::UnitX();  // local Z toward the body's left
+  d.pelvis_hint = Vec::UnitZ();
+  d.all_six = true;
+  d.root = RootMotion::kFixed;
+  d.joints = {{"joint_Root", "", kNo, 0, 0, 0},
+              {"Hips", "joint_Root", PEL, 0, 94.0, 0},
+              {"Spine", "Hips", SPL, 0, 15.74, 0},
+              {"Chest", "Spine", SPU, 0, 8.98, -0.41},
+              {"Neck", "Chest", NEK, 0, 16.38, 0},
+              {"Head", "Neck", HED, 0, 6.46, 0}};
+  d.ends = {{"Head", 0, 0, 0}};
+  Sided(&d,
+        {{"Shoulder_L", "Chest", CLA, 4.98, 12.99, -0.24},
+         {"UpperArm_L", "Shoulder_L", UAR, 5.35, 0, 0},
+         {"LowerArm_L", "UpperArm_L", FAR, 24.33, 0, 0},
+         {"Hand_L", "LowerArm_L", HAN, 22.29, 0, 0}},
+        {{"Hand_L", 0, 0, 0}});
+  Sided(&d,
+        {{"UpperLeg_L", "Hips", THI, 6.47, -2.19, 0},
+         {"LowerLeg_L", "UpperLeg_L", SHI, 0, -39.08, 0},
+         {"Foot_L", "LowerLeg_L", FOO, 0, -40.99, 0},
+         {"Toes_L", "Foot_L", TOE, 0, -5.9, 10.16}},
+        {{"Toes_L", 0, 0, 0}});
+  return d;
+}
+
+Def Cmu() {
+  Def d;
+  d.name = "cmu";
+  d.description =
+      "CMU mocap BVH (as cmu131): zero-offset LHipJoint/lowerback/lowerneck/"
+      "LeftCollar, LeftShoulder = upper arm, fingers and thumb, arms down at "
+      "rest, ZYX (arms ZXY), CMU units (1/0.45 in)";
+  d.table_cm = d.file_cm = 0.0254 / 0.45 * 100;
+  d.a_pose_deg = 90;
+  d.root_order = d.order = EulerOrder::kZYX;
+  d.arm_order = EulerOrder::kZXY;
+  d.arm_order_set = true;
+  d.joints = {{"Hips", "", PEL, 0, 0, 0}};
+  Sided(&d,
+        {{"LHipJoint", "Hips", kNo, 0, 0, 0},
+         {"LeftHip", "LHipJoint", THI, 1.24777, -1.64261, 0.71711},
+         {"LeftKnee", "LeftHip", SHI, 2.49329, -6.85026, 0},
+         {"LeftAnkle", "LeftKnee", FOO, 2.3677, -6.5052, 0},
+         {"LeftToe", "LeftAnkle", TOE, 0.1482, -0.40718, 2.21395}},
+        {{"LeftToe", 0, 0, 1.13491}});
+  d.joints.push_back({"lowerback", "Hips", kNo, 0, 0, 0});
+  d.joints.push_back({"Chest", "lowerback", SPL, -0.02305, 1.9866, 0.00319});
+  d.joints.push_back({"Chest2", "Chest", SPU, -0.00718, 1.99033, -0.00533});
+  d.joints.push_back({"lowerneck", "Chest2", kNo, 0, 0, 0});
+  d.joints.push_back({"Neck", "lowerneck", NEK, 0.00095, 1.61015, 0.10698});
+  d.joints.push_back({"Head", "Neck", HED, -0.0106, 1.59924, 0.01317});
+  d.ends.push_back({"Head", -0.00458, 1.63304, -0.00592});
+  // T-pose offsets; the rest pose hangs the arms down (a_pose_deg 90).
+  Sided(&d,
+        {{"LeftCollar", "Chest2", CLA, 0, 0, 0},
+         {"LeftShoulder", "LeftCollar", UAR, 3.05381, 1.47088, -0.01697},
+         {"LeftElbow", "LeftShoulder", FAR, 4.25106, 0, 0},
+         {"LeftWrist", "LeftElbow", HAN, 3.27592, 0, 0},
+         {"lhand", "LeftWrist", kNo, 0, 0, 0},
+         {"LFingers", "lhand", kNo, 0.65781, 0, 0},
+         {"LThumb", "lhand", kNo, 0, 0, 0}},
+        {{"LFingers", 0.53034, 0, 0}, {"LThumb", 0.53844, 0, 0.53844}});
+  return d;
+}
+
+Def Lafan1() {
+  Def d;
+  d.name = "lafan1";
+  d.description =
+      "Ubisoft LAFAN1: Hips root, LeftToe, bones along local X (not "
+      "mirrored), zero end sites, ZYX, cm";
+  d.frames = Frames::kBoneX;
+  d.hint = Vec::UnitX();
+  d.pelvis_hint = Vec::UnitX();
+  d.root_order = d.order = EulerOrder::kZYX;
+  d.joints = {{"Hips", "", PEL, 0, 0, 0}};
+  Sided(&d,
+        {{"LeftUpLeg", "Hips", THI, 10.55, 0.10, 1.86},
+         {"LeftLeg", "LeftUpLeg", SHI, 0, -43.5, 0},
+         {"LeftFoot", "LeftLeg", FOO, 0, -42.37, 0},
+         {"LeftToe", "LeftFoot", TOE, 0, -8.0, 15.34}},
+        {{"LeftToe", 0, 0, 0}});
+  d.joints.push_back({"Spine", "Hips", SPL, 0, 6.90, -2.60});
+  d.joints.push_back({"Spine1", "Spine", SPM, 0, 12.59, 0});
+  d.joints.push_back({"Spine2", "Spine1", SPU, 0, 12.34, 0});
+  d.joints.push_back({"Neck", "Spine2", NEK, 0, 25.83, 0});
+  d.joints.push_back({"Head", "Neck", HED, 0, 11.77, 0});
+  d.ends.push_back({"Head", 0, 0, 0});
+  Sided(&d,
+        {{"LeftShoulder", "Spine2", CLA, 6.0, 19.75, -1.48},
+         {"LeftArm", "LeftShoulder", UAR, 11.28, 0, 0},
+         {"LeftForeArm", "LeftArm", FAR, 33.0, 0, 0},
+         {"LeftHand", "LeftForeArm", HAN, 25.2, 0, 0}},
+        {{"LeftHand", 0, 0, 0}});
+  return d;
+}
+
+Def Pfnn() {
+  Def d;
+  d.name = "pfnn";
+  d.description =
+      "PFNN / CMU-derived BVH: zero-offset LHipJoint, LowerBack, Neck and "
+      "LeftShoulder, Neck1, LeftToeBase, ZYX";
+  d.root_order = d.order = EulerOrder::kZYX;
+  d.joints = {{"Hips", "", PEL, 0, 0, 0}};
+  Sided(&d,
+        {{"LHipJoint", "Hips", kNo, 0, 0, 0},
+         {"LeftUpLeg", "LHipJoint", THI, 7.49683, -9.870465, 4.616095},
+         {"LeftLeg", "LeftUpLeg", SHI, 13.464605, -36.993715, 0},
+         {"LeftFoot", "LeftLeg", FOO, 14.0921, -38.717745, 0},
+         {"LeftToeBase", "LeftFoot", TOE, 0.86702, -2.382105, 12.774025}},
+        {{"LeftToeBase", 0, 0, 0}});
+  d.joints.push_back({"LowerBack", "Hips", kNo, 0, 0, 0});
+  d.joints.push_back(
+      {"Spine", "LowerBack", SPL, 0.155485, 11.195745, -1.06359});
+  d.joints.push_back({"Spine1", "Spine", SPU, 0.31196, 11.268675, -0.235125});
+  d.joints.push_back({"Neck", "Spine1", kNo, 0, 0, 0});
+  d.joints.push_back({"Neck1", "Neck", NEK, -0.297935, 9.60432, 0.94611});
+  d.joints.push_back({"Head", "Neck1", HED, 0.572385, 9.68748, -0.681835});
+  d.ends.push_back({"Head", 0, 0, 0});
+  Sided(&d,
+        {{"LeftShoulder", "Spine1", CLA, 0, 0, 0},
+         {"LeftArm", "LeftShoulder", UAR, 18.493255, 6.604895, -1.711655},
+         {"LeftForeArm", "LeftArm", FAR, 27.4065, 0, 0},
+         {"LeftHand", "LeftForeArm", HAN, 19.15958, 0, 0}},
+        {{"LeftHand", 0, 0, 0}});
+  return d;
+}
+
+Def Mixamo() {
+  Def d;
+  d.name = "mixamo";
+  d.description =
+      "Mixamo (FBX -> BVH): mixamorig: namespace, HeadTop_End and "
+      "LeftToe_End joints, four-bone fingers, T-pose, ZXY, cm";
+  const std::string m = "mixamorig:";
+  d.joints = {{m + "Hips", "", PEL, 0, 0, 0},
+              {m + "Spine", m + "Hips", SPL, 0, 10.0, -0.5},
+              {m + "Spine1", m + "Spine", SPM, 0, 11.7, 0},
+              {m + "Spine2", m + "Spine1", SPU, 0, 13.4, 0},
+              {m + "Neck", m + "Spine2", NEK, 0, 15.0, 1.0},
+              {m + "Head", m + "Neck", HED, 0, 10.3, 3.0},
+              {m + "HeadTop_End", m + "Head", kNo, 0, 18.5, 6.6}};
+  d.ends = {{m + "HeadTop_End", 0, 3.0, 0}};
+  std::vector<J> arm = {{m + "LeftShoulder", m + "Spine2", CLA, 6.1, 9.1, 0.8},
+                        {m + "LeftArm", m + "LeftShoulder", UAR, 12.9, 0, 0},
+                        {m + "LeftForeArm", m + "LeftArm", FAR, 27.4, 0, 0},
+                        {m + "LeftHand", m + "LeftForeArm", HAN, 27.6, 0, 0}};
+  std::vector<E> arm_ends;
+  const std::string hand = m + "LeftHand";
+  struct F {
+    const char* name;
+    Vec first;
+    std::vector<double> len;
+  };
+  const F fingers[] = {{"Thumb", {2.8, -0.9, 3.0}, {2.9, 2.9, 2.5}},
+                       {"Index", {9.5, 0.3, 2.6}, {3.9, 2.6, 2.2}},
+                       {"Middle", {9.6, 0.3, 0.4}, {4.1, 2.9, 2.4}},
+                       {"Ring", {9.0, 0.1, -1.6}, {3.6, 2.7, 2.3}},
+                       {"Pinky", {8.2, -0.2, -3.4}, {2.9, 2.0, 2.0}}};
+  for (const F& f : fingers) {
+    std::vector<std::string> names;
+    for (int i = 1; i <= 4; ++i)
+      names.push_back(m + "LeftHand" + f.name + std::to_string(i));
+    Finger(&arm, &arm_ends, hand, names, f.first, f.len, 1.0);
+  }
+  Sided(&d, arm, arm_ends);
+  Sided(&d,
+        {{m + "LeftUpLeg", m + "Hips", THI, 9.1, -6.6, 0},
+         {m + "LeftLeg", m + "LeftUpLeg", SHI, 0, -44.6, 0},
+         {m + "LeftFoot", m + "LeftLeg", FOO, 0, -42.6, 0},
+         {m + "LeftToeBase", m + "LeftFoot", TOE, 0, -7.5, 13.6},
+         {m + "LeftToe_End", m + "LeftToeBase", kNo, 0, 0, 8.3}},
+        {{m + "LeftToe_End", 0, 0, 0}});
+  return d;
+}
+
+Def Smpl() {
+  Def d;
+  d.name = "smpl";
+  d.description =
+      "SMPL / AMASS joint names (left_hip, left_collar, left_foot = toe, "
+      "left_hand past the wrist), T-pose, ZYX, metres";
+  d.table_cm = d.file_cm = 100;
+  d.root_order = d.order = EulerOrder::kZYX;
+  d.joints = {{"pelvis", "", PEL, 0, 0, 0}};
+  Sided(&d,
+        {{"left_hip", "pelvis", THI, 0.059, -0.086, -0.016},
+         {"left_knee", "left_hip", SHI, 0.043, -0.386, 0.004},
+         {"left_ankle", "left_knee", FOO, -0.015, -0.427, -0.037},
+         {"left_foot", "left_ankle", TOE, 0.041, -0.060, 0.122}},
+        {{"left_foot", 0, -0.02, 0.05}});
+  d.joints.push_back({"spine1", "pelvis", SPL, 0, 0.109, -0.027});
+  d.joints.push_back({"spine2", "spine1", SPM, 0, 0.135, 0.003});
+  d.joints.push_back({"spine3", "spine2", SPU, 0, 0.053, 0.003});
+  d.joints.push_back({"neck", "spine3", NEK, 0, 0.214, -0.033});
+  d.joints.push_back({"head", "neck", HED, 0, 0.065, 0.051});
+  d.ends.push_back({"head", 0, 0.10, 0});
+  Sided(&d,
+        {{"left_collar", "spine3", CLA, 0.071, 0.114, -0.019},
+         {"left_shoulder", "left_collar", UAR, 0.122, 0.045, -0.019},
+         {"left_elbow", "left_shoulder", FAR, 0.255, -0.016, -0.022},
+         {"left_wrist", "left_elbow", HAN, 0.254, 0.009, -0.002},
+         {"left_hand", "left_wrist", kNo, 0.084, -0.008, -0.015}},
+        {{"left_hand", 0.08, 0, 0}});
+  return d;
+}
+
+Def Unreal() {
+  Def d;
+  d.name = "unreal";
+  d.description =
+      "Unreal Engine 4 mannequin (as a DCC's BVH export writes it): root on "
+      "the ground under pelvis, spine_01-03, twist bones, ik_* helpers, "
+      "three-bone fingers, A-pose rest, Z-up facing +Y, XYZ, cm";
+  d.up_axis = 2;
+  d.fwd_axis = 1;
+  d.fwd_sign = 1;
+  d.a_pose_deg = 45;
+  d.root_order = d.order = EulerOrder::kXYZ;
+  d.root = RootMotion::kGround;
+  d.joints = {{"root", "", kNo, 0, 0, 0},
+              {"pelvis", "root", PEL, 0, 96.8, 0},
+              {"spine_01", "pelvis", SPL, 0, 10.8, -0.9},
+              {"spine_02", "spine_01", SPM, 0, 18.9, 3.8},
+              {"spine_03", "spine_02", SPU, 0, 13.5, 2.0}};
+  std::vector<J> arm = {{"clavicle_l", "spine_03", CLA, 3.8, 11.9, 2.2},
+                        {"upperarm_l", "clavicle_l", UAR, 15.8, 0, 0},
+                        {"lowerarm_l", "upperarm_l", FAR, 30.3, 0, 0},
+                        {"hand_l", "lowerarm_l", HAN, 26.98, 0, 0}};
+  std::vector<E> arm_ends;
+  struct F {
+    const char* name;
+    Vec first;
+    std::vector<double> len;
+  };
+  const F fingers[] = {{"index", {12.1, 0.3, 2.5}, {4.3, 3.3}},
+                       {"middle", {12.2, 0.3, 0.3}, {4.6, 3.6}},
+                       {"pinky", {10.1, -0.6, -3.0}, {3.6, 2.0}},
+                       {"ring", {11.5, 0, -1.5}, {4.3, 3.1}},
+                       {"thumb", {4.8, -2.0, 3.0}, {3.8, 3.3}}};
+  for (const F& f : fingers) {
+    std::vector<std::string> names;
+    for (int i = 1; i <= 3; ++i) {
+      names.push_back(std::string(f.name) + "_0" + std::to_string(i) + "_l");
+    }
+    Finger(&arm, &arm_ends, "hand_l", names, f.first, f.len, 2.5);
+  }
+  arm.push_back({"lowerarm_twist_01_l", "lowerarm_l", kNo, 14.0, 0, 0});
+  arm_ends.push_back({"lowerarm_twist_01_l", 5, 0, 0});
+  arm.push_back({"upperarm_twist_01_l", "upperarm_l", kNo, 5.0, 0, 0});
+  arm_ends.push_back({"upperarm_twist_01_l", 5, 0, 0});
+  Sided(&d, arm, arm_ends);
+  d.joints.push_back({"neck_01", "spine_03", NEK, 0, 16.6, -2.0});
+  d.joints.push_back({"head", "neck_01", HED, 0, 9.3, 1.5});
+  d.ends.push_back({"head", 0, 18.0, 0});
+  Sided(&d,
+        {{"thigh_l", "pelvis", THI, 9.0, -1.5, 0.5},
+         {"calf_l", "thigh_l", SHI, 0, -42.6, 0},
+         {"foot_l", "calf_l", FOO, 0, -40.2, 0},
+         {"ball_l", "foot_l", TOE, 0, -5.7, 13.8},
+         {"calf_twist_01_l", "calf_l", kNo, 0, -20.5, 0},
+         {"thigh_twist_01_l", "thigh_l", kNo, 0, -22.0, 0}},
+        {{"ball_l", 0, 0, 5.0},
+         {"calf_twist_01_l", 0, -5, 0},
+         {"thigh_twist_01_l", 0, -5, 0}});
+  d.joints.push_back({"ik_foot_root", "root", kNo, 0, 0, 0});
+  Sided(&d, {{"ik_foot_l", "ik_foot_root", kNo, 9.0, 8.0, 0}},
+        {{"ik_foot_l", 0, 0, 5}});
+  d.joints.push_back({"ik_hand_root", "root", kNo, 0, 0, 0});
+  d.joints.push_back({"ik_hand_gun", "ik_hand_root", kNo, -80, 140, 0});
+  Sided(&d, {{"ik_hand_l", "ik_hand_gun", kNo, 160, 0, 0}},
+        {{"ik_hand_l", 0, 0, 5}});
+  return d;
+}
+
+Def HumanIk() {
+  Def d;
+  d.name = "humanik";
+  d.description =
+      "Autodesk HumanIK (MotionBuilder/Maya): Character1_ prefix, "
+      "Reference root, roll bones beside the limbs, four-bone fingers, "
+      "T-pose, ZXY, cm";
+  d.root = RootMotion::kFixed;
+  const std::string c = "Character1_";
+  d.joints = {{c + "Reference", "", kNo, 0, 0, 0},
+              {c + "Hips", c + "Reference", PEL, 0, 98.0, 0}};
+  Sided(&d,
+        {{c + "LeftUpLeg", c + "Hips", THI, 9.0, -6.0, 0},
+         {c + "LeftLeg", c + "LeftUpLeg", SHI, 0, -43.5, 0},
+         {c + "LeftFoot", c + "LeftLeg", FOO, 0, -42.5, 0},
+         {c + "LeftToeBase", c + "LeftFoot", TOE, 0, -6.5, 13.5},
+         {c + "LeftLegRoll", c + "LeftLeg", kNo, 0, -21.7, 0},
+         {c + "LeftUpLegRoll", c + "LeftUpLeg", kNo, 0, -21.7, 0}},
+        {{c + "LeftToeBase", 0, 0, 6.0},
+         {c + "LeftLegRoll", 0, -5, 0},
+         {c + "LeftUpLegRoll", 0, -5, 0}});
+  d.joints.push_back({c + "Spine", c + "Hips", SPL, 0, 10.5, 0});
+  d.joints.push_back({c + "Spine1", c + "Spine", SPM, 0, 12.0, 0});
+  d.joints.push_back({c + "Spine2", c + "Spine1", SPU, 0, 12.0, 0});
+  d.joints.push_back({c + "Neck", c + "Spine2", NEK, 0, 16.0, 0});
+  d.joints.push_back({c + "Head", c + "Neck", HED, 0, 10.0, 0.5});
+  d.ends.push_back({c + "Head", 0, 18.0, 0});
+  std::vector<J> arm = {{c + "LeftShoulder", c + "Spine2", CLA, 4.0, 12.0, 0},
+                        {c + "LeftArm", c + "LeftShoulder", UAR, 13.0, 0, 0},
+                        {c + "LeftForeArm", c + "LeftArm", FAR, 28.0, 0, 0},
+                        {c + "LeftHand", c + "LeftForeArm", HAN, 26.0, 0, 0}};
+  std::vector<E> arm_ends;
+  struct F {
+    const char* name;
+    Vec first;
+    std::vector<double> len;
+  };
+  const F fingers[] = {{"Thumb", {2.5, -1.0, 3.0}, {3.0, 2.8, 2.3}},
+                       {"Index", {9.5, 0.2, 2.5}, {4.0, 2.6, 2.2}},
+                       {"Middle", {9.7, 0.2, 0.5}, {4.2, 2.9, 2.4}},
+                       {"Ring", {9.2, 0, -1.5}, {3.8, 2.7, 2.3}},
+                       {"Pinky", {8.4, -0.3, -3.3}, {3.0, 2.1, 2.0}}};
+  for (const F& f : fingers) {
+    std::vector<std::string> names;
+    for (int i = 1; i <= 4; ++i)
+      names.push_back(c + "LeftHand" + f.name + std::to_string(i));
+    Finger(&arm, &arm_ends, c + "LeftHand", names, f.first, f.len, 1.0);
+  }
+  arm.push_back({c + "LeftForeArmRoll", c + "LeftForeArm", kNo, 13.0, 0, 0});
+  arm_ends.push_back({c + "LeftForeArmRoll", 5, 0, 0});
+  arm.push_back({c + "LeftArmRoll", c + "LeftArm", kNo, 14.0, 0, 0});
+  arm_ends.push_back({c + "LeftArmRoll", 5, 0, 0});
+  Sided(&d, arm, arm_ends);
+  return d;
+}
+
+Def Max() {
+  Def d;
+  d.name = "max";
+  d.description =
+      "3ds Max Biped BVH: Biovision names (LeftHip, LeftCollar, LeftShoulder "
+      "= upper arm, LeftElbow, LeftWrist), Z-up facing -Y, ZXY, inches";
+  d.file_cm = 2.54;
+  d.up_axis = 2;
+  d.fwd_axis = 1;
+  d.fwd_sign = -1;
+  d.joints = {{"Hips", "", PEL, 0, 0, 0}};
+  Sided(&d,
+        {{"LeftHip", "Hips", THI, 9.2, -5.0, 0},
+         {"LeftKnee", "LeftHip", SHI, 0, -43.0, 0},
+         {"LeftAnkle", "LeftKnee", FOO, 0, -42.0, 0},
+         {"LeftToe", "LeftAnkle", TOE, 0, -6.6, 13.2}},
+        {{"LeftToe", 0, 0, 6.4}});
+  d.joints.push_back({"Chest", "Hips", SPL, 0, 10.2, 0});
+  d.joints.push_back({"Chest2", "Chest", SPU, 0, 20.0, 0});
+  d.joints.push_back({"Neck", "Chest2", NEK, 0, 16.5, 0});
+  d.joints.push_back({"Head", "Neck", HED, 0, 10.2, 1.0});
+  d.ends.push_back({"Head", 0, 17.8, 0});
+  Sided(&d,
+        {{"LeftCollar", "Chest2", CLA, 3.8, 12.7, 0},
+         {"LeftShoulder", "LeftCollar", UAR, 12.7, 0, 0},
+         {"LeftElbow", "LeftShoulder", FAR, 28.0, 0, 0},
+         {"LeftWrist", "LeftElbow", HAN, 25.4, 0, 0}},
+        {{"LeftWrist", 8.9, 0, 0}});
+  return d;
+}
+
+Def Rokoko() {
+  Def d;
+  d.name = "rokoko";
+  d.description =
+      "Rokoko Studio: newton actor root above Hips, Spine1-4, LeftThigh/"
+      "LeftShin, LeftToe_End, Finger1-5 Metacarpal/Proximal/Medial/Distal, "
+      "bones along local Y, ZXY, cm";
+  d.frames = Frames::kBoneY;
+  d.hint = Vec::UnitZ();
+  d.pelvis_hint = Vec::UnitZ();
+  d.root = RootMotion::kFixed;
+  d.joints = {{"newton", "", kNo, 0, 0, 0},
+              {"Hips", "newton", PEL, 0, 96.0, 0}};
+  Sided(&d,
+        {{"LeftThigh", "Hips", THI, 9.0, -5.5, 0},
+         {"LeftShin", "LeftThigh", SHI, 0, -43.0, 0},
+         {"LeftFoot", "LeftShin", FOO, 0, -42.0, 0},
+         {"LeftToe", "LeftFoot", TOE, 0, -6.5, 12.5},
+         {"LeftToe_End", "LeftToe", kNo, 0, 0, 7.5}},
+        {{"LeftToe_End", 0, 0, 0}});
+  d.joints.push_back({"Spine1", "Hips", SPL, 0, 10.0, 0});
+  d.joints.push_back({"Spine2", "Spine1", SPM, 0, 9.5, 0});
+  d.joints.push_back({"Spine3", "Spine2", kNo, 0, 9.5, 0});
+  d.joints.push_back({"Spine4", "Spine3", SPU, 0, 9.5, 0});
+  d.joints.push_back({"Neck", "Spine4", NEK, 0, 13.0, 0});
+  d.joints.push_back({"Head", "Neck", HED, 0, 10.0, 0.5});
+  d.ends.push_back({"Head", 0, 18.0, 0});
+  std::vector<J> arm = {{"LeftShoulder", "Spine4", CLA, 3.0, 8.5, 0},
+                        {"LeftArm", "LeftShoulder", UAR, 14.0, 0, 0},
+                        {"LeftForeArm", "LeftArm", FAR, 27.0, 0, 0},
+                        {"LeftHand", "LeftForeArm", HAN, 25.0, 0, 0}};
+  std::vector<E> arm_ends;
+  Finger(&arm, &arm_ends, "LeftHand",
+         {"LeftFinger1Metacarpal", "LeftFinger1Proximal", "LeftFinger1Distal"},
+         {2.5, -1.0, 2.5}, {3.0, 2.5}, 2.0);
+  const double zs[] = {2.4, 0.6, -1.2, -3.0};
+  for (int f = 2; f <= 5; ++f) {
+    const std::string b = "LeftFinger" + std::to_string(f);
+    Finger(&arm, &arm_ends, "LeftHand",
+           {b + "Metacarpal", b + "Proximal", b + "Medial", b + "Distal"},
+           {3.0, 0, zs[f - 2] * 0.5}, {6.0, 3.0, 2.2}, 1.8);
+  }
+  Sided(&d, arm, arm_ends);
+  return d;
+}
+
+Def OptiTrack() {
+  Def d;
+  d.name = "optitrack";
+  d.description =
+      "OptiTrack Motive (Motive bone names): Skeleton_ asset prefix, Hip, "
+      "Ab, Chest, LShoulder, LUArm, LFArm, LThigh, LShin, LToe, ZXY, cm";
+  const std::string s = "Skeleton_";
+  d.joints = {{s + "Hip", "", PEL, 0, 0, 0},
+              {s + "Ab", s + "Hip", SPL, 0, 10.0, 0},
+              {s + "Chest", s + "Ab", SPU, 0, 20.76, 0},
+              {s + "Neck", s + "Chest", NEK, 0, 17.35, 0},
+              {s + "Head", s + "Neck", HED, 0, 11.76, 1.95}};
+  d.ends = {{s + "Head", 0, 19.51, 0}};
+  Sided(&d,
+        {{s + "LShoulder", s + "Chest", CLA, 3.9, 16.01, -0.09},
+         {s + "LUArm", s + "LShoulder", UAR, 17.72, 0, 0},
+         {s + "LFArm", s + "LUArm", FAR, 27.84, 0, 0},
+         {s + "LHand", s + "LFArm", HAN, 26.99, 0, 0}},
+        {{s + "LHand", 8.3, 0, 0}});
+  Sided(&d,
+        {{s + "LThigh", s + "Hip", THI, 9.76, 0, 0},
+         {s + "LShin", s + "LThigh", SHI, 0, -47.92, 0},
+         {s + "LFoot", s + "LShin", FOO, 0, -47.27, 0},
+         {s + "LToe", s + "LFoot", TOE, 0, -6.34, 14.63}},
+        {{s + "LToe", 0, 0, 3.9}});
+  return d;
+}
+
+Def Xsens() {
+  Def d;
+  d.name = "xsens";
+  d.description =
+      "Xsens MVN BVH: Hips, Chest-Chest4, RightCollar/RightShoulder (= upper "
+      "arm)/RightElbow/RightWrist, RightHip/RightKnee/RightAnkle/RightToe, "
+      "right side first, YXZ, cm";
+  d.root_order = d.order = EulerOrder::kYXZ;
+  d.joints = {{"Hips", "", PEL, 0, 0, 0},
+              {"Chest", "Hips", SPL, 0, 9.817, -1.091},
+              {"Chest2", "Chest", SPM, 0, 10.878, 0},
+              {"Chest3", "Chest2", kNo, 0, 9.932, -0.002},
+              {"Chest4", "Chest3", SPU, 0, 9.921, -0.002},
+              {"Neck", "Chest4", NEK, 0, 13.897, 0},
+              {"Head", "Neck", HED, 0, 9.237, 0.005}};
+  d.ends = {{"Head", 0, 17.156, 0.001}};
+  // MVN lists the right side first: mirror a right-side table.
+  std::vector<J> right_arm = {
+      {"RightCollar", "Chest4", CLA + 4, -3.028, 7.792, 0},
+      {"RightShoulder", "RightCollar", UAR + 4, -14.178, 0, 0},
+      {"RightElbow", "RightShoulder", FAR + 4, -30.364, 0, 0},
+      {"RightWrist", "RightElbow", HAN + 4, -24.821, 0, 0}};
+  std::vector<J> right_leg = {
+      {"RightHip", "Hips", THI + 4, -8.081, 0.007, -0.001},
+      {"RightKnee", "RightHip", SHI + 4, 0, -41.932, -0.001},
+      {"RightAnkle", "RightKnee", FOO + 4, 0, -40.920, -0.001},
+      {"RightToe", "RightAnkle", TOE + 4, 0, -7.124, 16.180}};
+  auto add = [&](const std::vector<J>& r, const E& end) {
+    for (const J& j : r) d.joints.push_back(j);
+    d.ends.push_back(end);
+    for (const J& j : r) {
+      std::string name = j.name, parent = j.parent;
+      name.replace(0, 5, "Left");
+      if (parent.rfind("Right", 0) == 0) parent.replace(0, 5, "Left");
+      d.joints.push_back({name, parent, j.part - 4, -j.x, j.y, j.z});
+    }
+    std::string p = end.parent;
+    p.replace(0, 5, "Left");
+    d.ends.push_back({p, -end.x, end.y, end.z});
+  };
+  add(right_arm, {"RightWrist", -18.531, 0, 0});
+  add(right_leg, {"RightToe", 0, -1.572, 6.816});
+  return d;
+}
+
+const std::vector<Def>& Defs() {
+  static const std::vector<Def> k = {Bandai(), Cmu(),    Lafan1(),    Pfnn(),
+                                     Mixamo(), Smpl(),   Unreal(),    HumanIk(),
+                                     Max(),    Rokoko(), OptiTrack(), Xsens()};
+  return k;
+}
+
+const Def* FindDef(const std::string& name) {
+  for (const Def& d : Defs()) {
+    if (d.name == name) return &d;
+  }
+  return nullptr;
+}
+
+Status UnknownConvention(const std::string& name) {
+  std::string names = "default";
+  for (const Def& d : Defs()) names += ", " + d.name;
+  return InvalidArgument("synth: unknown skeleton '" + name +
+                         "' (known: " + names + ")");
+}
+
+// ---------------------------------------------------------------------------
+// A convention built: the skeleton, and per joint what the motion transfer
+// needs.
+struct Built {
+  Skeleton skeleton;
+  std::vector<int> part;    // canonical part or -1
+  std::vector<int> anchor;  // the part whose motion the joint follows, or -1
+  std::vector<Mat> tpose_frame;  // joint frame in the T-pose, canonical axes
+  std::vector<Vec> tpose_pos;    // T-pose positions, canonical axes, cm
+  // Per joint: unit T-pose vectors to the parts below it, and those parts.
+  std::vector<std::vector<std::pair<Vec, int>>> targets;
+  Mat to_file;  // canonical axes -> the file's axes
+  double file_cm = 1;
+  double leg_cm = 0;  // thigh -> shin -> foot -> ground, T-pose
+  RootMotion root = RootMotion::kPelvis;
+  int pelvis = -1;
+};
+
+Mat Rz(double deg) {
+  return Eigen::AngleAxisd(DegToRad(deg), Vec::UnitZ()).toRotationMatrix();
+}
+
+// Local axes (columns, canonical coordinates) of a bone-aligned joint: the
+// primary axis along `dir`, local Z as close to `hint` as it can be.
+Mat BoneFrame(Frames frames, const Vec& dir, const Vec& hint) {
+  const Vec p = dir.normalized();
+  Vec h = hint - hint.dot(p) * p;
+  if (h.norm() < 1e-3) {
+    const Vec alt = std::abs(p.y()) < 0.9 ? Vec::UnitY() : Vec::UnitZ();
+    h = alt - alt.dot(p) * p;
+  }
+  const Vec z = h.normalized();
+  Mat f;
+  if (frames == Frames::kBoneX) {
+    f.col(0) = p;
+    f.col(2) = z;
+    f.col(1) = z.cross(p);
+  } else {
+    f.col(1) = p;
+    f.col(2) = z;
+    f.col(0) = p.cross(z);
+  }
+  return f;
+}
+
+Result<Built> Build(const Def& d) {
+  Built b;
+  b.file_cm = d.file_cm;
+  b.root = d.root;
+  const int n = static_cast<int>(d.joints.size());
+  std::map<std::string, int> index;
+  std::vector<int> parent(n, -1);
+  for (int i = 0; i < n; ++i) {
+    index[d.joints[i].name] = i;
+    if (i > 0) {
+      const auto it = index.find(d.joints[i].parent);
+      if (it == index.end() || it->second >= i) {
+        return Status(StatusCode::kInternal, "synth skeleton " + d.name +
+                                                 ": joint " + d.joints[i].name +
+                                                 " listed before its parent");
+      }
+      parent[i] = it->second;
+    }
+    b.part.push_back(d.joints[i].part);
+    if (d.joints[i].part == PEL) b.pelvis = i;
+  }
+  // Canonical -> file axes.
+  const Vec up = Vec::Unit(d.up_axis);
+  const Vec fwd = Vec::Unit(d.fwd_axis) * d.fwd_sign;
+  b.to_file.col(1) = up;
+  b.to_file.col(2) = fwd;
+  b.to_file.col(0) = up.cross(fwd);  // left = up x forward
+  // T-pose positions, cm.
+  b.tpose_pos.resize(n);
+  for (int i = 0; i < n; ++i) {
+    const J& j = d.joints[i];
+    const Vec o = Vec(j.x, j.y, j.z) * d.table_cm;
+    b.tpose_pos[i] = parent[i] < 0 ? o : b.tpose_pos[parent[i]] + o;
+  }
+  // Rest (bind) pose: the T-pose with the arms lowered by a_pose_deg about
+  // the forward axis at the shoulder joints.
+  std::vector<Mat> lower(n, Mat::Identity());
+  std::vector<Vec> bind = b.tpose_pos;
+  std::vector<int> arm_root(n, -1);
+  for (int i = 0; i < n; ++i) {
+    if (b.part[i] == UAR || b.part[i] == UAR + 4)
+      arm_root[i] = i;
+    else if (parent[i] >= 0)
+      arm_root[i] = arm_root[parent[i]];
+  }
+  auto arm_rotation = [&](int root) {
+    const double sign = b.part[root] == UAR ? -1 : 1;  // left arm down: -Z turn
+    return Rz(sign * d.a_pose_deg);
+  };
+  for (int i = 0; i < n; ++i) {
+    if (arm_root[i] < 0 || d.a_pose_deg == 0) continue;
+    lower[i] = arm_rotation(arm_root[i]);
+    const Vec pivot = b.tpose_pos[arm_root[i]];
+    bind[i] = pivot + lower[i] * (b.tpose_pos[i] - pivot);
+  }
+  std::vector<Vec> end_bind;
+  for (const E& e : d.ends) {
+    const auto it = index.find(e.parent);
+    if (it == index.end()) {
+      return Status(
+          StatusCode::kInternal,
+          "synth skeleton " + d.name + ": end site under unknown " + e.parent);
+    }
+    const int p = it->second;
+    const Vec t = b.tpose_pos[p] + Vec(e.x, e.y, e.z) * d.table_cm;
+    end_bind.push_back(arm_root[p] >= 0 && d.a_pose_deg != 0
+                           ? Vec(b.tpose_pos[arm_root[p]] +
+                                 lower[p] * (t - b.tpose_pos[arm_root[p]]))
+                           : t);
+  }
+  // Bind frames (canonical coordinates).
+  std::vector<std::vector<int>> kids(n);
+  for (int i = 1; i < n; ++i) kids[parent[i]].push_back(i);
+  std::vector<char> has_part_below(n, 0);
+  for (int i = n - 1; i >= 0; --i) {
+    if (b.part[i] >= 0) has_part_below[i] = 1;
+    if (has_part_below[i] && parent[i] >= 0) has_part_below[parent[i]] = 1;
+  }
+  // The part whose motion a joint follows: its own, else its nearest
+  // mapped ancestor's; -1 above the pelvis (dummy roots, UE's ik_* bones).
+  b.anchor.assign(n, -1);
+  for (int i = 0; i < n; ++i) {
+    b.anchor[i] = b.part[i] >= 0   ? b.part[i]
+                  : parent[i] >= 0 ? b.anchor[parent[i]]
+                                   : -1;
+  }
+  std::vector<Mat> frame(n);
+  std::vector<Vec> bone_dir(n, Vec::UnitY());
+  for (int i = 0; i < n; ++i) {
+    // Joints above the pelvis keep the world's axes in every convention.
+    const bool world = d.frames == Frames::kWorld || b.anchor[i] < 0;
+    // Where the bone points: to the part that continues the chain, else
+    // to a child leading to parts, an end site, any child, or on as the
+    // parent's bone did.
+    int next = -1;
+    const int p = b.part[i];
+    if (p >= 0) {
+      const auto chain = BodyPartChainChild(PartAt(p));
+      for (int c : kids[i]) {
+        if (chain && b.part[c] == PartIndex(*chain)) next = c;
+      }
+    }
+    for (int c : kids[i]) {
+      if (next < 0 && has_part_below[c] && (bind[c] - bind[i]).norm() > 1e-6)
+        next = c;
+    }
+    Vec dir = Vec::Zero();
+    if (next >= 0) {
+      dir = bind[next] - bind[i];
+    } else {
+      for (std::size_t e = 0; e < d.ends.size(); ++e) {
+        if (index[d.ends[e].parent] == i &&
+            (end_bind[e] - bind[i]).norm() > 1e-6) {
+          dir = end_bind[e] - bind[i];
+        }
+      }
+      for (int c : kids[i]) {
+        if (dir.norm() == 0 && (bind[c] - bind[i]).norm() > 1e-6)
+          dir = bind[c] - bind[i];
+      }
+      if (dir.norm() == 0)
+        dir = parent[i] >= 0 ? bone_dir[parent[i]] : Vec::UnitY();
+    }
+    bone_dir[i] = dir.normalized();
+    if (world) {
+      frame[i] = b.to_file.transpose();
+    } else {
+      const bool right = BodyPartSide(PartAt(b.anchor[i])) == BodySide::kRight;
+      const Vec axis =
+          d.mirror_right_axis && right ? Vec(-bone_dir[i]) : bone_dir[i];
+      frame[i] =
+          BoneFrame(d.frames, axis, i == b.pelvis ? d.pelvis_hint : d.hint);
+    }
+  }
+  // The skeleton: offsets in the parent's local axes and the file's units.
+  for (int i = 0; i < n; ++i) {
+    Joint j;
+    j.name = d.joints[i].name;
+    j.parent = parent[i];
+    const Vec world = parent[i] < 0 ? bind[i] : Vec(bind[i] - bind[parent[i]]);
+    j.offset = (parent[i] < 0 ? b.to_file * world
+                              : Vec(frame[parent[i]].transpose() * world)) /
+               d.file_cm;
+    for (int k = 0; k < 3; ++k) {
+      if (std::abs(j.offset[k]) < 1e-9) j.offset[k] = 0;
+    }
+    const bool arm = arm_root[i] >= 0;
+    j.rotation_order = parent[i] < 0              ? d.root_order
+                       : (arm && d.arm_order_set) ? d.arm_order
+                                                  : d.order;
+    const bool positions =
+        parent[i] < 0 || d.all_six || (i == b.pelvis && parent[i] >= 0);
+    if (positions) {
+      j.channels = {ChannelType::kXposition, ChannelType::kYposition,
+                    ChannelType::kZposition};
+    }
+    for (int axis : EulerAxes(j.rotation_order)) {
+      j.channels.push_back(static_cast<ChannelType>(3 + axis));
+    }
+    b.skeleton.joints.push_back(j);
+  }
+  for (std::size_t e = 0; e < d.ends.size(); ++e) {
+    const int p = index[d.ends[e].parent];
+    Vec o = frame[p].transpose() * (end_bind[e] - bind[p]) / d.file_cm;
+    for (int k = 0; k < 3; ++k) {
+      if (std::abs(o[k]) < 1e-9) o[k] = 0;
+    }
+    b.skeleton.end_sites.push_back({p, o});
+  }
+  // Keep end sites in depth-first order of their parents (BVH writes them
+  // inside their joint).
+  std::stable_sort(
+      b.skeleton.end_sites.begin(), b.skeleton.end_sites.end(),
+      [](const EndSite& a, const EndSite& c) { return a.parent < c.parent; });
+  // Motion transfer data.
+  b.tpose_frame.resize(n);
+  for (int i = 0; i < n; ++i)
+    b.tpose_frame[i] = lower[i].transpose() * frame[i];
+  b.targets.resize(n);
+  for (int i = 0; i < n; ++i) {
+    for (int c : kids[i]) {
+      // The first part in the child's subtree (breadth first).
+      std::vector<int> queue = {c};
+      int found = -1;
+      for (std::size_t q = 0; q < queue.size() && found < 0; ++q) {
+        if (b.part[queue[q]] >= 0) {
+          found = queue[q];
+          break;
+        }
+        for (int g : kids[queue[q]]) queue.push_back(g);
+      }
+      if (found < 0) continue;
+      const Vec v = b.tpose_pos[found] - b.tpose_pos[i];
+      if (v.norm() < 1e-6 || (b.tpose_pos[c] - b.tpose_pos[i]).norm() < 1e-9)
+        continue;
+      b.targets[i].push_back({v.normalized(), b.part[found]});
+    }
+  }
+  // Leg length in the T-pose: thigh -> shin -> foot, and the ankle's height
+  // above the lowest point of the foot.
+  int thigh = -1, shin = -1, foot = -1;
+  for (int i = 0; i < n; ++i) {
+    if (b.part[i] == THI) thigh = i;
+    if (b.part[i] == SHI) shin = i;
+    if (b.part[i] == FOO) foot = i;
+  }
+  if (thigh < 0 || shin < 0 || foot < 0 || b.pelvis < 0) {
+    return Status(StatusCode::kInternal,
+                  "synth skeleton " + d.name + " has no left leg");
+  }
+  double lowest = b.tpose_pos[foot].y();
+  for (int i = foot; i < n; ++i) {
+    int a = i;
+    while (a >= 0 && a != foot) a = parent[a];
+    if (a == foot) lowest = std::min(lowest, b.tpose_pos[i].y());
+  }
+  for (std::size_t e = 0; e < d.ends.size(); ++e) {
+    int a = index[d.ends[e].parent];
+    while (a >= 0 && a != foot) a = parent[a];
+    if (a == foot) {
+      lowest = std::min(
+          lowest, (b.tpose_pos[index[d.ends[e].parent]] +
+                   Vec(d.ends[e].x, d.ends[e].y, d.ends[e].z) * d.table_cm)
+                      .y());
+    }
+  }
+  b.leg_cm = (b.tpose_pos[shin] - b.tpose_pos[thigh]).norm() +
+             (b.tpose_pos[foot] - b.tpose_pos[shin]).norm() +
+             (b.tpose_pos[foot].y() - lowest);
+  return b;
+}
+
+// The rotation taking unit vectors a_i onto b_i best (Kabsch).
+Mat BestRotation(const std::vector<Vec>& a, const std::vector<Vec>& b) {
+  Mat h = Mat::Zero();
+  for (std::size_t i = 0; i < a.size(); ++i) h += a[i] * b[i].transpose();
+  Eigen::JacobiSVD<Mat> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Mat d = Mat::Identity();
+  if ((svd.matrixV() * svd.matrixU().transpose()).determinant() < 0)
+    d(2, 2) = -1;
+  return svd.matrixV() * d * svd.matrixU().transpose();
+}
+
+}  // namespace
+
+const std::vector<ConventionInfo>& Conventions() {
+  static const std::vector<ConventionInfo> k = [] {
+    std::vector<ConventionInfo> out;
+    for (const Def& d : Defs()) out.push_back({d.name, d.description});
+    return out;
+  }();
+  return k;
+}
+
+Result<Skeleton> ConventionSkeleton(const std::string& name) {
+  const Def* d = FindDef(name);
+  if (d == nullptr) return UnknownConvention(name);
+  Result<Built> b = Build(*d);
+  if (!b.ok()) return b.status();
+  return b->skeleton;
+}
+
+Result<std::vector<int>> ConventionParts(const std::string& name) {
+  const Def* d = FindDef(name);
+  if (d == nullptr) return UnknownConvention(name);
+  Result<Built> b = Build(*d);
+  if (!b.ok()) return b.status();
+  return b->part;
+}
+
+Result<Motion> Retarget(const Motion& src, const std::string& name) {
+  const Def* d = FindDef(name);
+  if (d == nullptr) return UnknownConvention(name);
+  if (src.num_joints() != kNumBodyParts) {
+    return InvalidArgument(
+        "synth: retargeting needs a take on the default skeleton");
+  }
+  Result<Built> built = Build(*d);
+  if (!built.ok()) return built.status();
+  const Built& b = *built;
+  const int n = b.skeleton.num_joints();
+  // The default skeleton's leg: thigh 5 below the hips, 42 + 42, ankle 8.
+  constexpr double kDefaultLegCm = 92.0;
+  const double k = b.leg_cm / kDefaultLegCm;
+
+  Motion out;
+  out.skeleton = b.skeleton;
+  out.fps = src.fps;
+  out.Resize(src.num_frames);
+  std::vector<Vec> x(kNumBodyParts);
+  std::vector<Eigen::Quaterniond> g(kNumBodyParts);
+  std::vector<Mat> world(n);
+  for (int f = 0; f < src.num_frames; ++f) {
+    ForwardKinematicsFrame(src.skeleton, &src.rotations[src.index(f, 0)],
+                           &src.translations[src.index(f, 0)], x.data(),
+                           g.data());
+    const Vec pelvis = x[PEL] * k;  // cm, canonical axes, the convention's size
+    for (int i = 0; i < n; ++i) {
+      const int a = b.anchor[i];
+      const int parent = b.skeleton.joints[i].parent;
+      Mat r;
+      if (a < 0) {
+        // Above the pelvis (or hanging from such a joint): still, or (UE's
+        // root) turning with the pelvis' heading.
+        if (parent < 0 && b.root == RootMotion::kGround) {
+          const double heading = HeadingRad(g[PEL], Vec::UnitY());
+          r = Eigen::AngleAxisd(heading, Vec::UnitY()).toRotationMatrix();
+        } else {
+          r = parent < 0
+                  ? Mat::Identity()
+                  : Mat(world[parent] * b.tpose_frame[parent].transpose());
+        }
+      } else {
+        const Mat ga = g[a].toRotationMatrix();
+        const auto& t = b.targets[i];
+        if (t.empty()) {
+          r = ga;
+        } else if (t.size() == 1) {
+          const Vec want = (x[t[0].second] - x[a]).normalized();
+          const Vec have = ga * t[0].first;
+          r = Eigen::Quaterniond::FromTwoVectors(have, want)
+                  .toRotationMatrix() *
+              ga;
+        } else {
+          std::vector<Vec> from, to;
+          for (const auto& [v, part] : t) {
+            from.push_back(v);
+            to.push_back((x[part] - x[a]).normalized());
+          }
+          r = BestRotation(from, to);
+        }
+      }
+      world[i] = r * b.tpose_frame[i];
+      const Mat local = parent < 0 ? Mat(b.to_file * world[i])
+                                   : Mat(world[parent].transpose() * world[i]);
+      out.rotation(f, i) = Eigen::Quaterniond(local).normalized();
+    }
+    // Translations: the root, and the pelvis under a root above it.
+    Vec root_pos = Vec::Zero();
+    if (b.root == RootMotion::kGround)
+      root_pos = Vec(pelvis.x(), 0, pelvis.z());
+    if (b.pelvis == 0) {
+      out.translation(f, 0) = b.to_file * pelvis / b.file_cm;
+    } else {
+      out.translation(f, 0) = b.to_file * root_pos / b.file_cm;
+      const int p = b.skeleton.joints[b.pelvis].parent;
+      // The pelvis' parent chain is the root alone in every convention.
+      const Mat parent_world = world[p];
+      out.translation(f, b.pelvis) =
+          parent_world.transpose() * (pelvis - root_pos) / b.file_cm;
+    }
+  }
+  return out;
+}
+
+}  // namespace mocapdb::synth_skeletons
