@@ -1004,7 +1004,11 @@ std::vector<std::string> SkippedJoints(const Model& m, const Trunk& t,
       const ChainPt& p = l.pts[q];
       if (p.site) continue;
       const NameInfo& n = m.names[p.point];
-      if (q < last) {
+      bool labelled = false;
+      for (int k : l.labels.idx) labelled = labelled || k == q;
+      if (labelled) {
+        note(p.point, "replaced by the override");
+      } else if (q < last) {
         note(p.point, p.coincident  ? "zero offset"
                       : n.flagged() ? n.flag_reason()
                                     : "between mapped parts");
@@ -1175,10 +1179,26 @@ std::string PointName(const Skeleton& skeleton, int point) {
 Result<SkeletonMapOverride> ParseSkeletonMap(const std::string& text,
                                              const std::string& source) {
   nlohmann::json j;
+  // JSON objects may repeat a key (the last wins); a map file must not.
+  std::string duplicate;
+  std::set<std::string> top_keys;
+  const nlohmann::json::parser_callback_t note_keys =
+      [&](int depth, nlohmann::json::parse_event_t event, nlohmann::json& key) {
+        if (event == nlohmann::json::parse_event_t::key && depth == 1 &&
+            key.is_string() &&
+            !top_keys.insert(key.get<std::string>()).second &&
+            duplicate.empty()) {
+          duplicate = key.get<std::string>();
+        }
+        return true;
+      };
   try {
-    j = nlohmann::json::parse(text);
+    j = nlohmann::json::parse(text, note_keys);
   } catch (const nlohmann::json::parse_error& e) {
     return ParseError(source + ": malformed JSON: " + e.what());
+  }
+  if (!duplicate.empty()) {
+    return ParseError(source + ": part '" + duplicate + "' is given twice");
   }
   if (!j.is_object()) {
     return ParseError(source +
@@ -1187,7 +1207,6 @@ Result<SkeletonMapOverride> ParseSkeletonMap(const std::string& text,
   }
   SkeletonMapOverride out;
   out.source = source;
-  std::set<std::string> seen;
   for (auto it = j.begin(); it != j.end(); ++it) {
     const std::optional<BodyPart> part = ParseBodyPart(it.key());
     if (!part) {
@@ -1201,9 +1220,6 @@ Result<SkeletonMapOverride> ParseSkeletonMap(const std::string& text,
     if (!it.value().is_string()) {
       return ParseError(source + ": part '" + it.key() +
                         "' must name a joint as a string");
-    }
-    if (!seen.insert(it.key()).second) {
-      return ParseError(source + ": part '" + it.key() + "' is given twice");
     }
     out.parts.push_back({*part, it.value().get<std::string>()});
   }

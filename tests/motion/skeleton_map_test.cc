@@ -28,10 +28,6 @@ Motion Load(const std::string& path) {
   return m.ok() ? std::move(m).value() : Motion();
 }
 
-std::string SkeletonsDir() {
-  return ::mocapdb::testing::SharedDataDir() + "/skeletons/";
-}
-
 // The 22 part sources as text, in canonical order: a joint name, an end site
 // as "Parent (end site)", a blend as "A+B".
 std::vector<std::string> Describe(const Skeleton& s, const SkeletonMapping& m) {
@@ -68,12 +64,19 @@ void ExpectTable(const Skeleton& s, const SkeletonMapping& m,
   }
 }
 
+// "j<i>" (built in steps: GCC 12 warns, wrongly, on "j" + to_string).
+std::string JointLabel(std::size_t i) {
+  std::string s = "j";
+  s += std::to_string(i);
+  return s;
+}
+
 // The same skeleton and motion with every joint renamed j0..jN: only
 // topology and geometry are left to map it.
 Motion Renamed(const Motion& m) {
   Motion out = m;
   for (int j = 0; j < out.num_joints(); ++j) {
-    out.skeleton.joints[j].name = "j" + std::to_string(j);
+    out.skeleton.joints[j].name = JointLabel(j);
   }
   return out;
 }
@@ -552,6 +555,425 @@ TEST(SkeletonMapTest,
       "max part distance per pair (leg lengths):\n%s"
       "max limb bone angle %.3f deg\n",
       table.c_str(), worst_angle);
+}
+
+// ---------------------------------------------------------------------------
+// Robustness: child order, names, spine lengths.
+
+// One take of every kind: the shared conventions and every synth one.
+std::vector<Motion> OneTakeOfEachConvention() {
+  std::vector<Motion> takes;
+  for (const SharedCase& c : SharedCases()) {
+    takes.push_back(Load(::mocapdb::testing::SharedDataDir() + "/" + c.file));
+  }
+  takes.push_back(Load(::mocapdb::testing::BandaiFiles().at(0)));
+  for (const auto& c : SynthSkeletons()) {
+    takes.push_back(SynthFile("walk", "proud", 3, 9, c.name));
+  }
+  return takes;
+}
+
+TEST(SkeletonMapTest, ShuffledChildOrderMapsTheSameJoints) {
+  unsigned seed = 1;
+  for (const Motion& m : OneTakeOfEachConvention()) {
+    SCOPED_TRACE(m.skeleton.joints[1].name);
+    Result<SkeletonMapping> want = MapSkeleton(m);
+    ASSERT_TRUE(want.ok()) << want.status().message();
+    std::vector<int> same(m.num_joints());
+    for (int j = 0; j < m.num_joints(); ++j) same[j] = j;
+    for (int trial = 0; trial < 3; ++trial) {
+      std::vector<int> old_of;
+      Motion shuffled;
+      do {  // a shuffle may leave the order as it was: draw again
+        shuffled = Shuffled(m, ++seed, &old_of);
+      } while (old_of == same);
+      Result<SkeletonMapping> got = MapSkeleton(shuffled);
+      ASSERT_TRUE(got.ok()) << got.status().message();
+      EXPECT_EQ(Describe(shuffled.skeleton, *got), Describe(m.skeleton, *want));
+      EXPECT_EQ(got->convention, want->convention);
+      EXPECT_NEAR(got->confidence, want->confidence, 1e-9);
+    }
+  }
+}
+
+// Names j0..jN: topology and geometry alone must find the same joints,
+// left and right included, with less confidence and a warning.
+TEST(SkeletonMapTest, RenamedSkeletonsMapByTopologyAndGeometry) {
+  for (const Motion& m : OneTakeOfEachConvention()) {
+    SCOPED_TRACE(m.skeleton.joints[1].name);
+    Result<SkeletonMapping> named = MapSkeleton(m);
+    ASSERT_TRUE(named.ok());
+    const Motion renamed = Renamed(m);
+    Result<SkeletonMapping> map = MapSkeleton(renamed);
+    ASSERT_TRUE(map.ok()) << map.status().message();
+    for (int i = 0; i < kNumBodyParts; ++i) {
+      const PartSource& a = named->parts[i];
+      const PartSource& b = map->parts[i];
+      const std::string part(BodyPartName(PartAt(i)));
+      EXPECT_EQ(b.joint, a.joint) << part;
+      EXPECT_EQ(b.blend_joint, a.blend_joint) << part;
+      EXPECT_NE(b.method, "name") << part;
+    }
+    EXPECT_LT(map->confidence, 0.8);
+    EXPECT_GT(map->confidence, 0.6);
+    EXPECT_FALSE(map->warnings.empty());
+    EXPECT_EQ(map->convention, "unknown");
+  }
+}
+
+// A Bandai rest pose renamed, without frames: nothing tells left from
+// right, and the mapper says so instead of guessing.
+TEST(SkeletonMapTest, NoNamesAndNoStandingPoseIsAnErrorNotAGuess) {
+  const Motion m = Renamed(Load(::mocapdb::testing::BandaiFiles().at(0)));
+  Result<SkeletonMapping> map = MapSkeleton(m.skeleton);
+  ASSERT_FALSE(map.ok());
+  const std::string& msg = map.status().message();
+  EXPECT_NE(msg.find("cannot tell the left legs from the right"),
+            std::string::npos)
+      << msg;
+  EXPECT_NE(msg.find("hand_l"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("--skeleton-map"), std::string::npos) << msg;
+}
+
+// Builds a skeleton from (name, parent, offset) rows; end sites below the
+// leaves, 10 units on along their bone.
+Skeleton MakeSkeleton(
+    const std::vector<std::tuple<std::string, std::string, Eigen::Vector3d>>&
+        rows) {
+  Skeleton s;
+  for (const auto& [name, parent, offset] : rows) {
+    Joint j;
+    j.name = name;
+    j.parent = parent.empty() ? -1 : s.FindJoint(parent);
+    EXPECT_TRUE(parent.empty() || j.parent >= 0) << parent;
+    j.offset = offset;
+    j.channels = {ChannelType::kZrotation, ChannelType::kXrotation,
+                  ChannelType::kYrotation};
+    s.joints.push_back(j);
+  }
+  for (int j = 0; j < s.num_joints(); ++j) {
+    bool leaf = true;
+    for (const Joint& k : s.joints) leaf = leaf && k.parent != j;
+    if (leaf) s.end_sites.push_back({j, s.joints[j].offset.normalized() * 10});
+  }
+  return s;
+}
+
+// The default skeleton with its three spine joints replaced by n, named
+// Spine, Spine1, ...; optionally without a neck.
+Skeleton WithSpine(int n, bool neck) {
+  const Skeleton base = SynthSkeleton();
+  std::vector<std::tuple<std::string, std::string, Eigen::Vector3d>> rows;
+  rows.push_back({"Hips", "", Eigen::Vector3d::Zero()});
+  std::string top = "Hips";
+  for (int i = 0; i < n; ++i) {
+    const std::string name = i == 0 ? "Spine" : "Spine" + std::to_string(i);
+    rows.push_back({name, top, Eigen::Vector3d(0, 34.0 / n, 0)});
+    top = name;
+  }
+  if (neck) rows.push_back({"Neck", top, Eigen::Vector3d(0, 15, 0)});
+  rows.push_back(
+      {"Head", neck ? "Neck" : top, Eigen::Vector3d(0, neck ? 10 : 25, 0)});
+  for (int j = 6; j < base.num_joints(); ++j) {  // arms and legs as they are
+    const Joint& joint = base.joints[j];
+    std::string parent = base.joints[joint.parent].name;
+    if (parent == "Spine2") parent = top;
+    rows.push_back({joint.name, parent, joint.offset});
+  }
+  return MakeSkeleton(rows);
+}
+
+TEST(SkeletonMapTest, SpinesOfOneToNineBones) {
+  struct Want {
+    int n;
+    bool neck;
+    const char* lower;  // "~" = interpolated
+    const char* mid;
+    const char* upper;
+    const char* neck_part;
+  };
+  const Want cases[] = {
+      {1, true, "~", "~", "Spine", "Neck"},
+      {2, true, "Spine", "~", "Spine1", "Neck"},
+      {3, true, "Spine", "Spine1", "Spine2", "Neck"},
+      {4, true, "Spine", "Spine1", "Spine3", "Neck"},
+      {5, true, "Spine", "Spine2", "Spine4", "Neck"},
+      {9, true, "Spine", "Spine4", "Spine8", "Neck"},
+      {2, false, "Spine", "~", "Spine1", "~"},
+  };
+  for (const Want& w : cases) {
+    SCOPED_TRACE(std::to_string(w.n) +
+                 (w.neck ? " spine bones" : " spine bones, no neck"));
+    const Skeleton s = WithSpine(w.n, w.neck);
+    Result<SkeletonMapping> map = MapSkeleton(s);
+    ASSERT_TRUE(map.ok()) << map.status().message();
+    auto name = [&](BodyPart p) {
+      const PartSource& src = map->parts[PartIndex(p)];
+      return src.method == "interpolated" ? std::string("~")
+                                          : PointName(s, src.joint);
+    };
+    EXPECT_EQ(name(BodyPart::kSpineLower), w.lower);
+    EXPECT_EQ(name(BodyPart::kSpineMid), w.mid);
+    EXPECT_EQ(name(BodyPart::kSpineUpper), w.upper);
+    EXPECT_EQ(name(BodyPart::kNeck), w.neck_part);
+    EXPECT_EQ(name(BodyPart::kHead), "Head");
+    EXPECT_EQ(name(BodyPart::kClavicleL), "LeftShoulder");
+    // An interpolated part blends its two mapped neighbours.
+    for (BodyPart p :
+         {BodyPart::kSpineLower, BodyPart::kSpineMid, BodyPart::kNeck}) {
+      const PartSource& src = map->parts[PartIndex(p)];
+      if (src.method != "interpolated") continue;
+      EXPECT_GE(src.joint, 0);
+      EXPECT_GE(src.blend_joint, 0);
+      EXPECT_GT(src.blend, 0.2);
+      EXPECT_LT(src.blend, 0.8);
+    }
+    int skipped_spine = 0;
+    for (const std::string& k : map->skipped) {
+      skipped_spine +=
+          k.find("spine joint between mapped parts") != std::string::npos;
+    }
+    EXPECT_EQ(skipped_spine, std::max(0, w.n - 3));
+  }
+}
+
+// ---------------------------------------------------------------------------
+// Unmappable input: a clear error naming the missing parts.
+
+std::string ErrorOf(const Skeleton& s) {
+  Result<SkeletonMapping> map = MapSkeleton(s);
+  EXPECT_FALSE(map.ok()) << "mapped: "
+                         << ::testing::PrintToString(Describe(s, *map));
+  return map.ok() ? "" : map.status().message();
+}
+
+std::vector<std::tuple<std::string, std::string, Eigen::Vector3d>> Quadruped(
+    bool names) {
+  using V = Eigen::Vector3d;
+  std::vector<std::tuple<std::string, std::string, V>> rows = {
+      {"Hips", "", V(0, 60, 0)},
+      {"Spine", "Hips", V(0, 2, 25)},
+      {"Chest", "Spine", V(0, 2, 25)},
+      {"Neck", "Chest", V(0, 10, 15)},
+      {"Head", "Neck", V(0, 5, 15)}};
+  for (const char* side : {"Left", "Right"}) {
+    const double x = side[0] == 'L' ? 10 : -10;
+    for (const char* end : {"Front", "Hind"}) {
+      const std::string b = std::string(side) + end;
+      const std::string at = end[0] == 'F' ? "Chest" : "Hips";
+      rows.push_back({b + "UpLeg", at, V(x, -5, 0)});
+      rows.push_back({b + "Leg", b + "UpLeg", V(0, -25, 0)});
+      rows.push_back({b + "Foot", b + "Leg", V(0, -25, 0)});
+      rows.push_back({b + "Toe", b + "Foot", V(0, -4, 6)});
+    }
+  }
+  if (!names) {
+    for (std::size_t i = 0; i < rows.size(); ++i) {
+      // Renaming needs the parents renamed alike.
+      for (auto& r : rows) {
+        if (std::get<1>(r) == std::get<0>(rows[i]))
+          std::get<1>(r) = JointLabel(i);
+      }
+      std::get<0>(rows[i]) = JointLabel(i);
+    }
+  }
+  return rows;
+}
+
+TEST(SkeletonMapTest, UnmappableSkeletonsAreClearErrors) {
+  // A quadruped: its front legs are not arms, by name or by pose.
+  for (bool names : {true, false}) {
+    SCOPED_TRACE(names ? "named quadruped" : "renamed quadruped");
+    const std::string msg = ErrorOf(MakeSkeleton(Quadruped(names)));
+    EXPECT_NE(msg.find("missing parts"), std::string::npos) << msg;
+    for (const char* part :
+         {"upper_arm_l", "forearm_l", "hand_l", "upper_arm_r"}) {
+      EXPECT_NE(msg.find(part), std::string::npos) << part << ": " << msg;
+    }
+  }
+  // A single chain: no hips, nothing maps.
+  std::vector<std::tuple<std::string, std::string, Eigen::Vector3d>> chain = {
+      {"Root", "", Eigen::Vector3d::Zero()}};
+  for (int i = 1; i < 12; ++i) {
+    chain.push_back({"Bone" + std::to_string(i), std::get<0>(chain.back()),
+                     Eigen::Vector3d(0, 10, 0)});
+  }
+  const std::string single = ErrorOf(MakeSkeleton(chain));
+  EXPECT_NE(
+      single.find("no joint from which two leg chains and a spine chain leave"),
+      std::string::npos)
+      << single;
+  for (BodyPart p : AllBodyParts()) {
+    EXPECT_NE(single.find(std::string(BodyPartName(p))), std::string::npos)
+        << single;
+  }
+  // One leg: the other leg's parts, by side.
+  Skeleton one_leg;
+  {
+    const Skeleton base = SynthSkeleton();
+    std::vector<std::tuple<std::string, std::string, Eigen::Vector3d>> rows;
+    for (const Joint& j : base.joints) {
+      if (j.name.find("RightUpLeg") != std::string::npos ||
+          j.name == "RightLeg" || j.name == "RightFoot" ||
+          j.name == "RightToeBase") {
+        continue;
+      }
+      rows.push_back(
+          {j.name, j.parent < 0 ? "" : base.joints[j.parent].name, j.offset});
+    }
+    one_leg = MakeSkeleton(rows);
+  }
+  const std::string leg = ErrorOf(one_leg);
+  EXPECT_NE(leg.find("only one leg chain leaves the hips ('Hips')"),
+            std::string::npos)
+      << leg;
+  EXPECT_NE(leg.find("missing parts thigh_r, shin_r, foot_r, toe_r"),
+            std::string::npos)
+      << leg;
+  EXPECT_EQ(leg.find("thigh_l"), std::string::npos) << leg;
+  // No joints at all.
+  EXPECT_FALSE(MapSkeleton(Skeleton()).ok());
+}
+
+// ---------------------------------------------------------------------------
+// Override files.
+
+TEST(SkeletonMapTest, OverrideWinsOverWhatItNamesAndTheRestMapsAsUsual) {
+  const Motion m = Load(::mocapdb::testing::CmuFiles().at(0));
+  const std::string path = ::mocapdb::testing::WriteTempFile(
+      "cmu_map.json", R"({"hand_l": "lhand", "spine_mid": "Chest"})");
+  Result<SkeletonMapOverride> o = ReadSkeletonMapFile(path);
+  ASSERT_TRUE(o.ok()) << o.status().message();
+  ASSERT_EQ(o->parts.size(), 2u);
+  MapOptions opt;
+  opt.override_map = *o;
+  Result<SkeletonMapping> map = MapSkeleton(m, opt);
+  ASSERT_TRUE(map.ok()) << map.status().message();
+  const PartSource& hand = map->parts[PartIndex(BodyPart::kHandL)];
+  EXPECT_EQ(PointName(m.skeleton, hand.joint), "lhand");
+  EXPECT_EQ(hand.method, "override");
+  const PartSource& mid = map->parts[PartIndex(BodyPart::kSpineMid)];
+  EXPECT_EQ(PointName(m.skeleton, mid.joint), "Chest");
+  EXPECT_EQ(mid.blend_joint, -1);
+  EXPECT_EQ(mid.method, "override");
+  // Chest was spine_lower's joint: the override takes it and spine_lower,
+  // which may be interpolated, becomes a blend (said in a warning) rather
+  // than sharing the joint silently.
+  const PartSource& lower = map->parts[PartIndex(BodyPart::kSpineLower)];
+  EXPECT_EQ(lower.method, "interpolated");
+  EXPECT_EQ(PointName(m.skeleton, lower.joint), "Hips");
+  EXPECT_EQ(PointName(m.skeleton, lower.blend_joint), "Chest2");
+  bool warned = false;
+  for (const std::string& w : map->warnings) {
+    warned =
+        warned || w.find("spine_lower gave 'Chest' up") != std::string::npos;
+  }
+  EXPECT_TRUE(warned);
+  // The rest as usual.
+  EXPECT_EQ(
+      PointName(m.skeleton, map->parts[PartIndex(BodyPart::kHandR)].joint),
+      "RightWrist");
+  EXPECT_NE(std::find(map->skipped.begin(), map->skipped.end(),
+                      "LeftWrist (replaced by the override)"),
+            map->skipped.end());
+  // An override that takes a required part's only joint is an error.
+  Result<SkeletonMapOverride> bad =
+      ParseSkeletonMap(R"({"neck": "Chest2"})", "bad.json");
+  ASSERT_TRUE(bad.ok());
+  opt.override_map = *bad;
+  Result<SkeletonMapping> broken = MapSkeleton(m, opt);
+  ASSERT_FALSE(broken.ok());
+  EXPECT_NE(broken.status().message().find("spine_upper"), std::string::npos)
+      << broken.status().message();
+}
+
+TEST(SkeletonMapTest, OverrideCompletesWhatGeometryCannot) {
+  // Renamed Bandai without frames cannot tell left from right...
+  const Motion m = Renamed(Load(::mocapdb::testing::BandaiFiles().at(0)));
+  ASSERT_FALSE(MapSkeleton(m.skeleton).ok());
+  // ... an override naming the limbs maps it.
+  const Motion named = Load(::mocapdb::testing::BandaiFiles().at(0));
+  const Skeleton& s = named.skeleton;
+  std::string json = "{";
+  for (const char* part :
+       {"clavicle_l", "upper_arm_l", "forearm_l", "hand_l", "clavicle_r",
+        "upper_arm_r", "forearm_r", "hand_r", "thigh_l", "shin_l", "foot_l",
+        "toe_l", "thigh_r", "shin_r", "foot_r", "toe_r"}) {
+    const std::string want =
+        Table(kBandaiTable)[PartIndex(*ParseBodyPart(part))];
+    json += std::string(json.size() > 1 ? ", " : "") + "\"" + part + "\": \"" +
+            JointLabel(s.FindJoint(want)) + "\"";
+  }
+  json += "}";
+  Result<SkeletonMapOverride> o = ParseSkeletonMap(json, "limbs.json");
+  ASSERT_TRUE(o.ok()) << o.status().message();
+  MapOptions opt;
+  opt.override_map = *o;
+  Result<SkeletonMapping> map = MapSkeleton(m.skeleton, opt);
+  ASSERT_TRUE(map.ok()) << map.status().message();
+  EXPECT_TRUE(map->complete());
+  EXPECT_EQ(map->parts[PartIndex(BodyPart::kHead)].joint, s.FindJoint("Head"));
+  EXPECT_EQ(map->parts[PartIndex(BodyPart::kToeR)].method, "override");
+}
+
+TEST(SkeletonMapTest, OverrideFilesAreStrict) {
+  auto error = [](const std::string& text) {
+    const std::string path =
+        ::mocapdb::testing::WriteTempFile("bad_map.json", text);
+    Result<SkeletonMapOverride> o = ReadSkeletonMapFile(path);
+    EXPECT_FALSE(o.ok()) << text;
+    const std::string msg = o.ok() ? "" : o.status().message();
+    EXPECT_NE(msg.find("bad_map.json"), std::string::npos) << msg;
+    return msg;
+  };
+  EXPECT_NE(
+      error(R"({"hand_left": "LeftWrist"})").find("unknown part 'hand_left'"),
+      std::string::npos);
+  EXPECT_NE(error(R"({"hand_l": 3})").find("part 'hand_l' must name a joint"),
+            std::string::npos);
+  EXPECT_NE(error(R"({"hand_l": "A", "hand_l": "B"})").find("given twice"),
+            std::string::npos);
+  EXPECT_NE(error(R"({"hand_l": "LeftWrist")").find("malformed JSON"),
+            std::string::npos);
+  EXPECT_NE(error(R"(["hand_l"])").find("JSON object"), std::string::npos);
+  EXPECT_FALSE(ReadSkeletonMapFile("/nonexistent/map.json").ok());
+  // A joint the skeleton lacks: named with the file, at mapping time.
+  Result<SkeletonMapOverride> o =
+      ParseSkeletonMap(R"({"hand_l": "NoSuchJoint"})", "mine.json");
+  ASSERT_TRUE(o.ok());
+  MapOptions opt;
+  opt.override_map = *o;
+  Result<SkeletonMapping> map = MapSkeleton(SynthSkeleton(), opt);
+  ASSERT_FALSE(map.ok());
+  EXPECT_NE(
+      map.status().message().find("mine.json: part 'hand_l' names joint "
+                                  "'NoSuchJoint', which the skeleton does "
+                                  "not have"),
+      std::string::npos)
+      << map.status().message();
+}
+
+// ---------------------------------------------------------------------------
+// Cost: per skeleton, not per frame.
+
+TEST(SkeletonMapTest, MappingCostsMicrosecondsPerSkeleton) {
+  const Motion cmu = Load(::mocapdb::testing::CmuFiles().at(0));
+  const Motion bandai = Load(::mocapdb::testing::BandaiFiles().at(0));
+  const Motion ue = SynthFile("walk", "normal", 2, 1, "unreal");
+  for (const Motion* m : {&cmu, &bandai, &ue}) {
+    constexpr int kRuns = 200;
+    const auto t0 = std::chrono::steady_clock::now();
+    for (int i = 0; i < kRuns; ++i) ASSERT_TRUE(MapSkeleton(*m).ok());
+    const double us = std::chrono::duration<double, std::micro>(
+                          std::chrono::steady_clock::now() - t0)
+                          .count() /
+                      kRuns;
+    std::printf("MapSkeleton %s (%d joints): %.0f us\n",
+                m->skeleton.joints[1].name.c_str(), m->num_joints(), us);
+    // Generous: a mapping costs tens to hundreds of microseconds; this only
+    // catches an accidental per-frame pass.
+    EXPECT_LT(us, 20000);
+  }
 }
 
 const std::vector<std::vector<double>>& PositionTolerance() {
