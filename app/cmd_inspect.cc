@@ -1,6 +1,7 @@
 #include <boost/program_options.hpp>
 #include <cstdio>
 #include <iostream>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -14,16 +15,23 @@ namespace mocapdb::cli {
 
 int RunInspect(int argc, char** argv) {
   po::options_description visible(
-      "usage: mocapdb inspect FILE.bvh... [--json]\n\n"
+      "usage: mocapdb inspect FILE.bvh... [--json] [--skeleton-map "
+      "FILE.json]\n\n"
       "Describes each BVH file: skeleton tree, channel layouts and Euler\n"
-      "orders, fps, frames, duration, bounding box, detected up axis and a\n"
-      "units guess. Malformed files are reported as file:line:column: reason\n"
-      "and the exit code is 1; the other files are still described.\n\n"
+      "orders, fps, frames, duration, bounding box, detected up axis, a\n"
+      "units guess, and the skeleton's mapping onto the canonical body\n"
+      "(part -> joint, method, confidence, convention, skipped joints).\n"
+      "Malformed files are reported as file:line:column: reason and the exit\n"
+      "code is 1; the other files are still described.\n\n"
       "options");
   bool json = false;
+  std::string map_file;
   visible.add_options()("help,h", "show this help")(
       "json", po::bool_switch(&json),
-      "print JSON (one object per file; an array for several files)");
+      "print JSON (one object per file; an array for several files)")(
+      "skeleton-map", po::value<std::string>(&map_file),
+      "JSON object of part -> joint name that overrides the mapping, e.g. "
+      "{\"hand_l\": \"LeftWrist\"}");
   po::options_description all;
   all.add(visible).add_options()("file", po::value<std::vector<std::string>>());
   po::positional_options_description positional;
@@ -41,10 +49,21 @@ int RunInspect(int argc, char** argv) {
     return kExitUsage;
   }
   const auto& files = vm["file"].as<std::vector<std::string>>();
+  std::optional<SkeletonMapOverride> skeleton_map;
+  if (!map_file.empty()) {
+    Result<SkeletonMapOverride> m = ReadSkeletonMapFile(map_file);
+    if (!m.ok()) {
+      std::fprintf(stderr, "mocapdb inspect: %s\n",
+                   m.status().message().c_str());
+      return kExitDataError;
+    }
+    skeleton_map = std::move(m).value();
+  }
   int failures = 0;
   std::vector<std::string> json_objects;
   for (const std::string& path : files) {
-    Result<InspectReport> report = InspectBvhFile(path);
+    Result<InspectReport> report =
+        InspectBvhFile(path, skeleton_map ? &*skeleton_map : nullptr);
     if (!report.ok()) {
       std::fprintf(stderr, "%s\n", report.status().message().c_str());
       ++failures;

@@ -37,7 +37,88 @@ nlohmann::json JsonVec(const Eigen::Vector3d& v) {
 
 }  // namespace
 
-Result<InspectReport> InspectBvhFile(const std::string& path) {
+// "  pelvis       Hips (name)"; a blend reads "0.52 Chest + 0.48 Chest2".
+std::string PartSourceText(const Skeleton& s, const PartSource& p) {
+  if (p.joint < 0) return "-";
+  if (p.blend_joint < 0) return PointName(s, p.joint);
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.2f ", 1 - p.blend);
+  std::string out = buf + PointName(s, p.joint);
+  std::snprintf(buf, sizeof buf, " + %.2f ", p.blend);
+  return out + buf + PointName(s, p.blend_joint);
+}
+
+std::string MappingText(const InspectReport& r) {
+  if (!r.mapping) return "mapping     none: " + r.mapping_error + "\n";
+  const SkeletonMapping& map = *r.mapping;
+  const Skeleton& s = r.motion.skeleton;
+  char buf[512];
+  std::string units = "units unknown";
+  if (map.units_to_m > 0) {
+    std::snprintf(buf, sizeof buf, "%.2f m at %.4g m per unit",
+                  map.leg_length * map.units_to_m, map.units_to_m);
+    units = buf;
+  }
+  std::snprintf(buf, sizeof buf,
+                "mapping     convention %s, confidence %.2f, up %s%c; leg "
+                "length %.4g file units (%s)\n",
+                map.convention.c_str(), map.confidence,
+                map.up_sign > 0 ? "+" : "-", "XYZ"[map.up_axis], map.leg_length,
+                units.c_str());
+  std::string out = buf;
+  for (BodyPart part : AllBodyParts()) {
+    const PartSource& p = map.parts[PartIndex(part)];
+    std::snprintf(buf, sizeof buf, "  %-12s %s (%s)\n",
+                  std::string(BodyPartName(part)).c_str(),
+                  PartSourceText(s, p).c_str(), p.method.c_str());
+    out += buf;
+  }
+  if (!map.skipped.empty()) {
+    std::string line = "  skipped:";
+    for (std::size_t i = 0; i < map.skipped.size(); ++i) {
+      line += (i == 0 ? " " : ", ") + map.skipped[i];
+    }
+    out += line + "\n";
+  }
+  for (const std::string& w : map.warnings)
+    out += "  mapping warning: " + w + "\n";
+  return out;
+}
+
+nlohmann::json MappingJson(const InspectReport& r) {
+  if (!r.mapping) return {{"ok", false}, {"error", r.mapping_error}};
+  const SkeletonMapping& map = *r.mapping;
+  const Skeleton& s = r.motion.skeleton;
+  nlohmann::json parts = nlohmann::json::array();
+  for (BodyPart part : AllBodyParts()) {
+    const PartSource& p = map.parts[PartIndex(part)];
+    nlohmann::json o = {{"part", BodyPartName(part)},
+                        {"joint", PointName(s, p.joint)},
+                        {"end_site", p.joint >= s.num_joints()},
+                        {"method", p.method},
+                        {"confidence", p.confidence}};
+    if (p.blend_joint >= 0) {
+      o["blend_joint"] = PointName(s, p.blend_joint);
+      o["blend"] = p.blend;
+    }
+    parts.push_back(o);
+  }
+  return {{"ok", true},
+          {"canonical_body_version", kCanonicalBodyVersion},
+          {"convention", map.convention},
+          {"confidence", map.confidence},
+          {"complete", map.complete()},
+          {"up_axis",
+           std::string(map.up_sign > 0 ? "+" : "-") + "XYZ"[map.up_axis]},
+          {"leg_length", map.leg_length},
+          {"units_to_m", map.units_to_m},
+          {"parts", parts},
+          {"skipped", map.skipped},
+          {"warnings", map.warnings}};
+}
+
+Result<InspectReport> InspectBvhFile(const std::string& path,
+                                     const SkeletonMapOverride* skeleton_map) {
   Result<std::string> text = ReadFileToString(path);
   if (!text.ok()) return text.status();
   InspectReport r;
@@ -51,6 +132,14 @@ Result<InspectReport> InspectBvhFile(const std::string& path) {
   r.bounds = ComputeBoundingBox(r.motion);
   r.reference_joint = FindReferenceJoint(r.motion.skeleton);
   r.mirror = BuildMirrorMap(r.motion, r.up.axis);
+  MapOptions options;
+  if (skeleton_map != nullptr) options.override_map = *skeleton_map;
+  Result<SkeletonMapping> mapping = MapSkeleton(r.motion, options);
+  if (mapping.ok()) {
+    r.mapping = std::move(mapping).value();
+  } else {
+    r.mapping_error = mapping.status().message();
+  }
   return r;
 }
 
@@ -94,6 +183,7 @@ std::string FormatInspectText(const InspectReport& r) {
                 "plane normal to %c\n",
                 r.mirror.num_pairs, "XYZ"[r.mirror.world_axis]);
   out += buf;
+  out += MappingText(r);
   out +=
       "\nhierarchy   (joint: channels in file order [Euler order]; offset)\n";
   for (int j = 0; j < s.num_joints(); ++j) {
@@ -167,6 +257,7 @@ std::string FormatInspectJson(const InspectReport& r) {
   j["mirror"] = {
       {"pairs", r.mirror.num_pairs},
       {"world_plane_normal", std::string(1, "XYZ"[r.mirror.world_axis])}};
+  j["mapping"] = MappingJson(r);
   j["warnings"] = r.warnings;
   return j.dump(2) + "\n";
 }

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -9,6 +10,7 @@
 #include "engine/motion/analysis.h"
 #include "engine/motion/motion.h"
 #include "engine/motion/motion_ops.h"
+#include "engine/motion/skeleton_map.h"
 
 namespace mocapdb {
 
@@ -21,11 +23,17 @@ struct InspectReport {
   BoundingBox bounds;
   int reference_joint = -1;
   MirrorMap mirror;
+  // The skeleton on the canonical body; when it cannot be mapped, why.
+  std::optional<SkeletonMapping> mapping;
+  std::string mapping_error;
   std::vector<std::string> warnings;
 };
 
-// Reads and analyses one file; parse errors carry file:line:column.
-Result<InspectReport> InspectBvhFile(const std::string& path);
+// Reads and analyses one file; parse errors carry file:line:column. The
+// mapping uses `skeleton_map` (an override) when given; a skeleton that
+// cannot be mapped is reported in the report, not as an error.
+Result<InspectReport> InspectBvhFile(
+    const std::string& path, const SkeletonMapOverride* skeleton_map = nullptr);
 
 std::string FormatInspectText(const InspectReport& report);
 std::string FormatInspectJson(const InspectReport& report);  // one object

@@ -46,6 +46,101 @@ TEST(InspectCliTest, TextReportOnCmu) {
   EXPECT_NE(r.out.find("Hips: Xposition Yposition Zposition Zrotation "
                        "Yrotation Xrotation [ZYX]"),
             std::string::npos);
+  // The mapping onto the canonical body, one line per part.
+  EXPECT_NE(r.out.find("mapping     convention cmu, confidence 0.9"),
+            std::string::npos)
+      << r.out;
+  EXPECT_NE(r.out.find("  upper_arm_l  LeftShoulder (name)\n"),
+            std::string::npos);
+  EXPECT_NE(
+      r.out.find("  spine_mid    0.52 Chest + 0.48 Chest2 (interpolated)\n"),
+      std::string::npos);
+  EXPECT_NE(r.out.find("  skipped: LHipJoint (zero offset)"),
+            std::string::npos);
+}
+
+// Every shared take, the five other conventions included: a complete
+// mapping with high confidence, in the JSON's "mapping".
+TEST(InspectCliTest, EverySharedTakeHasACompleteConfidentMapping) {
+  std::vector<std::string> files = ::mocapdb::testing::AllSharedBvhFiles();
+  for (const char* f :
+       {"lafan1_aiming1_subject1_0.bvh", "pfnn_LocomotionFlat01_000_3.bvh",
+        "accad_Female1_A05_PickUpBox_0.bvh", "sfu_0005_JumpRope001_0.bvh",
+        "totalcapture_acting1_5.bvh"}) {
+    files.push_back(::mocapdb::testing::SharedDataDir() + "/skeletons/" + f);
+  }
+  std::string args = "inspect --json";
+  for (const auto& f : files) args += " " + f;
+  const RunResult r = RunCli(args);
+  ASSERT_EQ(r.exit_code, 0);
+  const auto j = nlohmann::json::parse(r.out);
+  ASSERT_EQ(j.size(), files.size());
+  for (const auto& o : j) {
+    SCOPED_TRACE(o["file"].get<std::string>());
+    const auto& m = o["mapping"];
+    ASSERT_TRUE(m["ok"].get<bool>()) << m.dump();
+    EXPECT_TRUE(m["complete"].get<bool>());
+    EXPECT_GE(m["confidence"].get<double>(), 0.95);
+    EXPECT_NE(m["convention"], "unknown");
+    EXPECT_EQ(m["canonical_body_version"], 1);
+    EXPECT_EQ(m["up_axis"], "+Y");
+    ASSERT_EQ(m["parts"].size(), 22u);
+    EXPECT_EQ(m["parts"][0]["part"], "pelvis");
+    EXPECT_EQ(m["parts"][21]["part"], "toe_r");
+    for (const auto& p : m["parts"]) {
+      EXPECT_TRUE(p["joint"].is_string()) << p.dump();
+      EXPECT_EQ(p.contains("blend_joint"), p["method"] == "interpolated")
+          << p.dump();
+    }
+    EXPECT_TRUE(m["skipped"].is_array());
+    EXPECT_TRUE(m["warnings"].empty()) << m["warnings"].dump();
+    EXPECT_GT(m["leg_length"].get<double>() * m["units_to_m"].get<double>(),
+              0.7);
+  }
+}
+
+TEST(InspectCliTest, SkeletonMapOverridesAndUnmappableSkeletons) {
+  const std::string cmu = ::mocapdb::testing::CmuFiles().at(0);
+  const std::string map = ::mocapdb::testing::WriteTempFile(
+      "inspect_map.json", R"({"hand_l": "lhand"})");
+  const RunResult r =
+      RunCli("inspect --json --skeleton-map " + map + " " + cmu);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const auto parts = nlohmann::json::parse(r.out)["mapping"]["parts"];
+  EXPECT_EQ(parts[9]["part"], "hand_l");
+  EXPECT_EQ(parts[9]["joint"], "lhand");
+  EXPECT_EQ(parts[9]["method"], "override");
+  // A broken map file is the user's data error: exit 1, the file and key.
+  const std::string bad = ::mocapdb::testing::WriteTempFile(
+      "inspect_bad_map.json", R"({"hand": "lhand"})");
+  const RunResult b = RunCli("inspect --skeleton-map " + bad + " " + cmu, true);
+  EXPECT_EQ(b.exit_code, 1);
+  EXPECT_NE(b.out.find(bad + ": unknown part 'hand'"), std::string::npos)
+      << b.out;
+  // A joint the file's skeleton lacks: the file is still described, the
+  // mapping says why it failed.
+  const std::string nojoint = ::mocapdb::testing::WriteTempFile(
+      "inspect_nojoint.json", R"({"hand_l": "Nope"})");
+  const RunResult n = RunCli("inspect " + cmu + " --skeleton-map " + nojoint);
+  EXPECT_EQ(n.exit_code, 0);
+  EXPECT_NE(n.out.find("mapping     none: " + nojoint +
+                       ": part 'hand_l' names joint 'Nope'"),
+            std::string::npos)
+      << n.out;
+  // Not a humanoid: a single chain. Described, with the reason.
+  const std::string chain = ::mocapdb::testing::WriteTempFile(
+      "chain.bvh",
+      "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation "
+      "Yrotation\nJOINT b\n{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation Xrotation "
+      "Yrotation\nEnd Site\n{\nOFFSET 0 10 0\n}\n}\n}\nMOTION\nFrames: 1\n"
+      "Frame Time: 0.1\n0 0 0 0 0 0\n");
+  const RunResult c = RunCli("inspect --json " + chain);
+  EXPECT_EQ(c.exit_code, 0);
+  const auto cm = nlohmann::json::parse(c.out)["mapping"];
+  EXPECT_FALSE(cm["ok"].get<bool>());
+  EXPECT_NE(cm["error"].get<std::string>().find("missing parts pelvis"),
+            std::string::npos)
+      << cm.dump();
 }
 
 TEST(InspectCliTest, JsonOnEverySharedFile) {
