@@ -696,235 +696,273 @@ Mat BoneFrame(Frames frames, const Vec& dir, const Vec& hint) {
   return f;
 }
 
-Result<Built> Build(const Def& d) {
-  Built b;
-  b.file_cm = d.file_cm;
-  b.root = d.root;
-  const int n = static_cast<int>(d.joints.size());
+// The table resolved: the tree, the T-pose, and the rest (bind) pose with
+// the arms lowered by a_pose_deg.
+struct Layout {
+  int n = 0;
   std::map<std::string, int> index;
-  std::vector<int> parent(n, -1);
-  for (int i = 0; i < n; ++i) {
-    index[d.joints[i].name] = i;
+  std::vector<int> parent;
+  std::vector<std::vector<int>> kids;
+  std::vector<Vec> bind;         // rest positions, canonical axes, cm
+  std::vector<Mat> lower;        // per joint: the arm's turn from the T-pose
+  std::vector<int> arm_root;     // the upper arm a joint hangs from, or -1
+  std::vector<char> part_below;  // the joint or one below it is a part
+  std::vector<int> end_parent;   // per end site of the table
+  std::vector<Vec> end_tpose, end_bind;
+};
+
+Result<Layout> ResolveTree(const Def& d, Built* b) {
+  Layout l;
+  l.n = static_cast<int>(d.joints.size());
+  l.parent.assign(l.n, -1);
+  l.kids.resize(l.n);
+  for (int i = 0; i < l.n; ++i) {
+    l.index[d.joints[i].name] = i;
     if (i > 0) {
-      const auto it = index.find(d.joints[i].parent);
-      if (it == index.end() || it->second >= i) {
+      const auto it = l.index.find(d.joints[i].parent);
+      if (it == l.index.end() || it->second >= i) {
         return Status(StatusCode::kInternal, "synth skeleton " + d.name +
                                                  ": joint " + d.joints[i].name +
                                                  " listed before its parent");
       }
-      parent[i] = it->second;
+      l.parent[i] = it->second;
+      l.kids[it->second].push_back(i);
     }
-    b.part.push_back(d.joints[i].part);
-    if (d.joints[i].part == PEL) b.pelvis = i;
+    b->part.push_back(d.joints[i].part);
+    if (d.joints[i].part == PEL) b->pelvis = i;
   }
-  // Canonical -> file axes.
-  const Vec up = Vec::Unit(d.up_axis);
-  const Vec fwd = Vec::Unit(d.fwd_axis) * d.fwd_sign;
-  b.to_file.col(1) = up;
-  b.to_file.col(2) = fwd;
-  b.to_file.col(0) = up.cross(fwd);  // left = up x forward
-  // T-pose positions, cm.
-  b.tpose_pos.resize(n);
-  for (int i = 0; i < n; ++i) {
-    const J& j = d.joints[i];
-    const Vec o = Vec(j.x, j.y, j.z) * d.table_cm;
-    b.tpose_pos[i] = parent[i] < 0 ? o : b.tpose_pos[parent[i]] + o;
-  }
-  // Rest (bind) pose: the T-pose with the arms lowered by a_pose_deg about
-  // the forward axis at the shoulder joints.
-  std::vector<Mat> lower(n, Mat::Identity());
-  std::vector<Vec> bind = b.tpose_pos;
-  std::vector<int> arm_root(n, -1);
-  for (int i = 0; i < n; ++i) {
-    if (b.part[i] == UAR || b.part[i] == UAR + 4)
-      arm_root[i] = i;
-    else if (parent[i] >= 0)
-      arm_root[i] = arm_root[parent[i]];
-  }
-  auto arm_rotation = [&](int root) {
-    const double sign = b.part[root] == UAR ? -1 : 1;  // left arm down: -Z turn
-    return Rz(sign * d.a_pose_deg);
-  };
-  for (int i = 0; i < n; ++i) {
-    if (arm_root[i] < 0 || d.a_pose_deg == 0) continue;
-    lower[i] = arm_rotation(arm_root[i]);
-    const Vec pivot = b.tpose_pos[arm_root[i]];
-    bind[i] = pivot + lower[i] * (b.tpose_pos[i] - pivot);
-  }
-  std::vector<Vec> end_bind;
   for (const E& e : d.ends) {
-    const auto it = index.find(e.parent);
-    if (it == index.end()) {
+    const auto it = l.index.find(e.parent);
+    if (it == l.index.end()) {
       return Status(
           StatusCode::kInternal,
           "synth skeleton " + d.name + ": end site under unknown " + e.parent);
     }
-    const int p = it->second;
-    const Vec t = b.tpose_pos[p] + Vec(e.x, e.y, e.z) * d.table_cm;
-    end_bind.push_back(arm_root[p] >= 0 && d.a_pose_deg != 0
-                           ? Vec(b.tpose_pos[arm_root[p]] +
-                                 lower[p] * (t - b.tpose_pos[arm_root[p]]))
-                           : t);
+    l.end_parent.push_back(it->second);
   }
-  // Bind frames (canonical coordinates).
-  std::vector<std::vector<int>> kids(n);
-  for (int i = 1; i < n; ++i) kids[parent[i]].push_back(i);
-  std::vector<char> has_part_below(n, 0);
-  for (int i = n - 1; i >= 0; --i) {
-    if (b.part[i] >= 0) has_part_below[i] = 1;
-    if (has_part_below[i] && parent[i] >= 0) has_part_below[parent[i]] = 1;
+  l.part_below.assign(l.n, 0);
+  for (int i = l.n - 1; i >= 0; --i) {
+    if (b->part[i] >= 0) l.part_below[i] = 1;
+    if (l.part_below[i] && l.parent[i] >= 0) l.part_below[l.parent[i]] = 1;
   }
-  // The part whose motion a joint follows: its own, else its nearest
-  // mapped ancestor's; -1 above the pelvis (dummy roots, UE's ik_* bones).
-  b.anchor.assign(n, -1);
-  for (int i = 0; i < n; ++i) {
-    b.anchor[i] = b.part[i] >= 0   ? b.part[i]
-                  : parent[i] >= 0 ? b.anchor[parent[i]]
-                                   : -1;
+  // The part whose motion a joint follows: its own, else its nearest mapped
+  // ancestor's; -1 above the pelvis (dummy roots, UE's ik_* bones).
+  b->anchor.assign(l.n, -1);
+  for (int i = 0; i < l.n; ++i) {
+    b->anchor[i] = b->part[i] >= 0    ? b->part[i]
+                   : l.parent[i] >= 0 ? b->anchor[l.parent[i]]
+                                      : -1;
   }
-  std::vector<Mat> frame(n);
-  std::vector<Vec> bone_dir(n, Vec::UnitY());
-  for (int i = 0; i < n; ++i) {
-    // Joints above the pelvis keep the world's axes in every convention.
-    const bool world = d.frames == Frames::kWorld || b.anchor[i] < 0;
-    // Where the bone points: to the part that continues the chain, else
-    // to a child leading to parts, an end site, any child, or on as the
+  return l;
+}
+
+// T-pose positions from the table; the rest pose turns each arm, from the
+// shoulder joint down, by a_pose_deg about the forward axis.
+void PlaceRest(const Def& d, Layout* l, Built* b) {
+  b->tpose_pos.resize(l->n);
+  l->arm_root.assign(l->n, -1);
+  for (int i = 0; i < l->n; ++i) {
+    const J& j = d.joints[i];
+    const Vec o = Vec(j.x, j.y, j.z) * d.table_cm;
+    const int p = l->parent[i];
+    b->tpose_pos[i] = p < 0 ? o : b->tpose_pos[p] + o;
+    if (b->part[i] == UAR || b->part[i] == UAR + 4) {
+      l->arm_root[i] = i;
+    } else if (p >= 0) {
+      l->arm_root[i] = l->arm_root[p];
+    }
+  }
+  auto lowered = [&](int joint, const Vec& t) {
+    const int root = l->arm_root[joint];
+    if (root < 0 || d.a_pose_deg == 0) return t;
+    const Vec pivot = b->tpose_pos[root];
+    return Vec(pivot + l->lower[joint] * (t - pivot));
+  };
+  l->lower.assign(l->n, Mat::Identity());
+  l->bind.resize(l->n);
+  for (int i = 0; i < l->n; ++i) {
+    if (l->arm_root[i] >= 0) {
+      const double sign = b->part[l->arm_root[i]] == UAR ? -1 : 1;  // left: -Z
+      l->lower[i] = Rz(sign * d.a_pose_deg);
+    }
+    l->bind[i] = lowered(i, b->tpose_pos[i]);
+  }
+  for (std::size_t e = 0; e < d.ends.size(); ++e) {
+    const int p = l->end_parent[e];
+    const Vec t = b->tpose_pos[p] +
+                  Vec(d.ends[e].x, d.ends[e].y, d.ends[e].z) * d.table_cm;
+    l->end_tpose.push_back(t);
+    l->end_bind.push_back(lowered(p, t));
+  }
+}
+
+// Each joint's local axes in the rest pose (columns, canonical axes): the
+// file's world axes for world-aligned conventions and for joints above the
+// pelvis; else the bone axis toward the joint that continues the chain.
+std::vector<Mat> RestFrames(const Def& d, const Layout& l, const Built& b) {
+  std::vector<Mat> frame(l.n);
+  std::vector<Vec> bone_dir(l.n, Vec::UnitY());
+  for (int i = 0; i < l.n; ++i) {
+    // Where the bone points: to the part that continues the chain, else to
+    // a child leading to parts, an end site, any child, or on as the
     // parent's bone did.
     int next = -1;
-    const int p = b.part[i];
-    if (p >= 0) {
-      const auto chain = BodyPartChainChild(PartAt(p));
-      for (int c : kids[i]) {
+    if (b.part[i] >= 0) {
+      const auto chain = BodyPartChainChild(PartAt(b.part[i]));
+      for (int c : l.kids[i]) {
         if (chain && b.part[c] == PartIndex(*chain)) next = c;
       }
     }
-    for (int c : kids[i]) {
-      if (next < 0 && has_part_below[c] && (bind[c] - bind[i]).norm() > 1e-6)
+    for (int c : l.kids[i]) {
+      if (next < 0 && l.part_below[c] &&
+          (l.bind[c] - l.bind[i]).norm() > 1e-6) {
         next = c;
+      }
     }
-    Vec dir = Vec::Zero();
-    if (next >= 0) {
-      dir = bind[next] - bind[i];
-    } else {
-      for (std::size_t e = 0; e < d.ends.size(); ++e) {
-        if (index[d.ends[e].parent] == i &&
-            (end_bind[e] - bind[i]).norm() > 1e-6) {
-          dir = end_bind[e] - bind[i];
-        }
-      }
-      for (int c : kids[i]) {
-        if (dir.norm() == 0 && (bind[c] - bind[i]).norm() > 1e-6)
-          dir = bind[c] - bind[i];
-      }
-      if (dir.norm() == 0)
-        dir = parent[i] >= 0 ? bone_dir[parent[i]] : Vec::UnitY();
+    Vec dir = next >= 0 ? Vec(l.bind[next] - l.bind[i]) : Vec::Zero();
+    for (std::size_t e = 0; e < d.ends.size() && dir.norm() == 0; ++e) {
+      if (l.end_parent[e] == i) dir = l.end_bind[e] - l.bind[i];
+    }
+    for (int c : l.kids[i]) {
+      if (dir.norm() == 0) dir = l.bind[c] - l.bind[i];
+    }
+    if (dir.norm() < 1e-6) {
+      dir = l.parent[i] >= 0 ? bone_dir[l.parent[i]] : Vec::UnitY();
     }
     bone_dir[i] = dir.normalized();
-    if (world) {
+    if (d.frames == Frames::kWorld || b.anchor[i] < 0) {
       frame[i] = b.to_file.transpose();
-    } else {
-      const bool right = BodyPartSide(PartAt(b.anchor[i])) == BodySide::kRight;
-      const Vec axis =
-          d.mirror_right_axis && right ? Vec(-bone_dir[i]) : bone_dir[i];
-      frame[i] =
-          BoneFrame(d.frames, axis, i == b.pelvis ? d.pelvis_hint : d.hint);
+      continue;
     }
+    const bool right = BodyPartSide(PartAt(b.anchor[i])) == BodySide::kRight;
+    const Vec axis =
+        d.mirror_right_axis && right ? Vec(-bone_dir[i]) : bone_dir[i];
+    frame[i] =
+        BoneFrame(d.frames, axis, i == b.pelvis ? d.pelvis_hint : d.hint);
   }
-  // The skeleton: offsets in the parent's local axes and the file's units.
-  for (int i = 0; i < n; ++i) {
+  return frame;
+}
+
+// The BVH skeleton: offsets in the parent's local axes and the file's
+// units, channels and Euler orders.
+void WriteSkeleton(const Def& d, const Layout& l, const std::vector<Mat>& frame,
+                   Built* b) {
+  auto clean = [](Vec v) {
+    for (int k = 0; k < 3; ++k) {
+      if (std::abs(v[k]) < 1e-9) v[k] = 0;
+    }
+    return v;
+  };
+  for (int i = 0; i < l.n; ++i) {
+    const int p = l.parent[i];
     Joint j;
     j.name = d.joints[i].name;
-    j.parent = parent[i];
-    const Vec world = parent[i] < 0 ? bind[i] : Vec(bind[i] - bind[parent[i]]);
-    j.offset = (parent[i] < 0 ? b.to_file * world
-                              : Vec(frame[parent[i]].transpose() * world)) /
-               d.file_cm;
-    for (int k = 0; k < 3; ++k) {
-      if (std::abs(j.offset[k]) < 1e-9) j.offset[k] = 0;
-    }
-    const bool arm = arm_root[i] >= 0;
-    j.rotation_order = parent[i] < 0              ? d.root_order
+    j.parent = p;
+    j.offset =
+        clean((p < 0 ? Vec(b->to_file * l.bind[i])
+                     : Vec(frame[p].transpose() * (l.bind[i] - l.bind[p]))) /
+              d.file_cm);
+    const bool arm = l.arm_root[i] >= 0;
+    j.rotation_order = p < 0                      ? d.root_order
                        : (arm && d.arm_order_set) ? d.arm_order
                                                   : d.order;
-    const bool positions =
-        parent[i] < 0 || d.all_six || (i == b.pelvis && parent[i] >= 0);
-    if (positions) {
+    if (p < 0 || d.all_six || i == b->pelvis) {
       j.channels = {ChannelType::kXposition, ChannelType::kYposition,
                     ChannelType::kZposition};
     }
     for (int axis : EulerAxes(j.rotation_order)) {
       j.channels.push_back(static_cast<ChannelType>(3 + axis));
     }
-    b.skeleton.joints.push_back(j);
+    b->skeleton.joints.push_back(j);
   }
   for (std::size_t e = 0; e < d.ends.size(); ++e) {
-    const int p = index[d.ends[e].parent];
-    Vec o = frame[p].transpose() * (end_bind[e] - bind[p]) / d.file_cm;
-    for (int k = 0; k < 3; ++k) {
-      if (std::abs(o[k]) < 1e-9) o[k] = 0;
-    }
-    b.skeleton.end_sites.push_back({p, o});
+    const int p = l.end_parent[e];
+    b->skeleton.end_sites.push_back(
+        {p, clean(frame[p].transpose() * (l.end_bind[e] - l.bind[p]) /
+                  d.file_cm)});
   }
-  // Keep end sites in depth-first order of their parents (BVH writes them
-  // inside their joint).
+  // End sites in the depth-first order of their joints, as a reader lists
+  // them.
   std::stable_sort(
-      b.skeleton.end_sites.begin(), b.skeleton.end_sites.end(),
-      [](const EndSite& a, const EndSite& c) { return a.parent < c.parent; });
-  // Motion transfer data.
-  b.tpose_frame.resize(n);
-  for (int i = 0; i < n; ++i)
-    b.tpose_frame[i] = lower[i].transpose() * frame[i];
-  b.targets.resize(n);
-  for (int i = 0; i < n; ++i) {
-    for (int c : kids[i]) {
-      // The first part in the child's subtree (breadth first).
-      std::vector<int> queue = {c};
+      b->skeleton.end_sites.begin(), b->skeleton.end_sites.end(),
+      [](const EndSite& x, const EndSite& y) { return x.parent < y.parent; });
+}
+
+// Per joint: unit T-pose vectors to the first part in each child's subtree
+// (children at the joint's own position skipped), and those parts.
+void TransferTargets(const Layout& l, Built* b) {
+  b->targets.resize(l.n);
+  for (int i = 0; i < l.n; ++i) {
+    for (int c : l.kids[i]) {
+      if ((b->tpose_pos[c] - b->tpose_pos[i]).norm() < 1e-9) continue;
+      std::vector<int> queue = {c};  // breadth first
       int found = -1;
       for (std::size_t q = 0; q < queue.size() && found < 0; ++q) {
-        if (b.part[queue[q]] >= 0) {
-          found = queue[q];
-          break;
-        }
-        for (int g : kids[queue[q]]) queue.push_back(g);
+        if (b->part[queue[q]] >= 0) found = queue[q];
+        for (int g : l.kids[queue[q]]) queue.push_back(g);
       }
       if (found < 0) continue;
-      const Vec v = b.tpose_pos[found] - b.tpose_pos[i];
-      if (v.norm() < 1e-6 || (b.tpose_pos[c] - b.tpose_pos[i]).norm() < 1e-9)
-        continue;
-      b.targets[i].push_back({v.normalized(), b.part[found]});
+      const Vec v = b->tpose_pos[found] - b->tpose_pos[i];
+      if (v.norm() >= 1e-6)
+        b->targets[i].push_back({v.normalized(), b->part[found]});
     }
   }
-  // Leg length in the T-pose: thigh -> shin -> foot, and the ankle's height
-  // above the lowest point of the foot.
+}
+
+// Leg length in the T-pose: thigh -> shin -> foot, and the ankle's height
+// above the lowest point under the foot (joints and end sites).
+Result<double> LegLength(const Def& d, const Layout& l, const Built& b) {
   int thigh = -1, shin = -1, foot = -1;
-  for (int i = 0; i < n; ++i) {
+  for (int i = 0; i < l.n; ++i) {
     if (b.part[i] == THI) thigh = i;
     if (b.part[i] == SHI) shin = i;
     if (b.part[i] == FOO) foot = i;
   }
   if (thigh < 0 || shin < 0 || foot < 0 || b.pelvis < 0) {
     return Status(StatusCode::kInternal,
-                  "synth skeleton " + d.name + " has no left leg");
+                  "synth skeleton " + d.name + " has no pelvis or left leg");
   }
+  auto under_foot = [&](int j) {
+    while (j >= 0 && j != foot) j = l.parent[j];
+    return j == foot;
+  };
   double lowest = b.tpose_pos[foot].y();
-  for (int i = foot; i < n; ++i) {
-    int a = i;
-    while (a >= 0 && a != foot) a = parent[a];
-    if (a == foot) lowest = std::min(lowest, b.tpose_pos[i].y());
+  for (int i = 0; i < l.n; ++i) {
+    if (under_foot(i)) lowest = std::min(lowest, b.tpose_pos[i].y());
   }
   for (std::size_t e = 0; e < d.ends.size(); ++e) {
-    int a = index[d.ends[e].parent];
-    while (a >= 0 && a != foot) a = parent[a];
-    if (a == foot) {
-      lowest = std::min(
-          lowest, (b.tpose_pos[index[d.ends[e].parent]] +
-                   Vec(d.ends[e].x, d.ends[e].y, d.ends[e].z) * d.table_cm)
-                      .y());
-    }
+    if (under_foot(l.end_parent[e]))
+      lowest = std::min(lowest, l.end_tpose[e].y());
   }
-  b.leg_cm = (b.tpose_pos[shin] - b.tpose_pos[thigh]).norm() +
-             (b.tpose_pos[foot] - b.tpose_pos[shin]).norm() +
-             (b.tpose_pos[foot].y() - lowest);
+  return (b.tpose_pos[shin] - b.tpose_pos[thigh]).norm() +
+         (b.tpose_pos[foot] - b.tpose_pos[shin]).norm() +
+         (b.tpose_pos[foot].y() - lowest);
+}
+
+Result<Built> Build(const Def& d) {
+  Built b;
+  b.file_cm = d.file_cm;
+  b.root = d.root;
+  // Canonical -> file axes: up and forward as the convention writes them,
+  // left = up x forward.
+  const Vec up = Vec::Unit(d.up_axis);
+  const Vec fwd = Vec::Unit(d.fwd_axis) * d.fwd_sign;
+  b.to_file.col(0) = up.cross(fwd);
+  b.to_file.col(1) = up;
+  b.to_file.col(2) = fwd;
+  Result<Layout> layout = ResolveTree(d, &b);
+  if (!layout.ok()) return layout.status();
+  Layout& l = *layout;
+  PlaceRest(d, &l, &b);
+  const std::vector<Mat> frame = RestFrames(d, l, b);
+  WriteSkeleton(d, l, frame, &b);
+  b.tpose_frame.resize(l.n);
+  for (int i = 0; i < l.n; ++i)
+    b.tpose_frame[i] = l.lower[i].transpose() * frame[i];
+  TransferTargets(l, &b);
+  Result<double> leg = LegLength(d, l, b);
+  if (!leg.ok()) return leg.status();
+  b.leg_cm = *leg;
   return b;
 }
 

@@ -6,6 +6,7 @@
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <set>
 #include <sstream>
 
@@ -122,10 +123,21 @@ std::vector<int> LimbChildren(const Model& m, int j) {
   return out;
 }
 
+// Joints of the subtree under `root` (root included), depth first.
+std::vector<int> Subtree(const Model& m, int root) {
+  std::vector<int> out, stack = {root};
+  while (!stack.empty()) {
+    const int j = stack.back();
+    stack.pop_back();
+    out.push_back(j);
+    for (int c : m.kids[j]) stack.push_back(c);
+  }
+  return out;
+}
+
 bool SubtreeHasJunction(const Model& m, int j) {
-  if (LimbChildren(m, j).size() >= 2) return true;
-  for (int c : m.kids[j]) {
-    if (SubtreeHasJunction(m, c)) return true;
+  for (int x : Subtree(m, j)) {
+    if (LimbChildren(m, x).size() >= 2) return true;
   }
   return false;
 }
@@ -174,8 +186,7 @@ bool InSubtree(const Skeleton& s, int joint, int root) {
 double BranchNameScore(const Model& m, int root,
                        std::initializer_list<Role> roles) {
   double sum = 0;
-  for (int j = root; j < m.nj; ++j) {
-    if (!InSubtree(*m.s, j, root)) continue;
+  for (int j : Subtree(m, root)) {
     for (Role r : roles) sum += m.names[j].role[r];
   }
   return sum;
@@ -300,9 +311,7 @@ Trunk FindTrunk(const Model& m, int pelvis_override) {
 }
 
 double SubtreeSize(const Model& m, int root) {
-  int n = 0;
-  for (int j = root; j < m.nj; ++j) n += InSubtree(*m.s, j, root) ? 1 : 0;
-  return n;
+  return static_cast<double>(Subtree(m, root).size());
 }
 
 // Stage 2: up the spine branch to the joint the arms leave from; picks the
@@ -434,9 +443,15 @@ struct ChainPt {
   bool coincident = false;
 };
 
+// The first points of a limb's main path: every label sits within a dozen
+// joints of the limb's start (clavicle to hand, thigh to toe, with twist and
+// zero-offset joints between), and labelling is quartic in the count.
+constexpr int kMaxChainPoints = 16;
+
 std::vector<ChainPt> ChainPoints(const Model& m, int root) {
   std::vector<ChainPt> pts;
   for (int p : MainPath(m, root)) {
+    if (static_cast<int>(pts.size()) == kMaxChainPoints) break;
     ChainPt c;
     c.point = p;
     c.site = p >= m.nj;
@@ -468,79 +483,107 @@ double NameSay(const Model& m, Role role, const ChainPt& p) {
 
 enum class LimbKind { kArm, kLeg };
 
-ChainLabels LabelLimb(const Model& m, const std::vector<ChainPt>& pts,
-                      LimbKind kind, int attach, const Vec& up) {
-  using namespace skeleton_names;
-  const Role roles[4] = {kind == LimbKind::kArm ? kRoleClavicle : kRoleThigh,
-                         kind == LimbKind::kArm ? kRoleUpperArm : kRoleShin,
-                         kind == LimbKind::kArm ? kRoleForearm : kRoleFoot,
-                         kind == LimbKind::kArm ? kRoleHand : kRoleToe};
-  const bool first_optional = kind == LimbKind::kArm;
-  const int n = static_cast<int>(pts.size());
-  ChainLabels best;
+struct LimbQuery {
+  const Model* m;
+  const std::vector<ChainPt>* pts;
+  LimbKind kind;
+  Role roles[4];
+  int attach;  // the joint the chain hangs from
+  Vec up;
+};
+
+// Score of one labelling (idx[0] may be -1 for an arm: no clavicle), or
+// nullopt when it is not allowed; *names gets the names' say alone.
+std::optional<double> ScoreLabels(const LimbQuery& q, const int (&idx)[4],
+                                  double* names) {
+  const Model& m = *q.m;
+  const std::vector<ChainPt>& pts = *q.pts;
+  const bool arm = q.kind == LimbKind::kArm;
+  double score = 0;
+  *names = 0;
+  for (int k = 0; k < 4; ++k) {
+    if (idx[k] < 0) continue;
+    const ChainPt& p = pts[idx[k]];
+    if (p.site && k < 3) return std::nullopt;  // only hand/toe: an end site
+    const double say = NameSay(m, q.roles[k], p);
+    *names += say;
+    score += kNameWeight * say;
+    if (p.site) score -= 0.3;
+    // A zero-offset joint adds no bone; only a clavicle at the chain's
+    // start (at the spine, like CMU's LeftCollar) is one without its name
+    // saying so.
+    const bool clavicle_start = arm && k == 0 && idx[k] == 0;
+    if (p.coincident && say <= 0 && !clavicle_start) score -= 2;
+  }
+  for (int i = 0; i < idx[3]; ++i) {
+    const bool assigned = i == idx[0] || i == idx[1] || i == idx[2];
+    if (!assigned && !pts[i].skippable) score -= kSkipPenalty;  // passed over
+  }
   auto len = [&](int a, int b) {
     return (m.pos(pts[a].point) - m.pos(pts[b].point)).norm();
   };
-  for (int i0 = first_optional ? -1 : 0; i0 < n; ++i0) {
+  // Past the hand or toe only a short stretch is left (fingers, a toe
+  // tip), never another limb bone.
+  double rest = 0;
+  for (int i = idx[3] + 1; i < static_cast<int>(pts.size()); ++i) {
+    rest += len(i - 1, i);
+  }
+  if (arm) {
+    const double upper = len(idx[1], idx[2]), fore = len(idx[2], idx[3]);
+    if (upper <= 0 || fore <= 0) return std::nullopt;
+    score -= 0.5 * std::abs(std::log(upper / fore / 1.08));
+    if (rest > 1.2 * fore) score -= 1.5;
+    // A clavicle starts near the midline, a shoulder joint well out to the
+    // side (both relative to the upper arm's length).
+    if (idx[0] >= 0) {
+      const Vec off = m.pos(pts[idx[0]].point) - m.pos(q.attach);
+      score += Horizontal(off, q.up).norm() < 0.5 * upper ? 0.5 : -1.0;
+    } else {
+      const Vec off = m.pos(pts[idx[1]].point) - m.pos(q.attach);
+      if (Horizontal(off, q.up).norm() < 0.2 * upper) score -= 1.0;
+    }
+  } else {
+    const double thigh = len(idx[0], idx[1]), shin = len(idx[1], idx[2]);
+    if (thigh <= 0 || shin <= 0) return std::nullopt;
+    const double foot = std::max(len(idx[2], idx[3]), 0.01 * shin);
+    score -= 0.5 * std::abs(std::log(thigh / shin / 1.02));
+    score -= 0.3 * std::abs(std::log(foot / shin / 0.33));
+    if (rest > 0.8 * shin) score -= 1.5;
+  }
+  return score;
+}
+
+// Picks increasing chain points for the four labels (clavicle, upper arm,
+// forearm, hand; or thigh, shin, foot, toe) with the best score: names
+// weighted, then proportions and where a clavicle sits.
+ChainLabels LabelLimb(const Model& m, const std::vector<ChainPt>& pts,
+                      LimbKind kind, int attach, const Vec& up) {
+  using namespace skeleton_names;
+  const bool arm = kind == LimbKind::kArm;
+  const LimbQuery q{
+      &m,
+      &pts,
+      kind,
+      {arm ? kRoleClavicle : kRoleThigh, arm ? kRoleUpperArm : kRoleShin,
+       arm ? kRoleForearm : kRoleFoot, arm ? kRoleHand : kRoleToe},
+      attach,
+      up};
+  const int n = static_cast<int>(pts.size());
+  ChainLabels best;
+  for (int i0 = arm ? -1 : 0; i0 < n; ++i0) {
     for (int i1 = i0 + 1; i1 < n; ++i1) {
       for (int i2 = i1 + 1; i2 < n; ++i2) {
         for (int i3 = i2 + 1; i3 < n; ++i3) {
           const int idx[4] = {i0, i1, i2, i3};
-          double score = 0, names = 0;
-          bool ok = true;
-          for (int k = 0; k < 4 && ok; ++k) {
-            if (idx[k] < 0) continue;
-            const ChainPt& p = pts[idx[k]];
-            if (p.site && k < 3)
-              ok = false;  // only the last may be an end site
-            const double say = NameSay(m, roles[k], p);
-            names += say;
-            score += kNameWeight * say;
-            if (p.site) score -= 0.3;
-            // A zero-offset joint adds no bone; only a clavicle at the
-            // chain's start (at the spine, like CMU's LeftCollar) is one
-            // without its name saying so.
-            const bool clavicle_start =
-                kind == LimbKind::kArm && k == 0 && idx[k] == 0;
-            if (p.coincident && say <= 0 && !clavicle_start) score -= 2;
-          }
-          if (!ok) continue;
-          for (int q = 0; q < i3; ++q) {
-            const bool assigned = q == i0 || q == i1 || q == i2;
-            if (assigned || pts[q].skippable) continue;
-            score -= kSkipPenalty;  // passed over, before or between labels
-          }
-          const double a = len(i1, i2), b = len(i2, i3);
-          if (a <= 0 || b <= 0) continue;
-          // Past the hand or toe only a short stretch is left (fingers, a
-          // toe tip), never another limb bone.
-          double rest = 0;
-          for (int q = i3 + 1; q < n; ++q) rest += len(q - 1, q);
-          if (rest > 1.2 * b) score -= 1.5;
-          if (kind == LimbKind::kArm) {
-            score -= 0.5 * std::abs(std::log(a / b / 1.08));
-            // A clavicle starts near the midline, a shoulder joint well
-            // out to the side (both relative to the upper arm's length).
-            if (i0 >= 0) {
-              const Vec off = m.pos(pts[i0].point) - m.pos(attach);
-              score += Horizontal(off, up).norm() < 0.5 * a ? 0.5 : -1.0;
-            } else {
-              const Vec off = m.pos(pts[i1].point) - m.pos(attach);
-              if (Horizontal(off, up).norm() < 0.2 * a) score -= 1.0;
-            }
-          } else {
-            score -= 0.5 * std::abs(std::log(a / b / 1.02));
-            const double toe = std::max(len(i2, i3), 0.01 * b);
-            score -= 0.3 * std::abs(std::log(toe / b / 0.33));
-          }
-          if (score > best.score) {
-            best.score = score;
-            best.name_total = names;
-            for (int k = 0; k < 4; ++k) {
-              best.idx[k] = idx[k];
-              best.named[k] =
-                  idx[k] >= 0 && NameSay(m, roles[k], pts[idx[k]]) > 0;
-            }
+          double names = 0;
+          const std::optional<double> score = ScoreLabels(q, idx, &names);
+          if (!score || *score <= best.score) continue;
+          best.score = *score;
+          best.name_total = names;
+          for (int k = 0; k < 4; ++k) {
+            best.idx[k] = idx[k];
+            best.named[k] =
+                idx[k] >= 0 && NameSay(m, q.roles[k], pts[idx[k]]) > 0;
           }
         }
       }
@@ -577,156 +620,188 @@ double Dist(const Model& m, int a, int b) {
   return (m.pos(a) - m.pos(b)).norm();
 }
 
-SpineLabels LabelSpine(const Model& m, const Trunk& t) {
-  using namespace skeleton_names;
-  SpineLabels out;
-  std::vector<int> path;  // hips (exclusive) .. chest
-  for (int x = t.chest; x >= 0 && x != t.hips; x = m.s->joints[x].parent) {
-    path.push_back(x);
-  }
-  std::reverse(path.begin(), path.end());
-  const int chest_idx = static_cast<int>(path.size()) - 1;
+// Joints from the hips (exclusive) up to the chest, then on into the head
+// branch; the head branch's end site, if any.
+struct SpinePath {
+  std::vector<int> joints;
+  int chest = -1;  // index of the chest in joints
   int tail_site = -1;
+  int size() const { return static_cast<int>(joints.size()); }
+};
+
+SpinePath BuildSpinePath(const Model& m, const Trunk& t) {
+  SpinePath path;
+  for (int x = t.chest; x >= 0 && x != t.hips; x = m.s->joints[x].parent) {
+    path.joints.push_back(x);
+  }
+  std::reverse(path.joints.begin(), path.joints.end());
+  path.chest = path.size() - 1;
   if (t.head_branch >= 0) {
     for (int p : MainPath(m, t.head_branch)) {
       if (p < m.nj) {
-        path.push_back(p);
+        path.joints.push_back(p);
       } else {
-        tail_site = p;
+        path.tail_site = p;
       }
     }
   }
-  const int n = static_cast<int>(path.size());
-  // Head: the last joint named so; else the last joint of the head branch
-  // once end markers (HeadTop_End, an unnamed joint at the top of a long
-  // last bone) are dropped.
-  int head_idx = -1;
-  for (int i = n - 1; i > chest_idx; --i) {
-    if (m.names[path[i]].role[kRoleHead] > 0) {
-      head_idx = i;
-      out.head_named = true;
+  return path;
+}
+
+// An unnamed last joint that only marks the top of the head (Mixamo's
+// HeadTop_End renamed): a leaf without an end site of its own, at the end
+// of a bone much longer than the one below.
+bool LooksLikeEndMarker(const Model& m, const Trunk& t, const SpinePath& path,
+                        int last) {
+  const int l = path.joints[last];
+  const int p = path.joints[last - 1];
+  if (last <= path.chest + 1 || m.names[l].any_role() || !m.kids[l].empty()) {
+    return false;
+  }
+  double site_len = 0;
+  for (int e : m.sites[l]) {
+    site_len = std::max(site_len, m.s->end_sites[e].offset.norm());
+  }
+  int below = t.hips;  // the nearest point under p that is not at p
+  for (int k = last - 2; k >= 0; --k) {
+    if (Dist(m, path.joints[k], p) > 0) {
+      below = path.joints[k];
       break;
     }
   }
-  int last = n - 1;
-  while (head_idx < 0 && last > chest_idx && m.names[path[last]].flagged()) {
-    out.skipped.push_back({path[last], m.names[path[last]].flag_reason()});
+  const double last_bone = Dist(m, l, p);
+  return site_len <= 0.3 * last_bone && last_bone > 1.4 * Dist(m, p, below);
+}
+
+// The head: the last joint named so; else the last joint of the head
+// branch once end markers are dropped; else the chest's end site. Returns
+// its index in the path (-1 when it is an end site or missing).
+int FindHead(const Model& m, const Trunk& t, const SpinePath& path,
+             SpineLabels* out) {
+  using namespace skeleton_names;
+  for (int i = path.size() - 1; i > path.chest; --i) {
+    if (m.names[path.joints[i]].role[kRoleHead] > 0) {
+      out->head = path.joints[i];
+      out->head_named = true;
+      return i;
+    }
+  }
+  int last = path.size() - 1;
+  while (last > path.chest && m.names[path.joints[last]].flagged()) {
+    out->skipped.push_back(
+        {path.joints[last], m.names[path.joints[last]].flag_reason()});
     --last;
   }
-  if (head_idx < 0 && last > chest_idx) {
-    const int l = path[last];
-    const int p = path[last - 1];
-    double site_len = 0;
-    for (int e : m.sites[l]) {
-      site_len = std::max(site_len, m.s->end_sites[e].offset.norm());
-    }
-    // The bone below p: to the nearest point under it that is not at p.
-    int gp = t.hips;
-    for (int k = last - 2; k >= 0; --k) {
-      if (Dist(m, path[k], p) > 0) {
-        gp = path[k];
-        break;
-      }
-    }
-    const double last_bone = Dist(m, l, p);
-    const double prev_bone = Dist(m, p, gp);
-    if (last > chest_idx + 1 && !m.names[l].any_role() && m.kids[l].empty() &&
-        site_len <= 0.3 * last_bone && last_bone > 1.4 * prev_bone) {
-      out.skipped.push_back({l, "end joint"});
-      --last;
-    }
-    head_idx = last;
+  if (last > path.chest && LooksLikeEndMarker(m, t, path, last)) {
+    out->skipped.push_back({path.joints[last], "end joint"});
+    --last;
   }
-  if (head_idx > chest_idx) {
-    out.head = path[head_idx];
-  } else if (tail_site >= 0 && t.head_branch >= 0) {
-    out.head = tail_site;
-  } else {
-    int site = -1;
-    for (int e : m.sites[t.chest]) {
-      if (site < 0 || m.s->end_sites[e].offset.norm() >
-                          m.s->end_sites[site].offset.norm()) {
-        site = e;
-      }
-    }
-    if (site >= 0) out.head = m.nj + site;
+  if (last > path.chest) {
+    out->head = path.joints[last];
+    return last;
   }
-  const int head_limit = head_idx > chest_idx ? head_idx : n;
-  // Neck: the lowest joint named so with an offset of its own (CMU's
-  // zero-offset "lowerneck" and PFNN's "Neck" give way to the next); else
-  // the first joint above the chest.
-  int neck_idx = -1;
+  if (path.tail_site >= 0 && t.head_branch >= 0) {
+    out->head = path.tail_site;
+    return -1;
+  }
+  int site = -1;
+  for (int e : m.sites[t.chest]) {
+    if (site < 0 ||
+        m.s->end_sites[e].offset.norm() > m.s->end_sites[site].offset.norm()) {
+      site = e;
+    }
+  }
+  if (site >= 0) out->head = m.nj + site;
+  return -1;
+}
+
+// The neck: the lowest joint below the head named so with an offset of its
+// own (CMU's zero-offset "lowerneck" and PFNN's "Neck" give way to the
+// next); else the first joint above the chest; -1 for none.
+int FindNeck(const Model& m, const SpinePath& path, int head_limit,
+             SpineLabels* out) {
+  using namespace skeleton_names;
   for (int i = 0; i < head_limit; ++i) {
-    if (m.names[path[i]].role[kRoleNeck] > 0 && !m.coincident[path[i]]) {
-      neck_idx = i;
-      out.neck_named = true;
-      break;
+    const int j = path.joints[i];
+    if (m.names[j].role[kRoleNeck] > 0 && !m.coincident[j]) {
+      out->neck = j;
+      out->neck_named = true;
+      return i;
     }
   }
-  if (neck_idx < 0) {
-    for (int i = chest_idx + 1; i < head_limit; ++i) {
-      if (m.counted(path[i])) {
-        neck_idx = i;
-        break;
-      }
+  for (int i = path.chest + 1; i < head_limit; ++i) {
+    if (m.counted(path.joints[i])) {
+      out->neck = path.joints[i];
+      return i;
     }
   }
-  if (neck_idx >= 0) out.neck = path[neck_idx];
-  // Spine: joints below the neck (or up to the chest), with offsets of
+  return -1;
+}
+
+// Lowest and highest of the candidates; spine_mid the one nearest the
+// canonical fraction of the way up (by length along the chain).
+std::vector<int> PickSpine(const Model& m, const std::vector<int>& cands,
+                           SpineLabels* out) {
+  if (cands.size() <= 2) return cands;
+  std::vector<double> arc(cands.size(), 0);
+  for (std::size_t i = 1; i < cands.size(); ++i) {
+    arc[i] = arc[i - 1] + Dist(m, cands[i], cands[i - 1]);
+  }
+  const double want =
+      RestFractionBetween(P::kSpineMid, P::kSpineLower, P::kSpineUpper);
+  std::size_t mid = 1;
+  for (std::size_t i = 1; i + 1 < cands.size(); ++i) {
+    if (std::abs(arc[i] / arc.back() - want) <
+        std::abs(arc[mid] / arc.back() - want)) {
+      mid = i;
+    }
+  }
+  for (std::size_t i = 1; i + 1 < cands.size(); ++i) {
+    if (i != mid) {
+      out->skipped.push_back({cands[i], "spine joint between mapped parts"});
+    }
+  }
+  return {cands.front(), cands[mid], cands.back()};
+}
+
+// The spine (1-3 joints), neck and head along hips -> chest -> head.
+SpineLabels LabelSpine(const Model& m, const Trunk& t) {
+  using namespace skeleton_names;
+  SpineLabels out;
+  const SpinePath path = BuildSpinePath(m, t);
+  const int head_idx = FindHead(m, t, path, &out);
+  const int head_limit = head_idx > path.chest ? head_idx : path.size();
+  const int neck_idx = FindNeck(m, path, head_limit, &out);
+  // Spine candidates: below the neck (or up to the chest), with offsets of
   // their own, not named neck or head.
-  const int spine_end = neck_idx >= 0 ? neck_idx : chest_idx + 1;
+  const int spine_end = neck_idx >= 0 ? neck_idx : path.chest + 1;
   std::vector<int> cands;
   for (int i = 0; i < spine_end; ++i) {
-    const int j = path[i];
+    const int j = path.joints[i];
     if (m.coincident[j]) {
       out.skipped.push_back({j, "zero offset"});
-      continue;
-    }
-    if (m.names[j].flagged()) {
+    } else if (m.names[j].flagged()) {
       out.skipped.push_back({j, m.names[j].flag_reason()});
-      continue;
-    }
-    if (m.names[j].role[kRoleNeck] > 0 || m.names[j].role[kRoleHead] > 0) {
+    } else if (m.names[j].role[kRoleNeck] > 0 ||
+               m.names[j].role[kRoleHead] > 0) {
       out.skipped.push_back({j, "neck joint between mapped parts"});
-      continue;
+    } else {
+      cands.push_back(j);
     }
-    cands.push_back(j);
   }
   for (int i = spine_end; i < head_limit; ++i) {
     if (i != neck_idx) {
-      out.skipped.push_back({path[i], m.coincident[path[i]]
-                                          ? "zero offset"
-                                          : "neck joint between mapped parts"});
+      out.skipped.push_back(
+          {path.joints[i], m.coincident[path.joints[i]]
+                               ? "zero offset"
+                               : "neck joint between mapped parts"});
     }
   }
   if (cands.empty()) {
     out.error = "no spine joint between the hips and the arms";
     return out;
   }
-  if (cands.size() <= 2) {
-    out.spine = cands;
-  } else {
-    // Lowest and highest; spine_mid the one nearest the canonical fraction
-    // of the way up (by length along the chain).
-    std::vector<double> arc(cands.size(), 0);
-    for (std::size_t i = 1; i < cands.size(); ++i) {
-      arc[i] = arc[i - 1] + Dist(m, cands[i], cands[i - 1]);
-    }
-    const double want =
-        RestFractionBetween(P::kSpineMid, P::kSpineLower, P::kSpineUpper);
-    std::size_t mid = 1;
-    for (std::size_t i = 1; i + 1 < cands.size(); ++i) {
-      if (std::abs(arc[i] / arc.back() - want) <
-          std::abs(arc[mid] / arc.back() - want)) {
-        mid = i;
-      }
-    }
-    out.spine = {cands.front(), cands[mid], cands.back()};
-    for (std::size_t i = 1; i + 1 < cands.size(); ++i) {
-      if (i != mid)
-        out.skipped.push_back({cands[i], "spine joint between mapped parts"});
-    }
-  }
+  out.spine = PickSpine(m, cands, &out);
   for (int j : out.spine) {
     out.spine_named.push_back(m.names[j].role[kRoleSpine] > 0 ||
                               m.names[j].role[kRolePelvis] > 0);
@@ -955,10 +1030,6 @@ double UnitsFromLegLength(double leg) {
   return best_err < std::log(1.6) ? best : 0;
 }
 
-int FindPoint(const Skeleton& s, const std::string& name) {
-  return s.FindJoint(name);
-}
-
 // A quadruped in its rest pose: spine horizontal, and the limbs leaving the
 // chest point down like the legs (a humanoid's arms do so only when the
 // spine stands above the legs, which ChoosePose would have called standing).
@@ -1159,6 +1230,281 @@ void FinishMapping(const Model& m, const Pose& pose, const Motion* motion,
   map->convention = GuessConvention(m);
 }
 
+// ---------------------------------------------------------------------------
+// The stages of MapSkeleton, in order, sharing what they find.
+struct Analysis {
+  Model m;
+  Trunk t;
+  SpineLabels spine;
+  Limb legs[2], arms[2];
+  Pose pose;
+  bool legs_sided = false, arms_sided = false;
+  Check check;
+  std::vector<std::string> problems;  // why parts may end up missing
+
+  void Problem(const std::string& p) {
+    if (!p.empty() &&
+        std::find(problems.begin(), problems.end(), p) == problems.end()) {
+      problems.push_back(p);
+    }
+  }
+};
+
+// Override joint names to joints; a name the skeleton lacks is the user's
+// mistake, reported with the file before anything else.
+Result<std::vector<std::pair<BodyPart, int>>> ResolveOverrides(
+    const Skeleton& skeleton, const SkeletonMapOverride& o) {
+  std::vector<std::pair<BodyPart, int>> out;
+  for (const auto& [part, name] : o.parts) {
+    const int j = skeleton.FindJoint(name);
+    if (j < 0) {
+      return InvalidArgument(
+          o.source + ": part '" + std::string(BodyPartName(part)) +
+          "' names joint '" + name + "', which the skeleton does not have");
+    }
+    out.push_back({part, j});
+  }
+  return out;
+}
+
+// Stages 1-3: hips, legs, spine and arms; the spine's labels; the pose to
+// read geometry from.
+void FindStructure(Analysis* a, int pelvis_override, const Motion* motion) {
+  const Model& m = a->m;
+  a->t = FindTrunk(m, pelvis_override);
+  a->Problem(a->t.error);
+  if (a->t.spine >= 0) {
+    FindArms(m, &a->t);
+    if (a->t.chest < 0) a->Problem(a->t.error);
+  }
+  for (int i = 0; i < 2; ++i) {
+    if (a->t.legs[i] >= 0) a->legs[i].pts = ChainPoints(m, a->t.legs[i]);
+    if (a->t.arms[i] >= 0) a->arms[i].pts = ChainPoints(m, a->t.arms[i]);
+    a->legs[i].root = a->t.legs[i];
+    a->arms[i].root = a->t.arms[i];
+  }
+  if (a->t.chest >= 0) {
+    a->spine = LabelSpine(m, a->t);
+    a->Problem(a->spine.error);
+  }
+  if (a->t.hips >= 0 && a->spine.head >= 0 && !a->legs[0].pts.empty() &&
+      !a->legs[1].pts.empty()) {
+    a->pose =
+        ChoosePose(&a->m, motion, a->t.hips, a->spine.head,
+                   a->legs[0].pts.back().point, a->legs[1].pts.back().point);
+  }
+}
+
+// Stage 4: each chain's labels; chains whose names contradict an arm or a
+// leg, animal limbs and a quadruped's front legs are refused.
+void LabelLimbs(Analysis* a) {
+  const Model& m = a->m;
+  for (int i = 0; i < 2; ++i) {
+    for (Limb* l : {&a->legs[i], &a->arms[i]}) {
+      if (l->pts.size() < 4) continue;
+      const bool arm = l == &a->arms[i];
+      l->labels = LabelLimb(m, l->pts, arm ? LimbKind::kArm : LimbKind::kLeg,
+                            arm ? a->t.chest : a->t.hips, a->pose.up);
+      l->usable = l->labels.idx[1] >= 0;
+      l->name_side = NameSide(m, l->pts);
+      const std::string& root = m.s->joints[l->root].name;
+      if (l->usable && l->labels.name_total < 0) {
+        a->Problem("the chain from '" + root + "' is named unlike " +
+                   (arm ? "an arm" : "a leg"));
+        l->usable = false;
+      }
+      for (const ChainPt& p : l->pts) {
+        if (l->usable && !p.site && m.names[p.point].animal) {
+          a->Problem("the chain from '" + root +
+                     "' is named like an animal's limb");
+          l->usable = false;
+        }
+      }
+    }
+  }
+  if (a->arms[0].usable && a->arms[1].usable && a->legs[0].usable &&
+      a->legs[1].usable && !a->pose.standing &&
+      LooksQuadruped(m, a->t, a->arms, a->legs)) {
+    a->Problem(
+        "the spine is horizontal and the limbs leaving the chest point down "
+        "like the legs: not a humanoid (a quadruped?)");
+    a->arms[0].usable = a->arms[1].usable = false;
+  }
+}
+
+// Stage 5: which leg and which arm is the left one.
+void DecideSides(Analysis* a, const Motion* motion) {
+  const Model& m = a->m;
+  Vec left = Vec::Zero();
+  bool geometry = false;
+  if (a->t.hips >= 0) {
+    const Vec fwd = FacingDirection(m, a->legs, a->pose.up, motion);
+    if (fwd.norm() > 0.5 && a->pose.standing) {
+      left = a->pose.up.cross(fwd).normalized();
+      geometry = true;
+    }
+  }
+  double leg_scale = 0;
+  for (Limb* l : {&a->legs[0], &a->legs[1], &a->arms[0], &a->arms[1]}) {
+    if (!l->usable) continue;
+    const bool arm = l == &a->arms[0] || l == &a->arms[1];
+    double lat = 0;
+    for (int k = arm ? 1 : 0; k < (arm ? 4 : 3); ++k) {
+      lat +=
+          (m.pos(l->pts[l->labels.idx[k]].point) - m.pos(a->t.hips)).dot(left);
+    }
+    l->lateral = lat / 3;
+    if (!arm) {
+      leg_scale += Dist(m, l->pts[l->labels.idx[0]].point,
+                        l->pts[l->labels.idx[2]].point);
+    }
+  }
+  std::string error;
+  if (a->legs[0].usable && a->legs[1].usable) {
+    a->legs_sided = AssignSides(m, a->legs, "legs", geometry, 0.05 * leg_scale,
+                                &a->check, &error);
+    if (!a->legs_sided) a->Problem(error);
+  }
+  if (a->arms[0].usable && a->arms[1].usable) {
+    a->arms_sided = AssignSides(m, a->arms, "arms", geometry, 0.05 * leg_scale,
+                                &a->check, &error);
+    if (!a->arms_sided) a->Problem(error);
+  }
+  // A lone leg or arm: its names or the pose say which side it is on.
+  for (Limb* pair : {a->legs, a->arms}) {
+    for (int i = 0; i < 2; ++i) {
+      if (!pair[i].usable || pair[1 - i].usable) continue;
+      if (pair[i].name_side == Side::kRight ||
+          (pair[i].name_side == Side::kNone && geometry &&
+           pair[i].lateral < 0)) {
+        std::swap(pair[0], pair[1]);
+      }
+      (pair == a->legs ? a->legs_sided : a->arms_sided) = true;
+      break;
+    }
+  }
+}
+
+// Stage 6: the parts found, each with its method and confidence.
+SkeletonMapping FillParts(Analysis* a) {
+  using namespace skeleton_names;
+  const Model& m = a->m;
+  SkeletonMapping map;
+  map.num_joints = m.nj;
+  if (a->t.hips >= 0) {
+    const bool named = m.names[a->t.hips].role[kRolePelvis] > 0;
+    SetPart(&map, P::kPelvis, a->t.hips, named ? "name" : "topology",
+            named ? 1.0 : 0.8);
+  }
+  const SpineLabels& spine = a->spine;
+  const int ns = static_cast<int>(spine.spine.size());
+  static const BodyPart kSpines[3][3] = {
+      {P::kSpineUpper},
+      {P::kSpineLower, P::kSpineUpper},
+      {P::kSpineLower, P::kSpineMid, P::kSpineUpper}};
+  for (int i = 0; i < ns; ++i) {
+    const bool named = spine.spine_named[i];
+    SetPart(&map, kSpines[ns - 1][i], spine.spine[i],
+            named ? "name" : "topology", named ? 1.0 : 0.8);
+  }
+  if (spine.neck >= 0) {
+    SetPart(&map, P::kNeck, spine.neck, spine.neck_named ? "name" : "topology",
+            spine.neck_named ? 1.0 : 0.8);
+  }
+  if (spine.head >= 0) {
+    const bool site = spine.head >= m.nj;
+    SetPart(&map, P::kHead, spine.head, spine.head_named ? "name" : "topology",
+            spine.head_named ? 1.0
+            : site           ? 0.75
+                             : 0.8);
+    if (site) {
+      a->check.warnings.push_back(
+          "no head joint: the head is the end site of '" +
+          PointName(*m.s, spine.head) + "'");
+    }
+  }
+  auto fill_limb = [&](const Limb& l, const BodyPart(&parts)[4], bool arm) {
+    if (!l.usable) return;
+    for (int k = 0; k < 4; ++k) {
+      if (l.labels.idx[k] < 0) continue;
+      const ChainPt& p = l.pts[l.labels.idx[k]];
+      if (l.labels.named[k] && !l.by_geometry) {
+        const float say = m.names[p.point].role[static_cast<Role>(
+            arm ? kRoleClavicle + k : kRoleThigh + k)];
+        SetPart(&map, parts[k], p.point, "name",
+                PartScoreForMethod("name", say < 0.9f));
+      } else if (p.site) {
+        SetPart(&map, parts[k], p.point, "topology", 0.75);
+      } else if (l.by_geometry || (arm && k == 0)) {
+        SetPart(&map, parts[k], p.point, "geometry",
+                PartScoreForMethod("geometry", false));
+      } else {
+        SetPart(&map, parts[k], p.point, "topology",
+                PartScoreForMethod("topology", false));
+      }
+    }
+  };
+  if (a->legs_sided) {
+    fill_limb(a->legs[0], kLegParts[0], false);
+    fill_limb(a->legs[1], kLegParts[1], false);
+  }
+  if (a->arms_sided) {
+    fill_limb(a->arms[0], kArmParts[0], true);
+    fill_limb(a->arms[1], kArmParts[1], true);
+  }
+  return map;
+}
+
+// Overrides win over everything they name; a joint they take is released
+// by any other part that had it, with a warning.
+void ApplyOverrides(const std::vector<std::pair<BodyPart, int>>& overrides,
+                    const Skeleton& skeleton, SkeletonMapping* map) {
+  for (const auto& [part, j] : overrides) {
+    for (BodyPart other : AllBodyParts()) {
+      PartSource& o = map->parts[PartIndex(other)];
+      if (other != part && (o.joint == j || o.blend_joint == j) &&
+          o.method != "override") {
+        map->warnings.push_back(std::string(BodyPartName(other)) + " gave '" +
+                                skeleton.joints[j].name +
+                                "' up to the override of " +
+                                std::string(BodyPartName(part)));
+        o = PartSource();
+      }
+    }
+    SetPart(map, part, j, "override", 1.0);
+  }
+}
+
+// The parts that may be interpolated, when missing, between their mapped
+// neighbours.
+void InterpolateMissing(SkeletonMapping* map) {
+  Interpolate(map, P::kSpineLower, P::kPelvis, P::kSpineUpper);
+  if (map->parts[PartIndex(P::kSpineLower)].blend_joint >= 0) {
+    Interpolate(map, P::kSpineMid, P::kPelvis, P::kSpineUpper);
+  } else {
+    Interpolate(map, P::kSpineMid, P::kSpineLower, P::kSpineUpper);
+  }
+  Interpolate(map, P::kNeck, P::kSpineUpper, P::kHead);
+  Interpolate(map, P::kClavicleL, P::kSpineUpper, P::kUpperArmL);
+  Interpolate(map, P::kClavicleR, P::kSpineUpper, P::kUpperArmR);
+}
+
+Status MissingPartsError(const SkeletonMapping& map,
+                         const std::vector<std::string>& problems) {
+  std::string missing;
+  for (BodyPart part : AllBodyParts()) {
+    if (map.parts[PartIndex(part)].joint < 0) {
+      missing +=
+          (missing.empty() ? "" : ", ") + std::string(BodyPartName(part));
+    }
+  }
+  std::string why;
+  for (const std::string& p : problems) why += "; " + p;
+  return InvalidArgument(
+      "cannot map the skeleton onto the canonical body: missing parts " +
+      missing + why + " (map them with --skeleton-map FILE.json)");
+}
+
 }  // namespace
 
 bool SkeletonMapping::complete() const {
@@ -1241,269 +1587,33 @@ Result<SkeletonMapping> MapSkeleton(const Motion& motion, MapOptions options) {
 
 Result<SkeletonMapping> MapSkeleton(const Skeleton& skeleton,
                                     const MapOptions& options) {
-  using namespace skeleton_names;
   if (skeleton.num_joints() == 0) {
     return InvalidArgument("cannot map a skeleton without joints");
   }
-  // The override's joints first: a name the skeleton lacks is the user's
-  // mistake, reported before anything else.
-  std::vector<std::pair<BodyPart, int>> overrides;
-  for (const auto& [part, name] : options.override_map.parts) {
-    const int j = FindPoint(skeleton, name);
-    if (j < 0) {
-      return InvalidArgument(options.override_map.source + ": part '" +
-                             std::string(BodyPartName(part)) +
-                             "' names joint '" + name +
-                             "', which the skeleton does not have");
-    }
-    overrides.push_back({part, j});
-  }
+  Result<std::vector<std::pair<BodyPart, int>>> overrides =
+      ResolveOverrides(skeleton, options.override_map);
+  if (!overrides.ok()) return overrides.status();
   const Motion* motion = options.motion;
   if (motion != nullptr && motion->num_joints() != skeleton.num_joints()) {
-    motion = nullptr;
+    motion = nullptr;  // not this skeleton's frames
   }
-
-  Model m = BuildModel(skeleton);
-  SkeletonMapping map;
-  map.num_joints = m.nj;
-  Check check;
-  std::vector<std::string> problems;
   int pelvis_override = -1;
-  for (const auto& [part, j] : overrides) {
+  for (const auto& [part, j] : *overrides) {
     if (part == P::kPelvis) pelvis_override = j;
   }
 
-  // Stage 1-2: trunk, arms.
-  Trunk t = FindTrunk(m, pelvis_override);
-  if (!t.error.empty()) problems.push_back(t.error);
-  if (t.spine >= 0) {
-    FindArms(m, &t);
-    if (t.chest < 0 && !t.error.empty() &&
-        std::find(problems.begin(), problems.end(), t.error) ==
-            problems.end()) {
-      problems.push_back(t.error);
-    }
-  }
-  // Stage 3: the pose geometry is read from.
-  Limb legs[2], arms[2];
-  for (int i = 0; i < 2; ++i) {
-    if (t.legs[i] >= 0) legs[i].pts = ChainPoints(m, t.legs[i]);
-    if (t.arms[i] >= 0) arms[i].pts = ChainPoints(m, t.arms[i]);
-    legs[i].root = t.legs[i];
-    arms[i].root = t.arms[i];
-  }
-  SpineLabels spine;
-  if (t.chest >= 0) {
-    spine = LabelSpine(m, t);
-    if (!spine.error.empty()) problems.push_back(spine.error);
-  }
-  Pose pose;
-  if (t.hips >= 0 && spine.head >= 0 && !legs[0].pts.empty() &&
-      !legs[1].pts.empty()) {
-    pose = ChoosePose(&m, motion, t.hips, spine.head, legs[0].pts.back().point,
-                      legs[1].pts.back().point);
-  }
-  // Stage 4: label the limbs.
-  for (int i = 0; i < 2; ++i) {
-    for (Limb* l : {&legs[i], &arms[i]}) {
-      if (l->pts.size() < 4) continue;
-      const bool arm = l == &arms[i];
-      l->labels = LabelLimb(m, l->pts, arm ? LimbKind::kArm : LimbKind::kLeg,
-                            arm ? t.chest : t.hips, pose.up);
-      l->usable = l->labels.idx[1] >= 0;
-      if (l->usable && l->labels.name_total < 0) {
-        problems.push_back("the chain from '" + skeleton.joints[l->root].name +
-                           "' is named unlike " + (arm ? "an arm" : "a leg"));
-        l->usable = false;
-      }
-      l->name_side = NameSide(m, l->pts);
-      // Quadruped limbs: front/hind legs, paws, hooves.
-      for (const ChainPt& p : l->pts) {
-        if (!p.site && m.names[p.point].animal && l->usable) {
-          problems.push_back("the chain from '" +
-                             skeleton.joints[l->root].name +
-                             "' is named like an animal's limb");
-          l->usable = false;
-        }
-      }
-    }
-  }
-  if (arms[0].usable && arms[1].usable && legs[0].usable && legs[1].usable &&
-      !pose.standing && LooksQuadruped(m, t, arms, legs)) {
-    problems.push_back(
-        "the spine is horizontal and the limbs leaving the chest point down "
-        "like the legs: not a humanoid (a quadruped?)");
-    arms[0].usable = arms[1].usable = false;
-  }
-  // Stage 5: sides.
-  Vec left = Vec::Zero();
-  bool geometry = false;
-  if (t.hips >= 0) {
-    const Vec fwd = FacingDirection(m, legs, pose.up, motion);
-    if (fwd.norm() > 0.5 && pose.standing) {
-      left = pose.up.cross(fwd).normalized();
-      geometry = true;
-    }
-  }
-  double leg_scale = 0;
-  for (Limb* l : {&legs[0], &legs[1], &arms[0], &arms[1]}) {
-    if (!l->usable) continue;
-    const bool arm = l == &arms[0] || l == &arms[1];
-    double lat = 0;
-    int count = 0;
-    for (int k = arm ? 1 : 0; k < (arm ? 4 : 3); ++k) {
-      lat += (m.pos(l->pts[l->labels.idx[k]].point) - m.pos(t.hips)).dot(left);
-      ++count;
-    }
-    l->lateral = lat / count;
-    if (!arm) {
-      leg_scale += Dist(m, l->pts[l->labels.idx[0]].point,
-                        l->pts[l->labels.idx[2]].point);
-    }
-  }
-  std::string side_error;
-  bool arms_sided = false, legs_sided = false;
-  if (legs[0].usable && legs[1].usable) {
-    legs_sided = AssignSides(m, legs, "legs", geometry, 0.05 * leg_scale,
-                             &check, &side_error);
-    if (!legs_sided) problems.push_back(side_error);
-  }
-  if (arms[0].usable && arms[1].usable) {
-    arms_sided = AssignSides(m, arms, "arms", geometry, 0.05 * leg_scale,
-                             &check, &side_error);
-    if (!arms_sided) problems.push_back(side_error);
-  }
-  // A lone leg or arm: its names or the pose say which side it is.
-  for (Limb* pair : {legs, arms}) {
-    for (int i = 0; i < 2; ++i) {
-      if (!pair[i].usable || pair[1 - i].usable) continue;
-      if (pair[i].name_side == Side::kRight ||
-          (pair[i].name_side == Side::kNone && geometry &&
-           pair[i].lateral < 0)) {
-        std::swap(pair[0], pair[1]);
-      }
-      if (pair == legs)
-        legs_sided = true;
-      else
-        arms_sided = true;
-      break;
-    }
-  }
-
-  // Stage 6: fill the parts.
-  if (t.hips >= 0) {
-    SetPart(&map, P::kPelvis, t.hips,
-            m.names[t.hips].role[kRolePelvis] > 0 ? "name" : "topology",
-            m.names[t.hips].role[kRolePelvis] > 0 ? 1.0 : 0.8);
-  }
-  const int ns = static_cast<int>(spine.spine.size());
-  const BodyPart spine_parts_1[] = {P::kSpineUpper};
-  const BodyPart spine_parts_2[] = {P::kSpineLower, P::kSpineUpper};
-  const BodyPart spine_parts_3[] = {P::kSpineLower, P::kSpineMid,
-                                    P::kSpineUpper};
-  const BodyPart* sp = ns == 1   ? spine_parts_1
-                       : ns == 2 ? spine_parts_2
-                                 : spine_parts_3;
-  for (int i = 0; i < ns; ++i) {
-    const bool named = spine.spine_named[i];
-    SetPart(&map, sp[i], spine.spine[i], named ? "name" : "topology",
-            named ? 1.0 : 0.8);
-  }
-  if (spine.neck >= 0) {
-    SetPart(&map, P::kNeck, spine.neck, spine.neck_named ? "name" : "topology",
-            spine.neck_named ? 1.0 : 0.8);
-  }
-  if (spine.head >= 0) {
-    const bool site = spine.head >= m.nj;
-    SetPart(&map, P::kHead, spine.head, spine.head_named ? "name" : "topology",
-            spine.head_named ? 1.0
-            : site           ? 0.75
-                             : 0.8);
-    if (site) {
-      check.warnings.push_back("no head joint: the head is the end site of '" +
-                               PointName(skeleton, spine.head) + "'");
-    }
-  }
-  auto fill_limb = [&](const Limb& l, const BodyPart(&parts)[4], bool arm) {
-    if (!l.usable) return;
-    for (int k = 0; k < 4; ++k) {
-      if (l.labels.idx[k] < 0) continue;
-      const ChainPt& p = l.pts[l.labels.idx[k]];
-      std::string method;
-      double conf;
-      if (l.labels.named[k] && !l.by_geometry) {
-        const float say = m.names[p.point].role[static_cast<Role>(
-            arm ? kRoleClavicle + k : kRoleThigh + k)];
-        method = "name";
-        conf = PartScoreForMethod(method, say < 0.9f);
-      } else if (p.site) {
-        method = "topology";
-        conf = 0.75;
-      } else if (l.by_geometry || (arm && k == 0)) {
-        method = "geometry";
-        conf = PartScoreForMethod(method, false);
-      } else {
-        method = "topology";
-        conf = PartScoreForMethod(method, false);
-      }
-      SetPart(&map, parts[k], p.point, method, conf);
-    }
-  };
-  if (legs_sided) {
-    fill_limb(legs[0], kLegParts[0], false);
-    fill_limb(legs[1], kLegParts[1], false);
-  }
-  if (arms_sided) {
-    fill_limb(arms[0], kArmParts[0], true);
-    fill_limb(arms[1], kArmParts[1], true);
-  }
-
-  // Overrides win over everything they name; a joint they take is released
-  // by any other part that had it.
-  for (const auto& [part, j] : overrides) {
-    for (BodyPart other : AllBodyParts()) {
-      PartSource& o = map.parts[PartIndex(other)];
-      if (other != part && (o.joint == j || o.blend_joint == j) &&
-          o.method != "override") {
-        map.warnings.push_back(std::string(BodyPartName(other)) + " gave '" +
-                               skeleton.joints[j].name +
-                               "' up to the override of " +
-                               std::string(BodyPartName(part)));
-        o = PartSource();
-      }
-    }
-    SetPart(&map, part, j, "override", 1.0);
-  }
-
-  // Interpolated parts: between their mapped neighbours.
-  Interpolate(&map, P::kSpineLower, P::kPelvis, P::kSpineUpper);
-  if (map.parts[PartIndex(P::kSpineLower)].blend_joint >= 0) {
-    Interpolate(&map, P::kSpineMid, P::kPelvis, P::kSpineUpper);
-  } else {
-    Interpolate(&map, P::kSpineMid, P::kSpineLower, P::kSpineUpper);
-  }
-  Interpolate(&map, P::kNeck, P::kSpineUpper, P::kHead);
-  Interpolate(&map, P::kClavicleL, P::kSpineUpper, P::kUpperArmL);
-  Interpolate(&map, P::kClavicleR, P::kSpineUpper, P::kUpperArmR);
-
-  if (!map.complete()) {
-    std::string missing;
-    for (BodyPart part : AllBodyParts()) {
-      if (map.parts[PartIndex(part)].joint < 0) {
-        missing +=
-            (missing.empty() ? "" : ", ") + std::string(BodyPartName(part));
-      }
-    }
-    std::string why;
-    for (const std::string& p : problems) why += "; " + p;
-    return InvalidArgument(
-        "cannot map the skeleton onto the canonical body: "
-        "missing parts " +
-        missing + why + " (map them with --skeleton-map FILE.json)");
-  }
-  for (const std::string& p : problems) check.Fail(p);
-  map.skipped = SkippedJoints(m, t, spine, legs, arms, map);
-  FinishMapping(m, pose, motion, &check, &map);
+  Analysis a;
+  a.m = BuildModel(skeleton);
+  FindStructure(&a, pelvis_override, motion);
+  LabelLimbs(&a);
+  DecideSides(&a, motion);
+  SkeletonMapping map = FillParts(&a);
+  ApplyOverrides(*overrides, skeleton, &map);
+  InterpolateMissing(&map);
+  if (!map.complete()) return MissingPartsError(map, a.problems);
+  for (const std::string& p : a.problems) a.check.Fail(p);
+  map.skipped = SkippedJoints(a.m, a.t, a.spine, a.legs, a.arms, map);
+  FinishMapping(a.m, a.pose, motion, &a.check, &map);
   return map;
 }
 
