@@ -953,6 +953,65 @@ TEST(SkeletonMapTest, OverrideFilesAreStrict) {
       << map.status().message();
 }
 
+// Whatever the tree, the mapper answers (a mapping or an error) and never
+// crashes: inspect runs it on every file it reads.
+TEST(SkeletonMapTest, RandomAndDegenerateTreesGetAnAnswer) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-30, 30);
+  const char* words[] = {"Hips",      "Spine", "LeftArm",  "RightLeg",
+                         "Head",      "x",     "LeftHand", "Neck",
+                         "RightFoot", "Toe",   "j"};
+  for (int trial = 0; trial < 300; ++trial) {
+    const int n = 1 + static_cast<int>(rng() % 60);
+    std::vector<std::tuple<std::string, std::string, Eigen::Vector3d>> rows;
+    for (int i = 0; i < n; ++i) {
+      const std::string name = std::string(words[rng() % 11]) + JointLabel(i);
+      const std::string parent = i == 0 ? "" : std::get<0>(rows[rng() % i]);
+      // Some zero offsets, some coincident subtrees.
+      const Eigen::Vector3d o = rng() % 5 == 0
+                                    ? Eigen::Vector3d::Zero()
+                                    : Eigen::Vector3d(u(rng), u(rng), u(rng));
+      rows.push_back({name, parent, o});
+    }
+    const Skeleton s = MakeSkeleton(rows);
+    Result<SkeletonMapping> map = MapSkeleton(s);
+    if (map.ok()) {
+      EXPECT_TRUE(map->complete());
+      for (const PartSource& p : map->parts) {
+        EXPECT_LT(p.joint,
+                  s.num_joints() + static_cast<int>(s.end_sites.size()));
+      }
+    } else {
+      EXPECT_NE(map.status().message().find("missing parts"), std::string::npos)
+          << map.status().message();
+    }
+  }
+  // All offsets zero.
+  Skeleton flat = SynthSkeleton();
+  for (Joint& j : flat.joints) j.offset.setZero();
+  for (EndSite& e : flat.end_sites) e.offset.setZero();
+  EXPECT_FALSE(MapSkeleton(flat).ok());
+  // A humanoid with a 3000-joint tail on its hand: answered quickly.
+  std::vector<std::tuple<std::string, std::string, Eigen::Vector3d>> rows;
+  for (const Joint& j : SynthSkeleton().joints) {
+    rows.push_back({j.name,
+                    j.parent < 0 ? "" : SynthSkeleton().joints[j.parent].name,
+                    j.offset});
+  }
+  std::string last = "LeftHand";
+  for (int i = 0; i < 3000; ++i) {
+    rows.push_back({JointLabel(i), last, Eigen::Vector3d(0.5, 0, 0)});
+    last = JointLabel(i);
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  Result<SkeletonMapping> big = MapSkeleton(MakeSkeleton(rows));
+  const double ms = std::chrono::duration<double, std::milli>(
+                        std::chrono::steady_clock::now() - t0)
+                        .count();
+  EXPECT_TRUE(big.ok()) << big.status().message();
+  EXPECT_LT(ms, 2000);
+}
+
 // ---------------------------------------------------------------------------
 // Cost: per skeleton, not per frame.
 
