@@ -737,6 +737,55 @@ TEST(SkeletonMapTest, SpinesOfOneToNineBones) {
   }
 }
 
+// The default skeleton dressed up: an Entity root above the hips, a twist
+// bone inside the upper arm, a sword in the right hand, eyes and a jaw, a
+// tail. Each is skipped with its reason; the parts stay where they were.
+TEST(SkeletonMapTest, ExtraRootsTwistBonesPropsFaceAndTailsAreSkipped) {
+  using V = Eigen::Vector3d;
+  const Skeleton base = SynthSkeleton();
+  std::vector<std::tuple<std::string, std::string, V>> rows = {
+      {"Entity", "", V(0, 0, 0)}};
+  for (const Joint& j : base.joints) {
+    std::string parent = j.parent < 0 ? "Entity" : base.joints[j.parent].name;
+    V offset = j.offset;
+    if (j.name == "LeftForeArm") {
+      parent = "LeftArmTwist";
+      offset = V(14, 0, 0);
+    }
+    rows.push_back({j.name, parent, j.parent < 0 ? V(0, 97, 0) : offset});
+    if (j.name == "LeftArm")
+      rows.push_back({"LeftArmTwist", "LeftArm", V(14, 0, 0)});
+    if (j.name == "RightHand")
+      rows.push_back({"Sword", "RightHand", V(-10, 0, 5)});
+    if (j.name == "Head") {
+      rows.push_back({"LeftEye", "Head", V(3, 5, 8)});
+      rows.push_back({"Jaw", "Head", V(0, -2, 6)});
+    }
+    if (j.name == "Hips") {
+      rows.push_back({"Tail1", "Hips", V(0, 0, -10)});
+      rows.push_back({"Tail2", "Tail1", V(0, -5, -20)});
+      rows.push_back({"Tail3", "Tail2", V(0, -5, -20)});
+    }
+  }
+  // Children must follow their parents: the twist bone comes before the
+  // forearm in the file.
+  std::stable_partition(rows.begin(), rows.end(), [](const auto& r) {
+    return std::get<0>(r) != "LeftForeArm" && std::get<0>(r) != "LeftHand";
+  });
+  const Skeleton s = MakeSkeleton(rows);
+  Result<SkeletonMapping> map = MapSkeleton(s);
+  ASSERT_TRUE(map.ok()) << map.status().message();
+  ExpectTable(s, *map, Table(ConventionCases()[0].table), "dressed default");
+  for (const char* want :
+       {"Entity (extra root above the hips)", "LeftArmTwist (twist/roll bone)",
+        "Sword (prop)", "LeftEye (face)", "Jaw (face)", "Tail1 (tail/cloth)"}) {
+    EXPECT_NE(std::find(map->skipped.begin(), map->skipped.end(), want),
+              map->skipped.end())
+        << want << " in " << ::testing::PrintToString(map->skipped);
+  }
+  EXPECT_GE(map->confidence, 0.95);
+}
+
 // ---------------------------------------------------------------------------
 // Unmappable input: a clear error naming the missing parts.
 
