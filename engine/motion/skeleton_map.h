@@ -18,8 +18,10 @@
 // warnings, never silent.
 //
 // Cost: one call walks the hierarchy a few times and, when a Motion is
-// given, runs forward kinematics on up to 16 frames: tens of microseconds
-// for a 30-joint skeleton; it is done per skeleton, not per frame.
+// given, runs forward kinematics on 16 sampled frames twice (pose, up
+// axis): 50-250 us for 22-68 joints (Release, one core); it is done per
+// skeleton, not per frame, so a library can map each distinct hierarchy
+// once.
 #pragma once
 
 #include <Eigen/Core>
@@ -42,7 +44,7 @@ struct PartSource {
   double blend = 0;
   // "name", "topology", "geometry", "override", "interpolated".
   std::string method;
-  double confidence = 0;  // 0..1, this part's share of the overall confidence
+  double confidence = 0;  // 0..1, this part's term in the overall confidence
 };
 
 struct SkeletonMapping {
@@ -52,7 +54,8 @@ struct SkeletonMapping {
   // interpolated 0.85; topology 0.8; an end site standing in for a joint
   // 0.75; geometry 0.7), times 0.8 for each failed consistency check (names
   // against geometry on sides, left/right limb lengths, feet below the
-  // hips), times 0.9 when no standing pose was available for geometry.
+  // hips) and for each problem an override had to make up for, times 0.9
+  // when no standing pose was available for geometry.
   double confidence = 0;
   // Best guess: "bandai", "cmu", "lafan1", "pfnn", "mixamo", "smpl",
   // "unreal", "humanik", "max", "rokoko", "optitrack", "xsens", "accad",
@@ -64,7 +67,7 @@ struct SkeletonMapping {
   int up_axis = 1, up_sign = 1;  // world up of the source (frames when given)
   double leg_length = 0;  // source units, thigh->shin->foot->ground, standing
   double units_to_m = 0;  // best guess from leg length; 0 = unknown
-  int num_joints = 0;     // of the skeleton mapped (point index base)
+  int num_joints = 0;  // of the skeleton mapped: points >= this are end sites
 
   // Every part has a source.
   bool complete() const;
