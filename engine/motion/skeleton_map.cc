@@ -237,26 +237,37 @@ bool SplitTrunk(const Model& m, int junction, Trunk* t) {
     }
   }
   if (spine < 0) return false;
-  std::vector<std::pair<double, int>> legs;
+  // Legs: names first; else the chains that end lowest, along the spine's
+  // direction in the rest pose (feet below the hips).
+  const std::vector<int> spine_path = MainPath(m, spine);
+  const Vec up = m.rest[spine_path.back()] - m.rest[junction];
+  struct Candidate {
+    double names, end_height;
+    int joint;
+  };
+  std::vector<Candidate> legs;
   for (int c : limbs) {
     if (c == spine) continue;
     const double names =
         BranchNameScore(m, c,
                         {skeleton_names::kRoleThigh, skeleton_names::kRoleShin,
                          skeleton_names::kRoleFoot, skeleton_names::kRoleToe});
-    legs.push_back({-names, c});
+    const int end = MainPath(m, c).back();
+    legs.push_back({names, (m.rest[end] - m.rest[junction]).dot(up), c});
   }
   if (legs.size() < 2) {
     t->spine = spine;
-    if (legs.size() == 1) t->legs[0] = legs[0].second;
+    if (legs.size() == 1) t->legs[0] = legs[0].joint;
     return false;
   }
-  std::stable_sort(legs.begin(), legs.end(), [](const auto& a, const auto& b) {
-    return a.first < b.first;
-  });
+  std::stable_sort(legs.begin(), legs.end(),
+                   [](const Candidate& a, const Candidate& b) {
+                     if (a.names != b.names) return a.names > b.names;
+                     return a.end_height < b.end_height;
+                   });
   t->spine = spine;
-  t->legs[0] = legs[0].second;
-  t->legs[1] = legs[1].second;
+  t->legs[0] = legs[0].joint;
+  t->legs[1] = legs[1].joint;
   return true;
 }
 

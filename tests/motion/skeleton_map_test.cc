@@ -763,8 +763,8 @@ TEST(SkeletonMapTest, ExtraRootsTwistBonesPropsFaceAndTailsAreSkipped) {
     }
     if (j.name == "Hips") {
       rows.push_back({"Tail1", "Hips", V(0, 0, -10)});
-      rows.push_back({"Tail2", "Tail1", V(0, -5, -20)});
-      rows.push_back({"Tail3", "Tail2", V(0, -5, -20)});
+      rows.push_back({"Tail2", "Tail1", V(0, 5, -20)});
+      rows.push_back({"Tail3", "Tail2", V(0, 10, -20)});
     }
   }
   // Children must follow their parents: the twist bone comes before the
@@ -784,6 +784,18 @@ TEST(SkeletonMapTest, ExtraRootsTwistBonesPropsFaceAndTailsAreSkipped) {
         << want << " in " << ::testing::PrintToString(map->skipped);
   }
   EXPECT_GE(map->confidence, 0.95);
+  // Renamed, the tail is a third limb at the hips; the legs are the two
+  // chains that end lowest.
+  Motion rest;
+  rest.skeleton = s;
+  rest.Resize(1);
+  const Motion renamed = Renamed(rest);
+  Result<SkeletonMapping> unnamed = MapSkeleton(renamed.skeleton);
+  ASSERT_TRUE(unnamed.ok()) << unnamed.status().message();
+  for (BodyPart p : {BodyPart::kThighL, BodyPart::kToeR}) {
+    EXPECT_EQ(unnamed->parts[PartIndex(p)].joint,
+              map->parts[PartIndex(p)].joint);
+  }
 }
 
 // ---------------------------------------------------------------------------
