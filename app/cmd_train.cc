@@ -18,7 +18,7 @@ int RunTrain(int argc, char** argv) {
   ModelConfig& c = opt.config;
   std::string variant = "vq", spacing = "learned";
   bool quiet = false, json = false, activate = false;
-  std::string db, name;
+  std::string db, name, skeleton_map;
   po::options_description visible(
       "usage: mocapdb train --data DIR... --out MODEL [options]\n"
       "       mocapdb train --db LIB [--session S] [--activate] [options]\n\n"
@@ -64,6 +64,19 @@ int RunTrain(int argc, char** argv) {
                        po::value<double>(&c.train_stride_s)
                            ->default_value(c.train_stride_s, "0.1"),
                        "window stride in seconds when cutting training data")(
+      "position-weight",
+      po::value<double>(&c.position_loss_weight)
+          ->default_value(c.position_loss_weight),
+      "weight of the part-position term of the reconstruction loss")(
+      "weight-decay",
+      po::value<double>(&c.weight_decay)->default_value(c.weight_decay),
+      "Adam's L2 penalty")(
+      "mirror",
+      po::value<double>(&c.mirror_probability)
+          ->default_value(c.mirror_probability),
+      "share of training windows mirrored left/right")(
+      "skeleton-map", po::value<std::string>(&skeleton_map),
+      "with --data: JSON part -> joint map for the files' skeleton")(
       "threads", po::value<int>(&opt.threads)->default_value(2), "CPU threads")(
       "seed", po::value<std::uint64_t>(&opt.seed)->default_value(1),
       "random seed")("resume", po::bool_switch(&opt.resume),
@@ -104,6 +117,14 @@ int RunTrain(int argc, char** argv) {
   if (opt.epochs <= 0 && opt.max_minutes <= 0) {
     std::fprintf(stderr, "mocapdb train: give --epochs N or --max-minutes M\n");
     return kExitUsage;
+  }
+  if (!skeleton_map.empty()) {
+    Result<SkeletonMapOverride> o = ReadSkeletonMapFile(skeleton_map);
+    if (!o.ok()) {
+      std::fprintf(stderr, "mocapdb train: %s\n", o.status().message().c_str());
+      return kExitUsage;
+    }
+    opt.map_options.override_map = std::move(*o);
   }
   opt.progress = !quiet;
   opt.log_epochs = !quiet;

@@ -16,6 +16,9 @@ target_compile_definitions(ingest_bench PRIVATE
   MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}"
   MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
+# WIP (model v2): query_bench and retrieval_bench are being rewritten for
+# windows of several lengths; they are built again before this lands.
+if(FALSE)
 # Query latency and index cost (real library, synthetic growth to 1M).
 add_executable(query_bench query_bench.cc)
 target_link_libraries(query_bench PRIVATE mocapdb_query)
@@ -27,6 +30,7 @@ add_executable(retrieval_bench retrieval_bench.cc)
 target_link_libraries(retrieval_bench PRIVATE mocapdb_query)
 target_compile_definitions(retrieval_bench PRIVATE
   MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
+endif()
 
 # The thesis grid: train and evaluate every variant and spacing.
 add_executable(reconstruction_bench reconstruction_bench.cc)

@@ -16,7 +16,6 @@
 
 #include "benchmarks/bench_util.h"
 #include "engine/model/keyframe_model.h"
-#include "engine/motion/analysis.h"
 #include "engine/motion/bvh_reader.h"
 
 namespace fs = std::filesystem;
@@ -65,24 +64,17 @@ int main(int argc, char** argv) {
     if (e.path().extension() == ".bvh") files.push_back(e.path().string());
   }
   std::sort(files.begin(), files.end());
-  FeatureLayout layout;
-  std::string signature;
   std::vector<float> data;
   int n = 0;
   for (const auto& f : files) {
     Result<Motion> m = ReadBvhFile(f);
     if (!m.ok()) continue;
-    if (n == 0) {
-      layout.num_joints = m->num_joints();
-      layout.reference_joint = FindReferenceJoint(m->skeleton);
-      layout.up = DetectUpAxis(*m).up;
-      signature = SkeletonSignature(m->skeleton);
-    }
-    const PreparedTake take = PrepareTake(*m, layout);
-    for (int s : WindowStarts(m->num_frames, t, 15)) {
-      data.resize(static_cast<std::size_t>(n + 1) * t * layout.dim());
-      ExtractWindow(take, s, t,
-                    &data[static_cast<std::size_t>(n) * t * layout.dim()]);
+    Result<PreparedTake> take = PrepareMotion(*m, base.window.fps);
+    if (!take.ok()) continue;
+    for (int s : WindowStarts(take->num_frames, t, 15)) {
+      data.resize(static_cast<std::size_t>(n + 1) * t * kFeatureDim);
+      ExtractWindow(*take, s, t,
+                    &data[static_cast<std::size_t>(n) * t * kFeatureDim]);
       ++n;
     }
   }
@@ -92,8 +84,13 @@ int main(int argc, char** argv) {
     return 1;
   }
   const FeatureStats stats = ComputeFeatureStats(
-      data.data(), static_cast<std::int64_t>(n) * t, layout.dim());
-  const std::size_t wf = static_cast<std::size_t>(t) * layout.dim();
+      data.data(), static_cast<std::int64_t>(n) * t, kFeatureDim);
+  const std::size_t wf = static_cast<std::size_t>(t) * kFeatureDim;
+  const auto refs = [&](int offset, int b, int frames) {
+    std::vector<WindowRef> r(b);
+    for (int i = 0; i < b; ++i) r[i] = {&data[(offset + i) * wf], frames};
+    return r;
+  };
 
   std::ostringstream table;
   // Training at batch 1, the configured batch (64 unless --batch) and 256.
@@ -114,7 +111,7 @@ int main(int argc, char** argv) {
       }
       c.variant = *v;
       c.spacing = sp;
-      auto model = KeyframeModel::Create(c, layout, signature, stats, 1);
+      auto model = KeyframeModel::Create(c, stats, 1);
       if (!model.ok()) {
         std::fprintf(stderr, "%s\n", model.status().message().c_str());
         return 1;
@@ -130,7 +127,7 @@ int main(int argc, char** argv) {
         while (Since(t0) < seconds) {
           const int b = train_batches[k];
           if (offset + b > n) offset = 0;
-          if (!(*model)->TrainStep(&data[offset * wf], b, 0.01).ok()) return 1;
+          if (!(*model)->TrainStep(refs(offset, b, t), 0.01).ok()) return 1;
           offset += b;
           trained += b;
         }
@@ -145,7 +142,7 @@ int main(int argc, char** argv) {
         while (Since(t0) < seconds / 2) {
           const int b = batches[k];
           if (offset + b > n) offset = 0;
-          if (!(*model)->Encode(&data[offset * wf], b, b).ok()) return 1;
+          if (!(*model)->Encode(&data[offset * wf], b, t, b).ok()) return 1;
           offset += b;
           encoded += b;
         }
@@ -166,7 +163,7 @@ int main(int argc, char** argv) {
             "--threads "
          << threads << " --seconds " << seconds << "` (Release), on " << n
          << " real Bandai windows (4 s, 30 fps, 4 kf/s: T = " << t
-         << ", KF = " << base.window.keyframes() << ", D = " << layout.dim()
+         << ", KF = " << base.window.keyframes() << ", D = " << kFeatureDim
          << "), " << threads << " threads, LibTorch CPU.\n\n"
          << table.str()
          << "\nTargets (default model, transformer-VQ): encoding >= 5,000 "

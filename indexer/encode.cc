@@ -10,36 +10,47 @@
 
 namespace mocapdb {
 
-int LibraryStrideFrames(const KeyframeModel& model, double stride_s) {
-  return std::max(
-      1, static_cast<int>(std::lround(stride_s * model.config().window.fps)));
+int ClassStrideFrames(const WindowSpec& spec, int frames, double stride_s) {
+  const double seconds = std::min(stride_s, frames / spec.fps / 4);
+  return std::max(1, static_cast<int>(std::lround(seconds * spec.fps)));
+}
+
+Result<TakeEncoding> EncodePrepared(const KeyframeModel& model,
+                                    const PreparedTake& take, double stride_s) {
+  const WindowSpec& spec = model.config().window;
+  TakeEncoding out;
+  out.channels = model.config().channels;
+  std::vector<float> windows;
+  for (int frames : spec.ClassFrames()) {
+    WindowClassEncoding c;
+    c.frames = frames;
+    c.stride_frames = ClassStrideFrames(spec, frames, stride_s);
+    c.keyframes = spec.KeyframesFor(frames);
+    c.start_frames = WindowStarts(take.num_frames, frames, c.stride_frames);
+    const int n = c.num_windows();
+    if (n == 0) continue;
+    const std::size_t wf = static_cast<std::size_t>(frames) * kFeatureDim;
+    windows.resize(n * wf);
+    for (int w = 0; w < n; ++w)
+      ExtractWindow(take, c.start_frames[w], frames, windows.data() + w * wf);
+    Result<KeyframeEncoding> e = model.Encode(windows.data(), n, frames);
+    if (!e.ok()) return e.status();
+    c.times = std::move(e->times);
+    c.codes = std::move(e->codes);
+    c.latents = std::move(e->latents);
+    out.classes.push_back(std::move(c));
+  }
+  return out;
 }
 
 Result<TakeEncoding> EncodeTake(const KeyframeModel& model,
-                                const Motion& motion, double stride_s) {
-  if (Status s = model.CheckSkeleton(motion.skeleton); !s.ok()) return s;
-  Result<Motion> resampled = Resample(motion, model.config().window.fps);
-  if (!resampled.ok()) return resampled.status();
-  TakeEncoding out;
-  out.stride_frames = LibraryStrideFrames(model, stride_s);
-  out.keyframes = model.keyframes();
-  out.channels = model.config().channels;
-  const int t = model.frames();
-  out.start_frames = WindowStarts(resampled->num_frames, t, out.stride_frames);
-  const int n = out.num_windows();
-  if (n == 0) return out;
-  const PreparedTake prepared = PrepareTake(*resampled, model.layout());
-  const std::size_t wf = static_cast<std::size_t>(t) * model.dim();
-  std::vector<float> windows(n * wf);
-  for (int w = 0; w < n; ++w) {
-    ExtractWindow(prepared, out.start_frames[w], t, windows.data() + w * wf);
-  }
-  Result<KeyframeEncoding> e = model.Encode(windows.data(), n);
-  if (!e.ok()) return e.status();
-  out.times = std::move(e->times);
-  out.codes = std::move(e->codes);
-  out.latents = std::move(e->latents);
-  return out;
+                                const Motion& motion,
+                                const SkeletonMapping& mapping,
+                                double stride_s) {
+  Result<PreparedTake> prepared =
+      PrepareMotion(motion, model.config().window.fps, &mapping);
+  if (!prepared.ok()) return prepared.status();
+  return EncodePrepared(model, *prepared, stride_s);
 }
 
 Result<std::unique_ptr<KeyframeModel>> LoadLibraryModel(const Library& library,
@@ -61,7 +72,8 @@ Result<std::int64_t> RegisterModel(Library* library, const KeyframeModel& model,
   m.window_frames = c.window.frames();
   m.keyframes = c.window.keyframes();
   m.channels = c.channels;
-  m.skeleton_signature = model.skeleton_signature();
+  m.skeleton_signature =
+      "canonical-body-" + std::to_string(kCanonicalBodyVersion);
   m.config_json = ConfigToJson(c);
   m.training_stats_json = model.training_stats();
   m.bytes = model.ToBytes();
@@ -116,22 +128,31 @@ Result<ReindexReport> Reindex(Library* library, const ReindexOptions& opt) {
   for (std::int64_t id : *todo) {
     Result<Motion> m = library->LoadMotion(id);
     if (!m.ok()) return m.status();
-    if (Status s = (*model)->CheckSkeleton(m->skeleton); !s.ok()) {
+    report.frames += m->num_frames;
+    Result<SkeletonMapping> mapping = library->TakeMapping(id, *m);
+    if (!mapping.ok() && mapping.status().code() != StatusCode::kUnsupported) {
+      // A take from before mappings were stored whose skeleton does not map:
+      // remember why, so listings say it is not encodable.
+      if (Status s =
+              library->StoreMapping(id, nullptr, mapping.status().message());
+          !s.ok())
+        return s;
+    }
+    if (!mapping.ok()) {
       ++report.other_skeleton;
       report.problems.push_back("take " + std::to_string(id) + ": " +
-                                s.message());
-      report.frames += m->num_frames;
+                                mapping.status().message());
       bar.Update(report.frames);
       continue;
     }
-    Result<TakeEncoding> e = EncodeTake(**model, *m, opt.stride_s);
+    if (Status s = library->StoreMapping(id, &*mapping, ""); !s.ok()) return s;
+    Result<TakeEncoding> e = EncodeTake(**model, *m, *mapping, opt.stride_s);
     if (!e.ok()) return e.status();
     if (Status s = library->StoreEncoding(report.model_id, id, *e); !s.ok())
       return s;
     ++report.encoded;
     if (e->num_windows() == 0) ++report.too_short;
     report.windows += e->num_windows();
-    report.frames += m->num_frames;
     char status[96];
     std::snprintf(status, sizeof status, "| %d takes, %lld windows",
                   report.encoded, static_cast<long long>(report.windows));

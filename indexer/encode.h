@@ -13,16 +13,25 @@
 
 namespace mocapdb {
 
-// Library windows start every 0.5 s unless a command says otherwise.
+// Library windows of the longest length start every 0.5 s unless a command
+// says otherwise; shorter windows every quarter of their length when that is
+// less (4 and 2 s windows every 0.5 s, 1 s every 0.25 s, 0.5 s every 0.125 s).
 constexpr double kDefaultLibraryStrideS = 0.5;
 
-// Stride in frames at the model's fps (at least 1).
-int LibraryStrideFrames(const KeyframeModel& model, double stride_s);
+// Stride in frames at the model's fps of library windows `frames` long
+// (at least 1).
+int ClassStrideFrames(const WindowSpec& spec, int frames, double stride_s);
 
-// All windows of the take. A take shorter than the model's window gives an
-// encoding with no windows; a skeleton the model does not fit is an error.
+// All windows of the take, of every length of spec.ClassFrames() it holds,
+// from the take on the canonical body (`mapping`, made for its skeleton). A
+// take shorter than the shortest window gives an encoding with no windows.
 Result<TakeEncoding> EncodeTake(const KeyframeModel& model,
-                                const Motion& motion, double stride_s);
+                                const Motion& motion,
+                                const SkeletonMapping& mapping,
+                                double stride_s);
+// The same from a take already prepared at the model's rate.
+Result<TakeEncoding> EncodePrepared(const KeyframeModel& model,
+                                    const PreparedTake& take, double stride_s);
 
 // The model stored in the library under this id.
 Result<std::unique_ptr<KeyframeModel>> LoadLibraryModel(const Library& library,
@@ -46,6 +55,7 @@ struct ReindexOptions {
 
 struct ReindexReport {
   std::int64_t model_id = 0;
+  // other_skeleton: takes whose skeleton cannot be mapped (not encodable).
   int already_encoded = 0, encoded = 0, too_short = 0, other_skeleton = 0;
   std::int64_t windows = 0, frames = 0;
   double seconds = 0;

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <thread>
 
 #include "engine/base/progress.h"
@@ -14,7 +15,6 @@
 #include "engine/model/features.h"
 #include "engine/model/interpolation.h"
 #include "engine/motion/bvh_reader.h"
-#include "engine/motion/forward_kinematics.h"
 #include "engine/motion/motion_ops.h"
 #include "indexer/train.h"
 
@@ -35,31 +35,41 @@ struct Accumulator {
   std::vector<double> gaps[kMethods];
 };
 
-struct Positions {
-  GlobalPositions p;
-  std::vector<Eigen::Quaterniond> rotations;
-};
-
-Positions PositionsOf(const Skeleton& s, const FeatureLayout& l, double fps,
-                      const float* features, int frames) {
-  Positions out;
-  const Motion m = MotionFromFeatures(s, l, fps, features, frames);
-  out.p = ComputeGlobalPositions(m, false, &out.rotations);
-  return out;
+// The extremity parts of the thesis' velocity histograms: elbows (the
+// forearms' origin), hands, knees (the shins') and heels (the feet's).
+const std::vector<int>& ExtremityParts() {
+  static const std::vector<int> parts = {
+      PartIndex(BodyPart::kForearmL), PartIndex(BodyPart::kForearmR),
+      PartIndex(BodyPart::kHandL),    PartIndex(BodyPart::kHandR),
+      PartIndex(BodyPart::kShinL),    PartIndex(BodyPart::kShinR),
+      PartIndex(BodyPart::kFootL),    PartIndex(BodyPart::kFootR)};
+  return parts;
 }
 
-std::vector<float> FromPlacement(const FeatureLayout& l, const float* window,
-                                 int frames, const KeyframePlacement& p) {
-  const int dim = l.dim(), kf = static_cast<int>(p.frames.size());
-  std::vector<float> keys(static_cast<std::size_t>(kf) * dim);
-  for (int i = 0; i < kf; ++i) {
-    std::copy_n(window + static_cast<std::size_t>(p.frames[i]) * dim, dim,
-                keys.data() + static_cast<std::size_t>(i) * dim);
+// Angular speed (radians per second) of the bones ending at the extremity
+// parts: the angle between consecutive frames' directions.
+std::vector<double> BoneAngularSpeeds(const float* rows, int frames,
+                                      double fps) {
+  std::vector<double> out;
+  for (int f = 0; f + 1 < frames; ++f) {
+    for (int part : ExtremityParts()) {
+      const int b = part - 1;
+      const float* a = rows + static_cast<std::size_t>(f) * kFeatureDim +
+                       kFeatureBones + 3 * b;
+      const float* c = a + kFeatureDim;
+      const Eigen::Vector3d u(a[0], a[1], a[2]), v(c[0], c[1], c[2]);
+      const double cosine =
+          std::clamp(u.normalized().dot(v.normalized()), -1.0, 1.0);
+      out.push_back(std::acos(cosine) * fps);
+    }
   }
-  std::vector<float> out(static_cast<std::size_t>(frames) * dim);
-  InterpolateKeyframes(l, keys.data(), p.times.data(), kf, frames, out.data());
   return out;
 }
+
+struct EvalTake {
+  std::string name, subject;
+  PreparedTake prepared;  // at the model's rate
+};
 
 }  // namespace
 
@@ -69,62 +79,69 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
   EvalReport report;
   report.split = opt.test_split ? "test" : "all";
   const ModelConfig& config = model.config();
-  const int t = model.frames(), dim = model.dim(), kf = model.keyframes();
+  const int t =
+      opt.window_s > 0
+          ? static_cast<int>(std::lround(opt.window_s * config.window.fps))
+          : model.frames();
+  if (t < config.window.min_frames() || t > model.frames()) {
+    return InvalidArgument(
+        "--window must be between the model's shortest (" +
+        std::to_string(config.window.min_window_s) + " s) and longest (" +
+        std::to_string(config.window.window_s) + " s) window");
+  }
+  const int kf = config.window.KeyframesFor(t);
   report.frames = t;
   report.keyframes = kf;
   report.fps = config.window.fps;
 
-  // ---- the takes the model can read, as training saw them --------------
-  struct Take {
-    std::string name, subject;
-    Motion motion;  // at the model's rate
-  };
-  std::vector<Take> takes;
+  // ---- the takes, on the canonical body, split as training split them ----
+  std::vector<EvalTake> takes;
   const auto consider = [&](const std::string& name, const std::string& subject,
-                            Result<Motion> raw) {
+                            Result<Motion> raw,
+                            std::optional<std::int64_t> library_id) {
     if (!raw.ok()) {
       report.problems.push_back(raw.status().message());
       ++report.skipped_takes;
       return;
     }
-    if (Status s = model.CheckSkeleton(raw->skeleton); !s.ok()) {
-      report.problems.push_back(name + ": " + s.message());
+    Result<SkeletonMapping> mapping =
+        library_id ? opt.library->TakeMapping(*library_id, *raw)
+                   : MapSkeleton(*raw, opt.map_options);
+    Result<PreparedTake> p =
+        mapping.ok() ? PrepareMotion(*raw, config.window.fps, &*mapping)
+                     : Result<PreparedTake>(mapping.status());
+    if (!p.ok()) {
+      report.problems.push_back(name + ": " + p.status().message());
       ++report.skipped_takes;
       return;
     }
-    Result<Motion> m = Resample(*raw, config.window.fps);
-    if (!m.ok()) {
-      report.problems.push_back(name + ": " + m.status().message());
-      ++report.skipped_takes;
-      return;
-    }
-    if (m->num_frames < t) {
-      ++report.skipped_takes;  // shorter than the window, as in training
-      return;
-    }
-    takes.push_back({name, subject, std::move(*m)});
+    takes.push_back({name, subject, std::move(*p)});
   };
   if (opt.library != nullptr) {
     Result<std::vector<SplitTake>> listed =
         LibraryTakesForSplit(*opt.library, opt.session);
     if (!listed.ok()) return listed.status();
     for (const SplitTake& st : *listed)
-      consider(st.name, st.subject, opt.library->LoadMotion(st.id));
+      consider(st.name, st.subject, opt.library->LoadMotion(st.id), st.id);
   } else {
     Result<std::vector<std::string>> files = CollectBvhFiles(opt.data_paths);
     if (!files.ok()) return files.status();
     for (const std::string& f : *files)
-      consider(f, SubjectFromPath(f), ReadBvhFile(f));
+      consider(f, SubjectFromPath(f), ReadBvhFile(f), std::nullopt);
   }
+  // Training splits the takes that hold the shortest window; so does this.
+  std::erase_if(takes, [&](const EvalTake& tk) {
+    const bool short_take = tk.prepared.num_frames < config.window.min_frames();
+    report.skipped_takes += short_take;
+    return short_take;
+  });
   if (takes.empty()) {
-    return NotFound("no take of at least " +
-                    std::to_string(config.window.window_s) +
-                    " s with the model's skeleton to evaluate");
+    return NotFound("no take on a mappable skeleton to evaluate");
   }
   std::vector<bool> is_test(takes.size(), true);
   if (opt.test_split) {
     std::vector<std::string> names, subjects;
-    for (const Take& tk : takes) {
+    for (const EvalTake& tk : takes) {
       names.push_back(tk.name);
       subjects.push_back(tk.subject);
     }
@@ -135,119 +152,154 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
   }
 
   // ---- windows ----------------------------------------------------------
-  const Skeleton& skeleton = takes.front().motion.skeleton;
-  const FeatureLayout& layout = model.layout();
   const int stride = std::max(
       1, static_cast<int>(std::lround(opt.stride_s * config.window.fps)));
-  const std::size_t wf = static_cast<std::size_t>(t) * dim;
+  const std::size_t wf = static_cast<std::size_t>(t) * kFeatureDim;
   std::vector<float> windows;
+  struct Where {
+    const EvalTake* take;
+    int start;
+  };
+  std::vector<Where> where;
   for (std::size_t i = 0; i < takes.size(); ++i) {
     if (!is_test[i]) continue;
+    const std::vector<int> starts =
+        WindowStarts(takes[i].prepared.num_frames, t, stride);
+    if (starts.empty()) {
+      ++report.skipped_takes;  // shorter than the evaluated window
+      continue;
+    }
     ++report.takes;
-    const PreparedTake p = PrepareTake(takes[i].motion, layout);
-    for (int s : WindowStarts(takes[i].motion.num_frames, t, stride)) {
+    for (int s : starts) {
       if (opt.max_windows > 0 &&
-          windows.size() / wf >= static_cast<std::size_t>(opt.max_windows))
+          where.size() >= static_cast<std::size_t>(opt.max_windows))
         break;
       windows.resize(windows.size() + wf);
-      ExtractWindow(p, s, t, windows.data() + windows.size() - wf);
+      ExtractWindow(takes[i].prepared, s, t,
+                    windows.data() + windows.size() - wf);
+      where.push_back({&takes[i], s});
     }
   }
-  const int n = static_cast<int>(windows.size() / wf);
+  const int n = static_cast<int>(where.size());
   report.windows = n;
   if (n == 0) return NotFound("the evaluated takes gave no windows");
   SetModelThreads(opt.threads);
-  Result<std::vector<float>> recon = model.Reconstruct(windows.data(), n);
+  std::vector<float> model_times;
+  Result<std::vector<float>> recon =
+      model.Reconstruct(windows.data(), n, t, &model_times);
   if (!recon.ok()) return recon.status();
-  Result<KeyframeEncoding> enc = model.Encode(windows.data(), n);
-  if (!enc.ok()) return enc.status();
   const std::vector<float> mean_pose = model.normalisation().mean;
-  const std::vector<int> joints = FindExtremityJoints(skeleton);
-  for (int j : joints)
-    report.extremity_joints.push_back(skeleton.joints[j].name);
+  for (int part : ExtremityParts())
+    report.extremity_joints.push_back(std::string(BodyPartName(PartAt(part))));
   const int max_gap = opt.dp_max_gap > 0 ? opt.dp_max_gap : std::max(4, t / 3);
-  const int nj = skeleton.num_joints();
-  // The plotted window and joints: the middle window; the first extremity
-  // joint named like a hand and like a heel (foot, ankle, heel, toe).
+  // The plotted window and parts: the middle window, the left hand and heel.
   const int example = n / 2;
   report.plots.window = example;
-  const auto named = [&](std::initializer_list<const char*> parts) {
-    for (int j : joints) {
-      std::string name = skeleton.joints[j].name;
-      for (char& ch : name) ch = static_cast<char>(std::tolower(ch));
-      for (const char* part : parts)
-        if (name.find(part) != std::string::npos) return j;
-    }
-    return joints.empty() ? 0 : joints.front();
-  };
-  const int hand = named({"hand", "wrist"});
-  const int heel = named({"heel", "foot", "ankle", "toe"});
-  report.plots.hand = skeleton.joints[hand].name;
-  report.plots.heel = skeleton.joints[heel].name;
+  const int hand = PartIndex(BodyPart::kHandL);
+  const int heel = PartIndex(BodyPart::kFootL);
+  report.plots.hand = "hand_l";
+  report.plots.heel = "foot_l";
+  const std::vector<int> extremities = ExtremityParts();
 
-  // ---- per window, on threads ---------------------------------------------
+  // ---- per window, on threads -------------------------------------------
   const int threads = std::max(1, opt.threads);
   std::vector<Accumulator> acc(threads);
   // Per window, so the sums do not depend on which thread took which window.
   std::vector<double> ade(static_cast<std::size_t>(n) * kMethods),
-      mpjpe(ade.size());
+      mpjpe(ade.size()), pose(ade.size());
   std::atomic<int> next{0}, done{0};
   ProgressBar bar("eval", n, "windows", opt.progress && StderrIsTerminal());
+  const std::size_t pf = static_cast<std::size_t>(t) * kNumBodyParts;
   const auto work = [&](int id) {
     Accumulator& a = acc[id];
     std::vector<float> mean_window(wf);
     for (int f = 0; f < t; ++f)
-      std::copy(mean_pose.begin(), mean_pose.end(),
-                mean_window.begin() + static_cast<std::size_t>(f) * dim);
+      std::copy(
+          mean_pose.begin(), mean_pose.end(),
+          mean_window.begin() + static_cast<std::size_t>(f) * kFeatureDim);
+    std::vector<Eigen::Vector3d> world(pf), local(pf);
     for (int w; (w = next.fetch_add(1)) < n; ++done) {
+      const PreparedTake& take = where[w].take->prepared;
+      const double cm = take.track.cm_per_leg;
       const float* truth_f = windows.data() + w * wf;
-      const Positions truth =
-          PositionsOf(skeleton, layout, report.fps, truth_f, t);
-      const std::vector<double> ts = JointSpeeds(truth.p, joints, report.fps);
+      std::vector<Eigen::Vector3d> truth = WindowTruth(take, where[w].start, t);
+      std::vector<Eigen::Vector3d> truth_local =
+          PoseTruth(take, where[w].start, t);
+      for (auto* v : {&truth, &truth_local})
+        for (Eigen::Vector3d& p : *v) p *= cm;
+      const std::vector<double> ts =
+          PartSpeeds(truth.data(), t, kNumBodyParts, extremities, report.fps);
       a.truth_speed.insert(a.truth_speed.end(), ts.begin(), ts.end());
-      const std::vector<double> ta = AngularSpeeds(
-          truth.rotations, skeleton.num_joints(), joints, report.fps);
+      const std::vector<double> ta = BoneAngularSpeeds(truth_f, t, report.fps);
       a.truth_angular.insert(a.truth_angular.end(), ta.begin(), ta.end());
-      const KeyframePlacement uniform =
-          UniformPlacement(skeleton, layout, truth_f, t, kf);
-      const KeyframePlacement best =
-          OptimalPlacement(skeleton, layout, truth_f, t, kf, max_gap);
+      // The references work in leg lengths, like the features.
+      std::vector<Eigen::Vector3d> truth_legs = truth;
+      for (Eigen::Vector3d& p : truth_legs) p /= cm;
+      const TrueWindow tw{truth_f, t, report.fps, take.bone_lengths,
+                          truth_legs.data()};
+      const KeyframePlacement uniform = UniformPlacement(tw, kf);
+      const KeyframePlacement best = OptimalPlacement(tw, kf, max_gap);
+      const auto placed = [&](const KeyframePlacement& p) {
+        std::vector<float> keys(static_cast<std::size_t>(kf) * kFeatureDim),
+            out(wf);
+        for (int i = 0; i < kf; ++i) {
+          std::copy_n(
+              truth_f + static_cast<std::size_t>(p.frames[i]) * kFeatureDim,
+              kFeatureDim, keys.data() + i * kFeatureDim);
+        }
+        InterpolateKeyframes(keys.data(), p.times.data(), kf, t, out.data());
+        return out;
+      };
       std::vector<float> method_f[kMethods];
       method_f[kModel].assign(recon->begin() + w * wf,
                               recon->begin() + (w + 1) * wf);
-      method_f[kUniform] = FromPlacement(layout, truth_f, t, uniform);
-      method_f[kBest] = FromPlacement(layout, truth_f, t, best);
+      method_f[kUniform] = placed(uniform);
+      method_f[kBest] = placed(best);
       method_f[kMean] = mean_window;
       if (w == example) {
-        report.plots.hand_truth = JointSpeeds(truth.p, {hand}, report.fps);
-        report.plots.heel_truth = JointSpeeds(truth.p, {heel}, report.fps);
-        report.plots.model_times.assign(enc->times.begin() + w * kf,
-                                        enc->times.begin() + (w + 1) * kf);
+        report.plots.hand_truth =
+            PartSpeeds(truth.data(), t, kNumBodyParts, {hand}, report.fps);
+        report.plots.heel_truth =
+            PartSpeeds(truth.data(), t, kNumBodyParts, {heel}, report.fps);
+        report.plots.model_times.assign(model_times.begin() + w * kf,
+                                        model_times.begin() + (w + 1) * kf);
       }
       for (int k = 0; k < kMethods; ++k) {
-        const Positions p =
-            PositionsOf(skeleton, layout, report.fps, method_f[k].data(), t);
+        PositionsFromFeatures(method_f[k].data(), t, report.fps,
+                              take.bone_lengths, world.data());
+        PoseFromFeatures(method_f[k].data(), t, take.bone_lengths,
+                         local.data());
+        for (Eigen::Vector3d& p : world) p *= cm;
+        for (Eigen::Vector3d& p : local) p *= cm;
         if (w == example && k == kModel) {
-          report.plots.hand_model = JointSpeeds(p.p, {hand}, report.fps);
-          report.plots.heel_model = JointSpeeds(p.p, {heel}, report.fps);
+          report.plots.hand_model =
+              PartSpeeds(world.data(), t, kNumBodyParts, {hand}, report.fps);
+          report.plots.heel_model =
+              PartSpeeds(world.data(), t, kNumBodyParts, {heel}, report.fps);
         }
-        ade[w * kMethods + k] = AverageDisplacementError(truth.p, p.p, nj);
-        mpjpe[w * kMethods + k] = MeanPerJointPositionError(truth.p, p.p, nj);
-        const std::vector<double> s = JointSpeeds(p.p, joints, report.fps);
-        a.method[k].speed.insert(a.method[k].speed.end(), s.begin(), s.end());
-        const std::vector<double> r = AngularSpeeds(
-            p.rotations, skeleton.num_joints(), joints, report.fps);
+        const PositionErrors e =
+            BodyPositionErrors(truth.data(), world.data(), t, kNumBodyParts);
+        ade[w * kMethods + k] = e.ade;
+        mpjpe[w * kMethods + k] = e.mpjpe;
+        pose[w * kMethods + k] =
+            BodyPositionErrors(truth_local.data(), local.data(), t,
+                               kNumBodyParts)
+                .mpjpe;
+        const std::vector<double> sp =
+            PartSpeeds(world.data(), t, kNumBodyParts, extremities, report.fps);
+        a.method[k].speed.insert(a.method[k].speed.end(), sp.begin(), sp.end());
+        const std::vector<double> r =
+            BoneAngularSpeeds(method_f[k].data(), t, report.fps);
         a.method[k].angular.insert(a.method[k].angular.end(), r.begin(),
                                    r.end());
       }
-      const auto add_gaps = [&](int k, const std::vector<float>& times) {
-        const std::vector<double> g = KeyframeGapsInFrames(times.data(), kf, t);
+      const auto add_gaps = [&](int k, const float* times) {
+        const std::vector<double> g = KeyframeGapsInFrames(times, kf, t);
         a.gaps[k].insert(a.gaps[k].end(), g.begin(), g.end());
       };
-      add_gaps(kModel, std::vector<float>(enc->times.begin() + w * kf,
-                                          enc->times.begin() + (w + 1) * kf));
-      add_gaps(kUniform, uniform.times);
-      add_gaps(kBest, best.times);
+      add_gaps(kModel, model_times.data() + w * kf);
+      add_gaps(kUniform, uniform.times.data());
+      add_gaps(kBest, best.times.data());
       if (id == 0) bar.Update(done.load());
     }
   };
@@ -262,11 +314,13 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
   std::vector<double> truth_speed, truth_angular;
   Sums total[kMethods];
   std::vector<double> gaps[kMethods];
-  double ade_sum[kMethods] = {}, mpjpe_sum[kMethods] = {};
+  double ade_sum[kMethods] = {}, mpjpe_sum[kMethods] = {},
+         pose_sum[kMethods] = {};
   for (int w = 0; w < n; ++w) {
     for (int k = 0; k < kMethods; ++k) {
       ade_sum[k] += ade[w * kMethods + k];
       mpjpe_sum[k] += mpjpe[w * kMethods + k];
+      pose_sum[k] += pose[w * kMethods + k];
     }
   }
   for (Accumulator& a : acc) {
@@ -296,6 +350,7 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
     mm.name = kMethodNames[k];
     mm.ade = ade_sum[k] / n;
     mm.mpjpe = mpjpe_sum[k] / n;
+    mm.pose_mpjpe = pose_sum[k] / n;
     const Histogram mh = MakeHistogram(total[k].speed, 0, hi_speed);
     report.plots.method_histograms.push_back(mh.counts);
     mm.kl_velocity = KlDivergence(hs, mh);
@@ -319,6 +374,7 @@ std::string EvalReportJson(const EvalReport& r) {
     nlohmann::json j = {{"name", m.name},
                         {"ade", m.ade},
                         {"mpjpe", m.mpjpe},
+                        {"pose_mpjpe", m.pose_mpjpe},
                         {"kl_velocity", m.kl_velocity},
                         {"kl_angular_velocity", m.kl_angular}};
     if (m.has_spacing) {
@@ -354,13 +410,14 @@ std::string EvalReportText(const EvalReport& r) {
                 r.windows, r.frames, r.fps, r.keyframes, r.takes,
                 r.split.c_str(), r.split_by.c_str());
   out += line;
-  std::snprintf(line, sizeof line, "%-22s %9s %9s %9s %9s  %s\n", "method",
-                "ADE", "MPJPE", "KL vel", "KL ang",
+  std::snprintf(line, sizeof line, "%-22s %9s %9s %9s %9s %9s  %s\n",
+                "method (cm)", "ADE", "MPJPE", "pose", "KL vel", "KL ang",
                 "KF gaps (frames) min/q1/med/q3/max");
   out += line;
   for (const MethodMetrics& m : r.methods) {
-    std::snprintf(line, sizeof line, "%-22s %9.3f %9.3f %9.4f %9.4f",
-                  m.name.c_str(), m.ade, m.mpjpe, m.kl_velocity, m.kl_angular);
+    std::snprintf(line, sizeof line, "%-22s %9.3f %9.3f %9.3f %9.4f %9.4f",
+                  m.name.c_str(), m.ade, m.mpjpe, m.pose_mpjpe, m.kl_velocity,
+                  m.kl_angular);
     out += line;
     if (m.has_spacing) {
       std::snprintf(line, sizeof line, "  %.1f/%.1f/%.1f/%.1f/%.1f",

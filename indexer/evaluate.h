@@ -13,6 +13,7 @@
 #include "engine/base/status.h"
 #include "engine/eval/metrics.h"
 #include "engine/model/keyframe_model.h"
+#include "engine/motion/skeleton_map.h"
 #include "engine/store/library.h"
 
 namespace mocapdb {
@@ -25,8 +26,10 @@ struct EvalOptions {
   // The split must be the one training used: same takes, seed and fraction.
   std::uint64_t seed = 1;
   double test_fraction = 0.2;
-  double stride_s = 1.0;  // between evaluated windows
-  int max_windows = 0;    // 0: all; else the first N in take order
+  double stride_s = 1.0;   // between evaluated windows
+  double window_s = 0;     // evaluated window length; 0: the model's longest
+  MapOptions map_options;  // --skeleton-map for --data files
+  int max_windows = 0;     // 0: all; else the first N in take order
   // Longest segment the best-placement search considers, in frames (0: a
   // third of the window): bounds its O(KF * T * gap) cost at high rates.
   int dp_max_gap = 0;
@@ -36,7 +39,11 @@ struct EvalOptions {
 
 struct MethodMetrics {
   std::string name;
-  double ade = 0, mpjpe = 0;               // data units (cm for Bandai)
+  // Centimetres (from the mapping's units guess; unknown units count as an
+  // adult's). ade/mpjpe: world positions, the trajectory integrated from
+  // the window's first frame; pose_mpjpe: relative to the pelvis, each frame
+  // in its own heading frame.
+  double ade = 0, mpjpe = 0, pose_mpjpe = 0;
   double kl_velocity = 0, kl_angular = 0;  // extremity joints, 200 bins
   bool has_spacing = false;
   SpacingStats spacing;  // key-frame gaps in frames

@@ -79,6 +79,8 @@ struct Parsed {
   std::vector<Label> labels;
   std::vector<std::string> warnings;
   std::optional<TakeEncoding> encoding;
+  std::optional<SkeletonMapping> mapping;  // none: mapping_problem says why
+  std::string mapping_problem;
   bool other_skeleton = false;
 };
 
@@ -281,18 +283,29 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
     p.labels = SidecarLabels(path, &p.warnings);
     for (Label& l : labeler.Labels(fs::path(path).stem().string()))
       p.labels.push_back(std::move(l));
-    if (model) {
-      if (!model->CheckSkeleton(m->skeleton).ok()) {
-        p.other_skeleton = true;
-      } else {
-        Result<TakeEncoding> e = EncodeTake(*model, *m, opt.stride_s);
-        if (!e.ok()) {
-          p.kind = Parsed::Kind::kFailed;
-          p.message = path + ": encoding failed: " + e.status().message();
-          return p;
-        }
-        p.encoding = std::move(e).value();
+    Result<SkeletonMapping> mapping = MapSkeleton(*m, opt.map_options);
+    if (mapping.ok()) {
+      p.mapping = std::move(*mapping);
+    } else if (mapping.status().code() == StatusCode::kInvalidArgument &&
+               !opt.map_options.override_map.empty()) {
+      // A --skeleton-map that does not fit this file is the user's error.
+      p.kind = Parsed::Kind::kFailed;
+      p.message = path + ": " + mapping.status().message();
+      return p;
+    } else {
+      p.mapping_problem = mapping.status().message();
+      p.other_skeleton = true;
+      p.warnings.push_back(path +
+                           ": stored but not encodable: " + p.mapping_problem);
+    }
+    if (model && p.mapping) {
+      Result<TakeEncoding> e = EncodeTake(*model, *m, *p.mapping, opt.stride_s);
+      if (!e.ok()) {
+        p.kind = Parsed::Kind::kFailed;
+        p.message = path + ": encoding failed: " + e.status().message();
+        return p;
       }
+      p.encoding = std::move(e).value();
     }
     p.storable = MakeStorable(*m);
     p.motion = std::move(m).value();
@@ -384,6 +397,8 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
         t.motion = &*p.motion;
         t.storable = &p.storable;
         t.labels = p.labels;
+        if (p.mapping) t.mapping = &*p.mapping;
+        t.mapping_problem = p.mapping_problem;
         if (p.replaces) t.replaces_take = p.existing_take;
         if (p.encoding) {
           t.model_id = report.model_id;

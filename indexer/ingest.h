@@ -29,6 +29,8 @@ struct IngestOptions {
   // Optional "key1,key2=REGEX" (or just REGEX, keys "name"): the capture
   // groups of REGEX searched in the file stem become labels.
   std::string label_from_name;
+  // --skeleton-map: joints for canonical parts, applied to every file.
+  MapOptions map_options;
   OnChange on_change = OnChange::kReplace;
   int threads = 2;
   bool encode = true;  // with the active model, when there is one
@@ -45,6 +47,8 @@ struct IngestOptions {
 struct IngestReport {
   int files = 0, ingested = 0, replaced = 0, duplicates = 0, changed_kept = 0,
       failed = 0;
+  // other_skeleton: stored, but the skeleton cannot be mapped onto the
+  // canonical body, so not encodable (the notes say why).
   int encoded = 0, too_short = 0, other_skeleton = 0;
   std::int64_t frames = 0, bytes = 0, windows = 0;
   double seconds = 0;

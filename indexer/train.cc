@@ -36,27 +36,12 @@ bool HasBvhExtension(const fs::path& p) {
 struct Take {
   std::string path, subject;
   PreparedTake prepared;
-  std::vector<int> starts;
 };
 
 double Now() {
   return std::chrono::duration<double>(
              std::chrono::steady_clock::now().time_since_epoch())
       .count();
-}
-
-void CutWindows(const std::vector<const Take*>& takes, int t, int dim,
-                std::vector<float>* out) {
-  std::size_t n = 0;
-  for (const Take* take : takes) n += take->starts.size();
-  out->resize(n * t * dim);
-  std::size_t i = 0;
-  for (const Take* take : takes) {
-    for (int s : take->starts) {
-      ExtractWindow(take->prepared, s, t, out->data() + i * t * dim);
-      ++i;
-    }
-  }
 }
 
 nlohmann::json LossesJson(const TrainLosses& l) {
@@ -191,17 +176,14 @@ Result<std::vector<SplitTake>> LibraryTakesForSplit(
 
 namespace {
 
-// Takes read and prepared for cutting windows, all on one skeleton.
+// Takes read and prepared on the canonical body.
 struct TrainingData {
   std::vector<Take> takes;
-  std::string signature;
-  FeatureLayout layout;
-  Skeleton skeleton;
 };
 
-// Stage 1: read the sources (BVH files or the library's takes), resample to
-// the model's rate, keep the takes on the first take's skeleton that hold a
-// window. Problems are counted in the report.
+// Stage 1: read the sources (BVH files or the library's takes), map them
+// onto the canonical body at the model's rate, keep those that hold the
+// shortest window. Problems are counted in the report.
 Result<TrainingData> ReadTrainingTakes(const TrainOptions& opt,
                                        const ModelConfig& config,
                                        TrainReport* report) {
@@ -226,7 +208,7 @@ Result<TrainingData> ReadTrainingTakes(const TrainOptions& opt,
     if (files.empty()) return NotFound("no .bvh files under the given --data");
     report->files = static_cast<int>(files.size());
   }
-  const int t = config.window.frames();
+  const int min_frames = config.window.min_frames();
   TrainingData data;
   ProgressBar bar("reading", report->files, "takes",
                   opt.progress && StderrIsTerminal());
@@ -243,66 +225,81 @@ Result<TrainingData> ReadTrainingTakes(const TrainOptions& opt,
       report->problems.push_back(raw.status().message());
       continue;
     }
-    Result<Motion> m = Resample(*raw, config.window.fps);
-    if (!m.ok()) {
-      ++report->failed_files;
-      report->problems.push_back(path + ": " + m.status().message());
+    Result<SkeletonMapping> mapping =
+        from_library ? opt.library->TakeMapping(library_takes[done].id, *raw)
+                     : MapSkeleton(*raw, opt.map_options);
+    if (!mapping.ok()) {
+      ++report->other_skeleton;
+      report->problems.push_back(path + ": " + mapping.status().message());
       continue;
     }
-    if (data.signature.empty()) {
-      data.signature = SkeletonSignature(m->skeleton);
-      data.skeleton = m->skeleton;
-      data.layout.num_joints = m->num_joints();
-      data.layout.reference_joint = FindReferenceJoint(m->skeleton);
-      data.layout.up = DetectUpAxis(*m).up;
-    } else if (SkeletonSignature(m->skeleton) != data.signature) {
-      ++report->other_skeleton;
-      report->problems.push_back(
-          path + ": skeleton differs from the first take's; skipped");
+    Result<PreparedTake> prepared =
+        PrepareMotion(*raw, config.window.fps, &*mapping);
+    if (!prepared.ok()) {
+      ++report->failed_files;
+      report->problems.push_back(path + ": " + prepared.status().message());
+      continue;
+    }
+    if (prepared->num_frames < min_frames) {
+      ++report->too_short;
       continue;
     }
     Take take;
     take.path = path;
     take.subject =
         from_library ? library_takes[done].subject : SubjectFromPath(path);
-    take.starts = WindowStarts(
-        m->num_frames, t,
-        std::max(1, static_cast<int>(std::lround(config.train_stride_s *
-                                                 config.window.fps))));
-    if (take.starts.empty()) {
-      ++report->too_short;
-      continue;
-    }
-    take.prepared = PrepareTake(*m, data.layout);
+    take.prepared = std::move(*prepared);
     data.takes.push_back(std::move(take));
   }
   bar.Finish();
   if (opt.log_epochs && report->too_short > 0) {
     std::fprintf(
         stderr,
-        "train: %d take(s) shorter than the %.2f s window were skipped\n",
-        report->too_short, config.window.window_s);
+        "train: %d take(s) shorter than the %.2f s shortest window were "
+        "skipped\n",
+        report->too_short, config.window.min_window_s);
   }
   if (data.takes.size() < 2) {
     return InvalidArgument(
         "need at least 2 takes of at least " +
-        std::to_string(config.window.window_s) +
-        " s with one skeleton to train and validate; found " +
+        std::to_string(config.window.min_window_s) +
+        " s on mappable skeletons to train and validate; found " +
         std::to_string(data.takes.size()));
   }
   return data;
 }
 
-struct WindowSets {
-  std::vector<float> train, test;  // [window][T][D]
+// Where training windows start: every train stride over each training take
+// (a take shorter than a batch's length gives its whole length instead).
+struct Anchor {
+  int take = 0, start = 0;
 };
 
-// Stage 2: the seeded split by subject where known, else by take, and the
-// windows of each side.
-Result<WindowSets> SplitAndCut(const TrainingData& data,
-                               const TrainOptions& opt, int t,
-                               TrainReport* report) {
+struct WindowSets {
   std::vector<const Take*> train_takes, test_takes;
+  std::vector<Anchor> anchors;
+  // Validation: every class length at a 1 s stride over each test take,
+  // plus each test take shorter than the longest window whole.
+  std::vector<WindowRef> validation;
+  // Codebook usage is measured on up to 2,048 full windows of training
+  // takes; normalisation comes from the training takes' windows of every
+  // class length at a 1 s stride.
+  std::vector<WindowRef> usage_sample;
+  std::vector<WindowRef> stats_sample;
+  // The cut windows the refs above point into.
+  std::deque<std::vector<float>> storage;
+  WindowRef Cut(const PreparedTake& p, int start, int frames) {
+    storage.emplace_back(static_cast<std::size_t>(frames) * kFeatureDim);
+    ExtractWindow(p, start, frames, storage.back().data());
+    return {storage.back().data(), frames};
+  }
+};
+
+// Stage 2: the seeded split by subject where known, else by take, the
+// training anchors and the validation windows.
+Result<WindowSets> SplitTakes(const TrainingData& data, const TrainOptions& opt,
+                              const ModelConfig& config, TrainReport* report) {
+  WindowSets sets;
   std::vector<std::string> names, subjects;
   for (const Take& tk : data.takes) {
     names.push_back(tk.path);
@@ -313,25 +310,56 @@ Result<WindowSets> SplitAndCut(const TrainingData& data,
   report->seed = opt.seed;
   report->test_fraction = opt.test_fraction;
   for (std::size_t i = 0; i < data.takes.size(); ++i)
-    (is_test[i] ? test_takes : train_takes).push_back(&data.takes[i]);
-  if (train_takes.empty())
+    (is_test[i] ? sets.test_takes : sets.train_takes).push_back(&data.takes[i]);
+  if (sets.train_takes.empty())
     return InvalidArgument("the split left no training takes");
-  report->train_takes = static_cast<int>(train_takes.size());
-  report->test_takes = static_cast<int>(test_takes.size());
-  WindowSets sets;
-  CutWindows(train_takes, t, data.layout.dim(), &sets.train);
-  CutWindows(test_takes, t, data.layout.dim(), &sets.test);
-  const std::size_t wf = static_cast<std::size_t>(t) * data.layout.dim();
-  report->train_windows = static_cast<std::int64_t>(sets.train.size() / wf);
-  report->test_windows = static_cast<std::int64_t>(sets.test.size() / wf);
+  report->train_takes = static_cast<int>(sets.train_takes.size());
+  report->test_takes = static_cast<int>(sets.test_takes.size());
+  const WindowSpec& w = config.window;
+  const int stride =
+      std::max(1, static_cast<int>(std::lround(config.train_stride_s * w.fps)));
+  const int t = w.frames();
+  for (int i = 0; i < static_cast<int>(sets.train_takes.size()); ++i) {
+    const PreparedTake& p = sets.train_takes[i]->prepared;
+    for (int s : WindowStarts(p.num_frames, w.min_frames(), stride))
+      sets.anchors.push_back({i, s});
+    const std::vector<int> full = WindowStarts(p.num_frames, t, stride);
+    for (int s : full) {
+      if (sets.usage_sample.size() >= 2048) break;
+      sets.usage_sample.push_back(sets.Cut(p, s, t));
+    }
+  }
+  const int second = static_cast<int>(std::lround(w.fps));
+  for (const Take* take : sets.train_takes) {
+    const PreparedTake& p = take->prepared;
+    for (int n : w.ClassFrames()) {
+      for (int s : WindowStarts(p.num_frames, n, second))
+        sets.stats_sample.push_back(sets.Cut(p, s, n));
+    }
+    if (p.num_frames < t)
+      sets.stats_sample.push_back(sets.Cut(p, 0, p.num_frames));
+  }
+  for (const Take* take : sets.test_takes) {
+    const PreparedTake& p = take->prepared;
+    for (int n : w.ClassFrames()) {
+      for (int s : WindowStarts(p.num_frames, n, second))
+        sets.validation.push_back(sets.Cut(p, s, n));
+    }
+    if (p.num_frames < t)
+      sets.validation.push_back(sets.Cut(p, 0, p.num_frames));
+  }
+  report->train_windows = static_cast<std::int64_t>(sets.anchors.size());
+  report->test_windows = static_cast<std::int64_t>(sets.validation.size());
   if (opt.log_epochs) {
     std::fprintf(stderr,
-                 "train: %d takes (%d train / %d test, split by %s), %lld / "
-                 "%lld windows of %d frames\n",
+                 "train: %d takes (%d train / %d test, split by %s), %lld "
+                 "training windows (every %.2f s, %.1f to %.1f s long), %lld "
+                 "validation windows\n",
                  static_cast<int>(data.takes.size()), report->train_takes,
                  report->test_takes, report->split_by.c_str(),
                  static_cast<long long>(report->train_windows),
-                 static_cast<long long>(report->test_windows), t);
+                 config.train_stride_s, w.min_window_s, w.window_s,
+                 static_cast<long long>(report->test_windows));
   }
   return sets;
 }
@@ -342,13 +370,10 @@ struct ModelStart {
   std::int64_t step = 0;
 };
 
-// Stage 3: a fresh model (normalisation from the training windows), or the
-// checkpoint with its optimiser state for --resume.
+// Stage 3: a fresh model (normalisation from the training windows), or
+// the checkpoint with its optimiser state for --resume.
 Result<ModelStart> CreateOrResume(const TrainOptions& opt,
-                                  const TrainingData& data,
-                                  const WindowSets& sets,
-                                  const TrainReport& report,
-                                  ModelConfig* config) {
+                                  const WindowSets& sets, ModelConfig* config) {
   ModelStart start;
   const std::string checkpoint = opt.out + ".ckpt";
   if (opt.resume) {
@@ -356,7 +381,6 @@ Result<ModelStart> CreateOrResume(const TrainOptions& opt,
         KeyframeModel::Load(checkpoint);
     if (!loaded.ok()) return loaded.status();
     start.model = std::move(loaded).value();
-    if (Status s = start.model->CheckSkeleton(data.skeleton); !s.ok()) return s;
     if (Status s = start.model->LoadOptimizerState(checkpoint + ".optim");
         !s.ok())
       return s;
@@ -374,11 +398,15 @@ Result<ModelStart> CreateOrResume(const TrainOptions& opt,
     }
     return start;
   }
+  std::vector<float> rows;
+  for (const WindowRef& r : sets.stats_sample)
+    rows.insert(rows.end(), r.rows,
+                r.rows + static_cast<std::size_t>(r.frames) * kFeatureDim);
   const FeatureStats stats = ComputeFeatureStats(
-      sets.train.data(), report.train_windows * config->window.frames(),
-      data.layout.dim());
-  Result<std::unique_ptr<KeyframeModel>> created = KeyframeModel::Create(
-      *config, data.layout, data.signature, stats, opt.seed);
+      rows.data(), static_cast<std::int64_t>(rows.size() / kFeatureDim),
+      kFeatureDim);
+  Result<std::unique_ptr<KeyframeModel>> created =
+      KeyframeModel::Create(*config, stats, opt.seed);
   if (!created.ok()) return created.status();
   start.model = std::move(created).value();
   return start;
@@ -401,13 +429,14 @@ class TrainingLoop {
         t_start_(t_start),
         epoch_(start->epoch),
         step_(start->step) {
-    wf_ = static_cast<std::size_t>(config.window.frames()) * model_.dim();
     batch_ = config.batch_size;
     steps_per_epoch_ =
         std::max<std::int64_t>(1, report_.train_windows / batch_);
     planned_steps_ = opt.epochs > 0 ? steps_per_epoch_ * opt.epochs : 0;
     deadline_ = opt.max_minutes > 0 ? t_start + 60 * opt.max_minutes : 1e300;
-    batch_data_.resize(static_cast<std::size_t>(batch_) * wf_);
+    batch_data_.resize(static_cast<std::size_t>(batch_) *
+                       config.window.frames() * kFeatureDim);
+    batch_rng_.seed(opt.seed * 104729 + epoch_);
     order_.resize(report_.train_windows);
     for (int i = 0; i < static_cast<int>(order_.size()); ++i) order_[i] = i;
     shuffle_rng_.seed(opt.seed * 7919 + epoch_);
@@ -434,6 +463,15 @@ class TrainingLoop {
   }
 
   Status Run() {
+    if (report_.test_windows > 0) {
+      Result<TrainLosses> v = model_.Evaluate(sets_.validation);
+      if (!v.ok()) return v.status();
+      report_.initial_validation = *v;
+      if (opt_.log_epochs) {
+        std::fprintf(stderr, "train: validation recon %.4f before training\n",
+                     v->recon);
+      }
+    }
     loop_start_ = Now();
     if (Result<std::string> s = model_.SaveTrainingState(); s.ok()) {
       good_state_ = std::move(*s);
@@ -548,6 +586,35 @@ class TrainingLoop {
     return Status::Ok();
   }
 
+  // Batch s of the epoch: the next anchors in the shuffled order, all cut to
+  // one length (the longest window, or with probability 1 -
+  // full_window_fraction one drawn uniformly down to the shortest); a take
+  // shorter than that gives all of itself. Each window is mirrored with
+  // mirror_probability.
+  std::vector<WindowRef> NextBatch(std::int64_t s) {
+    const WindowSpec& w = config_.window;
+    std::uniform_real_distribution<double> unit(0, 1);
+    int length = w.frames();
+    if (unit(batch_rng_) >= config_.full_window_fraction) {
+      std::uniform_int_distribution<int> pick(w.min_frames(), w.frames());
+      length = pick(batch_rng_);
+    }
+    std::vector<WindowRef> batch(batch_);
+    for (int b = 0; b < batch_; ++b) {
+      const Anchor& a = sets_.anchors[order_[(s * batch_ + b) % order_.size()]];
+      const PreparedTake& p = sets_.train_takes[a.take]->prepared;
+      const int n = std::min(length, p.num_frames);
+      const int start = std::min(a.start, p.num_frames - n);
+      float* dst =
+          &batch_data_[static_cast<std::size_t>(b) * w.frames() * kFeatureDim];
+      ExtractWindow(p, start, n, dst);
+      if (unit(batch_rng_) < config_.mirror_probability)
+        MirrorFeatureRows(dst, n);
+      batch[b] = {dst, n};
+    }
+    return batch;
+  }
+
   Status RunEpoch() {
     std::shuffle(order_.begin(), order_.end(), shuffle_rng_);
     ProgressBar bar("epoch " + std::to_string(epoch_ + 1),
@@ -558,14 +625,10 @@ class TrainingLoop {
     int epoch_divergences = 0;
     double lr = 0;
     for (std::int64_t s = 0; s < steps_per_epoch_ && !gave_up_; ++s) {
-      for (int b = 0; b < batch_; ++b) {
-        const int w = order_[(s * batch_ + b) % order_.size()];
-        std::copy_n(&sets_.train[w * wf_], wf_, &batch_data_[b * wf_]);
-      }
+      const std::vector<WindowRef> batch = NextBatch(s);
       lr = LearningRate() * (opt_.lr_fault ? opt_.lr_fault(step_) : 1.0);
       model_.set_learning_rate(lr);
-      Result<TrainLosses> l =
-          model_.TrainStep(batch_data_.data(), batch_, EntropyLambda());
+      Result<TrainLosses> l = model_.TrainStep(batch, EntropyLambda());
       if (!l.ok()) return l.status();
       ++step_;
       windows_seen_ += batch_;
@@ -586,8 +649,7 @@ class TrainingLoop {
       sum.grad_norm += l->grad_norm;
       if (config_.uses_vq() && config_.dead_code_restart_steps > 0 &&
           step_ % config_.dead_code_restart_steps == 0) {
-        if (Result<int> r = model_.RestartDeadCodes(batch_data_.data(), batch_);
-            !r.ok()) {
+        if (Result<int> r = model_.RestartDeadCodes(batch); !r.ok()) {
           return r.status();
         }
       }
@@ -618,16 +680,13 @@ class TrainingLoop {
 
   Status MeasureEpoch() {
     if (report_.test_windows > 0) {
-      Result<TrainLosses> v = model_.Evaluate(
-          sets_.test.data(), static_cast<int>(report_.test_windows));
+      Result<TrainLosses> v = model_.Evaluate(sets_.validation);
       if (!v.ok()) return v.status();
       current_.validation = *v;
     }
     if (config_.uses_vq()) {
-      const int sample =
-          static_cast<int>(std::min<std::int64_t>(report_.train_windows, 4096));
-      Result<CodebookUsage> u =
-          model_.MeasureCodebook(sets_.train.data(), sample);
+      Result<CodebookUsage> u = model_.MeasureCodebook(
+          sets_.usage_sample.empty() ? sets_.validation : sets_.usage_sample);
       if (!u.ok()) return u.status();
       current_.usage = *u;
     }
@@ -696,11 +755,11 @@ class TrainingLoop {
   const double t_start_;
   int epoch_;
   std::int64_t step_;
-  std::size_t wf_ = 0;
   int batch_ = 1;
   std::int64_t steps_per_epoch_ = 1, planned_steps_ = 0;
   double deadline_ = 1e300, loop_start_ = 0;
-  std::vector<float> batch_data_;
+  std::vector<float> batch_data_;  // the batch's windows, copied (mirrored)
+  std::mt19937_64 batch_rng_;
   std::vector<int> order_;
   std::mt19937_64 shuffle_rng_;
   std::int64_t windows_seen_ = 0;
@@ -728,10 +787,9 @@ Result<TrainReport> TrainModel(const TrainOptions& opt) {
   const double t_start = Now();
   Result<TrainingData> data = ReadTrainingTakes(opt, config, &report);
   if (!data.ok()) return data.status();
-  Result<WindowSets> sets =
-      SplitAndCut(*data, opt, config.window.frames(), &report);
+  Result<WindowSets> sets = SplitTakes(*data, opt, config, &report);
   if (!sets.ok()) return sets.status();
-  Result<ModelStart> start = CreateOrResume(opt, *data, *sets, report, &config);
+  Result<ModelStart> start = CreateOrResume(opt, *sets, &config);
   if (!start.ok()) return start.status();
   TrainingLoop loop(opt, config, *sets, t_start, &*start, &report);
   if (opt.resume) loop.Resume(start->model->training_stats());
@@ -761,6 +819,7 @@ std::string TrainReportJson(const TrainReport& r) {
       {"seconds", r.seconds},
       {"windows_per_s", r.windows_per_s},
       {"best_epoch", r.best_epoch},
+      {"initial_validation", LossesJson(r.initial_validation)},
       {"last_train", LossesJson(r.last_train)},
       {"validation", LossesJson(r.validation)},
       {"codebook", UsageJson(r.usage)},

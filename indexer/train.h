@@ -9,6 +9,7 @@
 #include "engine/base/status.h"
 #include "engine/model/keyframe_model.h"
 #include "engine/model/model_config.h"
+#include "engine/motion/skeleton_map.h"
 #include "engine/store/library.h"
 
 namespace mocapdb {
@@ -18,7 +19,8 @@ struct TrainOptions {
   // Or: train on the library's takes (all, or one session's). Not owned.
   const Library* library = nullptr;
   std::string session;
-  std::string out;  // model file to write
+  std::string out;         // model file to write
+  MapOptions map_options;  // --skeleton-map for --data files
   ModelConfig config;
   int epochs = 0;          // 0: until max_minutes
   double max_minutes = 0;  // 0: until epochs
@@ -43,6 +45,7 @@ struct EpochRecord {
 };
 
 struct TrainReport {
+  // other_skeleton: takes whose skeleton could not be mapped.
   int files = 0, failed_files = 0, other_skeleton = 0, too_short = 0;
   int train_takes = 0, test_takes = 0;
   std::string split_by;    // "subject" or "take"
@@ -56,12 +59,14 @@ struct TrainReport {
   // (training reconstruction when nothing is held out), ties broken by
   // codebook usage: best_epoch, and its figures in validation and usage.
   int best_epoch = 0;
+  // Validation of the model before its first step (fresh or resumed).
+  TrainLosses initial_validation;
   TrainLosses last_train, validation;
   CodebookUsage usage;
   EpochRecord last;  // the last epoch run, beside the best
   std::vector<EpochRecord> history;
-  int divergences = 0;     // restores of the last good state, in all
-  double lr_scale = 1;     // product of the back-offs so far
+  int divergences = 0;                // restores of the last good state, in all
+  double lr_scale = 1;                // product of the back-offs so far
   std::vector<std::string> problems;  // failed files with reasons
 };
 

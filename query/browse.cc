@@ -8,7 +8,8 @@
 
 #include "engine/eval/metrics.h"
 #include "engine/model/features.h"
-#include "engine/model/keyframe_model.h"
+#include "engine/model/model_config.h"
+#include "engine/motion/analysis.h"
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/bvh_writer.h"
 #include "engine/motion/forward_kinematics.h"
@@ -65,7 +66,7 @@ struct Candidate {
 // its nearest take key-frame.
 constexpr double kMinSeparation = 0.6;
 
-std::vector<TakeKeyframe> MergeKeyframes(const TakeEncoding& e,
+std::vector<TakeKeyframe> MergeKeyframes(const WindowClassEncoding& e,
                                          int window_frames, int take_frames) {
   const int kf = e.keyframes;
   std::vector<Candidate> all;
@@ -151,51 +152,13 @@ std::vector<TakeKeyframe> MergeKeyframes(const TakeEncoding& e,
   return out;
 }
 
-// A decoded key pose (raw features in its window's canonical frame) as a
-// frame of `out` in the take's world: the window's heading and ground
-// position put back on the root rotation and the reference position, then
-// MotionFromFeatures places the reference joint. When it is not the root,
-// the root (a marker such as Bandai's joint_Root) keeps its translation at
-// the take's first frame, `root_at_start`.
-void PlaceKeyPose(const FeatureLayout& layout, const PreparedTake& take,
-                  const Eigen::Vector3d& root_at_start, int window_start,
-                  const float* row, Motion* out, int frame) {
-  const Eigen::Vector3d& up = layout.up;
-  const Eigen::Matrix3d yaw =
-      YawQuaternion(take.reference_heading[window_start], up)
-          .toRotationMatrix();
-  const Eigen::Vector3d& p0 = take.reference_position[window_start];
-  const Eigen::Vector3d ground = p0 - up * up.dot(p0);
-  std::vector<float> world(row, row + layout.dim());
-  Rotation6d root;
-  for (int k = 0; k < 6; ++k) root[k] = row[k];
-  const Eigen::Matrix3d r = yaw * MatrixFrom6d(root);
-  const int pos = layout.position_offset();
-  const Eigen::Vector3d p =
-      yaw * Eigen::Vector3d(row[pos], row[pos + 1], row[pos + 2]) + ground;
-  for (int k = 0; k < 3; ++k) {
-    world[k] = static_cast<float>(r(k, 0));
-    world[3 + k] = static_cast<float>(r(k, 1));
-    world[pos + k] = static_cast<float>(p[k]);
-  }
-  const Motion m = MotionFromFeatures(out->skeleton, layout, out->fps,
-                                      world.data(), 1, root_at_start);
-  for (int j = 0; j < layout.num_joints; ++j) {
-    out->rotation(frame, j) = m.rotation(0, j);
-    out->translation(frame, j) = m.translation(0, j);
-  }
-}
-
 }  // namespace
 
-Status AssembleTakeSummary(const FeatureLayout& layout, const TakeEncoding& enc,
-                           const std::vector<float>& window_key_poses,
-                           TakeSummary* s) {
-  const int n = s->truth.num_frames, dim = layout.dim(), kf = enc.keyframes;
+Status AssembleTakeSummary(const WindowClassEncoding& enc, TakeSummary* s) {
+  const int n = s->truth.num_frames, kf = enc.keyframes;
   if (enc.num_windows() == 0 ||
-      window_key_poses.size() !=
-          static_cast<std::size_t>(enc.num_windows()) * kf * dim) {
-    return InvalidArgument("key poses do not match the take's windows");
+      enc.times.size() != static_cast<std::size_t>(enc.num_windows()) * kf) {
+    return InvalidArgument("the encoding has no windows to summarise");
   }
   for (int start : enc.start_frames) {
     if (start < 0 || start + s->window_frames > n) {
@@ -209,20 +172,25 @@ Status AssembleTakeSummary(const FeatureLayout& layout, const TakeEncoding& enc,
   }
   s->window_starts = enc.start_frames;
   s->stride_frames = enc.stride_frames;
+  s->window_keyframes = kf;
   s->keyframes = MergeKeyframes(enc, s->window_frames, n);
-  const PreparedTake prepared = PrepareTake(s->truth, layout);
+  // The model chooses when; the take itself gives the pose at that frame,
+  // on its own skeleton (what keying the take there in a DCC tool gives).
   s->key_poses = Motion();
   s->key_poses.skeleton = s->truth.skeleton;
   s->key_poses.fps = s->fps;
   s->key_poses.Resize(static_cast<int>(s->keyframes.size()));
+  const int nj = s->truth.num_joints();
   for (std::size_t i = 0; i < s->keyframes.size(); ++i) {
     TakeKeyframe& k = s->keyframes[i];
+    for (int j = 0; j < nj; ++j) {
+      s->key_poses.rotation(static_cast<int>(i), j) =
+          s->truth.rotation(k.frame, j);
+      s->key_poses.translation(static_cast<int>(i), j) =
+          s->truth.translation(k.frame, j);
+    }
     const std::size_t slot =
         static_cast<std::size_t>(k.pose_window) * kf + k.pose_keyframe;
-    PlaceKeyPose(layout, prepared, s->truth.translation(0, 0),
-                 s->window_starts[k.pose_window],
-                 window_key_poses.data() + slot * dim, &s->key_poses,
-                 static_cast<int>(i));
     k.time_s = k.frame / s->fps;
     k.source_frame =
         std::min(static_cast<int>(std::lround(k.time_s * s->take.fps)),
@@ -276,42 +244,22 @@ Result<TakeSummary> SummarizeTake(const Library& library,
     return NotFound("take '" + s.take.name + "' (" +
                     std::to_string(s.take.duration_s()) +
                     " s) is shorter than model " + std::to_string(*model_id) +
-                    "'s window, so it has no key-frames; browse it with a "
-                    "model of shorter windows");
+                    "'s shortest window, so it has no key-frames");
   }
-  Result<std::unique_ptr<KeyframeModel>> model =
-      LoadLibraryModel(library, *model_id);
-  if (!model.ok()) return model.status();
-  const KeyframeModel& m = **model;
+  Result<ModelConfig> config = ConfigFromJson(s.model.config_json);
+  if (!config.ok()) return config.status();
   Result<Motion> raw = library.LoadMotion(s.take.id);
   if (!raw.ok()) return raw.status();
-  if (Status st = m.CheckSkeleton(raw->skeleton); !st.ok()) return st;
-  Result<Motion> truth = Resample(*raw, m.config().window.fps);
+  Result<Motion> truth = Resample(*raw, config->window.fps);
   if (!truth.ok()) return truth.status();
   s.truth = std::move(truth).value();
-  s.fps = m.config().window.fps;
-  s.up = m.layout().up;
-  s.window_frames = m.frames();
-  s.window_keyframes = m.keyframes();
-  s.model_keyframes_per_s = m.config().window.keyframes_per_s;
-  if (enc->keyframes != m.keyframes()) {
-    return Status(StatusCode::kCorrupt,
-                  "take '" + s.take.name + "': its stored windows have " +
-                      std::to_string(enc->keyframes) + " key-frames, model " +
-                      std::to_string(*model_id) + " places " +
-                      std::to_string(m.keyframes()));
-  }
-  KeyframeEncoding ke;
-  ke.num_windows = enc->num_windows();
-  ke.keyframes = enc->keyframes;
-  ke.channels = enc->channels;
-  ke.times = enc->times;
-  ke.codes = enc->codes;
-  ke.latents = enc->latents;
-  Result<std::vector<float>> poses = m.DecodeKeyPoses(ke);
-  if (!poses.ok()) return poses.status();
-  if (Status st = AssembleTakeSummary(m.layout(), *enc, *poses, &s); !st.ok())
-    return st;
+  s.fps = config->window.fps;
+  s.up = DetectUpAxis(s.truth).up;
+  // The summary reads the longest windows the take holds.
+  const WindowClassEncoding& longest = enc->classes.front();
+  s.window_frames = longest.frames;
+  s.model_keyframes_per_s = config->window.keyframes_per_s;
+  if (Status st = AssembleTakeSummary(longest, &s); !st.ok()) return st;
   return s;
 }
 

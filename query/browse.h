@@ -9,7 +9,6 @@
 #include <vector>
 
 #include "engine/base/status.h"
-#include "engine/model/features.h"
 #include "engine/motion/motion.h"
 #include "engine/store/library.h"
 
@@ -61,8 +60,10 @@ struct TakeSummary {
   // Mean per-joint position error of `reconstruction` against `truth`, in
   // the data's units, over every frame and joint.
   double mpjpe = 0;
-  Motion truth;           // the take at the model's fps
-  Motion key_poses;       // one frame per key-frame, decoded by the model
+  Motion truth;  // the take at the model's fps
+  // One frame per key-frame: the take's own pose at the key-frame's frame
+  // (the model chooses the frames; the take gives the poses).
+  Motion key_poses;
   Motion reconstruction;  // InterpolateKeyPoses of key_poses at their frames
   std::vector<int> key_frames() const;
 };
@@ -74,14 +75,10 @@ Result<TakeSummary> SummarizeTake(const Library& library,
                                   const std::string& take_ref,
                                   std::optional<std::int64_t> model_id);
 
-// The merge, key poses, reconstruction and MPJPE from the windows' times
-// (enc) and their key poses: [window][KF][D] raw features, each in its
-// window's canonical frame, as KeyframeModel::DecodeKeyPoses returns them.
-// s->take, truth, fps, up and window_frames must be set. Torch-free, so tests
-// can feed it ground-truth poses.
-Status AssembleTakeSummary(const FeatureLayout& layout, const TakeEncoding& enc,
-                           const std::vector<float>& window_key_poses,
-                           TakeSummary* s);
+// The merge, key poses, reconstruction and MPJPE from one length of the
+// take's windows (their start frames and key-frame times). s->take, truth,
+// fps and window_frames must be set. Torch-free.
+Status AssembleTakeSummary(const WindowClassEncoding& enc, TakeSummary* s);
 
 // ---- exports ---------------------------------------------------------------
 // Key-frame export: OUT.bvh holds the key poses, one BVH frame per key-frame

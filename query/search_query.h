@@ -1,15 +1,25 @@
 // `mocapdb query`: find library motion like an example clip.
 //
-// Pipeline: the clip (a BVH file or a library take, optionally trimmed and
-// mirrored) is resampled to the model's rate and cut into windows every
-// `query_stride_s`; each window is encoded and its nearest library windows
-// found in each requested space; every neighbour votes for an alignment
-// (take, offset = its start - the query window's start); votes within one
-// library stride merge; alignments are scored, overlapping ones suppressed
-// (no two hits overlap by more than half), and the top k returned.
-//
-// A clip shorter than the model's window is padded to it by holding its
-// last pose, and answered with a note saying so.
+// The pipeline, one stage each (every stage a function a test can call):
+//  1. prepare: the clip (a BVH file, a library take or a motion; trimmed,
+//     mapped onto the canonical body, mirrored if asked) at the model's rate;
+//     the window length is the longest of the library's lengths that fits
+//     in it (4, 2, 1 or 0.5 s), so a clip of any length from 0.5 s is read
+//     from its real frames only.
+//  2. encode: the clip's windows of that length at the library's stride.
+//  3. search: up to kSearchWindows of them, spread over the clip, look up
+//     their nearest library windows of the same length in the space's index.
+//  4. vote: each neighbour votes for its take at the offset it implies; the
+//     takes with the strongest votes become candidates (generously: the
+//     ranking below decides).
+//  5. align: each candidate is ranked by aligning the clip's window
+//     sequence with the take's stored window sequence (dynamic time
+//     warping over distances in the space): over the whole take, or over
+//     the best-matching stretch of it (a clip shorter than the take).
+//  6. refine: the best candidates are placed exactly against the stored
+//     motion (pose distance at every frame offset near the alignment's).
+//  7. suppress: overlapping hits of one take are dropped; the top k remain.
+//  8. export: each hit as a trimmed BVH on the take's own skeleton.
 #pragma once
 
 #include <cstdint>
@@ -20,12 +30,14 @@
 
 #include "engine/base/status.h"
 #include "engine/motion/motion.h"
+#include "engine/motion/skeleton_map.h"
 #include "engine/search/space_index.h"
 #include "engine/store/library.h"
 
 namespace mocapdb {
 
 class KeyframeModel;
+struct PreparedTake;
 
 // A time on the clip: seconds ("2.5") or frames at the clip's rate ("120f").
 struct ClipTime {
@@ -34,6 +46,13 @@ struct ClipTime {
   double Seconds(double fps) const { return frames ? value / fps : value; }
 };
 Result<ClipTime> ParseClipTime(const std::string& text);
+
+// How a clip's window sequence is aligned with a candidate take's.
+enum class MatchMode {
+  kPart,   // the clip against the take's best-matching stretch (default)
+  kWhole,  // the clip against the whole take, start to start, end to end
+};
+Result<MatchMode> ParseMatchMode(const std::string& name);
 
 struct QueryRequest {
   std::string clip_path;  // a BVH file, or
@@ -46,20 +65,15 @@ struct QueryRequest {
   std::string session;        // only hits in this session
   std::string label;          // only hits with this label ("v" or "k=v")
   bool mirror = false;        // search for the clip's mirror image
-  // Query windows start this often; 0: a fifth of the library stride
-  // (0.1 s at 0.5 s), so that one of them lies within a tenth of a stride
-  // of any library window. Every frame (1/30 s) measured no better on the
-  // 200-cut test and costs 3x the encoding.
-  double query_stride_s = 0;
+  MatchMode match = MatchMode::kPart;
+  MapOptions map_options;  // --skeleton-map for a clip file
+  // Candidate takes aligned (stage 5); 0: max(64, 6k).
+  int candidates = 0;
   int neighbours_per_window = 32;
-  // Verify the best alignments against the stored motion: each is re-scored
-  // by the pose distance between the clip and the take (canonicalised,
-  // normalised features) at the best offset within a library stride (the
-  // whole take for a clip shorter than the window), and hits are ranked by
-  // it. Off: hits are ranked by the vote score in the learned space alone.
+  // Place the best hits against the stored motion (stage 6). Off: hits sit
+  // where the alignment put them.
   bool refine = true;
-  int refine_candidates = 0;  // 0: max(16, 2k); clips under the window 48
-  std::string export_dir;     // write each hit as a trimmed BVH here
+  std::string export_dir;  // write each hit as a trimmed BVH here
 };
 
 struct QueryHit {
@@ -68,24 +82,28 @@ struct QueryHit {
   std::string session, take;
   double start_s = 0, end_s = 0;
   int start_frame = 0, end_frame = 0;  // at the take's own rate, end exclusive
-  double distance = 0;  // mean L2 of the matched windows in the space
-  double score = 0;     // 0..1: how strongly the query windows agree
+  // Mean distance in the space along the alignment path (what ranks hits).
+  double distance = 0;
+  double score = 0;  // 0..1: how strongly the clip's nearest windows voted
   // RMS difference of normalised pose features between the clip and the hit
-  // (refined queries; -1 otherwise).
+  // at its place (refined hits; -1 otherwise).
   double motion_distance = -1;
   std::string space;
   std::string exported;  // file written by --export
 };
 
 struct QueryTimings {
-  double load_ms = 0, encode_ms = 0, search_ms = 0, vote_ms = 0, total_ms = 0;
+  double load_ms = 0, encode_ms = 0, search_ms = 0, vote_ms = 0, align_ms = 0,
+         refine_ms = 0, total_ms = 0;
 };
 
 struct QueryResult {
   std::vector<QueryHit> hits;
   QueryTimings timings;
   double clip_seconds = 0;
-  int query_windows = 0;
+  double window_seconds = 0;  // the window length the clip was read with
+  int query_windows = 0;      // encoded
+  int candidates = 0;         // takes aligned
   std::vector<std::string> notes;
 };
 
@@ -96,9 +114,14 @@ struct QueryEngineOptions {
   search::IndexOptions index;
   int threads = 2;
   // Benchmarks: search these windows (which must point at the library's
-  // takes) instead of the library's own; index files are then not written.
-  const ModelWindows* windows_override = nullptr;
+  // takes, one ModelWindows per window length) instead of the library's
+  // own; index files are then not written.
+  const std::vector<ModelWindows>* windows_override = nullptr;
 };
+
+// Up to this many of a clip's windows look up neighbours (stage 3): the
+// cost of a query stays flat in the clip's length.
+constexpr int kSearchWindows = 8;
 
 // The library, its model and its indexes, loaded once for many queries.
 class QueryEngine {
@@ -115,8 +138,11 @@ class QueryEngine {
   std::int64_t model_id() const;
   const Library& library() const;
   const KeyframeModel& model() const;
-  const search::SpaceIndex* index(search::Space space) const;
-  const ModelWindows& windows() const;
+  // The window lengths the library holds (longest first), and the index of
+  // `space` over the windows of one of them (null when absent).
+  const std::vector<int>& window_lengths() const;
+  const search::SpaceIndex* index(search::Space space, int frames) const;
+  std::size_t num_windows() const;  // over every length
 
   struct Impl;
 
@@ -125,10 +151,22 @@ class QueryEngine {
   std::unique_ptr<Impl> impl_;
 };
 
-// Rotations of `motion` on `target` matched by joint name (the root's
-// translation kept, other joints at the target's offsets). An error names
-// the joints the target needs that the motion lacks, or whose parents
-// differ.
-Result<Motion> MapByJointNames(const Motion& motion, const Skeleton& target);
+// ---- stages as library calls, for tests -----------------------------------
+
+// Dynamic time warping of a query sequence (n) against a take's (m) over a
+// distance d(i, j): steps (1,1), (1,0), (0,1), the cost the mean distance
+// along the path. kPart lets the path start and end anywhere in the longer
+// sequence; kWhole runs corner to corner. Returns the cost and, for kPart,
+// the first and last index of the longer sequence on the path.
+struct Alignment {
+  double cost = 0;
+  int begin = 0, end = 0;  // in the take's sequence (or the query's when
+                           // the query is the longer one)
+  bool query_longer = false;
+};
+template <typename Distance>
+Alignment AlignSequences(int n, int m, MatchMode mode, Distance&& d);
 
 }  // namespace mocapdb
+
+#include "query/align_sequences.inl"

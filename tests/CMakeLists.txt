@@ -33,6 +33,8 @@ add_dependencies(cli_tests mocapdb)
 mocapdb_test(store_tests
   SOURCES store/library_test.cc
   LIBS mocapdb_store mocapdb_synth SQLite::SQLite3)
+target_compile_definitions(store_tests PRIVATE
+  MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 # Ingest drives the mocapdb binary too (kill -9 trials, exit codes).
 mocapdb_test(ingest_tests
@@ -42,7 +44,7 @@ target_compile_definitions(ingest_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mo
 add_dependencies(ingest_tests mocapdb)
 
 mocapdb_test(search_tests
-  SOURCES search/search_test.cc
+  SOURCES search/search_test.cc search/align_test.cc
   LIBS mocapdb_search)
 
 if(NOT MOCAPDB_SANITIZE)

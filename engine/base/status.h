@@ -16,8 +16,8 @@ enum class StatusCode {
   kParseError,       // malformed input data (file:line:column in the message)
   kNotFound,
   kIoError,
-  kCorrupt,      // an on-disk artefact failed its magic/version/checksum
-  kUnsupported,  // valid input that mocapdb chooses not to handle
+  kCorrupt,        // an on-disk artefact failed its magic/version/checksum
+  kUnsupported,    // valid input that mocapdb chooses not to handle
   kAlreadyExists,  // the thing to add is there already (another writer?)
   kInternal,
 };

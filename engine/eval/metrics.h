@@ -46,6 +46,50 @@ inline double MeanPerJointPositionError(const GlobalPositions& truth,
   return n > 0 ? sum / n : 0.0;
 }
 
+// ---- canonical-body metrics (positions [frame * 22 + part]) -------------
+
+// Mean over parts and frames of |p - q| (MPJPE) and mean over frames of the
+// stacked pose error (ADE), in the positions' units.
+struct PositionErrors {
+  double mpjpe = 0, ade = 0;
+};
+inline PositionErrors BodyPositionErrors(const Eigen::Vector3d* truth,
+                                         const Eigen::Vector3d* recon,
+                                         int frames, int parts) {
+  PositionErrors e;
+  for (int f = 0; f < frames; ++f) {
+    double sq = 0;
+    for (int j = 0; j < parts; ++j) {
+      const std::size_t i = static_cast<std::size_t>(f) * parts + j;
+      const double d = (truth[i] - recon[i]).norm();
+      e.mpjpe += d;
+      sq += d * d;
+    }
+    e.ade += std::sqrt(sq);
+  }
+  if (frames > 0) {
+    e.mpjpe /= static_cast<double>(frames) * parts;
+    e.ade /= frames;
+  }
+  return e;
+}
+
+// Finite-difference speeds |p(t+1) - p(t)| * fps of the given parts.
+inline std::vector<double> PartSpeeds(const Eigen::Vector3d* p, int frames,
+                                      int parts, const std::vector<int>& which,
+                                      double fps) {
+  std::vector<double> out;
+  for (int f = 0; f + 1 < frames; ++f) {
+    for (int j : which) {
+      out.push_back((p[static_cast<std::size_t>(f + 1) * parts + j] -
+                     p[static_cast<std::size_t>(f) * parts + j])
+                        .norm() *
+                    fps);
+    }
+  }
+  return out;
+}
+
 // Elbows, hands, knees and heels, found by name on any skeleton. For each
 // kind the first pattern that matches any joint wins, so CMU gives
 // LeftElbow/lhand/LeftKnee/LeftAnkle and Bandai LowerArm/Hand/LowerLeg/Foot.

@@ -1,13 +1,62 @@
 #include "engine/model/features.h"
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 
-#include "engine/motion/forward_kinematics.h"
-#include "engine/motion/rotations.h"
+#include "engine/motion/motion_ops.h"
 
 namespace mocapdb {
+namespace {
+
+// Rotation about +Y by `angle` applied to a ground-plane vector (x, z):
+// R_y(a) maps +Z to (sin a, 0, cos a).
+inline Eigen::Vector3d TurnY(const Eigen::Vector3d& v, double angle) {
+  const double c = std::cos(angle), s = std::sin(angle);
+  return {c * v.x() + s * v.z(), v.y(), -s * v.x() + c * v.z()};
+}
+
+double WrapAngle(double a) {
+  while (a > M_PI) a -= 2 * M_PI;
+  while (a < -M_PI) a += 2 * M_PI;
+  return a;
+}
+
+// Facing of a frame's body: the hips' and shoulders' left-minus-right axis
+// on the ground, crossed with up; radians from +Z towards +X. NaN when the
+// body gives no axis (all four points stacked).
+double FacingAngle(const BodyTrack& t, int f) {
+  const Eigen::Vector3d across = (t.at(f, PartIndex(BodyPart::kThighL)) -
+                                  t.at(f, PartIndex(BodyPart::kThighR))) +
+                                 (t.at(f, PartIndex(BodyPart::kUpperArmL)) -
+                                  t.at(f, PartIndex(BodyPart::kUpperArmR)));
+  const double ax = across.x(), az = across.z();
+  if (ax * ax + az * az < 1e-12) return std::nan("");
+  return std::atan2(-az, ax);  // forward = across x up = (-az, 0, ax)
+}
+
+std::array<int, kNumBones> MakeBoneParents() {
+  std::array<int, kNumBones> parents{};
+  for (int b = 0; b < kNumBones; ++b) {
+    parents[b] = PartIndex(*BodyPartParent(PartAt(BoneChildPart(b))));
+  }
+  return parents;
+}
+
+const std::array<int, kNumBones>& BoneParents() {
+  static const std::array<int, kNumBones> parents = MakeBoneParents();
+  return parents;
+}
+
+Eigen::Vector3d RestDirection(int bone) {
+  const Eigen::Vector3d d = CanonicalRestPosition(PartAt(BoneChildPart(bone))) -
+                            CanonicalRestPosition(PartAt(BoneParentPart(bone)));
+  return d.normalized();
+}
+
+}  // namespace
+
+int BoneParentPart(int bone) { return BoneParents()[bone]; }
 
 int WindowSpec::frames() const {
   return static_cast<int>(std::lround(window_s * fps));
@@ -15,81 +64,156 @@ int WindowSpec::frames() const {
 int WindowSpec::keyframes() const {
   return std::max(2, static_cast<int>(std::lround(window_s * keyframes_per_s)));
 }
-
-std::string SkeletonSignature(const Skeleton& s) {
-  std::uint64_t h = 1469598103934665603ull;  // FNV-1a 64
-  auto mix = [&h](const void* data, std::size_t n) {
-    const auto* p = static_cast<const unsigned char*>(data);
-    for (std::size_t i = 0; i < n; ++i) {
-      h ^= p[i];
-      h *= 1099511628211ull;
-    }
-  };
-  for (const Joint& j : s.joints) {
-    mix(j.name.data(), j.name.size());
-    const std::int32_t parent = j.parent;
-    mix(&parent, sizeof parent);
+int WindowSpec::min_frames() const {
+  return std::max(3, static_cast<int>(std::lround(min_window_s * fps)));
+}
+int WindowSpec::KeyframesFor(int n) const {
+  const int kf = static_cast<int>(std::lround(n / fps * keyframes_per_s));
+  return std::clamp(std::min(kf, n - 1), 2, keyframes());
+}
+std::vector<int> WindowSpec::ClassFrames() const {
+  std::vector<int> out;
+  const int lo = std::min(min_frames(), frames());
+  for (double w = window_s;; w /= 2) {
+    const int n = static_cast<int>(std::lround(w * fps));
+    if (n < lo) break;
+    out.push_back(n);
   }
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "J:%d:%016llx", s.num_joints(),
-                static_cast<unsigned long long>(h));
-  return buf;
+  if (out.empty() || out.back() != lo) out.push_back(lo);
+  return out;
+}
+int WindowSpec::ClassFor(int clip_frames) const {
+  for (int n : ClassFrames()) {
+    if (n <= clip_frames) return n;
+  }
+  return 0;
 }
 
-PreparedTake PrepareTake(const Motion& m, const FeatureLayout& layout) {
-  PreparedTake t;
-  t.num_frames = m.num_frames;
-  t.layout = layout;
-  const int nj = m.num_joints();
-  t.local_6d.resize(static_cast<std::size_t>(m.num_frames) * nj * 6);
-  t.root_rotation.resize(m.num_frames);
-  t.reference_position.resize(m.num_frames);
-  t.reference_heading.resize(m.num_frames);
-  std::vector<Eigen::Vector3d> pos(nj);
-  std::vector<Eigen::Quaterniond> rot(nj);
-  for (int f = 0; f < m.num_frames; ++f) {
-    ForwardKinematicsFrame(m.skeleton, &m.rotations[m.index(f, 0)],
-                           &m.translations[m.index(f, 0)], pos.data(),
-                           rot.data());
-    float* out = &t.local_6d[static_cast<std::size_t>(f) * nj * 6];
-    for (int j = 0; j < nj; ++j) {
-      const Eigen::Matrix3d r = m.rotation(f, j).toRotationMatrix();
-      for (int k = 0; k < 3; ++k) {
-        out[6 * j + k] = static_cast<float>(r(k, 0));
-        out[6 * j + 3 + k] = static_cast<float>(r(k, 1));
-      }
-    }
-    t.root_rotation[f] = m.rotation(f, 0);
-    t.reference_position[f] = pos[layout.reference_joint];
-    t.reference_heading[f] = HeadingRad(rot[layout.reference_joint], layout.up);
+Result<BodyTrack> MakeBodyTrack(const Motion& motion,
+                                const SkeletonMapping& mapping) {
+  if (!mapping.complete()) {
+    return InvalidArgument("the skeleton mapping is incomplete");
+  }
+  if (mapping.num_joints != motion.num_joints()) {
+    return InvalidArgument(
+        "the skeleton mapping was made for another "
+        "skeleton (" +
+        std::to_string(mapping.num_joints) +
+        " joints, the "
+        "motion has " +
+        std::to_string(motion.num_joints()) + ")");
+  }
+  if (!(mapping.leg_length > 0) || !std::isfinite(mapping.leg_length)) {
+    return InvalidArgument("the skeleton mapping has no leg length");
+  }
+  BodyTrack t;
+  t.fps = motion.fps;
+  t.num_frames = motion.num_frames;
+  t.units_per_leg = mapping.leg_length;
+  t.cm_per_leg = mapping.units_to_m > 0
+                     ? mapping.leg_length * mapping.units_to_m * 100
+                     : kCanonicalLegLengthM * 100;
+  const Eigen::Matrix3d to_y_up =
+      Eigen::Quaterniond::FromTwoVectors(mapping.up(), Eigen::Vector3d::UnitY())
+          .toRotationMatrix();
+  const double scale = 1.0 / mapping.leg_length;
+  const auto world = ComputePartPositions(motion, mapping);
+  t.parts.reserve(world.size() * kNumBodyParts);
+  for (const auto& frame : world) {
+    for (const Eigen::Vector3d& p : frame)
+      t.parts.push_back(scale * to_y_up * p);
   }
   return t;
 }
 
+PreparedTake PrepareTake(const BodyTrack& track) {
+  PreparedTake t;
+  const int n = track.num_frames;
+  t.num_frames = n;
+  t.fps = track.fps;
+  t.track = track;
+  t.rows.assign(static_cast<std::size_t>(n) * kFeatureDim, 0.0f);
+  t.heading.assign(n, 0.0);
+  // Heading, unwrapped; frames without a facing keep the previous one.
+  double previous = 0;
+  bool have = false;
+  for (int f = 0; f < n; ++f) {
+    const double raw = FacingAngle(track, f);
+    if (std::isnan(raw)) {
+      t.heading[f] = previous;
+      continue;
+    }
+    t.heading[f] = have ? previous + WrapAngle(raw - previous) : raw;
+    previous = t.heading[f];
+    if (!have) {
+      for (int g = 0; g < f; ++g) t.heading[g] = t.heading[f];
+      have = true;
+    }
+  }
+  const auto& parents = BoneParents();
+  std::array<double, kNumBones> length_sum{};
+  const int pelvis = PartIndex(BodyPart::kPelvis);
+  for (int f = 0; f < n; ++f) {
+    float* row = &t.rows[static_cast<std::size_t>(f) * kFeatureDim];
+    const double h = t.heading[f];
+    const Eigen::Vector3d& p = track.at(f, pelvis);
+    row[kFeatureHeight] = static_cast<float>(p.y());
+    // World ground position and heading; ExtractWindow makes them relative.
+    row[kFeatureGround] = static_cast<float>(p.x());
+    row[kFeatureGround + 1] = static_cast<float>(p.z());
+    row[kFeatureHeading] = static_cast<float>(h);
+    for (int bone = 0; bone < kNumBones; ++bone) {
+      const Eigen::Vector3d v =
+          track.at(f, BoneChildPart(bone)) - track.at(f, parents[bone]);
+      const double len = v.norm();
+      length_sum[bone] += len;
+      const Eigen::Vector3d dir =
+          len > 1e-6 ? TurnY(v / len, -h) : RestDirection(bone);
+      for (int k = 0; k < 3; ++k) {
+        row[kFeatureBones + 3 * bone + k] = static_cast<float>(dir[k]);
+      }
+    }
+  }
+  for (int bone = 0; bone < kNumBones; ++bone) {
+    t.bone_lengths[bone] =
+        n > 0 ? length_sum[bone] / n : CanonicalBoneLengths()[bone];
+  }
+  return t;
+}
+
+Result<PreparedTake> PrepareMotion(const Motion& motion, double fps,
+                                   const SkeletonMapping* mapping,
+                                   const MapOptions& options) {
+  SkeletonMapping made;
+  if (mapping == nullptr) {
+    Result<SkeletonMapping> m = MapSkeleton(motion, options);
+    if (!m.ok()) return m.status();
+    made = std::move(*m);
+    mapping = &made;
+  }
+  Result<Motion> resampled = Resample(motion, fps);
+  if (!resampled.ok()) return resampled.status();
+  Result<BodyTrack> track = MakeBodyTrack(*resampled, *mapping);
+  if (!track.ok()) return track.status();
+  return PrepareTake(*track);
+}
+
 void ExtractWindow(const PreparedTake& t, int start, int num_frames,
                    float* out) {
-  const FeatureLayout& L = t.layout;
-  const int nj = L.num_joints, dim = L.dim();
-  const Eigen::Vector3d& up = L.up;
-  // Canonical frame of this window (as Canonicalize computes it).
-  const Eigen::Matrix3d undo_yaw =
-      YawQuaternion(-t.reference_heading[start], up).toRotationMatrix();
-  const Eigen::Vector3d& p0 = t.reference_position[start];
-  const Eigen::Vector3d ground = p0 - up * up.dot(p0);
+  std::copy_n(t.row(start), static_cast<std::size_t>(num_frames) * kFeatureDim,
+              out);
+  const float* first = t.row(start);
+  const double x0 = first[kFeatureGround], z0 = first[kFeatureGround + 1];
+  const double h0 = t.heading[start];
+  const double c = std::cos(h0), s = std::sin(h0);
   for (int i = 0; i < num_frames; ++i) {
-    const int f = start + i;
-    float* row = out + static_cast<std::size_t>(i) * dim;
-    std::copy_n(&t.local_6d[static_cast<std::size_t>(f) * nj * 6], nj * 6, row);
-    const Eigen::Matrix3d root =
-        undo_yaw * t.root_rotation[f].toRotationMatrix();
-    for (int k = 0; k < 3; ++k) {
-      row[k] = static_cast<float>(root(k, 0));
-      row[3 + k] = static_cast<float>(root(k, 1));
-    }
-    const Eigen::Vector3d p = undo_yaw * (t.reference_position[f] - ground);
-    for (int k = 0; k < 3; ++k) {
-      row[L.position_offset() + k] = static_cast<float>(p[k]);
-    }
+    float* row = out + static_cast<std::size_t>(i) * kFeatureDim;
+    // The turn by -h0 of (dx, dz), as TurnY does.
+    const double dx = row[kFeatureGround] - x0,
+                 dz = row[kFeatureGround + 1] - z0;
+    row[kFeatureGround] = static_cast<float>(c * dx - s * dz);
+    row[kFeatureGround + 1] = static_cast<float>(s * dx + c * dz);
+    row[kFeatureHeading] = static_cast<float>(t.heading[start + i] - h0);
   }
 }
 
@@ -104,40 +228,114 @@ std::vector<int> WindowStarts(int take_frames, int window_frames, int stride) {
   return starts;
 }
 
-Motion MotionFromFeatures(const Skeleton& skeleton, const FeatureLayout& L,
-                          double fps, const float* features, int num_frames,
-                          const Eigen::Vector3d& root_translation) {
-  Motion m;
-  m.skeleton = skeleton;
-  m.fps = fps;
-  m.Resize(num_frames);
-  const int nj = L.num_joints, dim = L.dim(), ref = L.reference_joint;
-  std::vector<Eigen::Vector3d> pos(nj);
-  std::vector<Eigen::Quaterniond> rot(nj);
+void PositionsFromFeatures(const float* rows, int num_frames, double,
+                           const std::array<double, kNumBones>& lengths,
+                           Eigen::Vector3d* out) {
+  const auto& parents = BoneParents();
   for (int f = 0; f < num_frames; ++f) {
-    const float* row = features + static_cast<std::size_t>(f) * dim;
-    for (int j = 0; j < nj; ++j) {
-      Rotation6d v;
-      for (int k = 0; k < 6; ++k) v[k] = row[6 * j + k];
-      m.rotation(f, j) = Eigen::Quaterniond(MatrixFrom6d(v)).normalized();
+    const float* row = rows + static_cast<std::size_t>(f) * kFeatureDim;
+    Eigen::Vector3d* parts = out + static_cast<std::size_t>(f) * kNumBodyParts;
+    const double heading = row[kFeatureHeading];
+    parts[0] = {row[kFeatureGround], row[kFeatureHeight],
+                row[kFeatureGround + 1]};
+    for (int bone = 0; bone < kNumBones; ++bone) {
+      Eigen::Vector3d d(row[kFeatureBones + 3 * bone],
+                        row[kFeatureBones + 3 * bone + 1],
+                        row[kFeatureBones + 3 * bone + 2]);
+      const double norm = d.norm();
+      d = norm > 1e-9 ? Eigen::Vector3d(d / norm) : RestDirection(bone);
+      parts[BoneChildPart(bone)] =
+          parts[parents[bone]] + lengths[bone] * TurnY(d, heading);
     }
-    const Eigen::Vector3d p(row[L.position_offset()],
-                            row[L.position_offset() + 1],
-                            row[L.position_offset() + 2]);
-    if (ref == 0) {
-      m.translation(f, 0) = p;
-      continue;
-    }
-    m.translation(f, 0) = root_translation;
-    // Place the reference joint: its parent's world transform with the root
-    // where it was given, then solve for its local translation.
-    ForwardKinematicsFrame(m.skeleton, &m.rotations[m.index(f, 0)],
-                           &m.translations[m.index(f, 0)], pos.data(),
-                           rot.data());
-    const int parent = skeleton.joints[ref].parent;
-    m.translation(f, ref) = rot[parent].inverse() * (p - pos[parent]);
   }
-  return m;
+}
+
+std::vector<Eigen::Vector3d> WindowTruth(const PreparedTake& t, int start,
+                                         int num_frames) {
+  std::vector<Eigen::Vector3d> out(static_cast<std::size_t>(num_frames) *
+                                   kNumBodyParts);
+  Eigen::Vector3d origin = t.track.at(start, PartIndex(BodyPart::kPelvis));
+  origin.y() = 0;
+  const double h0 = t.heading[start];
+  for (int f = 0; f < num_frames; ++f) {
+    for (int p = 0; p < kNumBodyParts; ++p) {
+      out[static_cast<std::size_t>(f) * kNumBodyParts + p] =
+          TurnY(t.track.at(start + f, p) - origin, -h0);
+    }
+  }
+  return out;
+}
+
+void PoseFromFeatures(const float* rows, int num_frames,
+                      const std::array<double, kNumBones>& lengths,
+                      Eigen::Vector3d* out) {
+  const auto& parents = BoneParents();
+  for (int f = 0; f < num_frames; ++f) {
+    const float* row = rows + static_cast<std::size_t>(f) * kFeatureDim;
+    Eigen::Vector3d* parts = out + static_cast<std::size_t>(f) * kNumBodyParts;
+    parts[0] = Eigen::Vector3d::Zero();
+    for (int bone = 0; bone < kNumBones; ++bone) {
+      Eigen::Vector3d d(row[kFeatureBones + 3 * bone],
+                        row[kFeatureBones + 3 * bone + 1],
+                        row[kFeatureBones + 3 * bone + 2]);
+      const double norm = d.norm();
+      d = norm > 1e-9 ? Eigen::Vector3d(d / norm) : RestDirection(bone);
+      parts[BoneChildPart(bone)] = parts[parents[bone]] + lengths[bone] * d;
+    }
+  }
+}
+
+std::vector<Eigen::Vector3d> PoseTruth(const PreparedTake& t, int start,
+                                       int num_frames) {
+  std::vector<Eigen::Vector3d> out(static_cast<std::size_t>(num_frames) *
+                                   kNumBodyParts);
+  const int pelvis = PartIndex(BodyPart::kPelvis);
+  for (int f = 0; f < num_frames; ++f) {
+    const Eigen::Vector3d origin = t.track.at(start + f, pelvis);
+    for (int p = 0; p < kNumBodyParts; ++p) {
+      out[static_cast<std::size_t>(f) * kNumBodyParts + p] =
+          TurnY(t.track.at(start + f, p) - origin, -t.heading[start + f]);
+    }
+  }
+  return out;
+}
+
+void MirrorFeatureRows(float* rows, int num_frames) {
+  static const std::array<int, kNumBones> partner = [] {
+    std::array<int, kNumBones> m{};
+    for (int b = 0; b < kNumBones; ++b) {
+      m[b] = PartIndex(MirrorPart(PartAt(BoneChildPart(b)))) - 1;
+    }
+    return m;
+  }();
+  for (int f = 0; f < num_frames; ++f) {
+    float* row = rows + static_cast<std::size_t>(f) * kFeatureDim;
+    row[kFeatureGround] = -row[kFeatureGround];
+    row[kFeatureHeading] = -row[kFeatureHeading];
+    float bones[3 * kNumBones];
+    std::copy_n(row + kFeatureBones, 3 * kNumBones, bones);
+    for (int b = 0; b < kNumBones; ++b) {
+      const float* src = bones + 3 * partner[b];
+      float* dst = row + kFeatureBones + 3 * b;
+      dst[0] = -src[0];
+      dst[1] = src[1];
+      dst[2] = src[2];
+    }
+  }
+}
+
+const std::array<double, kNumBones>& CanonicalBoneLengths() {
+  static const std::array<double, kNumBones> lengths = [] {
+    std::array<double, kNumBones> l{};
+    for (int b = 0; b < kNumBones; ++b) {
+      l[b] = (CanonicalRestPosition(PartAt(BoneChildPart(b))) -
+              CanonicalRestPosition(PartAt(BoneParentPart(b))))
+                 .norm() /
+             kCanonicalLegLengthM;
+    }
+    return l;
+  }();
+  return lengths;
 }
 
 FeatureStats ComputeFeatureStats(const float* x, std::int64_t rows, int dim) {
@@ -153,11 +351,11 @@ FeatureStats ComputeFeatureStats(const float* x, std::int64_t rows, int dim) {
   s.mean.resize(dim);
   s.std.resize(dim);
   for (int d = 0; d < dim; ++d) {
-    const double n = std::max<std::int64_t>(rows, 1);
+    const double n = static_cast<double>(std::max<std::int64_t>(rows, 1));
     const double mean = sum[d] / n;
     const double var = std::max(0.0, sq[d] / n - mean * mean);
     s.mean[d] = static_cast<float>(mean);
-    s.std[d] = static_cast<float>(std::max(std::sqrt(var), 1e-3));
+    s.std[d] = std::max(static_cast<float>(std::sqrt(var)), kStdFloor);
   }
   return s;
 }

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <thread>
@@ -19,11 +20,10 @@ namespace mocapdb {
 
 using model_internal::ForwardOutput;
 using model_internal::KeyframeNet;
+using model_internal::NetBatch;
 
 struct KeyframeModel::Impl {
   ModelConfig config;
-  FeatureLayout layout;
-  std::string signature;
   std::string training_stats = "{}";
   KeyframeNet net{nullptr};
   std::unique_ptr<torch::optim::Adam> optimizer;
@@ -31,11 +31,26 @@ struct KeyframeModel::Impl {
   bool codebook_seeded = false;       // set from data on the first step
   std::vector<KeyframeNet> replicas;  // data-parallel training copies
 
-  torch::Tensor Normalised(const float* windows, int64_t n) const {
-    const torch::Tensor raw = torch::from_blob(
-        const_cast<float*>(windows), {n, config.window.frames(), layout.dim()},
-        torch::kFloat);
-    return (raw - net->mean) / net->std;
+  // Windows padded to the longest of them, as the network reads them.
+  NetBatch Batch(const WindowRef* refs, int n, const KeyframeNet& with) const {
+    int t = 0;
+    std::vector<int> lengths(n);
+    for (int i = 0; i < n; ++i) {
+      lengths[i] = refs[i].frames;
+      t = std::max(t, refs[i].frames);
+    }
+    torch::Tensor raw = torch::zeros({n, t, kFeatureDim});
+    float* dst = raw.data_ptr<float>();
+    for (int i = 0; i < n; ++i) {
+      std::copy_n(refs[i].rows,
+                  static_cast<std::size_t>(refs[i].frames) * kFeatureDim,
+                  dst + static_cast<std::size_t>(i) * t * kFeatureDim);
+    }
+    return model_internal::MakeNetBatch(config.window, raw, lengths, with->mean,
+                                        with->std);
+  }
+  NetBatch Batch(const WindowRef* refs, int n) const {
+    return Batch(refs, n, net);
   }
 };
 
@@ -95,19 +110,6 @@ std::vector<std::pair<std::string, torch::Tensor>> NamedState(
 }  // namespace
 
 namespace {
-void EnsureOptimizer(KeyframeModel::Impl& m) {
-  if (!m.optimizer) {
-    m.optimizer = std::make_unique<torch::optim::Adam>(
-        m.net->parameters(), torch::optim::AdamOptions(m.config.learning_rate));
-  }
-}
-}  // namespace
-
-KeyframeModel::KeyframeModel(std::unique_ptr<Impl> impl)
-    : impl_(std::move(impl)) {}
-KeyframeModel::~KeyframeModel() = default;
-
-namespace {
 std::atomic<int> g_model_threads{1};
 
 // The model's ops are small: LibTorch's intra-op threads and OpenBLAS's own
@@ -148,30 +150,73 @@ Status ParallelSlices(int n, int threads, Fn&& fn) {
 }
 }  // namespace
 
+namespace {
+
+void EnsureOptimizer(KeyframeModel::Impl& m) {
+  if (!m.optimizer) {
+    m.optimizer = std::make_unique<torch::optim::Adam>(
+        m.net->parameters(), torch::optim::AdamOptions(m.config.learning_rate)
+                                 .weight_decay(m.config.weight_decay));
+  }
+}
+
+// Refs to n windows of `frames` rows each, back to back from `windows`.
+std::vector<WindowRef> Contiguous(const float* windows, int n, int frames) {
+  std::vector<WindowRef> refs(n);
+  for (int i = 0; i < n; ++i) {
+    refs[i] = {windows + static_cast<std::size_t>(i) * frames * kFeatureDim,
+               frames};
+  }
+  return refs;
+}
+
+// Window indices grouped by length, so each group runs unpadded.
+std::map<int, std::vector<int>> ByLength(const std::vector<WindowRef>& w) {
+  std::map<int, std::vector<int>> groups;
+  for (int i = 0; i < static_cast<int>(w.size()); ++i)
+    groups[w[i].frames].push_back(i);
+  return groups;
+}
+
+Status CheckWindows(const ModelConfig& c, const std::vector<WindowRef>& w) {
+  for (const WindowRef& r : w) {
+    if (r.frames < c.window.min_frames() || r.frames > c.window.frames() ||
+        r.rows == nullptr) {
+      return InvalidArgument("a window of " + std::to_string(r.frames) +
+                             " frames; this model reads " +
+                             std::to_string(c.window.min_frames()) + " to " +
+                             std::to_string(c.window.frames()) + " frames");
+    }
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+KeyframeModel::KeyframeModel(std::unique_ptr<Impl> impl)
+    : impl_(std::move(impl)) {}
+KeyframeModel::~KeyframeModel() = default;
+
 void SetModelThreads(int threads) {
   if (threads > 0) g_model_threads = threads;
   PinLibraryThreads();
 }
 
 Result<std::unique_ptr<KeyframeModel>> KeyframeModel::Create(
-    const ModelConfig& config, const FeatureLayout& layout,
-    const std::string& skeleton_signature, const FeatureStats& stats,
-    std::uint64_t seed) {
+    const ModelConfig& config, const FeatureStats& stats, std::uint64_t seed) {
   if (Status s = ValidateConfig(config); !s.ok()) return s;
-  if (static_cast<int>(stats.mean.size()) != layout.dim() ||
-      static_cast<int>(stats.std.size()) != layout.dim()) {
+  if (static_cast<int>(stats.mean.size()) != kFeatureDim ||
+      static_cast<int>(stats.std.size()) != kFeatureDim) {
     return InvalidArgument(
         "normalisation statistics have " + std::to_string(stats.mean.size()) +
-        " channels, the features " + std::to_string(layout.dim()));
+        " channels, the features " + std::to_string(kFeatureDim));
   }
   auto impl = std::make_unique<Impl>();
   impl->config = config;
-  impl->layout = layout;
-  impl->signature = skeleton_signature;
   PinLibraryThreads();
   try {
     torch::manual_seed(seed);
-    impl->net = KeyframeNet(config, layout.dim());
+    impl->net = KeyframeNet(config);
     torch::NoGradGuard no_grad;
     impl->net->mean.copy_(torch::tensor(stats.mean));
     impl->net->std.copy_(torch::tensor(stats.std));
@@ -182,10 +227,6 @@ Result<std::unique_ptr<KeyframeModel>> KeyframeModel::Create(
 }
 
 const ModelConfig& KeyframeModel::config() const { return impl_->config; }
-const FeatureLayout& KeyframeModel::layout() const { return impl_->layout; }
-const std::string& KeyframeModel::skeleton_signature() const {
-  return impl_->signature;
-}
 void KeyframeModel::set_training_stats(const std::string& json) {
   impl_->training_stats = json;
 }
@@ -193,32 +234,25 @@ const std::string& KeyframeModel::training_stats() const {
   return impl_->training_stats;
 }
 
-Status KeyframeModel::CheckSkeleton(const Skeleton& skeleton) const {
-  const std::string sig = SkeletonSignature(skeleton);
-  if (sig == impl_->signature) return Status::Ok();
-  return InvalidArgument(
-      "skeleton does not match the model: the take has " +
-      std::to_string(skeleton.num_joints()) + " joints (signature " + sig +
-      "), the model was trained on " +
-      std::to_string(impl_->layout.num_joints) + " joints (signature " +
-      impl_->signature +
-      "); train a model on this skeleton or map the joints first");
-}
-
 Result<KeyframeEncoding> KeyframeModel::Encode(const float* windows, int n,
+                                               int frames,
                                                int batch_size) const {
   KeyframeEncoding e;
   e.num_windows = n;
-  e.keyframes = keyframes();
+  e.frames = frames;
+  e.keyframes = config().window.KeyframesFor(frames);
   e.channels = impl_->config.channels;
   const int kf = e.keyframes, c = e.channels;
+  const std::vector<WindowRef> refs = Contiguous(windows, n, frames);
+  if (n > 0) {
+    if (Status s = CheckWindows(impl_->config, {refs[0]}); !s.ok()) return s;
+  }
   e.times.resize(static_cast<std::size_t>(n) * kf);
   e.latents.resize(static_cast<std::size_t>(n) * kf * c);
   if (impl_->config.uses_vq()) e.codes.resize(static_cast<std::size_t>(n) * kf);
   if (n == 0) return e;
   batch_size = std::max(1, batch_size);
   impl_->net->eval();
-  const std::size_t window_floats = static_cast<std::size_t>(frames()) * dim();
   KeyframeNet& net = impl_->net;
   const bool vq = impl_->config.uses_vq();
   // Slices of the windows run concurrently (the network is read-only here).
@@ -227,12 +261,11 @@ Result<KeyframeEncoding> KeyframeModel::Encode(const float* windows, int n,
         c10::InferenceMode guard;
         for (int start = begin; start < end; start += batch_size) {
           const int b = std::min(batch_size, end - start);
-          const torch::Tensor z_e =
-              net->Encode(impl_->Normalised(windows + start * window_floats, b))
-                  .contiguous();
+          const NetBatch batch = impl_->Batch(&refs[start], b);
+          const torch::Tensor z_e = net->Encode(batch).contiguous();
           torch::Tensor z = z_e;
           if (vq) {
-            auto q = net->Quantize(z_e);
+            auto q = net->Quantize(z_e, batch.token_mask);
             z = q.straight_through;
             const torch::Tensor idx = q.indices.to(torch::kInt32).contiguous();
             const int32_t* ip = idx.data_ptr<int32_t>();
@@ -242,7 +275,8 @@ Result<KeyframeEncoding> KeyframeModel::Encode(const float* windows, int n,
             }
           }
           const torch::Tensor times =
-              net->Times(net->TimeLogits(z)).contiguous();
+              net->Times(net->Decode(z, batch.token_mask).second, batch)
+                  .contiguous();
           std::memcpy(&e.times[static_cast<std::size_t>(start) * kf],
                       times.data_ptr<float>(), sizeof(float) * b * kf);
           std::memcpy(&e.latents[static_cast<std::size_t>(start) * kf * c],
@@ -274,14 +308,18 @@ std::vector<float> KeyframeModel::Codebook() const {
 
 Result<std::vector<float>> KeyframeModel::DecodeKeyPoses(
     const KeyframeEncoding& e) const {
-  const int kf = keyframes(), c = impl_->config.channels;
+  const int c = impl_->config.channels;
+  const int kf = config().window.KeyframesFor(e.frames);
   if (e.keyframes != kf || e.channels != c) {
     return InvalidArgument("encoding has " + std::to_string(e.keyframes) +
                            " key-frames x " + std::to_string(e.channels) +
-                           " channels; the model " + std::to_string(kf) +
-                           " x " + std::to_string(c));
+                           " channels; the model gives windows of " +
+                           std::to_string(e.frames) + " frames " +
+                           std::to_string(kf) + " x " + std::to_string(c));
   }
-  std::vector<float> out(static_cast<std::size_t>(e.num_windows) * kf * dim());
+  std::vector<float> out(static_cast<std::size_t>(e.num_windows) * kf *
+                         kFeatureDim);
+  if (e.num_windows == 0) return out;
   try {
     c10::InferenceMode guard;
     impl_->net->eval();
@@ -300,8 +338,9 @@ Result<std::vector<float>> KeyframeModel::DecodeKeyPoses(
       z = torch::from_blob(const_cast<float*>(e.latents.data()),
                            {e.num_windows, kf, c}, torch::kFloat);
     }
+    const torch::Tensor mask = torch::ones({e.num_windows, kf}, torch::kBool);
     const torch::Tensor poses =
-        (impl_->net->Decode(z).first * impl_->net->std + impl_->net->mean)
+        (impl_->net->Decode(z, mask).first * impl_->net->std + impl_->net->mean)
             .contiguous();
     std::memcpy(out.data(), poses.data_ptr<float>(),
                 sizeof(float) * out.size());
@@ -311,28 +350,45 @@ Result<std::vector<float>> KeyframeModel::DecodeKeyPoses(
   return out;
 }
 
-Result<std::vector<float>> KeyframeModel::Reconstruct(const float* windows,
-                                                      int n) const {
-  std::vector<float> out(static_cast<std::size_t>(n) * frames() * dim());
+Result<std::vector<float>> KeyframeModel::Reconstruct(
+    const float* windows, int n, int frames, std::vector<float>* times) const {
+  std::vector<float> out(static_cast<std::size_t>(n) * frames * kFeatureDim);
+  const std::vector<WindowRef> refs = Contiguous(windows, n, frames);
+  if (Status s = CheckWindows(impl_->config, refs); !s.ok()) return s;
+  const int kf = config().window.KeyframesFor(frames);
+  if (times != nullptr) times->resize(static_cast<std::size_t>(n) * kf);
+  if (n == 0) return out;
   try {
     c10::InferenceMode guard;
     impl_->net->eval();
-    ForwardOutput f = model_internal::RunForward(impl_->net, impl_->layout,
-                                                 impl_->Normalised(windows, n));
-    const torch::Tensor raw =
-        (f.reconstruction * impl_->net->std + impl_->net->mean).contiguous();
-    std::memcpy(out.data(), raw.data_ptr<float>(), sizeof(float) * out.size());
+    for (int start = 0; start < n; start += 256) {
+      const int b = std::min(256, n - start);
+      const NetBatch batch = impl_->Batch(&refs[start], b);
+      ForwardOutput f = model_internal::RunForward(impl_->net, batch);
+      const torch::Tensor raw =
+          (f.reconstruction * impl_->net->std + impl_->net->mean).contiguous();
+      std::memcpy(
+          out.data() + static_cast<std::size_t>(start) * frames * kFeatureDim,
+          raw.data_ptr<float>(), sizeof(float) * b * frames * kFeatureDim);
+      if (times != nullptr) {
+        const torch::Tensor t = f.times.contiguous();
+        std::memcpy(times->data() + static_cast<std::size_t>(start) * kf,
+                    t.data_ptr<float>(), sizeof(float) * b * kf);
+      }
+    }
   } catch (const std::exception& ex) {
     return TorchError("reconstructing", ex);
   }
   return out;
 }
 
-Result<TrainLosses> KeyframeModel::TrainStep(const float* windows, int n,
-                                             double entropy_lambda) {
+Result<TrainLosses> KeyframeModel::TrainStep(
+    const std::vector<WindowRef>& windows, double entropy_lambda) {
   TrainLosses l;
   Impl& m = *impl_;
-  const std::size_t window_floats = static_cast<std::size_t>(frames()) * dim();
+  const int n = static_cast<int>(windows.size());
+  if (n == 0) return InvalidArgument("an empty training batch");
+  if (Status s = CheckWindows(m.config, windows); !s.ok()) return s;
   try {
     EnsureOptimizer(m);
     if (m.config.uses_vq() && !m.codebook_seeded) {
@@ -340,8 +396,9 @@ Result<TrainLosses> KeyframeModel::TrainStep(const float* windows, int n,
       // start where the latents are instead of collapsing onto a few.
       torch::NoGradGuard no_grad;
       m.net->eval();
-      const torch::Tensor z = m.net->Encode(m.Normalised(windows, n))
-                                  .reshape({-1, m.config.channels});
+      const NetBatch batch = m.Batch(windows.data(), n);
+      const torch::Tensor z =
+          m.net->Encode(batch).index({batch.token_mask});  // (tokens, C)
       const torch::Tensor pick =
           torch::randint(z.size(0), {m.config.codebook_size}, torch::kLong);
       m.net->codebook.copy_(
@@ -353,7 +410,7 @@ Result<TrainLosses> KeyframeModel::TrainStep(const float* windows, int n,
     // own replica; gradients are summed in slice order (deterministic).
     const int k = std::max(1, std::min<int>(g_model_threads, n / 2));
     while (static_cast<int>(m.replicas.size()) < k - 1) {
-      m.replicas.push_back(KeyframeNet(m.config, dim()));
+      m.replicas.push_back(KeyframeNet(m.config));
     }
     std::vector<KeyframeNet*> nets = {&m.net};
     for (int i = 0; i < k - 1; ++i) nets.push_back(&m.replicas[i]);
@@ -375,18 +432,20 @@ Result<TrainLosses> KeyframeModel::TrainStep(const float* windows, int n,
       KeyframeNet& net = *nets[i];
       net->train();
       if (i > 0) net->zero_grad();
-      ForwardOutput f = model_internal::RunForward(
-          net, m.layout,
-          m.Normalised(windows + begin * window_floats, end - begin));
+      const NetBatch batch = m.Batch(&windows[begin], end - begin, net);
+      ForwardOutput f = model_internal::RunForward(net, batch);
       const double w = static_cast<double>(end - begin) / n;
       const torch::Tensor loss =
           model_internal::TotalLoss(f, m.config, entropy_lambda);
       (loss * w).backward();
-      parts[i] = {w * loss.item<double>(), w * f.recon_loss.item<double>(),
-                  w * f.codebook_loss.item<double>(),
-                  w * f.commit_loss.item<double>(),
-                  w * f.entropy.item<double>()};
-      if (f.indices.defined()) indices[i] = f.indices.reshape({-1});
+      parts[i].total = w * loss.item<double>();
+      parts[i].recon = w * f.recon_loss.item<double>();
+      parts[i].feature = w * f.feature_loss.item<double>();
+      parts[i].position = w * f.position_loss.item<double>();
+      parts[i].codebook = w * f.codebook_loss.item<double>();
+      parts[i].commit = w * f.commit_loss.item<double>();
+      parts[i].entropy = w * f.entropy.item<double>();
+      if (f.indices.defined()) indices[i] = f.indices.index({batch.token_mask});
       return Status::Ok();
     });
     if (!st.ok()) return Status(st.code(), "training step: " + st.message());
@@ -424,6 +483,8 @@ Result<TrainLosses> KeyframeModel::TrainStep(const float* windows, int n,
     for (int i = 0; i < k; ++i) {
       l.total += parts[i].total;
       l.recon += parts[i].recon;
+      l.feature += parts[i].feature;
+      l.position += parts[i].position;
       l.codebook += parts[i].codebook;
       l.commit += parts[i].commit;
       l.entropy += parts[i].entropy;
@@ -439,22 +500,36 @@ Result<TrainLosses> KeyframeModel::TrainStep(const float* windows, int n,
   return l;
 }
 
-Result<TrainLosses> KeyframeModel::Evaluate(const float* windows, int n) const {
+Result<TrainLosses> KeyframeModel::Evaluate(
+    const std::vector<WindowRef>& windows) const {
   TrainLosses sum;
+  const int n = static_cast<int>(windows.size());
   if (n == 0) return sum;
+  if (Status s = CheckWindows(impl_->config, windows); !s.ok()) return s;
   impl_->net->eval();
-  const std::size_t window_floats = static_cast<std::size_t>(frames()) * dim();
-  const int k = std::max(1, std::min<int>(g_model_threads, n));
+  // Batches of one length each, up to 256 windows; spread over the threads.
+  std::vector<std::vector<WindowRef>> batches;
+  for (const auto& [frames, members] : ByLength(windows)) {
+    for (std::size_t i = 0; i < members.size(); i += 256) {
+      std::vector<WindowRef> b;
+      for (std::size_t j = i; j < std::min(members.size(), i + 256); ++j)
+        b.push_back(windows[members[j]]);
+      batches.push_back(std::move(b));
+    }
+  }
+  const int nb = static_cast<int>(batches.size());
+  const int k = std::max(1, std::min<int>(g_model_threads, nb));
   std::vector<TrainLosses> parts(k);
-  const Status st = ParallelSlices(n, k, [&](int i, int begin, int end) {
+  const Status st = ParallelSlices(nb, k, [&](int i, int begin, int end) {
     torch::NoGradGuard no_grad;
-    for (int start = begin; start < end; start += 256) {
-      const int b = std::min(256, end - start);
-      ForwardOutput f = model_internal::RunForward(
-          impl_->net, impl_->layout,
-          impl_->Normalised(windows + start * window_floats, b));
-      const double w = static_cast<double>(b) / n;
+    for (int bi = begin; bi < end; ++bi) {
+      const std::vector<WindowRef>& b = batches[bi];
+      const NetBatch batch = impl_->Batch(b.data(), static_cast<int>(b.size()));
+      ForwardOutput f = model_internal::RunForward(impl_->net, batch);
+      const double w = static_cast<double>(b.size()) / n;
       parts[i].recon += w * f.recon_loss.item<double>();
+      parts[i].feature += w * f.feature_loss.item<double>();
+      parts[i].position += w * f.position_loss.item<double>();
       parts[i].codebook += w * f.codebook_loss.item<double>();
       parts[i].commit += w * f.commit_loss.item<double>();
       parts[i].entropy += w * f.entropy.item<double>();
@@ -464,6 +539,8 @@ Result<TrainLosses> KeyframeModel::Evaluate(const float* windows, int n) const {
   if (!st.ok()) return Status(st.code(), "evaluation: " + st.message());
   for (const TrainLosses& p : parts) {
     sum.recon += p.recon;
+    sum.feature += p.feature;
+    sum.position += p.position;
     sum.codebook += p.codebook;
     sum.commit += p.commit;
     sum.entropy += p.entropy;
@@ -472,17 +549,28 @@ Result<TrainLosses> KeyframeModel::Evaluate(const float* windows, int n) const {
   return sum;
 }
 
-Result<CodebookUsage> KeyframeModel::MeasureCodebook(const float* windows,
-                                                     int n) const {
+Result<CodebookUsage> KeyframeModel::MeasureCodebook(
+    const std::vector<WindowRef>& windows) const {
   CodebookUsage u;
   u.size = impl_->config.codebook_size;
   if (!impl_->config.uses_vq()) return u;
-  Result<KeyframeEncoding> e = Encode(windows, n);
-  if (!e.ok()) return e.status();
   std::vector<double> hist(u.size, 0.0);
-  for (std::uint16_t c : e->codes) hist[c] += 1;
+  double total = 0;
+  for (const auto& [frames, members] : ByLength(windows)) {
+    // Windows of one length are contiguous only by reference: copy them.
+    std::vector<float> rows(members.size() * frames * kFeatureDim);
+    for (std::size_t i = 0; i < members.size(); ++i) {
+      std::copy_n(windows[members[i]].rows,
+                  static_cast<std::size_t>(frames) * kFeatureDim,
+                  rows.data() + i * frames * kFeatureDim);
+    }
+    Result<KeyframeEncoding> e =
+        Encode(rows.data(), static_cast<int>(members.size()), frames);
+    if (!e.ok()) return e.status();
+    for (std::uint16_t c : e->codes) hist[c] += 1;
+    total += static_cast<double>(e->codes.size());
+  }
   double entropy = 0;
-  const double total = static_cast<double>(e->codes.size());
   for (double h : hist) {
     if (h > 0) {
       ++u.used;
@@ -493,8 +581,10 @@ Result<CodebookUsage> KeyframeModel::MeasureCodebook(const float* windows,
   return u;
 }
 
-Result<int> KeyframeModel::RestartDeadCodes(const float* windows, int n) {
+Result<int> KeyframeModel::RestartDeadCodes(
+    const std::vector<WindowRef>& windows) {
   Impl& m = *impl_;
+  const int n = static_cast<int>(windows.size());
   if (!m.config.uses_vq() || !m.usage.defined() || n == 0) return 0;
   int restarted = 0;
   try {
@@ -503,8 +593,8 @@ Result<int> KeyframeModel::RestartDeadCodes(const float* windows, int n) {
     restarted = static_cast<int>(dead.size(0));
     if (restarted > 0) {
       m.net->eval();
-      const torch::Tensor z = m.net->Encode(m.Normalised(windows, n))
-                                  .reshape({-1, m.config.channels});
+      const NetBatch batch = m.Batch(windows.data(), n);
+      const torch::Tensor z = m.net->Encode(batch).index({batch.token_mask});
       const torch::Tensor pick =
           torch::randint(z.size(0), {restarted}, torch::kLong);
       const torch::Tensor fresh =
@@ -613,11 +703,8 @@ std::string KeyframeModel::ToBytes() const {
   const Impl& m = *impl_;
   nlohmann::json header = {
       {"config", nlohmann::json::parse(ConfigToJson(m.config))},
-      {"layout",
-       {{"num_joints", m.layout.num_joints},
-        {"reference_joint", m.layout.reference_joint},
-        {"up", {m.layout.up.x(), m.layout.up.y(), m.layout.up.z()}}}},
-      {"skeleton_signature", m.signature},
+      {"feature_version", kFeatureVersion},
+      {"canonical_body_version", kCanonicalBodyVersion},
       {"training_stats",
        nlohmann::json::parse(m.training_stats, nullptr, false)},
   };
@@ -674,6 +761,12 @@ Result<std::unique_ptr<KeyframeModel>> KeyframeModel::FromBytes(
   r.Get(magic, 8);
   r.Get(&version);
   r.Get(&reserved);
+  if (version == 1) {
+    return corrupt(
+        "a format 1 model: it reads the joint rotations of the one skeleton "
+        "it was trained on, not the canonical body this mocapdb uses; train "
+        "a new model (mocapdb train) or use the shipped default model");
+  }
   if (version != kModelFormatVersion) {
     return corrupt("format version " + std::to_string(version) +
                    "; this mocapdb reads version " +
@@ -688,33 +781,29 @@ Result<std::unique_ptr<KeyframeModel>> KeyframeModel::FromBytes(
     return corrupt("header is not JSON");
   }
   ModelConfig config;
-  FeatureLayout layout;
-  std::string signature, training_stats;
+  std::string training_stats;
   try {
     Result<ModelConfig> c = ConfigFromJson(header.at("config").dump());
     if (!c.ok()) return corrupt(c.status().message());
     config = *c;
-    layout.num_joints = header.at("layout").at("num_joints").get<int>();
-    layout.reference_joint =
-        header.at("layout").at("reference_joint").get<int>();
-    const auto& up = header.at("layout").at("up");
-    layout.up = Eigen::Vector3d(up.at(0).get<double>(), up.at(1).get<double>(),
-                                up.at(2).get<double>());
-    signature = header.at("skeleton_signature").get<std::string>();
+    const int features = header.at("feature_version").get<int>();
+    const int body = header.at("canonical_body_version").get<int>();
+    if (features != kFeatureVersion || body != kCanonicalBodyVersion) {
+      return corrupt("made for feature version " + std::to_string(features) +
+                     " on canonical body " + std::to_string(body) +
+                     "; this mocapdb reads features " +
+                     std::to_string(kFeatureVersion) + " on body " +
+                     std::to_string(kCanonicalBodyVersion) +
+                     ": train a new model");
+    }
     training_stats = header.at("training_stats").dump();
   } catch (const nlohmann::json::exception& e) {
     return corrupt(std::string("header: ") + e.what());
   }
-  if (layout.num_joints < 1 || layout.num_joints > kBvhMaxJoints ||
-      layout.reference_joint < 0 ||
-      layout.reference_joint >= layout.num_joints) {
-    return corrupt("joint layout out of range");
-  }
   FeatureStats identity;
-  identity.mean.assign(layout.dim(), 0.0f);
-  identity.std.assign(layout.dim(), 1.0f);
-  Result<std::unique_ptr<KeyframeModel>> model =
-      Create(config, layout, signature, identity, 0);
+  identity.mean.assign(kFeatureDim, 0.0f);
+  identity.std.assign(kFeatureDim, 1.0f);
+  Result<std::unique_ptr<KeyframeModel>> model = Create(config, identity, 0);
   if (!model.ok()) return corrupt(model.status().message());
   (*model)->impl_->training_stats = training_stats;
   try {

@@ -2,6 +2,11 @@
 // latents, decode them back to key poses, train, save and load. LibTorch
 // stays behind the pimpl; exceptions from it are caught and returned as
 // Status.
+//
+// A model reads canonical-body features (features.h, version 2), so it
+// serves any skeleton that maps onto the canonical body, and windows of any
+// length from config().window.min_frames() to frames(): a window of n frames
+// is encoded from its n real frames into KeyframesFor(n) key-frames.
 #pragma once
 
 #include <cstdint>
@@ -17,15 +22,25 @@
 namespace mocapdb {
 
 // Model file: "MOCAPDBM", format version (uint32), reserved (uint32), header
-// length (uint64), header JSON (config, layout, skeleton signature,
-// normalisation, training stats), tensor count (uint32), per tensor: name
-// length (uint16), name, rank (uint8), dims (int64 each), float32 data; then
-// an XXH64 checksum (uint64) of everything before it. Little-endian.
+// length (uint64), header JSON (config, feature and canonical-body versions,
+// training stats), tensor count (uint32), per tensor: name length (uint16),
+// name, rank (uint8), dims (int64 each), float32 data; then an XXH64
+// checksum (uint64) of everything before it. Little-endian. Version 1 models
+// read one skeleton's joint rotations and are refused with a message.
 constexpr char kModelMagic[8] = {'M', 'O', 'C', 'A', 'P', 'D', 'B', 'M'};
-constexpr std::uint32_t kModelFormatVersion = 1;
+constexpr std::uint32_t kModelFormatVersion = 2;
 
+// A window to feed the model: `frames` rows of kFeatureDim raw features
+// (not owned).
+struct WindowRef {
+  const float* rows = nullptr;
+  int frames = 0;
+};
+
+// Windows of one length, encoded.
 struct KeyframeEncoding {
   int num_windows = 0;
+  int frames = 0;  // of each window
   int keyframes = 0;
   int channels = 0;
   std::vector<float> times;          // [window][KF], normalised 0..1
@@ -35,6 +50,7 @@ struct KeyframeEncoding {
 
 struct TrainLosses {
   double total = 0, recon = 0, codebook = 0, commit = 0, entropy = 0;
+  double feature = 0, position = 0;  // the two parts of recon
   double grad_norm = 0;  // global L2 norm before clipping (TrainStep only)
 };
 
@@ -53,9 +69,7 @@ class KeyframeModel {
   // A fresh, randomly initialised model (seeded) with the given
   // normalisation statistics (from the training split).
   static Result<std::unique_ptr<KeyframeModel>> Create(
-      const ModelConfig& config, const FeatureLayout& layout,
-      const std::string& skeleton_signature, const FeatureStats& stats,
-      std::uint64_t seed);
+      const ModelConfig& config, const FeatureStats& stats, std::uint64_t seed);
   static Result<std::unique_ptr<KeyframeModel>> Load(const std::string& path);
   static Result<std::unique_ptr<KeyframeModel>> FromBytes(
       std::string_view bytes, const std::string& source_name);
@@ -63,17 +77,12 @@ class KeyframeModel {
   std::string ToBytes() const;
 
   const ModelConfig& config() const;
-  const FeatureLayout& layout() const;
-  const std::string& skeleton_signature() const;
-  int dim() const { return layout().dim(); }
   int frames() const { return config().window.frames(); }
   int keyframes() const { return config().window.keyframes(); }
 
-  // A clear error when takes of this skeleton cannot be encoded.
-  Status CheckSkeleton(const Skeleton& skeleton) const;
-
-  // windows: n x T x D raw features (ExtractWindow). Inference mode.
-  Result<KeyframeEncoding> Encode(const float* windows, int n,
+  // windows: n x frames x kFeatureDim raw rows (ExtractWindow), every
+  // window `frames` long. Inference mode.
+  Result<KeyframeEncoding> Encode(const float* windows, int n, int frames,
                                   int batch_size = 256) const;
   // Raw key poses, [window][KF][D], from the encoding's codes (VQ) or
   // latents (AE).
@@ -82,27 +91,32 @@ class KeyframeModel {
   FeatureStats normalisation() const;
   // The VQ codebook, [codebook_size][C] (row i is code i); empty for AE.
   std::vector<float> Codebook() const;
-  // Full reconstruction n x T x D through the LibTorch interpolator.
-  Result<std::vector<float>> Reconstruct(const float* windows, int n) const;
+  // Full reconstruction n x frames x D raw rows through the LibTorch
+  // interpolator, and the key-frame times it used (n x KF).
+  Result<std::vector<float>> Reconstruct(
+      const float* windows, int n, int frames,
+      std::vector<float>* times = nullptr) const;
 
   // ---- training --------------------------------------------------------
-  // One optimiser step on a batch of raw windows, the gradients' global
-  // norm clipped to config().grad_clip (when > 0) first.
-  Result<TrainLosses> TrainStep(const float* windows, int n,
+  // One optimiser step on a batch of windows (any lengths), the gradients'
+  // global norm clipped to config().grad_clip (when > 0) first.
+  Result<TrainLosses> TrainStep(const std::vector<WindowRef>& batch,
                                 double entropy_lambda);
+  // Mean losses over windows, no gradients (lambda 0); windows are grouped
+  // by length.
+  Result<TrainLosses> Evaluate(const std::vector<WindowRef>& windows) const;
+  // Codes chosen over these windows.
+  Result<CodebookUsage> MeasureCodebook(
+      const std::vector<WindowRef>& windows) const;
+  // Re-seeds codes unused since the last call from the given windows'
+  // latents; returns how many were restarted.
+  Result<int> RestartDeadCodes(const std::vector<WindowRef>& windows);
   // The optimiser's learning rate from the next step on.
   void set_learning_rate(double lr);
   // Weights, codebook bookkeeping and optimiser moments in memory, for the
   // divergence guard: RestoreTrainingState puts a snapshot back exactly.
   Result<std::string> SaveTrainingState() const;
   Status RestoreTrainingState(const std::string& state);
-  // Mean losses over windows, no gradients (lambda 0).
-  Result<TrainLosses> Evaluate(const float* windows, int n) const;
-  // Codes chosen over these windows.
-  Result<CodebookUsage> MeasureCodebook(const float* windows, int n) const;
-  // Re-seeds codes unused since the last call from the given windows'
-  // latents; returns how many were restarted.
-  Result<int> RestartDeadCodes(const float* windows, int n);
   // Optimiser moments for --resume (LibTorch's own format, in a side file
   // next to the checkpoint). A missing or unreadable file is an error.
   Status SaveOptimizerState(const std::string& path) const;

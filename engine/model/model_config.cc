@@ -39,6 +39,9 @@ Status ValidateConfig(const ModelConfig& c) {
   if (!(c.window.window_s > 0 && c.window.window_s <= 60))
     return bad("window must be in (0, 60] seconds");
   if (!(c.window.keyframes_per_s > 0)) return bad("kf/s must be positive");
+  if (!(c.window.min_window_s > 0 &&
+        c.window.min_window_s <= c.window.window_s))
+    return bad("the shortest window must be in (0, window] seconds");
   const int t = c.window.frames(), kf = c.window.keyframes();
   if (kf < 2) return bad("a window needs at least 2 key-frames");
   if (t <= kf) {
@@ -69,6 +72,11 @@ Status ValidateConfig(const ModelConfig& c) {
   if (c.entropy_lambda < 0) return bad("entropy lambda must be >= 0");
   if (!(c.position_loss_weight >= 0))
     return bad("position loss weight must be >= 0");
+  if (!(c.full_window_fraction >= 0 && c.full_window_fraction <= 1))
+    return bad("full-window fraction must be in [0, 1]");
+  if (!(c.mirror_probability >= 0 && c.mirror_probability <= 1))
+    return bad("mirror probability must be in [0, 1]");
+  if (!(c.weight_decay >= 0)) return bad("weight decay must be >= 0");
   return Status::Ok();
 }
 
@@ -79,6 +87,10 @@ std::string ConfigToJson(const ModelConfig& c) {
       {"fps", c.window.fps},
       {"window_s", c.window.window_s},
       {"keyframes_per_s", c.window.keyframes_per_s},
+      {"min_window_s", c.window.min_window_s},
+      {"full_window_fraction", c.full_window_fraction},
+      {"mirror_probability", c.mirror_probability},
+      {"weight_decay", c.weight_decay},
       {"channels", c.channels},
       {"cross_heads", c.cross_heads},
       {"self_heads", c.self_heads},
@@ -120,6 +132,10 @@ Result<ModelConfig> ConfigFromJson(const std::string& text) {
     c.window.fps = j.at("fps").get<double>();
     c.window.window_s = j.at("window_s").get<double>();
     c.window.keyframes_per_s = j.at("keyframes_per_s").get<double>();
+    c.window.min_window_s = j.at("min_window_s").get<double>();
+    c.full_window_fraction = j.at("full_window_fraction").get<double>();
+    c.mirror_probability = j.at("mirror_probability").get<double>();
+    c.weight_decay = j.at("weight_decay").get<double>();
     c.channels = j.at("channels").get<int>();
     c.cross_heads = j.at("cross_heads").get<int>();
     c.self_heads = j.at("self_heads").get<int>();
@@ -133,13 +149,11 @@ Result<ModelConfig> ConfigFromJson(const std::string& text) {
     c.entropy_lambda = j.at("entropy_lambda").get<double>();
     c.entropy_decay_fraction = j.at("entropy_decay_fraction").get<double>();
     c.learning_rate = j.at("learning_rate").get<double>();
-    // Training-schedule fields arrived after format 1's first models: a
-    // missing one takes its default (they do not change what a model reads).
-    c.warmup_fraction = j.value("warmup_fraction", c.warmup_fraction);
-    c.min_lr_fraction = j.value("min_lr_fraction", c.min_lr_fraction);
-    c.grad_clip = j.value("grad_clip", c.grad_clip);
-    c.divergence_factor = j.value("divergence_factor", c.divergence_factor);
-    c.lr_backoff = j.value("lr_backoff", c.lr_backoff);
+    c.warmup_fraction = j.at("warmup_fraction").get<double>();
+    c.min_lr_fraction = j.at("min_lr_fraction").get<double>();
+    c.grad_clip = j.at("grad_clip").get<double>();
+    c.divergence_factor = j.at("divergence_factor").get<double>();
+    c.lr_backoff = j.at("lr_backoff").get<double>();
     c.batch_size = j.at("batch_size").get<int>();
     c.train_stride_s = j.at("train_stride_s").get<double>();
     c.dead_code_restart_steps = j.at("dead_code_restart_steps").get<int>();

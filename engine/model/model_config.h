@@ -25,11 +25,12 @@ struct ModelConfig {
   int decoder_kernel = 15;
   int codebook_size = 1024;  // K
   double beta = 0.25;        // commitment weight
-  // Reconstruction = MSE over the 6D rotation channels + this weight times
-  // the MSE over the 3 hips-position channels. Equal channel weights would
-  // give the root trajectory 3/(6J+3) of the loss, and a model that drifts
-  // by metres (measured: 1.5 m over a 4 s walk at weight 3/135).
-  double position_loss_weight = 4.0;
+  // Reconstruction = MSE of the normalised features + this weight times the
+  // mean squared distance of the 22 part positions (leg lengths), both
+  // rebuilt from the interpolated features (heading and ground position
+  // integrated from the window's first frame). The feature term alone lets
+  // small velocity errors add up to metres of drift over a window.
+  double position_loss_weight = 5.0;
   // Entropy regularisation of the spacing: weight lambda, decayed linearly to
   // 0 over the first entropy_decay_fraction of training.
   double entropy_lambda = 0.05;
@@ -47,7 +48,12 @@ struct ModelConfig {
   double divergence_factor = 4.0;
   double lr_backoff = 0.5;
   int batch_size = 64;
-  double train_stride_s = 0.1;       // window stride when cutting training data
+  double train_stride_s = 0.1;  // window stride when cutting training data
+  // Share of training batches of full windows; the rest are one length drawn
+  // uniformly from the shortest window to the longest, per batch.
+  double full_window_fraction = 0.5;
+  double mirror_probability = 0.5;   // each training window mirrored
+  double weight_decay = 0;           // Adam's L2 penalty
   int dead_code_restart_steps = 20;  // unused codes re-seeded this often
 
   bool uses_vq() const { return variant != EncoderVariant::kTransformerAe; }

@@ -6,19 +6,83 @@ namespace mocapdb::model_internal {
 
 namespace F = torch::nn::functional;
 
-torch::Tensor SinusoidalEncoding(int length, int channels) {
-  torch::Tensor pe = torch::zeros({length, channels});
-  auto acc = pe.accessor<float, 2>();
-  for (int pos = 0; pos < length; ++pos) {
-    for (int c = 0; c < channels; ++c) {
-      const int i = c / 2;
-      const double angle =
-          pos / std::pow(10000.0, 2.0 * i / static_cast<double>(channels));
-      acc[pos][c] =
-          static_cast<float>(c % 2 == 0 ? std::sin(angle) : std::cos(angle));
-    }
+namespace {
+
+// Masked mean of `values` (B, T, ...) over the real entries of mask (B, T).
+torch::Tensor MaskedMean(const torch::Tensor& values,
+                         const torch::Tensor& mask) {
+  torch::Tensor m = mask.to(values.dtype());
+  while (m.dim() < values.dim()) m = m.unsqueeze(-1);
+  const double per_entry =
+      static_cast<double>(values.numel()) / std::max<int64_t>(1, mask.numel());
+  return (values * m).sum() / (m.sum() * per_entry).clamp_min(1.0);
+}
+
+torch::Tensor KeyBias(const torch::Tensor& mask) {
+  return torch::where(mask, torch::zeros({}), torch::full({}, -1e9))
+      .to(torch::kFloat)
+      .unsqueeze(1)
+      .unsqueeze(1);
+}
+
+// Rotation of (B, T, ..., 3) vectors about +Y by angle (B, T): +Z goes to
+// (sin a, 0, cos a), as in features.cc.
+torch::Tensor TurnY(const torch::Tensor& v, const torch::Tensor& angle) {
+  torch::Tensor c = torch::cos(angle), s = torch::sin(angle);
+  while (c.dim() < v.dim() - 1) {
+    c = c.unsqueeze(-1);
+    s = s.unsqueeze(-1);
   }
-  return pe;
+  const torch::Tensor x = v.select(-1, 0), y = v.select(-1, 1),
+                      z = v.select(-1, 2);
+  return torch::stack({c * x + s * z, y, -s * x + c * z}, -1);
+}
+
+}  // namespace
+
+torch::Tensor SinusoidalEncoding(const torch::Tensor& positions, int channels) {
+  const torch::Tensor c = torch::arange(channels, torch::kFloat);
+  const torch::Tensor i = torch::floor(c / 2);
+  const torch::Tensor inv_freq = torch::pow(10000.0, -2.0 * i / channels);
+  const torch::Tensor angle = positions.unsqueeze(-1) * inv_freq;
+  const torch::Tensor even = (c.remainder(2) == 0);
+  return torch::where(even, torch::sin(angle), torch::cos(angle));
+}
+
+NetBatch MakeNetBatch(const WindowSpec& spec, const torch::Tensor& raw,
+                      const std::vector<int>& lengths,
+                      const torch::Tensor& mean, const torch::Tensor& std) {
+  NetBatch b;
+  const int64_t n = raw.size(0), t = raw.size(1);
+  const int kmax = spec.keyframes();
+  std::vector<int64_t> len(lengths.begin(), lengths.end());
+  std::vector<int64_t> kf(n);
+  int64_t k = 2;
+  for (int64_t i = 0; i < n; ++i) {
+    kf[i] = spec.KeyframesFor(lengths[i]);
+    k = std::max(k, kf[i]);
+  }
+  b.lengths = torch::tensor(len, torch::kLong);
+  b.keyframes = torch::tensor(kf, torch::kLong);
+  const torch::Tensor frame = torch::arange(t, torch::kLong).unsqueeze(0);
+  b.frame_mask = frame < b.lengths.unsqueeze(1);
+  const torch::Tensor token = torch::arange(k, torch::kLong).unsqueeze(0);
+  b.token_mask = token < b.keyframes.unsqueeze(1);
+  // Positions in frames of the longest window: a full window's frames sit
+  // at 0, 1, ..., T - 1 and its tokens spread over the same range.
+  const double top = spec.frames() - 1;
+  const torch::Tensor span =
+      top / (b.lengths - 1).clamp_min(1).to(torch::kFloat);
+  b.frame_pos = (frame.to(torch::kFloat) * span.unsqueeze(1)).clamp_max(top);
+  const torch::Tensor tspan =
+      top / (b.keyframes - 1).clamp_min(1).to(torch::kFloat);
+  b.token_pos = (token.to(torch::kFloat) * tspan.unsqueeze(1)).clamp_max(top);
+  b.token_query = torch::round(b.token_pos * ((kmax - 1) / top))
+                      .to(torch::kLong)
+                      .clamp(0, kmax - 1);
+  b.duration = (b.lengths.to(torch::kFloat) / spec.frames()).unsqueeze(1);
+  b.x = ((raw - mean) / std) * b.frame_mask.unsqueeze(-1).to(torch::kFloat);
+  return b;
 }
 
 AttentionLayerImpl::AttentionLayerImpl(int channels, int heads_,
@@ -46,13 +110,15 @@ std::pair<torch::Tensor, torch::Tensor> AttentionLayerImpl::KeysValues(
 
 torch::Tensor AttentionLayerImpl::Attend(const torch::Tensor& query,
                                          const torch::Tensor& kh,
-                                         const torch::Tensor& vh) {
+                                         const torch::Tensor& vh,
+                                         const torch::Tensor& key_bias) {
   const int64_t b = query.size(0), lq = query.size(1);
   const int64_t c = query.size(2), dh = c / heads;
   const torch::Tensor qh = q(query).view({b, lq, heads, dh}).transpose(1, 2);
   const torch::Tensor attn =
       torch::softmax(torch::matmul(qh, kh.transpose(-2, -1)) /
-                         std::sqrt(static_cast<double>(dh)),
+                             std::sqrt(static_cast<double>(dh)) +
+                         key_bias,
                      -1);
   const torch::Tensor mixed =
       torch::matmul(attn, vh).transpose(1, 2).reshape({b, lq, c});
@@ -61,22 +127,22 @@ torch::Tensor AttentionLayerImpl::Attend(const torch::Tensor& query,
 }
 
 torch::Tensor AttentionLayerImpl::forward(const torch::Tensor& query,
-                                          const torch::Tensor& context) {
+                                          const torch::Tensor& context,
+                                          const torch::Tensor& key_bias) {
   auto [kh, vh] = KeysValues(context);
-  return Attend(query, kh, vh);
+  return Attend(query, kh, vh, key_bias);
 }
 
-KeyframeNetImpl::KeyframeNetImpl(const ModelConfig& cfg, int dim_)
+KeyframeNetImpl::KeyframeNetImpl(const ModelConfig& cfg)
     : config(cfg),
-      dim(dim_),
-      frames(cfg.window.frames()),
-      keyframes(cfg.window.keyframes()) {
+      dim(kFeatureDim),
+      max_frames(cfg.window.frames()),
+      max_keyframes(cfg.window.keyframes()) {
   const int c = cfg.channels;
   if (cfg.is_transformer()) {
     embed = register_module("embed", torch::nn::Linear(dim, c));
-    queries = register_parameter("queries", torch::randn({keyframes, c}));
-    frame_pe = register_buffer("frame_pe", SinusoidalEncoding(frames, c));
-    token_pe = register_buffer("token_pe", SinusoidalEncoding(keyframes, c));
+    duration_embed = register_module("duration_embed", torch::nn::Linear(1, c));
+    queries = register_parameter("queries", torch::randn({max_keyframes, c}));
     cross = register_module(
         "cross", AttentionLayer(c, cfg.cross_heads, cfg.feedforward));
     self_layers = register_module("self_layers", torch::nn::ModuleList());
@@ -85,20 +151,17 @@ KeyframeNetImpl::KeyframeNetImpl(const ModelConfig& cfg, int dim_)
           AttentionLayer(c, cfg.self_heads, cfg.feedforward));
     }
   } else {
-    // Baseline: strided 1D convolutions over time, pooled to KF tokens.
+    // Baseline: 1D convolutions over time (two of them strided), then each
+    // key-frame token averages its share of the window's frames.
     using torch::nn::Conv1dOptions;
-    cnn_encoder = register_module(
-        "cnn_encoder",
-        torch::nn::Sequential(
-            torch::nn::Conv1d(Conv1dOptions(dim, c, 5).padding(2)),
-            torch::nn::ReLU(),
-            torch::nn::Conv1d(Conv1dOptions(c, c, 5).stride(2).padding(2)),
-            torch::nn::ReLU(),
-            torch::nn::Conv1d(Conv1dOptions(c, c, 5).stride(2).padding(2)),
-            torch::nn::ReLU(),
-            torch::nn::AdaptiveAvgPool1d(
-                torch::nn::AdaptiveAvgPool1dOptions(keyframes)),
-            torch::nn::Conv1d(Conv1dOptions(c, c, 1))));
+    cnn1 = register_module(
+        "cnn1", torch::nn::Conv1d(Conv1dOptions(dim, c, 5).padding(2)));
+    cnn2 = register_module(
+        "cnn2", torch::nn::Conv1d(Conv1dOptions(c, c, 5).stride(2).padding(2)));
+    cnn3 = register_module(
+        "cnn3", torch::nn::Conv1d(Conv1dOptions(c, c, 5).stride(2).padding(2)));
+    cnn_out =
+        register_module("cnn_out", torch::nn::Conv1d(Conv1dOptions(c, c, 1)));
   }
   if (cfg.uses_vq()) {
     codebook =
@@ -117,27 +180,75 @@ KeyframeNetImpl::KeyframeNetImpl(const ModelConfig& cfg, int dim_)
   std = register_buffer("std", torch::ones({dim}));
 }
 
-torch::Tensor KeyframeNetImpl::Encode(const torch::Tensor& x) {
+torch::Tensor KeyframeNetImpl::Encode(const NetBatch& b) {
+  const int c = config.channels;
+  const torch::Tensor token_mask_f =
+      b.token_mask.unsqueeze(-1).to(torch::kFloat);
   if (!config.is_transformer()) {
-    return cnn_encoder->forward(x.transpose(1, 2)).transpose(1, 2);
+    // Each layer's outputs past the window's (reduced) length are zeroed,
+    // so padding never reaches a real frame through the kernels' overlap.
+    const auto masked = [](const torch::Tensor& h, const torch::Tensor& len) {
+      const torch::Tensor keep =
+          torch::arange(h.size(2), torch::kLong).unsqueeze(0) <
+          len.unsqueeze(1);
+      return h * keep.unsqueeze(1).to(torch::kFloat);
+    };
+    const torch::Tensor len1 = b.lengths;
+    const torch::Tensor len2 = torch::floor_divide(len1 - 1, 2) + 1;
+    const torch::Tensor len3 = torch::floor_divide(len2 - 1, 2) + 1;
+    torch::Tensor h = masked(torch::relu(cnn1(b.x.transpose(1, 2))), len1);
+    h = masked(torch::relu(cnn2(h)), len2);
+    h = masked(torch::relu(cnn3(h)), len3);  // (B, C, T') T' = ceil(T / 4)
+    const int64_t tq = h.size(2);
+    // Token i of k averages the reduced frames whose centre falls in
+    // [i / k, (i + 1) / k) of the window's real (reduced) length.
+    const torch::Tensor reduced = len3.to(torch::kFloat);  // (B)
+    const torch::Tensor centre =
+        (torch::arange(tq, torch::kFloat).unsqueeze(0) + 0.5) /
+        reduced.unsqueeze(1);  // (B, T')
+    const torch::Tensor k_f = b.keyframes.to(torch::kFloat).unsqueeze(1);
+    const torch::Tensor bin =
+        torch::floor(centre * k_f).clamp_max(k_f - 1);  // (B, T')
+    const int64_t kmax = b.token_mask.size(1);
+    const torch::Tensor tokens = torch::arange(kmax, torch::kFloat);
+    torch::Tensor w = (bin.unsqueeze(1) == tokens.view({1, -1, 1}))
+                          .to(torch::kFloat);  // (B, K, T')
+    w = w * (centre.unsqueeze(1) < 1.0).to(torch::kFloat);
+    w = w / w.sum(-1, true).clamp_min(1.0);
+    const torch::Tensor pooled = torch::matmul(w, h.transpose(1, 2));
+    return cnn_out(pooled.transpose(1, 2)).transpose(1, 2) * token_mask_f;
   }
-  const int64_t b = x.size(0);
-  const torch::Tensor e = embed(x) + frame_pe;
-  torch::Tensor tokens = queries.unsqueeze(0).expand({b, keyframes, -1});
+  // Windows of one length (most batches) share their encodings.
+  const bool one_length = (b.lengths == b.lengths[0]).all().item<bool>();
+  const torch::Tensor frame_pe =
+      one_length ? SinusoidalEncoding(b.frame_pos.narrow(0, 0, 1), c)
+                 : SinusoidalEncoding(b.frame_pos, c);
+  const torch::Tensor token_pe =
+      one_length ? SinusoidalEncoding(b.token_pos.narrow(0, 0, 1), c)
+                 : SinusoidalEncoding(b.token_pos, c);
+  const torch::Tensor e = embed(b.x) + frame_pe;
+  torch::Tensor tokens =
+      queries.index_select(0, b.token_query.reshape({-1}))
+          .view({b.token_query.size(0), b.token_query.size(1), c}) +
+      duration_embed(b.duration).unsqueeze(1);
+  const torch::Tensor frame_bias = KeyBias(b.frame_mask);
+  const torch::Tensor token_bias = KeyBias(b.token_mask);
   // Two rounds of cross- then self-attention; the rounds share weights, so
   // the frames' keys and values are the same in both.
   auto [frame_keys, frame_values] = cross->KeysValues(e);
   for (int round = 0; round < 2; ++round) {
-    tokens = cross->Attend(tokens + token_pe, frame_keys, frame_values);
+    tokens =
+        cross->Attend(tokens + token_pe, frame_keys, frame_values, frame_bias);
     for (const auto& layer : *self_layers) {
       const torch::Tensor t = tokens + token_pe;
-      tokens = layer->as<AttentionLayer>()->forward(t, t);
+      tokens = layer->as<AttentionLayer>()->forward(t, t, token_bias);
     }
   }
-  return tokens;
+  return tokens * token_mask_f;
 }
 
-Quantized KeyframeNetImpl::Quantize(const torch::Tensor& z_e) {
+Quantized KeyframeNetImpl::Quantize(const torch::Tensor& z_e,
+                                    const torch::Tensor& mask) {
   const torch::Tensor flat = z_e.reshape({-1, z_e.size(2)});
   const torch::Tensor d = flat.pow(2).sum(1, true) -
                           2 * torch::matmul(flat, codebook.t()) +
@@ -146,132 +257,59 @@ Quantized KeyframeNetImpl::Quantize(const torch::Tensor& z_e) {
   const torch::Tensor z_q = codebook.index_select(0, idx).view_as(z_e);
   Quantized out;
   out.indices = idx.view({z_e.size(0), z_e.size(1)});
-  out.codebook_loss = F::mse_loss(z_q, z_e.detach());
-  out.commit_loss = F::mse_loss(z_e, z_q.detach());
+  out.codebook_loss = MaskedMean((z_q - z_e.detach()).pow(2), mask);
+  out.commit_loss = MaskedMean((z_e - z_q.detach()).pow(2), mask);
   out.straight_through = z_e + (z_q - z_e).detach();
   return out;
 }
 
 std::pair<torch::Tensor, torch::Tensor> KeyframeNetImpl::Decode(
-    const torch::Tensor& z) {
-  const torch::Tensor y =
-      dec2(torch::relu(dec1(z.transpose(1, 2)))).transpose(1, 2);
-  return {y.narrow(2, 0, dim), y.select(2, dim).narrow(1, 0, keyframes - 1)};
+    const torch::Tensor& z, const torch::Tensor& mask) {
+  const torch::Tensor m = mask.unsqueeze(1).to(torch::kFloat);  // (B, 1, K)
+  const torch::Tensor h = torch::relu(dec1(z.transpose(1, 2) * m)) * m;
+  const torch::Tensor y = dec2(h).transpose(1, 2);
+  const int64_t k = z.size(1);
+  return {y.narrow(2, 0, dim), y.select(2, dim).narrow(1, 0, k - 1)};
 }
 
-torch::Tensor KeyframeNetImpl::TimeLogits(const torch::Tensor& z) {
+torch::Tensor KeyframeNetImpl::Times(const torch::Tensor& logits,
+                                     const NetBatch& b) {
+  const int64_t n = b.token_mask.size(0), k = b.token_mask.size(1);
+  const torch::Tensor index = torch::arange(k, torch::kFloat).unsqueeze(0);
+  const torch::Tensor kf = b.keyframes.to(torch::kFloat).unsqueeze(1);
+  torch::Tensor times;
   if (config.spacing == Spacing::kUniform) {
-    return torch::zeros({z.size(0), keyframes - 1});  // unused by Times
+    times = index / (kf - 1);
+  } else {
+    // Every gap keeps at least a tenth of a frame, so times stay strictly
+    // increasing in float even when the softmax saturates.
+    const torch::Tensor gap_mask = b.token_mask.narrow(1, 1, k - 1);
+    const torch::Tensor min_gap =
+        (0.1 / (b.lengths - 1).clamp_min(1).to(torch::kFloat)).unsqueeze(1);
+    const torch::Tensor p =
+        torch::softmax(logits.masked_fill(gap_mask.logical_not(), -1e9), 1);
+    const torch::Tensor gaps =
+        torch::where(gap_mask, min_gap + (1.0 - (kf - 1) * min_gap) * p,
+                     torch::zeros_like(p));
+    times = torch::cat({torch::zeros({n, 1}), torch::cumsum(gaps, 1)}, 1);
+    // The last real key-frame at exactly 1.
+    times = torch::where(index == kf - 1, torch::ones_like(times), times);
   }
-  const torch::Tensor h = torch::relu(dec1(z.transpose(1, 2)));
-  const torch::Tensor row = F::conv1d(h, dec2->weight.narrow(0, dim, 1),
-                                      F::Conv1dFuncOptions()
-                                          .bias(dec2->bias.narrow(0, dim, 1))
-                                          .padding(config.decoder_kernel / 2));
-  return row.select(1, 0).narrow(1, 0, keyframes - 1);
+  return torch::where(b.token_mask, times, torch::full_like(times, 2.0));
 }
 
-torch::Tensor KeyframeNetImpl::Times(const torch::Tensor& logits) {
-  const int64_t b = logits.size(0);
-  if (config.spacing == Spacing::kUniform) {
-    return torch::linspace(0, 1, keyframes).unsqueeze(0).expand({b, -1});
-  }
-  // Every gap keeps at least a tenth of a frame, so times stay strictly
-  // increasing in float even when the softmax saturates.
-  const double min_gap = 0.1 / (frames - 1);
-  const torch::Tensor gaps =
-      min_gap + (1.0 - (keyframes - 1) * min_gap) * torch::softmax(logits, 1);
-  const torch::Tensor cumulative = torch::cumsum(gaps, 1);
-  return torch::cat(
-      {torch::zeros({b, 1}), cumulative.narrow(1, 0, keyframes - 2),
-       torch::ones({b, 1})},
-      1);
-}
-
-torch::Tensor Rot6dToMatrix(const torch::Tensor& r6) {
-  const torch::Tensor a1 = r6.narrow(-1, 0, 3), a2 = r6.narrow(-1, 3, 3);
-  const torch::Tensor b1 = F::normalize(a1, F::NormalizeFuncOptions().dim(-1));
-  const torch::Tensor b2 = F::normalize(a2 - (b1 * a2).sum(-1, true) * b1,
-                                        F::NormalizeFuncOptions().dim(-1));
-  const torch::Tensor b3 = torch::cross(b1, b2, -1);
-  return torch::stack({b1, b2, b3}, -1);  // columns
-}
-
-torch::Tensor MatrixToQuaternion(const torch::Tensor& m) {
-  auto e = [&](int r, int c) { return m.select(-2, r).select(-1, c); };
-  const torch::Tensor m00 = e(0, 0), m11 = e(1, 1), m22 = e(2, 2);
-  const torch::Tensor m01 = e(0, 1), m10 = e(1, 0), m02 = e(0, 2);
-  const torch::Tensor m20 = e(2, 0), m12 = e(1, 2), m21 = e(2, 1);
-  const torch::Tensor trace_w = 1 + m00 + m11 + m22;
-  const torch::Tensor trace_x = 1 + m00 - m11 - m22;
-  const torch::Tensor trace_y = 1 - m00 + m11 - m22;
-  const torch::Tensor trace_z = 1 - m00 - m11 + m22;
-  auto s = [](const torch::Tensor& t) {
-    return 2 * torch::sqrt(t.clamp_min(1e-8));
-  };
-  const torch::Tensor sw = s(trace_w), sx = s(trace_x), sy = s(trace_y),
-                      sz = s(trace_z);
-  // The four textbook candidates; each is accurate where its trace is large.
-  const torch::Tensor cw = torch::stack(
-      {sw / 4, (m21 - m12) / sw, (m02 - m20) / sw, (m10 - m01) / sw}, -1);
-  const torch::Tensor cx = torch::stack(
-      {(m21 - m12) / sx, sx / 4, (m01 + m10) / sx, (m02 + m20) / sx}, -1);
-  const torch::Tensor cy = torch::stack(
-      {(m02 - m20) / sy, (m01 + m10) / sy, sy / 4, (m12 + m21) / sy}, -1);
-  const torch::Tensor cz = torch::stack(
-      {(m10 - m01) / sz, (m02 + m20) / sz, (m12 + m21) / sz, sz / 4}, -1);
-  const torch::Tensor candidates = torch::stack({cw, cx, cy, cz}, -2);
-  const torch::Tensor best =
-      torch::stack({trace_w, trace_x, trace_y, trace_z}, -1).argmax(-1);
-  std::vector<int64_t> shape = best.sizes().vec();
-  shape.push_back(1);
-  shape.push_back(4);
-  torch::Tensor index = best.unsqueeze(-1).unsqueeze(-1);
-  index = index.expand(shape);
-  const torch::Tensor q = candidates.gather(-2, index).squeeze(-2);
-  return F::normalize(q, F::NormalizeFuncOptions().dim(-1));
-}
-
-torch::Tensor QuaternionToMatrix(const torch::Tensor& q) {
-  const torch::Tensor w = q.select(-1, 0), x = q.select(-1, 1),
-                      y = q.select(-1, 2), z = q.select(-1, 3);
-  const torch::Tensor r0 = torch::stack(
-      {1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)}, -1);
-  const torch::Tensor r1 = torch::stack(
-      {2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)}, -1);
-  const torch::Tensor r2 = torch::stack(
-      {2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)}, -1);
-  return torch::stack({r0, r1, r2}, -2);
-}
-
-// The first two columns of each quaternion's rotation matrix, laid out as
-// the 6D features are: (c0x, c0y, c0z, c1x, c1y, c1z). Only what the loss
-// needs, in one stack.
-torch::Tensor QuaternionTo6d(const torch::Tensor& q) {
-  const torch::Tensor w = q.select(-1, 0), x = q.select(-1, 1),
-                      y = q.select(-1, 2), z = q.select(-1, 3);
-  const torch::Tensor xx = x * x, yy = y * y, zz = z * z;
-  const torch::Tensor xy = x * y, xz = x * z, yz = y * z;
-  const torch::Tensor wx = w * x, wy = w * y, wz = w * z;
-  return torch::stack({1 - 2 * (yy + zz), 2 * (xy + wz), 2 * (xz - wy),
-                       2 * (xy - wz), 1 - 2 * (xx + zz), 2 * (yz + wx)},
-                      -1);
-}
-
-torch::Tensor InterpolateBatch(const FeatureLayout& layout,
-                               const torch::Tensor& key_poses,
-                               const torch::Tensor& times, int frames) {
+torch::Tensor InterpolateBatch(const torch::Tensor& key_poses,
+                               const torch::Tensor& times,
+                               const NetBatch& batch) {
   const int64_t b = key_poses.size(0), kf = key_poses.size(1);
-  const int64_t nj = layout.num_joints;
-  const torch::Tensor quats = MatrixToQuaternion(
-      Rot6dToMatrix(key_poses.narrow(2, 0, 6 * nj).reshape({b, kf, nj, 6})));
-  const torch::Tensor positions =
-      key_poses.narrow(2, layout.position_offset(), 3);
-  const torch::Tensor tau = torch::linspace(0, 1, frames)
-                                .unsqueeze(0)
-                                .expand({b, frames})
-                                .contiguous();
-  // Left key-frame: how many inner key-frame times are <= tau.
+  const int64_t frames = batch.frame_mask.size(1);
+  const torch::Tensor tau =
+      (torch::arange(frames, torch::kFloat).unsqueeze(0) /
+       (batch.lengths - 1).clamp_min(1).to(torch::kFloat).unsqueeze(1))
+          .clamp_max(1.0)
+          .contiguous();
+  // Left key-frame: how many inner key-frame times are <= tau (times past a
+  // window's key-frames are 2, never counted).
   torch::Tensor left;
   if (kf > 2) {
     left = torch::searchsorted(times.narrow(1, 1, kf - 2).contiguous(), tau,
@@ -287,57 +325,87 @@ torch::Tensor InterpolateBatch(const FeatureLayout& layout,
       span > 1e-6, ((tau - t_left) / span.clamp_min(1e-6)).clamp(0, 1),
       torch::zeros_like(span));
 
-  // What SLERP needs of each pair of consecutive key poses, computed once
-  // per pair (KF - 1 of them) rather than once per frame (T): the
-  // shortest-arc right quaternion, the arc and its sine.
-  const torch::Tensor q0 = quats.narrow(1, 0, kf - 1);
-  torch::Tensor q1 = quats.narrow(1, 1, kf - 1);
-  torch::Tensor dot = (q0 * q1).sum(-1, true);
-  const torch::Tensor sign =
-      torch::where(dot < 0, -torch::ones_like(dot), torch::ones_like(dot));
-  q1 = q1 * sign;
-  dot = dot * sign;
-  // Near-identical rotations: normalised lerp. The other branch is fed a
-  // harmless angle there so that no NaN reaches the gradients.
-  const torch::Tensor near = dot > 1 - 1e-5;
-  const torch::Tensor theta = torch::where(
-      near, torch::full_like(dot, 0.5), torch::acos(dot.clamp(-1, 1 - 1e-7)));
+  // Bone directions: SLERP on the sphere between consecutive key poses,
+  // what it needs computed once per pair (K - 1) rather than per frame.
+  const torch::Tensor dirs =
+      F::normalize(key_poses.narrow(2, kFeatureBones, 3 * kNumBones)
+                       .reshape({b, kf, kNumBones, 3}),
+                   F::NormalizeFuncOptions().dim(-1).eps(1e-9));
+  const torch::Tensor d0 = dirs.narrow(1, 0, kf - 1);
+  const torch::Tensor d1 = dirs.narrow(1, 1, kf - 1);
+  const torch::Tensor dot = (d0 * d1).sum(-1, true);
+  // Nearly equal (or opposite) directions: normalised lerp; the other
+  // branch gets a harmless angle there so no NaN reaches the gradients.
+  const torch::Tensor near = (dot > 1 - 1e-5).logical_or(dot < -1 + 1e-5);
+  // acos is fed a safe value where it is not used: its gradient at +-1 is
+  // infinite, and where() would multiply that by 0 into a NaN.
+  const torch::Tensor safe_dot =
+      torch::where(near, torch::zeros_like(dot), dot);
+  const torch::Tensor theta =
+      torch::where(near, torch::full_like(dot, 0.5), torch::acos(safe_dot));
   const torch::Tensor inv_sin = 1 / torch::sin(theta);
-  // Per pair and joint: q0, q1, theta, 1/sin(theta), near as one tensor, so
-  // one gather brings a frame everything it needs.
   const torch::Tensor pair =
-      torch::cat({q0, q1, theta, inv_sin, near.to(torch::kFloat)}, -1);
-  const int64_t width = pair.size(-1);  // 11
+      torch::cat({d0, d1, theta, inv_sin, near.to(torch::kFloat)}, -1);
+  const int64_t width = pair.size(-1);  // 9
   const torch::Tensor per_frame = pair.gather(
-      1, left.view({b, frames, 1, 1}).expand({b, frames, nj, width}));
-  const torch::Tensor f_q0 = per_frame.narrow(-1, 0, 4);
-  const torch::Tensor f_q1 = per_frame.narrow(-1, 4, 4);
-  const torch::Tensor f_theta = per_frame.narrow(-1, 8, 1);
-  const torch::Tensor f_inv_sin = per_frame.narrow(-1, 9, 1);
-  const torch::Tensor f_near = per_frame.narrow(-1, 10, 1) > 0.5;
+      1, left.view({b, frames, 1, 1}).expand({b, frames, kNumBones, width}));
+  const torch::Tensor f0 = per_frame.narrow(-1, 0, 3);
+  const torch::Tensor f1 = per_frame.narrow(-1, 3, 3);
+  const torch::Tensor f_theta = per_frame.narrow(-1, 6, 1);
+  const torch::Tensor f_inv_sin = per_frame.narrow(-1, 7, 1);
+  const torch::Tensor f_near = per_frame.narrow(-1, 8, 1) > 0.5;
   const torch::Tensor a = alpha.view({b, frames, 1, 1});
-  const torch::Tensor w_left =
+  const torch::Tensor w0 =
       torch::where(f_near, 1 - a, torch::sin((1 - a) * f_theta) * f_inv_sin);
-  const torch::Tensor w_right =
+  const torch::Tensor w1 =
       torch::where(f_near, a, torch::sin(a * f_theta) * f_inv_sin);
-  const torch::Tensor q = F::normalize(w_left * f_q0 + w_right * f_q1,
-                                       F::NormalizeFuncOptions().dim(-1));
-  const torch::Tensor r6 = QuaternionTo6d(q).reshape({b, frames, 6 * nj});
+  const torch::Tensor bones =
+      F::normalize(w0 * f0 + w1 * f1,
+                   F::NormalizeFuncOptions().dim(-1).eps(1e-9))
+          .reshape({b, frames, 3 * kNumBones});
 
-  const torch::Tensor idx3 = left.unsqueeze(-1).expand({b, frames, 3});
-  const torch::Tensor p_left = positions.gather(1, idx3);
-  const torch::Tensor p_right = positions.gather(1, idx3 + 1);
-  const torch::Tensor a3 = alpha.unsqueeze(-1);
-  return torch::cat({r6, (1 - a3) * p_left + a3 * p_right}, 2);
+  const torch::Tensor traj = key_poses.narrow(2, 0, kFeatureBones);
+  const torch::Tensor idx =
+      left.unsqueeze(-1).expand({b, frames, kFeatureBones});
+  const torch::Tensor a1 = alpha.unsqueeze(-1);
+  const torch::Tensor lerped =
+      (1 - a1) * traj.gather(1, idx) + a1 * traj.gather(1, idx + 1);
+  return torch::cat({lerped, bones}, 2);
 }
 
-ForwardOutput RunForward(KeyframeNet& net, const FeatureLayout& layout,
-                         const torch::Tensor& x) {
+torch::Tensor PositionsBatch(const torch::Tensor& raw, double) {
+  // reach[p][b]: the length of bone b when it lies on the path from the
+  // pelvis to part p, else 0; positions are then one matrix product.
+  static const torch::Tensor reach = [] {
+    torch::Tensor r = torch::zeros({kNumBodyParts, kNumBones});
+    auto a = r.accessor<float, 2>();
+    for (int p = 1; p < kNumBodyParts; ++p) {
+      for (int q = p; q > 0; q = BoneParentPart(q - 1)) {
+        a[p][q - 1] = static_cast<float>(CanonicalBoneLengths()[q - 1]);
+      }
+    }
+    return r;
+  }();
+  const int64_t b = raw.size(0), t = raw.size(1);
+  const torch::Tensor heading = raw.select(2, kFeatureHeading);  // (B, T)
+  const torch::Tensor dirs =
+      TurnY(F::normalize(raw.narrow(2, kFeatureBones, 3 * kNumBones)
+                             .reshape({b, t, kNumBones, 3}),
+                         F::NormalizeFuncOptions().dim(-1).eps(1e-9)),
+            heading);
+  const torch::Tensor pelvis = torch::stack(
+      {raw.select(2, kFeatureGround), raw.select(2, kFeatureHeight),
+       raw.select(2, kFeatureGround + 1)},
+      -1);
+  return torch::matmul(reach, dirs) + pelvis.unsqueeze(2);
+}
+
+ForwardOutput RunForward(KeyframeNet& net, const NetBatch& batch) {
   ForwardOutput out;
-  out.z_e = net->Encode(x);
+  out.z_e = net->Encode(batch);
   torch::Tensor z = out.z_e;
   if (net->config.uses_vq()) {
-    Quantized qz = net->Quantize(out.z_e);
+    Quantized qz = net->Quantize(out.z_e, batch.token_mask);
     z = qz.straight_through;
     out.indices = qz.indices;
     out.codebook_loss = qz.codebook_loss;
@@ -346,22 +414,41 @@ ForwardOutput RunForward(KeyframeNet& net, const FeatureLayout& layout,
     out.codebook_loss = torch::zeros({});
     out.commit_loss = torch::zeros({});
   }
-  auto [poses, logits] = net->Decode(z);
+  auto [poses, logits] = net->Decode(z, batch.token_mask);
   out.key_poses = poses;
-  out.times = net->Times(logits);
+  out.times = net->Times(logits, batch);
   const torch::Tensor raw_poses = poses * net->std + net->mean;
-  const torch::Tensor raw =
-      InterpolateBatch(layout, raw_poses, out.times, net->frames);
+  const torch::Tensor raw = InterpolateBatch(raw_poses, out.times, batch);
   out.reconstruction = (raw - net->mean) / net->std;
-  const int64_t rot = 6 * layout.num_joints;
+  out.feature_loss =
+      MaskedMean((out.reconstruction - batch.x).pow(2), batch.frame_mask);
+  const double fps = net->config.window.fps;
+  if (net->config.position_loss_weight > 0) {
+    torch::Tensor truth;
+    {
+      // The truth's positions need no gradient.
+      torch::NoGradGuard no_grad;
+      truth = PositionsBatch(batch.x * net->std + net->mean, fps);
+    }
+    const torch::Tensor diff = PositionsBatch(raw, fps) - truth;
+    // Mean squared distance per part and frame (sum over x, y, z).
+    out.position_loss = 3 * MaskedMean(diff.pow(2), batch.frame_mask);
+  } else {
+    out.position_loss = torch::zeros({});
+  }
   out.recon_loss =
-      F::mse_loss(out.reconstruction.narrow(2, 0, rot), x.narrow(2, 0, rot)) +
-      net->config.position_loss_weight *
-          F::mse_loss(out.reconstruction.narrow(2, rot, 3),
-                      x.narrow(2, rot, 3));
+      out.feature_loss + net->config.position_loss_weight * out.position_loss;
   if (net->config.spacing == Spacing::kLearned) {
-    const torch::Tensor p = torch::softmax(logits, 1);
-    out.entropy = -(p * torch::log(p.clamp_min(1e-12))).sum(1).mean();
+    const int64_t k = batch.token_mask.size(1);
+    const torch::Tensor gap_mask = batch.token_mask.narrow(1, 1, k - 1);
+    const torch::Tensor p =
+        torch::softmax(logits.masked_fill(gap_mask.logical_not(), -1e9), 1);
+    // Entropy of the spacing over each window's real gaps, as a fraction of
+    // its maximum log(k - 1), so windows of any length weigh the same.
+    const torch::Tensor h =
+        -(p * torch::log(p.clamp_min(1e-12))).sum(1) /
+        torch::log((batch.keyframes - 1).to(torch::kFloat).clamp_min(2));
+    out.entropy = h.mean();
   } else {
     out.entropy = torch::zeros({});
   }

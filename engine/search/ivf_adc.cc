@@ -320,6 +320,10 @@ std::vector<Neighbor> IvfAdcIndex::SearchAmong(
 
 std::size_t IvfAdcIndex::size() const { return impl_->assignment.size(); }
 std::size_t IvfAdcIndex::size_at_build() const { return impl_->built; }
+const PqScanner& IvfAdcIndex::scanner() const { return impl_->scanner; }
+const std::uint16_t* IvfAdcIndex::codes(std::size_t point) const {
+  return impl_->codes.data() + point * impl_->kf;
+}
 const IvfParams& IvfAdcIndex::params() const { return impl_->params; }
 const AnnTuning& IvfAdcIndex::tuning() const { return impl_->tuning; }
 

@@ -67,6 +67,9 @@ class IvfAdcIndex {
 
   std::size_t size() const;
   std::size_t size_at_build() const;  // windows when the lists were built
+  const PqScanner& scanner() const;
+  // The codes of one indexed window (keyframes of them).
+  const std::uint16_t* codes(std::size_t point) const;
   const IvfParams& params() const;
   const AnnTuning& tuning() const;
   std::size_t memory_bytes() const;

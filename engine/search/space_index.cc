@@ -30,9 +30,9 @@ std::string IndexDir(const std::string& library_path) {
 }
 
 std::string IndexFile(const std::string& dir, std::int64_t model_id,
-                      Space space) {
+                      Space space, int window_frames) {
   return dir + "/model-" + std::to_string(model_id) + "-" + SpaceName(space) +
-         ".idx";
+         "-" + std::to_string(window_frames) + "f.idx";
 }
 
 namespace {
@@ -99,6 +99,46 @@ std::vector<SpaceHit> ToHits(const std::vector<Neighbor>& n) {
   return out;
 }
 
+// L2 to the vectors an AnnIndex holds (latents, or materialised codebook
+// vectors).
+class VectorDistances : public SpaceIndex::Distances {
+ public:
+  VectorDistances(const AnnIndex& ann, const float* query)
+      : ann_(ann), query_(query, query + ann.dim()) {}
+  float operator()(std::int64_t point) const override {
+    const float* v = ann_.vector(static_cast<std::size_t>(point));
+    float sum = 0;
+    for (std::size_t i = 0; i < query_.size(); ++i) {
+      const float d = v[i] - query_[i];
+      sum += d * d;
+    }
+    return std::sqrt(sum);
+  }
+
+ private:
+  const AnnIndex& ann_;
+  std::vector<float> query_;
+};
+
+// Asymmetric distance from one query's lookup table to windows' codes.
+class CodeDistances : public SpaceIndex::Distances {
+ public:
+  CodeDistances(const PqScanner& scanner, const float* query,
+                std::function<const std::uint16_t*(std::int64_t)> codes)
+      : scanner_(scanner),
+        lut_(scanner.LookupTable(query)),
+        codes_(std::move(codes)) {}
+  float operator()(std::int64_t point) const override {
+    return std::sqrt(
+        std::max(0.0f, scanner_.Distance(lut_.data(), codes_(point))));
+  }
+
+ private:
+  const PqScanner& scanner_;
+  std::vector<float> lut_;
+  std::function<const std::uint16_t*(std::int64_t)> codes_;
+};
+
 class FlannSpaceIndex : public SpaceIndex {
  public:
   FlannSpaceIndex(Space space, std::unique_ptr<AnnIndex> ann)
@@ -115,6 +155,9 @@ class FlannSpaceIndex : public SpaceIndex {
       const float* q, int k,
       const std::vector<std::int64_t>& points) const override {
     return ToHits(ann_->SearchAmong(q, k, points));
+  }
+  std::unique_ptr<Distances> DistancesFrom(const float* q) const override {
+    return std::make_unique<VectorDistances>(*ann_, q);
   }
   std::size_t size() const override { return ann_->size(); }
   std::size_t memory_bytes() const override { return ann_->memory_bytes(); }
@@ -162,6 +205,13 @@ class AdcSpaceIndex : public SpaceIndex {
     return ToHits(
         scanner_.ScanAmong(scanner_.LookupTable(q), codes_.data(), points, k));
   }
+  std::unique_ptr<Distances> DistancesFrom(const float* q) const override {
+    const int kf = scanner_.keyframes();
+    return std::make_unique<CodeDistances>(
+        scanner_, q, [this, kf](std::int64_t p) {
+          return codes_.data() + static_cast<std::size_t>(p) * kf;
+        });
+  }
   std::size_t size() const override {
     return codes_.size() / scanner_.keyframes();
   }
@@ -198,6 +248,12 @@ class IvfSpaceIndex : public SpaceIndex {
       const float* q, int k,
       const std::vector<std::int64_t>& points) const override {
     return ToHits(ivf_->SearchAmong(q, k, points));
+  }
+  std::unique_ptr<Distances> DistancesFrom(const float* q) const override {
+    return std::make_unique<CodeDistances>(
+        ivf_->scanner(), q, [this](std::int64_t p) {
+          return ivf_->codes(static_cast<std::size_t>(p));
+        });
   }
   std::size_t size() const override { return ivf_->size(); }
   std::size_t memory_bytes() const override { return ivf_->memory_bytes(); }
@@ -310,9 +366,10 @@ Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
                     " has encoded no windows yet; run 'mocapdb reindex'");
   }
   const std::string dir = o.dir.empty() ? IndexDir(library_path) : o.dir;
-  const std::string file = IndexFile(dir, model_id, space);
+  const std::string file = IndexFile(dir, model_id, space, w.frames);
   const std::string what = std::string(SpaceName(space)) + " index of model " +
-                           std::to_string(model_id);
+                           std::to_string(model_id) + " (" +
+                           std::to_string(w.frames) + "-frame windows)";
   // Latent indexes are always FLANN; codes ones record the method.
   const CodesMethod codes_method = ResolveCodesMethod(o, n);
   const std::uint32_t method = static_cast<std::uint32_t>(
@@ -398,20 +455,24 @@ Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
 Result<std::vector<std::string>> UpdateSearchIndexes(
     const Library& library, std::int64_t model_id,
     const std::vector<float>& codebook, const IndexOptions& options) {
-  Result<ModelWindows> w = library.LoadModelWindows(model_id);
-  if (!w.ok()) return w.status();
+  Result<std::vector<int>> lengths = library.WindowLengths(model_id);
+  if (!lengths.ok()) return lengths.status();
   std::vector<std::string> notes;
-  if (w->size() == 0) return notes;
-  // The full ADC scan has no file: it reads the codes as they are.
-  std::vector<Space> spaces = {Space::kLatent};
-  if (ResolveCodesMethod(options, w->size()) != CodesMethod::kAdc &&
-      !codebook.empty() && !w->codes.empty()) {
-    spaces.push_back(Space::kCodes);
-  }
-  for (Space space : spaces) {
-    Result<std::unique_ptr<SpaceIndex>> index = OpenSpaceIndex(
-        library.path(), model_id, space, *w, codebook, options, &notes);
-    if (!index.ok()) return index.status();
+  for (int frames : *lengths) {
+    Result<ModelWindows> w = library.LoadModelWindows(model_id, frames);
+    if (!w.ok()) return w.status();
+    if (w->size() == 0) continue;
+    // The full ADC scan has no file: it reads the codes as they are.
+    std::vector<Space> spaces = {Space::kLatent};
+    if (ResolveCodesMethod(options, w->size()) != CodesMethod::kAdc &&
+        !codebook.empty() && !w->codes.empty()) {
+      spaces.push_back(Space::kCodes);
+    }
+    for (Space space : spaces) {
+      Result<std::unique_ptr<SpaceIndex>> index = OpenSpaceIndex(
+          library.path(), model_id, space, *w, codebook, options, &notes);
+      if (!index.ok()) return index.status();
+    }
   }
   return notes;
 }

@@ -62,8 +62,9 @@ CodesMethod ResolveCodesMethod(const IndexOptions& options, std::size_t n);
 
 // "<library>.index": where a library's index files are kept.
 std::string IndexDir(const std::string& library_path);
+// One file per model, space and window length.
 std::string IndexFile(const std::string& dir, std::int64_t model_id,
-                      Space space);
+                      Space space, int window_frames);
 
 struct SpaceHit {
   std::int64_t point = 0;  // window position in ModelWindows
@@ -85,6 +86,16 @@ class SpaceIndex {
   virtual std::vector<SpaceHit> SearchAmong(
       const float* query, int k,
       const std::vector<std::int64_t>& points) const = 0;
+  // Exact distances (L2 in the space, as Search gives them) from one query
+  // to stored windows: prepared once per query, then one call per window.
+  // For aligning a clip's windows with a candidate take's.
+  class Distances {
+   public:
+    virtual ~Distances() = default;
+    virtual float operator()(std::int64_t point) const = 0;
+  };
+  virtual std::unique_ptr<Distances> DistancesFrom(
+      const float* query) const = 0;
   virtual std::size_t size() const = 0;
   virtual std::size_t memory_bytes() const = 0;
   // The method, its parameters and how they were measured.
@@ -92,8 +103,9 @@ class SpaceIndex {
 };
 
 // Opens (loading, growing or rebuilding its file as needed) the index of
-// `space` over the model's windows. codebook: [1024][C] for the codes space
-// (empty for AE models, which have none). Notes say what was rebuilt and why.
+// `space` over the model's windows of one length (windows.frames). codebook:
+// [1024][C] for the codes space (empty for AE models, which have none). Notes
+// say what was rebuilt and why.
 Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
     const std::string& library_path, std::int64_t model_id, Space space,
     const ModelWindows& windows, const std::vector<float>& codebook,

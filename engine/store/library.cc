@@ -7,10 +7,10 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <thread>
 
-#include "engine/model/features.h"
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/bvh_writer.h"
 #include "engine/store/motion_blob.h"
@@ -20,6 +20,89 @@ namespace fs = std::filesystem;
 namespace mocapdb {
 namespace {
 #include "schema_migrations.inc"
+
+// Identifies a skeleton's joint names and hierarchy (the skeletons table's
+// signature column). Format: "J:<count>:<fnv1a64 hex>".
+std::string SkeletonSignature(const Skeleton& s) {
+  std::uint64_t h = 1469598103934665603ull;  // FNV-1a 64
+  auto mix = [&h](const void* data, std::size_t n) {
+    const auto* p = static_cast<const unsigned char*>(data);
+    for (std::size_t i = 0; i < n; ++i) {
+      h ^= p[i];
+      h *= 1099511628211ull;
+    }
+  };
+  for (const Joint& j : s.joints) {
+    mix(j.name.data(), j.name.size());
+    const std::int32_t parent = j.parent;
+    mix(&parent, sizeof parent);
+  }
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "J:%d:%016llx", s.num_joints(),
+                static_cast<unsigned long long>(h));
+  return buf;
+}
+
+// A mapping as stored in mappings.record: every field of SkeletonMapping.
+std::string MappingRecord(const SkeletonMapping& m) {
+  nlohmann::json parts = nlohmann::json::array();
+  for (const PartSource& p : m.parts) {
+    parts.push_back({{"joint", p.joint},
+                     {"blend_joint", p.blend_joint},
+                     {"blend", p.blend},
+                     {"method", p.method},
+                     {"confidence", p.confidence}});
+  }
+  return nlohmann::json{{"parts", parts},
+                        {"confidence", m.confidence},
+                        {"convention", m.convention},
+                        {"skipped", m.skipped},
+                        {"warnings", m.warnings},
+                        {"up_axis", m.up_axis},
+                        {"up_sign", m.up_sign},
+                        {"leg_length", m.leg_length},
+                        {"units_to_m", m.units_to_m},
+                        {"num_joints", m.num_joints}}
+      .dump();
+}
+
+Result<SkeletonMapping> ParseMappingRecord(const std::string& text,
+                                           const std::string& where) {
+  const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
+  SkeletonMapping m;
+  try {
+    const auto& parts = j.at("parts");
+    if (!parts.is_array() || parts.size() != m.parts.size()) {
+      return Status(
+          StatusCode::kCorrupt,
+          where + ": mapping has " + std::to_string(parts.size()) + " parts");
+    }
+    for (std::size_t i = 0; i < m.parts.size(); ++i) {
+      PartSource& p = m.parts[i];
+      p.joint = parts[i].at("joint").get<int>();
+      p.blend_joint = parts[i].at("blend_joint").get<int>();
+      p.blend = parts[i].at("blend").get<double>();
+      p.method = parts[i].at("method").get<std::string>();
+      p.confidence = parts[i].at("confidence").get<double>();
+    }
+    m.confidence = j.at("confidence").get<double>();
+    m.convention = j.at("convention").get<std::string>();
+    m.skipped = j.at("skipped").get<std::vector<std::string>>();
+    m.warnings = j.at("warnings").get<std::vector<std::string>>();
+    m.up_axis = j.at("up_axis").get<int>();
+    m.up_sign = j.at("up_sign").get<int>();
+    m.leg_length = j.at("leg_length").get<double>();
+    m.units_to_m = j.at("units_to_m").get<double>();
+    m.num_joints = j.at("num_joints").get<int>();
+  } catch (const nlohmann::json::exception& e) {
+    return Status(StatusCode::kCorrupt,
+                  where + ": unreadable mapping (" + e.what() + ")");
+  }
+  if (m.up_axis < 0 || m.up_axis > 2) {
+    return Status(StatusCode::kCorrupt, where + ": mapping up axis");
+  }
+  return m;
+}
 
 int LatestSchemaVersion() {
   int v = 0;
@@ -224,6 +307,10 @@ struct Library::Impl {
                        const TakeEncoding& e);
   Status DeleteTake(std::int64_t take_id);
   Status FillTakeDetails(std::vector<TakeInfo>* takes) const;
+  // The mappings row for this skeleton and mapping (or failure), made once.
+  Result<std::int64_t> EnsureMapping(std::int64_t skeleton_id,
+                                     const SkeletonMapping* mapping,
+                                     const std::string& problem);
 };
 
 namespace {
@@ -430,11 +517,13 @@ Result<std::int64_t> Library::Impl::EnsureSkeleton(
 
 Status Library::Impl::InsertWindows(std::int64_t model_id, std::int64_t take_id,
                                     const TakeEncoding& e) {
-  const int n = e.num_windows();
-  const std::size_t kf = e.keyframes, c = e.channels;
-  if (e.times.size() != n * kf || e.latents.size() != n * kf * c ||
-      (!e.codes.empty() && e.codes.size() != n * kf)) {
-    return Status(StatusCode::kInternal, "encoding arrays of the wrong size");
+  const std::size_t c = e.channels;
+  for (const WindowClassEncoding& w : e.classes) {
+    const std::size_t n = w.num_windows(), kf = w.keyframes;
+    if (w.times.size() != n * kf || w.latents.size() != n * kf * c ||
+        (!w.codes.empty() && w.codes.size() != n * kf)) {
+      return Status(StatusCode::kInternal, "encoding arrays of the wrong size");
+    }
   }
   Stmt& del =
       Cached("DELETE FROM windows WHERE model_id = ?1 AND take_id = ?2");
@@ -442,28 +531,71 @@ Status Library::Impl::InsertWindows(std::int64_t model_id, std::int64_t take_id,
   if (int rc = del.Step(); rc != SQLITE_DONE)
     return Error("replacing windows", rc);
   Stmt& ins = Cached(
-      "INSERT INTO windows(model_id, take_id, start_frame, times, codes, "
-      "latents) VALUES (?1, ?2, ?3, ?4, ?5, ?6)");
-  for (int w = 0; w < n; ++w) {
-    ins.Bind(1, model_id).Bind(2, take_id).Bind(3, e.start_frames[w]);
-    ins.BindBlob(4, e.times.data() + w * kf, kf * sizeof(float));
-    if (e.codes.empty()) {
-      ins.BindNull(5);
-    } else {
-      ins.BindBlob(5, e.codes.data() + w * kf, kf * sizeof(std::uint16_t));
+      "INSERT INTO windows(model_id, take_id, num_frames, start_frame, times, "
+      "codes, latents) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)");
+  for (const WindowClassEncoding& w : e.classes) {
+    const std::size_t kf = w.keyframes;
+    for (int i = 0; i < w.num_windows(); ++i) {
+      ins.Bind(1, model_id)
+          .Bind(2, take_id)
+          .Bind(3, w.frames)
+          .Bind(4, w.start_frames[i]);
+      ins.BindBlob(5, w.times.data() + i * kf, kf * sizeof(float));
+      if (w.codes.empty()) {
+        ins.BindNull(6);
+      } else {
+        ins.BindBlob(6, w.codes.data() + i * kf, kf * sizeof(std::uint16_t));
+      }
+      ins.BindBlob(7, w.latents.data() + i * kf * c, kf * c * sizeof(float));
+      if (int rc = ins.Step(); rc != SQLITE_DONE)
+        return Error("storing windows", rc);
+      ins.Reset();
     }
-    ins.BindBlob(6, e.latents.data() + w * kf * c, kf * c * sizeof(float));
-    if (int rc = ins.Step(); rc != SQLITE_DONE)
-      return Error("storing windows", rc);
-    ins.Reset();
   }
   Stmt& mark = Cached(
       "INSERT OR REPLACE INTO encoded_takes(model_id, take_id, "
       "stride_frames, num_windows) VALUES (?1, ?2, ?3, ?4)");
-  mark.Bind(1, model_id).Bind(2, take_id).Bind(3, e.stride_frames).Bind(4, n);
+  mark.Bind(1, model_id)
+      .Bind(2, take_id)
+      .Bind(3, e.classes.empty() ? 0 : e.classes.front().stride_frames)
+      .Bind(4, e.num_windows());
   if (int rc = mark.Step(); rc != SQLITE_DONE)
     return Error("storing windows", rc);
   return Status::Ok();
+}
+
+Result<std::int64_t> Library::Impl::EnsureMapping(
+    std::int64_t skeleton_id, const SkeletonMapping* mapping,
+    const std::string& problem) {
+  const std::string record =
+      mapping != nullptr ? MappingRecord(*mapping) : "{}";
+  const std::string hash =
+      ContentHash(std::to_string(skeleton_id) + "\n" + record + "\n" + problem);
+  Stmt& q = Cached("SELECT id FROM mappings WHERE hash = ?1");
+  q.Bind(1, hash);
+  int rc = q.Step();
+  if (rc == SQLITE_ROW) {
+    const std::int64_t id = q.Int(0);
+    q.Reset();
+    return id;
+  }
+  if (rc != SQLITE_DONE) return Error("saving the skeleton mapping", rc);
+  Stmt& ins = Cached(
+      "INSERT INTO mappings(skeleton_id, hash, complete, convention, "
+      "confidence, problem, record) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)");
+  const bool complete = mapping != nullptr && mapping->complete();
+  ins.Bind(1, skeleton_id)
+      .Bind(2, hash)
+      .Bind(3, complete ? 1 : 0)
+      .Bind(4, mapping != nullptr ? mapping->convention : std::string())
+      .Bind(5, mapping != nullptr ? mapping->confidence : 0.0)
+      .Bind(6, complete
+                   ? std::string()
+                   : (problem.empty() ? std::string("incomplete") : problem))
+      .Bind(7, record);
+  if ((rc = ins.Step()) != SQLITE_DONE)
+    return Error("saving the skeleton mapping", rc);
+  return sqlite3_last_insert_rowid(db);
 }
 
 Status Library::Impl::DeleteTake(std::int64_t take_id) {
@@ -512,10 +644,13 @@ Result<std::int64_t> Library::InsertTake(const NewTake& t) {
         impl_->EnsureSkeleton(t.motion->skeleton, storable);
     if (!skel.ok()) return skel.status();
     skeleton_id = *skel;
+    Result<std::int64_t> mapping =
+        impl_->EnsureMapping(*skel, t.mapping, t.mapping_problem);
+    if (!mapping.ok()) return mapping.status();
     Stmt& ins = impl_->Cached(
         "INSERT INTO takes(session_id, name, source_path, content_hash, "
-        "source_bytes, skeleton_id, fps, num_frames) "
-        "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)");
+        "source_bytes, skeleton_id, fps, num_frames, mapping_id) "
+        "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)");
     ins.Bind(1, t.session_id)
         .Bind(2, name)
         .Bind(3, t.source_path)
@@ -523,7 +658,8 @@ Result<std::int64_t> Library::InsertTake(const NewTake& t) {
         .Bind(5, t.source_bytes)
         .Bind(6, *skel)
         .Bind(7, t.motion->fps)
-        .Bind(8, t.motion->num_frames);
+        .Bind(8, t.motion->num_frames)
+        .Bind(9, *mapping);
     if (int rc = ins.Step(); rc != SQLITE_DONE)
       return impl_->Error("storing take " + t.name, rc);
     take_id = sqlite3_last_insert_rowid(impl_->db);
@@ -602,7 +738,9 @@ namespace {
 constexpr const char* kTakeColumns =
     "SELECT t.id, t.session_id, s.name, t.name, t.source_path, "
     "t.content_hash, t.source_bytes, t.skeleton_id, t.fps, t.num_frames, "
-    "t.ingested_at FROM takes t JOIN sessions s ON s.id = t.session_id ";
+    "t.ingested_at, m.id, m.complete, m.convention, m.confidence, m.problem "
+    "FROM takes t JOIN sessions s ON s.id = t.session_id "
+    "LEFT JOIN mappings m ON m.id = t.mapping_id ";
 
 TakeInfo ReadTake(const Stmt& s) {
   TakeInfo t;
@@ -617,6 +755,13 @@ TakeInfo ReadTake(const Stmt& s) {
   t.fps = s.Double(8);
   t.num_frames = static_cast<int>(s.Int(9));
   t.ingested_at = s.Text(10);
+  t.mapped = !s.IsNull(11);
+  if (t.mapped) {
+    t.encodable = s.Int(12) != 0;
+    t.convention = s.Text(13);
+    t.mapping_confidence = s.Double(14);
+    t.mapping_problem = s.Text(15);
+  }
   return t;
 }
 }  // namespace
@@ -914,29 +1059,38 @@ Status Library::StoreEncoding(std::int64_t model_id, std::int64_t take_id,
   });
 }
 
-Result<ModelWindows> Library::LoadModelWindows(std::int64_t model_id) const {
+Result<ModelWindows> Library::LoadModelWindows(std::int64_t model_id,
+                                               int frames) const {
   ModelWindows w;
-  if (Status st = impl_->ModelShape(model_id, &w.keyframes, &w.channels);
+  w.frames = frames;
+  int unused_kf = 0;
+  if (Status st = impl_->ModelShape(model_id, &unused_kf, &w.channels);
       !st.ok())
     return st;
   int rc;
-  const std::size_t kf = w.keyframes, kfc = kf * w.channels;
   // One statement is one read transaction: a concurrent ingest's takes are
   // either wholly in it or not at all.
   Stmt s(impl_->db,
-         "SELECT id, take_id, start_frame, codes, latents FROM windows WHERE "
-         "model_id = ?1 ORDER BY id");
-  s.Bind(1, model_id);
+         "SELECT id, take_id, start_frame, codes, latents, length(times) FROM "
+         "windows WHERE model_id = ?1 AND num_frames = ?2 ORDER BY id");
+  s.Bind(1, model_id).Bind(2, frames);
   bool has_codes = true;
+  std::size_t kf = 0, kfc = 0;
   while ((rc = s.Step()) == SQLITE_ROW) {
     const std::string_view codes = s.Blob(3), latents = s.Blob(4);
-    if (latents.size() != kfc * 4 ||
+    if (w.window_ids.empty()) {
+      kf = static_cast<std::size_t>(s.Int(5)) / 4;
+      kfc = kf * w.channels;
+      w.keyframes = static_cast<int>(kf);
+      has_codes = !codes.empty();
+    }
+    if (kf == 0 || latents.size() != kfc * 4 ||
+        static_cast<std::size_t>(s.Int(5)) != kf * 4 ||
         (!codes.empty() && codes.size() != kf * 2)) {
       return Status(StatusCode::kCorrupt, impl_->path + ": window " +
                                               std::to_string(s.Int(0)) +
                                               " has the wrong size");
     }
-    if (w.window_ids.empty()) has_codes = !codes.empty();
     if (has_codes == codes.empty()) {
       return Status(StatusCode::kCorrupt,
                     impl_->path + ": window " + std::to_string(s.Int(0)) +
@@ -958,12 +1112,72 @@ Result<ModelWindows> Library::LoadModelWindows(std::int64_t model_id) const {
   return w;
 }
 
+Result<std::vector<int>> Library::WindowLengths(std::int64_t model_id) const {
+  Stmt s(impl_->db,
+         "SELECT DISTINCT num_frames FROM windows WHERE model_id = ?1 ORDER "
+         "BY num_frames DESC");
+  s.Bind(1, model_id);
+  std::vector<int> out;
+  int rc;
+  while ((rc = s.Step()) == SQLITE_ROW)
+    out.push_back(static_cast<int>(s.Int(0)));
+  if (rc != SQLITE_DONE) return impl_->Error("reading windows", rc);
+  return out;
+}
+
+Result<SkeletonMapping> Library::TakeMapping(std::int64_t take_id,
+                                             const Motion& motion) const {
+  Stmt s(impl_->db,
+         "SELECT m.complete, m.problem, m.record FROM takes t JOIN mappings m "
+         "ON m.id = t.mapping_id WHERE t.id = ?1");
+  s.Bind(1, take_id);
+  const int rc = s.Step();
+  if (rc == SQLITE_DONE) return MapSkeleton(motion);  // from before mappings
+  if (rc != SQLITE_ROW) return impl_->Error("reading the mapping", rc);
+  if (s.Int(0) == 0) {
+    return Unsupported("take " + std::to_string(take_id) +
+                       ": its skeleton cannot be mapped onto the canonical "
+                       "body: " +
+                       s.Text(1));
+  }
+  Result<SkeletonMapping> m = ParseMappingRecord(
+      s.Text(2), impl_->path + ": take " + std::to_string(take_id));
+  if (!m.ok()) return m.status();
+  if (m->num_joints != motion.num_joints()) {
+    return Status(StatusCode::kCorrupt,
+                  impl_->path + ": take " + std::to_string(take_id) +
+                      ": its stored mapping is for another skeleton");
+  }
+  return m;
+}
+
+Status Library::StoreMapping(std::int64_t take_id,
+                             const SkeletonMapping* mapping,
+                             const std::string& problem) {
+  return impl_->Transaction("storing the mapping", [&]() -> Status {
+    Stmt q(impl_->db, "SELECT skeleton_id FROM takes WHERE id = ?1");
+    q.Bind(1, take_id);
+    const int rc = q.Step();
+    if (rc == SQLITE_DONE)
+      return NotFound("no take " + std::to_string(take_id));
+    if (rc != SQLITE_ROW) return impl_->Error("storing the mapping", rc);
+    Result<std::int64_t> id = impl_->EnsureMapping(q.Int(0), mapping, problem);
+    if (!id.ok()) return id.status();
+    Stmt u(impl_->db, "UPDATE takes SET mapping_id = ?1 WHERE id = ?2");
+    u.Bind(1, *id).Bind(2, take_id);
+    if (int r = u.Step(); r != SQLITE_DONE)
+      return impl_->Error("storing the mapping", r);
+    return Status::Ok();
+  });
+}
+
 Result<TakeEncoding> Library::LoadEncoding(std::int64_t model_id,
                                            std::int64_t take_id) const {
   // Only the shape: GetModel would also count the model's windows, which
   // is linear in the library and wrong for a per-take read.
   TakeEncoding e;
-  if (Status st = impl_->ModelShape(model_id, &e.keyframes, &e.channels);
+  int unused_kf = 0;
+  if (Status st = impl_->ModelShape(model_id, &unused_kf, &e.channels);
       !st.ok())
     return st;
   {
@@ -978,35 +1192,48 @@ Result<TakeEncoding> Library::LoadEncoding(std::int64_t model_id,
                       "; run 'mocapdb reindex' to encode it");
     }
     if (rc != SQLITE_ROW) return impl_->Error("reading windows", rc);
-    e.stride_frames = static_cast<int>(s.Int(0));
   }
   Stmt s(impl_->db,
-         "SELECT start_frame, times, codes, latents FROM windows WHERE "
-         "model_id = ?1 AND take_id = ?2 ORDER BY start_frame");
+         "SELECT num_frames, start_frame, times, codes, latents FROM windows "
+         "WHERE model_id = ?1 AND take_id = ?2 ORDER BY num_frames DESC, "
+         "start_frame");
   s.Bind(1, model_id).Bind(2, take_id);
-  const std::size_t kf = e.keyframes, c = e.channels;
+  const std::size_t c = e.channels;
   int rc;
   while ((rc = s.Step()) == SQLITE_ROW) {
-    const std::string_view times = s.Blob(1), codes = s.Blob(2),
-                           latents = s.Blob(3);
-    if (times.size() != kf * 4 || latents.size() != kf * c * 4 ||
+    const int frames = static_cast<int>(s.Int(0));
+    const std::string_view times = s.Blob(2), codes = s.Blob(3),
+                           latents = s.Blob(4);
+    if (e.classes.empty() || e.classes.back().frames != frames) {
+      WindowClassEncoding k;
+      k.frames = frames;
+      k.keyframes = static_cast<int>(times.size() / 4);
+      e.classes.push_back(std::move(k));
+    }
+    WindowClassEncoding& w = e.classes.back();
+    const std::size_t kf = w.keyframes;
+    if (kf == 0 || times.size() != kf * 4 || latents.size() != kf * c * 4 ||
         (!codes.empty() && codes.size() != kf * 2)) {
       return Status(StatusCode::kCorrupt, impl_->path + ": a window of take " +
                                               std::to_string(take_id) +
                                               " has the wrong size");
     }
-    e.start_frames.push_back(static_cast<int>(s.Int(0)));
-    const std::size_t w = e.start_frames.size() - 1;
-    e.times.resize((w + 1) * kf);
-    std::memcpy(e.times.data() + w * kf, times.data(), times.size());
-    e.latents.resize((w + 1) * kf * c);
-    std::memcpy(e.latents.data() + w * kf * c, latents.data(), latents.size());
+    w.start_frames.push_back(static_cast<int>(s.Int(1)));
+    const std::size_t i = w.start_frames.size() - 1;
+    w.times.resize((i + 1) * kf);
+    std::memcpy(w.times.data() + i * kf, times.data(), times.size());
+    w.latents.resize((i + 1) * kf * c);
+    std::memcpy(w.latents.data() + i * kf * c, latents.data(), latents.size());
     if (!codes.empty()) {
-      e.codes.resize((w + 1) * kf);
-      std::memcpy(e.codes.data() + w * kf, codes.data(), codes.size());
+      w.codes.resize((i + 1) * kf);
+      std::memcpy(w.codes.data() + i * kf, codes.data(), codes.size());
     }
   }
   if (rc != SQLITE_DONE) return impl_->Error("reading windows", rc);
+  for (WindowClassEncoding& w : e.classes) {
+    w.stride_frames =
+        w.num_windows() > 1 ? w.start_frames[1] - w.start_frames[0] : 0;
+  }
   return e;
 }
 

@@ -21,6 +21,7 @@
 
 #include "engine/base/status.h"
 #include "engine/motion/motion.h"
+#include "engine/motion/skeleton_map.h"
 
 namespace mocapdb {
 
@@ -62,12 +63,20 @@ struct TakeInfo {
   }
   std::vector<Label> labels;
   std::vector<std::int64_t> encoded_by;  // model ids
+  // Its skeleton on the canonical body. `mapped` is false for a take
+  // ingested before mappings were stored (mapped when next encoded).
+  bool mapped = false;
+  bool encodable = true;   // false: the skeleton cannot be mapped
+  std::string convention;  // "bandai", "cmu", ..., "unknown"
+  double mapping_confidence = 0;
+  std::string mapping_problem;  // why it is not encodable
 };
 
-// Windows of one take under one model, as the indexer computed them.
-struct TakeEncoding {
-  int stride_frames = 0;  // at the model's fps
-  int keyframes = 0, channels = 0;
+// Windows of one length of one take under one model.
+struct WindowClassEncoding {
+  int frames = 0;                    // window length, at the model's fps
+  int stride_frames = 0;             // between window starts
+  int keyframes = 0;                 // of each window
   std::vector<int> start_frames;     // [window]
   std::vector<float> times;          // [window][KF]
   std::vector<std::uint16_t> codes;  // [window][KF]; empty for AE models
@@ -75,10 +84,29 @@ struct TakeEncoding {
   int num_windows() const { return static_cast<int>(start_frames.size()); }
 };
 
-// Every window of one model in window-id order, which is insertion order:
-// windows of takes ingested later come last. The search indexes are built
-// from this.
+// Windows of one take under one model, as the indexer computed them: one
+// class per window length the take holds, longest first.
+struct TakeEncoding {
+  int channels = 0;
+  std::vector<WindowClassEncoding> classes;
+  int num_windows() const {
+    int n = 0;
+    for (const WindowClassEncoding& c : classes) n += c.num_windows();
+    return n;
+  }
+  // The class of windows `frames` long, or null.
+  const WindowClassEncoding* Class(int frames) const {
+    for (const WindowClassEncoding& c : classes)
+      if (c.frames == frames) return &c;
+    return nullptr;
+  }
+};
+
+// Every window of one length of one model in window-id order, which is
+// insertion order: windows of takes ingested later come last. The search
+// indexes are built from this.
 struct ModelWindows {
+  int frames = 0;  // window length at the model's fps
   int keyframes = 0, channels = 0;
   std::vector<std::int64_t> window_ids, take_ids;
   std::vector<int> start_frames;     // at the model's fps
@@ -111,6 +139,10 @@ struct NewTake {
   // When set, the encoding is stored in the same transaction.
   std::optional<std::int64_t> model_id;
   const TakeEncoding* encoding = nullptr;
+  // How the skeleton maps onto the canonical body; when null, why it does
+  // not (mapping_problem) - the take is then stored but not encodable.
+  const SkeletonMapping* mapping = nullptr;
+  std::string mapping_problem;
 };
 
 struct NewModel {
@@ -193,6 +225,14 @@ class Library {
   // By id, by "session/name", or by a name unique in the library.
   Result<TakeInfo> FindTake(const std::string& ref) const;
   Result<Motion> LoadMotion(std::int64_t take_id) const;
+  // The take's stored mapping; for a take from before mappings were stored,
+  // MapSkeleton on `motion` (its motion, loaded by the caller). A take whose
+  // skeleton cannot be mapped is kUnsupported with the stored reason.
+  Result<SkeletonMapping> TakeMapping(std::int64_t take_id,
+                                      const Motion& motion) const;
+  // Stores the mapping (or, when null, the reason it failed) for the take.
+  Status StoreMapping(std::int64_t take_id, const SkeletonMapping* mapping,
+                      const std::string& problem);
   Result<Skeleton> LoadSkeleton(std::int64_t skeleton_id) const;
   Result<LibraryStats> Stats() const;
 
@@ -211,9 +251,12 @@ class Library {
                        const TakeEncoding& encoding);
   Result<TakeEncoding> LoadEncoding(std::int64_t model_id,
                                     std::int64_t take_id) const;
-  // All of the model's windows, read in one snapshot (consistent while
-  // another process ingests).
-  Result<ModelWindows> LoadModelWindows(std::int64_t model_id) const;
+  // All of the model's windows of one length, read in one snapshot
+  // (consistent while another process ingests).
+  Result<ModelWindows> LoadModelWindows(std::int64_t model_id,
+                                        int frames) const;
+  // The window lengths the model has stored, longest first.
+  Result<std::vector<int>> WindowLengths(std::int64_t model_id) const;
 
   // PRAGMA integrity_check plus mocapdb's own invariants (every take has
   // its motion, every encoded take has exactly its windows, no orphan

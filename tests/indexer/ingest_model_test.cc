@@ -31,26 +31,38 @@ TEST(IngestWithModel, EncodesNewTakesWithAllTheirWindows) {
   ASSERT_TRUE(r.ok()) << r.status().message();
   EXPECT_EQ(r->ingested, 10);
   EXPECT_EQ(r->encoded, 10);
-  // 4 s windows every 0.5 s plus one flush with the end: a take of d
-  // seconds gives floor((d - 4) / 0.5) + 1 (+1) windows; shorter gives 0.
+  // Per window length (4, 2, 1, 0.5 s at strides of 0.5, 0.5, 0.25 and
+  // 0.125 s), windows every stride plus one flush with the end; a take
+  // shorter than a length has none of it.
   std::int64_t expected = 0;
   auto listed = lib->ListTakes();
   ASSERT_TRUE(listed.ok());
+  const std::pair<int, int> lengths[] = {{120, 15}, {60, 15}, {30, 8}, {15, 4}};
   for (const TakeInfo& t : *listed) {
-    const int frames = t.num_frames, window = 120, stride = 15;
-    if (frames < window) continue;
-    const int regular = (frames - window) / stride + 1;
-    expected += regular + ((frames - window) % stride != 0 ? 1 : 0);
+    const int frames = t.num_frames;
     auto e = lib->LoadEncoding(**lib->ActiveModel(), t.id);
     ASSERT_TRUE(e.ok());
-    EXPECT_EQ(e->start_frames.back(), frames - window);
-    for (float x : e->times) {
-      EXPECT_GE(x, 0.0f);
-      EXPECT_LE(x, 1.0f);
+    for (const auto& [window, stride] : lengths) {
+      const WindowClassEncoding* c = e->Class(window);
+      if (frames < window) {
+        EXPECT_EQ(c, nullptr) << t.name << " " << window;
+        continue;
+      }
+      const int regular = (frames - window) / stride + 1;
+      const int n = regular + ((frames - window) % stride != 0 ? 1 : 0);
+      expected += n;
+      ASSERT_NE(c, nullptr) << t.name << " " << window;
+      EXPECT_EQ(c->num_windows(), n);
+      EXPECT_EQ(c->start_frames.back(), frames - window);
+      EXPECT_EQ(c->keyframes, window / 30 > 0 ? 4 * window / 30 : 2);
+      for (float x : c->times) {
+        EXPECT_GE(x, 0.0f);
+        EXPECT_LE(x, 1.0f);
+      }
     }
   }
   EXPECT_EQ(r->windows, expected);
-  EXPECT_GT(r->too_short, 0);  // 3-9 s takes include some under 4 s
+  EXPECT_EQ(r->too_short, 0);  // every take holds a 0.5 s window
   EXPECT_TRUE(lib->CheckConsistency()->empty());
 }
 
@@ -84,7 +96,9 @@ TEST(Reindex, EncodesWhatIsMissingAndResumes) {
     ASSERT_EQ(todo->size(), 12u);
     for (int i = 0; i < 5; ++i) {
       auto m = lib->LoadMotion((*todo)[i]);
-      auto e = EncodeTake(**model, *m, kDefaultLibraryStrideS);
+      auto mapping = lib->TakeMapping((*todo)[i], *m);
+      ASSERT_TRUE(mapping.ok()) << mapping.status().message();
+      auto e = EncodeTake(**model, *m, *mapping, kDefaultLibraryStrideS);
       ASSERT_TRUE(e.ok());
       ASSERT_TRUE(lib->StoreEncoding(model_id, (*todo)[i], *e).ok());
     }

@@ -6,7 +6,6 @@
 
 #include "engine/model/features.h"
 #include "engine/model/keyframe_model.h"
-#include "engine/motion/analysis.h"
 #include "indexer/encode.h"
 
 namespace mocapdb::testing_support {
@@ -18,15 +17,10 @@ void PrepareLibrary(const std::string& db, const std::string& /*data*/,
   ASSERT_TRUE(lib);
   if (!with_model) return;
   static const std::string bytes = [] {
-    const Skeleton skeleton = SynthSkeleton();
-    FeatureLayout layout;
-    layout.num_joints = skeleton.num_joints();
-    layout.reference_joint = FindReferenceJoint(skeleton);
     FeatureStats stats;
-    stats.mean.assign(layout.dim(), 0.0f);
-    stats.std.assign(layout.dim(), 1.0f);
-    auto model = KeyframeModel::Create(ModelConfig(), layout,
-                                       SkeletonSignature(skeleton), stats, 7);
+    stats.mean.assign(kFeatureDim, 0.0f);
+    stats.std.assign(kFeatureDim, 1.0f);
+    auto model = KeyframeModel::Create(ModelConfig(), stats, 7);
     EXPECT_TRUE(model.ok()) << model.status().message();
     return model.ok() ? (*model)->ToBytes() : std::string();
   }();

@@ -2,118 +2,188 @@
 
 #include <gtest/gtest.h>
 
-#include "engine/motion/analysis.h"
+#include <Eigen/Geometry>
+#include <random>
+
+#include "engine/eval/metrics.h"
+#include "engine/model/interpolation.h"
 #include "engine/motion/bvh_reader.h"
-#include "engine/motion/forward_kinematics.h"
 #include "engine/motion/motion_ops.h"
 #include "tests/test_data.h"
 
 namespace mocapdb {
 namespace {
 
-FeatureLayout LayoutFor(const Motion& m) {
-  FeatureLayout l;
-  l.num_joints = m.num_joints();
-  l.reference_joint = FindReferenceJoint(m.skeleton);
-  l.up = DetectUpAxis(m).up;
-  return l;
+PreparedTake Prepare(const std::string& path) {
+  Result<Motion> raw = ReadBvhFile(path);
+  EXPECT_TRUE(raw.ok()) << raw.status().message();
+  Result<PreparedTake> p = PrepareMotion(*raw, 30);
+  EXPECT_TRUE(p.ok()) << p.status().message();
+  return p.ok() ? std::move(*p) : PreparedTake();
 }
 
-// The fast path (prepared take + per-window canonical frame) must equal
-// canonicalising the window as a Motion and reading its 6D rotations.
-TEST(FeaturesTest, ExtractWindowEqualsCanonicalizedMotion) {
-  for (const std::string& path : {::mocapdb::testing::BandaiFiles().at(7),
+double MaxError(const std::vector<Eigen::Vector3d>& a,
+                const std::vector<Eigen::Vector3d>& b) {
+  double worst = 0;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    worst = std::max(worst, (a[i] - b[i]).norm());
+  return worst;
+}
+
+TEST(WindowSpecTest, ClassesKeyframesAndFits) {
+  WindowSpec w;  // 4 s at 30 fps, 4 kf/s, shortest 0.5 s
+  EXPECT_EQ(w.frames(), 120);
+  EXPECT_EQ(w.keyframes(), 16);
+  EXPECT_EQ(w.min_frames(), 15);
+  EXPECT_EQ(w.ClassFrames(), (std::vector<int>{120, 60, 30, 15}));
+  EXPECT_EQ(w.KeyframesFor(120), 16);
+  EXPECT_EQ(w.KeyframesFor(60), 8);
+  EXPECT_EQ(w.KeyframesFor(30), 4);
+  EXPECT_EQ(w.KeyframesFor(15), 2);
+  EXPECT_EQ(w.KeyframesFor(3), 2);
+  EXPECT_EQ(w.ClassFor(119), 60);
+  EXPECT_EQ(w.ClassFor(240), 120);
+  EXPECT_EQ(w.ClassFor(20), 15);
+  EXPECT_EQ(w.ClassFor(14), 0);
+}
+
+// Window rows hold what the header says: unit bone directions, a height,
+// and a trajectory from the window's start; they rebuild the true part
+// positions.
+TEST(FeaturesTest, WindowRowsRebuildTheTake) {
+  for (const std::string& path : {::mocapdb::testing::BandaiFiles().at(100),
                                   ::mocapdb::testing::CmuFiles().at(0)}) {
-    Result<Motion> raw = ReadBvhFile(path);
-    ASSERT_TRUE(raw.ok());
-    Result<Motion> m = Resample(*raw, 30);
-    ASSERT_TRUE(m.ok());
-    const FeatureLayout layout = LayoutFor(*m);
-    const PreparedTake take = PrepareTake(*m, layout);
-    const int t = 60;
-    for (int start : WindowStarts(m->num_frames, t, 17)) {
-      std::vector<float> fast(static_cast<std::size_t>(t) * layout.dim());
-      ExtractWindow(take, start, t, fast.data());
-      const Motion window = Canonicalize(*TrimFrames(*m, start, start + t),
-                                         layout.up, layout.reference_joint);
-      const GlobalPositions gp = ComputeGlobalPositions(window);
+    const PreparedTake take = Prepare(path);
+    ASSERT_GT(take.num_frames, 120) << path;
+    const int t = 120;
+    std::vector<float> rows(t * kFeatureDim);
+    for (int start : WindowStarts(take.num_frames, t, 37)) {
+      ExtractWindow(take, start, t, rows.data());
+      EXPECT_EQ(rows[kFeatureGround], 0.0f);
+      EXPECT_EQ(rows[kFeatureGround + 1], 0.0f);
+      EXPECT_EQ(rows[kFeatureHeading], 0.0f);
+      for (int f = 0; f < t; f += 13) {
+        for (int b = 0; b < kNumBones; ++b) {
+          const float* d =
+              rows.data() + f * kFeatureDim + kFeatureBones + 3 * b;
+          ASSERT_NEAR(Eigen::Vector3f(d[0], d[1], d[2]).norm(), 1.0f, 1e-5f);
+        }
+      }
+      std::vector<Eigen::Vector3d> rebuilt(t * kNumBodyParts);
+      PositionsFromFeatures(rows.data(), t, take.fps, take.bone_lengths,
+                            rebuilt.data());
+      const std::vector<Eigen::Vector3d> truth = WindowTruth(take, start, t);
+      // The pelvis is exact (float rows: 1e-5 leg lengths); limbs differ by
+      // how much bone lengths vary (Bandai: position channels on every
+      // joint; measured 0.004 leg lengths at most).
       for (int f = 0; f < t; ++f) {
-        const float* row = &fast[static_cast<std::size_t>(f) * layout.dim()];
-        for (int j = 0; j < layout.num_joints; ++j) {
-          const Eigen::Matrix3d r = window.rotation(f, j).toRotationMatrix();
-          for (int k = 0; k < 3; ++k) {
-            ASSERT_NEAR(row[6 * j + k], r(k, 0), 1e-5) << path << " " << start;
-            ASSERT_NEAR(row[6 * j + 3 + k], r(k, 1), 1e-5);
-          }
-        }
-        const Eigen::Vector3d p = gp.at(f, layout.reference_joint);
-        for (int k = 0; k < 3; ++k) {
-          ASSERT_NEAR(row[layout.position_offset() + k], p[k],
-                      1e-4 * (1 + std::abs(p[k])));
-        }
+        ASSERT_LT(
+            (rebuilt[f * kNumBodyParts] - truth[f * kNumBodyParts]).norm(),
+            1e-4)
+            << path << " frame " << start + f;
       }
+      EXPECT_LT(MaxError(rebuilt, truth), 0.02) << path << " " << start;
     }
   }
 }
 
-// Features invert back to the same joint positions (float precision).
-TEST(FeaturesTest, MotionFromFeaturesReproducesPositions) {
-  for (const std::string& path : {::mocapdb::testing::BandaiFiles().at(33),
-                                  ::mocapdb::testing::CmuFiles().at(1)}) {
-    Result<Motion> raw = ReadBvhFile(path);
-    ASSERT_TRUE(raw.ok());
-    const Motion m = *Resample(*raw, 30);
-    const FeatureLayout layout = LayoutFor(m);
-    const PreparedTake take = PrepareTake(m, layout);
-    const int t = 90;
-    std::vector<float> feats(static_cast<std::size_t>(t) * layout.dim());
-    ExtractWindow(take, 10, t, feats.data());
-    const Motion back =
-        MotionFromFeatures(m.skeleton, layout, m.fps, feats.data(), t);
-    const Motion want = Canonicalize(*TrimFrames(m, 10, 10 + t), layout.up,
-                                     layout.reference_joint);
-    const GlobalPositions a = ComputeGlobalPositions(want);
-    const GlobalPositions b = ComputeGlobalPositions(back);
-    double worst = 0;
-    for (int f = 0; f < t; ++f) {
-      // A dummy root above the reference joint (Bandai) is placed at the
-      // origin by design; every joint that moves the body must match.
-      for (int j = layout.reference_joint == 0 ? 0 : 1; j < layout.num_joints;
-           ++j) {
-        worst = std::max(worst, (a.at(f, j) - b.at(f, j)).norm());
-      }
-    }
-    // Float features; Bandai's per-frame joint translations (~1e-5 from the
-    // offsets) are replaced by the offsets.
-    EXPECT_LT(worst, 2e-3) << path;
-    EXPECT_GT(m.num_joints(), 20);
+// Nothing in a window depends on where in the world the take is: turning
+// and moving the whole take leaves every window row as it was.
+TEST(FeaturesTest, WindowsIgnoreWorldHeadingAndPosition) {
+  const std::string path = ::mocapdb::testing::BandaiFiles().at(3);
+  Result<Motion> raw = ReadBvhFile(path);
+  ASSERT_TRUE(raw.ok());
+  const Motion moved = TransformWorld(
+      *raw,
+      Eigen::Quaterniond(Eigen::AngleAxisd(2.1, Eigen::Vector3d::UnitY())),
+      Eigen::Vector3d(350, 0, -120));
+  Result<SkeletonMapping> mapping = MapSkeleton(*raw);
+  ASSERT_TRUE(mapping.ok());
+  Result<PreparedTake> a = PrepareMotion(*raw, 30, &*mapping);
+  Result<PreparedTake> b = PrepareMotion(moved, 30, &*mapping);
+  ASSERT_TRUE(a.ok() && b.ok());
+  ASSERT_EQ(a->num_frames, b->num_frames);
+  const int t = std::min(60, a->num_frames);
+  std::vector<float> wa(t * kFeatureDim), wb(t * kFeatureDim);
+  for (int start : WindowStarts(a->num_frames, t, 11)) {
+    ExtractWindow(*a, start, t, wa.data());
+    ExtractWindow(*b, start, t, wb.data());
+    for (std::size_t i = 0; i < wa.size(); ++i)
+      ASSERT_NEAR(wa[i], wb[i], 2e-4) << "channel " << i % kFeatureDim;
   }
 }
 
-TEST(FeaturesTest, WindowStartsCoverTheTake) {
-  EXPECT_EQ(WindowStarts(100, 120, 15), std::vector<int>{});
-  EXPECT_EQ(WindowStarts(120, 120, 15), std::vector<int>{0});
-  EXPECT_EQ(WindowStarts(150, 120, 15), (std::vector<int>{0, 15, 30}));
-  EXPECT_EQ(WindowStarts(151, 120, 15), (std::vector<int>{0, 15, 30, 31}));
+// Mirroring rows twice is the identity; once, it swaps the sides.
+TEST(FeaturesTest, MirrorSwapsSidesAndIsAnInvolution) {
+  const PreparedTake take = Prepare(::mocapdb::testing::BandaiFiles().at(5));
+  std::vector<float> rows(30 * kFeatureDim);
+  ExtractWindow(take, 10, 30, rows.data());
+  std::vector<float> once = rows;
+  MirrorFeatureRows(once.data(), 30);
+  std::vector<float> twice = once;
+  MirrorFeatureRows(twice.data(), 30);
+  EXPECT_EQ(twice, rows);
+  const int hand_l = PartIndex(BodyPart::kHandL) - 1;
+  const int hand_r = PartIndex(BodyPart::kHandR) - 1;
+  for (int k = 0; k < 3; ++k) {
+    const float sign = k == 0 ? -1.0f : 1.0f;
+    EXPECT_FLOAT_EQ(once[kFeatureBones + 3 * hand_l + k],
+                    sign * rows[kFeatureBones + 3 * hand_r + k]);
+  }
+  const int f = 29 * kFeatureDim;  // the last frame has moved and turned
+  EXPECT_FLOAT_EQ(once[f + kFeatureHeading], -rows[f + kFeatureHeading]);
+  EXPECT_FLOAT_EQ(once[f + kFeatureGround], -rows[f + kFeatureGround]);
+  EXPECT_FLOAT_EQ(once[f + kFeatureGround + 1], rows[f + kFeatureGround + 1]);
 }
 
-TEST(FeaturesTest, SkeletonSignatureTellsSkeletonsApart) {
-  Result<Motion> a = ReadBvhFile(::mocapdb::testing::BandaiFiles().at(0));
-  Result<Motion> b = ReadBvhFile(::mocapdb::testing::BandaiFiles().at(1));
-  Result<Motion> c = ReadBvhFile(::mocapdb::testing::CmuFiles().at(0));
-  ASSERT_TRUE(a.ok() && b.ok() && c.ok());
-  EXPECT_EQ(SkeletonSignature(a->skeleton), SkeletonSignature(b->skeleton));
-  EXPECT_NE(SkeletonSignature(a->skeleton), SkeletonSignature(c->skeleton));
-  EXPECT_EQ(SkeletonSignature(a->skeleton).rfind("J:22:", 0), 0u);
+// The Eigen interpolator returns the key rows at the key times and unit
+// directions between them.
+TEST(InterpolationTest, KeysAreHitExactlyAndDirectionsStayUnit) {
+  const PreparedTake take = Prepare(::mocapdb::testing::BandaiFiles().at(9));
+  const int t = 60, kf = 5;
+  const std::vector<int> at = {0, 10, 31, 40, 59};
+  std::vector<float> window(t * kFeatureDim);
+  ExtractWindow(take, 0, t, window.data());
+  std::vector<float> keys(kf * kFeatureDim), times(kf), out(t * kFeatureDim);
+  for (int i = 0; i < kf; ++i) {
+    std::copy_n(window.data() + at[i] * kFeatureDim, kFeatureDim,
+                keys.data() + i * kFeatureDim);
+    times[i] = static_cast<float>(at[i]) / (t - 1);
+  }
+  InterpolateKeyframes(keys.data(), times.data(), kf, t, out.data());
+  for (int i = 0; i < kf; ++i) {
+    for (int c = 0; c < kFeatureDim; ++c)
+      ASSERT_NEAR(out[at[i] * kFeatureDim + c], keys[i * kFeatureDim + c],
+                  1e-5);
+  }
+  for (int f = 0; f < t; ++f) {
+    for (int b = 0; b < kNumBones; ++b) {
+      const float* d = out.data() + f * kFeatureDim + kFeatureBones + 3 * b;
+      ASSERT_NEAR(Eigen::Vector3f(d[0], d[1], d[2]).norm(), 1.0f, 1e-5f);
+    }
+  }
 }
 
-TEST(FeaturesTest, StatsFloorConstantChannels) {
-  const std::vector<float> x = {1, 5, 3, 5, 5, 5};  // 3 rows x 2 channels
-  const FeatureStats s = ComputeFeatureStats(x.data(), 3, 2);
-  EXPECT_NEAR(s.mean[0], 3.0, 1e-6);
-  EXPECT_NEAR(s.std[0], std::sqrt(8.0 / 3.0), 1e-5);
-  EXPECT_EQ(s.mean[1], 5.0f);
-  EXPECT_EQ(s.std[1], 1e-3f);
+TEST(FeaturesTest, AnUnmappableSkeletonIsAClearError) {
+  Motion m;
+  m.skeleton.joints.resize(3);
+  m.skeleton.joints[0].name = "a";
+  m.skeleton.joints[1] = {"b", 0, Eigen::Vector3d(0, 10, 0), {}, {}};
+  m.skeleton.joints[2] = {"c", 1, Eigen::Vector3d(0, 10, 0), {}, {}};
+  m.Resize(40);
+  Result<PreparedTake> p = PrepareMotion(m, 30);
+  ASSERT_FALSE(p.ok());
+  EXPECT_NE(p.status().message().find("pelvis"), std::string::npos)
+      << p.status().message();
+}
+
+TEST(FeaturesTest, StatsFloorNearlyConstantChannels) {
+  std::vector<float> rows(10 * kFeatureDim, 0.5f);
+  for (int r = 0; r < 10; ++r) rows[r * kFeatureDim] = static_cast<float>(r);
+  const FeatureStats s = ComputeFeatureStats(rows.data(), 10, kFeatureDim);
+  EXPECT_NEAR(s.mean[0], 4.5f, 1e-6f);
+  EXPECT_NEAR(s.std[0], std::sqrt(8.25f), 1e-5f);
+  EXPECT_FLOAT_EQ(s.std[1], kStdFloor);
 }
 
 }  // namespace

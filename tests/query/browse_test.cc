@@ -12,6 +12,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "engine/model/features.h"
 #include "engine/motion/analysis.h"
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/forward_kinematics.h"
@@ -38,33 +39,25 @@ double MaxPositionError(const Motion& a, const Motion& b) {
   return worst;
 }
 
-// With the true poses as "decoded" key poses, the merge must put each one
-// back exactly where it was in the world (heading and ground position of
-// its window restored), and the reconstruction must be close to the take.
+// The merge of uniformly placed window key-frames: every window joins a
+// take key-frame, the take's ends are key-frames, each key pose is the
+// take's own pose at its frame, and the reconstruction keyed at those frames
+// stays close to the take.
 void CheckGroundTruthAssembly(const Result<Motion>& m,
                               const std::string& name) {
   ASSERT_TRUE(m.ok()) << m.status().message();
   ASSERT_DOUBLE_EQ(m->fps, 30);
-  FeatureLayout layout;
-  layout.num_joints = m->num_joints();
-  layout.reference_joint = FindReferenceJoint(m->skeleton);
-  layout.up = DetectUpAxis(*m).up;
-  const int t = 120, kf = 16, dim = layout.dim();
-  TakeEncoding enc;
+  const int t = 120, kf = 16;
+  WindowClassEncoding enc;
+  enc.frames = t;
   enc.stride_frames = 15;
   enc.keyframes = kf;
-  enc.channels = 4;
   enc.start_frames = WindowStarts(m->num_frames, t, enc.stride_frames);
   ASSERT_GE(enc.num_windows(), 5);
-  const PreparedTake prepared = PrepareTake(*m, layout);
-  std::vector<float> window(static_cast<std::size_t>(t) * dim), poses;
-  for (int start : enc.start_frames) {
-    ExtractWindow(prepared, start, t, window.data());
+  for (std::size_t w = 0; w < enc.start_frames.size(); ++w) {
     for (int k = 0; k < kf; ++k) {
       const int frame = static_cast<int>(std::lround(k * (t - 1.0) / (kf - 1)));
       enc.times.push_back(static_cast<float>(frame) / (t - 1));
-      poses.insert(poses.end(), window.begin() + frame * dim,
-                   window.begin() + (frame + 1) * dim);
     }
   }
   TakeSummary s;
@@ -73,10 +66,10 @@ void CheckGroundTruthAssembly(const Result<Motion>& m,
   s.take.num_frames = m->num_frames;
   s.truth = *m;
   s.fps = 30;
-  s.up = layout.up;
+  s.up = DetectUpAxis(*m).up;
   s.window_frames = t;
-  s.window_keyframes = kf;
-  ASSERT_TRUE(AssembleTakeSummary(layout, enc, poses, &s).ok());
+  ASSERT_TRUE(AssembleTakeSummary(enc, &s).ok());
+  EXPECT_EQ(s.window_keyframes, kf);
 
   ASSERT_GE(s.keyframes.size(), 2u);
   EXPECT_EQ(s.keyframes.front().frame, 0);
@@ -97,7 +90,7 @@ void CheckGroundTruthAssembly(const Result<Motion>& m,
   EXPECT_GT(s.keyframes_per_s, 0.6 * 4);
   EXPECT_LT(s.keyframes_per_s, 4 / 0.6 + 0.1);
 
-  // Every key pose is the take's pose at its frame (float 6D: 1e-2 cm).
+  // Every key pose is the take's pose at its frame.
   Result<Motion> at_keys = InterpolateKeyPoses(s.key_poses, s.key_frames(), 30);
   ASSERT_TRUE(at_keys.ok());
   const GlobalPositions truth = ComputeGlobalPositions(*m);
@@ -108,7 +101,7 @@ void CheckGroundTruthAssembly(const Result<Motion>& m,
       worst = std::max(worst, (keys.at(static_cast<int>(i), j) -
                                truth.at(s.keyframes[i].frame, j))
                                   .norm());
-  EXPECT_LT(worst, 1e-2);
+  EXPECT_LT(worst, 1e-9);
   // Between keys ~8 frames apart the SLERP of a smooth synthetic take stays
   // within a few centimetres (bandai1's uniform reference is 1.6 cm).
   EXPECT_LT(s.mpjpe, 3.0) << s.take.name;
@@ -118,14 +111,13 @@ void CheckGroundTruthAssembly(const Result<Motion>& m,
               s.mpjpe);
 }
 
-TEST(BrowseAssembly, GroundTruthKeyPosesLandWhereTheyWere) {
+TEST(BrowseAssembly, KeyPosesAreTheTakesOwn) {
   // A synthetic turn (the root is the reference joint; heading changes).
   CheckGroundTruthAssembly(SynthesizeTake("turn", "normal", 9, 30, 3), "turn");
 }
 
-TEST(BrowseAssembly, GroundTruthKeyPosesOnABandaiTake) {
-  // Bandai: a floor marker root under the hips, which are the reference
-  // joint, so the root is placed to put the hips where they belong.
+TEST(BrowseAssembly, KeyPosesOnABandaiTake) {
+  // Bandai: a floor marker root above the hips.
   for (const std::string& f : ::mocapdb::testing::BandaiFiles()) {
     if (f.find("walk_normal") == std::string::npos) continue;
     Result<Motion> m = ReadBvhFile(f);

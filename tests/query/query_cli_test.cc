@@ -79,8 +79,8 @@ std::string* QueryCli::data_ = nullptr;
 std::string* QueryCli::db_ = nullptr;
 
 TEST_F(QueryCli, IngestWithAModelBuildsTheIndexFile) {
-  EXPECT_TRUE(std::filesystem::exists(
-      search::IndexFile(search::IndexDir(*db_), 1, search::Space::kLatent)));
+  EXPECT_TRUE(std::filesystem::exists(search::IndexFile(
+      search::IndexDir(*db_), 1, search::Space::kLatent, 120)));
 }
 
 TEST_F(QueryCli, JsonHasTheDocumentedKeys) {
@@ -95,12 +95,16 @@ TEST_F(QueryCli, JsonHasTheDocumentedKeys) {
         "end_frame", "distance", "score", "space"}) {
     EXPECT_TRUE(j["hits"][0].contains(key)) << key;
   }
-  for (const char* key : {"load", "encode", "search", "vote", "total"}) {
+  for (const char* key :
+       {"load", "encode", "search", "vote", "align", "refine", "total"}) {
     EXPECT_TRUE(j["timings_ms"].contains(key)) << key;
   }
+  for (const char* key : {"window_s", "query_windows", "candidates"}) {
+    EXPECT_TRUE(j.contains(key)) << key;
+  }
   EXPECT_EQ(j["hits"][0]["rank"], 1);
-  // Under 1 s of motion is refused.
-  EXPECT_TRUE(Query({"--take", FirstTake(), "--end", "0.9"}, 2).is_null());
+  // Under half a second of motion is refused.
+  EXPECT_TRUE(Query({"--take", FirstTake(), "--end", "0.4"}, 2).is_null());
 }
 
 TEST_F(QueryCli, TheTakeItselfComesFirstUnlessExcluded) {
@@ -114,12 +118,18 @@ TEST_F(QueryCli, TheTakeItselfComesFirstUnlessExcluded) {
   for (const auto& h : j["hits"]) EXPECT_NE(h["take"], take);
 }
 
-TEST_F(QueryCli, AShortClipIsAnsweredWithANote) {
-  const json j = Query({"--take", FirstTake(), "--start", "1", "--end", "2.5"});
-  ASSERT_FALSE(j["hits"].empty());
-  ASSERT_FALSE(j["notes"].empty());
-  EXPECT_NE(j["notes"][0].get<std::string>().find("padded"), std::string::npos);
-  EXPECT_EQ(j["hits"][0]["take"], FirstTake());
+// A clip shorter than the longest windows is read with the longest that
+// fit in it, from its own frames: 1.5 s with 1 s windows, 0.6 s with 0.5 s.
+TEST_F(QueryCli, ShortClipsAreReadWithShorterWindows) {
+  for (const auto& [end, window] : std::vector<std::pair<std::string, double>>{
+           {"2.5", 1.0}, {"1.6", 0.5}}) {
+    const json j = Query({"--take", FirstTake(), "--start", "1", "--end", end});
+    ASSERT_FALSE(j["hits"].empty()) << end;
+    EXPECT_DOUBLE_EQ(j["window_s"].get<double>(), window) << end;
+    EXPECT_EQ(j["hits"][0]["take"], FirstTake()) << end;
+    EXPECT_NEAR(j["hits"][0]["start_s"].get<double>(), 1.0, 0.1) << end;
+    EXPECT_EQ(j["notes"].dump().find("padded"), std::string::npos);
+  }
 }
 
 TEST_F(QueryCli, BadTimesAndMissingClipsAreUsageErrors) {
@@ -140,59 +150,64 @@ TEST_F(QueryCli, BadTimesAndMissingClipsAreUsageErrors) {
   EXPECT_NE(r.output.find("/nonexistent/clip.bvh"), std::string::npos);
 }
 
-TEST_F(QueryCli, AnotherSkeletonIsAClearError) {
-  const std::string cmu = testing::CmuFiles().front();
-  auto r = RunBinary({"query", "--db", *db_, cmu, "--end", "4"});
-  EXPECT_NE(r.exit_code, 0);
-  EXPECT_NE(r.output.find("skeleton does not match the model"),
+// A skeleton that cannot be mapped onto the canonical body is refused with
+// the parts it lacks.
+TEST_F(QueryCli, AnUnmappableClipIsAClearError) {
+  const std::string clip =
+      FreshDir("query_cli_chain" + std::to_string(getpid())) + "/chain.bvh";
+  Motion m;
+  m.fps = 30;
+  m.skeleton.joints.push_back({"a", -1, Eigen::Vector3d::Zero(), {}, {}});
+  m.skeleton.joints[0].channels = {
+      ChannelType::kXposition, ChannelType::kYposition,
+      ChannelType::kZposition, ChannelType::kZrotation,
+      ChannelType::kXrotation, ChannelType::kYrotation};
+  for (int j = 1; j < 4; ++j) {
+    Joint c;
+    c.name = "j" + std::to_string(j);
+    c.parent = j - 1;
+    c.offset = Eigen::Vector3d(0, 10, 0);
+    c.channels = {ChannelType::kZrotation, ChannelType::kXrotation,
+                  ChannelType::kYrotation};
+    m.skeleton.joints.push_back(c);
+  }
+  m.skeleton.end_sites.push_back({3, Eigen::Vector3d(0, 5, 0)});
+  m.Resize(60);
+  ASSERT_TRUE(WriteBvhFile(m, clip).ok());
+  auto r = RunBinary({"query", "--db", *db_, clip});
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_NE(r.output.find("cannot be mapped onto the canonical body"),
             std::string::npos)
-      << r.output;
-  EXPECT_NE(r.output.find("mapping by joint names failed"), std::string::npos)
       << r.output;
 }
 
-TEST_F(QueryCli, JointsAreMappedByName) {
-  // The library's skeleton with an extra leaf joint: the model does not know
-  // it, but every joint it needs is there under its name.
+// The same motion on another convention's skeleton (mocapdb synth writes
+// each take on any of them) finds its library take first: the features are
+// the canonical body's, so even this fixture's untrained model sees two
+// near-identical clips.
+TEST_F(QueryCli, ASkeletonOfAnotherConventionFindsTheSameMotion) {
   auto lib = LibraryAt(*db_, LibraryMode::kReadOnly);
   const TakeInfo take = lib->ListTakes()->front();
-  Motion m = *lib->LoadMotion(take.id);
-  Motion extra = m;
-  Joint prop;
-  prop.name = "Prop";
-  prop.parent = 0;
-  prop.offset = Eigen::Vector3d(0, 10, 0);
-  prop.channels = m.skeleton.joints[1].channels;
-  extra.skeleton.joints.push_back(prop);
-  extra.rotations.clear();
-  extra.translations.clear();
-  for (int f = 0; f < m.num_frames; ++f) {
-    for (int j = 0; j < m.num_joints(); ++j) {
-      extra.rotations.push_back(m.rotation(f, j));
-      extra.translations.push_back(m.translations[m.index(f, j)]);
-    }
-    extra.rotations.push_back(Eigen::Quaterniond::Identity());
-    extra.translations.push_back(prop.offset);
+  const std::string dir =
+      FreshDir("query_cli_convention" + std::to_string(getpid()));
+  // The fixture's takes are synth takes 0..11 of seed 5; the same seed and
+  // index on another skeleton is the same motion.
+  auto r =
+      RunBinary({"synth", dir, "--takes", "12", "--seed", "5", "--min-seconds",
+                 "5", "--max-seconds", "9", "--skeleton", "mixamo"});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  std::string clip;
+  for (const auto& e : std::filesystem::directory_iterator(dir)) {
+    if (e.path().stem().string() == take.name && e.path().extension() == ".bvh")
+      clip = e.path().string();
   }
-  auto mapped = MapByJointNames(extra, m.skeleton);
-  ASSERT_TRUE(mapped.ok()) << mapped.status().message();
-  ASSERT_EQ(mapped->num_joints(), m.num_joints());
-  for (std::size_t i = 0; i < m.rotations.size(); ++i) {
-    ASSERT_TRUE(mapped->rotations[i].isApprox(m.rotations[i]));
-  }
-  Skeleton missing = m.skeleton;
-  missing.joints.back().name = "NoSuchJoint";
-  auto bad = MapByJointNames(m, missing);
-  ASSERT_FALSE(bad.ok());
-  EXPECT_NE(bad.status().message().find("NoSuchJoint"), std::string::npos);
-
-  const std::string clip =
-      FreshDir("query_cli_mapped" + std::to_string(getpid())) + "/extra.bvh";
-  ASSERT_TRUE(WriteBvhFile(extra, clip).ok());
-  const json j = Query({clip, "--start", "1", "--end", "5"});
+  ASSERT_FALSE(clip.empty()) << "no " << take.name << " in " << dir;
+  const json j = Query({clip, "--start", "1", "--end", "4", "-k", "3"});
   ASSERT_FALSE(j["hits"].empty());
   EXPECT_EQ(j["hits"][0]["take"], take.name);
-  EXPECT_NE(j["notes"].dump().find("mapped by name"), std::string::npos);
+  EXPECT_NEAR(j["hits"][0]["start_s"].get<double>(), 1.0, 0.1);
+  EXPECT_NE(j["notes"].dump().find("read as mixamo"), std::string::npos)
+      << j["notes"].dump();
 }
 
 TEST_F(QueryCli, ExportWritesEachHitAsABvhOfItsSegment) {

@@ -186,9 +186,14 @@ TEST(SearchQuery, ASelectiveFilterIsSearchedInsideIt) {
   std::map<std::int64_t, bool> labelled;
   const std::vector<TakeInfo> takes = *shared->engine->library().ListTakes();
   for (const TakeInfo& t : takes) labelled[t.id] = has(t);
+  // The walk's first 4 s are read with 4 s windows: count those.
   std::size_t allowed = 0;
-  for (std::int64_t take : shared->engine->windows().take_ids)
-    allowed += labelled[take];
+  {
+    auto w = shared->engine->library().LoadModelWindows(
+        shared->engine->model_id(), 120);
+    ASSERT_TRUE(w.ok());
+    for (std::int64_t take : w->take_ids) allowed += labelled[take];
+  }
   ASSERT_GT(allowed, 0u);
   ASSERT_LT(allowed, 16u);  // fewer than half a window's neighbours
   const TakeInfo* walk = nullptr;
@@ -221,7 +226,7 @@ TEST(SearchQuery, ASelectiveFilterIsSearchedInsideIt) {
 TEST(SearchQuery, TurnedAndMovedCutsComeBackToo) {
   const std::vector<Cut> cuts = MakeCuts(200, 2);
   std::mt19937_64 rng(3);
-  const Eigen::Vector3d up = shared->engine->model().layout().up;
+  const Eigen::Vector3d up = Eigen::Vector3d::UnitY();  // Bandai is Y-up
   std::vector<Motion> moved;
   for (const Cut& c : cuts) {
     const double angle =
@@ -258,17 +263,21 @@ TEST(SearchQuery, FlannRecallAgainstExactOnRealQueries) {
   const std::vector<Cut> cuts = MakeCuts(200, 5);
   const KeyframeModel& model = shared->engine->model();
   for (Space space : {Space::kLatent, Space::kCodes}) {
-    const search::SpaceIndex* index = shared->engine->index(space);
+    const search::SpaceIndex* index = shared->engine->index(space, 120);
     ASSERT_NE(index, nullptr);
     double sum = 0;
     int n = 0;
     for (const Cut& c : cuts) {
       if (c.length_s < 4) continue;
-      auto e = EncodeTake(model, c.motion, 4.0);
+      auto mapping = MapSkeleton(c.motion);
+      ASSERT_TRUE(mapping.ok());
+      auto e = EncodeTake(model, c.motion, *mapping, 4.0);
       ASSERT_TRUE(e.ok());
-      for (int w = 0; w < e->num_windows(); ++w) {
-        const float* q = e->latents.data() + static_cast<std::size_t>(w) *
-                                                 e->keyframes * e->channels;
+      const WindowClassEncoding* cls = e->Class(120);
+      ASSERT_NE(cls, nullptr);
+      for (int w = 0; w < cls->num_windows(); ++w) {
+        const float* q = cls->latents.data() + static_cast<std::size_t>(w) *
+                                                   cls->keyframes * e->channels;
         std::vector<search::Neighbor> exact, approx;
         for (const auto& h : index->SearchExact(q, 10))
           exact.push_back({h.point, h.distance * h.distance});

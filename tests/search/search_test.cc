@@ -397,6 +397,7 @@ TEST(SearchAmong, EqualsANaiveScanOfTheSubset) {
 ModelWindows FakeWindows(std::size_t n, std::int64_t first_id,
                          std::uint64_t seed) {
   ModelWindows w;
+  w.frames = 120;
   w.keyframes = 4;
   w.channels = 8;
   w.latents = Clustered(n, 32, 10, seed);
@@ -441,7 +442,7 @@ class IndexFiles : public ::testing::Test {
     }
     return notes;
   }
-  std::string File() const { return IndexFile(dir_, 3, Space::kLatent); }
+  std::string File() const { return IndexFile(dir_, 3, Space::kLatent, 120); }
   std::string dir_;
   IndexOptions options_;
 };
@@ -528,7 +529,7 @@ TEST_F(IndexFiles, CodesSpaceUsesAnInvertedFilePastTheThreshold) {
     if (index.ok()) *method = (*index)->method();
     return Joined(notes);
   };
-  const std::string file = IndexFile(dir_, 3, Space::kCodes);
+  const std::string file = IndexFile(dir_, 3, Space::kCodes, 120);
   std::string method;
   EXPECT_EQ(open(options_, &method), "");
   EXPECT_EQ(method, "adc");
@@ -561,10 +562,49 @@ TEST_F(IndexFiles, CodesSpaceUsesAnInvertedFilePastTheThreshold) {
   EXPECT_EQ(method, "ivf-adc");
 }
 
+// DistancesFrom (the alignment stage's per-window distances) agrees with
+// the exact distances in every index kind: latent FLANN, the codes' full
+// scan and inverted file.
+TEST_F(IndexFiles, DistancesFromEqualExactDistances) {
+  CodedSet set;
+  ModelWindows w = FakeWindows(3000, 1, 1);
+  w.keyframes = CodedSet::kKf;
+  w.channels = CodedSet::kC;
+  w.codes = set.Draw(3000);
+  w.latents = set.Queries(w.codes);
+  const int dim = w.keyframes * w.channels;
+  const std::vector<float> query = set.Queries(set.Draw(1));
+  const std::vector<float> vectors =
+      set.Scanner().Materialise(w.codes.data(), 3000);
+  IndexOptions ivf = options_;
+  ivf.ivf_min_windows = 2000;
+  for (const auto& [space, o] :
+       std::vector<std::pair<Space, IndexOptions>>{{Space::kLatent, options_},
+                                                   {Space::kCodes, options_},
+                                                   {Space::kCodes, ivf}}) {
+    std::vector<std::string> notes;
+    auto index =
+        OpenSpaceIndex(dir_ + "/lib.db", 3, space, w, set.codebook, o, &notes);
+    ASSERT_TRUE(index.ok()) << index.status().message();
+    const auto d = (*index)->DistancesFrom(query.data());
+    const std::vector<float>& stored =
+        space == Space::kLatent ? w.latents : vectors;
+    for (std::int64_t p = 0; p < 3000; p += 37) {
+      double sq = 0;
+      for (int i = 0; i < dim; ++i) {
+        const double x = stored[p * dim + i] - query[i];
+        sq += x * x;
+      }
+      EXPECT_NEAR((*d)(p), std::sqrt(sq), 1e-3 * (1 + std::sqrt(sq)))
+          << (*index)->method() << " point " << p;
+    }
+  }
+}
+
 TEST_F(IndexFiles, AnotherModelsFileIsNotUsed) {
   const ModelWindows w = FakeWindows(300, 1, 1);
   Open(w);
-  std::filesystem::copy_file(File(), IndexFile(dir_, 4, Space::kLatent));
+  std::filesystem::copy_file(File(), IndexFile(dir_, 4, Space::kLatent, 120));
   std::vector<std::string> notes;
   auto index = OpenSpaceIndex(dir_ + "/lib.db", 4, Space::kLatent, w, {},
                               options_, &notes);

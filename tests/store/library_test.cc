@@ -26,6 +26,11 @@ std::string FreshPath(const std::string& name) {
   return p;
 }
 
+const float* latents_of_v1() {
+  static const float l[8] = {1, 2, 3, 4, 5, 6, 7, 8};
+  return l;
+}
+
 std::unique_ptr<Library> OpenRw(const std::string& path) {
   auto lib = Library::Open(path, LibraryMode::kReadWrite);
   EXPECT_TRUE(lib.ok()) << lib.status().message();
@@ -121,7 +126,7 @@ TEST(Library, CreatesSchemaAndReopens) {
   {
     auto lib = OpenRw(path);
     ASSERT_TRUE(lib);
-    EXPECT_EQ(lib->schema_version(), 1);
+    EXPECT_EQ(lib->schema_version(), 2);
   }
   auto ro = Library::Open(path, LibraryMode::kReadOnly);
   ASSERT_TRUE(ro.ok()) << ro.status().message();
@@ -129,6 +134,103 @@ TEST(Library, CreatesSchemaAndReopens) {
   ASSERT_TRUE(st.ok());
   EXPECT_EQ(st->takes, 0);
   EXPECT_GT(st->db_bytes, 0);
+}
+
+// A library made before version 2 (schema 001, one window length per model)
+// is migrated on the first writing open: its takes, motion and windows are
+// kept (windows get their model's length) and its takes map on demand.
+TEST(Library, Version1LibrariesAreMigrated) {
+  const std::string path = FreshPath("v1.db");
+  const Motion m = SynthMotion("walk", 9);
+  const StorableMotion stored = MakeStorable(m);
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+    std::ifstream in(std::string(MOCAPDB_SOURCE_DIR) + "/schema/001_init.sql");
+    const std::string v1((std::istreambuf_iterator<char>(in)),
+                         std::istreambuf_iterator<char>());
+    ASSERT_FALSE(v1.empty());
+    ASSERT_EQ(sqlite3_exec(db, v1.c_str(), nullptr, nullptr, nullptr),
+              SQLITE_OK);
+    const std::string rows =
+        "PRAGMA user_version = 1; PRAGMA application_id = " +
+        std::to_string(kLibraryApplicationId) +
+        "; INSERT INTO sessions(name) VALUES ('old'); INSERT INTO "
+        "models(name, variant, spacing, fps, window_frames, keyframes, "
+        "channels, skeleton_signature, config, data) VALUES ('m', 'vq', "
+        "'learned', 30, 120, 4, 2, 'J', '{}', x'00')";
+    ASSERT_EQ(sqlite3_exec(db, rows.c_str(), nullptr, nullptr, nullptr),
+              SQLITE_OK);
+    sqlite3_stmt* st = nullptr;
+    ASSERT_EQ(sqlite3_prepare_v2(db,
+                                 "INSERT INTO skeletons(hash, signature, "
+                                 "num_joints, hierarchy) VALUES (?1, 'J', ?2, "
+                                 "?3)",
+                                 -1, &st, nullptr),
+              SQLITE_OK);
+    sqlite3_bind_text(st, 1, stored.hierarchy_hash.c_str(), -1,
+                      SQLITE_TRANSIENT);
+    sqlite3_bind_int(st, 2, m.num_joints());
+    sqlite3_bind_text(st, 3, stored.hierarchy.c_str(), -1, SQLITE_TRANSIENT);
+    ASSERT_EQ(sqlite3_step(st), SQLITE_DONE);
+    sqlite3_finalize(st);
+    ASSERT_EQ(sqlite3_prepare_v2(db,
+                                 "INSERT INTO takes(session_id, name, "
+                                 "source_path, content_hash, source_bytes, "
+                                 "skeleton_id, fps, num_frames) VALUES (1, "
+                                 "'w', '/w.bvh', 'h', 1, 1, 30, ?1)",
+                                 -1, &st, nullptr),
+              SQLITE_OK);
+    sqlite3_bind_int(st, 1, m.num_frames);
+    ASSERT_EQ(sqlite3_step(st), SQLITE_DONE);
+    sqlite3_finalize(st);
+    ASSERT_EQ(sqlite3_prepare_v2(
+                  db, "INSERT INTO take_motion(take_id, data) VALUES (1, ?1)",
+                  -1, &st, nullptr),
+              SQLITE_OK);
+    sqlite3_bind_blob(st, 1, stored.motion_blob.data(),
+                      static_cast<int>(stored.motion_blob.size()),
+                      SQLITE_TRANSIENT);
+    ASSERT_EQ(sqlite3_step(st), SQLITE_DONE);
+    sqlite3_finalize(st);
+    const float times[4] = {0, 0.3f, 0.6f, 1},
+                latents[8] = {1, 2, 3, 4, 5, 6, 7, 8};
+    ASSERT_EQ(sqlite3_prepare_v2(db,
+                                 "INSERT INTO windows(model_id, take_id, "
+                                 "start_frame, times, latents) VALUES (1, 1, "
+                                 "0, ?1, ?2)",
+                                 -1, &st, nullptr),
+              SQLITE_OK);
+    sqlite3_bind_blob(st, 1, times, sizeof times, SQLITE_TRANSIENT);
+    sqlite3_bind_blob(st, 2, latents, sizeof latents, SQLITE_TRANSIENT);
+    ASSERT_EQ(sqlite3_step(st), SQLITE_DONE);
+    sqlite3_finalize(st);
+    ASSERT_EQ(sqlite3_exec(db, "INSERT INTO encoded_takes VALUES (1, 1, 15, 1)",
+                           nullptr, nullptr, nullptr),
+              SQLITE_OK);
+    sqlite3_close(db);
+  }
+  // Read-only, an old library says how to upgrade it.
+  auto ro = Library::Open(path, LibraryMode::kReadOnly);
+  ASSERT_FALSE(ro.ok());
+  EXPECT_NE(ro.status().message().find("needs upgrading"), std::string::npos);
+  auto lib = OpenRw(path);
+  ASSERT_TRUE(lib);
+  EXPECT_EQ(lib->schema_version(), 2);
+  auto takes = lib->ListTakes();
+  ASSERT_TRUE(takes.ok());
+  ASSERT_EQ(takes->size(), 1u);
+  EXPECT_FALSE(takes->front().mapped);
+  auto motion = lib->LoadMotion(1);
+  ASSERT_TRUE(motion.ok()) << motion.status().message();
+  EXPECT_TRUE(lib->TakeMapping(1, *motion).ok());
+  EXPECT_EQ(*lib->WindowLengths(1), (std::vector<int>{120}));
+  auto w = lib->LoadModelWindows(1, 120);
+  ASSERT_TRUE(w.ok()) << w.status().message();
+  ASSERT_EQ(w->size(), 1u);
+  EXPECT_EQ(w->latents,
+            std::vector<float>(latents_of_v1(), latents_of_v1() + 8));
+  EXPECT_TRUE(lib->CheckConsistency()->empty());
 }
 
 TEST(Library, ReadOnlyOpenOfMissingFileSaysHowToCreateOne) {
@@ -327,6 +429,63 @@ TEST(Library, DuplicateContentHashIsRefusedAndRollsBackWholeTake) {
   EXPECT_TRUE(lib->CheckConsistency()->empty());
 }
 
+// A take's mapping is stored with it and comes back exactly; a take whose
+// skeleton cannot be mapped is stored, listed as not encodable, and its
+// mapping is refused with the reason.
+TEST(Library, MappingsAreStoredWithTheirTakes) {
+  auto lib = OpenRw(FreshPath("mapping.db"));
+  ASSERT_TRUE(lib);
+  auto s = lib->EnsureSession({"s", "", "", ""});
+  const Motion m = SynthMotion("walk", 4);
+  Result<SkeletonMapping> mapping = MapSkeleton(m);
+  ASSERT_TRUE(mapping.ok()) << mapping.status().message();
+  NewTake t;
+  t.session_id = *s;
+  t.name = "mapped";
+  t.source_path = "/mapped.bvh";
+  t.content_hash = "mapped";
+  t.motion = &m;
+  t.mapping = &*mapping;
+  auto a = lib->InsertTake(t);
+  ASSERT_TRUE(a.ok()) << a.status().message();
+  t.name = "unmapped";
+  t.source_path = "/unmapped.bvh";
+  t.content_hash = "unmapped";
+  t.mapping = nullptr;
+  t.mapping_problem = "no legs";
+  auto b = lib->InsertTake(t);
+  ASSERT_TRUE(b.ok());
+  Result<SkeletonMapping> back = lib->TakeMapping(*a, m);
+  ASSERT_TRUE(back.ok()) << back.status().message();
+  for (int p = 0; p < kNumBodyParts; ++p) {
+    EXPECT_EQ(back->parts[p].joint, mapping->parts[p].joint);
+    EXPECT_EQ(back->parts[p].blend_joint, mapping->parts[p].blend_joint);
+    EXPECT_DOUBLE_EQ(back->parts[p].blend, mapping->parts[p].blend);
+  }
+  EXPECT_DOUBLE_EQ(back->leg_length, mapping->leg_length);
+  EXPECT_EQ(back->up_axis, mapping->up_axis);
+  Result<SkeletonMapping> refused = lib->TakeMapping(*b, m);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_EQ(refused.status().code(), StatusCode::kUnsupported);
+  EXPECT_NE(refused.status().message().find("no legs"), std::string::npos);
+  auto takes = lib->ListTakes();
+  ASSERT_TRUE(takes.ok());
+  ASSERT_EQ(takes->size(), 2u);
+  for (const TakeInfo& info : *takes) {
+    EXPECT_TRUE(info.mapped);
+    EXPECT_EQ(info.encodable, info.name == "mapped");
+    if (info.encodable) {
+      EXPECT_EQ(info.convention, mapping->convention);
+      EXPECT_DOUBLE_EQ(info.mapping_confidence, mapping->confidence);
+    } else {
+      EXPECT_EQ(info.mapping_problem, "no legs");
+    }
+  }
+  // Storing a mapping later (reindex of an older take) replaces it.
+  ASSERT_TRUE(lib->StoreMapping(*b, &*mapping, "").ok());
+  EXPECT_TRUE(lib->TakeMapping(*b, m).ok());
+}
+
 TEST(Library, EncodingsAreStoredWholeAndReplaceable) {
   auto lib = OpenRw(FreshPath("enc.db"));
   ASSERT_TRUE(lib);
@@ -344,15 +503,28 @@ TEST(Library, EncodingsAreStoredWholeAndReplaceable) {
   nm.bytes = "not a real model";
   auto model = lib->AddModel(nm);
   ASSERT_TRUE(model.ok());
+  // Two lengths: three 120-frame windows of 4 key-frames, two 30-frame
+  // windows of 2.
   TakeEncoding e;
-  e.stride_frames = 15;
-  e.keyframes = 4;
   e.channels = 2;
-  e.start_frames = {0, 15, 30};
-  for (int i = 0; i < 12; ++i) e.times.push_back(i / 12.0f);
+  WindowClassEncoding longer;
+  longer.frames = 120;
+  longer.stride_frames = 15;
+  longer.keyframes = 4;
+  longer.start_frames = {0, 15, 30};
+  for (int i = 0; i < 12; ++i) longer.times.push_back(i / 12.0f);
   for (int i = 0; i < 12; ++i)
-    e.codes.push_back(static_cast<std::uint16_t>(i * 7));
-  for (int i = 0; i < 24; ++i) e.latents.push_back(i * 0.5f);
+    longer.codes.push_back(static_cast<std::uint16_t>(i * 7));
+  for (int i = 0; i < 24; ++i) longer.latents.push_back(i * 0.5f);
+  WindowClassEncoding shorter;
+  shorter.frames = 30;
+  shorter.stride_frames = 8;
+  shorter.keyframes = 2;
+  shorter.start_frames = {0, 8};
+  shorter.times = {0, 1, 0, 1};
+  shorter.codes = {1, 2, 3, 4};
+  for (int i = 0; i < 8; ++i) shorter.latents.push_back(-i * 0.25f);
+  e.classes = {longer, shorter};
   NewTake t;
   t.session_id = *s;
   t.name = "j";
@@ -365,24 +537,41 @@ TEST(Library, EncodingsAreStoredWholeAndReplaceable) {
   ASSERT_TRUE(id.ok());
   auto back = lib->LoadEncoding(*model, *id);
   ASSERT_TRUE(back.ok()) << back.status().message();
-  EXPECT_EQ(back->start_frames, e.start_frames);
-  EXPECT_EQ(back->times, e.times);
-  EXPECT_EQ(back->codes, e.codes);
-  EXPECT_EQ(back->latents, e.latents);
+  ASSERT_EQ(back->classes.size(), 2u);
+  for (std::size_t c = 0; c < 2; ++c) {
+    const WindowClassEncoding& a = e.classes[c];
+    const WindowClassEncoding& b = back->classes[c];
+    EXPECT_EQ(b.frames, a.frames);
+    EXPECT_EQ(b.keyframes, a.keyframes);
+    EXPECT_EQ(b.stride_frames, a.stride_frames);
+    EXPECT_EQ(b.start_frames, a.start_frames);
+    EXPECT_EQ(b.times, a.times);
+    EXPECT_EQ(b.codes, a.codes);
+    EXPECT_EQ(b.latents, a.latents);
+  }
+  EXPECT_EQ(*lib->WindowLengths(*model), (std::vector<int>{120, 30}));
+  auto w30 = lib->LoadModelWindows(*model, 30);
+  ASSERT_TRUE(w30.ok()) << w30.status().message();
+  EXPECT_EQ(w30->size(), 2u);
+  EXPECT_EQ(w30->keyframes, 2);
+  EXPECT_EQ(w30->latents, shorter.latents);
+  EXPECT_EQ(lib->LoadModelWindows(*model, 120)->size(), 3u);
   EXPECT_TRUE(lib->TakesNotEncodedBy(*model)->empty());
   // Replacing with fewer windows leaves exactly those.
-  e.start_frames = {0};
-  e.times.resize(4);
-  e.codes.resize(4);
-  e.latents.resize(8);
+  e.classes = {shorter};
+  e.classes[0].start_frames = {0};
+  e.classes[0].times.resize(2);
+  e.classes[0].codes.resize(2);
+  e.classes[0].latents.resize(4);
   ASSERT_TRUE(lib->StoreEncoding(*model, *id, e).ok());
   EXPECT_EQ(lib->LoadEncoding(*model, *id)->num_windows(), 1);
+  EXPECT_EQ(*lib->WindowLengths(*model), (std::vector<int>{30}));
   EXPECT_TRUE(lib->CheckConsistency()->empty());
   auto st = lib->Stats();
   ASSERT_EQ(st->per_model.size(), 1u);
   EXPECT_EQ(st->per_model[0].windows, 1);
   // Wrong array sizes are a programmer error reported as a status.
-  e.latents.resize(3);
+  e.classes[0].latents.resize(3);
   EXPECT_FALSE(lib->StoreEncoding(*model, *id, e).ok());
   EXPECT_EQ(lib->LoadEncoding(*model, *id)->num_windows(), 1);
   ASSERT_TRUE(lib->SetActiveModel(*model).ok());
