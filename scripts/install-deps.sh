@@ -16,6 +16,9 @@ PACKAGES=(
   libxxhash-dev                     # content hashes of ingested takes
   libcairo2-dev                     # PNG contact sheets and plots
   libgtest-dev libgmock-dev libbenchmark-dev
+  # mocapdb serve: the HTTP server, and the browser its UI test drives
+  libcpp-httplib-dev                # HTTP/1.1 server (Debian's compiled build; pkg-config flags)
+  chromium                          # headless browser test of the UI (DevTools protocol)
 )
 
 missing=()

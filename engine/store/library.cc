@@ -765,6 +765,13 @@ Result<std::optional<std::int64_t>> Library::ActiveModel() const {
   return std::optional<std::int64_t>(id);
 }
 
+Result<std::int64_t> Library::DataVersion() const {
+  Stmt s(impl_->db, "PRAGMA data_version");
+  const int rc = s.Step();
+  if (rc != SQLITE_ROW) return impl_->Error("reading the data version", rc);
+  return s.Int(0);
+}
+
 namespace {
 constexpr const char* kModelColumns =
     "SELECT m.id, m.name, m.variant, m.spacing, m.skeleton_signature, "

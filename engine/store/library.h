@@ -206,6 +206,11 @@ class Library {
   // another process ingests).
   Result<ModelWindows> LoadModelWindows(std::int64_t model_id) const;
 
+  // A number that changes whenever another connection (this process or
+  // another) commits to the file, and not for this connection's own writes
+  // (SQLite's PRAGMA data_version): a cheap poll for "the library changed".
+  Result<std::int64_t> DataVersion() const;
+
   // PRAGMA integrity_check plus mocapdb's own invariants (every take has
   // its motion, every encoded take has exactly its windows, no orphan
   // windows). An empty list means healthy.

@@ -269,6 +269,23 @@ TEST(Library, TakesSessionsLabelsAndStats) {
   EXPECT_TRUE(problems->empty());
 }
 
+// The server polls this to see takes another process ingested.
+TEST(Library, DataVersionChangesWhenAnotherConnectionCommits) {
+  const std::string path = FreshPath("data_version.db");
+  auto writer = OpenRw(path);
+  ASSERT_TRUE(writer);
+  auto reader = Library::Open(path, LibraryMode::kReadOnly);
+  ASSERT_TRUE(reader.ok()) << reader.status().message();
+  auto v0 = (*reader)->DataVersion();
+  ASSERT_TRUE(v0.ok()) << v0.status().message();
+  EXPECT_EQ(*(*reader)->DataVersion(), *v0);  // nothing committed
+  ASSERT_TRUE(writer->EnsureSession({"day1", "", "", ""}).ok());
+  auto v1 = (*reader)->DataVersion();
+  ASSERT_TRUE(v1.ok());
+  EXPECT_NE(*v1, *v0);
+  EXPECT_EQ(*(*reader)->DataVersion(), *v1);
+}
+
 TEST(Library, DuplicateContentHashIsRefusedAndRollsBackWholeTake) {
   auto lib = OpenRw(FreshPath("dup.db"));
   ASSERT_TRUE(lib);
