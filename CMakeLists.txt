@@ -146,6 +146,36 @@ add_library(mocapdb_query STATIC
 target_link_libraries(mocapdb_query PUBLIC mocapdb_motion mocapdb_search
                       mocapdb_indexer mocapdb_plot PRIVATE nlohmann_json::nlohmann_json)
 
+# ---- serving: JSON shapes, player geometry, the browser UI, the HTTP API ----
+# The UI's files under web/ are compiled into the binary (no network at run
+# time); browse --html writes the same take page with its data inlined.
+file(GLOB MOCAPDB_WEB_FILES CONFIGURE_DEPENDS "${CMAKE_SOURCE_DIR}/web/*.html"
+     "${CMAKE_SOURCE_DIR}/web/*.css" "${CMAKE_SOURCE_DIR}/web/*.js")
+set(MOCAPDB_WEB_CC "${CMAKE_BINARY_DIR}/generated/web_assets.cc")
+add_custom_command(
+  OUTPUT "${MOCAPDB_WEB_CC}"
+  COMMAND ${CMAKE_COMMAND} -DWEB_DIR=${CMAKE_SOURCE_DIR}/web
+          -DOUT=${MOCAPDB_WEB_CC} -P ${CMAKE_SOURCE_DIR}/cmake/embed_web.cmake
+  DEPENDS ${MOCAPDB_WEB_FILES} ${CMAKE_SOURCE_DIR}/cmake/embed_web.cmake
+  COMMENT "Embedding the web UI")
+add_library(mocapdb_web STATIC "${MOCAPDB_WEB_CC}" query/web_assets.cc)
+target_include_directories(mocapdb_web PUBLIC ${CMAKE_SOURCE_DIR})
+target_sources(mocapdb_query PRIVATE query/api_json.cc query/player.cc)
+target_link_libraries(mocapdb_query PUBLIC nlohmann_json::nlohmann_json
+                      mocapdb_web)
+
+# The HTTP server (cpp-httplib: Debian's compiled build, its pkg-config flags).
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+add_library(mocapdb_server STATIC
+  query/server/server.cc
+  query/server/snapshot.cc
+  query/server/metrics.cc
+  query/server/task_queue.cc
+  query/server/request_parse.cc
+)
+target_link_libraries(mocapdb_server PUBLIC mocapdb_query
+                      PRIVATE PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+
 # ---- the CLI ----------------------------------------------------------------
 add_executable(mocapdb
   app/main.cc
@@ -160,6 +190,8 @@ target_compile_definitions(mocapdb PRIVATE
   MOCAPDB_VERSION="${PROJECT_VERSION}")
 target_link_libraries(mocapdb PRIVATE mocapdb_query mocapdb_indexer
                       Boost::program_options nlohmann_json::nlohmann_json)
+target_sources(mocapdb PRIVATE app/cmd_serve.cc)
+target_link_libraries(mocapdb PRIVATE mocapdb_server)
 
 if(MOCAPDB_BUILD_TESTS)
   enable_testing()

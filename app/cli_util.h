@@ -12,6 +12,7 @@
 #include "app/commands.h"
 #include "engine/base/status.h"
 #include "engine/store/library.h"
+#include "query/api_json.h"
 
 namespace mocapdb::cli {
 
@@ -75,15 +76,8 @@ inline int Fail(const char* command, const Status& s) {
   return ExitCodeFor(s.code());
 }
 
-// Labels as {"key": ["value", ...]} and as "key=value key=value".
-inline nlohmann::json LabelsJson(const std::vector<Label>& labels) {
-  nlohmann::json j = nlohmann::json::object();
-  for (const Label& l : labels) {
-    if (!j.contains(l.key)) j[l.key] = nlohmann::json::array();
-    j[l.key].push_back(l.value);
-  }
-  return j;
-}
+// Labels as "key=value key=value" (as JSON: LabelsJson, query/api_json.h,
+// one shape for the CLI and the API).
 
 inline std::string LabelsText(const std::vector<Label>& labels) {
   std::string s;

@@ -8,6 +8,7 @@
 
 #include "app/cli_util.h"
 #include "app/commands.h"
+#include "query/api_json.h"
 #include "query/browse.h"
 
 namespace po = boost::program_options;
@@ -76,41 +77,6 @@ int PrintListing(const LibraryListing& l, bool json_out) {
     }
   }
   return kExitOk;
-}
-
-json SummaryJson(const TakeSummary& s) {
-  json keys = json::array();
-  for (const TakeKeyframe& k : s.keyframes) {
-    keys.push_back({{"time_s", k.time_s},
-                    {"frame", k.frame},
-                    {"source_frame", k.source_frame},
-                    {"code", k.code},
-                    {"windows", k.windows},
-                    {"pose_window", k.pose_window}});
-  }
-  return {{"take",
-           {{"id", s.take.id},
-            {"session", s.take.session},
-            {"name", s.take.name},
-            {"duration_s", s.take.duration_s()},
-            {"fps", s.take.fps},
-            {"frames", s.take.num_frames},
-            {"labels", LabelsJson(s.take.labels)}}},
-          {"model",
-           {{"id", s.model.id},
-            {"name", s.model.name},
-            {"variant", s.model.variant},
-            {"spacing", s.model.spacing},
-            {"fps", s.fps},
-            {"window_frames", s.window_frames},
-            {"keyframes_per_window", s.window_keyframes},
-            {"keyframes_per_s", s.model_keyframes_per_s}}},
-          {"windows", s.window_starts.size()},
-          {"window_starts", s.window_starts},
-          {"stride_frames", s.stride_frames},
-          {"keyframes", keys},
-          {"keyframes_per_s", s.keyframes_per_s},
-          {"mpjpe", s.mpjpe}};
 }
 
 void PrintSummary(const TakeSummary& s) {
@@ -231,7 +197,7 @@ int RunBrowse(int argc, char** argv) {
       run(html, "html",
           [&](const std::string& p) { return WriteHtmlPage(*s, p); });
   if (json_out) {
-    json j = SummaryJson(*s);
+    json j = TakeSummaryJson(*s);
     j["written"] = written;
     std::printf("%s\n", j.dump(2).c_str());
   } else {

@@ -9,6 +9,7 @@
 
 #include "app/cli_util.h"
 #include "app/commands.h"
+#include "query/api_json.h"
 #include "query/search_query.h"
 
 namespace po = boost::program_options;
@@ -73,35 +74,6 @@ Result<QueryRequest> ToRequest(const QueryArgs& a) {
   r.mirror = a.mirror;
   r.export_dir = a.export_dir;
   return r;
-}
-
-json ResultJson(const QueryResult& r) {
-  json hits = json::array();
-  for (const QueryHit& h : r.hits) {
-    json j = {{"rank", h.rank},
-              {"session", h.session},
-              {"take", h.take},
-              {"take_id", h.take_id},
-              {"start_s", h.start_s},
-              {"end_s", h.end_s},
-              {"start_frame", h.start_frame},
-              {"end_frame", h.end_frame},
-              {"distance", h.distance},
-              {"score", h.score},
-              {"space", h.space}};
-    if (!h.exported.empty()) j["exported"] = h.exported;
-    hits.push_back(j);
-  }
-  return {{"hits", hits},
-          {"clip_seconds", r.clip_seconds},
-          {"query_windows", r.query_windows},
-          {"notes", r.notes},
-          {"timings_ms",
-           {{"load", r.timings.load_ms},
-            {"encode", r.timings.encode_ms},
-            {"search", r.timings.search_ms},
-            {"vote", r.timings.vote_ms},
-            {"total", r.timings.total_ms}}}};
 }
 
 void PrintText(const QueryResult& r, const std::string& what) {
@@ -292,7 +264,7 @@ int RunQuery(int argc, char** argv) {
       continue;
     }
     if (json_out) {
-      json j = ResultJson(*r);
+      json j = QueryResultJson(*r);
       j["model"] = (*engine)->model_id();
       j["timings_ms"]["engine_open"] = (*engine)->open_ms();
       std::printf("%s\n", batch.empty() ? j.dump(2).c_str() : j.dump().c_str());

@@ -23,5 +23,6 @@ int RunReindex(int argc, char** argv);
 int RunQuery(int argc, char** argv);
 int RunEval(int argc, char** argv);
 int RunBrowse(int argc, char** argv);
+int RunServe(int argc, char** argv);
 
 }  // namespace mocapdb::cli

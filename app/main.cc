@@ -37,6 +37,8 @@ constexpr Command kCommands[] = {
      mocapdb::cli::RunBrowse},
     {"eval", "reconstruction metrics of a model next to the references",
      mocapdb::cli::RunEval},
+    {"serve", "serve the library: HTTP/JSON API and browser UI",
+     mocapdb::cli::RunServe},
 };
 
 void PrintTour() {

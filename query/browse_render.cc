@@ -13,7 +13,10 @@
 #include "engine/motion/forward_kinematics.h"
 #include "engine/motion/motion_ops.h"
 #include "engine/plot/canvas.h"
+#include "query/api_json.h"
 #include "query/browse.h"
+#include "query/player.h"
+#include "query/web_assets.h"
 
 namespace mocapdb {
 namespace {
@@ -23,28 +26,12 @@ constexpr Rgb kLeft{0.0, 0.42, 0.74}, kRight{0.84, 0.30, 0.10},
     kGround{0.55, 0.55, 0.55}, kFootL{0.30, 0.60, 0.90},
     kFootR{0.95, 0.55, 0.35};
 
-enum class Side { kCentre, kLeft, kRight };
+using Side = BodySide;
 
 std::string Lower(std::string s) {
   for (char& c : s)
     c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
   return s;
-}
-
-// Left or right by name, for joints that have a mirror partner.
-std::vector<Side> JointSides(const Skeleton& skeleton) {
-  const std::vector<int> partner = FindMirrorPartners(skeleton);
-  std::vector<Side> out(skeleton.num_joints(), Side::kCentre);
-  for (int j = 0; j < skeleton.num_joints(); ++j) {
-    if (partner[j] == j) continue;
-    const std::string n = Lower(skeleton.joints[j].name);
-    const bool left = n.find("left") != std::string::npos ||
-                      (n.find("right") == std::string::npos &&
-                       (n[0] == 'l' || n.find("_l") != std::string::npos ||
-                        n.find(".l") != std::string::npos));
-    out[j] = left ? Side::kLeft : Side::kRight;
-  }
-  return out;
 }
 
 // The first joint (not a finger or toe) whose name has any pattern, on a side.
@@ -109,27 +96,8 @@ Camera ChooseCamera(const TakeSummary& s, const GlobalPositions& keys,
   return c;
 }
 
-// Stick figure of frame f: bones between each point and its parent.
-struct Bone {
-  int from, to;
-  Side side;
-};
-
-// A root that is not the reference joint (Bandai's joint_Root on the floor)
-// is a placement marker, not a body part: no bones from it.
-std::vector<Bone> Bones(const Skeleton& s, const std::vector<Side>& sides) {
-  std::vector<Bone> out;
-  const bool marker_root = FindReferenceJoint(s) != 0;
-  for (int j = 1; j < s.num_joints(); ++j) {
-    if (marker_root && s.joints[j].parent == 0) continue;
-    out.push_back({s.joints[j].parent, j, sides[j]});
-  }
-  for (std::size_t e = 0; e < s.end_sites.size(); ++e) {
-    const int p = s.end_sites[e].parent;
-    out.push_back({p, s.num_joints() + static_cast<int>(e), sides[p]});
-  }
-  return out;
-}
+// Stick figures: bones between each point and its parent (StickBones).
+using Bone = StickBone;
 
 const Rgb& SideColor(Side s) {
   return s == Side::kLeft ? kLeft : s == Side::kRight ? kRight : kCentre;
@@ -162,7 +130,7 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
   const GlobalPositions truth = ComputeGlobalPositions(s.truth, true);
   const Camera cam = ChooseCamera(s, keys, truth);
   const std::vector<Side> sides = JointSides(s.truth.skeleton);
-  const std::vector<Bone> bones = Bones(s.truth.skeleton, sides);
+  const std::vector<Bone> bones = StickBones(s.truth.skeleton, sides);
 
   // One scale for every cell: the widest reach about the root and the
   // highest point above the floor over the shown poses.
@@ -301,153 +269,23 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
   return c.Write(path);
 }
 
+// The UI's take page (web/) saved with its data inlined: the same player,
+// timeline and key-frame strip as `mocapdb serve` shows, from the same JSON
+// shapes as its routes, without a server or network.
 Status WriteHtmlPage(const TakeSummary& s, const std::string& path) {
   using nlohmann::json;
-  const GlobalPositions keys = ComputeGlobalPositions(s.key_poses, true);
-  const GlobalPositions truth = ComputeGlobalPositions(s.truth, true);
-  const GlobalPositions recon = ComputeGlobalPositions(s.reconstruction, true);
-  const Camera cam = ChooseCamera(s, keys, truth);
-  const std::vector<Side> sides = JointSides(s.truth.skeleton);
-  const std::vector<Bone> bones = Bones(s.truth.skeleton, sides);
-  // Projected to 2D (right, height above the floor), one decimal.
-  auto project = [&](const GlobalPositions& g) {
-    json frames = json::array();
-    for (int f = 0; f < g.num_frames; ++f) {
-      json pts = json::array();
-      for (int j = 0; j < g.points_per_frame; ++j) {
-        pts.push_back(std::round(g.at(f, j).dot(cam.right) * 10) / 10);
-        pts.push_back(std::round((g.at(f, j).dot(cam.up) - cam.floor) * 10) /
-                      10);
-      }
-      frames.push_back(pts);
-    }
-    return frames;
-  };
-  json bone_list = json::array();
-  for (const Bone& b : bones)
-    bone_list.push_back({b.from, b.to,
-                         b.side == Side::kLeft    ? 1
-                         : b.side == Side::kRight ? 2
-                                                  : 0});
-  json key_list = json::array();
-  for (const TakeKeyframe& k : s.keyframes)
-    key_list.push_back({{"time_s", k.time_s},
-                        {"frame", k.frame},
-                        {"source_frame", k.source_frame},
-                        {"code", k.code},
-                        {"windows", k.windows.size()}});
-  const json data = {{"take", s.take.session + " / " + s.take.name},
-                     {"model", s.model.name + " (" + s.model.variant + ", " +
-                                   s.model.spacing + ")"},
-                     {"fps", s.fps},
-                     {"centre", cam.centre},
-                     {"mpjpe", s.mpjpe},
-                     {"kfps", s.keyframes_per_s},
-                     {"bones", bone_list},
-                     {"keyframes", key_list},
-                     {"key_poses", project(keys)},
-                     {"truth", project(truth)},
-                     {"reconstruction", project(recon)}};
-  std::string page = R"HTML(<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8">
-<title>mocapdb: key-frames</title>
-<style>
-body{font-family:sans-serif;margin:16px;color:#222}
-h1{font-size:20px;margin:0 0 4px}
-#info{color:#555;font-size:13px;margin-bottom:10px}
-#strip{display:flex;flex-wrap:wrap;gap:4px}
-.key{border:1px solid #ddd;background:#fafafa;cursor:pointer;text-align:center;font-size:11px}
-.key.on{border-color:#78ab30;background:#eef6e4}
-#player{margin-top:14px}
-button{font-size:14px}
-</style></head><body>
-<h1 id="title"></h1><div id="info"></div>
-<div id="strip"></div>
-<div id="player">
-<canvas id="view" width="900" height="360"></canvas><br>
-<button id="play">pause</button>
-<input id="seek" type="range" min="0" value="0" style="width:700px">
-<span id="time"></span>
-<label><input id="truth" type="checkbox" checked> original (grey)</label>
-</div>
-<script>
-const D = )HTML";
-  page += data.dump();
-  page += R"HTML(;
-const colors = ['#383838', '#006bbd', '#d64d1a'];
-document.getElementById('title').textContent = D.take;
-document.getElementById('info').textContent =
-  D.keyframes.length + ' key-frames (' + D.kfps.toFixed(2) + ' per s), model ' +
-  D.model + ', reconstruction MPJPE ' + D.mpjpe.toFixed(2) +
-  ' (data units). Click a key pose to jump to it.';
-let range = [1e9, -1e9], top = 1;
-for (const f of D.truth) for (let i = 0; i < f.length; i += 2) {
-  range[0] = Math.min(range[0], f[i]); range[1] = Math.max(range[1], f[i]);
-  top = Math.max(top, f[i + 1]);
-}
-function draw(ctx, pts, w, h, scale, ox, color, width) {
-  for (const b of D.bones) {
-    ctx.strokeStyle = color || colors[b[2]]; ctx.lineWidth = width;
-    ctx.beginPath();
-    ctx.moveTo(ox + pts[2 * b[0]] * scale, h - 8 - pts[2 * b[0] + 1] * scale);
-    ctx.lineTo(ox + pts[2 * b[1]] * scale, h - 8 - pts[2 * b[1] + 1] * scale);
-    ctx.stroke();
-  }
-}
-const strip = document.getElementById('strip');
-const cells = [];
-D.keyframes.forEach((k, i) => {
-  const div = document.createElement('div'); div.className = 'key';
-  const cv = document.createElement('canvas'); cv.width = 90; cv.height = 130;
-  const ctx = cv.getContext('2d'); ctx.lineCap = 'round';
-  const p = D.key_poses[i];
-  let reach = 1;
-  for (let j = 0; j < p.length; j += 2) reach = Math.max(reach, Math.abs(p[j] - p[2 * D.centre]));
-  const s = Math.min(80 / (2 * reach), 115 / top);
-  ctx.strokeStyle = '#aaa'; ctx.beginPath(); ctx.moveTo(4, 122); ctx.lineTo(86, 122); ctx.stroke();
-  draw(ctx, p, 90, 130, s, 45 - p[2 * D.centre] * s, null, 2);
-  div.appendChild(cv);
-  div.appendChild(document.createElement('br'));
-  div.appendChild(document.createTextNode(k.time_s.toFixed(2) + ' s' +
-      (k.code >= 0 ? ' · code ' + k.code : '')));
-  div.onclick = () => { frame = k.frame; playing = false; update(); };
-  strip.appendChild(div); cells.push(div);
-});
-const view = document.getElementById('view'), vctx = view.getContext('2d');
-vctx.lineCap = 'round';
-const seek = document.getElementById('seek');
-seek.max = D.reconstruction.length - 1;
-let frame = 0, playing = true, last = 0;
-const vscale = Math.min((view.width - 40) / Math.max(range[1] - range[0], 1),
-                        (view.height - 20) / top);
-function update() {
-  vctx.clearRect(0, 0, view.width, view.height);
-  vctx.strokeStyle = '#999'; vctx.lineWidth = 1;
-  vctx.beginPath(); vctx.moveTo(0, view.height - 8);
-  vctx.lineTo(view.width, view.height - 8); vctx.stroke();
-  const ox = 20 - range[0] * vscale;
-  if (document.getElementById('truth').checked)
-    draw(vctx, D.truth[frame], view.width, view.height, vscale, ox, '#c8c8c8', 4);
-  draw(vctx, D.reconstruction[frame], view.width, view.height, vscale, ox, null, 2.5);
-  seek.value = frame;
-  document.getElementById('time').textContent = (frame / D.fps).toFixed(2) + ' s';
-  let nearest = 0;
-  D.keyframes.forEach((k, i) => { if (k.frame <= frame) nearest = i; });
-  cells.forEach((c, i) => c.classList.toggle('on', i === nearest));
-  document.getElementById('play').textContent = playing ? 'pause' : 'play';
-}
-seek.oninput = () => { frame = +seek.value; playing = false; update(); };
-document.getElementById('play').onclick = () => { playing = !playing; update(); };
-document.getElementById('truth').onchange = update;
-function tick(t) {
-  if (playing && t - last >= 1000 / D.fps) {
-    frame = (frame + 1) % D.reconstruction.length; last = t; update();
-  }
-  requestAnimationFrame(tick);
-}
-update(); requestAnimationFrame(tick);
-</script></body></html>
-)HTML";
+  json take = TakeJson(s.take);
+  take["skeleton"] = PlayerSkeletonJson(MakePlayerSkeleton(s.truth.skeleton));
+  take["keyframes"] = true;
+  const json data = {
+      {"take", take},
+      {"motion", PlayerMotionJson(s.take.id,
+                                  MakePlayerSkeleton(s.truth.skeleton),
+                                  MakePlayerMotion(s.truth, s.up), 0)},
+      {"keyframes", KeyframesPlayerJson(s)}};
+  const std::string page = OfflineTakePage(
+      data.dump(-1, ' ', false, json::error_handler_t::replace));
+  if (page.empty()) return Status(StatusCode::kInternal, "the UI is missing");
   return WriteTextFile(path, page);
 }
 

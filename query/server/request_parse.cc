@@ -1,0 +1,394 @@
+#include "query/server/request_parse.h"
+
+#include <charconv>
+#include <limits>
+#include <cmath>
+#include <cstdio>
+#include <vector>
+
+namespace mocapdb::server {
+
+using nlohmann::json;
+
+bool IsValidUtf8(std::string_view s) {
+  std::size_t i = 0;
+  while (i < s.size()) {
+    const unsigned char c = static_cast<unsigned char>(s[i]);
+    int n = 0;
+    std::uint32_t cp = 0;
+    if (c < 0x80) {
+      ++i;
+      continue;
+    } else if ((c & 0xE0) == 0xC0) {
+      n = 1, cp = c & 0x1F;
+    } else if ((c & 0xF0) == 0xE0) {
+      n = 2, cp = c & 0x0F;
+    } else if ((c & 0xF8) == 0xF0) {
+      n = 3, cp = c & 0x07;
+    } else {
+      return false;
+    }
+    for (int k = 1; k <= n; ++k) {
+      if (i + k >= s.size()) return false;
+      const unsigned char d = static_cast<unsigned char>(s[i + k]);
+      if ((d & 0xC0) != 0x80) return false;
+      cp = (cp << 6) | (d & 0x3F);
+    }
+    // Overlong forms, surrogates and values past U+10FFFF.
+    if ((n == 1 && cp < 0x80) || (n == 2 && cp < 0x800) ||
+        (n == 3 && cp < 0x10000) || cp > 0x10FFFF ||
+        (cp >= 0xD800 && cp <= 0xDFFF)) {
+      return false;
+    }
+    i += n + 1;
+  }
+  return true;
+}
+
+namespace {
+
+std::string Quoted(std::string_view text) {
+  std::string shown(text.substr(0, 40));
+  if (!IsValidUtf8(shown)) shown = "(not UTF-8)";
+  return "'" + shown + (text.size() > 40 ? "...'" : "'");
+}
+
+}  // namespace
+
+Result<std::int64_t> ParseId(std::string_view text, std::string_view what) {
+  if (text.empty() || text.size() > 18) {
+    return InvalidArgument(std::string(what) + " must be a take id (1 to 18 "
+                                               "digits), not " +
+                           Quoted(text));
+  }
+  for (char c : text) {
+    if (c < '0' || c > '9') {
+      return InvalidArgument(std::string(what) + " must be a take id (digits "
+                                                 "only), not " +
+                             Quoted(text));
+    }
+  }
+  std::int64_t v = 0;
+  std::from_chars(text.data(), text.data() + text.size(), v);
+  return v;
+}
+
+Result<std::int64_t> ParseInteger(std::string_view text, std::string_view what,
+                                  std::int64_t lo, std::int64_t hi) {
+  std::int64_t v = 0;
+  const auto [end, ec] =
+      std::from_chars(text.data(), text.data() + text.size(), v);
+  if (text.empty() || ec != std::errc() || end != text.data() + text.size() ||
+      v < lo || v > hi) {
+    return InvalidArgument(std::string(what) + " must be a whole number from " +
+                           std::to_string(lo) + " to " + std::to_string(hi) +
+                           ", not " + Quoted(text));
+  }
+  return v;
+}
+
+Result<double> ParseNumber(std::string_view text, std::string_view what,
+                           double lo, double hi) {
+  double v = 0;
+  const auto [end, ec] =
+      std::from_chars(text.data(), text.data() + text.size(), v);
+  if (text.empty() || ec != std::errc() || end != text.data() + text.size() ||
+      !std::isfinite(v) || v < lo || v > hi) {
+    char range[96];
+    std::snprintf(range, sizeof range, " must be a number from %g to %g, not ",
+                  lo, hi);
+    return InvalidArgument(std::string(what) + range + Quoted(text));
+  }
+  return v;
+}
+
+Result<bool> ParseFlag(std::string_view text, std::string_view what) {
+  if (text.empty() || text == "true" || text == "1" || text == "yes")
+    return true;
+  if (text == "false" || text == "0" || text == "no") return false;
+  return InvalidArgument(std::string(what) + " must be true or false, not " +
+                         Quoted(text));
+}
+
+namespace {
+
+// One field of a query body: its name, what it holds, and where it goes.
+// A field of QueryRequest that the API should offer is one more row here.
+enum class Kind { kText, kNumber, kInteger, kFlag, kTake };
+struct Value {
+  std::string text;
+  double number = 0;
+  bool flag = false;
+};
+struct Field {
+  const char* name;
+  Kind kind;
+  bool in_params;  // may come as a URL parameter with a raw BVH body
+  std::function<Status(const Value&, QueryBody*)> set;
+};
+
+Status CheckText(const std::string& name, const std::string& v,
+                 const QueryLimits& limits) {
+  if (v.size() > limits.max_text) {
+    return InvalidArgument("\"" + name + "\" is longer than " +
+                           std::to_string(limits.max_text) + " bytes");
+  }
+  if (!IsValidUtf8(v)) {
+    return InvalidArgument("\"" + name + "\" is not valid UTF-8");
+  }
+  return Status::Ok();
+}
+
+std::vector<Field> Fields(const QueryLimits& limits) {
+  return {
+      {"take", Kind::kTake, false,
+       [](const Value& v, QueryBody* b) {
+         b->request.take = v.text;
+         return Status::Ok();
+       }},
+      {"bvh", Kind::kText, false,
+       [](const Value& v, QueryBody* b) {
+         b->bvh = v.text;
+         return Status::Ok();
+       }},
+      {"name", Kind::kText, true,
+       [](const Value& v, QueryBody* b) {
+         if (!v.text.empty()) b->name = v.text;
+         return Status::Ok();
+       }},
+      {"start_s", Kind::kNumber, true,
+       [](const Value& v, QueryBody* b) {
+         b->request.start = ClipTime{v.number, false};
+         return Status::Ok();
+       }},
+      {"end_s", Kind::kNumber, true,
+       [](const Value& v, QueryBody* b) {
+         b->request.end = ClipTime{v.number, false};
+         return Status::Ok();
+       }},
+      {"k", Kind::kInteger, true,
+       [limits](const Value& v, QueryBody* b) {
+         if (v.number < 1 || v.number > limits.max_k) {
+           char m[96];
+           std::snprintf(m, sizeof m,
+                         "\"k\" must be from 1 to %d (got %.0f)", limits.max_k,
+                         v.number);
+           return InvalidArgument(m);
+         }
+         b->request.k = static_cast<int>(v.number);
+         return Status::Ok();
+       }},
+      {"space", Kind::kText, true,
+       [](const Value& v, QueryBody* b) {
+         if (v.text == "both") {
+           b->request.spaces = {search::Space::kLatent, search::Space::kCodes};
+         } else if (v.text == "latent" || v.text == "codes") {
+           b->request.spaces = {*search::ParseSpace(v.text)};
+         } else {
+           return InvalidArgument(
+               "\"space\" must be \"latent\", \"codes\" or \"both\", not " +
+               Quoted(v.text));
+         }
+         return Status::Ok();
+       }},
+      {"mirror", Kind::kFlag, true,
+       [](const Value& v, QueryBody* b) {
+         b->request.mirror = v.flag;
+         return Status::Ok();
+       }},
+      {"exclude_take", Kind::kFlag, true,
+       [](const Value& v, QueryBody* b) {
+         b->request.exclude_take = v.flag;
+         return Status::Ok();
+       }},
+      {"session", Kind::kText, true,
+       [](const Value& v, QueryBody* b) {
+         b->request.session = v.text;
+         return Status::Ok();
+       }},
+      {"label", Kind::kText, true,
+       [](const Value& v, QueryBody* b) {
+         b->request.label = v.text;
+         return Status::Ok();
+       }},
+      {"return_clip", Kind::kFlag, true,
+       [](const Value& v, QueryBody* b) {
+         b->return_clip = v.flag;
+         return Status::Ok();
+       }},
+  };
+}
+
+std::string KnownFields(const std::vector<Field>& fields, bool params) {
+  std::string s;
+  for (const Field& f : fields) {
+    if (params && !f.in_params) continue;
+    if (!s.empty()) s += ", ";
+    s += f.name;
+  }
+  return s;
+}
+
+// The range and the clip, once every field is in.
+Status CheckBody(const QueryBody& b, const QueryLimits& limits) {
+  if (b.request.take.empty() == b.bvh.empty()) {
+    return InvalidArgument(
+        "give one clip: \"take\" (a take id or \"session/name\") with "
+        "\"start_s\" and \"end_s\", or an uploaded BVH (\"bvh\", or the file "
+        "itself as the body with Content-Type application/x-bvh)");
+  }
+  const double start = b.request.start ? b.request.start->value : 0;
+  if (b.request.end && b.request.end->value <= start) {
+    char m[128];
+    std::snprintf(m, sizeof m,
+                  "\"end_s\" (%g) must be after \"start_s\" (%g)",
+                  b.request.end->value, start);
+    return InvalidArgument(m);
+  }
+  if (b.request.end && b.request.end->value - start > limits.max_clip_s) {
+    char m[128];
+    std::snprintf(m, sizeof m,
+                  "the range is %g s long; a query may be at most %g s",
+                  b.request.end->value - start, limits.max_clip_s);
+    return InvalidArgument(m);
+  }
+  return Status::Ok();
+}
+
+Status CheckNumber(const char* name, double v) {
+  if (!std::isfinite(v) || v < 0 || v > 1e7) {
+    return InvalidArgument(std::string("\"") + name +
+                           "\" must be a number of seconds from 0 (got " +
+                           (std::isfinite(v) ? std::to_string(v) : "non-finite") +
+                           ")");
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+Result<QueryBody> ParseQueryJson(const json& body, const QueryLimits& limits) {
+  if (!body.is_object()) {
+    return InvalidArgument("the body must be a JSON object, like "
+                           "{\"take\": 12, \"start_s\": 1, \"end_s\": 5}");
+  }
+  const std::vector<Field> fields = Fields(limits);
+  QueryBody out;
+  for (const auto& [key, value] : body.items()) {
+    const Field* field = nullptr;
+    for (const Field& f : fields) {
+      if (key == f.name) field = &f;
+    }
+    if (field == nullptr) {
+      return InvalidArgument("unknown field " + Quoted(key) +
+                             "; the fields are " + KnownFields(fields, false));
+    }
+    if (value.is_null()) continue;
+    Value v;
+    const std::string name = "\"" + key + "\"";
+    switch (field->kind) {
+      case Kind::kTake:
+        if (value.is_number_integer() && value.get<std::int64_t>() >= 0) {
+          v.text = std::to_string(value.get<std::int64_t>());
+        } else if (value.is_string()) {
+          v.text = value.get<std::string>();
+          if (v.text.empty())
+            return InvalidArgument(name + " must not be empty");
+        } else {
+          return InvalidArgument(name +
+                                 " must be a take id or \"session/name\"");
+        }
+        if (Status s = CheckText(key, v.text, limits); !s.ok()) return s;
+        break;
+      case Kind::kText:
+        if (!value.is_string()) return InvalidArgument(name + " must be text");
+        v.text = value.get<std::string>();
+        if (key != "bvh") {
+          if (Status s = CheckText(key, v.text, limits); !s.ok()) return s;
+        }
+        break;
+      case Kind::kNumber:
+        if (!value.is_number())
+          return InvalidArgument(name + " must be a number of seconds");
+        v.number = value.get<double>();
+        if (Status s = CheckNumber(field->name, v.number); !s.ok()) return s;
+        break;
+      case Kind::kInteger:
+        if (!value.is_number_integer() && !value.is_number_unsigned()) {
+          return InvalidArgument(name + " must be a whole number");
+        }
+        // Clamp before converting, so a huge value is reported, not wrapped.
+        v.number = value.is_number_unsigned()
+                       ? static_cast<double>(value.get<std::uint64_t>())
+                       : static_cast<double>(value.get<std::int64_t>());
+        break;
+      case Kind::kFlag:
+        if (!value.is_boolean())
+          return InvalidArgument(name + " must be true or false");
+        v.flag = value.get<bool>();
+        break;
+    }
+    if (Status s = field->set(v, &out); !s.ok()) return s;
+  }
+  if (Status s = CheckBody(out, limits); !s.ok()) return s;
+  return out;
+}
+
+Result<QueryBody> ParseQueryParams(
+    const std::multimap<std::string, std::string>& params, std::string bvh,
+    const QueryLimits& limits) {
+  const std::vector<Field> fields = Fields(limits);
+  QueryBody out;
+  out.bvh = std::move(bvh);
+  for (const auto& [key, text] : params) {
+    const Field* field = nullptr;
+    for (const Field& f : fields) {
+      if (key == f.name && f.in_params) field = &f;
+    }
+    if (field == nullptr) {
+      return InvalidArgument("unknown parameter " + Quoted(key) +
+                             " with a BVH body; the parameters are " +
+                             KnownFields(fields, true));
+    }
+    if (params.count(key) > 1) {
+      return InvalidArgument("parameter " + Quoted(key) + " is given twice");
+    }
+    if (!IsValidUtf8(text)) {
+      return InvalidArgument("parameter " + Quoted(key) + " is not UTF-8");
+    }
+    Value v;
+    const std::string name = "\"" + key + "\"";
+    switch (field->kind) {
+      case Kind::kText:
+      case Kind::kTake:
+        v.text = text;
+        if (Status s = CheckText(key, v.text, limits); !s.ok()) return s;
+        break;
+      case Kind::kNumber: {
+        Result<double> n = ParseNumber(text, name, 0, 1e7);
+        if (!n.ok()) return n.status();
+        v.number = *n;
+        break;
+      }
+      case Kind::kInteger: {
+        Result<std::int64_t> n =
+            ParseInteger(text, name, std::numeric_limits<std::int64_t>::min(),
+                         std::numeric_limits<std::int64_t>::max());
+        if (!n.ok()) return n.status();
+        v.number = static_cast<double>(*n);
+        break;
+      }
+      case Kind::kFlag: {
+        Result<bool> f = ParseFlag(text, name);
+        if (!f.ok()) return f.status();
+        v.flag = *f;
+        break;
+      }
+    }
+    if (Status s = field->set(v, &out); !s.ok()) return s;
+  }
+  if (Status s = CheckBody(out, limits); !s.ok()) return s;
+  return out;
+}
+
+}  // namespace mocapdb::server

@@ -1,0 +1,58 @@
+// Validation of request values for the HTTP API: ids, times, counts, flags,
+// UTF-8, and the body of POST /v1/query. Pure functions, so tests can call
+// them without a server. Every error is InvalidArgument with a message that
+// names the value and what it must be.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <string_view>
+
+#include "engine/base/status.h"
+#include "query/search_query.h"
+
+namespace mocapdb::server {
+
+bool IsValidUtf8(std::string_view text);
+
+// A take id in a path: 1 to 18 decimal digits, no sign or spaces.
+Result<std::int64_t> ParseId(std::string_view text, std::string_view what);
+// A whole number in [lo, hi].
+Result<std::int64_t> ParseInteger(std::string_view text, std::string_view what,
+                                  std::int64_t lo, std::int64_t hi);
+// A finite decimal number in [lo, hi].
+Result<double> ParseNumber(std::string_view text, std::string_view what,
+                           double lo, double hi);
+// true/false/1/0/yes/no (and the empty value of "?mirror" alone: true).
+Result<bool> ParseFlag(std::string_view text, std::string_view what);
+
+struct QueryLimits {
+  int max_k = 100;
+  double max_clip_s = 120;      // the queried range, seconds
+  std::size_t max_text = 1024;  // take refs, session and label filters
+};
+
+// What a POST /v1/query asks for, before the clip is loaded.
+struct QueryBody {
+  QueryRequest request;  // take, start, end, k, spaces, filters, mirror
+  std::string bvh;       // an uploaded clip (request.take is then empty)
+  std::string name = "upload.bvh";  // the upload's name in messages
+  bool return_clip = false;         // add the clip's motion for a player
+};
+
+// The body as JSON: {"take": id or "session/name" | "bvh": "HIERARCHY...",
+// "start_s", "end_s", "k", "space": "latent"|"codes"|"both", "mirror",
+// "session", "label", "exclude_take", "name", "return_clip"}. Unknown
+// fields are an error that lists the known ones.
+Result<QueryBody> ParseQueryJson(const nlohmann::json& body,
+                                 const QueryLimits& limits);
+// A raw BVH body: the same fields (but take and bvh) as URL parameters.
+Result<QueryBody> ParseQueryParams(
+    const std::multimap<std::string, std::string>& params, std::string bvh,
+    const QueryLimits& limits);
+
+}  // namespace mocapdb::server

@@ -1,0 +1,1041 @@
+#include "query/server/server.h"
+
+#include <arpa/inet.h>
+#include <httplib.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstring>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "engine/motion/analysis.h"
+#include "engine/motion/bvh_reader.h"
+#include "engine/motion/bvh_writer.h"
+#include "engine/motion/motion_ops.h"
+#include "query/api_json.h"
+#include "query/browse.h"
+#include "query/player.h"
+#include "query/server/metrics.h"
+#include "query/server/task_queue.h"
+#include "query/web_assets.h"
+
+namespace mocapdb::server {
+
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+bool IsLoopbackHost(const std::string& host) {
+  if (host == "localhost") return true;
+  in_addr v4{};
+  if (inet_pton(AF_INET, host.c_str(), &v4) == 1) {
+    return (ntohl(v4.s_addr) >> 24) == 127;
+  }
+  std::string h = host;
+  if (h.size() > 2 && h.front() == '[' && h.back() == ']')
+    h = h.substr(1, h.size() - 2);
+  in6_addr v6{};
+  if (inet_pton(AF_INET6, h.c_str(), &v6) == 1) {
+    return IN6_IS_ADDR_LOOPBACK(&v6);
+  }
+  return false;
+}
+
+Status CheckExposure(const ServerOptions& o) {
+  if (IsLoopbackHost(o.host) || !o.token.empty() || o.insecure)
+    return Status::Ok();
+  return InvalidArgument(
+      "--host " + o.host +
+      " is reachable from other machines: give --token TOKEN (clients then "
+      "send 'Authorization: Bearer TOKEN'), or --insecure to serve the "
+      "library to anyone who can reach it");
+}
+
+namespace {
+
+thread_local Clock::time_point t_started{};
+
+std::string Dump(const json& j) {
+  return j.dump(-1, ' ', false, json::error_handler_t::replace);
+}
+
+void SetJson(httplib::Response& res, int status, const json& j) {
+  res.status = status;
+  res.set_content(Dump(j), "application/json");
+}
+
+void SetError(httplib::Response& res, int status, const std::string& code,
+              const std::string& message) {
+  SetJson(res, status, {{"error", {{"code", code}, {"message", message}}}});
+}
+
+// The HTTP status and error code for a Status from the engine or library.
+// Input errors are 4xx; a 500 means a fault on the server's side.
+std::pair<int, std::string> HttpError(const Status& s) {
+  switch (s.code()) {
+    case StatusCode::kInvalidArgument:
+      return {400, "invalid_argument"};
+    case StatusCode::kParseError:
+      return {400, "parse_error"};
+    case StatusCode::kUnsupported:
+      return {400, "unsupported"};
+    case StatusCode::kNotFound:
+      return {404, "not_found"};
+    default:
+      return {500, "internal"};
+  }
+}
+
+void SetStatusError(httplib::Response& res, const Status& s) {
+  const auto [status, code] = HttpError(s);
+  SetError(res, status, code, s.message());
+}
+
+std::vector<std::string> Split(const std::string& path) {
+  std::vector<std::string> out;
+  std::size_t at = 1;  // after the leading '/'
+  while (at <= path.size()) {
+    const std::size_t next = path.find('/', at);
+    out.push_back(path.substr(at, next == std::string::npos ? std::string::npos
+                                                            : next - at));
+    if (next == std::string::npos) break;
+    at = next + 1;
+  }
+  return out;
+}
+
+// The route pattern a path belongs to, for metrics and method checks.
+std::string RouteOf(const std::string& path) {
+  const std::vector<std::string> s = Split(path);
+  if (s.empty() || s[0] != "v1") {
+    return FindWebAsset(path == "/" ? "index.html" : path.substr(1)) != nullptr
+               ? "/ (ui)"
+               : "other";
+  }
+  if (s.size() == 2) {
+    for (const char* r : {"health", "ready", "metrics", "sessions", "takes",
+                          "query"}) {
+      if (s[1] == r) return "/v1/" + s[1];
+    }
+  }
+  if (s.size() >= 3 && s[1] == "takes") {
+    if (s.size() == 3) return "/v1/takes/{id}";
+    if (s.size() == 4 && (s[3] == "motion" || s[3] == "keyframes" ||
+                          s[3] == "export.bvh")) {
+      return "/v1/takes/{id}/" + s[3];
+    }
+  }
+  return "other";
+}
+
+// Constant-time comparison of a presented token with the configured one.
+bool SameToken(const std::string& a, const std::string& b) {
+  unsigned char diff = a.size() == b.size() ? 0 : 1;
+  const std::size_t n = std::max(a.size(), b.size());
+  for (std::size_t i = 0; i < n; ++i) {
+    const unsigned char x = i < a.size() ? a[i] : 0;
+    const unsigned char y = i < b.size() ? b[i] : 0;
+    diff |= x ^ y;
+  }
+  return diff == 0;
+}
+
+// The media type of a Content-Type header: lowercase, parameters dropped.
+std::string MediaType(const std::string& header) {
+  std::string t = header.substr(0, header.find(';'));
+  t.erase(std::remove_if(t.begin(), t.end(),
+                         [](unsigned char c) { return std::isspace(c); }),
+          t.end());
+  for (char& c : t) c = static_cast<char>(std::tolower(c));
+  return t;
+}
+
+// An upload's name for messages: its last path component, printable ASCII,
+// at most 80 characters.
+std::string SafeName(const std::string& name) {
+  std::string base = name.substr(name.find_last_of("/\\") == std::string::npos
+                                     ? 0
+                                     : name.find_last_of("/\\") + 1);
+  std::string out;
+  for (char c : base) {
+    if (c >= 0x20 && c < 0x7f && out.size() < 80) out += c;
+  }
+  return out.empty() ? "upload.bvh" : out;
+}
+
+std::string FileSafe(std::string s) {
+  for (char& c : s) {
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '-' && c != '_' &&
+        c != '.') {
+      c = '_';
+    }
+  }
+  return s;
+}
+
+// Read-only library connections for request threads (a Library is used by
+// one thread at a time): borrowed per request, opened as needed.
+class LibraryPool {
+ public:
+  explicit LibraryPool(std::string path) : path_(std::move(path)) {}
+  class Lease {
+   public:
+    Lease(LibraryPool* pool, std::unique_ptr<Library> lib)
+        : pool_(pool), lib_(std::move(lib)) {}
+    Lease(Lease&&) = default;
+    ~Lease() {
+      if (lib_) pool_->Return(std::move(lib_));
+    }
+    Library* operator->() const { return lib_.get(); }
+    Library& operator*() const { return *lib_; }
+
+   private:
+    LibraryPool* pool_;
+    std::unique_ptr<Library> lib_;
+  };
+  Result<Lease> Acquire() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (!free_.empty()) {
+        std::unique_ptr<Library> lib = std::move(free_.back());
+        free_.pop_back();
+        return Lease(this, std::move(lib));
+      }
+    }
+    Result<std::unique_ptr<Library>> lib =
+        Library::Open(path_, LibraryMode::kReadOnly);
+    if (!lib.ok()) return lib.status();
+    return Lease(this, std::move(lib).value());
+  }
+
+ private:
+  void Return(std::unique_ptr<Library> lib) {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (free_.size() < 64) free_.push_back(std::move(lib));
+  }
+  std::string path_;
+  std::mutex mu_;
+  std::vector<std::unique_ptr<Library>> free_;
+};
+
+// cpp-httplib's task queue interface over the bounded pool.
+class HttplibQueue : public httplib::TaskQueue {
+ public:
+  HttplibQueue(int workers, int capacity, std::shared_ptr<QueueStats> stats)
+      : queue_(workers, capacity, capacity, std::move(stats)) {}
+  void enqueue(std::function<void()> fn) override {
+    queue_.Enqueue(std::move(fn));
+  }
+  void shutdown() override { queue_.Shutdown(); }
+
+ private:
+  BoundedTaskQueue queue_;
+};
+
+// The URL parameters of a GET route: each known at most once, none unknown.
+Status CheckParams(const httplib::Request& req,
+                   std::initializer_list<const char*> known) {
+  for (const auto& [key, value] : req.params) {
+    bool ok = false;
+    for (const char* k : known) ok = ok || key == k;
+    if (!ok) {
+      std::string list;
+      for (const char* k : known) list += (list.empty() ? "" : ", ") + std::string(k);
+      return InvalidArgument(
+          "unknown parameter '" + (IsValidUtf8(key) ? key : "?") + "'" +
+          (list.empty() ? "; this route takes none"
+                        : "; the parameters are " + list));
+    }
+    if (req.params.count(key) > 1)
+      return InvalidArgument("parameter '" + key + "' is given twice");
+    if (!IsValidUtf8(value))
+      return InvalidArgument("parameter '" + key + "' is not valid UTF-8");
+  }
+  return Status::Ok();
+}
+
+// start= and end= (seconds) of a take's range: [0, duration], start < end.
+struct Range {
+  double start_s = 0, end_s = 0;
+};
+Result<Range> ParseRange(const httplib::Request& req, const TakeInfo& take) {
+  const double duration = take.num_frames / take.fps;
+  Range r{0, duration};
+  if (req.has_param("start")) {
+    Result<double> v = ParseNumber(req.get_param_value("start"), "start", 0,
+                                   duration);
+    if (!v.ok()) return v.status();
+    r.start_s = *v;
+  }
+  if (req.has_param("end")) {
+    Result<double> v =
+        ParseNumber(req.get_param_value("end"), "end", 0, duration);
+    if (!v.ok()) return v.status();
+    r.end_s = *v;
+  }
+  if (r.end_s <= r.start_s) {
+    char m[160];
+    std::snprintf(m, sizeof m,
+                  "end (%g s) must be after start (%g s); the take is %g s",
+                  r.end_s, r.start_s, duration);
+    return InvalidArgument(m);
+  }
+  return r;
+}
+
+// The take's frames in [start, end), at the take's own rate.
+Result<Motion> TrimToRange(const Motion& m, const Range& r) {
+  const int begin = std::clamp(static_cast<int>(std::lround(r.start_s * m.fps)),
+                               0, m.num_frames - 1);
+  const int end = std::clamp(static_cast<int>(std::lround(r.end_s * m.fps)),
+                             begin + 1, m.num_frames);
+  if (begin == 0 && end == m.num_frames) return m;
+  return TrimFrames(m, begin, end);
+}
+
+}  // namespace
+
+struct Server::Impl {
+  ServerOptions options;
+  std::unique_ptr<SnapshotKeeper> keeper;
+  std::unique_ptr<LibraryPool> pool;
+  httplib::Server http;
+  Metrics metrics;
+  std::shared_ptr<QueueStats> queue_stats = std::make_shared<QueueStats>();
+  int port = 0;
+  int threads = 0;
+  Clock::time_point started = Clock::now();
+  std::thread listener, poller;
+  std::atomic<bool> stopping{false}, loaded{false};
+  mutable std::mutex wait_mu;
+  mutable std::condition_variable wait_cv;
+
+  // ---- plumbing -------------------------------------------------------------
+  void Install();
+  void Dispatch(const httplib::Request& req, httplib::Response& res);
+  void Api(const std::vector<std::string>& seg, const httplib::Request& req,
+           httplib::Response& res);
+  void PollLoop();
+
+  // ---- routes ---------------------------------------------------------------
+  void Health(httplib::Response& res);
+  void Ready(httplib::Response& res);
+  void MetricsText(httplib::Response& res);
+  void Sessions(const httplib::Request& req, httplib::Response& res);
+  void Takes(const httplib::Request& req, httplib::Response& res);
+  void Take(const std::string& id, const httplib::Request& req,
+            httplib::Response& res);
+  void MotionRoute(const std::string& id, const httplib::Request& req,
+                   httplib::Response& res);
+  void Keyframes(const std::string& id, const httplib::Request& req,
+                 httplib::Response& res);
+  void Export(const std::string& id, const httplib::Request& req,
+              httplib::Response& res);
+  void Query(const httplib::Request& req, httplib::Response& res);
+
+  // The take of a path's {id} in the snapshot, or an error response.
+  const TakeInfo* TakeOrError(const Snapshot& snap, const std::string& id,
+                              httplib::Response& res);
+};
+
+void Server::Impl::Install() {
+  http.new_task_queue = [this] {
+    return new HttplibQueue(threads, options.queue > 0 ? options.queue
+                                                       : 4 * threads,
+                            queue_stats);
+  };
+  http.set_read_timeout(options.read_timeout_s, 0);
+  http.set_write_timeout(options.write_timeout_s, 0);
+  http.set_keep_alive_timeout(options.keep_alive_timeout_s);
+  http.set_keep_alive_max_count(static_cast<std::size_t>(
+      std::max(1, options.keep_alive_max)));
+  http.set_payload_max_length(options.max_body_bytes);
+  http.set_tcp_nodelay(true);
+  http.set_pre_routing_handler(
+      [this](const httplib::Request& req, httplib::Response& res) {
+        t_started = Clock::now();
+        if (BoundedTaskQueue::InShedLane()) {
+          res.set_header("Connection", "close");
+          res.set_header("Retry-After", "1");
+          SetError(res, 503, "busy",
+                   "the server has more connections than it serves at once; "
+                   "retry shortly");
+          return httplib::Server::HandlerResponse::Handled;
+        }
+        if (!options.token.empty() && req.path.rfind("/v1/", 0) == 0 &&
+            req.path != "/v1/health") {
+          const std::string auth = req.get_header_value("Authorization");
+          if (auth.rfind("Bearer ", 0) != 0 ||
+              !SameToken(auth.substr(7), options.token)) {
+            res.set_header("WWW-Authenticate", "Bearer");
+            SetError(res, 401, "unauthorized",
+                     auth.empty() ? "this server needs a token: send "
+                                    "'Authorization: Bearer TOKEN'"
+                                  : "the token is not this server's");
+            return httplib::Server::HandlerResponse::Handled;
+          }
+        }
+        return httplib::Server::HandlerResponse::Unhandled;
+      });
+  const auto handler = [this](const httplib::Request& req,
+                              httplib::Response& res) { Dispatch(req, res); };
+  http.Get(".*", handler);
+  http.Post(".*", handler);
+  http.Put(".*", handler);
+  http.Patch(".*", handler);
+  http.Delete(".*", handler);
+  // Errors cpp-httplib answers itself (413, a malformed request line, an
+  // unknown method) get the API's error shape too.
+  http.set_error_handler(httplib::Server::HandlerWithResponse(
+      [](const httplib::Request&, httplib::Response& res) {
+    if (!res.body.empty()) return httplib::Server::HandlerResponse::Unhandled;
+    switch (res.status) {
+      case 413:
+        SetError(res, 413, "too_large",
+                 "the request body is larger than this server accepts "
+                 "(--max-body-mb)");
+        break;
+      case 404:
+        SetError(res, 404, "not_found", "no such route");
+        break;
+      case 405:
+        SetError(res, 405, "method_not_allowed", "no such method here");
+        break;
+      default:
+        SetError(res, res.status, "bad_request",
+                 "the request could not be read (HTTP " +
+                     std::to_string(res.status) + ")");
+    }
+    return httplib::Server::HandlerResponse::Handled;
+  }));
+  http.set_exception_handler(
+      [](const httplib::Request&, httplib::Response& res, std::exception_ptr) {
+        SetError(res, 500, "internal", "the server failed on this request");
+      });
+  http.set_logger([this](const httplib::Request& req,
+                         const httplib::Response& res) {
+    const double s =
+        t_started == Clock::time_point{}
+            ? 0
+            : std::chrono::duration<double>(Clock::now() - t_started).count();
+    t_started = {};
+    metrics.Record(RouteOf(req.path), req.method.size() <= 8 ? req.method : "?",
+                   res.status, s);
+  });
+}
+
+void Server::Impl::Dispatch(const httplib::Request& req,
+                            httplib::Response& res) {
+  res.set_header("X-Content-Type-Options", "nosniff");
+  res.set_header("Referrer-Policy", "no-referrer");
+  if (!IsValidUtf8(req.path)) {
+    SetError(res, 400, "bad_request", "the path is not valid UTF-8");
+    return;
+  }
+  const std::vector<std::string> seg = Split(req.path);
+  if (!seg.empty() && seg[0] == "v1") {
+    res.set_header("Cache-Control", "no-store");
+    Api(seg, req, res);
+    return;
+  }
+  // The UI: only the compiled-in files, by exact name.
+  const WebAsset* asset =
+      FindWebAsset(req.path == "/" ? "index.html" : req.path.substr(1));
+  if (asset == nullptr) {
+    SetError(res, 404, "not_found",
+             "no such page; the UI is at / and the API under /v1");
+    return;
+  }
+  if (req.method != "GET" && req.method != "HEAD") {
+    res.set_header("Allow", "GET");
+    SetError(res, 405, "method_not_allowed", "the UI's files are GET only");
+    return;
+  }
+  res.set_header("Cache-Control", "no-cache");
+  res.set_header("Content-Security-Policy",
+                 "default-src 'self'; img-src 'self' data: blob:; "
+                 "style-src 'self'; script-src 'self'; connect-src 'self'; "
+                 "frame-ancestors 'none'");
+  res.set_content(std::string(asset->body), asset->content_type);
+}
+
+void Server::Impl::Api(const std::vector<std::string>& seg,
+                       const httplib::Request& req, httplib::Response& res) {
+  const std::string route = RouteOf(req.path);
+  if (route == "other") {
+    SetError(res, 404, "not_found",
+             "no route " + req.path.substr(0, 200) +
+                 "; see GET /v1/health, /v1/ready, /v1/metrics, "
+                 "/v1/sessions, /v1/takes, /v1/takes/{id}[/motion|/keyframes|"
+                 "/export.bvh] and POST /v1/query");
+    return;
+  }
+  const bool post = route == "/v1/query";
+  if (req.method != (post ? "POST" : "GET") &&
+      !(req.method == "HEAD" && !post)) {
+    res.set_header("Allow", post ? "POST" : "GET");
+    SetError(res, 405, "method_not_allowed",
+             route + " takes " + (post ? "POST" : "GET") + ", not " +
+                 req.method);
+    return;
+  }
+  if (!post) {
+    if (route == "/v1/health") return Health(res);
+    if (route == "/v1/ready") return Ready(res);
+    if (route == "/v1/metrics") return MetricsText(res);
+    if (route == "/v1/sessions") return Sessions(req, res);
+    if (route == "/v1/takes") return Takes(req, res);
+    if (route == "/v1/takes/{id}") return Take(seg[2], req, res);
+    if (route == "/v1/takes/{id}/motion") return MotionRoute(seg[2], req, res);
+    if (route == "/v1/takes/{id}/keyframes") return Keyframes(seg[2], req, res);
+    if (route == "/v1/takes/{id}/export.bvh") return Export(seg[2], req, res);
+  }
+  return Query(req, res);
+}
+
+// ---- routes -------------------------------------------------------------------
+
+void Server::Impl::Health(httplib::Response& res) {
+  SetJson(res, 200,
+          {{"status", "ok"},
+           {"uptime_s", std::chrono::duration<double>(Clock::now() - started)
+                            .count()}});
+}
+
+void Server::Impl::Ready(httplib::Response& res) {
+  const std::shared_ptr<const Snapshot> snap = keeper->Current();
+  json j = {{"ready", snap->engine != nullptr},
+            {"generation", snap->generation},
+            {"sessions", snap->sessions.size()},
+            {"takes", snap->takes.size()},
+            {"windows", snap->windows}};
+  if (snap->engine != nullptr) {
+    j["model"] = snap->engine->model_id();
+    j["engine_open_ms"] = snap->engine_open_ms;
+    SetJson(res, 200, j);
+    return;
+  }
+  j["error"] = {{"code", "not_ready"}, {"message", snap->not_ready}};
+  SetJson(res, 503, j);
+}
+
+void Server::Impl::MetricsText(httplib::Response& res) {
+  const std::shared_ptr<const Snapshot> snap = keeper->Current();
+  const KeeperStats& ks = keeper->stats();
+  std::vector<Metrics::Gauge> g = {
+      {"mocapdb_ready", "1 when the model and indexes are loaded.",
+       snap->engine != nullptr ? 1.0 : 0.0},
+      {"mocapdb_uptime_seconds", "Seconds since the server started.",
+       std::chrono::duration<double>(Clock::now() - started).count()},
+      {"mocapdb_library_sessions", "Sessions in the served snapshot.",
+       static_cast<double>(snap->sessions.size())},
+      {"mocapdb_library_takes", "Takes in the served snapshot.",
+       static_cast<double>(snap->takes.size())},
+      {"mocapdb_library_windows", "Windows in the search indexes.",
+       static_cast<double>(snap->windows)},
+      {"mocapdb_library_generation", "Snapshots built since start.",
+       static_cast<double>(snap->generation)},
+      {"mocapdb_library_reloads_total", "Snapshot swaps since start.",
+       static_cast<double>(ks.reloads.load())},
+      {"mocapdb_library_engine_opens_total",
+       "Model and index loads since start.",
+       static_cast<double>(ks.engine_opens.load())},
+      {"mocapdb_library_reload_failures_total",
+       "Reloads that failed (the old snapshot was kept).",
+       static_cast<double>(ks.failures.load())},
+      {"mocapdb_library_last_reload_ms", "Duration of the last reload.",
+       ks.last_reload_ms.load()},
+      {"mocapdb_http_connections_queued",
+       "Connections waiting for a worker.",
+       static_cast<double>(queue_stats->queued.load())},
+      {"mocapdb_http_connections_active", "Connections being served.",
+       static_cast<double>(queue_stats->running.load())},
+      {"mocapdb_http_connections_shed_total",
+       "Connections answered 503 because the backlog was full.",
+       static_cast<double>(queue_stats->shed.load())},
+      {"mocapdb_http_workers", "Connection worker threads.",
+       static_cast<double>(threads)},
+  };
+  res.status = 200;
+  res.set_content(metrics.Render(g), "text/plain; version=0.0.4");
+}
+
+void Server::Impl::Sessions(const httplib::Request& req,
+                            httplib::Response& res) {
+  if (Status s = CheckParams(req, {}); !s.ok()) return SetStatusError(res, s);
+  const std::shared_ptr<const Snapshot> snap = keeper->Current();
+  json sessions = json::array();
+  for (const SessionInfo& s : snap->sessions) {
+    sessions.push_back({{"id", s.id},
+                        {"name", s.name},
+                        {"subject", s.subject},
+                        {"capture_date", s.capture_date},
+                        {"notes", s.notes},
+                        {"takes", s.takes},
+                        {"frames", s.frames},
+                        {"seconds", s.seconds}});
+  }
+  json skeletons = json::array();
+  for (const SkeletonFacet& f : snap->skeletons)
+    skeletons.push_back(
+        {{"id", f.id}, {"joints", f.joints}, {"takes", f.takes}});
+  json labels = json::object();
+  for (const auto& [key, values] : snap->labels) labels[key] = values;
+  SetJson(res, 200,
+          {{"sessions", sessions},
+           {"skeletons", skeletons},
+           {"labels", labels},
+           {"takes", snap->takes.size()},
+           {"generation", snap->generation}});
+}
+
+void Server::Impl::Takes(const httplib::Request& req, httplib::Response& res) {
+  if (Status s = CheckParams(req, {"session", "label", "q", "skeleton",
+                                   "min_s", "max_s", "limit", "cursor"});
+      !s.ok()) {
+    return SetStatusError(res, s);
+  }
+  const std::shared_ptr<const Snapshot> snap = keeper->Current();
+  const std::string session = req.get_param_value("session");
+  const std::string label = req.get_param_value("label");
+  std::string q = req.get_param_value("q");
+  for (char& c : q) c = static_cast<char>(std::tolower(c));
+  std::optional<std::int64_t> skeleton;
+  double min_s = 0, max_s = 1e12;
+  std::int64_t limit = 50, after = 0;
+  for (const std::string* text :
+       std::initializer_list<const std::string*>{&session, &label, &q}) {
+    if (text->size() > options.limits.max_text) {
+      return SetError(res, 400, "invalid_argument",
+                      "a filter is longer than " +
+                          std::to_string(options.limits.max_text) + " bytes");
+    }
+  }
+  if (req.has_param("skeleton")) {
+    Result<std::int64_t> v = ParseId(req.get_param_value("skeleton"), "skeleton");
+    if (!v.ok()) return SetStatusError(res, v.status());
+    skeleton = *v;
+  }
+  if (req.has_param("min_s")) {
+    Result<double> v = ParseNumber(req.get_param_value("min_s"), "min_s", 0, 1e9);
+    if (!v.ok()) return SetStatusError(res, v.status());
+    min_s = *v;
+  }
+  if (req.has_param("max_s")) {
+    Result<double> v = ParseNumber(req.get_param_value("max_s"), "max_s", 0, 1e9);
+    if (!v.ok()) return SetStatusError(res, v.status());
+    max_s = *v;
+  }
+  if (req.has_param("limit")) {
+    Result<std::int64_t> v =
+        ParseInteger(req.get_param_value("limit"), "limit", 1, 500);
+    if (!v.ok()) return SetStatusError(res, v.status());
+    limit = *v;
+  }
+  if (req.has_param("cursor")) {
+    // The cursor is the last id of the previous page: takes are listed in
+    // id order, and new takes get larger ids, so pages never repeat or skip
+    // a take while others are ingested.
+    Result<std::int64_t> v = ParseId(req.get_param_value("cursor"), "cursor");
+    if (!v.ok()) return SetStatusError(res, v.status());
+    after = *v;
+  }
+  const std::size_t eq = label.find('=');
+  const auto matches = [&](const TakeInfo& t) {
+    if (!session.empty() && t.session != session) return false;
+    if (skeleton && t.skeleton_id != *skeleton) return false;
+    if (t.duration_s() < min_s || t.duration_s() > max_s) return false;
+    if (!label.empty()) {
+      bool any = false;
+      for (const Label& l : t.labels) {
+        any = any || (eq == std::string::npos
+                          ? l.value == label
+                          : l.key == label.substr(0, eq) &&
+                                l.value == label.substr(eq + 1));
+      }
+      if (!any) return false;
+    }
+    if (!q.empty()) {
+      std::string name = t.session + "/" + t.name;
+      for (char& c : name) c = static_cast<char>(std::tolower(c));
+      if (name.find(q) == std::string::npos) return false;
+    }
+    return true;
+  };
+  json takes = json::array();
+  std::int64_t total = 0, last = 0;
+  bool more = false;
+  for (const TakeInfo& t : snap->takes) {
+    if (!matches(t)) continue;
+    ++total;
+    if (t.id <= after) continue;
+    if (static_cast<std::int64_t>(takes.size()) < limit) {
+      takes.push_back(TakeJson(t));
+      last = t.id;
+    } else {
+      more = true;
+    }
+  }
+  SetJson(res, 200,
+          {{"takes", takes},
+           {"total", total},
+           {"next_cursor", more ? json(std::to_string(last)) : json(nullptr)},
+           {"generation", snap->generation}});
+}
+
+const TakeInfo* Server::Impl::TakeOrError(const Snapshot& snap,
+                                          const std::string& id,
+                                          httplib::Response& res) {
+  Result<std::int64_t> v = ParseId(id, "the take id in the path");
+  if (!v.ok()) {
+    SetStatusError(res, v.status());
+    return nullptr;
+  }
+  const TakeInfo* t = snap.FindTake(*v);
+  if (t == nullptr) {
+    SetError(res, 404, "not_found",
+             "no take with id " + std::to_string(*v) + " in the library");
+  }
+  return t;
+}
+
+void Server::Impl::Take(const std::string& id, const httplib::Request& req,
+                        httplib::Response& res) {
+  if (Status s = CheckParams(req, {}); !s.ok()) return SetStatusError(res, s);
+  const std::shared_ptr<const Snapshot> snap = keeper->Current();
+  const TakeInfo* t = TakeOrError(*snap, id, res);
+  if (t == nullptr) return;
+  Result<LibraryPool::Lease> lib = pool->Acquire();
+  if (!lib.ok()) return SetStatusError(res, lib.status());
+  Result<Skeleton> sk = (*lib)->LoadSkeleton(t->skeleton_id);
+  if (!sk.ok()) return SetStatusError(res, sk.status());
+  json j = TakeJson(*t);
+  j["ingested_at"] = t->ingested_at;
+  j["source_bytes"] = t->source_bytes;
+  j["skeleton"] = PlayerSkeletonJson(MakePlayerSkeleton(*sk));
+  j["skeleton"]["joints"] = sk->num_joints();
+  j["keyframes"] = snap->active_model && snap->encoded.count(t->id) > 0;
+  j["active_model"] =
+      snap->active_model ? json(*snap->active_model) : json(nullptr);
+  SetJson(res, 200, j);
+}
+
+void Server::Impl::MotionRoute(const std::string& id,
+                               const httplib::Request& req,
+                               httplib::Response& res) {
+  if (Status s = CheckParams(req, {"start", "end", "fps", "format"}); !s.ok())
+    return SetStatusError(res, s);
+  const std::shared_ptr<const Snapshot> snap = keeper->Current();
+  const TakeInfo* t = TakeOrError(*snap, id, res);
+  if (t == nullptr) return;
+  Result<Range> range = ParseRange(req, *t);
+  if (!range.ok()) return SetStatusError(res, range.status());
+  double fps = t->fps;
+  if (req.has_param("fps")) {
+    Result<double> v =
+        ParseNumber(req.get_param_value("fps"), "fps", 1, options.max_motion_fps);
+    if (!v.ok()) return SetStatusError(res, v.status());
+    fps = *v;
+  }
+  const std::string format =
+      req.has_param("format") ? req.get_param_value("format") : "json";
+  if (format != "json" && format != "f32") {
+    return SetError(res, 400, "invalid_argument",
+                    "format must be json or f32 (little-endian float32 "
+                    "[frame][point][xyz])");
+  }
+  // Checked before any work at 3 values a joint; again once the points
+  // (joints and end sites) are known.
+  const double frames_out = (range->end_s - range->start_s) * fps + 1;
+  if (frames_out * 3 > static_cast<double>(options.max_motion_values)) {
+    return SetError(res, 400, "invalid_argument",
+                    "that range at that fps is more motion than one reply "
+                    "holds: ask for a lower fps or a shorter range");
+  }
+  Result<LibraryPool::Lease> lib = pool->Acquire();
+  if (!lib.ok()) return SetStatusError(res, lib.status());
+  Result<Motion> whole = (*lib)->LoadMotion(t->id);
+  if (!whole.ok()) return SetStatusError(res, whole.status());
+  const UpAxis up = DetectUpAxis(*whole);
+  Result<Motion> part = TrimToRange(*whole, *range);
+  if (!part.ok()) return SetStatusError(res, part.status());
+  if (std::abs(fps - part->fps) > 1e-9) {
+    Result<Motion> r = Resample(*part, fps);
+    if (!r.ok()) return SetStatusError(res, r.status());
+    part = std::move(r);
+  }
+  const PlayerMotion pm = MakePlayerMotion(*part, up.up);
+  if (pm.xyz.size() > options.max_motion_values) {
+    return SetError(res, 400, "invalid_argument",
+                    "that range at that fps is more motion than one reply "
+                    "holds: ask for a lower fps or a shorter range");
+  }
+  const int start_frame = static_cast<int>(std::lround(range->start_s * fps));
+  if (format == "f32") {
+    std::string body(pm.xyz.size() * sizeof(float), '\0');
+    std::memcpy(body.data(), pm.xyz.data(), body.size());  // x86: little-endian
+    res.set_header("X-Mocapdb-Frames", std::to_string(pm.num_frames));
+    res.set_header("X-Mocapdb-Points", std::to_string(pm.points));
+    res.set_header("X-Mocapdb-Fps", std::to_string(pm.fps));
+    res.set_header("X-Mocapdb-Start-Frame", std::to_string(start_frame));
+    res.status = 200;
+    res.set_content(std::move(body), "application/octet-stream");
+    return;
+  }
+  SetJson(res, 200,
+          PlayerMotionJson(t->id, MakePlayerSkeleton(part->skeleton), pm,
+                           start_frame));
+}
+
+void Server::Impl::Keyframes(const std::string& id, const httplib::Request& req,
+                             httplib::Response& res) {
+  if (Status s = CheckParams(req, {}); !s.ok()) return SetStatusError(res, s);
+  const std::shared_ptr<const Snapshot> snap = keeper->Current();
+  const TakeInfo* t = TakeOrError(*snap, id, res);
+  if (t == nullptr) return;
+  if (!snap->active_model) {
+    return SetError(res, 404, "not_found",
+                    "the library has no active model, so take " +
+                        std::to_string(t->id) + " has no key-frames");
+  }
+  const std::string key = "keyframes/" + std::to_string(t->id) + "/" +
+                          std::to_string(*snap->active_model);
+  if (std::shared_ptr<const std::string> hit = snap->Cached(key)) {
+    res.status = 200;
+    res.set_content(*hit, "application/json");
+    return;
+  }
+  Result<LibraryPool::Lease> lib = pool->Acquire();
+  if (!lib.ok()) return SetStatusError(res, lib.status());
+  Result<TakeSummary> s =
+      SummarizeTake(**lib, std::to_string(t->id), snap->active_model);
+  if (!s.ok()) return SetStatusError(res, s.status());
+  auto body = std::make_shared<const std::string>(Dump(KeyframesPlayerJson(*s)));
+  snap->Cache(key, body);
+  res.status = 200;
+  res.set_content(*body, "application/json");
+}
+
+void Server::Impl::Export(const std::string& id, const httplib::Request& req,
+                          httplib::Response& res) {
+  if (Status s = CheckParams(req, {"start", "end"}); !s.ok())
+    return SetStatusError(res, s);
+  const std::shared_ptr<const Snapshot> snap = keeper->Current();
+  const TakeInfo* t = TakeOrError(*snap, id, res);
+  if (t == nullptr) return;
+  Result<Range> range = ParseRange(req, *t);
+  if (!range.ok()) return SetStatusError(res, range.status());
+  Result<LibraryPool::Lease> lib = pool->Acquire();
+  if (!lib.ok()) return SetStatusError(res, lib.status());
+  Result<Motion> whole = (*lib)->LoadMotion(t->id);
+  if (!whole.ok()) return SetStatusError(res, whole.status());
+  Result<Motion> part = TrimToRange(*whole, *range);
+  if (!part.ok()) return SetStatusError(res, part.status());
+  char span[64];
+  std::snprintf(span, sizeof span, "_%.2f-%.2f", range->start_s, range->end_s);
+  res.set_header("Content-Disposition",
+                 "attachment; filename=\"" + FileSafe(t->session) + "_" +
+                     FileSafe(t->name) + span + ".bvh\"");
+  res.status = 200;
+  res.set_content(WriteBvh(*part), "application/octet-stream");
+}
+
+void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
+  const auto t0 = Clock::now();
+  const std::shared_ptr<const Snapshot> snap = keeper->Current();
+  auto refuse = [&](int status, const std::string& code,
+                    const std::string& message) {
+    metrics.CountQuery(false);
+    SetError(res, status, code, message);
+  };
+  if (snap->engine == nullptr) {
+    res.set_header("Retry-After", "1");
+    return refuse(503, "not_ready", snap->not_ready);
+  }
+  const std::string type = MediaType(req.get_header_value("Content-Type"));
+  Result<QueryBody> body = InvalidArgument("no body");
+  if (type == "application/json") {
+    if (!req.params.empty()) {
+      return refuse(400, "invalid_argument",
+                    "with a JSON body, give every field in the body, not as "
+                    "URL parameters");
+    }
+    json j;
+    try {
+      j = json::parse(req.body);
+    } catch (const json::parse_error& e) {
+      return refuse(400, "bad_json",
+                    std::string("the body is not valid JSON: ") + e.what());
+    }
+    body = ParseQueryJson(j, options.limits);
+  } else if (type == "application/x-bvh" || type == "text/plain" ||
+             type == "application/octet-stream") {
+    body = ParseQueryParams(req.params, req.body, options.limits);
+    if (!body.ok() && req.body.empty()) {
+      return refuse(400, "invalid_argument", "the BVH body is empty");
+    }
+  } else {
+    return refuse(415, "unsupported_media_type",
+                  "POST /v1/query takes Content-Type application/json "
+                  "({\"take\": ID, \"start_s\": S, \"end_s\": E, ...}) or "
+                  "application/x-bvh (a BVH file as the body); got '" +
+                      (IsValidUtf8(type) ? type.substr(0, 80) : "?") + "'");
+  }
+  if (!body.ok()) {
+    return refuse(400, "invalid_argument", body.status().message());
+  }
+  QueryRequest rq = body->request;
+  Motion clip;
+  const std::string name = SafeName(body->name);
+  if (!body->bvh.empty()) {
+    Result<Motion> m = ParseBvh(body->bvh, name);
+    if (!m.ok()) {
+      return refuse(400, "bad_bvh", m.status().message());
+    }
+    clip = std::move(*m);
+    rq.clip = &clip;
+    rq.take.clear();
+  }
+  // Never from a request: files on the server.
+  rq.clip_path.clear();
+  rq.export_dir.clear();
+  Result<QueryResult> r = snap->engine->Run(rq);
+  if (!r.ok()) {
+    const Status& s = r.status();
+    if (s.code() == StatusCode::kNotFound) {
+      return refuse(400, "unknown_take", s.message());
+    }
+    const auto [status, code] = HttpError(s);
+    return refuse(status, code, s.message());
+  }
+  metrics.CountQuery(true);
+  json j = QueryResultJson(*r);
+  j["model"] = snap->engine->model_id();
+  j["timings_ms"]["engine_open"] = snap->engine_open_ms;
+  j["library"] = {{"generation", snap->generation},
+                  {"takes", snap->takes.size()},
+                  {"windows", snap->windows}};
+  if (body->return_clip) {
+    // The clip as the player draws it: the queried range, at most 30 fps.
+    Motion shown;
+    if (rq.clip != nullptr) {
+      shown = clip;
+    } else {
+      Result<LibraryPool::Lease> lib = pool->Acquire();
+      if (!lib.ok()) return SetStatusError(res, lib.status());
+      Result<TakeInfo> t = (*lib)->FindTake(rq.take);
+      if (!t.ok()) return SetStatusError(res, t.status());
+      Result<Motion> m = (*lib)->LoadMotion(t->id);
+      if (!m.ok()) return SetStatusError(res, m.status());
+      shown = std::move(*m);
+    }
+    const UpAxis up = DetectUpAxis(shown);
+    Range range{rq.start ? rq.start->Seconds(shown.fps) : 0,
+                rq.end ? rq.end->Seconds(shown.fps)
+                       : shown.num_frames / shown.fps};
+    Result<Motion> part = TrimToRange(shown, range);
+    if (part.ok() && part->fps > 30) part = Resample(*part, 30);
+    if (part.ok()) {
+      j["clip"] = PlayerMotionJson(0, MakePlayerSkeleton(part->skeleton),
+                                   MakePlayerMotion(*part, up.up), 0);
+      j["clip"]["start_s"] = range.start_s;
+      j["clip"]["name"] = rq.clip != nullptr ? name : rq.take;
+    }
+  }
+  j["timings_ms"]["server"] =
+      std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+  SetJson(res, 200, j);
+}
+
+// ---- lifetime -------------------------------------------------------------------
+
+void Server::Impl::PollLoop() {
+  // Listings first (the library pages work at once), then the model.
+  keeper->Refresh(true, false);
+  keeper->Refresh(true, true);
+  loaded = true;
+  wait_cv.notify_all();
+  while (!stopping) {
+    {
+      std::unique_lock<std::mutex> lock(wait_mu);
+      wait_cv.wait_for(lock, std::chrono::duration<double>(options.poll_s),
+                       [&] { return stopping.load(); });
+    }
+    if (stopping) break;
+    keeper->Refresh();
+  }
+}
+
+Server::Server(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Server::~Server() { Stop(); }
+
+Result<std::unique_ptr<Server>> Server::Create(const ServerOptions& options) {
+  if (Status s = CheckExposure(options); !s.ok()) return s;
+  if (options.port < 0 || options.port > 65535)
+    return InvalidArgument("--port must be from 0 to 65535");
+  auto impl = std::make_unique<Impl>();
+  impl->options = options;
+  impl->threads =
+      options.threads > 0
+          ? options.threads
+          : std::max(4, 2 * static_cast<int>(std::thread::hardware_concurrency()));
+  Result<std::unique_ptr<SnapshotKeeper>> keeper =
+      SnapshotKeeper::Open(options.library_path, options.engine);
+  if (!keeper.ok()) return keeper.status();
+  impl->keeper = std::move(keeper).value();
+  impl->pool = std::make_unique<LibraryPool>(options.library_path);
+  impl->Install();
+  return std::unique_ptr<Server>(new Server(std::move(impl)));
+}
+
+Status Server::Start() {
+  Impl& m = *impl_;
+  if (m.options.port == 0) {
+    m.port = m.http.bind_to_any_port(m.options.host);
+    if (m.port <= 0) {
+      return IoError("could not bind to " + m.options.host +
+                     " on any port: " + std::strerror(errno));
+    }
+  } else {
+    if (!m.http.bind_to_port(m.options.host, m.options.port)) {
+      return IoError("could not bind to " + m.options.host + ":" +
+                     std::to_string(m.options.port) +
+                     " (in use, or not an address of this machine)");
+    }
+    m.port = m.options.port;
+  }
+  m.listener = std::thread([&m] { m.http.listen_after_bind(); });
+  m.poller = std::thread([&m] { m.PollLoop(); });
+  return Status::Ok();
+}
+
+int Server::port() const { return impl_->port; }
+
+bool Server::WaitLoaded(double timeout_s) const {
+  std::unique_lock<std::mutex> lock(impl_->wait_mu);
+  return impl_->wait_cv.wait_for(
+      lock, std::chrono::duration<double>(timeout_s),
+      [&] { return impl_->loaded.load() || impl_->stopping.load(); }) &&
+         impl_->loaded;
+}
+
+Status Server::Refresh() { return impl_->keeper->Refresh(); }
+
+std::shared_ptr<const Snapshot> Server::snapshot() const {
+  return impl_->keeper->Current();
+}
+
+void Server::Stop() {
+  Impl& m = *impl_;
+  if (m.stopping.exchange(true)) return;
+  m.wait_cv.notify_all();
+  m.http.stop();
+  if (m.listener.joinable()) m.listener.join();
+  if (m.poller.joinable()) m.poller.join();
+}
+
+}  // namespace mocapdb::server
