@@ -1,0 +1,246 @@
+// Drives the UI in Debian's headless Chromium over the DevTools protocol
+// (no npm packages: Node's WebSocket, run with --experimental-websocket on
+// Node 20). Opens the library, opens a take, plays it, selects a range on
+// the timeline with the mouse, runs the query, checks that hits render and
+// their previews play, compares a hit, then opens the offline page of
+// `browse --html`. Saves a screenshot at each step into --out. Any page
+// error (uncaught exception, console error, failed load) fails the run.
+//
+//   node --experimental-websocket tests/web/browser_test.mjs \
+//       --url http://127.0.0.1:PORT --out DIR [--offline FILE.html]
+//       [--chromium /usr/bin/chromium] [--take ID]
+import { spawn } from 'node:child_process';
+import { mkdtempSync, mkdirSync, rmSync, writeFileSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { join } from 'node:path';
+
+const args = {};
+for (let i = 2; i < process.argv.length; i += 2) args[process.argv[i].replace(/^--/, '')] = process.argv[i + 1];
+const chromiumPath = args.chromium || '/usr/bin/chromium';
+const out = args.out || 'screenshots';
+mkdirSync(out, { recursive: true });
+const STEP_TIMEOUT_MS = Number(args.timeout || 30000);
+
+function log(...m) { console.log('[browser]', ...m); }
+function fail(message) { throw new Error(message); }
+
+// ---- Chromium and the protocol -------------------------------------------------
+async function launch() {
+  const profile = mkdtempSync(join(tmpdir(), 'mocapdb-chromium-'));
+  const proc = spawn(chromiumPath, [
+    '--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+    '--disable-background-networking', '--disable-component-update', '--disable-sync',
+    '--disable-extensions', '--disable-default-apps', '--mute-audio', '--hide-scrollbars',
+    '--allow-file-access-from-files', '--remote-debugging-port=0',
+    '--user-data-dir=' + profile, 'about:blank',
+  ], { stdio: ['ignore', 'ignore', 'pipe'] });
+  const ws = await new Promise((resolve, reject) => {
+    let err = '';
+    const timer = setTimeout(() => reject(new Error('chromium did not start: ' + err)), 30000);
+    proc.stderr.on('data', (d) => {
+      err += d.toString();
+      const m = err.match(/DevTools listening on (ws:\/\/\S+)/);
+      if (m) { clearTimeout(timer); resolve(m[1]); }
+    });
+    proc.on('exit', (code) => reject(new Error('chromium exited (' + code + '): ' + err)));
+  });
+  return { proc, ws, profile };
+}
+
+class Cdp {
+  constructor(url) {
+    this.ws = new WebSocket(url);
+    this.id = 0;
+    this.pending = new Map();
+    this.handlers = [];
+    this.ws.onmessage = (e) => {
+      const msg = JSON.parse(e.data);
+      if (msg.id && this.pending.has(msg.id)) {
+        const { resolve, reject } = this.pending.get(msg.id);
+        this.pending.delete(msg.id);
+        if (msg.error) reject(new Error(msg.error.message)); else resolve(msg.result);
+      } else if (msg.method) {
+        for (const h of this.handlers) h(msg);
+      }
+    };
+  }
+  open() { return new Promise((resolve, reject) => { this.ws.onopen = resolve; this.ws.onerror = reject; }); }
+  send(method, params, sessionId) {
+    const id = ++this.id;
+    this.ws.send(JSON.stringify({ id, method, params: params || {}, sessionId }));
+    return new Promise((resolve, reject) => this.pending.set(id, { resolve, reject }));
+  }
+  on(fn) { this.handlers.push(fn); }
+}
+
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+async function main() {
+  const browser = await launch();
+  const cdp = new Cdp(browser.ws);
+  await cdp.open();
+  const { targetId } = await cdp.send('Target.createTarget', { url: 'about:blank' });
+  const { sessionId } = await cdp.send('Target.attachToTarget', { targetId, flatten: true });
+  const page = (method, params) => cdp.send(method, params, sessionId);
+  const problems = [];
+  cdp.on((msg) => {
+    if (msg.sessionId !== sessionId) return;
+    if (msg.method === 'Runtime.exceptionThrown') {
+      const d = msg.params.exceptionDetails;
+      problems.push('uncaught: ' + (d.exception && d.exception.description || d.text) + ' at ' + d.url + ':' + d.lineNumber);
+    } else if (msg.method === 'Runtime.consoleAPICalled' && (msg.params.type === 'error' || msg.params.type === 'assert')) {
+      problems.push('console.' + msg.params.type + ': ' + msg.params.args.map((a) => a.value || a.description).join(' '));
+    } else if (msg.method === 'Log.entryAdded' && msg.params.entry.level === 'error') {
+      problems.push('log: ' + msg.params.entry.text + ' ' + (msg.params.entry.url || ''));
+    }
+  });
+  await page('Runtime.enable');
+  await page('Log.enable');
+  await page('Page.enable');
+  await page('Emulation.setDeviceMetricsOverride', { width: 1360, height: 900, deviceScaleFactor: 1, mobile: false });
+
+  const evaluate = async (expression) => {
+    const r = await page('Runtime.evaluate', { expression, returnByValue: true, awaitPromise: true });
+    if (r.exceptionDetails) fail('evaluate failed: ' + expression + ': ' + r.exceptionDetails.text);
+    return r.result.value;
+  };
+  const waitFor = async (what, expression, timeout) => {
+    const deadline = Date.now() + (timeout || STEP_TIMEOUT_MS);
+    for (;;) {
+      const v = await evaluate(expression).catch(() => false);
+      if (v) return v;
+      if (Date.now() > deadline) {
+        const st = await evaluate('JSON.stringify(window.mocapdbState || null)').catch(() => '?');
+        fail('timed out waiting for ' + what + ' (state ' + String(st).slice(0, 600) + ')');
+      }
+      if (problems.length) fail('page errors while waiting for ' + what + ':\n  ' + problems.join('\n  '));
+      await sleep(100);
+    }
+  };
+  const navigate = async (url) => {
+    await page('Page.navigate', { url });
+    await waitFor('the page to load', 'document.readyState === "complete"');
+  };
+  const screenshot = async (name) => {
+    const metrics = await page('Page.getLayoutMetrics');
+    const h = Math.min(4000, Math.ceil(metrics.cssContentSize.height));
+    const shot = await page('Page.captureScreenshot', {
+      format: 'png', captureBeyondViewport: true,
+      clip: { x: 0, y: 0, width: 1360, height: Math.max(900, h), scale: 1 } });
+    const file = join(out, name + '.png');
+    writeFileSync(file, Buffer.from(shot.data, 'base64'));
+    log('screenshot', file);
+  };
+  const center = async (selector) => {
+    const r = await evaluate(`(() => { const e = document.querySelector(${JSON.stringify(selector)});
+      if (!e) return null; e.scrollIntoView({ block: 'center' }); const b = e.getBoundingClientRect();
+      return { x: b.left + b.width / 2, y: b.top + b.height / 2, w: b.width, left: b.left, top: b.top, h: b.height }; })()`);
+    if (!r) fail('no element ' + selector);
+    return r;
+  };
+  const mouse = (type, x, y, buttons) => page('Input.dispatchMouseEvent',
+    { type, x, y, button: 'left', buttons: buttons === undefined ? 1 : buttons, clickCount: 1 });
+  const click = async (selector) => {
+    const c = await center(selector);
+    await mouse('mouseMoved', c.x, c.y, 0);
+    await mouse('mousePressed', c.x, c.y);
+    await mouse('mouseReleased', c.x, c.y, 0);
+  };
+
+  try {
+    // 1. The library: sessions and takes.
+    await navigate(args.url + '/#/');
+    await waitFor('the takes table', 'document.querySelectorAll("table.takes tbody tr[data-take]").length > 0');
+    await waitFor('the ready status', 'document.querySelector("#status .dot.ok") !== null');
+    const rows = await evaluate('document.querySelectorAll("table.takes tbody tr[data-take]").length');
+    log('library rows', rows);
+    await screenshot('01-library');
+    // The name search narrows the list.
+    const firstName = await evaluate('document.querySelector("table.takes tbody tr[data-take] td.name").textContent');
+    await click('#search');
+    await page('Input.insertText', { text: firstName });
+    await waitFor('the search to narrow the list',
+      `document.querySelectorAll("table.takes tbody tr[data-take]").length >= 1 &&
+       [...document.querySelectorAll("table.takes tbody tr[data-take] td.name")].every(td => td.textContent.includes(${JSON.stringify(firstName)}))`);
+
+    // 2. Open a take (the longest one when --take is not given).
+    await navigate(args.url + '/#/');
+    await waitFor('the unfiltered takes table', 'window.mocapdbState.view === "library" && ' +
+      'document.querySelector("#search") && document.querySelector("#search").value === "" && ' +
+      `document.querySelectorAll("table.takes tbody tr[data-take]").length === ${rows}`);
+    const take = args.take || await evaluate(`(() => { let best = null, len = -1;
+      for (const tr of document.querySelectorAll("table.takes tbody tr[data-take]")) {
+        const s = parseFloat(tr.children[2].textContent); if (s > len) { len = s; best = tr.dataset.take; } }
+      return best; })()`);
+    await click(`tr[data-take="${take}"] td.name`);
+    await waitFor('the take page', 'window.mocapdbState.view === "take" && document.body.dataset.ready === "1"');
+    await waitFor('the key-frame strip', 'document.querySelectorAll("#strip .key").length > 0');
+    // 3. Play.
+    await click('#play');
+    await waitFor('playback', 'window.mocapdbState.player.playing && window.mocapdbState.player.frame > 10');
+    await screenshot('02-take-playing');
+    await click('#play');  // pause
+    await waitFor('pause', '!window.mocapdbState.player.playing');
+    const paused = await evaluate('window.mocapdbState.player.frame');
+    await click('#step-forward');
+    await waitFor('a frame step', `window.mocapdbState.player.frame === ${paused + 1}`);
+    // A key pose click seeks to it.
+    await click('#strip .key:nth-child(2)');
+    await waitFor('a seek to the second key-frame', 'document.querySelector("#strip .key:nth-child(2)").classList.contains("on")');
+
+    // 4. Select 1-5 s on the timeline by dragging.
+    const tl = await center('#timeline');
+    const fps = await evaluate('window.mocapdbState.player.fps');
+    const frames = await evaluate('window.mocapdbState.player.frames');
+    const dur = (frames - 1) / fps;
+    const xAt = (t) => tl.left + 14 + (tl.w - 28) * t / dur;
+    const y = tl.top + tl.h / 2;
+    const [t0, t1] = [Math.min(1, dur * 0.1), Math.min(5, dur * 0.9)];
+    await mouse('mouseMoved', xAt(t0), y, 0);
+    await mouse('mousePressed', xAt(t0), y);
+    for (let i = 1; i <= 10; ++i) await mouse('mouseMoved', xAt(t0 + (t1 - t0) * i / 10), y);
+    await mouse('mouseReleased', xAt(t1), y, 0);
+    const sel = await waitFor('a selection', 'window.mocapdbState.selection');
+    log('selection', sel);
+    if (Math.abs(sel[0] - t0) > 0.1 || Math.abs(sel[1] - t1) > 0.1) fail('the selection is ' + sel + ', dragged ' + [t0, t1]);
+
+    // 5. Query: hits render, their previews play.
+    await click('#search-btn');
+    await waitFor('hits', 'window.mocapdbState.hits.length > 0 && document.querySelectorAll("#hits .hit").length === window.mocapdbState.hits.length');
+    await waitFor('previews loaded', 'window.mocapdbState.previews.length > 0 && window.mocapdbState.previews.every(p => p.loaded)');
+    const before = await evaluate('window.mocapdbState.previews.map(p => p.frame)');
+    await sleep(700);
+    const after = await evaluate('window.mocapdbState.previews.map(p => p.frame)');
+    if (!before.some((f, i) => f !== after[i])) fail('no hit preview is playing: frames ' + before + ' then ' + after);
+    const hits = await evaluate('window.mocapdbState.hits');
+    log('hits', hits.length, 'first', JSON.stringify(hits[0]));
+    await screenshot('03-query-hits');
+    // 6. Compare the first hit side by side.
+    await click('#hits .hit .compare-btn');
+    await waitFor('the comparison to play', 'window.mocapdbState.compare && window.mocapdbState.compare.t > 0.3');
+    await evaluate('window.scrollTo(0, 0)');
+    await screenshot('04-compare');
+
+    // 7. The offline page of browse --html.
+    if (args.offline) {
+      await navigate('file://' + args.offline);
+      await waitFor('the offline take page', 'document.body.dataset.ready === "1" && document.querySelectorAll("#strip .key").length > 0');
+      await waitFor('offline playback', 'window.mocapdbState.player.playing && window.mocapdbState.player.frame > 5');
+      const title = await evaluate('document.querySelector("#title").textContent');
+      if (!title) fail('the offline page has no title');
+      await click('#strip .key:nth-child(3)');
+      await waitFor('a seek on the offline page', 'document.querySelector("#strip .key:nth-child(3)").classList.contains("on")');
+      await click('#play');
+      await screenshot('05-offline-page');
+    }
+    if (problems.length) fail('page errors:\n  ' + problems.join('\n  '));
+    log('ok');
+  } finally {
+    try { await cdp.send('Browser.close'); } catch (e) { /* gone */ }
+    browser.proc.kill('SIGKILL');
+    await new Promise((r) => { if (browser.proc.exitCode !== null) r(); else browser.proc.once('exit', r); });
+    try { rmSync(browser.profile, { recursive: true, force: true }); } catch (e) { /* chromium's leftovers */ }
+  }
+}
+
+main().then(() => process.exit(0), (e) => { console.error('[browser] FAILED:', e.message); process.exit(1); });
