@@ -58,6 +58,7 @@ std::string OfflineTakePage(std::string_view data_json) {
   const WebAsset* js = FindWebAsset("app.js");
   if (html == nullptr || css == nullptr || js == nullptr) return "";
   std::string page(html->body);
+  ReplaceOnce(&page, "<link rel=\"icon\" href=\"data:,\">\n", "");
   ReplaceOnce(&page, "<link rel=\"stylesheet\" href=\"app.css\">",
               "<style>\n" + Inlinable(css->body, "style") + "</style>");
   ReplaceOnce(&page, "<script src=\"app.js\"></script>",

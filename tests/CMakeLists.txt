@@ -84,3 +84,38 @@ target_compile_definitions(quickstart_tests PRIVATE
   MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>" MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(quickstart_tests mocapdb)
 endif()
+
+# ---- mocapdb serve ------------------------------------------------------------
+# The HTTP layer against a server on an ephemeral port, without a model: every
+# route and error code, limits, tokens, malformed and slow clients, hot
+# visibility of takes another process ingests. Runs under the sanitizers too.
+mocapdb_test(server_tests
+  SOURCES server/server_http_test.cc indexer/library_fixtures.cc
+  LIBS mocapdb_server mocapdb_indexer PkgConfig::HTTPLIB SQLite::SQLite3
+       nlohmann_json::nlohmann_json)
+target_compile_definitions(server_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
+add_dependencies(server_tests mocapdb)
+
+if(NOT MOCAPDB_SANITIZE)
+  # Queries through the server (a random model encodes: LibTorch runs).
+  mocapdb_test(server_query_tests
+    SOURCES server/server_query_test.cc indexer/library_fixtures.cc
+    LIBS mocapdb_server mocapdb_indexer PkgConfig::HTTPLIB SQLite::SQLite3
+         nlohmann_json::nlohmann_json)
+  target_compile_definitions(server_query_tests PRIVATE
+    MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
+  add_dependencies(server_query_tests mocapdb)
+
+  # The UI in Debian's headless Chromium (tests/web/browser_test.mjs over the
+  # DevTools protocol); screenshots go to test-artifacts/screenshots.
+  find_program(MOCAPDB_NODE_PROGRAM node REQUIRED)
+  mocapdb_test(web_tests
+    SOURCES web/web_test.cc indexer/library_fixtures.cc
+    LIBS mocapdb_indexer SQLite::SQLite3)
+  target_compile_definitions(web_tests PRIVATE
+    MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>"
+    MOCAPDB_NODE="${MOCAPDB_NODE_PROGRAM}"
+    MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+    MOCAPDB_ARTIFACTS="${CMAKE_BINARY_DIR}/test-artifacts")
+  add_dependencies(web_tests mocapdb)
+endif()

@@ -97,6 +97,7 @@ void SetStatusError(httplib::Response& res, const Status& s) {
 
 std::vector<std::string> Split(const std::string& path) {
   std::vector<std::string> out;
+  if (path.empty()) return out;
   std::size_t at = 1;  // after the leading '/'
   while (at <= path.size()) {
     const std::size_t next = path.find('/', at);
@@ -108,13 +109,17 @@ std::vector<std::string> Split(const std::string& path) {
   return out;
 }
 
+// The UI file a path names: "/" is index.html, "/app.js" app.js.
+const WebAsset* AssetOf(const std::string& path) {
+  if (path.empty() || path[0] != '/') return nullptr;
+  return FindWebAsset(path == "/" ? std::string("index.html") : path.substr(1));
+}
+
 // The route pattern a path belongs to, for metrics and method checks.
 std::string RouteOf(const std::string& path) {
   const std::vector<std::string> s = Split(path);
   if (s.empty() || s[0] != "v1") {
-    return FindWebAsset(path == "/" ? "index.html" : path.substr(1)) != nullptr
-               ? "/ (ui)"
-               : "other";
+    return AssetOf(path) != nullptr ? "/ (ui)" : "other";
   }
   if (s.size() == 2) {
     for (const char* r : {"health", "ready", "metrics", "sessions", "takes",
@@ -443,8 +448,7 @@ void Server::Impl::Dispatch(const httplib::Request& req,
     return;
   }
   // The UI: only the compiled-in files, by exact name.
-  const WebAsset* asset =
-      FindWebAsset(req.path == "/" ? "index.html" : req.path.substr(1));
+  const WebAsset* asset = AssetOf(req.path);
   if (asset == nullptr) {
     SetError(res, 404, "not_found",
              "no such page; the UI is at / and the API under /v1");
@@ -852,10 +856,6 @@ void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
     metrics.CountQuery(false);
     SetError(res, status, code, message);
   };
-  if (snap->engine == nullptr) {
-    res.set_header("Retry-After", "1");
-    return refuse(503, "not_ready", snap->not_ready);
-  }
   const std::string type = MediaType(req.get_header_value("Content-Type"));
   Result<QueryBody> body = InvalidArgument("no body");
   if (type == "application/json") {
@@ -899,6 +899,12 @@ void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
     clip = std::move(*m);
     rq.clip = &clip;
     rq.take.clear();
+  }
+  // The request is checked first, so that a bad one is a 400 even while the
+  // model loads.
+  if (snap->engine == nullptr) {
+    res.set_header("Retry-After", "1");
+    return refuse(503, "not_ready", snap->not_ready);
   }
   // Never from a request: files on the server.
   rq.clip_path.clear();

@@ -302,7 +302,9 @@ TEST_F(Browse, HtmlPageIsSelfContained) {
   EXPECT_GT(html.size(), 10000u);
   for (const char* remote : {"http://", "https://", "src=", "<link"})
     EXPECT_EQ(html.find(remote), std::string::npos) << remote;
-  EXPECT_NE(html.find("<canvas"), std::string::npos);
+  // The UI's take page with the take inlined (the browser test plays it).
+  EXPECT_NE(html.find("window.MOCAPDB_OFFLINE = {"), std::string::npos);
+  EXPECT_NE(html.find("getContext('2d')"), std::string::npos);
   EXPECT_NE(html.find(s.take.name), std::string::npos);
   EXPECT_NE(html.find("\"reconstruction\""), std::string::npos);
 }

@@ -1,0 +1,268 @@
+// `mocapdb serve` with a model (a random one: it encodes, which is all these
+// need; no trained figure is asserted): POST /v1/query gives what
+// `mocapdb query --json` gives, by take range or uploaded BVH; key-frames;
+// and queries racing an ingest in another process see either state.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <atomic>
+#include <filesystem>
+#include <fstream>
+#include <set>
+#include <thread>
+
+#include "engine/motion/bvh_reader.h"
+#include "tests/server/server_fixtures.h"
+
+namespace mocapdb {
+namespace {
+
+using nlohmann::json;
+using testing_support::ClientFor;
+using testing_support::ExpectError;
+using testing_support::FreshDir;
+using testing_support::JsonOf;
+using testing_support::RunBinary;
+using testing_support::StartServer;
+using testing_support::SynthDir;
+
+class ServeQuery : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    const std::string tag = "serve_query_" + std::to_string(getpid());
+    data_ = new std::string(SynthDir(tag, 10, 5, 5, 9));
+    db_ = new std::string(FreshDir(tag + "_db") + "/lib.db");
+    testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/true);
+    auto r = RunBinary({"ingest", "--db", *db_, "--session", "synth", "--quiet",
+                        *data_});
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    server::ServerOptions o;
+    o.library_path = *db_;
+    server_ = StartServer(o).release();
+    ASSERT_NE(server_, nullptr);
+    ASSERT_NE(server_->snapshot()->engine, nullptr)
+        << server_->snapshot()->not_ready;
+  }
+  static void TearDownTestSuite() {
+    delete server_;
+    std::filesystem::remove_all(*data_);
+    std::filesystem::remove_all(std::filesystem::path(*db_).parent_path());
+    delete data_;
+    delete db_;
+  }
+  static httplib::Result Query(const json& body) {
+    return ClientFor(server_->port())
+        ->Post("/v1/query", body.dump(), "application/json");
+  }
+  static json Ok(const httplib::Result& r) {
+    EXPECT_TRUE(r);
+    if (!r) return json();
+    EXPECT_EQ(r->status, 200) << r->body;
+    return JsonOf(r);
+  }
+  // The longest take: every range below fits in it.
+  static json LongestTake() {
+    auto r = ClientFor(server_->port())->Get("/v1/takes?limit=500");
+    json best;
+    for (const json& t : JsonOf(r)["takes"])
+      if (best.is_null() || t["duration_s"] > best["duration_s"]) best = t;
+    return best;
+  }
+  static std::string* data_;
+  static std::string* db_;
+  static server::Server* server_;
+};
+std::string* ServeQuery::data_ = nullptr;
+std::string* ServeQuery::db_ = nullptr;
+server::Server* ServeQuery::server_ = nullptr;
+
+TEST_F(ServeQuery, ReadyNamesTheModelAndItsWindows) {
+  auto r = ClientFor(server_->port())->Get("/v1/ready");
+  const json j = Ok(r);
+  EXPECT_EQ(j["ready"], true);
+  EXPECT_EQ(j["model"], 1);
+  EXPECT_GT(j["windows"].get<int>(), 0);
+}
+
+TEST_F(ServeQuery, ATakeRangeAnswersAsTheCliDoes) {
+  const json t = LongestTake();
+  const json j = Ok(Query({{"take", t["id"]}, {"start_s", 1}, {"end_s", 5},
+                           {"k", 5}, {"space", "both"}}));
+  ASSERT_FALSE(j["hits"].empty());
+  EXPECT_LE(j["hits"].size(), 5u);
+  for (const char* key : {"load", "encode", "search", "vote", "total"})
+    EXPECT_TRUE(j["timings_ms"].contains(key)) << key;
+  EXPECT_EQ(j["model"], 1);
+  EXPECT_TRUE(j["library"].contains("generation"));
+  // The take itself comes first, at the range asked for (a query window
+  // lies within a library stride of it; 0.25 s as query_cli_test allows).
+  EXPECT_EQ(j["hits"][0]["take_id"], t["id"]);
+  EXPECT_NEAR(j["hits"][0]["start_s"].get<double>(), 1.0, 0.25);
+  // The same hits, in the same order and numbers, as `mocapdb query --json`.
+  auto cli = RunBinary({"query", "--db", *db_, "--json", "--take",
+                        std::to_string(t["id"].get<int>()), "--start", "1",
+                        "--end", "5", "-k", "5", "--space", "both"});
+  ASSERT_EQ(cli.exit_code, 0) << cli.output;
+  const json c = json::parse(cli.output.substr(cli.output.find('{')));
+  ASSERT_EQ(c["hits"].size(), j["hits"].size());
+  for (std::size_t i = 0; i < c["hits"].size(); ++i) {
+    for (const char* key : {"rank", "take_id", "take", "session", "space",
+                            "start_frame", "end_frame"})
+      EXPECT_EQ(c["hits"][i][key], j["hits"][i][key]) << i << " " << key;
+    for (const char* key : {"start_s", "end_s", "distance", "score"})
+      EXPECT_NEAR(c["hits"][i][key].get<double>(),
+                  j["hits"][i][key].get<double>(), 1e-4)
+          << i << " " << key;
+  }
+  EXPECT_EQ(c["clip_seconds"], j["clip_seconds"]);
+  EXPECT_EQ(c["query_windows"], j["query_windows"]);
+}
+
+TEST_F(ServeQuery, ByNameWithFiltersAndExclusion) {
+  const json t = LongestTake();
+  const std::string ref = t["session"].get<std::string>() + "/" +
+                          t["name"].get<std::string>();
+  json j = Ok(Query({{"take", ref}, {"start_s", 1}, {"end_s", 5},
+                     {"exclude_take", true}, {"k", 3}}));
+  for (const json& h : j["hits"]) EXPECT_NE(h["take_id"], t["id"]);
+  const std::string content = t["labels"]["content"][0];
+  j = Ok(Query({{"take", t["id"]}, {"start_s", 1}, {"end_s", 5},
+                {"label", "content=" + content}}));
+  ASSERT_FALSE(j["hits"].empty());
+  j = Ok(Query({{"take", t["id"]}, {"start_s", 1}, {"end_s", 5},
+                {"session", "nope"}}));
+  EXPECT_TRUE(j["hits"].empty());
+  ExpectError(Query({{"take", "no/such-take"}, {"start_s", 0}, {"end_s", 2}}),
+              400, "unknown_take");
+  ExpectError(Query({{"take", 999999}, {"start_s", 0}, {"end_s", 2}}), 400,
+              "unknown_take");
+  ExpectError(Query({{"take", t["id"]}, {"start_s", 0}, {"end_s", 0.5}}), 400,
+              "invalid_argument");  // under 1 s (today's limit)
+  ExpectError(Query({{"take", t["id"]}, {"start_s", 100}, {"end_s", 104}}),
+              400, "invalid_argument");  // past the take's end
+}
+
+TEST_F(ServeQuery, AnUploadedBvhFindsItsTake) {
+  const json t = LongestTake();
+  // The take's own file, as a client would upload it.
+  std::string path;
+  for (const auto& e : std::filesystem::directory_iterator(*data_))
+    if (e.path().stem() == t["name"].get<std::string>()) path = e.path();
+  ASSERT_FALSE(path.empty());
+  std::ifstream in(path);
+  const std::string bvh((std::istreambuf_iterator<char>(in)), {});
+  auto c = ClientFor(server_->port());
+  json j = Ok(c->Post("/v1/query?start_s=1&end_s=5&k=3&return_clip=true&name=" +
+                          t["name"].get<std::string>() + ".bvh",
+                      bvh, "application/x-bvh"));
+  ASSERT_FALSE(j["hits"].empty());
+  EXPECT_EQ(j["hits"][0]["take_id"], t["id"]);
+  ASSERT_TRUE(j.contains("clip"));
+  EXPECT_NEAR(j["clip"]["frames"].get<int>(), 120, 1);  // 4 s at 30 fps
+  // The same as a JSON field.
+  const json k = Ok(Query({{"bvh", bvh}, {"start_s", 1}, {"end_s", 5},
+                           {"k", 3}}));
+  ASSERT_EQ(k["hits"].size(), j["hits"].size());
+  EXPECT_EQ(k["hits"][0]["take_id"], t["id"]);
+  // A file of another skeleton is a clear 400.
+  std::ifstream cmu(testing::CmuFiles().front());
+  const std::string other((std::istreambuf_iterator<char>(cmu)), {});
+  auto r = c->Post("/v1/query?end_s=4", other, "application/x-bvh");
+  ExpectError(r, 400, "invalid_argument");
+  EXPECT_NE(r->body.find("skeleton"), std::string::npos) << r->body;
+}
+
+TEST_F(ServeQuery, KeyframesAreTheBrowseTimelineWithPoses) {
+  const json t = LongestTake();
+  auto r = ClientFor(server_->port())
+               ->Get("/v1/takes/" + std::to_string(t["id"].get<int>()) +
+                     "/keyframes");
+  const json j = Ok(r);
+  ASSERT_FALSE(j["keyframes"].empty());
+  EXPECT_EQ(j["take"]["id"], t["id"]);
+  const int points = j["player"]["points"];
+  EXPECT_EQ(j["player"]["key_poses"].size(),
+            j["keyframes"].size() * points * 3);
+  EXPECT_GT(j["player"]["reconstruction"]["frames"].get<int>(), 0);
+  // Cached per snapshot: the second answer is the same bytes.
+  auto again = ClientFor(server_->port())
+                   ->Get("/v1/takes/" + std::to_string(t["id"].get<int>()) +
+                         "/keyframes");
+  ASSERT_TRUE(again);
+  EXPECT_EQ(again->body, r->body);
+}
+
+// Queries run while another process ingests (and encodes) a session: every
+// answer is a 200 from one snapshot, the snapshots only grow, every hit is
+// a take the library has, and the new takes become searchable.
+TEST_F(ServeQuery, QueriesRacingAnIngestSeeOneStateOrTheNext) {
+  const json t = LongestTake();
+  const std::string more =
+      SynthDir("serve_race_" + std::to_string(getpid()), 8, 99, 5, 9);
+  std::atomic<bool> done{false};
+  std::atomic<int> answers{0}, bad{0};
+  std::mutex mu;
+  std::vector<std::pair<std::int64_t, std::int64_t>> states;  // takes, windows
+  std::set<std::int64_t> hit_takes;
+  std::vector<std::thread> clients;
+  for (int i = 0; i < 3; ++i) {
+    clients.emplace_back([&] {
+      auto c = ClientFor(server_->port());
+      std::int64_t last_windows = 0;
+      while (!done) {
+        auto r = c->Post("/v1/query",
+                         json({{"take", t["id"]}, {"start_s", 1},
+                               {"end_s", 5}, {"k", 10}})
+                             .dump(),
+                         "application/json");
+        if (!r || r->status != 200) {
+          ++bad;
+          continue;
+        }
+        const json j = JsonOf(r);
+        ++answers;
+        const std::int64_t w = j["library"]["windows"];
+        if (w < last_windows) ++bad;  // a snapshot older than one seen
+        last_windows = w;
+        std::lock_guard<std::mutex> lock(mu);
+        states.push_back({j["library"]["takes"], w});
+        for (const json& h : j["hits"]) hit_takes.insert(h["take_id"]);
+      }
+    });
+  }
+  auto r = RunBinary({"ingest", "--db", *db_, "--session", "race", "--quiet",
+                      "--threads", "1", more});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  // Until the server shows the new session (bounded, not timed).
+  for (int i = 0; i < 600; ++i) {
+    if (server_->snapshot()->takes.size() == 18 &&
+        server_->snapshot()->engine != nullptr &&
+        server_->snapshot()->encoded.size() == 18)
+      break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  done = true;
+  for (std::thread& c : clients) c.join();
+  EXPECT_EQ(bad.load(), 0);
+  EXPECT_GT(answers.load(), 0);
+  const auto snap = server_->snapshot();
+  ASSERT_EQ(snap->takes.size(), 18u);
+  for (std::int64_t id : hit_takes) EXPECT_NE(snap->FindTake(id), nullptr);
+  // Each answer came from a whole state: windows of 10 takes, of 18, or of
+  // a state between (ingest commits take by take), never fewer than at
+  // the start.
+  for (const auto& [takes, windows] : states) {
+    EXPECT_GE(takes, 10);
+    EXPECT_LE(takes, 18);
+  }
+  // The new takes are searchable.
+  const json j = Ok(Query({{"take", t["id"]}, {"start_s", 1}, {"end_s", 5},
+                           {"session", "race"}, {"k", 3}}));
+  ASSERT_FALSE(j["hits"].empty());
+  for (const json& h : j["hits"]) EXPECT_EQ(h["session"], "race");
+  std::filesystem::remove_all(more);
+}
+
+}  // namespace
+}  // namespace mocapdb

@@ -1,0 +1,98 @@
+// The browser UI in a real browser: a library of synthetic takes with a
+// (random) model, `mocapdb serve` on a free port, the offline page of
+// `mocapdb browse --html`, and tests/web/browser_test.mjs driving Debian's
+// headless Chromium through both. Screenshots land in
+// BUILD/test-artifacts/screenshots (the CI keeps them).
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <string>
+
+#include "tests/indexer/library_fixtures.h"
+
+namespace mocapdb {
+namespace {
+
+using testing_support::FreshDir;
+using testing_support::RunBinary;
+using testing_support::SynthDir;
+
+TEST(BrowserUi, LibraryTakePlayQueryPreviewsCompareAndTheOfflinePage) {
+  ASSERT_TRUE(std::filesystem::exists("/usr/bin/chromium"))
+      << "the browser test needs Debian's chromium: bash "
+         "scripts/install-deps.sh";
+  ASSERT_TRUE(std::filesystem::exists(MOCAPDB_NODE))
+      << "the browser test needs node";
+  const std::string tag = "web_" + std::to_string(getpid());
+  const std::string data = SynthDir(tag, 8, 3, 6, 9);
+  const std::string dir = FreshDir(tag + "_db");
+  const std::string db = dir + "/lib.db";
+  testing_support::PrepareLibrary(db, data, /*with_model=*/true);
+  auto r = RunBinary({"ingest", "--db", db, "--session", "synth", "--quiet",
+                      data});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  // The offline page of the first take.
+  const std::string page = dir + "/take.html";
+  r = RunBinary({"browse", "--db", db, "--take", "1", "--html", page});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+
+  int out[2];
+  ASSERT_EQ(pipe(out), 0);
+  std::fflush(stdout);
+  const pid_t pid = fork();
+  if (pid == 0) {
+    dup2(out[1], 1);
+    close(out[0]);
+    execl(MOCAPDB_BINARY, MOCAPDB_BINARY, "serve", "--db", db.c_str(),
+          "--port", "0", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  close(out[1]);
+  std::string line;
+  char c = 0;
+  while (read(out[0], &c, 1) == 1 && c != '\n') line += c;
+  const std::size_t at = line.find("http://");
+  ASSERT_NE(at, std::string::npos) << line;
+  std::string url = line.substr(at);
+  url = url.substr(0, url.find('/', 7));
+  // Wait for "ready" (the model and index load) before driving the page.
+  line.clear();
+  while (read(out[0], &c, 1) == 1 && c != '\n') line += c;
+  EXPECT_NE(line.find("ready"), std::string::npos) << line;
+
+  const std::string shots = MOCAPDB_ARTIFACTS "/screenshots";
+  std::filesystem::create_directories(shots);
+  const std::string cmd = std::string(MOCAPDB_NODE) +
+                          " --experimental-websocket --no-warnings '" +
+                          MOCAPDB_SOURCE_DIR "/tests/web/browser_test.mjs' --url " +
+                          url + " --out '" + shots + "' --offline '" + page +
+                          "' 2>&1";
+  std::string output;
+  FILE* p = popen(cmd.c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  char buf[4096];
+  std::size_t n;
+  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) output.append(buf, n);
+  const int status = pclose(p);
+  kill(pid, SIGTERM);
+  int server_status = 0;
+  waitpid(pid, &server_status, 0);
+  close(out[0]);
+  std::printf("%s", output.c_str());
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << output;
+  EXPECT_NE(output.find("[browser] ok"), std::string::npos) << output;
+  for (const char* shot : {"01-library", "02-take-playing", "03-query-hits",
+                           "04-compare", "05-offline-page"}) {
+    EXPECT_TRUE(std::filesystem::exists(shots + "/" + shot + ".png")) << shot;
+  }
+  EXPECT_TRUE(WIFEXITED(server_status) && WEXITSTATUS(server_status) == 0);
+  std::filesystem::remove_all(data);
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace mocapdb
