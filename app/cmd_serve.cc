@@ -37,7 +37,7 @@ int RunServe(int argc, char** argv) {
       "port", po::value<int>(&o.port)->default_value(8080),
       "port (0: any free port, printed)")(
       "threads", po::value<int>(&o.threads)->default_value(0),
-      "connection workers (0: max(4, 2 x cores))")(
+      "connection workers (0: max(8, 4 x cores))")(
       "token", po::value<std::string>(&o.token),
       "require 'Authorization: Bearer T' on /v1 (but /v1/health)")(
       "insecure", po::bool_switch(&o.insecure),

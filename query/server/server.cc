@@ -1,6 +1,8 @@
 #include "query/server/server.h"
 
 #include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
 #include <httplib.h>
 
 #include <algorithm>
@@ -300,6 +302,32 @@ Result<Motion> TrimToRange(const Motion& m, const Range& r) {
                              begin + 1, m.num_frames);
   if (begin == 0 && end == m.num_frames) return m;
   return TrimFrames(m, begin, end);
+}
+
+// Debian's compiled cpp-httplib listens with a backlog of 5
+// (CPPHTTPLIB_LISTEN_BACKLOG is fixed in the library), so a burst of new
+// connections has SYNs dropped and clients stall a second per retry. A
+// second listen() on the bound socket raises it; the socket is found by its
+// port, as the library does not expose it.
+void RaiseListenBacklog(int port, int backlog) {
+  for (int fd = 3; fd < 4096; ++fd) {
+    int listening = 0;
+    socklen_t len = sizeof listening;
+    if (getsockopt(fd, SOL_SOCKET, SO_ACCEPTCONN, &listening, &len) != 0 ||
+        !listening) {
+      continue;
+    }
+    sockaddr_storage addr{};
+    socklen_t alen = sizeof addr;
+    if (getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &alen) != 0)
+      continue;
+    int p = -1;
+    if (addr.ss_family == AF_INET)
+      p = ntohs(reinterpret_cast<sockaddr_in*>(&addr)->sin_port);
+    if (addr.ss_family == AF_INET6)
+      p = ntohs(reinterpret_cast<sockaddr_in6*>(&addr)->sin6_port);
+    if (p == port) listen(fd, backlog);
+  }
 }
 
 }  // namespace
@@ -988,7 +1016,7 @@ Result<std::unique_ptr<Server>> Server::Create(const ServerOptions& options) {
   impl->threads =
       options.threads > 0
           ? options.threads
-          : std::max(4, 2 * static_cast<int>(std::thread::hardware_concurrency()));
+          : std::max(8, 4 * static_cast<int>(std::thread::hardware_concurrency()));
   Result<std::unique_ptr<SnapshotKeeper>> keeper =
       SnapshotKeeper::Open(options.library_path, options.engine);
   if (!keeper.ok()) return keeper.status();
@@ -1014,6 +1042,7 @@ Status Server::Start() {
     }
     m.port = m.options.port;
   }
+  RaiseListenBacklog(m.port, 1024);
   m.listener = std::thread([&m] { m.http.listen_after_bind(); });
   m.poller = std::thread([&m] { m.PollLoop(); });
   return Status::Ok();

@@ -35,7 +35,7 @@ struct ServerOptions {
   std::string library_path;
   std::string host = "127.0.0.1";
   int port = 8080;  // 0: any free port; port() says which
-  int threads = 0;  // connection workers; 0: max(4, 2 x cores)
+  int threads = 0;  // connection workers; 0: max(8, 4 x cores)
   int queue = 0;    // connections waiting for a worker; 0: 4 x threads
   std::string token;      // when set: "Authorization: Bearer TOKEN" on /v1
   bool insecure = false;  // allow a non-loopback host without a token

@@ -42,6 +42,10 @@ inline std::unique_ptr<httplib::Client> ClientFor(int port) {
   auto c = std::make_unique<httplib::Client>("127.0.0.1", port);
   c->set_connection_timeout(10, 0);
   c->set_read_timeout(60, 0);
+  // cpp-httplib writes a POST's headers and body separately: without
+  // TCP_NODELAY, Nagle and the server's delayed ACK add 40 ms to each one
+  // on a kept-alive connection (browsers set it too).
+  c->set_tcp_nodelay(true);
   return c;
 }
 

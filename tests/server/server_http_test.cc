@@ -145,8 +145,10 @@ TEST_F(ServeHttp, TakesFilterBySessionLabelNameSkeletonAndDuration) {
                 std::to_string(first["skeleton_id"].get<int>()))["total"],
             kTakes);
   const double d = first["duration_s"];
-  for (const json& t : Get("/v1/takes?min_s=" + std::to_string(d - 1e-3) +
-                           "&max_s=" + std::to_string(d + 1e-3))["takes"]) {
+  const json near = Get("/v1/takes?min_s=" + std::to_string(d - 1e-3) +
+                        "&max_s=" + std::to_string(d + 1e-3));
+  ASSERT_GE(near["total"].get<int>(), 1);
+  for (const json& t : near["takes"]) {
     EXPECT_NEAR(t["duration_s"].get<double>(), d, 1e-3);
   }
 }

@@ -13,6 +13,7 @@
 
 #include "engine/motion/bvh_reader.h"
 #include "tests/server/server_fixtures.h"
+#include "tests/test_data.h"
 
 namespace mocapdb {
 namespace {
@@ -63,8 +64,10 @@ class ServeQuery : public ::testing::Test {
   // The longest take: every range below fits in it.
   static json LongestTake() {
     auto r = ClientFor(server_->port())->Get("/v1/takes?limit=500");
+    EXPECT_TRUE(r && r->status == 200) << (r ? r->body : "no answer");
     json best;
-    for (const json& t : JsonOf(r)["takes"])
+    const json page = JsonOf(r);
+    for (const json& t : page["takes"])
       if (best.is_null() || t["duration_s"] > best["duration_s"]) best = t;
     return best;
   }
@@ -147,7 +150,9 @@ TEST_F(ServeQuery, AnUploadedBvhFindsItsTake) {
   // The take's own file, as a client would upload it.
   std::string path;
   for (const auto& e : std::filesystem::directory_iterator(*data_))
-    if (e.path().stem() == t["name"].get<std::string>()) path = e.path();
+    if (e.path().stem() == t["name"].get<std::string>() &&
+        e.path().extension() == ".bvh")
+      path = e.path();
   ASSERT_FALSE(path.empty());
   std::ifstream in(path);
   const std::string bvh((std::istreambuf_iterator<char>(in)), {});
@@ -165,7 +170,7 @@ TEST_F(ServeQuery, AnUploadedBvhFindsItsTake) {
   ASSERT_EQ(k["hits"].size(), j["hits"].size());
   EXPECT_EQ(k["hits"][0]["take_id"], t["id"]);
   // A file of another skeleton is a clear 400.
-  std::ifstream cmu(testing::CmuFiles().front());
+  std::ifstream cmu(mocapdb::testing::CmuFiles().front());
   const std::string other((std::istreambuf_iterator<char>(cmu)), {});
   auto r = c->Post("/v1/query?end_s=4", other, "application/x-bvh");
   ExpectError(r, 400, "invalid_argument");
@@ -226,7 +231,8 @@ TEST_F(ServeQuery, QueriesRacingAnIngestSeeOneStateOrTheNext) {
         last_windows = w;
         std::lock_guard<std::mutex> lock(mu);
         states.push_back({j["library"]["takes"], w});
-        for (const json& h : j["hits"]) hit_takes.insert(h["take_id"]);
+        for (const json& h : j["hits"])
+          hit_takes.insert(h["take_id"].get<std::int64_t>());
       }
     });
   }
