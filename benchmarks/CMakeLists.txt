@@ -33,3 +33,11 @@ add_executable(reconstruction_bench reconstruction_bench.cc)
 target_link_libraries(reconstruction_bench PRIVATE mocapdb_indexer)
 target_compile_definitions(reconstruction_bench PRIVATE
   MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
+
+# mocapdb serve under load: concurrent HTTP clients per route, an ingest in
+# another process, a grown library.
+add_executable(serve_bench serve_bench.cc)
+target_link_libraries(serve_bench PRIVATE mocapdb_server PkgConfig::HTTPLIB
+                      nlohmann_json::nlohmann_json)
+target_compile_definitions(serve_bench PRIVATE
+  MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")

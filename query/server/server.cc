@@ -3,7 +3,6 @@
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
-#include <httplib.h>
 
 #include <algorithm>
 #include <atomic>
@@ -25,6 +24,8 @@
 #include "query/server/metrics.h"
 #include "query/server/task_queue.h"
 #include "query/web_assets.h"
+// Last: <resolv.h>, which it includes, defines _res, a name Eigen uses.
+#include <httplib.h>
 
 namespace mocapdb::server {
 

@@ -5,7 +5,6 @@
 
 #include <arpa/inet.h>
 #include <gtest/gtest.h>
-#include <httplib.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
 #include <unistd.h>
@@ -18,6 +17,8 @@
 
 #include "query/server/server.h"
 #include "tests/indexer/library_fixtures.h"
+// Last: <resolv.h>, which it includes, defines _res, a name Eigen uses.
+#include <httplib.h>
 
 namespace mocapdb::testing_support {
 
