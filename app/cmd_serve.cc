@@ -33,11 +33,11 @@ int RunServe(int argc, char** argv) {
       "db", po::value<std::string>(&o.library_path),
       "library file (default $MOCAPDB_DB or ./mocapdb.db)")(
       "host", po::value<std::string>(&o.host)->default_value("127.0.0.1"),
-      "address to listen on")(
-      "port", po::value<int>(&o.port)->default_value(8080),
-      "port (0: any free port, printed)")(
+      "address to listen on")("port",
+                              po::value<int>(&o.port)->default_value(8080),
+                              "port (0: any free port, printed)")(
       "threads", po::value<int>(&o.threads)->default_value(0),
-      "connection workers (0: max(8, 4 x cores))")(
+      "connection workers (0: max(32, 8 x cores))")(
       "token", po::value<std::string>(&o.token),
       "require 'Authorization: Bearer T' on /v1 (but /v1/health)")(
       "insecure", po::bool_switch(&o.insecure),

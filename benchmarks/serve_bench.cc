@@ -131,8 +131,11 @@ RunResult Run(int port, const std::string& route, int clients, double seconds,
         const auto q0 = Clock::now();
         httplib::Result r = [&] {
           if (route == "POST /v1/query") {
-            json body = {{"take", t.id}, {"start_s", start},
-                         {"end_s", start + 4}, {"k", 10}, {"space", space}};
+            json body = {{"take", t.id},
+                         {"start_s", start},
+                         {"end_s", start + 4},
+                         {"k", 10},
+                         {"space", space}};
             return client->Post("/v1/query", body.dump(), "application/json");
           }
           if (route == "GET /v1/takes") {
@@ -269,9 +272,18 @@ std::int64_t StatusKb(pid_t pid, const char* key) {
   std::ifstream in("/proc/" + std::to_string(pid) + "/status");
   std::string line;
   while (std::getline(in, line)) {
-    if (line.rfind(key, 0) == 0) return std::stoll(line.substr(line.find(':') + 1));
+    if (line.rfind(key, 0) == 0)
+      return std::stoll(line.substr(line.find(':') + 1));
   }
   return -1;
+}
+
+// The 1-minute load average: other work on the machine shares its cores.
+double LoadAverage() {
+  std::ifstream in("/proc/loadavg");
+  double l = -1;
+  in >> l;
+  return l;
 }
 
 std::vector<Target> Targets(const std::string& db, double min_s) {
@@ -321,9 +333,8 @@ ModelWindows Grow(const ModelWindows& real, std::size_t size, int codebook) {
       w.latents.push_back(real.latents[src * dim + d] + 0.3f * sd[d] * g(rng));
     for (int k = 0; k < real.keyframes; ++k) {
       const std::uint16_t c = real.codes[src * real.keyframes + k];
-      w.codes.push_back(u(rng) < 0.25f ? static_cast<std::uint16_t>(
-                                             rng() % codebook)
-                                       : c);
+      w.codes.push_back(
+          u(rng) < 0.25f ? static_cast<std::uint16_t>(rng() % codebook) : c);
     }
   }
   return w;
@@ -343,7 +354,8 @@ std::string Row(const RunResult& r) {
 
 const char* kHeader =
     "| route | clients | ingest running | requests/s | p50 ms | p95 ms | p99 "
-    "ms | failed | inconsistent |\n|---|---:|---|---:|---:|---:|---:|---:|---:|\n";
+    "ms | failed | inconsistent "
+    "|\n|---|---:|---|---:|---:|---:|---:|---:|---:|\n";
 
 }  // namespace
 
@@ -374,7 +386,8 @@ int main(int argc, char** argv) {
     } else if (k == "--clients") {
       a.clients.clear();
       std::stringstream ss(next());
-      for (std::string x; std::getline(ss, x, ',');) a.clients.push_back(std::stoi(x));
+      for (std::string x; std::getline(ss, x, ',');)
+        a.clients.push_back(std::stoi(x));
     } else if (k == "--quick") {
       a.quick = true;
       a.seconds = 1;
@@ -389,16 +402,18 @@ int main(int argc, char** argv) {
   }
   if (a.quick) a.command += " --quick";
   if (a.db.empty() || a.binary.empty()) {
-    std::fprintf(stderr,
-                 "usage: serve_bench --db LIB --binary build/mocapdb [--clients "
-                 "1,8,32] [--seconds 5] [--grow 1000000] [--out FILE.md] "
-                 "[--quick]\n");
+    std::fprintf(
+        stderr,
+        "usage: serve_bench --db LIB --binary build/mocapdb [--clients "
+        "1,8,32] [--seconds 5] [--grow 1000000] [--out FILE.md] "
+        "[--quick]\n");
     return 2;
   }
   signal(SIGPIPE, SIG_IGN);
   // A scratch copy of the library (and its index files).
   const std::string scratch =
-      (fs::temp_directory_path() / ("mocapdb_serve_bench_" + std::to_string(getpid())))
+      (fs::temp_directory_path() /
+       ("mocapdb_serve_bench_" + std::to_string(getpid())))
           .string();
   fs::create_directories(scratch);
   const std::string db = scratch + "/library.db";
@@ -412,10 +427,12 @@ int main(int argc, char** argv) {
   std::sort(sources.begin(), sources.end());
   std::vector<Target> targets = Targets(db, 4.1);
   if (targets.empty() || sources.empty()) {
-    std::fprintf(stderr, "serve_bench: %s has no encoded takes of 4 s or more\n",
+    std::fprintf(stderr,
+                 "serve_bench: %s has no encoded takes of 4 s or more\n",
                  a.db.c_str());
     return 1;
   }
+  const double load_start = LoadAverage();
   std::ostringstream md;
   md << "# Serve\n\nMade by `" << a.command
      << "` (Release) on a copy of the library. Clients keep their "
@@ -425,7 +442,8 @@ int main(int argc, char** argv) {
         "server, the clients and, where marked, an ingest in another "
         "process.\n\n";
 
-  // ---- start-up and memory of the real binary ----------------------------------
+  // ---- start-up and memory of the real binary
+  // ----------------------------------
   int port = 0;
   pid_t server = -1;
   double ready_s = 0;
@@ -479,12 +497,13 @@ int main(int argc, char** argv) {
                 ready_s, rss_ready / 1024.0);
   md << line;
 
-  // ---- routes alone, then queries while another process ingests ----------------
+  // ---- routes alone, then queries while another process ingests
+  // ----------------
   md << kHeader;
   std::vector<RunResult> runs;
-  for (const char* route : {"POST /v1/query", "GET /v1/takes",
-                            "GET /v1/takes/{id}/motion",
-                            "GET /v1/takes/{id}/keyframes"}) {
+  for (const char* route :
+       {"POST /v1/query", "GET /v1/takes", "GET /v1/takes/{id}/motion",
+        "GET /v1/takes/{id}/keyframes"}) {
     for (int n : a.clients) {
       RunResult r = Run(port, route, n, a.seconds, targets, "latent", false);
       std::printf("%s", Row(r).c_str());
@@ -499,8 +518,8 @@ int main(int argc, char** argv) {
   {
     IngestLoop ingest(a.binary, db, sources, scratch, a.quick ? 4 : 20);
     for (int n : a.clients) {
-      RunResult r = Run(port, "POST /v1/query", n, a.seconds, targets,
-                        "latent", true);
+      RunResult r =
+          Run(port, "POST /v1/query", n, a.seconds, targets, "latent", true);
       std::printf("%s", Row(r).c_str());
       std::fflush(stdout);
       md << Row(r);
@@ -553,7 +572,8 @@ int main(int argc, char** argv) {
   md << "SIGTERM: the server exited with code "
      << (WIFEXITED(status) ? WEXITSTATUS(status) : -1) << ".\n\n";
 
-  // ---- a grown library ----------------------------------------------------------
+  // ---- a grown library
+  // ----------------------------------------------------------
   if (a.grow > 0) {
     auto lib = Library::Open(db, LibraryMode::kReadOnly);
     auto active = (*lib)->ActiveModel();
@@ -592,9 +612,8 @@ int main(int argc, char** argv) {
         ingest = std::make_unique<IngestLoop>(a.binary, db, sources, scratch,
                                               a.quick ? 4 : 20);
       for (int n : a.clients) {
-        RunResult r =
-            Run(gport, "POST /v1/query", n, a.seconds, targets, "codes",
-                ingesting);
+        RunResult r = Run(gport, "POST /v1/query", n, a.seconds, targets,
+                          "codes", ingesting);
         std::printf("%s", Row(r).c_str());
         std::fflush(stdout);
         md << Row(r);
@@ -608,6 +627,12 @@ int main(int argc, char** argv) {
     (*s)->Stop();
   }
   fs::remove_all(scratch);
+  std::snprintf(line, sizeof line,
+                "\nThe machine's 1-minute load average was %.2f at the start "
+                "and %.2f at the end (2 cores: above 2, other processes "
+                "competed with the server for them).\n",
+                load_start, LoadAverage());
+  md << line;
   if (!a.out.empty()) {
     std::ofstream f(a.out);
     f << md.str();

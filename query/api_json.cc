@@ -120,14 +120,14 @@ json KeyframesPlayerJson(const TakeSummary& s) {
   json j = TakeSummaryJson(s);
   const PlayerMotion keys = MakePlayerMotion(s.key_poses, s.up);
   const PlayerMotion recon = MakePlayerMotion(s.reconstruction, s.up);
-  j["player"] = {{"skeleton", PlayerSkeletonJson(
-                                  MakePlayerSkeleton(s.truth.skeleton))},
-                 {"points", keys.points},
-                 {"key_poses", PlayerPositionsJson(keys)},
-                 {"reconstruction",
-                  {{"fps", s.fps},
-                   {"frames", recon.num_frames},
-                   {"positions", PlayerPositionsJson(recon)}}}};
+  j["player"] = {
+      {"skeleton", PlayerSkeletonJson(MakePlayerSkeleton(s.truth.skeleton))},
+      {"points", keys.points},
+      {"key_poses", PlayerPositionsJson(keys)},
+      {"reconstruction",
+       {{"fps", s.fps},
+        {"frames", recon.num_frames},
+        {"positions", PlayerPositionsJson(recon)}}}};
   return j;
 }
 

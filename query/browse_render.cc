@@ -279,9 +279,9 @@ Status WriteHtmlPage(const TakeSummary& s, const std::string& path) {
   take["keyframes"] = true;
   const json data = {
       {"take", take},
-      {"motion", PlayerMotionJson(s.take.id,
-                                  MakePlayerSkeleton(s.truth.skeleton),
-                                  MakePlayerMotion(s.truth, s.up), 0)},
+      {"motion",
+       PlayerMotionJson(s.take.id, MakePlayerSkeleton(s.truth.skeleton),
+                        MakePlayerMotion(s.truth, s.up), 0)},
       {"keyframes", KeyframesPlayerJson(s)}};
   const std::string page = OfflineTakePage(
       data.dump(-1, ' ', false, json::error_handler_t::replace));

@@ -61,10 +61,9 @@ PlayerSkeleton MakePlayerSkeleton(const Skeleton& skeleton) {
 
 PlayerMotion MakePlayerMotion(const Motion& motion, const Eigen::Vector3d& up) {
   const GlobalPositions g = ComputeGlobalPositions(motion, true);
-  const Eigen::Matrix3d to_y =
-      Eigen::Quaterniond::FromTwoVectors(up.normalized(),
-                                         Eigen::Vector3d::UnitY())
-          .toRotationMatrix();
+  const Eigen::Matrix3d to_y = Eigen::Quaterniond::FromTwoVectors(
+                                   up.normalized(), Eigen::Vector3d::UnitY())
+                                   .toRotationMatrix();
   PlayerMotion out;
   out.fps = motion.fps;
   out.num_frames = g.num_frames;

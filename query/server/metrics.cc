@@ -74,9 +74,9 @@ std::string Metrics::Render(const std::vector<Gauge>& gauges) const {
                 static_cast<long long>(failed_queries_));
   out += line;
   for (const Gauge& g : gauges) {
-    std::snprintf(line, sizeof line, "# HELP %s %s\n# TYPE %s gauge\n%s %.17g\n",
-                  g.name.c_str(), g.help.c_str(), g.name.c_str(),
-                  g.name.c_str(), g.value);
+    std::snprintf(line, sizeof line,
+                  "# HELP %s %s\n# TYPE %s gauge\n%s %.17g\n", g.name.c_str(),
+                  g.help.c_str(), g.name.c_str(), g.name.c_str(), g.value);
     out += line;
   }
   return out;

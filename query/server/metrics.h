@@ -18,8 +18,7 @@ class Metrics {
  public:
   // Upper bounds of the latency buckets, seconds.
   static constexpr std::array<double, 13> kBuckets = {
-      0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1,
-      0.25,  0.5,    1,     2.5,  5,     10};
+      0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10};
 
   void Record(const std::string& route, const std::string& method, int status,
               double seconds);

@@ -1,9 +1,9 @@
 #include "query/server/request_parse.h"
 
 #include <charconv>
-#include <limits>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <vector>
 
 namespace mocapdb::server {
@@ -57,14 +57,16 @@ std::string Quoted(std::string_view text) {
 
 Result<std::int64_t> ParseId(std::string_view text, std::string_view what) {
   if (text.empty() || text.size() > 18) {
-    return InvalidArgument(std::string(what) + " must be a take id (1 to 18 "
-                                               "digits), not " +
+    return InvalidArgument(std::string(what) +
+                           " must be a take id (1 to 18 "
+                           "digits), not " +
                            Quoted(text));
   }
   for (char c : text) {
     if (c < '0' || c > '9') {
-      return InvalidArgument(std::string(what) + " must be a take id (digits "
-                                                 "only), not " +
+      return InvalidArgument(std::string(what) +
+                             " must be a take id (digits "
+                             "only), not " +
                              Quoted(text));
     }
   }
@@ -170,9 +172,8 @@ std::vector<Field> Fields(const QueryLimits& limits) {
        [limits](const Value& v, QueryBody* b) {
          if (v.number < 1 || v.number > limits.max_k) {
            char m[96];
-           std::snprintf(m, sizeof m,
-                         "\"k\" must be from 1 to %d (got %.0f)", limits.max_k,
-                         v.number);
+           std::snprintf(m, sizeof m, "\"k\" must be from 1 to %d (got %.0f)",
+                         limits.max_k, v.number);
            return InvalidArgument(m);
          }
          b->request.k = static_cast<int>(v.number);
@@ -240,8 +241,7 @@ Status CheckBody(const QueryBody& b, const QueryLimits& limits) {
   const double start = b.request.start ? b.request.start->value : 0;
   if (b.request.end && b.request.end->value <= start) {
     char m[128];
-    std::snprintf(m, sizeof m,
-                  "\"end_s\" (%g) must be after \"start_s\" (%g)",
+    std::snprintf(m, sizeof m, "\"end_s\" (%g) must be after \"start_s\" (%g)",
                   b.request.end->value, start);
     return InvalidArgument(m);
   }
@@ -257,10 +257,10 @@ Status CheckBody(const QueryBody& b, const QueryLimits& limits) {
 
 Status CheckNumber(const char* name, double v) {
   if (!std::isfinite(v) || v < 0 || v > 1e7) {
-    return InvalidArgument(std::string("\"") + name +
-                           "\" must be a number of seconds from 0 (got " +
-                           (std::isfinite(v) ? std::to_string(v) : "non-finite") +
-                           ")");
+    return InvalidArgument(
+        std::string("\"") + name +
+        "\" must be a number of seconds from 0 (got " +
+        (std::isfinite(v) ? std::to_string(v) : "non-finite") + ")");
   }
   return Status::Ok();
 }
@@ -269,8 +269,9 @@ Status CheckNumber(const char* name, double v) {
 
 Result<QueryBody> ParseQueryJson(const json& body, const QueryLimits& limits) {
   if (!body.is_object()) {
-    return InvalidArgument("the body must be a JSON object, like "
-                           "{\"take\": 12, \"start_s\": 1, \"end_s\": 5}");
+    return InvalidArgument(
+        "the body must be a JSON object, like "
+        "{\"take\": 12, \"start_s\": 1, \"end_s\": 5}");
   }
   const std::vector<Field> fields = Fields(limits);
   QueryBody out;

@@ -104,8 +104,8 @@ std::vector<std::string> Split(const std::string& path) {
   std::size_t at = 1;  // after the leading '/'
   while (at <= path.size()) {
     const std::size_t next = path.find('/', at);
-    out.push_back(path.substr(at, next == std::string::npos ? std::string::npos
-                                                            : next - at));
+    out.push_back(path.substr(
+        at, next == std::string::npos ? std::string::npos : next - at));
     if (next == std::string::npos) break;
     at = next + 1;
   }
@@ -125,15 +125,15 @@ std::string RouteOf(const std::string& path) {
     return AssetOf(path) != nullptr ? "/ (ui)" : "other";
   }
   if (s.size() == 2) {
-    for (const char* r : {"health", "ready", "metrics", "sessions", "takes",
-                          "query"}) {
+    for (const char* r :
+         {"health", "ready", "metrics", "sessions", "takes", "query"}) {
       if (s[1] == r) return "/v1/" + s[1];
     }
   }
   if (s.size() >= 3 && s[1] == "takes") {
     if (s.size() == 3) return "/v1/takes/{id}";
-    if (s.size() == 4 && (s[3] == "motion" || s[3] == "keyframes" ||
-                          s[3] == "export.bvh")) {
+    if (s.size() == 4 &&
+        (s[3] == "motion" || s[3] == "keyframes" || s[3] == "export.bvh")) {
       return "/v1/takes/{id}/" + s[3];
     }
   }
@@ -252,11 +252,12 @@ Status CheckParams(const httplib::Request& req,
     for (const char* k : known) ok = ok || key == k;
     if (!ok) {
       std::string list;
-      for (const char* k : known) list += (list.empty() ? "" : ", ") + std::string(k);
-      return InvalidArgument(
-          "unknown parameter '" + (IsValidUtf8(key) ? key : "?") + "'" +
-          (list.empty() ? "; this route takes none"
-                        : "; the parameters are " + list));
+      for (const char* k : known)
+        list += (list.empty() ? "" : ", ") + std::string(k);
+      return InvalidArgument("unknown parameter '" +
+                             (IsValidUtf8(key) ? key : "?") + "'" +
+                             (list.empty() ? "; this route takes none"
+                                           : "; the parameters are " + list));
     }
     if (req.params.count(key) > 1)
       return InvalidArgument("parameter '" + key + "' is given twice");
@@ -274,8 +275,8 @@ Result<Range> ParseRange(const httplib::Request& req, const TakeInfo& take) {
   const double duration = take.num_frames / take.fps;
   Range r{0, duration};
   if (req.has_param("start")) {
-    Result<double> v = ParseNumber(req.get_param_value("start"), "start", 0,
-                                   duration);
+    Result<double> v =
+        ParseNumber(req.get_param_value("start"), "start", 0, duration);
     if (!v.ok()) return v.status();
     r.start_s = *v;
   }
@@ -378,15 +379,14 @@ struct Server::Impl {
 
 void Server::Impl::Install() {
   http.new_task_queue = [this] {
-    return new HttplibQueue(threads, options.queue > 0 ? options.queue
-                                                       : 4 * threads,
-                            queue_stats);
+    return new HttplibQueue(
+        threads, options.queue > 0 ? options.queue : 4 * threads, queue_stats);
   };
   http.set_read_timeout(options.read_timeout_s, 0);
   http.set_write_timeout(options.write_timeout_s, 0);
   http.set_keep_alive_timeout(options.keep_alive_timeout_s);
-  http.set_keep_alive_max_count(static_cast<std::size_t>(
-      std::max(1, options.keep_alive_max)));
+  http.set_keep_alive_max_count(
+      static_cast<std::size_t>(std::max(1, options.keep_alive_max)));
   http.set_payload_max_length(options.max_body_bytes);
   http.set_tcp_nodelay(true);
   http.set_pre_routing_handler(
@@ -426,26 +426,27 @@ void Server::Impl::Install() {
   // unknown method) get the API's error shape too.
   http.set_error_handler(httplib::Server::HandlerWithResponse(
       [](const httplib::Request&, httplib::Response& res) {
-    if (!res.body.empty()) return httplib::Server::HandlerResponse::Unhandled;
-    switch (res.status) {
-      case 413:
-        SetError(res, 413, "too_large",
-                 "the request body is larger than this server accepts "
-                 "(--max-body-mb)");
-        break;
-      case 404:
-        SetError(res, 404, "not_found", "no such route");
-        break;
-      case 405:
-        SetError(res, 405, "method_not_allowed", "no such method here");
-        break;
-      default:
-        SetError(res, res.status, "bad_request",
-                 "the request could not be read (HTTP " +
-                     std::to_string(res.status) + ")");
-    }
-    return httplib::Server::HandlerResponse::Handled;
-  }));
+        if (!res.body.empty())
+          return httplib::Server::HandlerResponse::Unhandled;
+        switch (res.status) {
+          case 413:
+            SetError(res, 413, "too_large",
+                     "the request body is larger than this server accepts "
+                     "(--max-body-mb)");
+            break;
+          case 404:
+            SetError(res, 404, "not_found", "no such route");
+            break;
+          case 405:
+            SetError(res, 405, "method_not_allowed", "no such method here");
+            break;
+          default:
+            SetError(res, res.status, "bad_request",
+                     "the request could not be read (HTTP " +
+                         std::to_string(res.status) + ")");
+        }
+        return httplib::Server::HandlerResponse::Handled;
+      }));
   http.set_exception_handler(
       [](const httplib::Request&, httplib::Response& res, std::exception_ptr) {
         SetError(res, 500, "internal", "the server failed on this request");
@@ -511,9 +512,9 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
   if (req.method != (post ? "POST" : "GET") &&
       !(req.method == "HEAD" && !post)) {
     res.set_header("Allow", post ? "POST" : "GET");
-    SetError(res, 405, "method_not_allowed",
-             route + " takes " + (post ? "POST" : "GET") + ", not " +
-                 req.method);
+    SetError(
+        res, 405, "method_not_allowed",
+        route + " takes " + (post ? "POST" : "GET") + ", not " + req.method);
     return;
   }
   if (!post) {
@@ -530,13 +531,14 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
   return Query(req, res);
 }
 
-// ---- routes -------------------------------------------------------------------
+// ---- routes
+// -------------------------------------------------------------------
 
 void Server::Impl::Health(httplib::Response& res) {
   SetJson(res, 200,
           {{"status", "ok"},
-           {"uptime_s", std::chrono::duration<double>(Clock::now() - started)
-                            .count()}});
+           {"uptime_s",
+            std::chrono::duration<double>(Clock::now() - started).count()}});
 }
 
 void Server::Impl::Ready(httplib::Response& res) {
@@ -582,8 +584,7 @@ void Server::Impl::MetricsText(httplib::Response& res) {
        static_cast<double>(ks.failures.load())},
       {"mocapdb_library_last_reload_ms", "Duration of the last reload.",
        ks.last_reload_ms.load()},
-      {"mocapdb_http_connections_queued",
-       "Connections waiting for a worker.",
+      {"mocapdb_http_connections_queued", "Connections waiting for a worker.",
        static_cast<double>(queue_stats->queued.load())},
       {"mocapdb_http_connections_active", "Connections being served.",
        static_cast<double>(queue_stats->running.load())},
@@ -627,8 +628,8 @@ void Server::Impl::Sessions(const httplib::Request& req,
 }
 
 void Server::Impl::Takes(const httplib::Request& req, httplib::Response& res) {
-  if (Status s = CheckParams(req, {"session", "label", "q", "skeleton",
-                                   "min_s", "max_s", "limit", "cursor"});
+  if (Status s = CheckParams(req, {"session", "label", "q", "skeleton", "min_s",
+                                   "max_s", "limit", "cursor"});
       !s.ok()) {
     return SetStatusError(res, s);
   }
@@ -649,17 +650,20 @@ void Server::Impl::Takes(const httplib::Request& req, httplib::Response& res) {
     }
   }
   if (req.has_param("skeleton")) {
-    Result<std::int64_t> v = ParseId(req.get_param_value("skeleton"), "skeleton");
+    Result<std::int64_t> v =
+        ParseId(req.get_param_value("skeleton"), "skeleton");
     if (!v.ok()) return SetStatusError(res, v.status());
     skeleton = *v;
   }
   if (req.has_param("min_s")) {
-    Result<double> v = ParseNumber(req.get_param_value("min_s"), "min_s", 0, 1e9);
+    Result<double> v =
+        ParseNumber(req.get_param_value("min_s"), "min_s", 0, 1e9);
     if (!v.ok()) return SetStatusError(res, v.status());
     min_s = *v;
   }
   if (req.has_param("max_s")) {
-    Result<double> v = ParseNumber(req.get_param_value("max_s"), "max_s", 0, 1e9);
+    Result<double> v =
+        ParseNumber(req.get_param_value("max_s"), "max_s", 0, 1e9);
     if (!v.ok()) return SetStatusError(res, v.status());
     max_s = *v;
   }
@@ -685,10 +689,10 @@ void Server::Impl::Takes(const httplib::Request& req, httplib::Response& res) {
     if (!label.empty()) {
       bool any = false;
       for (const Label& l : t.labels) {
-        any = any || (eq == std::string::npos
-                          ? l.value == label
-                          : l.key == label.substr(0, eq) &&
-                                l.value == label.substr(eq + 1));
+        any = any ||
+              (eq == std::string::npos ? l.value == label
+                                       : l.key == label.substr(0, eq) &&
+                                             l.value == label.substr(eq + 1));
       }
       if (!any) return false;
     }
@@ -769,8 +773,8 @@ void Server::Impl::MotionRoute(const std::string& id,
   if (!range.ok()) return SetStatusError(res, range.status());
   double fps = t->fps;
   if (req.has_param("fps")) {
-    Result<double> v =
-        ParseNumber(req.get_param_value("fps"), "fps", 1, options.max_motion_fps);
+    Result<double> v = ParseNumber(req.get_param_value("fps"), "fps", 1,
+                                   options.max_motion_fps);
     if (!v.ok()) return SetStatusError(res, v.status());
     fps = *v;
   }
@@ -847,7 +851,8 @@ void Server::Impl::Keyframes(const std::string& id, const httplib::Request& req,
   Result<TakeSummary> s =
       SummarizeTake(**lib, std::to_string(t->id), snap->active_model);
   if (!s.ok()) return SetStatusError(res, s.status());
-  auto body = std::make_shared<const std::string>(Dump(KeyframesPlayerJson(*s)));
+  auto body =
+      std::make_shared<const std::string>(Dump(KeyframesPlayerJson(*s)));
   snap->Cache(key, body);
   res.status = 200;
   res.set_content(*body, "application/json");
@@ -969,9 +974,9 @@ void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
       shown = std::move(*m);
     }
     const UpAxis up = DetectUpAxis(shown);
-    Range range{rq.start ? rq.start->Seconds(shown.fps) : 0,
-                rq.end ? rq.end->Seconds(shown.fps)
-                       : shown.num_frames / shown.fps};
+    Range range{
+        rq.start ? rq.start->Seconds(shown.fps) : 0,
+        rq.end ? rq.end->Seconds(shown.fps) : shown.num_frames / shown.fps};
     Result<Motion> part = TrimToRange(shown, range);
     if (part.ok() && part->fps > 30) part = Resample(*part, 30);
     if (part.ok()) {
@@ -986,7 +991,8 @@ void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
   SetJson(res, 200, j);
 }
 
-// ---- lifetime -------------------------------------------------------------------
+// ---- lifetime
+// -------------------------------------------------------------------
 
 void Server::Impl::PollLoop() {
   // Listings first (the library pages work at once), then the model.
@@ -1017,7 +1023,8 @@ Result<std::unique_ptr<Server>> Server::Create(const ServerOptions& options) {
   impl->threads =
       options.threads > 0
           ? options.threads
-          : std::max(8, 4 * static_cast<int>(std::thread::hardware_concurrency()));
+          : std::max(32,
+                     8 * static_cast<int>(std::thread::hardware_concurrency()));
   Result<std::unique_ptr<SnapshotKeeper>> keeper =
       SnapshotKeeper::Open(options.library_path, options.engine);
   if (!keeper.ok()) return keeper.status();
@@ -1054,8 +1061,8 @@ int Server::port() const { return impl_->port; }
 bool Server::WaitLoaded(double timeout_s) const {
   std::unique_lock<std::mutex> lock(impl_->wait_mu);
   return impl_->wait_cv.wait_for(
-      lock, std::chrono::duration<double>(timeout_s),
-      [&] { return impl_->loaded.load() || impl_->stopping.load(); }) &&
+             lock, std::chrono::duration<double>(timeout_s),
+             [&] { return impl_->loaded.load() || impl_->stopping.load(); }) &&
          impl_->loaded;
 }
 

@@ -35,8 +35,12 @@ struct ServerOptions {
   std::string library_path;
   std::string host = "127.0.0.1";
   int port = 8080;  // 0: any free port; port() says which
-  int threads = 0;  // connection workers; 0: max(8, 4 x cores)
-  int queue = 0;    // connections waiting for a worker; 0: 4 x threads
+  // Connection workers; 0: max(32, 8 x cores). A kept-alive connection
+  // holds its worker, and queries run on them: more workers than cores
+  // share the CPU fairly instead of making later clients wait for a
+  // connection to close (p99 at 32 clients, results/serve.md).
+  int threads = 0;
+  int queue = 0;          // connections waiting for a worker; 0: 4 x threads
   std::string token;      // when set: "Authorization: Bearer TOKEN" on /v1
   bool insecure = false;  // allow a non-loopback host without a token
   std::size_t max_body_bytes = std::size_t{16} << 20;

@@ -121,10 +121,9 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
   // The engine is kept while its model's windows are the same: the same
   // active model, the same encoded takes (a replaced take has a new id).
   const bool fixed_windows = engine_options_.windows_override != nullptr;
-  const bool reuse =
-      old->engine != nullptr &&
-      (fixed_windows ||
-       (old->active_model == s->active_model && old->encoded == s->encoded));
+  const bool reuse = old->engine != nullptr &&
+                     (fixed_windows || (old->active_model == s->active_model &&
+                                        old->encoded == s->encoded));
   if (reuse) {
     s->engine = old->engine;
     s->windows = old->windows;
@@ -135,11 +134,14 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
   } else if (!s->active_model) {
     s->not_ready =
         "the library has no active model: train one (mocapdb train --db " +
-        path_ + " --activate) or register one (mocapdb models --add M.mkf "
+        path_ +
+        " --activate) or register one (mocapdb models --add M.mkf "
         "--activate), then mocapdb reindex";
   } else if (s->encoded.empty() && !fixed_windows) {
-    s->not_ready = "no take is encoded by the active model yet: run mocapdb "
-                   "reindex --db " + path_;
+    s->not_ready =
+        "no take is encoded by the active model yet: run mocapdb "
+        "reindex --db " +
+        path_;
   } else {
     ++stats_.engine_opens;
     Result<std::unique_ptr<QueryEngine>> engine =

@@ -41,9 +41,9 @@ struct Snapshot {
   // (then `not_ready` says why and how to fix it).
   std::shared_ptr<const QueryEngine> engine;
   std::string not_ready;
-  bool engine_attempted = false;  // false: listings only, engine to come
-  std::int64_t windows = 0;           // in the engine's indexes
-  std::set<std::int64_t> encoded;     // takes the engine's model encoded
+  bool engine_attempted = false;   // false: listings only, engine to come
+  std::int64_t windows = 0;        // in the engine's indexes
+  std::set<std::int64_t> encoded;  // takes the engine's model encoded
   double engine_open_ms = 0;
 
   const TakeInfo* FindTake(std::int64_t id) const;

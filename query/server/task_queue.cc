@@ -7,8 +7,7 @@ namespace {
 thread_local bool t_shed_lane = false;
 }
 
-BoundedTaskQueue::BoundedTaskQueue(int workers, int capacity,
-                                   int shed_capacity,
+BoundedTaskQueue::BoundedTaskQueue(int workers, int capacity, int shed_capacity,
                                    std::shared_ptr<QueueStats> stats)
     : capacity_(static_cast<std::size_t>(std::max(capacity, 1))),
       shed_capacity_(static_cast<std::size_t>(std::max(shed_capacity, 1))),

@@ -40,8 +40,8 @@ class ServeHttp : public ::testing::Test {
     data_ = new std::string(SynthDir(tag, kTakes, 21, 4, 8));
     db_ = new std::string(FreshDir(tag + "_db") + "/lib.db");
     testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/false);
-    auto r = RunBinary({"ingest", "--db", *db_, "--session", "day1", "--quiet",
-                        *data_});
+    auto r = RunBinary(
+        {"ingest", "--db", *db_, "--session", "day1", "--quiet", *data_});
     ASSERT_EQ(r.exit_code, 0) << r.output;
     server::ServerOptions o;
     o.library_path = *db_;
@@ -105,8 +105,8 @@ TEST_F(ServeHttp, TakesPageWithACursorWithoutRepeatsOrGaps) {
   std::string cursor;
   int pages = 0;
   for (;;) {
-    const json j = Get("/v1/takes?limit=2" +
-                       (cursor.empty() ? "" : "&cursor=" + cursor));
+    const json j =
+        Get("/v1/takes?limit=2" + (cursor.empty() ? "" : "&cursor=" + cursor));
     EXPECT_EQ(j["total"], kTakes);
     EXPECT_LE(j["takes"].size(), 2u);
     for (const json& t : j["takes"]) {
@@ -229,9 +229,9 @@ TEST_F(ServeHttp, BadMotionRequestsAre400) {
   const std::string base = "/v1/takes/" + std::to_string(t["id"].get<int>());
   auto c = Client();
   for (const std::string q :
-       {"?start=-1", "?start=3&end=2", "?start=2&end=2", "?end=1000",
-        "?fps=0", "?fps=1000", "?fps=abc", "?start=nan", "?start=inf",
-        "?format=xml", "?start=1e400"}) {
+       {"?start=-1", "?start=3&end=2", "?start=2&end=2", "?end=1000", "?fps=0",
+        "?fps=1000", "?fps=abc", "?start=nan", "?start=inf", "?format=xml",
+        "?start=1e400"}) {
     ExpectError(c->Get(base + "/motion" + q), 400, "invalid_argument");
   }
   ExpectError(c->Get("/v1/takes/999999/motion"), 404, "not_found");
@@ -274,9 +274,9 @@ TEST_F(ServeHttp, UnknownRoutesMethodsAndPathsAreJsonErrors) {
               "method_not_allowed");
   ExpectError(c->Delete("/v1/takes/1"), 405, "method_not_allowed");
   // Nothing outside the compiled-in files is served.
-  for (const char* p : {"/etc/passwd", "/../../etc/passwd",
-                        "/%2e%2e/%2e%2e/etc/passwd", "/app.js/../index.html",
-                        "/index.html%00", "/web/app.js"}) {
+  for (const char* p :
+       {"/etc/passwd", "/../../etc/passwd", "/%2e%2e/%2e%2e/etc/passwd",
+        "/app.js/../index.html", "/index.html%00", "/web/app.js"}) {
     auto r = c->Get(p);
     ASSERT_TRUE(r) << p;
     EXPECT_TRUE(r->status == 404 || r->status == 400) << p << " " << r->status;
@@ -292,9 +292,9 @@ TEST_F(ServeHttp, TheUiIsServedFromTheBinary) {
   EXPECT_EQ(r->get_header_value("Content-Type"), "text/html; charset=utf-8");
   EXPECT_NE(r->body.find("<script src=\"app.js\"></script>"),
             std::string::npos);
-  EXPECT_NE(r->get_header_value("Content-Security-Policy").find(
-                "default-src 'self'"),
-            std::string::npos);
+  EXPECT_NE(
+      r->get_header_value("Content-Security-Policy").find("default-src 'self'"),
+      std::string::npos);
   for (const char* f : {"/app.js", "/app.css", "/index.html"}) {
     auto a = c->Get(f);
     ASSERT_TRUE(a) << f;
@@ -331,19 +331,21 @@ TEST_F(ServeHttp, QueryBodiesAreValidated) {
         json{{"take", t["id"]}, {"session", std::string(5000, 'a')}},
         json{{"take", t["id"]}, {"bogus", 1}},
         json{{"take", t["id"]}, {"bvh", "HIERARCHY"}},
-        json{{"take", -3}}, json{{"take", true}}, json{{"take", ""}},
-        json::object(), json{{"start_s", 1}}}) {
-    ExpectError(post(bad.dump(), "application/json"), 400,
-                "invalid_argument");
+        json{{"take", -3}},
+        json{{"take", true}},
+        json{{"take", ""}},
+        json::object(),
+        json{{"start_s", 1}}}) {
+    ExpectError(post(bad.dump(), "application/json"), 400, "invalid_argument");
   }
   // Content types: JSON, or a BVH body.
   ExpectError(post("{}", "application/xml"), 415, "unsupported_media_type");
   ExpectError(post("{}", "text/html"), 415, "unsupported_media_type");
   // No Content-Type at all.
-  const std::string none = RawExchange(
-      server_->port(),
-      "POST /v1/query HTTP/1.1\r\nHost: x\r\nConnection: close\r\n"
-      "Content-Length: 2\r\n\r\n{}");
+  const std::string none =
+      RawExchange(server_->port(),
+                  "POST /v1/query HTTP/1.1\r\nHost: x\r\nConnection: close\r\n"
+                  "Content-Length: 2\r\n\r\n{}");
   EXPECT_NE(none.find("HTTP/1.1 415"), std::string::npos) << none;
   // A multipart body that does not parse is refused before any route.
   auto multipart = post("{}", "multipart/form-data; boundary=x");
@@ -433,11 +435,10 @@ TEST_F(ServeHttp, TenThousandBadRequestsInParallelThenAGoodOne) {
       c->set_keep_alive(true);
       for (int i = 0; i < kEach; ++i) {
         const auto& [kind, what] = bad[(t + i) % bad.size()];
-        httplib::Result r =
-            kind == "GET" ? c->Get(what)
-            : kind == "POST"
-                ? c->Post("/v1/query", what, "application/json")
-                : c->Post("/v1/query", what, "text/xml");
+        httplib::Result r = kind == "GET" ? c->Get(what)
+                            : kind == "POST"
+                                ? c->Post("/v1/query", what, "application/json")
+                                : c->Post("/v1/query", what, "text/xml");
         if (!r) {
           ++failed;
           continue;
@@ -445,8 +446,7 @@ TEST_F(ServeHttp, TenThousandBadRequestsInParallelThenAGoodOne) {
         ++answered;
         // 4xx for the request, or 503 when the backlog was full; never 2xx
         // or 500.
-        if (!(r->status >= 400 && r->status < 500) && r->status != 503)
-          ++wrong;
+        if (!(r->status >= 400 && r->status < 500) && r->status != 503) ++wrong;
       }
     });
   }
@@ -472,8 +472,8 @@ TEST_F(ServeHttp, TakesIngestedByAnotherProcessAppear) {
   const std::string more =
       SynthDir("serve_http_more_" + std::to_string(getpid()), 3, 77, 4, 5);
   const std::uint64_t generation = server_->snapshot()->generation;
-  auto r = RunBinary({"ingest", "--db", *db_, "--session", "day2", "--quiet",
-                      more});
+  auto r =
+      RunBinary({"ingest", "--db", *db_, "--session", "day2", "--quiet", more});
   ASSERT_EQ(r.exit_code, 0) << r.output;
   // The poller looks every 0.1 s; 60 s is a bound, not an expectation.
   json j;
@@ -548,8 +548,8 @@ TEST(ServeRequestParse, ValuesAreCheckedStrictly) {
                           "\xed\xa0\x80", "\xf4\x90\x80\x80", "a\x80"})
     EXPECT_FALSE(IsValidUtf8(bad)) << bad;
   EXPECT_EQ(*ParseId("42", "id"), 42);
-  for (const char* bad : {"", "-1", "+1", " 1", "1 ", "0x1", "1.0",
-                          "1234567890123456789"})
+  for (const char* bad :
+       {"", "-1", "+1", " 1", "1 ", "0x1", "1.0", "1234567890123456789"})
     EXPECT_FALSE(ParseId(bad, "id").ok()) << bad;
   EXPECT_EQ(*ParseInteger("5", "k", 1, 10), 5);
   EXPECT_FALSE(ParseInteger("11", "k", 1, 10).ok());
@@ -562,10 +562,15 @@ TEST(ServeRequestParse, ValuesAreCheckedStrictly) {
   EXPECT_FALSE(ParseFlag("maybe", "mirror").ok());
   // The body: every field, and the messages name what is wrong.
   QueryLimits limits;
-  auto b = ParseQueryJson(json{{"take", "day1/walk"}, {"start_s", 1},
-                               {"end_s", 5}, {"k", 3}, {"space", "both"},
-                               {"mirror", true}, {"exclude_take", true},
-                               {"session", "day1"}, {"label", "walk"}},
+  auto b = ParseQueryJson(json{{"take", "day1/walk"},
+                               {"start_s", 1},
+                               {"end_s", 5},
+                               {"k", 3},
+                               {"space", "both"},
+                               {"mirror", true},
+                               {"exclude_take", true},
+                               {"session", "day1"},
+                               {"label", "walk"}},
                           limits);
   ASSERT_TRUE(b.ok()) << b.status().message();
   EXPECT_EQ(b->request.take, "day1/walk");
@@ -609,8 +614,8 @@ TEST(ServeCommand, StartsOnAFreePortAndStopsOnSigterm) {
   if (pid == 0) {
     dup2(out[1], 1);
     close(out[0]);
-    execl(MOCAPDB_BINARY, MOCAPDB_BINARY, "serve", "--db", db.c_str(),
-          "--port", "0", static_cast<char*>(nullptr));
+    execl(MOCAPDB_BINARY, MOCAPDB_BINARY, "serve", "--db", db.c_str(), "--port",
+          "0", static_cast<char*>(nullptr));
     _exit(127);
   }
   close(out[1]);

@@ -34,8 +34,8 @@ class ServeQuery : public ::testing::Test {
     data_ = new std::string(SynthDir(tag, 10, 5, 5, 9));
     db_ = new std::string(FreshDir(tag + "_db") + "/lib.db");
     testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/true);
-    auto r = RunBinary({"ingest", "--db", *db_, "--session", "synth", "--quiet",
-                        *data_});
+    auto r = RunBinary(
+        {"ingest", "--db", *db_, "--session", "synth", "--quiet", *data_});
     ASSERT_EQ(r.exit_code, 0) << r.output;
     server::ServerOptions o;
     o.library_path = *db_;
@@ -89,8 +89,11 @@ TEST_F(ServeQuery, ReadyNamesTheModelAndItsWindows) {
 
 TEST_F(ServeQuery, ATakeRangeAnswersAsTheCliDoes) {
   const json t = LongestTake();
-  const json j = Ok(Query({{"take", t["id"]}, {"start_s", 1}, {"end_s", 5},
-                           {"k", 5}, {"space", "both"}}));
+  const json j = Ok(Query({{"take", t["id"]},
+                           {"start_s", 1},
+                           {"end_s", 5},
+                           {"k", 5},
+                           {"space", "both"}}));
   ASSERT_FALSE(j["hits"].empty());
   EXPECT_LE(j["hits"].size(), 5u);
   for (const char* key : {"load", "encode", "search", "vote", "total"})
@@ -123,17 +126,22 @@ TEST_F(ServeQuery, ATakeRangeAnswersAsTheCliDoes) {
 
 TEST_F(ServeQuery, ByNameWithFiltersAndExclusion) {
   const json t = LongestTake();
-  const std::string ref = t["session"].get<std::string>() + "/" +
-                          t["name"].get<std::string>();
-  json j = Ok(Query({{"take", ref}, {"start_s", 1}, {"end_s", 5},
-                     {"exclude_take", true}, {"k", 3}}));
+  const std::string ref =
+      t["session"].get<std::string>() + "/" + t["name"].get<std::string>();
+  json j = Ok(Query({{"take", ref},
+                     {"start_s", 1},
+                     {"end_s", 5},
+                     {"exclude_take", true},
+                     {"k", 3}}));
   for (const json& h : j["hits"]) EXPECT_NE(h["take_id"], t["id"]);
   const std::string content = t["labels"]["content"][0];
-  j = Ok(Query({{"take", t["id"]}, {"start_s", 1}, {"end_s", 5},
+  j = Ok(Query({{"take", t["id"]},
+                {"start_s", 1},
+                {"end_s", 5},
                 {"label", "content=" + content}}));
   ASSERT_FALSE(j["hits"].empty());
-  j = Ok(Query({{"take", t["id"]}, {"start_s", 1}, {"end_s", 5},
-                {"session", "nope"}}));
+  j = Ok(Query(
+      {{"take", t["id"]}, {"start_s", 1}, {"end_s", 5}, {"session", "nope"}}));
   EXPECT_TRUE(j["hits"].empty());
   ExpectError(Query({{"take", "no/such-take"}, {"start_s", 0}, {"end_s", 2}}),
               400, "unknown_take");
@@ -141,8 +149,8 @@ TEST_F(ServeQuery, ByNameWithFiltersAndExclusion) {
               "unknown_take");
   ExpectError(Query({{"take", t["id"]}, {"start_s", 0}, {"end_s", 0.5}}), 400,
               "invalid_argument");  // under 1 s (today's limit)
-  ExpectError(Query({{"take", t["id"]}, {"start_s", 100}, {"end_s", 104}}),
-              400, "invalid_argument");  // past the take's end
+  ExpectError(Query({{"take", t["id"]}, {"start_s", 100}, {"end_s", 104}}), 400,
+              "invalid_argument");  // past the take's end
 }
 
 TEST_F(ServeQuery, AnUploadedBvhFindsItsTake) {
@@ -165,8 +173,8 @@ TEST_F(ServeQuery, AnUploadedBvhFindsItsTake) {
   ASSERT_TRUE(j.contains("clip"));
   EXPECT_NEAR(j["clip"]["frames"].get<int>(), 120, 1);  // 4 s at 30 fps
   // The same as a JSON field.
-  const json k = Ok(Query({{"bvh", bvh}, {"start_s", 1}, {"end_s", 5},
-                           {"k", 3}}));
+  const json k =
+      Ok(Query({{"bvh", bvh}, {"start_s", 1}, {"end_s", 5}, {"k", 3}}));
   ASSERT_EQ(k["hits"].size(), j["hits"].size());
   EXPECT_EQ(k["hits"][0]["take_id"], t["id"]);
   // A file of another skeleton is a clear 400.
@@ -215,11 +223,11 @@ TEST_F(ServeQuery, QueriesRacingAnIngestSeeOneStateOrTheNext) {
       auto c = ClientFor(server_->port());
       std::int64_t last_windows = 0;
       while (!done) {
-        auto r = c->Post("/v1/query",
-                         json({{"take", t["id"]}, {"start_s", 1},
-                               {"end_s", 5}, {"k", 10}})
-                             .dump(),
-                         "application/json");
+        auto r = c->Post(
+            "/v1/query",
+            json({{"take", t["id"]}, {"start_s", 1}, {"end_s", 5}, {"k", 10}})
+                .dump(),
+            "application/json");
         if (!r || r->status != 200) {
           ++bad;
           continue;
@@ -263,8 +271,11 @@ TEST_F(ServeQuery, QueriesRacingAnIngestSeeOneStateOrTheNext) {
     EXPECT_LE(takes, 18);
   }
   // The new takes are searchable.
-  const json j = Ok(Query({{"take", t["id"]}, {"start_s", 1}, {"end_s", 5},
-                           {"session", "race"}, {"k", 3}}));
+  const json j = Ok(Query({{"take", t["id"]},
+                           {"start_s", 1},
+                           {"end_s", 5},
+                           {"session", "race"},
+                           {"k", 3}}));
   ASSERT_FALSE(j["hits"].empty());
   for (const json& h : j["hits"]) EXPECT_EQ(h["session"], "race");
   std::filesystem::remove_all(more);

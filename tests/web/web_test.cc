@@ -32,8 +32,8 @@ TEST(BrowserUi, LibraryTakePlayQueryPreviewsCompareAndTheOfflinePage) {
   const std::string dir = FreshDir(tag + "_db");
   const std::string db = dir + "/lib.db";
   testing_support::PrepareLibrary(db, data, /*with_model=*/true);
-  auto r = RunBinary({"ingest", "--db", db, "--session", "synth", "--quiet",
-                      data});
+  auto r =
+      RunBinary({"ingest", "--db", db, "--session", "synth", "--quiet", data});
   ASSERT_EQ(r.exit_code, 0) << r.output;
   // The offline page of the first take.
   const std::string page = dir + "/take.html";
@@ -47,8 +47,8 @@ TEST(BrowserUi, LibraryTakePlayQueryPreviewsCompareAndTheOfflinePage) {
   if (pid == 0) {
     dup2(out[1], 1);
     close(out[0]);
-    execl(MOCAPDB_BINARY, MOCAPDB_BINARY, "serve", "--db", db.c_str(),
-          "--port", "0", static_cast<char*>(nullptr));
+    execl(MOCAPDB_BINARY, MOCAPDB_BINARY, "serve", "--db", db.c_str(), "--port",
+          "0", static_cast<char*>(nullptr));
     _exit(127);
   }
   close(out[1]);
@@ -66,11 +66,10 @@ TEST(BrowserUi, LibraryTakePlayQueryPreviewsCompareAndTheOfflinePage) {
 
   const std::string shots = MOCAPDB_ARTIFACTS "/screenshots";
   std::filesystem::create_directories(shots);
-  const std::string cmd = std::string(MOCAPDB_NODE) +
-                          " --experimental-websocket --no-warnings '" +
-                          MOCAPDB_SOURCE_DIR "/tests/web/browser_test.mjs' --url " +
-                          url + " --out '" + shots + "' --offline '" + page +
-                          "' 2>&1";
+  const std::string cmd =
+      std::string(MOCAPDB_NODE) + " --experimental-websocket --no-warnings '" +
+      MOCAPDB_SOURCE_DIR "/tests/web/browser_test.mjs' --url " + url +
+      " --out '" + shots + "' --offline '" + page + "' 2>&1";
   std::string output;
   FILE* p = popen(cmd.c_str(), "r");
   ASSERT_NE(p, nullptr);
