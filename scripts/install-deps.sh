@@ -19,6 +19,7 @@ PACKAGES=(
   # mocapdb serve: the HTTP server, and the browser its UI test drives
   libcpp-httplib-dev                # HTTP/1.1 server (Debian's compiled build; pkg-config flags)
   chromium                          # headless browser test of the UI (DevTools protocol)
+  nodejs                            # runs that test's driver (tests/web/browser_test.mjs)
 )
 
 missing=()

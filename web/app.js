@@ -793,7 +793,7 @@ async function showTake(id, params) {
   const mirror = el('input', { type: 'checkbox', id: 'mirror' });
   const exclude = el('input', { type: 'checkbox', id: 'exclude' });
   const session = el('select', { id: 'session' }, el('option', { value: '', text: 'any session' }));
-  const label = el('input', { type: 'text', id: 'label-filter', placeholder: 'label (walk, style=happy)', size: '18' });
+  const label = el('input', { type: 'text', id: 'label-filter', placeholder: 'label, e.g. walk', title: 'only hits with this label: a value (walk) or key=value (style=happy)', size: '16' });
   api.get('/v1/sessions').then((s) => s.sessions.forEach((x) => session.appendChild(el('option', { value: x.name, text: x.name })))).catch(() => {});
   const go = el('button', { class: 'primary', id: 'search-btn', text: 'Find similar motion', disabled: true });
   main.appendChild(el('section', { class: 'panel query' },

@@ -1,15 +1,17 @@
 // Drives the UI in Debian's headless Chromium over the DevTools protocol
-// (no npm packages: Node's WebSocket, run with --experimental-websocket on
-// Node 20). Opens the library, opens a take, plays it, selects a range on
+// (no npm packages: a minimal WebSocket client below, on Node's http and
+// crypto, so any Node from 12 on runs it). Opens the library, opens a take, plays it, selects a range on
 // the timeline with the mouse, runs the query, checks that hits render and
 // their previews play, compares a hit, then opens the offline page of
 // `browse --html`. Saves a screenshot at each step into --out. Any page
 // error (uncaught exception, console error, failed load) fails the run.
 //
-//   node --experimental-websocket tests/web/browser_test.mjs \
+//   node tests/web/browser_test.mjs \
 //       --url http://127.0.0.1:PORT --out DIR [--offline FILE.html]
-//       [--chromium /usr/bin/chromium] [--take ID]
+//       [--drop FILE.bvh] [--chromium /usr/bin/chromium] [--take ID]
 import { spawn } from 'node:child_process';
+import { randomBytes } from 'node:crypto';
+import { get as httpGet } from 'node:http';
 import { mkdtempSync, mkdirSync, rmSync, writeFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
@@ -47,9 +49,65 @@ async function launch() {
   return { proc, ws, profile };
 }
 
+// A WebSocket client for the DevTools endpoint (RFC 6455, text frames):
+// enough for CDP on the loopback.
+class MiniWebSocket {
+  constructor(url) {
+    this.onmessage = null;
+    this.opened = new Promise((resolve, reject) => {
+      const req = httpGet(url.replace(/^ws:/, 'http:'), {
+        headers: { Connection: 'Upgrade', Upgrade: 'websocket', 'Sec-WebSocket-Version': '13',
+                   'Sec-WebSocket-Key': randomBytes(16).toString('base64') } });
+      req.on('upgrade', (res, socket, head) => {
+        this.socket = socket;
+        this.buffer = head;
+        this.parts = [];
+        socket.on('data', (d) => { this.buffer = Buffer.concat([this.buffer, d]); this.parse(); });
+        resolve();
+      });
+      req.on('response', (res) => reject(new Error('no WebSocket upgrade: HTTP ' + res.statusCode)));
+      req.on('error', reject);
+    });
+  }
+  parse() {
+    for (;;) {
+      const b = this.buffer;
+      if (b.length < 2) return;
+      let len = b[1] & 0x7f, at = 2;
+      if (len === 126) { if (b.length < 4) return; len = b.readUInt16BE(2); at = 4; }
+      else if (len === 127) { if (b.length < 10) return; len = Number(b.readBigUInt64BE(2)); at = 10; }
+      if (b.length < at + len) return;
+      const fin = (b[0] & 0x80) !== 0, op = b[0] & 0x0f;
+      const payload = b.subarray(at, at + len);
+      this.buffer = b.subarray(at + len);
+      if (op === 0x8) { this.socket.end(); return; }
+      if (op === 0x9) { this.frame(0xA, payload); continue; }
+      if (op === 0x1 || op === 0x0) {
+        this.parts.push(Buffer.from(payload));
+        if (fin) {
+          const text = Buffer.concat(this.parts).toString('utf8');
+          this.parts = [];
+          if (this.onmessage) this.onmessage({ data: text });
+        }
+      }
+    }
+  }
+  frame(op, payload) {
+    const mask = randomBytes(4);
+    const n = payload.length;
+    const head = n < 126 ? Buffer.from([0x80 | op, 0x80 | n])
+      : n < 65536 ? Buffer.from([0x80 | op, 0x80 | 126, n >> 8, n & 0xff])
+      : Buffer.concat([Buffer.from([0x80 | op, 0x80 | 127]), (() => { const x = Buffer.alloc(8); x.writeBigUInt64BE(BigInt(n)); return x; })()]);
+    const body = Buffer.alloc(n);
+    for (let i = 0; i < n; ++i) body[i] = payload[i] ^ mask[i & 3];
+    this.socket.write(Buffer.concat([head, mask, body]));
+  }
+  send(text) { this.frame(0x1, Buffer.from(text, 'utf8')); }
+}
+
 class Cdp {
   constructor(url) {
-    this.ws = new WebSocket(url);
+    this.ws = new MiniWebSocket(url);
     this.id = 0;
     this.pending = new Map();
     this.handlers = [];
@@ -64,7 +122,7 @@ class Cdp {
       }
     };
   }
-  open() { return new Promise((resolve, reject) => { this.ws.onopen = resolve; this.ws.onerror = reject; }); }
+  open() { return this.ws.opened; }
   send(method, params, sessionId) {
     const id = ++this.id;
     this.ws.send(JSON.stringify({ id, method, params: params || {}, sessionId }));
@@ -221,7 +279,19 @@ async function main() {
     await evaluate('window.scrollTo(0, 0)');
     await screenshot('04-compare');
 
-    // 7. The offline page of browse --html.
+    // 7. Drop a BVH file on the page: an upload query with its own player.
+    if (args.drop) {
+      const data = { items: [], files: [args.drop], dragOperationsMask: 1 };
+      for (const type of ['dragEnter', 'dragOver', 'drop'])
+        await page('Input.dispatchDragEvent', { type, x: 600, y: 400, data });
+      await waitFor('the upload query', 'window.mocapdbState.view === "upload" && document.body.dataset.ready === "1"');
+      await waitFor('its hits', 'window.mocapdbState.hits.length > 0 && window.mocapdbState.previews.every(p => p.loaded)');
+      await waitFor('its clip playing', 'window.mocapdbState.player && window.mocapdbState.player.playing && window.mocapdbState.player.frame > 5');
+      await evaluate('window.scrollTo(0, 0)');
+      await screenshot('05-dropped-bvh');
+    }
+
+    // 8. The offline page of browse --html.
     if (args.offline) {
       await navigate('file://' + args.offline);
       await waitFor('the offline take page', 'document.body.dataset.ready === "1" && document.querySelectorAll("#strip .key").length > 0');
@@ -231,7 +301,7 @@ async function main() {
       await click('#strip .key:nth-child(3)');
       await waitFor('a seek on the offline page', 'document.querySelector("#strip .key:nth-child(3)").classList.contains("on")');
       await click('#play');
-      await screenshot('05-offline-page');
+      await screenshot('06-offline-page');
     }
     if (problems.length) fail('page errors:\n  ' + problems.join('\n  '));
     log('ok');

@@ -1,7 +1,7 @@
 // The browser UI in a real browser: a library of synthetic takes with a
 // (random) model, `mocapdb serve` on a free port, the offline page of
 // `mocapdb browse --html`, and tests/web/browser_test.mjs driving Debian's
-// headless Chromium through both. Screenshots land in
+// headless Chromium through both (and a BVH file dropped on the page). Screenshots land in
 // BUILD/test-artifacts/screenshots (the CI keeps them).
 #include <gtest/gtest.h>
 #include <signal.h>
@@ -64,12 +64,18 @@ TEST(BrowserUi, LibraryTakePlayQueryPreviewsCompareAndTheOfflinePage) {
   while (read(out[0], &c, 1) == 1 && c != '\n') line += c;
   EXPECT_NE(line.find("ready"), std::string::npos) << line;
 
+  // A BVH file to drop on the page: one of the takes (the upload query
+  // finds it).
+  std::string drop;
+  for (const auto& e : std::filesystem::directory_iterator(data))
+    if (e.path().extension() == ".bvh" && drop.empty()) drop = e.path();
   const std::string shots = MOCAPDB_ARTIFACTS "/screenshots";
   std::filesystem::create_directories(shots);
   const std::string cmd =
-      std::string(MOCAPDB_NODE) + " --experimental-websocket --no-warnings '" +
+      std::string(MOCAPDB_NODE) + " '" +
       MOCAPDB_SOURCE_DIR "/tests/web/browser_test.mjs' --url " + url +
-      " --out '" + shots + "' --offline '" + page + "' 2>&1";
+      " --out '" + shots + "' --offline '" + page + "' --drop '" + drop +
+      "' 2>&1";
   std::string output;
   FILE* p = popen(cmd.c_str(), "r");
   ASSERT_NE(p, nullptr);
@@ -85,7 +91,8 @@ TEST(BrowserUi, LibraryTakePlayQueryPreviewsCompareAndTheOfflinePage) {
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << output;
   EXPECT_NE(output.find("[browser] ok"), std::string::npos) << output;
   for (const char* shot : {"01-library", "02-take-playing", "03-query-hits",
-                           "04-compare", "05-offline-page"}) {
+                           "04-compare", "05-dropped-bvh",
+                           "06-offline-page"}) {
     EXPECT_TRUE(std::filesystem::exists(shots + "/" + shot + ".png")) << shot;
   }
   EXPECT_TRUE(WIFEXITED(server_status) && WEXITSTATUS(server_status) == 0);
