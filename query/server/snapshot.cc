@@ -104,7 +104,8 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
   if (!version.ok()) return version.status();
   const std::shared_ptr<const Snapshot> old = Current();
   const bool settled =
-      !with_engine || old->engine != nullptr || old->engine_attempted;
+      !with_engine ||
+      (old->engine != nullptr ? !old->engine_stale : old->engine_attempted);
   if (!force && old->generation > 0 && *version == old->data_version &&
       settled) {
     return Status::Ok();
@@ -121,14 +122,27 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
   // The engine is kept while its model's windows are the same: the same
   // active model, the same encoded takes (a replaced take has a new id).
   const bool fixed_windows = engine_options_.windows_override != nullptr;
-  const bool reuse = old->engine != nullptr &&
-                     (fixed_windows || (old->active_model == s->active_model &&
-                                        old->encoded == s->encoded));
+  const bool same =
+      old->active_model == s->active_model && old->encoded == s->encoded;
+  // An engine costs a model load and a read of every window: while another
+  // process ingests take by take, a new one is opened at most every
+  // max(1 s, 4 x the last open's time). Meanwhile the listings are current,
+  // queries use the engine they have, and the snapshot is marked stale so
+  // that the next poll opens the new one even if nothing else commits.
+  const auto since_open = std::chrono::steady_clock::now() - last_open_;
+  const bool throttled = !force && old->engine != nullptr &&
+                         since_open < std::chrono::duration<double, std::milli>(
+                                          std::max(1000.0, 4 * last_open_ms_));
+  const bool reuse =
+      old->engine != nullptr && (fixed_windows || same || throttled);
   if (reuse) {
     s->engine = old->engine;
     s->windows = old->windows;
     s->engine_open_ms = old->engine_open_ms;
-    if (!fixed_windows) s->encoded = old->encoded;
+    if (!fixed_windows) {
+      s->engine_stale = !same;
+      s->encoded = old->encoded;  // what the engine searches
+    }
   } else if (!with_engine) {
     s->not_ready = "the model and search indexes are loading";
   } else if (!s->active_model) {
@@ -144,8 +158,13 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
         path_;
   } else {
     ++stats_.engine_opens;
+    const auto open_start = std::chrono::steady_clock::now();
     Result<std::unique_ptr<QueryEngine>> engine =
         QueryEngine::Open(path_, engine_options_);
+    last_open_ = std::chrono::steady_clock::now();
+    last_open_ms_ =
+        std::chrono::duration<double, std::milli>(last_open_ - open_start)
+            .count();
     if (!engine.ok()) {
       if (old->engine != nullptr) {
         // Keep answering from the old state; say why in /v1/ready.

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -41,7 +42,10 @@ struct Snapshot {
   // (then `not_ready` says why and how to fix it).
   std::shared_ptr<const QueryEngine> engine;
   std::string not_ready;
-  bool engine_attempted = false;   // false: listings only, engine to come
+  bool engine_attempted = false;  // false: listings only, engine to come
+  // The engine is older than the listings (opening a new one is rate
+  // limited while an ingest commits take by take); the next poll opens it.
+  bool engine_stale = false;
   std::int64_t windows = 0;        // in the engine's indexes
   std::set<std::int64_t> encoded;  // takes the engine's model encoded
   double engine_open_ms = 0;
@@ -95,6 +99,8 @@ class SnapshotKeeper {
   std::unique_ptr<Library> poll_;  // used by Refresh only (one at a time)
   std::mutex refresh_mu_;
   std::map<std::int64_t, int> skeleton_joints_;  // skeletons never change
+  std::chrono::steady_clock::time_point last_open_{};
+  double last_open_ms_ = 0;
   mutable std::mutex mu_;
   std::shared_ptr<const Snapshot> current_;
   std::string last_error_;
