@@ -306,6 +306,88 @@ Result<Motion> TrimToRange(const Motion& m, const Range& r) {
   return TrimFrames(m, begin, end);
 }
 
+// GET /v1/takes's filters and page.
+struct TakesQuery {
+  std::string session, label, q;  // q lowercased
+  std::optional<std::int64_t> skeleton;
+  double min_s = 0, max_s = 1e12;
+  std::int64_t limit = 50;
+  // The cursor is the last id of the previous page: takes are listed in id
+  // order and new takes get larger ids, so pages never repeat or skip a
+  // take while others are ingested.
+  std::int64_t after = 0;
+
+  bool Matches(const TakeInfo& t) const {
+    if (!session.empty() && t.session != session) return false;
+    if (skeleton && t.skeleton_id != *skeleton) return false;
+    if (t.duration_s() < min_s || t.duration_s() > max_s) return false;
+    if (!label.empty()) {
+      const std::size_t eq = label.find('=');
+      bool any = false;
+      for (const Label& l : t.labels) {
+        any = any ||
+              (eq == std::string::npos ? l.value == label
+                                       : l.key == label.substr(0, eq) &&
+                                             l.value == label.substr(eq + 1));
+      }
+      if (!any) return false;
+    }
+    if (!q.empty()) {
+      std::string name = t.session + "/" + t.name;
+      for (char& c : name) c = static_cast<char>(std::tolower(c));
+      if (name.find(q) == std::string::npos) return false;
+    }
+    return true;
+  }
+};
+
+Result<TakesQuery> ParseTakesQuery(const httplib::Request& req,
+                                   std::size_t max_text) {
+  if (Status s = CheckParams(req, {"session", "label", "q", "skeleton", "min_s",
+                                   "max_s", "limit", "cursor"});
+      !s.ok()) {
+    return s;
+  }
+  TakesQuery f;
+  f.session = req.get_param_value("session");
+  f.label = req.get_param_value("label");
+  f.q = req.get_param_value("q");
+  for (char& c : f.q) c = static_cast<char>(std::tolower(c));
+  for (const std::string* text : {&f.session, &f.label, &f.q}) {
+    if (text->size() > max_text) {
+      return InvalidArgument("a filter is longer than " +
+                             std::to_string(max_text) + " bytes");
+    }
+  }
+  const auto number = [&](const char* key, double* out) -> Status {
+    if (!req.has_param(key)) return Status::Ok();
+    Result<double> v = ParseNumber(req.get_param_value(key), key, 0, 1e9);
+    if (!v.ok()) return v.status();
+    *out = *v;
+    return Status::Ok();
+  };
+  if (Status s = number("min_s", &f.min_s); !s.ok()) return s;
+  if (Status s = number("max_s", &f.max_s); !s.ok()) return s;
+  if (req.has_param("skeleton")) {
+    Result<std::int64_t> v =
+        ParseId(req.get_param_value("skeleton"), "skeleton");
+    if (!v.ok()) return v.status();
+    f.skeleton = *v;
+  }
+  if (req.has_param("limit")) {
+    Result<std::int64_t> v =
+        ParseInteger(req.get_param_value("limit"), "limit", 1, 500);
+    if (!v.ok()) return v.status();
+    f.limit = *v;
+  }
+  if (req.has_param("cursor")) {
+    Result<std::int64_t> v = ParseId(req.get_param_value("cursor"), "cursor");
+    if (!v.ok()) return v.status();
+    f.after = *v;
+  }
+  return f;
+}
+
 // Debian's compiled cpp-httplib listens with a backlog of 5
 // (CPPHTTPLIB_LISTEN_BACKLOG is fixed in the library), so a burst of new
 // connections has SYNs dropped and clients stall a second per retry. A
@@ -371,6 +453,14 @@ struct Server::Impl {
   void Export(const std::string& id, const httplib::Request& req,
               httplib::Response& res);
   void Query(const httplib::Request& req, httplib::Response& res);
+  struct ApiError {
+    int status;
+    std::string code, message;
+  };
+  // The query's body (and its uploaded clip, parsed), or why not.
+  std::optional<ApiError> ReadQuery(const httplib::Request& req,
+                                    QueryBody* body, Motion* upload) const;
+  Result<json> ClipJson(const QueryRequest& rq, const std::string& name);
 
   // The take of a path's {id} in the snapshot, or an error response.
   const TakeInfo* TakeOrError(const Snapshot& snap, const std::string& id,
@@ -628,89 +718,17 @@ void Server::Impl::Sessions(const httplib::Request& req,
 }
 
 void Server::Impl::Takes(const httplib::Request& req, httplib::Response& res) {
-  if (Status s = CheckParams(req, {"session", "label", "q", "skeleton", "min_s",
-                                   "max_s", "limit", "cursor"});
-      !s.ok()) {
-    return SetStatusError(res, s);
-  }
+  Result<TakesQuery> f = ParseTakesQuery(req, options.limits.max_text);
+  if (!f.ok()) return SetStatusError(res, f.status());
   const std::shared_ptr<const Snapshot> snap = keeper->Current();
-  const std::string session = req.get_param_value("session");
-  const std::string label = req.get_param_value("label");
-  std::string q = req.get_param_value("q");
-  for (char& c : q) c = static_cast<char>(std::tolower(c));
-  std::optional<std::int64_t> skeleton;
-  double min_s = 0, max_s = 1e12;
-  std::int64_t limit = 50, after = 0;
-  for (const std::string* text :
-       std::initializer_list<const std::string*>{&session, &label, &q}) {
-    if (text->size() > options.limits.max_text) {
-      return SetError(res, 400, "invalid_argument",
-                      "a filter is longer than " +
-                          std::to_string(options.limits.max_text) + " bytes");
-    }
-  }
-  if (req.has_param("skeleton")) {
-    Result<std::int64_t> v =
-        ParseId(req.get_param_value("skeleton"), "skeleton");
-    if (!v.ok()) return SetStatusError(res, v.status());
-    skeleton = *v;
-  }
-  if (req.has_param("min_s")) {
-    Result<double> v =
-        ParseNumber(req.get_param_value("min_s"), "min_s", 0, 1e9);
-    if (!v.ok()) return SetStatusError(res, v.status());
-    min_s = *v;
-  }
-  if (req.has_param("max_s")) {
-    Result<double> v =
-        ParseNumber(req.get_param_value("max_s"), "max_s", 0, 1e9);
-    if (!v.ok()) return SetStatusError(res, v.status());
-    max_s = *v;
-  }
-  if (req.has_param("limit")) {
-    Result<std::int64_t> v =
-        ParseInteger(req.get_param_value("limit"), "limit", 1, 500);
-    if (!v.ok()) return SetStatusError(res, v.status());
-    limit = *v;
-  }
-  if (req.has_param("cursor")) {
-    // The cursor is the last id of the previous page: takes are listed in
-    // id order, and new takes get larger ids, so pages never repeat or skip
-    // a take while others are ingested.
-    Result<std::int64_t> v = ParseId(req.get_param_value("cursor"), "cursor");
-    if (!v.ok()) return SetStatusError(res, v.status());
-    after = *v;
-  }
-  const std::size_t eq = label.find('=');
-  const auto matches = [&](const TakeInfo& t) {
-    if (!session.empty() && t.session != session) return false;
-    if (skeleton && t.skeleton_id != *skeleton) return false;
-    if (t.duration_s() < min_s || t.duration_s() > max_s) return false;
-    if (!label.empty()) {
-      bool any = false;
-      for (const Label& l : t.labels) {
-        any = any ||
-              (eq == std::string::npos ? l.value == label
-                                       : l.key == label.substr(0, eq) &&
-                                             l.value == label.substr(eq + 1));
-      }
-      if (!any) return false;
-    }
-    if (!q.empty()) {
-      std::string name = t.session + "/" + t.name;
-      for (char& c : name) c = static_cast<char>(std::tolower(c));
-      if (name.find(q) == std::string::npos) return false;
-    }
-    return true;
-  };
   json takes = json::array();
   std::int64_t total = 0, last = 0;
   bool more = false;
   for (const TakeInfo& t : snap->takes) {
-    if (!matches(t)) continue;
+    if (!f->Matches(t)) continue;
     ++total;
-    if (t.id <= after) continue;
-    if (static_cast<std::int64_t>(takes.size()) < limit) {
+    if (t.id <= f->after) continue;
+    if (static_cast<std::int64_t>(takes.size()) < f->limit) {
       takes.push_back(TakeJson(t));
       last = t.id;
     } else {
@@ -882,113 +900,126 @@ void Server::Impl::Export(const std::string& id, const httplib::Request& req,
   res.set_content(WriteBvh(*part), "application/octet-stream");
 }
 
+// POST /v1/query in stages: read the body (content type, fields, an
+// uploaded clip), check readiness, run, shape the answer (and the clip).
+// The request is checked before readiness, so a bad one is a 400 even
+// while the model loads.
 void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
   const auto t0 = Clock::now();
   const std::shared_ptr<const Snapshot> snap = keeper->Current();
-  auto refuse = [&](int status, const std::string& code,
-                    const std::string& message) {
+  QueryBody body;
+  Motion upload;
+  if (std::optional<ApiError> e = ReadQuery(req, &body, &upload)) {
     metrics.CountQuery(false);
-    SetError(res, status, code, message);
-  };
-  const std::string type = MediaType(req.get_header_value("Content-Type"));
-  Result<QueryBody> body = InvalidArgument("no body");
-  if (type == "application/json") {
-    if (!req.params.empty()) {
-      return refuse(400, "invalid_argument",
-                    "with a JSON body, give every field in the body, not as "
-                    "URL parameters");
-    }
-    json j;
-    try {
-      j = json::parse(req.body);
-    } catch (const json::parse_error& e) {
-      return refuse(400, "bad_json",
-                    std::string("the body is not valid JSON: ") + e.what());
-    }
-    body = ParseQueryJson(j, options.limits);
-  } else if (type == "application/x-bvh" || type == "text/plain" ||
-             type == "application/octet-stream") {
-    body = ParseQueryParams(req.params, req.body, options.limits);
-    if (!body.ok() && req.body.empty()) {
-      return refuse(400, "invalid_argument", "the BVH body is empty");
-    }
-  } else {
-    return refuse(415, "unsupported_media_type",
-                  "POST /v1/query takes Content-Type application/json "
-                  "({\"take\": ID, \"start_s\": S, \"end_s\": E, ...}) or "
-                  "application/x-bvh (a BVH file as the body); got '" +
-                      (IsValidUtf8(type) ? type.substr(0, 80) : "?") + "'");
+    return SetError(res, e->status, e->code, e->message);
   }
-  if (!body.ok()) {
-    return refuse(400, "invalid_argument", body.status().message());
-  }
-  QueryRequest rq = body->request;
-  Motion clip;
-  const std::string name = SafeName(body->name);
-  if (!body->bvh.empty()) {
-    Result<Motion> m = ParseBvh(body->bvh, name);
-    if (!m.ok()) {
-      return refuse(400, "bad_bvh", m.status().message());
-    }
-    clip = std::move(*m);
-    rq.clip = &clip;
-    rq.take.clear();
-  }
-  // The request is checked first, so that a bad one is a 400 even while the
-  // model loads.
   if (snap->engine == nullptr) {
+    metrics.CountQuery(false);
     res.set_header("Retry-After", "1");
-    return refuse(503, "not_ready", snap->not_ready);
+    return SetError(res, 503, "not_ready", snap->not_ready);
+  }
+  QueryRequest rq = body.request;
+  if (!body.bvh.empty()) {
+    rq.clip = &upload;
+    rq.take.clear();
   }
   // Never from a request: files on the server.
   rq.clip_path.clear();
   rq.export_dir.clear();
   Result<QueryResult> r = snap->engine->Run(rq);
+  metrics.CountQuery(r.ok());
   if (!r.ok()) {
     const Status& s = r.status();
     if (s.code() == StatusCode::kNotFound) {
-      return refuse(400, "unknown_take", s.message());
+      return SetError(res, 400, "unknown_take", s.message());
     }
-    const auto [status, code] = HttpError(s);
-    return refuse(status, code, s.message());
+    return SetStatusError(res, s);
   }
-  metrics.CountQuery(true);
   json j = QueryResultJson(*r);
   j["model"] = snap->engine->model_id();
   j["timings_ms"]["engine_open"] = snap->engine_open_ms;
   j["library"] = {{"generation", snap->generation},
                   {"takes", snap->takes.size()},
                   {"windows", snap->windows}};
-  if (body->return_clip) {
-    // The clip as the player draws it: the queried range, at most 30 fps.
-    Motion shown;
-    if (rq.clip != nullptr) {
-      shown = clip;
-    } else {
-      Result<LibraryPool::Lease> lib = pool->Acquire();
-      if (!lib.ok()) return SetStatusError(res, lib.status());
-      Result<TakeInfo> t = (*lib)->FindTake(rq.take);
-      if (!t.ok()) return SetStatusError(res, t.status());
-      Result<Motion> m = (*lib)->LoadMotion(t->id);
-      if (!m.ok()) return SetStatusError(res, m.status());
-      shown = std::move(*m);
-    }
-    const UpAxis up = DetectUpAxis(shown);
-    Range range{
-        rq.start ? rq.start->Seconds(shown.fps) : 0,
-        rq.end ? rq.end->Seconds(shown.fps) : shown.num_frames / shown.fps};
-    Result<Motion> part = TrimToRange(shown, range);
-    if (part.ok() && part->fps > 30) part = Resample(*part, 30);
-    if (part.ok()) {
-      j["clip"] = PlayerMotionJson(0, MakePlayerSkeleton(part->skeleton),
-                                   MakePlayerMotion(*part, up.up), 0);
-      j["clip"]["start_s"] = range.start_s;
-      j["clip"]["name"] = rq.clip != nullptr ? name : rq.take;
-    }
+  if (body.return_clip) {
+    Result<json> clip = ClipJson(rq, SafeName(body.name));
+    if (!clip.ok()) return SetStatusError(res, clip.status());
+    j["clip"] = std::move(*clip);
   }
   j["timings_ms"]["server"] =
       std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
   SetJson(res, 200, j);
+}
+
+std::optional<Server::Impl::ApiError> Server::Impl::ReadQuery(
+    const httplib::Request& req, QueryBody* body, Motion* upload) const {
+  const std::string type = MediaType(req.get_header_value("Content-Type"));
+  Result<QueryBody> b = InvalidArgument("no body");
+  if (type == "application/json") {
+    if (!req.params.empty()) {
+      return ApiError{400, "invalid_argument",
+                      "with a JSON body, give every field in the body, not "
+                      "as URL parameters"};
+    }
+    json j;
+    try {
+      j = json::parse(req.body);
+    } catch (const json::parse_error& e) {
+      return ApiError{400, "bad_json",
+                      std::string("the body is not valid JSON: ") + e.what()};
+    }
+    b = ParseQueryJson(j, options.limits);
+  } else if (type == "application/x-bvh" || type == "text/plain" ||
+             type == "application/octet-stream") {
+    if (req.body.empty()) {
+      return ApiError{400, "invalid_argument", "the BVH body is empty"};
+    }
+    b = ParseQueryParams(req.params, req.body, options.limits);
+  } else {
+    return ApiError{
+        415, "unsupported_media_type",
+        "POST /v1/query takes Content-Type application/json ({\"take\": ID, "
+        "\"start_s\": S, \"end_s\": E, ...}) or application/x-bvh (a BVH "
+        "file as the body); got '" +
+            (IsValidUtf8(type) ? type.substr(0, 80) : "?") + "'"};
+  }
+  if (!b.ok()) return ApiError{400, "invalid_argument", b.status().message()};
+  *body = std::move(*b);
+  if (!body->bvh.empty()) {
+    Result<Motion> m = ParseBvh(body->bvh, SafeName(body->name));
+    if (!m.ok()) return ApiError{400, "bad_bvh", m.status().message()};
+    *upload = std::move(*m);
+  }
+  return std::nullopt;
+}
+
+// The queried clip as the player draws it: the range, at most 30 fps.
+Result<json> Server::Impl::ClipJson(const QueryRequest& rq,
+                                    const std::string& upload_name) {
+  Motion shown;
+  if (rq.clip != nullptr) {
+    shown = *rq.clip;
+  } else {
+    Result<LibraryPool::Lease> lib = pool->Acquire();
+    if (!lib.ok()) return lib.status();
+    Result<TakeInfo> t = (*lib)->FindTake(rq.take);
+    if (!t.ok()) return t.status();
+    Result<Motion> m = (*lib)->LoadMotion(t->id);
+    if (!m.ok()) return m.status();
+    shown = std::move(*m);
+  }
+  const UpAxis up = DetectUpAxis(shown);
+  const Range range{
+      rq.start ? rq.start->Seconds(shown.fps) : 0,
+      rq.end ? rq.end->Seconds(shown.fps) : shown.num_frames / shown.fps};
+  Result<Motion> part = TrimToRange(shown, range);
+  if (part.ok() && part->fps > 30) part = Resample(*part, 30);
+  if (!part.ok()) return part.status();
+  json j = PlayerMotionJson(0, MakePlayerSkeleton(part->skeleton),
+                            MakePlayerMotion(*part, up.up), 0);
+  j["start_s"] = range.start_s;
+  j["name"] = rq.clip != nullptr ? upload_name : rq.take;
+  return j;
 }
 
 // ---- lifetime
