@@ -298,6 +298,7 @@ Result<Range> ParseRange(const httplib::Request& req, const TakeInfo& take) {
 
 // The take's frames in [start, end), at the take's own rate.
 Result<Motion> TrimToRange(const Motion& m, const Range& r) {
+  if (m.num_frames < 1) return NotFound("the take has no frames");
   const int begin = std::clamp(static_cast<int>(std::lround(r.start_s * m.fps)),
                                0, m.num_frames - 1);
   const int end = std::clamp(static_cast<int>(std::lround(r.end_s * m.fps)),
