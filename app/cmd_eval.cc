@@ -17,7 +17,7 @@ namespace po = boost::program_options;
 namespace mocapdb::cli {
 
 int RunEval(int argc, char** argv) {
-  std::string model_arg, db, session, split = "test", plots;
+  std::string model_arg, db, session, split = "test", plots, skeleton_map;
   std::vector<std::string> data;
   EvalOptions opt;
   bool json_out = false, quiet = false;
@@ -30,8 +30,9 @@ int RunEval(int argc, char** argv) {
       "key-frame count, with uniform subsampling of the true poses, with the\n"
       "best placement of true poses (dynamic programming; the ceiling of any\n"
       "key-frame representation with SLERP) and with the mean pose. Reports\n"
-      "ADE and MPJPE (data units), velocity and angular-velocity histogram KL\n"
-      "on extremity joints, and key-frame gaps. --split test evaluates the\n"
+      "ADE and MPJPE in cm (world, and pose relative to the pelvis), speed\n"
+      "and angular-speed histogram KL on the elbows, hands, knees and heels,\n"
+      "and key-frame gaps. --split test evaluates the\n"
       "takes training held out (same data, seed and fraction).\n\noptions");
   visible.add_options()("help,h", "show this help")(
       "model", po::value<std::string>(&model_arg)->required(),
@@ -46,6 +47,10 @@ int RunEval(int argc, char** argv) {
       "split seed (default: the one the model was trained with)")(
       "stride", po::value<double>(&opt.stride_s)->default_value(1.0),
       "seconds between evaluated windows")(
+      "window", po::value<double>(&opt.window_s)->default_value(0),
+      "evaluated window length in seconds (0: the model's longest)")(
+      "skeleton-map", po::value<std::string>(&skeleton_map),
+      "with --data: JSON part -> joint map for the files' skeleton")(
       "max-windows", po::value<int>(&opt.max_windows)->default_value(0),
       "evaluate at most N windows (0: all)")(
       "threads", po::value<int>(&opt.threads)->default_value(2), "CPU threads")(
@@ -70,6 +75,14 @@ int RunEval(int argc, char** argv) {
   if (!(opt.stride_s > 0)) {
     std::fprintf(stderr, "mocapdb eval: --stride must be > 0 seconds\n");
     return kExitUsage;
+  }
+  if (!skeleton_map.empty()) {
+    Result<SkeletonMapOverride> o = ReadSkeletonMapFile(skeleton_map);
+    if (!o.ok()) {
+      std::fprintf(stderr, "mocapdb eval: %s\n", o.status().message().c_str());
+      return kExitUsage;
+    }
+    opt.map_options.override_map = std::move(*o);
   }
   opt.test_split = split == "test";
   opt.progress = !quiet;

@@ -33,7 +33,7 @@ std::string HumanBytes(double b) {
 
 int RunIngest(int argc, char** argv) {
   IngestOptions opt;
-  std::string db = DefaultDbPath(), on_change = "replace";
+  std::string db = DefaultDbPath(), on_change = "replace", skeleton_map;
   bool quiet = false, json_out = false, no_encode = false;
   po::options_description visible(
       "usage: mocapdb ingest [--db LIB] --session NAME [options] PATH...\n\n"
@@ -66,7 +66,10 @@ int RunIngest(int argc, char** argv) {
       "window stride in seconds when encoding")(
       "no-encode", po::bool_switch(&no_encode),
       "store only; encode later with 'mocapdb reindex'")(
-      "quiet,q", po::bool_switch(&quiet), "no progress bar")(
+      "skeleton-map", po::value<std::string>(&skeleton_map),
+      "JSON part -> joint map, for skeletons the automatic mapping gets "
+      "wrong or cannot map")("quiet,q", po::bool_switch(&quiet),
+                             "no progress bar")(
       "json", po::bool_switch(&json_out), "print the summary as JSON");
   po::options_description all;
   all.add(visible).add_options()(
@@ -98,6 +101,11 @@ int RunIngest(int argc, char** argv) {
   }
   opt.encode = !no_encode;
   opt.progress = !quiet;
+  if (!skeleton_map.empty()) {
+    Result<SkeletonMapOverride> o = ReadSkeletonMapFile(skeleton_map);
+    if (!o.ok()) return Fail("ingest", o.status());
+    opt.map_options.override_map = std::move(*o);
+  }
   std::unique_ptr<Library> lib =
       OpenOrReport("ingest", db, LibraryMode::kReadWrite, &exit_code);
   if (!lib) return exit_code;
@@ -167,7 +175,8 @@ int RunIngest(int argc, char** argv) {
     if (rep.model_id) {
       std::printf(
           "encoded %d takes with model %lld: %lld windows (%d shorter than "
-          "the window, %d with another skeleton left unencoded)\n",
+          "the shortest window, %d not encodable: their skeleton does not "
+          "map onto the canonical body)\n",
           rep.encoded, static_cast<long long>(*rep.model_id),
           static_cast<long long>(rep.windows), rep.too_short,
           rep.other_skeleton);
@@ -440,23 +449,46 @@ int RunTakes(int argc, char** argv) {
                      {"duration_s", i.duration_s()},
                      {"labels", LabelsJson(i.labels)},
                      {"encoded_by", i.encoded_by},
+                     {"convention", i.convention},
+                     {"mapping_confidence", i.mapping_confidence},
+                     {"encodable", i.encodable},
+                     {"mapping_problem", i.mapping_problem},
                      {"ingested_at", i.ingested_at}});
     }
     std::printf("%s\n", arr.dump(2).c_str());
     return kExitOk;
   }
-  std::printf("%6s  %-20s %-36s %8s %5s %7s  %-8s %s\n", "id", "session",
-              "take", "seconds", "fps", "frames", "encoded", "labels");
+  std::printf("%6s  %-20s %-36s %8s %5s %7s  %-8s %-16s %s\n", "id", "session",
+              "take", "seconds", "fps", "frames", "encoded", "skeleton",
+              "labels");
   for (const TakeInfo& i : *t) {
     std::string enc;
     for (std::int64_t m : i.encoded_by) {
       if (!enc.empty()) enc += ',';
       enc += std::to_string(m);
     }
-    std::printf("%6lld  %-20s %-36s %8.2f %5.0f %7d  %-8s %s\n",
+    // The skeleton: its convention and mapping confidence, "unmapped" for
+    // takes from before mappings were stored, "NOT ENCODABLE" otherwise.
+    char skeleton[64];
+    if (!i.mapped) {
+      std::snprintf(skeleton, sizeof skeleton, "unmapped");
+    } else if (!i.encodable) {
+      std::snprintf(skeleton, sizeof skeleton, "NOT ENCODABLE");
+    } else {
+      std::snprintf(skeleton, sizeof skeleton, "%s %.2f", i.convention.c_str(),
+                    i.mapping_confidence);
+    }
+    std::printf("%6lld  %-20s %-36s %8.2f %5.0f %7d  %-8s %-16s %s\n",
                 static_cast<long long>(i.id), i.session.c_str(), i.name.c_str(),
                 i.duration_s(), i.fps, i.num_frames,
-                enc.empty() ? "-" : enc.c_str(), LabelsText(i.labels).c_str());
+                enc.empty() ? "-" : enc.c_str(), skeleton,
+                LabelsText(i.labels).c_str());
+  }
+  for (const TakeInfo& i : *t) {
+    if (i.mapped && !i.encodable) {
+      std::printf("not encodable: %s/%s: %s\n", i.session.c_str(),
+                  i.name.c_str(), i.mapping_problem.c_str());
+    }
   }
   return kExitOk;
 }
@@ -608,7 +640,8 @@ int RunReindex(int argc, char** argv) {
       std::fprintf(stderr, "search index: %s\n", n.c_str());
     std::printf(
         "model %lld: encoded %d takes (%lld windows, %d shorter than the "
-        "window), %d already encoded, %d with another skeleton, in %.1f s\n",
+        "shortest window), %d already encoded, %d not encodable (skeleton "
+        "not mappable), in %.1f s\n",
         static_cast<long long>(r->model_id), r->encoded,
         static_cast<long long>(r->windows), r->too_short, r->already_encoded,
         r->other_skeleton, r->seconds);

@@ -21,9 +21,9 @@ namespace {
 // The per-query options, shared by the command line and --batch lines.
 struct QueryArgs {
   std::string clip, take, start, end, space = "latent", session, label,
-                                      export_dir;
-  int k = 10;
-  bool exclude_take = false, mirror = false;
+                                      export_dir, match = "part", skeleton_map;
+  int k = 10, candidates = 0;
+  bool exclude_take = false, mirror = false, no_refine = false;
 };
 
 void AddQueryOptions(po::options_description* d, QueryArgs* a) {
@@ -42,6 +42,15 @@ void AddQueryOptions(po::options_description* d, QueryArgs* a) {
       "only takes with this label (value or key=value)")(
       "mirror", po::bool_switch(&a->mirror),
       "search for the clip's left/right mirror image")(
+      "match", po::value<std::string>(&a->match)->default_value("part"),
+      "part: the clip against the best-matching stretch of each take; "
+      "whole: against the whole take")(
+      "candidates", po::value<int>(&a->candidates)->default_value(0),
+      "takes aligned with the clip (0: max(64, 6k))")(
+      "no-refine", po::bool_switch(&a->no_refine),
+      "keep hits where the alignment put them (no placement on the motion)")(
+      "skeleton-map", po::value<std::string>(&a->skeleton_map),
+      "JSON part -> joint map for the clip's skeleton")(
       "export", po::value<std::string>(&a->export_dir),
       "write each hit as a trimmed BVH into this folder");
 }
@@ -73,14 +82,26 @@ Result<QueryRequest> ToRequest(const QueryArgs& a) {
   r.label = a.label;
   r.mirror = a.mirror;
   r.export_dir = a.export_dir;
+  Result<MatchMode> match = ParseMatchMode(a.match);
+  if (!match.ok()) return match.status();
+  r.match = *match;
+  if (a.candidates < 0) return InvalidArgument("--candidates must be >= 0");
+  r.candidates = a.candidates;
+  r.refine = !a.no_refine;
+  if (!a.skeleton_map.empty()) {
+    Result<SkeletonMapOverride> o = ReadSkeletonMapFile(a.skeleton_map);
+    if (!o.ok()) return o.status();
+    r.map_options.override_map = std::move(*o);
+  }
   return r;
 }
 
 void PrintText(const QueryResult& r, const std::string& what) {
   for (const std::string& n : r.notes)
     std::fprintf(stderr, "note: %s\n", n.c_str());
-  std::printf("query: %s (%.2f s, %d windows)\n", what.c_str(), r.clip_seconds,
-              r.query_windows);
+  std::printf("query: %s (%.2f s, %d windows of %.2g s, %d candidate takes)\n",
+              what.c_str(), r.clip_seconds, r.query_windows, r.window_seconds,
+              r.candidates);
   if (r.hits.empty()) {
     std::printf("no hits\n");
   } else {
@@ -99,9 +120,10 @@ void PrintText(const QueryResult& r, const std::string& what) {
   }
   std::printf(
       "timings: load %.1f ms, encode %.1f ms, search %.1f ms, vote %.1f ms, "
-      "total %.1f ms\n",
+      "align %.1f ms, refine %.1f ms, total %.1f ms\n",
       r.timings.load_ms, r.timings.encode_ms, r.timings.search_ms,
-      r.timings.vote_ms, r.timings.total_ms);
+      r.timings.vote_ms, r.timings.align_ms, r.timings.refine_ms,
+      r.timings.total_ms);
 }
 
 // Splits a --batch line into arguments: whitespace-separated, with "..." or

@@ -70,11 +70,10 @@ int RunTrain(int argc, char** argv) {
       "weight of the part-position term of the reconstruction loss")(
       "weight-decay",
       po::value<double>(&c.weight_decay)->default_value(c.weight_decay),
-      "Adam's L2 penalty")(
-      "mirror",
-      po::value<double>(&c.mirror_probability)
-          ->default_value(c.mirror_probability),
-      "share of training windows mirrored left/right")(
+      "Adam's L2 penalty")("mirror",
+                           po::value<double>(&c.mirror_probability)
+                               ->default_value(c.mirror_probability),
+                           "share of training windows mirrored left/right")(
       "skeleton-map", po::value<std::string>(&skeleton_map),
       "with --data: JSON part -> joint map for the files' skeleton")(
       "threads", po::value<int>(&opt.threads)->default_value(2), "CPU threads")(

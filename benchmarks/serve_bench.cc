@@ -577,15 +577,27 @@ int main(int argc, char** argv) {
   if (a.grow > 0) {
     auto lib = Library::Open(db, LibraryMode::kReadOnly);
     auto active = (*lib)->ActiveModel();
-    auto real = (*lib)->LoadModelWindows(**active);
+    // Every window length grows by the same factor, to a.grow in all.
+    std::vector<ModelWindows> real;
+    std::size_t total = 0;
+    for (int frames : *(*lib)->WindowLengths(**active)) {
+      real.push_back(*(*lib)->LoadModelWindows(**active, frames));
+      total += real.back().size();
+    }
     const auto tg = Clock::now();
-    ModelWindows grown = Grow(*real, a.grow, 1024);
+    std::vector<ModelWindows> grown_lengths;
+    for (const ModelWindows& w : real) {
+      grown_lengths.push_back(
+          Grow(w, std::max(w.size(), a.grow * w.size() / total), 1024));
+    }
+    std::size_t grown_size = 0;
+    for (const ModelWindows& w : grown_lengths) grown_size += w.size();
     const double grow_s = Since(tg);
     server::ServerOptions o;
     o.library_path = db;
     o.port = 0;
     o.engine.spaces = {search::Space::kCodes};
-    o.engine.windows_override = &grown;
+    o.engine.windows_override = &grown_lengths;
     const auto t0 = Clock::now();
     auto s = server::Server::Create(o);
     if (!s.ok() || !(*s)->Start().ok() || !(*s)->WaitLoaded(3600) ||
@@ -595,7 +607,7 @@ int main(int argc, char** argv) {
     }
     const double open_s = Since(t0);
     const int gport = (*s)->port();
-    std::printf("grown: %zu windows, open %.1f s\n", grown.size(), open_s);
+    std::printf("grown: %zu windows, open %.1f s\n", grown_size, open_s);
     std::snprintf(line, sizeof line,
                   "## Grown: %zu windows (codes space, inverted file)\n\n"
                   "The windows are perturbed copies of the real ones (see the "
@@ -604,7 +616,7 @@ int main(int argc, char** argv) {
                   "listings come from the library file, into which the "
                   "ingest writes during the runs marked so (the grown "
                   "windows stay fixed). Queries of 4 s in the codes space.\n\n",
-                  grown.size(), grow_s, open_s);
+                  grown_size, grow_s, open_s);
     md << line << kHeader;
     for (bool ingesting : {false, true}) {
       std::unique_ptr<IngestLoop> ingest;

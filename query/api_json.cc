@@ -29,18 +29,23 @@ json QueryResultJson(const QueryResult& r) {
               {"distance", h.distance},
               {"score", h.score},
               {"space", h.space}};
+    if (h.motion_distance >= 0) j["motion_distance"] = h.motion_distance;
     if (!h.exported.empty()) j["exported"] = h.exported;
     hits.push_back(j);
   }
   return {{"hits", hits},
           {"clip_seconds", r.clip_seconds},
+          {"window_s", r.window_seconds},
           {"query_windows", r.query_windows},
+          {"candidates", r.candidates},
           {"notes", r.notes},
           {"timings_ms",
            {{"load", r.timings.load_ms},
             {"encode", r.timings.encode_ms},
             {"search", r.timings.search_ms},
             {"vote", r.timings.vote_ms},
+            {"align", r.timings.align_ms},
+            {"refine", r.timings.refine_ms},
             {"total", r.timings.total_ms}}}};
 }
 
@@ -88,6 +93,10 @@ json TakeJson(const TakeInfo& t) {
           {"fps", t.fps},
           {"frames", t.num_frames},
           {"skeleton_id", t.skeleton_id},
+          {"convention", t.convention},
+          {"mapping_confidence", t.mapping_confidence},
+          {"encodable", t.encodable},
+          {"mapping_problem", t.mapping_problem},
           {"labels", LabelsJson(t.labels)},
           {"encoded_by", t.encoded_by}};
 }

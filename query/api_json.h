@@ -16,8 +16,9 @@ namespace mocapdb {
 // Labels as {"key": ["value", ...]}.
 nlohmann::json LabelsJson(const std::vector<Label>& labels);
 
-// `mocapdb query --json` and POST /v1/query: hits, clip_seconds,
-// query_windows, notes and timings_ms (load, encode, search, vote, total).
+// `mocapdb query --json` and POST /v1/query: hits, clip_seconds, window_s,
+// query_windows, candidates, notes and timings_ms (load, encode, search,
+// vote, align, refine, total).
 nlohmann::json QueryResultJson(const QueryResult& result);
 
 // `mocapdb browse --take --json` and GET /v1/takes/{id}/keyframes: take,
@@ -26,7 +27,8 @@ nlohmann::json QueryResultJson(const QueryResult& result);
 nlohmann::json TakeSummaryJson(const TakeSummary& summary);
 
 // One take in the API's listings: id, session, session_id, name,
-// duration_s, fps, frames, skeleton_id, labels, encoded_by.
+// duration_s, fps, frames, skeleton_id, convention, mapping_confidence,
+// encodable, mapping_problem, labels, encoded_by.
 nlohmann::json TakeJson(const TakeInfo& take);
 
 // A player's skeleton: {"names", "bones": [[from, to, side]], "reference"}

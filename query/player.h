@@ -11,11 +11,10 @@
 #include <vector>
 
 #include "engine/base/status.h"
+#include "engine/motion/canonical_body.h"  // BodySide
 #include "engine/motion/motion.h"
 
 namespace mocapdb {
-
-enum class BodySide { kCentre = 0, kLeft = 1, kRight = 2 };
 
 // Left or right by name, for joints that have a mirror partner.
 std::vector<BodySide> JointSides(const Skeleton& skeleton);

@@ -51,6 +51,11 @@ std::string FileSafe(std::string s) {
   return s;
 }
 
+// Refined places this close to the clip (RMS of normalised window rows; a
+// different take of the same kind of motion measures 0.2 and more) are the
+// clip's own motion: a cut of a library take, or a copy of it.
+constexpr double kDuplicateDistance = 0.05;
+
 // A filter that leaves the nearest windows thin is searched exactly up to
 // this many allowed windows: one distance each, so 50,000 latent windows
 // are 25.6 M multiply-adds a query window.
@@ -486,6 +491,15 @@ Result<ClipWindows> QueryEngine::Impl::EncodeClip(const Clip& clip,
     return InvalidArgument(msg);
   }
   w.stride = Class(w.frames)->stride;
+  if (w.frames < lengths.front()) {
+    char msg[200];
+    std::snprintf(msg, sizeof msg,
+                  "the clip (%.2f s) is shorter than the library's longest "
+                  "windows (%.2g s): it is read with %.2g s windows",
+                  clip.seconds, lengths.front() / model->config().window.fps,
+                  w.frames / model->config().window.fps);
+    out->notes.push_back(msg);
+  }
   w.starts = WindowStarts(n, w.frames, w.stride);
   out->window_seconds = w.frames / model->config().window.fps;
   out->query_windows = static_cast<int>(w.starts.size());
@@ -578,15 +592,16 @@ std::vector<Candidate> QueryEngine::Impl::Vote(
   const LengthClass& cls = *Class(w.frames);
   std::vector<Candidate> out;
   const int want = rq.candidates > 0 ? rq.candidates : std::max(64, 6 * rq.k);
+  // Part matching keeps up to this many places per take (periodic motion
+  // matches every cycle; the ranking below picks among them).
+  const int places = rq.match == MatchMode::kWhole ? 1 : 3;
+  const int apart = std::max(1, clip.prepared.num_frames / 2);
   for (const auto& [space, lists] : found) {
-    // Per take: the best similarity each searched window gave it, and the
-    // offset of the single best vote.
-    struct Tally {
-      std::vector<float> best;
-      float top = -1;
-      int offset = 0;
+    struct Vote {
+      int offset, window;
+      float similarity;
     };
-    std::unordered_map<std::int64_t, Tally> tally;
+    std::unordered_map<std::int64_t, std::vector<Vote>> by_take;
     for (std::size_t q = 0; q < lists.size(); ++q) {
       const std::vector<SpaceHit>& hits = lists[q];
       if (hits.empty()) continue;
@@ -594,33 +609,59 @@ std::vector<Candidate> QueryEngine::Impl::Vote(
       for (const SpaceHit& h : hits) {
         const std::int64_t take = cls.windows.take_ids[h.point];
         if (!Allowed(rq, clip, take)) continue;
-        Tally& t = tally[take];
-        if (t.best.empty()) t.best.assign(lists.size(), 0.0f);
-        const float sim = std::max(0.0f, 1 - h.distance / ref);
-        t.best[q] = std::max(t.best[q], sim);
-        if (sim > t.top) {
-          t.top = sim;
-          t.offset =
-              cls.windows.start_frames[h.point] - w.starts[w.searched[q]];
-        }
+        by_take[take].push_back(
+            {cls.windows.start_frames[h.point] - w.starts[w.searched[q]],
+             static_cast<int>(q), std::max(0.0f, 1 - h.distance / ref)});
       }
     }
-    std::vector<Candidate> these;
-    for (const auto& [take, t] : tally) {
-      Candidate c;
-      c.take = take;
-      c.space = space;
-      for (float b : t.best) c.votes += b;
-      c.votes /= static_cast<double>(lists.size());
-      c.offset = t.offset;
-      these.push_back(c);
+    // Per take: places seeded by the strongest votes at least half a clip
+    // apart; each place scores the mean over searched windows of the best
+    // vote each gave within half a clip of it.
+    struct Place {
+      int offset;
+      std::vector<float> best;
+      double score = 0;
+    };
+    std::vector<std::pair<double, std::vector<Candidate>>> takes;
+    for (auto& [take, votes] : by_take) {
+      std::sort(votes.begin(), votes.end(), [](const Vote& a, const Vote& b) {
+        return a.similarity > b.similarity;
+      });
+      std::vector<Place> found_places;
+      for (const Vote& v : votes) {
+        Place* near = nullptr;
+        for (Place& p : found_places) {
+          if (std::abs(p.offset - v.offset) <= apart) near = &p;
+        }
+        if (near == nullptr) {
+          if (static_cast<int>(found_places.size()) >= places) continue;
+          found_places.push_back(
+              {v.offset, std::vector<float>(lists.size(), 0.0f)});
+          near = &found_places.back();
+        }
+        near->best[v.window] = std::max(near->best[v.window], v.similarity);
+      }
+      std::vector<Candidate> cs;
+      double top = 0;
+      for (Place& p : found_places) {
+        Candidate c;
+        c.take = take;
+        c.space = space;
+        for (float b : p.best) c.votes += b;
+        c.votes /= static_cast<double>(lists.size());
+        c.offset = p.offset;
+        top = std::max(top, c.votes);
+        cs.push_back(c);
+      }
+      takes.push_back({top, std::move(cs)});
     }
-    std::sort(these.begin(), these.end(),
-              [](const Candidate& a, const Candidate& b) {
-                return a.votes != b.votes ? a.votes > b.votes : a.take < b.take;
-              });
-    if (static_cast<int>(these.size()) > want) these.resize(want);
-    out.insert(out.end(), these.begin(), these.end());
+    // The `want` takes with the strongest place, all their places.
+    std::sort(takes.begin(), takes.end(), [](const auto& a, const auto& b) {
+      return a.first != b.first ? a.first > b.first
+                                : a.second.front().take < b.second.front().take;
+    });
+    if (static_cast<int>(takes.size()) > want) takes.resize(want);
+    for (auto& [score, cs] : takes) out.insert(out.end(), cs.begin(), cs.end());
   }
   return out;
 }
@@ -651,7 +692,7 @@ void QueryEngine::Impl::Align(const QueryRequest& rq, const Clip& clip,
     if (rq.match == MatchMode::kWhole) {
       seq = all;
     } else {
-      const int slack = std::max(clip_frames, 4 * w.stride);
+      const int slack = std::max(clip_frames / 2, 4 * w.stride);
       for (std::int64_t p : all) {
         const int s = cls.windows.start_frames[p];
         if (s >= c.offset - slack && s <= c.offset + clip_frames + slack)
@@ -731,6 +772,18 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
     c.begin = std::max(0, best);
     c.end = std::min(take_frames, best + q_frames);
   }
+  // A place where the clip is the take's own motion (a cut of it, or a
+  // copy) ranks first, nearest first; everything else by its alignment.
+  std::stable_sort(candidates->begin(), candidates->end(),
+                   [](const Candidate& a, const Candidate& b) {
+                     const bool da = a.motion_distance >= 0 &&
+                                     a.motion_distance < kDuplicateDistance;
+                     const bool db = b.motion_distance >= 0 &&
+                                     b.motion_distance < kDuplicateDistance;
+                     if (da != db) return da;
+                     if (da) return a.motion_distance < b.motion_distance;
+                     return false;  // keep the alignment's order
+                   });
   return Status::Ok();
 }
 

@@ -68,7 +68,7 @@ endif()
 
 mocapdb_test(feature_tests
   SOURCES model/features_test.cc eval/metrics_test.cc eval/references_test.cc
-  LIBS mocapdb_features)
+  LIBS mocapdb_features mocapdb_synth)
 
 # LibTorch is not built with sanitizers, and its tests are slow under them:
 # the sanitizer build covers everything that does not train or run the

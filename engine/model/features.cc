@@ -48,15 +48,53 @@ const std::array<int, kNumBones>& BoneParents() {
   return parents;
 }
 
+// The canonical rest pose, canonicalised like every track.
+const std::array<Eigen::Vector3d, kNumBodyParts>& RestParts() {
+  static const std::array<Eigen::Vector3d, kNumBodyParts> rest = [] {
+    std::array<Eigen::Vector3d, kNumBodyParts> r;
+    for (int p = 0; p < kNumBodyParts; ++p)
+      r[p] = CanonicalRestPosition(PartAt(p));
+    CanonicaliseParts(r.data());
+    return r;
+  }();
+  return rest;
+}
+
 Eigen::Vector3d RestDirection(int bone) {
-  const Eigen::Vector3d d = CanonicalRestPosition(PartAt(BoneChildPart(bone))) -
-                            CanonicalRestPosition(PartAt(BoneParentPart(bone)));
-  return d.normalized();
+  return (RestParts()[BoneChildPart(bone)] - RestParts()[BoneParentPart(bone)])
+      .normalized();
 }
 
 }  // namespace
 
 int BoneParentPart(int bone) { return BoneParents()[bone]; }
+
+void CanonicaliseParts(Eigen::Vector3d* p) {
+  static const double lower = RestFractionBetween(
+      BodyPart::kSpineLower, BodyPart::kPelvis, BodyPart::kSpineUpper);
+  static const double mid = RestFractionBetween(
+      BodyPart::kSpineMid, BodyPart::kPelvis, BodyPart::kSpineUpper);
+  static const double neck = RestFractionBetween(
+      BodyPart::kNeck, BodyPart::kSpineUpper, BodyPart::kHead);
+  static const double clavicle = RestFractionBetween(
+      BodyPart::kClavicleL, BodyPart::kSpineUpper, BodyPart::kUpperArmL);
+  const auto at = [&](BodyPart b) -> Eigen::Vector3d& {
+    return p[PartIndex(b)];
+  };
+  const Eigen::Vector3d hips =
+      0.5 * (at(BodyPart::kThighL) + at(BodyPart::kThighR));
+  const Eigen::Vector3d shoulders =
+      0.5 * (at(BodyPart::kUpperArmL) + at(BodyPart::kUpperArmR));
+  at(BodyPart::kPelvis) = hips;
+  at(BodyPart::kSpineUpper) = shoulders;
+  at(BodyPart::kSpineLower) = hips + lower * (shoulders - hips);
+  at(BodyPart::kSpineMid) = hips + mid * (shoulders - hips);
+  at(BodyPart::kNeck) = shoulders + neck * (at(BodyPart::kHead) - shoulders);
+  at(BodyPart::kClavicleL) =
+      shoulders + clavicle * (at(BodyPart::kUpperArmL) - shoulders);
+  at(BodyPart::kClavicleR) =
+      shoulders + clavicle * (at(BodyPart::kUpperArmR) - shoulders);
+}
 
 int WindowSpec::frames() const {
   return static_cast<int>(std::lround(window_s * fps));
@@ -120,8 +158,10 @@ Result<BodyTrack> MakeBodyTrack(const Motion& motion,
   const auto world = ComputePartPositions(motion, mapping);
   t.parts.reserve(world.size() * kNumBodyParts);
   for (const auto& frame : world) {
+    const std::size_t at = t.parts.size();
     for (const Eigen::Vector3d& p : frame)
       t.parts.push_back(scale * to_y_up * p);
+    CanonicaliseParts(&t.parts[at]);
   }
   return t;
 }
@@ -328,8 +368,7 @@ const std::array<double, kNumBones>& CanonicalBoneLengths() {
   static const std::array<double, kNumBones> lengths = [] {
     std::array<double, kNumBones> l{};
     for (int b = 0; b < kNumBones; ++b) {
-      l[b] = (CanonicalRestPosition(PartAt(BoneChildPart(b))) -
-              CanonicalRestPosition(PartAt(BoneParentPart(b))))
+      l[b] = (RestParts()[BoneChildPart(b)] - RestParts()[BoneParentPart(b)])
                  .norm() /
              kCanonicalLegLengthM;
     }

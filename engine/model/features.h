@@ -71,9 +71,19 @@ struct WindowSpec {
   int ClassFor(int clip_frames) const;
 };
 
+// Where parts sit is partly a convention of each skeleton: the pelvis joint
+// above or at the hips, the neck and the clavicles' origins anywhere along
+// their segment (measured on the same synth motion on 13 conventions: up to
+// 29 degrees between their bone directions, the limbs within 0.4). So the
+// pelvis is put at the middle of the thighs, and the neck and the clavicles
+// on the lines from spine_upper to the head and to the upper arms, at the
+// canonical rest pose's fractions, in every track and in the rest pose the
+// bone lengths come from. `parts`: one frame, in place.
+void CanonicaliseParts(Eigen::Vector3d* parts);
+
 // A take on the canonical body: [frame][part] positions, canonical axes (the
-// take's up axis turned to +Y), in leg lengths. units_per_leg converts back
-// to the take's own units (cm for Bandai) for reporting.
+// take's up axis turned to +Y), in leg lengths, canonicalised. units_per_leg
+// converts back to the take's own units (cm for Bandai) for reporting.
 struct BodyTrack {
   double fps = 30;
   int num_frames = 0;

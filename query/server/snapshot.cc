@@ -178,7 +178,7 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
       }
     } else {
       s->engine_open_ms = (*engine)->open_ms();
-      s->windows = static_cast<std::int64_t>((*engine)->windows().size());
+      s->windows = static_cast<std::int64_t>((*engine)->num_windows());
       s->engine = std::shared_ptr<const QueryEngine>(std::move(*engine));
       // The listings again, now that the engine has read its state: every
       // take it can return is in them (takes are only added or replaced).

@@ -9,6 +9,7 @@
 #include "engine/model/interpolation.h"
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/motion_ops.h"
+#include "indexer/synth.h"
 #include "tests/test_data.h"
 
 namespace mocapdb {
@@ -73,16 +74,17 @@ TEST(FeaturesTest, WindowRowsRebuildTheTake) {
       PositionsFromFeatures(rows.data(), t, take.fps, take.bone_lengths,
                             rebuilt.data());
       const std::vector<Eigen::Vector3d> truth = WindowTruth(take, start, t);
-      // The pelvis is exact (float rows: 1e-5 leg lengths); limbs differ by
-      // how much bone lengths vary (Bandai: position channels on every
-      // joint; measured 0.004 leg lengths at most).
+      // The pelvis is exact (float rows: 1e-5 leg lengths); other parts
+      // differ by how much their segment's length varies over the take
+      // (the hips-to-shoulders line stretches as the spine bends: measured
+      // 0.045 leg lengths at most on CMU 131_01, 0.004 on Bandai).
       for (int f = 0; f < t; ++f) {
         ASSERT_LT(
             (rebuilt[f * kNumBodyParts] - truth[f * kNumBodyParts]).norm(),
             1e-4)
             << path << " frame " << start + f;
       }
-      EXPECT_LT(MaxError(rebuilt, truth), 0.02) << path << " " << start;
+      EXPECT_LT(MaxError(rebuilt, truth), 0.07) << path << " " << start;
     }
   }
 }
@@ -160,6 +162,65 @@ TEST(InterpolationTest, KeysAreHitExactlyAndDirectionsStayUnit) {
     for (int b = 0; b < kNumBones; ++b) {
       const float* d = out.data() + f * kFeatureDim + kFeatureBones + 3 * b;
       ASSERT_NEAR(Eigen::Vector3f(d[0], d[1], d[2]).norm(), 1.0f, 1e-5f);
+    }
+  }
+}
+
+// The same synth motion written on every convention's skeleton gives the
+// same window rows: bone directions within a few degrees, the trajectory
+// within a few hundredths of a leg length. Measured (seed 11, 4 s walk, the
+// largest mean over frames of any convention against the default): limbs
+// 0.4 deg, spine 1.4 deg, shoulders-to-head 18.2 deg (unreal's head joint
+// sits lower on the neck), pelvis height 0.054 leg lengths (where
+// optitrack and xsens put the hip joints), ground position 0.053, heading
+// 0.009 rad. Bounds: about 2x those.
+TEST(FeaturesTest, EveryConventionGivesTheSameFeatures) {
+  const std::vector<std::string> conventions = {
+      "bandai", "cmu",     "lafan1", "pfnn",   "mixamo",    "smpl",
+      "unreal", "humanik", "max",    "rokoko", "optitrack", "xsens"};
+  const auto window = [](const std::string& convention) {
+    Result<Motion> m = SynthesizeTake("walk", "normal", 4, 30, 11, convention);
+    EXPECT_TRUE(m.ok()) << convention << ": " << m.status().message();
+    Result<PreparedTake> p = PrepareMotion(*m, 30);
+    EXPECT_TRUE(p.ok()) << convention << ": " << p.status().message();
+    std::vector<float> rows(static_cast<std::size_t>(p->num_frames) *
+                            kFeatureDim);
+    ExtractWindow(*p, 0, p->num_frames, rows.data());
+    return rows;
+  };
+  const std::vector<float> base = window("default");
+  const int n = static_cast<int>(base.size() / kFeatureDim);
+  for (const std::string& c : conventions) {
+    const std::vector<float> other = window(c);
+    ASSERT_EQ(other.size(), base.size()) << c;
+    for (int b = 0; b < kNumBones; ++b) {
+      double mean_deg = 0;
+      for (int f = 0; f < n; ++f) {
+        const float* x = &base[f * kFeatureDim + kFeatureBones + 3 * b];
+        const float* y = &other[f * kFeatureDim + kFeatureBones + 3 * b];
+        const double dot = std::clamp(
+            static_cast<double>(x[0] * y[0] + x[1] * y[1] + x[2] * y[2]), -1.0,
+            1.0);
+        mean_deg += std::acos(dot) * 180 / M_PI / n;
+      }
+      const BodyPart part = PartAt(BoneChildPart(b));
+      const bool head = part == BodyPart::kNeck || part == BodyPart::kHead;
+      const bool spine = part == BodyPart::kSpineLower ||
+                         part == BodyPart::kSpineMid ||
+                         part == BodyPart::kSpineUpper;
+      EXPECT_LT(mean_deg, head    ? 40.0
+                          : spine ? 3.0
+                                  : 1.0)
+          << c << " " << BodyPartName(part);
+    }
+    for (int ch = 0; ch < kFeatureBones; ++ch) {
+      double mean = 0;
+      for (int f = 0; f < n; ++f)
+        mean +=
+            std::abs(base[f * kFeatureDim + ch] - other[f * kFeatureDim + ch]) /
+            n;
+      EXPECT_LT(mean, ch == kFeatureHeading ? 0.02 : 0.11)
+          << c << " trajectory channel " << ch;
     }
   }
 }

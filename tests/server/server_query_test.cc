@@ -147,8 +147,8 @@ TEST_F(ServeQuery, ByNameWithFiltersAndExclusion) {
               400, "unknown_take");
   ExpectError(Query({{"take", 999999}, {"start_s", 0}, {"end_s", 2}}), 400,
               "unknown_take");
-  ExpectError(Query({{"take", t["id"]}, {"start_s", 0}, {"end_s", 0.5}}), 400,
-              "invalid_argument");  // under 1 s (today's limit)
+  ExpectError(Query({{"take", t["id"]}, {"start_s", 0}, {"end_s", 0.4}}), 400,
+              "invalid_argument");  // under the shortest window (0.5 s)
   ExpectError(Query({{"take", t["id"]}, {"start_s", 100}, {"end_s", 104}}), 400,
               "invalid_argument");  // past the take's end
 }
@@ -177,12 +177,29 @@ TEST_F(ServeQuery, AnUploadedBvhFindsItsTake) {
       Ok(Query({{"bvh", bvh}, {"start_s", 1}, {"end_s", 5}, {"k", 3}}));
   ASSERT_EQ(k["hits"].size(), j["hits"].size());
   EXPECT_EQ(k["hits"][0]["take_id"], t["id"]);
-  // A file of another skeleton is a clear 400.
+  // A file of another convention is read on the canonical body.
   std::ifstream cmu(mocapdb::testing::CmuFiles().front());
   const std::string other((std::istreambuf_iterator<char>(cmu)), {});
-  auto r = c->Post("/v1/query?end_s=4", other, "application/x-bvh");
-  ExpectError(r, 400, "invalid_argument");
-  EXPECT_NE(r->body.find("skeleton"), std::string::npos) << r->body;
+  const json o = Ok(c->Post("/v1/query?end_s=4", other, "application/x-bvh"));
+  EXPECT_NE(o["notes"].dump().find("read as cmu"), std::string::npos)
+      << o["notes"].dump();
+  // One that cannot be mapped (a single chain) is a clear 400.
+  const std::string chain =
+      "HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition "
+      "Zposition Zrotation Xrotation Yrotation\n JOINT b\n {\n  OFFSET 0 10 "
+      "0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End Site\n  {\n   "
+      "OFFSET 0 10 0\n  }\n }\n}\nMOTION\nFrames: 30\nFrame Time: "
+      "0.0333333\n" +
+      [] {
+        std::string rows;
+        for (int f = 0; f < 30; ++f) rows += "0 0 0 0 0 0 0 0 0\n";
+        return rows;
+      }();
+  auto r = c->Post("/v1/query", chain, "application/x-bvh");
+  ExpectError(r, 400, "unsupported");
+  EXPECT_NE(r->body.find("cannot be mapped onto the canonical body"),
+            std::string::npos)
+      << r->body;
 }
 
 TEST_F(ServeQuery, KeyframesAreTheBrowseTimelineWithPoses) {
