@@ -580,7 +580,9 @@ int main(int argc, char** argv) {
     // Every window length grows by the same factor, to a.grow in all.
     std::vector<ModelWindows> real;
     std::size_t total = 0;
-    for (int frames : *(*lib)->WindowLengths(**active)) {
+    // Held by name: a range-for over *Result-temporary would dangle.
+    const std::vector<int> lengths = *(*lib)->WindowLengths(**active);
+    for (int frames : lengths) {
       real.push_back(*(*lib)->LoadModelWindows(**active, frames));
       total += real.back().size();
     }
