@@ -139,18 +139,37 @@ std::vector<bool> SplitTestTakes(const std::vector<std::string>& names,
   for (std::size_t i = 0; i < names.size(); ++i) {
     const std::string key = by_subject && !subjects[i].empty()
                                 ? "s:" + subjects[i]
-                                : "t:" + names[i];
+                                : "t:" + fs::path(names[i]).stem().string();
     groups[key].push_back(i);
   }
-  std::vector<std::string> keys;
-  for (auto& [k, v] : groups) keys.push_back(k);
-  std::mt19937_64 rng(seed);
-  std::shuffle(keys.begin(), keys.end(), rng);
-  const int n_test =
-      std::max(1, static_cast<int>(std::lround(test_fraction * keys.size())));
+  // A take's key is its file stem, not its path, so the split is the same
+  // wherever the data is unpacked. A group is held out when its (seed, key)
+  // hash falls under the fraction,
+  // so the split of a subset of the data is that subset of the split: a
+  // model trained on datasets 1 and 2 is evaluated on dataset 1's held-out
+  // takes alone without leaking its training takes into the test.
+  const auto unit_hash = [seed](const std::string& key) {
+    std::uint64_t h = 1469598103934665603ull ^ seed;  // FNV-1a, then mixed
+    for (unsigned char c : key) h = (h ^ c) * 1099511628211ull;
+    h += 0x9e3779b97f4a7c15ull;
+    h = (h ^ (h >> 30)) * 0xbf58476d1ce4e5b9ull;
+    h = (h ^ (h >> 27)) * 0x94d049bb133111ebull;
+    h ^= h >> 31;
+    return static_cast<double>(h >> 11) * 0x1.0p-53;
+  };
+  std::vector<std::pair<double, std::string>> ranked;
+  for (auto& [k, v] : groups) ranked.push_back({unit_hash(k), k});
+  std::sort(ranked.begin(), ranked.end());
+  std::set<std::string> test_keys;
+  for (const auto& [u, k] : ranked)
+    if (u < test_fraction) test_keys.insert(k);
+  // Tiny data: at least one group on each side when there are two.
+  if (test_keys.empty() && !ranked.empty()) test_keys.insert(ranked[0].second);
+  if (ranked.size() >= 2 && test_keys.size() == ranked.size())
+    test_keys.erase(ranked.back().second);
   std::vector<bool> is_test(names.size(), false);
-  for (int g = 0; g < n_test && g < static_cast<int>(keys.size()); ++g) {
-    for (std::size_t i : groups[keys[g]]) is_test[i] = true;
+  for (const std::string& k : test_keys) {
+    for (std::size_t i : groups[k]) is_test[i] = true;
   }
   return is_test;
 }

@@ -85,8 +85,9 @@ Result<std::vector<std::string>> CollectBvhFiles(
 
 // The 80/20 (test_fraction) split of `train` and `eval`: takes are grouped
 // by subject when at least two subjects are known (else each take is its
-// own group), groups are shuffled with the seed and the first
-// round(fraction * groups) (at least 1) are the test split. Returns, per
+// own group); a group is a test group when a hash of (seed, group key)
+// falls under the fraction (at least one test and, with two groups or more,
+// one training group), so a subset's split agrees with the whole's. Per
 // take, whether it is a test take; *split_by is "subject" or "take".
 std::vector<bool> SplitTestTakes(const std::vector<std::string>& names,
                                  const std::vector<std::string>& subjects,
