@@ -364,6 +364,16 @@ void MirrorFeatureRows(float* rows, int num_frames) {
   }
 }
 
+void MirrorPreparedTake(PreparedTake* take) {
+  MirrorFeatureRows(take->rows.data(), take->num_frames);
+  for (double& h : take->heading) h = -h;
+  const std::array<double, kNumBones> lengths = take->bone_lengths;
+  for (int b = 0; b < kNumBones; ++b) {
+    take->bone_lengths[b] =
+        lengths[PartIndex(MirrorPart(PartAt(BoneChildPart(b)))) - 1];
+  }
+}
+
 const std::array<double, kNumBones>& CanonicalBoneLengths() {
   static const std::array<double, kNumBones> lengths = [] {
     std::array<double, kNumBones> l{};

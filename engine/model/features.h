@@ -168,6 +168,10 @@ std::vector<Eigen::Vector3d> PoseTruth(const PreparedTake& take, int start,
 // Left/right mirror image of a window's rows, in place: sides swapped, every
 // direction's and the ground position's x negated, the heading negated.
 void MirrorFeatureRows(float* rows, int num_frames);
+// The same for a whole prepared take: its rows and its heading track (which
+// ExtractWindow turns the trajectory by), and its bone lengths swapped. The
+// positions in `track` are left as they were.
+void MirrorPreparedTake(PreparedTake* take);
 
 // Canonical bone lengths (the rest pose's), leg lengths.
 const std::array<double, kNumBones>& CanonicalBoneLengths();

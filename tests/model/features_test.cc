@@ -115,6 +115,21 @@ TEST(FeaturesTest, WindowsIgnoreWorldHeadingAndPosition) {
   }
 }
 
+// Mirroring a prepared take (rows and heading track) and then cutting a
+// window gives the mirrored window: the query's --mirror relies on it.
+TEST(FeaturesTest, MirroringATakeCommutesWithCuttingAWindow) {
+  const PreparedTake take = Prepare(::mocapdb::testing::BandaiFiles().at(5));
+  PreparedTake mirrored = take;
+  MirrorPreparedTake(&mirrored);
+  std::vector<float> cut_then_mirror(60 * kFeatureDim),
+      mirror_then_cut(60 * kFeatureDim);
+  ExtractWindow(take, 20, 60, cut_then_mirror.data());
+  MirrorFeatureRows(cut_then_mirror.data(), 60);
+  ExtractWindow(mirrored, 20, 60, mirror_then_cut.data());
+  for (std::size_t i = 0; i < cut_then_mirror.size(); ++i)
+    ASSERT_NEAR(mirror_then_cut[i], cut_then_mirror[i], 1e-4) << i;
+}
+
 // Mirroring rows twice is the identity; once, it swaps the sides.
 TEST(FeaturesTest, MirrorSwapsSidesAndIsAnInvolution) {
   const PreparedTake take = Prepare(::mocapdb::testing::BandaiFiles().at(5));
