@@ -1127,7 +1127,7 @@ std::vector<std::string> SkippedJoints(const Model& m, const Trunk& t,
 // Up axis, leg length, units, consistency checks, confidence, convention.
 void FinishMapping(const Model& m, const Pose& pose, const Motion* motion,
                    Check* check, SkeletonMapping* map) {
-  // World up: pelvis -> head over the frames when there are frames, else in
+  // World up: feet -> head over the frames when there are frames, else in
   // the standing pose.
   Vec up_sum = Vec::Zero();
   std::string up_from;
@@ -1139,7 +1139,11 @@ void FinishMapping(const Model& m, const Pose& pose, const Motion* motion,
           *m.s, &motion->rotations[motion->index(f, 0)],
           &motion->translations[motion->index(f, 0)], pts.data(), rot.data());
       const auto parts = PartPositions(*map, pts.data());
-      up_sum += parts[PartIndex(P::kHead)] - parts[PartIndex(P::kPelvis)];
+      // Feet to head: the legs stay upright while the torso bows, so a
+      // short clip of a bow is not taken to be lying down.
+      const Vec feet =
+          0.5 * (parts[PartIndex(P::kFootL)] + parts[PartIndex(P::kFootR)]);
+      up_sum += parts[PartIndex(P::kHead)] - feet;
     }
     up_from = "the frames";
   } else if (pose.standing) {
