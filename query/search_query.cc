@@ -51,10 +51,12 @@ std::string FileSafe(std::string s) {
   return s;
 }
 
-// Refined places this close to the clip (RMS of normalised window rows; a
-// different take of the same kind of motion measures 0.2 and more) are the
-// clip's own motion: a cut of a library take, or a copy of it.
-constexpr double kDuplicateDistance = 0.05;
+// Refined places this close to the clip (RMS of normalised window rows) are
+// the clip's own motion: a cut of a library take, or a copy of it. Measured
+// on bandai1 with the shipped model: a cut mapped on its own (its leg length
+// from its own frames) measures 0.00-0.09 at its place; a different take of
+// the same kind of motion 0.2 and more.
+constexpr double kDuplicateDistance = 0.13;
 
 // A filter that leaves the nearest windows thin is searched exactly up to
 // this many allowed windows: one distance each, so 50,000 latent windows
@@ -87,6 +89,7 @@ struct Candidate {
   Space space = Space::kLatent;
   double votes = 0;  // summed best similarity per searched window
   int offset = 0;    // library frame where the clip's frame 0 lands
+  int vote_offset = 0;  // where the votes put it, before the alignment
   double cost = std::numeric_limits<double>::infinity();
   double motion_distance = -1;
   int begin = 0, end = 0;  // the hit, model frames
@@ -296,9 +299,12 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
     if (!active.ok()) return active.status();
     if (!*active) {
       return NotFound(path +
-                      ": the library has no active model; train one with "
-                      "'mocapdb train --db " +
-                      path + " --activate' or pass --model ID");
+                      ": the library has no active model: 'mocapdb reindex "
+                      "--db " +
+                      path +
+                      "' encodes it with the shipped default model, or "
+                      "train one with 'mocapdb train --db " +
+                      path + " --activate'");
     }
     impl->model_id = **active;
   }
@@ -462,7 +468,7 @@ Result<Clip> QueryEngine::Impl::PrepareClip(const QueryRequest& rq,
   if (!p.ok()) return p.status();
   clip.prepared = std::move(*p);
   if (rq.mirror)
-    MirrorFeatureRows(clip.prepared.rows.data(), clip.prepared.num_frames);
+    MirrorPreparedTake(&clip.prepared);
   if (clip.prepared.num_frames < spec.min_frames()) {
     return InvalidArgument(clip.name + ": too short at the model's rate");
   }
@@ -528,14 +534,22 @@ Result<ClipWindows> QueryEngine::Impl::EncodeClip(const Clip& clip,
 
 // ---- 3. search --------------------------------------------------------------
 
+// Neighbours asked for in all, spread over the clip's searched windows.
+constexpr int kNeighbourBudget = 256;
+
 Result<std::map<Space, std::vector<std::vector<SpaceHit>>>>
 QueryEngine::Impl::Search(const QueryRequest& rq, const Clip& clip,
                           const ClipWindows& w, QueryResult* out) const {
   const LengthClass& cls = *Class(w.frames);
   const bool filtered =
       rq.exclude_take || !rq.session.empty() || !rq.label.empty();
+  // A clip of few windows (a short clip) asks each for more neighbours:
+  // its own place must be among them even where many takes look alike
+  // (standing still) or share codes (the 2 key-frames of a 0.5 s window).
+  const int spread = kNeighbourBudget / static_cast<int>(w.searched.size());
   const int per_window =
-      std::max(rq.neighbours_per_window, 3 * rq.k) * (filtered ? 4 : 1);
+      std::max({rq.neighbours_per_window, 3 * rq.k, spread}) *
+      (filtered ? 4 : 1);
   std::map<Space, std::vector<std::vector<SpaceHit>>> found;
   for (Space space : rq.spaces) {
     auto it = cls.indexes.find(space);
@@ -700,6 +714,7 @@ void QueryEngine::Impl::Align(const QueryRequest& rq, const Clip& clip,
       }
       if (seq.empty()) seq = all;
     }
+    c.vote_offset = c.offset;
     const Alignment a =
         AlignSequences(n, static_cast<int>(seq.size()), rq.match,
                        [&](int i, int j) { return (*dq[i])(seq[j]); });
@@ -730,8 +745,13 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
                                  std::vector<Candidate>* candidates) const {
   if (!rq.refine || rq.match == MatchMode::kWhole) return Status::Ok();
   const int q_frames = clip.prepared.num_frames;
-  const int count = std::min<int>(static_cast<int>(candidates->size()),
-                                  std::max(16, 2 * rq.k));
+  const int refine_radius_frames =
+      static_cast<int>(std::lround(2.0 * model->config().window.fps));
+  // A short clip is cheap to place and ambiguous (standing still looks the
+  // same in every take): more candidates are placed, up to 64 for 1 s.
+  const int count = std::min<int>(
+      static_cast<int>(candidates->size()),
+      std::max({16, 2 * rq.k, std::min(64, 16 * 120 / std::max(1, q_frames))}));
   for (int ci = 0; ci < count; ++ci) {
     Candidate& c = (*candidates)[ci];
     Result<std::shared_ptr<const PreparedTake>> take = Prepared(c.take);
@@ -744,8 +764,22 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
     const int n = std::min(q_frames, take_frames);
     const int first = contained ? 0 : take_frames - q_frames;
     const int last = contained ? take_frames - q_frames : 0;
-    const int lo = std::clamp(c.offset - w.stride, first, last);
-    const int hi = std::clamp(c.offset + w.stride, first, last);
+    // The alignment can sit a cycle of periodic motion (a walk) off the
+    // true place, or more: search 2 s (or half the clip) either side of it
+    // and of where the votes put the clip.
+    const int radius =
+        std::max({w.stride, refine_radius_frames, q_frames / 2});
+    std::vector<std::pair<int, int>> ranges;  // [lo, hi], within [first, last]
+    for (int at : {c.offset, c.vote_offset}) {
+      const int lo = std::clamp(at - radius, first, last);
+      const int hi = std::clamp(at + radius, first, last);
+      if (!ranges.empty() && lo <= ranges[0].second && hi >= ranges[0].first) {
+        ranges[0] = {std::min(lo, ranges[0].first),
+                     std::max(hi, ranges[0].second)};
+      } else {
+        ranges.push_back({lo, hi});
+      }
+    }
     const auto dist = [&](int o, int step, double bound) {
       return PoseDistance(clip.prepared, std::max(0, -o), **take,
                           std::max(0, o), n, step, feature_weight, bound);
@@ -755,14 +789,15 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
     // walk) has near-equal minima a cycle apart.
     const double inf = std::numeric_limits<double>::infinity();
     std::vector<std::pair<double, int>> coarse;
-    for (int o = lo; o <= hi; o += 3) coarse.push_back({dist(o, 4, inf), o});
+    for (const auto& [lo, hi] : ranges)
+      for (int o = lo; o <= hi; o += 3) coarse.push_back({dist(o, 4, inf), o});
     const std::size_t seeds = std::min<std::size_t>(3, coarse.size());
     std::partial_sort(coarse.begin(), coarse.begin() + seeds, coarse.end());
     int best = c.offset;
     double best_d = inf;
     for (std::size_t i = 0; i < seeds; ++i) {
       const int s = coarse[i].second;
-      for (int o = std::max(lo, s - 2); o <= std::min(hi, s + 2); ++o) {
+      for (int o = std::max(first, s - 2); o <= std::min(last, s + 2); ++o) {
         const double d = dist(o, 2, best_d);
         if (d < best_d) best_d = d, best = o;
       }
@@ -782,7 +817,16 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
                                      b.motion_distance < kDuplicateDistance;
                      if (da != db) return da;
                      if (da) return a.motion_distance < b.motion_distance;
-                     return false;  // keep the alignment's order
+                     // The alignment's order; its ties (clips of few
+                     // windows in the codes space) by the refined distance.
+                     if (a.cost != b.cost) return a.cost < b.cost;
+                     const double ma = a.motion_distance < 0
+                                           ? std::numeric_limits<double>::max()
+                                           : a.motion_distance;
+                     const double mb = b.motion_distance < 0
+                                           ? std::numeric_limits<double>::max()
+                                           : b.motion_distance;
+                     return ma < mb;
                    });
   return Status::Ok();
 }
