@@ -131,6 +131,7 @@ target_link_libraries(mocapdb_plot PUBLIC mocapdb_motion
                       PRIVATE PkgConfig::Cairo)
 
 add_library(mocapdb_indexer STATIC
+  indexer/default_model.cc
   indexer/encode.cc
   indexer/eval_plots.cc
   indexer/evaluate.cc
@@ -140,6 +141,24 @@ add_library(mocapdb_indexer STATIC
 target_link_libraries(mocapdb_indexer PUBLIC mocapdb_model mocapdb_store
                       mocapdb_search mocapdb_synth mocapdb_plot
                       PRIVATE nlohmann_json::nlohmann_json)
+# The shipped default model (models/default.mkf) is assembled into the
+# binary (.incbin); a build without the file ships none.
+set(MOCAPDB_DEFAULT_MODEL "${CMAKE_SOURCE_DIR}/models/default.mkf")
+if(EXISTS "${MOCAPDB_DEFAULT_MODEL}")
+  # The file's hash is in the compile line, so a new model is never served
+  # from ccache's copy of the old object; a changed file re-runs cmake.
+  file(SHA256 "${MOCAPDB_DEFAULT_MODEL}" MOCAPDB_DEFAULT_MODEL_SHA256)
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS
+               "${MOCAPDB_DEFAULT_MODEL}")
+  set_source_files_properties(indexer/default_model.cc PROPERTIES
+    COMPILE_DEFINITIONS
+      "MOCAPDB_HAS_DEFAULT_MODEL=1;MOCAPDB_DEFAULT_MODEL_FILE=\"${MOCAPDB_DEFAULT_MODEL}\";MOCAPDB_DEFAULT_MODEL_SHA256=\"${MOCAPDB_DEFAULT_MODEL_SHA256}\""
+    OBJECT_DEPENDS "${MOCAPDB_DEFAULT_MODEL}")
+else()
+  set_source_files_properties(indexer/default_model.cc PROPERTIES
+    COMPILE_DEFINITIONS
+      "MOCAPDB_HAS_DEFAULT_MODEL=0;MOCAPDB_DEFAULT_MODEL_SHA256=\"\"")
+endif()
 
 # ---- runtime side -----------------------------------------------------------
 add_library(mocapdb_query STATIC

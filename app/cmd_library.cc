@@ -630,10 +630,13 @@ int RunReindex(int argc, char** argv) {
                               {"frames", r->frames},
                               {"seconds", r->seconds},
                               {"problems", r->problems},
+                              {"notes", r->notes},
                               {"index_notes", r->index_notes}})
                             .dump(2)
                             .c_str());
   } else {
+    for (const std::string& n : r->notes)
+      std::fprintf(stderr, "note: %s\n", n.c_str());
     for (const std::string& p : r->problems)
       std::fprintf(stderr, "skipped: %s\n", p.c_str());
     for (const std::string& n : r->index_notes)

@@ -7,6 +7,7 @@
 #include "engine/model/features.h"
 #include "engine/motion/motion_ops.h"
 #include "engine/search/space_index.h"
+#include "indexer/default_model.h"
 
 namespace mocapdb {
 
@@ -99,6 +100,11 @@ Result<ReindexReport> Reindex(Library* library, const ReindexOptions& opt) {
   if (opt.model_id) {
     report.model_id = *opt.model_id;
   } else {
+    std::string note;
+    Result<std::optional<std::int64_t>> added =
+        EnsureDefaultModel(library, &note);
+    if (!added.ok()) return added.status();
+    if (*added) report.notes.push_back(note);
     Result<std::optional<std::int64_t>> active = library->ActiveModel();
     if (!active.ok()) return active.status();
     if (!*active) {

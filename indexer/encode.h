@@ -60,6 +60,7 @@ struct ReindexReport {
   std::int64_t windows = 0, frames = 0;
   double seconds = 0;
   std::vector<std::string> problems;
+  std::vector<std::string> notes;        // e.g. the default model registered
   std::vector<std::string> index_notes;  // search indexes built or grown
 };
 

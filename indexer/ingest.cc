@@ -14,6 +14,7 @@
 #include "engine/base/progress.h"
 #include "engine/motion/bvh_reader.h"
 #include "engine/search/space_index.h"
+#include "indexer/default_model.h"
 #include "indexer/train.h"
 
 namespace fs = std::filesystem;
@@ -213,6 +214,13 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
   report.files = static_cast<int>(files->size());
 
   std::unique_ptr<KeyframeModel> model;
+  if (opt.encode && opt.use_default_model) {
+    std::string note;
+    Result<std::optional<std::int64_t>> added =
+        EnsureDefaultModel(library, &note);
+    if (!added.ok()) return added.status();
+    if (*added) report.notes.push_back({library->path(), note});
+  }
   if (opt.encode) {
     Result<std::optional<std::int64_t>> active = library->ActiveModel();
     if (!active.ok()) return active.status();

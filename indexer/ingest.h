@@ -34,6 +34,9 @@ struct IngestOptions {
   OnChange on_change = OnChange::kReplace;
   int threads = 2;
   bool encode = true;  // with the active model, when there is one
+  // A library with no model gets the shipped default model (registered and
+  // made active) before encoding.
+  bool use_default_model = true;
   double stride_s = kDefaultLibraryStrideS;
   bool progress = true;
   // After encoding, bring the model's search index files up to date.

@@ -4,6 +4,7 @@
 
 #include <filesystem>
 
+#include "indexer/default_model.h"
 #include "indexer/encode.h"
 #include "indexer/ingest.h"
 #include "tests/indexer/library_fixtures.h"
@@ -70,13 +71,33 @@ TEST(Reindex, EncodesWhatIsMissingAndResumes) {
   const std::string data = SynthDir("reindex", 12, 31);
   const std::string db = FreshDir("reindex_db") + "/lib.db";
   testing_support::PrepareLibrary(db, data, false);
-  auto plain =
-      RunBinary({"ingest", "--db", db, "--session", "s", "--quiet", data});
+  auto plain = RunBinary(
+      {"ingest", "--db", db, "--session", "s", "--quiet", "--no-encode", data});
   ASSERT_EQ(plain.exit_code, 0) << plain.output;
-  auto none = RunBinary({"reindex", "--db", db, "--quiet"});
-  EXPECT_EQ(none.exit_code, 1);
-  EXPECT_NE(none.output.find("no active model"), std::string::npos)
-      << none.output;
+  // A library without any model is encoded with the shipped one, and the
+  // user is told so.
+  ASSERT_FALSE(DefaultModelBytes().empty()) << "models/default.mkf missing";
+  {
+    const std::string bare = FreshDir("reindex_bare") + "/lib.db";
+    testing_support::PrepareLibrary(bare, data, false);
+    ASSERT_EQ(RunBinary({"ingest", "--db", bare, "--session", "s", "--quiet",
+                         "--no-encode", data})
+                  .exit_code,
+              0);
+    auto shipped = RunBinary({"reindex", "--db", bare});
+    ASSERT_EQ(shipped.exit_code, 0) << shipped.output;
+    EXPECT_NE(shipped.output.find("note: the library had no model: "
+                                  "registered the shipped default model"),
+              std::string::npos)
+        << shipped.output;
+    EXPECT_NE(shipped.output.find("encoded 12 takes"), std::string::npos)
+        << shipped.output;
+    auto lib = LibraryAt(bare, LibraryMode::kReadOnly);
+    auto models = lib->ListModels();
+    ASSERT_EQ(models->size(), 1u);
+    EXPECT_EQ(models->at(0).name, kDefaultModelName);
+    EXPECT_TRUE(models->at(0).active);
+  }
   // Register a model, then interrupt a reindex and finish it.
   const std::string with_model = FreshDir("reindex_model") + "/m.db";
   testing_support::PrepareLibrary(with_model, data, true);
@@ -113,6 +134,30 @@ TEST(Reindex, EncodesWhatIsMissingAndResumes) {
   EXPECT_TRUE(lib->CheckConsistency()->empty());
   auto again = RunBinary({"reindex", "--db", db, "--quiet", "--json"});
   EXPECT_NE(again.output.find("\"encoded\": 0"), std::string::npos);
+}
+
+// A new library is encoded at once with the shipped model, and says so.
+TEST(Ingest, ANewLibraryIsEncodedWithTheShippedModel) {
+  const std::string data = SynthDir("ingest_shipped", 4, 33);
+  const std::string db = FreshDir("ingest_shipped_db") + "/lib.db";
+  auto r = RunBinary({"ingest", "--db", db, "--session", "s", data});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("registered the shipped default model"),
+            std::string::npos)
+      << r.output;
+  auto lib = LibraryAt(db, LibraryMode::kReadOnly);
+  auto models = lib->ListModels();
+  ASSERT_EQ(models->size(), 1u);
+  EXPECT_EQ(models->at(0).name, kDefaultModelName);
+  EXPECT_TRUE(lib->TakesNotEncodedBy(models->at(0).id)->empty());
+  EXPECT_EQ(lib->Stats()->per_model.at(0).encoded_takes, 4);
+  // A second ingest into the same library does not register it again.
+  const std::string more = SynthDir("ingest_shipped_more", 2, 34);
+  auto again = RunBinary({"ingest", "--db", db, "--session", "t", more});
+  ASSERT_EQ(again.exit_code, 0) << again.output;
+  EXPECT_EQ(again.output.find("shipped default model"), std::string::npos)
+      << again.output;
+  EXPECT_EQ(LibraryAt(db, LibraryMode::kReadOnly)->ListModels()->size(), 1u);
 }
 
 TEST(Reindex, KilledRunsResumeToTheSameWindows) {
@@ -162,7 +207,8 @@ TEST(Reindex, KilledRunsResumeToTheSameWindows) {
 TEST(TrainFromLibrary, RegistersAndActivatesTheModel) {
   const std::string data = SynthDir("train_db", 10, 41, 5, 8);
   const std::string db = FreshDir("train_db_lib") + "/lib.db";
-  ASSERT_EQ(RunBinary({"ingest", "--db", db, "--session", "s", "--quiet", data})
+  ASSERT_EQ(RunBinary({"ingest", "--db", db, "--session", "s", "--quiet",
+                       "--no-encode", data})
                 .exit_code,
             0);
   auto r = RunBinary({"train", "--db", db, "--activate", "--epochs", "1",

@@ -331,7 +331,8 @@ TEST_F(Browse, ATakeWithoutEncodingSaysHowToEncodeIt) {
       FreshDir("browse_bare_" + std::to_string(getpid())) + "/lib.db";
   testing_support::PrepareLibrary(bare, *raw_, /*with_model=*/false);
   ASSERT_EQ(
-      RunBinary({"ingest", "--db", bare, "--session", "s", "--quiet", *raw_})
+      RunBinary({"ingest", "--db", bare, "--session", "s", "--quiet",
+                 "--no-encode", *raw_})
           .exit_code,
       0);
   auto b = LibraryAt(bare, LibraryMode::kReadOnly);

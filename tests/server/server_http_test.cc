@@ -41,7 +41,8 @@ class ServeHttp : public ::testing::Test {
     db_ = new std::string(FreshDir(tag + "_db") + "/lib.db");
     testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/false);
     auto r = RunBinary(
-        {"ingest", "--db", *db_, "--session", "day1", "--quiet", *data_});
+        {"ingest", "--db", *db_, "--session", "day1", "--quiet", "--no-encode",
+         *data_});  // no model: the shipped one is not registered
     ASSERT_EQ(r.exit_code, 0) << r.output;
     server::ServerOptions o;
     o.library_path = *db_;
@@ -473,7 +474,8 @@ TEST_F(ServeHttp, TakesIngestedByAnotherProcessAppear) {
       SynthDir("serve_http_more_" + std::to_string(getpid()), 3, 77, 4, 5);
   const std::uint64_t generation = server_->snapshot()->generation;
   auto r =
-      RunBinary({"ingest", "--db", *db_, "--session", "day2", "--quiet", more});
+      RunBinary({"ingest", "--db", *db_, "--session", "day2", "--quiet",
+                 "--no-encode", more});
   ASSERT_EQ(r.exit_code, 0) << r.output;
   // The poller looks every 0.1 s; 60 s is a bound, not an expectation.
   json j;

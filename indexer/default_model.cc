@@ -1,0 +1,59 @@
+#include "indexer/default_model.h"
+
+#include "engine/model/keyframe_model.h"
+#include "indexer/encode.h"
+
+#if MOCAPDB_HAS_DEFAULT_MODEL
+// The file's bytes, placed in read-only data by the assembler.
+__asm__(
+    ".section .rodata\n"
+    ".balign 16\n"
+    ".global mocapdb_default_model_begin\n"
+    "mocapdb_default_model_begin:\n"
+    ".incbin \"" MOCAPDB_DEFAULT_MODEL_FILE
+    "\"\n"
+    ".global mocapdb_default_model_end\n"
+    "mocapdb_default_model_end:\n"
+    ".previous\n");
+extern "C" const char mocapdb_default_model_begin[];
+extern "C" const char mocapdb_default_model_end[];
+#endif
+
+namespace mocapdb {
+
+std::string_view DefaultModelBytes() {
+#if MOCAPDB_HAS_DEFAULT_MODEL
+  return std::string_view(
+      mocapdb_default_model_begin,
+      static_cast<std::size_t>(mocapdb_default_model_end -
+                               mocapdb_default_model_begin));
+#else
+  return {};
+#endif
+}
+
+std::string_view DefaultModelSha256() { return MOCAPDB_DEFAULT_MODEL_SHA256; }
+
+Result<std::optional<std::int64_t>> EnsureDefaultModel(Library* library,
+                                                       std::string* note) {
+  const std::string_view bytes = DefaultModelBytes();
+  if (bytes.empty()) return std::optional<std::int64_t>();
+  Result<std::vector<ModelRecord>> models = library->ListModels();
+  if (!models.ok()) return models.status();
+  if (!models->empty()) return std::optional<std::int64_t>();
+  Result<std::unique_ptr<KeyframeModel>> model =
+      KeyframeModel::FromBytes(bytes, "the shipped default model");
+  if (!model.ok()) return model.status();
+  Result<std::int64_t> id = RegisterModel(library, **model, kDefaultModelName);
+  if (!id.ok()) return id.status();
+  if (Status s = library->SetActiveModel(*id); !s.ok()) return s;
+  if (note != nullptr) {
+    *note = "the library had no model: registered the shipped default model "
+            "as model " +
+            std::to_string(*id) +
+            " and made it active (mocapdb train --db trains one of its own)";
+  }
+  return std::optional<std::int64_t>(*id);
+}
+
+}  // namespace mocapdb

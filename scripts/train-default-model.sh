@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Trains the model shipped as models/default.mkf (embedded in the binary and
+# used when a library has no model of its own) on Bandai Namco datasets 1 and
+# 2, then evaluates it on the held-out split. Writes MODEL (default
+# models/default.mkf), MODEL.report.json (training) and MODEL.eval.txt.
+#
+#   bash scripts/train-default-model.sh [MODEL] [SEED]
+#
+# Needs a Release build in build/ (see README). About 30-40 min on 2 cores.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out="${1:-models/default.mkf}"
+seed="${2:-1}"
+epochs="${EPOCHS:-24}"
+bandai2="$(bash scripts/unpack-bandai2.sh)/data"
+bandai1="${MOCAPDB_DATA_DIR:-$(pwd)/../shared/data}/bandai1/data"
+mkdir -p "$(dirname "$out")"
+./build/mocapdb train --data "$bandai2" "$bandai1" --out "$out" \
+  --epochs "$epochs" --stride 0.2 --seed "$seed" --json \
+  > "${out%.mkf}.report.json"
+./build/mocapdb eval --model "$out" --data "$bandai2" "$bandai1" \
+  --max-windows 2000 --quiet > "${out%.mkf}.eval.txt"
+rm -f "$out.ckpt" "$out.ckpt.best" "$out.ckpt.optim"
+cat "${out%.mkf}.eval.txt"
