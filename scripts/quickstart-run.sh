@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
 # The quickstart flow on an already built mocapdb (BIN): synth or DATA ->
-# ingest -> train (TRAIN_MINUTES, or TRAIN_EPOCHS) -> reindex -> two queries
-# -> browse a take (contact sheet, HTML page, key-frame export) -> where
-# everything is. The quickstart test runs it at a small size.
+# ingest (encoded at once with the shipped default model) -> two queries ->
+# browse a take (contact sheet, HTML page, key-frame export) -> where
+# everything is. With TRAIN_MINUTES or TRAIN_EPOCHS it also trains the
+# library's own model (seed SEED), makes it active and re-encodes. The
+# quickstart test runs it at a small size.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN="${BIN:-build/mocapdb}"
 OUT="${OUT:-quickstart-out}"
 TAKES="${TAKES:-40}"
-TRAIN_MINUTES="${TRAIN_MINUTES:-3}"
+TRAIN_MINUTES="${TRAIN_MINUTES:-}"
+TRAIN_EPOCHS="${TRAIN_EPOCHS:-}"
+SEED="${SEED:-1}"
 DB="$OUT/library.db"
 step() { echo; echo "== $*"; }
 
@@ -32,12 +36,13 @@ step "ingest $DATA into $DB (session '$SESSION')"
 "$BIN" ingest --db "$DB" --session "$SESSION" "$DATA" || status=$?
 "$BIN" stats --db "$DB" --check
 
-step "train a small model on the library and make it active"
-if [ -n "${TRAIN_EPOCHS:-}" ]; then budget=(--epochs "$TRAIN_EPOCHS"); else budget=(--max-minutes "$TRAIN_MINUTES"); fi
-"$BIN" train --db "$DB" --activate --name quickstart "${budget[@]}"
-
-step "encode every take with it and build the search index"
-"$BIN" reindex --db "$DB"
+if [ -n "$TRAIN_MINUTES$TRAIN_EPOCHS" ]; then
+  step "train the library's own model (seed $SEED) and make it active"
+  if [ -n "$TRAIN_EPOCHS" ]; then budget=(--epochs "$TRAIN_EPOCHS"); else budget=(--max-minutes "$TRAIN_MINUTES"); fi
+  "$BIN" train --db "$DB" --activate --name quickstart --seed "$SEED" "${budget[@]}"
+  step "encode every take with it and build the search index"
+  "$BIN" reindex --db "$DB"
+fi
 "$BIN" models --db "$DB"
 
 # The longest file is the example: a take long enough for the queries.
@@ -63,7 +68,12 @@ echo
 echo "quickstart: done. Where everything is:"
 echo "  the library file:        $DB   (build/mocapdb stats --db $DB)"
 echo "  its search index:        $DB.index/"
+if [ -n "$TRAIN_MINUTES$TRAIN_EPOCHS" ]; then
 echo "  the trained model:       $DB.train.mkf (registered and active in the library)"
+else
+echo "  the model:               the shipped default model, registered and active"
+echo "                           (train your own: $BIN train --db $DB --activate)"
+fi
 echo "  query results (JSON):    $OUT/query1.json, $OUT/query2.json; hit BVHs in $OUT/hits/"
 echo "  contact sheet:           $OUT/contact-sheet.png"
 echo "  offline page:            $OUT/take.html"

@@ -84,7 +84,7 @@ target_include_directories(model_tests SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
 target_compile_definitions(model_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(model_tests mocapdb)
 
-# The README quickstart flow at a small size (trains a model: no sanitizers).
+# The README quickstart flow at a small size (encodes with the shipped model).
 mocapdb_test(quickstart_tests
   SOURCES app/quickstart_test.cc
   LIBS mocapdb_store nlohmann_json::nlohmann_json)

@@ -36,7 +36,7 @@ TEST(Quickstart, SmallRunAnswersQueriesAndDrawsTheSheet) {
   const std::string cmd = "cd '" MOCAPDB_SOURCE_DIR "' && BIN='" MOCAPDB_BINARY
                           "' OUT='" +
                           out.string() +
-                          "' TAKES=8 TRAIN_EPOCHS=2 "
+                          "' TAKES=8 "
                           "bash scripts/quickstart-run.sh 2>&1";
   FILE* pipe = popen(cmd.c_str(), "r");
   ASSERT_NE(pipe, nullptr);
@@ -60,8 +60,16 @@ TEST(Quickstart, SmallRunAnswersQueriesAndDrawsTheSheet) {
   auto problems = (*lib)->CheckConsistency();
   ASSERT_TRUE(problems.ok());
   EXPECT_TRUE(problems->empty());
+  // Encoded with the shipped model, no training needed.
   auto active = (*lib)->ActiveModel();
   ASSERT_TRUE(active.ok() && active->has_value());
+  auto models = (*lib)->ListModels();
+  ASSERT_TRUE(models.ok());
+  ASSERT_EQ(models->size(), 1u);
+  EXPECT_EQ(models->at(0).name, "default (shipped)");
+  EXPECT_NE(log.find("registered the shipped default model"),
+            std::string::npos)
+      << log;
   EXPECT_TRUE(std::filesystem::exists(out / "library.db.index"));
 
   // Query 1 excludes its own take; query 2 (the file, mirrored) exported
