@@ -2,8 +2,8 @@
 // (plain, moved and turned, mirrored), FLANN agrees with exact search, and
 // label retrieval beats chance by a margin.
 //
-// The library is built once: a model trained for a fixed number of epochs on
-// bandai1 (or $MOCAPDB_TEST_MODEL, to iterate faster), then an ingest.
+// The library is built once: bandai1 ingested with the shipped default model
+// (or $MOCAPDB_TEST_MODEL).
 #include "query/search_query.h"
 
 #include <cairo.h>
@@ -13,6 +13,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <random>
@@ -22,6 +23,7 @@
 #include "engine/model/keyframe_model.h"
 #include "engine/motion/motion_ops.h"
 #include "engine/search/exact_search.h"
+#include "indexer/default_model.h"
 #include "indexer/encode.h"
 #include "indexer/eval_plots.h"
 #include "indexer/evaluate.h"
@@ -37,7 +39,7 @@ using search::Space;
 struct Shared {
   std::string dir, db, model_path;
   std::unique_ptr<QueryEngine> engine;
-  std::vector<TakeInfo> encoded;  // takes with at least one window
+  std::vector<TakeInfo> encoded;  // takes with windows: all of 0.5 s or more
 };
 
 Shared* shared = nullptr;
@@ -53,23 +55,16 @@ class BandaiLibrary : public ::testing::Environment {
     std::filesystem::create_directories(dir);
     shared->dir = dir;
     const std::string bandai = testing::SharedDataDir() + "/bandai1";
-    std::string model_path;
+    // The shipped default model: no training here, so what the tests see
+    // depends on the encoder's float order only, not on a training run's.
+    std::string model_path = dir + "/model.mkf";
     if (const char* env = std::getenv("MOCAPDB_TEST_MODEL"); env && *env) {
       model_path = env;
     } else {
-      TrainOptions t;
-      t.data_paths = {bandai + "/data"};
-      t.out = dir + "/model.mkf";
-      t.epochs = 10;
-      t.threads = 2;
-      t.seed = 1;
-      t.progress = false;
-      t.log_epochs = false;
-      Result<TrainReport> r = TrainModel(t);
-      ASSERT_TRUE(r.ok()) << r.status().message();
-      std::printf("test model: %d epochs in %.0f s, validation recon %.3f\n",
-                  r->epochs, r->seconds, r->validation.recon);
-      model_path = t.out;
+      const std::string_view bytes = DefaultModelBytes();
+      ASSERT_FALSE(bytes.empty()) << "the build ships no models/default.mkf";
+      std::ofstream(model_path, std::ios::binary)
+          .write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
     }
     shared->model_path = model_path;
     shared->db = dir + "/bandai.db";
@@ -88,9 +83,7 @@ class BandaiLibrary : public ::testing::Environment {
       auto takes = (*lib)->ListTakes();
       ASSERT_TRUE(takes.ok());
       for (const TakeInfo& t : *takes) {
-        if (!t.encoded_by.empty() && t.duration_s() >= 4) {
-          shared->encoded.push_back(t);
-        }
+        if (!t.encoded_by.empty()) shared->encoded.push_back(t);
       }
     }
     auto engine = QueryEngine::Open(shared->db, {});
@@ -106,20 +99,30 @@ class BandaiLibrary : public ::testing::Environment {
 
 const auto* const kEnv = ::testing::AddGlobalTestEnvironment(new BandaiLibrary);
 
+// Floors, set from measurements with the shipped model (OpenBLAS kernels
+// Haswell, Sandybridge, Prescott, and the machine's own): cuts at rank 1
+// measure 97.0-100% in every test below (the lowest: codes, turned and
+// moved); the floor sits below the worst.
+constexpr double kCutFloor = 0.93;
+constexpr int kWalkFloor = 4;
+
 struct Cut {
   TakeInfo take;
   double start_s = 0, length_s = 0;
   Motion motion;
 };
 
-// Random takes, offsets and lengths (1-8 s) of the encoded library.
-std::vector<Cut> MakeCuts(int n, std::uint64_t seed) {
+// Random takes and offsets of the encoded library, in equal numbers of each
+// length (seconds); a cut is taken from any take at least that long, so
+// the short takes are among them.
+std::vector<Cut> MakeCuts(int n, std::uint64_t seed,
+                          std::vector<double> lengths_s = {0.5, 1, 2, 4, 8}) {
   std::mt19937_64 rng(seed);
   std::vector<Cut> cuts;
   const Library& lib = shared->engine->library();
   while (static_cast<int>(cuts.size()) < n) {
     Cut c;
-    c.length_s = std::uniform_real_distribution<double>(1, 8)(rng);
+    c.length_s = lengths_s[cuts.size() % lengths_s.size()];
     std::vector<const TakeInfo*> long_enough;
     for (const TakeInfo& t : shared->encoded) {
       if (t.duration_s() >= c.length_s) long_enough.push_back(&t);
@@ -127,7 +130,8 @@ std::vector<Cut> MakeCuts(int n, std::uint64_t seed) {
     c.take = *long_enough[rng() % long_enough.size()];
     Result<Motion> m = lib.LoadMotion(c.take.id);
     EXPECT_TRUE(m.ok());
-    const int len = static_cast<int>(std::lround(c.length_s * m->fps));
+    const int len = std::min(m->num_frames,
+                             static_cast<int>(std::lround(c.length_s * m->fps)));
     const int begin = static_cast<int>(
         rng() % static_cast<std::uint64_t>(m->num_frames - len + 1));
     c.start_s = begin / m->fps;
@@ -137,9 +141,10 @@ std::vector<Cut> MakeCuts(int n, std::uint64_t seed) {
   return cuts;
 }
 
-// Share of cuts whose rank-1 hit is their own take within 0.25 s.
+// Share of cuts whose rank-1 hit is their own take within tolerance_s.
 double FoundAtPlace(const std::vector<Cut>& cuts, Space space, bool mirror,
-                    const std::vector<Motion>* clips = nullptr) {
+                    const std::vector<Motion>* clips = nullptr,
+                    double tolerance_s = 0.1) {
   int found = 0;
   for (std::size_t i = 0; i < cuts.size(); ++i) {
     QueryRequest rq;
@@ -152,24 +157,89 @@ double FoundAtPlace(const std::vector<Cut>& cuts, Space space, bool mirror,
     if (!r.ok() || r->hits.empty()) continue;
     const QueryHit& h = r->hits[0];
     if (h.take_id == cuts[i].take.id &&
-        std::abs(h.start_s - cuts[i].start_s) <= 0.25) {
+        std::abs(h.start_s - cuts[i].start_s) <= tolerance_s + 1e-9) {
       ++found;
     } else if (std::getenv("MOCAPDB_TEST_VERBOSE")) {
       std::printf("miss: %.2f s cut of %s at %.2f s -> %s at %.2f s\n",
                   cuts[i].length_s, cuts[i].take.name.c_str(), cuts[i].start_s,
                   h.take.c_str(), h.start_s);
+      for (const QueryHit& x : r->hits)
+        std::printf("   %s %.2f d %.3f md %.3f\n", x.take.c_str(), x.start_s,
+                    x.distance, x.motion_distance);
     }
   }
   return static_cast<double>(found) / cuts.size();
 }
 
+// Cuts of 0.5, 1, 2, 4 and 8 s (40 of each) come back at their place.
 TEST(SearchQuery, CutsComeBackAtTheirPlaceInBothSpaces) {
   const std::vector<Cut> cuts = MakeCuts(200, 1);
   for (Space space : {Space::kLatent, Space::kCodes}) {
+    std::map<double, std::vector<Cut>> by_length;
+    for (const Cut& c : cuts) by_length[c.length_s].push_back(c);
+    std::string per_length;
+    for (const auto& [len, some] : by_length) {
+      char b[64];
+      std::snprintf(b, sizeof b, " %.1f s: %.1f%%", len,
+                    100 * FoundAtPlace(some, space, false));
+      per_length += b;
+    }
     const double rate = FoundAtPlace(cuts, space, false);
-    std::printf("%s: %.1f%% of 200 cuts (1-8 s) at rank 1 within 0.25 s\n",
-                search::SpaceName(space), 100 * rate);
-    EXPECT_GE(rate, 0.95) << search::SpaceName(space);
+    std::printf("%s: %.1f%% of 200 cuts at rank 1 within 0.1 s (%s)\n",
+                search::SpaceName(space), 100 * rate, per_length.c_str());
+    EXPECT_GE(rate, kCutFloor) << search::SpaceName(space);
+  }
+}
+
+// A take shorter than the longest window (2-4 s) is indexed, and its own
+// 1 s cuts find it at their place.
+TEST(SearchQuery, AShortTakeIsFoundByItsOwnOneSecondCut) {
+  std::vector<const TakeInfo*> short_takes;
+  for (const TakeInfo& t : shared->encoded)
+    if (t.duration_s() >= 2 && t.duration_s() < 4) short_takes.push_back(&t);
+  ASSERT_GE(short_takes.size(), 10u);  // bandai1 has 49 under 4 s
+  std::vector<Cut> cuts;
+  for (const TakeInfo* t : short_takes) {
+    Result<Motion> m = shared->engine->library().LoadMotion(t->id);
+    ASSERT_TRUE(m.ok());
+    const int len = static_cast<int>(std::lround(m->fps));
+    const int begin = (m->num_frames - len) / 2;
+    cuts.push_back({*t, begin / m->fps, 1.0, *TrimFrames(*m, begin, begin + len)});
+  }
+  for (Space space : {Space::kLatent, Space::kCodes}) {
+    const double rate = FoundAtPlace(cuts, space, false);
+    std::printf("%s: %.1f%% of %zu short takes found by their middle 1 s\n",
+                search::SpaceName(space), 100 * rate, cuts.size());
+    EXPECT_GE(rate, kCutFloor) << search::SpaceName(space);
+  }
+}
+
+// A walk captured on another skeleton (PFNN/CMU-style, 25 joints, 30 fps)
+// queries the Bandai library: the hits are walking takes. Measured with the
+// shipped model under four OpenBLAS kernels: rank 1 a walk in both spaces,
+// 5-6 (latent) and 7 (codes) of the top 10 (chance: 4.3; 75 of bandai1's
+// 174 takes are walks). Rank 1 is the assertion; the count is a floor.
+TEST(SearchQuery, AWalkOnAnotherSkeletonFindsWalks) {
+  QueryRequest rq;
+  rq.clip_path =
+      testing::SharedDataDir() + "/skeletons/pfnn_LocomotionFlat01_000_3.bvh";
+  rq.k = 10;
+  for (Space space : {Space::kLatent, Space::kCodes}) {
+    rq.spaces = {space};
+    Result<QueryResult> r = shared->engine->Run(rq);
+    ASSERT_TRUE(r.ok()) << r.status().message();
+    ASSERT_EQ(r->hits.size(), 10u);
+    int walks = 0;
+    std::string seen;
+    for (std::size_t i = 0; i < r->hits.size(); ++i) {
+      const std::string& name = r->hits[i].take;
+      walks += name.find("_walk") != std::string::npos;
+      seen += " " + name;
+    }
+    std::printf("%s: %d of the top 10 are walks:%s\n", search::SpaceName(space),
+                walks, seen.c_str());
+    EXPECT_NE(r->hits[0].take.find("_walk"), std::string::npos) << seen;
+    EXPECT_GE(walks, kWalkFloor) << seen;
   }
 }
 
@@ -198,7 +268,8 @@ TEST(SearchQuery, ASelectiveFilterIsSearchedInsideIt) {
   ASSERT_LT(allowed, 16u);  // fewer than half a window's neighbours
   const TakeInfo* walk = nullptr;
   for (const TakeInfo& t : shared->encoded) {
-    if (t.name.find("walk_normal") != std::string::npos) walk = &t;
+    if (t.name.find("walk_normal") != std::string::npos && t.duration_s() >= 4)
+      walk = &t;
   }
   ASSERT_NE(walk, nullptr);
   for (Space space : {Space::kLatent, Space::kCodes}) {
@@ -240,7 +311,7 @@ TEST(SearchQuery, TurnedAndMovedCutsComeBackToo) {
     const double rate = FoundAtPlace(cuts, space, false, &moved);
     std::printf("%s: %.1f%% of 200 turned and moved cuts at rank 1\n",
                 search::SpaceName(space), 100 * rate);
-    EXPECT_GE(rate, 0.95) << search::SpaceName(space);
+    EXPECT_GE(rate, kCutFloor) << search::SpaceName(space);
   }
 }
 
@@ -255,7 +326,7 @@ TEST(SearchQuery, MirrorFindsAMirroredCut) {
   const double without = FoundAtPlace(cuts, Space::kLatent, false, &mirrored);
   std::printf("mirrored cuts at rank 1: %.1f%% with --mirror, %.1f%% without\n",
               100 * with, 100 * without);
-  EXPECT_GE(with, 0.95);
+  EXPECT_GE(with, kCutFloor);
   EXPECT_GT(with, without);
 }
 
@@ -300,11 +371,11 @@ std::string Content(const TakeInfo& t) {
   return "";
 }
 
-// Floors: chance (a random other take shares the content label) is 0.115 on
-// bandai1. The 10-epoch test model measures P@1 0.78-0.80, P@5 0.63-0.64,
-// P@10 0.51, mAP@10 0.50 (refined ranking); the floors sit about 0.15 below,
-// so a real regression fails and seed-to-seed noise does not. Unrefined
-// (learned-space ranking alone) is held to 3x chance at rank 1.
+// Floors: chance (a random other take shares the content label) is 0.093 on
+// bandai1 (171 queries, short takes included). The shipped model measures
+// P@1 0.708-0.719, P@5 0.671-0.680, P@10 0.570-0.604, mAP@10 0.496-0.532
+// (refined, both spaces, the same under four OpenBLAS kernels); the floors
+// sit 0.1-0.2 below. Unrefined is held to 3x chance at rank 1.
 TEST(SearchQuery, LabelRetrievalLeaveOneTakeOut) {
   std::map<std::string, int> per_content;
   for (const TakeInfo& t : shared->encoded) ++per_content[Content(t)];
@@ -398,8 +469,12 @@ TEST(Eval, TrainedModelBeatsTheMeanPoseOnTheTestSplit) {
   const MethodMetrics& mean = Method(r, "mean pose");
   const MethodMetrics& uniform = Method(r, "uniform");
   const MethodMetrics& best = Method(r, "best placement (DP)");
-  EXPECT_LT(model.mpjpe, 0.8 * mean.mpjpe);
-  EXPECT_LT(model.ade, 0.8 * mean.ade);
+  // The shipped model on bandai1's held-out takes (the same under four
+  // OpenBLAS kernels): world MPJPE 18.8 cm against the mean pose's 112.3
+  // (0.17), pose 7.0 cm against 10.3 (0.68), ADE 95.7 against 530.5.
+  EXPECT_LT(model.mpjpe, 0.35 * mean.mpjpe);
+  EXPECT_LT(model.ade, 0.35 * mean.ade);
+  EXPECT_LT(model.pose_mpjpe, 0.85 * mean.pose_mpjpe);
   // On the same windows, the best placement is never worse than uniform
   // subsampling (the DP minimises exactly this error).
   EXPECT_LE(best.mpjpe, uniform.mpjpe + 1e-9);
