@@ -16,9 +16,6 @@ target_compile_definitions(ingest_bench PRIVATE
   MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}"
   MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
-# WIP (model v2): query_bench and retrieval_bench are being rewritten for
-# windows of several lengths; they are built again before this lands.
-if(FALSE)
 # Query latency and index cost (real library, synthetic growth to 1M).
 add_executable(query_bench query_bench.cc)
 target_link_libraries(query_bench PRIVATE mocapdb_query)
@@ -30,7 +27,11 @@ add_executable(retrieval_bench retrieval_bench.cc)
 target_link_libraries(retrieval_bench PRIVATE mocapdb_query)
 target_compile_definitions(retrieval_bench PRIVATE
   MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
-endif()
+
+# The same synth motions on every skeleton convention: rank-1 across pairs.
+add_executable(cross_skeleton_bench cross_skeleton_bench.cc)
+target_link_libraries(cross_skeleton_bench PRIVATE mocapdb_query
+                      mocapdb_indexer)
 
 # The thesis grid: train and evaluate every variant and spacing.
 add_executable(reconstruction_bench reconstruction_bench.cc)

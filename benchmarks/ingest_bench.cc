@@ -64,6 +64,8 @@ Result<Run> IngestOnce(const std::string& db, const std::string& data,
     opt.threads = threads;
     opt.stride_s = stride;
     opt.progress = false;
+    // "No model" means none: not the shipped one registered on the way.
+    opt.use_default_model = false;
     auto r = Ingest(lib->get(), opt);
     if (!r.ok()) return r.status();
     run.report = *r;

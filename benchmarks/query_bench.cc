@@ -1,24 +1,27 @@
-// Query latency and index cost: on the real library, then on synthetic
-// growth (perturbed copies of the real windows) to larger sizes.
+// Query latency: on the real library, then on synthetic growth (perturbed
+// copies of the real windows of every length) to larger sizes.
 //
-// Real library (bandai1 ingested with --model, or a random model when none
-// is given): p50/p95 of the whole `mocapdb query` pipeline in a warm process
-// for 2, 4 and 8 s cuts in each space, per-window FLANN vs exact search, and
-// the cold CLI (`--binary`: a fresh process per query).
-// Growth (--sizes): the windows are copied with noise drawn from their own
-// covariance (top 64 directions, plus 5% of the per-dimension std in all
-// dimensions), each copy's scale drawn from 0.1-0.5; its codes re-drawn,
-// with that probability per key-frame, among the 8 codes nearest the
-// original. Copies point at their source's take and start, so the whole
-// pipeline (voting, refinement) still runs on them.
-// Per size: index build time and memory, recall@10 against exact on real
-// query windows, per-window latency of FLANN, exact, the ADC scan and FLANN
-// over materialised codebook vectors, and the pipeline's p50/p95 for 4 s.
+// The library is bandai1 ingested with --model, or with the shipped default
+// model (what `mocapdb ingest` registers in a new library) when none is
+// given. Per library size: p50/p95 of the whole `mocapdb query` pipeline in
+// a warm process for clips of 0.5, 1, 2, 4, 8 and 10 s (each read with the
+// longest window length that fits in it) in both spaces at k = 10 and 60,
+// with each stage's time; per window length, one query window's search
+// through the index against the exact search; on the real library, the cold
+// CLI (`--binary`: a fresh process per query).
+// Growth (--sizes, windows over all lengths): each length grows by the same
+// factor. Copies get noise drawn from their length's own covariance (top 64
+// directions, plus 5% of the per-dimension std in all dimensions), each
+// copy's scale drawn from 0.1-0.5; their codes re-drawn, with that
+// probability per key-frame, among the 8 codes nearest the original. Copies
+// point at their source's take and start, so the whole pipeline (voting,
+// alignment, refinement) still runs on them.
 //
 //   build/benchmarks/query_bench [--data DIR] [--model FILE.mkf]
-//       [--sizes 100000,1000000] [--queries N] [--binary build/mocapdb]
+//       [--sizes 1000000] [--queries N] [--binary build/mocapdb]
 //       [--out FILE.md] [--quick]
 #include <sys/resource.h>
+#include <unistd.h>
 
 #include <Eigen/Eigenvalues>
 #include <algorithm>
@@ -32,19 +35,16 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "benchmarks/bench_util.h"
 #include "engine/model/features.h"
 #include "engine/model/keyframe_model.h"
-#include "engine/motion/analysis.h"
-#include "engine/motion/bvh_reader.h"
 #include "engine/motion/motion_ops.h"
-#include "engine/search/exact_search.h"
 #include "engine/search/space_index.h"
 #include "indexer/encode.h"
 #include "indexer/ingest.h"
-#include "indexer/train.h"
 #include "query/search_query.h"
 
 namespace fs = std::filesystem;
@@ -55,12 +55,18 @@ using search::Space;
 
 namespace {
 
+// Clip lengths, seconds: from the shortest query the engine answers to
+// longer than the longest window (10 s clips cut several 4 s windows).
+constexpr double kClipSeconds[] = {0.5, 1, 2, 4, 8, 10};
+constexpr int kKs[] = {10, 60};
+// The targets at 1M windows, p50 at k = 10 (twice that at k = 60).
+constexpr double kTargetCodesMs = 10, kTargetLatentMs = 20;
+
 struct Args {
   std::string data = MOCAPDB_DATA_DIR "/bandai1";
   std::string model, binary, out;
-  std::vector<std::size_t> sizes = {100000, 1000000};
-  std::vector<int> reduced = {-1};  // PCA dims for FLANN; -1: the default
-  int queries = 200;
+  std::vector<std::size_t> sizes = {1000000};
+  int queries = 100;
   bool quick = false;
 };
 
@@ -79,47 +85,43 @@ double PeakRssMb() {
   return u.ru_maxrss / 1024.0;
 }
 
-Result<std::string> RandomModelFor(const std::string& data,
-                                   const std::string& out) {
-  auto files = CollectBvhFiles({data});
-  if (!files.ok()) return files.status();
-  auto m = ReadBvhFile(files->front());
-  if (!m.ok()) return m.status();
-  FeatureLayout layout;
-  layout.num_joints = m->skeleton.num_joints();
-  layout.reference_joint = FindReferenceJoint(m->skeleton);
-  layout.up = DetectUpAxis(*m).up;
-  FeatureStats stats;
-  stats.mean.assign(layout.dim(), 0.0f);
-  stats.std.assign(layout.dim(), 1.0f);
-  auto model = KeyframeModel::Create(ModelConfig(), layout,
-                                     SkeletonSignature(m->skeleton), stats, 3);
-  if (!model.ok()) return model.status();
-  if (Status s = (*model)->Save(out); !s.ok()) return s;
-  return out;
+std::string CpuModel() {
+  std::ifstream in("/proc/cpuinfo");
+  for (std::string line; std::getline(in, line);) {
+    if (line.rfind("model name", 0) == 0)
+      return line.substr(line.find(':') + 2);
+  }
+  return "unknown CPU";
+}
+
+// The 1-minute load average: the lead's builds share the 2 cores.
+double LoadAverage() {
+  std::ifstream in("/proc/loadavg");
+  double l = -1;
+  in >> l;
+  return l;
 }
 
 Result<std::string> BuildLibrary(const Args& a, const std::string& dir) {
   const std::string db = dir + "/bench.db";
   for (const char* s : {"", "-wal", "-shm"}) fs::remove(db + s);
   fs::remove_all(search::IndexDir(db));
-  std::string model_path = a.model;
-  if (model_path.empty()) {
-    auto r = RandomModelFor(a.data, dir + "/random.mkf");
-    if (!r.ok()) return r.status();
-    model_path = *r;
-  }
   auto lib = Library::Open(db, LibraryMode::kReadWrite);
   if (!lib.ok()) return lib.status();
-  auto id = RegisterModelFile(lib->get(), model_path, "bench", true);
-  if (!id.ok()) return id.status();
+  if (!a.model.empty()) {
+    auto id = RegisterModelFile(lib->get(), a.model, "bench", true);
+    if (!id.ok()) return id.status();
+  }
+  // Without --model, Ingest registers the shipped model, as `mocapdb
+  // ingest` does for a new library.
   IngestOptions o;
   o.session.name = "bench";
   o.paths = {a.data};
   o.progress = false;
-  o.update_indexes = false;  // the benchmark times the build itself
+  o.update_indexes = false;  // the engine builds them in memory when opened
   auto r = Ingest(lib->get(), o);
   if (!r.ok()) return r.status();
+  if (r->encoded == 0) return NotFound("ingest encoded no takes");
   return db;
 }
 
@@ -128,19 +130,21 @@ struct Cut {
   Motion motion;
 };
 
-std::vector<Cut> MakeCuts(const QueryEngine& e, double seconds, int n,
+// n cuts of `seconds` at random places of random encoded takes long enough.
+std::vector<Cut> MakeCuts(const Library& lib, double seconds, int n,
                           std::uint64_t seed) {
   std::vector<TakeInfo> takes;
-  const std::vector<TakeInfo> all = *e.library().ListTakes();
+  // Held by name: a range-for over *Result-temporary would dangle.
+  const std::vector<TakeInfo> all = *lib.ListTakes();
   for (const TakeInfo& t : all) {
-    if (!t.encoded_by.empty() && t.duration_s() >= std::max(seconds, 4.0))
+    if (!t.encoded_by.empty() && t.duration_s() >= seconds + 0.1)
       takes.push_back(t);
   }
   std::mt19937_64 rng(seed);
   std::vector<Cut> cuts;
   for (int i = 0; i < n && !takes.empty(); ++i) {
     const TakeInfo& t = takes[rng() % takes.size()];
-    Motion m = *e.library().LoadMotion(t.id);
+    Motion m = *lib.LoadMotion(t.id);
     const int len = static_cast<int>(std::lround(seconds * m.fps));
     const int begin = static_cast<int>(rng() % (m.num_frames - len + 1));
     cuts.push_back({t.id, *TrimFrames(m, begin, begin + len)});
@@ -149,12 +153,13 @@ std::vector<Cut> MakeCuts(const QueryEngine& e, double seconds, int n,
 }
 
 struct Latency {
-  std::vector<double> total, encode, search, refine_vote;
-  int rank1 = 0;
+  std::vector<double> total, encode, search, vote, align, refine;
+  std::vector<double> candidates;
+  int rank1 = 0, failed = 0;
 };
 
 Latency RunQueries(const QueryEngine& e, const std::vector<Cut>& cuts,
-                   Space space, bool refine = true) {
+                   Space space, int k) {
   Latency l;
   // One untimed query first: LibTorch initialises lazily.
   QueryRequest warm;
@@ -165,29 +170,55 @@ Latency RunQueries(const QueryEngine& e, const std::vector<Cut>& cuts,
     QueryRequest rq;
     rq.clip = &c.motion;
     rq.spaces = {space};
-    rq.refine = refine;
+    rq.k = k;
     auto r = e.Run(rq);
     if (!r.ok()) {
       std::fprintf(stderr, "query failed: %s\n", r.status().message().c_str());
+      ++l.failed;
       continue;
     }
-    l.total.push_back(r->timings.total_ms);
-    l.encode.push_back(r->timings.encode_ms);
-    l.search.push_back(r->timings.search_ms);
-    l.refine_vote.push_back(r->timings.vote_ms);
+    const QueryTimings& t = r->timings;
+    l.total.push_back(t.total_ms);
+    l.encode.push_back(t.encode_ms);
+    l.search.push_back(t.search_ms);
+    l.vote.push_back(t.vote_ms);
+    l.align.push_back(t.align_ms);
+    l.refine.push_back(t.refine_ms);
+    l.candidates.push_back(r->candidates);
     if (!r->hits.empty() && r->hits[0].take_id == c.take) ++l.rank1;
   }
   return l;
 }
 
-// Real query windows: the encodings of cuts of 4 s or more.
-std::vector<float> QueryWindows(const QueryEngine& e, int n,
-                                std::uint64_t seed) {
-  std::vector<float> out;
-  for (const Cut& c : MakeCuts(e, 4.0, n, seed)) {
-    auto enc = EncodeTake(e.model(), c.motion, 4.0);
-    if (enc.ok())
-      out.insert(out.end(), enc->latents.begin(), enc->latents.end());
+std::string Ms(const std::vector<double>& v) {
+  char b[64];
+  std::snprintf(b, sizeof b, "%.2f / %.2f", Percentile(v, 0.5),
+                Percentile(v, 0.95));
+  return b;
+}
+std::string P50(const std::vector<double>& v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.2f", Percentile(v, 0.5));
+  return b;
+}
+
+// Real query windows of each length: encodings of fresh cuts (random start
+// frames, so not the stored windows themselves), the first window of each
+// length a cut holds. [frames] -> n x KF x C.
+std::map<int, std::vector<float>> QueryWindows(const QueryEngine& e, int n,
+                                               std::uint64_t seed) {
+  std::map<int, std::vector<float>> out;
+  for (const Cut& c : MakeCuts(e.library(), 4.1, n, seed)) {
+    auto mapping = e.library().TakeMapping(c.take, c.motion);
+    if (!mapping.ok()) continue;
+    auto enc = EncodeTake(e.model(), c.motion, *mapping, 4.0);
+    if (!enc.ok()) continue;
+    for (const WindowClassEncoding& w : enc->classes) {
+      if (w.num_windows() == 0) continue;
+      const int dim = w.keyframes * enc->channels;
+      out[w.frames].insert(out[w.frames].end(), w.latents.begin(),
+                           w.latents.begin() + dim);
+    }
   }
   return out;
 }
@@ -197,9 +228,9 @@ struct PerWindow {
   double recall = 0;
 };
 
+// recall: of the index's 10 nearest against the exact 10 (by window).
 PerWindow TimeSearch(const search::SpaceIndex& index,
-                     const std::vector<float>& queries, int dim, bool exact,
-                     const search::SpaceIndex* reference = nullptr) {
+                     const std::vector<float>& queries, int dim, bool exact) {
   PerWindow p;
   const std::size_t n = queries.size() / dim;
   double recall = 0;
@@ -208,24 +239,22 @@ PerWindow TimeSearch(const search::SpaceIndex& index,
     const auto t0 = Clock::now();
     const auto hits = exact ? index.SearchExact(q, 10) : index.Search(q, 10);
     p.ms.push_back(1000 * Since(t0));
-    if (reference != nullptr) {
-      std::vector<search::Neighbor> a, b;
-      for (const auto& h : reference->SearchExact(q, 10))
-        a.push_back({h.point, h.distance * h.distance});
-      for (const auto& h : hits)
-        b.push_back({h.point, h.distance * h.distance});
-      recall += search::RecallAtK(a, b);
+    if (!exact) {
+      const auto truth = index.SearchExact(q, 10);
+      int found = 0;
+      for (const auto& t : truth)
+        for (const auto& h : hits) found += h.point == t.point;
+      recall += truth.empty() ? 1.0 : static_cast<double>(found) / truth.size();
     }
   }
   p.recall = n ? recall / n : 0;
   return p;
 }
 
-// scatter: each copy points at a random real window's take and start, not
-// its source's, so a query's candidates spread over the library as they
-// would among a million real windows (latency only; rank 1 is meaningless).
+// Perturbed copies of one length's real windows up to `size` (see the top
+// of the file). Ids continue from first_id, so no two lengths share one.
 ModelWindows Grow(const ModelWindows& real, const std::vector<float>& codebook,
-                  std::size_t size, std::uint64_t seed, bool scatter = false) {
+                  std::size_t size, std::uint64_t seed, std::int64_t first_id) {
   const int kf = real.keyframes, c = real.channels, dim = kf * c;
   const std::size_t n0 = real.size();
   std::vector<float> mean(dim, 0), sd(dim, 0);
@@ -239,7 +268,7 @@ ModelWindows Grow(const ModelWindows& real, const std::vector<float>& codebook,
   for (float& s : sd) s = std::sqrt(s);
   // Noise follows the real windows' own covariance (its top 64 directions):
   // new captures of similar motion vary the way real motion varies, not
-  // equally in all 512 dimensions.
+  // equally in all dimensions.
   Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(dim, dim);
   for (std::size_t i = 0; i < n0; ++i) {
     Eigen::VectorXd x(dim);
@@ -276,18 +305,20 @@ ModelWindows Grow(const ModelWindows& real, const std::vector<float>& codebook,
   }
   ModelWindows w = real;
   w.window_ids.reserve(size);
+  w.take_ids.reserve(size);
+  w.start_frames.reserve(size);
   w.latents.reserve(size * dim);
+  if (!real.codes.empty()) w.codes.reserve(size * kf);
   std::mt19937_64 rng(seed);
   std::normal_distribution<float> g(0, 1);
   std::uniform_real_distribution<float> u(0, 1);
-  std::int64_t next_id = real.window_ids.back() + 1;
+  std::int64_t next_id = first_id;
   while (w.size() < size) {
     const std::size_t src = rng() % n0;
     const float scale = 0.1f + 0.4f * u(rng);
     w.window_ids.push_back(next_id++);
-    const std::size_t at = scatter ? rng() % n0 : src;
-    w.take_ids.push_back(real.take_ids[at]);
-    w.start_frames.push_back(real.start_frames[at]);
+    w.take_ids.push_back(real.take_ids[src]);
+    w.start_frames.push_back(real.start_frames[src]);
     Eigen::VectorXf z(r);
     for (int j = 0; j < r; ++j) z[j] = g(rng);
     const Eigen::VectorXf noise = directions * z;
@@ -305,11 +336,107 @@ ModelWindows Grow(const ModelWindows& real, const std::vector<float>& codebook,
   return w;
 }
 
-std::string Ms(const std::vector<double>& v) {
-  char b[64];
-  std::snprintf(b, sizeof b, "%.2f / %.2f", Percentile(v, 0.5),
-                Percentile(v, 0.95));
-  return b;
+// p50 of the total per (clip seconds, space, k), for the summary.
+using P50Key = std::tuple<double, Space, int>;
+
+// One library size: open the engine (over `windows` when given), time the
+// per-window searches and the whole pipeline; appends to md.
+bool MeasureSize(const std::string& db, const std::vector<ModelWindows>* grown,
+                 const std::map<double, std::vector<Cut>>& cuts,
+                 const std::map<int, std::vector<float>>& qwin,
+                 const std::string& title, std::ostringstream& md,
+                 std::map<P50Key, double>* p50) {
+  QueryEngineOptions eo;
+  eo.windows_override = grown;
+  const auto t0 = Clock::now();
+  auto engine = QueryEngine::Open(db, eo);
+  if (!engine.ok()) {
+    std::fprintf(stderr, "%s\n", engine.status().message().c_str());
+    return false;
+  }
+  const double open_s = Since(t0);
+  const QueryEngine& e = **engine;
+  const double fps = e.model().config().window.fps;
+  md << "## " << title << ": " << e.num_windows() << " windows\n\n";
+  char line[1200];
+  std::snprintf(line, sizeof line,
+                "Engine open (model, windows, both spaces' indexes built in "
+                "memory and tuned): %.1f s. Windows per length:",
+                open_s);
+  md << line;
+  for (int frames : e.window_lengths()) {
+    const search::SpaceIndex* ix = e.index(Space::kLatent, frames);
+    std::snprintf(line, sizeof line, " %.2g s: %zu;", frames / fps,
+                  ix != nullptr ? ix->size() : std::size_t{0});
+    md << line;
+  }
+  md << "\n\nPer query window: the index's search against the exact search "
+        "over the same windows (the baseline), 10 nearest; recall@10 of the "
+        "index against exact.\n\n"
+     << "| window | space | method | index MB | search | exact | exact / "
+        "index | recall@10 |\n|---|---|---|---:|---:|---:|---:|---:|\n";
+  for (int frames : e.window_lengths()) {
+    auto q = qwin.find(frames);
+    if (q == qwin.end()) continue;
+    for (Space space : {Space::kLatent, Space::kCodes}) {
+      const search::SpaceIndex* ix = e.index(space, frames);
+      if (ix == nullptr) continue;
+      const int dim = e.model().config().window.KeyframesFor(frames) *
+                      e.model().config().channels;
+      if (q->second.size() % dim != 0) continue;
+      const PerWindow ap = TimeSearch(*ix, q->second, dim, false);
+      const PerWindow ex = TimeSearch(*ix, q->second, dim, true);
+      std::snprintf(
+          line, sizeof line,
+          "| %.2g s | %s | %s | %.0f | %s | %s | %.1fx | "
+          "%.3f |\n",
+          frames / fps, search::SpaceName(space), ix->describe().c_str(),
+          ix->memory_bytes() / 1e6, Ms(ap.ms).c_str(), Ms(ex.ms).c_str(),
+          Percentile(ex.ms, 0.5) / std::max(1e-9, Percentile(ap.ms, 0.5)),
+          ap.recall);
+      md << line;
+    }
+  }
+  // Warm the engine's cache of prepared takes (refinement reads each
+  // candidate take once, then keeps it): a server's steady state. Every
+  // take is a candidate of some query at k = 60 long before this ends.
+  for (const auto& [secs, cs] : cuts) {
+    for (std::size_t i = 0; i < cs.size() && i < 4; ++i) {
+      QueryRequest rq;
+      rq.clip = &cs[i].motion;
+      rq.k = 60;
+      rq.spaces = {Space::kCodes, Space::kLatent};
+      (void)e.Run(rq);
+    }
+  }
+  md << "\nWhole queries (clip cuts from random takes at random places, "
+        "mapped and prepared per query as a clip file would be): total "
+        "p50 / p95, then each stage's p50; rank 1 = the cut's own take.\n\n"
+     << "| clip | space | k | total | encode | search | vote | align | "
+        "refine | candidates | rank 1 = source |\n"
+     << "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+  for (const auto& [secs, cs] : cuts) {
+    if (cs.empty()) continue;
+    for (Space space : {Space::kCodes, Space::kLatent}) {
+      for (int k : kKs) {
+        const Latency l = RunQueries(e, cs, space, k);
+        std::snprintf(line, sizeof line,
+                      "| %.3g s | %s | %d | %s | %s | %s | %s | %s | %s | %.0f "
+                      "| %d/%zu |\n",
+                      secs, search::SpaceName(space), k, Ms(l.total).c_str(),
+                      P50(l.encode).c_str(), P50(l.search).c_str(),
+                      P50(l.vote).c_str(), P50(l.align).c_str(),
+                      P50(l.refine).c_str(), Percentile(l.candidates, 0.5),
+                      l.rank1, cs.size());
+        md << line;
+        std::fputs(line, stdout);
+        std::fflush(stdout);
+        (*p50)[{secs, space, k}] = Percentile(l.total, 0.5);
+      }
+    }
+  }
+  md << "\n";
+  return true;
 }
 
 }  // namespace
@@ -325,216 +452,187 @@ int main(int argc, char** argv) {
       }
       return argv[++i];
     };
-    if (k == "--data")
+    if (k == "--data") {
       a.data = next();
-    else if (k == "--model")
+    } else if (k == "--model") {
       a.model = next();
-    else if (k == "--binary")
+    } else if (k == "--binary") {
       a.binary = next();
-    else if (k == "--out")
+    } else if (k == "--out") {
       a.out = next();
-    else if (k == "--queries")
+    } else if (k == "--queries") {
       a.queries = std::stoi(next());
-    else if (k == "--quick")
+    } else if (k == "--quick") {
       a.quick = true;
-    else if (k == "--reduced") {
-      a.reduced.clear();
-      std::stringstream s(next());
-      for (std::string x; std::getline(s, x, ',');)
-        a.reduced.push_back(std::stoi(x));
     } else if (k == "--sizes") {
       a.sizes.clear();
       std::stringstream s(next());
       for (std::string x; std::getline(s, x, ',');)
         a.sizes.push_back(std::stoull(x));
     } else {
-      std::fprintf(
-          stderr,
-          "usage: query_bench [--data DIR] [--model FILE.mkf] "
-          "[--sizes N,N] [--queries N] [--binary FILE] [--out FILE.md] "
-          "[--quick]\n");
+      std::fprintf(stderr,
+                   "usage: query_bench [--data DIR] [--model FILE.mkf] "
+                   "[--sizes N,N] [--queries N] [--binary FILE] "
+                   "[--out FILE.md] [--quick]\n");
       return 2;
     }
   }
+  // CI's smoke run: every code path, small.
   if (a.quick) {
-    a.queries = std::min(a.queries, 20);
+    a.queries = std::min(a.queries, 8);
     a.sizes = {20000};
   }
-  std::string cmd = "build/benchmarks/query_bench";
+  std::string cmd = argv[0];
   for (int i = 1; i < argc; ++i) cmd += std::string(" ") + argv[i];
-  const std::string dir =
-      (fs::temp_directory_path() / "mocapdb_query_bench").string();
+  const std::string dir = (fs::temp_directory_path() /
+                           ("mocapdb_query_bench_" + std::to_string(getpid())))
+                              .string();
   fs::create_directories(dir);
+  const auto t_ingest = Clock::now();
   auto db = BuildLibrary(a, dir);
   if (!db.ok()) {
     std::fprintf(stderr, "%s\n", db.status().message().c_str());
     return 1;
   }
-  std::ostringstream md;
-  md << "# Query\n\nMade by `" << cmd << "` (Release, 2 threads"
-     << (a.model.empty() ? ", a random untrained model"
-                         : ", model " + fs::path(a.model).filename().string())
-     << ") on " << fs::path(a.data).filename().string()
-     << ". Times in ms, p50 / p95, in a warm process (library open, index "
-        "loaded) unless marked cold.\n\n";
+  const double ingest_s = Since(t_ingest);
+  const double load_start = LoadAverage();
 
-  // ---- the real library ---------------------------------------------------
-  QueryEngineOptions eo;
-  const auto t_open = Clock::now();
-  auto engine = QueryEngine::Open(*db, eo);
-  if (!engine.ok()) {
-    std::fprintf(stderr, "%s\n", engine.status().message().c_str());
-    return 1;
-  }
-  const double open_s = Since(t_open);
-  const QueryEngine& e = **engine;
-  const std::size_t n_real = e.windows().size();
-  md << "## Real library: " << n_real << " windows\n\n"
-     << "Engine open (model, windows, index build and tuning): "
-     << static_cast<int>(1000 * open_s) << " ms.\n\n"
-     << "| query | space | total | encode | search | vote + refine | rank 1 = "
-        "source take |\n"
-     << "|---|---|---:|---:|---:|---:|---:|\n";
-  for (double secs : {2.0, 4.0, 8.0}) {
-    const auto cuts = MakeCuts(e, secs, a.queries, 11 + static_cast<int>(secs));
-    if (cuts.empty()) continue;
-    for (Space space : {Space::kLatent, Space::kCodes}) {
-      const Latency l = RunQueries(e, cuts, space);
-      char row[400];
-      std::snprintf(row, sizeof row,
-                    "| %.0f s | %s | %s | %s | %s | %s | %d/%zu |\n", secs,
-                    search::SpaceName(space), Ms(l.total).c_str(),
-                    Ms(l.encode).c_str(), Ms(l.search).c_str(),
-                    Ms(l.refine_vote).c_str(), l.rank1, l.total.size());
-      md << row;
-      std::fputs(row, stdout);
-    }
-  }
+  // Cuts and query windows come from the real library, the same ones at
+  // every size.
+  std::map<double, std::vector<Cut>> cuts;
+  std::map<int, std::vector<float>> qwin;
+  std::vector<ModelWindows> real;
+  std::vector<float> codebook;
+  std::string model_name;
   {
-    const std::vector<float> q = QueryWindows(e, a.queries, 5);
-    const int dim = e.windows().keyframes * e.windows().channels;
-    md << "\nPer query window (" << q.size() / dim << " real windows):\n\n"
-       << "| space | method | search | exact | recall@10 "
-          "|\n|---|---|---:|---:|---:|\n";
-    for (Space space : {Space::kLatent, Space::kCodes}) {
-      const search::SpaceIndex* index = e.index(space);
-      if (index == nullptr) continue;
-      const PerWindow ap = TimeSearch(*index, q, dim, false, index);
-      const PerWindow ex = TimeSearch(*index, q, dim, true);
-      md << "| " << search::SpaceName(space) << " | " << index->describe()
-         << " | " << Ms(ap.ms) << " | " << Ms(ex.ms) << " | " << ap.recall
-         << " |\n";
-    }
+    auto lib = Library::Open(*db, LibraryMode::kReadOnly);
+    if (!lib.ok()) return 1;
+    for (double s : kClipSeconds)
+      cuts[s] = MakeCuts(**lib, s, a.queries, 11 + static_cast<int>(10 * s));
+    const std::int64_t model = **(*lib)->ActiveModel();
+    model_name = (*lib)->GetModel(model)->name;
+    // Held by name: a range-for over *Result-temporary would dangle.
+    const std::vector<int> lengths = *(*lib)->WindowLengths(model);
+    for (int frames : lengths)
+      real.push_back(*(*lib)->LoadModelWindows(model, frames));
   }
+
+  std::ostringstream md;
+  md << "# Query\n\nMade by `" << cmd << "` (Release, 2 threads";
+  md << ", model " << model_name << ") on "
+     << fs::path(a.data).filename().string() << " (ingested and encoded in "
+     << static_cast<int>(ingest_s)
+     << " s). Machine: " << std::thread::hardware_concurrency()
+     << " cores (nproc), " << CpuModel() << ", 1-minute load average "
+     << load_start
+     << " at the start. Times in ms, p50 / p95, in a warm process (library "
+        "open, indexes built) unless marked cold; "
+     << a.queries << " queries per row.\n\n";
+
+  std::map<P50Key, double> p50_real, p50_big;
+  {
+    auto e = QueryEngine::Open(*db, {});
+    if (!e.ok()) {
+      std::fprintf(stderr, "%s\n", e.status().message().c_str());
+      return 1;
+    }
+    codebook = (*e)->model().Codebook();
+    qwin = QueryWindows(**e, a.queries, 5);
+  }
+  if (!MeasureSize(*db, nullptr, cuts, qwin, "Real library", md, &p50_real))
+    return 1;
   if (!a.binary.empty()) {
     // Cold: a fresh process per query (LibTorch load, library open, index
-    // file load). The index exists by now.
+    // build: the benchmark's library has no index files, so the first run
+    // writes them and the other four load them).
     std::vector<double> cold;
-    const std::string take = std::to_string(MakeCuts(e, 4.0, 1, 3)[0].take);
+    auto lib = Library::Open(*db, LibraryMode::kReadOnly);
+    const std::string take =
+        std::to_string(MakeCuts(**lib, 4.0, 1, 3).at(0).take);
     for (int i = 0; i < 5; ++i) {
       const auto t0 = Clock::now();
       const std::string c = a.binary + " query --db " + *db + " --take " +
                             take + " --end 4 --json > /dev/null 2>&1";
-      if (std::system(c.c_str()) != 0)
-        std::fprintf(stderr, "cold query failed\n");
-      cold.push_back(1000 * Since(t0));
-    }
-    md << "\nCold CLI, `mocapdb query --take T --end 4` (a 4 s query, fresh "
-          "process each, 5 runs): "
-       << Ms(cold) << " ms.\n";
-  }
-
-  // ---- synthetic growth ---------------------------------------------------
-  const std::vector<float> codebook = e.model().Codebook();
-  ModelWindows real = *e.library().LoadModelWindows(e.model_id());
-  const std::vector<float> q = QueryWindows(e, a.queries, 7);
-  const int dim = real.keyframes * real.channels;
-  const auto cuts2 = MakeCuts(e, 2.0, a.queries, 22);
-  const auto cuts4 = MakeCuts(e, 4.0, a.queries, 21);
-  const auto cuts8 = MakeCuts(e, 8.0, a.queries, 23);
-  md << "\n## Synthetic growth (perturbed copies)\n\n"
-     << "Per query window, " << q.size() / dim << " real query windows; "
-     << "a whole query = encode, search, vote, refine (2, 4 and 8 s "
-        "cuts).\n\n"
-     << "The last column re-points every copy at a random take (see Grow): "
-        "the query's candidates then spread over the library as among real "
-        "windows, which is what refinement costs.\n\n"
-     << "| windows | space | method | build s | index MB | recall@10 | "
-        "search | exact | speed-up | 2 s query | 4 s query | 8 s query | "
-        "4 s query, scattered |\n"
-     << "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
-  for (std::size_t size : a.sizes) {
-    ModelWindows grown = Grow(real, codebook, size, 99);
-    struct Variant {
-      Space space;
-      search::CodesMethod method;
-      int reduced;
-    };
-    std::vector<Variant> variants;
-    for (int r : a.reduced)
-      variants.push_back({Space::kLatent, search::CodesMethod::kFlann, r});
-    if (!codebook.empty()) {
-      variants.push_back({Space::kCodes, search::CodesMethod::kAdc, -1});
-      variants.push_back({Space::kCodes, search::CodesMethod::kIvfAdc, -1});
-      for (int r : a.reduced)
-        variants.push_back({Space::kCodes, search::CodesMethod::kFlann, r});
-    }
-    for (const Variant& v : variants) {
-      QueryEngineOptions go;
-      go.windows_override = &grown;
-      go.spaces = {v.space};
-      go.index.codes_method = v.method;
-      if (v.reduced >= 0) go.index.ann.reduced_dim = v.reduced;
-      const auto tb = Clock::now();
-      auto ge = QueryEngine::Open(*db, go);
-      if (!ge.ok()) {
-        std::fprintf(stderr, "%s\n", ge.status().message().c_str());
+      if (std::system(c.c_str()) != 0) {
+        std::fprintf(stderr, "cold query failed: %s\n", c.c_str());
         return 1;
       }
-      const double build_s = Since(tb);
-      const search::SpaceIndex* index = (*ge)->index(v.space);
-      const PerWindow ap = TimeSearch(*index, q, dim, false, index);
-      const PerWindow ex = TimeSearch(*index, q, dim, true);
-      const Latency l = RunQueries(**ge, cuts4, v.space);
-      // FLANN over the codebook vectors is here for its recall and cost per
-      // window; its whole-query figures at other lengths add nothing.
-      const bool compared_only =
-          v.space == Space::kCodes && v.method == search::CodesMethod::kFlann;
-      std::vector<double> ms2, ms8;
-      if (!compared_only) {
-        ms2 = RunQueries(**ge, cuts2, v.space).total;
-        ms8 = RunQueries(**ge, cuts8, v.space).total;
-      }
-      const std::string described = index->describe();
-      const double index_mb = index->memory_bytes() / 1e6;
-      ge->reset();  // one engine's copy of the windows at a time
-      std::vector<double> scattered_ms;
-      if (!compared_only) {
-        ModelWindows spread = Grow(real, codebook, size, 99, /*scatter=*/true);
-        QueryEngineOptions so = go;
-        so.windows_override = &spread;
-        auto se = QueryEngine::Open(*db, so);
-        if (se.ok()) scattered_ms = RunQueries(**se, cuts4, v.space).total;
-      }
-      char row[900];
-      std::snprintf(
-          row, sizeof row,
-          "| %zu | %s | %s | %.1f | %.0f | %.3f | %s | %s | %.0fx | %s | %s | "
-          "%s | %s |\n",
-          size, search::SpaceName(v.space), described.c_str(), build_s,
-          index_mb, ap.recall, Ms(ap.ms).c_str(), Ms(ex.ms).c_str(),
-          Percentile(ex.ms, 0.5) / std::max(1e-9, Percentile(ap.ms, 0.5)),
-          ms2.empty() ? "-" : Ms(ms2).c_str(), Ms(l.total).c_str(),
-          ms8.empty() ? "-" : Ms(ms8).c_str(),
-          scattered_ms.empty() ? "-" : Ms(scattered_ms).c_str());
-      md << row;
-      std::fputs(row, stdout);
-      std::fflush(stdout);
+      cold.push_back(1000 * Since(t0));
     }
+    md << "Cold CLI, `mocapdb query --take T --end 4` (a 4 s query, fresh "
+          "process each, 5 runs, the first writing the index files): "
+       << Ms(cold) << " ms.\n\n";
   }
-  md << "\nPeak RSS of the benchmark process: " << static_cast<int>(PeakRssMb())
-     << " MB.\n";
+
+  std::size_t real_total = 0;
+  for (const ModelWindows& w : real) real_total += w.size();
+  std::int64_t next_id = 1;
+  for (const ModelWindows& w : real)
+    for (std::int64_t id : w.window_ids) next_id = std::max(next_id, id + 1);
+  for (std::size_t size : a.sizes) {
+    const auto tg = Clock::now();
+    std::vector<ModelWindows> grown;
+    std::int64_t first_id = next_id;
+    for (const ModelWindows& w : real) {
+      const std::size_t n = std::max(w.size(), size * w.size() / real_total);
+      grown.push_back(Grow(w, codebook, n, 99 + w.frames, first_id));
+      first_id += static_cast<std::int64_t>(n);
+    }
+    char title[160];
+    std::snprintf(title, sizeof title,
+                  "Synthetic growth (perturbed copies, grown in %.1f s)",
+                  Since(tg));
+    std::map<P50Key, double> p50;
+    if (!MeasureSize(*db, &grown, cuts, qwin, title, md, &p50)) return 1;
+    p50_big = p50;
+  }
+
+  // ---- summary against the targets -----------------------------------------
+  if (!p50_big.empty()) {
+    md << "## Against the targets\n\nAt the largest size (" << a.sizes.back()
+       << " windows): p50 at k = 10 within " << kTargetCodesMs
+       << " ms (codes) and " << kTargetLatentMs
+       << " ms (latent), at k = 60 within twice that. Ratio: p50 at that "
+          "size over p50 on the real library ("
+       << real_total << " windows), the baseline of the same run.\n\n"
+       << "| clip | space | k | p50 real | p50 grown | grown / real | target "
+          "| met |\n|---:|---|---:|---:|---:|---:|---:|---|\n";
+    int met = 0, rows = 0;
+    for (const auto& [key, ms] : p50_big) {
+      const auto [secs, space, k] = key;
+      const double target =
+          (space == Space::kCodes ? kTargetCodesMs : kTargetLatentMs) *
+          (k == 10 ? 1 : 2);
+      const double base = p50_real.count(key) ? p50_real.at(key) : 0;
+      char line[300];
+      std::snprintf(line, sizeof line,
+                    "| %.3g s | %s | %d | %.2f | %.2f | %.2fx | %.0f | %s |\n",
+                    secs, search::SpaceName(space), k, base, ms,
+                    ms / std::max(1e-9, base), target,
+                    ms <= target ? "yes" : "**no**");
+      md << line;
+      met += ms <= target;
+      ++rows;
+    }
+    md << "\n"
+       << met << " of " << rows << " rows meet their target.\n\n"
+       << "What the grown figures leave out: every copy points at one of the "
+          "real library's takes (at its source's start), as the engine "
+          "needs takes it knows. So each real take's window sequence holds "
+          "its copies too, about size / real windows times as long as a "
+          "real take's: votes gather on fewer candidate takes (the "
+          "candidates column) and alignment runs over those long sequences "
+          "(the align column: most of the 8 and 10 s latent time). The "
+          "search column is the trustworthy part; a real library of this "
+          "size would have tens of thousands of takes, more candidates, "
+          "shorter sequences, and refinement reading takes the engine's "
+          "prepared-take cache (1024 takes) does not hold.\n\n";
+  }
+  md << "Peak RSS of the benchmark process: " << static_cast<int>(PeakRssMb())
+     << " MB. 1-minute load average at the end: " << LoadAverage()
+     << " (2 cores: above 2, other processes competed for them).\n";
   std::printf("%s", md.str().c_str());
+  fs::remove_all(dir);
   if (!a.out.empty()) {
     std::ofstream(a.out) << md.str();
     std::printf("wrote %s\n", a.out.c_str());

@@ -1,33 +1,47 @@
-// Label retrieval on the real library, leave-one-take-out: every encoded
-// take is a query, the relevant answers are the other takes with its
-// content label. Learned spaces (mocapdb query, with and without
-// refinement) against two baselines on the same takes:
-//  - DTW on canonicalised joint positions (the whole takes, 15 fps, exact);
-//  - kNN on raw pose features: the model's input features of every 4 s
-//    window at 0.5 s, normalised; a take's distance to another is the
-//    smallest distance between their windows.
-// Precision at 1/5/10 and mAP@10 over distinct takes, and time per query.
+// Label retrieval, leave the take out: a seeded sample of the library's
+// takes are queries (--max-queries; every other labelled take of the
+// library is searched), the relevant answers are the other takes with the
+// query's content label (the JSON sidecar's "content"). Two kinds of query:
+//  - the whole take, against whole takes: mocapdb query (match whole) in
+//    each space against DTW (steps (1,1), (1,0), (0,1), mean cost along the
+//    path) over every other take;
+//  - the take's middle 2 s, against the best-matching stretch of a take:
+//    mocapdb query (match part, refined) against subsequence DTW (free start
+//    and end in the take).
+// DTW runs on end-effector positions: head, hands and feet relative to the
+// pelvis, each frame in its own heading frame, on the canonical body (leg
+// lengths), at the model's rate: skeleton-agnostic as the model's features
+// are, and blind to where the take goes.
+// Scores over distinct takes: P@1, P@10, mAP@10, and time per query. For
+// mocapdb query also its candidates: the takes that reach alignment (see
+// Candidates), and the share of them that are relevant.
 //
-//   build/benchmarks/retrieval_bench [--data DIR] [--model FILE.mkf]
-//       [--out FILE.md] [--quick]
+//   build/benchmarks/retrieval_bench --data DIR [--model FILE.mkf]
+//       [--max-queries 300] [--seed 1] [--out FILE.md] [--quick]
+//
+// DIR: bandai2's takes (`bash scripts/unpack-bandai2.sh` prints the folder).
+#include <unistd.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <limits>
 #include <map>
+#include <random>
 #include <set>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "benchmarks/bench_util.h"
 #include "engine/eval/retrieval_metrics.h"
 #include "engine/model/features.h"
 #include "engine/model/keyframe_model.h"
-#include "engine/motion/forward_kinematics.h"
-#include "engine/motion/motion_ops.h"
+#include "engine/motion/canonical_body.h"
 #include "engine/search/space_index.h"
 #include "indexer/encode.h"
 #include "indexer/ingest.h"
@@ -40,6 +54,11 @@ using bench::Since;
 
 namespace {
 
+// The middle-of-the-take queries.
+constexpr double kPartSeconds = 2;
+// Candidate takes mocapdb query aligns at k = 10: max(64, 6k).
+constexpr int kCandidates = 64;
+
 std::string Content(const TakeInfo& t) {
   for (const Label& l : t.labels)
     if (l.key == "content") return l.value;
@@ -47,266 +66,426 @@ std::string Content(const TakeInfo& t) {
 }
 
 struct Scores {
-  double p1 = 0, p5 = 0, p10 = 0, map = 0, ms = 0;
-  int queries = 0;
+  double p1 = 0, p10 = 0, map = 0, ms = 0;
+  // Candidates: how many, the relevant share of them, and the share of all
+  // relevant takes they hold (and its ceiling: kCandidates / relevant).
+  double candidates = 0, cand_precision = 0, cand_recall = 0, cand_ceiling = 0;
+  int queries = 0, failed = 0;
+  bool has_candidates = false;
+};
+
+struct Truth {
+  std::map<std::int64_t, std::string> content;
+  std::map<std::string, int> per_content;
+  int Relevant(std::int64_t q) const {
+    return per_content.at(content.at(q)) - 1;
+  }
+  bool Same(std::int64_t a, std::int64_t b) const {
+    auto it = content.find(b);
+    return it != content.end() && it->second == content.at(a);
+  }
 };
 
 // ranked: other takes, best first (distinct).
-void Add(Scores* s, const std::vector<std::int64_t>& ranked,
-         const std::map<std::int64_t, std::string>& content, std::int64_t query,
-         int relevant_total) {
+void Add(Scores* s, const std::vector<std::int64_t>& ranked, const Truth& t,
+         std::int64_t query) {
   std::vector<bool> rel;
   for (std::int64_t id : ranked) {
     if (rel.size() == 10) break;
-    rel.push_back(content.at(id) == content.at(query));
+    rel.push_back(t.Same(query, id));
   }
-  const RankingScores r = ScoreRanking(rel, relevant_total);
+  const RankingScores r = ScoreRanking(rel, t.Relevant(query));
   s->p1 += r.p1;
-  s->p5 += r.p5;
   s->p10 += r.p10;
   s->map += r.ap;
   ++s->queries;
 }
 
-// Joint positions per frame in the take's canonical frame (first frame),
-// at 15 fps, flattened.
-std::vector<std::vector<float>> CanonicalPositions(const Motion& m,
-                                                   const FeatureLayout& L) {
-  Motion r = *Resample(m, 15);
-  r = Canonicalize(r, L.up, L.reference_joint);
-  const GlobalPositions g = ComputeGlobalPositions(r);
-  std::vector<std::vector<float>> out(r.num_frames);
-  for (int f = 0; f < r.num_frames; ++f) {
-    for (int j = 0; j < g.points_per_frame; ++j)
-      for (int k = 0; k < 3; ++k)
-        out[f].push_back(static_cast<float>(g.at(f, j)[k]));
-  }
+void AddCandidates(Scores* s, const std::set<std::int64_t>& takes,
+                   const Truth& t, std::int64_t query) {
+  int rel = 0;
+  for (std::int64_t id : takes) rel += t.Same(query, id);
+  s->has_candidates = true;
+  s->candidates += takes.size();
+  s->cand_precision += takes.empty() ? 0.0 : double(rel) / takes.size();
+  s->cand_recall += double(rel) / t.Relevant(query);
+  s->cand_ceiling += std::min(1.0, double(kCandidates) / t.Relevant(query));
+}
+
+// Distinct takes of a result's hits, in rank order.
+std::vector<std::int64_t> RankedTakes(const QueryResult& r) {
+  std::vector<std::int64_t> out;
+  for (const QueryHit& h : r.hits)
+    if (std::find(out.begin(), out.end(), h.take_id) == out.end())
+      out.push_back(h.take_id);
   return out;
 }
 
-// DTW with the mean per-frame distance along the path (so lengths compare).
-double Dtw(const std::vector<std::vector<float>>& a,
-           const std::vector<std::vector<float>>& b) {
-  const std::size_t n = a.size(), m = b.size();
+// End effectors: 5 parts x 3 floats per frame.
+constexpr BodyPart kEffectors[] = {BodyPart::kHead, BodyPart::kHandL,
+                                   BodyPart::kHandR, BodyPart::kFootL,
+                                   BodyPart::kFootR};
+constexpr int kEffDim = 3 * 5;
+using Track = std::vector<float>;  // [frame][kEffDim]
+
+Track EffectorTrack(const PreparedTake& p) {
+  const std::vector<Eigen::Vector3d> pose = PoseTruth(p, 0, p.num_frames);
+  Track out;
+  out.reserve(static_cast<std::size_t>(p.num_frames) * kEffDim);
+  for (int f = 0; f < p.num_frames; ++f)
+    for (BodyPart part : kEffectors)
+      for (int k = 0; k < 3; ++k)
+        out.push_back(static_cast<float>(
+            pose[static_cast<std::size_t>(f) * kNumBodyParts + PartIndex(part)]
+                [k]));
+  return out;
+}
+
+// DTW of a (n frames) against b (m frames), the mean per-step distance along
+// the best path (so takes of different lengths compare). subsequence: the
+// path may start and end anywhere in b (a's first and last frames fixed).
+// Both rows of the cost matrix carry the path length alongside the sum.
+double Dtw(const Track& a, const Track& b, bool subsequence) {
+  const std::size_t n = a.size() / kEffDim, m = b.size() / kEffDim;
   const double inf = std::numeric_limits<double>::infinity();
-  std::vector<double> prev(m + 1, inf), cur(m + 1, inf);
+  std::vector<double> prev(m + 1, subsequence ? 0.0 : inf), cur(m + 1, inf);
   std::vector<int> prev_len(m + 1, 0), cur_len(m + 1, 0);
   prev[0] = 0;
   for (std::size_t i = 1; i <= n; ++i) {
     cur[0] = inf;
+    const float* x = a.data() + (i - 1) * kEffDim;
     for (std::size_t j = 1; j <= m; ++j) {
-      double d = 0;
-      for (std::size_t k = 0; k < a[i - 1].size(); ++k) {
-        const double x = a[i - 1][k] - b[j - 1][k];
-        d += x * x;
+      const float* y = b.data() + (j - 1) * kEffDim;
+      float d2 = 0;
+      for (int k = 0; k < kEffDim; ++k) {
+        const float t = x[k] - y[k];
+        d2 += t * t;
       }
-      d = std::sqrt(d);
       double best = prev[j - 1];
       int len = prev_len[j - 1];
       if (prev[j] < best) best = prev[j], len = prev_len[j];
       if (cur[j - 1] < best) best = cur[j - 1], len = cur_len[j - 1];
-      cur[j] = best + d;
+      cur[j] = best + std::sqrt(d2);
       cur_len[j] = len + 1;
     }
     std::swap(prev, cur);
     std::swap(prev_len, cur_len);
   }
-  return prev[m] / std::max(1, prev_len[m]);
+  if (!subsequence) return prev[m] / std::max(1, prev_len[m]);
+  double best = inf;
+  for (std::size_t j = 1; j <= m; ++j)
+    best = std::min(best, prev[j] / std::max(1, prev_len[j]));
+  return best;
 }
 
 std::string Row(const std::string& name, const Scores& s) {
-  char b[256];
-  std::snprintf(b, sizeof b, "| %s | %.3f | %.3f | %.3f | %.3f | %.2f |\n",
-                name.c_str(), s.p1 / s.queries, s.p5 / s.queries,
-                s.p10 / s.queries, s.map / s.queries, s.ms / s.queries);
+  char b[512];
+  const double q = std::max(1, s.queries);
+  char cand[160] = "- | - | -";
+  if (s.has_candidates)
+    std::snprintf(cand, sizeof cand, "%.1f | %.3f | %.3f (of %.3f)",
+                  s.candidates / q, s.cand_precision / q, s.cand_recall / q,
+                  s.cand_ceiling / q);
+  std::snprintf(b, sizeof b, "| %s | %.3f | %.3f | %.3f | %.2f | %s |\n",
+                name.c_str(), s.p1 / q, s.p10 / q, s.map / q, s.ms / q, cand);
   return b;
 }
+
+struct Args {
+  std::string data, model, out;
+  int max_queries = 300;
+  std::uint64_t seed = 1;
+  bool quick = false;
+};
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string data = MOCAPDB_DATA_DIR "/bandai1", model_path, out;
-  bool quick = false;
+  Args a;
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
-    if (k == "--data" && i + 1 < argc)
-      data = argv[++i];
-    else if (k == "--model" && i + 1 < argc)
-      model_path = argv[++i];
-    else if (k == "--out" && i + 1 < argc)
-      out = argv[++i];
-    else if (k == "--quick")
-      quick = true;
-    else {
-      std::fprintf(stderr,
-                   "usage: retrieval_bench [--data DIR] --model FILE.mkf "
-                   "[--out FILE.md] [--quick]\n");
-      return 2;
+    const auto next = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "%s needs a value\n", k.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (k == "--data") {
+      a.data = next();
+    } else if (k == "--model") {
+      a.model = next();
+    } else if (k == "--out") {
+      a.out = next();
+    } else if (k == "--max-queries") {
+      a.max_queries = std::stoi(next());
+    } else if (k == "--seed") {
+      a.seed = std::stoull(next());
+    } else if (k == "--quick") {
+      a.quick = true;
+    } else {
+      a.data.clear();
+      break;
     }
   }
-  if (model_path.empty()) {
-    std::fprintf(stderr, "retrieval_bench: --model FILE.mkf is required\n");
+  if (a.data.empty()) {
+    std::fprintf(stderr,
+                 "usage: retrieval_bench --data DIR [--model FILE.mkf] "
+                 "[--max-queries 300] [--seed 1] [--out FILE.md] [--quick]\n"
+                 "DIR: bandai2's takes (bash scripts/unpack-bandai2.sh "
+                 "prints the folder)\n");
     return 2;
   }
-  std::string cmd = "build/benchmarks/retrieval_bench";
+  if (a.quick) a.max_queries = std::min(a.max_queries, 20);
+  std::string cmd = argv[0];
   for (int i = 1; i < argc; ++i) cmd += std::string(" ") + argv[i];
   const std::string dir =
-      (fs::temp_directory_path() / "mocapdb_retrieval_bench").string();
+      (fs::temp_directory_path() /
+       ("mocapdb_retrieval_bench_" + std::to_string(getpid())))
+          .string();
   fs::create_directories(dir);
   const std::string db = dir + "/bench.db";
-  for (const char* s : {"", "-wal", "-shm"}) fs::remove(db + s);
-  fs::remove_all(search::IndexDir(db));
+  const auto t_ingest = Clock::now();
   {
     auto lib = Library::Open(db, LibraryMode::kReadWrite);
     if (!lib.ok()) {
       std::fprintf(stderr, "%s\n", lib.status().message().c_str());
       return 1;
     }
-    auto id = RegisterModelFile(lib->get(), model_path, "bench", true);
-    if (!id.ok()) {
-      std::fprintf(stderr, "%s\n", id.status().message().c_str());
-      return 1;
+    if (!a.model.empty()) {
+      auto id = RegisterModelFile(lib->get(), a.model, "bench", true);
+      if (!id.ok()) {
+        std::fprintf(stderr, "%s\n", id.status().message().c_str());
+        return 1;
+      }
     }
+    // Without --model, Ingest registers the shipped model, as `mocapdb
+    // ingest` does for a new library.
     IngestOptions o;
     o.session.name = "bench";
-    o.paths = {data};
+    o.paths = {a.data};
     o.progress = false;
-    if (!Ingest(lib->get(), o).ok()) return 1;
+    o.update_indexes = false;  // the engine builds them in memory
+    auto r = Ingest(lib->get(), o);
+    if (!r.ok()) {
+      std::fprintf(stderr, "%s\n", r.status().message().c_str());
+      return 1;
+    }
   }
+  const double ingest_s = Since(t_ingest);
   auto engine = QueryEngine::Open(db, {});
   if (!engine.ok()) {
     std::fprintf(stderr, "%s\n", engine.status().message().c_str());
     return 1;
   }
   const QueryEngine& e = **engine;
-  const std::vector<TakeInfo> all_takes = *e.library().ListTakes();
-  std::vector<TakeInfo> takes;
-  std::map<std::int64_t, std::string> content;
-  std::map<std::string, int> per_content;
-  for (const TakeInfo& t : all_takes) {
-    if (t.encoded_by.empty() || t.duration_s() < 4) continue;
-    takes.push_back(t);
-    content[t.id] = Content(t);
-    ++per_content[Content(t)];
-  }
-  if (quick) takes.resize(std::min<std::size_t>(takes.size(), 30));
-  std::vector<TakeInfo> queries;
-  for (const TakeInfo& t : takes)
-    if (per_content[content[t.id]] > 1) queries.push_back(t);
+  const double fps = e.model().config().window.fps;
 
-  std::ostringstream md;
-  md << "# Label retrieval, leave one take out\n\nMade by `" << cmd
-     << "` (Release, 2 threads) on " << fs::path(data).filename().string()
-     << ": " << queries.size() << " query takes (encoded, >= 4 s, whose "
-     << "content label another take shares) among " << takes.size()
-     << ". Relevant: another take with the same content label. Precision and "
-        "mAP@10 over distinct takes; ms per query.\n\n"
-     << "| method | P@1 | P@5 | P@10 | mAP@10 | ms/query |\n"
-     << "|---|---:|---:|---:|---:|---:|\n";
+  // The library: encoded takes with a content label. Queries: a seeded
+  // sample of those at least kPartSeconds long whose label another take
+  // shares; the same queries for every method.
+  Truth truth;
+  std::vector<TakeInfo> takes, pool;
+  {
+    const std::vector<TakeInfo> all = *e.library().ListTakes();
+    for (const TakeInfo& t : all) {
+      if (t.encoded_by.empty() || Content(t).empty()) continue;
+      takes.push_back(t);
+      truth.content[t.id] = Content(t);
+      ++truth.per_content[Content(t)];
+    }
+  }
+  for (const TakeInfo& t : takes)
+    if (truth.Relevant(t.id) > 0 && t.duration_s() >= kPartSeconds)
+      pool.push_back(t);
+  std::mt19937_64 rng(a.seed);
+  std::shuffle(pool.begin(), pool.end(), rng);
+  std::vector<TakeInfo> queries(
+      pool.begin(),
+      pool.begin() + std::min<std::size_t>(pool.size(), a.max_queries));
+  std::sort(queries.begin(), queries.end(),
+            [](const TakeInfo& x, const TakeInfo& y) { return x.id < y.id; });
+  if (queries.empty()) {
+    std::fprintf(stderr, "retrieval_bench: no query takes in %s\n",
+                 a.data.c_str());
+    return 1;
+  }
   double chance = 0;
   for (const TakeInfo& q : queries)
-    chance += (per_content[content[q.id]] - 1.0) / (takes.size() - 1);
+    chance += double(truth.Relevant(q.id)) / (takes.size() - 1);
   chance /= queries.size();
 
-  // ---- learned spaces ---------------------------------------------------
-  std::set<std::int64_t> in_set;
-  for (const TakeInfo& t : takes) in_set.insert(t.id);
-  for (bool refine : {true, false}) {
+  std::ostringstream md;
+  md << "# Label retrieval, leave the take out\n\nMade by `" << cmd
+     << "` (Release, 2 threads, " << std::thread::hardware_concurrency()
+     << " cores) on " << fs::path(a.data).parent_path().filename().string()
+     << "/" << fs::path(a.data).filename().string() << ": " << takes.size()
+     << " encoded takes with a content label (ingested and encoded in "
+     << static_cast<int>(ingest_s) << " s, " << truth.per_content.size()
+     << " labels), of which " << queries.size()
+     << " are queries: a sample (seed " << a.seed << ", --max-queries "
+     << a.max_queries << ") of the " << pool.size() << " takes of at least "
+     << kPartSeconds
+     << " s whose label another take shares. Each query is answered from "
+        "the whole library but its own take. Relevant: another take with "
+        "the same content label. P@k and mAP@10 over distinct takes; ms per "
+        "query, wall clock, 2 threads (DTW splits the library's takes over "
+        "them).\n\n"
+     << "Candidates (mocapdb query only): the distinct takes of the "
+        "places the engine aligns (stage 5). QueryResult gives only their "
+        "count, so the list is read from a second, untimed run of the same "
+        "query with k = "
+     << kCandidates << " and " << kCandidates
+     << " candidates, unrefined, whose hits are all its aligned places. It "
+        "asks the index for more neighbours per window (3k) than the k = 10 "
+        "run does, so its list is a little wider than that run's. Columns: "
+        "their number, the share of them that are relevant, and the share "
+        "of all relevant takes among them (with its ceiling: "
+     << kCandidates << " / relevant takes, as every label has over "
+     << kCandidates << ").\n\n";
+  const char* header =
+      "| method | P@1 | P@10 | mAP@10 | ms/query | candidate takes | "
+      "relevant share | recall of relevant (ceiling) |\n"
+      "|---|---:|---:|---:|---:|---:|---:|---:|\n";
+
+  // ---- mocapdb query --------------------------------------------------------
+  const auto run_engine = [&](search::Space space, bool part) {
+    Scores s;
+    // One untimed query first: LibTorch initialises lazily.
+    {
+      QueryRequest warm;
+      warm.take = std::to_string(queries[0].id);
+      warm.spaces = {space};
+      (void)e.Run(warm);
+    }
+    for (const TakeInfo& q : queries) {
+      QueryRequest rq;
+      rq.take = std::to_string(q.id);
+      rq.exclude_take = true;
+      rq.spaces = {space};
+      rq.k = 10;
+      if (part) {
+        const double mid = q.duration_s() / 2;
+        rq.start = ClipTime{mid - kPartSeconds / 2};
+        rq.end = ClipTime{mid + kPartSeconds / 2};
+        rq.match = MatchMode::kPart;
+      } else {
+        rq.match = MatchMode::kWhole;
+      }
+      const auto t0 = Clock::now();
+      auto r = e.Run(rq);
+      s.ms += 1000 * Since(t0);
+      if (!r.ok()) {
+        std::fprintf(stderr, "query %lld failed: %s\n",
+                     static_cast<long long>(q.id),
+                     r.status().message().c_str());
+        ++s.failed;
+        Add(&s, {}, truth, q.id);
+        continue;
+      }
+      Add(&s, RankedTakes(*r), truth, q.id);
+      QueryRequest wide = rq;
+      wide.k = kCandidates * 3;  // every place of every candidate take
+      wide.candidates = kCandidates;
+      wide.refine = false;
+      auto w = e.Run(wide);
+      if (w.ok()) {
+        const std::vector<std::int64_t> c = RankedTakes(*w);
+        AddCandidates(&s, {c.begin(), c.end()}, truth, q.id);
+      }
+    }
+    return s;
+  };
+
+  // ---- DTW ------------------------------------------------------------------
+  const auto t_tracks = Clock::now();
+  std::map<std::int64_t, Track> tracks;
+  for (const TakeInfo& t : takes) {
+    auto m = e.library().LoadMotion(t.id);
+    if (!m.ok()) continue;
+    auto mapping = e.library().TakeMapping(t.id, *m);
+    if (!mapping.ok()) continue;
+    auto p = PrepareMotion(*m, fps, &*mapping);
+    if (!p.ok()) continue;
+    tracks[t.id] = EffectorTrack(*p);
+  }
+  const double tracks_s = Since(t_tracks);
+  const auto run_dtw = [&](bool part) {
+    Scores s;
+    std::vector<std::int64_t> ids;
+    for (const auto& [id, track] : tracks) ids.push_back(id);
+    for (const TakeInfo& q : queries) {
+      const auto t0 = Clock::now();
+      Track query = tracks.at(q.id);
+      if (part) {
+        // The same frames the engine's clip holds, at the model's rate.
+        const int n = static_cast<int>(query.size() / kEffDim);
+        const int len = static_cast<int>(std::lround(kPartSeconds * fps));
+        const int begin = std::max(0, (n - len) / 2);
+        query = Track(query.begin() + begin * kEffDim,
+                      query.begin() + std::min(n, begin + len) * kEffDim);
+      }
+      std::vector<std::pair<double, std::int64_t>> d(ids.size());
+      const auto work = [&](std::size_t from, std::size_t step) {
+        for (std::size_t i = from; i < ids.size(); i += step) {
+          d[i] = {ids[i] == q.id ? std::numeric_limits<double>::infinity()
+                                 : Dtw(query, tracks.at(ids[i]), part),
+                  ids[i]};
+        }
+      };
+      std::thread other(work, 1, 2);
+      work(0, 2);
+      other.join();
+      std::sort(d.begin(), d.end());
+      s.ms += 1000 * Since(t0);
+      std::vector<std::int64_t> ranked;
+      for (const auto& [dist, id] : d)
+        if (id != q.id) ranked.push_back(id);
+      Add(&s, ranked, truth, q.id);
+    }
+    return s;
+  };
+
+  for (bool part : {false, true}) {
+    if (!part) {
+      md << "## Whole take against whole takes\n\n" << header;
+    } else {
+      md << "\n## The middle " << kPartSeconds
+         << " s of the take against stretches of takes\n\n"
+         << header;
+    }
     for (search::Space space :
          {search::Space::kLatent, search::Space::kCodes}) {
-      Scores s;
-      for (const TakeInfo& q : queries) {
-        QueryRequest rq;
-        rq.take = std::to_string(q.id);
-        rq.exclude_take = true;
-        rq.spaces = {space};
-        rq.k = 30;
-        rq.refine = refine;
-        const auto t0 = Clock::now();
-        auto r = e.Run(rq);
-        s.ms += 1000 * Since(t0);
-        if (!r.ok()) return 1;
-        std::vector<std::int64_t> ranked;
-        for (const QueryHit& h : r->hits) {
-          if (in_set.count(h.take_id) && std::find(ranked.begin(), ranked.end(),
-                                                   h.take_id) == ranked.end())
-            ranked.push_back(h.take_id);
-        }
-        Add(&s, ranked, content, q.id, per_content[content[q.id]] - 1);
-      }
+      const Scores s = run_engine(space, part);
       const std::string name =
           std::string("mocapdb query, ") + search::SpaceName(space) +
-          (refine ? ", refined" : ", learned ranking only");
+          (part ? ", match part, refined" : ", match whole");
       md << Row(name, s);
       std::fputs(Row(name, s).c_str(), stdout);
+      std::fflush(stdout);
+      if (s.failed > 0)
+        md << "\n" << s.failed << " queries failed (scored as empty).\n\n";
     }
+    const Scores s = run_dtw(part);
+    const std::string name =
+        part ? "subsequence DTW (free start and end), end effectors"
+             : "DTW, end effectors";
+    md << Row(name, s);
+    std::fputs(Row(name, s).c_str(), stdout);
+    std::fflush(stdout);
   }
-
-  // ---- baselines: every other take ranked by a distance ---------------------
-  const auto rank_all =
-      [&](const std::function<double(std::int64_t, std::int64_t)>& distance) {
-        Scores s;
-        for (const TakeInfo& q : queries) {
-          const auto t0 = Clock::now();
-          std::vector<std::pair<double, std::int64_t>> d;
-          for (const TakeInfo& t : takes)
-            if (t.id != q.id) d.push_back({distance(q.id, t.id), t.id});
-          std::sort(d.begin(), d.end());
-          s.ms += 1000 * Since(t0);
-          std::vector<std::int64_t> ranked;
-          for (const auto& x : d) ranked.push_back(x.second);
-          Add(&s, ranked, content, q.id, per_content[content[q.id]] - 1);
-        }
-        return s;
-      };
-  const FeatureLayout& L = e.model().layout();
-  std::map<std::int64_t, Motion> motions;
-  for (const TakeInfo& t : takes) motions[t.id] = *e.library().LoadMotion(t.id);
-  {
-    std::map<std::int64_t, std::vector<std::vector<float>>> pos;
-    for (const TakeInfo& t : takes)
-      pos[t.id] = CanonicalPositions(motions[t.id], L);
-    const Scores s = rank_all(
-        [&](std::int64_t a, std::int64_t b) { return Dtw(pos[a], pos[b]); });
-    md << Row("DTW, canonicalised joint positions (15 fps)", s);
-    std::fputs(Row("DTW", s).c_str(), stdout);
-  }
-  {
-    const int t_frames = e.model().frames(), dim = e.model().dim();
-    const FeatureStats stats = e.model().normalisation();
-    std::map<std::int64_t, std::vector<std::vector<float>>> win;
-    for (const TakeInfo& t : takes) {
-      Motion r = *Resample(motions[t.id], e.model().config().window.fps);
-      const PreparedTake p = PrepareTake(r, L);
-      for (int s0 : WindowStarts(r.num_frames, t_frames, 15)) {
-        std::vector<float> f(static_cast<std::size_t>(t_frames) * dim);
-        ExtractWindow(p, s0, t_frames, f.data());
-        for (std::size_t i = 0; i < f.size(); ++i)
-          f[i] = (f[i] - stats.mean[i % dim]) / stats.std[i % dim];
-        win[t.id].push_back(std::move(f));
-      }
-    }
-    const Scores s = rank_all([&](std::int64_t qa, std::int64_t tb) {
-      double best = std::numeric_limits<double>::infinity();
-      for (const auto& a : win[qa])
-        for (const auto& b : win[tb]) {
-          double x = 0;
-          for (std::size_t i = 0; i < a.size(); ++i) {
-            const double y = a[i] - b[i];
-            x += y * y;
-          }
-          best = std::min(best, x);
-        }
-      return best;
-    });
-    md << Row("kNN on raw pose features (4 s windows, exact)", s);
-    std::fputs(Row("raw kNN", s).c_str(), stdout);
-  }
-  char c[128];
+  char c[400];
   std::snprintf(c, sizeof c,
-                "\nChance (a random other take is relevant): %.3f.\n", chance);
+                "\nChance (a random other take is relevant): %.3f. DTW's "
+                "end-effector tracks of all %zu takes were computed once "
+                "beforehand in %.1f s (not in ms/query).\n",
+                chance, tracks.size(), tracks_s);
   md << c;
   std::printf("%s", md.str().c_str());
-  if (!out.empty()) std::ofstream(out) << md.str();
+  fs::remove_all(dir);
+  if (!a.out.empty()) {
+    std::ofstream(a.out) << md.str();
+    std::printf("wrote %s\n", a.out.c_str());
+  }
   return 0;
 }
