@@ -801,7 +801,7 @@ async function showTake(id, params) {
     el('div', { class: 'row' }, el('span', {}, 'range ', selText), el('label', { class: 'check' }, 'hits', k), el('label', { class: 'check' }, 'space', space),
       el('label', { class: 'check' }, mirror, 'mirrored'), el('label', { class: 'check' }, exclude, 'not in this take'),
       session, label, go),
-    el('div', { class: 'drop', text: 'Drag on the timeline to select a range (at least 1 s), or drop a BVH file anywhere on the page to search with it.' })));
+    el('div', { class: 'drop', text: 'Drag on the timeline to select a range (at least 0.5 s), or drop a BVH file anywhere on the page to search with it.' })));
   const results = el('section', { class: 'results', id: 'results' });
   const compare = el('section', { class: 'compare', id: 'compare' });
   main.append(compare, results);
