@@ -2,6 +2,9 @@
 #pragma once
 
 #include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
 
 namespace mocapdb::bench {
 
@@ -10,6 +13,37 @@ using Clock = std::chrono::steady_clock;
 // Seconds elapsed since t0.
 inline double Since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// Command-line values: the argument after argv[*i] (advancing *i), and
+// numbers from it. A missing or malformed value exits 2 naming the flag, so
+// a typo never runs a benchmark with a default nobody asked for.
+inline std::string NextArg(int argc, char** argv, int* i) {
+  if (*i + 1 >= argc) {
+    std::fprintf(stderr, "%s needs a value\n", argv[*i]);
+    std::exit(2);
+  }
+  return argv[++*i];
+}
+inline long long ToInteger(const std::string& flag, const std::string& text) {
+  char* end = nullptr;
+  const long long v = std::strtoll(text.c_str(), &end, 10);
+  if (text.empty() || *end != '\0') {
+    std::fprintf(stderr, "%s: '%s' is not a whole number\n", flag.c_str(),
+                 text.c_str());
+    std::exit(2);
+  }
+  return v;
+}
+inline double ToReal(const std::string& flag, const std::string& text) {
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (text.empty() || *end != '\0') {
+    std::fprintf(stderr, "%s: '%s' is not a number\n", flag.c_str(),
+                 text.c_str());
+    std::exit(2);
+  }
+  return v;
 }
 
 }  // namespace mocapdb::bench

@@ -45,9 +45,9 @@ bool ParseArgs(int argc, char** argv, Args* a) {
     const std::string k = argv[i];
     const bool has = i + 1 < argc;
     if (k == "--takes" && has) {
-      a->takes = std::atoi(argv[++i]);
+      a->takes = static_cast<int>(bench::ToInteger(k, argv[++i]));
     } else if (k == "--seconds" && has) {
-      a->seconds = std::atof(argv[++i]);
+      a->seconds = bench::ToReal(k, argv[++i]);
     } else if (k == "--out" && has) {
       a->out = argv[++i];
     } else {
@@ -179,8 +179,8 @@ int main(int argc, char** argv) {
           std::fprintf(stderr, "%s\n", r.status().message().c_str());
           return 1;
         }
-        const bool ok = !r->hits.empty() &&
-                        r->hits[0].take == Stem(files[names[i]][t]);
+        const bool ok =
+            !r->hits.empty() && r->hits[0].take == Stem(files[names[i]][t]);
         right += ok;
         if (!ok && std::getenv("CROSS_VERBOSE") && !r->hits.empty()) {
           std::fprintf(stderr, "miss %s -> %s: %s got %s (md %.3f)\n",

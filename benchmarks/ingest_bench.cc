@@ -88,23 +88,17 @@ int main(int argc, char** argv) {
   double stride = kDefaultLibraryStrideS;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    auto next = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "%s needs a value\n", a.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
+    const auto next = [&] { return bench::NextArg(argc, argv, &i); };
     if (a == "--data")
       data = next();
     else if (a == "--model")
       model = next();
     else if (a == "--threads")
-      threads = std::stoi(next());
+      threads = static_cast<int>(bench::ToInteger(a, next()));
     else if (a == "--repeats")
-      repeats = std::stoi(next());
+      repeats = static_cast<int>(bench::ToInteger(a, next()));
     else if (a == "--stride")
-      stride = std::stod(next());
+      stride = bench::ToReal(a, next());
     else if (a == "--out")
       out = next();
     else {

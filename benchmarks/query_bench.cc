@@ -445,13 +445,7 @@ int main(int argc, char** argv) {
   Args a;
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
-    const auto next = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "%s needs a value\n", k.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
+    const auto next = [&] { return bench::NextArg(argc, argv, &i); };
     if (k == "--data") {
       a.data = next();
     } else if (k == "--model") {
@@ -461,14 +455,14 @@ int main(int argc, char** argv) {
     } else if (k == "--out") {
       a.out = next();
     } else if (k == "--queries") {
-      a.queries = std::stoi(next());
+      a.queries = static_cast<int>(bench::ToInteger(k, next()));
     } else if (k == "--quick") {
       a.quick = true;
     } else if (k == "--sizes") {
       a.sizes.clear();
       std::stringstream s(next());
       for (std::string x; std::getline(s, x, ',');)
-        a.sizes.push_back(std::stoull(x));
+        a.sizes.push_back(static_cast<std::uint64_t>(bench::ToInteger(k, x)));
     } else {
       std::fprintf(stderr,
                    "usage: query_bench [--data DIR] [--model FILE.mkf] "

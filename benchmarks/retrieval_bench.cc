@@ -204,13 +204,7 @@ int main(int argc, char** argv) {
   Args a;
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
-    const auto next = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "%s needs a value\n", k.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
+    const auto next = [&] { return bench::NextArg(argc, argv, &i); };
     if (k == "--data") {
       a.data = next();
     } else if (k == "--model") {
@@ -218,9 +212,9 @@ int main(int argc, char** argv) {
     } else if (k == "--out") {
       a.out = next();
     } else if (k == "--max-queries") {
-      a.max_queries = std::stoi(next());
+      a.max_queries = static_cast<int>(bench::ToInteger(k, next()));
     } else if (k == "--seed") {
-      a.seed = std::stoull(next());
+      a.seed = static_cast<std::uint64_t>(bench::ToInteger(k, next()));
     } else if (k == "--quick") {
       a.quick = true;
     } else {

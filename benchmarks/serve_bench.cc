@@ -364,13 +364,7 @@ int main(int argc, char** argv) {
   a.command = "build/benchmarks/serve_bench";
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
-    const auto next = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "serve_bench: %s needs a value\n", k.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
+    const auto next = [&] { return bench::NextArg(argc, argv, &i); };
     if (k == "--db") {
       a.db = next();
     } else if (k == "--binary") {
@@ -380,14 +374,14 @@ int main(int argc, char** argv) {
     } else if (k == "--data") {
       a.data = next();
     } else if (k == "--seconds") {
-      a.seconds = std::stod(next());
+      a.seconds = bench::ToReal(k, next());
     } else if (k == "--grow") {
-      a.grow = std::stoull(next());
+      a.grow = static_cast<std::uint64_t>(bench::ToInteger(k, next()));
     } else if (k == "--clients") {
       a.clients.clear();
       std::stringstream ss(next());
       for (std::string x; std::getline(ss, x, ',');)
-        a.clients.push_back(std::stoi(x));
+        a.clients.push_back(static_cast<int>(bench::ToInteger(k, x)));
     } else if (k == "--quick") {
       a.quick = true;
       a.seconds = 1;
