@@ -3,11 +3,14 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <nlohmann/json.hpp>
+#include <set>
 
 #include "indexer/default_model.h"
 #include "indexer/encode.h"
 #include "indexer/ingest.h"
 #include "tests/indexer/library_fixtures.h"
+#include "tests/test_data.h"
 
 namespace mocapdb {
 namespace {
@@ -158,6 +161,59 @@ TEST(Ingest, ANewLibraryIsEncodedWithTheShippedModel) {
   EXPECT_EQ(again.output.find("shipped default model"), std::string::npos)
       << again.output;
   EXPECT_EQ(LibraryAt(db, LibraryMode::kReadOnly)->ListModels()->size(), 1u);
+}
+
+// One library of Bandai, CMU (120 fps) and five other conventions: every
+// take ingests and is encoded, `takes` names each convention, a model
+// trains on all of them, reindex encodes all of them with it, and a CMU
+// clip queries the whole library.
+TEST(MixedLibrary, IngestsTrainsReindexesAndAnswers) {
+  const std::string shared = ::mocapdb::testing::SharedDataDir();
+  const std::string db = FreshDir("mixed_db") + "/lib.db";
+  for (const auto& [session, dir] :
+       std::vector<std::pair<std::string, std::string>>{
+           {"bandai", shared + "/bandai1/data"},
+           {"cmu", shared + "/cmu131"},
+           {"other", shared + "/skeletons"}}) {
+    auto r =
+        RunBinary({"ingest", "--db", db, "--session", session, "--quiet", dir});
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+  }
+  auto listed = RunBinary({"takes", "--db", db, "--json"});
+  ASSERT_EQ(listed.exit_code, 0) << listed.output;
+  const nlohmann::json takes =
+      nlohmann::json::parse(listed.output.substr(listed.output.find('[')));
+  ASSERT_EQ(takes.size(), 174u + 3u + 5u);
+  std::set<std::string> conventions;
+  for (const nlohmann::json& t : takes) {
+    EXPECT_TRUE(t["encodable"].get<bool>()) << t["name"];
+    EXPECT_EQ(t["encoded_by"].size(), 1u) << t["name"];
+    EXPECT_GT(t["mapping_confidence"].get<double>(), 0.9) << t["name"];
+    conventions.insert(t["convention"].get<std::string>());
+  }
+  for (const char* c : {"bandai", "cmu", "lafan1", "pfnn"})
+    EXPECT_EQ(conventions.count(c), 1u) << c;
+
+  auto train = RunBinary({"train", "--db", db, "--activate", "--epochs", "1",
+                          "--quiet", "--stride", "1"});
+  ASSERT_EQ(train.exit_code, 0) << train.output;
+  auto reindex = RunBinary({"reindex", "--db", db, "--json", "--quiet"});
+  ASSERT_EQ(reindex.exit_code, 0) << reindex.output;
+  EXPECT_NE(reindex.output.find("\"encoded\": 182"), std::string::npos)
+      << reindex.output;
+  auto lib = LibraryAt(db, LibraryMode::kReadOnly);
+  const std::int64_t trained = **lib->ActiveModel();
+  EXPECT_TRUE(lib->TakesNotEncodedBy(trained)->empty());
+
+  auto q = RunBinary({"query", "--db", db, shared + "/cmu131/131_01.bvh",
+                      "--end", "4", "-k", "5", "--json"});
+  ASSERT_EQ(q.exit_code, 0) << q.output;
+  const nlohmann::json hits =
+      nlohmann::json::parse(q.output.substr(q.output.find('{')))["hits"];
+  ASSERT_EQ(hits.size(), 5u);
+  // The clip is in the library: its own take at its place comes first.
+  EXPECT_EQ(hits[0]["take"], "131_01");
+  EXPECT_NEAR(hits[0]["start_s"].get<double>(), 0.0, 0.1);
 }
 
 TEST(Reindex, KilledRunsResumeToTheSameWindows) {
