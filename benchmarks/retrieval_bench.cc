@@ -30,6 +30,7 @@
 #include <functional>
 #include <limits>
 #include <map>
+#include <optional>
 #include <random>
 #include <set>
 #include <sstream>
@@ -45,6 +46,7 @@
 #include "engine/search/space_index.h"
 #include "indexer/encode.h"
 #include "indexer/ingest.h"
+#include "indexer/train.h"
 #include "query/search_query.h"
 
 namespace fs = std::filesystem;
@@ -196,6 +198,9 @@ struct Args {
   int max_queries = 300;
   std::uint64_t seed = 1;
   bool quick = false;
+  // With a value: only the takes a model trained with this split seed (and
+  // the default 20%) held out, so neither queries nor library were seen.
+  std::optional<std::uint64_t> held_out_seed;
 };
 
 }  // namespace
@@ -217,6 +222,8 @@ int main(int argc, char** argv) {
       a.seed = static_cast<std::uint64_t>(bench::ToInteger(k, next()));
     } else if (k == "--quick") {
       a.quick = true;
+    } else if (k == "--held-out") {
+      a.held_out_seed = static_cast<std::uint64_t>(bench::ToInteger(k, next()));
     } else {
       a.data.clear();
       break;
@@ -225,7 +232,8 @@ int main(int argc, char** argv) {
   if (a.data.empty()) {
     std::fprintf(stderr,
                  "usage: retrieval_bench --data DIR [--model FILE.mkf] "
-                 "[--max-queries 300] [--seed 1] [--out FILE.md] [--quick]\n"
+                 "[--max-queries 300] [--seed 1] [--held-out SPLIT_SEED]\n"
+                 "                       [--out FILE.md] [--quick]\n"
                  "DIR: bandai2's takes (bash scripts/unpack-bandai2.sh "
                  "prints the folder)\n");
     return 2;
@@ -258,6 +266,26 @@ int main(int argc, char** argv) {
     IngestOptions o;
     o.session.name = "bench";
     o.paths = {a.data};
+    if (a.held_out_seed) {
+      Result<std::vector<std::string>> files = CollectBvhFiles({a.data});
+      if (!files.ok()) {
+        std::fprintf(stderr, "%s\n", files.status().message().c_str());
+        return 1;
+      }
+      std::vector<std::string> subjects;
+      for (const std::string& f : *files)
+        subjects.push_back(SubjectFromPath(f));
+      std::string split_by;
+      const std::vector<bool> is_test =
+          SplitTestTakes(*files, subjects, *a.held_out_seed, 0.2, &split_by);
+      o.paths.clear();
+      for (std::size_t i = 0; i < files->size(); ++i)
+        if (is_test[i]) o.paths.push_back((*files)[i]);
+      std::fprintf(stderr,
+                   "held out (split seed %llu, by %s): %zu of %zu takes\n",
+                   static_cast<unsigned long long>(*a.held_out_seed),
+                   split_by.c_str(), o.paths.size(), files->size());
+    }
     o.progress = false;
     o.update_indexes = false;  // the engine builds them in memory
     auto r = Ingest(lib->get(), o);
