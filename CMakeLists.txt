@@ -30,6 +30,7 @@ if(MOCAPDB_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all
                       -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
+  add_compile_definitions(MOCAPDB_SANITIZED=1)  # tests scale their trials
   # GCC 12 reports -Wmaybe-uninitialized false positives inside libstdc++
   # (<regex>, <functional>) once ASan instruments it; the Release build keeps
   # the warning as an error.
@@ -70,6 +71,7 @@ target_link_libraries(mocapdb_motion PUBLIC Eigen3::Eigen
 find_package(Torch REQUIRED)
 find_library(XXHASH_LIBRARY xxhash REQUIRED)
 add_library(mocapdb_features STATIC
+  engine/model/canonical_motion.cc
   engine/model/features.cc
   engine/model/model_config.cc
 )

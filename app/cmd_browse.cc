@@ -93,7 +93,8 @@ void PrintSummary(const TakeSummary& s) {
       "%zu key-frames on the take's timeline: %.2f per s (the model places "
       "%g per s in a window)\n",
       s.keyframes.size(), s.keyframes_per_s, s.model_keyframes_per_s);
-  std::printf("reconstruction from them: MPJPE %.2f (data units)\n\n", s.mpjpe);
+  std::printf("reconstruction from them: MPJPE %.2f (%s)\n\n", s.mpjpe,
+              s.on_canonical_body ? "cm, canonical body" : "data units");
   std::printf("%4s %9s %7s %8s %6s  %s\n", "#", "time (s)", "frame", "source",
               "code", "windows");
   for (std::size_t i = 0; i < s.keyframes.size(); ++i) {
@@ -115,7 +116,7 @@ int RunBrowse(int argc, char** argv) {
   std::string db = DefaultDbPath(), session, take, keyframes_bvh,
               reconstruction_bvh, png, html;
   std::int64_t model = 0;
-  bool json_out = false;
+  bool json_out = false, canonical = false;
   po::options_description visible(
       "usage: mocapdb browse [--db LIB] [--session S] [--json]\n"
       "       mocapdb browse [--db LIB] --take NAME [--model ID] [--json]\n"
@@ -130,7 +131,9 @@ int RunBrowse(int argc, char** argv) {
       "Exports: --keyframes-bvh writes the key poses as BVH frames and their\n"
       "times in OUT.keyframes.json next to it; --reconstruction-bvh the\n"
       "full-rate SLERP reconstruction; --png a contact sheet; --html a page\n"
-      "that plays the reconstruction offline.\n\noptions");
+      "that plays the reconstruction offline. Exports are on the take's own\n"
+      "skeleton; --canonical writes them on the canonical body instead (22\n"
+      "parts, Y-up, cm; see mocapdb inspect).\n\noptions");
   visible.add_options()("help,h", "show this help")(
       "db", po::value<std::string>(&db),
       "library file (default $MOCAPDB_DB or ./mocapdb.db)")(
@@ -145,7 +148,9 @@ int RunBrowse(int argc, char** argv) {
       "reconstruction-bvh", po::value<std::string>(&reconstruction_bvh),
       "write the reconstruction (BVH)")("png", po::value<std::string>(&png),
                                         "write the contact sheet (PNG)")(
-      "html", po::value<std::string>(&html), "write the offline page (HTML)");
+      "html", po::value<std::string>(&html), "write the offline page (HTML)")(
+      "canonical", po::bool_switch(&canonical),
+      "exports on the canonical body, not the take's skeleton");
   po::variables_map vm;
   int exit_code = kExitOk;
   if (!ParseCommandLine("browse", argc, argv, visible, visible, nullptr, &vm,
@@ -157,6 +162,12 @@ int RunBrowse(int argc, char** argv) {
   if (take.empty() && (exports || vm.count("model"))) {
     std::fprintf(stderr,
                  "mocapdb browse: --model and the exports need --take NAME\n");
+    return kExitUsage;
+  }
+  if (canonical && !exports) {
+    std::fprintf(stderr,
+                 "mocapdb browse: --canonical applies to the exports "
+                 "(--keyframes-bvh, --reconstruction-bvh, --png, --html)\n");
     return kExitUsage;
   }
   std::unique_ptr<Library> lib =
@@ -171,6 +182,12 @@ int RunBrowse(int argc, char** argv) {
   if (vm.count("model")) model_id = model;
   Result<TakeSummary> s = SummarizeTake(*lib, take, model_id);
   if (!s.ok()) return Fail("browse", s.status());
+  if (canonical) {
+    Result<SkeletonMapping> map = lib->TakeMapping(s->take.id, s->truth);
+    if (!map.ok()) return Fail("browse", map.status());
+    if (Status st = MoveSummaryToCanonicalBody(*map, &*s); !st.ok())
+      return Fail("browse", st);
+  }
   json written = json::object();
   auto run = [&](const std::string& path, const char* what, auto&& write) {
     if (path.empty()) return true;

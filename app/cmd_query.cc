@@ -23,7 +23,8 @@ struct QueryArgs {
   std::string clip, take, start, end, space = "latent", session, label,
                                       export_dir, match = "part", skeleton_map;
   int k = 10, candidates = 0;
-  bool exclude_take = false, mirror = false, no_refine = false;
+  bool exclude_take = false, mirror = false, no_refine = false,
+       canonical = false;
 };
 
 void AddQueryOptions(po::options_description* d, QueryArgs* a) {
@@ -52,7 +53,9 @@ void AddQueryOptions(po::options_description* d, QueryArgs* a) {
       "skeleton-map", po::value<std::string>(&a->skeleton_map),
       "JSON part -> joint map for the clip's skeleton")(
       "export", po::value<std::string>(&a->export_dir),
-      "write each hit as a trimmed BVH into this folder");
+      "write each hit as a trimmed BVH into this folder")(
+      "canonical", po::bool_switch(&a->canonical),
+      "--export on the canonical body instead of each take's skeleton");
 }
 
 Result<QueryRequest> ToRequest(const QueryArgs& a) {
@@ -82,6 +85,9 @@ Result<QueryRequest> ToRequest(const QueryArgs& a) {
   r.label = a.label;
   r.mirror = a.mirror;
   r.export_dir = a.export_dir;
+  if (a.canonical && a.export_dir.empty())
+    return InvalidArgument("--canonical applies to --export DIR");
+  r.export_canonical = a.canonical;
   Result<MatchMode> match = ParseMatchMode(a.match);
   if (!match.ok()) return match.status();
   r.match = *match;

@@ -966,17 +966,6 @@ Result<Built> Build(const Def& d) {
   return b;
 }
 
-// The rotation taking unit vectors a_i onto b_i best (Kabsch).
-Mat BestRotation(const std::vector<Vec>& a, const std::vector<Vec>& b) {
-  Mat h = Mat::Zero();
-  for (std::size_t i = 0; i < a.size(); ++i) h += a[i] * b[i].transpose();
-  Eigen::JacobiSVD<Mat> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Mat d = Mat::Identity();
-  if ((svd.matrixV() * svd.matrixU().transpose()).determinant() < 0)
-    d(2, 2) = -1;
-  return svd.matrixV() * d * svd.matrixU().transpose();
-}
-
 }  // namespace
 
 const std::vector<ConventionInfo>& Conventions() {
@@ -1063,7 +1052,7 @@ Result<Motion> Retarget(const Motion& src, const std::string& name) {
             from.push_back(v);
             to.push_back((x[part] - x[a]).normalized());
           }
-          r = BestRotation(from, to);
+          r = BestFitRotation(from, to);
         }
       }
       world[i] = r * b.tpose_frame[i];

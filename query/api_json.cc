@@ -81,7 +81,8 @@ json TakeSummaryJson(const TakeSummary& s) {
           {"stride_frames", s.stride_frames},
           {"keyframes", keys},
           {"keyframes_per_s", s.keyframes_per_s},
-          {"mpjpe", s.mpjpe}};
+          {"mpjpe", s.mpjpe},
+          {"skeleton", s.on_canonical_body ? "canonical" : "take"}};
 }
 
 json TakeJson(const TakeInfo& t) {

@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/eval/metrics.h"
+#include "engine/model/canonical_motion.h"
 #include "engine/model/features.h"
 #include "engine/model/model_config.h"
 #include "engine/motion/analysis.h"
@@ -154,6 +155,47 @@ std::vector<TakeKeyframe> MergeKeyframes(const WindowClassEncoding& e,
 
 }  // namespace
 
+Status PoseKeyframes(TakeSummary* s) {
+  // The model chooses when; the take itself gives the pose at that frame,
+  // on its own skeleton (what keying the take there in a DCC tool gives).
+  s->key_poses = Motion();
+  s->key_poses.skeleton = s->truth.skeleton;
+  s->key_poses.fps = s->fps;
+  s->key_poses.Resize(static_cast<int>(s->keyframes.size()));
+  const int nj = s->truth.num_joints();
+  for (std::size_t i = 0; i < s->keyframes.size(); ++i) {
+    const int frame = s->keyframes[i].frame;
+    if (frame < 0 || frame >= s->truth.num_frames) {
+      return InvalidArgument("key-frame " + std::to_string(i) +
+                             " lies outside the take");
+    }
+    for (int j = 0; j < nj; ++j) {
+      s->key_poses.rotation(static_cast<int>(i), j) =
+          s->truth.rotation(frame, j);
+      s->key_poses.translation(static_cast<int>(i), j) =
+          s->truth.translation(frame, j);
+    }
+  }
+  Result<Motion> recon =
+      InterpolateKeyPoses(s->key_poses, s->key_frames(), s->fps);
+  if (!recon.ok()) return recon.status();
+  s->reconstruction = std::move(recon).value();
+  const GlobalPositions a = ComputeGlobalPositions(s->truth);
+  const GlobalPositions b = ComputeGlobalPositions(s->reconstruction);
+  s->mpjpe = MeanPerJointPositionError(a, b, a.points_per_frame);
+  return Status::Ok();
+}
+
+Status MoveSummaryToCanonicalBody(const SkeletonMapping& mapping,
+                                  TakeSummary* s) {
+  Result<Motion> truth = CanonicalMotion(s->truth, mapping);
+  if (!truth.ok()) return truth.status();
+  s->truth = std::move(truth).value();
+  s->up = Eigen::Vector3d::UnitY();
+  s->on_canonical_body = true;
+  return PoseKeyframes(s);
+}
+
 Status AssembleTakeSummary(const WindowClassEncoding& enc, TakeSummary* s) {
   const int n = s->truth.num_frames, kf = enc.keyframes;
   if (enc.num_windows() == 0 ||
@@ -174,21 +216,7 @@ Status AssembleTakeSummary(const WindowClassEncoding& enc, TakeSummary* s) {
   s->stride_frames = enc.stride_frames;
   s->window_keyframes = kf;
   s->keyframes = MergeKeyframes(enc, s->window_frames, n);
-  // The model chooses when; the take itself gives the pose at that frame,
-  // on its own skeleton (what keying the take there in a DCC tool gives).
-  s->key_poses = Motion();
-  s->key_poses.skeleton = s->truth.skeleton;
-  s->key_poses.fps = s->fps;
-  s->key_poses.Resize(static_cast<int>(s->keyframes.size()));
-  const int nj = s->truth.num_joints();
-  for (std::size_t i = 0; i < s->keyframes.size(); ++i) {
-    TakeKeyframe& k = s->keyframes[i];
-    for (int j = 0; j < nj; ++j) {
-      s->key_poses.rotation(static_cast<int>(i), j) =
-          s->truth.rotation(k.frame, j);
-      s->key_poses.translation(static_cast<int>(i), j) =
-          s->truth.translation(k.frame, j);
-    }
+  for (TakeKeyframe& k : s->keyframes) {
     const std::size_t slot =
         static_cast<std::size_t>(k.pose_window) * kf + k.pose_keyframe;
     k.time_s = k.frame / s->fps;
@@ -197,13 +225,7 @@ Status AssembleTakeSummary(const WindowClassEncoding& enc, TakeSummary* s) {
                  std::max(s->take.num_frames - 1, 0));
     k.code = enc.codes.empty() ? -1 : enc.codes[slot];
   }
-  Result<Motion> recon =
-      InterpolateKeyPoses(s->key_poses, s->key_frames(), s->fps);
-  if (!recon.ok()) return recon.status();
-  s->reconstruction = std::move(recon).value();
-  const GlobalPositions a = ComputeGlobalPositions(s->truth);
-  const GlobalPositions b = ComputeGlobalPositions(s->reconstruction);
-  s->mpjpe = MeanPerJointPositionError(a, b, a.points_per_frame);
+  if (Status st = PoseKeyframes(s); !st.ok()) return st;
   const double duration = s->truth.duration_s();
   s->keyframes_per_s = duration > 0 ? s->keyframes.size() / duration : 0;
   return Status::Ok();
@@ -312,6 +334,7 @@ Status WriteKeyframeExport(const TakeSummary& s, const std::string& bvh_path) {
         {"fps", s.take.fps},
         {"frames", s.take.num_frames}}},
       {"model", {{"id", s.model.id}, {"name", s.model.name}}},
+      {"skeleton", s.on_canonical_body ? "canonical" : "take"},
       {"fps", s.fps},
       {"num_frames", s.truth.num_frames},
       {"interpolation",

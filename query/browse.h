@@ -10,6 +10,7 @@
 
 #include "engine/base/status.h"
 #include "engine/motion/motion.h"
+#include "engine/motion/skeleton_map.h"
 #include "engine/store/library.h"
 
 namespace mocapdb {
@@ -65,6 +66,9 @@ struct TakeSummary {
   // (the model chooses the frames; the take gives the poses).
   Motion key_poses;
   Motion reconstruction;  // InterpolateKeyPoses of key_poses at their frames
+  // True after MoveSummaryToCanonicalBody: the three motions above are on
+  // the canonical body, not the take's skeleton.
+  bool on_canonical_body = false;
   std::vector<int> key_frames() const;
 };
 
@@ -79,6 +83,16 @@ Result<TakeSummary> SummarizeTake(const Library& library,
 // take's windows (their start frames and key-frame times). s->take, truth,
 // fps and window_frames must be set. Torch-free.
 Status AssembleTakeSummary(const WindowClassEncoding& enc, TakeSummary* s);
+
+// Key poses, reconstruction and MPJPE from s->truth at s->keyframes' frames
+// (the last stage of AssembleTakeSummary).
+Status PoseKeyframes(TakeSummary* s);
+
+// The summary on the canonical body (`--canonical`): truth, key poses and
+// reconstruction retargeted by `mapping` (made for the take's skeleton),
+// MPJPE in canonical cm; times, frames and codes unchanged.
+Status MoveSummaryToCanonicalBody(const SkeletonMapping& mapping,
+                                  TakeSummary* s);
 
 // ---- exports ---------------------------------------------------------------
 // Key-frame export: OUT.bvh holds the key poses, one BVH frame per key-frame

@@ -9,6 +9,7 @@
 #include <set>
 #include <unordered_map>
 
+#include "engine/model/canonical_motion.h"
 #include "engine/model/features.h"
 #include "engine/model/keyframe_model.h"
 #include "engine/motion/bvh_reader.h"
@@ -87,8 +88,8 @@ struct ClipWindows {
 struct Candidate {
   std::int64_t take = 0;
   Space space = Space::kLatent;
-  double votes = 0;  // summed best similarity per searched window
-  int offset = 0;    // library frame where the clip's frame 0 lands
+  double votes = 0;     // summed best similarity per searched window
+  int offset = 0;       // library frame where the clip's frame 0 lands
   int vote_offset = 0;  // where the votes put it, before the alignment
   double cost = std::numeric_limits<double>::infinity();
   double motion_distance = -1;
@@ -467,8 +468,7 @@ Result<Clip> QueryEngine::Impl::PrepareClip(const QueryRequest& rq,
   Result<PreparedTake> p = PrepareMotion(motion, spec.fps, &*mapping);
   if (!p.ok()) return p.status();
   clip.prepared = std::move(*p);
-  if (rq.mirror)
-    MirrorPreparedTake(&clip.prepared);
+  if (rq.mirror) MirrorPreparedTake(&clip.prepared);
   if (clip.prepared.num_frames < spec.min_frames()) {
     return InvalidArgument(clip.name + ": too short at the model's rate");
   }
@@ -767,8 +767,7 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
     // The alignment can sit a cycle of periodic motion (a walk) off the
     // true place, or more: search 2 s (or half the clip) either side of it
     // and of where the votes put the clip.
-    const int radius =
-        std::max({w.stride, refine_radius_frames, q_frames / 2});
+    const int radius = std::max({w.stride, refine_radius_frames, q_frames / 2});
     std::vector<std::pair<int, int>> ranges;  // [lo, hi], within [first, last]
     for (int at : {c.offset, c.vote_offset}) {
       const int lo = std::clamp(at - radius, first, last);
@@ -891,6 +890,15 @@ Status QueryEngine::Impl::Export(const QueryRequest& rq,
     if (!mo.ok()) return mo.status();
     Result<Motion> seg = TrimFrames(*mo, h.start_frame, h.end_frame);
     if (!seg.ok()) return seg.status();
+    if (rq.export_canonical) {
+      Result<SkeletonMapping> map = [&] {
+        std::lock_guard<std::mutex> db(library_mutex);
+        return library->TakeMapping(h.take_id, *mo);
+      }();
+      if (!map.ok()) return map.status();
+      seg = CanonicalMotion(*seg, *map);
+      if (!seg.ok()) return seg.status();
+    }
     char name[32];
     std::snprintf(name, sizeof name, "%02d_", h.rank);
     h.exported = rq.export_dir + "/" + name + FileSafe(h.session) + "_" +

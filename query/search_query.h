@@ -74,6 +74,9 @@ struct QueryRequest {
   // where the alignment put them.
   bool refine = true;
   std::string export_dir;  // write each hit as a trimmed BVH here
+  // ... on the canonical body (CanonicalMotion) instead of the take's own
+  // skeleton.
+  bool export_canonical = false;
 };
 
 struct QueryHit {

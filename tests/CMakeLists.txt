@@ -67,7 +67,8 @@ if(MOCAPDB_FUZZ)
 endif()
 
 mocapdb_test(feature_tests
-  SOURCES model/features_test.cc eval/metrics_test.cc eval/references_test.cc
+  SOURCES model/features_test.cc model/canonical_motion_test.cc
+          eval/metrics_test.cc eval/references_test.cc
   LIBS mocapdb_features mocapdb_synth)
 
 # LibTorch is not built with sanitizers, and its tests are slow under them:

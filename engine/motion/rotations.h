@@ -12,10 +12,12 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <Eigen/SVD>
 #include <array>
 #include <cmath>
 #include <optional>
 #include <string_view>
+#include <vector>
 
 namespace mocapdb {
 
@@ -206,6 +208,23 @@ inline double HeadingRad(const Eigen::Quaterniond& q,
 inline Eigen::Quaterniond YawQuaternion(double angle_rad,
                                         const Eigen::Vector3d& up) {
   return Eigen::Quaterniond(Eigen::AngleAxisd(angle_rad, up));
+}
+
+// The rotation R that best takes each a[i] onto b[i] (least squares over
+// sum |R a[i] - b[i]|^2, Kabsch): the exact one when such a rotation exists.
+// Fewer than two independent vectors leave the answer under-determined
+// (SVD picks one); callers pass at least two.
+inline Eigen::Matrix3d BestFitRotation(const std::vector<Eigen::Vector3d>& a,
+                                       const std::vector<Eigen::Vector3d>& b) {
+  Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+  for (std::size_t i = 0; i < a.size() && i < b.size(); ++i)
+    h += a[i] * b[i].transpose();
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(
+      h, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
+  if ((svd.matrixV() * svd.matrixU().transpose()).determinant() < 0)
+    d(2, 2) = -1;
+  return svd.matrixV() * d * svd.matrixU().transpose();
 }
 
 }  // namespace mocapdb

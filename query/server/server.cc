@@ -14,6 +14,7 @@
 #include <thread>
 #include <vector>
 
+#include "engine/model/canonical_motion.h"
 #include "engine/motion/analysis.h"
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/bvh_writer.h"
@@ -879,8 +880,12 @@ void Server::Impl::Keyframes(const std::string& id, const httplib::Request& req,
 
 void Server::Impl::Export(const std::string& id, const httplib::Request& req,
                           httplib::Response& res) {
-  if (Status s = CheckParams(req, {"start", "end"}); !s.ok())
+  if (Status s = CheckParams(req, {"start", "end", "canonical"}); !s.ok())
     return SetStatusError(res, s);
+  Result<bool> canonical = ParseFlag(
+      req.has_param("canonical") ? req.get_param_value("canonical") : "false",
+      "canonical");
+  if (!canonical.ok()) return SetStatusError(res, canonical.status());
   const std::shared_ptr<const Snapshot> snap = keeper->Current();
   const TakeInfo* t = TakeOrError(*snap, id, res);
   if (t == nullptr) return;
@@ -892,11 +897,18 @@ void Server::Impl::Export(const std::string& id, const httplib::Request& req,
   if (!whole.ok()) return SetStatusError(res, whole.status());
   Result<Motion> part = TrimToRange(*whole, *range);
   if (!part.ok()) return SetStatusError(res, part.status());
+  if (*canonical) {
+    Result<SkeletonMapping> map = (*lib)->TakeMapping(t->id, *whole);
+    if (!map.ok()) return SetStatusError(res, map.status());
+    part = CanonicalMotion(*part, *map);
+    if (!part.ok()) return SetStatusError(res, part.status());
+  }
   char span[64];
   std::snprintf(span, sizeof span, "_%.2f-%.2f", range->start_s, range->end_s);
   res.set_header("Content-Disposition",
                  "attachment; filename=\"" + FileSafe(t->session) + "_" +
-                     FileSafe(t->name) + span + ".bvh\"");
+                     FileSafe(t->name) + span +
+                     (*canonical ? "_canonical" : "") + ".bvh\"");
   res.status = 200;
   res.set_content(WriteBvh(*part), "application/octet-stream");
 }

@@ -12,6 +12,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "engine/model/canonical_motion.h"
 #include "engine/model/features.h"
 #include "engine/motion/analysis.h"
 #include "engine/motion/bvh_reader.h"
@@ -330,11 +331,10 @@ TEST_F(Browse, ATakeWithoutEncodingSaysHowToEncodeIt) {
   const std::string bare =
       FreshDir("browse_bare_" + std::to_string(getpid())) + "/lib.db";
   testing_support::PrepareLibrary(bare, *raw_, /*with_model=*/false);
-  ASSERT_EQ(
-      RunBinary({"ingest", "--db", bare, "--session", "s", "--quiet",
-                 "--no-encode", *raw_})
-          .exit_code,
-      0);
+  ASSERT_EQ(RunBinary({"ingest", "--db", bare, "--session", "s", "--quiet",
+                       "--no-encode", *raw_})
+                .exit_code,
+            0);
   auto b = LibraryAt(bare, LibraryMode::kReadOnly);
   auto takes = b->ListTakes();
   ASSERT_TRUE(takes.ok() && !takes->empty());
@@ -377,6 +377,70 @@ TEST_F(Browse, CliListingAndSummaryJson) {
   EXPECT_EQ(
       RunBinary({"browse", "--db", *db_, "--take", "no-such-take"}).exit_code,
       1);
+}
+
+// --canonical: the key poses, truth and reconstruction move onto the
+// canonical body (its skeleton, the take's key-frame times), the export
+// says so and still rebuilds its reconstruction, and each limb of a key
+// pose points where the take's does (single bones: float rounding, below
+// 1e-3 deg; measured on the shared files in canonical_motion_test).
+TEST_F(Browse, CanonicalExportIsOnTheCanonicalBody) {
+  TakeSummary s = Summary(TakeOf("synth"));
+  const TakeSummary own = s;
+  auto lib = LibraryAt(*db_, LibraryMode::kReadOnly);
+  Result<SkeletonMapping> map = lib->TakeMapping(s.take.id, s.truth);
+  ASSERT_TRUE(map.ok()) << map.status().message();
+  ASSERT_TRUE(MoveSummaryToCanonicalBody(*map, &s).ok());
+  EXPECT_TRUE(s.on_canonical_body);
+  const Skeleton body = CanonicalSkeleton();
+  ASSERT_EQ(s.key_poses.num_joints(), kNumBodyParts);
+  for (int j = 0; j < kNumBodyParts; ++j)
+    EXPECT_EQ(s.key_poses.skeleton.joints[j].name, body.joints[j].name);
+  EXPECT_EQ(s.key_frames(), own.key_frames());
+  EXPECT_EQ(s.reconstruction.num_frames, own.reconstruction.num_frames);
+  EXPECT_TRUE(std::isfinite(s.mpjpe));
+
+  Result<BodyTrack> track = MakeBodyTrack(own.key_poses, *map);
+  ASSERT_TRUE(track.ok());
+  const GlobalPositions g = ComputeGlobalPositions(s.key_poses);
+  for (int f = 0; f < s.key_poses.num_frames; ++f) {
+    for (BodyPart p : {BodyPart::kForearmL, BodyPart::kHandR, BodyPart::kShinL,
+                       BodyPart::kFootR, BodyPart::kToeL}) {
+      const int c = PartIndex(p), q = PartIndex(*BodyPartParent(p));
+      const Eigen::Vector3d a = (g.at(f, c) - g.at(f, q)).normalized();
+      const Eigen::Vector3d b =
+          (track->at(f, c) - track->at(f, q)).normalized();
+      EXPECT_GT(a.dot(b), std::cos(1e-3 * M_PI / 180)) << BodyPartName(p);
+    }
+  }
+
+  const std::string keys = *out_ + "/canonical/take.bvh";
+  ASSERT_TRUE(WriteKeyframeExport(s, keys).ok());
+  const json doc = json::parse(std::ifstream(KeyframeSidecarPath(keys)));
+  EXPECT_EQ(doc["skeleton"], "canonical");
+  Result<KeyframeExport> e = ReadKeyframeExport(keys);
+  ASSERT_TRUE(e.ok()) << e.status().message();
+  Result<Motion> rebuilt = InterpolateKeyPoses(e->key_poses, e->frames, e->fps);
+  ASSERT_TRUE(rebuilt.ok());
+  EXPECT_LT(MaxPositionError(*rebuilt, s.reconstruction), 1e-3);
+
+  // From the command line; --canonical alone has nothing to apply to.
+  const std::string cli = *out_ + "/canonical/cli.bvh";
+  auto r = RunBinary({"browse", "--db", *db_, "--take", TakeOf("synth"),
+                      "--json", "--keyframes-bvh", cli, "--canonical"});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json t = json::parse(r.output.substr(r.output.find('{')));
+  EXPECT_EQ(t["skeleton"], "canonical");
+  Result<Motion> written = ReadBvhFile(cli);
+  ASSERT_TRUE(written.ok());
+  EXPECT_EQ(written->skeleton.joints[0].name, "pelvis");
+  EXPECT_EQ(written->num_joints(), kNumBodyParts);
+  r = RunBinary(
+      {"browse", "--db", *db_, "--take", TakeOf("synth"), "--canonical"});
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.output.find("--canonical applies to the exports"),
+            std::string::npos)
+      << r.output;
 }
 
 }  // namespace

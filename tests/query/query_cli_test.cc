@@ -11,6 +11,7 @@
 
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/bvh_writer.h"
+#include "engine/motion/canonical_body.h"
 #include "engine/motion/motion_ops.h"
 #include "engine/search/space_index.h"
 #include "query/search_query.h"
@@ -223,6 +224,28 @@ TEST_F(QueryCli, ExportWritesEachHitAsABvhOfItsSegment) {
     EXPECT_EQ(m->num_frames,
               h["end_frame"].get<int>() - h["start_frame"].get<int>());
   }
+}
+
+TEST_F(QueryCli, ExportCanonicalWritesTheHitsOnTheCanonicalBody) {
+  const std::string dir =
+      FreshDir("query_cli_export_canonical" + std::to_string(getpid()));
+  const json j = Query({"--take", FirstTake(), "--start", "1", "--end", "5",
+                        "-k", "3", "--export", dir, "--canonical"});
+  ASSERT_FALSE(j["hits"].empty());
+  for (const auto& h : j["hits"]) {
+    auto m = ReadBvhFile(h["exported"].get<std::string>());
+    ASSERT_TRUE(m.ok()) << m.status().message();
+    EXPECT_EQ(m->num_frames,
+              h["end_frame"].get<int>() - h["start_frame"].get<int>());
+    ASSERT_EQ(m->num_joints(), kNumBodyParts);
+    EXPECT_EQ(m->skeleton.joints[0].name, "pelvis");
+    EXPECT_EQ(m->skeleton.joints[kNumBodyParts - 1].name, "toe_r");
+  }
+  auto r =
+      RunBinary({"query", "--db", *db_, "--take", FirstTake(), "--canonical"});
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--canonical applies to --export"), std::string::npos)
+      << r.output;
 }
 
 TEST_F(QueryCli, BatchAnswersEveryLineAndNamesTheBadOne) {

@@ -248,8 +248,22 @@ TEST_F(ServeHttp, ExportIsTheRangeAsBvh) {
             std::string::npos);
   auto m = ParseBvh(r->body, "export.bvh");
   ASSERT_TRUE(m.ok()) << m.status().message();
-  EXPECT_EQ(m->num_frames, 45);  // frames 30 to 75 at 30 fps
+  EXPECT_EQ(m->num_frames, 45);                     // frames 30 to 75 at 30 fps
+  EXPECT_NE(m->skeleton.joints[0].name, "pelvis");  // the take's own
   ExpectError(Client()->Get(base + "/export.bvh?start=5&end=1"), 400,
+              "invalid_argument");
+  // canonical=1: the same range on the canonical body.
+  r = Client()->Get(base + "/export.bvh?start=1&end=2.5&canonical=1");
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 200) << r->body;
+  EXPECT_NE(r->get_header_value("Content-Disposition").find("_canonical.bvh"),
+            std::string::npos);
+  m = ParseBvh(r->body, "export.bvh");
+  ASSERT_TRUE(m.ok()) << m.status().message();
+  EXPECT_EQ(m->num_frames, 45);
+  ASSERT_EQ(m->num_joints(), 22);
+  EXPECT_EQ(m->skeleton.joints[0].name, "pelvis");
+  ExpectError(Client()->Get(base + "/export.bvh?canonical=maybe"), 400,
               "invalid_argument");
 }
 
@@ -473,9 +487,8 @@ TEST_F(ServeHttp, TakesIngestedByAnotherProcessAppear) {
   const std::string more =
       SynthDir("serve_http_more_" + std::to_string(getpid()), 3, 77, 4, 5);
   const std::uint64_t generation = server_->snapshot()->generation;
-  auto r =
-      RunBinary({"ingest", "--db", *db_, "--session", "day2", "--quiet",
-                 "--no-encode", more});
+  auto r = RunBinary({"ingest", "--db", *db_, "--session", "day2", "--quiet",
+                      "--no-encode", more});
   ASSERT_EQ(r.exit_code, 0) << r.output;
   // The poller looks every 0.1 s; 60 s is a bound, not an expectation.
   json j;
