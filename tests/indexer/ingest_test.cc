@@ -256,7 +256,16 @@ TEST(Synth, ContentsMoveDifferently) {
   EXPECT_FALSE(SynthesizeTake("swim", "normal", 6, 30, 1).ok());
 }
 
-TEST(IngestKill, NoModelTwentyTrials) { KillTrials("kill_plain", 20, false); }
+// 20 kills in the release build; 6 under ASan + UBSan, where one ingest
+// runs 4x slower (the 20 took 320 s there, half the sanitizer run).
+#ifdef MOCAPDB_SANITIZED
+constexpr int kPlainKillTrials = 6;
+#else
+constexpr int kPlainKillTrials = 20;
+#endif
+TEST(IngestKill, NoModelRandomKills) {
+  KillTrials("kill_plain", kPlainKillTrials, false);
+}
 
 // Two writers whose views of the library are stale: A pauses after its
 // first take; B starts (knowing only that one), stores its first take and
