@@ -23,6 +23,11 @@ if(CCACHE_PROGRAM)
 endif()
 
 add_compile_options(-Wall -Wextra)
+if(CMAKE_UNITY_BUILD AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  # A unity file includes each .cc, so GCC sees a class of the .cc (a
+  # pimpl's Impl) holding an anonymous-namespace type as a header would.
+  add_compile_options(-Wno-subobject-linkage)
+endif()
 if(MOCAPDB_WERROR)
   add_compile_options(-Werror)
 endif()

@@ -10,8 +10,8 @@
 namespace mocapdb {
 namespace {
 
-constexpr Rgb kTruth{0.1, 0.1, 0.1}, kModel{0.85, 0.33, 0.1},
-    kUniform{0.0, 0.45, 0.74}, kKey{0.47, 0.67, 0.19};
+constexpr Rgb kTruthInk{0.1, 0.1, 0.1}, kModelInk{0.85, 0.33, 0.1},
+    kUniformInk{0.0, 0.45, 0.74}, kKeyInk{0.47, 0.67, 0.19};
 
 // Normalised histogram as a step curve on log10 (empty bins at the floor).
 void HistogramCurve(const std::vector<double>& counts, double hi, double floor,
@@ -54,13 +54,13 @@ Result<std::vector<std::string>> WriteEvalPlots(const EvalReport& r,
            "share of frames (log scale)");
     std::vector<double> xs, ys;
     HistogramCurve(p.truth_histogram, p.speed_hi, floor, &xs, &ys);
-    c.Polyline(xs, ys, kTruth, 2.5);
+    c.Polyline(xs, ys, kTruthInk, 2.5);
     xs.clear(), ys.clear();
     HistogramCurve(p.method_histograms[1], p.speed_hi, floor, &xs, &ys);
-    c.Polyline(xs, ys, kUniform, 2, true);
+    c.Polyline(xs, ys, kUniformInk, 2, true);
     xs.clear(), ys.clear();
     HistogramCurve(p.method_histograms[0], p.speed_hi, floor, &xs, &ys);
-    c.Polyline(xs, ys, kModel, 2);
+    c.Polyline(xs, ys, kModelInk, 2);
     c.Color({0, 0, 0});
     c.Text(500, 32,
            "Speed histograms, " + std::to_string(r.windows) + " " + r.split +
@@ -71,7 +71,7 @@ Result<std::vector<std::string>> WriteEvalPlots(const EvalReport& r,
                   r.methods[0].kl_velocity);
     std::snprintf(b, sizeof b, "uniform subsampling (regular spacing), KL %.3f",
                   r.methods[1].kl_velocity);
-    c.Legend(560, 90, {{kTruth, "ground truth"}, {kModel, a}, {kUniform, b}},
+    c.Legend(560, 90, {{kTruthInk, "ground truth"}, {kModelInk, a}, {kUniformInk, b}},
              {false, false, true});
     const std::string path = dir + "/speed_histograms.png";
     if (Status s = c.Write(path); !s.ok()) return s;
@@ -92,14 +92,14 @@ Result<std::vector<std::string>> WriteEvalPlots(const EvalReport& r,
           c.Axes(8, 4, false, "time in the window (s)",
                  joint + " speed (" + unit + ")");
           for (float t : p.model_times) {
-            c.Color(kKey);
+            c.Color(kKeyInk);
             c.Line(c.X(t * seconds), y0, c.X(t * seconds), y1, 1.5);
           }
           std::vector<double> xs;
           for (std::size_t i = 0; i < truth.size(); ++i)
             xs.push_back((i + 0.5) / r.fps);
-          c.Polyline(xs, truth, kTruth, 2.5);
-          c.Polyline(xs, model, kModel, 2, true);
+          c.Polyline(xs, truth, kTruthInk, 2.5);
+          c.Polyline(xs, model, kModelInk, 2, true);
         };
     panel(70, 300, p.hand_truth, p.hand_model, p.hand);
     panel(390, 620, p.heel_truth, p.heel_model, p.heel);
@@ -110,9 +110,9 @@ Result<std::vector<std::string>> WriteEvalPlots(const EvalReport& r,
                " key-frame times",
            17, 0.5, true);
     c.Legend(700, 95,
-             {{kTruth, "ground truth"},
-              {kModel, "reconstruction"},
-              {kKey, "key-frame"}},
+             {{kTruthInk, "ground truth"},
+              {kModelInk, "reconstruction"},
+              {kKeyInk, "key-frame"}},
              {false, true, false});
     const std::string path = dir + "/keyframe_speeds.png";
     if (Status s = c.Write(path); !s.ok()) return s;

@@ -54,7 +54,7 @@ std::vector<int> TakeSummary::key_frames() const {
 namespace {
 
 // A window key-frame at its (fractional) frame in the take.
-struct Candidate {
+struct WindowKeyframe {
   double frame;
   int window, keyframe;
 };
@@ -70,7 +70,7 @@ constexpr double kMinSeparation = 0.6;
 std::vector<TakeKeyframe> MergeKeyframes(const WindowClassEncoding& e,
                                          int window_frames, int take_frames) {
   const int kf = e.keyframes;
-  std::vector<Candidate> all;
+  std::vector<WindowKeyframe> all;
   for (int w = 0; w < e.num_windows(); ++w) {
     for (int k = 0; k < kf; ++k) {
       const double t = e.times[static_cast<std::size_t>(w) * kf + k];
@@ -84,7 +84,7 @@ std::vector<TakeKeyframe> MergeKeyframes(const WindowClassEncoding& e,
   const int samples = (take_frames - 1) * kSub + 1;
   std::vector<double> density(std::max(samples, 1), 0.0);
   const int reach = static_cast<int>(std::ceil(3 * sigma * kSub));
-  for (const Candidate& c : all) {
+  for (const WindowKeyframe& c : all) {
     const int centre = static_cast<int>(std::lround(c.frame * kSub));
     for (int i = std::max(0, centre - reach);
          i <= std::min(samples - 1, centre + reach); ++i) {
@@ -107,8 +107,8 @@ std::vector<TakeKeyframe> MergeKeyframes(const WindowClassEncoding& e,
     if (clear) chosen.push_back(f);
   }
   std::sort(chosen.begin(), chosen.end());
-  std::vector<std::vector<const Candidate*>> members(chosen.size());
-  for (const Candidate& c : all) {
+  std::vector<std::vector<const WindowKeyframe*>> members(chosen.size());
+  for (const WindowKeyframe& c : all) {
     const auto it = std::lower_bound(chosen.begin(), chosen.end(), c.frame);
     std::size_t i = static_cast<std::size_t>(it - chosen.begin());
     if (i == chosen.size() ||
@@ -122,13 +122,13 @@ std::vector<TakeKeyframe> MergeKeyframes(const WindowClassEncoding& e,
     TakeKeyframe k;
     // The pose: at the take's ends the window key-frame that sits there
     // exactly; elsewhere the one most central in its window.
-    const auto distance = [&](const Candidate* c) {
+    const auto distance = [&](const WindowKeyframe* c) {
       if (i == 0) return c->frame;
       if (i + 1 == chosen.size()) return (take_frames - 1) - c->frame;
       return std::abs(c->keyframe - centre);
     };
-    const Candidate* pose = nullptr;
-    for (const Candidate* c : members[i]) {
+    const WindowKeyframe* pose = nullptr;
+    for (const WindowKeyframe* c : members[i]) {
       k.windows.push_back(c->window);
       if (pose == nullptr || distance(c) < distance(pose)) pose = c;
     }

@@ -9,6 +9,7 @@
 #include <limits>
 #include <nlohmann/json.hpp>
 
+#include "engine/base/text.h"
 #include "engine/motion/analysis.h"
 #include "engine/motion/forward_kinematics.h"
 #include "engine/motion/motion_ops.h"
@@ -28,18 +29,12 @@ constexpr Rgb kLeft{0.0, 0.42, 0.74}, kRight{0.84, 0.30, 0.10},
 
 using Side = BodySide;
 
-std::string Lower(std::string s) {
-  for (char& c : s)
-    c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
-
 // The first joint (not a finger or toe) whose name has any pattern, on a side.
 int FindJoint(const Skeleton& s, const std::vector<Side>& sides, Side side,
               const std::vector<const char*>& patterns) {
   for (const char* p : patterns) {
     for (int j = 0; j < s.num_joints(); ++j) {
-      const std::string n = Lower(s.joints[j].name);
+      const std::string n = AsciiLower(s.joints[j].name);
       if (sides[j] != side || n.find(p) == std::string::npos) continue;
       if (n.find("finger") != std::string::npos ||
           n.find("thumb") != std::string::npos ||

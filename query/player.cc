@@ -4,27 +4,19 @@
 #include <algorithm>
 #include <cctype>
 
+#include "engine/base/text.h"
 #include "engine/motion/analysis.h"
 #include "engine/motion/forward_kinematics.h"
 #include "engine/motion/motion_ops.h"
 
 namespace mocapdb {
-namespace {
-
-std::string Lower(std::string s) {
-  for (char& c : s)
-    c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
-
-}  // namespace
 
 std::vector<BodySide> JointSides(const Skeleton& skeleton) {
   const std::vector<int> partner = FindMirrorPartners(skeleton);
   std::vector<BodySide> out(skeleton.num_joints(), BodySide::kCentre);
   for (int j = 0; j < skeleton.num_joints(); ++j) {
     if (partner[j] == j) continue;
-    const std::string n = Lower(skeleton.joints[j].name);
+    const std::string n = AsciiLower(skeleton.joints[j].name);
     const bool left = n.find("left") != std::string::npos ||
                       (n.find("right") == std::string::npos &&
                        (n[0] == 'l' || n.find("_l") != std::string::npos ||

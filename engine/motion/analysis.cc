@@ -5,17 +5,12 @@
 #include <cmath>
 #include <vector>
 
+#include "engine/base/text.h"
 #include "engine/motion/forward_kinematics.h"
 #include "engine/motion/motion_ops.h"
 
 namespace mocapdb {
 namespace {
-
-std::string Lower(std::string s) {
-  for (char& c : s)
-    c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
 
 int FindCentreJointNamed(const Skeleton& skeleton,
                          std::initializer_list<const char*> needles) {
@@ -23,7 +18,7 @@ int FindCentreJointNamed(const Skeleton& skeleton,
   for (const char* needle : needles) {
     for (int j = 0; j < skeleton.num_joints(); ++j) {
       if (partner[j] != j) continue;
-      if (Lower(skeleton.joints[j].name).find(needle) != std::string::npos) {
+      if (AsciiLower(skeleton.joints[j].name).find(needle) != std::string::npos) {
         return j;
       }
     }

@@ -1,5 +1,7 @@
 #include "engine/motion/skeleton_map_names.h"
 
+#include "engine/base/text.h"
+
 #include <algorithm>
 #include <cctype>
 #include <map>
@@ -14,13 +16,6 @@ bool IsDigit(char c) { return std::isdigit(static_cast<unsigned char>(c)); }
 bool IsSeparator(char c) {
   return c == ' ' || c == '_' || c == '-' || c == '.' || c == '\t';
 }
-std::string Lower(std::string_view s) {
-  std::string out(s);
-  for (char& c : out)
-    c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return out;
-}
-
 // After the last namespace separator: "mixamorig:Hips" -> "Hips",
 // "Armature|Hips" -> "Hips".
 std::string_view StripNamespace(std::string_view name) {
@@ -215,7 +210,7 @@ std::string CommonPrefix(const Skeleton& skeleton) {
     const std::string_view name = StripNamespace(j.name);
     std::set<std::string> seen;
     for (std::size_t i = 0; i < name.size(); ++i) {
-      if (IsSeparator(name[i])) seen.insert(Lower(name.substr(0, i + 1)));
+      if (IsSeparator(name[i])) seen.insert(AsciiLower(name.substr(0, i + 1)));
     }
     for (const std::string& p : seen) ++counts[p];
   }
@@ -232,10 +227,10 @@ NameInfo AnalyseName(std::string_view name, std::string_view prefix) {
   info.raw = std::string(name);
   std::string_view s = StripNamespace(name);
   if (!prefix.empty() && s.size() >= prefix.size() &&
-      Lower(s.substr(0, prefix.size())) == prefix) {
+      AsciiLower(s.substr(0, prefix.size())) == prefix) {
     s.remove_prefix(prefix.size());
   } else if (!prefix.empty() &&
-             Lower(s) == Lower(prefix.substr(0, prefix.size() - 1))) {
+             AsciiLower(s) == AsciiLower(prefix.substr(0, prefix.size() - 1))) {
     s = "";  // the prefix itself: Biped's "Bip01" root
   }
   std::vector<std::string> words = SplitWords(s);
@@ -243,7 +238,7 @@ NameInfo AnalyseName(std::string_view name, std::string_view prefix) {
   std::vector<std::string> tokens;
   for (std::size_t i = 0; i < words.size(); ++i) {
     const std::string& w = words[i];
-    std::string lw = Lower(w);
+    std::string lw = AsciiLower(w);
     if (IsVertebra(w) ||
         (i + 1 < words.size() && w.size() == 1 &&
          IsVertebra(w + words[i + 1]) && (w == "L" || w == "T" || w == "C"))) {
@@ -265,7 +260,7 @@ NameInfo AnalyseName(std::string_view name, std::string_view prefix) {
     if (w.size() == 2 && IsUpper(w[0]) && IsUpper(w[1]) &&
         (w[0] == 'L' || w[0] == 'R')) {
       (w[0] == 'L' ? left : right) += 1;
-      tokens.push_back(Lower(w.substr(1)));
+      tokens.push_back(AsciiLower(w.substr(1)));
       continue;
     }
     // CMU's "lhand", "rfoot": a lowercase side letter glued to a word.

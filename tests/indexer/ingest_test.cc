@@ -308,7 +308,7 @@ TEST(Ingest, TwoWritersAtOnceStoreEveryTakeOnce) {
     cv.notify_all();
     cv.wait(lock, [&] { return a_done; });
   };
-  Result<IngestReport> a_report = Status::Ok();
+  Result<IngestReport> a_report = IngestReport{};  // replaced by the thread
   std::thread a_thread([&] {
     a_report = Ingest(a_lib.get(), a);
     std::lock_guard<std::mutex> lock(mu);

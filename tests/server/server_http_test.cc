@@ -173,7 +173,9 @@ TEST_F(ServeHttp, ATakeByIdWithItsSkeleton) {
   EXPECT_EQ(j["skeleton"]["joints"], SynthSkeleton().num_joints());
   EXPECT_EQ(j["skeleton"]["names"].size(),
             SynthSkeleton().joints.size() + SynthSkeleton().end_sites.size());
-  EXPECT_FALSE(j["bones"].is_null() && j["skeleton"]["bones"].empty());
+  // One bone per joint but the root and per end site: a line to draw each.
+  ASSERT_TRUE(j["skeleton"].contains("bones")) << j.dump();
+  EXPECT_EQ(j["skeleton"]["bones"].size(), j["skeleton"]["names"].size() - 1);
   EXPECT_EQ(j["keyframes"], false);  // no model
   auto c = Client();
   ExpectError(c->Get("/v1/takes/999999"), 404, "not_found");
