@@ -350,9 +350,13 @@ Status LoadOrBuild(const std::string& file, const std::string& what,
 
 }  // namespace
 
-CodesMethod ResolveCodesMethod(const IndexOptions& o, std::size_t n) {
+CodesMethod ResolveCodesMethod(const IndexOptions& o, std::size_t n,
+                               int codes_per_window) {
   if (o.codes_method != CodesMethod::kAuto) return o.codes_method;
-  return n >= o.ivf_min_windows ? CodesMethod::kIvfAdc : CodesMethod::kAdc;
+  const std::size_t scan =
+      n * static_cast<std::size_t>(std::max(codes_per_window, 1));
+  return scan >= o.ivf_min_scan_codes ? CodesMethod::kIvfAdc
+                                      : CodesMethod::kAdc;
 }
 
 Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
@@ -371,7 +375,7 @@ Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
                            std::to_string(model_id) + " (" +
                            std::to_string(w.frames) + "-frame windows)";
   // Latent indexes are always FLANN; codes ones record the method.
-  const CodesMethod codes_method = ResolveCodesMethod(o, n);
+  const CodesMethod codes_method = ResolveCodesMethod(o, n, w.keyframes);
   const std::uint32_t method = static_cast<std::uint32_t>(
       space == Space::kLatent ? CodesMethod::kFlann : codes_method);
 
@@ -464,7 +468,8 @@ Result<std::vector<std::string>> UpdateSearchIndexes(
     if (w->size() == 0) continue;
     // The full ADC scan has no file: it reads the codes as they are.
     std::vector<Space> spaces = {Space::kLatent};
-    if (ResolveCodesMethod(options, w->size()) != CodesMethod::kAdc &&
+    if (ResolveCodesMethod(options, w->size(), w->keyframes) !=
+            CodesMethod::kAdc &&
         !codebook.empty() && !w->codes.empty()) {
       spaces.push_back(Space::kCodes);
     }

@@ -30,8 +30,8 @@ const char* SpaceName(Space space);
 Result<Space> ParseSpace(const std::string& name);
 
 // How the codes space is searched. The first three are recorded in index
-// files; kAuto picks the full scan below IndexOptions::ivf_min_windows and
-// the inverted file from there.
+// files; kAuto picks the full scan below IndexOptions::ivf_min_scan_codes
+// and the inverted file from there.
 enum class CodesMethod { kAdc = 0, kFlann = 1, kIvfAdc = 2, kAuto = 3 };
 
 // Index file: "MCDBIDX1", format version (uint32), space (uint32), method
@@ -48,17 +48,20 @@ struct IndexOptions {
   int tune_queries = 200;
   std::uint64_t seed = 1;
   CodesMethod codes_method = CodesMethod::kAuto;
-  // The full ADC scan is exact and needs no file; past 100,000 windows it
-  // costs over 1 ms a query window, rising linearly (4.3 ms at 1M,
-  // results/query.md), and the inverted file takes over.
-  std::size_t ivf_min_windows = 100000;
+  // The full ADC scan is exact and needs no file, but reads every code:
+  // windows x codes per window. From 800,000 codes (50,000 4 s windows of
+  // 16 codes, 100,000 2 s ones of 8) it costs about 1 ms a query window,
+  // rising linearly (1.4 ms for 74k 4 s windows, results/query.md), and the
+  // inverted file takes over.
+  std::size_t ivf_min_scan_codes = 800000;
   AnnParams ann;    // checks are tuned at build
   IvfParams ivf;    // probes are tuned at build
   int threads = 2;  // for the ADC scan
 };
 
 // The codes method `options` gives for n windows (kAuto resolved).
-CodesMethod ResolveCodesMethod(const IndexOptions& options, std::size_t n);
+CodesMethod ResolveCodesMethod(const IndexOptions& options, std::size_t n,
+                               int codes_per_window);
 
 // "<library>.index": where a library's index files are kept.
 std::string IndexDir(const std::string& library_path);

@@ -536,7 +536,7 @@ TEST_F(IndexFiles, CodesSpaceUsesAnInvertedFilePastTheThreshold) {
   EXPECT_FALSE(std::filesystem::exists(file));
 
   IndexOptions large = options_;
-  large.ivf_min_windows = 2000;
+  large.ivf_min_scan_codes = 20000;  // 3000 windows of >= 7 codes
   std::string n = open(large, &method);
   EXPECT_EQ(method, "ivf-adc");
   EXPECT_NE(n.find("building the codes index of model 3"), std::string::npos)
@@ -577,7 +577,7 @@ TEST_F(IndexFiles, DistancesFromEqualExactDistances) {
   const std::vector<float> vectors =
       set.Scanner().Materialise(w.codes.data(), 3000);
   IndexOptions ivf = options_;
-  ivf.ivf_min_windows = 2000;
+  ivf.ivf_min_scan_codes = 20000;
   for (const auto& [space, o] :
        std::vector<std::pair<Space, IndexOptions>>{{Space::kLatent, options_},
                                                    {Space::kCodes, options_},
