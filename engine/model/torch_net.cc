@@ -376,7 +376,11 @@ torch::Tensor InterpolateBatch(const torch::Tensor& key_poses,
 torch::Tensor PositionsBatch(const torch::Tensor& raw, double) {
   // reach[p][b]: the length of bone b when it lies on the path from the
   // pelvis to part p, else 0; positions are then one matrix product.
+  // Made outside inference mode whatever the first caller's mode: an
+  // inference tensor cannot be saved for backward, so a process that
+  // encoded first (a library user, a test binary) could not train after.
   static const torch::Tensor reach = [] {
+    c10::InferenceMode normal(false);
     torch::Tensor r = torch::zeros({kNumBodyParts, kNumBones});
     auto a = r.accessor<float, 2>();
     for (int p = 1; p < kNumBodyParts; ++p) {
