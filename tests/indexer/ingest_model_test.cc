@@ -169,7 +169,7 @@ TEST(Ingest, ANewLibraryIsEncodedWithTheShippedModel) {
 // clip queries the whole library.
 TEST(MixedLibrary, IngestsTrainsReindexesAndAnswers) {
   const std::string shared = ::mocapdb::testing::SharedDataDir();
-  const std::string db = FreshDir("mixed_db") + "/lib.db";
+  const std::string db = FreshDir("mixed_conventions_db") + "/lib.db";
   for (const auto& [session, dir] :
        std::vector<std::pair<std::string, std::string>>{
            {"bandai", shared + "/bandai1/data"},
