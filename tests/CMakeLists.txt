@@ -1,14 +1,33 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# mocapdb_test(NAME SOURCES... LIBS...): a GoogleTest binary that reads the
-# shared data in place, registered with ctest.
+# mocapdb_test(NAME [SHARDS N] [COST S] SOURCES... LIBS...): a GoogleTest
+# binary that reads the shared data in place, registered with ctest as N
+# entries (NAME/1ofN ...), each running every N-th case (GoogleTest's
+# sharding) in one process; COST is a shard's expected seconds, so that
+# ctest starts the long ones first on a fresh clone. Not one process per
+# case: a binary linking LibTorch takes 1-1.5 s to start (2.4-3 s under
+# ASan), which over ~200 cases was a third of CI's test time.
+# `NAME --gtest_filter=...` runs single cases.
 function(mocapdb_test name)
-  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(T "" "SHARDS;COST" "SOURCES;LIBS" ${ARGN})
+  if(NOT T_SHARDS)
+    set(T_SHARDS 2)
+  endif()
+  if(NOT T_COST)
+    set(T_COST 1)
+  endif()
   add_executable(${name} ${T_SOURCES} test_data.cc)
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
+  math(EXPR last "${T_SHARDS} - 1")
+  foreach(i RANGE ${last})
+    math(EXPR n "${i} + 1")
+    set(test "${name}/${n}of${T_SHARDS}")
+    add_test(NAME ${test} COMMAND ${name})
+    set_tests_properties(${test} PROPERTIES TIMEOUT 1200 COST ${T_COST}
+      ENVIRONMENT "GTEST_TOTAL_SHARDS=${T_SHARDS};GTEST_SHARD_INDEX=${i}")
+  endforeach()
 endfunction()
 
 mocapdb_test(motion_tests
@@ -24,7 +43,7 @@ mocapdb_test(skeleton_map_tests
   SOURCES motion/skeleton_map_test.cc
   LIBS mocapdb_motion mocapdb_synth)
 
-mocapdb_test(cli_tests
+mocapdb_test(cli_tests SHARDS 3
   SOURCES query/inspect_test.cc
   LIBS mocapdb_query nlohmann_json::nlohmann_json)
 target_compile_definitions(cli_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
@@ -37,7 +56,7 @@ target_compile_definitions(store_tests PRIVATE
   MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 # Ingest drives the mocapdb binary too (kill -9 trials, exit codes).
-mocapdb_test(ingest_tests
+mocapdb_test(ingest_tests SHARDS 4 COST 40
   SOURCES indexer/ingest_test.cc indexer/library_fixtures.cc
   LIBS mocapdb_indexer SQLite::SQLite3)
 target_compile_definitions(ingest_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
@@ -57,7 +76,7 @@ if(NOT MOCAPDB_SANITIZE)
   target_compile_definitions(query_tests PRIVATE
     MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
   add_test(NAME query_tests COMMAND query_tests)
-  set_tests_properties(query_tests PROPERTIES TIMEOUT 900)
+  set_tests_properties(query_tests PROPERTIES TIMEOUT 900 COST 60)
 endif()
 
 if(MOCAPDB_FUZZ)
@@ -75,7 +94,7 @@ mocapdb_test(feature_tests
 # the sanitizer build covers everything that does not train or run the
 # networks (see README, "Sanitizers").
 if(NOT MOCAPDB_SANITIZE)
-mocapdb_test(model_tests
+mocapdb_test(model_tests SHARDS 6 COST 50
   SOURCES model/model_test.cc indexer/train_test.cc
           indexer/ingest_model_test.cc indexer/library_fixtures.cc
           query/query_cli_test.cc query/browse_test.cc
@@ -98,7 +117,7 @@ endif()
 # The HTTP layer against a server on an ephemeral port, without a model: every
 # route and error code, limits, tokens, malformed and slow clients, hot
 # visibility of takes another process ingests. Runs under the sanitizers too.
-mocapdb_test(server_tests
+mocapdb_test(server_tests SHARDS 3 COST 20
   SOURCES server/server_http_test.cc indexer/library_fixtures.cc
   LIBS mocapdb_server mocapdb_indexer PkgConfig::HTTPLIB SQLite::SQLite3
        nlohmann_json::nlohmann_json)
@@ -107,7 +126,7 @@ add_dependencies(server_tests mocapdb)
 
 if(NOT MOCAPDB_SANITIZE)
   # Queries through the server (a random model encodes: LibTorch runs).
-  mocapdb_test(server_query_tests
+  mocapdb_test(server_query_tests SHARDS 2
     SOURCES server/server_query_test.cc indexer/library_fixtures.cc
     LIBS mocapdb_server mocapdb_indexer PkgConfig::HTTPLIB SQLite::SQLite3
          nlohmann_json::nlohmann_json)
@@ -118,7 +137,7 @@ if(NOT MOCAPDB_SANITIZE)
   # The UI in Debian's headless Chromium (tests/web/browser_test.mjs over the
   # DevTools protocol); screenshots go to test-artifacts/screenshots.
   find_program(MOCAPDB_NODE_PROGRAM node REQUIRED)
-  mocapdb_test(web_tests
+  mocapdb_test(web_tests SHARDS 1 COST 25
     SOURCES web/web_test.cc indexer/library_fixtures.cc
     LIBS mocapdb_indexer SQLite::SQLite3)
   target_compile_definitions(web_tests PRIVATE

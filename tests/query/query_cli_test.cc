@@ -32,7 +32,7 @@ class QueryCli : public ::testing::Test {
   // Made by the first case to run, not in SetUpTestSuite: a failure there
   // makes gtest report every case as skipped, which ctest counts as passed.
   static void MakeShared() {
-    // Per process: ctest runs each case in its own process, two at a time.
+    // Per process: ctest runs shards of the cases in parallel processes.
     const std::string tag = "query_cli_" + std::to_string(getpid());
     data_ = new std::string(SynthDir(tag, 12, 5, 5, 9));
     db_ = new std::string(FreshDir(tag + "_db") + "/lib.db");
