@@ -15,10 +15,7 @@ constexpr double kCmPerLeg = kCanonicalLegLengthM * 100;
 // Canonicalised rest positions, cm (what every track is made to match).
 const std::array<Eigen::Vector3d, kNumBodyParts>& RestCm() {
   static const std::array<Eigen::Vector3d, kNumBodyParts> rest = [] {
-    std::array<Eigen::Vector3d, kNumBodyParts> r;
-    for (int p = 0; p < kNumBodyParts; ++p)
-      r[p] = CanonicalRestPosition(PartAt(p));
-    CanonicaliseParts(r.data());
+    std::array<Eigen::Vector3d, kNumBodyParts> r = CanonicalisedRestParts();
     for (Eigen::Vector3d& v : r) v *= 100;
     return r;
   }();

@@ -48,8 +48,17 @@ const std::array<int, kNumBones>& BoneParents() {
   return parents;
 }
 
-// The canonical rest pose, canonicalised like every track.
-const std::array<Eigen::Vector3d, kNumBodyParts>& RestParts() {
+Eigen::Vector3d RestDirection(int bone) {
+  return (CanonicalisedRestParts()[BoneChildPart(bone)] -
+          CanonicalisedRestParts()[BoneParentPart(bone)])
+      .normalized();
+}
+
+}  // namespace
+
+int BoneParentPart(int bone) { return BoneParents()[bone]; }
+
+const std::array<Eigen::Vector3d, kNumBodyParts>& CanonicalisedRestParts() {
   static const std::array<Eigen::Vector3d, kNumBodyParts> rest = [] {
     std::array<Eigen::Vector3d, kNumBodyParts> r;
     for (int p = 0; p < kNumBodyParts; ++p)
@@ -59,15 +68,6 @@ const std::array<Eigen::Vector3d, kNumBodyParts>& RestParts() {
   }();
   return rest;
 }
-
-Eigen::Vector3d RestDirection(int bone) {
-  return (RestParts()[BoneChildPart(bone)] - RestParts()[BoneParentPart(bone)])
-      .normalized();
-}
-
-}  // namespace
-
-int BoneParentPart(int bone) { return BoneParents()[bone]; }
 
 void CanonicaliseParts(Eigen::Vector3d* p) {
   static const double lower = RestFractionBetween(
@@ -378,7 +378,8 @@ const std::array<double, kNumBones>& CanonicalBoneLengths() {
   static const std::array<double, kNumBones> lengths = [] {
     std::array<double, kNumBones> l{};
     for (int b = 0; b < kNumBones; ++b) {
-      l[b] = (RestParts()[BoneChildPart(b)] - RestParts()[BoneParentPart(b)])
+      l[b] = (CanonicalisedRestParts()[BoneChildPart(b)] -
+              CanonicalisedRestParts()[BoneParentPart(b)])
                  .norm() /
              kCanonicalLegLengthM;
     }

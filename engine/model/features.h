@@ -81,6 +81,10 @@ struct WindowSpec {
 // bone lengths come from. `parts`: one frame, in place.
 void CanonicaliseParts(Eigen::Vector3d* parts);
 
+// The canonical rest pose (CanonicalRestPosition, metres), canonicalised
+// like every track.
+const std::array<Eigen::Vector3d, kNumBodyParts>& CanonicalisedRestParts();
+
 // A take on the canonical body: [frame][part] positions, canonical axes (the
 // take's up axis turned to +Y), in leg lengths, canonicalised. units_per_leg
 // converts back to the take's own units (cm for Bandai) for reporting.
