@@ -664,9 +664,10 @@ struct Built {
   std::vector<std::vector<std::pair<Vec, int>>> targets;
   Mat to_file;  // canonical axes -> the file's axes
   double file_cm = 1;
-  double leg_cm = 0;  // thigh -> shin -> foot -> ground, T-pose
+  double leg_bones_cm = 0;  // thigh -> shin -> foot, T-pose
   RootMotion root = RootMotion::kPelvis;
   int pelvis = -1;
+  std::array<int, 2> thigh{-1, -1};  // left, right; below the pelvis
 };
 
 Mat Rz(double deg) {
@@ -730,6 +731,8 @@ Result<Layout> ResolveTree(const Def& d, Built* b) {
     }
     b->part.push_back(d.joints[i].part);
     if (d.joints[i].part == PEL) b->pelvis = i;
+    if (d.joints[i].part == THI) b->thigh[0] = i;
+    if (d.joints[i].part == THI + 4) b->thigh[1] = i;
   }
   for (const E& e : d.ends) {
     const auto it = l.index.find(e.parent);
@@ -739,6 +742,15 @@ Result<Layout> ResolveTree(const Def& d, Built* b) {
           "synth skeleton " + d.name + ": end site under unknown " + e.parent);
     }
     l.end_parent.push_back(it->second);
+  }
+  for (int thigh : b->thigh) {
+    int j = thigh;
+    while (j >= 0 && j != b->pelvis) j = l.parent[j];
+    if (thigh < 0 || j < 0) {
+      return Status(StatusCode::kInternal, "synth skeleton " + d.name +
+                                               ": a thigh is not below the "
+                                               "pelvis");
+    }
   }
   l.part_below.assign(l.n, 0);
   for (int i = l.n - 1; i >= 0; --i) {
@@ -909,9 +921,9 @@ void TransferTargets(const Layout& l, Built* b) {
   }
 }
 
-// Leg length in the T-pose: thigh -> shin -> foot, and the ankle's height
-// above the lowest point under the foot (joints and end sites).
-Result<double> LegLength(const Def& d, const Layout& l, const Built& b) {
+// The leg's bones in the T-pose: thigh -> shin -> foot, cm.
+Result<double> LegBonesLength(const Def& d, const Layout& l,
+                              const Built& b) {
   int thigh = -1, shin = -1, foot = -1;
   for (int i = 0; i < l.n; ++i) {
     if (b.part[i] == THI) thigh = i;
@@ -922,21 +934,8 @@ Result<double> LegLength(const Def& d, const Layout& l, const Built& b) {
     return Status(StatusCode::kInternal,
                   "synth skeleton " + d.name + " has no pelvis or left leg");
   }
-  auto under_foot = [&](int j) {
-    while (j >= 0 && j != foot) j = l.parent[j];
-    return j == foot;
-  };
-  double lowest = b.tpose_pos[foot].y();
-  for (int i = 0; i < l.n; ++i) {
-    if (under_foot(i)) lowest = std::min(lowest, b.tpose_pos[i].y());
-  }
-  for (std::size_t e = 0; e < d.ends.size(); ++e) {
-    if (under_foot(l.end_parent[e]))
-      lowest = std::min(lowest, l.end_tpose[e].y());
-  }
   return (b.tpose_pos[shin] - b.tpose_pos[thigh]).norm() +
-         (b.tpose_pos[foot] - b.tpose_pos[shin]).norm() +
-         (b.tpose_pos[foot].y() - lowest);
+         (b.tpose_pos[foot] - b.tpose_pos[shin]).norm();
 }
 
 Result<Built> Build(const Def& d) {
@@ -960,9 +959,9 @@ Result<Built> Build(const Def& d) {
   for (int i = 0; i < l.n; ++i)
     b.tpose_frame[i] = l.lower[i].transpose() * frame[i];
   TransferTargets(l, &b);
-  Result<double> leg = LegLength(d, l, b);
+  Result<double> leg = LegBonesLength(d, l, b);
   if (!leg.ok()) return leg.status();
-  b.leg_cm = *leg;
+  b.leg_bones_cm = *leg;
   return b;
 }
 
@@ -1004,9 +1003,12 @@ Result<Motion> Retarget(const Motion& src, const std::string& name) {
   if (!built.ok()) return built.status();
   const Built& b = *built;
   const int n = b.skeleton.num_joints();
-  // The default skeleton's leg: thigh 5 below the hips, 42 + 42, ankle 8.
-  constexpr double kDefaultLegCm = 92.0;
-  const double k = b.leg_cm / kDefaultLegCm;
+  // The default skeleton's thigh and shin bones, 42 + 42 cm. Scaling by them
+  // (not by the lowest point under the foot) keeps every convention's ankle
+  // as high above the ground as the default's: CMU's toe joint lies 3 cm
+  // above its ankle's ground, and the feet sank 6 cm.
+  constexpr double kDefaultLegBonesCm = 84.0;
+  const double k = b.leg_bones_cm / kDefaultLegBonesCm;
 
   Motion out;
   out.skeleton = b.skeleton;
@@ -1019,7 +1021,6 @@ Result<Motion> Retarget(const Motion& src, const std::string& name) {
     ForwardKinematicsFrame(src.skeleton, &src.rotations[src.index(f, 0)],
                            &src.translations[src.index(f, 0)], x.data(),
                            g.data());
-    const Vec pelvis = x[PEL] * k;  // cm, canonical axes, the convention's size
     for (int i = 0; i < n; ++i) {
       const int a = b.anchor[i];
       const int parent = b.skeleton.joints[i].parent;
@@ -1060,6 +1061,19 @@ Result<Motion> Retarget(const Motion& src, const std::string& name) {
                                    : Mat(world[parent].transpose() * world[i]);
       out.rotation(f, i) = Eigen::Quaterniond(local).normalized();
     }
+    // The pelvis joint sits where the convention's hip centre (the middle of
+    // its thighs) lands on the default's, scaled: the hip joints are
+    // anatomical, the pelvis joint above or between them is a convention
+    // (placing the pelvis joint itself floated LAFAN1's feet 5 cm).
+    Vec hip_offset = Vec::Zero();  // pelvis joint -> thigh middle, cm
+    for (int thigh : {b.thigh[0], b.thigh[1]}) {
+      for (int j = thigh; j != b.pelvis; j = b.skeleton.joints[j].parent) {
+        const int p = b.skeleton.joints[j].parent;
+        const Mat turn = world[p] * b.tpose_frame[p].transpose();
+        hip_offset += 0.5 * turn * (b.tpose_pos[j] - b.tpose_pos[p]);
+      }
+    }
+    const Vec pelvis = k * 0.5 * (x[THI] + x[THI + 4]) - hip_offset;
     // Translations: the root, and the pelvis under a root above it.
     Vec root_pos = Vec::Zero();
     if (b.root == RootMotion::kGround)
