@@ -10,6 +10,7 @@
 #include "app/commands.h"
 #include "engine/base/progress.h"
 #include "engine/store/library.h"
+#include "indexer/default_model.h"
 #include "indexer/encode.h"
 #include "indexer/ingest.h"
 #include "indexer/synth.h"
@@ -497,20 +498,25 @@ int RunModels(int argc, char** argv) {
   ListingArgs a;
   std::int64_t activate = 0;
   std::string add, name;
+  bool add_shipped = false;
   po::options_description visible(
       "usage: mocapdb models [--db LIB] [--json] [--activate ID]\n"
       "       mocapdb models [--db LIB] --add MODEL.mkf [--name N] "
-      "[--activate]\n\n"
+      "[--activate]\n"
+      "       mocapdb models [--db LIB] --add-shipped [--activate]\n\n"
       "Lists the models registered in the library (id, variant, spacing,\n"
       "window, key-frames, windows encoded). --activate ID makes that model\n"
       "the one ingest encodes with and queries search. --add registers a\n"
-      "model file made by 'mocapdb train' (and activates it with\n"
-      "--activate, no ID).\n\noptions");
+      "model file made by 'mocapdb train', --add-shipped this build's\n"
+      "shipped model (after an upgrade that refuses the library's models);\n"
+      "--activate with no ID activates the added one.\n\noptions");
   AddListingOptions(&visible, &a);
   visible.add_options()("activate",
                         po::value<std::int64_t>(&activate)->implicit_value(0),
                         "make model ID (or the added one) the active one")(
       "add", po::value<std::string>(&add), "register this model file")(
+      "add-shipped", po::bool_switch(&add_shipped),
+      "register the shipped default model")(
       "name", po::value<std::string>(&name),
       "name of the added model (default: its file stem)");
   po::variables_map vm;
@@ -519,7 +525,12 @@ int RunModels(int argc, char** argv) {
                         &exit_code)) {
     return exit_code;
   }
-  const bool writes = vm.count("activate") || !add.empty();
+  if (add_shipped && !add.empty()) {
+    std::fprintf(stderr,
+                 "mocapdb models: --add and --add-shipped are exclusive\n");
+    return kExitUsage;
+  }
+  const bool writes = vm.count("activate") || !add.empty() || add_shipped;
   std::unique_ptr<Library> lib = OpenOrReport(
       "models", a.db, writes ? LibraryMode::kReadWrite : LibraryMode::kReadOnly,
       &exit_code);
@@ -532,6 +543,14 @@ int RunModels(int argc, char** argv) {
     if (!a.json) {
       std::printf("registered %s as model %lld '%s'\n", add.c_str(),
                   static_cast<long long>(*id), name.c_str());
+    }
+    if (vm.count("activate") && activate == 0) activate = *id;
+  } else if (add_shipped) {
+    Result<std::int64_t> id = RegisterDefaultModel(lib.get());
+    if (!id.ok()) return Fail("models", id.status());
+    if (!a.json) {
+      std::printf("registered the shipped model as model %lld '%s'\n",
+                  static_cast<long long>(*id), kDefaultModelName);
     }
     if (vm.count("activate") && activate == 0) activate = *id;
   } else if (vm.count("activate") && activate == 0) {

@@ -34,6 +34,19 @@ std::string_view DefaultModelBytes() {
 
 std::string_view DefaultModelSha256() { return MOCAPDB_DEFAULT_MODEL_SHA256; }
 
+Result<std::int64_t> RegisterDefaultModel(Library* library) {
+  const std::string_view bytes = DefaultModelBytes();
+  if (bytes.empty()) {
+    return NotFound(
+        "this mocapdb was built without a shipped model "
+        "(models/default.mkf)");
+  }
+  Result<std::unique_ptr<KeyframeModel>> model =
+      KeyframeModel::FromBytes(bytes, "the shipped default model");
+  if (!model.ok()) return model.status();
+  return RegisterModel(library, **model, kDefaultModelName);
+}
+
 Result<std::optional<std::int64_t>> EnsureDefaultModel(Library* library,
                                                        std::string* note) {
   const std::string_view bytes = DefaultModelBytes();
@@ -41,17 +54,15 @@ Result<std::optional<std::int64_t>> EnsureDefaultModel(Library* library,
   Result<std::vector<ModelRecord>> models = library->ListModels();
   if (!models.ok()) return models.status();
   if (!models->empty()) return std::optional<std::int64_t>();
-  Result<std::unique_ptr<KeyframeModel>> model =
-      KeyframeModel::FromBytes(bytes, "the shipped default model");
-  if (!model.ok()) return model.status();
-  Result<std::int64_t> id = RegisterModel(library, **model, kDefaultModelName);
+  Result<std::int64_t> id = RegisterDefaultModel(library);
   if (!id.ok()) return id.status();
   if (Status s = library->SetActiveModel(*id); !s.ok()) return s;
   if (note != nullptr) {
-    *note = "the library had no model: registered the shipped default model "
-            "as model " +
-            std::to_string(*id) +
-            " and made it active (mocapdb train --db trains one of its own)";
+    *note =
+        "the library had no model: registered the shipped default model "
+        "as model " +
+        std::to_string(*id) +
+        " and made it active (mocapdb train --db trains one of its own)";
   }
   return std::optional<std::int64_t>(*id);
 }

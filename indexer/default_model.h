@@ -21,6 +21,11 @@ std::string_view DefaultModelSha256();
 // The name the shipped model is registered under.
 inline constexpr const char* kDefaultModelName = "default (shipped)";
 
+// Registers the shipped model in the library (not made active) and returns
+// its id: how a library whose models an upgrade refuses gets going again.
+// An error when the build ships no model.
+Result<std::int64_t> RegisterDefaultModel(Library* library);
+
 // A library with no model at all gets the shipped one, registered and made
 // active; returns its id (and says so in *note). A library that has a
 // model of its own, active or not, is left as it is (nullopt), as is any

@@ -794,7 +794,9 @@ Result<std::unique_ptr<KeyframeModel>> KeyframeModel::FromBytes(
                      "; this mocapdb reads features " +
                      std::to_string(kFeatureVersion) + " on body " +
                      std::to_string(kCanonicalBodyVersion) +
-                     ": train a new model");
+                     ": train a new model (mocapdb train), or use the "
+                     "shipped one (in a library: mocapdb models "
+                     "--add-shipped --activate, then mocapdb reindex)");
     }
     training_stats = header.at("training_stats").dump();
   } catch (const nlohmann::json::exception& e) {

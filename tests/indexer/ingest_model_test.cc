@@ -287,6 +287,21 @@ TEST(TrainFromLibrary, RegistersAndActivatesTheModel) {
       RunBinary({"ingest", "--db", db, "--session", "s2", "--quiet", more});
   EXPECT_NE(ing.output.find("encoded 3 takes with model 1"), std::string::npos)
       << ing.output;
+  // The way back to the shipped model (after an upgrade refuses model 1).
+  auto both =
+      RunBinary({"models", "--db", db, "--add", "x.mkf", "--add-shipped"});
+  EXPECT_EQ(both.exit_code, 2) << both.output;
+  auto shipped =
+      RunBinary({"models", "--db", db, "--add-shipped", "--activate"});
+  ASSERT_EQ(shipped.exit_code, 0) << shipped.output;
+  EXPECT_NE(shipped.output.find("registered the shipped model as model 2"),
+            std::string::npos)
+      << shipped.output;
+  models = LibraryAt(db, LibraryMode::kReadOnly)->ListModels();
+  ASSERT_EQ(models->size(), 2u);
+  EXPECT_FALSE(models->at(0).active);
+  EXPECT_TRUE(models->at(1).active);
+  EXPECT_EQ(models->at(1).name, kDefaultModelName);
 }
 
 }  // namespace
