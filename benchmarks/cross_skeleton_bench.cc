@@ -7,6 +7,8 @@
 // canonical features, and ingest throughput without a model.
 //
 //   cross_skeleton_bench [--takes N] [--seconds S] [--out FILE.md]
+// (default 20 takes of 6 s a convention: with 10, one miss moves a pair
+// from 1.00 to 0.90, and 0.95 cannot be measured)
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -35,7 +37,7 @@ using bench::Since;
 namespace {
 
 struct Args {
-  int takes = 10;
+  int takes = 20;
   double seconds = 6;
   std::string out = "benchmarks/results/cross_skeleton.md";
 };
@@ -159,6 +161,7 @@ int main(int argc, char** argv) {
   std::vector<std::vector<double>> rate(n, std::vector<double>(n, 1.0));
   double query_s = 0;
   int queries = 0;
+  std::string misses;  // markdown rows
   for (int i = 0; i < n; ++i) {
     std::vector<Motion> clips;
     for (const std::string& f : files[names[i]])
@@ -182,11 +185,13 @@ int main(int argc, char** argv) {
         const bool ok =
             !r->hits.empty() && r->hits[0].take == Stem(files[names[i]][t]);
         right += ok;
-        if (!ok && std::getenv("CROSS_VERBOSE") && !r->hits.empty()) {
-          std::fprintf(stderr, "miss %s -> %s: %s got %s (md %.3f)\n",
-                       names[i].c_str(), names[j].c_str(),
-                       Stem(files[names[i]][t]).c_str(),
-                       r->hits[0].take.c_str(), r->hits[0].motion_distance);
+        if (!ok) {
+          char m[400];
+          std::snprintf(m, sizeof m, "| %s | %s | %s | %s |\n",
+                        names[i].c_str(), names[j].c_str(),
+                        Stem(files[names[i]][t]).c_str(),
+                        r->hits.empty() ? "(none)" : r->hits[0].take.c_str());
+          misses += m;
         }
       }
       rate[i][j] = static_cast<double>(right) / clips.size();
@@ -226,6 +231,12 @@ int main(int argc, char** argv) {
                 n * (n - 1), sum / (n * (n - 1)), worst,
                 worst_pair.empty() ? "-" : worst_pair.c_str());
   md += b;
+  if (!misses.empty()) {
+    md +=
+        "Misses (the top hit on the library's convention):\n\n"
+        "| query on | library | take | top hit |\n|---|---|---|---|\n" +
+        misses + "\n";
+  }
   md += "| query \\ library |";
   for (const std::string& c : names) md += " " + c.substr(0, 6) + " |";
   md += " min |\n|---|";
@@ -252,14 +263,23 @@ int main(int argc, char** argv) {
       "| map a skeleton (MapSkeleton, frames sampled) | %.2f ms per take |\n"
       "| canonical features (PrepareMotion, %d takes, %lld frames) | %.2f ms "
       "per take, %.0f frames/s |\n"
-      "| ingest without a model (parse, map, store) | %.0f frames/s |\n"
+      "| ingest without a model (parse, map, store) | %.0f frames/s, "
+      "%.2f ms per take |\n"
       "| ingest with the shipped model (+ encode, index) | %.0f frames/s |\n"
       "| query, k=1, session filter | %.1f ms mean over %d |\n",
       1e3 * map_s / mapped, mapped, static_cast<long long>(frames),
       1e3 * prepare_s / mapped, frames / std::max(1e-9, prepare_s),
-      frames / std::max(1e-9, bare_s), frames / std::max(1e-9, encoded_s),
-      1e3 * query_s / std::max(1, queries), queries);
+      frames / std::max(1e-9, bare_s), 1e3 * bare_s / std::max(1, mapped),
+      frames / std::max(1e-9, encoded_s), 1e3 * query_s / std::max(1, queries),
+      queries);
   md += b;
+  md +=
+      "\nIngest here is one call per convention of a few short takes on "
+      "skeletons of up to 68 joints (UE's fingers and twist bones), so "
+      "per-call and per-take costs dominate its frames/s; mapping is the "
+      "first row's share of each take. The ingest target (100k frames/s "
+      "without a model) is measured on bandai1 by ingest_bench "
+      "(benchmarks/results/ingest.md), where the mapping runs too.\n";
   std::printf("%s", md.c_str());
   std::ofstream(a.out) << md;
   fs::remove_all(dir);

@@ -922,8 +922,7 @@ void TransferTargets(const Layout& l, Built* b) {
 }
 
 // The leg's bones in the T-pose: thigh -> shin -> foot, cm.
-Result<double> LegBonesLength(const Def& d, const Layout& l,
-                              const Built& b) {
+Result<double> LegBonesLength(const Def& d, const Layout& l, const Built& b) {
   int thigh = -1, shin = -1, foot = -1;
   for (int i = 0; i < l.n; ++i) {
     if (b.part[i] == THI) thigh = i;

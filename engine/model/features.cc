@@ -48,6 +48,34 @@ const std::array<int, kNumBones>& BoneParents() {
   return parents;
 }
 
+// Units per leg length of a take: its mean thigh -> shin -> foot length
+// over frames and sides, times the canonical leg's ratio to it. `fallback`
+// when the bones have no length.
+double LegUnitsFromBones(
+    const std::vector<std::array<Eigen::Vector3d, kNumBodyParts>>& frames,
+    double fallback) {
+  static const double canonical_ratio = [] {
+    const auto at = [](BodyPart b) { return CanonicalRestPosition(b); };
+    return kCanonicalLegLengthM /
+           ((at(BodyPart::kShinL) - at(BodyPart::kThighL)).norm() +
+            (at(BodyPart::kFootL) - at(BodyPart::kShinL)).norm());
+  }();
+  double sum = 0;
+  for (const auto& p : frames) {
+    for (const auto& [thigh, shin, foot] :
+         {std::array<BodyPart, 3>{BodyPart::kThighL, BodyPart::kShinL,
+                                  BodyPart::kFootL},
+          std::array<BodyPart, 3>{BodyPart::kThighR, BodyPart::kShinR,
+                                  BodyPart::kFootR}}) {
+      sum += 0.5 * ((p[PartIndex(shin)] - p[PartIndex(thigh)]).norm() +
+                    (p[PartIndex(foot)] - p[PartIndex(shin)]).norm());
+    }
+  }
+  const double units =
+      frames.empty() ? 0 : canonical_ratio * sum / frames.size();
+  return units > 0 && std::isfinite(units) ? units : fallback;
+}
+
 Eigen::Vector3d RestDirection(int bone) {
   return (CanonicalisedRestParts()[BoneChildPart(bone)] -
           CanonicalisedRestParts()[BoneParentPart(bone)])
@@ -74,10 +102,18 @@ void CanonicaliseParts(Eigen::Vector3d* p) {
       BodyPart::kSpineLower, BodyPart::kPelvis, BodyPart::kSpineUpper);
   static const double mid = RestFractionBetween(
       BodyPart::kSpineMid, BodyPart::kPelvis, BodyPart::kSpineUpper);
-  static const double neck = RestFractionBetween(
-      BodyPart::kNeck, BodyPart::kSpineUpper, BodyPart::kHead);
   static const double clavicle = RestFractionBetween(
       BodyPart::kClavicleL, BodyPart::kSpineUpper, BodyPart::kUpperArmL);
+  // The neck's share of the shoulders -> neck -> head reach at rest.
+  static const double neck_share = [] {
+    const Eigen::Vector3d shoulders =
+        0.5 * (CanonicalRestPosition(BodyPart::kUpperArmL) +
+               CanonicalRestPosition(BodyPart::kUpperArmR));
+    const Eigen::Vector3d neck = CanonicalRestPosition(BodyPart::kNeck);
+    const double a = (neck - shoulders).norm();
+    const double b = (CanonicalRestPosition(BodyPart::kHead) - neck).norm();
+    return a / (a + b);
+  }();
   const auto at = [&](BodyPart b) -> Eigen::Vector3d& {
     return p[PartIndex(b)];
   };
@@ -85,15 +121,29 @@ void CanonicaliseParts(Eigen::Vector3d* p) {
       0.5 * (at(BodyPart::kThighL) + at(BodyPart::kThighR));
   const Eigen::Vector3d shoulders =
       0.5 * (at(BodyPart::kUpperArmL) + at(BodyPart::kUpperArmR));
+  const Eigen::Vector3d raw_neck = at(BodyPart::kNeck);
+  const Eigen::Vector3d raw_head = at(BodyPart::kHead);
   at(BodyPart::kPelvis) = hips;
   at(BodyPart::kSpineUpper) = shoulders;
   at(BodyPart::kSpineLower) = hips + lower * (shoulders - hips);
   at(BodyPart::kSpineMid) = hips + mid * (shoulders - hips);
-  at(BodyPart::kNeck) = shoulders + neck * (at(BodyPart::kHead) - shoulders);
   at(BodyPart::kClavicleL) =
       shoulders + clavicle * (at(BodyPart::kUpperArmL) - shoulders);
   at(BodyPart::kClavicleR) =
       shoulders + clavicle * (at(BodyPart::kUpperArmR) - shoulders);
+  // The neck continues the spine; the head lies along the skeleton's own
+  // neck -> head bone. Where the head joint sits relative to the shoulders
+  // is a convention (UE's is 3 cm behind them, 20 degrees off the default's)
+  // but that bone's direction is the head's pitch in every convention.
+  const double reach = (raw_head - shoulders).norm();
+  Eigen::Vector3d up = shoulders - hips;
+  up = up.norm() > 1e-9 ? Eigen::Vector3d(up.normalized())
+                        : Eigen::Vector3d::UnitY();
+  Eigen::Vector3d along = raw_head - raw_neck;
+  if (along.norm() < 1e-6 * std::max(reach, 1e-9)) along = raw_head - shoulders;
+  along = along.norm() > 1e-12 ? Eigen::Vector3d(along.normalized()) : up;
+  at(BodyPart::kNeck) = shoulders + neck_share * reach * up;
+  at(BodyPart::kHead) = at(BodyPart::kNeck) + (1 - neck_share) * reach * along;
 }
 
 int WindowSpec::frames() const {
@@ -147,15 +197,20 @@ Result<BodyTrack> MakeBodyTrack(const Motion& motion,
   BodyTrack t;
   t.fps = motion.fps;
   t.num_frames = motion.num_frames;
-  t.units_per_leg = mapping.leg_length;
-  t.cm_per_leg = mapping.units_to_m > 0
-                     ? mapping.leg_length * mapping.units_to_m * 100
-                     : kCanonicalLegLengthM * 100;
   const Eigen::Matrix3d to_y_up =
       Eigen::Quaterniond::FromTwoVectors(mapping.up(), Eigen::Vector3d::UnitY())
           .toRotationMatrix();
-  const double scale = 1.0 / mapping.leg_length;
   const auto world = ComputePartPositions(motion, mapping);
+  // Leg lengths from the thigh and shin bones alone (scaled to the whole
+  // canonical leg): the ankle's height above the ground depends on where a
+  // convention puts the foot joint and toe, and moved the standing pelvis
+  // height by up to 0.08 leg lengths between conventions.
+  const double units_per_leg = LegUnitsFromBones(world, mapping.leg_length);
+  t.units_per_leg = units_per_leg;
+  t.cm_per_leg = mapping.units_to_m > 0
+                     ? units_per_leg * mapping.units_to_m * 100
+                     : kCanonicalLegLengthM * 100;
+  const double scale = 1.0 / units_per_leg;
   t.parts.reserve(world.size() * kNumBodyParts);
   for (const auto& frame : world) {
     const std::size_t at = t.parts.size();

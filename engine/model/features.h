@@ -1,11 +1,13 @@
-// Model input features (version 2): what the key-framing network sees of a
+// Model input features (version 3): what the key-framing network sees of a
 // window, on the canonical body, whatever the take's skeleton. Torch-free,
 // so ingest, search and eval share it.
 //
 // A take is first mapped onto the canonical body (skeleton_map.h) and turned
 // into a BodyTrack: the 22 part positions per frame, rotated so that the
-// take's up axis is +Y and scaled to leg lengths (the mapped skeleton's
-// thigh -> shin -> foot -> ground). Per frame f of a window, D = 4 + 3 * 21
+// take's up axis is +Y and scaled to leg lengths (the thigh and shin bones'
+// length, times the canonical leg's 0.93 / 0.85 for the ankle). Version 3
+// (against 2): that scale, and the head along the skeleton's neck bone
+// (CanonicaliseParts). Per frame f of a window, D = 4 + 3 * 21
 // floats:
 //  [0]     pelvis height above the ground plane y = 0, leg lengths;
 //  [1, 2]  pelvis ground position (x, z) relative to the window's first
@@ -38,7 +40,7 @@
 
 namespace mocapdb {
 
-inline constexpr int kFeatureVersion = 2;
+inline constexpr int kFeatureVersion = 3;
 inline constexpr int kNumBones = kNumBodyParts - 1;  // part p > 0: parent -> p
 inline constexpr int kFeatureHeight = 0;
 inline constexpr int kFeatureGround = 1;  // 2 floats: x, z
@@ -73,12 +75,14 @@ struct WindowSpec {
 
 // Where parts sit is partly a convention of each skeleton: the pelvis joint
 // above or at the hips, the neck and the clavicles' origins anywhere along
-// their segment (measured on the same synth motion on 13 conventions: up to
-// 29 degrees between their bone directions, the limbs within 0.4). So the
-// pelvis is put at the middle of the thighs, and the neck and the clavicles
-// on the lines from spine_upper to the head and to the upper arms, at the
-// canonical rest pose's fractions, in every track and in the rest pose the
-// bone lengths come from. `parts`: one frame, in place.
+// their segment, the head joint at the skull's base or further up (measured
+// on the same synth motion on 13 conventions: up to 29 degrees between
+// their bone directions, the limbs within 0.4). So the pelvis is put at the
+// middle of the thighs, the spine and clavicles on the lines from there to
+// the shoulders and on to the upper arms, the neck on the spine's line, and
+// the head along the skeleton's own neck -> head bone, at the canonical
+// rest pose's fractions, in every track and in the rest pose the bone
+// lengths come from. `parts`: one frame, in place.
 void CanonicaliseParts(Eigen::Vector3d* parts);
 
 // The canonical rest pose (CanonicalRestPosition, metres), canonicalised

@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <array>
+#include <cstdio>
 #include <random>
 
 #include "engine/eval/metrics.h"
@@ -181,14 +183,15 @@ TEST(InterpolationTest, KeysAreHitExactlyAndDirectionsStayUnit) {
   }
 }
 
-// The same synth motion written on every convention's skeleton gives the
+// The same synth motion on every convention, mapped and prepared, gives the
 // same window rows: bone directions within a few degrees, the trajectory
 // within a few hundredths of a leg length. Measured (seed 11, 4 s walk, the
-// largest mean over frames of any convention against the default): limbs
-// 0.4 deg, spine 1.4 deg, shoulders-to-head 18.2 deg (unreal's head joint
-// sits lower on the neck), pelvis height 0.054 leg lengths (where
-// optitrack and xsens put the hip joints), ground position 0.053, heading
-// 0.009 rad. Bounds: about 2x those.
+// largest mean over frames of any convention against the default; printed
+// below): limbs 0.37 deg, spine 1.36 deg, neck and head 1.36 deg, pelvis
+// height below 0.0001 leg lengths, ground position 0.021, heading 0.009 rad.
+// Bounds: about 2x those (before feature version 3 and the synth's hip
+// placement, unreal's head was 18.2 deg off and optitrack's pelvis height
+// 0.054, with a 0.053 ground position).
 TEST(FeaturesTest, EveryConventionGivesTheSameFeatures) {
   const std::vector<std::string> conventions = {
       "bandai", "cmu",     "lafan1", "pfnn",   "mixamo",    "smpl",
@@ -205,6 +208,8 @@ TEST(FeaturesTest, EveryConventionGivesTheSameFeatures) {
   };
   const std::vector<float> base = window("default");
   const int n = static_cast<int>(base.size() / kFeatureDim);
+  double worst_limb = 0, worst_spine = 0, worst_head = 0;
+  std::array<double, kFeatureBones> worst_channel{};
   for (const std::string& c : conventions) {
     const std::vector<float> other = window(c);
     ASSERT_EQ(other.size(), base.size()) << c;
@@ -223,9 +228,9 @@ TEST(FeaturesTest, EveryConventionGivesTheSameFeatures) {
       const bool spine = part == BodyPart::kSpineLower ||
                          part == BodyPart::kSpineMid ||
                          part == BodyPart::kSpineUpper;
-      EXPECT_LT(mean_deg, head    ? 40.0
-                          : spine ? 3.0
-                                  : 1.0)
+      double& worst = head ? worst_head : spine ? worst_spine : worst_limb;
+      worst = std::max(worst, mean_deg);
+      EXPECT_LT(mean_deg, head || spine ? 3.0 : 1.0)
           << c << " " << BodyPartName(part);
     }
     for (int ch = 0; ch < kFeatureBones; ++ch) {
@@ -234,10 +239,19 @@ TEST(FeaturesTest, EveryConventionGivesTheSameFeatures) {
         mean +=
             std::abs(base[f * kFeatureDim + ch] - other[f * kFeatureDim + ch]) /
             n;
-      EXPECT_LT(mean, ch == kFeatureHeading ? 0.02 : 0.11)
+      worst_channel[ch] = std::max(worst_channel[ch], mean);
+      EXPECT_LT(mean, ch == kFeatureHeading  ? 0.02
+                      : ch == kFeatureHeight ? 0.01
+                                             : 0.05)
           << c << " trajectory channel " << ch;
     }
   }
+  std::printf(
+      "worst mean over frames: limbs %.2f deg, spine %.2f, neck/head %.2f; "
+      "height %.4f, ground %.4f %.4f, heading %.4f\n",
+      worst_limb, worst_spine, worst_head, worst_channel[kFeatureHeight],
+      worst_channel[kFeatureGround], worst_channel[kFeatureGround + 1],
+      worst_channel[kFeatureHeading]);
 }
 
 TEST(FeaturesTest, AnUnmappableSkeletonIsAClearError) {
