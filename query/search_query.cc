@@ -180,6 +180,7 @@ struct QueryEngine::Impl {
   std::vector<LengthClass> classes;  // longest first
   std::vector<int> lengths;
   std::map<std::int64_t, TakeInfo> takes;
+  std::map<std::int64_t, std::int64_t> alias_of;  // benchmark copies
   std::vector<std::string> notes;
   double open_ms = 0;
   int threads = 2;
@@ -199,8 +200,16 @@ struct QueryEngine::Impl {
     return nullptr;
   }
 
+  // The library take whose motion a take id reads (itself, or the source
+  // of a benchmark copy).
+  std::int64_t Source(std::int64_t take) const {
+    const auto it = alias_of.find(take);
+    return it == alias_of.end() ? take : it->second;
+  }
+
   Result<std::shared_ptr<const PreparedTake>> Prepared(
-      std::int64_t take) const {
+      std::int64_t copy_or_take) const {
+    const std::int64_t take = Source(copy_or_take);
     std::lock_guard<std::mutex> lock(cache_mutex);
     if (auto it = prepared.find(take); it != prepared.end()) return it->second;
     Result<Motion> m = [&] {
@@ -344,6 +353,21 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
   Result<std::vector<TakeInfo>> takes = impl->library->ListTakes();
   if (!takes.ok()) return takes.status();
   for (TakeInfo& t : *takes) impl->takes.emplace(t.id, std::move(t));
+  if (o.take_aliases != nullptr) {
+    for (const auto& [alias, source] : *o.take_aliases) {
+      const auto it = impl->takes.find(source);
+      if (it == impl->takes.end() || impl->takes.count(alias)) {
+        return InvalidArgument("take alias " + std::to_string(alias) + " -> " +
+                               std::to_string(source) +
+                               ": the source is not a take of the library, "
+                               "or the alias is");
+      }
+      TakeInfo copy = it->second;
+      copy.id = alias;
+      impl->takes.emplace(alias, std::move(copy));
+      impl->alias_of[alias] = source;
+    }
+  }
   {
     const FeatureStats stats = impl->model->normalisation();
     for (float sd : stats.std) impl->feature_weight.push_back(1.0f / (sd * sd));
@@ -747,11 +771,16 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
   const int q_frames = clip.prepared.num_frames;
   const int refine_radius_frames =
       static_cast<int>(std::lround(2.0 * model->config().window.fps));
+  const int short_clip_frames = refine_radius_frames;  // 2 s
   // A short clip is cheap to place and ambiguous (standing still looks the
   // same in every take): more candidates are placed, up to 64 for 1 s.
   const int count = std::min<int>(
       static_cast<int>(candidates->size()),
       std::max({16, 2 * rq.k, std::min(64, 16 * 120 / std::max(1, q_frames))}));
+  const double whole_cost_bound =
+      count > kWholeTakeRefineCandidates
+          ? (*candidates)[kWholeTakeRefineCandidates - 1].cost
+          : -std::numeric_limits<double>::infinity();
   for (int ci = 0; ci < count; ++ci) {
     Candidate& c = (*candidates)[ci];
     Result<std::shared_ptr<const PreparedTake>> take = Prepared(c.take);
@@ -779,23 +808,38 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
         ranges.push_back({lo, hi});
       }
     }
+    std::vector<std::vector<std::pair<int, int>>> searches = {ranges};
+    // A clip of 2 s or less has few windows to place it by, and its place
+    // in its own take can lie further off than that (bandai1, codes space:
+    // 5 of 200 cuts came back on their take, 0.2-4.4 s off): the best
+    // aligned takes are also searched whole, with seeds of their own (and
+    // those tied with the last of them: two codes of a 0.5 s window tie
+    // many takes).
+    if (q_frames <= short_clip_frames &&
+        (ci < kWholeTakeRefineCandidates || c.cost <= whole_cost_bound)) {
+      searches.push_back({{first, last}});
+    }
     const auto dist = [&](int o, int step, double bound) {
       return PoseDistance(clip.prepared, std::max(0, -o), **take,
                           std::max(0, o), n, step, feature_weight, bound);
     };
     // Coarse every 3 frames on every 4th frame, then every frame near the
-    // three best coarse offsets (on every 2nd frame): periodic motion (a
-    // walk) has near-equal minima a cycle apart.
+    // three best coarse offsets of each search (on every 2nd frame):
+    // periodic motion (a walk) has near-equal minima a cycle apart.
     const double inf = std::numeric_limits<double>::infinity();
-    std::vector<std::pair<double, int>> coarse;
-    for (const auto& [lo, hi] : ranges)
-      for (int o = lo; o <= hi; o += 3) coarse.push_back({dist(o, 4, inf), o});
-    const std::size_t seeds = std::min<std::size_t>(3, coarse.size());
-    std::partial_sort(coarse.begin(), coarse.begin() + seeds, coarse.end());
+    std::vector<int> seeds;
+    for (const auto& search_ranges : searches) {
+      std::vector<std::pair<double, int>> coarse;
+      for (const auto& [lo, hi] : search_ranges)
+        for (int o = lo; o <= hi; o += 3)
+          coarse.push_back({dist(o, 4, inf), o});
+      const std::size_t top = std::min<std::size_t>(3, coarse.size());
+      std::partial_sort(coarse.begin(), coarse.begin() + top, coarse.end());
+      for (std::size_t i = 0; i < top; ++i) seeds.push_back(coarse[i].second);
+    }
     int best = c.offset;
     double best_d = inf;
-    for (std::size_t i = 0; i < seeds; ++i) {
-      const int s = coarse[i].second;
+    for (int s : seeds) {
       for (int o = std::max(first, s - 2); o <= std::min(last, s + 2); ++o) {
         const double d = dist(o, 2, best_d);
         if (d < best_d) best_d = d, best = o;
@@ -885,7 +929,7 @@ Status QueryEngine::Impl::Export(const QueryRequest& rq,
   for (QueryHit& h : out->hits) {
     Result<Motion> mo = [&] {
       std::lock_guard<std::mutex> db(library_mutex);
-      return library->LoadMotion(h.take_id);
+      return library->LoadMotion(Source(h.take_id));
     }();
     if (!mo.ok()) return mo.status();
     Result<Motion> seg = TrimFrames(*mo, h.start_frame, h.end_frame);
@@ -893,7 +937,7 @@ Status QueryEngine::Impl::Export(const QueryRequest& rq,
     if (rq.export_canonical) {
       Result<SkeletonMapping> map = [&] {
         std::lock_guard<std::mutex> db(library_mutex);
-        return library->TakeMapping(h.take_id, *mo);
+        return library->TakeMapping(Source(h.take_id), *mo);
       }();
       if (!map.ok()) return map.status();
       seg = CanonicalMotion(*seg, *map);

@@ -23,6 +23,7 @@
 #pragma once
 
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -120,11 +121,18 @@ struct QueryEngineOptions {
   // takes, one ModelWindows per window length) instead of the library's
   // own; index files are then not written.
   const std::vector<ModelWindows>* windows_override = nullptr;
+  // Benchmarks: take ids of windows_override that stand for copies of a
+  // library take (alias -> that take): each is listed, aligned and ranked as
+  // a take of its own, and reads the library take's motion and info.
+  const std::map<std::int64_t, std::int64_t>* take_aliases = nullptr;
 };
 
 // Up to this many of a clip's windows look up neighbours (stage 3): the
 // cost of a query stays flat in the clip's length.
 constexpr int kSearchWindows = 8;
+// Refinement (stage 6) places a clip of 2 s or less over the whole of this
+// many best-aligned takes, not only near where the alignment put it.
+constexpr int kWholeTakeRefineCandidates = 8;
 
 // The library, its model and its indexes, loaded once for many queries.
 class QueryEngine {
