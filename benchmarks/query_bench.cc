@@ -9,13 +9,14 @@
 // with each stage's time; per window length, one query window's search
 // through the index against the exact search; on the real library, the cold
 // CLI (`--binary`: a fresh process per query).
-// Growth (--sizes, windows over all lengths): each length grows by the same
-// factor. Copies get noise drawn from their length's own covariance (top 64
-// directions, plus 5% of the per-dimension std in all dimensions), each
-// copy's scale drawn from 0.1-0.5; their codes re-drawn, with that
-// probability per key-frame, among the 8 codes nearest the original. Copies
-// point at their source's take and start, so the whole pipeline (voting,
-// alignment, refinement) still runs on them.
+// Growth (--sizes, windows over all lengths): perturbed copies of whole
+// takes, each a take of its own (the engine reads its source's motion), so
+// that takes keep a real library's lengths. Copies get noise drawn from
+// their length's own covariance (top 64 directions, plus 5% of the
+// per-dimension std in all dimensions), each copy's scale drawn from
+// 0.1-0.5; their codes re-drawn, with that probability per key-frame, among
+// the 8 codes nearest the original. The whole pipeline (voting, alignment,
+// refinement) runs on them.
 //
 //   build/benchmarks/query_bench [--data DIR] [--model FILE.mkf]
 //       [--sizes 1000000] [--queries N] [--binary build/mocapdb]
@@ -33,6 +34,7 @@
 #include <fstream>
 #include <map>
 #include <random>
+#include <set>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -158,8 +160,11 @@ struct Latency {
   int rank1 = 0, failed = 0;
 };
 
+// Rank 1 is right on the cut's take or on one of its copies (`aliases`,
+// copy -> source; null on the real library).
 Latency RunQueries(const QueryEngine& e, const std::vector<Cut>& cuts,
-                   Space space, int k) {
+                   Space space, int k,
+                   const std::map<std::int64_t, std::int64_t>* aliases) {
   Latency l;
   // One untimed query first: LibTorch initialises lazily.
   QueryRequest warm;
@@ -185,7 +190,14 @@ Latency RunQueries(const QueryEngine& e, const std::vector<Cut>& cuts,
     l.align.push_back(t.align_ms);
     l.refine.push_back(t.refine_ms);
     l.candidates.push_back(r->candidates);
-    if (!r->hits.empty() && r->hits[0].take_id == c.take) ++l.rank1;
+    if (!r->hits.empty()) {
+      std::int64_t top = r->hits[0].take_id;
+      if (aliases != nullptr) {
+        if (auto it = aliases->find(top); it != aliases->end())
+          top = it->second;
+      }
+      l.rank1 += top == c.take;
+    }
   }
   return l;
 }
@@ -251,21 +263,29 @@ PerWindow TimeSearch(const search::SpaceIndex& index,
   return p;
 }
 
-// Perturbed copies of one length's real windows up to `size` (see the top
-// of the file). Ids continue from first_id, so no two lengths share one.
-ModelWindows Grow(const ModelWindows& real, const std::vector<float>& codebook,
-                  std::size_t size, std::uint64_t seed, std::int64_t first_id) {
-  const int kf = real.keyframes, c = real.channels, dim = kf * c;
+// How one length's real windows vary (see the top of the file): the noise a
+// copy draws from, and the 8 codes nearest each code for re-drawing codes.
+struct LengthNoise {
+  int dim = 0, r = 0;
+  Eigen::MatrixXf directions;  // dim x r, columns scaled by sqrt(eigenvalue)
+  std::vector<float> sd;
+};
+
+LengthNoise MeasureNoise(const ModelWindows& real) {
+  LengthNoise n;
+  const int dim = real.keyframes * real.channels;
   const std::size_t n0 = real.size();
-  std::vector<float> mean(dim, 0), sd(dim, 0);
+  n.dim = dim;
+  std::vector<float> mean(dim, 0);
+  n.sd.assign(dim, 0);
   for (std::size_t i = 0; i < n0; ++i)
     for (int d = 0; d < dim; ++d) mean[d] += real.latents[i * dim + d] / n0;
   for (std::size_t i = 0; i < n0; ++i)
     for (int d = 0; d < dim; ++d) {
       const float x = real.latents[i * dim + d] - mean[d];
-      sd[d] += x * x / n0;
+      n.sd[d] += x * x / n0;
     }
-  for (float& s : sd) s = std::sqrt(s);
+  for (float& s : n.sd) s = std::sqrt(s);
   // Noise follows the real windows' own covariance (its top 64 directions):
   // new captures of similar motion vary the way real motion varies, not
   // equally in all dimensions.
@@ -277,15 +297,19 @@ ModelWindows Grow(const ModelWindows& real, const std::vector<float>& codebook,
   }
   cov = cov.selfadjointView<Eigen::Lower>();
   Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(cov);
-  const int r = std::min(64, dim);
-  Eigen::MatrixXf directions(dim, r);  // columns scaled by sqrt(eigenvalue)
-  for (int j = 0; j < r; ++j) {
+  n.r = std::min(64, dim);
+  n.directions.resize(dim, n.r);
+  for (int j = 0; j < n.r; ++j) {
     const int col = dim - 1 - j;
-    directions.col(j) = (eig.eigenvectors().col(col) *
-                         std::sqrt(std::max(0.0, eig.eigenvalues()[col])))
-                            .cast<float>();
+    n.directions.col(j) = (eig.eigenvectors().col(col) *
+                           std::sqrt(std::max(0.0, eig.eigenvalues()[col])))
+                              .cast<float>();
   }
-  // The 8 codes nearest each code, for re-drawing codes of a copy.
+  return n;
+}
+
+std::vector<std::array<std::uint16_t, 8>> NearestCodes(
+    const std::vector<float>& codebook, int c) {
   const int cb = codebook.empty() ? 0 : static_cast<int>(codebook.size() / c);
   std::vector<std::array<std::uint16_t, 8>> near(cb);
   for (int i = 0; i < cb; ++i) {
@@ -303,37 +327,87 @@ ModelWindows Grow(const ModelWindows& real, const std::vector<float>& codebook,
     for (int k = 0; k < 8; ++k)
       near[i][k] = static_cast<std::uint16_t>(d[k].second);
   }
-  ModelWindows w = real;
-  w.window_ids.reserve(size);
-  w.take_ids.reserve(size);
-  w.start_frames.reserve(size);
-  w.latents.reserve(size * dim);
-  if (!real.codes.empty()) w.codes.reserve(size * kf);
-  std::mt19937_64 rng(seed);
-  std::normal_distribution<float> g(0, 1);
+  return near;
+}
+
+// The library grown to about `size` windows by perturbed copies of whole
+// real takes (see the top of the file): each copy is a take of its own
+// (an alias id above every real take's, which the engine reads the source's
+// motion through), with all of the source's windows at every length and one
+// noise scale, so take lengths, candidate counts and alignment costs stay
+// those of a real library of that size. Window ids continue from first_id.
+struct Growth {
+  std::vector<ModelWindows> lengths;
+  std::map<std::int64_t, std::int64_t> aliases;  // copy -> source take
+};
+
+Growth GrowLibrary(const std::vector<ModelWindows>& real,
+                   const std::vector<float>& codebook, std::size_t size,
+                   std::int64_t first_id) {
+  Growth g;
+  g.lengths = real;
+  std::size_t total = 0;
+  std::int64_t next_take = 1;
+  // [length][take] -> that take's windows (indices) at that length.
+  std::vector<std::map<std::int64_t, std::vector<std::size_t>>> of_take(
+      real.size());
+  std::vector<std::int64_t> takes;
+  for (std::size_t l = 0; l < real.size(); ++l) {
+    total += real[l].size();
+    for (std::size_t i = 0; i < real[l].size(); ++i) {
+      const std::int64_t t = real[l].take_ids[i];
+      of_take[l][t].push_back(i);
+      next_take = std::max(next_take, t + 1);
+    }
+  }
+  for (const auto& [t, w] : of_take.front()) takes.push_back(t);
+  for (std::size_t l = 1; l < real.size(); ++l)
+    for (const auto& [t, w] : of_take[l]) takes.push_back(t);
+  std::sort(takes.begin(), takes.end());
+  takes.erase(std::unique(takes.begin(), takes.end()), takes.end());
+  std::vector<LengthNoise> noise;
+  for (const ModelWindows& w : real) noise.push_back(MeasureNoise(w));
+  const int channels = real.empty() ? 0 : real.front().channels;
+  const auto near = NearestCodes(codebook, channels);
+  std::mt19937_64 rng(99);
+  std::normal_distribution<float> gauss(0, 1);
   std::uniform_real_distribution<float> u(0, 1);
   std::int64_t next_id = first_id;
-  while (w.size() < size) {
-    const std::size_t src = rng() % n0;
+  while (total < size && !takes.empty()) {
+    const std::int64_t src = takes[rng() % takes.size()];
+    const std::int64_t copy = next_take++;
+    g.aliases[copy] = src;
     const float scale = 0.1f + 0.4f * u(rng);
-    w.window_ids.push_back(next_id++);
-    w.take_ids.push_back(real.take_ids[src]);
-    w.start_frames.push_back(real.start_frames[src]);
-    Eigen::VectorXf z(r);
-    for (int j = 0; j < r; ++j) z[j] = g(rng);
-    const Eigen::VectorXf noise = directions * z;
-    for (int d = 0; d < dim; ++d) {
-      w.latents.push_back(real.latents[src * dim + d] +
-                          scale * (noise[d] + 0.05f * sd[d] * g(rng)));
-    }
-    if (!real.codes.empty()) {
-      for (int k = 0; k < kf; ++k) {
-        const std::uint16_t code = real.codes[src * kf + k];
-        w.codes.push_back(u(rng) < scale ? near[code][rng() % 8] : code);
+    for (std::size_t l = 0; l < real.size(); ++l) {
+      const auto it = of_take[l].find(src);
+      if (it == of_take[l].end()) continue;
+      const ModelWindows& from = real[l];
+      ModelWindows& to = g.lengths[l];
+      const LengthNoise& n = noise[l];
+      const int kf = from.keyframes;
+      for (std::size_t i : it->second) {
+        to.window_ids.push_back(next_id++);
+        to.take_ids.push_back(copy);
+        to.start_frames.push_back(from.start_frames[i]);
+        Eigen::VectorXf z(n.r);
+        for (int j = 0; j < n.r; ++j) z[j] = gauss(rng);
+        const Eigen::VectorXf v = n.directions * z;
+        for (int d = 0; d < n.dim; ++d) {
+          to.latents.push_back(from.latents[i * n.dim + d] +
+                               scale * (v[d] + 0.05f * n.sd[d] * gauss(rng)));
+        }
+        if (!from.codes.empty()) {
+          for (int k = 0; k < kf; ++k) {
+            const std::uint16_t code = from.codes[i * kf + k];
+            to.codes.push_back(
+                u(rng) < scale && !near.empty() ? near[code][rng() % 8] : code);
+          }
+        }
+        ++total;
       }
     }
   }
-  return w;
+  return g;
 }
 
 // p50 of the total per (clip seconds, space, k), for the summary.
@@ -341,13 +415,16 @@ using P50Key = std::tuple<double, Space, int>;
 
 // One library size: open the engine (over `windows` when given), time the
 // per-window searches and the whole pipeline; appends to md.
-bool MeasureSize(const std::string& db, const std::vector<ModelWindows>* grown,
+bool MeasureSize(const std::string& db, const Growth* grown,
                  const std::map<double, std::vector<Cut>>& cuts,
                  const std::map<int, std::vector<float>>& qwin,
                  const std::string& title, std::ostringstream& md,
                  std::map<P50Key, double>* p50) {
   QueryEngineOptions eo;
-  eo.windows_override = grown;
+  if (grown != nullptr) {
+    eo.windows_override = &grown->lengths;
+    eo.take_aliases = &grown->aliases;
+  }
   const auto t0 = Clock::now();
   auto engine = QueryEngine::Open(db, eo);
   if (!engine.ok()) {
@@ -411,7 +488,8 @@ bool MeasureSize(const std::string& db, const std::vector<ModelWindows>* grown,
   }
   md << "\nWhole queries (clip cuts from random takes at random places, "
         "mapped and prepared per query as a clip file would be): total "
-        "p50 / p95, then each stage's p50; rank 1 = the cut's own take.\n\n"
+        "p50 / p95, then each stage's p50; rank 1 = the cut's own take (or a "
+        "copy of it).\n\n"
      << "| clip | space | k | total | encode | search | vote | align | "
         "refine | candidates | rank 1 = source |\n"
      << "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
@@ -419,7 +497,8 @@ bool MeasureSize(const std::string& db, const std::vector<ModelWindows>* grown,
     if (cs.empty()) continue;
     for (Space space : {Space::kCodes, Space::kLatent}) {
       for (int k : kKs) {
-        const Latency l = RunQueries(e, cs, space, k);
+        const Latency l =
+            RunQueries(e, cs, space, k, grown ? &grown->aliases : nullptr);
         std::snprintf(line, sizeof line,
                       "| %.3g s | %s | %d | %s | %s | %s | %s | %s | %s | %.0f "
                       "| %d/%zu |\n",
@@ -559,23 +638,23 @@ int main(int argc, char** argv) {
   }
 
   std::size_t real_total = 0;
-  for (const ModelWindows& w : real) real_total += w.size();
+  std::set<std::int64_t> real_take_ids;
+  for (const ModelWindows& w : real) {
+    real_total += w.size();
+    real_take_ids.insert(w.take_ids.begin(), w.take_ids.end());
+  }
+  const std::size_t real_takes = real_take_ids.size();
   std::int64_t next_id = 1;
   for (const ModelWindows& w : real)
     for (std::int64_t id : w.window_ids) next_id = std::max(next_id, id + 1);
   for (std::size_t size : a.sizes) {
     const auto tg = Clock::now();
-    std::vector<ModelWindows> grown;
-    std::int64_t first_id = next_id;
-    for (const ModelWindows& w : real) {
-      const std::size_t n = std::max(w.size(), size * w.size() / real_total);
-      grown.push_back(Grow(w, codebook, n, 99 + w.frames, first_id));
-      first_id += static_cast<std::int64_t>(n);
-    }
-    char title[160];
+    const Growth grown = GrowLibrary(real, codebook, size, next_id);
+    char title[200];
     std::snprintf(title, sizeof title,
-                  "Synthetic growth (perturbed copies, grown in %.1f s)",
-                  Since(tg));
+                  "Synthetic growth (perturbed copies of whole takes, %zu "
+                  "takes, grown in %.1f s)",
+                  grown.aliases.size() + real_takes, Since(tg));
     std::map<P50Key, double> p50;
     if (!MeasureSize(*db, &grown, cuts, qwin, title, md, &p50)) return 1;
     p50_big = p50;
@@ -610,17 +689,12 @@ int main(int argc, char** argv) {
     }
     md << "\n"
        << met << " of " << rows << " rows meet their target.\n\n"
-       << "What the grown figures leave out: every copy points at one of the "
-          "real library's takes (at its source's start), as the engine "
-          "needs takes it knows. So each real take's window sequence holds "
-          "its copies too, about size / real windows times as long as a "
-          "real take's: votes gather on fewer candidate takes (the "
-          "candidates column) and alignment runs over those long sequences "
-          "(the align column: most of the 8 and 10 s latent time). The "
-          "search column is the trustworthy part; a real library of this "
-          "size would have tens of thousands of takes, more candidates, "
-          "shorter sequences, and refinement reading takes the engine's "
-          "prepared-take cache (1024 takes) does not hold.\n\n";
+       << "What the grown figures leave out: each copy is a take of its own "
+          "but reads its source's stored motion, so refinement's cache of "
+          "prepared takes (1024) holds the sources of many candidates at "
+          "once; a real library of this size would read more takes from "
+          "SQLite. Rank 1 counts a hit on the cut's take or on any of its "
+          "copies.\n\n";
   }
   md << "Peak RSS of the benchmark process: " << static_cast<int>(PeakRssMb())
      << " MB. 1-minute load average at the end: " << LoadAverage()
