@@ -186,10 +186,10 @@ int main(int argc, char** argv) {
   md += buf;
   if (!model.empty()) {
     md += "Model: `" + model +
-          "`, the README's default (`mocapdb train --data "
-          "../shared/data/bandai1/data --out bandai-vq.mkf --max-minutes "
-          "14`: transformer-VQ, learned spacing, 4 s windows at 30 fps, 16 "
-          "key-frames), encoding every take at the given stride.\n\n";
+          "` (models/default.mkf is the shipped model, made by "
+          "scripts/train-default-model.sh: transformer-VQ, learned "
+          "spacing, windows of 0.5 to 4 s at 30 fps), encoding every take "
+          "at every window length that fits it, at the given stride.\n\n";
   }
   md += "## Per-file phases, one thread (the pipeline's parts)\n\n";
   md += "| phase | seconds | frames/s | share |\n|---|---|---|---|\n";
