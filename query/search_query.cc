@@ -102,6 +102,13 @@ struct Candidate {
 // trajectory relative to each side's first frame (as ExtractWindow gives
 // it, without materialising the take's window). Infinity as soon as the
 // mean must exceed `bound`.
+// The trajectory's 1/std^2 weights are tiny (over a library its channels
+// spread over metres and turns), so a clip's path counted for little
+// against its pose. Measured on bandai2's held-out takes, the middle 2 s as
+// queries ranked by this distance: P@10 0.740 at 1x, 0.746 at 3x, 0.752 at
+// 10x, 0.751 at 30x.
+constexpr double kRefineTrajectoryWeight = 10;
+
 double PoseDistance(const PreparedTake& clip, int clip_start,
                     const PreparedTake& take, int take_start, int n, int step,
                     const std::vector<float>& weight, double bound) {
@@ -129,8 +136,10 @@ double PoseDistance(const PreparedTake& clip, int clip_start,
     const double dz = (sa * ax + ca * az) - (sb * bx + cb * bz);
     const double dt = (clip.heading[clip_start + i] - ha) -
                       (take.heading[take_start + i] - hb);
-    sum += row + weight[kFeatureHeight] * dh * dh + weight[g] * dx * dx +
-           weight[g + 1] * dz * dz + weight[kFeatureHeading] * dt * dt;
+    sum +=
+        row + kRefineTrajectoryWeight *
+                  (weight[kFeatureHeight] * dh * dh + weight[g] * dx * dx +
+                   weight[g + 1] * dz * dz + weight[kFeatureHeading] * dt * dt);
     if (sum > limit) return std::numeric_limits<double>::infinity();
   }
   return sum / (static_cast<double>(frames) * kFeatureDim);
@@ -771,7 +780,8 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
   const int q_frames = clip.prepared.num_frames;
   const int refine_radius_frames =
       static_cast<int>(std::lround(2.0 * model->config().window.fps));
-  const int short_clip_frames = refine_radius_frames;  // 2 s
+  const int short_clip_frames = refine_radius_frames;       // 2 s
+  const int whole_take_frames = 30 * refine_radius_frames;  // 1 minute
   // A short clip is cheap to place and ambiguous (standing still looks the
   // same in every take): more candidates are placed, up to 64 for 1 s.
   const int count = std::min<int>(
@@ -811,12 +821,13 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
     std::vector<std::vector<std::pair<int, int>>> searches = {ranges};
     // A clip of 2 s or less has few windows to place it by, and its place
     // in its own take can lie further off than that (bandai1, codes space:
-    // 5 of 200 cuts came back on their take, 0.2-4.4 s off): the best
-    // aligned takes are also searched whole, with seeds of their own (and
-    // those tied with the last of them: two codes of a 0.5 s window tie
-    // many takes).
+    // 5 of 200 cuts came back on their take, 0.2-4.4 s off): it is also
+    // placed over the whole take, with seeds of its own, in the best
+    // aligned takes (and those tied with the last of them: two codes of a
+    // 0.5 s window tie many takes) and in every take of at most a minute.
     if (q_frames <= short_clip_frames &&
-        (ci < kWholeTakeRefineCandidates || c.cost <= whole_cost_bound)) {
+        (ci < kWholeTakeRefineCandidates || c.cost <= whole_cost_bound ||
+         take_frames <= whole_take_frames)) {
       searches.push_back({{first, last}});
     }
     const auto dist = [&](int o, int step, double bound) {
@@ -852,14 +863,26 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
   }
   // A place where the clip is the take's own motion (a cut of it, or a
   // copy) ranks first, nearest first; everything else by its alignment.
+  // A clip of one or two windows is ranked by its placed distance, not by
+  // the alignment of so few windows (which only chose the candidates):
+  // bandai2's held-out takes by their middle 2 s, P@1 0.933 -> 0.967,
+  // P@10 0.711 -> 0.752 (latent).
+  const bool by_motion =
+      static_cast<int>(w.starts.size()) <= kRankByPlacementWindows;
   std::stable_sort(candidates->begin(), candidates->end(),
-                   [](const Candidate& a, const Candidate& b) {
+                   [by_motion](const Candidate& a, const Candidate& b) {
                      const bool da = a.motion_distance >= 0 &&
                                      a.motion_distance < kDuplicateDistance;
                      const bool db = b.motion_distance >= 0 &&
                                      b.motion_distance < kDuplicateDistance;
                      if (da != db) return da;
                      if (da) return a.motion_distance < b.motion_distance;
+                     if (by_motion) {
+                       const bool ra = a.motion_distance >= 0;
+                       const bool rb = b.motion_distance >= 0;
+                       if (ra != rb) return ra;
+                       if (ra) return a.motion_distance < b.motion_distance;
+                     }
                      // The alignment's order; its ties (clips of few
                      // windows in the codes space) by the refined distance.
                      if (a.cost != b.cost) return a.cost < b.cost;

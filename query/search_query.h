@@ -131,8 +131,12 @@ struct QueryEngineOptions {
 // cost of a query stays flat in the clip's length.
 constexpr int kSearchWindows = 8;
 // Refinement (stage 6) places a clip of 2 s or less over the whole of this
-// many best-aligned takes, not only near where the alignment put it.
+// many best-aligned takes (and of every take up to a minute long), not only
+// near where the alignment put it.
 constexpr int kWholeTakeRefineCandidates = 8;
+// A clip read as at most this many windows is ranked by its refined
+// (placed) distance rather than by its alignment.
+constexpr int kRankByPlacementWindows = 2;
 
 // The library, its model and its indexes, loaded once for many queries.
 class QueryEngine {
