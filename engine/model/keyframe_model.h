@@ -3,7 +3,7 @@
 // stays behind the pimpl; exceptions from it are caught and returned as
 // Status.
 //
-// A model reads canonical-body features (features.h, version 2), so it
+// A model reads canonical-body features (features.h, kFeatureVersion), so it
 // serves any skeleton that maps onto the canonical body, and windows of any
 // length from config().window.min_frames() to frames(): a window of n frames
 // is encoded from its n real frames into KeyframesFor(n) key-frames.

@@ -99,10 +99,10 @@ class BandaiLibrary : public ::testing::Environment {
 
 const auto* const kEnv = ::testing::AddGlobalTestEnvironment(new BandaiLibrary);
 
-// Floors, set from measurements with the shipped model (OpenBLAS kernels
-// Haswell, Sandybridge, Prescott, and the machine's own): cuts at rank 1
-// measure 97.0-100% in every test below (the lowest: codes, turned and
-// moved); the floor sits below the worst.
+// Floors, set from measurements with the shipped model (feature version 3;
+// OpenBLAS kernels Haswell, Sandybridge, Prescott, and the machine's own,
+// the same under all four): cuts at rank 1 measure 99.5-100% in every test
+// below (97.0% with the version 2 model); the floor sits below the worst.
 constexpr double kCutFloor = 0.93;
 constexpr int kWalkFloor = 4;
 
@@ -373,7 +373,7 @@ std::string Content(const TakeInfo& t) {
 
 // Floors: chance (a random other take shares the content label) is 0.093 on
 // bandai1 (171 queries, short takes included). The shipped model measures
-// P@1 0.708-0.719, P@5 0.671-0.680, P@10 0.570-0.604, mAP@10 0.496-0.532
+// P@1 0.702-0.708, P@5 0.667-0.688, P@10 0.567-0.610, mAP@10 0.489-0.534
 // (refined, both spaces, the same under four OpenBLAS kernels); the floors
 // sit 0.1-0.2 below. Unrefined is held to 3x chance at rank 1.
 TEST(SearchQuery, LabelRetrievalLeaveOneTakeOut) {
