@@ -546,11 +546,17 @@ int RunModels(int argc, char** argv) {
     }
     if (vm.count("activate") && activate == 0) activate = *id;
   } else if (add_shipped) {
-    Result<std::int64_t> id = RegisterDefaultModel(lib.get());
+    bool existed = false;
+    Result<std::int64_t> id = RegisterDefaultModel(lib.get(), &existed);
     if (!id.ok()) return Fail("models", id.status());
     if (!a.json) {
-      std::printf("registered the shipped model as model %lld '%s'\n",
-                  static_cast<long long>(*id), kDefaultModelName);
+      if (existed) {
+        std::printf("the shipped model is already model %lld\n",
+                    static_cast<long long>(*id));
+      } else {
+        std::printf("registered the shipped model as model %lld '%s'\n",
+                    static_cast<long long>(*id), kDefaultModelName);
+      }
     }
     if (vm.count("activate") && activate == 0) activate = *id;
   } else if (vm.count("activate") && activate == 0) {

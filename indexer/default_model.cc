@@ -34,7 +34,8 @@ std::string_view DefaultModelBytes() {
 
 std::string_view DefaultModelSha256() { return MOCAPDB_DEFAULT_MODEL_SHA256; }
 
-Result<std::int64_t> RegisterDefaultModel(Library* library) {
+Result<std::int64_t> RegisterDefaultModel(Library* library, bool* existed) {
+  if (existed != nullptr) *existed = false;
   const std::string_view bytes = DefaultModelBytes();
   if (bytes.empty()) {
     return NotFound(
@@ -44,6 +45,19 @@ Result<std::int64_t> RegisterDefaultModel(Library* library) {
   Result<std::unique_ptr<KeyframeModel>> model =
       KeyframeModel::FromBytes(bytes, "the shipped default model");
   if (!model.ok()) return model.status();
+  // What RegisterModel would store, to find an earlier copy of it.
+  const std::string stored = (*model)->ToBytes();
+  Result<std::vector<ModelRecord>> models = library->ListModels();
+  if (!models.ok()) return models.status();
+  for (const ModelRecord& r : *models) {
+    if (r.bytes != static_cast<std::int64_t>(stored.size())) continue;
+    Result<std::string> b = library->ModelBytes(r.id);
+    if (!b.ok()) return b.status();
+    if (*b == stored) {
+      if (existed != nullptr) *existed = true;
+      return r.id;
+    }
+  }
   return RegisterModel(library, **model, kDefaultModelName);
 }
 

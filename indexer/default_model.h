@@ -23,8 +23,10 @@ inline constexpr const char* kDefaultModelName = "default (shipped)";
 
 // Registers the shipped model in the library (not made active) and returns
 // its id: how a library whose models an upgrade refuses gets going again.
-// An error when the build ships no model.
-Result<std::int64_t> RegisterDefaultModel(Library* library);
+// A library that holds it already (the same bytes) keeps that one: its id
+// is returned and *existed set. An error when the build ships no model.
+Result<std::int64_t> RegisterDefaultModel(Library* library,
+                                          bool* existed = nullptr);
 
 // A library with no model at all gets the shipped one, registered and made
 // active; returns its id (and says so in *note). A library that has a

@@ -297,6 +297,12 @@ TEST(TrainFromLibrary, RegistersAndActivatesTheModel) {
   EXPECT_NE(shipped.output.find("registered the shipped model as model 2"),
             std::string::npos)
       << shipped.output;
+  // Again: the copy it holds is kept, not registered twice.
+  auto again = RunBinary({"models", "--db", db, "--add-shipped"});
+  ASSERT_EQ(again.exit_code, 0) << again.output;
+  EXPECT_NE(again.output.find("the shipped model is already model 2"),
+            std::string::npos)
+      << again.output;
   models = LibraryAt(db, LibraryMode::kReadOnly)->ListModels();
   ASSERT_EQ(models->size(), 2u);
   EXPECT_FALSE(models->at(0).active);
