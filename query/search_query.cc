@@ -96,19 +96,19 @@ struct Candidate {
   int begin = 0, end = 0;  // the hit, model frames
 };
 
-// Mean squared weighted difference of window rows between the clip's
-// frames [clip_start, clip_start + n) and the take's [take_start, ...), on
-// every `step`-th frame: height and bone directions as they are, the
-// trajectory relative to each side's first frame (as ExtractWindow gives
-// it, without materialising the take's window). Infinity as soon as the
-// mean must exceed `bound`.
 // The trajectory's 1/std^2 weights are tiny (over a library its channels
 // spread over metres and turns), so a clip's path counted for little
 // against its pose. Measured on bandai2's held-out takes, the middle 2 s as
-// queries ranked by this distance: P@10 0.740 at 1x, 0.746 at 3x, 0.752 at
+// queries ranked by PoseDistance: P@10 0.740 at 1x, 0.746 at 3x, 0.752 at
 // 10x, 0.751 at 30x.
 constexpr double kRefineTrajectoryWeight = 10;
 
+// Mean squared weighted difference of window rows between the clip's
+// frames [clip_start, clip_start + n) and the take's [take_start, ...), on
+// every `step`-th frame: height and bone directions as they are, the
+// trajectory (weighted kRefineTrajectoryWeight times more) relative to each
+// side's first frame (as ExtractWindow gives it, without materialising the
+// take's window). Infinity as soon as the mean must exceed `bound`.
 double PoseDistance(const PreparedTake& clip, int clip_start,
                     const PreparedTake& take, int take_start, int n, int step,
                     const std::vector<float>& weight, double bound) {
@@ -787,10 +787,12 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
   const int count = std::min<int>(
       static_cast<int>(candidates->size()),
       std::max({16, 2 * rq.k, std::min(64, 16 * 120 / std::max(1, q_frames))}));
+  // Candidates are in alignment order: the best kWholeTakeRefineCandidates
+  // and those tied with the last of them cost at most this.
   const double whole_cost_bound =
       count > kWholeTakeRefineCandidates
           ? (*candidates)[kWholeTakeRefineCandidates - 1].cost
-          : -std::numeric_limits<double>::infinity();
+          : std::numeric_limits<double>::infinity();
   for (int ci = 0; ci < count; ++ci) {
     Candidate& c = (*candidates)[ci];
     Result<std::shared_ptr<const PreparedTake>> take = Prepared(c.take);
@@ -826,8 +828,7 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
     // aligned takes (and those tied with the last of them: two codes of a
     // 0.5 s window tie many takes) and in every take of at most a minute.
     if (q_frames <= short_clip_frames &&
-        (ci < kWholeTakeRefineCandidates || c.cost <= whole_cost_bound ||
-         take_frames <= whole_take_frames)) {
+        (c.cost <= whole_cost_bound || take_frames <= whole_take_frames)) {
       searches.push_back({{first, last}});
     }
     const auto dist = [&](int o, int step, double bound) {

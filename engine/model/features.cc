@@ -133,7 +133,7 @@ void CanonicaliseParts(Eigen::Vector3d* p) {
       shoulders + clavicle * (at(BodyPart::kUpperArmR) - shoulders);
   // The neck continues the spine; the head lies along the skeleton's own
   // neck -> head bone. Where the head joint sits relative to the shoulders
-  // is a convention (UE's is 3 cm behind them, 20 degrees off the default's)
+  // is a convention (UE's is 3 cm behind them, 18 degrees off the default's)
   // but that bone's direction is the head's pitch in every convention.
   const double reach = (raw_head - shoulders).norm();
   Eigen::Vector3d up = shoulders - hips;
