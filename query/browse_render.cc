@@ -57,8 +57,19 @@ struct Camera {
   int centre = 0;    // figures are centred on this joint (the hips)
 };
 
+// The points the stick figures draw (bone ends): a marker root such as
+// Bandai's joint_Root stays at the world origin while the body walks away,
+// and counting it made the figures a fifth of their size.
+std::vector<char> DrawnPoints(const std::vector<StickBone>& bones,
+                              int points_per_frame) {
+  std::vector<char> drawn(points_per_frame, 0);
+  for (const StickBone& b : bones) drawn[b.from] = drawn[b.to] = 1;
+  return drawn;
+}
+
 Camera ChooseCamera(const TakeSummary& s, const GlobalPositions& keys,
-                    const GlobalPositions& truth) {
+                    const GlobalPositions& truth,
+                    const std::vector<char>& drawn) {
   Camera c;
   c.up = s.up.normalized();
   c.centre = std::max(FindReferenceJoint(s.truth.skeleton), 0);
@@ -77,6 +88,7 @@ Camera ChooseCamera(const TakeSummary& s, const GlobalPositions& keys,
   Eigen::Matrix2d cov = Eigen::Matrix2d::Identity() * 1e-9;
   for (int f = 0; f < keys.num_frames; ++f) {
     for (int j = 0; j < np; ++j) {
+      if (!drawn[j]) continue;
       const Eigen::Vector2d h = offset(f, j) - mean[j];
       cov += h * h.transpose();
     }
@@ -85,9 +97,11 @@ Camera ChooseCamera(const TakeSummary& s, const GlobalPositions& keys,
   const Eigen::Vector2d v = eig.eigenvectors().col(1);  // largest
   c.right = (v.x() * e1 + v.y() * e2).normalized();
   c.floor = std::numeric_limits<double>::max();
-  for (const Eigen::Vector3d& p : truth.xyz)
-    c.floor = std::min(c.floor, p.dot(c.up));
-  if (truth.xyz.empty()) c.floor = 0;
+  for (int f = 0; f < truth.num_frames; ++f)
+    for (int j = 0; j < truth.points_per_frame; ++j)
+      if (j < static_cast<int>(drawn.size()) && drawn[j])
+        c.floor = std::min(c.floor, truth.at(f, j).dot(c.up));
+  if (c.floor == std::numeric_limits<double>::max()) c.floor = 0;
   return c;
 }
 
@@ -123,9 +137,10 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
           : SampleFrameIndices(total, kContactSheetMaxPoses);
   const GlobalPositions keys = ComputeGlobalPositions(s.key_poses, true);
   const GlobalPositions truth = ComputeGlobalPositions(s.truth, true);
-  const Camera cam = ChooseCamera(s, keys, truth);
   const std::vector<Side> sides = JointSides(s.truth.skeleton);
   const std::vector<Bone> bones = StickBones(s.truth.skeleton, sides);
+  const std::vector<char> drawn = DrawnPoints(bones, keys.points_per_frame);
+  const Camera cam = ChooseCamera(s, keys, truth, drawn);
 
   // One scale for every cell: the widest reach about the root and the
   // highest point above the floor over the shown poses.
@@ -133,6 +148,7 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
   for (int i : shown) {
     const double rx = keys.at(i, cam.centre).dot(cam.right);
     for (int j = 0; j < keys.points_per_frame; ++j) {
+      if (!drawn[j]) continue;
       reach = std::max(reach, std::abs(keys.at(i, j).dot(cam.right) - rx));
       height = std::max(height, keys.at(i, j).dot(cam.up) - cam.floor);
     }

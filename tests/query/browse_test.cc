@@ -44,8 +44,8 @@ double MaxPositionError(const Motion& a, const Motion& b) {
 // take key-frame, the take's ends are key-frames, each key pose is the
 // take's own pose at its frame, and the reconstruction keyed at those frames
 // stays close to the take.
-void CheckGroundTruthAssembly(const Result<Motion>& m,
-                              const std::string& name) {
+void CheckGroundTruthAssembly(const Result<Motion>& m, const std::string& name,
+                              TakeSummary* out = nullptr) {
   ASSERT_TRUE(m.ok()) << m.status().message();
   ASSERT_DOUBLE_EQ(m->fps, 30);
   const int t = 120, kf = 16;
@@ -110,6 +110,7 @@ void CheckGroundTruthAssembly(const Result<Motion>& m,
   std::printf("%s: %zu key-frames, %.2f per s, MPJPE %.3f\n",
               s.take.name.c_str(), s.keyframes.size(), s.keyframes_per_s,
               s.mpjpe);
+  if (out != nullptr) *out = std::move(s);
 }
 
 TEST(BrowseAssembly, KeyPosesAreTheTakesOwn) {
@@ -298,6 +299,35 @@ TEST_F(Browse, ContactSheetHasTheExpectedSizeAndContent) {
   EXPECT_GT(ink.blue, 2000);
   EXPECT_GT(ink.orange, 2000);
   EXPECT_GT(ink.green, 300);
+}
+
+// Bandai's floor marker root stays at the origin while the body walks 8 m:
+// the figures are drawn at the body's size, seen from the side. Measured on
+// dataset-1_walk_normal_001's true poses (the speed plot included): 26,750
+// blue and 19,637 orange pixels; 13,271 and 13,162 when the marker root
+// counted in the figures' scale and the camera's axis (figures a fifth of
+// the size, seen from the front). No model is involved: cairo's drawing of
+// the same lines.
+TEST(BrowseAssembly, ContactSheetOfABandaiWalkDrawsBodySizedFigures) {
+  for (const std::string& f : ::mocapdb::testing::BandaiFiles()) {
+    if (f.find("walk_normal_001") == std::string::npos) continue;
+    TakeSummary s;
+    CheckGroundTruthAssembly(ReadBvhFile(f), "walk", &s);
+    ASSERT_FALSE(s.keyframes.empty());
+    const std::string path =
+        FreshDir("browse_bandai_sheet_" + std::to_string(getpid())) +
+        "/sheet.png";
+    ASSERT_TRUE(WriteContactSheet(s, path).ok());
+    int w = 0, h = 0;
+    const Ink ink = MeasurePng(path, &w, &h);
+    std::printf("bandai walk sheet: %d blue, %d orange pixels\n", ink.blue,
+                ink.orange);
+    EXPECT_GT(ink.blue, 20000);
+    EXPECT_GT(ink.orange, 16500);
+    std::filesystem::remove_all(std::filesystem::path(path).parent_path());
+    return;
+  }
+  FAIL() << "no bandai1 walk_normal_001 take";
 }
 
 TEST_F(Browse, HtmlPageIsSelfContained) {
