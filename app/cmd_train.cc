@@ -16,7 +16,7 @@ namespace mocapdb::cli {
 int RunTrain(int argc, char** argv) {
   TrainOptions opt;
   ModelConfig& c = opt.config;
-  std::string variant = "vq", spacing = "learned";
+  std::string variant = "vq", spacing = "learned", trajectory = "absolute";
   bool quiet = false, json = false, activate = false;
   std::string db, name, skeleton_map;
   po::options_description visible(
@@ -47,6 +47,9 @@ int RunTrain(int argc, char** argv) {
       "vq | ae | cnn-vq")(
       "spacing", po::value<std::string>(&spacing)->default_value("learned"),
       "learned | uniform key-frame spacing")(
+      "trajectory",
+      po::value<std::string>(&trajectory)->default_value("absolute"),
+      "absolute (key poses carry positions) | relative (steps)")(
       "window", po::value<double>(&c.window.window_s)->default_value(4),
       "window seconds")(
       "kfps", po::value<double>(&c.window.keyframes_per_s)->default_value(4),
@@ -90,11 +93,17 @@ int RunTrain(int argc, char** argv) {
   }
   Result<EncoderVariant> v = ParseVariant(variant);
   Result<Spacing> s = ParseSpacing(spacing);
-  if (!v.ok() || !s.ok()) {
+  Result<Trajectory> t = ParseTrajectory(trajectory);
+  if (!v.ok() || !s.ok() || !t.ok()) {
     std::fprintf(stderr, "mocapdb train: %s\n",
-                 (!v.ok() ? v.status() : s.status()).message().c_str());
+                 (!v.ok()   ? v.status()
+                  : !s.ok() ? s.status()
+                            : t.status())
+                     .message()
+                     .c_str());
     return kExitUsage;
   }
+  c.trajectory = *t;
   c.variant = *v;
   c.spacing = *s;
   if (!db.empty() && !opt.data_paths.empty()) {

@@ -767,7 +767,7 @@ Result<std::unique_ptr<KeyframeModel>> KeyframeModel::FromBytes(
         "it was trained on, not the canonical body this mocapdb uses; train "
         "a new model (mocapdb train) or use the shipped default model");
   }
-  if (version != kModelFormatVersion) {
+  if (version != kModelFormatVersion && version != 2) {
     return corrupt("format version " + std::to_string(version) +
                    "; this mocapdb reads version " +
                    std::to_string(kModelFormatVersion));
@@ -786,6 +786,7 @@ Result<std::unique_ptr<KeyframeModel>> KeyframeModel::FromBytes(
     Result<ModelConfig> c = ConfigFromJson(header.at("config").dump());
     if (!c.ok()) return corrupt(c.status().message());
     config = *c;
+    if (version == 2) config.trajectory = Trajectory::kAbsolute;
     const int features = header.at("feature_version").get<int>();
     const int body = header.at("canonical_body_version").get<int>();
     if (features != kFeatureVersion || body != kCanonicalBodyVersion) {

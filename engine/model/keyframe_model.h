@@ -26,9 +26,10 @@ namespace mocapdb {
 // training stats), tensor count (uint32), per tensor: name length (uint16),
 // name, rank (uint8), dims (int64 each), float32 data; then an XXH64
 // checksum (uint64) of everything before it. Little-endian. Version 1 models
-// read one skeleton's joint rotations and are refused with a message.
+// read one skeleton's joint rotations and are refused with a message;
+// version 2 (no "trajectory" in the config) is read as absolute paths.
 constexpr char kModelMagic[8] = {'M', 'O', 'C', 'A', 'P', 'D', 'B', 'M'};
-constexpr std::uint32_t kModelFormatVersion = 2;
+constexpr std::uint32_t kModelFormatVersion = 3;
 
 // A window to feed the model: `frames` rows of kFeatureDim raw features
 // (not owned).

@@ -18,6 +18,9 @@ std::string VariantName(EncoderVariant v) {
 std::string SpacingName(Spacing s) {
   return s == Spacing::kLearned ? "learned" : "uniform";
 }
+std::string TrajectoryName(Trajectory t) {
+  return t == Trajectory::kRelative ? "relative" : "absolute";
+}
 Result<EncoderVariant> ParseVariant(const std::string& name) {
   if (name == "vq") return EncoderVariant::kTransformerVq;
   if (name == "ae") return EncoderVariant::kTransformerAe;
@@ -30,6 +33,12 @@ Result<Spacing> ParseSpacing(const std::string& name) {
   if (name == "uniform") return Spacing::kUniform;
   return InvalidArgument("unknown spacing '" + name +
                          "' (expected learned or uniform)");
+}
+Result<Trajectory> ParseTrajectory(const std::string& name) {
+  if (name == "relative") return Trajectory::kRelative;
+  if (name == "absolute") return Trajectory::kAbsolute;
+  return InvalidArgument("unknown trajectory '" + name +
+                         "' (expected relative or absolute)");
 }
 
 Status ValidateConfig(const ModelConfig& c) {
@@ -84,6 +93,7 @@ std::string ConfigToJson(const ModelConfig& c) {
   nlohmann::json j = {
       {"variant", VariantName(c.variant)},
       {"spacing", SpacingName(c.spacing)},
+      {"trajectory", TrajectoryName(c.trajectory)},
       {"fps", c.window.fps},
       {"window_s", c.window.window_s},
       {"keyframes_per_s", c.window.keyframes_per_s},
@@ -129,6 +139,11 @@ Result<ModelConfig> ConfigFromJson(const std::string& text) {
     Result<Spacing> s = ParseSpacing(j.at("spacing").get<std::string>());
     if (!s.ok()) return s.status();
     c.spacing = *s;
+    // Absent in format 2 files, which all decode absolute paths.
+    Result<Trajectory> t =
+        ParseTrajectory(j.value("trajectory", std::string("absolute")));
+    if (!t.ok()) return t.status();
+    c.trajectory = *t;
     c.window.fps = j.at("fps").get<double>();
     c.window.window_s = j.at("window_s").get<double>();
     c.window.keyframes_per_s = j.at("keyframes_per_s").get<double>();

@@ -11,10 +11,19 @@ namespace mocapdb {
 
 enum class EncoderVariant { kTransformerVq, kTransformerAe, kCnnVq };
 enum class Spacing { kLearned, kUniform };
+// How decoded key poses carry the pelvis path. kAbsolute: each key pose holds
+// its ground position and heading relative to the window's first frame, as
+// the features do. kRelative: each holds its step from the previous key pose
+// (ground offset in that pose's heading frame, heading change), summed over
+// the key-frames; a code then names a step, wherever in the window it falls.
+enum class Trajectory { kAbsolute, kRelative };
 
 struct ModelConfig {
   EncoderVariant variant = EncoderVariant::kTransformerVq;
   Spacing spacing = Spacing::kLearned;
+  // Absolute by default: relative measured no better (bandai2, 6 epochs:
+  // world MPJPE 11.35 against 10.95 cm). Format 2 files are all absolute.
+  Trajectory trajectory = Trajectory::kAbsolute;
   WindowSpec window;    // fps, window seconds, kf/s
   int channels = 32;    // C: embedding, query tokens, latents, codes
   int cross_heads = 1;  // cross-attention: 1 layer
@@ -62,6 +71,8 @@ struct ModelConfig {
 
 std::string VariantName(EncoderVariant v);  // "vq", "ae", "cnn-vq"
 std::string SpacingName(Spacing s);         // "learned", "uniform"
+std::string TrajectoryName(Trajectory t);   // "absolute", "relative"
+Result<Trajectory> ParseTrajectory(const std::string& name);
 Result<EncoderVariant> ParseVariant(const std::string& name);
 Result<Spacing> ParseSpacing(const std::string& name);
 

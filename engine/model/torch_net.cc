@@ -269,7 +269,33 @@ std::pair<torch::Tensor, torch::Tensor> KeyframeNetImpl::Decode(
   const torch::Tensor h = torch::relu(dec1(z.transpose(1, 2) * m)) * m;
   const torch::Tensor y = dec2(h).transpose(1, 2);
   const int64_t k = z.size(1);
-  return {y.narrow(2, 0, dim), y.select(2, dim).narrow(1, 0, k - 1)};
+  torch::Tensor poses = y.narrow(2, 0, dim);
+  if (config.trajectory == Trajectory::kRelative) poses = ComposePath(poses);
+  return {poses, y.select(2, dim).narrow(1, 0, k - 1)};
+}
+
+torch::Tensor KeyframeNetImpl::ComposePath(const torch::Tensor& steps) {
+  const int64_t k = steps.size(1);
+  const torch::Tensor path_std = std.narrow(0, kFeatureGround, 3);
+  const torch::Tensor path_mean = mean.narrow(0, kFeatureGround, 3);
+  // The first key pose sits at the window's first frame: origin, heading 0.
+  const torch::Tensor after_first =
+      (torch::arange(k) > 0).to(torch::kFloat).view({1, k, 1});
+  const torch::Tensor step =
+      steps.narrow(2, kFeatureGround, 3) * path_std * after_first;
+  const torch::Tensor turn = step.select(2, 2);  // radians
+  const torch::Tensor heading = torch::cumsum(turn, 1);
+  const torch::Tensor before = heading - turn;  // the previous pose's
+  const torch::Tensor c = torch::cos(before), s = torch::sin(before);
+  const torch::Tensor dx = step.select(2, 0), dz = step.select(2, 1);
+  // As TurnY: the previous pose's heading frame -> the window's.
+  const torch::Tensor x = torch::cumsum(c * dx + s * dz, 1);
+  const torch::Tensor zz = torch::cumsum(-s * dx + c * dz, 1);
+  const torch::Tensor path =
+      (torch::stack({x, zz, heading}, 2) - path_mean) / path_std;
+  return torch::cat({steps.narrow(2, 0, kFeatureGround), path,
+                     steps.narrow(2, kFeatureBones, dim - kFeatureBones)},
+                    2);
 }
 
 torch::Tensor KeyframeNetImpl::Times(const torch::Tensor& logits,

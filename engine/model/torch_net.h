@@ -76,8 +76,13 @@ struct KeyframeNetImpl : torch::nn::Module {
   torch::Tensor Encode(const NetBatch& b);
   Quantized Quantize(const torch::Tensor& z_e, const torch::Tensor& mask);
   // z: (B, K, C) -> normalised key poses (B, K, D), time logits (B, K-1).
+  // With a relative trajectory the paths are already summed (ComposePath).
   std::pair<torch::Tensor, torch::Tensor> Decode(const torch::Tensor& z,
                                                  const torch::Tensor& mask);
+  // Normalised poses whose ground (x, z) and heading channels hold steps
+  // from the previous key pose (in its heading frame, in std units) ->
+  // normalised poses holding positions relative to the window's first frame.
+  torch::Tensor ComposePath(const torch::Tensor& steps);
   // Normalised key-frame times (B, K): t_0 = 0, t_{k-1} = 1 for a window of
   // k key-frames, each gap at least a tenth of a frame; 2 past k.
   torch::Tensor Times(const torch::Tensor& logits, const NetBatch& b);

@@ -227,6 +227,38 @@ TEST(KeyframeNetTest, PaddingIsInvisibleToTheEncoder) {
   }
 }
 
+// Relative paths: each key pose's ground step is in the previous pose's
+// heading frame, and the first pose is the window's origin.
+TEST(KeyframeNetTest, RelativePathSumsStepsInEachPoseHeadingFrame) {
+  ModelConfig c =
+      SmallConfig(EncoderVariant::kTransformerVq, Spacing::kUniform);
+  c.trajectory = Trajectory::kRelative;
+  KeyframeNet net(c);  // mean 0, std 1: normalised = raw
+  torch::Tensor steps = torch::randn({1, 4, kFeatureDim});
+  const float kHalfTurn = static_cast<float>(M_PI / 2);
+  // (ground x, ground z, heading change) per key pose; the first is ignored.
+  const float path[4][3] = {
+      {5, 5, 1}, {0, 1, kHalfTurn}, {0, 1, 0}, {2, 0, -kHalfTurn}};
+  for (int k = 0; k < 4; ++k)
+    for (int i = 0; i < 3; ++i) steps[0][k][kFeatureGround + i] = path[k][i];
+  const torch::Tensor poses = net->ComposePath(steps);
+  // Facing +X after the turn, a step along +Z goes to +X; then +X to -Z.
+  const float want[4][3] = {
+      {0, 0, 0}, {0, 1, kHalfTurn}, {1, 1, kHalfTurn}, {1, -1, 0}};
+  for (int k = 0; k < 4; ++k) {
+    for (int i = 0; i < 3; ++i) {
+      EXPECT_NEAR(poses[0][k][kFeatureGround + i].item<float>(), want[k][i],
+                  1e-5)
+          << "pose " << k << " channel " << i;
+    }
+  }
+  EXPECT_TRUE(torch::equal(poses.select(2, kFeatureHeight),
+                           steps.select(2, kFeatureHeight)));
+  EXPECT_TRUE(torch::equal(
+      poses.narrow(2, kFeatureBones, kFeatureDim - kFeatureBones),
+      steps.narrow(2, kFeatureBones, kFeatureDim - kFeatureBones)));
+}
+
 TEST(KeyframeNetTest, GradientsReachEncoderThroughQuantizerAndTimeLogits) {
   const Windows w = LoadWindows(60, 8);
   ASSERT_EQ(w.n, 8);
@@ -380,8 +412,10 @@ TEST(KeyframeModelTest, SaveLoadGivesBitIdenticalOutputs) {
 
 TEST(KeyframeModelTest, CorruptForeignOldAndTruncatedFilesAreRefused) {
   const Windows w = LoadWindows(60, 8);
-  auto model = MakeModel(
-      SmallConfig(EncoderVariant::kTransformerVq, Spacing::kLearned), w);
+  ModelConfig relative =
+      SmallConfig(EncoderVariant::kTransformerVq, Spacing::kLearned);
+  relative.trajectory = Trajectory::kRelative;
+  auto model = MakeModel(relative, w);
   const std::string good = model->ToBytes();
   auto refused = [](const std::string& bytes,
                     const std::string& why) -> std::string {
@@ -418,8 +452,13 @@ TEST(KeyframeModelTest, CorruptForeignOldAndTruncatedFilesAreRefused) {
     other.append(reinterpret_cast<const char*>(&sum), 8);
     return other;
   };
-  EXPECT_NE(refused(with_version(3), "version").find("format version 3"),
+  EXPECT_NE(refused(with_version(4), "version").find("format version 4"),
             std::string::npos);
+  // Format 2 models predate relative paths: read as absolute ones.
+  auto v2 = KeyframeModel::FromBytes(with_version(2), "m.mkf");
+  ASSERT_TRUE(v2.ok()) << v2.status().message();
+  EXPECT_EQ((*v2)->config().trajectory, Trajectory::kAbsolute);
+  EXPECT_EQ(model->config().trajectory, Trajectory::kRelative);
   const std::string old = refused(with_version(1), "version 1");
   EXPECT_NE(old.find("train a new model"), std::string::npos) << old;
   Result<std::unique_ptr<KeyframeModel>> missing =
