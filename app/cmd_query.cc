@@ -111,17 +111,19 @@ void PrintText(const QueryResult& r, const std::string& what) {
   if (r.hits.empty()) {
     std::printf("no hits\n");
   } else {
-    std::printf("%4s  %-12s %-36s %15s %13s %9s %6s  %s\n", "rank", "session",
-                "take", "start-end (s)", "frames", "distance", "score",
-                "space");
+    std::printf("%4s  %-12s %-36s %15s %13s %9s %7s %6s  %s\n", "rank",
+                "session", "take", "start-end (s)", "frames", "distance",
+                "placed", "score", "space");
   }
   for (const QueryHit& h : r.hits) {
-    char secs[32], frames[32];
+    char secs[32], frames[32], placed[32] = "-";
     std::snprintf(secs, sizeof secs, "%.2f-%.2f", h.start_s, h.end_s);
     std::snprintf(frames, sizeof frames, "%d-%d", h.start_frame, h.end_frame);
-    std::printf("%4d  %-12s %-36s %15s %13s %9.4f %6.3f  %s\n", h.rank,
+    if (h.motion_distance >= 0)
+      std::snprintf(placed, sizeof placed, "%.4f", h.motion_distance);
+    std::printf("%4d  %-12s %-36s %15s %13s %9.4f %7s %6.3f  %s\n", h.rank,
                 h.session.c_str(), h.take.c_str(), secs, frames, h.distance,
-                h.score, h.space.c_str());
+                placed, h.score, h.space.c_str());
     if (!h.exported.empty()) std::printf("      -> %s\n", h.exported.c_str());
   }
   std::printf(

@@ -86,11 +86,13 @@ struct QueryHit {
   std::string session, take;
   double start_s = 0, end_s = 0;
   int start_frame = 0, end_frame = 0;  // at the take's own rate, end exclusive
-  // Mean distance in the space along the alignment path (what ranks hits).
+  // Mean distance in the space along the alignment path: what ranks hits,
+  // except the clip's own motion and clips of 1-2 windows (motion_distance).
   double distance = 0;
   double score = 0;  // 0..1: how strongly the clip's nearest windows voted
   // RMS difference of normalised pose features between the clip and the hit
-  // at its place (refined hits; -1 otherwise).
+  // at its place (refined hits; -1 otherwise). Ranks a place within 0.13
+  // (a cut or a copy) first, and all hits of a clip of 1-2 windows.
   double motion_distance = -1;
   std::string space;
   std::string exported;  // file written by --export

@@ -133,6 +133,39 @@ TEST_F(QueryCli, ShortClipsAreReadWithShorterWindows) {
   }
 }
 
+// A clip of one or two windows is ranked by its placed distance: refined
+// hits first, in that order, and the text table shows it beside the
+// alignment's distance.
+TEST_F(QueryCli, ShortClipsRankByThePlacedDistanceTheTableShows) {
+  const std::vector<std::string> clip = {"--take", FirstTake(), "--start", "1",
+                                         "--end",  "2",         "-k",      "8"};
+  const json j = Query(clip);
+  ASSERT_LE(j["query_windows"].get<int>(), 2);
+  ASSERT_GE(j["hits"].size(), 2u);
+  double last = -1;
+  bool unrefined_seen = false;
+  for (const auto& h : j["hits"]) {
+    if (!h.contains("motion_distance")) {
+      unrefined_seen = true;
+      continue;
+    }
+    EXPECT_FALSE(unrefined_seen) << "a refined hit after an unrefined one";
+    const double d = h["motion_distance"].get<double>();
+    EXPECT_GE(d, last) << h.dump();
+    last = d;
+  }
+  std::vector<std::string> args = {"query", "--db", *db_};
+  args.insert(args.end(), clip.begin(), clip.end());
+  const auto text = RunBinary(args);
+  ASSERT_EQ(text.exit_code, 0) << text.output;
+  EXPECT_NE(text.output.find(" placed "), std::string::npos) << text.output;
+  char first[32];
+  std::snprintf(first, sizeof first, " %.4f ",
+                j["hits"][0]["motion_distance"].get<double>());
+  EXPECT_NE(text.output.find(first), std::string::npos) << first << " not in\n"
+                                                        << text.output;
+}
+
 TEST_F(QueryCli, BadTimesAndMissingClipsAreUsageErrors) {
   auto r = RunBinary(
       {"query", "--db", *db_, "--take", FirstTake(), "--start", "abc"});
