@@ -1,16 +1,21 @@
 // The thesis grid (tables 4.4/4.5): train and evaluate transformer-VQ,
 // transformer-AE and the 1D-CNN VQ-VAE, each with regular (uniform) and
 // irregular (learned) key-frame spacing, on 4 s windows:
+//  - bandai2 (with bandai1, the shipped model's data) at 30 Hz, 4 kf/s;
 //  - bandai1 at 30 Hz, at 2, 4 and 6 kf/s;
 //  - cmu131 at 120 Hz, at 4 kf/s.
-// Each model trains for a stated time budget (--minutes, at most 10) on the
-// 80/20 split, and is evaluated on its held-out takes with the non-learned
-// references on the same windows (`mocapdb eval`'s code).
+// Each model trains for a stated number of epochs (--epochs) or time budget
+// (--minutes, at most 30) on the 80/20 split, and is evaluated on its held-out
+// takes with the non-learned references on the same windows (`mocapdb eval`'s
+// code).
 //
-//   build/benchmarks/reconstruction_bench [--minutes M] [--configs
-//       bandai:2,bandai:4,bandai:6,cmu:4] [--out FILE.md] [--quick]
+//   build/benchmarks/reconstruction_bench [--epochs N | --minutes M] [--configs
+//       bandai2:4,bandai:2,bandai:4,bandai:6,cmu:4] [--variants vq,ae,cnn-vq]
+//       [--bandai2 DIR] [--out FILE.md] [--quick]
 //
-// --quick: one epoch per model, bandai1 at 4 kf/s only, 20 windows: CI-sized.
+// --bandai2: the unpacked dataset 2 (default build/data/bandai2/data, where
+// scripts/unpack-bandai2.sh puts it). --quick: one epoch per model, bandai1
+// at 4 kf/s only, 20 windows: CI-sized.
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -29,8 +34,16 @@ using namespace mocapdb;
 namespace {
 
 struct GridConfig {
-  std::string dataset;  // bandai or cmu
+  std::string dataset;  // bandai2, bandai or cmu
   double kfps = 4;
+};
+
+struct Dataset {
+  std::string title;
+  std::vector<std::string> paths;
+  double fps = 30;
+  double train_stride_s = 0.1;
+  int max_windows = 0;  // evaluated windows (0: all)
 };
 
 // The thesis' LAFAN1 figures at 4 s (tables 4.4 and 4.5), reg / irreg.
@@ -68,28 +81,53 @@ const MethodMetrics& Find(const EvalReport& r, const std::string& name) {
 
 int main(int argc, char** argv) {
   double minutes = 10;
+  int epochs_budget = 0;  // 0: --minutes
   bool quick = false;
   std::string out, configs_arg = "bandai:2,bandai:4,bandai:6,cmu:4";
+  std::string variants_arg = "cnn-vq,ae,vq",
+              bandai2 = "build/data/bandai2/data";
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
-    if (k == "--minutes" && i + 1 < argc)
-      minutes = std::stod(argv[++i]);
-    else if (k == "--configs" && i + 1 < argc)
-      configs_arg = argv[++i];
-    else if (k == "--out" && i + 1 < argc)
-      out = argv[++i];
+    if (k == "--minutes")
+      minutes = bench::ToReal(k, bench::NextArg(argc, argv, &i));
+    else if (k == "--epochs")
+      epochs_budget =
+          static_cast<int>(bench::ToInteger(k, bench::NextArg(argc, argv, &i)));
+    else if (k == "--configs")
+      configs_arg = bench::NextArg(argc, argv, &i);
+    else if (k == "--variants")
+      variants_arg = bench::NextArg(argc, argv, &i);
+    else if (k == "--bandai2")
+      bandai2 = bench::NextArg(argc, argv, &i);
+    else if (k == "--out")
+      out = bench::NextArg(argc, argv, &i);
     else if (k == "--quick")
       quick = true;
     else {
-      std::fprintf(stderr,
-                   "usage: reconstruction_bench [--minutes M] [--configs "
-                   "bandai:2,...] [--out FILE.md] [--quick]\n");
+      std::fprintf(
+          stderr,
+          "usage: reconstruction_bench [--epochs N | --minutes M] [--configs "
+          "bandai2:4,bandai:2,...] [--variants vq,ae,cnn-vq] "
+          "[--bandai2 DIR] [--out FILE.md] [--quick]\n");
       return 2;
     }
   }
-  if (!(minutes > 0) || minutes > 10) {
-    std::fprintf(stderr, "--minutes must be in (0, 10]\n");
+  if (!(minutes > 0) || minutes > 30 || epochs_budget < 0 ||
+      epochs_budget > 200) {
+    std::fprintf(stderr, "--minutes must be in (0, 30], --epochs in 1..200\n");
     return 2;
+  }
+  std::vector<std::string> variants;
+  {
+    std::stringstream s(variants_arg);
+    for (std::string v; std::getline(s, v, ',');) {
+      if (!ParseVariant(v).ok()) {
+        std::fprintf(stderr, "unknown variant '%s' (vq, ae, cnn-vq)\n",
+                     v.c_str());
+        return 2;
+      }
+      variants.push_back(v);
+    }
   }
   std::vector<GridConfig> configs;
   {
@@ -100,10 +138,36 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "bad config '%s' (dataset:kfps)\n", item.c_str());
         return 2;
       }
-      configs.push_back(
-          {item.substr(0, colon), std::stod(item.substr(colon + 1))});
+      GridConfig g{item.substr(0, colon),
+                   bench::ToReal(item, item.substr(colon + 1))};
+      if (g.dataset != "bandai2" && g.dataset != "bandai" &&
+          g.dataset != "cmu") {
+        std::fprintf(stderr, "unknown dataset '%s' (bandai2, bandai, cmu)\n",
+                     g.dataset.c_str());
+        return 2;
+      }
+      if (g.dataset == "bandai2" && !fs::is_directory(bandai2)) {
+        std::fprintf(stderr,
+                     "%s: no such folder (bash scripts/unpack-bandai2.sh, or "
+                     "--bandai2 DIR)\n",
+                     bandai2.c_str());
+        return 2;
+      }
+      configs.push_back(g);
     }
   }
+  const std::string shared = MOCAPDB_DATA_DIR;
+  const auto dataset = [&](const std::string& name) {
+    if (name == "cmu") return Dataset{"cmu131", {shared + "/cmu131"}, 120};
+    if (name == "bandai") return Dataset{"bandai1", {shared + "/bandai1/data"}};
+    // As scripts/train-default-model.sh: both datasets, windows every 0.2 s,
+    // 2,000 evaluated windows.
+    return Dataset{"bandai2 + bandai1",
+                   {bandai2, shared + "/bandai1/data"},
+                   30,
+                   0.2,
+                   2000};
+  };
   std::string cmd = "build/benchmarks/reconstruction_bench";
   for (int i = 1; i < argc; ++i) cmd += std::string(" ") + argv[i];
   const std::string dir =
@@ -113,37 +177,36 @@ int main(int argc, char** argv) {
   std::ostringstream md;
   md << "# Reconstruction: the thesis grid\n\nMade by `" << cmd
      << "` (Release, 2 threads). Every model trains for "
-     << (quick ? std::string("one epoch (--quick)")
-               : FormatMinutes(minutes) + " (wall clock)")
+     << (quick               ? std::string("one epoch (--quick)")
+         : epochs_budget > 0 ? std::to_string(epochs_budget) + " epochs"
+                             : FormatMinutes(minutes) + " (wall clock)")
      << " on the 80/20 split (seed 1) and is evaluated on the held-out takes' "
         "4 s windows every 1 s; the references are computed on the same "
-        "windows with the same key-frame count. ADE and MPJPE in the data's "
-        "units (cm for Bandai; CMU's ASF units, 1 unit = 5.64 cm, for cmu131). "
+        "windows with the same key-frame count. ADE and MPJPE (world: the "
+        "path integrated from each window's first frame) and pose MPJPE "
+        "(relative to the pelvis, in its heading frame) in centimetres. "
         "Reg = uniform spacing, Irreg = learned. The thesis columns are its "
-        "LAFAN1 4 s figures (tables 4.4/4.5, cm): other data, other "
-        "training budgets; context, not a like-for-like comparison.\n\n";
+        "LAFAN1 4 s figures (tables 4.4/4.5, cm, world MPJPE): other data, "
+        "other training budgets; context, not a like-for-like comparison.\n\n";
   for (const GridConfig& g : configs) {
-    const bool cmu = g.dataset == "cmu";
-    const std::string data =
-        std::string(MOCAPDB_DATA_DIR) + (cmu ? "/cmu131" : "/bandai1/data");
-    const double fps = cmu ? 120 : 30;
-    md << "## " << (cmu ? "cmu131" : "bandai1") << ", " << fps << " Hz, 4 s, "
-       << g.kfps << " kf/s\n\n"
-       << "| model | ADE Reg | ADE Irreg | MPJPE Reg | MPJPE Irreg | KL vel "
-          "Reg "
-          "| KL vel Irreg | epochs Reg/Irreg | thesis ADE Reg/Irreg | thesis "
-          "MPJPE Reg/Irreg |\n"
-       << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+    const Dataset d = dataset(g.dataset);
+    md << "## " << d.title << ", " << d.fps << " Hz, 4 s, " << g.kfps
+       << " kf/s\n\n"
+       << "| model | ADE Reg | ADE Irreg | MPJPE Reg | MPJPE Irreg | pose "
+          "Reg | pose Irreg | KL vel Reg | KL vel Irreg | epochs Reg/Irreg | "
+          "thesis ADE Reg/Irreg | thesis MPJPE Reg/Irreg |\n"
+       << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
     EvalReport refs;
-    for (const char* variant : {"cnn-vq", "ae", "vq"}) {
+    for (const std::string& variant : variants) {
       MethodMetrics result[2];  // uniform, learned
       int epochs[2] = {0, 0};
       for (int learned = 0; learned < 2; ++learned) {
         TrainOptions t;
-        t.data_paths = {data};
+        t.data_paths = d.paths;
         t.out = dir + "/" + g.dataset + "_" + variant +
                 (learned ? "_learned" : "_uniform") + ".mkf";
-        t.config.window.fps = fps;
+        t.config.window.fps = d.fps;
+        t.config.train_stride_s = d.train_stride_s;
         t.config.window.window_s = 4;
         t.config.window.keyframes_per_s = g.kfps;
         auto v = ParseVariant(variant);
@@ -153,14 +216,16 @@ int main(int argc, char** argv) {
         t.config.spacing = *sp;
         if (quick) {
           t.epochs = 1;
+        } else if (epochs_budget > 0) {
+          t.epochs = epochs_budget;
         } else {
           t.max_minutes = minutes;
         }
         t.threads = 2;
         t.progress = false;
         t.log_epochs = false;
-        std::fprintf(stderr, "training %s %s at %.0f kf/s on %s...\n", variant,
-                     learned ? "learned" : "uniform", g.kfps,
+        std::fprintf(stderr, "training %s %s at %.0f kf/s on %s...\n",
+                     variant.c_str(), learned ? "learned" : "uniform", g.kfps,
                      g.dataset.c_str());
         auto trained = TrainModel(t);
         if (!trained.ok()) {
@@ -170,9 +235,9 @@ int main(int argc, char** argv) {
         auto model = KeyframeModel::Load(t.out);
         if (!model.ok()) return 1;
         EvalOptions e;
-        e.data_paths = {data};
+        e.data_paths = d.paths;
         e.progress = false;
-        if (quick) e.max_windows = 20;
+        e.max_windows = quick ? 20 : d.max_windows;
         auto r = EvaluateModel(**model, e);
         if (!r.ok()) {
           std::fprintf(stderr, "%s\n", r.status().message().c_str());
@@ -192,28 +257,28 @@ int main(int argc, char** argv) {
         std::snprintf(thesis2, sizeof thesis2, "%.2f / %.2f",
                       th->second.mpjpe_reg, th->second.mpjpe_irr);
       }
-      std::snprintf(
-          row, sizeof row,
-          "| %s | %.2f | %.2f | %.2f | %.2f | %.3f | %.3f | %d / %d | %s | %s "
-          "|\n",
-          variant, result[0].ade, result[1].ade, result[0].mpjpe,
-          result[1].mpjpe, result[0].kl_velocity, result[1].kl_velocity,
-          epochs[0], epochs[1], thesis, thesis2);
+      std::snprintf(row, sizeof row,
+                    "| %s | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.3f | "
+                    "%.3f | %d / %d | %s | %s |\n",
+                    variant.c_str(), result[0].ade, result[1].ade,
+                    result[0].mpjpe, result[1].mpjpe, result[0].pose_mpjpe,
+                    result[1].pose_mpjpe, result[0].kl_velocity,
+                    result[1].kl_velocity, epochs[0], epochs[1], thesis,
+                    thesis2);
       md << row;
       std::fputs(row, stdout);
     }
     const MethodMetrics& u = Find(refs, "uniform");
     const MethodMetrics& b = Find(refs, "best placement (DP)");
     char r1[256], r2[256];
-    std::snprintf(
-        r1, sizeof r1,
-        "| uniform true poses + SLERP (reference) | %.2f | | %.2f | | "
-        "%.3f | | | | |\n",
-        u.ade, u.mpjpe, u.kl_velocity);
+    std::snprintf(r1, sizeof r1,
+                  "| uniform true poses + SLERP (reference) | %.2f | | %.2f | "
+                  "| %.2f | | %.3f | | | | |\n",
+                  u.ade, u.mpjpe, u.pose_mpjpe, u.kl_velocity);
     std::snprintf(r2, sizeof r2,
                   "| best placement of true poses, DP (ceiling) | | %.2f | | "
-                  "%.2f | | %.3f | | | |\n",
-                  b.ade, b.mpjpe, b.kl_velocity);
+                  "%.2f | | %.2f | | %.3f | | | |\n",
+                  b.ade, b.mpjpe, b.pose_mpjpe, b.kl_velocity);
     md << r1 << r2 << "\n"
        << refs.windows << " test windows from " << refs.takes
        << " takes (split by " << refs.split_by << ").\n\n";

@@ -6,17 +6,21 @@
 #
 #   bash scripts/train-default-model.sh [MODEL] [SEED]
 #
-# Needs a Release build in build/ (see README). About 30-40 min on 2 cores.
+# EPOCHS (default 24) and VARIANT (vq; ae or cnn-vq to measure the other
+# encoders on the same recipe) may be set in the environment.
+#
+# Needs a Release build in build/ (see README). About 13 min on 2 cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-models/default.mkf}"
 seed="${2:-1}"
 epochs="${EPOCHS:-24}"
+variant="${VARIANT:-vq}"
 bandai2="$(bash scripts/unpack-bandai2.sh)/data"
 bandai1="${MOCAPDB_DATA_DIR:-$(pwd)/../shared/data}/bandai1/data"
 mkdir -p "$(dirname "$out")"
 ./build/mocapdb train --data "$bandai2" "$bandai1" --out "$out" \
-  --epochs "$epochs" --stride 0.2 --seed "$seed" --json \
+  --variant "$variant" --epochs "$epochs" --stride 0.2 --seed "$seed" --json \
   > "${out%.mkf}.report.json"
 ./build/mocapdb eval --model "$out" --data "$bandai2" "$bandai1" \
   --max-windows 2000 --quiet > "${out%.mkf}.eval.txt"
