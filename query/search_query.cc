@@ -216,11 +216,17 @@ struct QueryEngine::Impl {
     return it == alias_of.end() ? take : it->second;
   }
 
+  // The cache lock is held only to look up and insert: loading and
+  // preparing run outside it, so concurrent queries (a server's) refining
+  // different takes overlap; two may prepare one take, the first is kept.
   Result<std::shared_ptr<const PreparedTake>> Prepared(
       std::int64_t copy_or_take) const {
     const std::int64_t take = Source(copy_or_take);
-    std::lock_guard<std::mutex> lock(cache_mutex);
-    if (auto it = prepared.find(take); it != prepared.end()) return it->second;
+    {
+      std::lock_guard<std::mutex> lock(cache_mutex);
+      if (auto it = prepared.find(take); it != prepared.end())
+        return it->second;
+    }
     Result<Motion> m = [&] {
       std::lock_guard<std::mutex> db(library_mutex);
       return library->LoadMotion(take);
@@ -234,8 +240,10 @@ struct QueryEngine::Impl {
     Result<PreparedTake> p =
         PrepareMotion(*m, model->config().window.fps, &*mapping);
     if (!p.ok()) return p.status();
-    if (prepared.size() >= 1024) prepared.clear();
     auto shared = std::make_shared<const PreparedTake>(std::move(*p));
+    std::lock_guard<std::mutex> lock(cache_mutex);
+    if (auto it = prepared.find(take); it != prepared.end()) return it->second;
+    if (prepared.size() >= 1024) prepared.clear();
     prepared[take] = shared;
     return shared;
   }
