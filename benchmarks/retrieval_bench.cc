@@ -17,7 +17,11 @@
 // Candidates), and the share of them that are relevant.
 //
 //   build/benchmarks/retrieval_bench --data DIR [--model FILE.mkf]
-//       [--max-queries 300] [--seed 1] [--out FILE.md] [--quick]
+//       [--max-queries 300] [--seed 1] [--out FILE.md] [--quick] [--misses]
+//       [--only whole|part]
+//
+// --misses lists every query whose first answer is not relevant (the query,
+// its label, the answer and its label) on stderr, per method.
 //
 // DIR: bandai2's takes (`bash scripts/unpack-bandai2.sh` prints the folder).
 #include <unistd.h>
@@ -198,6 +202,8 @@ struct Args {
   int max_queries = 300;
   std::uint64_t seed = 1;
   bool quick = false;
+  bool misses = false;  // list the rank-1 misses on stderr
+  std::string only;     // "whole" or "part": that kind of query only
   // With a value: only the takes a model trained with this split seed (and
   // the default 20%) held out, so neither queries nor library were seen.
   std::optional<std::uint64_t> held_out_seed;
@@ -222,6 +228,14 @@ int main(int argc, char** argv) {
       a.seed = static_cast<std::uint64_t>(bench::ToInteger(k, next()));
     } else if (k == "--quick") {
       a.quick = true;
+    } else if (k == "--misses") {
+      a.misses = true;
+    } else if (k == "--only") {
+      a.only = next();
+      if (a.only != "whole" && a.only != "part") {
+        a.data.clear();  // prints the usage
+        break;
+      }
     } else if (k == "--held-out") {
       a.held_out_seed = static_cast<std::uint64_t>(bench::ToInteger(k, next()));
     } else {
@@ -233,7 +247,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr,
                  "usage: retrieval_bench --data DIR [--model FILE.mkf] "
                  "[--max-queries 300] [--seed 1] [--held-out SPLIT_SEED]\n"
-                 "                       [--out FILE.md] [--quick]\n"
+                 "                       [--out FILE.md] [--quick] "
+                 "[--misses] [--only whole|part]\n"
                  "DIR: bandai2's takes (bash scripts/unpack-bandai2.sh "
                  "prints the folder)\n");
     return 2;
@@ -370,6 +385,19 @@ int main(int argc, char** argv) {
       "relevant share | recall of relevant (ceiling) |\n"
       "|---|---:|---:|---:|---:|---:|---:|---:|\n";
 
+  std::map<std::int64_t, std::string> names;
+  for (const TakeInfo& t : takes) names[t.id] = t.name;
+  const auto note_miss = [&](const std::string& method, std::int64_t query,
+                             const std::vector<std::int64_t>& ranked) {
+    if (!a.misses || (!ranked.empty() && truth.Same(query, ranked[0])))
+      return;
+    const std::int64_t top = ranked.empty() ? -1 : ranked[0];
+    std::fprintf(stderr, "miss [%s] %s (%s) -> %s (%s)\n", method.c_str(),
+                 names[query].c_str(), truth.content.at(query).c_str(),
+                 top < 0 ? "nothing" : names[top].c_str(),
+                 top < 0 ? "-" : truth.content[top].c_str());
+  };
+
   // ---- mocapdb query --------------------------------------------------------
   const auto run_engine = [&](search::Space space, bool part) {
     Scores s;
@@ -406,6 +434,9 @@ int main(int argc, char** argv) {
         continue;
       }
       Add(&s, RankedTakes(*r), truth, q.id);
+      note_miss(std::string(search::SpaceName(space)) +
+                    (part ? " part" : " whole"),
+                q.id, RankedTakes(*r));
       QueryRequest wide = rq;
       wide.k = kCandidates * 3;  // every place of every candidate take
       wide.candidates = kCandidates;
@@ -464,11 +495,13 @@ int main(int argc, char** argv) {
       for (const auto& [dist, id] : d)
         if (id != q.id) ranked.push_back(id);
       Add(&s, ranked, truth, q.id);
+      note_miss(part ? "subsequence DTW" : "DTW", q.id, ranked);
     }
     return s;
   };
 
   for (bool part : {false, true}) {
+    if (a.only == (part ? "whole" : "part")) continue;
     if (!part) {
       md << "## Whole take against whole takes\n\n" << header;
     } else {
