@@ -119,8 +119,11 @@ void PrintText(const QueryResult& r, const std::string& what) {
     char secs[32], frames[32], placed[32] = "-";
     std::snprintf(secs, sizeof secs, "%.2f-%.2f", h.start_s, h.end_s);
     std::snprintf(frames, sizeof frames, "%d-%d", h.start_frame, h.end_frame);
-    if (h.motion_distance >= 0)
+    if (h.motion_distance >= 0) {
       std::snprintf(placed, sizeof placed, "%.4f", h.motion_distance);
+    } else if (h.frame_distance >= 0) {  // --match whole
+      std::snprintf(placed, sizeof placed, "%.4f", h.frame_distance);
+    }
     std::printf("%4d  %-12s %-36s %15s %13s %9.4f %7s %6.3f  %s\n", h.rank,
                 h.session.c_str(), h.take.c_str(), secs, frames, h.distance,
                 placed, h.score, h.space.c_str());

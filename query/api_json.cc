@@ -30,6 +30,7 @@ json QueryResultJson(const QueryResult& r) {
               {"score", h.score},
               {"space", h.space}};
     if (h.motion_distance >= 0) j["motion_distance"] = h.motion_distance;
+    if (h.frame_distance >= 0) j["frame_distance"] = h.frame_distance;
     if (!h.exported.empty()) j["exported"] = h.exported;
     hits.push_back(j);
   }

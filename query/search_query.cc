@@ -93,7 +93,8 @@ struct Candidate {
   int vote_offset = 0;  // where the votes put it, before the alignment
   double cost = std::numeric_limits<double>::infinity();
   double motion_distance = -1;
-  int begin = 0, end = 0;  // the hit, model frames
+  double frame_distance = -1;  // FrameDtw, for the re-ranked candidates
+  int begin = 0, end = 0;      // the hit, model frames
 };
 
 // The trajectory's 1/std^2 weights are tiny (over a library its channels
@@ -143,6 +144,74 @@ double PoseDistance(const PreparedTake& clip, int clip_start,
     if (sum > limit) return std::numeric_limits<double>::infinity();
   }
   return sum / (static_cast<double>(frames) * kFeatureDim);
+}
+
+// Frame alignment (stage 6) compares the head, hands and feet relative to
+// the pelvis, each frame in its own heading frame (PoseTruth, leg lengths):
+// what tells a wave from a raised hand, which 4 key-frames a second blur;
+// and the pelvis's ground velocity in its heading frame (leg lengths per
+// second, times kFrameVelocityWeight), which tells a walk from a sidestep.
+constexpr BodyPart kEffectors[] = {BodyPart::kHead, BodyPart::kHandL,
+                                   BodyPart::kHandR, BodyPart::kFootL,
+                                   BodyPart::kFootR};
+constexpr int kTrackVectors = 6;  // the 5 effectors, the velocity
+// Measured with kWholeRefineTakes (search_query.h): 0.4 or 1.5 rank as well
+// on bandai2; bandai1 (whose labels are walking directions) gains with it.
+constexpr double kFrameVelocityWeight = 1.5;
+using FrameTrack = std::vector<Eigen::Vector3f>;  // [frame][kTrackVectors]
+
+// Frames [start, start + frames) of a take as a FrameTrack.
+FrameTrack MakeFrameTrack(const PreparedTake& take, int start, int frames) {
+  const std::vector<Eigen::Vector3d> pose = PoseTruth(take, start, frames);
+  FrameTrack out;
+  out.reserve(static_cast<std::size_t>(frames) * kTrackVectors);
+  for (int f = 0; f < frames; ++f) {
+    for (BodyPart part : kEffectors)
+      out.push_back(
+          pose[static_cast<std::size_t>(f) * kNumBodyParts + PartIndex(part)]
+              .cast<float>());
+    // Forward difference (backward on the last frame), turned by -heading.
+    const int a = std::max(0, std::min(start + f, take.num_frames - 2));
+    const int b = std::min(a + 1, take.num_frames - 1);
+    const float* ra = take.row(a);
+    const float* rb = take.row(b);
+    const double dx = rb[kFeatureGround] - ra[kFeatureGround];
+    const double dz = rb[kFeatureGround + 1] - ra[kFeatureGround + 1];
+    const double c = std::cos(take.heading[a]), s = std::sin(take.heading[a]);
+    const double k = kFrameVelocityWeight * take.fps;
+    out.push_back(Eigen::Vector3f(static_cast<float>(k * (c * dx - s * dz)), 0,
+                                  static_cast<float>(k * (s * dx + c * dz))));
+  }
+  return out;
+}
+
+// A DTW of two tracks stays within this many cells: longer tracks are read
+// on every 2nd, 3rd... frame (two 8.5 s takes at 30 Hz still every frame).
+constexpr double kFrameDtwCells = 65536;
+
+// AlignSequences of two frame tracks, the distance between two frames the
+// norm of their stacked vectors' differences: the mean along the path.
+// kPart: a's frames against b's best-matching stretch.
+double FrameDtw(const FrameTrack& a, const FrameTrack& b, MatchMode mode) {
+  const int n = static_cast<int>(a.size()) / kTrackVectors;
+  const int m = static_cast<int>(b.size()) / kTrackVectors;
+  int step = 1;
+  while (static_cast<double>((n + step - 1) / step) * ((m + step - 1) / step) >
+         kFrameDtwCells)
+    ++step;
+  return AlignSequences(
+             (n + step - 1) / step, (m + step - 1) / step, mode,
+             [&](int i, int j) {
+               const Eigen::Vector3f* x =
+                   &a[static_cast<std::size_t>(i) * step * kTrackVectors];
+               const Eigen::Vector3f* y =
+                   &b[static_cast<std::size_t>(j) * step * kTrackVectors];
+               float d2 = 0;
+               for (int e = 0; e < kTrackVectors; ++e)
+                 d2 += (x[e] - y[e]).squaredNorm();
+               return std::sqrt(d2);
+             })
+      .cost;
 }
 
 }  // namespace
@@ -280,6 +349,8 @@ struct QueryEngine::Impl {
              std::vector<Candidate>* candidates) const;
   Status Refine(const QueryRequest& rq, const Clip& clip, const ClipWindows& w,
                 std::vector<Candidate>* candidates) const;
+  Status RefineWhole(const Clip& clip,
+                     std::vector<Candidate>* candidates) const;
   void Suppress(const QueryRequest& rq, const Clip& clip,
                 const std::vector<Candidate>& candidates,
                 QueryResult* out) const;
@@ -784,7 +855,8 @@ void QueryEngine::Impl::Align(const QueryRequest& rq, const Clip& clip,
 Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
                                  const ClipWindows& w,
                                  std::vector<Candidate>* candidates) const {
-  if (!rq.refine || rq.match == MatchMode::kWhole) return Status::Ok();
+  if (!rq.refine) return Status::Ok();
+  if (rq.match == MatchMode::kWhole) return RefineWhole(clip, candidates);
   const int q_frames = clip.prepared.num_frames;
   const int refine_radius_frames =
       static_cast<int>(std::lround(2.0 * model->config().window.fps));
@@ -906,6 +978,43 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
   return Status::Ok();
 }
 
+// Whole matching: the kWholeRefineTakes best-aligned takes are re-ranked by
+// their alignment cost times the FrameDtw of the clip's frames against the
+// whole take's: both must agree (a product, so neither's scale matters).
+// Measured (retrieval_bench --only whole, all of bandai2, 300 queries, shipped
+// 24-epoch model): latent P@1 0.987 -> 0.997, mAP@10 0.968 -> 0.971; by the
+// frames alone 1.000 there but bandai1's whole takes P@1 0.776 -> 0.685 (the
+// product: 0.806).
+Status QueryEngine::Impl::RefineWhole(
+    const Clip& clip, std::vector<Candidate>* candidates) const {
+  const PreparedTake& q = clip.prepared;
+  const FrameTrack clip_track = MakeFrameTrack(q, 0, q.num_frames);
+  std::map<std::int64_t, double> by_take;  // a take in both spaces: once
+  int count = 0;  // candidates re-ranked: those of the first distinct takes
+  for (; count < static_cast<int>(candidates->size()); ++count) {
+    Candidate& c = (*candidates)[count];
+    auto it = by_take.find(c.take);
+    if (it == by_take.end()) {
+      if (static_cast<int>(by_take.size()) == kWholeRefineTakes) break;
+      Result<std::shared_ptr<const PreparedTake>> take = Prepared(c.take);
+      if (!take.ok()) return take.status();
+      const PreparedTake& t = **take;
+      it = by_take
+               .emplace(c.take,
+                        FrameDtw(clip_track, MakeFrameTrack(t, 0, t.num_frames),
+                                 MatchMode::kWhole))
+               .first;
+    }
+    c.frame_distance = it->second;
+  }
+  std::stable_sort(candidates->begin(), candidates->begin() + count,
+                   [](const Candidate& a, const Candidate& b) {
+                     return a.cost * a.frame_distance <
+                            b.cost * b.frame_distance;
+                   });
+  return Status::Ok();
+}
+
 // ---- 7. suppress
 // --------------------------------------------------------------
 
@@ -944,6 +1053,7 @@ void QueryEngine::Impl::Suppress(const QueryRequest& rq, const Clip&,
     h.distance = c.cost;
     h.score = c.votes;
     h.motion_distance = c.motion_distance;
+    h.frame_distance = c.frame_distance;
     h.space = search::SpaceName(c.space);
     out->hits.push_back(std::move(h));
   }

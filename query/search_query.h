@@ -17,7 +17,9 @@
 //     warping over distances in the space): over the whole take, or over
 //     the best-matching stretch of it (a clip shorter than the take).
 //  6. refine: the best candidates are placed exactly against the stored
-//     motion (pose distance at every frame offset near the alignment's).
+//     motion (pose distance at every frame offset near the alignment's);
+//     matching whole takes, the best are re-ranked by a DTW of their frames
+//     (times the alignment's cost).
 //  7. suppress: overlapping hits of one take are dropped; the top k remain.
 //  8. export: each hit as a trimmed BVH on the take's own skeleton.
 #pragma once
@@ -94,6 +96,11 @@ struct QueryHit {
   // at its place (refined hits; -1 otherwise). Ranks a place within 0.13
   // (a cut or a copy) first, and all hits of a clip of 1-2 windows.
   double motion_distance = -1;
+  // Matching whole takes: the mean distance along a DTW of the clip's frames
+  // against the take's (head, hands and feet relative to the pelvis, leg
+  // lengths, and the pelvis's ground velocity), for the kWholeRefineTakes
+  // best-aligned takes, which rank by distance * frame_distance; else -1.
+  double frame_distance = -1;
   std::string space;
   std::string exported;  // file written by --export
 };
@@ -136,6 +143,9 @@ constexpr int kSearchWindows = 8;
 // many best-aligned takes (and of every take up to a minute long), not only
 // near where the alignment put it.
 constexpr int kWholeTakeRefineCandidates = 8;
+// Whole matching re-ranks this many best-aligned takes by a DTW of their
+// frames (stage 6): at 30 Hz, 0.1-1 ms a take on bandai2.
+constexpr int kWholeRefineTakes = 10;
 // A clip read as at most this many windows is ranked by its refined
 // (placed) distance rather than by its alignment.
 constexpr int kRankByPlacementWindows = 2;

@@ -130,8 +130,8 @@ std::vector<Cut> MakeCuts(int n, std::uint64_t seed,
     c.take = *long_enough[rng() % long_enough.size()];
     Result<Motion> m = lib.LoadMotion(c.take.id);
     EXPECT_TRUE(m.ok());
-    const int len = std::min(m->num_frames,
-                             static_cast<int>(std::lround(c.length_s * m->fps)));
+    const int len = std::min(
+        m->num_frames, static_cast<int>(std::lround(c.length_s * m->fps)));
     const int begin = static_cast<int>(
         rng() % static_cast<std::uint64_t>(m->num_frames - len + 1));
     c.start_s = begin / m->fps;
@@ -204,7 +204,8 @@ TEST(SearchQuery, AShortTakeIsFoundByItsOwnOneSecondCut) {
     ASSERT_TRUE(m.ok());
     const int len = static_cast<int>(std::lround(m->fps));
     const int begin = (m->num_frames - len) / 2;
-    cuts.push_back({*t, begin / m->fps, 1.0, *TrimFrames(*m, begin, begin + len)});
+    cuts.push_back(
+        {*t, begin / m->fps, 1.0, *TrimFrames(*m, begin, begin + len)});
   }
   for (Space space : {Space::kLatent, Space::kCodes}) {
     const double rate = FoundAtPlace(cuts, space, false);
@@ -433,6 +434,62 @@ TEST(SearchQuery, LabelRetrievalLeaveOneTakeOut) {
         EXPECT_GE(p1, 3 * chance);
       }
     }
+}
+
+// Matching whole takes: the best-aligned takes are re-ranked by a DTW of
+// their frames times the alignment's cost, so the first hits carry frame
+// distances, in order of that product, a take's own frames measure 0, and
+// same-content takes rank first at least as often as by the alignment alone.
+TEST(SearchQuery, WholeTakesAreReRankedByTheirFrames) {
+  std::map<std::string, int> per_content;
+  for (const TakeInfo& t : shared->encoded) ++per_content[Content(t)];
+  double p1[2] = {0, 0};  // unrefined, refined
+  int queries = 0;
+  for (const TakeInfo& t : shared->encoded) {
+    if (per_content[Content(t)] < 2 || t.duration_s() < 2) continue;
+    for (int refine = 0; refine < 2; ++refine) {
+      QueryRequest rq;
+      rq.take = std::to_string(t.id);
+      rq.match = MatchMode::kWhole;
+      rq.k = 10;
+      rq.refine = refine;
+      Result<QueryResult> r = shared->engine->Run(rq);
+      ASSERT_TRUE(r.ok()) << r.status().message();
+      ASSERT_GE(r->hits.size(), 2u);
+      // The take itself: its own frames, distance 0, first.
+      EXPECT_EQ(r->hits[0].take_id, t.id) << t.name;
+      double last = -1;
+      for (const QueryHit& h : r->hits) {
+        if (!refine) {
+          EXPECT_LT(h.frame_distance, 0) << t.name;
+          continue;
+        }
+        ASSERT_GE(h.frame_distance, 0) << t.name << " rank " << h.rank;
+        const double product = h.distance * h.frame_distance;
+        EXPECT_GE(product, last) << t.name << " rank " << h.rank;
+        last = product;
+      }
+      if (refine) {
+        EXPECT_LT(r->hits[0].frame_distance, 1e-6) << t.name;
+      }
+      const QueryHit& other = r->hits[r->hits[0].take_id == t.id ? 1 : 0];
+      const auto it = std::find_if(
+          shared->encoded.begin(), shared->encoded.end(),
+          [&](const TakeInfo& x) { return x.id == other.take_id; });
+      p1[refine] += it != shared->encoded.end() && Content(*it) == Content(t);
+    }
+    ++queries;
+  }
+  ASSERT_GT(queries, 50);
+  p1[0] /= queries;
+  p1[1] /= queries;
+  std::printf("whole takes, %d queries: P@1 %.3f unrefined, %.3f refined\n",
+              queries, p1[0], p1[1]);
+  // Measured with the shipped model: 0.727 -> 0.794 (the 24-epoch model
+  // before it: 0.776 -> 0.806; ranking by the frames alone 0.685). Floors:
+  // no worse than the alignment by more than 2 of 165 queries, and 0.74.
+  EXPECT_GE(p1[1], p1[0] - 0.0125);
+  EXPECT_GE(p1[1], 0.74);
 }
 
 // ---- mocapdb eval on the same model ---------------------------------------
