@@ -6,15 +6,16 @@
 #
 #   bash scripts/train-default-model.sh [MODEL] [SEED]
 #
-# EPOCHS (default 24) and VARIANT (vq; ae or cnn-vq to measure the other
+# EPOCHS (default 72; 24 gives the 12-minute model of the README's table)
+# and VARIANT (vq; ae or cnn-vq to measure the other
 # encoders on the same recipe) may be set in the environment.
 #
-# Needs a Release build in build/ (see README). About 13 min on 2 cores.
+# Needs a Release build in build/ (see README). About 61 min on 2 cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-models/default.mkf}"
 seed="${2:-1}"
-epochs="${EPOCHS:-24}"
+epochs="${EPOCHS:-72}"
 variant="${VARIANT:-vq}"
 bandai2="$(bash scripts/unpack-bandai2.sh)/data"
 bandai1="${MOCAPDB_DATA_DIR:-$(pwd)/../shared/data}/bandai1/data"
