@@ -144,7 +144,8 @@ constexpr int kSearchWindows = 8;
 // near where the alignment put it.
 constexpr int kWholeTakeRefineCandidates = 8;
 // Whole matching re-ranks this many best-aligned takes by a DTW of their
-// frames (stage 6): at 30 Hz, 0.1-1 ms a take on bandai2.
+// frames (stage 6). On all of bandai2 it took a whole-take query from 7.3 to
+// 17.9 ms (retrieval_bench, latent), loading uncached takes included.
 constexpr int kWholeRefineTakes = 10;
 // A clip read as at most this many windows is ranked by its refined
 // (placed) distance rather than by its alignment.
