@@ -687,8 +687,15 @@ class TrainingLoop {
     ++epoch_;
     const double n =
         static_cast<double>(std::max<std::int64_t>(epoch_steps, 1));
-    report_.last_train = {sum.total / n,  sum.recon / n,   sum.codebook / n,
-                          sum.commit / n, sum.entropy / n, sum.grad_norm / n};
+    // Named fields: the positional form put the gradient norm in `feature`.
+    TrainLosses& t = report_.last_train;
+    t = TrainLosses{};
+    t.total = sum.total / n;
+    t.recon = sum.recon / n;
+    t.codebook = sum.codebook / n;
+    t.commit = sum.commit / n;
+    t.entropy = sum.entropy / n;
+    t.grad_norm = sum.grad_norm / n;
     current_ = EpochRecord{};
     current_.epoch = epoch_;
     current_.train = report_.last_train;
