@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <list>
 #include <map>
 #include <mutex>
 #include <set>
@@ -214,6 +215,40 @@ double FrameDtw(const FrameTrack& a, const FrameTrack& b, MatchMode mode) {
       .cost;
 }
 
+// Least-recently-used map of shared values; not thread-safe (callers lock).
+template <typename Value>
+class LruCache {
+ public:
+  explicit LruCache(std::size_t capacity) : capacity_(capacity) {}
+  std::shared_ptr<const Value> Find(std::int64_t key) {
+    const auto it = where_.find(key);
+    if (it == where_.end()) return nullptr;
+    order_.splice(order_.begin(), order_, it->second);
+    return it->second->second;
+  }
+  // Keeps an existing value (another thread's) and returns the one kept.
+  std::shared_ptr<const Value> Insert(std::int64_t key,
+                                      std::shared_ptr<const Value> value) {
+    if (auto kept = Find(key)) return kept;
+    order_.emplace_front(key, std::move(value));
+    where_[key] = order_.begin();
+    if (order_.size() > capacity_) {
+      where_.erase(order_.back().first);
+      order_.pop_back();
+    }
+    return order_.front().second;
+  }
+
+ private:
+  using Entry = std::pair<std::int64_t, std::shared_ptr<const Value>>;
+  std::size_t capacity_;
+  std::list<Entry> order_;  // most recent first
+  std::unordered_map<std::int64_t, typename std::list<Entry>::iterator> where_;
+};
+
+// Library takes kept prepared (and their frame tracks) across queries.
+constexpr std::size_t kCachedTakes = 1024;
+
 }  // namespace
 
 Result<ClipTime> ParseClipTime(const std::string& text) {
@@ -267,10 +302,12 @@ struct QueryEngine::Impl {
   // One SQLite connection serves every thread that runs queries: calls on
   // it after Open hold this mutex (Run may be called concurrently).
   mutable std::mutex library_mutex;
-  // Library takes at the model's rate, prepared; kept across queries (a
-  // batch or a server revisits the same takes).
+  // Library takes at the model's rate, prepared, and their frame tracks
+  // (RefineWhole); kept across queries (a batch or a server revisits the
+  // same takes). Both guarded by cache_mutex.
   mutable std::mutex cache_mutex;
-  mutable std::map<std::int64_t, std::shared_ptr<const PreparedTake>> prepared;
+  mutable LruCache<PreparedTake> prepared{kCachedTakes};
+  mutable LruCache<FrameTrack> tracks{kCachedTakes};
 
   const LengthClass* Class(int frames) const {
     for (const LengthClass& c : classes)
@@ -293,8 +330,7 @@ struct QueryEngine::Impl {
     const std::int64_t take = Source(copy_or_take);
     {
       std::lock_guard<std::mutex> lock(cache_mutex);
-      if (auto it = prepared.find(take); it != prepared.end())
-        return it->second;
+      if (auto hit = prepared.Find(take)) return hit;
     }
     Result<Motion> m = [&] {
       std::lock_guard<std::mutex> db(library_mutex);
@@ -311,10 +347,23 @@ struct QueryEngine::Impl {
     if (!p.ok()) return p.status();
     auto shared = std::make_shared<const PreparedTake>(std::move(*p));
     std::lock_guard<std::mutex> lock(cache_mutex);
-    if (auto it = prepared.find(take); it != prepared.end()) return it->second;
-    if (prepared.size() >= 1024) prepared.clear();
-    prepared[take] = shared;
-    return shared;
+    return prepared.Insert(take, std::move(shared));
+  }
+
+  // A library take's whole FrameTrack, cached like Prepared.
+  Result<std::shared_ptr<const FrameTrack>> Track(
+      std::int64_t copy_or_take) const {
+    const std::int64_t take = Source(copy_or_take);
+    {
+      std::lock_guard<std::mutex> lock(cache_mutex);
+      if (auto hit = tracks.Find(take)) return hit;
+    }
+    Result<std::shared_ptr<const PreparedTake>> p = Prepared(take);
+    if (!p.ok()) return p.status();
+    auto shared = std::make_shared<const FrameTrack>(
+        MakeFrameTrack(**p, 0, (*p)->num_frames));
+    std::lock_guard<std::mutex> lock(cache_mutex);
+    return tracks.Insert(take, std::move(shared));
   }
 
   bool Allowed(const QueryRequest& rq, const Clip& clip,
@@ -996,14 +1045,12 @@ Status QueryEngine::Impl::RefineWhole(
     auto it = by_take.find(c.take);
     if (it == by_take.end()) {
       if (static_cast<int>(by_take.size()) == kWholeRefineTakes) break;
-      Result<std::shared_ptr<const PreparedTake>> take = Prepared(c.take);
-      if (!take.ok()) return take.status();
-      const PreparedTake& t = **take;
-      it = by_take
-               .emplace(c.take,
-                        FrameDtw(clip_track, MakeFrameTrack(t, 0, t.num_frames),
-                                 MatchMode::kWhole))
-               .first;
+      Result<std::shared_ptr<const FrameTrack>> track = Track(c.take);
+      if (!track.ok()) return track.status();
+      it =
+          by_take
+              .emplace(c.take, FrameDtw(clip_track, **track, MatchMode::kWhole))
+              .first;
     }
     c.frame_distance = it->second;
   }
