@@ -77,6 +77,14 @@ int RunTrain(int argc, char** argv) {
                            po::value<double>(&c.mirror_probability)
                                ->default_value(c.mirror_probability),
                            "share of training windows mirrored left/right")(
+      "code-usage-weight",
+      po::value<double>(&c.code_usage_weight)
+          ->default_value(c.code_usage_weight),
+      "VQ: weight of the code-usage term (confident tokens, spread batch)")(
+      "code-temperature",
+      po::value<double>(&c.code_temperature)->default_value(c.code_temperature),
+      "VQ: soft-assignment temperature, a share of the mean nearest "
+      "distance")(
       "skeleton-map", po::value<std::string>(&skeleton_map),
       "with --data: JSON part -> joint map for the files' skeleton")(
       "threads", po::value<int>(&opt.threads)->default_value(2), "CPU threads")(

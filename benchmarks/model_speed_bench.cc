@@ -2,8 +2,8 @@
 // windows (4 s at 30 fps, 4 kf/s: T = 120, KF = 16), on N threads.
 //
 //   build/benchmarks/model_speed_bench [--threads 2] [--seconds 5]
-//                                      [--variants vq,ae,cnn-vq] [--out
-//                                      FILE.md]
+//                                      [--variants vq,ae,cnn-vq] [--batch B]
+//                                      [--code-usage-weight W] [--out FILE.md]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -29,7 +29,8 @@ int main(int argc, char** argv) {
   int threads = 2;
   double seconds = 5;
   std::string variants = "vq,ae,cnn-vq";
-  int batch = 0;  // 0: the config's default
+  int batch = 0;                 // 0: the config's default
+  double code_usage_weight = 0;  // the VQ variants' code-usage term
   std::string out =
       std::string(MOCAPDB_SOURCE_DIR) + "/benchmarks/results/model_speed.md";
   for (int i = 1; i < argc; ++i) {
@@ -44,11 +45,13 @@ int main(int argc, char** argv) {
       out = argv[++i];
     else if (a == "--batch" && i + 1 < argc)
       batch = std::atoi(argv[++i]);
+    else if (a == "--code-usage-weight" && i + 1 < argc)
+      code_usage_weight = std::atof(argv[++i]);
     else {
       std::fprintf(
           stderr,
           "usage: %s [--threads N] [--seconds S] [--variants LIST] [--batch B] "
-          "[--out FILE.md]\n",
+          "[--code-usage-weight W] [--out FILE.md]\n",
           argv[0]);
       return 2;
     }
@@ -57,6 +60,7 @@ int main(int argc, char** argv) {
   // Real windows: every Bandai take, stride 0.5 s.
   ModelConfig base;
   if (batch > 0) base.batch_size = batch;
+  base.code_usage_weight = code_usage_weight;  // AE: no codebook, no effect
   const int t = base.window.frames();
   std::vector<std::string> files;
   for (const auto& e : fs::directory_iterator(std::string(MOCAPDB_DATA_DIR) +
@@ -161,7 +165,12 @@ int main(int argc, char** argv) {
   std::ostringstream report;
   report << "# Model speed\n\nMade by `build/benchmarks/model_speed_bench "
             "--threads "
-         << threads << " --seconds " << seconds << "` (Release), on " << n
+         << threads << " --seconds " << seconds
+         << (variants != "vq,ae,cnn-vq" ? " --variants " + variants : "")
+         << (batch > 0 ? " --batch " + std::to_string(batch) : "")
+         << (code_usage_weight > 0 ? " --code-usage-weight " : "");
+  if (code_usage_weight > 0) report << code_usage_weight;
+  report << "` (Release), on " << n
          << " real Bandai windows (4 s, 30 fps, 4 kf/s: T = " << t
          << ", KF = " << base.window.keyframes() << ", D = " << kFeatureDim
          << "), " << threads << " threads, LibTorch CPU.\n\n"

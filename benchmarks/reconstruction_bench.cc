@@ -11,11 +11,12 @@
 //
 //   build/benchmarks/reconstruction_bench [--epochs N | --minutes M] [--configs
 //       bandai2:4,bandai:2,bandai:4,bandai:6,cmu:4] [--variants vq,ae,cnn-vq]
-//       [--bandai2 DIR] [--out FILE.md] [--quick]
+//       [--bandai2 DIR] [--out FILE.md] [--quick] [--code-usage-weight W]
 //
 // --bandai2: the unpacked dataset 2 (default build/data/bandai2/data, where
 // scripts/unpack-bandai2.sh puts it). --quick: one epoch per model, bandai1
-// at 4 kf/s only, 20 windows: CI-sized.
+// at 4 kf/s only, 20 windows: CI-sized. --code-usage-weight: the VQ models'
+// code-usage term (train's flag; default 0).
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -83,6 +84,7 @@ int main(int argc, char** argv) {
   double minutes = 10;
   int epochs_budget = 0;  // 0: --minutes
   bool quick = false;
+  double code_usage_weight = 0;  // VQ variants' code-usage term
   std::string out, configs_arg = "bandai:2,bandai:4,bandai:6,cmu:4";
   std::string variants_arg = "cnn-vq,ae,vq",
               bandai2 = "build/data/bandai2/data";
@@ -103,12 +105,15 @@ int main(int argc, char** argv) {
       out = bench::NextArg(argc, argv, &i);
     else if (k == "--quick")
       quick = true;
+    else if (k == "--code-usage-weight")
+      code_usage_weight = bench::ToReal(k, bench::NextArg(argc, argv, &i));
     else {
       std::fprintf(
           stderr,
           "usage: reconstruction_bench [--epochs N | --minutes M] [--configs "
           "bandai2:4,bandai:2,...] [--variants vq,ae,cnn-vq] "
-          "[--bandai2 DIR] [--out FILE.md] [--quick]\n");
+          "[--bandai2 DIR] [--out FILE.md] [--quick] "
+          "[--code-usage-weight W]\n");
       return 2;
     }
   }
@@ -214,6 +219,7 @@ int main(int argc, char** argv) {
         if (!v.ok() || !sp.ok()) return 2;
         t.config.variant = *v;
         t.config.spacing = *sp;
+        if (t.config.uses_vq()) t.config.code_usage_weight = code_usage_weight;
         if (quick) {
           t.epochs = 1;
         } else if (epochs_budget > 0) {

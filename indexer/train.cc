@@ -45,9 +45,14 @@ double Now() {
 }
 
 nlohmann::json LossesJson(const TrainLosses& l) {
-  return {{"total", l.total},       {"recon", l.recon},
-          {"codebook", l.codebook}, {"commit", l.commit},
-          {"entropy", l.entropy},   {"grad_norm", l.grad_norm}};
+  return {{"total", l.total},
+          {"recon", l.recon},
+          {"codebook", l.codebook},
+          {"commit", l.commit},
+          {"entropy", l.entropy},
+          {"grad_norm", l.grad_norm},
+          {"code_token_entropy", l.code_token_entropy},
+          {"code_batch_entropy", l.code_batch_entropy}};
 }
 
 TrainLosses LossesFromJson(const nlohmann::json& j) {
@@ -58,6 +63,8 @@ TrainLosses LossesFromJson(const nlohmann::json& j) {
   l.commit = j.value("commit", 0.0);
   l.entropy = j.value("entropy", 0.0);
   l.grad_norm = j.value("grad_norm", 0.0);
+  l.code_token_entropy = j.value("code_token_entropy", 0.0);
+  l.code_batch_entropy = j.value("code_batch_entropy", 0.0);
   return l;
 }
 
@@ -666,6 +673,8 @@ class TrainingLoop {
       sum.commit += l->commit;
       sum.entropy += l->entropy;
       sum.grad_norm += l->grad_norm;
+      sum.code_token_entropy += l->code_token_entropy;
+      sum.code_batch_entropy += l->code_batch_entropy;
       if (config_.uses_vq() && config_.dead_code_restart_steps > 0 &&
           step_ % config_.dead_code_restart_steps == 0) {
         if (Result<int> r = model_.RestartDeadCodes(batch); !r.ok()) {
@@ -674,9 +683,11 @@ class TrainingLoop {
       }
       char status[200];
       std::snprintf(status, sizeof status,
-                    "| step %lld loss %.4f recon %.4f vq %.4f H %.3f lr %.2g",
+                    "| step %lld loss %.4f recon %.4f vq %.4f H %.3f "
+                    "codes H %.2f/%.2f lr %.2g",
                     static_cast<long long>(step_), l->total, l->recon,
-                    l->codebook + config_.beta * l->commit, l->entropy, lr);
+                    l->codebook + config_.beta * l->commit, l->entropy,
+                    l->code_token_entropy, l->code_batch_entropy, lr);
       bar.Update((s + 1) * batch_, status);
       if (Now() > deadline_) {
         out_of_time_ = true;
@@ -696,6 +707,8 @@ class TrainingLoop {
     t.commit = sum.commit / n;
     t.entropy = sum.entropy / n;
     t.grad_norm = sum.grad_norm / n;
+    t.code_token_entropy = sum.code_token_entropy / n;
+    t.code_batch_entropy = sum.code_batch_entropy / n;
     current_ = EpochRecord{};
     current_.epoch = epoch_;
     current_.train = report_.last_train;

@@ -445,6 +445,8 @@ Result<TrainLosses> KeyframeModel::TrainStep(
       parts[i].codebook = w * f.codebook_loss.item<double>();
       parts[i].commit = w * f.commit_loss.item<double>();
       parts[i].entropy = w * f.entropy.item<double>();
+      parts[i].code_token_entropy = w * f.token_entropy.item<double>();
+      parts[i].code_batch_entropy = w * f.batch_entropy.item<double>();
       if (f.indices.defined()) indices[i] = f.indices.index({batch.token_mask});
       return Status::Ok();
     });
@@ -488,6 +490,8 @@ Result<TrainLosses> KeyframeModel::TrainStep(
       l.codebook += parts[i].codebook;
       l.commit += parts[i].commit;
       l.entropy += parts[i].entropy;
+      l.code_token_entropy += parts[i].code_token_entropy;
+      l.code_batch_entropy += parts[i].code_batch_entropy;
       if (indices[i].defined()) {
         const torch::Tensor counts =
             torch::bincount(indices[i], {}, m.config.codebook_size);

@@ -53,6 +53,8 @@ struct TrainLosses {
   double total = 0, recon = 0, codebook = 0, commit = 0, entropy = 0;
   double feature = 0, position = 0;  // the two parts of recon
   double grad_norm = 0;  // global L2 norm before clipping (TrainStep only)
+  // Code-usage term's entropies (nats; TrainStep with code_usage_weight > 0).
+  double code_token_entropy = 0, code_batch_entropy = 0;
 };
 
 struct CodebookUsage {

@@ -86,6 +86,8 @@ Status ValidateConfig(const ModelConfig& c) {
   if (!(c.mirror_probability >= 0 && c.mirror_probability <= 1))
     return bad("mirror probability must be in [0, 1]");
   if (!(c.weight_decay >= 0)) return bad("weight decay must be >= 0");
+  if (!(c.code_usage_weight >= 0)) return bad("code-usage weight must be >= 0");
+  if (!(c.code_temperature > 0)) return bad("code temperature must be > 0");
   return Status::Ok();
 }
 
@@ -122,6 +124,8 @@ std::string ConfigToJson(const ModelConfig& c) {
       {"batch_size", c.batch_size},
       {"train_stride_s", c.train_stride_s},
       {"dead_code_restart_steps", c.dead_code_restart_steps},
+      {"code_usage_weight", c.code_usage_weight},
+      {"code_temperature", c.code_temperature},
   };
   return j.dump();
 }
@@ -172,6 +176,9 @@ Result<ModelConfig> ConfigFromJson(const std::string& text) {
     c.batch_size = j.at("batch_size").get<int>();
     c.train_stride_s = j.at("train_stride_s").get<double>();
     c.dead_code_restart_steps = j.at("dead_code_restart_steps").get<int>();
+    // Absent in models trained before the code-usage term.
+    c.code_usage_weight = j.value("code_usage_weight", 0.0);
+    c.code_temperature = j.value("code_temperature", 0.1);
   } catch (const nlohmann::json::exception& e) {
     return Status(StatusCode::kCorrupt,
                   std::string("model config: ") + e.what());

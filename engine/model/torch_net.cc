@@ -260,6 +260,23 @@ Quantized KeyframeNetImpl::Quantize(const torch::Tensor& z_e,
   out.codebook_loss = MaskedMean((z_q - z_e.detach()).pow(2), mask);
   out.commit_loss = MaskedMean((z_e - z_q.detach()).pow(2), mask);
   out.straight_through = z_e + (z_q - z_e).detach();
+  // A training term only: encoding skips it.
+  if (config.code_usage_weight > 0 && is_training()) {
+    const torch::Tensor real = mask.reshape({-1});
+    const torch::Tensor dr = d.index({real});  // (N, codes)
+    const torch::Tensor nearest = std::get<0>(dr.min(1));
+    const torch::Tensor tau =
+        (config.code_temperature * nearest.mean()).detach().clamp_min(1e-6);
+    const torch::Tensor logits = -(dr - nearest.detach().unsqueeze(1)) / tau;
+    const torch::Tensor logp = torch::log_softmax(logits, 1);
+    const torch::Tensor p = logp.exp();
+    out.token_entropy = -(p * logp).sum(1).mean();
+    const torch::Tensor mean_p = p.mean(0);
+    out.batch_entropy = -(mean_p * torch::log(mean_p.clamp_min(1e-12))).sum();
+  } else {
+    out.token_entropy = torch::zeros({});
+    out.batch_entropy = torch::zeros({});
+  }
   return out;
 }
 
@@ -440,9 +457,13 @@ ForwardOutput RunForward(KeyframeNet& net, const NetBatch& batch) {
     out.indices = qz.indices;
     out.codebook_loss = qz.codebook_loss;
     out.commit_loss = qz.commit_loss;
+    out.token_entropy = qz.token_entropy;
+    out.batch_entropy = qz.batch_entropy;
   } else {
     out.codebook_loss = torch::zeros({});
     out.commit_loss = torch::zeros({});
+    out.token_entropy = torch::zeros({});
+    out.batch_entropy = torch::zeros({});
   }
   auto [poses, logits] = net->Decode(z, batch.token_mask);
   out.key_poses = poses;
@@ -487,8 +508,17 @@ ForwardOutput RunForward(KeyframeNet& net, const NetBatch& batch) {
 
 torch::Tensor TotalLoss(const ForwardOutput& out, const ModelConfig& config,
                         double entropy_lambda) {
-  return out.recon_loss + out.codebook_loss + config.beta * out.commit_loss -
-         entropy_lambda * out.entropy;
+  torch::Tensor loss = out.recon_loss + out.codebook_loss +
+                       config.beta * out.commit_loss -
+                       entropy_lambda * out.entropy;
+  if (config.code_usage_weight > 0) {
+    // Offset by the most the batch entropy can be, so the term (and the
+    // total the divergence guard compares with its recent median) is >= 0.
+    const double most = std::log(static_cast<double>(config.codebook_size));
+    loss = loss + config.code_usage_weight *
+                      (most + out.token_entropy - out.batch_entropy);
+  }
+  return loss;
 }
 
 }  // namespace mocapdb::model_internal

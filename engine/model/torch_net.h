@@ -67,6 +67,9 @@ struct Quantized {
   torch::Tensor indices;           // (B, K) int64
   torch::Tensor codebook_loss;     // ||sg[z_e] - z_q||^2 over real tokens
   torch::Tensor commit_loss;       // ||z_e - sg[z_q]||^2 over real tokens
+  // Entropies (nats) of the soft code assignment: per real token, averaged,
+  // and of the assignment averaged over the real tokens.
+  torch::Tensor token_entropy, batch_entropy;
 };
 
 struct KeyframeNetImpl : torch::nn::Module {
@@ -123,11 +126,13 @@ struct ForwardOutput {
   // recon = feature MSE + position_loss_weight * position MSE (leg lengths^2)
   torch::Tensor recon_loss, feature_loss, position_loss;
   torch::Tensor codebook_loss, commit_loss, entropy;
+  torch::Tensor token_entropy, batch_entropy;  // code assignment (Quantized)
 };
 
 ForwardOutput RunForward(KeyframeNet& net, const NetBatch& batch);
 
-// Total training loss: recon + codebook + beta * commit - lambda * entropy.
+// Total training loss: recon + codebook + beta * commit - lambda * entropy
+// + code_usage_weight * (log(codebook_size) + token_entropy - batch_entropy).
 torch::Tensor TotalLoss(const ForwardOutput& out, const ModelConfig& config,
                         double entropy_lambda);
 

@@ -356,6 +356,37 @@ TEST(KeyframeModelTest, EntropyTermPushesSpacingTowardUniform) {
   EXPECT_LT(d1, 0.6 * d0);
 }
 
+// The code-usage term: each step reports the entropies it optimises (the
+// batch's mean assignment can be no less certain than its tokens: entropy is
+// concave), and training with it spreads the codes the windows choose.
+TEST(KeyframeModelTest, CodeUsageTermSpreadsTheCodesChosen) {
+  // One slice per batch: with two, each half-batch spreads on its own.
+  SetModelThreads(1);
+  const Windows w = LoadWindows(60, 32);
+  ModelConfig c =
+      SmallConfig(EncoderVariant::kTransformerVq, Spacing::kLearned);
+  c.dead_code_restart_steps = 0;
+  auto without = MakeModel(c, w, 3);
+  c.code_usage_weight = 0.5;
+  auto with = MakeModel(c, w, 3);
+  for (int step = 0; step < 120; ++step) {
+    Result<TrainLosses> l0 = without->TrainStep(w.refs(), 0.0);
+    Result<TrainLosses> l1 = with->TrainStep(w.refs(), 0.0);
+    ASSERT_TRUE(l0.ok() && l1.ok());
+    EXPECT_EQ(l0->code_batch_entropy, 0);  // off: not computed
+    EXPECT_GE(l1->code_token_entropy, 0);
+    EXPECT_GE(l1->code_batch_entropy, l1->code_token_entropy - 1e-4);
+    EXPECT_LE(l1->code_batch_entropy, std::log(128.0) + 1e-4);
+  }
+  const double p0 = without->MeasureCodebook(w.refs())->perplexity;
+  const double p1 = with->MeasureCodebook(w.refs())->perplexity;
+  std::printf("code perplexity after 120 steps: %.1f without, %.1f with\n", p0,
+              p1);
+  // Measured (2026-12-21): seed 3 20.3 without, 28.0 with (x1.38); seed 5
+  // 23.2 / 36.2 (x1.56). The bound keeps most of the gain as margin.
+  EXPECT_GT(p1, 1.15 * p0);
+}
+
 // A window of any length from the shortest is read from its own frames: a
 // 47-frame take reconstructs into 47 frames through 6 key-frames; windows
 // outside the model's range are refused.
