@@ -82,7 +82,8 @@ int RunTrain(int argc, char** argv) {
           ->default_value(c.code_usage_weight),
       "VQ: weight of the code-usage term (confident tokens, spread batch)")(
       "code-temperature",
-      po::value<double>(&c.code_temperature)->default_value(c.code_temperature),
+      po::value<double>(&c.code_temperature)
+          ->default_value(c.code_temperature, "0.1"),
       "VQ: soft-assignment temperature, a share of the mean nearest "
       "distance")(
       "skeleton-map", po::value<std::string>(&skeleton_map),

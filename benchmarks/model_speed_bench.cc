@@ -167,9 +167,9 @@ int main(int argc, char** argv) {
             "--threads "
          << threads << " --seconds " << seconds
          << (variants != "vq,ae,cnn-vq" ? " --variants " + variants : "")
-         << (batch > 0 ? " --batch " + std::to_string(batch) : "")
-         << (code_usage_weight > 0 ? " --code-usage-weight " : "");
-  if (code_usage_weight > 0) report << code_usage_weight;
+         << (batch > 0 ? " --batch " + std::to_string(batch) : "");
+  if (code_usage_weight > 0)
+    report << " --code-usage-weight " << code_usage_weight;
   report << "` (Release), on " << n
          << " real Bandai windows (4 s, 30 fps, 4 kf/s: T = " << t
          << ", KF = " << base.window.keyframes() << ", D = " << kFeatureDim

@@ -64,12 +64,12 @@ struct ModelConfig {
   double mirror_probability = 0.5;   // each training window mirrored
   double weight_decay = 0;           // Adam's L2 penalty
   int dead_code_restart_steps = 20;  // unused codes re-seeded this often
-  // Code-usage term (VQ): weight * (log(codebook_size) + mean entropy of each
-  // token's soft code assignment - entropy of the batch's mean assignment)
-  // (>= 0, like the other terms), so tokens pick one
-  // code confidently while the batch spreads over the codebook. The soft
-  // assignment is softmax(-d / (code_temperature * mean nearest d)), d the
-  // squared distances to the codes. 0: off, as in models trained before it.
+  // Code-usage term (VQ), >= 0: weight * (log(codebook_size) + mean entropy
+  // of each token's soft code assignment - entropy of the batch's mean
+  // assignment), so tokens pick one code confidently while the batch spreads
+  // over the codebook. Soft assignment: softmax(-d / (code_temperature * mean
+  // nearest d)), d the squared distances to the codes. 0: off, as in models
+  // trained before it.
   double code_usage_weight = 0;
   double code_temperature = 0.1;
 

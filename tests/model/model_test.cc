@@ -357,8 +357,8 @@ TEST(KeyframeModelTest, EntropyTermPushesSpacingTowardUniform) {
 }
 
 // The code-usage term: each step reports the entropies it optimises (the
-// batch's mean assignment can be no less certain than its tokens: entropy is
-// concave), and training with it spreads the codes the windows choose.
+// batch's mean assignment is no more certain than its tokens on average:
+// entropy is concave), and training with it spreads the codes chosen.
 TEST(KeyframeModelTest, CodeUsageTermSpreadsTheCodesChosen) {
   // One slice per batch: with two, each half-batch spreads on its own.
   SetModelThreads(1);
