@@ -681,13 +681,18 @@ class TrainingLoop {
           return r.status();
         }
       }
-      char status[200];
+      // The code-usage entropies only when the term is on (else both 0).
+      char codes[48] = "";
+      if (config_.code_usage_weight > 0) {
+        std::snprintf(codes, sizeof codes, "codes H %.2f/%.2f ",
+                      l->code_token_entropy, l->code_batch_entropy);
+      }
+      char status[240];
       std::snprintf(status, sizeof status,
-                    "| step %lld loss %.4f recon %.4f vq %.4f H %.3f "
-                    "codes H %.2f/%.2f lr %.2g",
+                    "| step %lld loss %.4f recon %.4f vq %.4f H %.3f %slr %.2g",
                     static_cast<long long>(step_), l->total, l->recon,
-                    l->codebook + config_.beta * l->commit, l->entropy,
-                    l->code_token_entropy, l->code_batch_entropy, lr);
+                    l->codebook + config_.beta * l->commit, l->entropy, codes,
+                    lr);
       bar.Update((s + 1) * batch_, status);
       if (Now() > deadline_) {
         out_of_time_ = true;
