@@ -86,6 +86,11 @@ int RunTrain(int argc, char** argv) {
           ->default_value(c.code_temperature, "0.1"),
       "VQ: soft-assignment temperature, a share of the mean nearest "
       "distance")(
+      "codebook-ema",
+      po::value<double>(&c.codebook_ema_decay)
+          ->default_value(c.codebook_ema_decay),
+      "VQ: codes as running means of their latents, decayed by this per "
+      "step (0: moved by the codebook loss's gradient)")(
       "skeleton-map", po::value<std::string>(&skeleton_map),
       "with --data: JSON part -> joint map for the files' skeleton")(
       "threads", po::value<int>(&opt.threads)->default_value(2), "CPU threads")(

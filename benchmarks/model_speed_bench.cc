@@ -3,7 +3,8 @@
 //
 //   build/benchmarks/model_speed_bench [--threads 2] [--seconds 5]
 //                                      [--variants vq,ae,cnn-vq] [--batch B]
-//                                      [--code-usage-weight W] [--out FILE.md]
+//                                      [--code-usage-weight W]
+//                                      [--codebook-ema D] [--out FILE.md]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -31,6 +32,7 @@ int main(int argc, char** argv) {
   std::string variants = "vq,ae,cnn-vq";
   int batch = 0;                 // 0: the config's default
   double code_usage_weight = 0;  // the VQ variants' code-usage term
+  double codebook_ema = 0;       // the VQ variants' running-mean codes
   std::string out =
       std::string(MOCAPDB_SOURCE_DIR) + "/benchmarks/results/model_speed.md";
   for (int i = 1; i < argc; ++i) {
@@ -47,11 +49,13 @@ int main(int argc, char** argv) {
       batch = std::atoi(argv[++i]);
     else if (a == "--code-usage-weight" && i + 1 < argc)
       code_usage_weight = std::atof(argv[++i]);
+    else if (a == "--codebook-ema" && i + 1 < argc)
+      codebook_ema = std::atof(argv[++i]);
     else {
       std::fprintf(
           stderr,
           "usage: %s [--threads N] [--seconds S] [--variants LIST] [--batch B] "
-          "[--code-usage-weight W] [--out FILE.md]\n",
+          "[--code-usage-weight W] [--codebook-ema D] [--out FILE.md]\n",
           argv[0]);
       return 2;
     }
@@ -61,6 +65,7 @@ int main(int argc, char** argv) {
   ModelConfig base;
   if (batch > 0) base.batch_size = batch;
   base.code_usage_weight = code_usage_weight;  // AE: no codebook, no effect
+  base.codebook_ema_decay = codebook_ema;
   const int t = base.window.frames();
   std::vector<std::string> files;
   for (const auto& e : fs::directory_iterator(std::string(MOCAPDB_DATA_DIR) +
@@ -170,6 +175,7 @@ int main(int argc, char** argv) {
          << (batch > 0 ? " --batch " + std::to_string(batch) : "");
   if (code_usage_weight > 0)
     report << " --code-usage-weight " << code_usage_weight;
+  if (codebook_ema > 0) report << " --codebook-ema " << codebook_ema;
   report << "` (Release), on " << n
          << " real Bandai windows (4 s, 30 fps, 4 kf/s: T = " << t
          << ", KF = " << base.window.keyframes() << ", D = " << kFeatureDim

@@ -12,11 +12,13 @@
 //   build/benchmarks/reconstruction_bench [--epochs N | --minutes M] [--configs
 //       bandai2:4,bandai:2,bandai:4,bandai:6,cmu:4] [--variants vq,ae,cnn-vq]
 //       [--bandai2 DIR] [--out FILE.md] [--quick] [--code-usage-weight W]
+//       [--codebook-ema D]
 //
 // --bandai2: the unpacked dataset 2 (default build/data/bandai2/data, where
 // scripts/unpack-bandai2.sh puts it). --quick: one epoch per model, bandai1
 // at 4 kf/s only, 20 windows: CI-sized. --code-usage-weight: the VQ models'
-// code-usage term (train's flag; default 0).
+// code-usage term (train's flag; default 0). --codebook-ema: the VQ models'
+// running-mean codes (train's flag; default 0, gradient-moved codes).
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -85,6 +87,7 @@ int main(int argc, char** argv) {
   int epochs_budget = 0;  // 0: --minutes
   bool quick = false;
   double code_usage_weight = 0;  // VQ variants' code-usage term
+  double codebook_ema = 0;       // VQ variants' running-mean codes
   std::string out, configs_arg = "bandai:2,bandai:4,bandai:6,cmu:4";
   std::string variants_arg = "cnn-vq,ae,vq",
               bandai2 = "build/data/bandai2/data";
@@ -107,13 +110,15 @@ int main(int argc, char** argv) {
       quick = true;
     else if (k == "--code-usage-weight")
       code_usage_weight = bench::ToReal(k, bench::NextArg(argc, argv, &i));
+    else if (k == "--codebook-ema")
+      codebook_ema = bench::ToReal(k, bench::NextArg(argc, argv, &i));
     else {
       std::fprintf(
           stderr,
           "usage: reconstruction_bench [--epochs N | --minutes M] [--configs "
           "bandai2:4,bandai:2,...] [--variants vq,ae,cnn-vq] "
           "[--bandai2 DIR] [--out FILE.md] [--quick] "
-          "[--code-usage-weight W]\n");
+          "[--code-usage-weight W] [--codebook-ema D]\n");
       return 2;
     }
   }
@@ -219,7 +224,10 @@ int main(int argc, char** argv) {
         if (!v.ok() || !sp.ok()) return 2;
         t.config.variant = *v;
         t.config.spacing = *sp;
-        if (t.config.uses_vq()) t.config.code_usage_weight = code_usage_weight;
+        if (t.config.uses_vq()) {
+          t.config.code_usage_weight = code_usage_weight;
+          t.config.codebook_ema_decay = codebook_ema;
+        }
         if (quick) {
           t.epochs = 1;
         } else if (epochs_budget > 0) {

@@ -8,8 +8,9 @@
 #
 # EPOCHS (default 72; 24 gives the 12-minute model of the README's table),
 # VARIANT (vq; ae or cnn-vq to measure the other encoders on the same recipe)
-# and CODE_USAGE_WEIGHT (train's --code-usage-weight; 0, as the shipped model
-# was trained; 0.2 is measured in the README) may be set in the environment.
+# CODE_USAGE_WEIGHT (train's --code-usage-weight; 0, as the shipped model
+# was trained; 0.2 is measured in the README) and CODEBOOK_EMA (train's
+# --codebook-ema) may be set in the environment.
 #
 # Needs a Release build in build/ (see README). About 61 min on 2 cores.
 set -euo pipefail
@@ -19,12 +20,13 @@ seed="${2:-1}"
 epochs="${EPOCHS:-72}"
 variant="${VARIANT:-vq}"
 code_usage="${CODE_USAGE_WEIGHT:-0}"
+codebook_ema="${CODEBOOK_EMA:-0}"
 bandai2="$(bash scripts/unpack-bandai2.sh)/data"
 bandai1="${MOCAPDB_DATA_DIR:-$(pwd)/../shared/data}/bandai1/data"
 mkdir -p "$(dirname "$out")"
 ./build/mocapdb train --data "$bandai2" "$bandai1" --out "$out" \
   --variant "$variant" --epochs "$epochs" --stride 0.2 --seed "$seed" \
-  --code-usage-weight "$code_usage" --json \
+  --code-usage-weight "$code_usage" --codebook-ema "$codebook_ema" --json \
   > "${out%.mkf}.report.json"
 ./build/mocapdb eval --model "$out" --data "$bandai2" "$bandai1" \
   --max-windows 2000 --quiet > "${out%.mkf}.eval.txt"

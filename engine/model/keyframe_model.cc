@@ -401,9 +401,10 @@ Result<TrainLosses> KeyframeModel::TrainStep(
           m.net->Encode(batch).index({batch.token_mask});  // (tokens, C)
       const torch::Tensor pick =
           torch::randint(z.size(0), {m.config.codebook_size}, torch::kLong);
-      m.net->codebook.copy_(
+      model_internal::ResetCodes(
+          m.net, torch::arange(m.config.codebook_size, torch::kLong),
           z.index_select(0, pick) +
-          0.05 * torch::randn({m.config.codebook_size, m.config.channels}));
+              0.05 * torch::randn({m.config.codebook_size, m.config.channels}));
       m.codebook_seeded = true;
     }
     // Synchronous data parallelism: slice k runs forward and backward on its
@@ -427,7 +428,7 @@ Result<TrainLosses> KeyframeModel::TrainStep(
     }
     m.optimizer->zero_grad();
     std::vector<TrainLosses> parts(k);
-    std::vector<torch::Tensor> indices(k);
+    std::vector<torch::Tensor> indices(k), latents(k);
     const Status st = ParallelSlices(n, k, [&](int i, int begin, int end) {
       KeyframeNet& net = *nets[i];
       net->train();
@@ -447,7 +448,10 @@ Result<TrainLosses> KeyframeModel::TrainStep(
       parts[i].entropy = w * f.entropy.item<double>();
       parts[i].code_token_entropy = w * f.token_entropy.item<double>();
       parts[i].code_batch_entropy = w * f.batch_entropy.item<double>();
-      if (f.indices.defined()) indices[i] = f.indices.index({batch.token_mask});
+      if (f.indices.defined()) {
+        indices[i] = f.indices.index({batch.token_mask});
+        latents[i] = f.z_e.detach().index({batch.token_mask});
+      }
       return Status::Ok();
     });
     if (!st.ok()) return Status(st.code(), "training step: " + st.message());
@@ -482,6 +486,11 @@ Result<TrainLosses> KeyframeModel::TrainStep(
       }
     }
     m.optimizer->step();
+    if (m.config.uses_vq() && m.config.codebook_ema_decay > 0) {
+      // Slices concatenated in order: the update is deterministic.
+      model_internal::UpdateCodebookEma(m.net, torch::cat(latents),
+                                        torch::cat(indices));
+    }
     for (int i = 0; i < k; ++i) {
       l.total += parts[i].total;
       l.recon += parts[i].recon;
@@ -604,7 +613,7 @@ Result<int> KeyframeModel::RestartDeadCodes(
       const torch::Tensor fresh =
           z.index_select(0, pick) +
           0.01 * torch::randn({restarted, m.config.channels});
-      m.net->codebook.index_copy_(0, dead, fresh);
+      model_internal::ResetCodes(m.net, dead, fresh);
     }
     m.usage = torch::zeros({m.config.codebook_size}, torch::kLong);
   } catch (const std::exception& ex) {

@@ -88,6 +88,8 @@ Status ValidateConfig(const ModelConfig& c) {
   if (!(c.weight_decay >= 0)) return bad("weight decay must be >= 0");
   if (!(c.code_usage_weight >= 0)) return bad("code-usage weight must be >= 0");
   if (!(c.code_temperature > 0)) return bad("code temperature must be > 0");
+  if (!(c.codebook_ema_decay >= 0 && c.codebook_ema_decay < 1))
+    return bad("codebook EMA decay must be in [0, 1)");
   return Status::Ok();
 }
 
@@ -126,6 +128,7 @@ std::string ConfigToJson(const ModelConfig& c) {
       {"dead_code_restart_steps", c.dead_code_restart_steps},
       {"code_usage_weight", c.code_usage_weight},
       {"code_temperature", c.code_temperature},
+      {"codebook_ema_decay", c.codebook_ema_decay},
   };
   return j.dump();
 }
@@ -179,6 +182,7 @@ Result<ModelConfig> ConfigFromJson(const std::string& text) {
     // Absent in models trained before the code-usage term.
     c.code_usage_weight = j.value("code_usage_weight", 0.0);
     c.code_temperature = j.value("code_temperature", 0.1);
+    c.codebook_ema_decay = j.value("codebook_ema_decay", 0.0);  // ditto
   } catch (const nlohmann::json::exception& e) {
     return Status(StatusCode::kCorrupt,
                   std::string("model config: ") + e.what());

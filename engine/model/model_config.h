@@ -72,6 +72,13 @@ struct ModelConfig {
   // trained before it.
   double code_usage_weight = 0;
   double code_temperature = 0.1;
+  // VQ codebook update, in [0, 1). 0: the codebook loss's gradient moves the
+  // codes (Adam). > 0: each code is the running mean of the latents assigned
+  // to it, counts and sums decayed by this factor per step (k-means-like, as
+  // VQ-VAE-2); the codebook loss is then only reported. The running counts
+  // and sums are model buffers, so fine-tuning and the divergence guard's
+  // snapshots carry them.
+  double codebook_ema_decay = 0;
 
   bool uses_vq() const { return variant != EncoderVariant::kTransformerAe; }
   bool is_transformer() const { return variant != EncoderVariant::kCnnVq; }

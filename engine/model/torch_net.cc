@@ -178,6 +178,13 @@ KeyframeNetImpl::KeyframeNetImpl(const ModelConfig& cfg)
                       .padding(kernel / 2)));
   mean = register_buffer("mean", torch::zeros({dim}));
   std = register_buffer("std", torch::ones({dim}));
+  if (cfg.uses_vq() && cfg.codebook_ema_decay > 0) {
+    // The codes follow their latents' running means, not a gradient.
+    codebook.set_requires_grad(false);
+    code_count =
+        register_buffer("code_count", torch::ones({cfg.codebook_size}));
+    code_sum = register_buffer("code_sum", codebook.detach().clone());
+  }
 }
 
 torch::Tensor KeyframeNetImpl::Encode(const NetBatch& b) {
@@ -508,9 +515,10 @@ ForwardOutput RunForward(KeyframeNet& net, const NetBatch& batch) {
 
 torch::Tensor TotalLoss(const ForwardOutput& out, const ModelConfig& config,
                         double entropy_lambda) {
-  torch::Tensor loss = out.recon_loss + out.codebook_loss +
-                       config.beta * out.commit_loss -
+  torch::Tensor loss = out.recon_loss + config.beta * out.commit_loss -
                        entropy_lambda * out.entropy;
+  // With running-mean codes the codebook loss has nothing to move.
+  if (config.codebook_ema_decay == 0) loss = loss + out.codebook_loss;
   if (config.code_usage_weight > 0) {
     // Offset by the most the batch entropy can be, so the term (and the
     // total the divergence guard compares with its recent median) is >= 0.
@@ -519,6 +527,34 @@ torch::Tensor TotalLoss(const ForwardOutput& out, const ModelConfig& config,
                       (most + out.token_entropy - out.batch_entropy);
   }
   return loss;
+}
+
+void UpdateCodebookEma(KeyframeNet& net, const torch::Tensor& z,
+                       const torch::Tensor& idx) {
+  torch::NoGradGuard no_grad;
+  const double decay = net->config.codebook_ema_decay;
+  const int64_t codes = net->config.codebook_size;
+  const torch::Tensor counts =
+      torch::bincount(idx, {}, codes).to(torch::kFloat);
+  const torch::Tensor sums =
+      torch::zeros({codes, z.size(1)}).index_add_(0, idx, z.to(torch::kFloat));
+  net->code_count.mul_(decay).add_(counts, 1 - decay);
+  net->code_sum.mul_(decay).add_(sums, 1 - decay);
+  constexpr double kEps = 1e-5;
+  const torch::Tensor n = net->code_count.sum();
+  const torch::Tensor smoothed =
+      (net->code_count + kEps) / (n + codes * kEps) * n;
+  net->codebook.copy_(net->code_sum / smoothed.unsqueeze(1));
+}
+
+void ResetCodes(KeyframeNet& net, const torch::Tensor& which,
+                const torch::Tensor& vectors) {
+  torch::NoGradGuard no_grad;
+  net->codebook.index_copy_(0, which, vectors);
+  if (net->code_count.defined()) {
+    net->code_count.index_fill_(0, which, 1.0);
+    net->code_sum.index_copy_(0, which, vectors);
+  }
 }
 
 }  // namespace mocapdb::model_internal

@@ -99,6 +99,9 @@ struct KeyframeNetImpl : torch::nn::Module {
   torch::nn::Conv1d cnn1{nullptr}, cnn2{nullptr}, cnn3{nullptr},
       cnn_out{nullptr};
   torch::Tensor codebook;  // (K, C)
+  // codebook_ema_decay > 0 only: decayed counts (K) and latent sums (K, C)
+  // of the codes' assignments; codebook = code_sum / smoothed code_count.
+  torch::Tensor code_count, code_sum;
   torch::nn::Conv1d dec1{nullptr}, dec2{nullptr};
   torch::Tensor mean, std;  // normalisation buffers (D)
 };
@@ -131,9 +134,21 @@ struct ForwardOutput {
 
 ForwardOutput RunForward(KeyframeNet& net, const NetBatch& batch);
 
-// Total training loss: recon + codebook + beta * commit - lambda * entropy
-// + code_usage_weight * (log(codebook_size) + token_entropy - batch_entropy).
+// Total training loss: recon + codebook (gradient-moved codes only) + beta *
+// commit - lambda * entropy + code_usage_weight * (log(codebook_size) +
+// token_entropy - batch_entropy).
 torch::Tensor TotalLoss(const ForwardOutput& out, const ModelConfig& config,
                         double entropy_lambda);
+
+// codebook_ema_decay > 0: folds one step's assignments (latents z (N, C),
+// their codes idx (N)) into the running counts and sums, and sets each code
+// to its running mean. Counts are Laplace-smoothed: an unused code stays put
+// until its count decays to ~1e-5, then drifts to 0 (restarts come first).
+void UpdateCodebookEma(KeyframeNet& net, const torch::Tensor& z,
+                       const torch::Tensor& idx);
+
+// Puts codes `which` at `vectors` (rows), as if each had been chosen once.
+void ResetCodes(KeyframeNet& net, const torch::Tensor& which,
+                const torch::Tensor& vectors);
 
 }  // namespace mocapdb::model_internal

@@ -285,6 +285,52 @@ TEST(KeyframeNetTest, GradientsReachEncoderThroughQuantizerAndTimeLogits) {
   }
 }
 
+// Running-mean codes: a code chosen by the same latents every step moves to
+// their mean, an unused one keeps its place (for a while), the counts sum to
+// the tokens per step; the codebook takes no gradient.
+TEST(KeyframeNetTest, EmaCodesAreRunningMeansOfTheirLatents) {
+  ModelConfig c =
+      SmallConfig(EncoderVariant::kTransformerVq, Spacing::kLearned);
+  c.codebook_size = 4;
+  c.codebook_ema_decay = 0.5;
+  torch::manual_seed(2);
+  KeyframeNet net(c);
+  EXPECT_FALSE(net->codebook.requires_grad());
+  ASSERT_TRUE(net->code_count.defined() && net->code_sum.defined());
+  const torch::Tensor start = net->codebook.detach().clone();
+  const torch::Tensor z = torch::randn({5, c.channels});
+  const torch::Tensor idx = torch::tensor({0, 0, 0, 2, 2}, torch::kLong);
+  const auto err = [](const torch::Tensor& a, const torch::Tensor& b) {
+    return (a - b).abs().max().item<double>();
+  };
+  for (int step = 0; step < 5; ++step)
+    model_internal::UpdateCodebookEma(net, z, idx);
+  // After 5 steps at 0.5 the unused codes' counts are 1/32, far above 1e-5.
+  EXPECT_LT(err(net->codebook[1], start[1]), 1e-3);
+  EXPECT_LT(err(net->codebook[3], start[3]), 1e-3);
+  for (int step = 5; step < 40; ++step)
+    model_internal::UpdateCodebookEma(net, z, idx);
+  EXPECT_LT(err(net->codebook[0], z.narrow(0, 0, 3).mean(0)), 1e-4);
+  EXPECT_LT(err(net->codebook[2], z.narrow(0, 3, 2).mean(0)), 1e-4);
+  EXPECT_NEAR(net->code_count.sum().item<double>(), 5.0, 1e-6);
+  // A restarted code counts as chosen once, at its new place.
+  model_internal::ResetCodes(net, torch::tensor({1}, torch::kLong),
+                             z.narrow(0, 4, 1));
+  EXPECT_EQ(net->code_count[1].item<float>(), 1.0f);
+  EXPECT_LT(err(net->codebook[1], z[4]), 1e-7);
+  // One step later it has moved only by the smoothing (~1e-5 relative).
+  model_internal::UpdateCodebookEma(net, z, idx);
+  EXPECT_LT(err(net->codebook[1], z[4]), 1e-4);
+  // Training: the loss does not reach the codebook, the commitment does
+  // reach the encoder.
+  const NetBatch b =
+      RawBatch(c, torch::randn({4, 60, kFeatureDim}), {60, 60, 40, 20});
+  auto out = model_internal::RunForward(net, b);
+  model_internal::TotalLoss(out, c, 0.0).backward();
+  EXPECT_FALSE(net->codebook.grad().defined());
+  EXPECT_GT(net->embed->weight.grad().abs().sum().item<double>(), 0);
+}
+
 // Reconstruction loss (normalised feature MSE + weighted position MSE)
 // after 400 steps on 8 windows of 2 s. Measured (2026-12-15): transformer
 // VQ/AE x learned/uniform 0.06-0.16 from 5-7 at the start; the 1D-CNN
@@ -295,12 +341,17 @@ constexpr double kOverfitLossCnn = 0.8;
 TEST(KeyframeModelTest, EveryVariantOverfitsEightWindows) {
   SetModelThreads(2);
   const Windows w = LoadWindows(60, 8);
-  for (EncoderVariant v :
-       {EncoderVariant::kTransformerVq, EncoderVariant::kTransformerAe,
-        EncoderVariant::kCnnVq}) {
+  // The transformer VQ twice: codes moved by gradient, then running means.
+  const std::pair<EncoderVariant, double> variants[] = {
+      {EncoderVariant::kTransformerVq, 0.0},
+      {EncoderVariant::kTransformerVq, 0.9},
+      {EncoderVariant::kTransformerAe, 0.0},
+      {EncoderVariant::kCnnVq, 0.0}};
+  for (const auto& [v, ema] : variants) {
     for (Spacing s : {Spacing::kLearned, Spacing::kUniform}) {
       ModelConfig c = SmallConfig(v, s);
       c.learning_rate = 3e-3;
+      c.codebook_ema_decay = ema;
       auto model = MakeModel(c, w);
       const double first = model->Evaluate(w.refs())->recon;
       for (int step = 0; step < 400; ++step) {
@@ -310,8 +361,9 @@ TEST(KeyframeModelTest, EveryVariantOverfitsEightWindows) {
         }
       }
       const double last = model->Evaluate(w.refs())->recon;
-      std::printf("%s/%s: recon %.4f -> %.4f after 400 steps\n",
-                  VariantName(v).c_str(), SpacingName(s).c_str(), first, last);
+      std::printf("%s%s/%s: recon %.4f -> %.4f after 400 steps\n",
+                  VariantName(v).c_str(), ema > 0 ? " (EMA codes)" : "",
+                  SpacingName(s).c_str(), first, last);
       EXPECT_LT(last, 0.2 * first) << VariantName(v) << "/" << SpacingName(s);
       EXPECT_LT(last,
                 c.is_transformer() ? kOverfitLossTransformer : kOverfitLossCnn)
@@ -411,10 +463,15 @@ TEST(KeyframeModelTest, ShortWindowsKeepTheirLength) {
 
 TEST(KeyframeModelTest, SaveLoadGivesBitIdenticalOutputs) {
   const Windows w = LoadWindows(60, 8);
-  for (EncoderVariant v :
-       {EncoderVariant::kTransformerVq, EncoderVariant::kCnnVq,
-        EncoderVariant::kTransformerAe}) {
-    const ModelConfig c = SmallConfig(v, Spacing::kLearned);
+  // The VQ with running-mean codes also stores their counts and sums.
+  const std::pair<EncoderVariant, double> variants[] = {
+      {EncoderVariant::kTransformerVq, 0.0},
+      {EncoderVariant::kTransformerVq, 0.99},
+      {EncoderVariant::kCnnVq, 0.0},
+      {EncoderVariant::kTransformerAe, 0.0}};
+  for (const auto& [v, ema] : variants) {
+    ModelConfig c = SmallConfig(v, Spacing::kLearned);
+    c.codebook_ema_decay = ema;
     auto model = MakeModel(c, w);
     for (int i = 0; i < 5; ++i)
       ASSERT_TRUE(model->TrainStep(w.refs(), 0.1).ok());
