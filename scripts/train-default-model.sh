@@ -6,13 +6,15 @@
 #
 #   bash scripts/train-default-model.sh [MODEL] [SEED]
 #
-# EPOCHS (default 72; 24 gives the 12-minute model of the README's table),
-# VARIANT (vq; ae or cnn-vq to measure the other encoders on the same recipe)
+# EPOCHS (default 72; 24 with CODEBOOK_EMA=0 gives the 12-minute model of the
+# README's table),
+# VARIANT (vq; ae or cnn-vq to measure the other encoders on the same recipe),
 # CODE_USAGE_WEIGHT (train's --code-usage-weight; 0, as the shipped model
 # was trained; 0.2 is measured in the README) and CODEBOOK_EMA (train's
-# --codebook-ema) may be set in the environment.
+# --codebook-ema; 0.99, as the shipped model was trained; 0 for codes moved
+# by gradient, the model shipped before) may be set in the environment.
 #
-# Needs a Release build in build/ (see README). About 61 min on 2 cores.
+# Needs a Release build in build/ (see README). About 47 min on 2 cores (2026-12-21).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-models/default.mkf}"
@@ -20,7 +22,7 @@ seed="${2:-1}"
 epochs="${EPOCHS:-72}"
 variant="${VARIANT:-vq}"
 code_usage="${CODE_USAGE_WEIGHT:-0}"
-codebook_ema="${CODEBOOK_EMA:-0}"
+codebook_ema="${CODEBOOK_EMA:-0.99}"
 bandai2="$(bash scripts/unpack-bandai2.sh)/data"
 bandai1="${MOCAPDB_DATA_DIR:-$(pwd)/../shared/data}/bandai1/data"
 mkdir -p "$(dirname "$out")"
