@@ -105,6 +105,12 @@ struct Candidate {
 // 10x, 0.751 at 30x.
 constexpr double kRefineTrajectoryWeight = 10;
 
+// Ground vector (x, z) turned as the features turn it into a heading frame,
+// c and s the cosine and sine of that frame's heading (radians).
+inline Eigen::Vector2d TurnGround(double c, double s, double x, double z) {
+  return {c * x - s * z, s * x + c * z};
+}
+
 // Mean squared weighted difference of window rows between the clip's
 // frames [clip_start, clip_start + n) and the take's [take_start, ...), on
 // every `step`-th frame: height and bone directions as they are, the
@@ -134,8 +140,9 @@ double PoseDistance(const PreparedTake& clip, int clip_start,
     const double dh = a[kFeatureHeight] - b[kFeatureHeight];
     const double ax = a[g] - a0[g], az = a[g + 1] - a0[g + 1];
     const double bx = b[g] - b0[g], bz = b[g + 1] - b0[g + 1];
-    const double dx = (ca * ax - sa * az) - (cb * bx - sb * bz);
-    const double dz = (sa * ax + ca * az) - (sb * bx + cb * bz);
+    const Eigen::Vector2d d =
+        TurnGround(ca, sa, ax, az) - TurnGround(cb, sb, bx, bz);
+    const double dx = d.x(), dz = d.y();
     const double dt = (clip.heading[clip_start + i] - ha) -
                       (take.heading[take_start + i] - hb);
     sum +=
@@ -178,10 +185,11 @@ FrameTrack MakeFrameTrack(const PreparedTake& take, int start, int frames) {
     const float* rb = take.row(b);
     const double dx = rb[kFeatureGround] - ra[kFeatureGround];
     const double dz = rb[kFeatureGround + 1] - ra[kFeatureGround + 1];
-    const double c = std::cos(take.heading[a]), s = std::sin(take.heading[a]);
-    const double k = kFrameVelocityWeight * take.fps;
-    out.push_back(Eigen::Vector3f(static_cast<float>(k * (c * dx - s * dz)), 0,
-                                  static_cast<float>(k * (s * dx + c * dz))));
+    const Eigen::Vector2d v = kFrameVelocityWeight * take.fps *
+                              TurnGround(std::cos(take.heading[a]),
+                                         std::sin(take.heading[a]), dx, dz);
+    out.push_back(Eigen::Vector3f(static_cast<float>(v.x()), 0,
+                                  static_cast<float>(v.y())));
   }
   return out;
 }
