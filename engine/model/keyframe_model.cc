@@ -558,7 +558,9 @@ Result<TrainLosses> KeyframeModel::Evaluate(
     sum.commit += p.commit;
     sum.entropy += p.entropy;
   }
-  sum.total = sum.recon + sum.codebook + impl_->config.beta * sum.commit;
+  // As TotalLoss adds them (without the spacing entropy).
+  sum.total = sum.recon + impl_->config.beta * sum.commit;
+  if (impl_->config.codebook_ema_decay == 0) sum.total += sum.codebook;
   return sum;
 }
 

@@ -182,7 +182,8 @@ Result<ModelConfig> ConfigFromJson(const std::string& text) {
     // Absent in models trained before the code-usage term.
     c.code_usage_weight = j.value("code_usage_weight", 0.0);
     c.code_temperature = j.value("code_temperature", 0.1);
-    c.codebook_ema_decay = j.value("codebook_ema_decay", 0.0);  // ditto
+    // Absent in models trained before running-mean codes.
+    c.codebook_ema_decay = j.value("codebook_ema_decay", 0.0);
   } catch (const nlohmann::json::exception& e) {
     return Status(StatusCode::kCorrupt,
                   std::string("model config: ") + e.what());

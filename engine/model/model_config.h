@@ -76,8 +76,8 @@ struct ModelConfig {
   // codes (Adam). > 0: each code is the running mean of the latents assigned
   // to it, counts and sums decayed by this factor per step (k-means-like, as
   // VQ-VAE-2); the codebook loss is then only reported. The running counts
-  // and sums are model buffers, so fine-tuning and the divergence guard's
-  // snapshots carry them.
+  // and sums are model buffers, so checkpoints (--resume) and the divergence
+  // guard's snapshots carry them.
   double codebook_ema_decay = 0;
 
   bool uses_vq() const { return variant != EncoderVariant::kTransformerAe; }
