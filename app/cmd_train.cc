@@ -16,6 +16,10 @@ namespace mocapdb::cli {
 int RunTrain(int argc, char** argv) {
   TrainOptions opt;
   ModelConfig& c = opt.config;
+  // The CLI trains with the shipped model's recipe: running-mean codes
+  // (README: world MPJPE 6.29 against 7.06 cm). ModelConfig keeps 0, what a
+  // config from before the option means.
+  c.codebook_ema_decay = 0.99;
   std::string variant = "vq", spacing = "learned", trajectory = "absolute";
   bool quiet = false, json = false, activate = false;
   std::string db, name, skeleton_map;
@@ -88,7 +92,7 @@ int RunTrain(int argc, char** argv) {
       "distance")(
       "codebook-ema",
       po::value<double>(&c.codebook_ema_decay)
-          ->default_value(c.codebook_ema_decay),
+          ->default_value(c.codebook_ema_decay, "0.99"),
       "VQ: codes as running means of their latents, decayed by this per "
       "step (0: moved by the codebook loss's gradient)")(
       "skeleton-map", po::value<std::string>(&skeleton_map),
