@@ -95,6 +95,10 @@ int RunTrain(int argc, char** argv) {
           ->default_value(c.codebook_ema_decay, "0.99"),
       "VQ: codes as running means of their latents, decayed by this per "
       "step (0: moved by the codebook loss's gradient)")(
+      "rare-code-share",
+      po::value<double>(&c.rare_code_share)->default_value(c.rare_code_share),
+      "VQ: at each dead-code restart also re-seed codes chosen fewer times "
+      "than this share of an even split (0: only unused codes)")(
       "skeleton-map", po::value<std::string>(&skeleton_map),
       "with --data: JSON part -> joint map for the files' skeleton")(
       "threads", po::value<int>(&opt.threads)->default_value(2), "CPU threads")(

@@ -78,7 +78,8 @@ nlohmann::json EpochJson(const EpochRecord& e) {
           {"validation", LossesJson(e.validation)},
           {"codebook", UsageJson(e.usage)},
           {"learning_rate", e.learning_rate},
-          {"divergences", e.divergences}};
+          {"divergences", e.divergences},
+          {"codes_restarted", e.codes_restarted}};
 }
 
 }  // namespace
@@ -648,7 +649,7 @@ class TrainingLoop {
                     opt_.progress && StderrIsTerminal());
     TrainLosses sum;
     std::int64_t epoch_steps = 0;
-    int epoch_divergences = 0;
+    int epoch_divergences = 0, epoch_restarted = 0;
     double lr = 0;
     for (std::int64_t s = 0; s < steps_per_epoch_ && !gave_up_; ++s) {
       const std::vector<WindowRef> batch = NextBatch(s);
@@ -677,9 +678,9 @@ class TrainingLoop {
       sum.code_batch_entropy += l->code_batch_entropy;
       if (config_.uses_vq() && config_.dead_code_restart_steps > 0 &&
           step_ % config_.dead_code_restart_steps == 0) {
-        if (Result<int> r = model_.RestartDeadCodes(batch); !r.ok()) {
-          return r.status();
-        }
+        Result<int> r = model_.RestartDeadCodes(batch);
+        if (!r.ok()) return r.status();
+        epoch_restarted += *r;
       }
       // The code-usage entropies only when the term is on (else both 0).
       char codes[48] = "";
@@ -719,6 +720,7 @@ class TrainingLoop {
     current_.train = report_.last_train;
     current_.learning_rate = lr;
     current_.divergences = epoch_divergences;
+    current_.codes_restarted = epoch_restarted;
     return Status::Ok();
   }
 
@@ -769,12 +771,13 @@ class TrainingLoop {
       std::fprintf(
           stderr,
           "epoch %d: train loss %.4f (recon %.4f) | validation recon %.4f%s | "
-          "codes used %d/%d, perplexity %.1f | lr %.2g | %.0f windows/s, %s "
-          "elapsed%s\n",
+          "codes used %d/%d, perplexity %.1f, %d restarted | lr %.2g | %.0f "
+          "windows/s, %s elapsed%s\n",
           epoch_, current_.train.total, current_.train.recon,
           current_.validation.recon, better ? " (best)" : "",
           current_.usage.used, current_.usage.size, current_.usage.perplexity,
-          current_.learning_rate, report_.windows_per_s,
+          current_.codes_restarted, current_.learning_rate,
+          report_.windows_per_s,
           ProgressBar::FormatDuration(report_.seconds).c_str(), extra);
     }
     return Status::Ok();

@@ -42,6 +42,7 @@ struct EpochRecord {
   CodebookUsage usage;
   double learning_rate = 0;  // at the epoch's last step
   int divergences = 0;       // restores during the epoch
+  int codes_restarted = 0;   // codes re-seeded during the epoch (VQ)
 };
 
 struct TrainReport {

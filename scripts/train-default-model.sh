@@ -12,7 +12,8 @@
 # CODE_USAGE_WEIGHT (train's --code-usage-weight; 0, as the shipped model
 # was trained; 0.2 is measured in the README) and CODEBOOK_EMA (train's
 # --codebook-ema; 0.99, as the shipped model was trained; 0 for codes moved
-# by gradient, the model shipped before) may be set in the environment.
+# by gradient, the model shipped before) and RARE_CODE_SHARE (train's
+# --rare-code-share; 0) may be set in the environment.
 #
 # Needs a Release build in build/ (see README). About 47 min on 2 cores (2026-12-21).
 set -euo pipefail
@@ -23,12 +24,14 @@ epochs="${EPOCHS:-72}"
 variant="${VARIANT:-vq}"
 code_usage="${CODE_USAGE_WEIGHT:-0}"
 codebook_ema="${CODEBOOK_EMA:-0.99}"
+rare_code_share="${RARE_CODE_SHARE:-0}"
 bandai2="$(bash scripts/unpack-bandai2.sh)/data"
 bandai1="${MOCAPDB_DATA_DIR:-$(pwd)/../shared/data}/bandai1/data"
 mkdir -p "$(dirname "$out")"
 ./build/mocapdb train --data "$bandai2" "$bandai1" --out "$out" \
   --variant "$variant" --epochs "$epochs" --stride 0.2 --seed "$seed" \
-  --code-usage-weight "$code_usage" --codebook-ema "$codebook_ema" --json \
+  --code-usage-weight "$code_usage" --codebook-ema "$codebook_ema" \
+  --rare-code-share "$rare_code_share" --json \
   > "${out%.mkf}.report.json"
 ./build/mocapdb eval --model "$out" --data "$bandai2" "$bandai1" \
   --max-windows 2000 --quiet > "${out%.mkf}.eval.txt"

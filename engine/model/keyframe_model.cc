@@ -604,7 +604,14 @@ Result<int> KeyframeModel::RestartDeadCodes(
   int restarted = 0;
   try {
     torch::NoGradGuard no_grad;
-    const torch::Tensor dead = (m.usage == 0).nonzero().reshape({-1});
+    // Below share * tokens / K uses (share 0: never) or unused.
+    const double rare_below = m.config.rare_code_share *
+                              m.usage.sum().item<double>() /
+                              m.config.codebook_size;
+    const torch::Tensor dead =
+        ((m.usage == 0) | (m.usage.to(torch::kDouble) < rare_below))
+            .nonzero()
+            .reshape({-1});
     restarted = static_cast<int>(dead.size(0));
     if (restarted > 0) {
       m.net->eval();

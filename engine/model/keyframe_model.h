@@ -111,8 +111,9 @@ class KeyframeModel {
   // Codes chosen over these windows.
   Result<CodebookUsage> MeasureCodebook(
       const std::vector<WindowRef>& windows) const;
-  // Re-seeds codes unused since the last call from the given windows'
-  // latents; returns how many were restarted.
+  // Re-seeds codes unused since the last call (and, with rare_code_share,
+  // codes chosen fewer times than that share of an even split) from the
+  // given windows' latents; returns how many were restarted.
   Result<int> RestartDeadCodes(const std::vector<WindowRef>& windows);
   // The optimiser's learning rate from the next step on.
   void set_learning_rate(double lr);

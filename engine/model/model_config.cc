@@ -90,6 +90,8 @@ Status ValidateConfig(const ModelConfig& c) {
   if (!(c.code_temperature > 0)) return bad("code temperature must be > 0");
   if (!(c.codebook_ema_decay >= 0 && c.codebook_ema_decay < 1))
     return bad("codebook EMA decay must be in [0, 1)");
+  if (!(c.rare_code_share >= 0 && c.rare_code_share < 1))
+    return bad("rare-code share must be in [0, 1)");
   return Status::Ok();
 }
 
@@ -129,6 +131,7 @@ std::string ConfigToJson(const ModelConfig& c) {
       {"code_usage_weight", c.code_usage_weight},
       {"code_temperature", c.code_temperature},
       {"codebook_ema_decay", c.codebook_ema_decay},
+      {"rare_code_share", c.rare_code_share},
   };
   return j.dump();
 }
@@ -184,6 +187,8 @@ Result<ModelConfig> ConfigFromJson(const std::string& text) {
     c.code_temperature = j.value("code_temperature", 0.1);
     // Absent in models trained before running-mean codes.
     c.codebook_ema_decay = j.value("codebook_ema_decay", 0.0);
+    // Absent in models trained before rare-code restarts.
+    c.rare_code_share = j.value("rare_code_share", 0.0);
   } catch (const nlohmann::json::exception& e) {
     return Status(StatusCode::kCorrupt,
                   std::string("model config: ") + e.what());

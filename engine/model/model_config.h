@@ -64,6 +64,10 @@ struct ModelConfig {
   double mirror_probability = 0.5;   // each training window mirrored
   double weight_decay = 0;           // Adam's L2 penalty
   int dead_code_restart_steps = 20;  // unused codes re-seeded this often
+  // VQ, in [0, 1): at each restart, codes chosen fewer times than this share
+  // of an even split of the tokens since the last one are re-seeded as well
+  // (so rare codes split the crowded ones). 0: only unused codes.
+  double rare_code_share = 0;
   // Code-usage term (VQ), >= 0: weight * (log(codebook_size) + mean entropy
   // of each token's soft code assignment - entropy of the batch's mean
   // assignment), so tokens pick one code confidently while the batch spreads

@@ -439,6 +439,39 @@ TEST(KeyframeModelTest, CodeUsageTermSpreadsTheCodesChosen) {
   EXPECT_GT(p1, 1.15 * p0);
 }
 
+// Rare-code restarts: with the same training, a share re-seeds the unused
+// codes and those chosen fewer times than share x an even split; codes at
+// or above the mean are never restarted; out-of-range shares are refused.
+TEST(KeyframeModelTest, RareCodeShareRestartsRarelyChosenCodes) {
+  SetModelThreads(1);
+  const Windows w = LoadWindows(60, 16);
+  ModelConfig c =
+      SmallConfig(EncoderVariant::kTransformerVq, Spacing::kLearned);
+  c.codebook_ema_decay = 0.99;
+  std::vector<int> restarted;
+  for (double share : {0.0, 0.5, 0.999}) {
+    c.rare_code_share = share;
+    auto model = MakeModel(c, w, 4);
+    for (int step = 0; step < 10; ++step)
+      ASSERT_TRUE(model->TrainStep(w.refs(), 0.0).ok());
+    Result<int> r = model->RestartDeadCodes(w.refs());
+    ASSERT_TRUE(r.ok()) << r.status().message();
+    restarted.push_back(*r);
+  }
+  std::printf("codes restarted at share 0 / 0.5 / 0.999: %d / %d / %d\n",
+              restarted[0], restarted[1], restarted[2]);
+  EXPECT_LT(restarted[0], restarted[1]);
+  EXPECT_LT(restarted[1], restarted[2]);
+  // Some code is chosen at least an even share of the time.
+  EXPECT_LT(restarted[2], c.codebook_size);
+  for (double bad : {-0.1, 1.0}) {
+    c.rare_code_share = bad;
+    const Status st = ValidateConfig(c);
+    EXPECT_FALSE(st.ok());
+    EXPECT_NE(st.message().find("rare-code share"), std::string::npos);
+  }
+}
+
 // A window of any length from the shortest is read from its own frames: a
 // 47-frame take reconstructs into 47 frames through 6 key-frames; windows
 // outside the model's range are refused.
