@@ -3,6 +3,7 @@
 
 #include <cstring>
 #include <random>
+#include <utility>
 
 #include "engine/model/interpolation.h"
 #include "engine/model/keyframe_model.h"
@@ -331,6 +332,14 @@ TEST(KeyframeNetTest, EmaCodesAreRunningMeansOfTheirLatents) {
   EXPECT_GT(net->embed->weight.grad().abs().sum().item<double>(), 0);
 }
 
+// Every encoder, with its codebook decay: the transformer VQ twice, codes
+// moved by gradient, then running means.
+constexpr std::pair<EncoderVariant, double> kEveryVariant[] = {
+    {EncoderVariant::kTransformerVq, 0.0},
+    {EncoderVariant::kTransformerVq, 0.9},
+    {EncoderVariant::kTransformerAe, 0.0},
+    {EncoderVariant::kCnnVq, 0.0}};
+
 // Reconstruction loss (normalised feature MSE + weighted position MSE)
 // after 400 steps on 8 windows of 2 s. Measured (2026-12-15): transformer
 // VQ/AE x learned/uniform 0.06-0.16 from 5-7 at the start; the 1D-CNN
@@ -341,13 +350,7 @@ constexpr double kOverfitLossCnn = 0.8;
 TEST(KeyframeModelTest, EveryVariantOverfitsEightWindows) {
   SetModelThreads(2);
   const Windows w = LoadWindows(60, 8);
-  // The transformer VQ twice: codes moved by gradient, then running means.
-  const std::pair<EncoderVariant, double> variants[] = {
-      {EncoderVariant::kTransformerVq, 0.0},
-      {EncoderVariant::kTransformerVq, 0.9},
-      {EncoderVariant::kTransformerAe, 0.0},
-      {EncoderVariant::kCnnVq, 0.0}};
-  for (const auto& [v, ema] : variants) {
+  for (const auto& [v, ema] : kEveryVariant) {
     for (Spacing s : {Spacing::kLearned, Spacing::kUniform}) {
       ModelConfig c = SmallConfig(v, s);
       c.learning_rate = 3e-3;
@@ -497,12 +500,7 @@ TEST(KeyframeModelTest, ShortWindowsKeepTheirLength) {
 TEST(KeyframeModelTest, SaveLoadGivesBitIdenticalOutputs) {
   const Windows w = LoadWindows(60, 8);
   // The VQ with running-mean codes also stores their counts and sums.
-  const std::pair<EncoderVariant, double> variants[] = {
-      {EncoderVariant::kTransformerVq, 0.0},
-      {EncoderVariant::kTransformerVq, 0.99},
-      {EncoderVariant::kCnnVq, 0.0},
-      {EncoderVariant::kTransformerAe, 0.0}};
-  for (const auto& [v, ema] : variants) {
+  for (const auto& [v, ema] : kEveryVariant) {
     ModelConfig c = SmallConfig(v, Spacing::kLearned);
     c.codebook_ema_decay = ema;
     auto model = MakeModel(c, w);
