@@ -6,21 +6,22 @@
 #
 #   bash scripts/train-default-model.sh [MODEL] [SEED]
 #
-# EPOCHS (default 72; 24 with CODEBOOK_EMA=0 gives the 12-minute model of the
-# README's table),
+# EPOCHS (default 150; 72 gives the model shipped before, 24 with
+# CODEBOOK_EMA=0 the 12-minute model of the README's table),
 # VARIANT (vq; ae or cnn-vq to measure the other encoders on the same recipe),
 # CODE_USAGE_WEIGHT (train's --code-usage-weight; 0, as the shipped model
-# was trained; 0.2 is measured in the README) and CODEBOOK_EMA (train's
+# was trained; 0.2 is measured in the README), CODEBOOK_EMA (train's
 # --codebook-ema; 0.99, as the shipped model was trained; 0 for codes moved
-# by gradient, the model shipped before) and RARE_CODE_SHARE (train's
-# --rare-code-share; 0) may be set in the environment.
+# by gradient, as the models shipped before 2026-12-21) and RARE_CODE_SHARE
+# (train's --rare-code-share; 0, measured in the README) may be set in the
+# environment.
 #
-# Needs a Release build in build/ (see README). About 47 min on 2 cores (2026-12-21).
+# Needs a Release build in build/ (see README). About 84 min on 2 cores (2026-12-21).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-models/default.mkf}"
 seed="${2:-1}"
-epochs="${EPOCHS:-72}"
+epochs="${EPOCHS:-150}"
 variant="${VARIANT:-vq}"
 code_usage="${CODE_USAGE_WEIGHT:-0}"
 codebook_ema="${CODEBOOK_EMA:-0.99}"
