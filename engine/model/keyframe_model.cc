@@ -3,6 +3,7 @@
 #include <dlfcn.h>
 #include <xxhash.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <cstdio>
@@ -604,14 +605,12 @@ Result<int> KeyframeModel::RestartDeadCodes(
   int restarted = 0;
   try {
     torch::NoGradGuard no_grad;
-    // Below share * tokens / K uses (share 0: never) or unused.
-    const double rare_below = m.config.rare_code_share *
-                              m.usage.sum().item<double>() /
-                              m.config.codebook_size;
+    // Unused (below 1), or below share * tokens / K uses.
+    const double below =
+        std::max(1.0, m.config.rare_code_share * m.usage.sum().item<double>() /
+                          m.config.codebook_size);
     const torch::Tensor dead =
-        ((m.usage == 0) | (m.usage.to(torch::kDouble) < rare_below))
-            .nonzero()
-            .reshape({-1});
+        (m.usage.to(torch::kDouble) < below).nonzero().reshape({-1});
     restarted = static_cast<int>(dead.size(0));
     if (restarted > 0) {
       m.net->eval();

@@ -463,6 +463,9 @@ TEST(KeyframeModelTest, RareCodeShareRestartsRarelyChosenCodes) {
   }
   std::printf("codes restarted at share 0 / 0.5 / 0.999: %d / %d / %d\n",
               restarted[0], restarted[1], restarted[2]);
+  // Measured (2026-12-21, one thread, seed 4): 36 / 66 / 84 of 128. A larger
+  // share restarts a superset by construction; the gaps of 30 and 18 codes
+  // are the margin for another CPU's float order.
   EXPECT_LT(restarted[0], restarted[1]);
   EXPECT_LT(restarted[1], restarted[2]);
   // Some code is chosen at least an even share of the time.
