@@ -14,7 +14,7 @@ const SPEEDS = [0.1, 0.25, 0.5, 1, 1.5, 2];
 
 // State the browser test reads (window.mocapdbState).
 const state = { view: 'loading', errors: [], player: null, hits: [],
-                previews: [], compare: null, selection: null };
+                previews: [], compare: null, selection: null, lastExport: null };
 window.mocapdbState = state;
 
 // ---- small DOM helpers ------------------------------------------------------
@@ -762,12 +762,18 @@ async function showTake(id, params) {
   const labels = [];
   for (const [k, vs] of Object.entries(take.labels)) for (const v of vs) labels.push(el('span', { class: 'chip', title: k, text: k + ': ' + v }));
   const exportBtn = OFFLINE ? null : el('button', { id: 'export-take', text: 'Export BVH', title: 'the whole take, or the selected range' });
+  // The canonical body needs the take's skeleton to map onto it.
+  const exportSkeleton = OFFLINE ? null : el('select', { id: 'export-skeleton', title: take.encodable
+    ? 'export on the take\'s own skeleton, or retargeted onto the canonical body (22 joints, the one the model reads)'
+    : 'the canonical body needs a skeleton that maps onto it: ' + (take.mapping_problem || 'this one does not') },
+  el('option', { value: 'take', text: 'take\'s skeleton' }),
+  el('option', { value: 'canonical', text: 'canonical body', disabled: !take.encodable }));
   main.appendChild(el('div', { class: 'take-head' },
     el('h1', { id: 'title', text: take.name }), el('span', { class: 'chip session', text: take.session }), labels,
     el('span', { class: 'meta', text: secs(take.duration_s) + ' · ' + take.fps + ' fps · ' + take.frames + ' frames · ' +
       (take.skeleton ? take.skeleton.names.length + ' points' : '') +
       (keyframes ? ' · ' + keyframes.keyframes.length + ' key-frames (' + fmt(keyframes.keyframes_per_s) + ' per s), model "' + keyframes.model.name + '"' : '') }),
-    el('span', { class: 'spacer' }), exportBtn));
+    el('span', { class: 'spacer' }), exportSkeleton, exportBtn));
   const clip = Clip.fromMotion(motion);
   const player = new Player(main, clip, keyframes);
   if (noKeys && $('#no-keyframes')) $('#no-keyframes').textContent = noKeys;
@@ -782,8 +788,10 @@ async function showTake(id, params) {
   }
   exportBtn.addEventListener('click', () => {
     const sel = player.selection;
-    const q = sel ? '?start=' + sel[0] + '&end=' + sel[1] : '';
-    download('/v1/takes/' + take.id + '/export.bvh' + q, take.name + (sel ? '_' + sel[0] + '-' + sel[1] : '') + '.bvh');
+    const canonical = exportSkeleton.value === 'canonical';
+    const params = (sel ? ['start=' + sel[0], 'end=' + sel[1]] : []).concat(canonical ? ['canonical=true'] : []);
+    download('/v1/takes/' + take.id + '/export.bvh' + (params.length ? '?' + params.join('&') : ''),
+      take.name + (sel ? '_' + sel[0] + '-' + sel[1] : '') + (canonical ? '_canonical' : '') + '.bvh');
   });
 
   // The query panel: the selected range of this take.
@@ -834,7 +842,9 @@ async function download(path, name) {
   try {
     const blob = await api.blob(path);
     const url = URL.createObjectURL(blob);
-    const a = el('a', { href: url, download: name.replace(/[^\w.\-]+/g, '_') });
+    const file = name.replace(/[^\w.\-]+/g, '_');
+    state.lastExport = { path, file, bytes: blob.size };
+    const a = el('a', { href: url, download: file });
     document.body.appendChild(a); a.click(); a.remove();
     setTimeout(() => URL.revokeObjectURL(url), 5000);
   } catch (e) {

@@ -1,7 +1,9 @@
 // Drives the UI in Debian's headless Chromium over the DevTools protocol
 // (no npm packages: a minimal WebSocket client below, on Node's http and
 // crypto, so any Node from 12 on runs it). Opens the library, opens a take, plays it, selects a range on
-// the timeline with the mouse, runs the query, checks that hits render and
+// the timeline with the mouse, exports the range as BVH on the canonical
+// body and on the take's skeleton (reading the files Chromium saves), runs
+// the query, checks that hits render and
 // their previews play, compares a hit, then opens the offline page of
 // `browse --html`. Saves a screenshot at each step into --out. Any page
 // error (uncaught exception, console error, failed load) fails the run.
@@ -12,7 +14,7 @@
 import { spawn } from 'node:child_process';
 import { randomBytes } from 'node:crypto';
 import { get as httpGet } from 'node:http';
-import { mkdtempSync, mkdirSync, rmSync, writeFileSync } from 'node:fs';
+import { existsSync, mkdtempSync, mkdirSync, readFileSync, rmSync, statSync, writeFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 
@@ -261,6 +263,41 @@ async function main() {
     const sel = await waitFor('a selection', 'window.mocapdbState.selection');
     log('selection', sel);
     if (Math.abs(sel[0] - t0) > 0.1 || Math.abs(sel[1] - t1) > 0.1) fail('the selection is ' + sel + ', dragged ' + [t0, t1]);
+
+    // 4b. Export the selection as BVH, on the canonical body and on the
+    // take's own skeleton: the files Chromium saves are what a user gets.
+    const downloads = join(out, 'downloads');
+    rmSync(downloads, { recursive: true, force: true });
+    mkdirSync(downloads, { recursive: true });
+    await cdp.send('Browser.setDownloadBehavior', { behavior: 'allow', downloadPath: downloads });
+    const exported = async (skeleton) => {
+      await evaluate(`(() => { window.mocapdbState.lastExport = null; const s = document.querySelector("#export-skeleton");
+        s.value = ${JSON.stringify(skeleton)}; s.dispatchEvent(new Event("change")); })()`);
+      await click('#export-take');
+      const ex = await waitFor('the ' + skeleton + ' export', 'window.mocapdbState.lastExport');
+      const file = join(downloads, ex.file);
+      const deadline = Date.now() + STEP_TIMEOUT_MS;
+      while (!existsSync(file) || statSync(file).size !== ex.bytes) {
+        if (Date.now() > deadline) fail('no download ' + file + ' of ' + ex.bytes + ' bytes (' + ex.path + ')');
+        await sleep(100);
+      }
+      const text = readFileSync(file, 'utf8');
+      const root = (text.match(/^ROOT (\S+)/m) || [])[1];
+      const joints = (text.match(/^\s*(ROOT|JOINT) /gm) || []).length;
+      const frames = Number((text.match(/^Frames:\s*(\d+)/m) || [])[1]);
+      const frameTime = Number((text.match(/^Frame Time:\s*([\d.eE+-]+)/m) || [])[1]);
+      log('export', skeleton, ex.path, root, joints + ' joints', frames + ' frames');
+      if (!text.startsWith('HIERARCHY')) fail(ex.file + ' is not a BVH file');
+      // The selection's length, to a frame either side (its ends round to frames).
+      const want = (sel[1] - sel[0]) / frameTime;
+      if (!(Math.abs(frames - 1 - want) <= 1)) fail(ex.file + ' has ' + frames + ' frames for a ' + (sel[1] - sel[0]) + ' s selection');
+      return { ex, root, joints };
+    };
+    const canon = await exported('canonical');
+    if (!canon.ex.path.includes('canonical=true') || !canon.ex.file.endsWith('_canonical.bvh')) fail('the canonical export asked for ' + canon.ex.path);
+    if (canon.root !== 'pelvis' || canon.joints !== 22) fail('the canonical export has root ' + canon.root + ' and ' + canon.joints + ' joints, not pelvis and 22');
+    const own = await exported('take');
+    if (own.ex.path.includes('canonical') || own.root === 'pelvis') fail('the take-skeleton export is on the canonical body: ' + own.ex.path);
 
     // 5. Query: hits render, their previews play.
     await click('#search-btn');
