@@ -117,5 +117,26 @@ inline RunResult RunBinary(const std::vector<std::string>& args) {
 void PrepareLibrary(const std::string& db, const std::string& data,
                     bool with_model);
 
+// A fixture whose cases share one library, made by the first case to run
+// (Derived::MakeShared(), returning whether it worked) rather than in
+// SetUpTestSuite: a failure there makes gtest report every case as skipped,
+// which ctest counts as passed. Derived::TearDownTestSuite checks Made().
+template <class Derived>
+class SharedLibraryTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if (!made_) {
+      made_ = true;
+      suite_ok_ = Derived::MakeShared() && !HasFailure();
+    }
+    ASSERT_TRUE(suite_ok_) << "the fixture's library could not be made";
+  }
+  static bool Made() { return made_; }
+
+ private:
+  static inline bool made_ = false;
+  static inline bool suite_ok_ = false;
+};
+
 }  // namespace testing_support
 }  // namespace mocapdb

@@ -131,11 +131,9 @@ TEST(BrowseAssembly, KeyPosesOnABandaiTake) {
   FAIL() << "no bandai1 walk_normal take";
 }
 
-class Browse : public ::testing::Test {
- protected:
-  // Made by the first case to run, not in SetUpTestSuite: a failure there
-  // makes gtest report every case as skipped, which ctest counts as passed.
-  static void MakeShared() {
+class Browse : public testing_support::SharedLibraryTest<Browse> {
+ public:
+  static bool MakeShared() {
     const std::string tag = "browse_" + std::to_string(getpid());
     data_ = new std::string(SynthDir(tag, 6, 17, 5, 9));
     raw_ = new std::string(SynthDir(tag + "_raw", 1, 23, 5, 6));
@@ -145,22 +143,16 @@ class Browse : public ::testing::Test {
     auto r = RunBinary(
         {"ingest", "--db", *db_, "--session", "synth", "--quiet", *data_});
     EXPECT_EQ(r.exit_code, 0) << r.output;
-    suite_ok_ = r.exit_code == 0;
+    const bool suite_ok = r.exit_code == 0;
     r = RunBinary({"ingest", "--db", *db_, "--session", "raw", "--quiet",
                    "--no-encode", *raw_});
     EXPECT_EQ(r.exit_code, 0) << r.output;
-    suite_ok_ = suite_ok_ && r.exit_code == 0 && !HasFailure();
+    return suite_ok && r.exit_code == 0;
   }
-  void SetUp() override {
-    if (!made_) {
-      made_ = true;
-      MakeShared();
-    }
-    ASSERT_TRUE(suite_ok_) << "the fixture's library could not be made";
-  }
-  static inline bool made_ = false;
+
+ protected:
   static void TearDownTestSuite() {
-    if (!made_) return;
+    if (!Made()) return;
     for (const std::string* d : {data_, raw_, out_})
       std::filesystem::remove_all(*d);
     std::filesystem::remove_all(std::filesystem::path(*db_).parent_path());
@@ -169,7 +161,6 @@ class Browse : public ::testing::Test {
     delete db_;
     delete out_;
   }
-  static inline bool suite_ok_ = false;
   static std::string TakeOf(const std::string& session) {
     auto lib = LibraryAt(*db_, LibraryMode::kReadOnly);
     TakeFilter f;

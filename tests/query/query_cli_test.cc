@@ -27,11 +27,9 @@ using testing_support::LibraryAt;
 using testing_support::RunBinary;
 using testing_support::SynthDir;
 
-class QueryCli : public ::testing::Test {
- protected:
-  // Made by the first case to run, not in SetUpTestSuite: a failure there
-  // makes gtest report every case as skipped, which ctest counts as passed.
-  static void MakeShared() {
+class QueryCli : public testing_support::SharedLibraryTest<QueryCli> {
+ public:
+  static bool MakeShared() {
     // Per process: ctest runs shards of the cases in parallel processes.
     const std::string tag = "query_cli_" + std::to_string(getpid());
     data_ = new std::string(SynthDir(tag, 12, 5, 5, 9));
@@ -40,19 +38,12 @@ class QueryCli : public ::testing::Test {
     auto r = RunBinary({"ingest", "--db", *db_, "--session", "synth", "--quiet",
                         "--json", *data_});
     EXPECT_EQ(r.exit_code, 0) << r.output;
-    suite_ok_ = r.exit_code == 0 && !HasFailure();
+    return r.exit_code == 0;
   }
-  void SetUp() override {
-    if (!made_) {
-      made_ = true;
-      MakeShared();
-    }
-    ASSERT_TRUE(suite_ok_) << "the fixture's library could not be made";
-  }
-  static inline bool made_ = false;
-  static inline bool suite_ok_ = false;
+
+ protected:
   static void TearDownTestSuite() {
-    if (!made_) return;
+    if (!Made()) return;
     std::filesystem::remove_all(*data_);
     std::filesystem::remove_all(std::filesystem::path(*db_).parent_path());
     delete data_;
