@@ -180,14 +180,20 @@ int RunTrain(int argc, char** argv) {
   if (json) {
     std::printf("%s\n", TrainReportJson(*r).c_str());
   } else {
+    char codes[96] = "", last_codes[48] = "";  // none for the AE
+    if (r->usage.size > 0) {
+      std::snprintf(codes, sizeof codes, ", codes used %d/%d (perplexity %.1f)",
+                    r->usage.used, r->usage.size, r->usage.perplexity);
+      std::snprintf(last_codes, sizeof last_codes, ", codes used %d",
+                    r->last.usage.used);
+    }
     std::printf(
-        "wrote %s: the best of %d epochs, epoch %d: validation recon %.4f, "
-        "codes used %d/%d (perplexity %.1f); last epoch: validation recon "
-        "%.4f, codes used %d; %lld steps in %.0f s (%.0f windows/s)",
-        opt.out.c_str(), r->epochs, r->best_epoch, r->validation.recon,
-        r->usage.used, r->usage.size, r->usage.perplexity,
-        r->last.validation.recon, r->last.usage.used,
-        static_cast<long long>(r->steps), r->seconds, r->windows_per_s);
+        "wrote %s: the best of %d epochs, epoch %d: validation recon %.4f%s; "
+        "last epoch: validation recon %.4f%s; %lld steps in %.0f s (%.0f "
+        "windows/s)",
+        opt.out.c_str(), r->epochs, r->best_epoch, r->validation.recon, codes,
+        r->last.validation.recon, last_codes, static_cast<long long>(r->steps),
+        r->seconds, r->windows_per_s);
     if (r->divergences > 0) {
       std::printf("; %d divergence(s) restored (learning rate x%.3g)",
                   r->divergences, r->lr_scale);

@@ -768,17 +768,20 @@ class TrainingLoop {
                       " | %d divergence(s) restored, lr now %.2g",
                       current_.divergences, current_.learning_rate);
       }
-      std::fprintf(
-          stderr,
-          "epoch %d: train loss %.4f (recon %.4f) | validation recon %.4f%s | "
-          "codes used %d/%d, perplexity %.1f, %d restarted | lr %.2g | %.0f "
-          "windows/s, %s elapsed%s\n",
-          epoch_, current_.train.total, current_.train.recon,
-          current_.validation.recon, better ? " (best)" : "",
-          current_.usage.used, current_.usage.size, current_.usage.perplexity,
-          current_.codes_restarted, current_.learning_rate,
-          report_.windows_per_s,
-          ProgressBar::FormatDuration(report_.seconds).c_str(), extra);
+      char codes[120] = "no codebook";  // the AE
+      if (config_.uses_vq()) {
+        std::snprintf(codes, sizeof codes,
+                      "codes used %d/%d, perplexity %.1f, %d restarted",
+                      current_.usage.used, current_.usage.size,
+                      current_.usage.perplexity, current_.codes_restarted);
+      }
+      std::fprintf(stderr,
+                   "epoch %d: train loss %.4f (recon %.4f) | validation recon "
+                   "%.4f%s | %s | lr %.2g | %.0f windows/s, %s elapsed%s\n",
+                   epoch_, current_.train.total, current_.train.recon,
+                   current_.validation.recon, better ? " (best)" : "", codes,
+                   current_.learning_rate, report_.windows_per_s,
+                   ProgressBar::FormatDuration(report_.seconds).c_str(), extra);
     }
     return Status::Ok();
   }

@@ -260,6 +260,32 @@ TEST(Reindex, KilledRunsResumeToTheSameWindows) {
   EXPECT_GE(partial, 1);
 }
 
+// The epoch lines and the summary name codes for the VQ only: an AE has no
+// codebook, and its lines say so rather than "codes used 0/0".
+TEST(TrainCli, OnlyVqLinesSpeakOfCodes) {
+  const std::string data = SynthDir("train_lines", 4, 43, 5, 6);
+  const std::string dir = FreshDir("train_lines_out");
+  for (const std::string variant : {"ae", "vq"}) {
+    auto r = RunBinary({"train", "--data", data, "--out", dir + "/m.mkf",
+                        "--variant", variant, "--epochs", "1", "--batch", "16",
+                        "--stride", "0.5", "--threads", "1"});
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    ASSERT_NE(r.output.find("epoch 1: "), std::string::npos) << r.output;
+    if (variant == "ae") {
+      EXPECT_NE(r.output.find("| no codebook |"), std::string::npos)
+          << r.output;
+      EXPECT_EQ(r.output.find("codes used"), std::string::npos) << r.output;
+    } else {
+      EXPECT_NE(r.output.find("/1024, perplexity "), std::string::npos)
+          << r.output;
+      EXPECT_NE(r.output.find(" restarted | "), std::string::npos) << r.output;
+      EXPECT_NE(r.output.find("(perplexity "), std::string::npos) << r.output;
+    }
+  }
+  std::filesystem::remove_all(data);
+  std::filesystem::remove_all(dir);
+}
+
 TEST(TrainFromLibrary, RegistersAndActivatesTheModel) {
   const std::string data = SynthDir("train_db", 10, 41, 5, 8);
   const std::string db = FreshDir("train_db_lib") + "/lib.db";
