@@ -788,7 +788,7 @@ async function showTake(id, params) {
   }
   exportBtn.addEventListener('click', () => {
     const sel = player.selection;
-    const canonical = exportSkeleton.value === 'canonical';
+    const canonical = exportOnCanonical();
     const params = (sel ? ['start=' + sel[0], 'end=' + sel[1]] : []).concat(canonical ? ['canonical=true'] : []);
     download('/v1/takes/' + take.id + '/export.bvh' + (params.length ? '?' + params.join('&') : ''),
       take.name + (sel ? '_' + sel[0] + '-' + sel[1] : '') + (canonical ? '_canonical' : '') + '.bvh');
@@ -836,6 +836,13 @@ async function showTake(id, params) {
     run();
   }
   document.body.dataset.ready = '1';
+}
+
+// The take page's export skeleton select, which hits' BVH buttons follow too
+// (hits were found through the model, so their takes map onto the body).
+function exportOnCanonical() {
+  const s = $('#export-skeleton');
+  return !!s && s.value === 'canonical';
 }
 
 async function download(path, name) {
@@ -909,7 +916,11 @@ function hitCard(h, i, queryClip, compare) {
     el('div', { class: 'actions' },
       el('button', { text: 'Compare', class: 'compare-btn', onclick: () => openCompare(h, queryClip, compare, card) }),
       el('button', { text: 'Open', onclick: () => { location.hash = '#/take/' + h.take_id + '?start=' + fmt(h.start_s) + '&end=' + fmt(h.end_s); } }),
-      el('button', { text: 'BVH', title: 'export the hit as BVH', onclick: () => download('/v1/takes/' + h.take_id + '/export.bvh?start=' + h.start_s + '&end=' + h.end_s, h.take + '_' + fmt(h.start_s) + '-' + fmt(h.end_s) + '.bvh') })));
+      el('button', { text: 'BVH', class: 'export-hit', title: 'export the hit as BVH (on the skeleton chosen beside Export BVH, on a take page)', onclick: () => {
+        const canonical = exportOnCanonical();
+        download('/v1/takes/' + h.take_id + '/export.bvh?start=' + h.start_s + '&end=' + h.end_s + (canonical ? '&canonical=true' : ''),
+          h.take + '_' + fmt(h.start_s) + '-' + fmt(h.end_s) + (canonical ? '_canonical' : '') + '.bvh');
+      } })));
   $('.score > div', card).style.width = Math.max(2, Math.min(100, h.score * 100)) + '%';
   canvas.addEventListener('click', () => openCompare(h, queryClip, compare, card));
   const preview = { rank: h.rank, frame: 0, loaded: false };

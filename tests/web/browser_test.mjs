@@ -267,13 +267,14 @@ async function main() {
     // 4b. Export the selection as BVH, on the canonical body and on the
     // take's own skeleton: the files Chromium saves are what a user gets.
     const downloads = join(out, 'downloads');
-    rmSync(downloads, { recursive: true, force: true });
-    mkdirSync(downloads, { recursive: true });
     await cdp.send('Browser.setDownloadBehavior', { behavior: 'allow', downloadPath: downloads });
-    const exported = async (skeleton) => {
+    const exported = async (skeleton, button, span) => {
+      // Empty, so a file of the same name is this export's, not renamed.
+      rmSync(downloads, { recursive: true, force: true });
+      mkdirSync(downloads, { recursive: true });
       await evaluate(`(() => { window.mocapdbState.lastExport = null; const s = document.querySelector("#export-skeleton");
         s.value = ${JSON.stringify(skeleton)}; s.dispatchEvent(new Event("change")); })()`);
-      await click('#export-take');
+      await click(button);
       const ex = await waitFor('the ' + skeleton + ' export', 'window.mocapdbState.lastExport');
       const file = join(downloads, ex.file);
       const deadline = Date.now() + STEP_TIMEOUT_MS;
@@ -288,15 +289,15 @@ async function main() {
       const frameTime = Number((text.match(/^Frame Time:\s*([\d.eE+-]+)/m) || [])[1]);
       log('export', skeleton, ex.path, root, joints + ' joints', frames + ' frames');
       if (!text.startsWith('HIERARCHY')) fail(ex.file + ' is not a BVH file');
-      // The selection's length, to a frame either side (its ends round to frames).
-      const want = (sel[1] - sel[0]) / frameTime;
-      if (!(Math.abs(frames - 1 - want) <= 1)) fail(ex.file + ' has ' + frames + ' frames for a ' + (sel[1] - sel[0]) + ' s selection');
+      // The range's length, to a frame either side (its ends round to frames).
+      const want = (span[1] - span[0]) / frameTime;
+      if (!(Math.abs(frames - 1 - want) <= 1)) fail(ex.file + ' has ' + frames + ' frames for a ' + (span[1] - span[0]) + ' s range');
       return { ex, root, joints };
     };
-    const canon = await exported('canonical');
+    const canon = await exported('canonical', '#export-take', sel);
     if (!canon.ex.path.includes('canonical=true') || !canon.ex.file.endsWith('_canonical.bvh')) fail('the canonical export asked for ' + canon.ex.path);
     if (canon.root !== 'pelvis' || canon.joints !== 22) fail('the canonical export has root ' + canon.root + ' and ' + canon.joints + ' joints, not pelvis and 22');
-    const own = await exported('take');
+    const own = await exported('take', '#export-take', sel);
     if (own.ex.path.includes('canonical') || own.root === 'pelvis') fail('the take-skeleton export is on the canonical body: ' + own.ex.path);
 
     // 5. Query: hits render, their previews play.
@@ -309,6 +310,12 @@ async function main() {
     if (!before.some((f, i) => f !== after[i])) fail('no hit preview is playing: frames ' + before + ' then ' + after);
     const hits = await evaluate('window.mocapdbState.hits');
     log('hits', hits.length, 'first', JSON.stringify(hits[0]));
+    // A hit's BVH button follows the export skeleton select.
+    const hitSpan = [hits[0].start_s, hits[0].end_s];
+    const hitCanon = await exported('canonical', '#hits .hit .export-hit', hitSpan);
+    if (!hitCanon.ex.path.includes('canonical=true') || hitCanon.root !== 'pelvis') fail('the hit exported on ' + hitCanon.root + ': ' + hitCanon.ex.path);
+    const hitOwn = await exported('take', '#hits .hit .export-hit', hitSpan);
+    if (hitOwn.root === 'pelvis') fail('the hit exported on the canonical body: ' + hitOwn.ex.path);
     await screenshot('03-query-hits');
     // 6. Compare the first hit side by side.
     await click('#hits .hit .compare-btn');
