@@ -768,6 +768,11 @@ async function showTake(id, params) {
     : 'the canonical body needs a skeleton that maps onto it: ' + (take.mapping_problem || 'this one does not') },
   el('option', { value: 'take', text: 'take\'s skeleton' }),
   el('option', { value: 'canonical', text: 'canonical body', disabled: !take.encodable }));
+  // The choice is kept from take to take (a user exporting for one rig).
+  if (exportSkeleton) {
+    if (take.encodable && storedGet('exportSkeleton') === 'canonical') exportSkeleton.value = 'canonical';
+    exportSkeleton.addEventListener('change', () => storedSet('exportSkeleton', exportSkeleton.value));
+  }
   main.appendChild(el('div', { class: 'take-head' },
     el('h1', { id: 'title', text: take.name }), el('span', { class: 'chip session', text: take.session }), labels,
     el('span', { class: 'meta', text: secs(take.duration_s) + ' · ' + take.fps + ' fps · ' + take.frames + ' frames · ' +
@@ -836,6 +841,14 @@ async function showTake(id, params) {
     run();
   }
   document.body.dataset.ready = '1';
+}
+
+// Preferences kept in the browser; storage may be off (private windows).
+function storedGet(key) {
+  try { return localStorage.getItem('mocapdb.' + key); } catch (e) { return null; }
+}
+function storedSet(key, value) {
+  try { localStorage.setItem('mocapdb.' + key, value); } catch (e) { /* not kept */ }
 }
 
 // The take page's export skeleton select, which hits' BVH buttons follow too

@@ -323,6 +323,15 @@ async function main() {
     await evaluate('window.scrollTo(0, 0)');
     await screenshot('04-compare');
 
+    // 6b. The export skeleton is kept from page to page.
+    await evaluate(`(() => { const s = document.querySelector("#export-skeleton");
+      s.value = "canonical"; s.dispatchEvent(new Event("change")); window.beforeReload = true; })()`);
+    await page('Page.reload');
+    await waitFor('the take page again', '!window.beforeReload && window.mocapdbState.view === "take" && ' +
+      'document.body.dataset.ready === "1" && document.querySelector("#export-skeleton")');
+    const kept = await evaluate('document.querySelector("#export-skeleton").value');
+    if (kept !== 'canonical') fail('the export skeleton came back as ' + kept + ' after a reload');
+
     // 7. Drop a BVH file on the page: an upload query with its own player.
     if (args.drop) {
       const data = { items: [], files: [args.drop], dragOperationsMask: 1 };
