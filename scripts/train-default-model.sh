@@ -6,24 +6,25 @@
 #
 #   bash scripts/train-default-model.sh [MODEL] [SEED]
 #
-# EPOCHS (default 150; 72 gives the model shipped before, 24 with
-# CODEBOOK_EMA=0 the 12-minute model of the README's table),
+# EPOCHS (default 150; 72 with CODE_USAGE_WEIGHT=0 gives the 72-epoch model
+# of the README's table, 24 with CODEBOOK_EMA=0 CODE_USAGE_WEIGHT=0 the
+# 12-minute one),
 # VARIANT (vq; ae or cnn-vq to measure the other encoders on the same recipe),
-# CODE_USAGE_WEIGHT (train's --code-usage-weight; 0, as the shipped model
-# was trained; 0.2 is measured in the README), CODEBOOK_EMA (train's
+# CODE_USAGE_WEIGHT (train's --code-usage-weight; 0.1, as the shipped model
+# was trained; 0 gave the model shipped before it), CODEBOOK_EMA (train's
 # --codebook-ema; 0.99, as the shipped model was trained; 0 for codes moved
 # by gradient, as the models shipped before 2026-12-21) and RARE_CODE_SHARE
 # (train's --rare-code-share; 0, measured in the README) may be set in the
 # environment.
 #
-# Needs a Release build in build/ (see README). About 84 min on 2 cores (2026-12-21).
+# Needs a Release build in build/ (see README). About 87 min on 2 cores (2026-12-21).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-models/default.mkf}"
 seed="${2:-1}"
 epochs="${EPOCHS:-150}"
 variant="${VARIANT:-vq}"
-code_usage="${CODE_USAGE_WEIGHT:-0}"
+code_usage="${CODE_USAGE_WEIGHT:-0.1}"
 codebook_ema="${CODEBOOK_EMA:-0.99}"
 rare_code_share="${RARE_CODE_SHARE:-0}"
 bandai2="$(bash scripts/unpack-bandai2.sh)/data"
