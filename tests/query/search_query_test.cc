@@ -101,8 +101,9 @@ const auto* const kEnv = ::testing::AddGlobalTestEnvironment(new BandaiLibrary);
 
 // Floors, set from measurements with the shipped model (feature version 3;
 // OpenBLAS kernels Haswell, Sandybridge, Prescott, and the machine's own,
-// the same under all four): cuts at rank 1 measure 99.5-100% in every test
-// below (97.0% with the version 2 model); the floor sits below the worst.
+// the same under all four): cuts at rank 1 measure 99.0-100% in every test
+// below (97.0% with the version 2 model; 97.5% for the 2 s cuts alone, latent,
+// with the code-usage model); the floor sits below the worst.
 constexpr double kCutFloor = 0.93;
 constexpr int kWalkFloor = 4;
 
@@ -485,8 +486,9 @@ TEST(SearchQuery, WholeTakesAreReRankedByTheirFrames) {
   p1[1] /= queries;
   std::printf("whole takes, %d queries: P@1 %.3f unrefined, %.3f refined\n",
               queries, p1[0], p1[1]);
-  // Measured with the shipped model: 0.727 -> 0.794 (the 24-epoch model
-  // before it: 0.776 -> 0.806; ranking by the frames alone 0.685). Floors:
+  // Measured with the shipped model: 0.745 -> 0.782 (the one before it, no
+  // code-usage term: 0.727 -> 0.794; the 24-epoch model 0.776 -> 0.806;
+  // ranking by the frames alone 0.685). Floors:
   // no worse than the alignment by more than 2 of 165 queries, and 0.74.
   EXPECT_GE(p1[1], p1[0] - 0.0125);
   EXPECT_GE(p1[1], 0.74);
