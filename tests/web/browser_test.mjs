@@ -3,8 +3,9 @@
 // crypto, so any Node from 12 on runs it). Opens the library, opens a take, plays it, selects a range on
 // the timeline with the mouse, exports the range as BVH on the canonical
 // body and on the take's skeleton (reading the files Chromium saves), runs
-// the query, checks that hits render and
-// their previews play, compares a hit, then opens the offline page of
+// the query, checks that hits render, their previews play and the first
+// exports both ways, compares a hit, finds the export skeleton kept over a
+// reload, then opens the offline page of
 // `browse --html`. Saves a screenshot at each step into --out. Any page
 // error (uncaught exception, console error, failed load) fails the run.
 //
