@@ -105,9 +105,11 @@ Result<QueryRequest> ToRequest(const QueryArgs& a) {
 void PrintText(const QueryResult& r, const std::string& what) {
   for (const std::string& n : r.notes)
     std::fprintf(stderr, "note: %s\n", n.c_str());
-  std::printf("query: %s (%.2f s, %d windows of %.2g s, %d candidate takes)\n",
-              what.c_str(), r.clip_seconds, r.query_windows, r.window_seconds,
-              r.candidates);
+  std::printf(
+      "query: %s (%.2f s, %d windows of %.2g s, %d candidate takes, %d "
+      "placed)\n",
+      what.c_str(), r.clip_seconds, r.query_windows, r.window_seconds,
+      r.candidates, r.placed);
   if (r.hits.empty()) {
     std::printf("no hits\n");
   } else {

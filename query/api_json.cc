@@ -39,6 +39,7 @@ json QueryResultJson(const QueryResult& r) {
           {"window_s", r.window_seconds},
           {"query_windows", r.query_windows},
           {"candidates", r.candidates},
+          {"placed", r.placed},
           {"notes", r.notes},
           {"timings_ms",
            {{"load", r.timings.load_ms},

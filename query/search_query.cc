@@ -921,9 +921,16 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
   const int whole_take_frames = 30 * refine_radius_frames;  // 1 minute
   // A short clip is cheap to place and ambiguous (standing still looks the
   // same in every take): more candidates are placed, up to 64 for 1 s.
+  // A clip of a window or two is ranked by its placement (below); in the
+  // codes space their alignment ties many takes, so more are placed.
+  const bool by_motion =
+      static_cast<int>(w.starts.size()) <= kRankByPlacementWindows;
+  const bool codes = std::find(rq.spaces.begin(), rq.spaces.end(),
+                               Space::kCodes) != rq.spaces.end();
   const int count = std::min<int>(
       static_cast<int>(candidates->size()),
-      std::max({16, 2 * rq.k, std::min(64, 16 * 120 / std::max(1, q_frames))}));
+      std::max({16, 2 * rq.k, std::min(64, 16 * 120 / std::max(1, q_frames)),
+                by_motion && codes ? kPlacedCodesCandidates : 0}));
   // Candidates are in alignment order: the best kWholeTakeRefineCandidates
   // and those tied with the last of them cost at most this.
   const double whole_cost_bound =
@@ -1005,8 +1012,6 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
   // the alignment of so few windows (which only chose the candidates):
   // bandai2's held-out takes by their middle 2 s, P@1 0.933 -> 0.967,
   // P@10 0.711 -> 0.752 (latent).
-  const bool by_motion =
-      static_cast<int>(w.starts.size()) <= kRankByPlacementWindows;
   std::stable_sort(candidates->begin(), candidates->end(),
                    [by_motion](const Candidate& a, const Candidate& b) {
                      const bool da = a.motion_distance >= 0 &&
@@ -1183,6 +1188,10 @@ Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
   t = Clock::now();
   if (Status s = m.Refine(rq, *clip, *windows, &candidates); !s.ok()) return s;
   out.timings.refine_ms = MsSince(t);
+  out.placed = static_cast<int>(
+      std::count_if(candidates.begin(), candidates.end(), [](const auto& c) {
+        return c.motion_distance >= 0 || c.frame_distance >= 0;
+      }));
 
   m.Suppress(rq, *clip, candidates, &out);
   if (Status s = m.Export(rq, &out); !s.ok()) return s;

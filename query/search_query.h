@@ -117,6 +117,7 @@ struct QueryResult {
   double window_seconds = 0;  // the window length the clip was read with
   int query_windows = 0;      // encoded
   int candidates = 0;         // takes aligned
+  int placed = 0;  // of them compared with their motion (refine stage)
   std::vector<std::string> notes;
 };
 
@@ -150,6 +151,11 @@ constexpr int kWholeRefineTakes = 10;
 // A clip read as at most this many windows is ranked by its refined
 // (placed) distance rather than by its alignment.
 constexpr int kRankByPlacementWindows = 2;
+// Such a clip searched in the codes space is placed in this many of its
+// best-aligned candidates (otherwise 16 to 64 by its length): bandai2's
+// takes by their middle 2 s, codes, P@10 0.933 -> 0.949 and 0.933 -> 0.950
+// (retrieval_bench, seeds 1 and 2), 5.7 -> 7.0 ms a query.
+constexpr int kPlacedCodesCandidates = 64;
 
 // The library, its model and its indexes, loaded once for many queries.
 class QueryEngine {

@@ -91,7 +91,8 @@ TEST_F(QueryCli, JsonHasTheDocumentedKeys) {
        {"load", "encode", "search", "vote", "align", "refine", "total"}) {
     EXPECT_TRUE(j["timings_ms"].contains(key)) << key;
   }
-  for (const char* key : {"window_s", "query_windows", "candidates"}) {
+  for (const char* key :
+       {"window_s", "query_windows", "candidates", "placed"}) {
     EXPECT_TRUE(j.contains(key)) << key;
   }
   EXPECT_EQ(j["hits"][0]["rank"], 1);

@@ -101,7 +101,7 @@ const auto* const kEnv = ::testing::AddGlobalTestEnvironment(new BandaiLibrary);
 
 // Floors, set from measurements with the shipped model (feature version 3;
 // OpenBLAS kernels Haswell, Sandybridge, Prescott, and the machine's own,
-// the same under all four): cuts at rank 1 measure 99.0-100% in every test
+// the same under all four): cuts at rank 1 measure 99.5-100% in every test
 // below (97.0% with the version 2 model; 97.5% for the 2 s cuts alone, latent,
 // with the code-usage model); the floor sits below the worst.
 constexpr double kCutFloor = 0.93;
@@ -189,6 +189,31 @@ TEST(SearchQuery, CutsComeBackAtTheirPlaceInBothSpaces) {
     std::printf("%s: %.1f%% of 200 cuts at rank 1 within 0.1 s (%s)\n",
                 search::SpaceName(space), 100 * rate, per_length.c_str());
     EXPECT_GE(rate, kCutFloor) << search::SpaceName(space);
+  }
+}
+
+// A 2 s clip is read as one window and ranked by where it is placed: in the
+// codes space, whose alignment of one window ties many takes, it is placed
+// in kPlacedCodesCandidates of them, in the latent space in 16 * 4 s / 2 s.
+TEST(SearchQuery, AOneWindowClipIsPlacedInMoreTakesInTheCodesSpace) {
+  for (const Cut& c : MakeCuts(5, 7, {2})) {
+    QueryRequest rq;
+    rq.clip = &c.motion;
+    rq.k = 10;
+    rq.spaces = {Space::kCodes};
+    const Result<QueryResult> codes = shared->engine->Run(rq);
+    rq.spaces = {Space::kLatent};
+    const Result<QueryResult> latent = shared->engine->Run(rq);
+    ASSERT_TRUE(codes.ok()) << codes.status().message();
+    ASSERT_TRUE(latent.ok()) << latent.status().message();
+    ASSERT_EQ(codes->query_windows, 1);
+    ASSERT_GT(codes->candidates, 32) << c.take.name;
+    EXPECT_EQ(codes->placed,
+              std::min(codes->candidates, kPlacedCodesCandidates));
+    EXPECT_EQ(latent->placed, std::min(latent->candidates, 32));
+    ASSERT_FALSE(codes->hits.empty());
+    EXPECT_EQ(codes->hits[0].take_id, c.take.id) << c.take.name;
+    EXPECT_NEAR(codes->hits[0].start_s, c.start_s, 0.1) << c.take.name;
   }
 }
 
