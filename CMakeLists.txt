@@ -71,8 +71,10 @@ target_include_directories(mocapdb_motion PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(mocapdb_motion PUBLIC Eigen3::Eigen
                       PRIVATE nlohmann_json::nlohmann_json)
 
-# Model: LibTorch is confined to these translation units (torch_net.h is
-# internal); the public headers are torch-free.
+# Model: LibTorch is confined to libmocapdb_torch.so (torch_model.cc and
+# torch_net.cc; torch_net.h is internal), which KeyframeModel loads the
+# first time a model is made or read, so commands without a model start
+# without LibTorch. The public headers are torch-free.
 find_package(Torch REQUIRED)
 find_library(XXHASH_LIBRARY xxhash REQUIRED)
 add_library(mocapdb_features STATIC
@@ -82,14 +84,26 @@ add_library(mocapdb_features STATIC
 )
 target_link_libraries(mocapdb_features PUBLIC mocapdb_motion
                       PRIVATE nlohmann_json::nlohmann_json)
-add_library(mocapdb_model STATIC
-  engine/model/keyframe_model.cc
+# Linked into the shared backend as well as into the binaries.
+set_target_properties(mocapdb_motion mocapdb_features PROPERTIES
+                      POSITION_INDEPENDENT_CODE ON)
+add_library(mocapdb_torch SHARED
+  engine/model/torch_model.cc
   engine/model/torch_net.cc
 )
-target_link_libraries(mocapdb_model PUBLIC mocapdb_features
+target_link_libraries(mocapdb_torch PUBLIC mocapdb_features
                       PRIVATE ${TORCH_LIBRARIES} ${XXHASH_LIBRARY}
                               nlohmann_json::nlohmann_json)
-target_include_directories(mocapdb_model SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
+target_include_directories(mocapdb_torch SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
+# Beside the mocapdb binary, where the loader looks first.
+set_target_properties(mocapdb_torch PROPERTIES
+                      LIBRARY_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")
+add_library(mocapdb_model STATIC engine/model/keyframe_model.cc)
+target_link_libraries(mocapdb_model PUBLIC mocapdb_features
+                      PRIVATE ${CMAKE_DL_LIBS})
+target_compile_definitions(mocapdb_model PRIVATE
+                           MOCAPDB_BACKEND_DIR="${CMAKE_BINARY_DIR}")
+add_dependencies(mocapdb_model mocapdb_torch)
 
 # Store: SQLite is confined to library.cc; migrations from schema/ are
 # embedded at build time.

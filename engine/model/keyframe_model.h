@@ -1,7 +1,8 @@
 // The key-framing model: encode windows into key-frame times, codes and
 // latents, decode them back to key poses, train, save and load. LibTorch
-// stays behind the pimpl; exceptions from it are caught and returned as
-// Status.
+// lives in libmocapdb_torch.so, loaded the first time a model is made or
+// read (model_backend.h); exceptions from it are caught and returned as
+// Status, and so is a backend that cannot be loaded.
 //
 // A model reads canonical-body features (features.h, kFeatureVersion), so it
 // serves any skeleton that maps onto the canonical body, and windows of any
@@ -62,6 +63,8 @@ struct CodebookUsage {
   int size = 0;
   double perplexity = 0;  // exp(entropy of the code histogram)
 };
+
+class ModelBackend;  // model_backend.h
 
 class KeyframeModel {
  public:
@@ -129,14 +132,13 @@ class KeyframeModel {
   void set_training_stats(const std::string& json);
   const std::string& training_stats() const;
 
-  struct Impl;  // opaque: LibTorch lives here
-
  private:
-  explicit KeyframeModel(std::unique_ptr<Impl> impl);
-  std::unique_ptr<Impl> impl_;
+  explicit KeyframeModel(std::unique_ptr<ModelBackend> backend);
+  std::unique_ptr<ModelBackend> backend_;
 };
 
-// Sets LibTorch's intra-op thread count (process-wide).
+// The threads the model's batch slices run on (process-wide); LibTorch's
+// and OpenBLAS's own pools are pinned to 1. Does not load the backend.
 void SetModelThreads(int threads);
 
 }  // namespace mocapdb

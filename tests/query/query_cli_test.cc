@@ -158,6 +158,30 @@ TEST_F(QueryCli, ShortClipsRankByThePlacedDistanceTheTableShows) {
                                                         << text.output;
 }
 
+// LibTorch (libmocapdb_torch.so) is loaded only by what needs a model: with
+// the backend pointed at a missing file, listings work and a query fails
+// with a message that names the file and the variable.
+TEST_F(QueryCli, OnlyCommandsThatNeedTheModelLoadItsBackend) {
+  const std::string take = FirstTake();
+  const std::string missing = "/nonexistent/libmocapdb_torch.so";
+  setenv("MOCAPDB_MODEL_BACKEND", missing.c_str(), 1);
+  const auto takes = RunBinary({"takes", "--db", *db_, "--json"});
+  const auto stats = RunBinary({"stats", "--db", *db_});
+  const auto query =
+      RunBinary({"query", "--db", *db_, "--take", take, "--end", "2"});
+  unsetenv("MOCAPDB_MODEL_BACKEND");
+  EXPECT_EQ(takes.exit_code, 0) << takes.output;
+  EXPECT_NE(takes.output.find(take), std::string::npos) << takes.output;
+  EXPECT_EQ(stats.exit_code, 0) << stats.output;
+  EXPECT_EQ(query.exit_code, 1) << query.output;
+  EXPECT_NE(query.output.find("cannot load the model backend"),
+            std::string::npos)
+      << query.output;
+  EXPECT_NE(query.output.find(missing + ": no such file"), std::string::npos)
+      << query.output;
+  EXPECT_NE(query.output.find("MOCAPDB_MODEL_BACKEND"), std::string::npos);
+}
+
 TEST_F(QueryCli, BadTimesAndMissingClipsAreUsageErrors) {
   auto r = RunBinary(
       {"query", "--db", *db_, "--take", FirstTake(), "--start", "abc"});
