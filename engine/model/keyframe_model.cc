@@ -56,8 +56,9 @@ LoadedBackend LoadBackend() {
       tried += "\n  " + path + ": no such file";
       continue;
     }
-    // Never closed: the models it makes live until the process ends.
-    void* handle = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
+    // Never closed: the models it makes live until the process ends. Global,
+    // so the backend finds OpenBLAS's thread setting with dlsym(RTLD_DEFAULT).
+    void* handle = dlopen(path.c_str(), RTLD_NOW | RTLD_GLOBAL);
     if (!handle) {
       const char* why = dlerror();
       tried += "\n  " + path + ": " + (why ? why : "dlopen failed");
@@ -95,18 +96,18 @@ const LoadedBackend& Backend() {
   return loaded;
 }
 
-Result<std::unique_ptr<KeyframeModel>> Wrap(
-    Result<std::unique_ptr<ModelBackend>> made,
-    std::unique_ptr<KeyframeModel> (*wrap)(std::unique_ptr<ModelBackend>)) {
-  if (!made.ok()) return made.status();
-  return wrap(std::move(made).value());
-}
-
 }  // namespace
 
 KeyframeModel::KeyframeModel(std::unique_ptr<ModelBackend> backend)
     : backend_(std::move(backend)) {}
 KeyframeModel::~KeyframeModel() = default;
+
+Result<std::unique_ptr<KeyframeModel>> KeyframeModel::Adopt(
+    Result<std::unique_ptr<ModelBackend>> made) {
+  if (!made.ok()) return made.status();
+  return std::unique_ptr<KeyframeModel>(
+      new KeyframeModel(std::move(made).value()));
+}
 
 void SetModelThreads(int threads) {
   if (threads > 0) g_requested_threads = threads;
@@ -118,21 +119,14 @@ Result<std::unique_ptr<KeyframeModel>> KeyframeModel::Create(
     const ModelConfig& config, const FeatureStats& stats, std::uint64_t seed) {
   const LoadedBackend& b = Backend();
   if (!b.api) return b.status;
-  return Wrap(
-      b.api->create(config, stats, seed), [](std::unique_ptr<ModelBackend> m) {
-        return std::unique_ptr<KeyframeModel>(new KeyframeModel(std::move(m)));
-      });
+  return Adopt(b.api->create(config, stats, seed));
 }
 
 Result<std::unique_ptr<KeyframeModel>> KeyframeModel::FromBytes(
     std::string_view bytes, const std::string& source_name) {
   const LoadedBackend& b = Backend();
   if (!b.api) return b.status;
-  return Wrap(
-      b.api->from_bytes(bytes, source_name),
-      [](std::unique_ptr<ModelBackend> m) {
-        return std::unique_ptr<KeyframeModel>(new KeyframeModel(std::move(m)));
-      });
+  return Adopt(b.api->from_bytes(bytes, source_name));
 }
 
 Result<std::unique_ptr<KeyframeModel>> KeyframeModel::Load(

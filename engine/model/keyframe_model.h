@@ -134,6 +134,8 @@ class KeyframeModel {
 
  private:
   explicit KeyframeModel(std::unique_ptr<ModelBackend> backend);
+  static Result<std::unique_ptr<KeyframeModel>> Adopt(
+      Result<std::unique_ptr<ModelBackend>> made);
   std::unique_ptr<ModelBackend> backend_;
 };
 
