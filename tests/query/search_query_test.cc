@@ -7,6 +7,7 @@
 #include "query/search_query.h"
 
 #include <cairo.h>
+#include <dlfcn.h>
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -215,6 +216,18 @@ TEST(SearchQuery, AOneWindowClipIsPlacedInMoreTakesInTheCodesSpace) {
     EXPECT_EQ(codes->hits[0].take_id, c.take.id) << c.take.name;
     EXPECT_NEAR(codes->hits[0].start_s, c.start_s, 0.1) << c.take.name;
   }
+}
+
+// The engine loaded the model backend (libmocapdb_torch.so) with its
+// dependencies in the global scope, so the backend's pin of OpenBLAS's own
+// pool to one thread reached OpenBLAS (the pool fought the model's batch
+// slices; torch_model.cc). Opened RTLD_LOCAL, the symbol is not found.
+TEST(SearchQuery, TheModelBackendPinsOpenBlasToOneThread) {
+  using GetThreads = int (*)();
+  const auto get = reinterpret_cast<GetThreads>(
+      dlsym(RTLD_DEFAULT, "openblas_get_num_threads"));
+  ASSERT_NE(get, nullptr) << "OpenBLAS is not in the global scope";
+  EXPECT_EQ(get(), 1);
 }
 
 // A take shorter than the longest window (2-4 s) is indexed, and its own
