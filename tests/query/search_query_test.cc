@@ -196,6 +196,8 @@ TEST(SearchQuery, CutsComeBackAtTheirPlaceInBothSpaces) {
 // A 2 s clip is read as one window and ranked by where it is placed: in the
 // codes space, whose alignment of one window ties many takes, it is placed
 // in kPlacedCodesCandidates of them, in the latent space in 16 * 4 s / 2 s.
+// The five cuts have 74-97 candidates (shipped model), so more than 32 is
+// an assertion with room; each cut is its take's own motion, so rank 1.
 TEST(SearchQuery, AOneWindowClipIsPlacedInMoreTakesInTheCodesSpace) {
   for (const Cut& c : MakeCuts(5, 7, {2})) {
     QueryRequest rq;
@@ -207,6 +209,9 @@ TEST(SearchQuery, AOneWindowClipIsPlacedInMoreTakesInTheCodesSpace) {
     const Result<QueryResult> latent = shared->engine->Run(rq);
     ASSERT_TRUE(codes.ok()) << codes.status().message();
     ASSERT_TRUE(latent.ok()) << latent.status().message();
+    std::printf("%s at %.2f s: %d candidates, %d placed (latent %d, %d)\n",
+                c.take.name.c_str(), c.start_s, codes->candidates,
+                codes->placed, latent->candidates, latent->placed);
     ASSERT_EQ(codes->query_windows, 1);
     ASSERT_GT(codes->candidates, 32) << c.take.name;
     EXPECT_EQ(codes->placed,
