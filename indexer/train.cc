@@ -658,6 +658,7 @@ class TrainingLoop {
       Result<TrainLosses> l = model_.TrainStep(batch, EntropyLambda());
       if (!l.ok()) return l.status();
       ++step_;
+      ++steps_counted_;
       windows_seen_ += batch_;
       if (Diverged(l->total)) {
         if (Status st = Recover(l->total, &epoch_divergences); !st.ok())
@@ -677,7 +678,8 @@ class TrainingLoop {
       sum.code_token_entropy += l->code_token_entropy;
       sum.code_batch_entropy += l->code_batch_entropy;
       if (config_.uses_vq() && config_.dead_code_restart_steps > 0 &&
-          step_ % config_.dead_code_restart_steps == 0) {
+          steps_counted_ >= config_.dead_code_restart_steps) {
+        steps_counted_ = 0;
         Result<int> r = model_.RestartDeadCodes(batch);
         if (!r.ok()) return r.status();
         epoch_restarted += *r;
@@ -805,6 +807,11 @@ class TrainingLoop {
   const double t_start_;
   int epoch_;
   std::int64_t step_;
+  // Steps whose codes the model has counted since the last dead-code restart
+  // (or since this process started: a resumed model's counts start empty, so
+  // its first restart waits a whole interval instead of firing at the next
+  // multiple of the global step with a few steps' counts).
+  std::int64_t steps_counted_ = 0;
   int batch_ = 1;
   std::int64_t steps_per_epoch_ = 1, planned_steps_ = 0;
   double deadline_ = 1e300, loop_start_ = 0;

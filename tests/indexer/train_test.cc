@@ -111,6 +111,47 @@ TEST(TrainTest, ResumeContinuesFromTheCheckpoint) {
       << missing.status().message();
 }
 
+// A resumed model's code counts start empty, so its first dead-code restart
+// waits a whole interval of steps after the resume. Before, it came at the
+// next multiple of the global step, on a few steps' counts.
+TEST(TrainTest, AResumedRunWaitsAWholeIntervalBeforeItsFirstRestart) {
+  TrainOptions probe =
+      SmallRun(::mocapdb::testing::WriteTempFile("restart_probe.mkf", ""));
+  probe.epochs = 1;
+  Result<TrainReport> p = TrainModel(probe);
+  ASSERT_TRUE(p.ok()) << p.status().message();
+  const std::int64_t per_epoch = p->steps;
+  ASSERT_GE(per_epoch, 4);
+  // One restart in the second epoch of a straight run, at 1.5 epochs' steps.
+  // Every code below the mean use is restarted, so a restart restarts some.
+  const auto with_interval = [&](const std::string& name) {
+    TrainOptions o = SmallRun(::mocapdb::testing::WriteTempFile(name, ""));
+    o.config.dead_code_restart_steps = static_cast<int>(per_epoch * 3 / 2);
+    o.config.rare_code_share = 0.999;
+    return o;
+  };
+  const auto restarted_in = [](const TrainReport& r, int epoch) {
+    for (const EpochRecord& e : r.history)
+      if (e.epoch == epoch) return e.codes_restarted;
+    ADD_FAILURE() << "no record of epoch " << epoch;
+    return -1;
+  };
+  TrainOptions straight = with_interval("restart_straight.mkf");
+  straight.epochs = 2;
+  Result<TrainReport> s = TrainModel(straight);
+  ASSERT_TRUE(s.ok()) << s.status().message();
+  EXPECT_GT(restarted_in(*s, 2), 0);
+  TrainOptions resumed = with_interval("restart_resumed.mkf");
+  resumed.epochs = 1;
+  ASSERT_TRUE(TrainModel(resumed).ok());
+  resumed.epochs = 2;
+  resumed.resume = true;
+  Result<TrainReport> r = TrainModel(resumed);
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  // Epoch 2 has per_epoch steps after the resume: fewer than the interval.
+  EXPECT_EQ(restarted_in(*r, 2), 0);
+}
+
 TEST(TrainTest, BadInputsAreReported) {
   TrainOptions o = SmallRun(::mocapdb::testing::WriteTempFile("bad.mkf", ""));
   o.data_paths.push_back(
