@@ -106,10 +106,11 @@ void PrintText(const QueryResult& r, const std::string& what) {
   for (const std::string& n : r.notes)
     std::fprintf(stderr, "note: %s\n", n.c_str());
   std::printf(
-      "query: %s (%.2f s, %d windows of %.2g s, %d candidate takes, %d "
+      "query: %s (%.2f s, %d window%s of %.2g s, %d candidate take%s, %d "
       "placed)\n",
-      what.c_str(), r.clip_seconds, r.query_windows, r.window_seconds,
-      r.candidates, r.placed);
+      what.c_str(), r.clip_seconds, r.query_windows,
+      r.query_windows == 1 ? "" : "s", r.window_seconds, r.candidates,
+      r.candidates == 1 ? "" : "s", r.placed);
   if (r.hits.empty()) {
     std::printf("no hits\n");
   } else {

@@ -151,6 +151,11 @@ TEST_F(QueryCli, ShortClipsRankByThePlacedDistanceTheTableShows) {
   const auto text = RunBinary(args);
   ASSERT_EQ(text.exit_code, 0) << text.output;
   EXPECT_NE(text.output.find(" placed "), std::string::npos) << text.output;
+  // The header counts in the right number ("1 window of 1 s").
+  const int windows = j["query_windows"].get<int>();
+  const std::string count =
+      std::to_string(windows) + (windows == 1 ? " window of " : " windows of ");
+  EXPECT_NE(text.output.find(count), std::string::npos) << text.output;
   char first[32];
   std::snprintf(first, sizeof first, " %.4f ",
                 j["hits"][0]["motion_distance"].get<double>());
