@@ -8,11 +8,14 @@
 #include <cstdio>
 #include <deque>
 #include <filesystem>
+#include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <regex>
 #include <set>
+#include <sstream>
+#include <thread>
 
 #include "engine/base/file_io.h"
 #include "engine/base/progress.h"
@@ -832,8 +835,35 @@ class TrainingLoop {
 
 }  // namespace
 
+std::string DescribeMachine() {
+  std::string model = "unknown CPU";
+  std::set<std::string> flags;
+  std::ifstream in("/proc/cpuinfo");
+  std::string line;
+  // The first processor's entries: every core of these machines is alike.
+  while (std::getline(in, line) && (model == "unknown CPU" || flags.empty())) {
+    const std::size_t colon = line.find(':');
+    if (colon == std::string::npos) continue;
+    std::string key =
+        line.substr(0, line.find_last_not_of(" \t", colon - 1) + 1);
+    std::string value = line.substr(std::min(line.size(), colon + 2));
+    if (key == "model name") model = value;
+    if (key == "flags") {
+      std::istringstream words(value);
+      for (std::string w; words >> w;) flags.insert(w);
+    }
+  }
+  std::string isa;
+  for (const char* f : {"avx2", "fma", "avx512f"}) {
+    if (flags.count(f)) isa += std::string(isa.empty() ? "" : " ") + f;
+  }
+  return model + ", " + std::to_string(std::thread::hardware_concurrency()) +
+         " cores" + (isa.empty() ? "" : ", " + isa);
+}
+
 Result<TrainReport> TrainModel(const TrainOptions& opt) {
   TrainReport report;
+  report.machine = DescribeMachine();
   ModelConfig config = opt.config;
   if (Status s = ValidateConfig(config); !s.ok()) return s;
   if (opt.out.empty()) return InvalidArgument("--out MODEL is required");
@@ -875,6 +905,7 @@ std::string TrainReportJson(const TrainReport& r) {
       {"steps", r.steps},
       {"seconds", r.seconds},
       {"windows_per_s", r.windows_per_s},
+      {"machine", r.machine},
       {"best_epoch", r.best_epoch},
       {"initial_validation", LossesJson(r.initial_validation)},
       {"last_train", LossesJson(r.last_train)},

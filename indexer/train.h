@@ -56,6 +56,9 @@ struct TrainReport {
   int epochs = 0;
   std::int64_t steps = 0;
   double seconds = 0, windows_per_s = 0;
+  // The CPU that trained it (DescribeMachine): the same seed and binary give
+  // the same model on one machine, not on another (float order differs).
+  std::string machine;
   // The written model is the epoch with the best validation reconstruction
   // (training reconstruction when nothing is held out), ties broken by
   // codebook usage: best_epoch, and its figures in validation and usage.
@@ -108,5 +111,9 @@ Result<std::vector<SplitTake>> LibraryTakesForSplit(const Library& library,
 Result<TrainReport> TrainModel(const TrainOptions& options);
 
 std::string TrainReportJson(const TrainReport& report);
+
+// "MODEL NAME, N cores, avx2 fma avx512f" from /proc/cpuinfo (the ISA
+// extensions LibTorch's kernels choose between); "unknown CPU" elsewhere.
+std::string DescribeMachine();
 
 }  // namespace mocapdb

@@ -60,6 +60,10 @@ TEST(TrainTest, TrainsSplitsAndWritesALoadableModel) {
   const auto stats = nlohmann::json::parse((*m)->training_stats());
   EXPECT_EQ(stats["epochs"], 2);
   EXPECT_EQ(stats["train_takes"], r->train_takes);
+  // The report names the machine: a retrained model is only the same on it.
+  EXPECT_EQ(stats["machine"], DescribeMachine());
+  EXPECT_NE(r->machine.find(" cores"), std::string::npos) << r->machine;
+  EXPECT_EQ(r->machine.find("unknown CPU"), std::string::npos) << r->machine;
   EXPECT_TRUE(std::filesystem::exists(out + ".ckpt"));
 }
 
