@@ -856,6 +856,10 @@ Result<std::unique_ptr<TorchModel>> TorchModel::FromBytes(
   Result<std::unique_ptr<TorchModel>> model = Create(config, identity, 0);
   if (!model.ok()) return corrupt(model.status().message());
   (*model)->impl_->training_stats = training_stats;
+  // A stored codebook is a trained one (its running counts and sums come
+  // with it): training on from it (train --resume) must not re-seed it from
+  // the first batch, as a fresh model's is.
+  (*model)->impl_->codebook_seeded = true;
   try {
     torch::NoGradGuard no_grad;
     auto state = NamedState((*model)->impl_->net);

@@ -442,6 +442,35 @@ TEST(KeyframeModelTest, CodeUsageTermSpreadsTheCodesChosen) {
   EXPECT_GT(p1, 1.15 * p0);
 }
 
+// A model read back from its bytes trains on from its codebook: one step
+// moves the codes exactly as the same step moves the original's (running
+// means from the same latents). Before, the first step after a load (train
+// --resume) re-seeded every code from the batch's latents.
+TEST(KeyframeModelTest, ALoadedModelTrainsOnFromItsCodebook) {
+  SetModelThreads(1);
+  const Windows w = LoadWindows(60, 16);
+  ModelConfig c =
+      SmallConfig(EncoderVariant::kTransformerVq, Spacing::kLearned);
+  c.codebook_ema_decay = 0.99;
+  auto model = MakeModel(c, w, 4);
+  for (int step = 0; step < 5; ++step)
+    ASSERT_TRUE(model->TrainStep(w.refs(), 0.0).ok());
+  Result<std::unique_ptr<KeyframeModel>> loaded =
+      KeyframeModel::FromBytes(model->ToBytes(), "test");
+  ASSERT_TRUE(loaded.ok()) << loaded.status().message();
+  ASSERT_TRUE(model->TrainStep(w.refs(), 0.0).ok());
+  ASSERT_TRUE((*loaded)->TrainStep(w.refs(), 0.0).ok());
+  const std::vector<float> a = model->Codebook(), b = (*loaded)->Codebook();
+  ASSERT_EQ(a.size(), b.size());
+  double worst = 0;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    worst = std::max(worst, std::abs(static_cast<double>(a[i]) - b[i]));
+  std::printf("largest code difference after one step: %.3g\n", worst);
+  // Float order is the same on both (one thread, same batch): measured 0.
+  // A re-seed moves codes by the latents' scale (about 1).
+  EXPECT_LT(worst, 1e-4);
+}
+
 // Rare-code restarts: with the same training, a share re-seeds the unused
 // codes and those chosen fewer times than share x an even split; codes at
 // or above the mean are never restarted; out-of-range shares are refused.
