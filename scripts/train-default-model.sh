@@ -14,8 +14,9 @@
 # was trained; 0 gave the model shipped before it), CODEBOOK_EMA (train's
 # --codebook-ema; 0.99, as the shipped model was trained; 0 for codes moved
 # by gradient, as the models shipped before 2026-12-21) and RARE_CODE_SHARE
-# (train's --rare-code-share; 0, measured in the README) may be set in the
-# environment.
+# (train's --rare-code-share; 0, measured in the README) and MIRROR (train's
+# --mirror, the share of windows mirrored left/right; 0.5 by default) may be
+# set in the environment.
 #
 # Needs a Release build in build/ (see README). About 87 min on 2 cores (2026-12-21).
 set -euo pipefail
@@ -27,13 +28,14 @@ variant="${VARIANT:-vq}"
 code_usage="${CODE_USAGE_WEIGHT:-0.1}"
 codebook_ema="${CODEBOOK_EMA:-0.99}"
 rare_code_share="${RARE_CODE_SHARE:-0}"
+mirror="${MIRROR:-0.5}"
 bandai2="$(bash scripts/unpack-bandai2.sh)/data"
 bandai1="${MOCAPDB_DATA_DIR:-$(pwd)/../shared/data}/bandai1/data"
 mkdir -p "$(dirname "$out")"
 ./build/mocapdb train --data "$bandai2" "$bandai1" --out "$out" \
   --variant "$variant" --epochs "$epochs" --stride 0.2 --seed "$seed" \
   --code-usage-weight "$code_usage" --codebook-ema "$codebook_ema" \
-  --rare-code-share "$rare_code_share" --json \
+  --rare-code-share "$rare_code_share" --mirror "$mirror" --json \
   > "${out%.mkf}.report.json"
 ./build/mocapdb eval --model "$out" --data "$bandai2" "$bandai1" \
   --max-windows 2000 --quiet > "${out%.mkf}.eval.txt"
