@@ -836,29 +836,40 @@ class TrainingLoop {
 }  // namespace
 
 std::string DescribeMachine() {
-  std::string model = "unknown CPU";
-  std::set<std::string> flags;
+  std::map<std::string, std::string> entry;  // the first processor's
   std::ifstream in("/proc/cpuinfo");
   std::string line;
-  // The first processor's entries: every core of these machines is alike.
-  while (std::getline(in, line) && (model == "unknown CPU" || flags.empty())) {
+  // Every core of these machines is alike: the first blank line ends it.
+  while (std::getline(in, line) && !(line.empty() && !entry.empty())) {
     const std::size_t colon = line.find(':');
-    if (colon == std::string::npos) continue;
-    std::string key =
-        line.substr(0, line.find_last_not_of(" \t", colon - 1) + 1);
-    std::string value = line.substr(std::min(line.size(), colon + 2));
-    if (key == "model name") model = value;
-    if (key == "flags") {
-      std::istringstream words(value);
-      for (std::string w; words >> w;) flags.insert(w);
-    }
+    if (colon == std::string::npos || colon == 0) continue;
+    const std::size_t key_end = line.find_last_not_of(" \t", colon - 1);
+    if (key_end == std::string::npos) continue;
+    entry.emplace(line.substr(0, key_end + 1),
+                  line.substr(std::min(line.size(), colon + 2)));
   }
+  const auto field = [&](const char* key) {
+    const auto it = entry.find(key);
+    return it == entry.end() ? std::string() : it->second;
+  };
+  std::string out =
+      field("model name").empty() ? "unknown CPU" : field("model name");
+  // Two machines both named "AMD EPYC" with the same flags trained apart
+  // (2026-12-22): the family and model tell their generations apart.
+  if (!field("cpu family").empty()) {
+    out += " (family " + field("cpu family") + ", model " + field("model") +
+           ", stepping " + field("stepping") + ")";
+  }
+  out += ", " + std::to_string(std::thread::hardware_concurrency()) + " cores";
+  std::set<std::string> flags;
+  std::istringstream words(field("flags"));
+  for (std::string w; words >> w;) flags.insert(w);
   std::string isa;
-  for (const char* f : {"avx2", "fma", "avx512f"}) {
+  for (const char* f :
+       {"avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile"}) {
     if (flags.count(f)) isa += std::string(isa.empty() ? "" : " ") + f;
   }
-  return model + ", " + std::to_string(std::thread::hardware_concurrency()) +
-         " cores" + (isa.empty() ? "" : ", " + isa);
+  return isa.empty() ? out : out + ", " + isa;
 }
 
 Result<TrainReport> TrainModel(const TrainOptions& opt) {

@@ -112,8 +112,9 @@ Result<TrainReport> TrainModel(const TrainOptions& options);
 
 std::string TrainReportJson(const TrainReport& report);
 
-// "MODEL NAME, N cores, avx2 fma avx512f" from /proc/cpuinfo (the ISA
-// extensions LibTorch's kernels choose between); "unknown CPU" elsewhere.
+// "MODEL NAME (family F, model M, stepping S), N cores, avx2 fma avx512f ..."
+// from /proc/cpuinfo (the ISA extensions LibTorch's and oneDNN's kernels
+// choose between); "unknown CPU, N cores" where there is none.
 std::string DescribeMachine();
 
 }  // namespace mocapdb

@@ -4,6 +4,8 @@
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <limits>
 #include <nlohmann/json.hpp>
 
@@ -64,6 +66,15 @@ TEST(TrainTest, TrainsSplitsAndWritesALoadableModel) {
   EXPECT_EQ(stats["machine"], DescribeMachine());
   EXPECT_NE(r->machine.find(" cores"), std::string::npos) << r->machine;
   EXPECT_EQ(r->machine.find("unknown CPU"), std::string::npos) << r->machine;
+  // An x86 Linux's cpuinfo gives the CPU's generation (two "AMD EPYC"s with
+  // the same flags trained apart): "(family 26, model 2, stepping 1)".
+  std::ifstream cpuinfo("/proc/cpuinfo");
+  const std::string info((std::istreambuf_iterator<char>(cpuinfo)),
+                         std::istreambuf_iterator<char>());
+  if (info.find("cpu family") != std::string::npos) {
+    EXPECT_NE(r->machine.find(" (family "), std::string::npos) << r->machine;
+    EXPECT_EQ(r->machine.find(", model , "), std::string::npos) << r->machine;
+  }
   EXPECT_TRUE(std::filesystem::exists(out + ".ckpt"));
 }
 
