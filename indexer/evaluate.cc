@@ -188,6 +188,13 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
   Result<std::vector<float>> recon =
       model.Reconstruct(windows.data(), n, t, &model_times);
   if (!recon.ok()) return recon.status();
+  if (model.config().uses_vq()) {
+    std::vector<WindowRef> refs(n);
+    for (int i = 0; i < n; ++i) refs[i] = {windows.data() + i * wf, t};
+    Result<CodebookUsage> usage = model.MeasureCodebook(refs);
+    if (!usage.ok()) return usage.status();
+    report.codebook = *usage;
+  }
   const std::vector<float> mean_pose = model.normalisation().mean;
   for (int part : ExtremityParts())
     report.extremity_joints.push_back(std::string(BodyPartName(PartAt(part))));
@@ -396,6 +403,10 @@ std::string EvalReportJson(const EvalReport& r) {
                          {"fps", r.fps},
                          {"extremity_joints", r.extremity_joints},
                          {"methods", methods},
+                         {"codebook",
+                          {{"used", r.codebook.used},
+                           {"size", r.codebook.size},
+                           {"perplexity", r.codebook.perplexity}}},
                          {"seconds", r.seconds},
                          {"problems", r.problems}})
       .dump(2);
@@ -426,6 +437,13 @@ std::string EvalReportText(const EvalReport& r) {
       out += line;
     }
     out += "\n";
+  }
+  if (r.codebook.size > 0) {
+    std::snprintf(line, sizeof line,
+                  "\ncodebook on these windows: %d of %d codes used, "
+                  "perplexity %.1f\n",
+                  r.codebook.used, r.codebook.size, r.codebook.perplexity);
+    out += line;
   }
   return out;
 }

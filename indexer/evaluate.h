@@ -56,6 +56,8 @@ struct EvalReport {
   double fps = 0;
   std::vector<std::string> extremity_joints;
   std::vector<MethodMetrics> methods;  // model, uniform, best placement, mean
+  // The model's codes on the evaluated windows (VQ models; size 0 for AE).
+  CodebookUsage codebook;
   // What the plots show: speed histograms of the extremity joints (all
   // windows, 200 bins on [0, speed_hi) units/s), and one window's hand and
   // heel speeds per frame with the model's key-frame times.

@@ -584,6 +584,18 @@ TEST(Eval, TrainedModelBeatsTheMeanPoseOnTheTestSplit) {
   EXPECT_GE(model.spacing.min, 0.0);
   EXPECT_NEAR(uniform.spacing.median, (r.frames - 1.0) / (r.keyframes - 1),
               1.0);
+  // The model's codes on the same windows: a histogram's perplexity lies
+  // between 1 and the number of codes it uses.
+  EXPECT_EQ(r.codebook.size, 1024);
+  EXPECT_GT(r.codebook.used, 0);
+  EXPECT_LE(r.codebook.used,
+            std::min(r.codebook.size, r.windows * r.keyframes));
+  EXPECT_GE(r.codebook.perplexity, 1.0);
+  EXPECT_LE(r.codebook.perplexity, r.codebook.used + 1e-6);
+  EXPECT_NE(EvalReportText(r).find("codebook on these windows: " +
+                                   std::to_string(r.codebook.used) +
+                                   " of 1024 codes used"),
+            std::string::npos);
 }
 
 TEST(Eval, OutputIsStableForAFixedSeed) {
