@@ -311,9 +311,9 @@ struct WindowSets {
   // Validation: every class length at a 1 s stride over each test take,
   // plus each test take shorter than the longest window whole.
   std::vector<WindowRef> validation;
-  // Codebook usage is measured on up to 2,048 full windows of training
-  // takes; normalisation comes from the training takes' windows of every
-  // class length at a 1 s stride.
+  // Codebook usage is measured on up to 2,048 full windows spread evenly
+  // over all training takes; normalisation comes from the training takes'
+  // windows of every class length at a 1 s stride.
   std::vector<WindowRef> usage_sample;
   std::vector<WindowRef> stats_sample;
   // The cut windows the refs above point into.
@@ -349,16 +349,26 @@ Result<WindowSets> SplitTakes(const TrainingData& data, const TrainOptions& opt,
   const int stride =
       std::max(1, static_cast<int>(std::lround(config.train_stride_s * w.fps)));
   const int t = w.frames();
+  std::vector<Anchor> full;  // every full window of the training takes
   for (int i = 0; i < static_cast<int>(sets.train_takes.size()); ++i) {
     const PreparedTake& p = sets.train_takes[i]->prepared;
     for (int s : WindowStarts(p.num_frames, w.min_frames(), stride))
       sets.anchors.push_back({i, s});
-    const std::vector<int> full = WindowStarts(p.num_frames, t, stride);
-    for (int s : full) {
-      if (sets.usage_sample.size() >= 2048) break;
-      sets.usage_sample.push_back(sets.Cut(p, s, t));
-    }
+    for (int s : WindowStarts(p.num_frames, t, stride)) full.push_back({i, s});
   }
+  // Evenly spaced over all of them: the first ones in path order would be
+  // one dataset's first takes (before, bandai1's alone when given beside
+  // bandai2: perplexity 284 there, 681 on the held-out windows of both).
+  const std::size_t usage_n = std::min<std::size_t>(full.size(), 2048);
+  std::set<int> usage_takes;
+  for (std::size_t j = 0; j < usage_n; ++j) {
+    const Anchor& a = full[j * full.size() / usage_n];
+    sets.usage_sample.push_back(
+        sets.Cut(sets.train_takes[a.take]->prepared, a.start, t));
+    usage_takes.insert(a.take);
+  }
+  report->usage_windows = static_cast<int>(usage_n);
+  report->usage_takes = static_cast<int>(usage_takes.size());
   const int second = static_cast<int>(std::lround(w.fps));
   for (const Take* take : sets.train_takes) {
     const PreparedTake& p = take->prepared;
@@ -911,6 +921,8 @@ std::string TrainReportJson(const TrainReport& r) {
       {"seed", r.seed},
       {"test_fraction", r.test_fraction},
       {"train_windows", r.train_windows},
+      {"usage_windows", r.usage_windows},
+      {"usage_takes", r.usage_takes},
       {"test_windows", r.test_windows},
       {"epochs", r.epochs},
       {"steps", r.steps},

@@ -53,6 +53,9 @@ struct TrainReport {
   std::uint64_t seed = 1;  // of the split (and initialisation)
   double test_fraction = 0.2;
   std::int64_t train_windows = 0, test_windows = 0;
+  // What the epochs' codebook figures are measured on: full windows spread
+  // evenly over the training takes, and how many takes they come from.
+  int usage_windows = 0, usage_takes = 0;
   int epochs = 0;
   std::int64_t steps = 0;
   double seconds = 0, windows_per_s = 0;

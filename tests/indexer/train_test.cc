@@ -78,6 +78,29 @@ TEST(TrainTest, TrainsSplitsAndWritesALoadableModel) {
   EXPECT_TRUE(std::filesystem::exists(out + ".ckpt"));
 }
 
+// The codebook figures of each epoch come from every training take, not from
+// the first ones in path order (before: with 2,048 windows taken in order,
+// bandai1 alone when given beside bandai2).
+TEST(TrainTest, CodebookFiguresAreMeasuredOverEveryTrainingTake) {
+  TrainOptions o =
+      SmallRun(::mocapdb::testing::WriteTempFile("train_usage.mkf", ""));
+  o.data_paths.clear();
+  const auto files = ::mocapdb::testing::BandaiFiles();
+  for (std::size_t i = 0; i < files.size(); i += 4)
+    o.data_paths.push_back(files[i]);
+  o.config.train_stride_s = 1.0 / 30;  // one frame: over 2,048 windows
+  o.epochs = 1;
+  Result<TrainReport> r = TrainModel(o);
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  std::printf("%d usage windows from %d of %d training takes (%lld windows)\n",
+              r->usage_windows, r->usage_takes, r->train_takes,
+              static_cast<long long>(r->train_windows));
+  ASSERT_GT(r->train_windows, 2 * 2048);
+  EXPECT_EQ(r->usage_windows, 2048);
+  // Every training take of at least one full window (2 s; all of these).
+  EXPECT_EQ(r->usage_takes, r->train_takes);
+}
+
 TEST(TrainTest, SameSeedOnOneThreadGivesTheSameModel) {
   const std::string a =
       ::mocapdb::testing::WriteTempFile("train_seed_a.mkf", "");
