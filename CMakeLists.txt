@@ -71,6 +71,11 @@ target_include_directories(mocapdb_motion PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(mocapdb_motion PUBLIC Eigen3::Eigen
                       PRIVATE nlohmann_json::nlohmann_json)
 
+# Readers of every supported motion format (engine/io): BVH through
+# mocapdb_motion; FBX and glTF through one adapter each, in a child process.
+add_library(mocapdb_io STATIC engine/io/motion_file.cc)
+target_link_libraries(mocapdb_io PUBLIC mocapdb_motion)
+
 # Model: LibTorch is confined to libmocapdb_torch.so (torch_model.cc and
 # torch_net.cc; torch_net.h is internal), which KeyframeModel loads the
 # first time a model is made or read, so commands without a model start
@@ -159,7 +164,7 @@ add_library(mocapdb_indexer STATIC
   indexer/ingest.cc
   indexer/train.cc
 )
-target_link_libraries(mocapdb_indexer PUBLIC mocapdb_model mocapdb_store
+target_link_libraries(mocapdb_indexer PUBLIC mocapdb_io mocapdb_model mocapdb_store
                       mocapdb_search mocapdb_synth mocapdb_plot
                       PRIVATE nlohmann_json::nlohmann_json)
 # The shipped default model (models/default.mkf) is assembled into the
