@@ -20,6 +20,13 @@ PACKAGES=(
   libcpp-httplib-dev                # HTTP/1.1 server (Debian's compiled build; pkg-config flags)
   chromium                          # headless browser test of the UI (DevTools protocol)
   nodejs                            # runs that test's driver (tests/web/browser_test.mjs)
+  # FBX and glTF readers; Blender for the export and add-on tests
+  libassimp-dev                     # FBX (binary and ASCII 7.x) through Assimp 5.2
+  libtinygltf-dev                   # glTF 2.0 (.gltf, .glb), header-only
+  blender                           # headless import/export checks, the add-on test
+  xvfb                              # a display for the add-on's panel screenshot
+  # the shared studio library
+  libpq-dev postgresql-15           # PostgreSQL backend; tests start a throwaway cluster
 )
 
 missing=()
