@@ -28,7 +28,7 @@ int RunServe(int argc, char** argv) {
       "to the loopback address unless --host says otherwise, which then\n"
       "needs --token (clients send 'Authorization: Bearer T') or\n"
       "--insecure. SIGINT or SIGTERM stop it after the requests in\n"
-      "progress. See README \"Serve\" for the routes.\n\noptions");
+      "progress. See docs/api.md for the routes.\n\noptions");
   visible.add_options()("help,h", "show this help")(
       "db", po::value<std::string>(&o.library_path),
       "library file (default $MOCAPDB_DB or ./mocapdb.db)")(

@@ -16,7 +16,7 @@ namespace mocapdb::cli {
 int RunTrain(int argc, char** argv) {
   TrainOptions opt;
   ModelConfig& c = opt.config;
-  // The CLI trains with running-mean codes, as the shipped model (README: at
+  // The CLI trains with running-mean codes, as the shipped model (docs/model.md: at
   // 72 epochs world MPJPE 6.29 against 7.06 cm). ModelConfig keeps 0, what a
   // config from before the option means.
   c.codebook_ema_decay = 0.99;

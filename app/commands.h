@@ -4,7 +4,7 @@
 
 namespace mocapdb::cli {
 
-// Documented in README.md ("Exit codes").
+// Documented in README.md and docs/cli.md ("Exit codes").
 enum ExitCode : int {
   kExitOk = 0,
   kExitDataError = 1,  // bad or missing input data; the message says which

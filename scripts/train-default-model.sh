@@ -7,14 +7,14 @@
 #   bash scripts/train-default-model.sh [MODEL] [SEED]
 #
 # EPOCHS (default 150; 72 with CODE_USAGE_WEIGHT=0 gives the 72-epoch model
-# of the README's table, 24 with CODEBOOK_EMA=0 CODE_USAGE_WEIGHT=0 the
+# of docs/model.md's table, 24 with CODEBOOK_EMA=0 CODE_USAGE_WEIGHT=0 the
 # 12-minute one),
 # VARIANT (vq; ae or cnn-vq to measure the other encoders on the same recipe),
 # CODE_USAGE_WEIGHT (train's --code-usage-weight; 0.1, as the shipped model
 # was trained; 0 gave the model shipped before it), CODEBOOK_EMA (train's
 # --codebook-ema; 0.99, as the shipped model was trained; 0 for codes moved
 # by gradient, as the models shipped before 2026-12-21) and RARE_CODE_SHARE
-# (train's --rare-code-share; 0, measured in the README) and MIRROR (train's
+# (train's --rare-code-share; 0, measured in docs/model.md) and MIRROR (train's
 # --mirror, the share of windows mirrored left/right; 0.5 by default) may be
 # set in the environment.
 #

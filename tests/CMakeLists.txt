@@ -92,7 +92,7 @@ mocapdb_test(feature_tests
 
 # LibTorch is not built with sanitizers, and its tests are slow under them:
 # the sanitizer build covers everything that does not train or run the
-# networks (see README, "Sanitizers").
+# networks (see docs/building.md, "Sanitizers").
 if(NOT MOCAPDB_SANITIZE)
 mocapdb_test(model_tests SHARDS 6 COST 50
   SOURCES model/model_test.cc indexer/train_test.cc

@@ -1,7 +1,7 @@
 // `mocapdb serve`: the library, its model and indexes kept warm behind an
 // HTTP/JSON API under /v1, and the browser UI at /.
 //
-// Routes (README "Serve" documents the shapes):
+// Routes (docs/api.md documents the shapes):
 //   GET  /v1/health  /v1/ready  /v1/metrics  /v1/sessions
 //   GET  /v1/takes?session=&label=&q=&skeleton=&min_s=&max_s=&limit=&cursor=
 //   GET  /v1/takes/{id}  /v1/takes/{id}/motion?start=&end=&fps=&format=
