@@ -114,9 +114,9 @@ void PrintText(const QueryResult& r, const std::string& what) {
   if (r.hits.empty()) {
     std::printf("no hits\n");
   } else {
-    std::printf("%4s  %-12s %-36s %15s %13s %9s %7s %6s  %s\n", "rank",
-                "session", "take", "start-end (s)", "frames", "distance",
-                "placed", "score", "space");
+    std::printf("%4s  %-12s %-36s %15s %13s %9s %-8s %9s %7s %6s  %s\n", "rank",
+                "session", "take", "start-end (s)", "frames", "match", "by",
+                "distance", "placed", "score", "space");
   }
   for (const QueryHit& h : r.hits) {
     char secs[32], frames[32], placed[32] = "-";
@@ -127,10 +127,18 @@ void PrintText(const QueryResult& r, const std::string& what) {
     } else if (h.frame_distance >= 0) {  // --match whole
       std::snprintf(placed, sizeof placed, "%.4f", h.frame_distance);
     }
-    std::printf("%4d  %-12s %-36s %15s %13s %9.4f %7s %6.3f  %s\n", h.rank,
-                h.session.c_str(), h.take.c_str(), secs, frames, h.distance,
-                placed, h.score, h.space.c_str());
+    std::printf(
+        "%4d  %-12s %-36s %15s %13s %9.4f %-8s %9.4f %7s %6.3f  %s\n", h.rank,
+        h.session.c_str(), h.take.c_str(), secs, frames, h.match,
+        h.match_by == "aligned x frames" ? "aligned*" : h.match_by.c_str(),
+        h.distance, placed, h.score, h.space.c_str());
     if (!h.exported.empty()) std::printf("      -> %s\n", h.exported.c_str());
+  }
+  if (!r.hits.empty()) {
+    std::printf(
+        "match ranks the hits, lower nearer: placed = pose distance at the "
+        "place, aligned = mean distance in the space, aligned* = aligned x "
+        "frame distance (docs/query.md)\n");
   }
   std::printf(
       "timings: load %.1f ms, encode %.1f ms, search %.1f ms, vote %.1f ms, "

@@ -26,6 +26,8 @@ json QueryResultJson(const QueryResult& r) {
               {"end_s", h.end_s},
               {"start_frame", h.start_frame},
               {"end_frame", h.end_frame},
+              {"match", h.match},
+              {"match_by", h.match_by},
               {"distance", h.distance},
               {"score", h.score},
               {"space", h.space}};

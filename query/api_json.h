@@ -16,9 +16,10 @@ namespace mocapdb {
 // Labels as {"key": ["value", ...]}.
 nlohmann::json LabelsJson(const std::vector<Label>& labels);
 
-// `mocapdb query --json` and POST /v1/query: hits, clip_seconds, window_s,
-// query_windows, candidates, notes and timings_ms (load, encode, search,
-// vote, align, refine, total).
+// `mocapdb query --json` and POST /v1/query: hits (each with its `match`,
+// what ranked it, and `match_by`), clip_seconds, window_s, query_windows,
+// candidates, notes and timings_ms (load, encode, search, vote, align,
+// refine, total).
 nlohmann::json QueryResultJson(const QueryResult& result);
 
 // `mocapdb browse --take --json` and GET /v1/takes/{id}/keyframes: take,

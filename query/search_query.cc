@@ -96,7 +96,18 @@ struct Candidate {
   double motion_distance = -1;
   double frame_distance = -1;  // FrameDtw, for the re-ranked candidates
   int begin = 0, end = 0;      // the hit, model frames
+  // What ranks it (QueryHit::match): the final order is by this alone.
+  double match = std::numeric_limits<double>::infinity();
+  const char* match_by = "aligned";
 };
+
+// Sorts candidates by their match, the ties in their present order.
+void SortByMatch(std::vector<Candidate>::iterator begin,
+                 std::vector<Candidate>::iterator end) {
+  std::stable_sort(begin, end, [](const Candidate& a, const Candidate& b) {
+    return a.match < b.match;
+  });
+}
 
 // The trajectory's 1/std^2 weights are tiny (over a library its channels
 // spread over metres and turns), so a clip's path counted for little
@@ -912,7 +923,10 @@ void QueryEngine::Impl::Align(const QueryRequest& rq, const Clip& clip,
 Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
                                  const ClipWindows& w,
                                  std::vector<Candidate>* candidates) const {
-  if (!rq.refine) return Status::Ok();
+  if (!rq.refine) {
+    for (Candidate& c : *candidates) c.match = c.cost;  // in Align's order
+    return Status::Ok();
+  }
   if (rq.match == MatchMode::kWhole) return RefineWhole(clip, candidates);
   const int q_frames = clip.prepared.num_frames;
   const int refine_radius_frames =
@@ -1011,24 +1025,26 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
   // A clip of one or two windows is ranked by its placed distance, not by
   // the alignment of so few windows (which only chose the candidates):
   // bandai2's held-out takes by their middle 2 s, P@1 0.933 -> 0.967,
-  // P@10 0.711 -> 0.752 (latent).
+  // P@10 0.711 -> 0.752 (latent). One figure orders them all: the placed
+  // distance (below kDuplicateDistance for the clip's own motion), or the
+  // alignment's cost floored at kDuplicateDistance; a clip of few windows
+  // ranks its unplaced candidates last (no figure: they are not hits).
+  // Ties of the alignment (clips of few windows in the codes space) go to
+  // the nearer placed distance.
+  const double inf = std::numeric_limits<double>::infinity();
+  for (Candidate& c : *candidates) {
+    const bool placed = c.motion_distance >= 0;
+    if (placed && (by_motion || c.motion_distance < kDuplicateDistance)) {
+      c.match = c.motion_distance;
+      c.match_by = "placed";
+    } else {
+      c.match = by_motion ? inf : std::max(c.cost, kDuplicateDistance);
+      c.match_by = "aligned";
+    }
+  }
   std::stable_sort(candidates->begin(), candidates->end(),
-                   [by_motion](const Candidate& a, const Candidate& b) {
-                     const bool da = a.motion_distance >= 0 &&
-                                     a.motion_distance < kDuplicateDistance;
-                     const bool db = b.motion_distance >= 0 &&
-                                     b.motion_distance < kDuplicateDistance;
-                     if (da != db) return da;
-                     if (da) return a.motion_distance < b.motion_distance;
-                     if (by_motion) {
-                       const bool ra = a.motion_distance >= 0;
-                       const bool rb = b.motion_distance >= 0;
-                       if (ra != rb) return ra;
-                       if (ra) return a.motion_distance < b.motion_distance;
-                     }
-                     // The alignment's order; its ties (clips of few
-                     // windows in the codes space) by the refined distance.
-                     if (a.cost != b.cost) return a.cost < b.cost;
+                   [](const Candidate& a, const Candidate& b) {
+                     if (a.match != b.match) return a.match < b.match;
                      const double ma = a.motion_distance < 0
                                            ? std::numeric_limits<double>::max()
                                            : a.motion_distance;
@@ -1067,11 +1083,18 @@ Status QueryEngine::Impl::RefineWhole(
     }
     c.frame_distance = it->second;
   }
-  std::stable_sort(candidates->begin(), candidates->begin() + count,
-                   [](const Candidate& a, const Candidate& b) {
-                     return a.cost * a.frame_distance <
-                            b.cost * b.frame_distance;
-                   });
+  // The rest follow in alignment order, each counted at the largest frame
+  // distance measured: never below a re-ranked take (its cost is no lower,
+  // nor its frame distance), so the one figure keeps the order.
+  double worst = 0;
+  for (int i = 0; i < count; ++i)
+    worst = std::max(worst, (*candidates)[i].frame_distance);
+  for (int i = 0; i < static_cast<int>(candidates->size()); ++i) {
+    Candidate& c = (*candidates)[i];
+    c.match = c.cost * (i < count ? c.frame_distance : worst);
+    c.match_by = "aligned x frames";
+  }
+  SortByMatch(candidates->begin(), candidates->end());
   return Status::Ok();
 }
 
@@ -1089,7 +1112,7 @@ void QueryEngine::Impl::Suppress(const QueryRequest& rq, const Clip&,
   const double fps = model->config().window.fps;
   for (const Candidate& c : candidates) {
     if (static_cast<int>(out->hits.size()) >= rq.k) break;
-    if (!std::isfinite(c.cost)) continue;
+    if (!std::isfinite(c.cost) || !std::isfinite(c.match)) continue;
     bool overlaps = false;
     for (const Kept& k : kept) {
       if (k.take != c.take) continue;
@@ -1110,6 +1133,8 @@ void QueryEngine::Impl::Suppress(const QueryRequest& rq, const Clip&,
     h.start_frame = static_cast<int>(std::lround(h.start_s * info.fps));
     h.end_frame = std::min(info.num_frames,
                            static_cast<int>(std::lround(h.end_s * info.fps)));
+    h.match = c.match;
+    h.match_by = c.match_by;
     h.distance = c.cost;
     h.score = c.votes;
     h.motion_distance = c.motion_distance;

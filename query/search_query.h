@@ -84,6 +84,18 @@ struct QueryRequest {
 
 struct QueryHit {
   int rank = 0;
+  // What ranked the hit, lower nearer: hits are in non-decreasing order of
+  // it. Its unit follows match_by:
+  //  "placed": the RMS pose distance at the hit's place (motion_distance):
+  //    clips of 1-2 windows, and any hit within kDuplicateDistance (0.13)
+  //    of the clip (its own motion), which ranks first;
+  //  "aligned": the alignment's mean distance in the space (distance),
+  //    floored at 0.13 when placed hits are ranked (below the placed ones);
+  //  "aligned x frames": matching whole takes, distance * frame_distance;
+  //    a take past the kWholeRefineTakes re-ranked ones counts the largest
+  //    frame_distance measured in the query.
+  double match = 0;
+  std::string match_by;
   std::int64_t take_id = 0;
   std::string session, take;
   double start_s = 0, end_s = 0;

@@ -537,6 +537,87 @@ TEST(SearchQuery, WholeTakesAreReRankedByTheirFrames) {
   EXPECT_GE(p1[1], 0.74);
 }
 
+// ---- what ranks the hits, and when nothing is close -------------------------
+
+// Each hit's match is the figure the order follows, the one its match_by
+// names.
+void ExpectMatchOrder(const QueryResult& r, bool refine, MatchMode mode,
+                      const std::string& what, int* compared) {
+  double last = -1;
+  for (const QueryHit& h : r.hits) {
+    ASSERT_TRUE(std::isfinite(h.match)) << what << " rank " << h.rank;
+    EXPECT_GE(h.match, last) << what << " rank " << h.rank;
+    if (h.rank > 1) ++*compared;
+    last = h.match;
+    if (h.match_by == "placed") {
+      EXPECT_TRUE(refine && mode == MatchMode::kPart) << what;
+      EXPECT_DOUBLE_EQ(h.match, h.motion_distance) << what;
+    } else if (h.match_by == "aligned") {
+      EXPECT_TRUE(!refine || mode == MatchMode::kPart) << what;
+      EXPECT_DOUBLE_EQ(h.match,
+                       refine ? std::max(h.distance, 0.13) : h.distance)
+          << what << " rank " << h.rank;
+    } else if (h.match_by == "aligned x frames") {
+      EXPECT_TRUE(refine && mode == MatchMode::kWhole) << what;
+      if (h.frame_distance >= 0) {
+        EXPECT_NEAR(h.match, h.distance * h.frame_distance,
+                    1e-12 * std::max(1.0, h.match))
+            << what;
+      }
+    } else {
+      ADD_FAILURE() << what << ": match_by '" << h.match_by << "'";
+    }
+  }
+}
+
+// Cuts of every length and whole takes, in either space and both, refined
+// or not: the shown match never rises down the list.
+TEST(SearchQuery, TheMatchFigureNeverRisesDownTheList) {
+  const std::vector<std::vector<Space>> spaces = {
+      {Space::kLatent}, {Space::kCodes}, {Space::kLatent, Space::kCodes}};
+  int queries = 0, compared = 0;
+  for (const Cut& c : MakeCuts(40, 11)) {
+    for (const auto& sp : spaces) {
+      for (bool refine : {true, false}) {
+        QueryRequest rq;
+        rq.clip = &c.motion;
+        rq.spaces = sp;
+        rq.refine = refine;
+        rq.k = 10;
+        Result<QueryResult> r = shared->engine->Run(rq);
+        ASSERT_TRUE(r.ok()) << r.status().message();
+        ASSERT_FALSE(r->hits.empty());
+        ExpectMatchOrder(*r, refine, MatchMode::kPart,
+                         c.take.name + " cut " + std::to_string(c.length_s),
+                         &compared);
+        ++queries;
+      }
+    }
+  }
+  for (std::size_t i = 0; i < shared->encoded.size(); i += 6) {
+    const TakeInfo& t = shared->encoded[i];
+    for (const auto& sp : spaces) {
+      for (bool refine : {true, false}) {
+        QueryRequest rq;
+        rq.take = std::to_string(t.id);
+        rq.match = MatchMode::kWhole;
+        rq.spaces = sp;
+        rq.refine = refine;
+        rq.k = 15;  // past the kWholeRefineTakes re-ranked takes
+        Result<QueryResult> r = shared->engine->Run(rq);
+        ASSERT_TRUE(r.ok()) << r.status().message();
+        ASSERT_FALSE(r->hits.empty());
+        ExpectMatchOrder(*r, refine, MatchMode::kWhole, t.name + " whole",
+                         &compared);
+        ++queries;
+      }
+    }
+  }
+  std::printf("match order: %d queries, %d neighbouring hits compared\n",
+              queries, compared);
+  EXPECT_GT(compared, 2000);
+}
+
 // ---- mocapdb eval on the same model ---------------------------------------
 
 EvalReport Evaluate(int max_windows) {
