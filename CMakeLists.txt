@@ -190,6 +190,7 @@ endif()
 add_library(mocapdb_query STATIC
   query/browse.cc
   query/browse_render.cc
+  query/far_thresholds.cc
   query/inspect.cc
   query/search_query.cc
 )

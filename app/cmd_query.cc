@@ -111,6 +111,14 @@ void PrintText(const QueryResult& r, const std::string& what) {
       what.c_str(), r.clip_seconds, r.query_windows,
       r.query_windows == 1 ? "" : "s", r.window_seconds, r.candidates,
       r.candidates == 1 ? "" : "s", r.placed);
+  if (r.far && r.far->far) {
+    std::printf(
+        "far: nothing in the library is close: the best match %.4g is past "
+        "%.4g, the %.0fth percentile of the library's own %d clips (%s) "
+        "against the rest of it\n",
+        r.hits.front().match, r.far->threshold, r.far->percentile,
+        r.far->samples, r.far->calibration.c_str());
+  }
   if (r.hits.empty()) {
     std::printf("no hits\n");
   } else {

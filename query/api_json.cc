@@ -36,7 +36,17 @@ json QueryResultJson(const QueryResult& r) {
     if (!h.exported.empty()) j["exported"] = h.exported;
     hits.push_back(j);
   }
+  json far = nullptr, far_threshold = nullptr;
+  if (r.far) {
+    far = r.far->far;
+    far_threshold = {{"value", r.far->threshold},
+                     {"percentile", r.far->percentile},
+                     {"samples", r.far->samples},
+                     {"calibration", r.far->calibration}};
+  }
   return {{"hits", hits},
+          {"far", far},
+          {"far_threshold", far_threshold},
           {"clip_seconds", r.clip_seconds},
           {"window_s", r.window_seconds},
           {"query_windows", r.query_windows},

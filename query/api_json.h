@@ -17,9 +17,10 @@ namespace mocapdb {
 nlohmann::json LabelsJson(const std::vector<Label>& labels);
 
 // `mocapdb query --json` and POST /v1/query: hits (each with its `match`,
-// what ranked it, and `match_by`), clip_seconds, window_s, query_windows,
-// candidates, notes and timings_ms (load, encode, search, vote, align,
-// refine, total).
+// what ranked it, and `match_by`), far (true/false; null when unknown),
+// far_threshold ({value, percentile, samples, calibration} or null),
+// clip_seconds, window_s, query_windows, candidates, notes and timings_ms
+// (load, encode, search, vote, align, refine, total).
 nlohmann::json QueryResultJson(const QueryResult& result);
 
 // `mocapdb browse --take --json` and GET /v1/takes/{id}/keyframes: take,

@@ -17,6 +17,7 @@
 #include "engine/motion/bvh_writer.h"
 #include "engine/motion/motion_ops.h"
 #include "indexer/encode.h"
+#include "query/far_thresholds.h"
 
 namespace mocapdb {
 
@@ -327,6 +328,12 @@ struct QueryEngine::Impl {
   mutable std::mutex cache_mutex;
   mutable LruCache<PreparedTake> prepared{kCachedTakes};
   mutable LruCache<FrameTrack> tracks{kCachedTakes};
+  // Far thresholds by calibration key, measured on first use (FarCheck)
+  // under far_mutex and saved to far_file (empty: not saved).
+  std::string far_file;
+  std::uint64_t windows_hash = 0;
+  mutable std::mutex far_mutex;
+  mutable FarThresholds far;
 
   const LengthClass* Class(int frames) const {
     for (const LengthClass& c : classes)
@@ -423,6 +430,12 @@ struct QueryEngine::Impl {
                 const std::vector<Candidate>& candidates,
                 QueryResult* out) const;
   Status Export(const QueryRequest& rq, QueryResult* out) const;
+  // The pipeline, stages 1-8.
+  Result<QueryResult> Execute(const QueryRequest& rq) const;
+  // Whether the best hit of `out` is far (QueryResult::far).
+  Status FarCheck(const QueryRequest& rq, QueryResult* out) const;
+  Result<FarThreshold> Calibrate(MatchMode mode, const std::string& figure,
+                                 Space space, int frames) const;
 };
 
 QueryEngine::QueryEngine(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -558,6 +571,30 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
     c.windows = std::move(w);
     impl->lengths.push_back(c.frames);
     impl->classes.push_back(std::move(c));
+  }
+  // FNV-1a over every window's take and start: what the thresholds were
+  // measured on.
+  std::uint64_t hash = 1469598103934665603ull;
+  const auto mix = [&hash](std::int64_t v) {
+    for (int b = 0; b < 8; ++b) {
+      hash ^= static_cast<std::uint64_t>(v >> (8 * b)) & 0xff;
+      hash *= 1099511628211ull;
+    }
+  };
+  for (const LengthClass& c : impl->classes) {
+    mix(c.frames);
+    for (std::size_t i = 0; i < c.windows.size(); ++i) {
+      mix(c.windows.take_ids[i]);
+      mix(c.windows.start_frames[i]);
+    }
+  }
+  for (const auto& [alias, source] : impl->alias_of) mix(alias), mix(source);
+  impl->windows_hash = hash;
+  if (io.write) {
+    impl->far_file = FarThresholdFile(
+        io.dir.empty() ? search::IndexDir(path) : io.dir, impl->model_id);
+    impl->far =
+        LoadFarThresholds(impl->far_file, impl->model_id, hash, kFarPercentile);
   }
   impl->open_ms = MsSince(t0);
   return std::unique_ptr<QueryEngine>(new QueryEngine(std::move(impl)));
@@ -1179,8 +1216,142 @@ Status QueryEngine::Impl::Export(const QueryRequest& rq,
   return Status::Ok();
 }
 
+// ---- far: is anything close? -----------------------------------------------
+
+namespace {
+
+// The kind of clip a threshold holds for: the best hit's figure, space and
+// window length, and the match mode.
+std::string FarKey(MatchMode mode, const std::string& figure, Space space,
+                   int frames) {
+  return std::string(mode == MatchMode::kWhole ? "whole" : "part") + "/" +
+         figure + "/" + search::SpaceName(space) + "/" +
+         std::to_string(frames) + "f";
+}
+
+}  // namespace
+
+// Library takes of the kind, spread evenly over them (kFarSamples at most),
+// each queried as the kind of clip the key names with its own take left
+// out: their best matches' kFarPercentile-th percentile. A clip whose best
+// hit comes out of another kind (figure or window length) is not counted.
+Result<FarThreshold> QueryEngine::Impl::Calibrate(MatchMode mode,
+                                                  const std::string& figure,
+                                                  Space space,
+                                                  int frames) const {
+  const LengthClass* cls = Class(frames);
+  if (cls == nullptr) return FarThreshold{};
+  // Clips of 1 window (placed), of 3 or more (aligned), or whole takes:
+  // the take's own window length class is this one.
+  const bool whole = mode == MatchMode::kWhole;
+  int cut = figure == "placed" ? frames : frames + 3 * cls->stride;
+  for (int l : lengths)  // below the next longer windows
+    if (l > frames) cut = std::min(cut, l - 3);
+  std::vector<std::int64_t> eligible;
+  for (const auto& [take, at] : cls->of_take) {
+    if (alias_of.count(take)) continue;
+    const int n = TakeFrames(take);
+    if (whole) {
+      const auto fits = std::find_if(lengths.begin(), lengths.end(),
+                                     [n](int l) { return l <= n; });
+      if (fits != lengths.end() && *fits == frames) eligible.push_back(take);
+    } else if (n >= cut + 2) {
+      eligible.push_back(take);
+    }
+  }
+  std::sort(eligible.begin(), eligible.end());
+  const int count = std::min<int>(kFarSamples, eligible.size());
+  const double fps = model->config().window.fps;
+  std::vector<double> best;
+  for (int i = 0; i < count; ++i) {
+    const std::int64_t take =
+        eligible[count == 1 ? 0
+                            : static_cast<std::size_t>(std::lround(
+                                  static_cast<double>(i) *
+                                  (eligible.size() - 1) / (count - 1)))];
+    QueryRequest rq;
+    rq.take = std::to_string(take);
+    rq.exclude_take = true;
+    rq.spaces = {space};
+    rq.match = mode;
+    rq.refine = figure != "aligned";
+    rq.check_far = false;
+    if (!whole) {
+      // The middle of the take, a frame over the cut so that rounding at
+      // the model's rate keeps its window length.
+      const double len_s = (cut + 1) / fps;
+      const double dur_s = takes.at(take).duration_s();
+      rq.start = ClipTime{std::max(0.0, (dur_s - len_s) / 2), false};
+      rq.end = ClipTime{std::min(dur_s, rq.start->value + len_s), false};
+    }
+    Result<QueryResult> r = Execute(rq);
+    if (!r.ok() || r->hits.empty()) continue;  // e.g. a single-take library
+    const QueryHit& h = r->hits.front();
+    if (h.match_by != figure ||
+        std::lround(r->window_seconds * fps) != frames) {
+      continue;
+    }
+    best.push_back(h.match);
+  }
+  FarThreshold f;
+  f.samples = static_cast<int>(best.size());
+  if (f.samples >= kFarMinSamples)
+    f.value = NearestRankPercentile(best, kFarPercentile);
+  return f;
+}
+
+Status QueryEngine::Impl::FarCheck(const QueryRequest& rq,
+                                   QueryResult* out) const {
+  if (out->hits.empty()) return Status::Ok();
+  const QueryHit& h = out->hits.front();
+  Result<Space> space = search::ParseSpace(h.space);
+  if (!space.ok()) return space.status();
+  const double fps = model->config().window.fps;
+  const int frames = static_cast<int>(std::lround(out->window_seconds * fps));
+  const std::string key = FarKey(rq.match, h.match_by, *space, frames);
+  FarThreshold t;
+  {
+    std::lock_guard<std::mutex> lock(far_mutex);
+    auto it = far.find(key);
+    if (it == far.end()) {
+      Result<FarThreshold> c = Calibrate(rq.match, h.match_by, *space, frames);
+      if (!c.ok()) return c.status();
+      it = far.emplace(key, *c).first;
+      if (!far_file.empty()) {
+        if (Status s = SaveFarThresholds(far_file, model_id, windows_hash,
+                                         kFarPercentile, far);
+            !s.ok()) {
+          out->notes.push_back("the far threshold is not saved: " +
+                               s.message());
+        }
+      }
+    }
+    t = it->second;
+  }
+  if (t.samples < kFarMinSamples) return Status::Ok();
+  QueryResult::Far f;
+  f.far = h.match > t.value;
+  f.threshold = t.value;
+  f.percentile = kFarPercentile;
+  f.samples = t.samples;
+  char what[160];
+  std::snprintf(what, sizeof what, "%s, %s, %s, %.2g s windows",
+                rq.match == MatchMode::kWhole ? "whole takes" : "cuts",
+                h.match_by.c_str(), h.space.c_str(), out->window_seconds);
+  f.calibration = what;
+  out->far = f;
+  return Status::Ok();
+}
+
 Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
-  const Impl& m = *impl_;
+  Result<QueryResult> out = impl_->Execute(rq);
+  if (!out.ok() || !rq.check_far) return out;
+  if (Status s = impl_->FarCheck(rq, &*out); !s.ok()) return s;
+  return out;
+}
+
+Result<QueryResult> QueryEngine::Impl::Execute(const QueryRequest& rq) const {
+  const Impl& m = *this;
   const auto t0 = Clock::now();
   QueryResult out;
   if (rq.k < 1) return InvalidArgument("-k must be at least 1");

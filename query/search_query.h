@@ -80,6 +80,9 @@ struct QueryRequest {
   // ... on the canonical body (CanonicalMotion) instead of the take's own
   // skeleton.
   bool export_canonical = false;
+  // Say whether the best hit is far (QueryResult::far); the first query of
+  // a kind may calibrate the threshold (kFarSamples queries, then cached).
+  bool check_far = true;
 };
 
 struct QueryHit {
@@ -131,7 +134,27 @@ struct QueryResult {
   int candidates = 0;         // takes aligned
   int placed = 0;  // of them compared with their motion (refine stage)
   std::vector<std::string> notes;
+  // Whether the best hit is far from anything the library holds: its match
+  // past `threshold`, the kFarPercentile-th percentile of the best match of
+  // `samples` library clips of the same kind queried against the rest of
+  // the library (each leaving its own take out). Unset: no hits, or too few
+  // takes of that kind to calibrate with.
+  struct Far {
+    bool far = false;
+    double threshold = 0;
+    double percentile = 0;
+    int samples = 0;
+    std::string calibration;  // the kind of clip: mode, figure, space, window
+  };
+  std::optional<Far> far;
 };
+
+// The far threshold's percentile of the library's own leave-own-take-out
+// nearest matches, and how many clips it is measured on (at least
+// kFarMinSamples, or no threshold).
+constexpr double kFarPercentile = 95;
+constexpr int kFarSamples = 64;
+constexpr int kFarMinSamples = 8;
 
 struct QueryEngineOptions {
   std::optional<std::int64_t> model_id;  // default: the active model

@@ -84,9 +84,11 @@ TEST_F(QueryCli, JsonHasTheDocumentedKeys) {
   ASSERT_LE(j["hits"].size(), 3u);
   for (const char* key :
        {"rank", "session", "take", "start_s", "end_s", "start_frame",
-        "end_frame", "distance", "score", "space"}) {
+        "end_frame", "match", "match_by", "distance", "score", "space"}) {
     EXPECT_TRUE(j["hits"][0].contains(key)) << key;
   }
+  for (const char* key : {"far", "far_threshold"})
+    EXPECT_TRUE(j.contains(key)) << key;
   for (const char* key :
        {"load", "encode", "search", "vote", "align", "refine", "total"}) {
     EXPECT_TRUE(j["timings_ms"].contains(key)) << key;
@@ -123,6 +125,95 @@ TEST_F(QueryCli, ShortClipsAreReadWithShorterWindows) {
     EXPECT_NEAR(j["hits"][0]["start_s"].get<double>(), 1.0, 0.1) << end;
     EXPECT_EQ(j["notes"].dump().find("padded"), std::string::npos);
   }
+}
+
+// Every hit carries the figure it was ranked by, in the JSON and the text
+// table, never rising down the list; the result says whether the best hit
+// is far, with the threshold it was judged by.
+TEST_F(QueryCli, EachHitShowsTheMatchItIsRankedBy) {
+  const std::string take = FirstTake();
+  const std::vector<std::vector<std::string>> queries = {
+      {"--take", take, "--start", "1", "--end", "2"},
+      {"--take", take, "--start", "0.5", "--end", "5", "--space", "both"},
+      {"--take", take, "--match", "whole", "--no-refine"},
+      {"--take", take, "--match", "whole", "--space", "codes"},
+      {"--take", take, "--match", "whole", "--exclude-take"}};
+  for (std::vector<std::string> q : queries) {
+    q.insert(q.end(), {"-k", "12"});
+    const std::string what = json(q).dump();
+    const json j = Query(q);
+    ASSERT_FALSE(j["hits"].empty()) << what;
+    double last = -1;
+    for (const json& h : j["hits"]) {
+      const double m = h["match"].get<double>();
+      EXPECT_GE(m, last) << what << " " << h.dump();
+      last = m;
+      const std::string by = h["match_by"];
+      EXPECT_TRUE(by == "placed" || by == "aligned" || by == "aligned x frames")
+          << by;
+      if (by == "placed") {
+        EXPECT_EQ(m, h["motion_distance"].get<double>());
+      }
+    }
+    // 12 synthetic takes of 5-9 s: each of these kinds has the 8 clips a
+    // threshold needs (not so 3-window cuts of 4 s windows, 5.5 s long).
+    ASSERT_TRUE(j["far"].is_boolean()) << what << " " << j["far"].dump();
+    const json& t = j["far_threshold"];
+    EXPECT_EQ(t["percentile"], kFarPercentile);
+    EXPECT_GE(t["samples"].get<int>(), kFarMinSamples);
+    EXPECT_EQ(j["far"].get<bool>(),
+              j["hits"][0]["match"].get<double>() > t["value"].get<double>());
+    std::vector<std::string> args = {"query", "--db", *db_};
+    args.insert(args.end(), q.begin(), q.end());
+    const auto text = RunBinary(args);
+    ASSERT_EQ(text.exit_code, 0) << text.output;
+    EXPECT_NE(text.output.find("  match by "), std::string::npos)
+        << text.output;
+    char first[32];
+    std::snprintf(first, sizeof first, " %.4f ",
+                  j["hits"][0]["match"].get<double>());
+    EXPECT_NE(text.output.find(first), std::string::npos)
+        << first << " not in\n"
+        << text.output;
+    EXPECT_EQ(text.output.find("far: nothing") != std::string::npos,
+              j["far"].get<bool>())
+        << text.output;
+  }
+}
+
+// A query past the threshold is told so, in the JSON and the text: here
+// the cached threshold of whole takes is set below any other take's match
+// (the file is read by the next engine, so by the next command).
+TEST_F(QueryCli, AFarQueryGetsTheNote) {
+  const std::vector<std::string> q = {"--take", FirstTake(), "--match", "whole",
+                                      "--exclude-take"};
+  const json before = Query(q);
+  ASSERT_EQ(before["far"], false) << before.dump();
+  const std::string file =
+      search::IndexDir(*db_) + "/model-1-far.json";  // FarThresholdFile
+  const json saved = json::parse(std::ifstream(file), nullptr, false);
+  ASSERT_TRUE(saved.is_object()) << file;
+  json edited = saved;
+  int set = 0;
+  for (auto& [key, t] : edited["thresholds"].items()) {
+    if (key.rfind("whole/", 0) == 0) t["value"] = 1e-6, ++set;
+  }
+  ASSERT_GT(set, 0) << saved.dump();
+  std::ofstream(file) << edited.dump();
+  const json j = Query(q);
+  std::vector<std::string> args = {"query", "--db", *db_};
+  args.insert(args.end(), q.begin(), q.end());
+  const auto text = RunBinary(args);
+  std::ofstream(file) << saved.dump();
+  ASSERT_EQ(j["far"], true) << j.dump();
+  EXPECT_EQ(j["far_threshold"]["value"], 1e-6);
+  EXPECT_NE(
+      j["far_threshold"]["calibration"].get<std::string>().find("whole takes"),
+      std::string::npos);
+  ASSERT_EQ(text.exit_code, 0) << text.output;
+  EXPECT_NE(text.output.find("far: nothing in the library is close"),
+            std::string::npos)
+      << text.output;
 }
 
 // A clip of one or two windows is ranked by its placed distance: refined

@@ -29,7 +29,9 @@
 #include "indexer/eval_plots.h"
 #include "indexer/evaluate.h"
 #include "indexer/ingest.h"
+#include "indexer/synth.h"
 #include "indexer/train.h"
+#include "query/far_thresholds.h"
 #include "tests/test_data.h"
 
 namespace mocapdb {
@@ -584,6 +586,7 @@ TEST(SearchQuery, TheMatchFigureNeverRisesDownTheList) {
         rq.spaces = sp;
         rq.refine = refine;
         rq.k = 10;
+        rq.check_far = false;
         Result<QueryResult> r = shared->engine->Run(rq);
         ASSERT_TRUE(r.ok()) << r.status().message();
         ASSERT_FALSE(r->hits.empty());
@@ -604,6 +607,7 @@ TEST(SearchQuery, TheMatchFigureNeverRisesDownTheList) {
         rq.spaces = sp;
         rq.refine = refine;
         rq.k = 15;  // past the kWholeRefineTakes re-ranked takes
+        rq.check_far = false;
         Result<QueryResult> r = shared->engine->Run(rq);
         ASSERT_TRUE(r.ok()) << r.status().message();
         ASSERT_FALSE(r->hits.empty());
@@ -616,6 +620,160 @@ TEST(SearchQuery, TheMatchFigureNeverRisesDownTheList) {
   std::printf("match order: %d queries, %d neighbouring hits compared\n",
               queries, compared);
   EXPECT_GT(compared, 2000);
+}
+
+const TakeInfo* EncodedTake(const std::string& content) {
+  for (const TakeInfo& t : shared->encoded)
+    if (Content(t) == content) return &t;
+  return nullptr;
+}
+
+Result<QueryResult> FarQuery(const QueryRequest& base, Space space) {
+  QueryRequest rq = base;
+  rq.spaces = {space};
+  return shared->engine->Run(rq);
+}
+
+std::string FarText(const std::string& what, const QueryResult& r) {
+  char b[256];
+  std::snprintf(b, sizeof b, "%s: best %.4f (%s), threshold %.4f of %d, far %d",
+                what.c_str(), r.hits.empty() ? -1.0 : r.hits[0].match,
+                r.hits.empty() ? "" : r.hits[0].match_by.c_str(),
+                r.far ? r.far->threshold : -1.0, r.far ? r.far->samples : -1,
+                r.far ? static_cast<int>(r.far->far) : -1);
+  return b;
+}
+
+// Measured with the shipped model on bandai1 (latent / codes alike within
+// 3%): the thresholds (95th percentile of 64 library clips each, own take
+// left out) are placed 1.36 (1 s cuts), 1.55 (2 s), 1.50 (4 s), aligned
+// 41.7 / 43.0 (8 s), whole aligned x frames 29.5 / 28.9.
+//  - near: cuts of library takes measure 0.0000 (their own motion): far
+//    by the whole threshold;
+//  - far: the library's one dance (dance-short, 63 s), its own take left
+//    out: whole 61.9 (2.1x the threshold); its cuts at 20 s and 40 s of
+//    1-8 s: 1.69-5.10 placed, 50.4-52.8 aligned (1.17x-3.3x); a synthetic
+//    jump (bandai1 has none) of 2 and 4 s: 2.08 and 2.04 (1.34x, 1.36x).
+//    (Not far, and not asserted: the dance's first 5 s, 0.96-1.11 placed,
+//    a step in place; the jump of 8 s, aligned 23.2.)
+TEST(SearchQuery, AFarQueryIsSaidToBeFarANearOneIsNot) {
+  const TakeInfo* dance = EncodedTake("dance-short");
+  ASSERT_NE(dance, nullptr);
+  for (Space space : {Space::kLatent, Space::kCodes}) {
+    const std::string sn = search::SpaceName(space);
+    for (const Cut& c : MakeCuts(12, 5, {1, 2, 4, 8})) {
+      QueryRequest rq;
+      rq.clip = &c.motion;
+      Result<QueryResult> r = FarQuery(rq, space);
+      ASSERT_TRUE(r.ok()) << r.status().message();
+      const std::string what = FarText(sn + " cut of " + c.take.name, *r);
+      ASSERT_TRUE(r->far.has_value()) << what;
+      EXPECT_FALSE(r->far->far) << what;
+      EXPECT_EQ(r->far->samples, kFarSamples) << what;
+      EXPECT_EQ(r->far->percentile, kFarPercentile) << what;
+      EXPECT_LT(r->hits[0].match, 0.13) << what;
+      EXPECT_GT(r->far->threshold, 1.0) << what;
+    }
+    std::vector<QueryRequest> far;
+    {
+      QueryRequest rq;
+      rq.take = std::to_string(dance->id);
+      rq.exclude_take = true;
+      rq.match = MatchMode::kWhole;
+      far.push_back(rq);
+      rq.match = MatchMode::kPart;
+      for (double at : {20.0, 40.0}) {
+        for (double len : {1.0, 2.0, 4.0, 8.0}) {
+          rq.start = ClipTime{at, false};
+          rq.end = ClipTime{at + len, false};
+          far.push_back(rq);
+        }
+      }
+    }
+    std::vector<Motion> jumps;
+    for (double len : {2.0, 4.0}) {
+      Result<Motion> m = SynthesizeTake("jump", "normal", len, 30, 3);
+      ASSERT_TRUE(m.ok()) << m.status().message();
+      jumps.push_back(*m);
+    }
+    for (const Motion& m : jumps) {
+      QueryRequest rq;
+      rq.clip = &m;
+      far.push_back(rq);
+    }
+    for (const QueryRequest& rq : far) {
+      Result<QueryResult> r = FarQuery(rq, space);
+      ASSERT_TRUE(r.ok()) << r.status().message();
+      const std::string what =
+          FarText(sn + (rq.clip ? " synthetic jump " : " dance ") +
+                      (rq.start ? std::to_string(rq.start->value) : "whole") +
+                      " " + std::to_string(r->clip_seconds) + " s",
+                  *r);
+      std::printf("%s\n", what.c_str());
+      ASSERT_TRUE(r->far.has_value()) << what;
+      EXPECT_TRUE(r->far->far) << what;
+      EXPECT_GT(r->hits[0].match, r->far->threshold) << what;
+    }
+  }
+  // Measured once, kept beside the index files for the next engine.
+  const std::string file = FarThresholdFile(search::IndexDir(shared->db),
+                                            shared->engine->model_id());
+  const auto j = nlohmann::json::parse(std::ifstream(file), nullptr, false);
+  ASSERT_TRUE(j.is_object()) << file;
+  EXPECT_EQ(j.value("magic", ""), kFarFileMagic);
+  EXPECT_EQ(j.value("version", 0), kFarFileVersion);
+  ASSERT_TRUE(j["thresholds"].contains("whole/aligned x frames/latent/120f"))
+      << j.dump();
+  // A next engine reads it (a value put in the file comes back) rather
+  // than measuring again.
+  auto edited = j;
+  edited["thresholds"]["whole/aligned x frames/latent/120f"]["value"] = 1e6;
+  std::ofstream(file) << edited.dump();
+  auto again = QueryEngine::Open(shared->db, {});
+  ASSERT_TRUE(again.ok()) << again.status().message();
+  QueryRequest rq;
+  rq.take = std::to_string(dance->id);
+  rq.exclude_take = true;
+  rq.match = MatchMode::kWhole;
+  const Result<QueryResult> r = (*again)->Run(rq);
+  again->reset();
+  std::ofstream(file) << j.dump();
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  ASSERT_TRUE(r->far.has_value());
+  EXPECT_EQ(r->far->threshold, 1e6);
+  EXPECT_FALSE(r->far->far);
+}
+
+// The cache file is read back only for the windows, model and percentile
+// it was measured on, and of its own magic and version.
+TEST(FarThresholds, AStaleOrForeignFileIsIgnored) {
+  const std::string file = ::testing::TempDir() + "/far_" +
+                           std::to_string(getpid()) + "/model-3-far.json";
+  const FarThresholds t = {{"whole/aligned/latent/120f", {12.5, 64}},
+                           {"part/placed/codes/30f", {1.25, 9}}};
+  ASSERT_TRUE(SaveFarThresholds(file, 3, 77, 95, t).ok());
+  const FarThresholds back = LoadFarThresholds(file, 3, 77, 95);
+  ASSERT_EQ(back.size(), 2u);
+  EXPECT_EQ(back.at("whole/aligned/latent/120f").value, 12.5);
+  EXPECT_EQ(back.at("part/placed/codes/30f").samples, 9);
+  EXPECT_TRUE(LoadFarThresholds(file, 4, 77, 95).empty());  // model
+  EXPECT_TRUE(LoadFarThresholds(file, 3, 78, 95).empty());  // windows
+  EXPECT_TRUE(LoadFarThresholds(file, 3, 77, 99).empty());  // percentile
+  std::ofstream(file) << "{\"magic\": \"mocapdb-far-thresholds\", "
+                         "\"version\": 2}";
+  EXPECT_TRUE(LoadFarThresholds(file, 3, 77, 95).empty());
+  std::ofstream(file) << "not json";
+  EXPECT_TRUE(LoadFarThresholds(file, 3, 77, 95).empty());
+  std::filesystem::remove_all(std::filesystem::path(file).parent_path());
+}
+
+TEST(FarThresholds, PercentileByNearestRank) {
+  std::vector<double> v;
+  for (int i = 64; i >= 1; --i) v.push_back(i);  // 1..64, unsorted
+  EXPECT_EQ(NearestRankPercentile(v, 95), 61);   // ceil(0.95 * 64) = 61
+  EXPECT_EQ(NearestRankPercentile(v, 100), 64);
+  EXPECT_EQ(NearestRankPercentile({3}, 95), 3);
+  EXPECT_EQ(NearestRankPercentile({5, 1, 3}, 50), 3);
 }
 
 // ---- mocapdb eval on the same model ---------------------------------------

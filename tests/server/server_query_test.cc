@@ -113,15 +113,27 @@ TEST_F(ServeQuery, ATakeRangeAnswersAsTheCliDoes) {
   ASSERT_EQ(c["hits"].size(), j["hits"].size());
   for (std::size_t i = 0; i < c["hits"].size(); ++i) {
     for (const char* key : {"rank", "take_id", "take", "session", "space",
-                            "start_frame", "end_frame"})
+                            "start_frame", "end_frame", "match_by"})
       EXPECT_EQ(c["hits"][i][key], j["hits"][i][key]) << i << " " << key;
-    for (const char* key : {"start_s", "end_s", "distance", "score"})
+    for (const char* key : {"start_s", "end_s", "match", "distance", "score"})
       EXPECT_NEAR(c["hits"][i][key].get<double>(),
                   j["hits"][i][key].get<double>(), 1e-4)
           << i << " " << key;
   }
   EXPECT_EQ(c["clip_seconds"], j["clip_seconds"]);
   EXPECT_EQ(c["query_windows"], j["query_windows"]);
+  // What ranked them, never rising; and whether nothing is close, judged
+  // by the same threshold (both measure it on the same library).
+  for (std::size_t i = 1; i < j["hits"].size(); ++i)
+    EXPECT_GE(j["hits"][i]["match"].get<double>(),
+              j["hits"][i - 1]["match"].get<double>())
+        << i;
+  ASSERT_TRUE(j["far"].is_boolean()) << j.dump();
+  EXPECT_EQ(c["far"], j["far"]);
+  EXPECT_NEAR(c["far_threshold"]["value"].get<double>(),
+              j["far_threshold"]["value"].get<double>(), 1e-6);
+  for (const char* key : {"percentile", "samples", "calibration"})
+    EXPECT_EQ(c["far_threshold"][key], j["far_threshold"][key]) << key;
 }
 
 TEST_F(ServeQuery, ByNameWithFiltersAndExclusion) {
