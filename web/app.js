@@ -907,6 +907,13 @@ async function runQuery(body, bvh, results, compare, queryClip, button) {
     el('h2', { text: r.hits.length + ' hit' + (r.hits.length === 1 ? '' : 's') + ' for ' + what }),
     el('span', { class: 'muted small', text: fmt(r.timings_ms.total, 1) + ' ms in the engine · ' + r.query_windows + ' query window' + (r.query_windows === 1 ? '' : 's') + ' · space ' + (body ? body.space : 'latent') }),
     r.notes.length ? el('span', { class: 'notes', text: r.notes.join('; ') }) : null));
+  if (r.far && r.hits.length) {
+    const t = r.far_threshold;
+    results.appendChild(el('div', { class: 'far-banner', id: 'far', role: 'status',
+      title: 'the threshold is the ' + fmt(t.percentile, 0) + 'th percentile of the best match of ' + t.samples + ' of the library\'s own clips (' + t.calibration + '), each queried against the rest of the library',
+      text: 'Nothing in the library is close to this clip: the best match ' + fmt(r.hits[0].match, 3) + ' is past ' + fmt(t.value, 3) +
+        ', the distance within which ' + fmt(t.percentile, 0) + '% of the library\'s own clips find another take. The hits below are the nearest there are.' }));
+  }
   if (!r.hits.length) {
     results.appendChild(el('div', { class: 'panel empty', text: 'No hits: the filters may leave nothing to find.' }));
     return r;
@@ -914,8 +921,22 @@ async function runQuery(body, bvh, results, compare, queryClip, button) {
   const grid = el('div', { class: 'grid', id: 'hits' });
   results.appendChild(grid);
   r.hits.forEach((h, i) => grid.appendChild(hitCard(h, i, queryClip, compare)));
-  state.hits = r.hits.map((h) => ({ take_id: h.take_id, start_s: h.start_s, end_s: h.end_s, score: h.score }));
+  state.hits = r.hits.map((h) => ({ take_id: h.take_id, start_s: h.start_s, end_s: h.end_s, score: h.score, match: h.match }));
+  state.far = !!r.far;
   return r;
+}
+
+// What a hit's match (the figure the hits are ordered by, lower nearer)
+// measures; docs/query.md.
+function matchTitle(h) {
+  const what = {
+    placed: 'the pose distance between the clip and the hit at its place',
+    aligned: 'the mean distance in the ' + h.space + ' space along the alignment of the clip with the take',
+    'aligned x frames': 'the alignment\'s distance times the distance of the two takes\' frames',
+  }[h.match_by] || h.match_by;
+  return 'what ranks the hits, lower nearer: ' + what + ' · distance ' + fmt(h.distance, 3) +
+    (h.motion_distance !== undefined ? ' · placed ' + fmt(h.motion_distance, 3) : '') +
+    (h.frame_distance !== undefined ? ' · frames ' + fmt(h.frame_distance, 3) : '');
 }
 
 function hitCard(h, i, queryClip, compare) {
@@ -925,7 +946,7 @@ function hitCard(h, i, queryClip, compare) {
       el('div', { class: 'title', title: h.session + ' / ' + h.take }, el('span', { class: 'rank', text: '#' + h.rank }), el('span', { class: 'name', text: h.take })),
       el('div', { class: 'sub', text: h.session + ' · ' + secs(h.start_s) + ' – ' + secs(h.end_s) }),
       el('div', { class: 'score', title: 'score ' + fmt(h.score, 3) }, el('div')),
-      el('div', { class: 'sub', text: 'score ' + fmt(h.score, 3) + ' · distance ' + fmt(h.distance, 3) })),
+      el('div', { class: 'sub match', title: matchTitle(h), text: 'match ' + fmt(h.match, 3) + ' (' + h.match_by + ') · score ' + fmt(h.score, 3) })),
     el('div', { class: 'actions' },
       el('button', { text: 'Compare', class: 'compare-btn', onclick: () => openCompare(h, queryClip, compare, card) }),
       el('button', { text: 'Open', onclick: () => { location.hash = '#/take/' + h.take_id + '?start=' + fmt(h.start_s) + '&end=' + fmt(h.end_s); } }),

@@ -311,6 +311,17 @@ async function main() {
     if (!before.some((f, i) => f !== after[i])) fail('no hit preview is playing: frames ' + before + ' then ' + after);
     const hits = await evaluate('window.mocapdbState.hits');
     log('hits', hits.length, 'first', JSON.stringify(hits[0]));
+    // Each card shows the match the hits are ordered by, never rising; the
+    // far banner shows exactly when the result says far.
+    const shown = await evaluate('[...document.querySelectorAll("#hits .hit .sub.match")].map(e => e.textContent)');
+    if (shown.length !== hits.length) fail(shown.length + ' cards show a match, of ' + hits.length);
+    const matches = shown.map((t) => Number((/^match (\S+) \(/.exec(t) || [])[1]));
+    matches.forEach((m, i) => {
+      if (!Number.isFinite(m)) fail('card ' + (i + 1) + ' shows no match: ' + shown[i]);
+      if (i > 0 && m < matches[i - 1]) fail('card ' + (i + 1) + ' has match ' + m + ' below the one before, ' + matches[i - 1]);
+    });
+    const far = await evaluate('[window.mocapdbState.far, document.querySelector("#far") !== null]');
+    if (far[0] !== far[1]) fail('the result says far ' + far[0] + ' but the banner is ' + (far[1] ? 'shown' : 'not shown'));
     // A hit's BVH button follows the export skeleton select.
     const hitSpan = [hits[0].start_s, hits[0].end_s];
     const hitCanon = await exported('canonical', '#hits .hit .export-hit', hitSpan);
