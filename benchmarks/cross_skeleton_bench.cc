@@ -174,6 +174,7 @@ int main(int argc, char** argv) {
         rq.clip = &clips[t];
         rq.session = names[j];
         rq.k = 1;
+        rq.check_far = false;  // timed: no one-off calibration
         const auto t0 = Clock::now();
         Result<QueryResult> r = (*engine)->Run(rq);
         query_s += Since(t0);

@@ -170,12 +170,14 @@ Latency RunQueries(const QueryEngine& e, const std::vector<Cut>& cuts,
   QueryRequest warm;
   warm.clip = &cuts[0].motion;
   warm.spaces = {space};
+  warm.check_far = false;  // its calibration is not a query's cost
   (void)e.Run(warm);
   for (const Cut& c : cuts) {
     QueryRequest rq;
     rq.clip = &c.motion;
     rq.spaces = {space};
     rq.k = k;
+    rq.check_far = false;
     auto r = e.Run(rq);
     if (!r.ok()) {
       std::fprintf(stderr, "query failed: %s\n", r.status().message().c_str());
@@ -483,6 +485,7 @@ bool MeasureSize(const std::string& db, const Growth* grown,
       rq.clip = &cs[i].motion;
       rq.k = 60;
       rq.spaces = {Space::kCodes, Space::kLatent};
+      rq.check_far = false;
       (void)e.Run(rq);
     }
   }

@@ -389,8 +389,7 @@ int main(int argc, char** argv) {
   for (const TakeInfo& t : takes) names[t.id] = t.name;
   const auto note_miss = [&](const std::string& method, std::int64_t query,
                              const std::vector<std::int64_t>& ranked) {
-    if (!a.misses || (!ranked.empty() && truth.Same(query, ranked[0])))
-      return;
+    if (!a.misses || (!ranked.empty() && truth.Same(query, ranked[0]))) return;
     const std::int64_t top = ranked.empty() ? -1 : ranked[0];
     std::fprintf(stderr, "miss [%s] %s (%s) -> %s (%s)\n", method.c_str(),
                  names[query].c_str(), truth.content.at(query).c_str(),
@@ -406,6 +405,7 @@ int main(int argc, char** argv) {
       QueryRequest warm;
       warm.take = std::to_string(queries[0].id);
       warm.spaces = {space};
+      warm.check_far = false;  // its calibration is not a query's cost
       (void)e.Run(warm);
     }
     for (const TakeInfo& q : queries) {
@@ -414,6 +414,7 @@ int main(int argc, char** argv) {
       rq.exclude_take = true;
       rq.spaces = {space};
       rq.k = 10;
+      rq.check_far = false;
       if (part) {
         const double mid = q.duration_s() / 2;
         rq.start = ClipTime{mid - kPartSeconds / 2};
@@ -434,9 +435,9 @@ int main(int argc, char** argv) {
         continue;
       }
       Add(&s, RankedTakes(*r), truth, q.id);
-      note_miss(std::string(search::SpaceName(space)) +
-                    (part ? " part" : " whole"),
-                q.id, RankedTakes(*r));
+      note_miss(
+          std::string(search::SpaceName(space)) + (part ? " part" : " whole"),
+          q.id, RankedTakes(*r));
       QueryRequest wide = rq;
       wide.k = kCandidates * 3;  // every place of every candidate take
       wide.candidates = kCandidates;
