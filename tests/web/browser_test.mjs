@@ -11,7 +11,8 @@
 //
 //   node tests/web/browser_test.mjs \
 //       --url http://127.0.0.1:PORT --out DIR [--offline FILE.html]
-//       [--drop FILE.bvh] [--chromium /usr/bin/chromium] [--take ID]
+//       [--drop FILE.bvh [--drop-far 1]] [--chromium /usr/bin/chromium]
+//       [--take ID]
 import { spawn } from 'node:child_process';
 import { randomBytes } from 'node:crypto';
 import { get as httpGet } from 'node:http';
@@ -322,6 +323,7 @@ async function main() {
     });
     const far = await evaluate('[window.mocapdbState.far, document.querySelector("#far") !== null]');
     if (far[0] !== far[1]) fail('the result says far ' + far[0] + ' but the banner is ' + (far[1] ? 'shown' : 'not shown'));
+    if (args['drop-far'] && far[0]) fail('the range query (a cut of a library take) is said to be far');
     // A hit's BVH button follows the export skeleton select.
     const hitSpan = [hits[0].start_s, hits[0].end_s];
     const hitCanon = await exported('canonical', '#hits .hit .export-hit', hitSpan);
@@ -352,6 +354,14 @@ async function main() {
       await waitFor('the upload query', 'window.mocapdbState.view === "upload" && document.body.dataset.ready === "1"');
       await waitFor('its hits', 'window.mocapdbState.hits.length > 0 && window.mocapdbState.previews.every(p => p.loaded)');
       await waitFor('its clip playing', 'window.mocapdbState.player && window.mocapdbState.player.playing && window.mocapdbState.player.frame > 5');
+      // --drop-far: the test set this kind of clip's far threshold below
+      // any match: the banner must show.
+      if (args['drop-far']) {
+        await waitFor('the far banner', 'window.mocapdbState.far === true && document.querySelector("#far") !== null');
+        const text = await evaluate('document.querySelector("#far").textContent');
+        if (!text.startsWith('Nothing in the library is close')) fail('the far banner reads: ' + text);
+        log('far banner', text);
+      }
       await evaluate('window.scrollTo(0, 0)');
       await screenshot('05-dropped-bvh');
     }
