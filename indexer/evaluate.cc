@@ -66,18 +66,10 @@ std::vector<double> BoneAngularSpeeds(const float* rows, int frames,
   return out;
 }
 
-struct EvalTake {
-  std::string name, subject;
-  PreparedTake prepared;  // at the model's rate
-};
-
 }  // namespace
 
-Result<EvalReport> EvaluateModel(const KeyframeModel& model,
-                                 const EvalOptions& opt) {
-  const auto t0 = std::chrono::steady_clock::now();
-  EvalReport report;
-  report.split = opt.test_split ? "test" : "all";
+Status PlanEvalWindow(const KeyframeModel& model, const EvalOptions& opt,
+                      EvalReport* report) {
   const ModelConfig& config = model.config();
   const int t =
       opt.window_s > 0
@@ -89,19 +81,22 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
         std::to_string(config.window.min_window_s) + " s) and longest (" +
         std::to_string(config.window.window_s) + " s) window");
   }
-  const int kf = config.window.KeyframesFor(t);
-  report.frames = t;
-  report.keyframes = kf;
-  report.fps = config.window.fps;
+  report->frames = t;
+  report->keyframes = config.window.KeyframesFor(t);
+  report->fps = config.window.fps;
+  return Status::Ok();
+}
 
-  // ---- the takes, on the canonical body, split as training split them ----
+Result<std::vector<EvalTake>> ReadEvalTakes(const ModelConfig& config,
+                                            const EvalOptions& opt,
+                                            EvalReport* report) {
   std::vector<EvalTake> takes;
   const auto consider = [&](const std::string& name, const std::string& subject,
                             Result<Motion> raw,
                             std::optional<std::int64_t> library_id) {
     if (!raw.ok()) {
-      report.problems.push_back(raw.status().message());
-      ++report.skipped_takes;
+      report->problems.push_back(raw.status().message());
+      ++report->skipped_takes;
       return;
     }
     Result<SkeletonMapping> mapping =
@@ -111,8 +106,8 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
         mapping.ok() ? PrepareMotion(*raw, config.window.fps, &*mapping)
                      : Result<PreparedTake>(mapping.status());
     if (!p.ok()) {
-      report.problems.push_back(name + ": " + p.status().message());
-      ++report.skipped_takes;
+      report->problems.push_back(name + ": " + p.status().message());
+      ++report->skipped_takes;
       return;
     }
     takes.push_back({name, subject, std::move(*p)});
@@ -132,12 +127,18 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
   // Training splits the takes that hold the shortest window; so does this.
   std::erase_if(takes, [&](const EvalTake& tk) {
     const bool short_take = tk.prepared.num_frames < config.window.min_frames();
-    report.skipped_takes += short_take;
+    report->skipped_takes += short_take;
     return short_take;
   });
   if (takes.empty()) {
     return NotFound("no take on a mappable skeleton to evaluate");
   }
+  return takes;
+}
+
+Result<EvalWindows> CutEvalWindows(const std::vector<EvalTake>& takes,
+                                   const ModelConfig& config,
+                                   const EvalOptions& opt, EvalReport* report) {
   std::vector<bool> is_test(takes.size(), true);
   if (opt.test_split) {
     std::vector<std::string> names, subjects;
@@ -146,74 +147,92 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
       subjects.push_back(tk.subject);
     }
     is_test = SplitTestTakes(names, subjects, opt.seed, opt.test_fraction,
-                             &report.split_by);
+                             &report->split_by);
   } else {
-    report.split_by = "none";
+    report->split_by = "none";
   }
-
-  // ---- windows ----------------------------------------------------------
+  const int t = report->frames;
   const int stride = std::max(
       1, static_cast<int>(std::lround(opt.stride_s * config.window.fps)));
   const std::size_t wf = static_cast<std::size_t>(t) * kFeatureDim;
-  std::vector<float> windows;
-  struct Where {
-    const EvalTake* take;
-    int start;
-  };
-  std::vector<Where> where;
+  EvalWindows out;
+  out.frames = t;
   for (std::size_t i = 0; i < takes.size(); ++i) {
     if (!is_test[i]) continue;
     const std::vector<int> starts =
         WindowStarts(takes[i].prepared.num_frames, t, stride);
     if (starts.empty()) {
-      ++report.skipped_takes;  // shorter than the evaluated window
+      ++report->skipped_takes;  // shorter than the evaluated window
       continue;
     }
-    ++report.takes;
+    ++report->takes;
     for (int s : starts) {
       if (opt.max_windows > 0 &&
-          where.size() >= static_cast<std::size_t>(opt.max_windows))
+          out.where.size() >= static_cast<std::size_t>(opt.max_windows))
         break;
-      windows.resize(windows.size() + wf);
+      out.rows.resize(out.rows.size() + wf);
       ExtractWindow(takes[i].prepared, s, t,
-                    windows.data() + windows.size() - wf);
-      where.push_back({&takes[i], s});
+                    out.rows.data() + out.rows.size() - wf);
+      out.where.push_back({&takes[i], s});
     }
   }
-  const int n = static_cast<int>(where.size());
-  report.windows = n;
-  if (n == 0) return NotFound("the evaluated takes gave no windows");
+  report->windows = out.size();
+  if (out.size() == 0) return NotFound("the evaluated takes gave no windows");
+  return out;
+}
+
+Result<EvalReconstruction> ReconstructEvalWindows(const KeyframeModel& model,
+                                                  const EvalWindows& windows,
+                                                  const EvalOptions& opt,
+                                                  EvalReport* report) {
+  const int n = windows.size(), t = windows.frames;
   SetModelThreads(opt.threads);
-  std::vector<float> model_times;
+  EvalReconstruction out;
   Result<std::vector<float>> recon =
-      model.Reconstruct(windows.data(), n, t, &model_times);
+      model.Reconstruct(windows.rows.data(), n, t, &out.times);
   if (!recon.ok()) return recon.status();
+  out.rows = std::move(recon).value();
   if (model.config().uses_vq()) {
     std::vector<WindowRef> refs(n);
-    for (int i = 0; i < n; ++i) refs[i] = {windows.data() + i * wf, t};
+    for (int i = 0; i < n; ++i) refs[i] = {windows.window(i), t};
     Result<CodebookUsage> usage = model.MeasureCodebook(refs);
     if (!usage.ok()) return usage.status();
-    report.codebook = *usage;
+    report->codebook = *usage;
   }
+  return out;
+}
+
+EvalScores ScoreEvalWindows(const KeyframeModel& model,
+                            const EvalWindows& windows,
+                            const EvalReconstruction& recon,
+                            const EvalOptions& opt, EvalReport* report) {
+  static_assert(EvalScores::kMethods == kMethods);
+  const int n = windows.size(), t = windows.frames, kf = report->keyframes;
+  const std::size_t wf = static_cast<std::size_t>(t) * kFeatureDim;
+  const std::vector<float>& model_times = recon.times;
   const std::vector<float> mean_pose = model.normalisation().mean;
+  report->extremity_joints.clear();
   for (int part : ExtremityParts())
-    report.extremity_joints.push_back(std::string(BodyPartName(PartAt(part))));
+    report->extremity_joints.push_back(std::string(BodyPartName(PartAt(part))));
   const int max_gap = opt.dp_max_gap > 0 ? opt.dp_max_gap : std::max(4, t / 3);
   // The plotted window and parts: the middle window, the left hand and heel.
   const int example = n / 2;
-  report.plots.window = example;
+  report->plots.window = example;
   const int hand = PartIndex(BodyPart::kHandL);
   const int heel = PartIndex(BodyPart::kFootL);
-  report.plots.hand = "hand_l";
-  report.plots.heel = "foot_l";
+  report->plots.hand = "hand_l";
+  report->plots.heel = "foot_l";
   const std::vector<int> extremities = ExtremityParts();
+  const double fps = report->fps;
+  EvalReport::PlotData& plots = report->plots;
 
-  // ---- per window, on threads -------------------------------------------
   const int threads = std::max(1, opt.threads);
   std::vector<Accumulator> acc(threads);
+  EvalScores scores;
   // Per window, so the sums do not depend on which thread took which window.
-  std::vector<double> ade(static_cast<std::size_t>(n) * kMethods),
-      mpjpe(ade.size()), pose(ade.size());
+  scores.ade.assign(static_cast<std::size_t>(n) * kMethods, 0);
+  scores.mpjpe.assign(scores.ade.size(), 0);
+  scores.pose_mpjpe.assign(scores.ade.size(), 0);
   std::atomic<int> next{0}, done{0};
   ProgressBar bar("eval", n, "windows", opt.progress && StderrIsTerminal());
   const std::size_t pf = static_cast<std::size_t>(t) * kNumBodyParts;
@@ -226,23 +245,23 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
           mean_window.begin() + static_cast<std::size_t>(f) * kFeatureDim);
     std::vector<Eigen::Vector3d> world(pf), local(pf);
     for (int w; (w = next.fetch_add(1)) < n; ++done) {
-      const PreparedTake& take = where[w].take->prepared;
+      const PreparedTake& take = windows.where[w].take->prepared;
+      const int start = windows.where[w].start;
       const double cm = take.track.cm_per_leg;
-      const float* truth_f = windows.data() + w * wf;
-      std::vector<Eigen::Vector3d> truth = WindowTruth(take, where[w].start, t);
-      std::vector<Eigen::Vector3d> truth_local =
-          PoseTruth(take, where[w].start, t);
+      const float* truth_f = windows.window(w);
+      std::vector<Eigen::Vector3d> truth = WindowTruth(take, start, t);
+      std::vector<Eigen::Vector3d> truth_local = PoseTruth(take, start, t);
       for (auto* v : {&truth, &truth_local})
         for (Eigen::Vector3d& p : *v) p *= cm;
       const std::vector<double> ts =
-          PartSpeeds(truth.data(), t, kNumBodyParts, extremities, report.fps);
+          PartSpeeds(truth.data(), t, kNumBodyParts, extremities, fps);
       a.truth_speed.insert(a.truth_speed.end(), ts.begin(), ts.end());
-      const std::vector<double> ta = BoneAngularSpeeds(truth_f, t, report.fps);
+      const std::vector<double> ta = BoneAngularSpeeds(truth_f, t, fps);
       a.truth_angular.insert(a.truth_angular.end(), ta.begin(), ta.end());
       // The references work in leg lengths, like the features.
       std::vector<Eigen::Vector3d> truth_legs = truth;
       for (Eigen::Vector3d& p : truth_legs) p /= cm;
-      const TrueWindow tw{truth_f, t, report.fps, take.bone_lengths,
+      const TrueWindow tw{truth_f, t, fps, take.bone_lengths,
                           truth_legs.data()};
       const KeyframePlacement uniform = UniformPlacement(tw, kf);
       const KeyframePlacement best = OptimalPlacement(tw, kf, max_gap);
@@ -258,45 +277,45 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
         return out;
       };
       std::vector<float> method_f[kMethods];
-      method_f[kModel].assign(recon->begin() + w * wf,
-                              recon->begin() + (w + 1) * wf);
+      method_f[kModel].assign(recon.rows.begin() + w * wf,
+                              recon.rows.begin() + (w + 1) * wf);
       method_f[kUniform] = placed(uniform);
       method_f[kBest] = placed(best);
       method_f[kMean] = mean_window;
       if (w == example) {
-        report.plots.hand_truth =
-            PartSpeeds(truth.data(), t, kNumBodyParts, {hand}, report.fps);
-        report.plots.heel_truth =
-            PartSpeeds(truth.data(), t, kNumBodyParts, {heel}, report.fps);
-        report.plots.model_times.assign(model_times.begin() + w * kf,
-                                        model_times.begin() + (w + 1) * kf);
+        plots.hand_truth =
+            PartSpeeds(truth.data(), t, kNumBodyParts, {hand}, fps);
+        plots.heel_truth =
+            PartSpeeds(truth.data(), t, kNumBodyParts, {heel}, fps);
+        plots.model_times.assign(model_times.begin() + w * kf,
+                                 model_times.begin() + (w + 1) * kf);
       }
       for (int k = 0; k < kMethods; ++k) {
-        PositionsFromFeatures(method_f[k].data(), t, report.fps,
-                              take.bone_lengths, world.data());
+        PositionsFromFeatures(method_f[k].data(), t, fps, take.bone_lengths,
+                              world.data());
         PoseFromFeatures(method_f[k].data(), t, take.bone_lengths,
                          local.data());
         for (Eigen::Vector3d& p : world) p *= cm;
         for (Eigen::Vector3d& p : local) p *= cm;
         if (w == example && k == kModel) {
-          report.plots.hand_model =
-              PartSpeeds(world.data(), t, kNumBodyParts, {hand}, report.fps);
-          report.plots.heel_model =
-              PartSpeeds(world.data(), t, kNumBodyParts, {heel}, report.fps);
+          plots.hand_model =
+              PartSpeeds(world.data(), t, kNumBodyParts, {hand}, fps);
+          plots.heel_model =
+              PartSpeeds(world.data(), t, kNumBodyParts, {heel}, fps);
         }
         const PositionErrors e =
             BodyPositionErrors(truth.data(), world.data(), t, kNumBodyParts);
-        ade[w * kMethods + k] = e.ade;
-        mpjpe[w * kMethods + k] = e.mpjpe;
-        pose[w * kMethods + k] =
+        scores.ade[w * kMethods + k] = e.ade;
+        scores.mpjpe[w * kMethods + k] = e.mpjpe;
+        scores.pose_mpjpe[w * kMethods + k] =
             BodyPositionErrors(truth_local.data(), local.data(), t,
                                kNumBodyParts)
                 .mpjpe;
         const std::vector<double> sp =
-            PartSpeeds(world.data(), t, kNumBodyParts, extremities, report.fps);
+            PartSpeeds(world.data(), t, kNumBodyParts, extremities, fps);
         a.method[k].speed.insert(a.method[k].speed.end(), sp.begin(), sp.end());
         const std::vector<double> r =
-            BoneAngularSpeeds(method_f[k].data(), t, report.fps);
+            BoneAngularSpeeds(method_f[k].data(), t, fps);
         a.method[k].angular.insert(a.method[k].angular.end(), r.begin(),
                                    r.end());
       }
@@ -316,41 +335,54 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
   for (std::thread& th : pool) th.join();
   bar.Finish();
 
-  // ---- merge: histograms are counts and quartiles sort, so the thread a
-  // window ran on does not matter -----------------------------------------
-  std::vector<double> truth_speed, truth_angular;
-  Sums total[kMethods];
-  std::vector<double> gaps[kMethods];
+  // Histograms are counts and quartiles sort, so the thread a window ran on
+  // does not matter to what is made of these samples.
+  for (Accumulator& a : acc) {
+    scores.truth_speed.insert(scores.truth_speed.end(), a.truth_speed.begin(),
+                              a.truth_speed.end());
+    scores.truth_angular.insert(scores.truth_angular.end(),
+                                a.truth_angular.begin(), a.truth_angular.end());
+    for (int k = 0; k < kMethods; ++k) {
+      scores.speed[k].insert(scores.speed[k].end(), a.method[k].speed.begin(),
+                             a.method[k].speed.end());
+      scores.angular[k].insert(scores.angular[k].end(),
+                               a.method[k].angular.begin(),
+                               a.method[k].angular.end());
+      scores.gaps[k].insert(scores.gaps[k].end(), a.gaps[k].begin(),
+                            a.gaps[k].end());
+    }
+  }
+  return scores;
+}
+
+void SummariseEvalScores(const EvalScores& scores, EvalReport* report) {
+  const int n = static_cast<int>(scores.ade.size() / kMethods);
   double ade_sum[kMethods] = {}, mpjpe_sum[kMethods] = {},
          pose_sum[kMethods] = {};
   for (int w = 0; w < n; ++w) {
     for (int k = 0; k < kMethods; ++k) {
-      ade_sum[k] += ade[w * kMethods + k];
-      mpjpe_sum[k] += mpjpe[w * kMethods + k];
-      pose_sum[k] += pose[w * kMethods + k];
+      ade_sum[k] += scores.ade[w * kMethods + k];
+      mpjpe_sum[k] += scores.mpjpe[w * kMethods + k];
+      pose_sum[k] += scores.pose_mpjpe[w * kMethods + k];
     }
   }
-  for (Accumulator& a : acc) {
-    truth_speed.insert(truth_speed.end(), a.truth_speed.begin(),
-                       a.truth_speed.end());
-    truth_angular.insert(truth_angular.end(), a.truth_angular.begin(),
-                         a.truth_angular.end());
-    for (int k = 0; k < kMethods; ++k) {
-      total[k].speed.insert(total[k].speed.end(), a.method[k].speed.begin(),
-                            a.method[k].speed.end());
-      total[k].angular.insert(total[k].angular.end(),
-                              a.method[k].angular.begin(),
-                              a.method[k].angular.end());
-      gaps[k].insert(gaps[k].end(), a.gaps[k].begin(), a.gaps[k].end());
-    }
-  }
+  const std::vector<double>& truth_speed = scores.truth_speed;
+  const std::vector<double>& truth_angular = scores.truth_angular;
   const double hi_speed =
-      std::max(1e-9, *std::max_element(truth_speed.begin(), truth_speed.end()));
-  const double hi_angular = std::max(
-      1e-9, *std::max_element(truth_angular.begin(), truth_angular.end()));
+      truth_speed.empty()
+          ? 1e-9
+          : std::max(1e-9,
+                     *std::max_element(truth_speed.begin(), truth_speed.end()));
+  const double hi_angular =
+      truth_angular.empty()
+          ? 1e-9
+          : std::max(1e-9, *std::max_element(truth_angular.begin(),
+                                             truth_angular.end()));
   const Histogram hs = MakeHistogram(truth_speed, 0, hi_speed);
-  report.plots.speed_hi = hi_speed;
-  report.plots.truth_histogram = hs.counts;
+  report->plots.speed_hi = hi_speed;
+  report->plots.truth_histogram = hs.counts;
+  report->plots.method_histograms.clear();
+  report->methods.clear();
   const Histogram ha = MakeHistogram(truth_angular, 0, hi_angular);
   for (int k = 0; k < kMethods; ++k) {
     MethodMetrics mm;
@@ -358,17 +390,36 @@ Result<EvalReport> EvaluateModel(const KeyframeModel& model,
     mm.ade = ade_sum[k] / n;
     mm.mpjpe = mpjpe_sum[k] / n;
     mm.pose_mpjpe = pose_sum[k] / n;
-    const Histogram mh = MakeHistogram(total[k].speed, 0, hi_speed);
-    report.plots.method_histograms.push_back(mh.counts);
+    const Histogram mh = MakeHistogram(scores.speed[k], 0, hi_speed);
+    report->plots.method_histograms.push_back(mh.counts);
     mm.kl_velocity = KlDivergence(hs, mh);
     mm.kl_angular =
-        KlDivergence(ha, MakeHistogram(total[k].angular, 0, hi_angular));
+        KlDivergence(ha, MakeHistogram(scores.angular[k], 0, hi_angular));
     if (k != kMean) {
       mm.has_spacing = true;
-      mm.spacing = ComputeSpacingStats(gaps[k]);
+      mm.spacing = ComputeSpacingStats(scores.gaps[k]);
     }
-    report.methods.push_back(mm);
+    report->methods.push_back(mm);
   }
+}
+
+Result<EvalReport> EvaluateModel(const KeyframeModel& model,
+                                 const EvalOptions& opt) {
+  const auto t0 = std::chrono::steady_clock::now();
+  EvalReport report;
+  report.split = opt.test_split ? "test" : "all";
+  if (Status s = PlanEvalWindow(model, opt, &report); !s.ok()) return s;
+  Result<std::vector<EvalTake>> takes =
+      ReadEvalTakes(model.config(), opt, &report);
+  if (!takes.ok()) return takes.status();
+  Result<EvalWindows> windows =
+      CutEvalWindows(*takes, model.config(), opt, &report);
+  if (!windows.ok()) return windows.status();
+  Result<EvalReconstruction> recon =
+      ReconstructEvalWindows(model, *windows, opt, &report);
+  if (!recon.ok()) return recon.status();
+  SummariseEvalScores(ScoreEvalWindows(model, *windows, *recon, opt, &report),
+                      &report);
   report.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
           .count();

@@ -12,6 +12,7 @@
 
 #include "engine/base/status.h"
 #include "engine/eval/metrics.h"
+#include "engine/model/features.h"
 #include "engine/model/keyframe_model.h"
 #include "engine/motion/skeleton_map.h"
 #include "engine/store/library.h"
@@ -74,8 +75,87 @@ struct EvalReport {
   std::vector<std::string> problems;
 };
 
+// The stages below, in order.
 Result<EvalReport> EvaluateModel(const KeyframeModel& model,
                                  const EvalOptions& options);
+
+// ---- EvaluateModel's stages; each callable on its own from a test -------
+
+// Stage 1: the evaluated window (the model's longest, or --window) in
+// frames, and its key-frame count: sets report->frames, keyframes and fps.
+Status PlanEvalWindow(const KeyframeModel& model, const EvalOptions& options,
+                      EvalReport* report);
+
+struct EvalTake {
+  std::string name, subject;
+  PreparedTake prepared;  // at the model's rate
+};
+
+// Stage 2: the takes (files or the library's) on the canonical body at the
+// model's rate; unreadable or unmappable ones go to report->problems, and
+// those shorter than the model's shortest window (training's rule) are
+// dropped; both counted in skipped_takes. NotFound when none is left.
+Result<std::vector<EvalTake>> ReadEvalTakes(const ModelConfig& config,
+                                            const EvalOptions& options,
+                                            EvalReport* report);
+
+// The evaluated windows, cut from the takes (which must outlive them).
+struct EvalWindows {
+  int frames = 0;           // per window
+  std::vector<float> rows;  // windows x frames x kFeatureDim
+  struct Where {
+    const EvalTake* take = nullptr;
+    int start = 0;  // first frame in the take
+  };
+  std::vector<Where> where;
+  int size() const { return static_cast<int>(where.size()); }
+  const float* window(int i) const {
+    return rows.data() + static_cast<std::size_t>(i) * frames * kFeatureDim;
+  }
+};
+
+// Stage 3: the split training made (unless test_split is off), then
+// report->frames windows every stride_s over each test take, up to
+// max_windows; sets report->split_by, takes and windows.
+Result<EvalWindows> CutEvalWindows(const std::vector<EvalTake>& takes,
+                                   const ModelConfig& config,
+                                   const EvalOptions& options,
+                                   EvalReport* report);
+
+// The model's output on the windows: reconstructed rows as EvalWindows'
+// and report->keyframes normalised key-frame times per window.
+struct EvalReconstruction {
+  std::vector<float> rows, times;
+};
+
+// Stage 4: the model's reconstruction, and (VQ) its codebook usage on the
+// windows into report->codebook.
+Result<EvalReconstruction> ReconstructEvalWindows(const KeyframeModel& model,
+                                                  const EvalWindows& windows,
+                                                  const EvalOptions& options,
+                                                  EvalReport* report);
+
+// Per window and method (model, uniform, best placement, mean pose, in
+// that order): position errors in cm, and the samples of the histograms
+// and spacing statistics.
+struct EvalScores {
+  static constexpr int kMethods = 4;
+  // [window * kMethods + method]
+  std::vector<double> ade, mpjpe, pose_mpjpe;
+  std::vector<double> truth_speed, truth_angular;
+  std::vector<double> speed[kMethods], angular[kMethods], gaps[kMethods];
+};
+
+// Stage 5: every window against each method, on options.threads threads;
+// also fills report->plots' curves of its middle window.
+EvalScores ScoreEvalWindows(const KeyframeModel& model,
+                            const EvalWindows& windows,
+                            const EvalReconstruction& recon,
+                            const EvalOptions& options, EvalReport* report);
+
+// Stage 6: the means, histograms, KL divergences and spacing statistics of
+// the scores into report->methods and report->plots' histograms.
+void SummariseEvalScores(const EvalScores& scores, EvalReport* report);
 std::string EvalReportJson(const EvalReport& report);
 std::string EvalReportText(const EvalReport& report);
 

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -295,6 +296,58 @@ TEST(TrainTest, ANonFiniteLossIsRestored) {
   EXPECT_EQ(r->divergences, 1);
   EXPECT_TRUE(std::isfinite(r->last.validation.recon));
   EXPECT_TRUE(std::isfinite(r->last.train.total));
+}
+
+// EvaluateModel's stages on their own: the takes as training reads them
+// (a broken file reported, not fatal), and the windows of the test split,
+// each the rows ExtractWindow gives at its take and start.
+TEST(EvalStages, ReadAndCutAsTrainingSplits) {
+  EvalOptions eo;
+  const auto files = ::mocapdb::testing::BandaiFiles();
+  for (std::size_t i = 0; i < files.size(); i += 20)
+    eo.data_paths.push_back(files[i]);
+  eo.data_paths.push_back(
+      ::mocapdb::testing::WriteTempFile("eval_broken.bvh", "HIERARCHY\nROOT"));
+  ModelConfig config;
+  config.window.window_s = 2;
+  EvalReport report;
+  report.frames = config.window.frames();
+  Result<std::vector<EvalTake>> takes = ReadEvalTakes(config, eo, &report);
+  ASSERT_TRUE(takes.ok()) << takes.status().message();
+  const int readable = static_cast<int>(eo.data_paths.size()) - 1;
+  EXPECT_EQ(static_cast<int>(takes->size()) + report.skipped_takes,
+            readable + 1);
+  ASSERT_EQ(report.problems.size(), 1u);
+  EXPECT_NE(report.problems[0].find("eval_broken.bvh:2:"), std::string::npos);
+  Result<EvalWindows> w = CutEvalWindows(*takes, config, eo, &report);
+  ASSERT_TRUE(w.ok()) << w.status().message();
+  std::vector<std::string> names, subjects;
+  for (const EvalTake& t : *takes) {
+    names.push_back(t.name);
+    subjects.push_back(t.subject);
+  }
+  std::string split_by;
+  const std::vector<bool> test =
+      SplitTestTakes(names, subjects, eo.seed, eo.test_fraction, &split_by);
+  EXPECT_EQ(report.split_by, split_by);
+  int expected = 0;
+  for (std::size_t i = 0; i < takes->size(); ++i) {
+    if (test[i])
+      expected += static_cast<int>(
+          WindowStarts(
+              (*takes)[i].prepared.num_frames, report.frames,
+              static_cast<int>(std::lround(eo.stride_s * config.window.fps)))
+              .size());
+  }
+  EXPECT_GT(expected, 0);
+  EXPECT_EQ(w->size(), expected);
+  EXPECT_EQ(report.windows, expected);
+  std::vector<float> rows(static_cast<std::size_t>(w->frames) * kFeatureDim);
+  for (int i = 0; i < w->size(); i += 7) {
+    ExtractWindow(w->where[i].take->prepared, w->where[i].start, w->frames,
+                  rows.data());
+    EXPECT_TRUE(std::equal(rows.begin(), rows.end(), w->window(i))) << i;
+  }
 }
 
 TEST(TrainTest, SubjectsComeFromCmuStyleNames) {
