@@ -13,16 +13,24 @@ namespace po = boost::program_options;
 
 namespace mocapdb::cli {
 
-int RunTrain(int argc, char** argv) {
+namespace {
+
+// What the command line asks for.
+struct TrainCommand {
   TrainOptions opt;
-  ModelConfig& c = opt.config;
+  std::string variant = "vq", spacing = "learned", trajectory = "absolute";
+  bool quiet = false, json = false, activate = false;
+  std::string db, name, skeleton_map;
+};
+
+// Stage 1: the flags into *cmd. False with *exit_code set after --help or a
+// usage error.
+bool ParseTrainFlags(int argc, char** argv, TrainCommand* cmd, int* exit_code) {
+  ModelConfig& c = cmd->opt.config;
   // The CLI trains with running-mean codes, as the shipped model (README: at
   // 72 epochs world MPJPE 6.29 against 7.06 cm). ModelConfig keeps 0, what a
   // config from before the option means.
   c.codebook_ema_decay = 0.99;
-  std::string variant = "vq", spacing = "learned", trajectory = "absolute";
-  bool quiet = false, json = false, activate = false;
-  std::string db, name, skeleton_map;
   po::options_description visible(
       "usage: mocapdb train --data DIR... --out MODEL [options]\n"
       "       mocapdb train --db LIB [--session S] [--activate] [options]\n\n"
@@ -36,23 +44,24 @@ int RunTrain(int argc, char** argv) {
       "options");
   visible.add_options()("help,h", "show this help")(
       "data",
-      po::value<std::vector<std::string>>(&opt.data_paths)->multitoken(),
-      "BVH files or folders")("db", po::value<std::string>(&db),
+      po::value<std::vector<std::string>>(&cmd->opt.data_paths)->multitoken(),
+      "BVH files or folders")("db", po::value<std::string>(&cmd->db),
                               "train on this library's takes")(
-      "session", po::value<std::string>(&opt.session),
+      "session", po::value<std::string>(&cmd->opt.session),
       "with --db: only this session's takes")(
-      "activate", po::bool_switch(&activate),
+      "activate", po::bool_switch(&cmd->activate),
       "with --db: make the new model the active one")(
-      "name", po::value<std::string>(&name),
+      "name", po::value<std::string>(&cmd->name),
       "with --db: the model's name (default variant-spacing-KFkfps)")(
-      "out", po::value<std::string>(&opt.out),
+      "out", po::value<std::string>(&cmd->opt.out),
       "model file to write (with --db default LIB.train.mkf)")(
-      "variant", po::value<std::string>(&variant)->default_value("vq"),
+      "variant", po::value<std::string>(&cmd->variant)->default_value("vq"),
       "vq | ae | cnn-vq")(
-      "spacing", po::value<std::string>(&spacing)->default_value("learned"),
+      "spacing",
+      po::value<std::string>(&cmd->spacing)->default_value("learned"),
       "learned | uniform key-frame spacing")(
       "trajectory",
-      po::value<std::string>(&trajectory)->default_value("absolute"),
+      po::value<std::string>(&cmd->trajectory)->default_value("absolute"),
       "absolute (key poses carry positions) | relative (steps)")(
       "window", po::value<double>(&c.window.window_s)->default_value(4),
       "window seconds")(
@@ -60,9 +69,9 @@ int RunTrain(int argc, char** argv) {
       "key-frames per second")(
       "fps", po::value<double>(&c.window.fps)->default_value(30),
       "model frame rate")("epochs",
-                          po::value<int>(&opt.epochs)->default_value(0),
+                          po::value<int>(&cmd->opt.epochs)->default_value(0),
                           "epochs (0: use --max-minutes)")(
-      "max-minutes", po::value<double>(&opt.max_minutes)->default_value(0),
+      "max-minutes", po::value<double>(&cmd->opt.max_minutes)->default_value(0),
       "stop after this many minutes")(
       "batch", po::value<int>(&c.batch_size)->default_value(c.batch_size),
       "batch size")(
@@ -99,77 +108,110 @@ int RunTrain(int argc, char** argv) {
       po::value<double>(&c.rare_code_share)->default_value(c.rare_code_share),
       "VQ: at each dead-code restart also re-seed codes chosen fewer times "
       "than this share of an even split (0: only unused codes)")(
-      "skeleton-map", po::value<std::string>(&skeleton_map),
+      "skeleton-map", po::value<std::string>(&cmd->skeleton_map),
       "with --data: JSON part -> joint map for the files' skeleton")(
-      "threads", po::value<int>(&opt.threads)->default_value(2), "CPU threads")(
-      "seed", po::value<std::uint64_t>(&opt.seed)->default_value(1),
-      "random seed")("resume", po::bool_switch(&opt.resume),
-                     "continue from MODEL.ckpt")(
-      "quiet,q", po::bool_switch(&quiet), "no progress bar or epoch lines")(
-      "json", po::bool_switch(&json), "print the training report as JSON");
+      "threads", po::value<int>(&cmd->opt.threads)->default_value(2),
+      "CPU threads")("seed",
+                     po::value<std::uint64_t>(&cmd->opt.seed)->default_value(1),
+                     "random seed")("resume", po::bool_switch(&cmd->opt.resume),
+                                    "continue from MODEL.ckpt")(
+      "quiet,q", po::bool_switch(&cmd->quiet),
+      "no progress bar or epoch lines")("json", po::bool_switch(&cmd->json),
+                                        "print the training report as JSON");
   po::variables_map vm;
-  int exit_code = kExitOk;
-  if (!ParseCommandLine("train", argc, argv, visible, visible, nullptr, &vm,
-                        &exit_code)) {
-    return exit_code;
-  }
-  Result<EncoderVariant> v = ParseVariant(variant);
-  Result<Spacing> s = ParseSpacing(spacing);
-  Result<Trajectory> t = ParseTrajectory(trajectory);
+  return ParseCommandLine("train", argc, argv, visible, visible, nullptr, &vm,
+                          exit_code);
+}
+
+// Stage 2: the named variant, spacing and trajectory into the config, the
+// flags' combinations checked and the skeleton map read. Any error is a
+// usage error (InvalidArgument).
+Status CheckTrainCommand(TrainCommand* cmd) {
+  TrainOptions& opt = cmd->opt;
+  ModelConfig& c = opt.config;
+  Result<EncoderVariant> v = ParseVariant(cmd->variant);
+  Result<Spacing> s = ParseSpacing(cmd->spacing);
+  Result<Trajectory> t = ParseTrajectory(cmd->trajectory);
   if (!v.ok() || !s.ok() || !t.ok()) {
-    std::fprintf(stderr, "mocapdb train: %s\n",
-                 (!v.ok()   ? v.status()
-                  : !s.ok() ? s.status()
-                            : t.status())
-                     .message()
-                     .c_str());
-    return kExitUsage;
+    return InvalidArgument((!v.ok()   ? v.status()
+                            : !s.ok() ? s.status()
+                                      : t.status())
+                               .message());
   }
   c.trajectory = *t;
   c.variant = *v;
   c.spacing = *s;
+  const std::string& db = cmd->db;
   if (!db.empty() && !opt.data_paths.empty()) {
-    std::fprintf(stderr, "mocapdb train: give --data or --db, not both\n");
-    return kExitUsage;
+    return InvalidArgument("give --data or --db, not both");
   }
-  if (db.empty() && (activate || !opt.session.empty() || !name.empty())) {
-    std::fprintf(stderr,
-                 "mocapdb train: --activate, --session and --name need --db\n");
-    return kExitUsage;
+  if (db.empty() &&
+      (cmd->activate || !opt.session.empty() || !cmd->name.empty())) {
+    return InvalidArgument("--activate, --session and --name need --db");
   }
   if (!db.empty() && opt.out.empty()) opt.out = db + ".train.mkf";
   if ((db.empty() && opt.data_paths.empty()) || opt.out.empty()) {
-    std::fprintf(stderr,
-                 "mocapdb train: give --data DIR --out MODEL, or --db LIB "
-                 "(see --help)\n");
-    return kExitUsage;
+    return InvalidArgument(
+        "give --data DIR --out MODEL, or --db LIB (see --help)");
   }
   if (opt.epochs <= 0 && opt.max_minutes <= 0) {
-    std::fprintf(stderr, "mocapdb train: give --epochs N or --max-minutes M\n");
-    return kExitUsage;
+    return InvalidArgument("give --epochs N or --max-minutes M");
   }
-  if (!skeleton_map.empty()) {
-    Result<SkeletonMapOverride> o = ReadSkeletonMapFile(skeleton_map);
-    if (!o.ok()) {
-      std::fprintf(stderr, "mocapdb train: %s\n", o.status().message().c_str());
-      return kExitUsage;
-    }
+  if (!cmd->skeleton_map.empty()) {
+    Result<SkeletonMapOverride> o = ReadSkeletonMapFile(cmd->skeleton_map);
+    if (!o.ok()) return InvalidArgument(o.status().message());
     opt.map_options.override_map = std::move(*o);
   }
-  opt.progress = !quiet;
-  opt.log_epochs = !quiet;
+  opt.progress = !cmd->quiet;
+  opt.log_epochs = !cmd->quiet;
+  return Status::Ok();
+}
+
+// Stage 4: registers the written model in the library (active with
+// --activate) under --name, or variant-spacing-KFkfps.
+int RegisterTrainedModel(TrainCommand* cmd, Library* lib) {
+  if (cmd->name.empty()) {
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "%s-%s-%gkfps", cmd->variant.c_str(),
+                  cmd->spacing.c_str(), cmd->opt.config.window.keyframes_per_s);
+    cmd->name = buf;
+  }
+  Result<std::int64_t> id =
+      RegisterModelFile(lib, cmd->opt.out, cmd->name, cmd->activate);
+  if (!id.ok()) {
+    std::fprintf(stderr, "mocapdb train: %s\n", id.status().message().c_str());
+    return kExitDataError;
+  }
+  if (!cmd->json) {
+    std::printf("registered as model %lld '%s' in %s%s\n",
+                static_cast<long long>(*id), cmd->name.c_str(), cmd->db.c_str(),
+                cmd->activate ? " (active; run 'mocapdb reindex' to encode "
+                                "the library)"
+                              : "");
+  }
+  return kExitOk;
+}
+
+}  // namespace
+
+int RunTrain(int argc, char** argv) {
+  TrainCommand cmd;
+  int exit_code = kExitOk;
+  if (!ParseTrainFlags(argc, argv, &cmd, &exit_code)) return exit_code;
+  if (Status s = CheckTrainCommand(&cmd); !s.ok()) return Fail("train", s);
+  // Stage 3: the training itself, on --data or the library's takes.
   std::unique_ptr<Library> lib;
-  if (!db.empty()) {
+  if (!cmd.db.empty()) {
     Result<std::unique_ptr<Library>> l =
-        Library::Open(db, LibraryMode::kReadWrite);
+        Library::Open(cmd.db, LibraryMode::kReadWrite);
     if (!l.ok()) {
       std::fprintf(stderr, "mocapdb train: %s\n", l.status().message().c_str());
       return kExitDataError;
     }
     lib = std::move(l).value();
-    opt.library = lib.get();
+    cmd.opt.library = lib.get();
   }
-  Result<TrainReport> r = TrainModel(opt);
+  Result<TrainReport> r = TrainModel(cmd.opt);
   if (!r.ok()) {
     std::fprintf(stderr, "mocapdb train: %s\n", r.status().message().c_str());
     return r.status().code() == StatusCode::kInvalidArgument ? kExitUsage
@@ -177,61 +219,11 @@ int RunTrain(int argc, char** argv) {
   }
   for (const std::string& p : r->problems)
     std::fprintf(stderr, "skipped: %s\n", p.c_str());
-  if (json) {
-    std::printf("%s\n", TrainReportJson(*r).c_str());
-  } else {
-    char codes[96] = "", last_codes[48] = "";  // none for the AE
-    if (r->usage.size > 0) {
-      std::snprintf(codes, sizeof codes, ", codes used %d/%d (perplexity %.1f)",
-                    r->usage.used, r->usage.size, r->usage.perplexity);
-      std::snprintf(last_codes, sizeof last_codes, ", codes used %d",
-                    r->last.usage.used);
-    }
-    std::printf(
-        "wrote %s: the best of %d epochs, epoch %d: validation recon %.4f%s; "
-        "last epoch: validation recon %.4f%s; %lld steps in %.0f s (%.0f "
-        "windows/s)",
-        opt.out.c_str(), r->epochs, r->best_epoch, r->validation.recon, codes,
-        r->last.validation.recon, last_codes, static_cast<long long>(r->steps),
-        r->seconds, r->windows_per_s);
-    if (r->divergences > 0) {
-      std::printf("; %d divergence(s) restored (learning rate x%.3g)",
-                  r->divergences, r->lr_scale);
-    }
-    std::printf("\n");
-  }
+  std::printf("%s\n", cmd.json ? TrainReportJson(*r).c_str()
+                               : TrainSummaryText(*r, cmd.opt.out).c_str());
   if (lib) {
-    Result<std::unique_ptr<KeyframeModel>> model = KeyframeModel::Load(opt.out);
-    if (!model.ok()) {
-      std::fprintf(stderr, "mocapdb train: %s\n",
-                   model.status().message().c_str());
-      return kExitDataError;
-    }
-    if (name.empty()) {
-      char buf[64];
-      std::snprintf(buf, sizeof buf, "%s-%s-%gkfps", variant.c_str(),
-                    spacing.c_str(), c.window.keyframes_per_s);
-      name = buf;
-    }
-    Result<std::int64_t> id = RegisterModel(lib.get(), **model, name);
-    if (!id.ok()) {
-      std::fprintf(stderr, "mocapdb train: %s\n",
-                   id.status().message().c_str());
-      return kExitDataError;
-    }
-    if (activate) {
-      if (Status s = lib->SetActiveModel(*id); !s.ok()) {
-        std::fprintf(stderr, "mocapdb train: %s\n", s.message().c_str());
-        return kExitDataError;
-      }
-    }
-    if (!json) {
-      std::printf("registered as model %lld '%s' in %s%s\n",
-                  static_cast<long long>(*id), name.c_str(), db.c_str(),
-                  activate ? " (active; run 'mocapdb reindex' to encode the "
-                             "library)"
-                           : "");
-    }
+    if (int code = RegisterTrainedModel(&cmd, lib.get()); code != kExitOk)
+      return code;
   }
   return r->failed_files > 0 ? kExitDataError : kExitOk;
 }

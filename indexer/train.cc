@@ -944,4 +944,31 @@ std::string TrainReportJson(const TrainReport& r) {
   return j.dump();
 }
 
+std::string TrainSummaryText(const TrainReport& r, const std::string& out) {
+  char codes[96] = "", last_codes[48] = "";  // none for the AE
+  if (r.usage.size > 0) {
+    std::snprintf(codes, sizeof codes, ", codes used %d/%d (perplexity %.1f)",
+                  r.usage.used, r.usage.size, r.usage.perplexity);
+    std::snprintf(last_codes, sizeof last_codes, ", codes used %d",
+                  r.last.usage.used);
+  }
+  char line[1024];
+  std::snprintf(
+      line, sizeof line,
+      "wrote %s: the best of %d epochs, epoch %d: validation recon %.4f%s; "
+      "last epoch: validation recon %.4f%s; %lld steps in %.0f s (%.0f "
+      "windows/s)",
+      out.c_str(), r.epochs, r.best_epoch, r.validation.recon, codes,
+      r.last.validation.recon, last_codes, static_cast<long long>(r.steps),
+      r.seconds, r.windows_per_s);
+  std::string text = line;
+  if (r.divergences > 0) {
+    std::snprintf(line, sizeof line,
+                  "; %d divergence(s) restored (learning rate x%.3g)",
+                  r.divergences, r.lr_scale);
+    text += line;
+  }
+  return text;
+}
+
 }  // namespace mocapdb

@@ -115,6 +115,11 @@ Result<TrainReport> TrainModel(const TrainOptions& options);
 
 std::string TrainReportJson(const TrainReport& report);
 
+// The one-line summary `mocapdb train` prints (no newline): where the model
+// was written, the best and last epochs' figures, steps and throughput.
+std::string TrainSummaryText(const TrainReport& report,
+                             const std::string& out_path);
+
 // "MODEL NAME (family F, model M, stepping S), N cores, avx2 fma avx512f ..."
 // from /proc/cpuinfo (the ISA extensions LibTorch's and oneDNN's kernels
 // choose between); "unknown CPU, N cores" where there is none.

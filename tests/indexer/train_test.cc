@@ -350,6 +350,29 @@ TEST(EvalStages, ReadAndCutAsTrainingSplits) {
   }
 }
 
+TEST(TrainStages, TheSummaryLineGivesTheBestAndLastEpochs) {
+  TrainReport r;
+  r.epochs = 3;
+  r.best_epoch = 2;
+  r.validation.recon = 0.5;
+  r.usage = {40, 64, 30.3};
+  r.last.validation.recon = 0.625;
+  r.last.usage = {38, 64, 29};
+  r.steps = 120;
+  r.seconds = 61.4;
+  r.windows_per_s = 250;
+  EXPECT_EQ(TrainSummaryText(r, "m.mkf"),
+            "wrote m.mkf: the best of 3 epochs, epoch 2: validation recon "
+            "0.5000, codes used 40/64 (perplexity 30.3); last epoch: "
+            "validation recon 0.6250, codes used 38; 120 steps in 61 s (250 "
+            "windows/s)");
+  r.divergences = 1;
+  r.lr_scale = 0.5;
+  EXPECT_NE(TrainSummaryText(r, "m.mkf")
+                .find("; 1 divergence(s) restored (learning rate x0.5)"),
+            std::string::npos);
+}
+
 TEST(TrainTest, SubjectsComeFromCmuStyleNames) {
   EXPECT_EQ(SubjectFromPath("/data/cmu131/131_02.bvh"), "131");
   EXPECT_EQ(SubjectFromPath("dataset-1_walk_normal_001.bvh"), "");
