@@ -124,7 +124,11 @@ Result<InspectReport> InspectBvhFile(const std::string& path,
   InspectReport r;
   r.path = path;
   r.file_bytes = text->size();
-  Result<Motion> motion = ParseBvh(*text, path, {}, &r.warnings);
+  // A hierarchy alone (a rest-pose file) is worth inspecting; ingest and
+  // queries refuse it.
+  BvhReadOptions read_options;
+  read_options.allow_no_frames = true;
+  Result<Motion> motion = ParseBvh(*text, path, read_options, &r.warnings);
   if (!motion.ok()) return motion.status();
   r.motion = std::move(motion).value();
   r.up = DetectUpAxis(r.motion);

@@ -11,6 +11,7 @@
 #include <unordered_set>
 
 #include "engine/motion/number_parse.h"
+#include "engine/motion/value_bounds.h"
 
 namespace mocapdb {
 namespace {
@@ -53,6 +54,17 @@ std::string Quote(std::string_view token) {
   if (token.size() > limit) out += "...";
   out += "'";
   return out;
+}
+
+// A bound as a person writes it: 1e5 for a power of ten, else %g.
+std::string BoundText(double bound) {
+  const double e = std::round(std::log10(bound));
+  if (bound > 0 && std::pow(10.0, e) == bound) {
+    return "1e" + std::to_string(static_cast<int>(e));
+  }
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", bound);
+  return buf;
 }
 
 struct Token {
@@ -364,6 +376,12 @@ class BvhParser {
         return Error(t.offset, "non-finite OFFSET value " + Quote(t.text) +
                                    " in " + owner);
       }
+      if (std::abs(v) > kMaxAbsPosition) {
+        return Error(t.offset,
+                     "OFFSET value " + Quote(t.text) + " in " + owner +
+                         " is past the bound of " + BoundText(kMaxAbsPosition) +
+                         " units (no capture holds a bone that long)");
+      }
       (*offset)[i] = v;
     }
     return Status::Ok();
@@ -460,6 +478,11 @@ class BvhParser {
     if (declared < 0) {
       return Error(frames_tok.offset,
                    "negative frame count " + Quote(frames_tok.text));
+    }
+    if (declared == 0 && !options_.allow_no_frames) {
+      return Error(frames_tok.offset,
+                   "'Frames: 0': the take has no motion (a take needs at "
+                   "least one frame)");
     }
     if (declared > kBvhMaxFrames) {
       return Error(frames_tok.offset, "frame count " + Quote(frames_tok.text) +
@@ -596,6 +619,10 @@ class BvhParser {
           if (!std::isfinite(v[c])) {
             return ValueError(p, end, motion->skeleton, j, c, frame);
           }
+          if (std::abs(v[c]) >
+              (plan.slot[c] < 3 ? kMaxAbsPosition : kMaxAbsAngleDeg)) {
+            return BoundError(p, end, motion->skeleton, j, c, frame);
+          }
           p = next;
         }
         // Build the local transform of joint j.
@@ -628,7 +655,12 @@ class BvhParser {
     return Finish(motion, frame);
   }
 
-  static Status Finish(Motion* motion, long long frames) {
+  Status Finish(Motion* motion, long long frames) const {
+    if (frames == 0 && !options_.allow_no_frames) {
+      return Error(text_.size(),
+                   "the motion data holds no frame (a take needs at least "
+                   "one)");
+    }
     motion->num_frames = static_cast<int>(frames);
     return Status::Ok();
   }
@@ -657,6 +689,22 @@ class BvhParser {
     return Error(static_cast<std::size_t>(p - text_.data()),
                  (non_finite ? "non-finite value " : "invalid number ") +
                      Quote(tok) + where);
+  }
+
+  // A finite value past value_bounds.h: its channel, frame and the bound.
+  Status BoundError(const char* p, const char* end, const Skeleton& skel,
+                    int joint, int channel, long long frame) const {
+    const ChannelType type = skel.joints[joint].channels[channel];
+    const bool position = IsPosition(type);
+    return Error(static_cast<std::size_t>(p - text_.data()),
+                 std::string(position ? "position " : "rotation ") +
+                     Quote(Token0(p, end)) + " in frame " +
+                     std::to_string(frame + 1) + " (" +
+                     std::string(ChannelName(type)) + " of joint '" +
+                     skel.joints[joint].name + "') is past the bound of " +
+                     (position ? BoundText(kMaxAbsPosition) + " units"
+                               : BoundText(kMaxAbsAngleDeg) + " degrees") +
+                     " (no capture produces it)");
   }
 
   std::string_view text_;

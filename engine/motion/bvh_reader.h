@@ -10,6 +10,11 @@
 //    (kStrict, the default). With kTrustData, any whole number of frames is
 //    accepted and a warning records the mismatch; a partial trailing frame is
 //    an error under both policies.
+//  - A take needs at least one frame: `Frames: 0` (or data holding none) is
+//    refused unless allow_no_frames (a hierarchy alone: the library's stored
+//    skeletons, inspect of a rest-pose file).
+//  - Values past engine/motion/value_bounds.h are refused: |angle| > 1e5
+//    degrees, |position or OFFSET| > 1e7 units, and non-finite ones.
 //  - Keywords are matched case-insensitively; joint names are kept verbatim
 //    (the rest of the ROOT/JOINT line, so spaces, ':' and '.' are allowed).
 #pragma once
@@ -27,6 +32,8 @@ namespace mocapdb {
 struct BvhReadOptions {
   enum class FrameCountPolicy { kStrict, kTrustData };
   FrameCountPolicy frame_count_policy = FrameCountPolicy::kStrict;
+  // Accept a hierarchy with no frames (a Motion of num_frames 0).
+  bool allow_no_frames = false;
 };
 
 // Bounds on what a BVH file may declare; larger values are rejected before

@@ -841,8 +841,11 @@ Result<Skeleton> Library::LoadSkeleton(std::int64_t skeleton_id) const {
   if (rc == SQLITE_DONE)
     return NotFound("skeleton " + std::to_string(skeleton_id) + " missing");
   if (rc != SQLITE_ROW) return impl_->Error("reading skeleton", rc);
+  BvhReadOptions hierarchy_only;  // stored as a BVH file of 0 frames
+  hierarchy_only.allow_no_frames = true;
   Result<Motion> m = ParseBvh(
-      s.Text(0), impl_->path + ": skeleton " + std::to_string(skeleton_id));
+      s.Text(0), impl_->path + ": skeleton " + std::to_string(skeleton_id),
+      hierarchy_only);
   if (!m.ok()) return Status(StatusCode::kCorrupt, m.status().message());
   impl_->skeletons[skeleton_id] = m->skeleton;
   return m->skeleton;

@@ -93,6 +93,57 @@ TEST(Ingest, BadFilesAreReportedWithLineAndGoodOnesGoIn) {
   EXPECT_EQ(lib->Stats()->takes, 6);
 }
 
+// A take with no frames and values no capture holds (engine/motion/
+// value_bounds.h) are refused with file:line:column; the rest go in, and
+// the CLI reports them with exit code 1.
+TEST(Ingest, EmptyTakesAndOutOfBoundValuesAreReportedAndSkipped) {
+  const std::string data = SynthDir("bounds", 5, 11);
+  const std::string header =
+      "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition "
+      "Yposition Zposition Zrotation Xrotation Yrotation\n  End Site\n  {\n"
+      "    OFFSET 0 1 0\n  }\n}\nMOTION\n";
+  std::ofstream(data + "/no_frames.bvh")
+      << header << "Frames: 0\nFrame Time: 0.0333333\n";
+  std::ofstream(data + "/huge_angle.bvh")
+      << header << "Frames: 2\nFrame Time: 0.0333333\n0 90 0 0 0 0\n"
+      << "0 90 0 1e308 0 0\n";
+  std::ofstream(data + "/far_away.bvh")
+      << header << "Frames: 1\nFrame Time: 0.0333333\n0 -3e9 0 0 0 0\n";
+  const std::string db = FreshDir("bounds_db") + "/lib.db";
+  {
+    auto lib = LibraryAt(db);
+    IngestOptions o = Options("s", {data});
+    o.encode = false;
+    auto r = Ingest(lib.get(), o);
+    ASSERT_TRUE(r.ok()) << r.status().message();
+    EXPECT_EQ(r->ingested, 5);
+    EXPECT_EQ(r->failed, 3);
+    std::set<std::string> messages;
+    for (const auto& f : r->failures)
+      messages.insert(f.message.substr(f.message.rfind('/') + 1));
+    EXPECT_EQ(messages,
+              (std::set<std::string>{
+                  "far_away.bvh:14:3: position '-3e9' in frame 1 (Yposition "
+                  "of joint 'Hips') is past the bound of 1e7 units (no "
+                  "capture produces it)",
+                  "huge_angle.bvh:15:8: rotation '1e308' in frame 2 "
+                  "(Zrotation of joint 'Hips') is past the bound of 1e5 "
+                  "degrees (no capture produces it)",
+                  "no_frames.bvh:12:9: 'Frames: 0': the take has no motion (a "
+                  "take needs at least one frame)"}));
+    EXPECT_EQ(lib->Stats()->takes, 5);
+    EXPECT_TRUE(lib->CheckConsistency()->empty());
+  }
+  auto cli = RunBinary(
+      {"ingest", "--db", db, "--session", "s", "--quiet", "--no-encode", data});
+  EXPECT_EQ(cli.exit_code, 1) << cli.output;
+  EXPECT_NE(cli.output.find("no_frames.bvh:12:9: 'Frames: 0'"),
+            std::string::npos)
+      << cli.output;
+  EXPECT_NE(cli.output.find("5 already present"), std::string::npos)
+      << cli.output;
+}
+
 TEST(Ingest, CliExitCodesAndSummary) {
   const std::string data = SynthDir("cli", 4, 9);
   const std::string db = FreshDir("cli_db") + "/lib.db";

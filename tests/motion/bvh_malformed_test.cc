@@ -228,6 +228,101 @@ TEST(BvhMalformedTest, EachInputGivesItsReasonAndLine) {
   }
 }
 
+// kBase with `Frames: 0` and no data lines.
+std::string NoFrames() {
+  auto lines = kBase;
+  lines.resize(18);
+  lines[16] = "Frames: 0";
+  return Join(lines);
+}
+
+// A root with `children` joints below it, two lines each (the i-th's JOINT
+// on line 6 + 2 (i - 1)), and one frame.
+std::string WideSkeleton(int children) {
+  std::string s =
+      "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation "
+      "Yrotation\n";
+  for (int i = 1; i <= children; ++i)
+    s += "JOINT j" + std::to_string(i) + "\n{ OFFSET 0 1 0 CHANNELS 0 }\n";
+  return s + "}\nMOTION\nFrames: 1\nFrame Time: 0.0333333\n0 0 0\n";
+}
+
+// A take with no frames, counts past kBvhMax*, and values past
+// value_bounds.h: the whole message, with line and column.
+TEST(BvhMalformedTest, EmptyTakesAndValuesPastTheBoundsGiveTheirPlace) {
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {NoFrames(),
+       "case.bvh:17:9: 'Frames: 0': the take has no motion (a take needs at "
+       "least one frame)"},
+      {With(17, "Frames: 100000001"),
+       "case.bvh:17:9: frame count '100000001' exceeds the supported maximum "
+       "of 100000000"},
+      {WideSkeleton(4096), "case.bvh:8196:1: more than 4096 joints"},
+      {With(19, "0 90 0 0 1e308 0 10 20 30"),
+       "case.bvh:19:10: rotation '1e308' in frame 1 (Xrotation of joint "
+       "'Hips') is past the bound of 1e5 degrees (no capture produces it)"},
+      {With(20, "1 91 1 1 1 1 11 -100000.5 31"),
+       "case.bvh:20:17: rotation '-100000.5' in frame 2 (Xrotation of joint "
+       "'Chest') is past the bound of 1e5 degrees (no capture produces it)"},
+      {With(19, "0 2e7 0 0 0 0 10 20 30"),
+       "case.bvh:19:3: position '2e7' in frame 1 (Yposition of joint 'Hips') "
+       "is past the bound of 1e7 units (no capture produces it)"},
+      {With(8, "    OFFSET 0 -1e8 0"),
+       "case.bvh:8:14: OFFSET value '-1e8' in joint 'Chest' is past the bound "
+       "of 1e7 units (no capture holds a bone that long)"},
+      {With(19, "0 90 0 0 nan 0 10 20 30"),
+       "case.bvh:19:10: non-finite value 'nan' in frame 1 (Xrotation of joint "
+       "'Hips')"},
+  };
+  for (const auto& [text, message] : cases) {
+    Result<Motion> m = ParseBvh(text, "case.bvh");
+    ASSERT_FALSE(m.ok()) << message;
+    EXPECT_EQ(m.status().code(), StatusCode::kParseError);
+    EXPECT_EQ(m.status().message(), message);
+  }
+  // Data holding no frame, under the policy that trusts the data's count.
+  BvhReadOptions trust;
+  trust.frame_count_policy = BvhReadOptions::FrameCountPolicy::kTrustData;
+  auto header = kBase;
+  header.resize(18);
+  Result<Motion> none = ParseBvh(Join(header), "case.bvh", trust);
+  ASSERT_FALSE(none.ok());
+  EXPECT_EQ(none.status().message(),
+            "case.bvh:19:1: the motion data holds no frame (a take needs at "
+            "least one)");
+}
+
+TEST(BvhMalformedTest, ValuesAtTheBoundsAreKept) {
+  Result<Motion> m =
+      ParseBvh(With(19, "-1e7 1e7 0 100000 -100000 0 10 20 30"), "case.bvh");
+  ASSERT_TRUE(m.ok()) << m.status().message();
+  EXPECT_EQ(m->num_frames, 2);
+  EXPECT_EQ(m->translations[0].x(), -1e7);
+  EXPECT_EQ(m->translations[0].y(), 1e7);
+  Result<Motion> wide = ParseBvh(WideSkeleton(4095), "case.bvh");
+  ASSERT_TRUE(wide.ok()) << wide.status().message();
+  EXPECT_EQ(wide->skeleton.num_joints(), 4096);
+}
+
+// The library keeps skeletons as BVH files of 0 frames and inspect shows a
+// hierarchy alone: allow_no_frames reads them, and nothing after them.
+TEST(BvhMalformedTest, AHierarchyAloneIsReadWhenAllowed) {
+  BvhReadOptions hierarchy_only;
+  hierarchy_only.allow_no_frames = true;
+  Result<Motion> m = ParseBvh(NoFrames(), "case.bvh", hierarchy_only);
+  ASSERT_TRUE(m.ok()) << m.status().message();
+  EXPECT_EQ(m->num_frames, 0);
+  EXPECT_EQ(m->skeleton.num_joints(), 2);
+  Result<Motion> extra = ParseBvh(NoFrames() + "0 90 0 0 0 0 10 20 30\n",
+                                  "case.bvh", hierarchy_only);
+  ASSERT_FALSE(extra.ok());
+  EXPECT_EQ(extra.status().message().rfind("case.bvh:19:1: more motion data "
+                                           "than the 0 frames declared",
+                                           0),
+            0u)
+      << extra.status().message();
+}
+
 TEST(BvhMalformedTest, SkeletonWithoutChannelsIsRefused) {
   std::string text = Join(kBase);
   text.replace(text.find("CHANNELS 6 Xposition Yposition Zposition Zrotation "

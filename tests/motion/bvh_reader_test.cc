@@ -203,11 +203,20 @@ TEST(BvhReaderTest, FrameCountPolicy) {
       << partial.status().message();
 }
 
-TEST(BvhReaderTest, ZeroFramesIsAValidRestPose) {
+// A take needs a frame; a hierarchy alone (how the library stores
+// skeletons) is read only when asked for.
+TEST(BvhReaderTest, ZeroFramesIsARestPoseOnlyWhenAllowed) {
   std::string text = kTiny;
   text =
       text.substr(0, text.find("Frames: 2")) + "Frames: 0\nFrame Time: 0.01\n";
-  Result<Motion> m = ParseBvh(text, "rest.bvh");
+  Result<Motion> take = ParseBvh(text, "rest.bvh");
+  ASSERT_FALSE(take.ok());
+  EXPECT_NE(take.status().message().find("'Frames: 0': the take has no motion"),
+            std::string::npos)
+      << take.status().message();
+  BvhReadOptions hierarchy_only;
+  hierarchy_only.allow_no_frames = true;
+  Result<Motion> m = ParseBvh(text, "rest.bvh", hierarchy_only);
   ASSERT_TRUE(m.ok()) << m.status().message();
   EXPECT_EQ(m->num_frames, 0);
   EXPECT_EQ(m->fps, 100.0);

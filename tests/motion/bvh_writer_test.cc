@@ -87,19 +87,33 @@ TEST(BvhWriterTest, AddsChannelsForMotionTheLayoutCannotHold) {
   EXPECT_LE(diff.max_translation, 1e-5);
 }
 
-// Found by the fuzzer: huge values overflowed the number buffer.
-TEST(BvhWriterTest, HugeAndTinyValuesRoundTrip) {
+// Found by the fuzzer: huge values overflowed the number buffer. Values
+// past value_bounds.h are written whole, and refused when read back.
+TEST(BvhWriterTest, HugeAndTinyValuesAreWrittenWhole) {
   std::string text = kHinge;
-  text.replace(text.find("10 20 30 45.5"), 13, "1e300 -1e-300 1.5e16 -9e307");
+  text.replace(text.find("10 20 30 45.5"), 13, "1e5 -1e-300 -9e4 45.5");
   Result<Motion> m = ParseBvh(text, "huge.bvh");
   ASSERT_TRUE(m.ok()) << m.status().message();
   m->translation(1, 0) = Eigen::Vector3d(1e300, -1e-300, 1.7e308);
   const std::string written = WriteBvh(*m);
   EXPECT_EQ(written.find('\0'), std::string::npos);
+  // Fixed notation: 1.7e308 is written as its 309 digits.
+  EXPECT_NE(written.find(" 1699999999999999938830795788659981743"),
+            std::string::npos)
+      << written;
   Result<Motion> back = ParseBvh(written, "rewritten.bvh");
+  ASSERT_FALSE(back.ok());
+  EXPECT_NE(back.status().message().find(
+                "in frame 2 (Xposition of joint 'Hips') is past the bound of "
+                "1e7 units"),
+            std::string::npos)
+      << back.status().message();
+  m->translation(1, 0) = Eigen::Vector3d(9.5e6, -1e-300, -1e7);
+  back = ParseBvh(WriteBvh(*m), "rewritten.bvh");
   ASSERT_TRUE(back.ok()) << back.status().message();
-  EXPECT_EQ(back->translation(1, 0).x(), 1e300);
-  EXPECT_EQ(back->translation(1, 0).z(), 1.7e308);
+  EXPECT_EQ(back->translation(1, 0).x(), 9.5e6);
+  EXPECT_NEAR(back->translation(1, 0).y(), 0, 1e-12);  // fixed notation
+  EXPECT_EQ(back->translation(1, 0).z(), -1e7);
 }
 
 TEST(BvhWriterTest, WriteFileReportsUnwritablePath) {

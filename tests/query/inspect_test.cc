@@ -197,6 +197,22 @@ TEST(InspectCliTest, MalformedFileExitsOneWithFileLineReason) {
   EXPECT_EQ(j[0]["file"], good);
 }
 
+// A hierarchy alone (`Frames: 0`, which ingest refuses) is still a
+// skeleton to inspect: exit 0, its joints and no frames.
+TEST(InspectCliTest, AHierarchyWithoutFramesIsInspected) {
+  const std::string rest = ::mocapdb::testing::WriteTempFile(
+      "rest_pose.bvh",
+      "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 3 Xrotation "
+      "Yrotation Zrotation\n  End Site\n  {\n    OFFSET 0 10 0\n  }\n}\n"
+      "MOTION\nFrames: 0\nFrame Time: 0.0333333\n");
+  const RunResult r = RunCli("inspect --json " + rest, true);
+  EXPECT_EQ(r.exit_code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out, nullptr, false);
+  ASSERT_TRUE(j.is_object()) << r.out;  // one file: one object
+  EXPECT_EQ(j["frames"], 0) << r.out;
+  EXPECT_EQ(j["duration_s"], 0.0) << r.out;
+}
+
 TEST(InspectCliTest, UsageErrorsExitTwo) {
   EXPECT_EQ(RunCli("inspect").exit_code, 2);
   EXPECT_EQ(RunCli("inspect --bogus x.bvh").exit_code, 2);
