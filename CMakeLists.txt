@@ -105,7 +105,7 @@ set_target_properties(mocapdb_torch PROPERTIES
                       LIBRARY_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")
 add_library(mocapdb_model STATIC engine/model/keyframe_model.cc)
 target_link_libraries(mocapdb_model PUBLIC mocapdb_features
-                      PRIVATE ${CMAKE_DL_LIBS})
+                      PRIVATE ${CMAKE_DL_LIBS} ${XXHASH_LIBRARY})
 target_compile_definitions(mocapdb_model PRIVATE
                            MOCAPDB_BACKEND_DIR="${CMAKE_BINARY_DIR}")
 add_dependencies(mocapdb_model mocapdb_torch)
@@ -162,6 +162,7 @@ add_library(mocapdb_indexer STATIC
   indexer/eval_plots.cc
   indexer/evaluate.cc
   indexer/ingest.cc
+  indexer/library_check.cc
   indexer/train.cc
 )
 target_link_libraries(mocapdb_indexer PUBLIC mocapdb_io mocapdb_model mocapdb_store

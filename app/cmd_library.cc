@@ -1,4 +1,5 @@
-// Library commands: ingest, synth, stats, sessions, takes, models, reindex.
+// Library commands: ingest, synth, stats, backup, sessions, takes, models,
+// reindex.
 #include <boost/program_options.hpp>
 #include <cstdio>
 #include <filesystem>
@@ -13,6 +14,7 @@
 #include "indexer/default_model.h"
 #include "indexer/encode.h"
 #include "indexer/ingest.h"
+#include "indexer/library_check.h"
 #include "indexer/synth.h"
 
 namespace po = boost::program_options;
@@ -286,7 +288,10 @@ int RunStats(int argc, char** argv) {
   po::options_description visible(
       "usage: mocapdb stats [--db LIB] [--json] [--check]\n\n"
       "Counts: sessions, takes, frames, hours of motion, skeletons, models,\n"
-      "the library's bytes on disk, and windows per model.\n\noptions");
+      "the library's bytes on disk, and windows per model. --check also\n"
+      "runs SQLite's integrity check and verifies every take's stored\n"
+      "motion against its hash and every model file's checksum, naming\n"
+      "what is wrong (exit 1 if anything is).\n\noptions");
   AddListingOptions(&visible, &a);
   visible.add_options()("check", po::bool_switch(&check),
                         "also verify the file and mocapdb's invariants "
@@ -304,7 +309,7 @@ int RunStats(int argc, char** argv) {
   if (!st.ok()) return Fail("stats", st.status());
   std::vector<std::string> problems;
   if (check) {
-    Result<std::vector<std::string>> c = lib->CheckConsistency();
+    Result<std::vector<std::string>> c = CheckLibrary(*lib);
     if (!c.ok()) return Fail("stats", c.status());
     problems = *c;
   }
@@ -366,6 +371,57 @@ int RunStats(int argc, char** argv) {
     }
   }
   return problems.empty() ? kExitOk : kExitDataError;
+}
+
+int RunBackup(int argc, char** argv) {
+  ListingArgs a;
+  std::string out;
+  po::options_description visible(
+      "usage: mocapdb backup [--db LIB] [--json] OUT\n\n"
+      "Writes a consistent copy of the library to OUT (a new file) with\n"
+      "SQLite's online backup: one snapshot, so it holds whole takes only,\n"
+      "while ingest and serve go on. The copy is checked (quick_check) and\n"
+      "only then named OUT; verify it fully with 'mocapdb stats --check'.\n\n"
+      "options");
+  AddListingOptions(&visible, &a);
+  po::options_description all;
+  all.add(visible).add_options()("out", po::value<std::string>(&out));
+  po::positional_options_description pos;
+  pos.add("out", 1);
+  po::variables_map vm;
+  int exit_code = kExitOk;
+  if (!ParseCommandLine("backup", argc, argv, all, visible, &pos, &vm,
+                        &exit_code)) {
+    return exit_code;
+  }
+  if (out.empty()) {
+    std::fprintf(stderr, "mocapdb backup: give the copy's path (see --help)\n");
+    return kExitUsage;
+  }
+  std::unique_ptr<Library> lib =
+      OpenOrReport("backup", a.db, LibraryMode::kReadOnly, &exit_code);
+  if (!lib) return exit_code;
+  Result<Library::BackupReport> r = lib->Backup(out);
+  if (!r.ok()) {
+    std::fprintf(stderr, "mocapdb backup: %s\n", r.status().message().c_str());
+    return kExitDataError;
+  }
+  if (a.json) {
+    std::printf("%s\n", json({{"db", a.db},
+                              {"out", out},
+                              {"takes", r->takes},
+                              {"models", r->models},
+                              {"bytes", r->bytes},
+                              {"seconds", r->seconds}})
+                            .dump(2)
+                            .c_str());
+  } else {
+    std::printf("backed up %s to %s: %lld takes, %lld models, %s in %.1f s\n",
+                a.db.c_str(), out.c_str(), static_cast<long long>(r->takes),
+                static_cast<long long>(r->models),
+                HumanBytes(static_cast<double>(r->bytes)).c_str(), r->seconds);
+  }
+  return kExitOk;
 }
 
 int RunSessions(int argc, char** argv) {

@@ -16,6 +16,7 @@ int RunTrain(int argc, char** argv);
 int RunIngest(int argc, char** argv);
 int RunSynth(int argc, char** argv);
 int RunStats(int argc, char** argv);
+int RunBackup(int argc, char** argv);
 int RunSessions(int argc, char** argv);
 int RunTakes(int argc, char** argv);
 int RunModels(int argc, char** argv);

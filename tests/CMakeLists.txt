@@ -147,3 +147,11 @@ if(NOT MOCAPDB_SANITIZE)
     MOCAPDB_ARTIFACTS="${CMAKE_BINARY_DIR}/test-artifacts")
   add_dependencies(web_tests mocapdb)
 endif()
+
+# Backups while another process ingests; stats --check on damaged BLOBs.
+mocapdb_test(integrity_tests COST 20
+  SOURCES store/integrity_test.cc indexer/library_fixtures.cc
+  LIBS mocapdb_indexer SQLite::SQLite3)
+target_compile_definitions(integrity_tests PRIVATE
+  MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
+add_dependencies(integrity_tests mocapdb)

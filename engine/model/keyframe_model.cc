@@ -4,9 +4,11 @@
 #include "engine/model/keyframe_model.h"
 
 #include <dlfcn.h>
+#include <xxhash.h>
 
 #include <atomic>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 
 #include "engine/base/file_io.h"
@@ -120,6 +122,24 @@ Result<std::unique_ptr<KeyframeModel>> KeyframeModel::Create(
   const LoadedBackend& b = Backend();
   if (!b.api) return b.status;
   return Adopt(b.api->create(config, stats, seed));
+}
+
+Status VerifyModelFileChecksum(std::string_view bytes,
+                               const std::string& source) {
+  if (bytes.size() < 32 ||
+      std::memcmp(bytes.data(), kModelMagic, sizeof kModelMagic) != 0) {
+    return Status(StatusCode::kCorrupt,
+                  source + ": not a mocapdb model file (no MOCAPDBM magic)");
+  }
+  std::uint64_t stored = 0;
+  std::memcpy(&stored, bytes.data() + bytes.size() - 8, 8);
+  if (XXH64(bytes.data(), bytes.size() - 8, 0) != stored) {
+    return Status(StatusCode::kCorrupt,
+                  source +
+                      ": fails its checksum (the model file is truncated "
+                      "or damaged)");
+  }
+  return Status::Ok();
 }
 
 Result<std::unique_ptr<KeyframeModel>> KeyframeModel::FromBytes(

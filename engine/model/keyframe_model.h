@@ -32,6 +32,11 @@ namespace mocapdb {
 constexpr char kModelMagic[8] = {'M', 'O', 'C', 'A', 'P', 'D', 'B', 'M'};
 constexpr std::uint32_t kModelFormatVersion = 3;
 
+// The model file's magic and trailing XXH64 checksum, without loading the
+// model (or LibTorch): kCorrupt naming `source` and what is wrong.
+Status VerifyModelFileChecksum(std::string_view bytes,
+                               const std::string& source);
+
 // A window to feed the model: `frames` rows of kFeatureDim raw features
 // (not owned).
 struct WindowRef {

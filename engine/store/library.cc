@@ -323,6 +323,17 @@ std::string HierarchyText(const Skeleton& skeleton) {
   return WriteBvh(empty);
 }
 
+// mocapdb_hash(blob): ContentHash of its bytes, for migrations that hash
+// stored rows (schema/004). Deterministic, so SQLite may reuse its results.
+void SqlContentHash(sqlite3_context* ctx, int, sqlite3_value** argv);
+
+Status RegisterSqlFunctions(sqlite3* db, const std::string& path);
+
+// Every take's motion BLOB against take_motion.data_hash, then decoded
+// (its own checksum, its skeleton's shape); problems named by take.
+Status CheckStoredMotions(const Library& library, sqlite3* db,
+                          std::vector<std::string>* problems);
+
 }  // namespace
 
 std::string ContentHash(std::string_view bytes) {
@@ -414,6 +425,7 @@ Result<std::unique_ptr<Library>> Library::Open(const std::string& path,
   if (rc != SQLITE_OK) return impl->Error("opening", rc);
   sqlite3_extended_result_codes(impl->db, 1);
   sqlite3_busy_handler(impl->db, &Impl::WaitWhileBusy, impl.get());
+  if (Status s = RegisterSqlFunctions(impl->db, path); !s.ok()) return s;
   // The header check first: anything but an SQLite file fails here, before
   // any pragma could write to it.
   if (Result<std::int64_t> r = impl->QueryInt(
@@ -488,6 +500,7 @@ StorableMotion MakeStorable(const Motion& motion) {
   s.motion_blob = EncodeMotionBlob(motion);
   s.hierarchy = HierarchyText(motion.skeleton);
   s.hierarchy_hash = ContentHash(s.hierarchy);
+  s.motion_hash = ContentHash(s.motion_blob);
   return s;
 }
 
@@ -663,9 +676,12 @@ Result<std::int64_t> Library::InsertTake(const NewTake& t) {
     if (int rc = ins.Step(); rc != SQLITE_DONE)
       return impl_->Error("storing take " + t.name, rc);
     take_id = sqlite3_last_insert_rowid(impl_->db);
-    Stmt& mot =
-        impl_->Cached("INSERT INTO take_motion(take_id, data) VALUES (?1, ?2)");
+    Stmt& mot = impl_->Cached(
+        "INSERT INTO take_motion(take_id, data, data_hash) VALUES (?1, ?2, "
+        "?3)");
     mot.Bind(1, take_id).BindBlob(2, blob.data(), blob.size());
+    mot.Bind(3, storable.motion_hash.empty() ? ContentHash(blob)
+                                             : storable.motion_hash);
     if (int rc = mot.Step(); rc != SQLITE_DONE)
       return impl_->Error("storing motion of " + t.name, rc);
     Stmt& lab = impl_->Cached(
@@ -1281,7 +1297,147 @@ Result<std::vector<std::string>> Library::CheckConsistency() const {
     if (!n.ok()) return n.status();
     if (*n != 0) problems.push_back(std::to_string(*n) + " " + c.what);
   }
+  if (Status st = CheckStoredMotions(*this, impl_->db, &problems); !st.ok())
+    return st;
   return problems;
+}
+
+// ---- integrity and backups ---------------------------------------------
+
+namespace {
+
+void SqlContentHash(sqlite3_context* ctx, int, sqlite3_value** argv) {
+  const void* p = sqlite3_value_blob(argv[0]);
+  const int n = sqlite3_value_bytes(argv[0]);
+  const std::string h = ContentHash(std::string_view(
+      p ? static_cast<const char*>(p) : "", static_cast<std::size_t>(n)));
+  sqlite3_result_text(ctx, h.data(), static_cast<int>(h.size()),
+                      SQLITE_TRANSIENT);
+}
+
+Status RegisterSqlFunctions(sqlite3* db, const std::string& path) {
+  const int rc = sqlite3_create_function(
+      db, "mocapdb_hash", 1, SQLITE_UTF8 | SQLITE_DETERMINISTIC, nullptr,
+      &SqlContentHash, nullptr, nullptr);
+  if (rc != SQLITE_OK) {
+    return IoError(path + ": registering mocapdb_hash: " + sqlite3_errmsg(db));
+  }
+  return Status::Ok();
+}
+
+Status CheckStoredMotions(const Library& library, sqlite3* db,
+                          std::vector<std::string>* problems) {
+  Stmt s(db,
+         "SELECT t.id, se.name, t.name, t.skeleton_id, t.fps, m.data, "
+         "m.data_hash FROM takes t JOIN sessions se ON se.id = t.session_id "
+         "JOIN take_motion m ON m.take_id = t.id ORDER BY t.id");
+  int rc;
+  while ((rc = s.Step()) == SQLITE_ROW) {
+    const std::string who = "take " + std::to_string(s.Int(0)) + " '" +
+                            s.Text(1) + "/" + s.Text(2) + "': ";
+    const std::string_view blob = s.Blob(5);
+    if (s.IsNull(6)) {
+      problems->push_back(who + "its stored motion has no hash");
+      continue;
+    }
+    if (ContentHash(blob) != s.Text(6)) {
+      problems->push_back(who +
+                          "its stored motion does not match its hash (the "
+                          "BLOB was changed after it was written)");
+      continue;
+    }
+    Result<Skeleton> skeleton = library.LoadSkeleton(s.Int(3));
+    if (!skeleton.ok()) {
+      problems->push_back(who + skeleton.status().message());
+      continue;
+    }
+    Result<Motion> m = DecodeMotionBlob(blob, *skeleton, s.Double(4));
+    if (!m.ok()) {
+      problems->push_back(
+          who + "its stored motion is unreadable: " + m.status().message());
+    }
+  }
+  if (rc != SQLITE_DONE) {
+    return IoError(library.path() +
+                   ": checking stored motion: " + sqlite3_errmsg(db));
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+Result<Library::BackupReport> Library::Backup(
+    const std::string& out_path) const {
+  const auto t0 = std::chrono::steady_clock::now();
+  std::error_code ec;
+  if (fs::exists(out_path, ec)) {
+    return Status(StatusCode::kAlreadyExists,
+                  out_path + ": exists; back up to a new file");
+  }
+  const std::string tmp = out_path + ".partial";
+  for (const char* suffix : {"", "-journal", "-wal", "-shm"})
+    fs::remove(tmp + suffix, ec);
+  sqlite3* dest = nullptr;
+  int rc = sqlite3_open_v2(tmp.c_str(), &dest,
+                           SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr);
+  const auto fail = [&](const std::string& what) -> Status {
+    const std::string reason =
+        dest != nullptr ? sqlite3_errmsg(dest) : sqlite3_errstr(rc);
+    sqlite3_close_v2(dest);
+    dest = nullptr;
+    for (const char* suffix : {"", "-journal", "-wal", "-shm"})
+      fs::remove(tmp + suffix, ec);
+    return IoError(out_path + ": " + what + ": " + reason);
+  };
+  if (rc != SQLITE_OK) return fail("creating the backup");
+  // The copy need not be durable page by page: it is fsynced by its last
+  // step and only renamed into place once whole.
+  sqlite3_exec(dest, "PRAGMA synchronous = OFF", nullptr, nullptr, nullptr);
+  sqlite3_backup* b = sqlite3_backup_init(dest, "main", impl_->db, "main");
+  if (b == nullptr) return fail("starting the backup");
+  // All pages in one step: one read transaction on the source, so the copy
+  // is one snapshot; a writer on another connection (WAL) is not blocked.
+  // Stepping a few pages at a time would restart whenever another process
+  // commits, which under a steady ingest may never finish.
+  do {
+    rc = sqlite3_backup_step(b, -1);
+    if (rc == SQLITE_BUSY || rc == SQLITE_LOCKED)
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  } while (rc == SQLITE_BUSY || rc == SQLITE_LOCKED || rc == SQLITE_OK);
+  const int step_rc = rc;
+  rc = sqlite3_backup_finish(b);
+  if (step_rc != SQLITE_DONE) {
+    rc = step_rc;
+    return fail("copying " + impl_->path);
+  }
+  if (rc != SQLITE_OK) return fail("finishing the backup");
+  BackupReport report;
+  {
+    Stmt q(dest, "PRAGMA quick_check");
+    if (q.Step() != SQLITE_ROW || q.Text(0) != "ok")
+      return fail("the copy fails SQLite's quick_check");
+    Stmt n(dest,
+           "SELECT (SELECT count(*) FROM takes), (SELECT count(*) FROM "
+           "models)");
+    if (n.Step() != SQLITE_ROW) return fail("counting the copy's takes");
+    report.takes = n.Int(0);
+    report.models = n.Int(1);
+  }
+  if ((rc = sqlite3_close(dest)) != SQLITE_OK) {
+    return fail("closing the backup");
+  }
+  dest = nullptr;
+  fs::rename(tmp, out_path, ec);
+  if (ec) {
+    fs::remove(tmp, ec);
+    return IoError(out_path +
+                   ": renaming the finished backup: " + ec.message());
+  }
+  report.bytes = static_cast<std::int64_t>(fs::file_size(out_path, ec));
+  report.seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+          .count();
+  return report;
 }
 
 }  // namespace mocapdb

@@ -119,6 +119,7 @@ struct ModelWindows {
 // hash), computable on any thread before the write.
 struct StorableMotion {
   std::string motion_blob, hierarchy, hierarchy_hash;
+  std::string motion_hash;  // ContentHash(motion_blob): take_motion.data_hash
 };
 StorableMotion MakeStorable(const Motion& motion);
 
@@ -265,8 +266,20 @@ class Library {
 
   // PRAGMA integrity_check plus mocapdb's own invariants (every take has
   // its motion, every encoded take has exactly its windows, no orphan
-  // windows). An empty list means healthy.
+  // windows), and every take's stored motion against its hash and its own
+  // checksum, named by take id and session/name. An empty list means
+  // healthy. (Model files are checked by CheckLibrary, indexer/check.h.)
   Result<std::vector<std::string>> CheckConsistency() const;
+
+  // A consistent copy of the library at out_path (which must not exist),
+  // by SQLite's online backup API: one read snapshot, so it holds whole
+  // takes only, while other processes ingest or serve. Written beside
+  // out_path and renamed into place once it passes SQLite's quick_check.
+  struct BackupReport {
+    std::int64_t takes = 0, models = 0, bytes = 0;
+    double seconds = 0;
+  };
+  Result<BackupReport> Backup(const std::string& out_path) const;
 
   struct Impl;
 

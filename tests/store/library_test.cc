@@ -126,7 +126,7 @@ TEST(Library, CreatesSchemaAndReopens) {
   {
     auto lib = OpenRw(path);
     ASSERT_TRUE(lib);
-    EXPECT_EQ(lib->schema_version(), 2);
+    EXPECT_EQ(lib->schema_version(), 4);
   }
   auto ro = Library::Open(path, LibraryMode::kReadOnly);
   ASSERT_TRUE(ro.ok()) << ro.status().message();
@@ -216,7 +216,7 @@ TEST(Library, Version1LibrariesAreMigrated) {
   EXPECT_NE(ro.status().message().find("needs upgrading"), std::string::npos);
   auto lib = OpenRw(path);
   ASSERT_TRUE(lib);
-  EXPECT_EQ(lib->schema_version(), 2);
+  EXPECT_EQ(lib->schema_version(), 4);
   auto takes = lib->ListTakes();
   ASSERT_TRUE(takes.ok());
   ASSERT_EQ(takes->size(), 1u);
@@ -230,7 +230,8 @@ TEST(Library, Version1LibrariesAreMigrated) {
   ASSERT_EQ(w->size(), 1u);
   EXPECT_EQ(w->latents,
             std::vector<float>(latents_of_v1(), latents_of_v1() + 8));
-  EXPECT_TRUE(lib->CheckConsistency()->empty());
+  // Schema 4 hashed the motion stored before it: the check finds it whole.
+  EXPECT_EQ(*lib->CheckConsistency(), std::vector<std::string>{});
 }
 
 TEST(Library, ReadOnlyOpenOfMissingFileSaysHowToCreateOne) {
