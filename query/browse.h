@@ -11,6 +11,7 @@
 #include "engine/base/status.h"
 #include "engine/motion/motion.h"
 #include "engine/motion/skeleton_map.h"
+#include "engine/plot/canvas.h"
 #include "engine/store/library.h"
 
 namespace mocapdb {
@@ -131,6 +132,20 @@ Status WriteReconstructionBvh(const TakeSummary& summary,
 constexpr int kContactSheetWidth = 1600;
 constexpr int kContactSheetMaxPoses = 96;  // beyond: evenly chosen, said so
 Status WriteContactSheet(const TakeSummary& summary, const std::string& path);
+
+// The speed plot's legend on the sheet: which joints it plots (-1: none
+// found), labelled by body part with the joint's own name, and where each
+// entry goes, in rows right of the plot's title (rows after the first
+// push the plot down by row_height each). Measured with the canvas' font,
+// so long names (mixamorig:LeftHand) wrap instead of overlapping.
+struct ContactSheetLegendLayout {
+  std::vector<int> joints;          // left hand, right hand, left, right foot
+  std::vector<std::string> labels;  // of the entries drawn, "key-frame" last
+  std::vector<LegendBox> boxes;     // baselines from 0 (the first row)
+  int rows = 0;
+  static constexpr double kRowHeight = 20, kLabelSize = 13;
+};
+ContactSheetLegendLayout LayoutContactSheetLegend(const Skeleton& skeleton);
 
 // A self-contained HTML page (no network): the key poses and a playback of
 // the reconstruction next to the original, drawn on a canvas.

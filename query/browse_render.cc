@@ -22,6 +22,11 @@
 namespace mocapdb {
 namespace {
 
+// The speed plot's place on the contact sheet, and its title.
+constexpr double kContactSheetPlotLeft = 90, kContactSheetPlotRightMargin = 30;
+constexpr const char* kContactSheetPlotTitle =
+    "Hands and feet speed (ground truth)";
+
 constexpr Rgb kLeft{0.0, 0.42, 0.74}, kRight{0.84, 0.30, 0.10},
     kCentre{0.22, 0.22, 0.22}, kKeyLine{0.47, 0.67, 0.19},
     kGround{0.55, 0.55, 0.55}, kFootL{0.30, 0.60, 0.90},
@@ -128,6 +133,33 @@ std::string Format(const char* fmt, double a) {
 
 }  // namespace
 
+ContactSheetLegendLayout LayoutContactSheetLegend(const Skeleton& sk) {
+  const std::vector<Side> sides = JointSides(sk);
+  ContactSheetLegendLayout out;
+  out.joints = {FindJoint(sk, sides, Side::kLeft, {"hand", "wrist"}),
+                FindJoint(sk, sides, Side::kRight, {"hand", "wrist"}),
+                FindJoint(sk, sides, Side::kLeft, {"heel", "ankle", "foot"}),
+                FindJoint(sk, sides, Side::kRight, {"heel", "ankle", "foot"})};
+  const char* const parts[] = {"left hand", "right hand", "left foot",
+                               "right foot"};
+  for (std::size_t l = 0; l < out.joints.size(); ++l) {
+    if (out.joints[l] < 0) continue;
+    out.labels.push_back(std::string(parts[l]) + " (" +
+                         sk.joints[out.joints[l]].name + ")");
+  }
+  out.labels.push_back("key-frame");
+  // Right of the title, up to the plot's right edge (as WriteContactSheet).
+  const double left = kContactSheetPlotLeft +
+                      Canvas::TextWidth(kContactSheetPlotTitle, 14, true) + 30;
+  const double right = kContactSheetWidth - kContactSheetPlotRightMargin;
+  out.boxes = LayoutLegendRows(out.labels, out.kLabelSize, left, right, 0,
+                               out.kRowHeight);
+  for (const LegendBox& b : out.boxes)
+    out.rows = std::max(
+        out.rows, static_cast<int>(std::lround(b.y / out.kRowHeight)) + 1);
+  return out;
+}
+
 Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
   const int total = static_cast<int>(s.keyframes.size());
   if (total == 0) return InvalidArgument("the take has no key-frames to draw");
@@ -157,7 +189,13 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
   const double cell_w = (kContactSheetWidth - 2.0 * margin) / columns;
   const double figure_h = 170, cell_h = figure_h + 44;
   const int rows = (static_cast<int>(shown.size()) + columns - 1) / columns;
-  const double header = 78, plot_top = header + rows * cell_h + 30,
+  const ContactSheetLegendLayout legend =
+      LayoutContactSheetLegend(s.truth.skeleton);
+  // The title and the legend's first row sit above the plot; each further
+  // row of the legend moves the plot down.
+  const double legend_extra = (legend.rows - 1) * legend.kRowHeight;
+  const double header = 78,
+               plot_top = header + rows * cell_h + 30 + legend_extra,
                plot_h = 300;
   const int canvas_h = static_cast<int>(plot_top + plot_h + 90);
   Canvas c(kContactSheetWidth, canvas_h);
@@ -236,13 +274,11 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
   }
 
   // Hands and feet speed over the take, key-frame times marked.
-  const Skeleton& sk = s.truth.skeleton;
   const GlobalPositions tp = ComputeGlobalPositions(s.truth);
-  const std::vector<std::pair<int, Rgb>> limbs = {
-      {FindJoint(sk, sides, Side::kLeft, {"hand", "wrist"}), kLeft},
-      {FindJoint(sk, sides, Side::kRight, {"hand", "wrist"}), kRight},
-      {FindJoint(sk, sides, Side::kLeft, {"heel", "ankle", "foot"}), kFootL},
-      {FindJoint(sk, sides, Side::kRight, {"heel", "ankle", "foot"}), kFootR}};
+  const Rgb inks[] = {kLeft, kRight, kFootL, kFootR};
+  std::vector<std::pair<int, Rgb>> limbs;
+  for (std::size_t l = 0; l < legend.joints.size(); ++l)
+    limbs.push_back({legend.joints[l], inks[l]});
   std::vector<std::vector<double>> speeds;
   double top = 1;
   for (const auto& l : limbs) {
@@ -250,32 +286,30 @@ Status WriteContactSheet(const TakeSummary& s, const std::string& path) {
     for (double v : speeds.back()) top = std::max(top, v);
   }
   const double seconds = std::max(s.truth.duration_s(), 1e-6);
-  const double left = 90, right = kContactSheetWidth - 30;
+  const double left = kContactSheetPlotLeft,
+               right = kContactSheetWidth - kContactSheetPlotRightMargin;
   c.Frame(left, plot_top, right, plot_top + plot_h, 0, seconds, 0, top * 1.05);
   c.Axes(16, 5, false, "time in the take (s)", "speed (data units / s)");
   for (const TakeKeyframe& k : s.keyframes) {
     c.Color(kKeyLine);
     c.Line(c.X(k.time_s), plot_top, c.X(k.time_s), plot_top + plot_h, 1.2);
   }
-  std::vector<std::pair<Rgb, std::string>> legend;
+  std::vector<std::pair<Rgb, std::string>> items;
   for (std::size_t l = 0; l < limbs.size(); ++l) {
     if (limbs[l].first < 0) continue;
     std::vector<double> xs;
     for (std::size_t f = 0; f < speeds[l].size(); ++f)
       xs.push_back((f + 0.5) / s.fps);
     c.Polyline(xs, speeds[l], limbs[l].second, 1.8);
-    legend.push_back({limbs[l].second, sk.joints[limbs[l].first].name});
+    items.push_back({limbs[l].second, legend.labels[items.size()]});
   }
-  legend.push_back({kKeyLine, "key-frame"});
+  items.push_back({kKeyLine, legend.labels.back()});
+  const double title_y = plot_top - 10 - legend_extra;
   c.Color({0, 0, 0});
-  c.Text(left, plot_top - 10, "Hands and feet speed (ground truth)", 14, 0,
-         true);
-  // One row above the plot, right-aligned.
-  double lx = right - 130.0 * legend.size();
-  for (const auto& item : legend) {
-    c.Legend(lx, plot_top - 10, {item});
-    lx += 130;
-  }
+  c.Text(left, title_y, kContactSheetPlotTitle, 14, 0, true);
+  std::vector<LegendBox> boxes = legend.boxes;
+  for (LegendBox& b : boxes) b.y += title_y;
+  c.Legend(boxes, items, legend.kLabelSize);
   if (Status st = PrepareOutputPath(path); !st.ok()) return st;
   return c.Write(path);
 }

@@ -148,6 +148,11 @@ if(NOT MOCAPDB_SANITIZE)
   add_dependencies(web_tests mocapdb)
 endif()
 
+# The contact sheet's legend: measured text, no overlaps (cairo only).
+mocapdb_test(plot_tests
+  SOURCES plot/legend_test.cc
+  LIBS mocapdb_query mocapdb_synth)
+
 # Backups while another process ingests; stats --check on damaged BLOBs.
 mocapdb_test(integrity_tests COST 20
   SOURCES store/integrity_test.cc indexer/library_fixtures.cc

@@ -9,6 +9,9 @@
 namespace mocapdb {
 namespace {
 constexpr Rgb kGrid{0.88, 0.88, 0.88};
+// A legend entry: the swatch line, the space before its label, and the
+// space after it.
+constexpr double kLegendSwatch = 28, kLegendLabelGap = 8, kLegendGap = 22;
 }  // namespace
 
 double NiceStep(double raw) {
@@ -87,6 +90,68 @@ void Canvas::Text(double x, double y, const std::string& s, double size,
   cairo_text_extents(cr, s.c_str(), &e);
   cairo_move_to(cr, x - align * e.x_advance, y);
   cairo_show_text(cr, s.c_str());
+}
+
+double Canvas::TextWidth(const std::string& s, double size, bool bold) {
+  cairo_surface_t* surface =
+      cairo_image_surface_create(CAIRO_FORMAT_RGB24, 1, 1);
+  cairo_t* cr = cairo_create(surface);
+  cairo_select_font_face(
+      cr, "sans-serif", CAIRO_FONT_SLANT_NORMAL,
+      bold ? CAIRO_FONT_WEIGHT_BOLD : CAIRO_FONT_WEIGHT_NORMAL);
+  cairo_set_font_size(cr, size);
+  cairo_text_extents_t e;
+  cairo_text_extents(cr, s.c_str(), &e);
+  cairo_destroy(cr);
+  cairo_surface_destroy(surface);
+  return e.x_advance;
+}
+
+std::vector<LegendBox> LayoutLegendRows(const std::vector<std::string>& labels,
+                                        double size, double left, double right,
+                                        double baseline, double row_height) {
+  std::vector<LegendBox> boxes;
+  std::vector<std::size_t> row;  // indices in the row being filled
+  double row_width = 0, y = baseline;
+  const auto close_row = [&] {
+    double x = right - row_width;  // right-aligned
+    for (std::size_t i : row) {
+      boxes[i].x = x;
+      boxes[i].y = y;
+      x += boxes[i].width + kLegendGap;
+    }
+    row.clear();
+    row_width = 0;
+    y += row_height;
+  };
+  for (const std::string& label : labels) {
+    LegendBox b;
+    b.width = kLegendSwatch + kLegendLabelGap + Canvas::TextWidth(label, size);
+    b.height = row_height;
+    const double wider = row_width + (row.empty() ? 0 : kLegendGap) + b.width;
+    if (!row.empty() && wider > right - left) close_row();
+    row_width += (row.empty() ? 0 : kLegendGap) + b.width;
+    row.push_back(boxes.size());
+    boxes.push_back(b);
+  }
+  if (!row.empty()) close_row();
+  return boxes;
+}
+
+void Canvas::Legend(const std::vector<LegendBox>& boxes,
+                    const std::vector<std::pair<Rgb, std::string>>& items,
+                    double size) {
+  cairo_t* cr = cairo_->cr;
+  for (std::size_t i = 0; i < items.size() && i < boxes.size(); ++i) {
+    const LegendBox& b = boxes[i];
+    Color(items[i].first);
+    cairo_set_line_width(cr, 2.5);
+    cairo_move_to(cr, b.x, b.y - 4);
+    cairo_line_to(cr, b.x + kLegendSwatch, b.y - 4);
+    cairo_stroke(cr);
+    Color({0, 0, 0});
+    Text(b.x + kLegendSwatch + kLegendLabelGap, b.y, items[i].second, size);
+  }
 }
 
 void Canvas::VerticalText(double x, double y, const std::string& s,

@@ -20,6 +20,25 @@ struct Rgb {
 // 1, 2 or 5 times a power of ten, at least `raw`.
 double NiceStep(double raw);
 
+// One legend entry's place, in pixels: its swatch starts at x, its label's
+// baseline is y; it covers [x, x + width) by [y - height + 4, y + 4).
+struct LegendBox {
+  double x = 0, y = 0, width = 0, height = 0;
+  bool Overlaps(const LegendBox& o) const {
+    return x < o.x + o.width && o.x < x + width && y - height < o.y &&
+           o.y - o.height < y;
+  }
+};
+
+// Legend entries laid out in rows between left and right, each row
+// right-aligned, the first on `baseline` and each next one row_height below:
+// an entry is its swatch, the label at `size` (measured with the canvas'
+// font) and a gap, and goes to the next row when the row is full. Nothing
+// overlaps; a label too long for a whole row is given the row.
+std::vector<LegendBox> LayoutLegendRows(const std::vector<std::string>& labels,
+                                        double size, double left, double right,
+                                        double baseline, double row_height);
+
 class Canvas {
  public:
   Canvas(int width, int height);  // white, RGB
@@ -50,6 +69,8 @@ class Canvas {
   void Text(double x, double y, const std::string& s, double size,
             double align = 0, bool bold = false);
   void VerticalText(double x, double y, const std::string& s, double size);
+  // The advance of s in pixels, as Text draws it.
+  static double TextWidth(const std::string& s, double size, bool bold = false);
 
   // In the frame's data coordinates.
   void Polyline(const std::vector<double>& xs, const std::vector<double>& ys,
@@ -60,6 +81,10 @@ class Canvas {
   void Legend(double x, double y,
               const std::vector<std::pair<Rgb, std::string>>& items,
               const std::vector<bool>& dashed = {});
+  // One entry per box (LayoutLegendRows), label at `size`.
+  void Legend(const std::vector<LegendBox>& boxes,
+              const std::vector<std::pair<Rgb, std::string>>& items,
+              double size);
 
   // The pixels, 0xAARRGGBB per pixel row by row (alpha undefined).
   std::vector<std::uint32_t> Pixels();
