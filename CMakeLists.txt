@@ -73,8 +73,9 @@ target_link_libraries(mocapdb_motion PUBLIC Eigen3::Eigen
 
 # Readers of every supported motion format (engine/io): BVH through
 # mocapdb_motion; FBX and glTF through one adapter each, in a child process.
-add_library(mocapdb_io STATIC engine/io/motion_file.cc)
-target_link_libraries(mocapdb_io PUBLIC mocapdb_motion)
+add_library(mocapdb_io STATIC engine/io/motion_file.cc engine/io/gltf_writer.cc)
+target_link_libraries(mocapdb_io PUBLIC mocapdb_motion
+                      PRIVATE nlohmann_json::nlohmann_json)
 
 # Model: LibTorch is confined to libmocapdb_torch.so (torch_model.cc and
 # torch_net.cc; torch_net.h is internal), which KeyframeModel loads the

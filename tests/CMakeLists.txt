@@ -38,6 +38,13 @@ mocapdb_test(motion_tests
           motion/canonical_body_test.cc
   LIBS mocapdb_motion)
 
+# The .glb writer, read back by tinygltf (an independent parser) and posed
+# in the test.
+find_package(TinyGLTF REQUIRED)
+mocapdb_test(gltf_writer_tests SHARDS 1
+  SOURCES io/gltf_writer_test.cc
+  LIBS mocapdb_io TinyGLTF::TinyGLTF)
+
 # The skeleton mapper on the shared takes and on every synth convention.
 mocapdb_test(skeleton_map_tests
   SOURCES motion/skeleton_map_test.cc
