@@ -24,6 +24,7 @@ PACKAGES=(
   libassimp-dev                     # FBX (binary and ASCII 7.x) through Assimp 5.2
   libtinygltf-dev                   # glTF 2.0 (.gltf, .glb), header-only
   blender                           # headless import/export checks, the add-on test
+  python3-numpy                     # Blender's glTF importer imports numpy (not a Depends of blender)
   xvfb                              # a display for the add-on's panel screenshot
   # the shared studio library
   libpq-dev postgresql-15           # PostgreSQL backend; tests start a throwaway cluster

@@ -45,6 +45,17 @@ mocapdb_test(gltf_writer_tests SHARDS 1
   SOURCES io/gltf_writer_test.cc
   LIBS mocapdb_io TinyGLTF::TinyGLTF)
 
+# The same exports imported by Debian's Blender glTF importer, headless
+# (tests/blender/check_glb_import.py); no Blender is a failure naming the
+# install command, never a skip.
+find_program(MOCAPDB_BLENDER_PROGRAM blender)
+mocapdb_test(gltf_blender_tests SHARDS 1 COST 30
+  SOURCES io/gltf_blender_test.cc
+  LIBS mocapdb_io mocapdb_features nlohmann_json::nlohmann_json)
+target_compile_definitions(gltf_blender_tests PRIVATE
+  MOCAPDB_BLENDER="${MOCAPDB_BLENDER_PROGRAM}"
+  MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+
 # The skeleton mapper on the shared takes and on every synth convention.
 mocapdb_test(skeleton_map_tests
   SOURCES motion/skeleton_map_test.cc

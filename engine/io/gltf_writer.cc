@@ -30,10 +30,9 @@ std::string AxisName(int axis, int sign) {
   return std::string(sign < 0 ? "-" : "+") + "XYZ"[axis];
 }
 
-// The world rotation that turns the take's up axis into glTF's +Y, the way
-// Blender's exporter turns Z-up (+Z -> +Y, -Y -> +Z); a quarter turn about Z
-// for X-up, a half turn about X for -Y.
-Eigen::Matrix3d UpToY(int axis, int sign) {
+}  // namespace
+
+Eigen::Matrix3d GltfUpRotation(int axis, int sign) {
   Eigen::Matrix3d r;
   if (axis == 1) {
     r = sign > 0 ? Eigen::Matrix3d::Identity()
@@ -47,6 +46,8 @@ Eigen::Matrix3d UpToY(int axis, int sign) {
   }
   return r;
 }
+
+namespace {
 
 std::string FrameJoint(const Motion& m, int frame, int joint) {
   return "joint '" + m.skeleton.joints[joint].name + "'" +
@@ -132,7 +133,7 @@ struct GltfPoses {
 GltfPoses ConvertPoses(const Motion& m, const GltfWriteOptions& o) {
   const int nj = m.num_joints();
   const double s = o.meters_per_unit;
-  const Eigen::Matrix3d r = UpToY(o.up_axis, o.up_sign);
+  const Eigen::Matrix3d r = GltfUpRotation(o.up_axis, o.up_sign);
   const Eigen::Quaterniond qr(r);
   GltfPoses p;
   p.root_rest_rotation = qr;

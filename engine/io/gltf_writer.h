@@ -53,6 +53,12 @@ GltfWriteOptions GltfOptionsForMotion(const Motion& motion,
 // The canonical body (CanonicalSkeleton): centimetres, Y up.
 GltfWriteOptions GltfOptionsForCanonicalBody();
 
+// The world rotation the writer applies: the take's up axis to +Y (Z-up as
+// Blender's exporter turns it, (x, y, z) -> (x, z, -y); X-up a quarter turn
+// about Z; -Y a half turn about X). A point's glTF position is
+// meters_per_unit * GltfUpRotation(...) * its position in the take.
+Eigen::Matrix3d GltfUpRotation(int up_axis, int up_sign);
+
 // The .glb bytes. A motion without joints or frames, a non-finite or
 // out-of-bounds value (NaN rotation, |translation| past kMaxAbsPosition),
 // bad frame times or a file past glTF's 4 GiB is kInvalidArgument naming
