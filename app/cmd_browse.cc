@@ -114,7 +114,7 @@ void PrintSummary(const TakeSummary& s) {
 
 int RunBrowse(int argc, char** argv) {
   std::string db = DefaultDbPath(), session, take, keyframes_bvh,
-              reconstruction_bvh, png, html;
+              reconstruction_bvh, keyframes_glb, reconstruction_glb, png, html;
   std::int64_t model = 0;
   bool json_out = false, canonical = false;
   po::options_description visible(
@@ -122,6 +122,8 @@ int RunBrowse(int argc, char** argv) {
       "       mocapdb browse [--db LIB] --take NAME [--model ID] [--json]\n"
       "                      [--keyframes-bvh OUT.bvh] "
       "[--reconstruction-bvh OUT.bvh]\n"
+      "                      [--keyframes-glb OUT.glb] "
+      "[--reconstruction-glb OUT.glb]\n"
       "                      [--png OUT.png] [--html OUT.html]\n\n"
       "Without --take: sessions and their takes, with duration, fps, labels\n"
       "and the models that encoded them. With --take: the take's key-frames,\n"
@@ -130,7 +132,10 @@ int RunBrowse(int argc, char** argv) {
       "the MPJPE of the take rebuilt from its key poses.\n"
       "Exports: --keyframes-bvh writes the key poses as BVH frames and their\n"
       "times in OUT.keyframes.json next to it; --reconstruction-bvh the\n"
-      "full-rate SLERP reconstruction; --png a contact sheet; --html a page\n"
+      "full-rate SLERP reconstruction; the -glb twins write glTF 2.0 binary\n"
+      "(metres, Y up; the key poses keyed at their real times, so an\n"
+      "importer's interpolation is the reconstruction, no sidecar); --png a\n"
+      "contact sheet; --html a page\n"
       "that plays the reconstruction offline. Exports are on the take's own\n"
       "skeleton; --canonical writes them on the canonical body instead (22\n"
       "parts, Y-up, cm; see mocapdb inspect).\n\noptions");
@@ -146,8 +151,12 @@ int RunBrowse(int argc, char** argv) {
       "keyframes-bvh", po::value<std::string>(&keyframes_bvh),
       "write the key poses (BVH + .keyframes.json)")(
       "reconstruction-bvh", po::value<std::string>(&reconstruction_bvh),
-      "write the reconstruction (BVH)")("png", po::value<std::string>(&png),
-                                        "write the contact sheet (PNG)")(
+      "write the reconstruction (BVH)")(
+      "keyframes-glb", po::value<std::string>(&keyframes_glb),
+      "write the key poses at their times (glTF binary)")(
+      "reconstruction-glb", po::value<std::string>(&reconstruction_glb),
+      "write the reconstruction (glTF binary)")(
+      "png", po::value<std::string>(&png), "write the contact sheet (PNG)")(
       "html", po::value<std::string>(&html), "write the offline page (HTML)")(
       "canonical", po::bool_switch(&canonical),
       "exports on the canonical body, not the take's skeleton");
@@ -157,8 +166,9 @@ int RunBrowse(int argc, char** argv) {
                         &exit_code)) {
     return exit_code;
   }
+  const bool glb = !keyframes_glb.empty() || !reconstruction_glb.empty();
   const bool exports = !keyframes_bvh.empty() || !reconstruction_bvh.empty() ||
-                       !png.empty() || !html.empty();
+                       glb || !png.empty() || !html.empty();
   if (take.empty() && (exports || vm.count("model"))) {
     std::fprintf(stderr,
                  "mocapdb browse: --model and the exports need --take NAME\n");
@@ -167,7 +177,8 @@ int RunBrowse(int argc, char** argv) {
   if (canonical && !exports) {
     std::fprintf(stderr,
                  "mocapdb browse: --canonical applies to the exports "
-                 "(--keyframes-bvh, --reconstruction-bvh, --png, --html)\n");
+                 "(--keyframes-bvh, --reconstruction-bvh, --keyframes-glb,\n"
+                 "--reconstruction-glb, --png, --html)\n");
     return kExitUsage;
   }
   std::unique_ptr<Library> lib =
@@ -182,12 +193,16 @@ int RunBrowse(int argc, char** argv) {
   if (vm.count("model")) model_id = model;
   Result<TakeSummary> s = SummarizeTake(*lib, take, model_id);
   if (!s.ok()) return Fail("browse", s.status());
+  // The take's mapping: what --canonical moves onto, and where a .glb
+  // export takes its units and up axis (guessed when the take has none).
+  std::optional<Result<SkeletonMapping>> map;
+  if (canonical || glb) map = lib->TakeMapping(s->take.id, s->truth);
   if (canonical) {
-    Result<SkeletonMapping> map = lib->TakeMapping(s->take.id, s->truth);
-    if (!map.ok()) return Fail("browse", map.status());
-    if (Status st = MoveSummaryToCanonicalBody(*map, &*s); !st.ok())
+    if (!map->ok()) return Fail("browse", map->status());
+    if (Status st = MoveSummaryToCanonicalBody(**map, &*s); !st.ok())
       return Fail("browse", st);
   }
+  const SkeletonMapping* glb_map = map && map->ok() ? &**map : nullptr;
   json written = json::object();
   auto run = [&](const std::string& path, const char* what, auto&& write) {
     if (path.empty()) return true;
@@ -208,6 +223,14 @@ int RunBrowse(int argc, char** argv) {
       run(reconstruction_bvh, "reconstruction_bvh",
           [&](const std::string& p) {
             return WriteReconstructionBvh(*s, p);
+          }) &&
+      run(keyframes_glb, "keyframes_glb",
+          [&](const std::string& p) {
+            return WriteKeyframeGlb(*s, glb_map, p);
+          }) &&
+      run(reconstruction_glb, "reconstruction_glb",
+          [&](const std::string& p) {
+            return WriteReconstructionGlb(*s, glb_map, p);
           }) &&
       run(png, "png",
           [&](const std::string& p) { return WriteContactSheet(*s, p); }) &&

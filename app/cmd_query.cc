@@ -21,7 +21,8 @@ namespace {
 // The per-query options, shared by the command line and --batch lines.
 struct QueryArgs {
   std::string clip, take, start, end, space = "latent", session, label,
-                                      export_dir, match = "part", skeleton_map;
+                                      export_dir, match = "part", skeleton_map,
+                                      format = "bvh";
   int k = 10, candidates = 0;
   bool exclude_take = false, mirror = false, no_refine = false,
        canonical = false;
@@ -53,7 +54,9 @@ void AddQueryOptions(po::options_description* d, QueryArgs* a) {
       "skeleton-map", po::value<std::string>(&a->skeleton_map),
       "JSON part -> joint map for the clip's skeleton")(
       "export", po::value<std::string>(&a->export_dir),
-      "write each hit as a trimmed BVH into this folder")(
+      "write each hit as a trimmed file into this folder")(
+      "format", po::value<std::string>(&a->format)->default_value("bvh"),
+      "--export as bvh, or glb (glTF 2.0 binary: metres, Y up)")(
       "canonical", po::bool_switch(&a->canonical),
       "--export on the canonical body instead of each take's skeleton");
 }
@@ -88,6 +91,11 @@ Result<QueryRequest> ToRequest(const QueryArgs& a) {
   if (a.canonical && a.export_dir.empty())
     return InvalidArgument("--canonical applies to --export DIR");
   r.export_canonical = a.canonical;
+  Result<ExportFormat> format = ParseExportFormat(a.format);
+  if (!format.ok()) return format.status();
+  if (*format != ExportFormat::kBvh && a.export_dir.empty())
+    return InvalidArgument("--format applies to --export DIR");
+  r.export_format = *format;
   Result<MatchMode> match = ParseMatchMode(a.match);
   if (!match.ok()) return match.status();
   r.match = *match;
@@ -185,6 +193,7 @@ int RunQuery(int argc, char** argv) {
       "[--exclude-take]\n"
       "                     [--session S] [--label L] [--mirror] [--json] "
       "[--export DIR]\n"
+      "                     [--format bvh|glb] [--canonical]\n"
       "       mocapdb query [--db LIB] --batch FILE [--json]\n\n"
       "Finds the library segments most like the clip (0.5 s or more, on any\n"
       "mappable skeleton). The clip is cut into windows of the longest\n"

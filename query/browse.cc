@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/eval/metrics.h"
+#include "engine/io/gltf_writer.h"
 #include "engine/model/canonical_motion.h"
 #include "engine/model/features.h"
 #include "engine/model/model_config.h"
@@ -392,6 +393,40 @@ Result<KeyframeExport> ReadKeyframeExport(const std::string& bvh_path) {
 Status WriteReconstructionBvh(const TakeSummary& s, const std::string& path) {
   if (Status st = PrepareOutputPath(path); !st.ok()) return st;
   return WriteBvhFile(s.reconstruction, path);
+}
+
+namespace {
+
+GltfWriteOptions SummaryGltfOptions(const TakeSummary& s,
+                                    const SkeletonMapping* mapping,
+                                    const char* what) {
+  GltfWriteOptions o = s.on_canonical_body
+                           ? GltfOptionsForCanonicalBody()
+                           : GltfOptionsForMotion(s.truth, mapping);
+  o.name = s.take.name + " " + what;
+  o.extras = {{"take", s.take.name},
+              {"session", s.take.session},
+              {"model", s.model.name},
+              {"skeleton", s.on_canonical_body ? "canonical" : "take"},
+              {"export", what}};
+  return o;
+}
+
+}  // namespace
+
+Status WriteKeyframeGlb(const TakeSummary& s, const SkeletonMapping* mapping,
+                        const std::string& path) {
+  GltfWriteOptions o = SummaryGltfOptions(s, mapping, "key-frames");
+  for (const TakeKeyframe& k : s.keyframes)
+    o.frame_times_s.push_back(k.frame / s.fps);
+  return WriteGlbFile(s.key_poses, path, o);
+}
+
+Status WriteReconstructionGlb(const TakeSummary& s,
+                              const SkeletonMapping* mapping,
+                              const std::string& path) {
+  return WriteGlbFile(s.reconstruction, path,
+                      SummaryGltfOptions(s, mapping, "reconstruction"));
 }
 
 }  // namespace mocapdb

@@ -124,6 +124,19 @@ Status WriteTextFile(const std::string& path, const std::string& text);
 Status WriteReconstructionBvh(const TakeSummary& summary,
                               const std::string& path);
 
+// The same two exports as glTF 2.0 binary (.glb; metres, Y up): the key
+// poses keyed at their real times (frame / fps s, uneven; an importer's
+// LINEAR interpolation between them is the reconstruction), and the
+// reconstruction at every frame. Units and up axis come from `mapping` (the
+// take's, as Library::TakeMapping gives it; null: guessed from the motion),
+// or are the canonical body's after MoveSummaryToCanonicalBody.
+Status WriteKeyframeGlb(const TakeSummary& summary,
+                        const SkeletonMapping* mapping,
+                        const std::string& path);
+Status WriteReconstructionGlb(const TakeSummary& summary,
+                              const SkeletonMapping* mapping,
+                              const std::string& path);
+
 // The contact sheet: key poses as stick figures in rows (same camera and
 // scale, ground line, time and code under each), then the hands' and feet's
 // speeds over the take with the key-frame times marked. Width is fixed

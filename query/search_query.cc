@@ -10,6 +10,7 @@
 #include <set>
 #include <unordered_map>
 
+#include "engine/io/gltf_writer.h"
 #include "engine/model/canonical_motion.h"
 #include "engine/model/features.h"
 #include "engine/model/keyframe_model.h"
@@ -283,6 +284,16 @@ Result<MatchMode> ParseMatchMode(const std::string& name) {
   if (name == "part") return MatchMode::kPart;
   if (name == "whole") return MatchMode::kWhole;
   return InvalidArgument("--match must be part or whole, not '" + name + "'");
+}
+
+Result<ExportFormat> ParseExportFormat(const std::string& name) {
+  if (name == "bvh") return ExportFormat::kBvh;
+  if (name == "glb") return ExportFormat::kGlb;
+  return InvalidArgument("--format must be bvh or glb, not '" + name + "'");
+}
+
+const char* ExportExtension(ExportFormat format) {
+  return format == ExportFormat::kGlb ? ".glb" : ".bvh";
 }
 
 // Windows of one length: where they are, and their indexes.
@@ -1136,20 +1147,36 @@ Status QueryEngine::Impl::Export(const QueryRequest& rq,
     if (!mo.ok()) return mo.status();
     Result<Motion> seg = TrimFrames(*mo, h.start_frame, h.end_frame);
     if (!seg.ok()) return seg.status();
+    const bool glb = rq.export_format == ExportFormat::kGlb;
+    std::optional<Result<SkeletonMapping>> map;
+    if (rq.export_canonical || glb) {
+      std::lock_guard<std::mutex> db(library_mutex);
+      map = library->TakeMapping(Source(h.take_id), *mo);
+    }
     if (rq.export_canonical) {
-      Result<SkeletonMapping> map = [&] {
-        std::lock_guard<std::mutex> db(library_mutex);
-        return library->TakeMapping(Source(h.take_id), *mo);
-      }();
-      if (!map.ok()) return map.status();
-      seg = CanonicalMotion(*seg, *map);
+      if (!map->ok()) return map->status();
+      seg = CanonicalMotion(*seg, **map);
       if (!seg.ok()) return seg.status();
     }
     char name[32];
     std::snprintf(name, sizeof name, "%02d_", h.rank);
     h.exported = rq.export_dir + "/" + name + FileSafe(h.session) + "_" +
-                 FileSafe(h.take) + ".bvh";
-    if (Status s = WriteBvhFile(*seg, h.exported); !s.ok()) return s;
+                 FileSafe(h.take) + ExportExtension(rq.export_format);
+    if (glb) {
+      // Units and up from the whole take's mapping; a take that does not
+      // map (not a humanoid) has them guessed from its motion.
+      GltfWriteOptions o =
+          rq.export_canonical
+              ? GltfOptionsForCanonicalBody()
+              : GltfOptionsForMotion(*mo, map->ok() ? &**map : nullptr);
+      o.name = h.take;
+      o.extras = {{"take", h.take},
+                  {"session", h.session},
+                  {"skeleton", rq.export_canonical ? "canonical" : "take"}};
+      if (Status s = WriteGlbFile(*seg, h.exported, o); !s.ok()) return s;
+    } else if (Status s = WriteBvhFile(*seg, h.exported); !s.ok()) {
+      return s;
+    }
   }
   return Status::Ok();
 }

@@ -21,7 +21,7 @@
 //     matching whole takes, the best are re-ranked by a DTW of their frames
 //     (times the alignment's cost).
 //  7. suppress: overlapping hits of one take are dropped; the top k remain.
-//  8. export: each hit as a trimmed BVH on the take's own skeleton.
+//  8. export: each hit as a trimmed BVH or .glb on the take's own skeleton.
 #pragma once
 
 #include <cstdint>
@@ -57,6 +57,12 @@ enum class MatchMode {
 };
 Result<MatchMode> ParseMatchMode(const std::string& name);
 
+// The file format of exports: BVH, or glTF 2.0 binary (engine/io/gltf_writer.h:
+// metres, Y up).
+enum class ExportFormat { kBvh, kGlb };
+Result<ExportFormat> ParseExportFormat(const std::string& name);  // bvh, glb
+const char* ExportExtension(ExportFormat format);  // ".bvh", ".glb"
+
 struct QueryRequest {
   std::string clip_path;  // a BVH file, or
   std::string take;       // a library take (id, session/name or name), or
@@ -76,7 +82,8 @@ struct QueryRequest {
   // Place the best hits against the stored motion (stage 6). Off: hits sit
   // where the alignment put them.
   bool refine = true;
-  std::string export_dir;  // write each hit as a trimmed BVH here
+  std::string export_dir;  // write each hit as a trimmed file here
+  ExportFormat export_format = ExportFormat::kBvh;
   // ... on the canonical body (CanonicalMotion) instead of the take's own
   // skeleton.
   bool export_canonical = false;

@@ -138,7 +138,7 @@ endif()
 mocapdb_test(server_tests SHARDS 3 COST 20
   SOURCES server/server_http_test.cc indexer/library_fixtures.cc
   LIBS mocapdb_server mocapdb_indexer PkgConfig::HTTPLIB SQLite::SQLite3
-       nlohmann_json::nlohmann_json)
+       nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF)
 target_compile_definitions(server_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(server_tests mocapdb)
 

@@ -11,9 +11,11 @@
 #include <condition_variable>
 #include <cstring>
 #include <mutex>
+#include <optional>
 #include <thread>
 #include <vector>
 
+#include "engine/io/gltf_writer.h"
 #include "engine/model/canonical_motion.h"
 #include "engine/motion/analysis.h"
 #include "engine/motion/bvh_reader.h"
@@ -22,6 +24,7 @@
 #include "query/api_json.h"
 #include "query/browse.h"
 #include "query/player.h"
+#include "query/search_query.h"
 #include "query/server/metrics.h"
 #include "query/server/task_queue.h"
 #include "query/web_assets.h"
@@ -133,8 +136,8 @@ std::string RouteOf(const std::string& path) {
   }
   if (s.size() >= 3 && s[1] == "takes") {
     if (s.size() == 3) return "/v1/takes/{id}";
-    if (s.size() == 4 &&
-        (s[3] == "motion" || s[3] == "keyframes" || s[3] == "export.bvh")) {
+    if (s.size() == 4 && (s[3] == "motion" || s[3] == "keyframes" ||
+                          s[3] == "export.bvh" || s[3] == "export.glb")) {
       return "/v1/takes/{id}/" + s[3];
     }
   }
@@ -452,8 +455,9 @@ struct Server::Impl {
                    httplib::Response& res);
   void Keyframes(const std::string& id, const httplib::Request& req,
                  httplib::Response& res);
-  void Export(const std::string& id, const httplib::Request& req,
-              httplib::Response& res);
+  // GET /v1/takes/{id}/export.bvh or export.glb (glb: glTF 2.0 binary).
+  void Export(const std::string& id, ExportFormat format,
+              const httplib::Request& req, httplib::Response& res);
   void Query(const httplib::Request& req, httplib::Response& res);
   struct ApiError {
     int status;
@@ -597,7 +601,7 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
              "no route " + req.path.substr(0, 200) +
                  "; see GET /v1/health, /v1/ready, /v1/metrics, "
                  "/v1/sessions, /v1/takes, /v1/takes/{id}[/motion|/keyframes|"
-                 "/export.bvh] and POST /v1/query");
+                 "/export.bvh|/export.glb] and POST /v1/query");
     return;
   }
   const bool post = route == "/v1/query";
@@ -618,7 +622,10 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
     if (route == "/v1/takes/{id}") return Take(seg[2], req, res);
     if (route == "/v1/takes/{id}/motion") return MotionRoute(seg[2], req, res);
     if (route == "/v1/takes/{id}/keyframes") return Keyframes(seg[2], req, res);
-    if (route == "/v1/takes/{id}/export.bvh") return Export(seg[2], req, res);
+    if (route == "/v1/takes/{id}/export.bvh")
+      return Export(seg[2], ExportFormat::kBvh, req, res);
+    if (route == "/v1/takes/{id}/export.glb")
+      return Export(seg[2], ExportFormat::kGlb, req, res);
   }
   return Query(req, res);
 }
@@ -878,8 +885,8 @@ void Server::Impl::Keyframes(const std::string& id, const httplib::Request& req,
   res.set_content(*body, "application/json");
 }
 
-void Server::Impl::Export(const std::string& id, const httplib::Request& req,
-                          httplib::Response& res) {
+void Server::Impl::Export(const std::string& id, ExportFormat format,
+                          const httplib::Request& req, httplib::Response& res) {
   if (Status s = CheckParams(req, {"start", "end", "canonical"}); !s.ok())
     return SetStatusError(res, s);
   Result<bool> canonical = ParseFlag(
@@ -897,20 +904,39 @@ void Server::Impl::Export(const std::string& id, const httplib::Request& req,
   if (!whole.ok()) return SetStatusError(res, whole.status());
   Result<Motion> part = TrimToRange(*whole, *range);
   if (!part.ok()) return SetStatusError(res, part.status());
+  const bool glb = format == ExportFormat::kGlb;
+  std::optional<Result<SkeletonMapping>> map;
+  if (*canonical || glb) map = (*lib)->TakeMapping(t->id, *whole);
   if (*canonical) {
-    Result<SkeletonMapping> map = (*lib)->TakeMapping(t->id, *whole);
-    if (!map.ok()) return SetStatusError(res, map.status());
-    part = CanonicalMotion(*part, *map);
+    if (!map->ok()) return SetStatusError(res, map->status());
+    part = CanonicalMotion(*part, **map);
     if (!part.ok()) return SetStatusError(res, part.status());
+  }
+  std::string body;
+  if (glb) {
+    // Units and up from the take's mapping (guessed when it has none).
+    GltfWriteOptions o =
+        *canonical ? GltfOptionsForCanonicalBody()
+                   : GltfOptionsForMotion(*whole, map->ok() ? &**map : nullptr);
+    o.name = t->name;
+    o.extras = {{"take", t->name},
+                {"session", t->session},
+                {"skeleton", *canonical ? "canonical" : "take"}};
+    Result<std::string> bytes = WriteGlb(*part, o);
+    if (!bytes.ok()) return SetStatusError(res, bytes.status());
+    body = std::move(bytes).value();
+  } else {
+    body = WriteBvh(*part);
   }
   char span[64];
   std::snprintf(span, sizeof span, "_%.2f-%.2f", range->start_s, range->end_s);
-  res.set_header("Content-Disposition",
-                 "attachment; filename=\"" + FileSafe(t->session) + "_" +
-                     FileSafe(t->name) + span +
-                     (*canonical ? "_canonical" : "") + ".bvh\"");
+  res.set_header("Content-Disposition", "attachment; filename=\"" +
+                                            FileSafe(t->session) + "_" +
+                                            FileSafe(t->name) + span +
+                                            (*canonical ? "_canonical" : "") +
+                                            ExportExtension(format) + "\"");
   res.status = 200;
-  res.set_content(WriteBvh(*part), "application/octet-stream");
+  res.set_content(body, glb ? "model/gltf-binary" : "application/octet-stream");
 }
 
 // POST /v1/query in stages: read the body (content type, fields, an

@@ -5,7 +5,6 @@
 #include "engine/io/gltf_writer.h"
 
 #include <gtest/gtest.h>
-#include <tiny_gltf.h>
 
 #include <cmath>
 #include <cstdio>
@@ -15,6 +14,7 @@
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/forward_kinematics.h"
 #include "engine/motion/skeleton_map.h"
+#include "tests/io/glb_pose.h"
 #include "tests/test_data.h"
 
 namespace mocapdb {
@@ -22,6 +22,8 @@ namespace {
 
 using ::mocapdb::testing::BandaiFiles;
 using ::mocapdb::testing::CmuFiles;
+using ::mocapdb::testing::GlbTake;
+using ::mocapdb::testing::LoadGlb;
 
 constexpr double kMm = 1e-3;  // the tolerance, metres
 
@@ -29,82 +31,6 @@ Motion ReadOrDie(const std::string& path) {
   Result<Motion> m = ReadBvhFile(path);
   EXPECT_TRUE(m.ok()) << m.status().message();
   return m.ok() ? std::move(m).value() : Motion{};
-}
-
-bool LoadGlb(const std::string& bytes, tinygltf::Model* model,
-             std::string* why) {
-  tinygltf::TinyGLTF loader;
-  std::string warn;
-  const bool ok = loader.LoadBinaryFromMemory(
-      model, why, &warn, reinterpret_cast<const unsigned char*>(bytes.data()),
-      static_cast<unsigned int>(bytes.size()));
-  return ok;
-}
-
-std::vector<float> Floats(const tinygltf::Model& m, int accessor) {
-  const tinygltf::Accessor& a = m.accessors.at(accessor);
-  const tinygltf::BufferView& v = m.bufferViews.at(a.bufferView);
-  const tinygltf::Buffer& b = m.buffers.at(v.buffer);
-  EXPECT_EQ(a.componentType, TINYGLTF_COMPONENT_TYPE_FLOAT);
-  const std::size_t n =
-      a.count * tinygltf::GetNumComponentsInType(static_cast<uint32_t>(a.type));
-  std::vector<float> out(n);
-  const std::size_t at = v.byteOffset + a.byteOffset;
-  EXPECT_LE(at + n * 4, b.data.size());
-  std::memcpy(out.data(), b.data.data() + at, n * 4);
-  return out;
-}
-
-// World positions of every node at each key of the file's one animation,
-// [key][node], from the nodes' rest TRS with the animated values applied.
-std::vector<std::vector<Eigen::Vector3d>> PoseFromGlb(
-    const tinygltf::Model& m, std::vector<float>* times) {
-  const int nn = static_cast<int>(m.nodes.size());
-  std::vector<int> parent(nn, -1);
-  for (int i = 0; i < nn; ++i)
-    for (int c : m.nodes[i].children) parent.at(c) = i;
-  const tinygltf::Animation& anim = m.animations.at(0);
-  *times = Floats(m, anim.samplers.at(0).input);
-  const std::size_t keys = times->size();
-  std::vector<std::vector<float>> tr(nn), ro(nn);
-  for (const tinygltf::AnimationChannel& c : anim.channels) {
-    const tinygltf::AnimationSampler& s = anim.samplers.at(c.sampler);
-    EXPECT_EQ(s.interpolation, "LINEAR");
-    EXPECT_EQ(Floats(m, s.input), *times);
-    (c.target_path == "rotation" ? ro : tr).at(c.target_node) =
-        Floats(m, s.output);
-  }
-  std::vector<std::vector<Eigen::Vector3d>> out(keys);
-  for (std::size_t k = 0; k < keys; ++k) {
-    std::vector<Eigen::Vector3d> pos(nn);
-    std::vector<Eigen::Quaterniond> rot(nn);
-    // Parents precede children in mocapdb's files; checked by the caller.
-    for (int i = 0; i < nn; ++i) {
-      const tinygltf::Node& node = m.nodes[i];
-      Eigen::Vector3d t = Eigen::Vector3d::Zero();
-      if (!node.translation.empty())
-        t = {node.translation[0], node.translation[1], node.translation[2]};
-      Eigen::Quaterniond q = Eigen::Quaterniond::Identity();
-      if (!node.rotation.empty())
-        q = Eigen::Quaterniond(node.rotation[3], node.rotation[0],
-                               node.rotation[1], node.rotation[2]);
-      if (!tr[i].empty())
-        t = {tr[i][3 * k], tr[i][3 * k + 1], tr[i][3 * k + 2]};
-      if (!ro[i].empty())
-        q = Eigen::Quaterniond(ro[i][4 * k + 3], ro[i][4 * k], ro[i][4 * k + 1],
-                               ro[i][4 * k + 2])
-                .normalized();
-      if (parent[i] < 0) {
-        pos[i] = t;
-        rot[i] = q;
-      } else {
-        pos[i] = pos[parent[i]] + rot[parent[i]] * t;
-        rot[i] = rot[parent[i]] * q;
-      }
-    }
-    out[k] = std::move(pos);
-  }
-  return out;
 }
 
 // Writes `motion`, loads it with tinygltf, and checks names, frame count,
@@ -116,32 +42,28 @@ double ExpectRoundTrip(const Motion& motion, const GltfWriteOptions& options,
   Result<std::string> glb = WriteGlb(motion, options);
   EXPECT_TRUE(glb.ok()) << glb.status().message();
   if (!glb.ok()) return 1e9;
-  tinygltf::Model model;
+  GlbTake g;
   std::string why;
-  EXPECT_TRUE(LoadGlb(*glb, &model, &why)) << why;
+  EXPECT_TRUE(LoadGlb(*glb, &g, &why)) << why;
   const int nj = motion.num_joints();
-  EXPECT_EQ(static_cast<int>(model.nodes.size()), nj);
-  for (int j = 0; j < nj && j < static_cast<int>(model.nodes.size()); ++j) {
-    EXPECT_EQ(model.nodes[j].name, motion.skeleton.joints[j].name);
+  EXPECT_EQ(static_cast<int>(g.names.size()), nj);
+  for (int j = 0; j < nj && j < static_cast<int>(g.names.size()); ++j) {
+    EXPECT_EQ(g.names[j], motion.skeleton.joints[j].name);
   }
-  EXPECT_EQ(model.skins.size(), 1u);
-  EXPECT_EQ(static_cast<int>(model.skins.at(0).joints.size()), nj);
-  EXPECT_EQ(model.animations.size(), 1u);
-  std::vector<float> times;
-  const auto posed = PoseFromGlb(model, &times);
-  EXPECT_EQ(static_cast<int>(times.size()), motion.num_frames);
+  EXPECT_EQ(g.skin_joints, nj);
+  EXPECT_EQ(g.num_keys(), motion.num_frames);
   const double duration = options.frame_times_s.empty()
                               ? motion.duration_s()
                               : options.frame_times_s.back();
-  EXPECT_NEAR(times.back(), duration, 1e-5);
+  EXPECT_NEAR(g.duration(), duration, 1e-5);
   const GlobalPositions gp = ComputeGlobalPositions(motion);
   double worst = 0;
-  for (int f = 0; f < motion.num_frames && f < static_cast<int>(posed.size());
-       ++f) {
+  for (int f = 0; f < motion.num_frames && f < g.num_keys(); ++f) {
+    const std::vector<Eigen::Vector3d> posed = g.PoseAtKey(f);
     for (int j = 0; j < nj; ++j) {
       const Eigen::Vector3d want =
           options.meters_per_unit * (to_gltf * gp.at(f, j));
-      worst = std::max(worst, (posed[f][j] - want).norm());
+      worst = std::max(worst, (posed[j] - want).norm());
     }
   }
   EXPECT_LE(worst, kMm);
@@ -212,18 +134,17 @@ TEST(GltfWriterTest, EveryUpAxisBecomesPlusY) {
       o.up_sign = sign;
       Result<std::string> glb = WriteGlb(m, o);
       ASSERT_TRUE(glb.ok()) << glb.status().message();
-      tinygltf::Model model;
+      GlbTake g;
       std::string why;
-      ASSERT_TRUE(LoadGlb(*glb, &model, &why)) << why;
-      std::vector<float> times;
-      const auto posed = PoseFromGlb(model, &times);
+      ASSERT_TRUE(LoadGlb(*glb, &g, &why)) << why;
+      const std::vector<Eigen::Vector3d> pose0 = g.PoseAtKey(0);
       const GlobalPositions gp = ComputeGlobalPositions(m);
       // The take's up direction (pelvis -> head in the rest of frame 0)
       // must point along +Y afterwards, and lengths are kept.
       const int head = m.skeleton.FindJoint("Head");
       ASSERT_GE(head, 0);
       const Eigen::Vector3d up_in = gp.at(0, head) - gp.at(0, 0);
-      const Eigen::Vector3d up_out = posed[0][head] - posed[0][0];
+      const Eigen::Vector3d up_out = pose0[head] - pose0[0];
       EXPECT_NEAR(up_out.norm(), 0.05 * up_in.norm(), kMm);
       EXPECT_NEAR(up_out.y(), 0.05 * sign * up_in[axis], kMm)
           << "axis " << axis << " sign " << sign;
@@ -238,16 +159,15 @@ TEST(GltfWriterTest, KeyframesAreWrittenAtTheirTimes) {
   o.meters_per_unit = 0.0254 / 0.45;
   o.frame_times_s = {0.0, 0.3, 0.45, 1.2, 2.0};
   ExpectRoundTrip(m, o, Eigen::Matrix3d::Identity());
-  tinygltf::Model model;
+  GlbTake g;
   std::string why;
-  ASSERT_TRUE(LoadGlb(WriteGlb(m, o).value(), &model, &why)) << why;
+  ASSERT_TRUE(LoadGlb(WriteGlb(m, o).value(), &g, &why)) << why;
   const tinygltf::Accessor& input =
-      model.accessors.at(model.animations[0].samplers[0].input);
+      g.model.accessors.at(g.model.animations[0].samplers[0].input);
   ASSERT_EQ(input.minValues.size(), 1u);
   EXPECT_DOUBLE_EQ(input.minValues[0], 0.0);
   EXPECT_DOUBLE_EQ(input.maxValues[0], 2.0);
-  const std::vector<float> times =
-      Floats(model, model.animations[0].samplers[0].input);
+  const std::vector<float>& times = g.times;
   ASSERT_EQ(times.size(), 5u);
   for (std::size_t i = 0; i < times.size(); ++i)
     EXPECT_FLOAT_EQ(times[i], static_cast<float>(o.frame_times_s[i]));

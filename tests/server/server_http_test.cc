@@ -14,8 +14,10 @@
 #include <thread>
 
 #include "engine/motion/bvh_reader.h"
+#include "engine/motion/forward_kinematics.h"
 #include "query/server/request_parse.h"
 #include "query/web_assets.h"
+#include "tests/io/glb_pose.h"
 #include "tests/server/server_fixtures.h"
 
 namespace mocapdb {
@@ -267,6 +269,53 @@ TEST_F(ServeHttp, ExportIsTheRangeAsBvh) {
   EXPECT_EQ(m->skeleton.joints[0].name, "pelvis");
   ExpectError(Client()->Get(base + "/export.bvh?canonical=maybe"), 400,
               "invalid_argument");
+}
+
+// export.glb: the same range as glTF 2.0 binary, posed (by tinygltf and
+// glTF's rules, not mocapdb's reader) where the BVH export's FK puts every
+// joint, in metres and Y up: the synth takes are cm and Y-up.
+TEST_F(ServeHttp, ExportGlbIsTheRangeInMetres) {
+  const json t = FirstTake();
+  const std::string base = "/v1/takes/" + std::to_string(t["id"].get<int>());
+  for (const std::string canonical : {"", "&canonical=1"}) {
+    auto r = Client()->Get(base + "/export.glb?start=1&end=2.5" + canonical);
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    EXPECT_EQ(r->get_header_value("Content-Type"), "model/gltf-binary");
+    const std::string disposition = r->get_header_value("Content-Disposition");
+    EXPECT_NE(disposition.find(canonical.empty() ? "-2.50.glb\""
+                                                 : "_canonical.glb\""),
+              std::string::npos)
+        << disposition;
+    testing::GlbTake g;
+    std::string why;
+    ASSERT_TRUE(testing::LoadGlb(r->body, &g, &why)) << why;
+    auto bvh = Client()->Get(base + "/export.bvh?start=1&end=2.5" + canonical);
+    ASSERT_TRUE(bvh && bvh->status == 200);
+    auto m = ParseBvh(bvh->body, "export.bvh");
+    ASSERT_TRUE(m.ok()) << m.status().message();
+    ASSERT_EQ(g.num_keys(), 45);  // frames 30 to 75 at 30 fps
+    EXPECT_NEAR(g.duration(), 44 / 30.0, 1e-5);
+    ASSERT_EQ(static_cast<int>(g.names.size()), m->num_joints());
+    for (int j = 0; j < m->num_joints(); ++j)
+      EXPECT_EQ(g.names[j], m->skeleton.joints[j].name);
+    EXPECT_EQ(g.names[0] == "pelvis", !canonical.empty());
+    const tinygltf::Value& extras = g.model.asset.extras;
+    EXPECT_DOUBLE_EQ(extras.Get("source_meters_per_unit").GetNumberAsDouble(),
+                     0.01);
+    EXPECT_EQ(extras.Get("source_up_axis").Get<std::string>(), "+Y");
+    const GlobalPositions gp = ComputeGlobalPositions(*m);
+    double worst = 0;
+    for (int f = 0; f < g.num_keys(); ++f) {
+      const std::vector<Eigen::Vector3d> p = g.PoseAtKey(f);
+      for (int j = 0; j < m->num_joints(); ++j)
+        worst = std::max(worst, (p[j] - 0.01 * gp.at(f, j)).norm());
+    }
+    EXPECT_LE(worst, 1e-3) << canonical;  // metres; BVH text rounds at 1e-6
+  }
+  ExpectError(Client()->Get(base + "/export.glb?start=5&end=1"), 400,
+              "invalid_argument");
+  ExpectError(Client()->Get("/v1/takes/999999/export.glb"), 404, "not_found");
 }
 
 TEST_F(ServeHttp, KeyframesAndQueriesNeedAModel) {
