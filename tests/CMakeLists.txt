@@ -117,7 +117,7 @@ mocapdb_test(model_tests SHARDS 6 COST 50
           indexer/ingest_model_test.cc indexer/library_fixtures.cc
           query/query_cli_test.cc query/browse_test.cc
   LIBS mocapdb_indexer mocapdb_query mocapdb_torch SQLite::SQLite3 ${TORCH_LIBRARIES} ${XXHASH_LIBRARY}
-       nlohmann_json::nlohmann_json PkgConfig::Cairo)
+       nlohmann_json::nlohmann_json PkgConfig::Cairo TinyGLTF::TinyGLTF)
 target_include_directories(model_tests SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
 target_compile_definitions(model_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(model_tests mocapdb)

@@ -19,6 +19,7 @@
 #include "engine/motion/forward_kinematics.h"
 #include "engine/motion/motion_ops.h"
 #include "tests/indexer/library_fixtures.h"
+#include "tests/io/glb_pose.h"
 #include "tests/test_data.h"
 
 namespace mocapdb {
@@ -462,6 +463,67 @@ TEST_F(Browse, CanonicalExportIsOnTheCanonicalBody) {
   EXPECT_NE(r.output.find("--canonical applies to the exports"),
             std::string::npos)
       << r.output;
+}
+
+// The .glb twins: the key poses keyed at their real times, so that glTF's
+// LINEAR interpolation (lerp, slerp; done here on tinygltf's parse, not by
+// mocapdb's reader) between them is the reconstruction at every frame; and
+// the reconstruction itself. The synth take is cm and Y-up. From the
+// command line too.
+TEST_F(Browse, GlbExportsKeyThePosesAtTheirTimes) {
+  const TakeSummary s = Summary(TakeOf("synth"));
+  auto lib = LibraryAt(*db_, LibraryMode::kReadOnly);
+  Result<SkeletonMapping> map = lib->TakeMapping(s.take.id, s.truth);
+  ASSERT_TRUE(map.ok()) << map.status().message();
+  const std::string keys = *out_ + "/glb/keys.glb";
+  const std::string recon = *out_ + "/glb/recon.glb";
+  ASSERT_TRUE(WriteKeyframeGlb(s, &*map, keys).ok());
+  ASSERT_TRUE(WriteReconstructionGlb(s, &*map, recon).ok());
+  Result<std::string> bytes = ReadFileToString(keys);
+  ASSERT_TRUE(bytes.ok());
+  testing::GlbTake k;
+  std::string why;
+  ASSERT_TRUE(testing::LoadGlb(*bytes, &k, &why)) << why;
+  ASSERT_EQ(k.num_keys(), static_cast<int>(s.keyframes.size()));
+  for (int i = 0; i < k.num_keys(); ++i)
+    EXPECT_FLOAT_EQ(k.times[i],
+                    static_cast<float>(s.keyframes[i].frame / s.fps));
+  EXPECT_NEAR(k.duration(), s.truth.duration_s(), 1e-5);
+  bytes = ReadFileToString(recon);
+  ASSERT_TRUE(bytes.ok());
+  testing::GlbTake r;
+  ASSERT_TRUE(testing::LoadGlb(*bytes, &r, &why)) << why;
+  ASSERT_EQ(r.num_keys(), s.reconstruction.num_frames);
+  const GlobalPositions gp = ComputeGlobalPositions(s.reconstruction);
+  double worst_keys = 0, worst_recon = 0;
+  for (int f = 0; f < s.reconstruction.num_frames; ++f) {
+    const auto from_keys = k.PoseAtTime(f / s.fps);
+    const auto from_recon = r.PoseAtKey(f);
+    for (int j = 0; j < s.reconstruction.num_joints(); ++j) {
+      const Eigen::Vector3d want = 0.01 * gp.at(f, j);
+      worst_keys = std::max(worst_keys, (from_keys[j] - want).norm());
+      worst_recon = std::max(worst_recon, (from_recon[j] - want).norm());
+    }
+  }
+  EXPECT_LE(worst_keys, 1e-3);  // metres
+  EXPECT_LE(worst_recon, 1e-3);
+
+  const std::string cli_keys = *out_ + "/glb/cli_keys.glb";
+  const std::string cli_recon = *out_ + "/glb/cli_recon.glb";
+  auto run = RunBinary({"browse", "--db", *db_, "--take", TakeOf("synth"),
+                        "--json", "--keyframes-glb", cli_keys,
+                        "--reconstruction-glb", cli_recon, "--canonical"});
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  const json t = json::parse(run.output.substr(run.output.find('{')));
+  EXPECT_EQ(t["written"]["keyframes_glb"], cli_keys);
+  EXPECT_EQ(t["written"]["reconstruction_glb"], cli_recon);
+  bytes = ReadFileToString(cli_keys);
+  ASSERT_TRUE(bytes.ok());
+  testing::GlbTake c;
+  ASSERT_TRUE(testing::LoadGlb(*bytes, &c, &why)) << why;
+  EXPECT_EQ(c.num_keys(), k.num_keys());
+  ASSERT_EQ(static_cast<int>(c.names.size()), kNumBodyParts);
+  EXPECT_EQ(c.names[0], "pelvis");
 }
 
 }  // namespace

@@ -12,10 +12,12 @@
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/bvh_writer.h"
 #include "engine/motion/canonical_body.h"
+#include "engine/motion/forward_kinematics.h"
 #include "engine/motion/motion_ops.h"
 #include "engine/search/space_index.h"
 #include "query/search_query.h"
 #include "tests/indexer/library_fixtures.h"
+#include "tests/io/glb_pose.h"
 #include "tests/test_data.h"
 
 namespace mocapdb {
@@ -278,6 +280,56 @@ TEST_F(QueryCli, ExportWritesEachHitAsABvhOfItsSegment) {
     EXPECT_EQ(m->num_frames,
               h["end_frame"].get<int>() - h["start_frame"].get<int>());
   }
+}
+
+// --format glb: the same hits as .glb files, posed (tinygltf and glTF's
+// rules) where the BVH export of the same query puts every joint, cm -> m.
+TEST_F(QueryCli, ExportGlbWritesTheHitsAsGltf) {
+  const std::string dir = FreshDir("query_cli_glb" + std::to_string(getpid()));
+  const std::vector<std::string> q = {"--take", FirstTake(), "--start", "1",
+                                      "--end",  "5",         "-k",      "3"};
+  std::vector<std::string> args = q;
+  for (const char* a : {"--export", "", "--format", "glb"}) args.push_back(a);
+  args[q.size() + 1] = dir + "/glb";
+  const json j = Query(args);
+  args = q;
+  args.push_back("--export");
+  args.push_back(dir + "/bvh");
+  const json b = Query(args);
+  ASSERT_FALSE(j["hits"].empty());
+  ASSERT_EQ(j["hits"].size(), b["hits"].size());
+  for (std::size_t i = 0; i < j["hits"].size(); ++i) {
+    const std::string file = j["hits"][i]["exported"];
+    EXPECT_EQ(std::filesystem::path(file).extension(), ".glb");
+    std::ifstream in(file, std::ios::binary);
+    const std::string bytes((std::istreambuf_iterator<char>(in)), {});
+    testing::GlbTake g;
+    std::string why;
+    ASSERT_TRUE(testing::LoadGlb(bytes, &g, &why)) << file << ": " << why;
+    auto m = ReadBvhFile(b["hits"][i]["exported"].get<std::string>());
+    ASSERT_TRUE(m.ok()) << m.status().message();
+    ASSERT_EQ(g.num_keys(), m->num_frames);
+    ASSERT_EQ(static_cast<int>(g.names.size()), m->num_joints());
+    EXPECT_EQ(g.names[0], m->skeleton.joints[0].name);
+    const GlobalPositions gp = ComputeGlobalPositions(*m);
+    double worst = 0;
+    for (int f = 0; f < m->num_frames; ++f) {
+      const auto p = g.PoseAtKey(f);
+      for (int jt = 0; jt < m->num_joints(); ++jt)
+        worst = std::max(worst, (p[jt] - 0.01 * gp.at(f, jt)).norm());
+    }
+    EXPECT_LE(worst, 1e-3) << file;
+  }
+  auto r = RunBinary({"query", "--db", *db_, "--take", FirstTake(), "--export",
+                      dir, "--format", "fbx"});
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--format must be bvh or glb"), std::string::npos)
+      << r.output;
+  r = RunBinary(
+      {"query", "--db", *db_, "--take", FirstTake(), "--format", "glb"});
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--format applies to --export"), std::string::npos)
+      << r.output;
 }
 
 TEST_F(QueryCli, ExportCanonicalWritesTheHitsOnTheCanonicalBody) {
