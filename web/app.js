@@ -761,7 +761,14 @@ async function showTake(id, params) {
   main.textContent = '';
   const labels = [];
   for (const [k, vs] of Object.entries(take.labels)) for (const v of vs) labels.push(el('span', { class: 'chip', title: k, text: k + ': ' + v }));
-  const exportBtn = OFFLINE ? null : el('button', { id: 'export-take', text: 'Export BVH', title: 'the whole take, or the selected range' });
+  const exportBtn = OFFLINE ? null : el('button', { id: 'export-take', text: 'Export', title: 'the whole take, or the selected range' });
+  // BVH, or glTF 2.0 binary (.glb: metres, Y up; Blender, three.js, game engines).
+  const exportFormat = OFFLINE ? null : el('select', { id: 'export-format', title: 'BVH, or glTF 2.0 binary (.glb, metres, Y up)' },
+    el('option', { value: 'bvh', text: 'BVH' }), el('option', { value: 'glb', text: 'glTF (.glb)' }));
+  if (exportFormat) {
+    if (storedGet('exportFormat') === 'glb') exportFormat.value = 'glb';
+    exportFormat.addEventListener('change', () => storedSet('exportFormat', exportFormat.value));
+  }
   // The canonical body needs the take's skeleton to map onto it.
   const exportSkeleton = OFFLINE ? null : el('select', { id: 'export-skeleton', title: take.encodable
     ? 'export on the take\'s own skeleton, or retargeted onto the canonical body (22 joints, the one the model reads)'
@@ -778,7 +785,7 @@ async function showTake(id, params) {
     el('span', { class: 'meta', text: secs(take.duration_s) + ' · ' + take.fps + ' fps · ' + take.frames + ' frames · ' +
       (take.skeleton ? take.skeleton.names.length + ' points' : '') +
       (keyframes ? ' · ' + keyframes.keyframes.length + ' key-frames (' + fmt(keyframes.keyframes_per_s) + ' per s), model "' + keyframes.model.name + '"' : '') }),
-    el('span', { class: 'spacer' }), exportSkeleton, exportBtn));
+    el('span', { class: 'spacer' }), exportSkeleton, exportFormat, exportBtn));
   const clip = Clip.fromMotion(motion);
   const player = new Player(main, clip, keyframes);
   if (noKeys && $('#no-keyframes')) $('#no-keyframes').textContent = noKeys;
@@ -795,8 +802,9 @@ async function showTake(id, params) {
     const sel = player.selection;
     const canonical = exportOnCanonical();
     const params = (sel ? ['start=' + sel[0], 'end=' + sel[1]] : []).concat(canonical ? ['canonical=true'] : []);
-    download('/v1/takes/' + take.id + '/export.bvh' + (params.length ? '?' + params.join('&') : ''),
-      take.name + (sel ? '_' + sel[0] + '-' + sel[1] : '') + (canonical ? '_canonical' : '') + '.bvh');
+    const ext = exportExtension();
+    download('/v1/takes/' + take.id + '/export' + ext + (params.length ? '?' + params.join('&') : ''),
+      take.name + (sel ? '_' + sel[0] + '-' + sel[1] : '') + (canonical ? '_canonical' : '') + ext);
   });
 
   // The query panel: the selected range of this take.
@@ -851,7 +859,14 @@ function storedSet(key, value) {
   try { localStorage.setItem('mocapdb.' + key, value); } catch (e) { /* not kept */ }
 }
 
-// The take page's export skeleton select, which hits' BVH buttons follow too
+// The take page's export format select (hits' export buttons follow it
+// too): ".bvh" or ".glb", the route's and the file's extension.
+function exportExtension() {
+  const s = $('#export-format');
+  return s && s.value === 'glb' ? '.glb' : '.bvh';
+}
+
+// The take page's export skeleton select, which hits' export buttons follow too
 // (hits were found through the model, so their takes map onto the body).
 function exportOnCanonical() {
   const s = $('#export-skeleton');
@@ -929,10 +944,11 @@ function hitCard(h, i, queryClip, compare) {
     el('div', { class: 'actions' },
       el('button', { text: 'Compare', class: 'compare-btn', onclick: () => openCompare(h, queryClip, compare, card) }),
       el('button', { text: 'Open', onclick: () => { location.hash = '#/take/' + h.take_id + '?start=' + fmt(h.start_s) + '&end=' + fmt(h.end_s); } }),
-      el('button', { text: 'BVH', class: 'export-hit', title: 'export the hit as BVH (on the skeleton chosen beside Export BVH, on a take page)', onclick: () => {
+      el('button', { text: 'Export', class: 'export-hit', title: 'export the hit (as BVH or .glb, on the skeleton chosen beside Export, on a take page)', onclick: () => {
         const canonical = exportOnCanonical();
-        download('/v1/takes/' + h.take_id + '/export.bvh?start=' + h.start_s + '&end=' + h.end_s + (canonical ? '&canonical=true' : ''),
-          h.take + '_' + fmt(h.start_s) + '-' + fmt(h.end_s) + (canonical ? '_canonical' : '') + '.bvh');
+        const ext = exportExtension();
+        download('/v1/takes/' + h.take_id + '/export' + ext + '?start=' + h.start_s + '&end=' + h.end_s + (canonical ? '&canonical=true' : ''),
+          h.take + '_' + fmt(h.start_s) + '-' + fmt(h.end_s) + (canonical ? '_canonical' : '') + ext);
       } })));
   $('.score > div', card).style.width = Math.max(2, Math.min(100, h.score * 100)) + '%';
   canvas.addEventListener('click', () => openCompare(h, queryClip, compare, card));

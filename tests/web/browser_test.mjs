@@ -1,8 +1,9 @@
 // Drives the UI in Debian's headless Chromium over the DevTools protocol
 // (no npm packages: a minimal WebSocket client below, on Node's http and
 // crypto, so any Node from 12 on runs it). Opens the library, opens a take, plays it, selects a range on
-// the timeline with the mouse, exports the range as BVH on the canonical
-// body and on the take's skeleton (reading the files Chromium saves), runs
+// the timeline with the mouse, exports the range as BVH and as .glb on the
+// canonical body and on the take's skeleton (reading the files Chromium
+// saves), runs
 // the query, checks that hits render, their previews play and the first
 // exports both ways, compares a hit, finds the export skeleton kept over a
 // reload, then opens the offline page of
@@ -28,6 +29,33 @@ const STEP_TIMEOUT_MS = Number(args.timeout || 30000);
 
 function log(...m) { console.log('[browser]', ...m); }
 function fail(message) { throw new Error(message); }
+
+// ---- exported files --------------------------------------------------------
+function readBvh(file) {
+  const text = readFileSync(file, 'utf8');
+  if (!text.startsWith('HIERARCHY')) fail(file + ' is not a BVH file');
+  return {
+    root: (text.match(/^ROOT (\S+)/m) || [])[1],
+    joints: (text.match(/^\s*(ROOT|JOINT) /gm) || []).length,
+    frames: Number((text.match(/^Frames:\s*(\d+)/m) || [])[1]),
+    frameTime: Number((text.match(/^Frame Time:\s*([\d.eE+-]+)/m) || [])[1]),
+  };
+}
+
+// A .glb's container and JSON chunk (glTF 2.0, 4.4): the scene's root node,
+// the node count, and the animation's key count and frame time.
+function readGlb(file) {
+  const b = readFileSync(file);
+  if (b.length < 20 || b.toString('latin1', 0, 4) !== 'glTF' || b.readUInt32LE(4) !== 2 || b.readUInt32LE(8) !== b.length)
+    fail(file + ' is not a glTF 2.0 binary of its own length');
+  if (b.toString('latin1', 16, 20) !== 'JSON') fail(file + ': the first chunk is not JSON');
+  const doc = JSON.parse(b.toString('utf8', 20, 20 + b.readUInt32LE(12)));
+  const input = doc.accessors[doc.animations[0].samplers[0].input];
+  const fps = doc.asset.extras && doc.asset.extras.fps;
+  if (!(fps > 0)) fail(file + ': asset.extras.fps is ' + fps);
+  if (Math.abs(input.max[0] - (input.count - 1) / fps) > 1e-4) fail(file + ': ' + input.count + ' keys over ' + input.max[0] + ' s at ' + fps + ' fps');
+  return { root: doc.nodes[doc.scenes[0].nodes[0]].name, joints: doc.nodes.length, frames: input.count, frameTime: 1 / fps };
+}
 
 // ---- Chromium and the protocol -------------------------------------------------
 async function launch() {
@@ -269,27 +297,25 @@ async function main() {
     // take's own skeleton: the files Chromium saves are what a user gets.
     const downloads = join(out, 'downloads');
     await cdp.send('Browser.setDownloadBehavior', { behavior: 'allow', downloadPath: downloads });
-    const exported = async (skeleton, button, span) => {
+    const exported = async (skeleton, button, span, format = 'bvh') => {
       // Empty, so a file of the same name is this export's, not renamed.
       rmSync(downloads, { recursive: true, force: true });
       mkdirSync(downloads, { recursive: true });
       await evaluate(`(() => { window.mocapdbState.lastExport = null; const s = document.querySelector("#export-skeleton");
-        s.value = ${JSON.stringify(skeleton)}; s.dispatchEvent(new Event("change")); })()`);
+        s.value = ${JSON.stringify(skeleton)}; s.dispatchEvent(new Event("change"));
+        const f = document.querySelector("#export-format");
+        f.value = ${JSON.stringify(format)}; f.dispatchEvent(new Event("change")); })()`);
       await click(button);
-      const ex = await waitFor('the ' + skeleton + ' export', 'window.mocapdbState.lastExport');
+      const ex = await waitFor('the ' + skeleton + ' ' + format + ' export', 'window.mocapdbState.lastExport');
       const file = join(downloads, ex.file);
       const deadline = Date.now() + STEP_TIMEOUT_MS;
       while (!existsSync(file) || statSync(file).size !== ex.bytes) {
         if (Date.now() > deadline) fail('no download ' + file + ' of ' + ex.bytes + ' bytes (' + ex.path + ')');
         await sleep(100);
       }
-      const text = readFileSync(file, 'utf8');
-      const root = (text.match(/^ROOT (\S+)/m) || [])[1];
-      const joints = (text.match(/^\s*(ROOT|JOINT) /gm) || []).length;
-      const frames = Number((text.match(/^Frames:\s*(\d+)/m) || [])[1]);
-      const frameTime = Number((text.match(/^Frame Time:\s*([\d.eE+-]+)/m) || [])[1]);
+      if (!ex.path.includes('/export.' + format) || !ex.file.endsWith('.' + format)) fail('a ' + format + ' export asked for ' + ex.path + ' as ' + ex.file);
+      const { root, joints, frames, frameTime } = format === 'glb' ? readGlb(file) : readBvh(file);
       log('export', skeleton, ex.path, root, joints + ' joints', frames + ' frames');
-      if (!text.startsWith('HIERARCHY')) fail(ex.file + ' is not a BVH file');
       // The range's length, to a frame either side (its ends round to frames).
       const want = (span[1] - span[0]) / frameTime;
       if (!(Math.abs(frames - 1 - want) <= 1)) fail(ex.file + ' has ' + frames + ' frames for a ' + (span[1] - span[0]) + ' s range');
@@ -300,6 +326,11 @@ async function main() {
     if (canon.root !== 'pelvis' || canon.joints !== 22) fail('the canonical export has root ' + canon.root + ' and ' + canon.joints + ' joints, not pelvis and 22');
     const own = await exported('take', '#export-take', sel);
     if (own.ex.path.includes('canonical') || own.root === 'pelvis') fail('the take-skeleton export is on the canonical body: ' + own.ex.path);
+    // ... and as glTF binary (.glb), both ways: the same joints.
+    const canonGlb = await exported('canonical', '#export-take', sel, 'glb');
+    if (canonGlb.root !== 'pelvis' || canonGlb.joints !== 22) fail('the canonical .glb has root ' + canonGlb.root + ' and ' + canonGlb.joints + ' nodes');
+    const ownGlb = await exported('take', '#export-take', sel, 'glb');
+    if (ownGlb.root !== own.root || ownGlb.joints !== own.joints) fail('the take .glb has root ' + ownGlb.root + ' and ' + ownGlb.joints + ' nodes, the BVH ' + own.root + ' and ' + own.joints);
 
     // 5. Query: hits render, their previews play.
     await click('#search-btn');
@@ -317,6 +348,8 @@ async function main() {
     if (!hitCanon.ex.path.includes('canonical=true') || hitCanon.root !== 'pelvis') fail('the hit exported on ' + hitCanon.root + ': ' + hitCanon.ex.path);
     const hitOwn = await exported('take', '#hits .hit .export-hit', hitSpan);
     if (hitOwn.root === 'pelvis') fail('the hit exported on the canonical body: ' + hitOwn.ex.path);
+    const hitGlb = await exported('take', '#hits .hit .export-hit', hitSpan, 'glb');
+    if (hitGlb.root !== hitOwn.root || hitGlb.joints !== hitOwn.joints) fail('the hit .glb has root ' + hitGlb.root + ', the BVH ' + hitOwn.root);
     await screenshot('03-query-hits');
     // 6. Compare the first hit side by side.
     await click('#hits .hit .compare-btn');
@@ -332,6 +365,8 @@ async function main() {
       'document.body.dataset.ready === "1" && document.querySelector("#export-skeleton")');
     const kept = await evaluate('document.querySelector("#export-skeleton").value');
     if (kept !== 'canonical') fail('the export skeleton came back as ' + kept + ' after a reload');
+    const keptFormat = await evaluate('document.querySelector("#export-format").value');
+    if (keptFormat !== 'glb') fail('the export format came back as ' + keptFormat + ' after a reload (the last export was .glb)');
 
     // 7. Drop a BVH file on the page: an upload query with its own player.
     if (args.drop) {
