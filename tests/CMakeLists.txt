@@ -46,14 +46,17 @@ mocapdb_test(gltf_writer_tests SHARDS 1
   LIBS mocapdb_io TinyGLTF::TinyGLTF)
 
 # The same exports imported by Debian's Blender glTF importer, headless
-# (tests/blender/check_glb_import.py); no Blender is a failure naming the
-# install command, never a skip.
+# (tests/blender/check_glb_import.py), and by three.js's GLTFLoader in Node
+# (tests/three/, scripts/install-three.sh); a missing importer is a failure
+# naming the install command, never a skip.
 find_program(MOCAPDB_BLENDER_PROGRAM blender)
-mocapdb_test(gltf_blender_tests SHARDS 1 COST 30
-  SOURCES io/gltf_blender_test.cc
+find_program(MOCAPDB_GLTF_NODE_PROGRAM node)
+mocapdb_test(gltf_import_tests SHARDS 2 COST 15
+  SOURCES io/gltf_import_test.cc
   LIBS mocapdb_io mocapdb_features nlohmann_json::nlohmann_json)
-target_compile_definitions(gltf_blender_tests PRIVATE
+target_compile_definitions(gltf_import_tests PRIVATE
   MOCAPDB_BLENDER="${MOCAPDB_BLENDER_PROGRAM}"
+  MOCAPDB_NODE="${MOCAPDB_GLTF_NODE_PROGRAM}"
   MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 # The skeleton mapper on the shared takes and on every synth convention.

@@ -1,8 +1,10 @@
-// mocapdb's .glb exports imported by Debian's Blender (3.4) glTF importer,
-// headless: the bones, key count, duration and every joint's world position
-// at every key must be what mocapdb computes, within 1 mm
-// (tests/blender/check_glb_import.py does the Blender side). A missing
-// Blender fails the test with the command that installs it.
+// mocapdb's .glb exports imported by two importers that are not mocapdb's:
+// Debian's Blender (3.4) glTF importer, headless, and three.js's GLTFLoader
+// (pinned npm package) in Node. The bones, key count, duration and every
+// joint's world position at every key must be what mocapdb computes, within
+// 1 mm (tests/blender/check_glb_import.py and
+// tests/three/check_glb_import.mjs do the importers' side). A missing
+// Blender or three.js fails the test with the command that installs it.
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -120,42 +122,76 @@ std::vector<Case> Cases() {
   return cases;
 }
 
-TEST(GltfBlenderTest, BlenderImportsEveryExportWithinAMillimetre) {
-  const std::string blender = MOCAPDB_BLENDER;
-  ASSERT_TRUE(!blender.empty() &&
-              blender.find("NOTFOUND") == std::string::npos &&
-              std::filesystem::exists(blender))
-      << "Blender is not installed (looked for '" << blender
-      << "'): install it with `sudo apt-get install -y blender` (as "
-         "scripts/install-deps.sh does), then re-run cmake";
+// The five cases' files and the manifest both checkers read; its path.
+std::string WriteManifest(const std::string& tag) {
   const std::string dir =
-      ::testing::TempDir() + "/gltf_blender_" + std::to_string(getpid());
+      ::testing::TempDir() + "/gltf_" + tag + "_" + std::to_string(getpid());
   std::filesystem::create_directories(dir);
   json cases = json::array();
   for (const Case& c : Cases()) cases.push_back(WriteCase(c, dir));
-  ASSERT_EQ(cases.size(), 5u);
+  EXPECT_EQ(cases.size(), 5u);
   const std::string manifest = dir + "/manifest.json";
   std::ofstream(manifest) << json({{"tolerance_m", 1e-3}, {"cases", cases}});
-  const std::string log = dir + "/blender.log";
-  const std::string cmd = "timeout 600 '" + blender +
-                          "' -b --factory-startup --python-exit-code 1 "
-                          "--python '" MOCAPDB_SOURCE_DIR
-                          "/tests/blender/check_glb_import.py' -- '" +
-                          manifest + "' > '" + log + "' 2>&1";
-  const int rc = std::system(cmd.c_str());
+  return manifest;
+}
+
+// Runs `cmd` (its output into a log beside the manifest); prints the
+// checker's own lines (those starting with `prefix`); the whole log on
+// failure.
+void RunChecker(const std::string& cmd, const std::string& manifest,
+                const std::string& prefix) {
+  const std::string log = manifest + ".log";
+  const int rc = std::system((cmd + " > '" + log + "' 2>&1").c_str());
   std::ifstream in(log);
   std::stringstream text;
   text << in.rdbuf();
   std::string lines;
   std::istringstream all(text.str());
   for (std::string line; std::getline(all, line);) {
-    if (line.rfind("[blender]", 0) == 0 ||
-        line.find("Error") != std::string::npos)
-      lines += line + "\n";
+    if (line.rfind(prefix, 0) == 0) lines += line + "\n";
   }
   std::printf("%s", lines.c_str());
   EXPECT_EQ(rc, 0) << cmd << "\n" << text.str();
   EXPECT_NE(lines.find("all 5 cases agree"), std::string::npos) << text.str();
+}
+
+bool Installed(const std::string& program) {
+  return !program.empty() && program.find("NOTFOUND") == std::string::npos &&
+         std::filesystem::exists(program);
+}
+
+TEST(GltfImportTest, BlenderImportsEveryExportWithinAMillimetre) {
+  const std::string blender = MOCAPDB_BLENDER;
+  ASSERT_TRUE(Installed(blender))
+      << "Blender is not installed (looked for '" << blender
+      << "'): install it with `sudo apt-get install -y blender python3-numpy` "
+         "(as scripts/install-deps.sh does), then re-run cmake";
+  const std::string manifest = WriteManifest("blender");
+  RunChecker("timeout 600 '" + blender +
+                 "' -b --factory-startup --python-exit-code 1 --python '" +
+                 MOCAPDB_SOURCE_DIR "/tests/blender/check_glb_import.py' -- '" +
+                 manifest + "'",
+             manifest, "[blender]");
+}
+
+TEST(GltfImportTest, ThreeJsLoadsEveryExportWithinAMillimetre) {
+  const std::string node = MOCAPDB_NODE;
+  ASSERT_TRUE(Installed(node))
+      << "Node is not installed (looked for '" << node
+      << "'): install it with `sudo apt-get install -y nodejs` (as "
+         "scripts/install-deps.sh does), then re-run cmake";
+  const std::string three =
+      MOCAPDB_SOURCE_DIR "/tests/three/node_modules/three/package.json";
+  ASSERT_TRUE(std::filesystem::exists(three))
+      << "three.js is not installed (no " << three
+      << "): run `bash scripts/install-three.sh` (npm ci of the pinned "
+         "version in tests/three/package-lock.json)";
+  const std::string manifest = WriteManifest("three");
+  RunChecker("timeout 600 '" + node +
+                 "' '" MOCAPDB_SOURCE_DIR
+                 "/tests/three/check_glb_import.mjs' '" +
+                 manifest + "'",
+             manifest, "[three]");
 }
 
 }  // namespace
