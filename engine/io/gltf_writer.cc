@@ -19,14 +19,14 @@ namespace {
 using nlohmann::json;
 
 // glTF's constants (spec 2.0, 3.6 and 4.4).
-constexpr std::uint32_t kGlbMagic = 0x46546C67;      // "glTF"
-constexpr std::uint32_t kGlbJsonChunk = 0x4E4F534A;  // "JSON"
-constexpr std::uint32_t kGlbBinChunk = 0x004E4942;   // "BIN\0"
-constexpr int kComponentFloat = 5126;
+constexpr std::uint32_t kGlbHeaderMagic = 0x46546C67;    // "glTF"
+constexpr std::uint32_t kGlbJsonChunkType = 0x4E4F534A;  // "JSON"
+constexpr std::uint32_t kGlbBinChunkType = 0x004E4942;   // "BIN\0"
+constexpr int kGltfComponentFloat = 5126;
 // Past ~1e4 fps no capture exists; a larger rate is a unit mistake.
-constexpr double kMaxFps = 1e4;
+constexpr double kGltfMaxFps = 1e4;
 
-std::string AxisName(int axis, int sign) {
+std::string GltfUpAxisLabel(int axis, int sign) {
   return std::string(sign < 0 ? "-" : "+") + "XYZ"[axis];
 }
 
@@ -49,15 +49,15 @@ Eigen::Matrix3d GltfUpRotation(int axis, int sign) {
 
 namespace {
 
-std::string FrameJoint(const Motion& m, int frame, int joint) {
+std::string GltfJointAt(const Motion& m, int frame, int joint) {
   return "joint '" + m.skeleton.joints[joint].name + "'" +
          (frame >= 0 ? " at frame " + std::to_string(frame) : "");
 }
 
-bool Finite(const Eigen::Vector3d& v) { return v.allFinite(); }
+bool AllFinite3(const Eigen::Vector3d& v) { return v.allFinite(); }
 
 // Stage 1: everything a writer must refuse before a byte is written.
-Status ValidateMotion(const Motion& m, const GltfWriteOptions& o) {
+Status ValidateGltfMotion(const Motion& m, const GltfWriteOptions& o) {
   const int nj = m.num_joints();
   if (nj == 0) return InvalidArgument("glTF export: the motion has no joints");
   if (m.num_frames <= 0)
@@ -74,12 +74,12 @@ Status ValidateMotion(const Motion& m, const GltfWriteOptions& o) {
   for (int j = 0; j < nj; ++j) {
     const Joint& joint = m.skeleton.joints[j];
     if ((j == 0) != (joint.parent < 0) || joint.parent >= j)
-      return InvalidArgument("glTF export: " + FrameJoint(m, -1, j) +
+      return InvalidArgument("glTF export: " + GltfJointAt(m, -1, j) +
                              " breaks the skeleton's order (one root, parents "
                              "before children)");
-    if (!Finite(joint.offset) ||
+    if (!AllFinite3(joint.offset) ||
         joint.offset.cwiseAbs().maxCoeff() > kMaxAbsPosition)
-      return InvalidArgument("glTF export: " + FrameJoint(m, -1, j) +
+      return InvalidArgument("glTF export: " + GltfJointAt(m, -1, j) +
                              " has a non-finite or huge rest offset");
   }
   for (int f = 0; f < m.num_frames; ++f) {
@@ -87,16 +87,16 @@ Status ValidateMotion(const Motion& m, const GltfWriteOptions& o) {
       const Eigen::Quaterniond& q = m.rotation(f, j);
       const double n = q.coeffs().norm();
       if (!std::isfinite(n) || n < 1e-6)
-        return InvalidArgument("glTF export: " + FrameJoint(m, f, j) +
+        return InvalidArgument("glTF export: " + GltfJointAt(m, f, j) +
                                " has a non-finite or zero rotation");
       const Eigen::Vector3d& t = m.translation(f, j);
-      if (!Finite(t) || t.cwiseAbs().maxCoeff() > kMaxAbsPosition)
-        return InvalidArgument("glTF export: " + FrameJoint(m, f, j) +
+      if (!AllFinite3(t) || t.cwiseAbs().maxCoeff() > kMaxAbsPosition)
+        return InvalidArgument("glTF export: " + GltfJointAt(m, f, j) +
                                " has a non-finite or huge translation");
     }
   }
   if (o.frame_times_s.empty()) {
-    if (!(m.fps > 0) || m.fps > kMaxFps)
+    if (!(m.fps > 0) || m.fps > kGltfMaxFps)
       return InvalidArgument("glTF export: frame rate " +
                              std::to_string(m.fps) + " is not in (0, 1e4]");
   } else {
@@ -130,7 +130,7 @@ struct GltfPoses {
   std::vector<std::vector<float>> translation, rotation;
 };
 
-GltfPoses ConvertPoses(const Motion& m, const GltfWriteOptions& o) {
+GltfPoses ConvertGltfPoses(const Motion& m, const GltfWriteOptions& o) {
   const int nj = m.num_joints();
   const double s = o.meters_per_unit;
   const Eigen::Matrix3d r = GltfUpRotation(o.up_axis, o.up_sign);
@@ -181,8 +181,8 @@ GltfPoses ConvertPoses(const Motion& m, const GltfWriteOptions& o) {
 }
 
 // Column-major inverse of each joint's global rest transform.
-std::vector<float> InverseBindMatrices(const Skeleton& skel,
-                                       const GltfPoses& p) {
+std::vector<float> GltfInverseBindMatrices(const Skeleton& skel,
+                                           const GltfPoses& p) {
   const int nj = skel.num_joints();
   std::vector<Eigen::Matrix4d> global(nj);
   std::vector<float> out;
@@ -213,7 +213,7 @@ class GltfBuilder {
                       {"byteOffset", offset},
                       {"byteLength", values.size() * sizeof(float)}});
     json a = {{"bufferView", views_.size() - 1},
-              {"componentType", kComponentFloat},
+              {"componentType", kGltfComponentFloat},
               {"count", values.size() / components},
               {"type", type}};
     if (with_bounds) {
@@ -242,8 +242,8 @@ class GltfBuilder {
   std::string bin_;  // every accessor is float, so offsets stay 4-aligned
 };
 
-json BuildDocument(const Motion& m, const GltfWriteOptions& o,
-                   const GltfPoses& p, GltfBuilder* b) {
+json BuildGltfDocument(const Motion& m, const GltfWriteOptions& o,
+                       const GltfPoses& p, GltfBuilder* b) {
   const Skeleton& skel = m.skeleton;
   const int nj = skel.num_joints();
   const std::string name = o.name.empty() ? "take" : o.name;
@@ -263,7 +263,8 @@ json BuildDocument(const Motion& m, const GltfWriteOptions& o,
     nodes.push_back(std::move(n));
   }
   const int times = b->Accessor(p.times, 1, "SCALAR", true);
-  const int ibm = b->Accessor(InverseBindMatrices(skel, p), 16, "MAT4", false);
+  const int ibm =
+      b->Accessor(GltfInverseBindMatrices(skel, p), 16, "MAT4", false);
   json samplers = json::array(), channels = json::array();
   auto channel = [&](int node, const char* path, int output) {
     samplers.push_back(
@@ -282,7 +283,7 @@ json BuildDocument(const Motion& m, const GltfWriteOptions& o,
   json extras = {
       {"converted_to", "metres, +Y up"},
       {"source_meters_per_unit", o.meters_per_unit},
-      {"source_up_axis", AxisName(o.up_axis, o.up_sign)},
+      {"source_up_axis", GltfUpAxisLabel(o.up_axis, o.up_sign)},
       {"frames", m.num_frames},
       {"sampling", o.frame_times_s.empty() ? "every frame at fps"
                                            : "key-frames at their times"}};
@@ -308,13 +309,14 @@ json BuildDocument(const Motion& m, const GltfWriteOptions& o,
   return doc;
 }
 
-void AppendU32(std::string* out, std::uint32_t v) {
+void AppendGlbU32(std::string* out, std::uint32_t v) {
   for (int i = 0; i < 4; ++i) out->push_back(static_cast<char>(v >> (8 * i)));
 }
 
 // Stage 4: the GLB container (12-byte header, JSON chunk padded with spaces,
 // BIN chunk padded with zeros, both to 4 bytes).
-Result<std::string> PackGlb(std::string json_text, const std::string& bin) {
+Result<std::string> PackGlbContainer(std::string json_text,
+                                     const std::string& bin) {
   while (json_text.size() % 4 != 0) json_text.push_back(' ');
   std::string padded_bin = bin;
   while (padded_bin.size() % 4 != 0) padded_bin.push_back('\0');
@@ -325,14 +327,14 @@ Result<std::string> PackGlb(std::string json_text, const std::string& bin) {
                            "export a shorter range");
   std::string out;
   out.reserve(total);
-  AppendU32(&out, kGlbMagic);
-  AppendU32(&out, 2);
-  AppendU32(&out, static_cast<std::uint32_t>(total));
-  AppendU32(&out, static_cast<std::uint32_t>(json_text.size()));
-  AppendU32(&out, kGlbJsonChunk);
+  AppendGlbU32(&out, kGlbHeaderMagic);
+  AppendGlbU32(&out, 2);
+  AppendGlbU32(&out, static_cast<std::uint32_t>(total));
+  AppendGlbU32(&out, static_cast<std::uint32_t>(json_text.size()));
+  AppendGlbU32(&out, kGlbJsonChunkType);
   out += json_text;
-  AppendU32(&out, static_cast<std::uint32_t>(padded_bin.size()));
-  AppendU32(&out, kGlbBinChunk);
+  AppendGlbU32(&out, static_cast<std::uint32_t>(padded_bin.size()));
+  AppendGlbU32(&out, kGlbBinChunkType);
   out += padded_bin;
   return out;
 }
@@ -381,13 +383,13 @@ GltfWriteOptions GltfOptionsForCanonicalBody() {
 
 Result<std::string> WriteGlb(const Motion& motion,
                              const GltfWriteOptions& options) {
-  if (Status st = ValidateMotion(motion, options); !st.ok()) return st;
-  const GltfPoses poses = ConvertPoses(motion, options);
+  if (Status st = ValidateGltfMotion(motion, options); !st.ok()) return st;
+  const GltfPoses poses = ConvertGltfPoses(motion, options);
   GltfBuilder builder;
-  const json doc = BuildDocument(motion, options, poses, &builder);
+  const json doc = BuildGltfDocument(motion, options, poses, &builder);
   // Joint names come from files: invalid UTF-8 is replaced, not thrown.
-  return PackGlb(doc.dump(-1, ' ', false, json::error_handler_t::replace),
-                 builder.bin());
+  return PackGlbContainer(
+      doc.dump(-1, ' ', false, json::error_handler_t::replace), builder.bin());
 }
 
 Status WriteGlbFile(const Motion& motion, const std::string& path,
