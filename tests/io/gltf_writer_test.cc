@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <cstring>
 #include <limits>
+#include <random>
 
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/forward_kinematics.h"
@@ -171,6 +172,50 @@ TEST(GltfWriterTest, KeyframesAreWrittenAtTheirTimes) {
   ASSERT_EQ(times.size(), 5u);
   for (std::size_t i = 0; i < times.size(); ++i)
     EXPECT_FLOAT_EQ(times[i], static_cast<float>(o.frame_times_s[i]));
+}
+
+// Random trees (chains up to 60 deep, wide fans), random poses, every up
+// axis, and names JSON must escape: each loads in tinygltf with the names
+// intact and every joint within 1 mm. Fixed seed: the same 40 motions on
+// every machine.
+TEST(GltfWriterTest, RandomSkeletonsRoundTrip) {
+  std::mt19937 rng(20261222);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const char* kNames[] = {"Hips",        "joint with spaces", "quote\"d",
+                          "back\\slash", "mixamorig:LeftArm", "Überarm",
+                          "足"};
+  for (int trial = 0; trial < 40; ++trial) {
+    Motion m;
+    const int nj = 1 + static_cast<int>(rng() % 60);
+    for (int j = 0; j < nj; ++j) {
+      Joint joint;
+      joint.name = std::string(kNames[j % 7]) + "_" + std::to_string(j);
+      joint.parent = j == 0      ? -1
+                     : trial % 2 ? j - 1  // a chain
+                                 : static_cast<int>(rng() % j);
+      joint.offset = Eigen::Vector3d(u(rng), u(rng), u(rng)) * 20;
+      if (j == 0 || rng() % 4 == 0)
+        joint.channels = {ChannelType::kXposition, ChannelType::kYposition,
+                          ChannelType::kZposition};
+      m.skeleton.joints.push_back(joint);
+    }
+    m.fps = 24 + static_cast<int>(rng() % 100);
+    m.Resize(2 + static_cast<int>(rng() % 20));
+    for (int f = 0; f < m.num_frames; ++f) {
+      for (int j = 0; j < nj; ++j) {
+        m.rotation(f, j) =
+            Eigen::Quaterniond(u(rng), u(rng), u(rng), u(rng)).normalized();
+        if (!m.skeleton.joints[j].channels.empty())
+          m.translation(f, j) = Eigen::Vector3d(u(rng), u(rng), u(rng)) * 300;
+      }
+    }
+    GltfWriteOptions o;
+    o.meters_per_unit = trial % 3 == 0 ? 1.0 : 0.01;
+    o.up_axis = trial % 3;
+    o.up_sign = trial % 5 < 2 ? -1 : 1;
+    SCOPED_TRACE("trial " + std::to_string(trial));
+    ExpectRoundTrip(m, o, GltfUpRotation(o.up_axis, o.up_sign));
+  }
 }
 
 TEST(GltfWriterTest, ContainerIsAlignedAndSized) {
