@@ -38,6 +38,27 @@ mocapdb_test(motion_tests
           motion/canonical_body_test.cc
   LIBS mocapdb_motion)
 
+# The .glb writer, read back by tinygltf (an independent parser) and posed
+# in the test.
+find_package(TinyGLTF REQUIRED)
+mocapdb_test(gltf_writer_tests SHARDS 1
+  SOURCES io/gltf_writer_test.cc
+  LIBS mocapdb_io TinyGLTF::TinyGLTF)
+
+# The same exports imported by Debian's Blender glTF importer, headless
+# (tests/blender/check_glb_import.py), and by three.js's GLTFLoader in Node
+# (tests/three/, scripts/install-three.sh); a missing importer is a failure
+# naming the install command, never a skip.
+find_program(MOCAPDB_BLENDER_PROGRAM blender)
+find_program(MOCAPDB_GLTF_NODE_PROGRAM node)
+mocapdb_test(gltf_import_tests SHARDS 2 COST 15
+  SOURCES io/gltf_import_test.cc
+  LIBS mocapdb_io mocapdb_features nlohmann_json::nlohmann_json)
+target_compile_definitions(gltf_import_tests PRIVATE
+  MOCAPDB_BLENDER="${MOCAPDB_BLENDER_PROGRAM}"
+  MOCAPDB_NODE="${MOCAPDB_GLTF_NODE_PROGRAM}"
+  MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+
 # The skeleton mapper on the shared takes and on every synth convention.
 mocapdb_test(skeleton_map_tests
   SOURCES motion/skeleton_map_test.cc
@@ -99,7 +120,7 @@ mocapdb_test(model_tests SHARDS 6 COST 50
           indexer/ingest_model_test.cc indexer/library_fixtures.cc
           query/query_cli_test.cc query/browse_test.cc
   LIBS mocapdb_indexer mocapdb_query mocapdb_torch SQLite::SQLite3 ${TORCH_LIBRARIES} ${XXHASH_LIBRARY}
-       nlohmann_json::nlohmann_json PkgConfig::Cairo)
+       nlohmann_json::nlohmann_json PkgConfig::Cairo TinyGLTF::TinyGLTF)
 target_include_directories(model_tests SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
 target_compile_definitions(model_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(model_tests mocapdb)
@@ -120,7 +141,7 @@ endif()
 mocapdb_test(server_tests SHARDS 3 COST 20
   SOURCES server/server_http_test.cc indexer/library_fixtures.cc
   LIBS mocapdb_server mocapdb_indexer PkgConfig::HTTPLIB SQLite::SQLite3
-       nlohmann_json::nlohmann_json)
+       nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF)
 target_compile_definitions(server_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(server_tests mocapdb)
 
