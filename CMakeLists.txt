@@ -64,6 +64,7 @@ add_library(mocapdb_motion STATIC
   engine/motion/bvh_writer.cc
   engine/motion/canonical_body.cc
   engine/motion/motion_ops.cc
+  engine/motion/retarget.cc
   engine/motion/skeleton_map.cc
   engine/motion/skeleton_map_names.cc
 )

@@ -46,3 +46,8 @@ target_link_libraries(serve_bench PRIVATE mocapdb_server PkgConfig::HTTPLIB
                       nlohmann_json::nlohmann_json)
 target_compile_definitions(serve_bench PRIVATE
   MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
+
+# Retargeting between the synth conventions: the 13x13 table, identity,
+# round trip and foot slide (results/retarget.md).
+add_executable(retarget_bench retarget_bench.cc)
+target_link_libraries(retarget_bench PRIVATE mocapdb_synth)
