@@ -38,6 +38,11 @@ mocapdb_test(motion_tests
           motion/canonical_body_test.cc
   LIBS mocapdb_motion)
 
+# Retargeting between the synth conventions and the shared CMU takes.
+mocapdb_test(retarget_tests
+  SOURCES motion/retarget_test.cc
+  LIBS mocapdb_motion mocapdb_synth)
+
 # The skeleton mapper on the shared takes and on every synth convention.
 mocapdb_test(skeleton_map_tests
   SOURCES motion/skeleton_map_test.cc

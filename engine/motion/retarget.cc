@@ -320,6 +320,9 @@ Result<RetargetRig> MakeRetargetRig(const Skeleton& skeleton,
   }
   rig.leg_units = legs;
   rig.ankle_height = AnkleHeight(rig, rig.tpose_world);
+  const std::vector<Vec> posed =
+      PosedPoints(skeleton, rig.tpose_world, Vec::Zero());
+  rig.tpose_parts = PartPositions(mapping, posed.data());
   return rig;
 }
 
@@ -425,8 +428,17 @@ Result<Motion> Retarget(const Motion& source, const RetargetRig& from,
         const int c = onto.path_aim[j];
         if (c >= 0) {
           const int a = onto.path_anchor[j];
+          // The segment from the carrier's part turns as the source's turns
+          // beyond its carrier (rigid there: rigid here). Measured against
+          // the source's direction taken as it is: real CMU (131_01) onto
+          // Bandai and back 6.1 % -> see docs/retarget.md.
+          const Vec src_rest =
+              q[a] * (from.tpose_parts[c] - from.tpose_parts[a]);
+          const Quat extra = SwingBetween(src_rest, sp[c] - sp[a]);
+          const Vec dir =
+              extra * (q[a] * (onto.tpose_parts[c] - onto.tpose_parts[a]));
           const Vec want = PathAim(pts[onto.carrier[a]], pts[j],
-                                   onto.path_offset[j].norm(), sp[c] - sp[a]);
+                                   onto.path_offset[j].norm(), dir);
           g[j] = (SwingBetween(g[j] * onto.path_offset[j], want) * g[j])
                      .normalized();
         }

@@ -61,9 +61,12 @@ struct RetargetRig {
   // LHipJoint, a spine helper): the first part below it, the part of the
   // nearest carrier above it (-1: none), and the rest vector from the joint
   // to that part's point, its own frame. Such a joint turns so that the
-  // part lands where the source puts it relative to the carrier above.
+  // part lies where the source's lies, seen from the carrier's part.
   std::vector<int> path_aim, path_anchor;
   std::vector<Eigen::Vector3d> path_offset;
+  // The 22 part positions in the T-pose, canonical axes, skeleton units,
+  // the root at the origin.
+  std::array<Eigen::Vector3d, kNumBodyParts> tpose_parts{};
   std::vector<Eigen::Quaterniond> tpose_world;
   // Thigh + shin bone lengths (mean of both sides), skeleton units.
   double leg_units = 0;

@@ -1,0 +1,191 @@
+#include "engine/motion/retarget.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <string>
+
+#include "engine/motion/bvh_reader.h"
+#include "engine/motion/bvh_writer.h"
+#include "engine/motion/retarget_math.h"
+#include "indexer/synth.h"
+#include "tests/test_data.h"
+
+namespace mocapdb {
+namespace {
+
+struct Take {
+  Motion motion;
+  RetargetRig rig;
+};
+
+Take Synth(const std::string& convention, const std::string& content = "walk",
+           std::uint64_t seed = 7) {
+  Take t;
+  Result<Motion> m = SynthesizeTake(content, "normal", 4, 30, seed, convention);
+  EXPECT_TRUE(m.ok()) << m.status().message();
+  if (!m.ok()) return t;
+  t.motion = std::move(*m);
+  Result<RetargetRig> rig = MakeRetargetRig(t.motion, convention);
+  EXPECT_TRUE(rig.ok()) << rig.status().message();
+  if (rig.ok()) t.rig = std::move(*rig);
+  return t;
+}
+
+// Mean part distance of A retargeted onto B against B's own take, per cent
+// of B's leg.
+double PairPercent(const Take& a, const Take& b) {
+  Result<Motion> out = Retarget(a.motion, a.rig, b.rig);
+  EXPECT_TRUE(out.ok()) << out.status().message();
+  if (!out.ok()) return 1e9;
+  EXPECT_EQ(out->num_frames, a.motion.num_frames);
+  EXPECT_EQ(out->num_joints(), b.motion.num_joints());
+  return 100 * MeanPartDistance(*out, b.motion, b.rig);
+}
+
+TEST(RetargetMathTest, TwoBoneIkReachesATargetInReach) {
+  const Eigen::Vector3d a(0, 1, 0), b(0, 0.5, 0.05), c(0, 0, 0);
+  const Eigen::Vector3d target(0.1, 0.2, 0.2);
+  const TwoBoneTurns t =
+      SolveTwoBoneIk(a, b, c, target, Eigen::Vector3d::UnitX());
+  const Eigen::Vector3d b2 = a + t.upper * (b - a);
+  const Eigen::Vector3d c2 = b2 + t.upper * t.lower * (c - b);
+  EXPECT_NEAR((c2 - target).norm(), 0, 1e-9);
+  EXPECT_NEAR((b2 - a).norm(), (b - a).norm(), 1e-12);  // lengths kept
+  EXPECT_NEAR((c2 - b2).norm(), (c - b).norm(), 1e-12);
+}
+
+TEST(RetargetMathTest, FrameToCanonicalTurnsUpAndLeft) {
+  // A Z-up rig facing -Y: left is -X.
+  const Eigen::Quaterniond q =
+      FrameToCanonical(Eigen::Vector3d(0, 0, 2), Eigen::Vector3d(-1, 0, 0.3));
+  EXPECT_NEAR((q * Eigen::Vector3d::UnitZ() - Eigen::Vector3d::UnitY()).norm(),
+              0, 1e-12);
+  EXPECT_NEAR((q * -Eigen::Vector3d::UnitX() - Eigen::Vector3d::UnitX()).norm(),
+              0, 1e-12);
+}
+
+TEST(RetargetMathTest, ContactSlideCountsOnlyContactFrames) {
+  std::vector<Eigen::Vector3d> p = {{0, 0, 0}, {0.1, 0, 0}, {0.2, 0.5, 0}};
+  EXPECT_NEAR(ContactSlide(p, {true, true, false}, 30), 0.1 * 30, 1e-12);
+  EXPECT_EQ(ContactSlide(p, {false, false, false}, 30), 0);
+}
+
+// Onto its own skeleton the retarget is the identity: measured 0.00016 mm
+// at most over the 13 conventions (retarget_bench), against the issue's
+// 0.1 mm.
+TEST(RetargetTest, OntoItsOwnSkeletonIsTheIdentity) {
+  for (const char* name : {"default", "cmu", "unreal", "bandai", "xsens"}) {
+    const Take t = Synth(name);
+    Result<Motion> out = Retarget(t.motion, t.rig, t.rig);
+    ASSERT_TRUE(out.ok()) << out.status().message();
+    const double mm = MeanPartDistance(*out, t.motion, t.rig) *
+                      t.rig.leg_units * t.rig.mapping.units_to_m * 1000;
+    EXPECT_LE(mm, 0.1) << name;
+  }
+}
+
+// Sample pairs against the take generated on B directly (retarget_bench's
+// table, 6 s takes: default->mixamo 0.20 %, humanik->max 0.05 %,
+// bandai->default 1.58 %, lafan1->smpl 1.61 %, unreal->default 1.26 % (an
+// A-pose Z-up rig onto a T-pose Y-up one), cmu->lafan1 0.66 %; the 4 s
+// takes here differ by a few hundredths); bound 3 %.
+TEST(RetargetTest, SamplePairsMatchTheMotionGeneratedOnTheTarget) {
+  const std::pair<const char*, const char*> pairs[] = {
+      {"default", "mixamo"}, {"humanik", "max"},    {"bandai", "default"},
+      {"lafan1", "smpl"},    {"unreal", "default"}, {"cmu", "lafan1"}};
+  for (const auto& [a, b] : pairs) {
+    EXPECT_LE(PairPercent(Synth(a), Synth(b)), 3.0) << a << " -> " << b;
+  }
+}
+
+// A -> B -> A: measured 0.000-0.02 % for these pairs (bench: mean 0.78 %
+// over all 169; the synth cmu and pfnn rigs, whose hip helpers the
+// generator turns, come back at 5.4-6.6 %, see docs/retarget.md); bound 1 %.
+TEST(RetargetTest, RoundTripComesBack) {
+  const std::pair<const char*, const char*> pairs[] = {{"default", "unreal"},
+                                                       {"bandai", "lafan1"},
+                                                       {"smpl", "xsens"},
+                                                       {"mixamo", "cmu"}};
+  for (const auto& [a, b] : pairs) {
+    const Take ta = Synth(a), tb = Synth(b);
+    Result<Motion> there = Retarget(ta.motion, ta.rig, tb.rig);
+    ASSERT_TRUE(there.ok());
+    Result<Motion> back = Retarget(*there, tb.rig, ta.rig);
+    ASSERT_TRUE(back.ok());
+    EXPECT_LE(100 * MeanPartDistance(*back, ta.motion, ta.rig), 1.0)
+        << a << " -> " << b << " -> " << a;
+  }
+}
+
+// Fingers, twist bones and IK helpers of the UE mannequin keep their rest
+// (identity) rotation; the output keeps the target's names and channels.
+TEST(RetargetTest, UnmappedTargetJointsKeepTheirRestRotation) {
+  const Take a = Synth("default"), b = Synth("unreal");
+  RetargetReport report;
+  Result<Motion> out = Retarget(a.motion, a.rig, b.rig, {}, &report);
+  ASSERT_TRUE(out.ok());
+  int checked = 0;
+  for (const std::string& name : report.kept_at_rest) {
+    const int j = out->skeleton.FindJoint(name);
+    ASSERT_GE(j, 0);
+    if (j == 0) continue;
+    for (int f = 0; f < out->num_frames; f += 17) {
+      EXPECT_NEAR(
+          out->rotation(f, j).angularDistance(Eigen::Quaterniond::Identity()),
+          0, 1e-9)
+          << name;
+    }
+    ++checked;
+  }
+  EXPECT_GE(checked, 30);  // 15 finger joints a hand, twist bones, ik_*
+  EXPECT_EQ(out->skeleton.num_channels(), b.motion.skeleton.num_channels());
+  EXPECT_EQ(out->skeleton.joints[5].name, b.motion.skeleton.joints[5].name);
+}
+
+TEST(RetargetTest, AnUnmappableTargetNamesTheMissingParts) {
+  const Take a = Synth("default");
+  Result<Motion> arm = ParseBvh(
+      "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition "
+      "Yposition Zposition Zrotation Xrotation Yrotation\n JOINT Spine\n {\n"
+      "  OFFSET 0 10 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End "
+      "Site\n  {\n   OFFSET 0 10 0\n  }\n }\n}\nMOTION\nFrames: 1\nFrame "
+      "Time: 0.033333\n0 90 0 0 0 0 0 0 0\n",
+      "tiny.bvh");
+  ASSERT_TRUE(arm.ok()) << arm.status().message();
+  Result<RetargetRig> rig = MakeRetargetRig(*arm, "target");
+  ASSERT_FALSE(rig.ok());
+  EXPECT_NE(rig.status().message().find("target skeleton"), std::string::npos);
+  EXPECT_NE(rig.status().message().find("thigh_l"), std::string::npos)
+      << rig.status().message();
+}
+
+// A real capture (the first CMU take of the shared data, 120 fps) onto the
+// Bandai, default and UE rigs and back: measured 1.29 %, 1.27 %, 1.27 % of
+// the leg (CMU's hip and collar helpers move in the capture; the targets
+// have none, so that turn is lost); bound 2 %. Feet: 784 frames in contact;
+// the ankles slide 0.1421 leg/s on the source and 0.1417-0.1422 on the
+// outputs; the bound allows 0.005 leg/s more (0.5 cm/s on a 93 cm leg).
+TEST(RetargetTest, SharedCmuTakeOntoOtherRigsAndBack) {
+  const std::vector<std::string> files = testing::CmuFiles();
+  if (files.empty()) GTEST_SKIP() << "no shared data";
+  Result<Motion> src = ReadBvhFile(files[0]);
+  ASSERT_TRUE(src.ok()) << src.status().message();
+  Result<RetargetRig> from = MakeRetargetRig(*src, "source");
+  ASSERT_TRUE(from.ok()) << from.status().message();
+  for (const char* name : {"bandai", "default", "unreal"}) {
+    const Take b = Synth(name);
+    RetargetReport report;
+    Result<Motion> out = Retarget(*src, *from, b.rig, {}, &report);
+    ASSERT_TRUE(out.ok());
+    Result<Motion> back = Retarget(*out, b.rig, *from);
+    ASSERT_TRUE(back.ok());
+    EXPECT_LE(100 * MeanPartDistance(*back, *src, *from), 2.0) << name;
+    EXPECT_GT(report.contact_frames, 100);
+    EXPECT_LE(report.output.slide, report.source.slide + 0.005) << name;
+    EXPECT_NEAR(report.output.height, report.source.height, 0.005) << name;
+  }
+}
+
+}  // namespace
+}  // namespace mocapdb
