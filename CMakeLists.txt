@@ -192,6 +192,7 @@ add_library(mocapdb_query STATIC
   query/browse.cc
   query/browse_render.cc
   query/inspect.cc
+  query/retarget_export.cc
   query/search_query.cc
 )
 target_link_libraries(mocapdb_query PUBLIC mocapdb_motion mocapdb_search
@@ -235,6 +236,7 @@ add_executable(mocapdb
   app/cmd_eval.cc
   app/cmd_library.cc
   app/cmd_query.cc
+  app/cmd_retarget.cc
   app/cmd_train.cc
 )
 target_compile_definitions(mocapdb PRIVATE

@@ -10,6 +10,7 @@
 #include "app/commands.h"
 #include "query/api_json.h"
 #include "query/browse.h"
+#include "query/retarget_export.h"
 
 namespace po = boost::program_options;
 using nlohmann::json;
@@ -114,7 +115,7 @@ void PrintSummary(const TakeSummary& s) {
 
 int RunBrowse(int argc, char** argv) {
   std::string db = DefaultDbPath(), session, take, keyframes_bvh,
-              reconstruction_bvh, png, html;
+              reconstruction_bvh, png, html, onto;
   std::int64_t model = 0;
   bool json_out = false, canonical = false;
   po::options_description visible(
@@ -133,7 +134,8 @@ int RunBrowse(int argc, char** argv) {
       "full-rate SLERP reconstruction; --png a contact sheet; --html a page\n"
       "that plays the reconstruction offline. Exports are on the take's own\n"
       "skeleton; --canonical writes them on the canonical body instead (22\n"
-      "parts, Y-up, cm; see mocapdb inspect).\n\noptions");
+      "parts, Y-up, cm; see mocapdb inspect); --onto CHARACTER retargets\n"
+      "them onto a character's skeleton (docs/retarget.md).\n\noptions");
   visible.add_options()("help,h", "show this help")(
       "db", po::value<std::string>(&db),
       "library file (default $MOCAPDB_DB or ./mocapdb.db)")(
@@ -150,7 +152,10 @@ int RunBrowse(int argc, char** argv) {
                                         "write the contact sheet (PNG)")(
       "html", po::value<std::string>(&html), "write the offline page (HTML)")(
       "canonical", po::bool_switch(&canonical),
-      "exports on the canonical body, not the take's skeleton");
+      "exports on the canonical body, not the take's skeleton")(
+      "onto", po::value<std::string>(&onto),
+      "exports retargeted onto this character (a BVH/FBX/glTF file or a "
+      "library take)");
   po::variables_map vm;
   int exit_code = kExitOk;
   if (!ParseCommandLine("browse", argc, argv, visible, visible, nullptr, &vm,
@@ -162,6 +167,12 @@ int RunBrowse(int argc, char** argv) {
   if (take.empty() && (exports || vm.count("model"))) {
     std::fprintf(stderr,
                  "mocapdb browse: --model and the exports need --take NAME\n");
+    return kExitUsage;
+  }
+  if (!onto.empty() && (canonical || !exports)) {
+    std::fprintf(stderr,
+                 "mocapdb browse: --onto applies to the exports, without "
+                 "--canonical\n");
     return kExitUsage;
   }
   if (canonical && !exports) {
@@ -186,6 +197,16 @@ int RunBrowse(int argc, char** argv) {
     Result<SkeletonMapping> map = lib->TakeMapping(s->take.id, s->truth);
     if (!map.ok()) return Fail("browse", map.status());
     if (Status st = MoveSummaryToCanonicalBody(*map, &*s); !st.ok())
+      return Fail("browse", st);
+  }
+  if (!onto.empty()) {
+    Result<MotionRef> character = LoadCharacter(db, onto);
+    if (!character.ok()) return Fail("browse", character.status());
+    Result<RetargetRig> rig = MakeRetargetRig(character->motion, "target");
+    if (!rig.ok()) return Fail("browse", rig.status());
+    Result<SkeletonMapping> map = lib->TakeMapping(s->take.id, s->truth);
+    if (!map.ok()) return Fail("browse", map.status());
+    if (Status st = MoveSummaryOnto(*map, *rig, &*s); !st.ok())
       return Fail("browse", st);
   }
   json written = json::object();

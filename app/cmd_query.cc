@@ -10,6 +10,7 @@
 #include "app/cli_util.h"
 #include "app/commands.h"
 #include "query/api_json.h"
+#include "query/retarget_export.h"
 #include "query/search_query.h"
 
 namespace po = boost::program_options;
@@ -21,7 +22,8 @@ namespace {
 // The per-query options, shared by the command line and --batch lines.
 struct QueryArgs {
   std::string clip, take, start, end, space = "latent", session, label,
-                                      export_dir, match = "part", skeleton_map;
+                                      export_dir, match = "part", skeleton_map,
+                                      onto;
   int k = 10, candidates = 0;
   bool exclude_take = false, mirror = false, no_refine = false,
        canonical = false;
@@ -55,10 +57,13 @@ void AddQueryOptions(po::options_description* d, QueryArgs* a) {
       "export", po::value<std::string>(&a->export_dir),
       "write each hit as a trimmed BVH into this folder")(
       "canonical", po::bool_switch(&a->canonical),
-      "--export on the canonical body instead of each take's skeleton");
+      "--export on the canonical body instead of each take's skeleton")(
+      "onto", po::value<std::string>(&a->onto),
+      "--export retargeted onto this character (a BVH/FBX/glTF file or a "
+      "library take)");
 }
 
-Result<QueryRequest> ToRequest(const QueryArgs& a) {
+Result<QueryRequest> ToRequest(const QueryArgs& a, const std::string& db) {
   QueryRequest r;
   r.clip_path = a.clip;
   r.take = a.take;
@@ -88,6 +93,17 @@ Result<QueryRequest> ToRequest(const QueryArgs& a) {
   if (a.canonical && a.export_dir.empty())
     return InvalidArgument("--canonical applies to --export DIR");
   r.export_canonical = a.canonical;
+  if (!a.onto.empty()) {
+    if (a.export_dir.empty())
+      return InvalidArgument("--onto applies to --export DIR");
+    if (a.canonical)
+      return InvalidArgument("give --canonical or --onto, not both");
+    Result<MotionRef> character = LoadCharacter(db, a.onto);
+    if (!character.ok()) return character.status();
+    Result<RetargetRig> rig = MakeRetargetRig(character->motion, "target");
+    if (!rig.ok()) return rig.status();
+    r.export_onto = std::make_shared<const RetargetRig>(std::move(*rig));
+  }
   Result<MatchMode> match = ParseMatchMode(a.match);
   if (!match.ok()) return match.status();
   r.match = *match;
@@ -247,7 +263,7 @@ int RunQuery(int argc, char** argv) {
                      line_no, e.what());
         return kExitUsage;
       }
-      Result<QueryRequest> r = ToRequest(qa);
+      Result<QueryRequest> r = ToRequest(qa, db);
       if (!r.ok()) {
         std::fprintf(stderr, "mocapdb query: %s:%d: %s\n", batch.c_str(),
                      line_no, r.status().message().c_str());
@@ -257,7 +273,7 @@ int RunQuery(int argc, char** argv) {
       labels.push_back(batch + ":" + std::to_string(line_no) + ": " + line);
     }
   } else {
-    Result<QueryRequest> r = ToRequest(a);
+    Result<QueryRequest> r = ToRequest(a, db);
     if (!r.ok()) {
       std::fprintf(stderr, "mocapdb query: %s\n", r.status().message().c_str());
       return kExitUsage;

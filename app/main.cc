@@ -36,6 +36,8 @@ constexpr Command kCommands[] = {
     {"browse",
      "sessions and takes; a take's key-frames, contact sheet, exports",
      mocapdb::cli::RunBrowse},
+    {"retarget", "a take or motion file on another character's skeleton",
+     mocapdb::cli::RunRetarget},
     {"eval", "reconstruction metrics of a model next to the references",
      mocapdb::cli::RunEval},
     {"serve", "serve the library: HTTP/JSON API and browser UI",

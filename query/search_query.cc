@@ -1136,7 +1136,17 @@ Status QueryEngine::Impl::Export(const QueryRequest& rq,
     if (!mo.ok()) return mo.status();
     Result<Motion> seg = TrimFrames(*mo, h.start_frame, h.end_frame);
     if (!seg.ok()) return seg.status();
-    if (rq.export_canonical) {
+    if (rq.export_onto != nullptr) {
+      Result<SkeletonMapping> map = [&] {
+        std::lock_guard<std::mutex> db(library_mutex);
+        return library->TakeMapping(Source(h.take_id), *mo);
+      }();
+      if (!map.ok()) return map.status();
+      Result<RetargetRig> from = MakeRetargetRig(mo->skeleton, *map);
+      if (!from.ok()) return from.status();
+      seg = Retarget(*seg, *from, *rq.export_onto);
+      if (!seg.ok()) return seg.status();
+    } else if (rq.export_canonical) {
       Result<SkeletonMapping> map = [&] {
         std::lock_guard<std::mutex> db(library_mutex);
         return library->TakeMapping(Source(h.take_id), *mo);

@@ -33,6 +33,7 @@
 
 #include "engine/base/status.h"
 #include "engine/motion/motion.h"
+#include "engine/motion/retarget.h"
 #include "engine/motion/skeleton_map.h"
 #include "engine/search/space_index.h"
 #include "engine/store/library.h"
@@ -80,6 +81,8 @@ struct QueryRequest {
   // ... on the canonical body (CanonicalMotion) instead of the take's own
   // skeleton.
   bool export_canonical = false;
+  // ... retargeted onto this character instead (query/retarget_export.h).
+  std::shared_ptr<const RetargetRig> export_onto;
 };
 
 struct QueryHit {

@@ -22,6 +22,7 @@
 #include "query/api_json.h"
 #include "query/browse.h"
 #include "query/player.h"
+#include "query/retarget_export.h"
 #include "query/server/metrics.h"
 #include "query/server/task_queue.h"
 #include "query/web_assets.h"
@@ -601,9 +602,12 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
     return;
   }
   const bool post = route == "/v1/query";
+  // The export takes a GET, or a POST whose body is the target skeleton.
+  const bool export_route = route == "/v1/takes/{id}/export.bvh";
+  if (export_route && req.method == "POST") return Export(seg[2], req, res);
   if (req.method != (post ? "POST" : "GET") &&
       !(req.method == "HEAD" && !post)) {
-    res.set_header("Allow", post ? "POST" : "GET");
+    res.set_header("Allow", post ? "POST" : export_route ? "GET, POST" : "GET");
     SetError(
         res, 405, "method_not_allowed",
         route + " takes " + (post ? "POST" : "GET") + ", not " + req.method);
@@ -880,7 +884,8 @@ void Server::Impl::Keyframes(const std::string& id, const httplib::Request& req,
 
 void Server::Impl::Export(const std::string& id, const httplib::Request& req,
                           httplib::Response& res) {
-  if (Status s = CheckParams(req, {"start", "end", "canonical"}); !s.ok())
+  if (Status s = CheckParams(req, {"start", "end", "canonical", "onto"});
+      !s.ok())
     return SetStatusError(res, s);
   Result<bool> canonical = ParseFlag(
       req.has_param("canonical") ? req.get_param_value("canonical") : "false",
@@ -897,6 +902,50 @@ void Server::Impl::Export(const std::string& id, const httplib::Request& req,
   if (!whole.ok()) return SetStatusError(res, whole.status());
   Result<Motion> part = TrimToRange(*whole, *range);
   if (!part.ok()) return SetStatusError(res, part.status());
+  // Onto another skeleton: a library take's (?onto=ID) or the body's.
+  const bool posted = req.method == "POST";
+  const bool onto = posted || req.has_param("onto");
+  if (onto && *canonical) {
+    return SetError(res, 400, "invalid_argument",
+                    "give canonical=true or a target skeleton, not both");
+  }
+  if (posted && req.has_param("onto")) {
+    return SetError(res, 400, "invalid_argument",
+                    "give the target skeleton as ?onto=TAKE_ID or as the "
+                    "POST body, not both");
+  }
+  std::string onto_name;
+  if (onto) {
+    Result<Motion> character = [&]() -> Result<Motion> {
+      if (posted) return CharacterFromBytes(req.body, "the posted skeleton");
+      Result<std::int64_t> v =
+          ParseId(req.get_param_value("onto"), "onto (a take id)");
+      if (!v.ok()) return v.status();
+      const TakeInfo* target = snap->FindTake(*v);
+      if (target == nullptr) {
+        return NotFound("onto: no take with id " + std::to_string(*v) +
+                        " in the library");
+      }
+      onto_name = "_onto_" + FileSafe(target->name);
+      return (*lib)->LoadMotion(target->id);
+    }();
+    if (!character.ok()) {
+      if (character.status().code() == StatusCode::kNotFound)
+        return SetError(res, 404, "not_found", character.status().message());
+      return SetStatusError(res, character.status());
+    }
+    if (posted) onto_name = "_retargeted";
+    Result<RetargetRig> rig = MakeRetargetRig(*character, "target");
+    if (!rig.ok()) {
+      return SetError(res, 422, "unmappable_skeleton", rig.status().message());
+    }
+    Result<SkeletonMapping> map = (*lib)->TakeMapping(t->id, *whole);
+    if (!map.ok()) return SetStatusError(res, map.status());
+    Result<RetargetRig> from = MakeRetargetRig(whole->skeleton, *map);
+    if (!from.ok()) return SetStatusError(res, from.status());
+    part = Retarget(*part, *from, *rig);
+    if (!part.ok()) return SetStatusError(res, part.status());
+  }
   if (*canonical) {
     Result<SkeletonMapping> map = (*lib)->TakeMapping(t->id, *whole);
     if (!map.ok()) return SetStatusError(res, map.status());
@@ -908,7 +957,7 @@ void Server::Impl::Export(const std::string& id, const httplib::Request& req,
   res.set_header("Content-Disposition",
                  "attachment; filename=\"" + FileSafe(t->session) + "_" +
                      FileSafe(t->name) + span +
-                     (*canonical ? "_canonical" : "") + ".bvh\"");
+                     (*canonical ? "_canonical" : "") + onto_name + ".bvh\"");
   res.status = 200;
   res.set_content(WriteBvh(*part), "application/octet-stream");
 }
