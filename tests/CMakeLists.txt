@@ -118,6 +118,13 @@ target_compile_definitions(quickstart_tests PRIVATE
 add_dependencies(quickstart_tests mocapdb)
 endif()
 
+# mocapdb retarget end to end (files, library takes, errors).
+mocapdb_test(retarget_cli_tests SHARDS 1
+  SOURCES app/retarget_cli_test.cc indexer/library_fixtures.cc
+  LIBS mocapdb_indexer SQLite::SQLite3 nlohmann_json::nlohmann_json)
+target_compile_definitions(retarget_cli_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
+add_dependencies(retarget_cli_tests mocapdb)
+
 # ---- mocapdb serve ------------------------------------------------------------
 # The HTTP layer against a server on an ephemeral port, without a model: every
 # route and error code, limits, tokens, malformed and slow clients, hot

@@ -14,6 +14,8 @@
 #include <thread>
 
 #include "engine/motion/bvh_reader.h"
+#include "engine/motion/bvh_writer.h"
+#include "indexer/synth.h"
 #include "query/server/request_parse.h"
 #include "query/web_assets.h"
 #include "tests/server/server_fixtures.h"
@@ -267,6 +269,70 @@ TEST_F(ServeHttp, ExportIsTheRangeAsBvh) {
   EXPECT_EQ(m->skeleton.joints[0].name, "pelvis");
   ExpectError(Client()->Get(base + "/export.bvh?canonical=maybe"), 400,
               "invalid_argument");
+}
+
+// Onto another skeleton: a library take's (GET ?onto=ID) or a posted one
+// (a BVH hierarchy alone, or a whole file); bad targets are JSON errors.
+TEST_F(ServeHttp, ExportOntoAnotherSkeleton) {
+  const json takes = Get("/v1/takes?limit=2")["takes"];
+  ASSERT_EQ(takes.size(), 2u);
+  const std::string base =
+      "/v1/takes/" + std::to_string(takes[0]["id"].get<int>());
+  const std::string other = std::to_string(takes[1]["id"].get<int>());
+  auto r = Client()->Get(base + "/export.bvh?start=1&end=2.5&onto=" + other);
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 200) << r->body;
+  EXPECT_NE(r->get_header_value("Content-Disposition").find("_onto_"),
+            std::string::npos);
+  auto m = ParseBvh(r->body, "export.bvh");
+  ASSERT_TRUE(m.ok()) << m.status().message();
+  EXPECT_EQ(m->num_frames, 45);
+
+  // The UE mannequin's hierarchy as the body: the range comes out on it.
+  Result<Motion> ue = SynthesizeTake("walk", "normal", 1, 30, 3, "unreal");
+  ASSERT_TRUE(ue.ok());
+  const std::string whole = WriteBvh(*ue);
+  const std::string header = whole.substr(0, whole.find("MOTION"));
+  for (const std::string& body : {header, whole}) {
+    r = Client()->Post(base + "/export.bvh?start=1&end=2.5", body,
+                       "application/octet-stream");
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    m = ParseBvh(r->body, "export.bvh");
+    ASSERT_TRUE(m.ok()) << m.status().message();
+    EXPECT_EQ(m->num_frames, 45);
+    ASSERT_EQ(m->num_joints(), ue->num_joints());
+    EXPECT_EQ(m->skeleton.joints[1].name, "pelvis");
+    EXPECT_EQ(m->skeleton.joints[0].channels, ue->skeleton.joints[0].channels);
+  }
+
+  ExpectError(Client()->Get(base + "/export.bvh?onto=999999"), 404,
+              "not_found");
+  ExpectError(Client()->Get(base + "/export.bvh?onto=abc"), 400,
+              "invalid_argument");
+  ExpectError(
+      Client()->Get(base + "/export.bvh?onto=" + other + "&canonical=1"), 400,
+      "invalid_argument");
+  ExpectError(Client()->Post(base + "/export.bvh?onto=" + other, header,
+                             "application/octet-stream"),
+              400, "invalid_argument");
+  ExpectError(Client()->Post(base + "/export.bvh", "", "text/plain"), 400,
+              "invalid_argument");
+  ExpectError(
+      Client()->Post(base + "/export.bvh", "HIERARCHY\nROOT", "text/plain"),
+      400, "parse_error");
+  // A skeleton without legs: 422, naming what is missing.
+  r = Client()->Post(
+      base + "/export.bvh",
+      "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition "
+      "Yposition Zposition Zrotation Xrotation Yrotation\n JOINT Spine\n {\n"
+      "  OFFSET 0 10 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End "
+      "Site\n  {\n   OFFSET 0 10 0\n  }\n }\n}\n",
+      "text/plain");
+  ExpectError(r, 422, "unmappable_skeleton");
+  EXPECT_NE(JsonOf(r)["error"]["message"].get<std::string>().find("thigh_l"),
+            std::string::npos)
+      << r->body;
 }
 
 TEST_F(ServeHttp, KeyframesAndQueriesNeedAModel) {
