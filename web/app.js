@@ -82,8 +82,11 @@ const api = {
     const res = await this.call(path, { headers: this.headers() });
     return res.json();
   },
-  async blob(path) {
-    const res = await this.call(path, { headers: this.headers() });
+  async blob(path, body) {
+    const init = { headers: this.headers() };
+    // A body (a character's skeleton file) makes it a POST.
+    if (body !== undefined) Object.assign(init, { method: 'POST', body, headers: this.headers({ 'Content-Type': 'application/octet-stream' }) });
+    const res = await this.call(path, init);
     return res.blob();
   },
   async post(path, body, type) {
@@ -767,18 +770,36 @@ async function showTake(id, params) {
     ? 'export on the take\'s own skeleton, or retargeted onto the canonical body (22 joints, the one the model reads)'
     : 'the canonical body needs a skeleton that maps onto it: ' + (take.mapping_problem || 'this one does not') },
   el('option', { value: 'take', text: 'take\'s skeleton' }),
-  el('option', { value: 'canonical', text: 'canonical body', disabled: !take.encodable }));
+  el('option', { value: 'canonical', text: 'canonical body', disabled: !take.encodable }),
+  el('option', { value: 'onto', text: 'onto…', disabled: !take.encodable }));
+  // "onto…": a library take's skeleton (its id), or a character file
+  // (BVH, FBX, glTF) chosen or dropped on the box; the server retargets.
+  const ontoBox = OFFLINE ? null : el('span', { id: 'export-onto-box', class: 'onto', hidden: true },
+    el('input', { type: 'text', id: 'export-onto', size: '6', placeholder: 'take id', title: 'retarget onto this library take\'s skeleton' }),
+    el('input', { type: 'file', id: 'export-onto-file', accept: '.bvh,.fbx,.glb,.gltf', title: 'or a character file (BVH, FBX, glTF): its skeleton; drop one here' }));
+  if (ontoBox) {
+    ontoBox.addEventListener('dragover', (e) => { e.preventDefault(); e.stopPropagation(); });
+    ontoBox.addEventListener('drop', (e) => {
+      e.preventDefault(); e.stopPropagation();
+      const f = e.dataTransfer && e.dataTransfer.files[0];
+      if (f) { state.ontoFile = f; $('#export-onto').value = ''; $('#export-onto-file').title = 'dropped: ' + f.name; }
+    });
+    ontoBox.querySelector('#export-onto-file').addEventListener('change', (e) => { state.ontoFile = e.target.files[0] || null; });
+  }
   // The choice is kept from take to take (a user exporting for one rig).
   if (exportSkeleton) {
     if (take.encodable && storedGet('exportSkeleton') === 'canonical') exportSkeleton.value = 'canonical';
-    exportSkeleton.addEventListener('change', () => storedSet('exportSkeleton', exportSkeleton.value));
+    exportSkeleton.addEventListener('change', () => {
+      storedSet('exportSkeleton', exportSkeleton.value);
+      ontoBox.hidden = exportSkeleton.value !== 'onto';
+    });
   }
   main.appendChild(el('div', { class: 'take-head' },
     el('h1', { id: 'title', text: take.name }), el('span', { class: 'chip session', text: take.session }), labels,
     el('span', { class: 'meta', text: secs(take.duration_s) + ' · ' + take.fps + ' fps · ' + take.frames + ' frames · ' +
       (take.skeleton ? take.skeleton.names.length + ' points' : '') +
       (keyframes ? ' · ' + keyframes.keyframes.length + ' key-frames (' + fmt(keyframes.keyframes_per_s) + ' per s), model "' + keyframes.model.name + '"' : '') }),
-    el('span', { class: 'spacer' }), exportSkeleton, exportBtn));
+    el('span', { class: 'spacer' }), exportSkeleton, ontoBox, exportBtn));
   const clip = Clip.fromMotion(motion);
   const player = new Player(main, clip, keyframes);
   if (noKeys && $('#no-keyframes')) $('#no-keyframes').textContent = noKeys;
@@ -794,9 +815,10 @@ async function showTake(id, params) {
   exportBtn.addEventListener('click', () => {
     const sel = player.selection;
     const canonical = exportOnCanonical();
-    const params = (sel ? ['start=' + sel[0], 'end=' + sel[1]] : []).concat(canonical ? ['canonical=true'] : []);
+    const onto = exportOnto();
+    const params = (sel ? ['start=' + sel[0], 'end=' + sel[1]] : []).concat(canonical ? ['canonical=true'] : []).concat(onto.query);
     download('/v1/takes/' + take.id + '/export.bvh' + (params.length ? '?' + params.join('&') : ''),
-      take.name + (sel ? '_' + sel[0] + '-' + sel[1] : '') + (canonical ? '_canonical' : '') + '.bvh');
+      take.name + (sel ? '_' + sel[0] + '-' + sel[1] : '') + (canonical ? '_canonical' : '') + onto.suffix + '.bvh', onto.body);
   });
 
   // The query panel: the selected range of this take.
@@ -851,6 +873,16 @@ function storedSet(key, value) {
   try { localStorage.setItem('mocapdb.' + key, value); } catch (e) { /* not kept */ }
 }
 
+// The "onto…" export target: {query: [...], body, suffix}; a file wins
+// over a take id. Empty when the select is not on "onto…".
+function exportOnto() {
+  const s = $('#export-skeleton');
+  if (!s || s.value !== 'onto') return { query: [], body: undefined, suffix: '' };
+  if (state.ontoFile) return { query: [], body: state.ontoFile, suffix: '_onto_' + state.ontoFile.name.replace(/\.[^.]*$/, '') };
+  const id = ($('#export-onto') || {}).value || '';
+  return /^\d+$/.test(id.trim()) ? { query: ['onto=' + id.trim()], body: undefined, suffix: '_onto_' + id.trim() } : { query: [], body: undefined, suffix: '' };
+}
+
 // The take page's export skeleton select, which hits' BVH buttons follow too
 // (hits were found through the model, so their takes map onto the body).
 function exportOnCanonical() {
@@ -858,9 +890,9 @@ function exportOnCanonical() {
   return !!s && s.value === 'canonical';
 }
 
-async function download(path, name) {
+async function download(path, name, body) {
   try {
-    const blob = await api.blob(path);
+    const blob = await api.blob(path, body);
     const url = URL.createObjectURL(blob);
     const file = name.replace(/[^\w.\-]+/g, '_');
     state.lastExport = { path, file, bytes: blob.size };
@@ -931,8 +963,10 @@ function hitCard(h, i, queryClip, compare) {
       el('button', { text: 'Open', onclick: () => { location.hash = '#/take/' + h.take_id + '?start=' + fmt(h.start_s) + '&end=' + fmt(h.end_s); } }),
       el('button', { text: 'BVH', class: 'export-hit', title: 'export the hit as BVH (on the skeleton chosen beside Export BVH, on a take page)', onclick: () => {
         const canonical = exportOnCanonical();
-        download('/v1/takes/' + h.take_id + '/export.bvh?start=' + h.start_s + '&end=' + h.end_s + (canonical ? '&canonical=true' : ''),
-          h.take + '_' + fmt(h.start_s) + '-' + fmt(h.end_s) + (canonical ? '_canonical' : '') + '.bvh');
+        const onto = exportOnto();
+        download('/v1/takes/' + h.take_id + '/export.bvh?start=' + h.start_s + '&end=' + h.end_s + (canonical ? '&canonical=true' : '') +
+          onto.query.map((q) => '&' + q).join(''),
+          h.take + '_' + fmt(h.start_s) + '-' + fmt(h.end_s) + (canonical ? '_canonical' : '') + onto.suffix + '.bvh', onto.body);
       } })));
   $('.score > div', card).style.width = Math.max(2, Math.min(100, h.score * 100)) + '%';
   canvas.addEventListener('click', () => openCompare(h, queryClip, compare, card));

@@ -293,13 +293,25 @@ async function main() {
       // The range's length, to a frame either side (its ends round to frames).
       const want = (span[1] - span[0]) / frameTime;
       if (!(Math.abs(frames - 1 - want) <= 1)) fail(ex.file + ' has ' + frames + ' frames for a ' + (span[1] - span[0]) + ' s range');
-      return { ex, root, joints };
+      return { ex, root, joints, text };
     };
     const canon = await exported('canonical', '#export-take', sel);
     if (!canon.ex.path.includes('canonical=true') || !canon.ex.file.endsWith('_canonical.bvh')) fail('the canonical export asked for ' + canon.ex.path);
     if (canon.root !== 'pelvis' || canon.joints !== 22) fail('the canonical export has root ' + canon.root + ' and ' + canon.joints + ' joints, not pelvis and 22');
     const own = await exported('take', '#export-take', sel);
     if (own.ex.path.includes('canonical') || own.root === 'pelvis') fail('the take-skeleton export is on the canonical body: ' + own.ex.path);
+    // 4c. "onto…": a library take's skeleton by id (GET ?onto=), then a
+    // character file given to the box (POSTed as the body): here the take's
+    // own export, so both come out on its skeleton.
+    await evaluate('document.querySelector("#export-onto").value = String(window.mocapdbState.take.id)');
+    const ontoTake = await exported('onto', '#export-take', sel);
+    if (!ontoTake.ex.path.includes('onto=') || ontoTake.root !== own.root || ontoTake.joints !== own.joints)
+      fail('the onto-take export asked for ' + ontoTake.ex.path + ' and has root ' + ontoTake.root + ', ' + ontoTake.joints + ' joints');
+    await evaluate(`window.mocapdbState.ontoFile = new File([${JSON.stringify(own.text)}], 'character.bvh')`);
+    const ontoFile = await exported('onto', '#export-take', sel);
+    if (ontoFile.ex.path.includes('onto=') || !ontoFile.ex.file.includes('_onto_character') || ontoFile.root !== own.root)
+      fail('the onto-file export asked for ' + ontoFile.ex.path + ' (' + ontoFile.ex.file + '), root ' + ontoFile.root);
+    await evaluate('window.mocapdbState.ontoFile = null; document.querySelector("#export-skeleton").value = "take"; document.querySelector("#export-skeleton").dispatchEvent(new Event("change"))');
 
     // 5. Query: hits render, their previews play.
     await click('#search-btn');
