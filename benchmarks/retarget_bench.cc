@@ -6,7 +6,7 @@
 // the identity (A onto A's own skeleton, mm), the round trip A -> B -> A
 // (% of A's leg) and foot slide and height in contact before and after.
 //
-//   retarget_bench [--seconds S] [--seed N] [--no-feet] [--out FILE.md]
+//   retarget_bench [--seconds S] [--seed N] [--out FILE.md]
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -27,7 +27,6 @@ namespace {
 struct Args {
   double seconds = 6;
   int seed = 7;
-  bool feet = true;
   std::string out = "benchmarks/results/retarget.md";
   std::string command;
 };
@@ -44,15 +43,13 @@ bool ParseArgs(int argc, char** argv, Args* a) {
       a->seed =
           static_cast<int>(bench::ToInteger(k, bench::NextArg(argc, argv, &i)));
       a->command.append(" ").append(argv[i]);
-    } else if (k == "--no-feet") {
-      a->feet = false;
     } else if (k == "--out") {
       a->out = bench::NextArg(argc, argv, &i);
       a->command.append(" ").append(a->out);
     } else {
       std::fprintf(stderr,
                    "usage: retarget_bench [--seconds S] [--seed N] "
-                   "[--no-feet] [--out FILE.md]\n");
+                   "[--out FILE.md]\n");
       return false;
     }
   }
@@ -72,6 +69,111 @@ std::string Fixed(double v, int digits) {
 }
 
 }  // namespace
+
+// Every ordered pair under one set of options.
+struct Tables {
+  std::vector<std::vector<double>> pair, trip;
+  std::vector<double> identity_mm;
+  double worst_pair = 0, worst_trip = 0, worst_identity = 0;
+  double mean_pair = 0, mean_trip = 0;
+  int pairs_within = 0, trips_within = 0;
+  std::string worst_pair_name, worst_trip_name;
+  FootFigures src_feet, out_feet, direct_feet;
+  int feet_n = 0;
+  double gap_out = 0, gap_direct = 0, excess_out = 0, excess_direct = 0;
+  bool ok = true;
+};
+
+Tables RunPairs(const std::vector<Convention>& conv,
+                const RetargetOptions& options) {
+  Tables tb;
+  const int n = static_cast<int>(conv.size());
+  tb.pair.assign(n, std::vector<double>(n, 0));
+  tb.trip.assign(n, std::vector<double>(n, 0));
+  tb.identity_mm.assign(n, 0);
+  auto& pair = tb.pair;
+  auto& trip = tb.trip;
+  auto& identity_mm = tb.identity_mm;
+  FootFigures& src_feet = tb.src_feet;
+  FootFigures& out_feet = tb.out_feet;
+  FootFigures& direct_feet = tb.direct_feet;
+  int& feet_n = tb.feet_n;
+  for (int a = 0; a < n; ++a) {
+    for (int b = 0; b < n; ++b) {
+      double sum = 0, sum_trip = 0;
+      for (std::size_t t = 0; t < conv[a].takes.size(); ++t) {
+        RetargetReport report;
+        Result<Motion> out = Retarget(conv[a].takes[t], conv[a].rig,
+                                      conv[b].rig, options, &report);
+        if (!out.ok()) {
+          std::fprintf(stderr, "%s -> %s: %s\n", conv[a].name.c_str(),
+                       conv[b].name.c_str(), out.status().message().c_str());
+          {
+            tb.ok = false;
+            return tb;
+          }
+        }
+        sum += MeanPartDistance(*out, conv[b].takes[t], conv[b].rig);
+        Result<Motion> back = Retarget(*out, conv[b].rig, conv[a].rig, options);
+        if (!back.ok()) {
+          tb.ok = false;
+          return tb;
+        }
+        sum_trip += MeanPartDistance(*back, conv[a].takes[t], conv[a].rig);
+        if (a == b) {
+          // The identity in the skeleton's units (cm for most, CMU's own).
+          const double mm =
+              MeanPartDistance(*out, conv[a].takes[t], conv[a].rig) *
+              conv[a].rig.leg_units * conv[a].rig.mapping.units_to_m * 1000;
+          identity_mm[a] = std::max(identity_mm[a], mm);
+        }
+        src_feet.slide += report.source.slide;
+        src_feet.height += report.source.height;
+        out_feet.slide += report.output.slide;
+        out_feet.height += report.output.height;
+        const FootFigures direct =
+            MeasureFeet(conv[b].takes[t], conv[b].rig,
+                        FootContacts(conv[a].takes[t], conv[a].rig));
+        direct_feet.slide += direct.slide;
+        direct_feet.height += direct.height;
+        // Per pair: how far each B motion's soles are from A's, and how much
+        // more it slides than A.
+        tb.gap_out += std::abs(report.output.height - report.source.height);
+        tb.gap_direct += std::abs(direct.height - report.source.height);
+        tb.excess_out +=
+            std::max(0.0, report.output.slide - report.source.slide);
+        tb.excess_direct += std::max(0.0, direct.slide - report.source.slide);
+        ++feet_n;
+      }
+      const double k = conv[a].takes.size();
+      pair[a][b] = 100 * sum / k;
+      trip[a][b] = 100 * sum_trip / k;
+      if (pair[a][b] > tb.worst_pair) {
+        tb.worst_pair = pair[a][b];
+        tb.worst_pair_name = conv[a].name;
+        tb.worst_pair_name.append(" -> ").append(conv[b].name);
+      }
+      if (trip[a][b] > tb.worst_trip) {
+        tb.worst_trip = trip[a][b];
+        tb.worst_trip_name = conv[a].name;
+        tb.worst_trip_name.append(" -> ").append(conv[b].name).append(" -> ");
+        tb.worst_trip_name.append(conv[a].name);
+      }
+    }
+    tb.worst_identity = std::max(tb.worst_identity, identity_mm[a]);
+  }
+  for (int a = 0; a < n; ++a)
+    for (int b = 0; b < n; ++b) {
+      tb.mean_pair += pair[a][b] / (n * n);
+      tb.mean_trip += trip[a][b] / (n * n);
+    }
+  for (int a = 0; a < n; ++a)
+    for (int b = 0; b < n; ++b) {
+      tb.pairs_within += pair[a][b] <= 3 ? 1 : 0;
+      tb.trips_within += trip[a][b] <= 1 ? 1 : 0;
+    }
+  return tb;
+}
 
 int main(int argc, char** argv) {
   Args args;
@@ -100,74 +202,12 @@ int main(int argc, char** argv) {
     c.rig = std::move(*rig);
     conv.push_back(std::move(c));
   }
-  RetargetOptions options;
-  options.plant_feet = args.feet;
-  options.match_ground = args.feet;
+  RetargetOptions off;
+  off.plant_feet = off.match_ground = false;
+  const Tables bare = RunPairs(conv, off);
+  const Tables feet = RunPairs(conv, RetargetOptions{});
+  if (!bare.ok || !feet.ok) return 1;
   const int n = static_cast<int>(conv.size());
-  std::vector<std::vector<double>> pair(n, std::vector<double>(n, 0));
-  std::vector<std::vector<double>> trip(n, std::vector<double>(n, 0));
-  std::vector<double> identity_mm(n, 0);
-  double worst_pair = 0, worst_trip = 0, worst_identity = 0;
-  std::string worst_pair_name, worst_trip_name;
-  FootFigures src_feet, out_feet, direct_feet;
-  int feet_n = 0;
-  for (int a = 0; a < n; ++a) {
-    for (int b = 0; b < n; ++b) {
-      double sum = 0, sum_trip = 0;
-      for (std::size_t t = 0; t < conv[a].takes.size(); ++t) {
-        RetargetReport report;
-        Result<Motion> out = Retarget(conv[a].takes[t], conv[a].rig,
-                                      conv[b].rig, options, &report);
-        if (!out.ok()) {
-          std::fprintf(stderr, "%s -> %s: %s\n", conv[a].name.c_str(),
-                       conv[b].name.c_str(), out.status().message().c_str());
-          return 1;
-        }
-        sum += MeanPartDistance(*out, conv[b].takes[t], conv[b].rig);
-        Result<Motion> back = Retarget(*out, conv[b].rig, conv[a].rig, options);
-        if (!back.ok()) return 1;
-        sum_trip += MeanPartDistance(*back, conv[a].takes[t], conv[a].rig);
-        if (a == b) {
-          // The identity in the skeleton's units (cm for most, CMU's own).
-          const double mm =
-              MeanPartDistance(*out, conv[a].takes[t], conv[a].rig) *
-              conv[a].rig.leg_units * conv[a].rig.mapping.units_to_m * 1000;
-          identity_mm[a] = std::max(identity_mm[a], mm);
-        }
-        src_feet.slide += report.source.slide;
-        src_feet.height += report.source.height;
-        out_feet.slide += report.output.slide;
-        out_feet.height += report.output.height;
-        const FootFigures direct =
-            MeasureFeet(conv[b].takes[t], conv[b].rig,
-                        FootContacts(conv[a].takes[t], conv[a].rig));
-        direct_feet.slide += direct.slide;
-        direct_feet.height += direct.height;
-        ++feet_n;
-      }
-      const double k = conv[a].takes.size();
-      pair[a][b] = 100 * sum / k;
-      trip[a][b] = 100 * sum_trip / k;
-      if (pair[a][b] > worst_pair) {
-        worst_pair = pair[a][b];
-        worst_pair_name = conv[a].name;
-        worst_pair_name.append(" -> ").append(conv[b].name);
-      }
-      if (trip[a][b] > worst_trip) {
-        worst_trip = trip[a][b];
-        worst_trip_name = conv[a].name;
-        worst_trip_name.append(" -> ").append(conv[b].name).append(" -> ");
-        worst_trip_name.append(conv[a].name);
-      }
-    }
-    worst_identity = std::max(worst_identity, identity_mm[a]);
-  }
-  double mean_pair = 0, mean_trip = 0;
-  for (int a = 0; a < n; ++a)
-    for (int b = 0; b < n; ++b) {
-      mean_pair += pair[a][b] / (n * n);
-      mean_trip += trip[a][b] / (n * n);
-    }
   const double seconds = bench::Since(t0);
 
   std::ostringstream md;
@@ -181,29 +221,65 @@ int main(int argc, char** argv) {
      << " conventions; each ordered pair retargets the take on A onto B's "
         "skeleton and compares it with the take generated on B directly. "
         "Figures: mean world distance of the 22 canonical parts, per cent "
-        "of the target's leg (thigh + shin bones). Feet: "
-     << (args.feet ? "planted (IK in contact) and grounded" : "off (--no-feet)")
-     << ". Run time " << Fixed(seconds, 1) << " s.\n\n"
-     << "| figure | value | bound |\n|---|---|---|\n"
-     << "| A -> B against B direct, mean over pairs | " << Fixed(mean_pair, 2)
-     << " % | |\n"
-     << "| A -> B, worst pair (" << worst_pair_name << ") | "
-     << Fixed(worst_pair, 2) << " % | 3 % |\n"
-     << "| A -> A (the identity), worst convention | "
-     << Fixed(worst_identity, 6) << " mm | 0.1 mm |\n"
-     << "| A -> B -> A, mean over pairs | " << Fixed(mean_trip, 3) << " % | |\n"
-     << "| A -> B -> A, worst (" << worst_trip_name << ") | "
-     << Fixed(worst_trip, 3) << " % | 1 % |\n\n";
-  md << "Foot contact (the source's contacts; leg lengths of the skeleton "
+        "of the target's leg (thigh + shin bones). Two runs: the transfer "
+        "alone (feet off: the hips placed by scale, as the generator places "
+        "B), and the default (foot-contact IK, and the body lifted so that "
+        "B's soles stand where A's stand, which the generator does not do). "
+        "Run time "
+     << Fixed(seconds, 1) << " s.\n\n"
+     << "| figure | feet off | default (feet on) | bound "
+        "|\n|---|---|---|---|\n";
+  const auto row = [&](const std::string& what, const std::string& a,
+                       const std::string& b, const char* bound) {
+    md << "| " << what << " | " << a << " | " << b << " | " << bound << " |\n";
+  };
+  row("A -> B against B direct, mean of " + std::to_string(n * n) + " pairs",
+      Fixed(bare.mean_pair, 2) + " %", Fixed(feet.mean_pair, 2) + " %", "");
+  row("A -> B, pairs within 3 %", std::to_string(bare.pairs_within),
+      std::to_string(feet.pairs_within), std::to_string(n * n).c_str());
+  row("A -> B, worst pair",
+      Fixed(bare.worst_pair, 2) + " % (" + bare.worst_pair_name + ")",
+      Fixed(feet.worst_pair, 2) + " % (" + feet.worst_pair_name + ")", "3 %");
+  row("A -> A (the identity), worst convention",
+      Fixed(bare.worst_identity, 6) + " mm",
+      Fixed(feet.worst_identity, 6) + " mm", "0.1 mm");
+  row("A -> B -> A, mean", Fixed(bare.mean_trip, 3) + " %",
+      Fixed(feet.mean_trip, 3) + " %", "");
+  row("A -> B -> A, within 1 %", std::to_string(bare.trips_within),
+      std::to_string(feet.trips_within), std::to_string(n * n).c_str());
+  row("A -> B -> A, worst",
+      Fixed(bare.worst_trip, 3) + " % (" + bare.worst_trip_name + ")",
+      Fixed(feet.worst_trip, 3) + " % (" + feet.worst_trip_name + ")", "1 %");
+  md << "\nFoot contact (the source's contacts; leg lengths of the skeleton "
         "measured, mean over all pairs and takes): ankle slide in contact "
         "and the sole's mean height above the ground in contact.\n\n"
-     << "| motion | slide (leg/s) | sole height (leg) |\n|---|---|---|\n"
-     << "| source (on A) | " << Fixed(src_feet.slide / feet_n, 4) << " | "
-     << Fixed(src_feet.height / feet_n, 4) << " |\n"
-     << "| retargeted (on B) | " << Fixed(out_feet.slide / feet_n, 4) << " | "
-     << Fixed(out_feet.height / feet_n, 4) << " |\n"
-     << "| generated on B directly | " << Fixed(direct_feet.slide / feet_n, 4)
-     << " | " << Fixed(direct_feet.height / feet_n, 4) << " |\n\n";
+     << "| motion | slide (leg/s), feet off | feet on | sole height (leg), "
+        "feet off | feet on |\n|---|---|---|---|---|\n";
+  const auto feet_row = [&](const char* what, const FootFigures& a,
+                            const FootFigures& b, int na, int nb) {
+    md << "| " << what << " | " << Fixed(a.slide / na, 4) << " | "
+       << Fixed(b.slide / nb, 4) << " | " << Fixed(a.height / na, 4) << " | "
+       << Fixed(b.height / nb, 4) << " |\n";
+  };
+  feet_row("source (on A)", bare.src_feet, feet.src_feet, bare.feet_n,
+           feet.feet_n);
+  feet_row("retargeted (on B)", bare.out_feet, feet.out_feet, bare.feet_n,
+           feet.feet_n);
+  feet_row("generated on B directly", bare.direct_feet, feet.direct_feet,
+           bare.feet_n, feet.feet_n);
+  md << "\nPer pair (mean over pairs and takes): the sole height's distance "
+        "from the source's, and the slide beyond the source's.\n\n"
+     << "| B motion | sole gap (leg), feet off | feet on | extra slide "
+        "(leg/s), feet off | feet on |\n|---|---|---|---|---|\n"
+     << "| retargeted | " << Fixed(bare.gap_out / bare.feet_n, 4) << " | "
+     << Fixed(feet.gap_out / feet.feet_n, 4) << " | "
+     << Fixed(bare.excess_out / bare.feet_n, 4) << " | "
+     << Fixed(feet.excess_out / feet.feet_n, 4) << " |\n"
+     << "| generated on B directly | "
+     << Fixed(bare.gap_direct / bare.feet_n, 4) << " | "
+     << Fixed(feet.gap_direct / feet.feet_n, 4) << " | "
+     << Fixed(bare.excess_direct / bare.feet_n, 4) << " | "
+     << Fixed(feet.excess_direct / feet.feet_n, 4) << " |\n\n";
   const auto table = [&](const char* title,
                          const std::vector<std::vector<double>>& v,
                          int digits) {
@@ -219,8 +295,11 @@ int main(int argc, char** argv) {
     }
     md << "\n";
   };
-  table("A -> B against B generated directly (% of B's leg)", pair, 2);
-  table("A -> B -> A against A (% of A's leg)", trip, 3);
+  table("A -> B against B generated directly, feet off (% of B's leg)",
+        bare.pair, 2);
+  table("A -> B against B generated directly, default (% of B's leg)",
+        feet.pair, 2);
+  table("A -> B -> A against A, default (% of A's leg)", feet.trip, 3);
   std::fputs(md.str().c_str(), stdout);
   std::ofstream f(args.out);
   f << md.str();
@@ -228,5 +307,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "cannot write %s\n", args.out.c_str());
     return 1;
   }
-  return worst_pair <= 3 && worst_trip <= 1 && worst_identity <= 0.1 ? 0 : 1;
+  return feet.worst_pair <= 3 && feet.worst_trip <= 1 &&
+                 feet.worst_identity <= 0.1
+             ? 0
+             : 1;
 }
