@@ -16,8 +16,10 @@
 #include "engine/model/features.h"
 #include "engine/motion/analysis.h"
 #include "engine/motion/bvh_reader.h"
+#include "engine/motion/bvh_writer.h"
 #include "engine/motion/forward_kinematics.h"
 #include "engine/motion/motion_ops.h"
+#include "indexer/synth.h"
 #include "tests/indexer/library_fixtures.h"
 #include "tests/test_data.h"
 
@@ -461,6 +463,31 @@ TEST_F(Browse, CanonicalExportIsOnTheCanonicalBody) {
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.output.find("--canonical applies to the exports"),
             std::string::npos)
+      << r.output;
+}
+
+// --onto: the key poses on a character's skeleton (a Bandai-convention BVH
+// file), at the take's own key-frames.
+TEST_F(Browse, OntoExportIsOnTheCharacter) {
+  Result<Motion> bandai = SynthesizeTake("walk", "normal", 1, 30, 2, "bandai");
+  ASSERT_TRUE(bandai.ok());
+  const std::string character = *out_ + "/onto_bandai.bvh";
+  ASSERT_TRUE(WriteBvhFile(*bandai, character).ok());
+  const std::string cli = *out_ + "/onto/keys.bvh";
+  std::filesystem::create_directories(*out_ + "/onto");
+  auto r = RunBinary({"browse", "--db", *db_, "--take", TakeOf("synth"),
+                      "--keyframes-bvh", cli, "--onto", character});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  Result<Motion> written = ReadBvhFile(cli);
+  ASSERT_TRUE(written.ok()) << written.status().message();
+  ASSERT_EQ(written->num_joints(), bandai->num_joints());
+  EXPECT_EQ(written->skeleton.joints[0].name, "joint_Root");
+  const TakeSummary own = Summary(TakeOf("synth"));
+  EXPECT_EQ(written->num_frames, own.key_poses.num_frames);
+  r = RunBinary(
+      {"browse", "--db", *db_, "--take", TakeOf("synth"), "--onto", character});
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.output.find("--onto applies to the exports"), std::string::npos)
       << r.output;
 }
 

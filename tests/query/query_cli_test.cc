@@ -14,6 +14,7 @@
 #include "engine/motion/canonical_body.h"
 #include "engine/motion/motion_ops.h"
 #include "engine/search/space_index.h"
+#include "indexer/synth.h"
 #include "query/search_query.h"
 #include "tests/indexer/library_fixtures.h"
 #include "tests/test_data.h"
@@ -299,6 +300,34 @@ TEST_F(QueryCli, ExportCanonicalWritesTheHitsOnTheCanonicalBody) {
       RunBinary({"query", "--db", *db_, "--take", FirstTake(), "--canonical"});
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_NE(r.output.find("--canonical applies to --export"), std::string::npos)
+      << r.output;
+}
+
+// --export --onto: each hit on a character's skeleton (the UE mannequin,
+// a BVH file), its segment's frame count kept.
+TEST_F(QueryCli, ExportOntoWritesTheHitsOnTheCharacter) {
+  const std::string dir =
+      FreshDir("query_cli_export_onto" + std::to_string(getpid()));
+  Result<Motion> ue = SynthesizeTake("walk", "normal", 1, 30, 2, "unreal");
+  ASSERT_TRUE(ue.ok());
+  const std::string character = dir + "/ue.bvh";
+  ASSERT_TRUE(WriteBvhFile(*ue, character).ok());
+  const json j =
+      Query({"--take", FirstTake(), "--start", "1", "--end", "5", "-k", "2",
+             "--export", dir + "/hits", "--onto", character});
+  ASSERT_FALSE(j["hits"].empty());
+  for (const auto& h : j["hits"]) {
+    auto m = ReadBvhFile(h["exported"].get<std::string>());
+    ASSERT_TRUE(m.ok()) << m.status().message();
+    EXPECT_EQ(m->num_frames,
+              h["end_frame"].get<int>() - h["start_frame"].get<int>());
+    ASSERT_EQ(m->num_joints(), ue->num_joints());
+    EXPECT_EQ(m->skeleton.joints[1].name, "pelvis");
+  }
+  auto r = RunBinary(
+      {"query", "--db", *db_, "--take", FirstTake(), "--onto", character});
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--onto applies to --export"), std::string::npos)
       << r.output;
 }
 
