@@ -64,6 +64,7 @@ add_library(mocapdb_motion STATIC
   engine/motion/bvh_writer.cc
   engine/motion/canonical_body.cc
   engine/motion/motion_ops.cc
+  engine/motion/retarget.cc
   engine/motion/skeleton_map.cc
   engine/motion/skeleton_map_names.cc
 )
@@ -194,6 +195,7 @@ add_library(mocapdb_query STATIC
   query/browse_render.cc
   query/far_thresholds.cc
   query/inspect.cc
+  query/retarget_export.cc
   query/search_query.cc
 )
 target_link_libraries(mocapdb_query PUBLIC mocapdb_motion mocapdb_search
@@ -237,6 +239,7 @@ add_executable(mocapdb
   app/cmd_eval.cc
   app/cmd_library.cc
   app/cmd_query.cc
+  app/cmd_retarget.cc
   app/cmd_train.cc
 )
 target_compile_definitions(mocapdb PRIVATE

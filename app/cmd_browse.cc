@@ -10,6 +10,7 @@
 #include "app/commands.h"
 #include "query/api_json.h"
 #include "query/browse.h"
+#include "query/retarget_export.h"
 
 namespace po = boost::program_options;
 using nlohmann::json;
@@ -114,7 +115,8 @@ void PrintSummary(const TakeSummary& s) {
 
 int RunBrowse(int argc, char** argv) {
   std::string db = DefaultDbPath(), session, take, keyframes_bvh,
-              reconstruction_bvh, keyframes_glb, reconstruction_glb, png, html;
+              reconstruction_bvh, keyframes_glb, reconstruction_glb, png, html,
+              onto;
   std::int64_t model = 0;
   bool json_out = false, canonical = false;
   po::options_description visible(
@@ -138,7 +140,8 @@ int RunBrowse(int argc, char** argv) {
       "contact sheet; --html a page\n"
       "that plays the reconstruction offline. Exports are on the take's own\n"
       "skeleton; --canonical writes them on the canonical body instead (22\n"
-      "parts, Y-up, cm; see mocapdb inspect).\n\noptions");
+      "parts, Y-up, cm; see mocapdb inspect); --onto CHARACTER retargets\n"
+      "them onto a character's skeleton (docs/retarget.md).\n\noptions");
   visible.add_options()("help,h", "show this help")(
       "db", po::value<std::string>(&db),
       "library file (default $MOCAPDB_DB or ./mocapdb.db)")(
@@ -159,7 +162,10 @@ int RunBrowse(int argc, char** argv) {
       "png", po::value<std::string>(&png), "write the contact sheet (PNG)")(
       "html", po::value<std::string>(&html), "write the offline page (HTML)")(
       "canonical", po::bool_switch(&canonical),
-      "exports on the canonical body, not the take's skeleton");
+      "exports on the canonical body, not the take's skeleton")(
+      "onto", po::value<std::string>(&onto),
+      "exports retargeted onto this character (a BVH/FBX/glTF file or a "
+      "library take)");
   po::variables_map vm;
   int exit_code = kExitOk;
   if (!ParseCommandLine("browse", argc, argv, visible, visible, nullptr, &vm,
@@ -172,6 +178,12 @@ int RunBrowse(int argc, char** argv) {
   if (take.empty() && (exports || vm.count("model"))) {
     std::fprintf(stderr,
                  "mocapdb browse: --model and the exports need --take NAME\n");
+    return kExitUsage;
+  }
+  if (!onto.empty() && (canonical || !exports)) {
+    std::fprintf(stderr,
+                 "mocapdb browse: --onto applies to the exports, without "
+                 "--canonical\n");
     return kExitUsage;
   }
   if (canonical && !exports) {
@@ -202,7 +214,21 @@ int RunBrowse(int argc, char** argv) {
     if (Status st = MoveSummaryToCanonicalBody(**map, &*s); !st.ok())
       return Fail("browse", st);
   }
-  const SkeletonMapping* glb_map = map && map->ok() ? &**map : nullptr;
+  // Onto a character, a .glb takes the character's units and up axis.
+  std::optional<RetargetRig> onto_rig;
+  if (!onto.empty()) {
+    Result<MotionRef> character = LoadCharacter(db, onto);
+    if (!character.ok()) return Fail("browse", character.status());
+    Result<RetargetRig> rig = MakeRetargetRig(character->motion, "target");
+    if (!rig.ok()) return Fail("browse", rig.status());
+    Result<SkeletonMapping> take_map = lib->TakeMapping(s->take.id, s->truth);
+    if (!take_map.ok()) return Fail("browse", take_map.status());
+    if (Status st = MoveSummaryOnto(*take_map, *rig, &*s); !st.ok())
+      return Fail("browse", st);
+    onto_rig = std::move(rig).value();
+  }
+  const SkeletonMapping* glb_map =
+      onto_rig ? &onto_rig->mapping : map && map->ok() ? &**map : nullptr;
   json written = json::object();
   auto run = [&](const std::string& path, const char* what, auto&& write) {
     if (path.empty()) return true;

@@ -10,6 +10,7 @@
 #include "app/cli_util.h"
 #include "app/commands.h"
 #include "query/api_json.h"
+#include "query/retarget_export.h"
 #include "query/search_query.h"
 
 namespace po = boost::program_options;
@@ -22,7 +23,7 @@ namespace {
 struct QueryArgs {
   std::string clip, take, start, end, space = "latent", session, label,
                                       export_dir, match = "part", skeleton_map,
-                                      format = "bvh";
+                                      format = "bvh", onto;
   int k = 10, candidates = 0;
   bool exclude_take = false, mirror = false, no_refine = false,
        canonical = false;
@@ -58,10 +59,13 @@ void AddQueryOptions(po::options_description* d, QueryArgs* a) {
       "format", po::value<std::string>(&a->format)->default_value("bvh"),
       "--export as bvh, or glb (glTF 2.0 binary: metres, Y up)")(
       "canonical", po::bool_switch(&a->canonical),
-      "--export on the canonical body instead of each take's skeleton");
+      "--export on the canonical body instead of each take's skeleton")(
+      "onto", po::value<std::string>(&a->onto),
+      "--export retargeted onto this character (a BVH/FBX/glTF file or a "
+      "library take)");
 }
 
-Result<QueryRequest> ToRequest(const QueryArgs& a) {
+Result<QueryRequest> ToRequest(const QueryArgs& a, const std::string& db) {
   QueryRequest r;
   r.clip_path = a.clip;
   r.take = a.take;
@@ -96,6 +100,17 @@ Result<QueryRequest> ToRequest(const QueryArgs& a) {
   if (*format != ExportFormat::kBvh && a.export_dir.empty())
     return InvalidArgument("--format applies to --export DIR");
   r.export_format = *format;
+  if (!a.onto.empty()) {
+    if (a.export_dir.empty())
+      return InvalidArgument("--onto applies to --export DIR");
+    if (a.canonical)
+      return InvalidArgument("give --canonical or --onto, not both");
+    Result<MotionRef> character = LoadCharacter(db, a.onto);
+    if (!character.ok()) return character.status();
+    Result<RetargetRig> rig = MakeRetargetRig(character->motion, "target");
+    if (!rig.ok()) return rig.status();
+    r.export_onto = std::make_shared<const RetargetRig>(std::move(*rig));
+  }
   Result<MatchMode> match = ParseMatchMode(a.match);
   if (!match.ok()) return match.status();
   r.match = *match;
@@ -272,7 +287,7 @@ int RunQuery(int argc, char** argv) {
                      line_no, e.what());
         return kExitUsage;
       }
-      Result<QueryRequest> r = ToRequest(qa);
+      Result<QueryRequest> r = ToRequest(qa, db);
       if (!r.ok()) {
         std::fprintf(stderr, "mocapdb query: %s:%d: %s\n", batch.c_str(),
                      line_no, r.status().message().c_str());
@@ -282,7 +297,7 @@ int RunQuery(int argc, char** argv) {
       labels.push_back(batch + ":" + std::to_string(line_no) + ": " + line);
     }
   } else {
-    Result<QueryRequest> r = ToRequest(a);
+    Result<QueryRequest> r = ToRequest(a, db);
     if (!r.ok()) {
       std::fprintf(stderr, "mocapdb query: %s\n", r.status().message().c_str());
       return kExitUsage;

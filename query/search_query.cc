@@ -1211,11 +1211,17 @@ Status QueryEngine::Impl::Export(const QueryRequest& rq,
     if (!seg.ok()) return seg.status();
     const bool glb = rq.export_format == ExportFormat::kGlb;
     std::optional<Result<SkeletonMapping>> map;
-    if (rq.export_canonical || glb) {
+    if (rq.export_canonical || glb || rq.export_onto != nullptr) {
       std::lock_guard<std::mutex> db(library_mutex);
       map = library->TakeMapping(Source(h.take_id), *mo);
     }
-    if (rq.export_canonical) {
+    if (rq.export_onto != nullptr) {
+      if (!map->ok()) return map->status();
+      Result<RetargetRig> from = MakeRetargetRig(mo->skeleton, **map);
+      if (!from.ok()) return from.status();
+      seg = Retarget(*seg, *from, *rq.export_onto);
+      if (!seg.ok()) return seg.status();
+    } else if (rq.export_canonical) {
       if (!map->ok()) return map->status();
       seg = CanonicalMotion(*seg, **map);
       if (!seg.ok()) return seg.status();
@@ -1227,14 +1233,18 @@ Status QueryEngine::Impl::Export(const QueryRequest& rq,
     if (glb) {
       // Units and up from the whole take's mapping; a take that does not
       // map (not a humanoid) has them guessed from its motion.
+      // Onto a character: its units and up axis.
       GltfWriteOptions o =
-          rq.export_canonical
-              ? GltfOptionsForCanonicalBody()
+          rq.export_canonical ? GltfOptionsForCanonicalBody()
+          : rq.export_onto != nullptr
+              ? GltfOptionsForMotion(*seg, &rq.export_onto->mapping)
               : GltfOptionsForMotion(*mo, map->ok() ? &**map : nullptr);
       o.name = h.take;
       o.extras = {{"take", h.take},
                   {"session", h.session},
-                  {"skeleton", rq.export_canonical ? "canonical" : "take"}};
+                  {"skeleton", rq.export_canonical         ? "canonical"
+                               : rq.export_onto != nullptr ? "character"
+                                                           : "take"}};
       if (Status s = WriteGlbFile(*seg, h.exported, o); !s.ok()) return s;
     } else if (Status s = WriteBvhFile(*seg, h.exported); !s.ok()) {
       return s;

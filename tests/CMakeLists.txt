@@ -59,6 +59,11 @@ target_compile_definitions(gltf_import_tests PRIVATE
   MOCAPDB_NODE="${MOCAPDB_GLTF_NODE_PROGRAM}"
   MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
+# Retargeting between the synth conventions and the shared CMU takes.
+mocapdb_test(retarget_tests
+  SOURCES motion/retarget_test.cc
+  LIBS mocapdb_motion mocapdb_synth)
+
 # The skeleton mapper on the shared takes and on every synth convention.
 mocapdb_test(skeleton_map_tests
   SOURCES motion/skeleton_map_test.cc
@@ -133,6 +138,13 @@ target_compile_definitions(quickstart_tests PRIVATE
   MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>" MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(quickstart_tests mocapdb)
 endif()
+
+# mocapdb retarget end to end (files, library takes, errors).
+mocapdb_test(retarget_cli_tests SHARDS 1
+  SOURCES app/retarget_cli_test.cc indexer/library_fixtures.cc
+  LIBS mocapdb_indexer SQLite::SQLite3 nlohmann_json::nlohmann_json)
+target_compile_definitions(retarget_cli_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
+add_dependencies(retarget_cli_tests mocapdb)
 
 # ---- mocapdb serve ------------------------------------------------------------
 # The HTTP layer against a server on an ephemeral port, without a model: every

@@ -24,6 +24,7 @@
 #include "query/api_json.h"
 #include "query/browse.h"
 #include "query/player.h"
+#include "query/retarget_export.h"
 #include "query/search_query.h"
 #include "query/server/metrics.h"
 #include "query/server/task_queue.h"
@@ -605,9 +606,18 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
     return;
   }
   const bool post = route == "/v1/query";
+  // The export takes a GET, or a POST whose body is the target skeleton.
+  const bool export_route = route == "/v1/takes/{id}/export.bvh" ||
+                            route == "/v1/takes/{id}/export.glb";
+  if (export_route && req.method == "POST") {
+    return Export(seg[2],
+                  seg[3] == "export.glb" ? ExportFormat::kGlb
+                                         : ExportFormat::kBvh,
+                  req, res);
+  }
   if (req.method != (post ? "POST" : "GET") &&
       !(req.method == "HEAD" && !post)) {
-    res.set_header("Allow", post ? "POST" : "GET");
+    res.set_header("Allow", post ? "POST" : export_route ? "GET, POST" : "GET");
     SetError(
         res, 405, "method_not_allowed",
         route + " takes " + (post ? "POST" : "GET") + ", not " + req.method);
@@ -887,7 +897,8 @@ void Server::Impl::Keyframes(const std::string& id, const httplib::Request& req,
 
 void Server::Impl::Export(const std::string& id, ExportFormat format,
                           const httplib::Request& req, httplib::Response& res) {
-  if (Status s = CheckParams(req, {"start", "end", "canonical"}); !s.ok())
+  if (Status s = CheckParams(req, {"start", "end", "canonical", "onto"});
+      !s.ok())
     return SetStatusError(res, s);
   Result<bool> canonical = ParseFlag(
       req.has_param("canonical") ? req.get_param_value("canonical") : "false",
@@ -904,6 +915,52 @@ void Server::Impl::Export(const std::string& id, ExportFormat format,
   if (!whole.ok()) return SetStatusError(res, whole.status());
   Result<Motion> part = TrimToRange(*whole, *range);
   if (!part.ok()) return SetStatusError(res, part.status());
+  // Onto another skeleton: a library take's (?onto=ID) or the body's.
+  const bool posted = req.method == "POST";
+  const bool onto = posted || req.has_param("onto");
+  if (onto && *canonical) {
+    return SetError(res, 400, "invalid_argument",
+                    "give canonical=true or a target skeleton, not both");
+  }
+  if (posted && req.has_param("onto")) {
+    return SetError(res, 400, "invalid_argument",
+                    "give the target skeleton as ?onto=TAKE_ID or as the "
+                    "POST body, not both");
+  }
+  std::string onto_name;
+  std::optional<RetargetRig> onto_rig;  // a .glb takes its units and up axis
+  if (onto) {
+    Result<Motion> character = [&]() -> Result<Motion> {
+      if (posted) return CharacterFromBytes(req.body, "the posted skeleton");
+      Result<std::int64_t> v =
+          ParseId(req.get_param_value("onto"), "onto (a take id)");
+      if (!v.ok()) return v.status();
+      const TakeInfo* target = snap->FindTake(*v);
+      if (target == nullptr) {
+        return NotFound("onto: no take with id " + std::to_string(*v) +
+                        " in the library");
+      }
+      onto_name = "_onto_" + FileSafe(target->name);
+      return (*lib)->LoadMotion(target->id);
+    }();
+    if (!character.ok()) {
+      if (character.status().code() == StatusCode::kNotFound)
+        return SetError(res, 404, "not_found", character.status().message());
+      return SetStatusError(res, character.status());
+    }
+    if (posted) onto_name = "_retargeted";
+    Result<RetargetRig> rig = MakeRetargetRig(*character, "target");
+    if (!rig.ok()) {
+      return SetError(res, 422, "unmappable_skeleton", rig.status().message());
+    }
+    Result<SkeletonMapping> take_map = (*lib)->TakeMapping(t->id, *whole);
+    if (!take_map.ok()) return SetStatusError(res, take_map.status());
+    Result<RetargetRig> from = MakeRetargetRig(whole->skeleton, *take_map);
+    if (!from.ok()) return SetStatusError(res, from.status());
+    part = Retarget(*part, *from, *rig);
+    if (!part.ok()) return SetStatusError(res, part.status());
+    onto_rig = std::move(rig).value();
+  }
   const bool glb = format == ExportFormat::kGlb;
   std::optional<Result<SkeletonMapping>> map;
   if (*canonical || glb) map = (*lib)->TakeMapping(t->id, *whole);
@@ -917,11 +974,14 @@ void Server::Impl::Export(const std::string& id, ExportFormat format,
     // Units and up from the take's mapping (guessed when it has none).
     GltfWriteOptions o =
         *canonical ? GltfOptionsForCanonicalBody()
+        : onto_rig ? GltfOptionsForMotion(*part, &onto_rig->mapping)
                    : GltfOptionsForMotion(*whole, map->ok() ? &**map : nullptr);
     o.name = t->name;
     o.extras = {{"take", t->name},
                 {"session", t->session},
-                {"skeleton", *canonical ? "canonical" : "take"}};
+                {"skeleton", *canonical ? "canonical"
+                             : onto_rig ? "character"
+                                        : "take"}};
     Result<std::string> bytes = WriteGlb(*part, o);
     if (!bytes.ok()) return SetStatusError(res, bytes.status());
     body = std::move(bytes).value();
@@ -930,11 +990,11 @@ void Server::Impl::Export(const std::string& id, ExportFormat format,
   }
   char span[64];
   std::snprintf(span, sizeof span, "_%.2f-%.2f", range->start_s, range->end_s);
-  res.set_header("Content-Disposition", "attachment; filename=\"" +
-                                            FileSafe(t->session) + "_" +
-                                            FileSafe(t->name) + span +
-                                            (*canonical ? "_canonical" : "") +
-                                            ExportExtension(format) + "\"");
+  res.set_header("Content-Disposition",
+                 "attachment; filename=\"" + FileSafe(t->session) + "_" +
+                     FileSafe(t->name) + span +
+                     (*canonical ? "_canonical" : "") + onto_name +
+                     ExportExtension(format) + "\"");
   res.status = 200;
   res.set_content(body, glb ? "model/gltf-binary" : "application/octet-stream");
 }
