@@ -227,8 +227,9 @@ int RunBrowse(int argc, char** argv) {
       return Fail("browse", st);
     onto_rig = std::move(rig).value();
   }
-  const SkeletonMapping* glb_map =
-      onto_rig ? &onto_rig->mapping : map && map->ok() ? &**map : nullptr;
+  const SkeletonMapping* glb_map = onto_rig           ? &onto_rig->mapping
+                                   : map && map->ok() ? &**map
+                                                      : nullptr;
   json written = json::object();
   auto run = [&](const std::string& path, const char* what, auto&& write) {
     if (path.empty()) return true;

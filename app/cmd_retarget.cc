@@ -21,7 +21,8 @@ int RunRetarget(int argc, char** argv) {
   double start = 0, end = 0;
   bool json_out = false, no_feet = false;
   po::options_description visible(
-      "usage: mocapdb retarget TAKE_OR_FILE --onto CHARACTER --out OUT.(bvh|glb)\n"
+      "usage: mocapdb retarget TAKE_OR_FILE --onto CHARACTER --out "
+      "OUT.(bvh|glb)\n"
       "                        [--start S] [--end S] [--db LIB] [--json]\n\n"
       "The motion (a motion file, FILE#CLIP, or a library take: id,\n"
       "session/name or name) on CHARACTER's skeleton (a BVH, FBX or glTF\n"
@@ -57,8 +58,8 @@ int RunRetarget(int argc, char** argv) {
     return kExitUsage;
   }
   const std::optional<MotionFormat> out_format = FormatFromExtension(out);
-  const bool out_glb = out_format == MotionFormat::kGltf &&
-                       out.size() > 4 && out.substr(out.size() - 4) == ".glb";
+  const bool out_glb = out_format == MotionFormat::kGltf && out.size() > 4 &&
+                       out.substr(out.size() - 4) == ".glb";
   if (out_format != MotionFormat::kBvh && !out_glb) {
     std::fprintf(stderr,
                  "mocapdb retarget: --out %s: write .bvh or .glb (glTF 2.0 "

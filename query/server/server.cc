@@ -610,10 +610,10 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
   const bool export_route = route == "/v1/takes/{id}/export.bvh" ||
                             route == "/v1/takes/{id}/export.glb";
   if (export_route && req.method == "POST") {
-    return Export(seg[2],
-                  seg[3] == "export.glb" ? ExportFormat::kGlb
-                                         : ExportFormat::kBvh,
-                  req, res);
+    return Export(
+        seg[2],
+        seg[3] == "export.glb" ? ExportFormat::kGlb : ExportFormat::kBvh, req,
+        res);
   }
   if (req.method != (post ? "POST" : "GET") &&
       !(req.method == "HEAD" && !post)) {
