@@ -83,6 +83,13 @@ if(MOCAPDB_FUZZ)
   add_executable(bvh_reader_fuzzer fuzz/bvh_reader_fuzzer.cc)
   target_link_libraries(bvh_reader_fuzzer PRIVATE mocapdb_motion)
   target_link_options(bvh_reader_fuzzer PRIVATE -fsanitize=fuzzer)
+  # The server's request parsers, compiled in (the server library would pull
+  # LibTorch and FLANN into the fuzz build).
+  add_executable(request_parse_fuzzer fuzz/request_parse_fuzzer.cc
+    ${CMAKE_SOURCE_DIR}/query/server/request_parse.cc)
+  target_link_libraries(request_parse_fuzzer PRIVATE mocapdb_motion
+    nlohmann_json::nlohmann_json)
+  target_link_options(request_parse_fuzzer PRIVATE -fsanitize=fuzzer)
 endif()
 
 mocapdb_test(feature_tests
@@ -123,6 +130,16 @@ mocapdb_test(server_tests SHARDS 3 COST 20
        nlohmann_json::nlohmann_json)
 target_compile_definitions(server_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(server_tests mocapdb)
+
+# The server under abuse: malformed and slow clients, huge heads, bodies
+# and values, concurrent uploads at the body limit, its memory.
+mocapdb_test(server_abuse_tests SHARDS 2 COST 30
+  SOURCES server/server_abuse_test.cc indexer/library_fixtures.cc
+  LIBS mocapdb_server mocapdb_indexer PkgConfig::HTTPLIB SQLite::SQLite3
+       nlohmann_json::nlohmann_json)
+target_compile_definitions(server_abuse_tests PRIVATE
+  MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
+add_dependencies(server_abuse_tests mocapdb)
 
 if(NOT MOCAPDB_SANITIZE)
   # Queries through the server (a random model encodes: LibTorch runs).

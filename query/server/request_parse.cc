@@ -45,6 +45,75 @@ bool IsValidUtf8(std::string_view s) {
   return true;
 }
 
+std::string HumanNumber(double v) {
+  if (std::isnan(v)) return "NaN";
+  if (std::isinf(v)) return v > 0 ? "infinity" : "-infinity";
+  char b[64];
+  if (v == std::floor(v) && std::fabs(v) < 1e15) {
+    std::snprintf(b, sizeof b, "%.0f", v);
+  } else {
+    std::snprintf(b, sizeof b, "%.6g", v);
+  }
+  return b;
+}
+
+Status CheckJsonShape(std::string_view text, int max_depth,
+                      std::size_t max_values) {
+  int depth = 0;
+  std::size_t values = 0;
+  bool in_string = false, escaped = false, in_scalar = false;
+  const auto too_many = [&] {
+    return InvalidArgument("the JSON body holds more than " +
+                           std::to_string(max_values) +
+                           " values; a query body is one object of fields");
+  };
+  for (const char c : text) {
+    if (in_string) {
+      if (escaped) {
+        escaped = false;
+      } else if (c == '\\') {
+        escaped = true;
+      } else if (c == '"') {
+        in_string = false;
+      }
+      continue;
+    }
+    switch (c) {
+      case ' ':
+      case '\t':
+      case '\n':
+      case '\r':
+      case ',':
+      case ':':
+        in_scalar = false;
+        break;
+      case ']':
+      case '}':
+        in_scalar = false;
+        --depth;
+        break;
+      case '"':
+      case '[':
+      case '{':
+        in_scalar = false;
+        if (++values > max_values) return too_many();
+        if (c == '"') {
+          in_string = true;
+        } else if (++depth > max_depth) {
+          return InvalidArgument("the JSON body nests deeper than " +
+                                 std::to_string(max_depth) +
+                                 " levels; a query body is one object of "
+                                 "fields");
+        }
+        break;
+      default:  // a byte of a number, true, false or null
+        if (!in_scalar && ++values > max_values) return too_many();
+        in_scalar = true;
+    }
+  }
+  return Status::Ok();
+}
+
 namespace {
 
 std::string Quoted(std::string_view text) {
@@ -96,10 +165,9 @@ Result<double> ParseNumber(std::string_view text, std::string_view what,
       std::from_chars(text.data(), text.data() + text.size(), v);
   if (text.empty() || ec != std::errc() || end != text.data() + text.size() ||
       !std::isfinite(v) || v < lo || v > hi) {
-    char range[96];
-    std::snprintf(range, sizeof range, " must be a number from %g to %g, not ",
-                  lo, hi);
-    return InvalidArgument(std::string(what) + range + Quoted(text));
+    return InvalidArgument(std::string(what) + " must be a number from " +
+                           HumanNumber(lo) + " to " + HumanNumber(hi) +
+                           ", not " + Quoted(text));
   }
   return v;
 }
@@ -171,10 +239,9 @@ std::vector<Field> Fields(const QueryLimits& limits) {
       {"k", Kind::kInteger, true,
        [limits](const Value& v, QueryBody* b) {
          if (v.number < 1 || v.number > limits.max_k) {
-           char m[96];
-           std::snprintf(m, sizeof m, "\"k\" must be from 1 to %d (got %.0f)",
-                         limits.max_k, v.number);
-           return InvalidArgument(m);
+           return InvalidArgument("\"k\" must be from 1 to " +
+                                  std::to_string(limits.max_k) + " (got " +
+                                  HumanNumber(v.number) + ")");
          }
          b->request.k = static_cast<int>(v.number);
          return Status::Ok();
@@ -184,7 +251,8 @@ std::vector<Field> Fields(const QueryLimits& limits) {
          if (v.text == "both") {
            b->request.spaces = {search::Space::kLatent, search::Space::kCodes};
          } else if (v.text == "latent" || v.text == "codes") {
-           b->request.spaces = {*search::ParseSpace(v.text)};
+           b->request.spaces = {v.text == "latent" ? search::Space::kLatent
+                                                   : search::Space::kCodes};
          } else {
            return InvalidArgument(
                "\"space\" must be \"latent\", \"codes\" or \"both\", not " +
@@ -240,27 +308,26 @@ Status CheckBody(const QueryBody& b, const QueryLimits& limits) {
   }
   const double start = b.request.start ? b.request.start->value : 0;
   if (b.request.end && b.request.end->value <= start) {
-    char m[128];
-    std::snprintf(m, sizeof m, "\"end_s\" (%g) must be after \"start_s\" (%g)",
-                  b.request.end->value, start);
-    return InvalidArgument(m);
+    return InvalidArgument("\"end_s\" (" + HumanNumber(b.request.end->value) +
+                           ") must be after \"start_s\" (" +
+                           HumanNumber(start) + ")");
   }
   if (b.request.end && b.request.end->value - start > limits.max_clip_s) {
-    char m[128];
-    std::snprintf(m, sizeof m,
-                  "the range is %g s long; a query may be at most %g s",
-                  b.request.end->value - start, limits.max_clip_s);
-    return InvalidArgument(m);
+    return InvalidArgument("the range is " +
+                           HumanNumber(b.request.end->value - start) +
+                           " s long; a query may be at most " +
+                           HumanNumber(limits.max_clip_s) + " s");
   }
   return Status::Ok();
 }
 
+constexpr double kMaxSeconds = 1e7;
+
 Status CheckNumber(const char* name, double v) {
-  if (!std::isfinite(v) || v < 0 || v > 1e7) {
+  if (!std::isfinite(v) || v < 0 || v > kMaxSeconds) {
     return InvalidArgument(
-        std::string("\"") + name +
-        "\" must be a number of seconds from 0 (got " +
-        (std::isfinite(v) ? std::to_string(v) : "non-finite") + ")");
+        std::string("\"") + name + "\" must be a number of seconds from 0 to " +
+        HumanNumber(kMaxSeconds) + " (got " + HumanNumber(v) + ")");
   }
   return Status::Ok();
 }
@@ -335,6 +402,28 @@ Result<QueryBody> ParseQueryJson(const json& body, const QueryLimits& limits) {
   return out;
 }
 
+Result<QueryBody> ParseQueryJsonText(std::string_view text,
+                                     const QueryLimits& limits) {
+  if (Status s =
+          CheckJsonShape(text, limits.max_json_depth, limits.max_json_values);
+      !s.ok()) {
+    return s;
+  }
+  json j;
+  try {
+    j = json::parse(text.begin(), text.end());
+  } catch (const json::exception& e) {
+    // e.what() is "[json.exception.parse_error.101] parse error at ...":
+    // the part after the bracket is what a person reads.
+    std::string what = e.what();
+    const std::size_t at = what.find("] ");
+    if (at != std::string::npos) what = what.substr(at + 2);
+    if (!IsValidUtf8(what)) what = "it is not valid UTF-8";
+    return ParseError("the body is not valid JSON: " + what.substr(0, 300));
+  }
+  return ParseQueryJson(j, limits);
+}
+
 Result<QueryBody> ParseQueryParams(
     const std::multimap<std::string, std::string>& params, std::string bvh,
     const QueryLimits& limits) {
@@ -366,15 +455,13 @@ Result<QueryBody> ParseQueryParams(
         if (Status s = CheckText(key, v.text, limits); !s.ok()) return s;
         break;
       case Kind::kNumber: {
-        Result<double> n = ParseNumber(text, name, 0, 1e7);
+        Result<double> n = ParseNumber(text, name, 0, kMaxSeconds);
         if (!n.ok()) return n.status();
         v.number = *n;
         break;
       }
       case Kind::kInteger: {
-        Result<std::int64_t> n =
-            ParseInteger(text, name, std::numeric_limits<std::int64_t>::min(),
-                         std::numeric_limits<std::int64_t>::max());
+        Result<std::int64_t> n = ParseInteger(text, name, 1, limits.max_k);
         if (!n.ok()) return n.status();
         v.number = static_cast<double>(*n);
         break;

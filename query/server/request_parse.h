@@ -34,7 +34,20 @@ struct QueryLimits {
   int max_k = 100;
   double max_clip_s = 120;      // the queried range, seconds
   std::size_t max_text = 1024;  // take refs, session and label filters
+  // A JSON body: its nesting (a query body is 1 deep) and its values (a
+  // body has a dozen fields), checked before a parser allocates for them.
+  int max_json_depth = 32;
+  std::size_t max_json_values = 1000;
 };
+
+// A number as a person writes it: whole numbers below 1e15 in full, others
+// in 6 significant digits ("-1e+300", "0.5", "1000000000").
+std::string HumanNumber(double v);
+
+// Fails when the JSON text nests deeper than max_depth or holds more than
+// max_values values; strings are skipped, nothing is parsed or allocated.
+Status CheckJsonShape(std::string_view text, int max_depth,
+                      std::size_t max_values);
 
 // What a POST /v1/query asks for, before the clip is loaded.
 struct QueryBody {
@@ -50,6 +63,12 @@ struct QueryBody {
 // fields are an error that lists the known ones.
 Result<QueryBody> ParseQueryJson(const nlohmann::json& body,
                                  const QueryLimits& limits);
+// The same from the body's text: its shape first (CheckJsonShape), then the
+// parse. Text that is not JSON (bad syntax, invalid UTF-8, a number past a
+// double's range such as 1e400) is kParseError; anything else wrong is
+// kInvalidArgument. Never throws.
+Result<QueryBody> ParseQueryJsonText(std::string_view text,
+                                     const QueryLimits& limits);
 // A raw BVH body: the same fields (but take and bvh) as URL parameters.
 Result<QueryBody> ParseQueryParams(
     const std::multimap<std::string, std::string>& params, std::string bvh,

@@ -3,9 +3,11 @@
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
@@ -184,6 +186,96 @@ std::string FileSafe(std::string s) {
     }
   }
   return s;
+}
+
+// cpp-httplib's Stream over a GuardedSocket.
+class GuardedStream : public httplib::Stream {
+ public:
+  explicit GuardedStream(GuardedSocket* socket) : s_(socket) {}
+  bool is_readable() const override { return s_->Readable(); }
+  bool is_writable() const override { return !s_->refused(); }
+  ssize_t read(char* ptr, size_t size) override { return s_->Read(ptr, size); }
+  ssize_t write(const char* ptr, size_t size) override {
+    return s_->Write(ptr, size);
+  }
+  void get_remote_ip_and_port(std::string& ip, int& port) const override {
+    Address(getpeername, ip, port);
+  }
+  void get_local_ip_and_port(std::string& ip, int& port) const override {
+    Address(getsockname, ip, port);
+  }
+  socket_t socket() const override { return s_->fd(); }
+
+ private:
+  template <typename Get>
+  void Address(Get get, std::string& ip, int& port) const {
+    sockaddr_storage a{};
+    socklen_t n = sizeof a;
+    port = 0;
+    if (get(s_->fd(), reinterpret_cast<sockaddr*>(&a), &n) != 0) return;
+    char text[INET6_ADDRSTRLEN] = "";
+    if (a.ss_family == AF_INET) {
+      const auto* v4 = reinterpret_cast<const sockaddr_in*>(&a);
+      inet_ntop(AF_INET, &v4->sin_addr, text, sizeof text);
+      port = ntohs(v4->sin_port);
+    } else if (a.ss_family == AF_INET6) {
+      const auto* v6 = reinterpret_cast<const sockaddr_in6*>(&a);
+      inet_ntop(AF_INET6, &v6->sin6_addr, text, sizeof text);
+      port = ntohs(v6->sin6_port);
+    }
+    ip = text;
+  }
+  GuardedSocket* s_;
+};
+
+// The connection being served on this thread (for the handlers' hooks).
+thread_local GuardedSocket* t_socket = nullptr;
+
+// cpp-httplib's server with each connection read through a GuardedSocket
+// (conn_guard.h): cpp-httplib's keep-alive loop, redone over that socket.
+class GuardedHttp : public httplib::Server {
+ public:
+  GuardLimits limits;
+  GuardStats stats;
+
+ private:
+  bool process_and_close_socket(socket_t sock) override {
+    GuardedSocket socket(
+        sock, limits, &stats,
+        static_cast<double>(read_timeout_sec_) + read_timeout_usec_ * 1e-6,
+        static_cast<double>(write_timeout_sec_) + write_timeout_usec_ * 1e-6);
+    GuardedStream stream(&socket);
+    t_socket = &socket;
+    // The shed lane answers at once: it waits for nobody's request long.
+    const double idle = BoundedTaskQueue::InShedLane()
+                            ? 1.0
+                            : static_cast<double>(keep_alive_timeout_sec_);
+    bool ok = false;
+    for (std::size_t left = keep_alive_max_count_;
+         svr_sock_ != INVALID_SOCKET && left > 0 && socket.WaitForRequest(idle);
+         --left) {
+      socket.BeginHead();
+      bool closed = false;
+      ok = process_request(stream, /*close_connection=*/left == 1, closed,
+                           nullptr);
+      if (!ok || closed || socket.refused()) break;
+    }
+    t_socket = nullptr;
+    shutdown(sock, SHUT_RDWR);
+    close(sock);
+    return ok;
+  }
+};
+
+// The declared body of a request: its Content-Length, -1 when chunked, 0
+// when none or unreadable (cpp-httplib then answers it).
+long long DeclaredBody(const httplib::Request& req) {
+  const std::string te = req.get_header_value("Transfer-Encoding");
+  if (te.find("chunked") != std::string::npos) return -1;
+  const std::string cl = req.get_header_value("Content-Length");
+  long long n = 0;
+  const auto [end, ec] = std::from_chars(cl.data(), cl.data() + cl.size(), n);
+  return ec == std::errc() && end == cl.data() + cl.size() && n > 0 ? n : 0;
 }
 
 // Read-only library connections for request threads (a Library is used by
@@ -422,7 +514,7 @@ struct Server::Impl {
   ServerOptions options;
   std::unique_ptr<SnapshotKeeper> keeper;
   std::unique_ptr<LibraryPool> pool;
-  httplib::Server http;
+  GuardedHttp http;
   Metrics metrics;
   std::shared_ptr<QueueStats> queue_stats = std::make_shared<QueueStats>();
   int port = 0;
@@ -470,6 +562,7 @@ struct Server::Impl {
 };
 
 void Server::Impl::Install() {
+  http.limits = options.guard;
   http.new_task_queue = [this] {
     return new HttplibQueue(
         threads, options.queue > 0 ? options.queue : 4 * threads, queue_stats);
@@ -504,6 +597,20 @@ void Server::Impl::Install() {
                                   : "the token is not this server's");
             return httplib::Server::HandlerResponse::Handled;
           }
+        }
+        // Last, so that a refused request holds no large-body slot.
+        const long long body = DeclaredBody(req);
+        if (t_socket != nullptr &&
+            !t_socket->BeginBody(
+                static_cast<unsigned long long>(body) > options.max_body_bytes
+                    ? 0  // cpp-httplib answers 413 without reading it
+                    : body)) {
+          res.set_header("Connection", "close");
+          res.set_header("Retry-After", "1");
+          SetError(res, 503, "busy",
+                   "the server is reading as many large uploads as it takes "
+                   "at once; retry shortly");
+          return httplib::Server::HandlerResponse::Handled;
         }
         return httplib::Server::HandlerResponse::Unhandled;
       });
@@ -557,6 +664,7 @@ void Server::Impl::Install() {
 
 void Server::Impl::Dispatch(const httplib::Request& req,
                             httplib::Response& res) {
+  if (t_socket != nullptr) t_socket->EndBody();
   res.set_header("X-Content-Type-Options", "nosniff");
   res.set_header("Referrer-Policy", "no-referrer");
   if (!IsValidUtf8(req.path)) {
@@ -685,6 +793,18 @@ void Server::Impl::MetricsText(httplib::Response& res) {
        static_cast<double>(queue_stats->shed.load())},
       {"mocapdb_http_workers", "Connection worker threads.",
        static_cast<double>(threads)},
+      {"mocapdb_http_heads_too_large_total",
+       "Connections answered 431: request line and headers past the bound.",
+       static_cast<double>(http.stats.heads_too_large.load())},
+      {"mocapdb_http_slow_heads_total",
+       "Connections answered 408: headers not in within the head timeout.",
+       static_cast<double>(http.stats.slow_heads.load())},
+      {"mocapdb_http_slow_bodies_total",
+       "Connections answered 408: a body not in within the body timeout.",
+       static_cast<double>(http.stats.slow_bodies.load())},
+      {"mocapdb_http_large_bodies_refused_total",
+       "Requests answered 503: too many large bodies being read at once.",
+       static_cast<double>(http.stats.large_bodies_refused.load())},
   };
   res.status = 200;
   res.set_content(metrics.Render(g), "text/plain; version=0.0.4");
@@ -974,14 +1094,9 @@ std::optional<Server::Impl::ApiError> Server::Impl::ReadQuery(
                       "with a JSON body, give every field in the body, not "
                       "as URL parameters"};
     }
-    json j;
-    try {
-      j = json::parse(req.body);
-    } catch (const json::parse_error& e) {
-      return ApiError{400, "bad_json",
-                      std::string("the body is not valid JSON: ") + e.what()};
-    }
-    b = ParseQueryJson(j, options.limits);
+    b = ParseQueryJsonText(req.body, options.limits);
+    if (!b.ok() && b.status().code() == StatusCode::kParseError)
+      return ApiError{400, "bad_json", b.status().message()};
   } else if (type == "application/x-bvh" || type == "text/plain" ||
              type == "application/octet-stream") {
     if (req.body.empty()) {
@@ -1069,8 +1184,7 @@ Result<std::unique_ptr<Server>> Server::Create(const ServerOptions& options) {
           ? options.threads
           : std::max(32,
                      8 * static_cast<int>(std::thread::hardware_concurrency()));
-  Result<std::unique_ptr<SnapshotKeeper>> keeper =
-      SnapshotKeeper::Open(options.library_path, options.engine);
+  Result<std::unique_ptr<SnapshotKeeper>> keeper = SnapshotKeeper::Open(options.library_path, options.engine);
   if (!keeper.ok()) return keeper.status();
   impl->keeper = std::move(keeper).value();
   impl->pool = std::make_unique<LibraryPool>(options.library_path);

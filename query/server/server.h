@@ -21,11 +21,13 @@
 #pragma once
 
 #include <cstddef>
+#include <functional>
 #include <memory>
 #include <string>
 
 #include "engine/base/status.h"
 #include "query/search_query.h"
+#include "query/server/conn_guard.h"
 #include "query/server/request_parse.h"
 #include "query/server/snapshot.h"
 
@@ -48,7 +50,9 @@ struct ServerOptions {
   // keep-alive connection is closed after keep_alive_timeout_s.
   int read_timeout_s = 5, write_timeout_s = 5, keep_alive_timeout_s = 5;
   int keep_alive_max = 20;  // requests per connection, then it is recycled
-  double poll_s = 1.0;      // how often the library is checked for commits
+  // Request heads, slow requests and large bodies at once (conn_guard.h).
+  GuardLimits guard;
+  double poll_s = 1.0;  // how often the library is checked for commits
   QueryLimits limits;
   int max_motion_fps = 120;
   std::size_t max_motion_values = std::size_t{24} << 20;  // floats a reply
