@@ -223,6 +223,7 @@ add_library(mocapdb_server STATIC
   query/server/task_queue.cc
   query/server/request_parse.cc
   query/server/conn_guard.cc
+  query/server/warmup.cc
 )
 target_link_libraries(mocapdb_server PUBLIC mocapdb_query
                       PRIVATE PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)

@@ -751,10 +751,17 @@ void Server::Impl::Ready(httplib::Response& res) {
   if (snap->engine != nullptr) {
     j["model"] = snap->engine->model_id();
     j["engine_open_ms"] = snap->engine_open_ms;
+    j["warm_queries"] = snap->warm_queries;
+    j["warm_ms"] = snap->warm_ms;
     SetJson(res, 200, j);
     return;
   }
-  j["error"] = {{"code", "not_ready"}, {"message", snap->not_ready}};
+  const bool warming = keeper->stats().warming.load();
+  j["warming"] = warming;
+  j["error"] = {{"code", "not_ready"},
+                {"message", warming ? "the model and indexes are loaded and "
+                                      "being warmed by first queries"
+                                    : snap->not_ready}};
   SetJson(res, 503, j);
 }
 
@@ -784,6 +791,14 @@ void Server::Impl::MetricsText(httplib::Response& res) {
        static_cast<double>(ks.failures.load())},
       {"mocapdb_library_last_reload_ms", "Duration of the last reload.",
        ks.last_reload_ms.load()},
+      {"mocapdb_engine_warming",
+       "1 while a new engine answers its warm-up queries, unpublished.",
+       ks.warming.load() ? 1.0 : 0.0},
+      {"mocapdb_engine_warm_queries_total",
+       "Warm-up queries run on new engines since start.",
+       static_cast<double>(ks.warm_queries.load())},
+      {"mocapdb_engine_warm_ms", "What the served engine's warm-up cost.",
+       snap->warm_ms},
       {"mocapdb_http_connections_queued", "Connections waiting for a worker.",
        static_cast<double>(queue_stats->queued.load())},
       {"mocapdb_http_connections_active", "Connections being served.",
@@ -1184,7 +1199,8 @@ Result<std::unique_ptr<Server>> Server::Create(const ServerOptions& options) {
           ? options.threads
           : std::max(32,
                      8 * static_cast<int>(std::thread::hardware_concurrency()));
-  Result<std::unique_ptr<SnapshotKeeper>> keeper = SnapshotKeeper::Open(options.library_path, options.engine);
+  Result<std::unique_ptr<SnapshotKeeper>> keeper = SnapshotKeeper::Open(
+      options.library_path, options.engine, options.before_warm);
   if (!keeper.ok()) return keeper.status();
   impl->keeper = std::move(keeper).value();
   impl->pool = std::make_unique<LibraryPool>(options.library_path);

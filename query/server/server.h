@@ -57,6 +57,8 @@ struct ServerOptions {
   int max_motion_fps = 120;
   std::size_t max_motion_values = std::size_t{24} << 20;  // floats a reply
   QueryEngineOptions engine;  // threads 1: requests run in parallel instead
+  // Tests: runs before a new engine's warm-up queries (snapshot.h).
+  std::function<void()> before_warm;
   ServerOptions() { engine.threads = 1; }
 };
 

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 
+#include "query/server/warmup.h"
+
 namespace mocapdb::server {
 
 const TakeInfo* Snapshot::FindTake(std::int64_t id) const {
@@ -25,13 +27,15 @@ void Snapshot::Cache(const std::string& key,
 }
 
 Result<std::unique_ptr<SnapshotKeeper>> SnapshotKeeper::Open(
-    const std::string& library_path, const QueryEngineOptions& engine) {
+    const std::string& library_path, const QueryEngineOptions& engine,
+    std::function<void()> before_warm) {
   Result<std::unique_ptr<Library>> lib =
       Library::Open(library_path, LibraryMode::kReadOnly);
   if (!lib.ok()) return lib.status();
   std::unique_ptr<SnapshotKeeper> k(new SnapshotKeeper());
   k->path_ = library_path;
   k->engine_options_ = engine;
+  k->before_warm_ = std::move(before_warm);
   k->poll_ = std::move(lib).value();
   k->current_ = std::make_shared<Snapshot>();
   auto empty = std::const_pointer_cast<Snapshot>(k->current_);
@@ -139,6 +143,8 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
     s->engine = old->engine;
     s->windows = old->windows;
     s->engine_open_ms = old->engine_open_ms;
+    s->warm_queries = old->warm_queries;
+    s->warm_ms = old->warm_ms;
     if (!fixed_windows) {
       s->engine_stale = !same;
       s->encoded = old->encoded;  // what the engine searches
@@ -177,6 +183,15 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
         fail(engine.status());
       }
     } else {
+      // Before it is published: /v1/ready stays 503 (or the old snapshot
+      // answers) until a query on it costs what the next ones will.
+      stats_.warming = true;
+      if (before_warm_) before_warm_();
+      const WarmResult warm = WarmEngine(**engine, s->takes, s->encoded);
+      stats_.warm_queries += warm.queries;
+      stats_.warming = false;
+      s->warm_queries = warm.queries;
+      s->warm_ms = warm.ms;
       s->engine_open_ms = (*engine)->open_ms();
       s->windows = static_cast<std::int64_t>((*engine)->num_windows());
       s->engine = std::shared_ptr<const QueryEngine>(std::move(*engine));
@@ -187,6 +202,8 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
         (*after)->engine = s->engine;
         (*after)->windows = s->windows;
         (*after)->engine_open_ms = s->engine_open_ms;
+        (*after)->warm_queries = s->warm_queries;
+        (*after)->warm_ms = s->warm_ms;
         s = *after;
       }
     }

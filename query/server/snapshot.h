@@ -8,6 +8,7 @@
 #include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -49,6 +50,10 @@ struct Snapshot {
   std::int64_t windows = 0;        // in the engine's indexes
   std::set<std::int64_t> encoded;  // takes the engine's model encoded
   double engine_open_ms = 0;
+  // The warm-up queries the engine answered before it was published, and
+  // what they cost (warmup.h).
+  int warm_queries = 0;
+  double warm_ms = 0;
 
   const TakeInfo* FindTake(std::int64_t id) const;
 
@@ -68,13 +73,17 @@ struct Snapshot {
 struct KeeperStats {
   std::atomic<std::int64_t> reloads{0}, engine_opens{0}, failures{0};
   std::atomic<double> last_reload_ms{0};
+  std::atomic<bool> warming{false};           // a new engine is being warmed
+  std::atomic<std::int64_t> warm_queries{0};  // since start
 };
 
 class SnapshotKeeper {
  public:
   // Opens the library's poll connection; no snapshot is built yet.
+  // `before_warm` (tests) runs before each new engine's warm-up queries.
   static Result<std::unique_ptr<SnapshotKeeper>> Open(
-      const std::string& library_path, const QueryEngineOptions& engine);
+      const std::string& library_path, const QueryEngineOptions& engine,
+      std::function<void()> before_warm = {});
   ~SnapshotKeeper();
 
   // The current snapshot (an empty one before the first Refresh).
@@ -96,6 +105,7 @@ class SnapshotKeeper {
 
   std::string path_;
   QueryEngineOptions engine_options_;
+  std::function<void()> before_warm_;
   std::unique_ptr<Library> poll_;  // used by Refresh only (one at a time)
   std::mutex refresh_mu_;
   std::map<std::int64_t, int> skeleton_joints_;  // skeletons never change

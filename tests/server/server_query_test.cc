@@ -6,8 +6,10 @@
 #include <sys/wait.h>
 
 #include <atomic>
+#include <condition_variable>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <set>
 #include <thread>
 
@@ -85,6 +87,69 @@ TEST_F(ServeQuery, ReadyNamesTheModelAndItsWindows) {
   EXPECT_EQ(j["ready"], true);
   EXPECT_EQ(j["model"], 1);
   EXPECT_GT(j["windows"].get<int>(), 0);
+  // Ready only once the warm-up queries answered: a 4 s range and a whole
+  // take (every synthetic take is under 120 s).
+  EXPECT_EQ(j["warm_queries"], 2);
+  EXPECT_GT(j["warm_ms"].get<double>(), 0);
+}
+
+TEST_F(ServeQuery, ReadyWaitsUntilTheNewEngineIsWarm) {
+  // A second server whose warm-up is held at its start: the model and
+  // indexes are loaded, but /v1/ready must still say not ready.
+  std::mutex mu;
+  std::condition_variable cv;
+  bool release = false;
+  std::atomic<int> warmups{0};
+  server::ServerOptions o;
+  o.library_path = *db_;
+  o.port = 0;
+  o.threads = 4;
+  o.before_warm = [&] {
+    ++warmups;
+    std::unique_lock<std::mutex> lock(mu);
+    cv.wait_for(lock, std::chrono::seconds(60), [&] { return release; });
+  };
+  auto s = server::Server::Create(o);
+  ASSERT_TRUE(s.ok()) << s.status().message();
+  const auto let_go = [&] {
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      release = true;
+    }
+    cv.notify_all();
+  };
+  ASSERT_TRUE((*s)->Start().ok());
+  for (int i = 0; i < 3000 && warmups == 0; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  ASSERT_EQ(warmups.load(), 1);
+  auto client = ClientFor((*s)->port());
+  auto r = client->Get("/v1/ready");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 503) << r->body;
+  const json waiting = JsonOf(r);
+  EXPECT_EQ(waiting["warming"], true) << r->body;
+  EXPECT_NE(waiting["error"]["message"].get<std::string>().find("warmed"),
+            std::string::npos);
+  auto m = client->Get("/v1/metrics");
+  ASSERT_TRUE(m);
+  EXPECT_NE(m->body.find("mocapdb_engine_warming 1\n"), std::string::npos);
+  EXPECT_NE(m->body.find("mocapdb_ready 0\n"), std::string::npos);
+  // A query now waits for nothing: it is refused as not ready.
+  ExpectError(client->Post("/v1/query", R"({"take": 1, "end_s": 1})",
+                           "application/json"),
+              503, "not_ready");
+  let_go();
+  ASSERT_TRUE((*s)->WaitLoaded(120));
+  r = client->Get("/v1/ready");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200) << r->body;
+  EXPECT_EQ(JsonOf(r)["warm_queries"], 2);
+  m = client->Get("/v1/metrics");
+  ASSERT_TRUE(m);
+  EXPECT_NE(m->body.find("mocapdb_engine_warming 0\n"), std::string::npos);
+  EXPECT_NE(m->body.find("mocapdb_engine_warm_queries_total 2\n"),
+            std::string::npos);
+  (*s)->Stop();
 }
 
 TEST_F(ServeQuery, ATakeRangeAnswersAsTheCliDoes) {

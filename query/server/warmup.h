@@ -1,0 +1,34 @@
+// Warming a freshly opened engine before it is published: the first query
+// on a new engine pays LibTorch's first run (~58 ms of encode), the first
+// reads of the index and the library's first statements; the warm-up pays
+// them instead, so /v1/ready says ready only when a query costs what the
+// next ones do.
+#pragma once
+
+#include <cstdint>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "engine/store/library.h"
+#include "query/search_query.h"
+
+namespace mocapdb::server {
+
+struct WarmResult {
+  int queries = 0;    // that ran and answered
+  double ms = 0;      // all of them
+  std::string error;  // the first failure (warming is best effort)
+};
+
+// The queries a first user sends, on the first encoded take of at least
+// 0.5 s: a 4 s range and the whole take (at most 120 s), both spaces.
+std::vector<QueryRequest> WarmRequests(const std::vector<TakeInfo>& takes,
+                                       const std::set<std::int64_t>& encoded);
+
+// Runs them on `engine`; no take: nothing runs.
+WarmResult WarmEngine(const QueryEngine& engine,
+                      const std::vector<TakeInfo>& takes,
+                      const std::set<std::int64_t>& encoded);
+
+}  // namespace mocapdb::server
