@@ -10,7 +10,8 @@
 // checked: a 200, its library state (takes, windows) never older than one
 // the same client saw before, and every hit a take the library holds at the
 // end. Also: server start to ready (the real binary, LibTorch load
-// included), and its memory.
+// included), the first query after ready beside the next ones, and its
+// memory.
 //
 //   build/benchmarks/serve_bench --db LIB --binary build/mocapdb
 //       [--clients 1,8,32] [--seconds 5] [--grow 1000000] [--out FILE.md]
@@ -99,6 +100,42 @@ std::unique_ptr<httplib::Client> Client(int port) {
   c->set_tcp_nodelay(true);
   c->set_read_timeout(60, 0);
   return c;
+}
+
+// The first query on a fresh server, then `next` more (other takes) from
+// the same client, in order.
+struct FirstQuery {
+  double first_ms = 0, next_p50_ms = 0;
+  int next = 0;
+};
+FirstQuery FirstQueries(int port, const std::vector<Target>& targets,
+                        int next) {
+  FirstQuery out;
+  auto client = Client(port);
+  std::vector<double> lat;
+  for (int i = 0; i <= next; ++i) {
+    // From the last take backwards: the warm-up queried the first one.
+    const Target& t = targets[targets.size() - 1 - i % targets.size()];
+    json body = {{"take", t.id},
+                 {"start_s", 0},
+                 {"end_s", 4},
+                 {"k", 10},
+                 {"space", "latent"}};
+    const auto q0 = Clock::now();
+    httplib::Result r =
+        client->Post("/v1/query", body.dump(), "application/json");
+    const double ms =
+        std::chrono::duration<double, std::milli>(Clock::now() - q0).count();
+    if (!r || r->status != 200) continue;
+    if (i == 0) {
+      out.first_ms = ms;
+    } else {
+      lat.push_back(ms);
+    }
+  }
+  out.next = static_cast<int>(lat.size());
+  out.next_p50_ms = Percentile(lat, 0.5);
+  return out;
 }
 
 // One route at `clients` concurrent clients for `seconds`.
@@ -490,6 +527,23 @@ int main(int argc, char** argv) {
                 "%.0f MB resident.\n\n",
                 ready_s, rss_ready / 1024.0);
   md << line;
+
+  // ---- the first query after ready, beside the next ones
+  // -------------------------
+  {
+    const FirstQuery fq = FirstQueries(port, targets, 30);
+    std::printf("first query after ready %.2f ms; next %d: p50 %.2f ms\n",
+                fq.first_ms, fq.next, fq.next_p50_ms);
+    std::snprintf(line, sizeof line,
+                  "The first query after `/v1/ready` (a 4 s range, latent, "
+                  "k=10, one client): **%.2f ms**; the %d after it: p50 "
+                  "%.2f ms (%.2fx). The server warms the model and indexes "
+                  "with %d queries (%.0f ms) before it answers ready.\n\n",
+                  fq.first_ms, fq.next, fq.next_p50_ms,
+                  fq.next_p50_ms > 0 ? fq.first_ms / fq.next_p50_ms : 0.0,
+                  ready.value("warm_queries", 0), ready.value("warm_ms", 0.0));
+    md << line;
+  }
 
   // ---- routes alone, then queries while another process ingests
   // ----------------

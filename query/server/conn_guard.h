@@ -29,7 +29,9 @@ struct GuardLimits {
   std::size_t max_head_bytes = std::size_t{64} << 10;
   double head_timeout_s = 10;  // a request's start to the end of its head
   double body_timeout_s = 60;  // the end of the head to the end of the body
-  int max_large_bodies = 4;
+  // Each holds the body, its copy and the parsed motion: ~11x the body
+  // (server_abuse_test measures it).
+  int max_large_bodies = 2;
   std::size_t large_body_bytes = std::size_t{1} << 20;
 };
 

@@ -1,6 +1,7 @@
 #include "query/server/server.h"
 
 #include <arpa/inet.h>
+#include <malloc.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
 #include <unistd.h>
@@ -324,17 +325,33 @@ class LibraryPool {
 };
 
 // cpp-httplib's task queue interface over the bounded pool.
+// Where the server finds the current queue (null when there is none).
+struct QueueSlot {
+  std::mutex mu;
+  class HttplibQueue* queue = nullptr;
+};
+
 class HttplibQueue : public httplib::TaskQueue {
  public:
-  HttplibQueue(int workers, int capacity, std::shared_ptr<QueueStats> stats)
-      : queue_(workers, capacity, capacity, std::move(stats)) {}
+  HttplibQueue(int workers, int capacity, std::shared_ptr<QueueStats> stats,
+               QueueSlot* slot)
+      : queue_(workers, capacity, capacity, std::move(stats)), slot_(slot) {
+    std::lock_guard<std::mutex> lock(slot_->mu);
+    slot_->queue = this;
+  }
+  ~HttplibQueue() override {
+    std::lock_guard<std::mutex> lock(slot_->mu);
+    slot_->queue = nullptr;
+  }
   void enqueue(std::function<void()> fn) override {
     queue_.Enqueue(std::move(fn));
   }
   void shutdown() override { queue_.Shutdown(); }
+  BoundedTaskQueue& queue() { return queue_; }
 
  private:
   BoundedTaskQueue queue_;
+  QueueSlot* slot_;
 };
 
 // The URL parameters of a GET route: each known at most once, none unknown.
@@ -517,6 +534,9 @@ struct Server::Impl {
   GuardedHttp http;
   Metrics metrics;
   std::shared_ptr<QueueStats> queue_stats = std::make_shared<QueueStats>();
+  QueueSlot queue_slot;
+  // Runs fn once on every connection worker (the keeper's warm-up).
+  void OnWorkers(std::function<void()> fn);
   int port = 0;
   int threads = 0;
   Clock::time_point started = Clock::now();
@@ -564,8 +584,9 @@ struct Server::Impl {
 void Server::Impl::Install() {
   http.limits = options.guard;
   http.new_task_queue = [this] {
-    return new HttplibQueue(
-        threads, options.queue > 0 ? options.queue : 4 * threads, queue_stats);
+    return new HttplibQueue(threads,
+                            options.queue > 0 ? options.queue : 4 * threads,
+                            queue_stats, &queue_slot);
   };
   http.set_read_timeout(options.read_timeout_s, 0);
   http.set_write_timeout(options.write_timeout_s, 0);
@@ -1165,10 +1186,25 @@ Result<json> Server::Impl::ClipJson(const QueryRequest& rq,
   return j;
 }
 
+void Server::Impl::OnWorkers(std::function<void()> fn) {
+  // The listener creates the queue as it starts; the poller may be first.
+  for (int i = 0; i < 500 && !stopping; ++i) {
+    {
+      std::lock_guard<std::mutex> lock(queue_slot.mu);
+      if (queue_slot.queue != nullptr) {
+        queue_slot.queue->queue().RunOnEveryWorker(std::move(fn), 30);
+        return;
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+}
+
 // ---- lifetime
 // -------------------------------------------------------------------
 
 void Server::Impl::PollLoop() {
+  bool trim_after_poll = false;
   // Listings first (the library pages work at once), then the model.
   keeper->Refresh(true, false);
   keeper->Refresh(true, true);
@@ -1181,7 +1217,15 @@ void Server::Impl::PollLoop() {
                        [&] { return stopping.load(); });
     }
     if (stopping) break;
+    const std::int64_t opens = keeper->stats().engine_opens.load();
+    if (trim_after_poll) {
+      // The engine replaced a poll ago is freed by now (its last query
+      // ended): give its pages back, which glibc's per-thread arenas keep.
+      malloc_trim(0);
+      trim_after_poll = false;
+    }
     keeper->Refresh();
+    trim_after_poll = keeper->stats().engine_opens.load() != opens;
   }
 }
 
@@ -1200,7 +1244,8 @@ Result<std::unique_ptr<Server>> Server::Create(const ServerOptions& options) {
           : std::max(32,
                      8 * static_cast<int>(std::thread::hardware_concurrency()));
   Result<std::unique_ptr<SnapshotKeeper>> keeper = SnapshotKeeper::Open(
-      options.library_path, options.engine, options.before_warm);
+      options.library_path, options.engine, options.before_warm,
+      [m = impl.get()](std::function<void()> fn) { m->OnWorkers(fn); });
   if (!keeper.ok()) return keeper.status();
   impl->keeper = std::move(keeper).value();
   impl->pool = std::make_unique<LibraryPool>(options.library_path);

@@ -8,9 +8,10 @@
 //   GET  /v1/takes/{id}/keyframes  /v1/takes/{id}/export.bvh?start=&end=
 //   POST /v1/query
 // Errors are {"error": {"code", "message"}} with 400 (bad input), 401 (no
-// or wrong token), 404, 405, 413 (body too large), 415 (content type) or
+// or wrong token), 404, 405, 408 (a head or body too slow), 413 (body too
+// large), 414 (request line), 415 (content type), 431 (head too large) or
 // 503 (not ready, or overloaded); a 500 is a fault of the server, never of
-// the request.
+// the request (docs/api.md "Limits and errors").
 //
 // Threads: a fixed pool serves connections with a bounded backlog (see
 // task_queue.h); queries run on the pool's threads against the snapshot

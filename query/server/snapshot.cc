@@ -28,7 +28,7 @@ void Snapshot::Cache(const std::string& key,
 
 Result<std::unique_ptr<SnapshotKeeper>> SnapshotKeeper::Open(
     const std::string& library_path, const QueryEngineOptions& engine,
-    std::function<void()> before_warm) {
+    std::function<void()> before_warm, OnWorkers on_workers) {
   Result<std::unique_ptr<Library>> lib =
       Library::Open(library_path, LibraryMode::kReadOnly);
   if (!lib.ok()) return lib.status();
@@ -36,6 +36,7 @@ Result<std::unique_ptr<SnapshotKeeper>> SnapshotKeeper::Open(
   k->path_ = library_path;
   k->engine_options_ = engine;
   k->before_warm_ = std::move(before_warm);
+  k->on_workers_ = std::move(on_workers);
   k->poll_ = std::move(lib).value();
   k->current_ = std::make_shared<Snapshot>();
   auto empty = std::const_pointer_cast<Snapshot>(k->current_);
@@ -187,14 +188,25 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
       // answers) until a query on it costs what the next ones will.
       stats_.warming = true;
       if (before_warm_) before_warm_();
-      const WarmResult warm = WarmEngine(**engine, s->takes, s->encoded);
+      WarmResult warm = WarmEngine(**engine, s->takes, s->encoded);
+      std::shared_ptr<const QueryEngine> shared(std::move(*engine));
+      const std::vector<QueryRequest> warm_rq =
+          WarmRequests(s->takes, s->encoded);
+      if (on_workers_ && !workers_warm_ && !warm_rq.empty()) {
+        const auto t_workers = std::chrono::steady_clock::now();
+        on_workers_([shared, rq = warm_rq.front()] { (void)shared->Run(rq); });
+        warm.ms += std::chrono::duration<double, std::milli>(
+                       std::chrono::steady_clock::now() - t_workers)
+                       .count();
+        workers_warm_ = true;
+      }
       stats_.warm_queries += warm.queries;
       stats_.warming = false;
       s->warm_queries = warm.queries;
       s->warm_ms = warm.ms;
-      s->engine_open_ms = (*engine)->open_ms();
-      s->windows = static_cast<std::int64_t>((*engine)->num_windows());
-      s->engine = std::shared_ptr<const QueryEngine>(std::move(*engine));
+      s->engine_open_ms = shared->open_ms();
+      s->windows = static_cast<std::int64_t>(shared->num_windows());
+      s->engine = std::move(shared);
       // The listings again, now that the engine has read its state: every
       // take it can return is in them (takes are only added or replaced).
       Result<std::shared_ptr<Snapshot>> after = ReadListings(*version);

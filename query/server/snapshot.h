@@ -81,9 +81,14 @@ class SnapshotKeeper {
  public:
   // Opens the library's poll connection; no snapshot is built yet.
   // `before_warm` (tests) runs before each new engine's warm-up queries.
+  // `on_workers` runs a function once on each thread that will run queries
+  // (the server's workers): the first engine's warm-up runs a query there
+  // too, since a thread's first encode costs ~20-30 ms more (LibTorch and
+  // allocator state per thread).
+  using OnWorkers = std::function<void(std::function<void()>)>;
   static Result<std::unique_ptr<SnapshotKeeper>> Open(
       const std::string& library_path, const QueryEngineOptions& engine,
-      std::function<void()> before_warm = {});
+      std::function<void()> before_warm = {}, OnWorkers on_workers = {});
   ~SnapshotKeeper();
 
   // The current snapshot (an empty one before the first Refresh).
@@ -106,6 +111,8 @@ class SnapshotKeeper {
   std::string path_;
   QueryEngineOptions engine_options_;
   std::function<void()> before_warm_;
+  OnWorkers on_workers_;
+  bool workers_warm_ = false;
   std::unique_ptr<Library> poll_;  // used by Refresh only (one at a time)
   std::mutex refresh_mu_;
   std::map<std::int64_t, int> skeleton_joints_;  // skeletons never change

@@ -1,6 +1,9 @@
 #include "query/server/task_queue.h"
 
 #include <algorithm>
+#include <chrono>
+#include <condition_variable>
+#include <memory>
 
 namespace mocapdb::server {
 namespace {
@@ -12,7 +15,8 @@ BoundedTaskQueue::BoundedTaskQueue(int workers, int capacity, int shed_capacity,
     : capacity_(static_cast<std::size_t>(std::max(capacity, 1))),
       shed_capacity_(static_cast<std::size_t>(std::max(shed_capacity, 1))),
       stats_(stats ? std::move(stats) : std::make_shared<QueueStats>()) {
-  for (int i = 0; i < std::max(workers, 1); ++i)
+  workers_ = std::max(workers, 1);
+  for (int i = 0; i < workers_; ++i)
     threads_.emplace_back([this] { Work(false); });
   threads_.emplace_back([this] { Work(true); });
 }
@@ -63,6 +67,44 @@ void BoundedTaskQueue::Work(bool shed_lane) {
     fn();
     if (!shed_lane) --stats_->running;
   }
+}
+
+int BoundedTaskQueue::RunOnEveryWorker(std::function<void()> fn,
+                                       double timeout_s) {
+  struct Round {
+    std::mutex mu;
+    std::condition_variable cv;
+    int started = 0, done = 0;
+  };
+  auto round = std::make_shared<Round>();
+  const int n = workers_;
+  const auto deadline =
+      std::chrono::steady_clock::now() +
+      std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+          std::chrono::duration<double>(timeout_s));
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (stopping_) return 0;
+    for (int i = 0; i < n; ++i) {
+      tasks_.push_front([round, fn, n, deadline] {
+        std::unique_lock<std::mutex> lock(round->mu);
+        ++round->started;
+        round->cv.notify_all();
+        round->cv.wait_until(lock, deadline,
+                             [&] { return round->started >= n; });
+        lock.unlock();
+        fn();
+        lock.lock();
+        ++round->done;
+        round->cv.notify_all();
+      });
+      ++stats_->queued;
+    }
+  }
+  work_cv_.notify_all();
+  std::unique_lock<std::mutex> lock(round->mu);
+  round->cv.wait_until(lock, deadline, [&] { return round->done >= n; });
+  return round->done;
 }
 
 void BoundedTaskQueue::Shutdown() {

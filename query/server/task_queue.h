@@ -41,6 +41,12 @@ class BoundedTaskQueue {
   // True on the shed lane's thread: the task should refuse its work.
   static bool InShedLane();
 
+  // Runs fn once on each worker thread (ahead of queued connections): each
+  // takes one copy and waits for the others to start, so no worker runs two.
+  // Returns how many ran within timeout_s; the rest run when their worker
+  // is free (fn must own what it uses).
+  int RunOnEveryWorker(std::function<void()> fn, double timeout_s);
+
  private:
   void Work(bool shed_lane);
 
@@ -50,6 +56,7 @@ class BoundedTaskQueue {
   std::condition_variable work_cv_, shed_cv_, room_cv_;
   std::deque<std::function<void()>> tasks_, shed_tasks_;
   bool stopping_ = false;
+  int workers_ = 0;
   std::vector<std::thread> threads_;
 };
 
