@@ -46,3 +46,10 @@ target_link_libraries(serve_bench PRIVATE mocapdb_server PkgConfig::HTTPLIB
                       nlohmann_json::nlohmann_json)
 target_compile_definitions(serve_bench PRIVATE
   MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
+
+# mocapdb serve soaked: clients querying and listing while another process
+# ingests a session at a time; memory, descriptors and p99 per minute.
+add_executable(soak_bench soak_bench.cc)
+target_link_libraries(soak_bench PRIVATE PkgConfig::HTTPLIB
+                      nlohmann_json::nlohmann_json)
+target_include_directories(soak_bench PRIVATE ${CMAKE_SOURCE_DIR})
