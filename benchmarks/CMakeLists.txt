@@ -51,3 +51,10 @@ target_compile_definitions(serve_bench PRIVATE
 # round trip and foot slide (results/retarget.md).
 add_executable(retarget_bench retarget_bench.cc)
 target_link_libraries(retarget_bench PRIVATE mocapdb_synth)
+
+# mocapdb serve soaked: clients querying and listing while another process
+# ingests a session at a time; memory, descriptors and p99 per minute.
+add_executable(soak_bench soak_bench.cc)
+target_link_libraries(soak_bench PRIVATE PkgConfig::HTTPLIB
+                      nlohmann_json::nlohmann_json)
+target_include_directories(soak_bench PRIVATE ${CMAKE_SOURCE_DIR})

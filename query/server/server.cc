@@ -1,11 +1,14 @@
 #include "query/server/server.h"
 
 #include <arpa/inet.h>
+#include <malloc.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
@@ -190,6 +193,96 @@ std::string FileSafe(std::string s) {
   return s;
 }
 
+// cpp-httplib's Stream over a GuardedSocket.
+class GuardedStream : public httplib::Stream {
+ public:
+  explicit GuardedStream(GuardedSocket* socket) : s_(socket) {}
+  bool is_readable() const override { return s_->Readable(); }
+  bool is_writable() const override { return !s_->refused(); }
+  ssize_t read(char* ptr, size_t size) override { return s_->Read(ptr, size); }
+  ssize_t write(const char* ptr, size_t size) override {
+    return s_->Write(ptr, size);
+  }
+  void get_remote_ip_and_port(std::string& ip, int& port) const override {
+    Address(getpeername, ip, port);
+  }
+  void get_local_ip_and_port(std::string& ip, int& port) const override {
+    Address(getsockname, ip, port);
+  }
+  socket_t socket() const override { return s_->fd(); }
+
+ private:
+  template <typename Get>
+  void Address(Get get, std::string& ip, int& port) const {
+    sockaddr_storage a{};
+    socklen_t n = sizeof a;
+    port = 0;
+    if (get(s_->fd(), reinterpret_cast<sockaddr*>(&a), &n) != 0) return;
+    char text[INET6_ADDRSTRLEN] = "";
+    if (a.ss_family == AF_INET) {
+      const auto* v4 = reinterpret_cast<const sockaddr_in*>(&a);
+      inet_ntop(AF_INET, &v4->sin_addr, text, sizeof text);
+      port = ntohs(v4->sin_port);
+    } else if (a.ss_family == AF_INET6) {
+      const auto* v6 = reinterpret_cast<const sockaddr_in6*>(&a);
+      inet_ntop(AF_INET6, &v6->sin6_addr, text, sizeof text);
+      port = ntohs(v6->sin6_port);
+    }
+    ip = text;
+  }
+  GuardedSocket* s_;
+};
+
+// The connection being served on this thread (for the handlers' hooks).
+thread_local GuardedSocket* t_socket = nullptr;
+
+// cpp-httplib's server with each connection read through a GuardedSocket
+// (conn_guard.h): cpp-httplib's keep-alive loop, redone over that socket.
+class GuardedHttp : public httplib::Server {
+ public:
+  GuardLimits limits;
+  GuardStats stats;
+
+ private:
+  bool process_and_close_socket(socket_t sock) override {
+    GuardedSocket socket(
+        sock, limits, &stats,
+        static_cast<double>(read_timeout_sec_) + read_timeout_usec_ * 1e-6,
+        static_cast<double>(write_timeout_sec_) + write_timeout_usec_ * 1e-6);
+    GuardedStream stream(&socket);
+    t_socket = &socket;
+    // The shed lane answers at once: it waits for nobody's request long.
+    const double idle = BoundedTaskQueue::InShedLane()
+                            ? 1.0
+                            : static_cast<double>(keep_alive_timeout_sec_);
+    bool ok = false;
+    for (std::size_t left = keep_alive_max_count_;
+         svr_sock_ != INVALID_SOCKET && left > 0 && socket.WaitForRequest(idle);
+         --left) {
+      socket.BeginHead();
+      bool closed = false;
+      ok = process_request(stream, /*close_connection=*/left == 1, closed,
+                           nullptr);
+      if (!ok || closed || socket.refused()) break;
+    }
+    t_socket = nullptr;
+    shutdown(sock, SHUT_RDWR);
+    close(sock);
+    return ok;
+  }
+};
+
+// The declared body of a request: its Content-Length, -1 when chunked, 0
+// when none or unreadable (cpp-httplib then answers it).
+long long DeclaredBody(const httplib::Request& req) {
+  const std::string te = req.get_header_value("Transfer-Encoding");
+  if (te.find("chunked") != std::string::npos) return -1;
+  const std::string cl = req.get_header_value("Content-Length");
+  long long n = 0;
+  const auto [end, ec] = std::from_chars(cl.data(), cl.data() + cl.size(), n);
+  return ec == std::errc() && end == cl.data() + cl.size() && n > 0 ? n : 0;
+}
+
 // Read-only library connections for request threads (a Library is used by
 // one thread at a time): borrowed per request, opened as needed.
 class LibraryPool {
@@ -236,17 +329,33 @@ class LibraryPool {
 };
 
 // cpp-httplib's task queue interface over the bounded pool.
+// Where the server finds the current queue (null when there is none).
+struct QueueSlot {
+  std::mutex mu;
+  class HttplibQueue* queue = nullptr;
+};
+
 class HttplibQueue : public httplib::TaskQueue {
  public:
-  HttplibQueue(int workers, int capacity, std::shared_ptr<QueueStats> stats)
-      : queue_(workers, capacity, capacity, std::move(stats)) {}
+  HttplibQueue(int workers, int capacity, std::shared_ptr<QueueStats> stats,
+               QueueSlot* slot)
+      : queue_(workers, capacity, capacity, std::move(stats)), slot_(slot) {
+    std::lock_guard<std::mutex> lock(slot_->mu);
+    slot_->queue = this;
+  }
+  ~HttplibQueue() override {
+    std::lock_guard<std::mutex> lock(slot_->mu);
+    slot_->queue = nullptr;
+  }
   void enqueue(std::function<void()> fn) override {
     queue_.Enqueue(std::move(fn));
   }
   void shutdown() override { queue_.Shutdown(); }
+  BoundedTaskQueue& queue() { return queue_; }
 
  private:
   BoundedTaskQueue queue_;
+  QueueSlot* slot_;
 };
 
 // The URL parameters of a GET route: each known at most once, none unknown.
@@ -426,9 +535,12 @@ struct Server::Impl {
   ServerOptions options;
   std::unique_ptr<SnapshotKeeper> keeper;
   std::unique_ptr<LibraryPool> pool;
-  httplib::Server http;
+  GuardedHttp http;
   Metrics metrics;
   std::shared_ptr<QueueStats> queue_stats = std::make_shared<QueueStats>();
+  QueueSlot queue_slot;
+  // Runs fn once on every connection worker (the keeper's warm-up).
+  void OnWorkers(std::function<void()> fn);
   int port = 0;
   int threads = 0;
   Clock::time_point started = Clock::now();
@@ -475,9 +587,11 @@ struct Server::Impl {
 };
 
 void Server::Impl::Install() {
+  http.limits = options.guard;
   http.new_task_queue = [this] {
-    return new HttplibQueue(
-        threads, options.queue > 0 ? options.queue : 4 * threads, queue_stats);
+    return new HttplibQueue(threads,
+                            options.queue > 0 ? options.queue : 4 * threads,
+                            queue_stats, &queue_slot);
   };
   http.set_read_timeout(options.read_timeout_s, 0);
   http.set_write_timeout(options.write_timeout_s, 0);
@@ -509,6 +623,20 @@ void Server::Impl::Install() {
                                   : "the token is not this server's");
             return httplib::Server::HandlerResponse::Handled;
           }
+        }
+        // Last, so that a refused request holds no large-body slot.
+        const long long body = DeclaredBody(req);
+        if (t_socket != nullptr &&
+            !t_socket->BeginBody(
+                static_cast<unsigned long long>(body) > options.max_body_bytes
+                    ? 0  // cpp-httplib answers 413 without reading it
+                    : body)) {
+          res.set_header("Connection", "close");
+          res.set_header("Retry-After", "1");
+          SetError(res, 503, "busy",
+                   "the server is reading as many large uploads as it takes "
+                   "at once; retry shortly");
+          return httplib::Server::HandlerResponse::Handled;
         }
         return httplib::Server::HandlerResponse::Unhandled;
       });
@@ -562,6 +690,7 @@ void Server::Impl::Install() {
 
 void Server::Impl::Dispatch(const httplib::Request& req,
                             httplib::Response& res) {
+  if (t_socket != nullptr) t_socket->EndBody();
   res.set_header("X-Content-Type-Options", "nosniff");
   res.set_header("Referrer-Policy", "no-referrer");
   if (!IsValidUtf8(req.path)) {
@@ -660,10 +789,17 @@ void Server::Impl::Ready(httplib::Response& res) {
   if (snap->engine != nullptr) {
     j["model"] = snap->engine->model_id();
     j["engine_open_ms"] = snap->engine_open_ms;
+    j["warm_queries"] = snap->warm_queries;
+    j["warm_ms"] = snap->warm_ms;
     SetJson(res, 200, j);
     return;
   }
-  j["error"] = {{"code", "not_ready"}, {"message", snap->not_ready}};
+  const bool warming = keeper->stats().warming.load();
+  j["warming"] = warming;
+  j["error"] = {{"code", "not_ready"},
+                {"message", warming ? "the model and indexes are loaded and "
+                                      "being warmed by first queries"
+                                    : snap->not_ready}};
   SetJson(res, 503, j);
 }
 
@@ -693,6 +829,14 @@ void Server::Impl::MetricsText(httplib::Response& res) {
        static_cast<double>(ks.failures.load())},
       {"mocapdb_library_last_reload_ms", "Duration of the last reload.",
        ks.last_reload_ms.load()},
+      {"mocapdb_engine_warming",
+       "1 while a new engine answers its warm-up queries, unpublished.",
+       ks.warming.load() ? 1.0 : 0.0},
+      {"mocapdb_engine_warm_queries_total",
+       "Warm-up queries run on new engines since start.",
+       static_cast<double>(ks.warm_queries.load())},
+      {"mocapdb_engine_warm_ms", "What the served engine's warm-up cost.",
+       snap->warm_ms},
       {"mocapdb_http_connections_queued", "Connections waiting for a worker.",
        static_cast<double>(queue_stats->queued.load())},
       {"mocapdb_http_connections_active", "Connections being served.",
@@ -702,6 +846,18 @@ void Server::Impl::MetricsText(httplib::Response& res) {
        static_cast<double>(queue_stats->shed.load())},
       {"mocapdb_http_workers", "Connection worker threads.",
        static_cast<double>(threads)},
+      {"mocapdb_http_heads_too_large_total",
+       "Connections answered 431: request line and headers past the bound.",
+       static_cast<double>(http.stats.heads_too_large.load())},
+      {"mocapdb_http_slow_heads_total",
+       "Connections answered 408: headers not in within the head timeout.",
+       static_cast<double>(http.stats.slow_heads.load())},
+      {"mocapdb_http_slow_bodies_total",
+       "Connections answered 408: a body not in within the body timeout.",
+       static_cast<double>(http.stats.slow_bodies.load())},
+      {"mocapdb_http_large_bodies_refused_total",
+       "Requests answered 503: too many large bodies being read at once.",
+       static_cast<double>(http.stats.large_bodies_refused.load())},
   };
   res.status = 200;
   res.set_content(metrics.Render(g), "text/plain; version=0.0.4");
@@ -1060,14 +1216,9 @@ std::optional<Server::Impl::ApiError> Server::Impl::ReadQuery(
                       "with a JSON body, give every field in the body, not "
                       "as URL parameters"};
     }
-    json j;
-    try {
-      j = json::parse(req.body);
-    } catch (const json::parse_error& e) {
-      return ApiError{400, "bad_json",
-                      std::string("the body is not valid JSON: ") + e.what()};
-    }
-    b = ParseQueryJson(j, options.limits);
+    b = ParseQueryJsonText(req.body, options.limits);
+    if (!b.ok() && b.status().code() == StatusCode::kParseError)
+      return ApiError{400, "bad_json", b.status().message()};
   } else if (type == "application/x-bvh" || type == "text/plain" ||
              type == "application/octet-stream") {
     if (req.body.empty()) {
@@ -1121,10 +1272,25 @@ Result<json> Server::Impl::ClipJson(const QueryRequest& rq,
   return j;
 }
 
+void Server::Impl::OnWorkers(std::function<void()> fn) {
+  // The listener creates the queue as it starts; the poller may be first.
+  for (int i = 0; i < 500 && !stopping; ++i) {
+    {
+      std::lock_guard<std::mutex> lock(queue_slot.mu);
+      if (queue_slot.queue != nullptr) {
+        queue_slot.queue->queue().RunOnEveryWorker(std::move(fn), 30);
+        return;
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+}
+
 // ---- lifetime
 // -------------------------------------------------------------------
 
 void Server::Impl::PollLoop() {
+  bool trim_after_poll = false;
   // Listings first (the library pages work at once), then the model.
   keeper->Refresh(true, false);
   keeper->Refresh(true, true);
@@ -1137,7 +1303,15 @@ void Server::Impl::PollLoop() {
                        [&] { return stopping.load(); });
     }
     if (stopping) break;
+    const std::int64_t opens = keeper->stats().engine_opens.load();
+    if (trim_after_poll) {
+      // The engine replaced a poll ago is freed by now (its last query
+      // ended): give its pages back, which glibc's per-thread arenas keep.
+      malloc_trim(0);
+      trim_after_poll = false;
+    }
     keeper->Refresh();
+    trim_after_poll = keeper->stats().engine_opens.load() != opens;
   }
 }
 
@@ -1155,8 +1329,9 @@ Result<std::unique_ptr<Server>> Server::Create(const ServerOptions& options) {
           ? options.threads
           : std::max(32,
                      8 * static_cast<int>(std::thread::hardware_concurrency()));
-  Result<std::unique_ptr<SnapshotKeeper>> keeper =
-      SnapshotKeeper::Open(options.library_path, options.engine);
+  Result<std::unique_ptr<SnapshotKeeper>> keeper = SnapshotKeeper::Open(
+      options.library_path, options.engine, options.before_warm,
+      [m = impl.get()](std::function<void()> fn) { m->OnWorkers(fn); });
   if (!keeper.ok()) return keeper.status();
   impl->keeper = std::move(keeper).value();
   impl->pool = std::make_unique<LibraryPool>(options.library_path);

@@ -8,9 +8,10 @@
 //   GET  /v1/takes/{id}/keyframes  /v1/takes/{id}/export.bvh?start=&end=
 //   POST /v1/query
 // Errors are {"error": {"code", "message"}} with 400 (bad input), 401 (no
-// or wrong token), 404, 405, 413 (body too large), 415 (content type) or
+// or wrong token), 404, 405, 408 (a head or body too slow), 413 (body too
+// large), 414 (request line), 415 (content type), 431 (head too large) or
 // 503 (not ready, or overloaded); a 500 is a fault of the server, never of
-// the request.
+// the request (docs/api.md "Limits and errors").
 //
 // Threads: a fixed pool serves connections with a bounded backlog (see
 // task_queue.h); queries run on the pool's threads against the snapshot
@@ -21,11 +22,13 @@
 #pragma once
 
 #include <cstddef>
+#include <functional>
 #include <memory>
 #include <string>
 
 #include "engine/base/status.h"
 #include "query/search_query.h"
+#include "query/server/conn_guard.h"
 #include "query/server/request_parse.h"
 #include "query/server/snapshot.h"
 
@@ -48,11 +51,15 @@ struct ServerOptions {
   // keep-alive connection is closed after keep_alive_timeout_s.
   int read_timeout_s = 5, write_timeout_s = 5, keep_alive_timeout_s = 5;
   int keep_alive_max = 20;  // requests per connection, then it is recycled
-  double poll_s = 1.0;      // how often the library is checked for commits
+  // Request heads, slow requests and large bodies at once (conn_guard.h).
+  GuardLimits guard;
+  double poll_s = 1.0;  // how often the library is checked for commits
   QueryLimits limits;
   int max_motion_fps = 120;
   std::size_t max_motion_values = std::size_t{24} << 20;  // floats a reply
   QueryEngineOptions engine;  // threads 1: requests run in parallel instead
+  // Tests: runs before a new engine's warm-up queries (snapshot.h).
+  std::function<void()> before_warm;
   ServerOptions() { engine.threads = 1; }
 };
 
