@@ -73,8 +73,31 @@ target_link_libraries(mocapdb_motion PUBLIC Eigen3::Eigen
 
 # Readers of every supported motion format (engine/io): BVH through
 # mocapdb_motion; FBX and glTF through one adapter each, in a child process.
-add_library(mocapdb_io STATIC engine/io/motion_file.cc)
-target_link_libraries(mocapdb_io PUBLIC mocapdb_motion)
+# Assimp is confined to fbx_reader.cc, tinygltf to
+# gltf_reader.cc; both run in the mocapdb-reader child unless a caller asks
+# for in-process parsing.
+find_package(assimp 5.2 REQUIRED)
+# tinygltf's implementation is compiled into mocapdb_tinygltf (see
+# engine/io/tinygltf_impl.cc); link it, not Debian's libtinygltf.so.
+add_library(mocapdb_tinygltf STATIC engine/io/tinygltf_impl.cc)
+target_include_directories(mocapdb_tinygltf PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(mocapdb_tinygltf PUBLIC nlohmann_json::nlohmann_json)
+set_target_properties(mocapdb_tinygltf PROPERTIES POSITION_INDEPENDENT_CODE ON)
+add_library(mocapdb_io STATIC
+  engine/io/fbx_reader.cc
+  engine/io/gltf_reader.cc
+  engine/io/isolated_reader.cc
+  engine/io/motion_file.cc
+  engine/io/reader_wire.cc
+  engine/io/scene_clips.cc
+)
+target_link_libraries(mocapdb_io PUBLIC mocapdb_motion
+                      PRIVATE assimp::assimp mocapdb_tinygltf)
+# The helper is looked up beside the running binary, then here.
+set_source_files_properties(engine/io/isolated_reader.cc PROPERTIES
+  COMPILE_DEFINITIONS "MOCAPDB_READER_DIR=\"${CMAKE_BINARY_DIR}\"")
+add_executable(mocapdb-reader app/reader_main.cc)
+target_link_libraries(mocapdb-reader PRIVATE mocapdb_io)
 
 # Model: LibTorch is confined to libmocapdb_torch.so (torch_model.cc and
 # torch_net.cc; torch_net.h is internal), which KeyframeModel loads the
@@ -167,6 +190,8 @@ add_library(mocapdb_indexer STATIC
 target_link_libraries(mocapdb_indexer PUBLIC mocapdb_io mocapdb_model mocapdb_store
                       mocapdb_search mocapdb_synth mocapdb_plot
                       PRIVATE nlohmann_json::nlohmann_json)
+# Whatever ingests FBX or glTF needs the reader helper built beside it.
+add_dependencies(mocapdb_indexer mocapdb-reader)
 # The shipped default model (models/default.mkf) is assembled into the
 # binary (.incbin); a build without the file ships none.
 set(MOCAPDB_DEFAULT_MODEL "${CMAKE_SOURCE_DIR}/models/default.mkf")

@@ -147,3 +147,10 @@ if(NOT MOCAPDB_SANITIZE)
     MOCAPDB_ARTIFACTS="${CMAKE_BINARY_DIR}/test-artifacts")
   add_dependencies(web_tests mocapdb)
 endif()
+
+# The FBX and glTF readers on the shared interchange files, their isolation
+# in the mocapdb-reader child, and the game-rig mapping.
+mocapdb_test(io_tests SHARDS 2 COST 10
+  SOURCES io/interchange_test.cc
+  LIBS mocapdb_io)
+add_dependencies(io_tests mocapdb-reader)

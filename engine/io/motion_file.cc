@@ -5,6 +5,10 @@
 #include <filesystem>
 #include <fstream>
 
+#include "engine/io/fbx_reader.h"
+#include "engine/io/gltf_reader.h"
+#include "engine/io/isolated_reader.h"
+
 namespace mocapdb {
 namespace {
 
@@ -77,10 +81,24 @@ Result<MotionFile> ParseMotionBytes(std::string_view bytes,
     file.clips.push_back(MotionClip{"", std::move(m).value()});
     return file;
   }
-  // Replaced by the Assimp and tinygltf adapters (issue #30).
-  return Unsupported(std::string(source_name) + ": reading " +
-                     std::string(MotionFormatName(*format)) +
-                     " files is not built yet");
+  if (options.isolate)
+    return ReadIsolated(bytes, source_name, *format, options);
+  return ParseInProcess(bytes, source_name, *format, options.base_dir);
+}
+
+Result<MotionFile> ParseInProcess(std::string_view bytes,
+                                  std::string_view source_name,
+                                  MotionFormat format,
+                                  const std::string& base_dir) {
+  switch (format) {
+    case MotionFormat::kFbx:
+      return ParseFbx(bytes, source_name);
+    case MotionFormat::kGltf:
+      return ParseGltf(bytes, source_name, base_dir);
+    case MotionFormat::kBvh:
+      break;
+  }
+  return ParseMotionBytes(bytes, source_name, format, MotionReadOptions{});
 }
 
 Result<MotionFile> ReadMotionFile(const std::string& path,
@@ -90,7 +108,12 @@ Result<MotionFile> ReadMotionFile(const std::string& path,
   std::optional<MotionFormat> format =
       SniffFormat(std::string_view(*bytes).substr(0, 4096));
   if (!format) format = FormatFromExtension(path);
-  return ParseMotionBytes(*bytes, path, format, options);
+  if (!options.base_dir.empty())
+    return ParseMotionBytes(*bytes, path, format, options);
+  MotionReadOptions with_dir = options;
+  std::filesystem::path dir = std::filesystem::path(path).parent_path();
+  with_dir.base_dir = dir.empty() ? "." : dir.string();
+  return ParseMotionBytes(*bytes, path, format, with_dir);
 }
 
 ClipRef ParseClipRef(const std::string& arg) {

@@ -46,6 +46,10 @@ struct MotionFile {
   // What the file states about its units (0 when it states nothing):
   // metres per unit of Motion translations.
   double meters_per_unit = 0;
+  // The axes the file states (0 = X, 1 = Y, 2 = Z, with signs): FBX's
+  // GlobalSettings, glTF's +Y up and +Z front. Clips come out Y up: a file
+  // stating another up axis has its root rotated so that up is +Y.
+  int up_axis = 1, up_sign = 1, front_axis = 2, front_sign = 1;
   std::vector<MotionClip> clips;  // file order; a BVH has exactly one
   // Clips skipped and why ("'RESET': one key"), "skeleton, no animation".
   std::vector<std::string> notes;
@@ -59,6 +63,12 @@ struct MotionReadOptions {
   bool isolate = true;
   double timeout_s = 60;
   std::size_t memory_limit_bytes = std::size_t{4} << 30;
+  // Where a .gltf's external buffers are looked up (ReadMotionFile sets it
+  // to the file's folder); empty: only embedded buffers are read (uploads).
+  std::string base_dir;
+  // Tests only: the child misbehaves ("crash", "hang", "oom", "garbage",
+  // "exit") so that its failure handling can be checked.
+  std::string child_fault_for_tests;
 };
 
 // Reads a file of any supported format, chosen by its bytes (then by its
@@ -75,6 +85,14 @@ Result<MotionFile> ParseMotionBytes(std::string_view bytes,
                                     std::string_view source_name,
                                     std::optional<MotionFormat> format = {},
                                     const MotionReadOptions& options = {});
+
+// FBX or glTF parsed in this process whatever the options say (the reader
+// child, fuzzers, and the isolation benchmark's baseline). A BVH is parsed as
+// ParseMotionBytes does.
+Result<MotionFile> ParseInProcess(std::string_view bytes,
+                                  std::string_view source_name,
+                                  MotionFormat format,
+                                  const std::string& base_dir = "");
 
 // "dir/a.fbx#run" -> {"dir/a.fbx", "run"}. The text after the last '#' is a
 // clip name only when the whole argument is not an existing file.

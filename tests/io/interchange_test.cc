@@ -1,0 +1,264 @@
+// The FBX and glTF readers on the shared interchange files: the CMU takes in
+// three formats hold the same world joint positions; Blender's own readings
+// of the open/ files agree with mocapdb's; the negative files get their
+// messages. Reads in-process unless a test is about isolation.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <set>
+
+#include "engine/io/motion_file.h"
+#include "engine/motion/bvh_reader.h"
+#include "engine/motion/forward_kinematics.h"
+#include "tests/test_data.h"
+
+namespace mocapdb {
+namespace {
+
+std::string Interchange(const std::string& rel) {
+  return testing::SharedDataDir() + "/interchange/" + rel;
+}
+
+MotionReadOptions InProcess() {
+  MotionReadOptions o;
+  o.isolate = false;
+  return o;
+}
+
+MotionFile MustRead(const std::string& path,
+                    const MotionReadOptions& o = InProcess()) {
+  Result<MotionFile> f = ReadMotionFile(path, o);
+  EXPECT_TRUE(f.ok()) << f.status().message();
+  return f.ok() ? std::move(f).value() : MotionFile{};
+}
+
+// Largest distance (in the BVH's units) between same-named joints of two
+// motions, frame by frame, after scaling b's positions by b_scale.
+struct Diff {
+  double max = 0;
+  int joints = 0, frames = 0;
+  std::string worst;
+};
+Diff CompareByName(const Motion& a, const Motion& b, double b_scale,
+                   int b_offset = 0) {
+  const GlobalPositions pa = ComputeGlobalPositions(a),
+                        pb = ComputeGlobalPositions(b);
+  Diff d;
+  d.frames = std::min(a.num_frames, b.num_frames - b_offset);
+  for (int ja = 0; ja < a.num_joints(); ++ja) {
+    const int jb = b.skeleton.FindJoint(a.skeleton.joints[ja].name);
+    if (jb < 0) continue;
+    ++d.joints;
+    for (int f = 0; f < d.frames; ++f) {
+      const double e =
+          (pa.at(f, ja) - b_scale * pb.at(f + b_offset, jb)).norm();
+      if (e > d.max) {
+        d.max = e;
+        d.worst = a.skeleton.joints[ja].name + " frame " + std::to_string(f);
+      }
+    }
+  }
+  return d;
+}
+
+class CmuInterchange : public ::testing::TestWithParam<std::string> {};
+
+// Blender read the BVH at scale 1 (one BVH unit = one metre) and wrote FBX
+// in centimetres (UnitScaleFactor 1) and glTF in metres: after each file's
+// stated unit the GLB's joints sit where the BVH's do, within 1 mm, every
+// frame (measured: 0.03-0.06 mm).
+//
+// The FBX files do not: Blender's FBX exporter simplifies its baked curves
+// (bake_anim_simplify_factor 1.0 by default) and drops keys whose linear
+// interpolation it deems close enough. Evidence, independent of Assimp: the
+// Hips translation curves of cmu_131_01.fbx (KeyAttrFlags 0x6104, linear;
+// 783/473/455 keys of 994 frames), evaluated linearly straight from the
+// file's KeyTime/KeyValueFloat arrays, are 8.75 cm off the BVH at frame 471
+// on one axis, the 8.745 cm mocapdb reads there. So the writer is lossy and
+// the reader exact; the bound below is the measured worst over all joints
+// (10.8, 10.2, 22.5 cm for 131_01..03) with a margin, and the Hips case
+// pins the reader to the file's own value.
+TEST_P(CmuInterchange, SameWorldPositionsAsTheBvh) {
+  const std::string take = GetParam();
+  Result<Motion> bvh =
+      ReadBvhFile(testing::SharedDataDir() + "/cmu131/" + take + ".bvh");
+  ASSERT_TRUE(bvh.ok()) << bvh.status().message();
+  for (const std::string ext : {".fbx", ".glb"}) {
+    const std::string path = Interchange("cmu/cmu_" + take + ext);
+    const MotionFile f = MustRead(path);
+    ASSERT_EQ(f.clips.size(), 1u) << path;
+    const Motion& m = f.clips[0].motion;
+    EXPECT_EQ(f.up_axis, 1) << path;
+    EXPECT_EQ(m.fps, 120.0) << path;
+    EXPECT_NEAR(m.num_frames, bvh->num_frames, 1) << path;
+    const Diff d = CompareByName(*bvh, m, f.meters_per_unit);
+    EXPECT_EQ(d.joints, bvh->num_joints()) << path;
+    EXPECT_GE(d.frames, bvh->num_frames - 1) << path;
+    EXPECT_LT(d.max, ext == ".glb" ? 1e-3 : 0.25)
+        << path << ": worst " << d.worst;
+    if (ext == ".fbx" && take == "131_01") {
+      const GlobalPositions pb = ComputeGlobalPositions(*bvh);
+      const GlobalPositions pf = ComputeGlobalPositions(m);
+      const int hips = m.skeleton.FindJoint("Hips");
+      ASSERT_GE(hips, 0);
+      EXPECT_NEAR((pb.at(471, 0) - f.meters_per_unit * pf.at(471, hips)).norm(),
+                  0.08746, 0.0005);
+    }
+    std::printf("%s: %s, %d frames, max %.3g m (%s)\n", path.c_str(),
+                f.format_detail.c_str(), m.num_frames, d.max, d.worst.c_str());
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Takes, CmuInterchange,
+                         ::testing::Values("131_01", "131_02", "131_03"));
+
+// Ten animations: six of 0.58-1.5 s are clips, four of 0.21-0.46 s are
+// skipped with a note each (the 0.5 s floor every take and query has).
+TEST(GltfReader, MannequinyHoldsTenNamedClips) {
+  const MotionFile f = MustRead(Interchange("open/mannequiny.glb"));
+  ASSERT_EQ(f.clips.size(), 6u);
+  ASSERT_EQ(f.notes.size(), 4u);
+  for (const std::string& note : f.notes)
+    EXPECT_NE(note.find("shorter than 0.5 s (skipped)"), std::string::npos)
+        << note;
+  std::set<std::string> names;
+  for (const MotionClip& c : f.clips) {
+    EXPECT_FALSE(c.name.empty());
+    names.insert(c.name);
+    EXPECT_GE(c.motion.duration_s(), 0.5 - 1e-9) << c.name;
+  }
+  EXPECT_EQ(names.size(), 6u);
+  EXPECT_TRUE(names.count("idle_root.001") && names.count("run_root.001"))
+      << ::testing::PrintToString(names);
+  EXPECT_EQ(f.clips[0].motion.fps, 24.0);
+  EXPECT_GE(f.clips[0].motion.skeleton.FindJoint("pelvis"), 0);
+}
+
+TEST(FbxReader, AsciiFileHoldsOneBvhFramePerSecond) {
+  // cmu_131_01_ascii.fbx, written by Assimp 5.2.5's exporter from the binary
+  // file, places key k at k seconds (KeyTime steps of 46186158554 ticks,
+  // 1.0000 s) under TimeMode 24 fps, while its take's LocalStop says 8 s: the
+  // writer used frame numbers as seconds. Read faithfully, the take lasts 8 s
+  // and its second k holds the BVH's frame k (within the binary file's own
+  // simplification error, see above): the writer is wrong, not the reader.
+  const MotionFile f = MustRead(Interchange("cmu/cmu_131_01_ascii.fbx"));
+  ASSERT_EQ(f.clips.size(), 1u);
+  EXPECT_EQ(f.format_detail, "FBX 7.5 ASCII");
+  const Motion& m = f.clips[0].motion;
+  EXPECT_EQ(m.fps, 24.0);
+  EXPECT_NEAR(m.duration_s(), 8.0, 1e-9);
+  Result<Motion> bvh =
+      ReadBvhFile(testing::SharedDataDir() + "/cmu131/131_01.bvh");
+  ASSERT_TRUE(bvh.ok());
+  const MotionFile bin = MustRead(Interchange("cmu/cmu_131_01.fbx"));
+  const GlobalPositions pa = ComputeGlobalPositions(m);
+  const GlobalPositions pb = ComputeGlobalPositions(bin.clips[0].motion);
+  double worst = 0;
+  for (int k = 0; k <= 8; ++k)
+    for (int j = 0; j < m.num_joints(); ++j) {
+      const int jb =
+          bin.clips[0].motion.skeleton.FindJoint(m.skeleton.joints[j].name);
+      ASSERT_GE(jb, 0);
+      worst = std::max(
+          worst, (pa.at(k * 24, j) - pb.at(k, jb)).norm() * f.meters_per_unit);
+    }
+  EXPECT_LT(worst, 1e-3);  // against the binary file it was written from
+}
+
+TEST(FbxReader, NegativeFilesGetTheirMessages) {
+  struct Case {
+    const char* file;
+    StatusCode code;
+    const char* says;
+  } cases[] = {
+      {"open/blender_279_sausage_6100_ascii.fbx", StatusCode::kUnsupported,
+       "FBX 6.1 (6100) is older than FBX 7.1"},
+      {"open/motionbuilder_actor_7700_ascii.fbx", StatusCode::kUnsupported,
+       "no skeleton"},
+      {"open/maya_human_ik_7400_ascii.fbx", StatusCode::kUnsupported,
+       "joints and no animation"},
+  };
+  for (const Case& c : cases) {
+    Result<MotionFile> f = ReadMotionFile(Interchange(c.file), InProcess());
+    ASSERT_FALSE(f.ok()) << c.file;
+    EXPECT_EQ(f.status().code(), c.code) << c.file;
+    EXPECT_NE(f.status().message().find(c.says), std::string::npos)
+        << f.status().message();
+    EXPECT_NE(f.status().message().find(c.file), std::string::npos)
+        << f.status().message();
+  }
+}
+
+TEST(FbxReader, KenneyTakeAt24Fps) {
+  const MotionFile f =
+      MustRead(Interchange("open/kenney_character_7700_binary.fbx"));
+  ASSERT_EQ(f.clips.size(), 1u);
+  EXPECT_EQ(f.clips[0].motion.fps, 24.0);
+  EXPECT_NEAR(f.clips[0].motion.duration_s(), 20.0 / 24, 1e-6);
+  EXPECT_GE(f.clips[0].motion.skeleton.FindJoint("Hips"), 0);
+  EXPECT_LT(f.clips[0].motion.skeleton.FindJoint("characterMedium"), 0)
+      << "a mesh node is not a joint";
+}
+
+// The isolated read equals the in-process one bit for bit.
+TEST(Isolation, ChildReadEqualsInProcessRead) {
+  const std::string path = Interchange("cmu/cmu_131_02.glb");
+  const MotionFile a = MustRead(path);
+  const MotionFile b = MustRead(path, MotionReadOptions{});
+  ASSERT_EQ(a.clips.size(), b.clips.size());
+  EXPECT_EQ(a.format_detail, b.format_detail);
+  EXPECT_EQ(a.clips[0].name, b.clips[0].name);
+  EXPECT_EQ(a.clips[0].motion.num_frames, b.clips[0].motion.num_frames);
+  EXPECT_EQ(a.clips[0].motion.skeleton.joints.size(),
+            b.clips[0].motion.skeleton.joints.size());
+  for (std::size_t i = 0; i < a.clips[0].motion.rotations.size(); ++i) {
+    ASSERT_EQ(a.clips[0].motion.rotations[i].coeffs(),
+              b.clips[0].motion.rotations[i].coeffs());
+    ASSERT_EQ(a.clips[0].motion.translations[i],
+              b.clips[0].motion.translations[i]);
+  }
+  // An error crosses the pipe with its code and message.
+  Result<MotionFile> e =
+      ReadMotionFile(Interchange("open/blender_279_sausage_6100_ascii.fbx"));
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.status().code(), StatusCode::kUnsupported);
+  EXPECT_NE(e.status().message().find("older than FBX 7.1"), std::string::npos);
+}
+
+// A child that crashes, hangs, runs out of memory or answers garbage fails
+// that file with the reason; the next file still reads.
+TEST(Isolation, MisbehavingChildFailsOneFileOnly) {
+  const std::string path = Interchange("cmu/cmu_131_01.fbx");
+  struct Case {
+    const char* fault;
+    const char* says;
+  } cases[] = {
+      {"crash", "the FBX parser crashed (signal 11, SIGSEGV)"},
+      {"hang", "the FBX parser took longer than 1 s"},
+      {"garbage", "malformed answer"},
+      {"exit", "exited with code 3"},
+#ifndef MOCAPDB_SANITIZED
+      {"oom", "ran out of memory"},
+#endif
+  };
+  for (const Case& c : cases) {
+    MotionReadOptions o;
+    // 1 s to give up on the hang; the others finish (the oom case fills
+    // 512 MiB page by page: 4 s wall on the loaded CI-like machine).
+    o.timeout_s = std::string(c.fault) == "hang" ? 1 : 30;
+    o.memory_limit_bytes = std::size_t{512} << 20;
+    o.child_fault_for_tests = c.fault;
+    Result<MotionFile> f = ReadMotionFile(path, o);
+    ASSERT_FALSE(f.ok()) << c.fault;
+    EXPECT_NE(f.status().message().find(c.says), std::string::npos)
+        << c.fault << ": " << f.status().message();
+    EXPECT_EQ(f.status().message().rfind(path, 0), 0u) << f.status().message();
+    Result<MotionFile> next = ReadMotionFile(path);
+    EXPECT_TRUE(next.ok()) << next.status().message();
+  }
+}
+
+}  // namespace
+}  // namespace mocapdb
