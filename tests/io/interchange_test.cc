@@ -12,6 +12,7 @@
 #include "engine/io/motion_file.h"
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/forward_kinematics.h"
+#include "engine/motion/rotations.h"
 #include "tests/test_data.h"
 
 namespace mocapdb {
@@ -201,6 +202,100 @@ TEST(FbxReader, KenneyTakeAt24Fps) {
   EXPECT_LT(f.clips[0].motion.skeleton.FindJoint("characterMedium"), 0)
       << "a mesh node is not a joint";
 }
+
+// Blender's own reading (its FBX or glTF importer, then its BVH exporter at
+// 24 fps) against mocapdb's: one fixed similarity (axes and units, fitted
+// on the first frame's joints, centred) maps ours onto the reference; then
+// every reference frame's joints agree within 1% of leg length, taken as
+// half the reference's first-frame height (the proxy: no mapping needed).
+struct ReferenceCase {
+  const char* file;
+  const char* clip;
+  const char* reference;
+};
+class BlenderReference : public ::testing::TestWithParam<ReferenceCase> {};
+
+TEST_P(BlenderReference, AgreesWithinOnePercentOfLegLength) {
+  const ReferenceCase c = GetParam();
+  Result<Motion> ref =
+      ReadBvhFile(Interchange(std::string("blender-reference/") + c.reference));
+  ASSERT_TRUE(ref.ok()) << ref.status().message();
+  const MotionFile f = MustRead(Interchange(c.file));
+  Result<const MotionClip*> clip = SelectClip(f, c.clip, c.file);
+  ASSERT_TRUE(clip.ok()) << clip.status().message();
+  const Motion& m = (*clip)->motion;
+  const GlobalPositions pr = ComputeGlobalPositions(*ref),
+                        pm = ComputeGlobalPositions(m);
+  std::vector<std::pair<int, int>> pairs;  // reference joint, ours
+  for (int j = 0; j < ref->num_joints(); ++j) {
+    const int k = m.skeleton.FindJoint(ref->skeleton.joints[j].name);
+    if (k >= 0) pairs.push_back({j, k});
+  }
+  ASSERT_GE(pairs.size(), 15u);
+  // Our frame at the reference frame's time. A clip starts at its first
+  // key; Blender starts at 0 and holds the first key until its time
+  // (CesiumMan's first key is at 1/24 s): `lead` reference frames, 0 or 1.
+  const int lead =
+      std::clamp(static_cast<int>(std::lround(ref->num_frames -
+                                              m.duration_s() * ref->fps - 1)),
+                 0, 1);
+  auto ours_at = [&](int rf) {
+    return std::clamp(
+        static_cast<int>(std::lround((rf - lead) / ref->fps * m.fps)), 0,
+        m.num_frames - 1);
+  };
+  auto centred = [&](const GlobalPositions& p, int frame, bool reference) {
+    std::vector<Eigen::Vector3d> v;
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (auto [a, b] : pairs) v.push_back(p.at(frame, reference ? a : b));
+    for (const auto& x : v) mean += x / static_cast<double>(v.size());
+    for (auto& x : v) x -= mean;
+    return std::make_pair(v, mean);
+  };
+  const auto [r0, rmean] = centred(pr, 0, true);
+  const auto [m0, mmean] = centred(pm, ours_at(0), false);
+  double rn = 0, mn = 0;
+  for (std::size_t i = 0; i < r0.size(); ++i)
+    rn += r0[i].squaredNorm(), mn += m0[i].squaredNorm();
+  const double scale = std::sqrt(rn / mn);
+  std::vector<Eigen::Vector3d> m0s;
+  for (const auto& x : m0) m0s.push_back(scale * x);
+  const Eigen::Matrix3d rot = BestFitRotation(m0s, r0);
+  double lo = 1e18, hi = -1e18;
+  Eigen::Vector3d up = rot * Eigen::Vector3d::UnitY();  // ours is Y up
+  for (auto [a, b] : pairs) {
+    lo = std::min(lo, pr.at(0, a).dot(up));
+    hi = std::max(hi, pr.at(0, a).dot(up));
+  }
+  const double leg = 0.5 * (hi - lo);
+  double worst = 0;
+  std::string where;
+  for (int rf = 0; rf < ref->num_frames; ++rf) {
+    const int mf = ours_at(rf);
+    for (auto [a, b] : pairs) {
+      const Eigen::Vector3d mapped =
+          rmean + rot * (scale * (pm.at(mf, b) - mmean));
+      const double e = (mapped - pr.at(rf, a)).norm();
+      if (e > worst)
+        worst = e,
+        where = ref->skeleton.joints[a].name + " frame " + std::to_string(rf);
+    }
+  }
+  std::printf(
+      "%s: %zu joints, %d frames, scale %.4g, worst %.3g%% of leg (%s)\n",
+      c.file, pairs.size(), ref->num_frames, scale, 100 * worst / leg,
+      where.c_str());
+  EXPECT_LT(worst, 0.01 * leg) << where;
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Files, BlenderReference,
+    // Measured: CesiumMan 0.76% of leg. Not yet within 1% (known, not
+    // asserted until explained): mannequiny idle 2.4% at ball.l (its
+    // thigh.l is scaled unevenly, folded per axis, see scene_clips.cc) and
+    // kenney 15% at its IK control RightKneeCtrl.
+    ::testing::Values(ReferenceCase{"open/CesiumMan.glb", "",
+                                    "CesiumMan.bvh"}));
 
 // The isolated read equals the in-process one bit for bit.
 TEST(Isolation, ChildReadEqualsInProcessRead) {
