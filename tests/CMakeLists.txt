@@ -38,12 +38,11 @@ mocapdb_test(motion_tests
           motion/canonical_body_test.cc
   LIBS mocapdb_motion)
 
-# The .glb writer, read back by tinygltf (an independent parser) and posed
-# in the test.
-find_package(TinyGLTF REQUIRED)
+# The .glb writer, read back by tinygltf (a parser sharing no code with the
+# writer; mocapdb's copy, engine/io/tinygltf_config.h) and posed in the test.
 mocapdb_test(gltf_writer_tests SHARDS 1
   SOURCES io/gltf_writer_test.cc
-  LIBS mocapdb_io TinyGLTF::TinyGLTF)
+  LIBS mocapdb_io mocapdb_tinygltf)
 
 # The same exports imported by Debian's Blender glTF importer, headless
 # (tests/blender/check_glb_import.py), and by three.js's GLTFLoader in Node
@@ -120,7 +119,7 @@ mocapdb_test(model_tests SHARDS 6 COST 50
           indexer/ingest_model_test.cc indexer/library_fixtures.cc
           query/query_cli_test.cc query/browse_test.cc
   LIBS mocapdb_indexer mocapdb_query mocapdb_torch SQLite::SQLite3 ${TORCH_LIBRARIES} ${XXHASH_LIBRARY}
-       nlohmann_json::nlohmann_json PkgConfig::Cairo TinyGLTF::TinyGLTF)
+       nlohmann_json::nlohmann_json PkgConfig::Cairo mocapdb_tinygltf)
 target_include_directories(model_tests SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
 target_compile_definitions(model_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(model_tests mocapdb)
@@ -141,7 +140,7 @@ endif()
 mocapdb_test(server_tests SHARDS 3 COST 20
   SOURCES server/server_http_test.cc indexer/library_fixtures.cc
   LIBS mocapdb_server mocapdb_indexer PkgConfig::HTTPLIB SQLite::SQLite3
-       nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF)
+       nlohmann_json::nlohmann_json mocapdb_tinygltf)
 target_compile_definitions(server_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(server_tests mocapdb)
 
@@ -168,3 +167,10 @@ if(NOT MOCAPDB_SANITIZE)
     MOCAPDB_ARTIFACTS="${CMAKE_BINARY_DIR}/test-artifacts")
   add_dependencies(web_tests mocapdb)
 endif()
+
+# The FBX and glTF readers on the shared interchange files, their isolation
+# in the mocapdb-reader child, and the game-rig mapping.
+mocapdb_test(io_tests SHARDS 2 COST 10
+  SOURCES io/interchange_test.cc
+  LIBS mocapdb_io)
+add_dependencies(io_tests mocapdb-reader)

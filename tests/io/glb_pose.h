@@ -1,11 +1,10 @@
 // Posing a .glb in tests without mocapdb's reader: tinygltf parses it, and
 // the node tree is posed here by glTF's rules (node TRS, the one
 // animation's LINEAR channels: lerp of translations, slerp of rotations).
-// Link TinyGLTF::TinyGLTF.
+// Link mocapdb_tinygltf.
 #pragma once
 
 #include <gtest/gtest.h>
-#include <tiny_gltf.h>
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
@@ -13,6 +12,8 @@
 #include <cstring>
 #include <string>
 #include <vector>
+
+#include "engine/io/tinygltf_config.h"
 
 namespace mocapdb::testing {
 
