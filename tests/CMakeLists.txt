@@ -44,6 +44,12 @@ mocapdb_test(gltf_writer_tests SHARDS 1
   SOURCES io/gltf_writer_test.cc
   LIBS mocapdb_io mocapdb_tinygltf)
 
+# The same exports read back by mocapdb's own glTF reader.
+mocapdb_test(gltf_roundtrip_tests SHARDS 1
+  SOURCES io/gltf_roundtrip_test.cc
+  LIBS mocapdb_io mocapdb_features mocapdb_tinygltf)
+add_dependencies(gltf_roundtrip_tests mocapdb-reader)
+
 # The same exports imported by Debian's Blender glTF importer, headless
 # (tests/blender/check_glb_import.py), and by three.js's GLTFLoader in Node
 # (tests/three/, scripts/install-three.sh); a missing importer is a failure

@@ -478,7 +478,9 @@ Status SampleSceneClips(const SceneGraph& scene, std::string_view source,
       continue;
     }
     const double fps = ClipSampleFps(scene, clip);
-    const double frames_d = std::floor(duration * fps + 1e-6) + 1;
+    // Key times are float32: 993 / 120 s is stored as 8.27499962, one part in
+    // 1e7 short of a whole frame, so the tolerance is relative.
+    const double frames_d = std::floor(duration * fps * (1 + 1e-6) + 1e-6) + 1;
     if (!(frames_d <= static_cast<double>(kBvhMaxFrames)) ||
         frames_d * nj > static_cast<double>(kMaxSampledJointFrames)) {
       return ParseError(src + ": animation '" + name + "' lasts " +
