@@ -158,4 +158,13 @@ if(NOT MOCAPDB_SANITIZE)
     MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
     MOCAPDB_ARTIFACTS="${CMAKE_BINARY_DIR}/test-artifacts")
   add_dependencies(web_tests mocapdb)
+
+  # The Blender add-on in Debian's headless Blender against `mocapdb serve`
+  # (tests/blender/): find, apply hit 1, bones against the server's BVH, and
+  # the zip installed as a user does. Fails with the install command when
+  # Blender is missing.
+  add_test(NAME blender_addon_test
+    COMMAND bash ${CMAKE_SOURCE_DIR}/tests/blender/run_addon_test.sh
+            $<TARGET_FILE:mocapdb> ${MOCAPDB_DATA_DIR})
+  set_tests_properties(blender_addon_test PROPERTIES COST 30 TIMEOUT 300)
 endif()

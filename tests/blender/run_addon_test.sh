@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# The Blender add-on's test: a small library (bandai1 subset + cmu131 with
+# the shipped model), `mocapdb serve` with a token, then headless Blender
+# runs tests/blender/addon_test.py and installs the zip.
+# usage: tests/blender/run_addon_test.sh MOCAPDB_BINARY [SHARED_DATA_DIR]
+# ($MOCAPDB_DATA_DIR wins, as in the other tests)
+set -euo pipefail
+repo="$(cd "$(dirname "$0")/../.." && pwd)"
+mocapdb="$(realpath "$1")"
+data="${MOCAPDB_DATA_DIR:-${2:-$repo/../shared/data}}"
+if ! command -v blender >/dev/null; then
+  echo "FAIL: blender is not installed; install it with" >&2
+  echo "  sudo apt-get install blender xvfb   (or: bash scripts/install-deps.sh)" >&2
+  exit 1
+fi
+for d in "$data/bandai1/data" "$data/cmu131"; do
+  [ -d "$d" ] || { echo "FAIL: shared data missing: $d" >&2; exit 1; }
+done
+
+work="$(mktemp -d)"
+server_pid=""
+cleanup() {
+  if [ -n "$server_pid" ]; then kill "$server_pid" 2>/dev/null || true; wait "$server_pid" 2>/dev/null || true; fi
+  rm -rf "$work"
+}
+trap cleanup EXIT
+
+# 15 Bandai takes (every 12th file: all contents) and the three CMU takes.
+mapfile -t bandai < <(ls "$data"/bandai1/data/*.bvh | awk 'NR % 12 == 1')
+"$mocapdb" ingest --db "$work/lib.db" --session bandai -q "${bandai[@]}"
+"$mocapdb" ingest --db "$work/lib.db" --session cmu -q "$data"/cmu131/*.bvh
+
+token="addon-test-$$"
+"$mocapdb" serve --db "$work/lib.db" --port 0 --token "$token" \
+  >"$work/serve.log" 2>&1 &
+server_pid=$!
+url=""
+for _ in $(seq 1 600); do
+  if grep -q "ready:" "$work/serve.log"; then
+    url="$(grep -o 'http://127.0.0.1:[0-9]*' "$work/serve.log" | head -1)"
+    break
+  fi
+  kill -0 "$server_pid" 2>/dev/null || break
+  sleep 0.1
+done
+if [ -z "$url" ]; then
+  echo "FAIL: mocapdb serve did not get ready:" >&2; cat "$work/serve.log" >&2
+  exit 1
+fi
+echo "server at $url"
+
+export BLENDER_USER_CONFIG="$work/config" BLENDER_USER_SCRIPTS="$work/scripts"
+blender -b --factory-startup --python-exit-code 1 \
+  --python "$repo/tests/blender/addon_test.py" -- \
+  --addon-dir "$repo/clients/blender" --server "$url" --token "$token" \
+  --bvh "$data/cmu131/131_01.bvh" --session bandai
+
+bash "$repo/scripts/blender-addon-zip.sh" "$work/mocapdb_blender.zip"
+blender -b --factory-startup --python-exit-code 1 \
+  --python "$repo/tests/blender/zip_install_test.py" -- "$work/mocapdb_blender.zip"
+echo "PASS"
