@@ -160,11 +160,11 @@ if(NOT MOCAPDB_SANITIZE)
   add_dependencies(web_tests mocapdb)
 
   # The Blender add-on in Debian's headless Blender against `mocapdb serve`
-  # (tests/blender/): find, apply hit 1, bones against the server's BVH, and
-  # the zip installed as a user does. Fails with the install command when
-  # Blender is missing.
+  # (tests/blender/): find, apply hit 1, bones against the server's BVH; the
+  # zip installed as a user does; the modal path in the UI under Xvfb. Fails
+  # with the install command when Blender is missing. About 80 s.
   add_test(NAME blender_addon_test
     COMMAND bash ${CMAKE_SOURCE_DIR}/tests/blender/run_addon_test.sh
             $<TARGET_FILE:mocapdb> ${MOCAPDB_DATA_DIR})
-  set_tests_properties(blender_addon_test PROPERTIES COST 30 TIMEOUT 300)
+  set_tests_properties(blender_addon_test PROPERTIES COST 80 TIMEOUT 400)
 endif()

@@ -34,6 +34,9 @@ def args():
     p.add_argument("--bvh", required=True)
     p.add_argument("--session", default="bandai")
     p.add_argument("--seconds", type=float, default=4.0)
+    p.add_argument("--glb", default="",
+                   help="a glTF with meshes: Blender 3.4's importer needs "
+                        "the add-on's numpy.bool fix")
     return p.parse_args(argv)
 
 
@@ -135,6 +138,14 @@ def main():
     check(hasattr(bpy.ops.mocapdb, "find"), "bpy.ops.mocapdb.find exists")
     prefs = bpy.context.preferences.addons[ADDON].preferences
     check(prefs.server_url == "http://127.0.0.1:8080", "default server URL")
+
+    if a.glb:
+        r = bpy.ops.import_scene.gltf(filepath=a.glb)
+        check("FINISHED" in r and len(bpy.data.meshes) > 0,
+              "glTF importer works on %s (numpy %s)"
+              % (a.glb, __import__("numpy").__version__))
+        for o in list(bpy.data.objects):
+            bpy.data.objects.remove(o)
 
     # The CMU take as the armature (Blender 3.4's importer needs the 'rU'
     # patch the add-on installs).

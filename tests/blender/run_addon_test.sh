@@ -2,18 +2,23 @@
 # The Blender add-on's test: a small library (bandai1 subset + cmu131 with
 # the shipped model), `mocapdb serve` with a token, then headless Blender
 # runs tests/blender/addon_test.py and installs the zip.
-# usage: tests/blender/run_addon_test.sh MOCAPDB_BINARY [SHARED_DATA_DIR]
-# ($MOCAPDB_DATA_DIR wins, as in the other tests)
+# Then Blender's UI under Xvfb runs tests/blender/panel_ui.py: the modal
+# path (worker thread, timer) and the panel's screenshot.
+# usage: tests/blender/run_addon_test.sh MOCAPDB_BINARY [SHARED_DATA_DIR [PNG]]
+# ($MOCAPDB_DATA_DIR wins, as in the other tests). The README's screenshot:
+#   tests/blender/run_addon_test.sh build/mocapdb ../shared/data \
+#     docs/img/blender-panel.png
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/../.." && pwd)"
 mocapdb="$(realpath "$1")"
 data="${MOCAPDB_DATA_DIR:-${2:-$repo/../shared/data}}"
-if ! command -v blender >/dev/null; then
-  echo "FAIL: blender is not installed; install it with" >&2
+shot="${3:-}"
+if ! command -v blender >/dev/null || ! command -v xvfb-run >/dev/null; then
+  echo "FAIL: blender or xvfb-run is not installed; install them with" >&2
   echo "  sudo apt-get install blender xvfb   (or: bash scripts/install-deps.sh)" >&2
   exit 1
 fi
-for d in "$data/bandai1/data" "$data/cmu131"; do
+for d in "$data/bandai1/data" "$data/cmu131" "$data/interchange/open"; do
   [ -d "$d" ] || { echo "FAIL: shared data missing: $d" >&2; exit 1; }
 done
 
@@ -53,9 +58,21 @@ export BLENDER_USER_CONFIG="$work/config" BLENDER_USER_SCRIPTS="$work/scripts"
 blender -b --factory-startup --python-exit-code 1 \
   --python "$repo/tests/blender/addon_test.py" -- \
   --addon-dir "$repo/clients/blender" --server "$url" --token "$token" \
-  --bvh "$data/cmu131/131_01.bvh" --session bandai
+  --bvh "$data/cmu131/131_01.bvh" --session bandai \
+  --glb "$data/interchange/open/CesiumMan.glb"
 
 bash "$repo/scripts/blender-addon-zip.sh" "$work/mocapdb_blender.zip"
 blender -b --factory-startup --python-exit-code 1 \
   --python "$repo/tests/blender/zip_install_test.py" -- "$work/mocapdb_blender.zip"
+# The UI: a blend file opens without the splash screen.
+blender -b --factory-startup --python-expr \
+  "import bpy; bpy.ops.wm.save_as_mainfile(filepath='$work/empty.blend')" \
+  >/dev/null
+xvfb-run -a -s '-screen 0 1280x800x24' \
+  blender --factory-startup --enable-event-simulate \
+  --window-geometry 0 0 1100 720 "$work/empty.blend" \
+  --python "$repo/tests/blender/panel_ui.py" -- \
+  --addon-dir "$repo/clients/blender" --server "$url" --token "$token" \
+  --bvh "$data/cmu131/131_01.bvh" --session bandai --widen 170 \
+  --out "${shot:-$work/panel.png}"
 echo "PASS"

@@ -6,13 +6,14 @@ import bpy
 class MOCAPDB_UL_hits(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data,
                   active_propname, index):
-        row = layout.row(align=True)
-        row.label(text="%d. %s" % (item.rank, item.take), icon="ACTION")
-        row.label(text="%.2f-%.2f s" % (item.start_s, item.end_s))
-        if item.match >= 0:
-            row.label(text="match %.2f" % item.match)
+        split = layout.split(factor=0.56, align=True)
+        split.label(text="%d  %s" % (item.rank, item.take))
+        split = split.split(factor=0.6, align=True)
+        split.label(text="%.1f-%.1f s" % (item.start_s, item.end_s))
+        if item.match >= 0:  # the server's match figure, when it has one
+            split.label(text="%.2f" % item.match)
         else:
-            row.label(text="score %.2f" % item.score)
+            split.label(text="%.2f" % item.score)
 
 
 class MOCAPDB_PT_panel(bpy.types.Panel):
@@ -52,12 +53,16 @@ class MOCAPDB_PT_panel(bpy.types.Panel):
         if 0 <= state.hit_index < len(state.hits):
             h = state.hits[state.hit_index]
             box = layout.box()
-            box.label(text="%s / %s" % (h.session, h.take))
-            box.label(text="%.2f-%.2f s (frames %d-%d), %s" % (
-                h.start_s, h.end_s, h.start_frame, h.end_frame, h.space))
+            col = box.column(align=True)
+            col.label(text=h.take, icon="ACTION")
+            col.label(text="%s, %.2f-%.2f s (frames %d-%d)" % (
+                h.session, h.start_s, h.end_s, h.start_frame, h.end_frame))
+            col.label(text=("match %.2f" % h.match if h.match >= 0 else
+                            "score %.3f" % h.score) +
+                      ", distance %.2f, %s" % (h.distance, h.space))
             col = box.column(align=True)
             col.operator("mocapdb.apply", icon="ARMATURE_DATA")
-            col.prop(state, "old_action")
+            col.prop(state, "old_action", text="")
             col.operator("mocapdb.import_hit", icon="IMPORT")
             col.operator("mocapdb.open_in_browser", icon="URL")
 
