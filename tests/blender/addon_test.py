@@ -243,6 +243,32 @@ def main():
           % (leg, worst, 100 * worst / leg))
     check(worst <= 0.01 * leg, "bones within 1 %% of leg length (%.4f %%)"
           % (100 * worst / leg))
+    # Import as new armature: the hit on its own skeleton, at scene fps.
+    before = set(bpy.data.objects)
+    r = bpy.ops.mocapdb.import_hit(index=0)
+    check("FINISHED" in r, "import finished")
+    new = [o for o in bpy.data.objects if o not in before]
+    check(len(new) == 1 and new[0].type == "ARMATURE" and
+          new[0].name.startswith("%s_%s" % (h.session, h.take)),
+          "a new armature named after the hit: %s" % new[0].name)
+    ia = new[0].animation_data.action
+    g0, g1 = ia.frame_range
+    # The importer scales the take's 30 fps to the scene's 120 by time.
+    check(abs((g1 - g0) - (n_src - 1) * ratio) <= 1.0,
+          "imported action spans the hit: %g frames" % (g1 - g0 + 1))
+    check(len(new[0].data.bones) >= 20, "imported skeleton has %d bones"
+          % len(new[0].data.bones))
+
+    # Open in browser: the UI's take page at the range (web/app.js).
+    import webbrowser
+    opened = []
+    webbrowser.open = lambda url, *x, **y: opened.append(url) or True
+    r = bpy.ops.mocapdb.open_in_browser(index=0)
+    want = "%s/#/take/%d?start=%g&end=%g" % (a.server, h.take_id,
+                                            round(h.start_s, 3),
+                                            round(h.end_s, 3))
+    check(opened == [want], "opened %s" % opened)
+
     print(json.dumps({"hits": len(hits), "frames": n_out,
                       "worst_leg_pct": 100 * worst / leg}))
 

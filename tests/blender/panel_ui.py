@@ -144,6 +144,27 @@ def widen():
     return False
 
 
+def find_cancelled():
+    # Esc or the panel's Cancel: the modal drops the job at its next tick.
+    win, area, region = view3d()
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        r = bpy.ops.mocapdb.find("INVOKE_DEFAULT")
+        if "RUNNING_MODAL" not in r:
+            quit(1, "find did not turn modal: %s" % r)
+        bpy.ops.mocapdb.cancel()
+    return True
+
+
+def wait_cancelled():
+    s = bpy.context.scene.mocapdb
+    if s.busy:
+        return False
+    if s.status != "find: cancelled" or len(s.hits) != 0:
+        quit(1, "cancel: status %r, %d hits" % (s.status, len(s.hits)))
+    print("panel_ui: cancelled: %s" % s.status)
+    return True
+
+
 def find():
     win, area, region = view3d()
     with bpy.context.temp_override(window=win, area=area, region=region):
@@ -214,7 +235,8 @@ def shoot():
     quit(0, "ok")
 
 
-steps.extend([setup, sidebar_tab, widen, find, wait_hits, apply_hit, wait_applied,
+steps.extend([setup, sidebar_tab, widen, find_cancelled,
+              wait_cancelled, find, wait_hits, apply_hit, wait_applied,
               shoot])
 deadline[0] = time.monotonic() + 60
 bpy.app.timers.register(step, first_interval=1.0)

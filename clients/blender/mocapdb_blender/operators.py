@@ -340,8 +340,10 @@ class MOCAPDB_OT_import(_AsyncOperator, bpy.types.Operator):
         path = job.result
         try:
             compat.patch_bvh_importer()
+            first, _ = _frame_range(context, context.scene.mocapdb)
             r = bpy.ops.import_anim.bvh(filepath=path, use_fps_scale=True,
-                                        rotate_mode="NATIVE")
+                                        rotate_mode="NATIVE",
+                                        frame_start=first)
         finally:
             os.remove(path)
             os.rmdir(os.path.dirname(path))
