@@ -172,6 +172,17 @@ def main():
     expect_error(bpy.ops.mocapdb.find, "401", "bad token")
     prefs.token = a.token
 
+    # The space and mirror settings reach the server.
+    state.space = "codes"
+    state.mirror = True
+    r = bpy.ops.mocapdb.find()
+    check("FINISHED" in r and len(state.hits) >= 1 and
+          all(x.space == "codes" for x in state.hits),
+          "mirrored find in the codes space: %d hits, spaces %s"
+          % (len(state.hits), sorted(set(x.space for x in state.hits))))
+    state.space = "both"
+    state.mirror = False
+
     r = bpy.ops.mocapdb.find()
     check("FINISHED" in r, "find finished")
     hits = list(state.hits)
@@ -243,6 +254,35 @@ def main():
           % (leg, worst, 100 * worst / leg))
     check(worst <= 0.01 * leg, "bones within 1 %% of leg length (%.4f %%)"
           % (100 * worst / leg))
+    # Cross-check: the same hit onto the CMU take as the library stores it
+    # (the file's Y-up skeleton, ?onto=ID) and turned to Blender's Z-up as
+    # the importer does, against the armature: says whether the server
+    # treats the Blender-side rest skeleton (Z-up, bones' axes) as the file.
+    takes = json.loads(http("%s/v1/takes?limit=500" % a.server,
+                            a.token))["takes"]
+    stem = a.bvh.rsplit("/", 1)[-1].rsplit(".", 1)[0]
+    same = [t["id"] for t in takes if t["name"] == stem]
+    if same:
+        from bpy_extras.io_utils import axis_conversion
+        conv = axis_conversion(from_forward="-Z", from_up="Y").to_4x4()
+        q = urllib.parse.urlencode({"start": "%.6f" % h.start_s,
+                                    "end": "%.6f" % h.end_s,
+                                    "onto": same[0]})
+        j2, _, fr2 = parse_bvh(http("%s/v1/takes/%d/export.bvh?%s" % (
+            a.server, h.take_id, q), a.token).decode())
+        cross = 0.0
+        for src in (0, n_src // 2, n_src - 1):
+            scene.frame_set(int(round(f0)) + src * ratio)
+            want = fk(j2, fr2[src])
+            for pb in arm.pose.bones:
+                got = arm.matrix_world @ pb.head
+                cross = max(cross, (got - conv @ want[pb.name]).length)
+        print("cross-check onto take %d (the file's skeleton): worst %.4f "
+              "(%.3f %% of the leg)" % (same[0], cross, 100 * cross / leg))
+        # Measured 0.0 %: the route is axis-agnostic. Bound: the issue's 1 %.
+        check(cross <= 0.01 * leg, "armature's rest skeleton retargets as "
+              "the file's skeleton (%.3f %%)" % (100 * cross / leg))
+
     # Import as new armature: the hit on its own skeleton, at scene fps.
     before = set(bpy.data.objects)
     r = bpy.ops.mocapdb.import_hit(index=0)
