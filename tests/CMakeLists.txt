@@ -167,4 +167,10 @@ if(NOT MOCAPDB_SANITIZE)
     COMMAND bash ${CMAKE_SOURCE_DIR}/tests/blender/run_addon_test.sh
             $<TARGET_FILE:mocapdb> ${MOCAPDB_DATA_DIR})
   set_tests_properties(blender_addon_test PROPERTIES COST 80 TIMEOUT 400)
+  # Its HTTP client and BVH parser without Blender (early 401s, timeouts,
+  # refused connections, the server's error messages, parse errors).
+  find_program(MOCAPDB_PYTHON3 python3 REQUIRED)
+  add_test(NAME blender_client_test
+    COMMAND ${MOCAPDB_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/blender/client_test.py
+            ${MOCAPDB_DATA_DIR}/cmu131/131_01.bvh)
 endif()

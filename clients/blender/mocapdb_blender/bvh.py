@@ -67,7 +67,8 @@ def parse(text, name="BVH"):
         try:
             return float(t)
         except ValueError:
-            raise BvhError("%s:%d: expected %s, got %r" % (name, ln, what, t))
+            raise BvhError("%s:%d: expected %s, got %r"
+                           % (name, ln, what, t)) from None
 
     def expect(word):
         t, ln = next_tok(word)
