@@ -10,6 +10,7 @@ never fire) it waits for the job: the synchronous path the tests use.
 import os
 import tempfile
 import types
+import urllib.parse
 import webbrowser
 
 import bpy
@@ -29,7 +30,21 @@ def _settings(context):
     p = props.prefs(context)
     if p is None:  # not enabled through the preferences (a test's import)
         return "http://127.0.0.1:8080", "", 30.0, 120.0
+    _check_online(p.server_url)
     return p.server_url, p.token, p.timeout_query, p.timeout_export
+
+
+def _check_online(url):
+    # Blender 4.2+ asks add-ons to stay offline unless the user allows
+    # online access; a server on this machine is not "online".
+    if getattr(bpy.app, "online_access", True):
+        return
+    host = urllib.parse.urlsplit(client.build_url(url, "/")).hostname or ""
+    if host in ("localhost", "127.0.0.1", "::1") or host.startswith("127."):
+        return
+    raise ValueError("the server %s is not on this machine and Blender's "
+                     "online access is off (Preferences > System > Network "
+                     "> Allow Online Access)" % host)
 
 
 def _armature(context):
@@ -375,7 +390,9 @@ class MOCAPDB_OT_open(bpy.types.Operator):
         if hit is None:
             self.report({"ERROR"}, "no hit selected")
             return {"CANCELLED"}
-        base = client.build_url(_settings(context)[0], "/")
+        p = props.prefs(context)
+        base = client.build_url(p.server_url if p else
+                                "http://127.0.0.1:8080", "/")
         url = "%s#/take/%d?start=%g&end=%g" % (base, hit.take_id,
                                                round(hit.start_s, 3),
                                                round(hit.end_s, 3))
