@@ -283,6 +283,41 @@ def main():
         check(cross <= 0.01 * leg, "armature's rest skeleton retargets as "
               "the file's skeleton (%.3f %%)" % (100 * cross / leg))
 
+    # Hit 2 at 24 fps (resampled down: 30 -> 24), keeping the old action.
+    if len(hits) >= 2:
+        h2 = hits[1]
+        scene.render.fps, scene.render.fps_base = 24, 1.0
+        state.old_action = "KEEP"
+        prev = arm.animation_data.action
+        r = bpy.ops.mocapdb.apply(index=1)
+        check("FINISHED" in r and arm.animation_data.action != prev,
+              "hit 2 applied at 24 fps")
+        check(prev.use_fake_user and len(arm.animation_data.nla_tracks) == 1,
+              "old action kept with a fake user, no new NLA track")
+        q = urllib.parse.urlencode({"start": "%.6f" % h2.start_s,
+                                    "end": "%.6f" % h2.end_s})
+        j3, ft3, fr3 = parse_bvh(http("%s/v1/takes/%d/export.bvh?%s" % (
+            a.server, h2.take_id, q), a.token,
+            bvh.write(anim.rest_skeleton(arm, 24.0)[0]).encode()).decode())
+        src_fps = round(1.0 / ft3)
+        e0, e1 = arm.animation_data.action.frame_range
+        n24 = int(round(e1 - e0)) + 1
+        want_n = (len(fr3) - 1) * 24 // src_fps + 1
+        check(n24 == want_n, "%d frames at %d fps -> %d at 24 (want %d)"
+              % (len(fr3), src_fps, n24, want_n))
+        # Output frames that fall on source frames: i * src_fps / 24 whole.
+        on = [i for i in range(n24) if (i * src_fps) % 24 == 0]
+        worst2 = 0.0
+        for i in (on[0], on[len(on) // 2], on[-1]):
+            scene.frame_set(int(round(e0)) + i)
+            want = fk(j3, fr3[i * src_fps // 24])
+            for pb in arm.pose.bones:
+                worst2 = max(worst2, (pb.head - want[pb.name]).length)
+        check(worst2 <= 0.01 * leg, "resampled bones within 1 %% of the leg "
+              "(%.4f %%)" % (100 * worst2 / leg))
+        scene.render.fps, scene.render.fps_base = 120, 1.0
+        state.old_action = "NLA"
+
     # Import as new armature: the hit on its own skeleton, at scene fps.
     before = set(bpy.data.objects)
     r = bpy.ops.mocapdb.import_hit(index=0)

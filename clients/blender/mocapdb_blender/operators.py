@@ -54,6 +54,12 @@ def _armature(context):
     return None
 
 
+def _not_editing(arm):
+    # In Edit Mode the bones' rest data is not written back yet.
+    if arm.mode == "EDIT":
+        raise ValueError("leave Edit Mode on '%s' first (Tab)" % arm.name)
+
+
 def _frame_range(context, state):
     scene = context.scene
     preview = (state.range_source == "PREVIEW" or
@@ -192,6 +198,7 @@ class MOCAPDB_OT_find(_AsyncOperator, bpy.types.Operator):
         arm = _armature(context)
         if arm is None:
             raise ValueError("select an armature first")
+        _not_editing(arm)
         if arm.animation_data is None or arm.animation_data.action is None:
             raise ValueError("the armature '%s' has no action to search with"
                              % arm.name)
@@ -282,6 +289,7 @@ class MOCAPDB_OT_apply(_AsyncOperator, bpy.types.Operator):
         arm = _armature(context)
         if arm is None:
             raise ValueError("select the armature to apply the hit to")
+        _not_editing(arm)
         skeleton, names = anim.rest_skeleton(arm, _fps(scene))
         body = bvh.write(skeleton).encode("utf-8")
         base, token, _, timeout = _settings(context)
