@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Makes the Blender add-on's zip: Edit > Preferences > Add-ons > Install...
 # (Blender 3.x), or Get Extensions > Install from Disk (4.2+).
-# usage: scripts/blender-addon-zip.sh [OUT.zip]   (default build/mocapdb_blender.zip)
+# usage: scripts/blender-addon-zip.sh [OUT.zip]
+#        (default build/mocapdb_blender.zip)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-build/mocapdb_blender.zip}"

@@ -2,9 +2,12 @@
 and the panel's screenshot.
 
 xvfb-run -s '-screen 0 1280x800x24' blender --factory-startup \
-    --enable-event-simulate --window-geometry 0 0 1280 800 EMPTY.blend --python tests/blender/panel_ui.py -- \
+    --enable-event-simulate --window-geometry 0 0 1100 720 EMPTY.blend \
+    --python tests/blender/panel_ui.py -- \
     --addon-dir clients/blender --server URL --token T --bvh CMU.bvh \
-    --out PNG
+    --out PNG [--widen 170]
+
+(tests/blender/run_addon_test.sh runs it so.)
 
 Clicks are simulated by invoking the operators (INVOKE_DEFAULT) in the 3D
 view: the find turns modal and a timer drains its worker thread. Exits 0

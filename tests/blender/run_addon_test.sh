@@ -25,7 +25,10 @@ done
 work="$(mktemp -d)"
 server_pid=""
 cleanup() {
-  if [ -n "$server_pid" ]; then kill "$server_pid" 2>/dev/null || true; wait "$server_pid" 2>/dev/null || true; fi
+  if [ -n "$server_pid" ]; then
+    kill "$server_pid" 2>/dev/null || true
+    wait "$server_pid" 2>/dev/null || true
+  fi
   rm -rf "$work"
 }
 trap cleanup EXIT
@@ -63,7 +66,8 @@ blender -b --factory-startup --python-exit-code 1 \
 
 bash "$repo/scripts/blender-addon-zip.sh" "$work/mocapdb_blender.zip"
 blender -b --factory-startup --python-exit-code 1 \
-  --python "$repo/tests/blender/zip_install_test.py" -- "$work/mocapdb_blender.zip"
+  --python "$repo/tests/blender/zip_install_test.py" -- \
+  "$work/mocapdb_blender.zip"
 # The UI: a blend file opens without the splash screen.
 blender -b --factory-startup --python-expr \
   "import bpy; bpy.ops.wm.save_as_mainfile(filepath='$work/empty.blend')" \

@@ -109,10 +109,10 @@ def request(method, url, body=None, content_type=None, token="", timeout=30.0):
         return data
     code, message = _server_message(data)
     if r.status == 401:
+        detail = ": " + message if message else ""
         raise ApiError(
             "the server at %s wants a token (401%s): set it in Preferences "
-            "> Add-ons > mocapdb" % (server, ": " + message if message else ""),
-            401, code)
+            "> Add-ons > mocapdb" % (server, detail), 401, code)
     raise ApiError("server error %d%s: %s" % (
         r.status, " " + code if code else "", message or r.reason),
         r.status, code)
