@@ -154,6 +154,9 @@ def main():
     check("FINISHED" in r, "imported %s" % a.bvh)
     arm = bpy.context.view_layer.objects.active
     check(arm is not None and arm.type == "ARMATURE", "armature is active")
+    # A bone name with a space (BVH names are one token): the add-on sends
+    # it as Chest_2 and maps it back.
+    arm.data.bones["Chest2"].name = "Chest 2"
     scene = bpy.context.scene
     fps = scene.render.fps / scene.render.fps_base
     scene.frame_start = 1
@@ -247,7 +250,7 @@ def main():
         want = fk(joints, frames[src])
         for pb in arm.pose.bones:
             got = arm.matrix_world @ pb.head
-            exp = arm.matrix_world @ want[pb.name]
+            exp = arm.matrix_world @ want[pb.name.replace(" ", "_")]
             worst = max(worst, (got - exp).length)
     check(len(names) >= len(arm.pose.bones), "every bone in the answer")
     print("leg length %.3f; worst bone distance %.5f (%.4f %% of the leg)"
@@ -276,7 +279,8 @@ def main():
             want = fk(j2, fr2[src])
             for pb in arm.pose.bones:
                 got = arm.matrix_world @ pb.head
-                cross = max(cross, (got - conv @ want[pb.name]).length)
+                cross = max(cross, (got - conv @ want[
+                    pb.name.replace(" ", "")]).length)
         print("cross-check onto take %d (the file's skeleton): worst %.4f "
               "(%.3f %% of the leg)" % (same[0], cross, 100 * cross / leg))
         # Measured 0.0 %: the route is axis-agnostic. Bound: the 1 %.
@@ -312,7 +316,8 @@ def main():
             scene.frame_set(int(round(e0)) + i)
             want = fk(j3, fr3[i * src_fps // 24])
             for pb in arm.pose.bones:
-                worst2 = max(worst2, (pb.head - want[pb.name]).length)
+                worst2 = max(worst2, (pb.head - want[
+                    pb.name.replace(" ", "_")]).length)
         check(worst2 <= 0.01 * leg, "resampled bones within 1 %% of the leg "
               "(%.4f %%)" % (100 * worst2 / leg))
         scene.render.fps, scene.render.fps_base = 120, 1.0

@@ -96,6 +96,24 @@ def _export_params(hit):
     return {"start": "%.6f" % hit.start_s, "end": "%.6f" % hit.end_s}
 
 
+def _one_token_names(text):
+    """Blender's exporter writes bone names as they are; many BVH readers
+    take a name as one token, so whitespace becomes '_' (as in
+    anim.rest_skeleton, whose answer bvh.parse reads token by token)."""
+    out = []
+    for line in text.split("\n"):
+        words = line.split()
+        if len(words) > 2 and words[0] in ("ROOT", "JOINT"):
+            indent = line[:len(line) - len(line.lstrip())]
+            line = "%s%s %s" % (indent, words[0], "_".join(words[1:]))
+        elif words and words[0] == "MOTION":
+            out.append(line)
+            out.extend(text.split("\n")[len(out):])
+            break
+        out.append(line)
+    return "\n".join(out)
+
+
 class _AsyncOperator:
     """begin() (main thread) returns a Job or None after reporting why;
     finish(job) (main thread) turns the job's result into Blender data."""
@@ -216,8 +234,8 @@ class MOCAPDB_OT_find(_AsyncOperator, bpy.types.Operator):
             compat.bvh_exporter().write_armature(
                 ctx, path, frame_start=first, frame_end=last,
                 global_scale=1.0, rotate_mode="NATIVE")
-            with open(path, "rb") as f:
-                body = f.read()
+            with open(path, "r", encoding="utf-8") as f:
+                body = _one_token_names(f.read()).encode("utf-8")
         finally:
             os.remove(path)
         params = {"k": state.k, "space": state.space,
