@@ -175,6 +175,15 @@ def main():
     expect_error(bpy.ops.mocapdb.find, "401", "bad token")
     prefs.token = a.token
 
+    r = bpy.ops.mocapdb.check_server()
+    check("FINISHED" in r, "check_server: ready")
+    scene.frame_end = scene.frame_start + int(0.4 * fps) - 1
+    expect_error(bpy.ops.mocapdb.find, "needs at least 0.5 s", "short range")
+    scene.frame_end = int(round(a.seconds * fps))
+    arm.animation_data.action = None
+    expect_error(bpy.ops.mocapdb.find, "has no action", "no action")
+    arm.animation_data.action = old_action
+
     # The space and mirror settings reach the server.
     state.space = "codes"
     state.mirror = True
