@@ -201,6 +201,21 @@ if(NOT MOCAPDB_SANITIZE)
     MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
     MOCAPDB_ARTIFACTS="${CMAKE_BINARY_DIR}/test-artifacts")
   add_dependencies(web_tests mocapdb)
+
+  # The Blender add-on in Debian's headless Blender against `mocapdb serve`
+  # (tests/blender/): find, apply hit 1, bones against the server's BVH; the
+  # zip installed as a user does; the modal path in the UI under Xvfb. Fails
+  # with the install command when Blender is missing. About 80 s.
+  add_test(NAME blender_addon_test
+    COMMAND bash ${CMAKE_SOURCE_DIR}/tests/blender/run_addon_test.sh
+            $<TARGET_FILE:mocapdb> ${MOCAPDB_DATA_DIR})
+  set_tests_properties(blender_addon_test PROPERTIES COST 80 TIMEOUT 400)
+  # Its HTTP client and BVH parser without Blender (early 401s, timeouts,
+  # refused connections, the server's error messages, parse errors).
+  find_program(MOCAPDB_PYTHON3 python3 REQUIRED)
+  add_test(NAME blender_client_test
+    COMMAND ${MOCAPDB_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/blender/client_test.py
+            ${MOCAPDB_DATA_DIR}/cmu131/131_01.bvh)
 endif()
 
 # The contact sheet's legend: measured text, no overlaps (cairo only).
