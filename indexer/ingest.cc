@@ -15,6 +15,7 @@
 #include "engine/motion/bvh_reader.h"
 #include "engine/search/space_index.h"
 #include "indexer/default_model.h"
+#include "indexer/ingest_stages.h"
 #include "indexer/train.h"
 
 namespace fs = std::filesystem;
@@ -67,23 +68,6 @@ fs::path FindLabelFile(const fs::path& bvh, const std::string& key) {
   }
   return {};
 }
-
-struct Parsed {
-  enum class Kind { kFailed, kDuplicate, kChangedKept, kReady } kind;
-  std::string path, abs_path, hash, message;
-  std::int64_t bytes = 0;
-  std::optional<std::int64_t> existing_take;  // duplicate of / replaces
-  bool replaces = false;
-  std::string replaced_name;  // of the replaced take, if in this session
-  std::optional<Motion> motion;
-  StorableMotion storable;
-  std::vector<Label> labels;
-  std::vector<std::string> warnings;
-  std::optional<TakeEncoding> encoding;
-  std::optional<SkeletonMapping> mapping;  // none: mapping_problem says why
-  std::string mapping_problem;
-  bool other_skeleton = false;
-};
 
 std::string AbsolutePath(const std::string& p) {
   std::error_code ec;
@@ -191,35 +175,36 @@ std::vector<Label> NameLabeler::Labels(const std::string& stem) const {
   return out;
 }
 
-Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
-  const auto t0 = std::chrono::steady_clock::now();
-  IngestReport report;
-  if (opt.session.name.empty())
-    return InvalidArgument("--session NAME is required");
-  if (opt.paths.empty())
-    return InvalidArgument("give files or folders to ingest");
-  NameLabeler labeler;
-  if (!opt.label_from_name.empty()) {
-    Result<NameLabeler> l = NameLabeler::Create(opt.label_from_name);
-    if (!l.ok()) return l.status();
-    labeler = std::move(l).value();
-  }
+namespace ingest_stages {
+
+Result<std::vector<std::string>> CollectFiles(const IngestOptions& opt,
+                                              IngestReport* report) {
   std::vector<std::string> missing;
   Result<std::vector<std::string>> files = CollectBvhFiles(opt.paths, &missing);
   if (!files.ok()) return files.status();
   for (const std::string& m : missing) {
-    report.failures.push_back({m, m + ": no such file or folder"});
+    report->failures.push_back({m, m + ": no such file or folder"});
   }
-  report.failed = static_cast<int>(missing.size());
-  report.files = static_cast<int>(files->size());
+  report->failed = static_cast<int>(missing.size());
+  report->files = static_cast<int>(files->size());
+  return files;
+}
 
-  std::unique_ptr<KeyframeModel> model;
+Result<RunContext> OpenRun(Library* library, const IngestOptions& opt,
+                           IngestReport* report) {
+  RunContext run;
+  run.options = &opt;
+  if (!opt.label_from_name.empty()) {
+    Result<NameLabeler> l = NameLabeler::Create(opt.label_from_name);
+    if (!l.ok()) return l.status();
+    run.labeler = std::move(l).value();
+  }
   if (opt.encode && opt.use_default_model) {
     std::string note;
     Result<std::optional<std::int64_t>> added =
         EnsureDefaultModel(library, &note);
     if (!added.ok()) return added.status();
-    if (*added) report.notes.push_back({library->path(), note});
+    if (*added) report->notes.push_back({library->path(), note});
   }
   if (opt.encode) {
     Result<std::optional<std::int64_t>> active = library->ActiveModel();
@@ -228,102 +213,245 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
       Result<std::unique_ptr<KeyframeModel>> m =
           LoadLibraryModel(*library, **active);
       if (!m.ok()) return m.status();
-      model = std::move(m).value();
-      report.model_id = *active;
+      run.model = std::move(m).value();
+      report->model_id = *active;
     }
   }
   Result<std::int64_t> session = library->EnsureSession(opt.session);
   if (!session.ok()) return session.status();
-  Result<KnownFiles> known_r = library->LoadKnownFiles();
-  if (!known_r.ok()) return known_r.status();
-  const KnownFiles known = std::move(known_r).value();
-  std::set<std::string> names;
-  {
-    TakeFilter f;
-    f.session = opt.session.name;
-    Result<std::vector<TakeInfo>> in_session = library->ListTakes(f);
-    if (!in_session.ok()) return in_session.status();
-    for (const TakeInfo& t : *in_session) names.insert(t.name);
+  run.session_id = *session;
+  Result<KnownFiles> known = library->LoadKnownFiles();
+  if (!known.ok()) return known.status();
+  run.known = std::move(known).value();
+  TakeFilter f;
+  f.session = opt.session.name;
+  Result<std::vector<TakeInfo>> in_session = library->ListTakes(f);
+  if (!in_session.ok()) return in_session.status();
+  for (const TakeInfo& t : *in_session) run.names.insert(t.name);
+  return run;
+}
+
+Parsed ReadAndPlan(const RunContext& run, const std::string& path,
+                   std::string* bytes) {
+  const IngestOptions& opt = *run.options;
+  Parsed p;
+  p.path = path;
+  p.abs_path = AbsolutePath(path);
+  Result<std::string> read = ReadFileToString(path);
+  if (!read.ok()) {
+    p.kind = Parsed::Kind::kFailed;
+    p.message = read.status().message();
+    return p;
   }
+  *bytes = std::move(read).value();
+  p.bytes = static_cast<std::int64_t>(bytes->size());
+  p.hash = ContentHash(*bytes);
+  p.kind = Parsed::Kind::kReady;
+  if (auto it = run.known.take_by_hash.find(p.hash);
+      it != run.known.take_by_hash.end()) {
+    p.kind = Parsed::Kind::kDuplicate;
+    p.existing_take = it->second;
+    return p;
+  }
+  if (auto it = run.known.take_by_path.find(p.abs_path);
+      it != run.known.take_by_path.end()) {
+    if (opt.on_change == OnChange::kSkip) {
+      p.kind = Parsed::Kind::kChangedKept;
+      p.existing_take = it->second.take_id;
+      return p;
+    }
+    if (opt.on_change == OnChange::kReplace) {
+      p.replaces = true;
+      p.existing_take = it->second.take_id;
+      if (it->second.session_id == run.session_id)
+        p.replaced_name = it->second.name;
+    }
+  }
+  return p;
+}
+
+void ParseAndEncode(const RunContext& run, const std::string& bytes,
+                    Parsed* p) {
+  const IngestOptions& opt = *run.options;
+  const std::string& path = p->path;
+  Result<Motion> m = ParseBvh(bytes, path, {}, &p->warnings);
+  if (!m.ok()) {
+    p->kind = Parsed::Kind::kFailed;
+    p->message = m.status().message();
+    return;
+  }
+  p->labels = SidecarLabels(path, &p->warnings);
+  for (Label& l : run.labeler.Labels(fs::path(path).stem().string()))
+    p->labels.push_back(std::move(l));
+  Result<SkeletonMapping> mapping = MapSkeleton(*m, opt.map_options);
+  if (mapping.ok()) {
+    p->mapping = std::move(*mapping);
+  } else if (mapping.status().code() == StatusCode::kInvalidArgument &&
+             !opt.map_options.override_map.empty()) {
+    // A --skeleton-map that does not fit this file is the user's error.
+    p->kind = Parsed::Kind::kFailed;
+    p->message = path + ": " + mapping.status().message();
+    return;
+  } else {
+    p->mapping_problem = mapping.status().message();
+    p->other_skeleton = true;
+    p->warnings.push_back(path +
+                          ": stored but not encodable: " + p->mapping_problem);
+  }
+  if (run.model && p->mapping) {
+    Result<TakeEncoding> e =
+        EncodeTake(*run.model, *m, *p->mapping, opt.stride_s);
+    if (!e.ok()) {
+      p->kind = Parsed::Kind::kFailed;
+      p->message = path + ": encoding failed: " + e.status().message();
+      return;
+    }
+    p->encoding = std::move(e).value();
+  }
+  p->storable = MakeStorable(*m);
+  p->motion = std::move(m).value();
+  p->kind = Parsed::Kind::kReady;
+}
+
+Parsed ProcessFile(const RunContext& run, const std::string& path) {
+  std::string bytes;
+  Parsed p = ReadAndPlan(run, path, &bytes);
+  if (p.kind == Parsed::Kind::kReady) ParseAndEncode(run, bytes, &p);
+  return p;
+}
+
+Status WriteParsed(Library* library, RunContext* run, int file_index,
+                   Parsed* pp, WriterState* state, IngestReport* report) {
+  const IngestOptions& opt = *run->options;
+  Parsed& p = *pp;
+  for (const std::string& w : p.warnings) report->notes.push_back({p.path, w});
+  auto duplicate_of = [&](std::int64_t take, const char* where) {
+    ++report->duplicates;
+    report->duplicates_of.push_back(
+        {p.path, "same content as take " + std::to_string(take) + where});
+  };
+  switch (p.kind) {
+    case Parsed::Kind::kFailed:
+      ++report->failed;
+      report->failures.push_back({p.path, p.message});
+      return Status::Ok();
+    case Parsed::Kind::kDuplicate:
+      duplicate_of(*p.existing_take, " already in the library");
+      return Status::Ok();
+    case Parsed::Kind::kChangedKept:
+      ++report->changed_kept;
+      report->notes.push_back(
+          {p.path, "changed since it was ingested as take " +
+                       std::to_string(*p.existing_take) +
+                       "; kept the library's version (--on-change skip)"});
+      return Status::Ok();
+    case Parsed::Kind::kReady:
+      break;
+  }
+  if (auto it = state->hashes_this_run.find(p.hash);
+      it != state->hashes_this_run.end()) {
+    duplicate_of(it->second, " ingested earlier in this run");
+    return Status::Ok();
+  }
+  const std::string stem = fs::path(p.path).stem().string();
+  std::string name = stem;
+  // A replaced take of this session frees its own name, no other.
+  if (run->names.count(name) && p.replaced_name != name)
+    name = stem + "~" + p.hash.substr(0, 8);
+  NewTake t;
+  t.session_id = run->session_id;
+  t.name = name;
+  t.name_if_taken = stem + "~" + p.hash.substr(0, 8);
+  t.source_path = p.abs_path;
+  t.content_hash = p.hash;
+  t.source_bytes = p.bytes;
+  t.motion = &*p.motion;
+  t.storable = &p.storable;
+  t.labels = p.labels;
+  if (p.mapping) t.mapping = &*p.mapping;
+  t.mapping_problem = p.mapping_problem;
+  if (p.replaces) t.replaces_take = p.existing_take;
+  if (p.encoding) {
+    t.model_id = report->model_id;
+    t.encoding = &*p.encoding;
+  }
+  const auto w0 = std::chrono::steady_clock::now();
+  Result<std::int64_t> id = library->InsertTake(t);
+  report->write_seconds +=
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - w0)
+          .count();
+  if (id.status().code() == StatusCode::kAlreadyExists) {
+    // Another writer stored the same bytes after this run started.
+    ++report->duplicates;
+    report->duplicates_of.push_back({p.path, id.status().message() +
+                                                 " (stored by another writer "
+                                                 "during this run)"});
+    return Status::Ok();
+  }
+  if (!id.ok()) return id.status();
+  run->names.insert(name);
+  state->hashes_this_run[p.hash] = *id;
+  if (opt.after_commit) opt.after_commit(file_index, *id);
+  ++report->ingested;
+  if (p.replaces) ++report->replaced;
+  report->frames += p.motion->num_frames;
+  report->bytes += p.bytes;
+  if (p.encoding) {
+    ++report->encoded;
+    if (p.encoding->num_windows() == 0) ++report->too_short;
+    report->windows += p.encoding->num_windows();
+  }
+  if (p.other_skeleton) ++report->other_skeleton;
+  return Status::Ok();
+}
+
+Status UpdateIndexes(Library* library, const RunContext& run,
+                     IngestReport* report) {
+  if (!run.model || !run.options->update_indexes ||
+      (report->windows == 0 && report->replaced == 0)) {
+    return Status::Ok();
+  }
+  const auto ti = std::chrono::steady_clock::now();
+  Result<std::vector<std::string>> notes = search::UpdateSearchIndexes(
+      *library, *report->model_id, run.model->Codebook(),
+      search::IndexOptions{});
+  if (!notes.ok()) return notes.status();
+  report->index_notes = std::move(*notes);
+  report->index_seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - ti)
+          .count();
+  return Status::Ok();
+}
+
+}  // namespace ingest_stages
+
+Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
+  using namespace ingest_stages;
+  const auto t0 = std::chrono::steady_clock::now();
+  IngestReport report;
+  if (opt.session.name.empty())
+    return InvalidArgument("--session NAME is required");
+  if (opt.paths.empty())
+    return InvalidArgument("give files or folders to ingest");
+  // Options are checked before the library is touched.
+  if (!opt.label_from_name.empty()) {
+    Result<NameLabeler> l = NameLabeler::Create(opt.label_from_name);
+    if (!l.ok()) return l.status();
+  }
+  Result<std::vector<std::string>> files_r = CollectFiles(opt, &report);
+  if (!files_r.ok()) return files_r.status();
+  const std::vector<std::string> files = std::move(files_r).value();
+  Result<RunContext> run_r = OpenRun(library, opt, &report);
+  if (!run_r.ok()) return run_r.status();
+  RunContext run = std::move(run_r).value();
   const int threads = std::max(1, opt.threads);
   // Workers encode a take each; the model's own data parallelism would only
   // oversubscribe the cores.
   SetModelThreads(1);
 
-  auto process = [&](const std::string& path) {
-    Parsed p;
-    p.path = path;
-    p.abs_path = AbsolutePath(path);
-    Result<std::string> bytes = ReadFileToString(path);
-    if (!bytes.ok()) {
-      p.kind = Parsed::Kind::kFailed;
-      p.message = bytes.status().message();
-      return p;
-    }
-    p.bytes = static_cast<std::int64_t>(bytes->size());
-    p.hash = ContentHash(*bytes);
-    if (auto it = known.take_by_hash.find(p.hash);
-        it != known.take_by_hash.end()) {
-      p.kind = Parsed::Kind::kDuplicate;
-      p.existing_take = it->second;
-      return p;
-    }
-    if (auto it = known.take_by_path.find(p.abs_path);
-        it != known.take_by_path.end()) {
-      if (opt.on_change == OnChange::kSkip) {
-        p.kind = Parsed::Kind::kChangedKept;
-        p.existing_take = it->second.take_id;
-        return p;
-      }
-      if (opt.on_change == OnChange::kReplace) {
-        p.replaces = true;
-        p.existing_take = it->second.take_id;
-        if (it->second.session_id == *session)
-          p.replaced_name = it->second.name;
-      }
-    }
-    Result<Motion> m = ParseBvh(*bytes, path, {}, &p.warnings);
-    if (!m.ok()) {
-      p.kind = Parsed::Kind::kFailed;
-      p.message = m.status().message();
-      return p;
-    }
-    p.labels = SidecarLabels(path, &p.warnings);
-    for (Label& l : labeler.Labels(fs::path(path).stem().string()))
-      p.labels.push_back(std::move(l));
-    Result<SkeletonMapping> mapping = MapSkeleton(*m, opt.map_options);
-    if (mapping.ok()) {
-      p.mapping = std::move(*mapping);
-    } else if (mapping.status().code() == StatusCode::kInvalidArgument &&
-               !opt.map_options.override_map.empty()) {
-      // A --skeleton-map that does not fit this file is the user's error.
-      p.kind = Parsed::Kind::kFailed;
-      p.message = path + ": " + mapping.status().message();
-      return p;
-    } else {
-      p.mapping_problem = mapping.status().message();
-      p.other_skeleton = true;
-      p.warnings.push_back(path +
-                           ": stored but not encodable: " + p.mapping_problem);
-    }
-    if (model && p.mapping) {
-      Result<TakeEncoding> e = EncodeTake(*model, *m, *p.mapping, opt.stride_s);
-      if (!e.ok()) {
-        p.kind = Parsed::Kind::kFailed;
-        p.message = path + ": encoding failed: " + e.status().message();
-        return p;
-      }
-      p.encoding = std::move(e).value();
-    }
-    p.storable = MakeStorable(*m);
-    p.motion = std::move(m).value();
-    p.kind = Parsed::Kind::kReady;
-    return p;
-  };
-
   // Workers claim files in order and run at most `ahead` files past the
   // writer, so memory stays bounded; the writer commits in file order.
-  const int n = report.files;
+  const int n = static_cast<int>(files.size());
   const int ahead = 2 * threads + 2;
   std::mutex mu;
   std::condition_variable cv;
@@ -341,7 +469,7 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
         if (stop || next_claim >= n) return;
         i = next_claim++;
       }
-      Parsed p = process((*files)[i]);
+      Parsed p = ProcessFile(run, files[i]);
       std::lock_guard<std::mutex> lock(mu);
       ready.emplace(i, std::move(p));
       cv.notify_all();
@@ -351,7 +479,7 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
   for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
 
   ProgressBar bar("ingest", n, "files", opt.progress && StderrIsTerminal());
-  std::map<std::string, std::int64_t> hashes_this_run;
+  WriterState state;
   Status fatal;
   for (int i = 0; i < n && fatal.ok(); ++i) {
     Parsed p;
@@ -363,88 +491,7 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
       written = i + 1;
       cv.notify_all();
     }
-    for (const std::string& w : p.warnings) report.notes.push_back({p.path, w});
-    auto duplicate_of = [&](std::int64_t take, const char* where) {
-      ++report.duplicates;
-      report.duplicates_of.push_back(
-          {p.path, "same content as take " + std::to_string(take) + where});
-    };
-    switch (p.kind) {
-      case Parsed::Kind::kFailed:
-        ++report.failed;
-        report.failures.push_back({p.path, p.message});
-        break;
-      case Parsed::Kind::kDuplicate:
-        duplicate_of(*p.existing_take, " already in the library");
-        break;
-      case Parsed::Kind::kChangedKept:
-        ++report.changed_kept;
-        report.notes.push_back(
-            {p.path, "changed since it was ingested as take " +
-                         std::to_string(*p.existing_take) +
-                         "; kept the library's version (--on-change skip)"});
-        break;
-      case Parsed::Kind::kReady: {
-        if (auto it = hashes_this_run.find(p.hash);
-            it != hashes_this_run.end()) {
-          duplicate_of(it->second, " ingested earlier in this run");
-          break;
-        }
-        const std::string stem = fs::path(p.path).stem().string();
-        std::string name = stem;
-        // A replaced take of this session frees its own name, no other.
-        if (names.count(name) && p.replaced_name != name)
-          name = stem + "~" + p.hash.substr(0, 8);
-        NewTake t;
-        t.session_id = *session;
-        t.name = name;
-        t.name_if_taken = stem + "~" + p.hash.substr(0, 8);
-        t.source_path = p.abs_path;
-        t.content_hash = p.hash;
-        t.source_bytes = p.bytes;
-        t.motion = &*p.motion;
-        t.storable = &p.storable;
-        t.labels = p.labels;
-        if (p.mapping) t.mapping = &*p.mapping;
-        t.mapping_problem = p.mapping_problem;
-        if (p.replaces) t.replaces_take = p.existing_take;
-        if (p.encoding) {
-          t.model_id = report.model_id;
-          t.encoding = &*p.encoding;
-        }
-        const auto w0 = std::chrono::steady_clock::now();
-        Result<std::int64_t> id = library->InsertTake(t);
-        report.write_seconds +=
-            std::chrono::duration<double>(std::chrono::steady_clock::now() - w0)
-                .count();
-        if (id.status().code() == StatusCode::kAlreadyExists) {
-          // Another writer stored the same bytes after this run started.
-          ++report.duplicates;
-          report.duplicates_of.push_back(
-              {p.path, id.status().message() + " (stored by another writer "
-                                               "during this run)"});
-          break;
-        }
-        if (!id.ok()) {
-          fatal = id.status();
-          break;
-        }
-        names.insert(name);
-        hashes_this_run[p.hash] = *id;
-        if (opt.after_commit) opt.after_commit(i, *id);
-        ++report.ingested;
-        if (p.replaces) ++report.replaced;
-        report.frames += p.motion->num_frames;
-        report.bytes += p.bytes;
-        if (p.encoding) {
-          ++report.encoded;
-          if (p.encoding->num_windows() == 0) ++report.too_short;
-          report.windows += p.encoding->num_windows();
-        }
-        if (p.other_skeleton) ++report.other_skeleton;
-        break;
-      }
-    }
+    fatal = WriteParsed(library, &run, i, &p, &state, &report);
     const double secs =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
             .count();
@@ -462,17 +509,7 @@ Result<IngestReport> Ingest(Library* library, const IngestOptions& opt) {
   for (std::thread& t : pool) t.join();
   bar.Finish();
   if (!fatal.ok()) return fatal;
-  if (model && opt.update_indexes &&
-      (report.windows > 0 || report.replaced > 0)) {
-    const auto ti = std::chrono::steady_clock::now();
-    Result<std::vector<std::string>> notes = search::UpdateSearchIndexes(
-        *library, *report.model_id, model->Codebook(), search::IndexOptions{});
-    if (!notes.ok()) return notes.status();
-    report.index_notes = std::move(*notes);
-    report.index_seconds =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - ti)
-            .count();
-  }
+  if (Status s = UpdateIndexes(library, run, &report); !s.ok()) return s;
   report.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
           .count();
