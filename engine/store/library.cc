@@ -472,12 +472,16 @@ Result<KnownFiles> Library::LoadKnownFiles() const {
   // In id order, so that of several takes from one path (keep-both) the
   // newest is the one kept per path.
   Stmt s(impl_->db,
-         "SELECT id, content_hash, source_path, session_id, name FROM takes "
-         "ORDER BY id");
+         "SELECT id, content_hash, source_path, session_id, name, "
+         "clip_name, source_hash FROM takes ORDER BY id");
   int rc;
   while ((rc = s.Step()) == SQLITE_ROW) {
     k.take_by_hash[s.Text(1)] = s.Int(0);
-    k.take_by_path[s.Text(2)] = {s.Int(0), s.Text(1), s.Int(3), s.Text(4)};
+    k.take_by_source_hash[s.Text(6)] = s.Int(0);
+    const KnownFiles::AtPath at{s.Int(0), s.Text(1), s.Int(3), s.Text(4),
+                                s.Text(5)};
+    k.take_by_path[s.Text(2)] = at;
+    k.takes_by_path[s.Text(2)].push_back(at);
   }
   if (rc != SQLITE_DONE) return impl_->Error("listing takes", rc);
   return k;
@@ -618,6 +622,9 @@ Result<std::int64_t> Library::InsertTake(const NewTake& t) {
     if (t.replaces_take) {
       if (Status s = impl_->DeleteTake(*t.replaces_take); !s.ok()) return s;
     }
+    for (std::int64_t gone : t.removes_takes) {
+      if (Status s = impl_->DeleteTake(gone); !s.ok()) return s;
+    }
     // Inside the write lock: what another writer stored meanwhile counts.
     Stmt& same = impl_->Cached(
         "SELECT t.id, s.name, t.name FROM takes t JOIN sessions s ON "
@@ -649,8 +656,10 @@ Result<std::int64_t> Library::InsertTake(const NewTake& t) {
     if (!mapping.ok()) return mapping.status();
     Stmt& ins = impl_->Cached(
         "INSERT INTO takes(session_id, name, source_path, content_hash, "
-        "source_bytes, skeleton_id, fps, num_frames, mapping_id) "
-        "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)");
+        "source_bytes, skeleton_id, fps, num_frames, mapping_id, "
+        "source_format, source_detail, clip_name, source_hash, sampled_fps) "
+        "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, "
+        "?14)");
     ins.Bind(1, t.session_id)
         .Bind(2, name)
         .Bind(3, t.source_path)
@@ -659,7 +668,13 @@ Result<std::int64_t> Library::InsertTake(const NewTake& t) {
         .Bind(6, *skel)
         .Bind(7, t.motion->fps)
         .Bind(8, t.motion->num_frames)
-        .Bind(9, *mapping);
+        .Bind(9, *mapping)
+        .Bind(10,
+              t.source_format.empty() ? std::string("bvh") : t.source_format)
+        .Bind(11, t.source_detail)
+        .Bind(12, t.clip_name)
+        .Bind(13, t.source_hash.empty() ? t.content_hash : t.source_hash)
+        .Bind(14, t.sampled_fps > 0 ? t.sampled_fps : t.motion->fps);
     if (int rc = ins.Step(); rc != SQLITE_DONE)
       return impl_->Error("storing take " + t.name, rc);
     take_id = sqlite3_last_insert_rowid(impl_->db);
@@ -738,8 +753,9 @@ namespace {
 constexpr const char* kTakeColumns =
     "SELECT t.id, t.session_id, s.name, t.name, t.source_path, "
     "t.content_hash, t.source_bytes, t.skeleton_id, t.fps, t.num_frames, "
-    "t.ingested_at, m.id, m.complete, m.convention, m.confidence, m.problem "
-    "FROM takes t JOIN sessions s ON s.id = t.session_id "
+    "t.ingested_at, m.id, m.complete, m.convention, m.confidence, m.problem, "
+    "t.source_format, t.source_detail, t.clip_name, t.source_hash, "
+    "t.sampled_fps FROM takes t JOIN sessions s ON s.id = t.session_id "
     "LEFT JOIN mappings m ON m.id = t.mapping_id ";
 
 TakeInfo ReadTake(const Stmt& s) {
@@ -755,6 +771,11 @@ TakeInfo ReadTake(const Stmt& s) {
   t.fps = s.Double(8);
   t.num_frames = static_cast<int>(s.Int(9));
   t.ingested_at = s.Text(10);
+  t.source_format = s.Text(16);
+  t.source_detail = s.Text(17);
+  t.clip_name = s.Text(18);
+  t.source_hash = s.Text(19);
+  t.sampled_fps = s.Double(20);
   t.mapped = !s.IsNull(11);
   if (t.mapped) {
     t.encodable = s.Int(12) != 0;

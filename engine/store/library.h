@@ -56,6 +56,12 @@ struct TakeInfo {
   std::int64_t id = 0, session_id = 0, skeleton_id = 0;
   std::string session, name, source_path, content_hash, ingested_at;
   std::int64_t source_bytes = 0;
+  // Where in which file it came from (schema 003): "bvh", "fbx", "gltf";
+  // the reader's detail ("FBX 7400 binary"; '' before 003); the clip's name
+  // ('' for a BVH); the hash of the whole file (content_hash identifies the
+  // take); the rate the clip was sampled at when read.
+  std::string source_format, source_detail, clip_name, source_hash;
+  double sampled_fps = 0;
   double fps = 0;
   int num_frames = 0;
   double duration_s() const {
@@ -129,6 +135,10 @@ struct NewTake {
   // time the transaction runs (another writer may have added one).
   std::string name_if_taken;
   std::int64_t source_bytes = 0;
+  // As in TakeInfo. An empty source_format is "bvh", an empty source_hash
+  // is content_hash (a BVH); a zero sampled_fps is the motion's fps.
+  std::string source_format, source_detail, clip_name, source_hash;
+  double sampled_fps = 0;
   const Motion* motion = nullptr;  // not owned
   // Optional precomputed MakeStorable(*motion); computed when null.
   const StorableMotion* storable = nullptr;
@@ -136,6 +146,9 @@ struct NewTake {
   // When set, this take (a changed file at a known path) is deleted in the
   // same transaction.
   std::optional<std::int64_t> replaces_take;
+  // Takes deleted in the same transaction besides (clips gone from a
+  // changed file).
+  std::vector<std::int64_t> removes_takes;
   // When set, the encoding is stored in the same transaction.
   std::optional<std::int64_t> model_id;
   const TakeEncoding* encoding = nullptr;
@@ -187,14 +200,19 @@ struct TakeFilter {
 // What ingest needs to know up front to skip work: content hashes and source
 // paths already in the library.
 struct KnownFiles {
-  std::map<std::string, std::int64_t> take_by_hash;
+  std::map<std::string, std::int64_t> take_by_hash;  // by content_hash
+  // A take from each file's bytes (source_hash), whatever its clips.
+  std::map<std::string, std::int64_t> take_by_source_hash;
   struct AtPath {
     std::int64_t take_id;
     std::string content_hash;
     std::int64_t session_id;
     std::string name;
+    std::string clip_name;  // '' for a BVH
   };
   std::map<std::string, AtPath> take_by_path;  // the newest take per path
+  // Every take per path in id order: a clip file has one per clip.
+  std::map<std::string, std::vector<AtPath>> takes_by_path;
 };
 
 class Library {

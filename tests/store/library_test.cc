@@ -126,7 +126,7 @@ TEST(Library, CreatesSchemaAndReopens) {
   {
     auto lib = OpenRw(path);
     ASSERT_TRUE(lib);
-    EXPECT_EQ(lib->schema_version(), 2);
+    EXPECT_EQ(lib->schema_version(), 3);
   }
   auto ro = Library::Open(path, LibraryMode::kReadOnly);
   ASSERT_TRUE(ro.ok()) << ro.status().message();
@@ -216,11 +216,17 @@ TEST(Library, Version1LibrariesAreMigrated) {
   EXPECT_NE(ro.status().message().find("needs upgrading"), std::string::npos);
   auto lib = OpenRw(path);
   ASSERT_TRUE(lib);
-  EXPECT_EQ(lib->schema_version(), 2);
+  EXPECT_EQ(lib->schema_version(), 3);
   auto takes = lib->ListTakes();
   ASSERT_TRUE(takes.ok());
   ASSERT_EQ(takes->size(), 1u);
   EXPECT_FALSE(takes->front().mapped);
+  // Schema 003: an old take is a BVH whose file hash is its content hash,
+  // sampled at its own rate.
+  EXPECT_EQ(takes->front().source_format, "bvh");
+  EXPECT_EQ(takes->front().clip_name, "");
+  EXPECT_EQ(takes->front().source_hash, "h");
+  EXPECT_DOUBLE_EQ(takes->front().sampled_fps, 30);
   auto motion = lib->LoadMotion(1);
   ASSERT_TRUE(motion.ok()) << motion.status().message();
   EXPECT_TRUE(lib->TakeMapping(1, *motion).ok());
@@ -298,7 +304,7 @@ TEST(Library, DamagedFileIsAnErrorNotACrash) {
       t.session_id = *s;
       t.name = "take" + std::to_string(i);
       t.source_path = "/x/" + t.name;
-      t.content_hash = "h" + std::to_string(i);
+      t.content_hash = std::string("h").append(std::to_string(i));
       t.motion = &m;
       ASSERT_TRUE(lib->InsertTake(t).ok());
     }
@@ -329,6 +335,81 @@ TEST(Library, DamagedFileIsAnErrorNotACrash) {
   auto check = (*lib)->CheckConsistency();
   if (!check.ok() || !check->empty()) reported = true;
   EXPECT_TRUE(reported);
+}
+
+// Schema 003: several takes from one file, each with its clip, format and
+// sampled rate; a take's removal list deletes other takes in its
+// transaction (clips gone from a changed file).
+TEST(Library, ClipTakesRecordTheirSourceAndRemoveGoneClips) {
+  auto lib = OpenRw(FreshPath("clips.db"));
+  ASSERT_TRUE(lib);
+  auto session = lib->EnsureSession({"s", "", "", ""});
+  ASSERT_TRUE(session.ok());
+  const Motion walk = SynthMotion("walk", 21), run = SynthMotion("run", 22);
+  std::vector<std::int64_t> ids;
+  for (const auto& [clip, motion] :
+       {std::pair{"walk", &walk}, std::pair{"run", &run}}) {
+    NewTake t;
+    t.session_id = *session;
+    t.name = std::string("a.glb#") + clip;
+    t.source_path = "/data/a.glb";
+    t.content_hash = std::string("clip-") + clip;
+    t.source_hash = "file-a";
+    t.source_format = "gltf";
+    t.source_detail = "glTF 2.0 (.glb)";
+    t.clip_name = clip;
+    t.sampled_fps = 24;
+    t.source_bytes = 500;
+    t.motion = motion;
+    auto id = lib->InsertTake(t);
+    ASSERT_TRUE(id.ok()) << id.status().message();
+    ids.push_back(*id);
+  }
+  auto found = lib->FindTake("s/a.glb#run");
+  ASSERT_TRUE(found.ok()) << found.status().message();
+  EXPECT_EQ(found->source_format, "gltf");
+  EXPECT_EQ(found->source_detail, "glTF 2.0 (.glb)");
+  EXPECT_EQ(found->clip_name, "run");
+  EXPECT_EQ(found->source_hash, "file-a");
+  EXPECT_DOUBLE_EQ(found->sampled_fps, 24);
+  auto known = lib->LoadKnownFiles();
+  ASSERT_TRUE(known.ok());
+  ASSERT_EQ(known->takes_by_path.at("/data/a.glb").size(), 2u);
+  EXPECT_EQ(known->takes_by_path.at("/data/a.glb")[1].clip_name, "run");
+  EXPECT_EQ(known->take_by_source_hash.count("file-a"), 1u);
+  // The changed file now holds only "walk": it replaces the old walk and
+  // removes the old run in one transaction.
+  NewTake t;
+  t.session_id = *session;
+  t.name = "a.glb#walk";
+  t.source_path = "/data/a.glb";
+  t.content_hash = "clip-walk-2";
+  t.source_hash = "file-a2";
+  t.source_format = "gltf";
+  t.clip_name = "walk";
+  t.motion = &walk;
+  t.replaces_take = ids[0];
+  t.removes_takes = {ids[1]};
+  ASSERT_TRUE(lib->InsertTake(t).ok());
+  auto takes = lib->ListTakes();
+  ASSERT_TRUE(takes.ok());
+  ASSERT_EQ(takes->size(), 1u);
+  EXPECT_EQ(takes->front().name, "a.glb#walk");
+  EXPECT_EQ(takes->front().source_hash, "file-a2");
+  // A BVH without them: its file hash is its content hash, its rate its fps.
+  NewTake b;
+  b.session_id = *session;
+  b.name = "w";
+  b.source_path = "/data/w.bvh";
+  b.content_hash = "hash-w";
+  b.motion = &walk;
+  ASSERT_TRUE(lib->InsertTake(b).ok());
+  auto w = lib->FindTake("s/w");
+  ASSERT_TRUE(w.ok());
+  EXPECT_EQ(w->source_format, "bvh");
+  EXPECT_EQ(w->source_hash, "hash-w");
+  EXPECT_DOUBLE_EQ(w->sampled_fps, walk.fps);
+  EXPECT_TRUE(lib->CheckConsistency()->empty());
 }
 
 TEST(Library, TakesSessionsLabelsAndStats) {
