@@ -38,13 +38,19 @@ int RunIngest(int argc, char** argv) {
   bool quiet = false, json_out = false, no_encode = false;
   po::options_description visible(
       "usage: mocapdb ingest [--db LIB] --session NAME [options] PATH...\n\n"
-      "Adds BVH takes to the library: files, folders (recursive, *.bvh in any\n"
-      "case) and glob patterns. Files already in the library (same bytes,\n"
-      "any path) are reported and skipped, so re-runs are idempotent. Each\n"
-      "take is one transaction: a crash or kill leaves whole takes only.\n"
-      "With an active model the new takes are also encoded.\n\n"
+      "Adds motion files to the library: files, folders (recursive: .bvh,\n"
+      ".fbx, .glb, .gltf in any case) and glob patterns. A BVH is one take\n"
+      "named by its stem; each animation of an FBX or glTF file is a take\n"
+      "named FILE#CLIP (clips under 0.5 s or of one key are skipped with a\n"
+      "note). Other files in the folders are counted and named, never read.\n"
+      "Takes already in the library (same bytes, any path) are reported and\n"
+      "skipped, so re-runs are idempotent; a changed file replaces its\n"
+      "takes, and its clips that are gone are removed. Each take is one\n"
+      "transaction: a crash or kill leaves whole takes only. With an active\n"
+      "model the new takes are also encoded.\n\n"
       "Exit codes: 0 all files went in (or were already there), 1 some\n"
-      "failed (the good ones are still ingested), 2 bad usage.\n\n"
+      "failed (the good ones are still ingested) or no motion file was\n"
+      "found, 2 bad usage.\n\n"
       "options");
   visible.add_options()("help,h", "show this help")(
       "db", po::value<std::string>(&db),
@@ -128,6 +134,10 @@ int RunIngest(int argc, char** argv) {
               {"duplicates", rep.duplicates},
               {"changed_kept", rep.changed_kept},
               {"failed", rep.failed},
+              {"removed", rep.removed},
+              {"skipped_clips", rep.skipped_clips},
+              {"other_files", rep.other_files.size()},
+              {"other_file_paths", rep.other_files},
               {"frames", rep.frames},
               {"bytes", rep.bytes},
               {"seconds", rep.seconds},
@@ -166,13 +176,32 @@ int RunIngest(int argc, char** argv) {
       }
     }
     std::printf(
-        "%s: session '%s': %d ingested (%d replaced), %d already present, "
-        "%d changed and kept, %d failed, of %d files; %lld frames, %s in "
-        "%.2f s (%.0f frames/s)\n",
+        "%s: session '%s': %d ingested (%d replaced), %d already "
+        "present, %d changed and kept, %d failed, of %d motion files; %lld "
+        "frames, %s in %.2f s (%.0f frames/s)\n",
         db.c_str(), opt.session.name.c_str(), rep.ingested, rep.replaced,
         rep.duplicates, rep.changed_kept, rep.failed, rep.files,
         static_cast<long long>(rep.frames), HumanBytes(rep.bytes).c_str(),
         rep.seconds, rep.frames / std::max(rep.seconds, 1e-9));
+    if (rep.removed > 0 || rep.skipped_clips > 0) {
+      std::printf(
+          "%d clips removed (gone from their changed files), %d clips "
+          "skipped (the notes say why)\n",
+          rep.removed, rep.skipped_clips);
+    }
+    if (!rep.other_files.empty()) {
+      // Named, so nothing is dropped silently; --json lists them all.
+      constexpr std::size_t kNamed = 5;
+      std::string names;
+      for (std::size_t k = 0; k < rep.other_files.size() && k < kNamed; ++k)
+        names += (k ? ", " : "") + rep.other_files[k];
+      if (rep.other_files.size() > kNamed)
+        names += ", ... (--json lists them all)";
+      std::printf(
+          "%zu other files are not motion files (.bvh .fbx .glb "
+          ".gltf) and were not read: %s\n",
+          rep.other_files.size(), names.c_str());
+    }
     if (rep.model_id) {
       std::printf(
           "encoded %d takes with model %lld: %lld windows (%d shorter than "
@@ -187,6 +216,19 @@ int RunIngest(int argc, char** argv) {
           "'mocapdb train --db %s --activate'\n",
           db.c_str());
     }
+  }
+  if (rep.files == 0 && rep.failed == 0) {
+    // Nothing ingestible is not success: a script that points ingest at the
+    // wrong folder must notice.
+    std::fprintf(
+        stderr,
+        "mocapdb ingest: no motion files (.bvh .fbx .glb .gltf) in "
+        "the given paths%s\n",
+        rep.other_files.empty()
+            ? ""
+            : (" (" + std::to_string(rep.other_files.size()) + " other files)")
+                  .c_str());
+    return kExitDataError;
   }
   return rep.failed > 0 ? kExitDataError : kExitOk;
 }
@@ -418,8 +460,10 @@ int RunTakes(int argc, char** argv) {
   TakeFilter f;
   po::options_description visible(
       "usage: mocapdb takes [--db LIB] [--session S] [--label L] [--json]\n\n"
-      "Lists takes: session, name, duration, fps, frames, labels and the\n"
-      "models that have encoded them. --label matches a label value\n"
+      "Lists takes: session, name (FILE#CLIP for a clip of an FBX or glTF\n"
+      "file), source format, duration, fps, frames, labels and the models\n"
+      "that have encoded them (--json adds the clip, the reader's detail\n"
+      "and the rate it was sampled at). --label matches a label value\n"
       "('walk') or key and value ('content=walk').\n\noptions");
   AddListingOptions(&visible, &a);
   visible.add_options()("session", po::value<std::string>(&f.session),
@@ -444,6 +488,11 @@ int RunTakes(int argc, char** argv) {
                      {"name", i.name},
                      {"source_path", i.source_path},
                      {"content_hash", i.content_hash},
+                     {"source_format", i.source_format},
+                     {"source_detail", i.source_detail},
+                     {"clip", i.clip_name},
+                     {"source_hash", i.source_hash},
+                     {"sampled_fps", i.sampled_fps},
                      {"source_bytes", i.source_bytes},
                      {"fps", i.fps},
                      {"frames", i.num_frames},
@@ -459,9 +508,9 @@ int RunTakes(int argc, char** argv) {
     std::printf("%s\n", arr.dump(2).c_str());
     return kExitOk;
   }
-  std::printf("%6s  %-20s %-36s %8s %5s %7s  %-8s %-16s %s\n", "id", "session",
-              "take", "seconds", "fps", "frames", "encoded", "skeleton",
-              "labels");
+  std::printf("%6s  %-20s %-36s %-4s %8s %5s %7s  %-8s %-16s %s\n", "id",
+              "session", "take", "from", "seconds", "fps", "frames", "encoded",
+              "skeleton", "labels");
   for (const TakeInfo& i : *t) {
     std::string enc;
     for (std::int64_t m : i.encoded_by) {
@@ -479,9 +528,10 @@ int RunTakes(int argc, char** argv) {
       std::snprintf(skeleton, sizeof skeleton, "%s %.2f", i.convention.c_str(),
                     i.mapping_confidence);
     }
-    std::printf("%6lld  %-20s %-36s %8.2f %5.0f %7d  %-8s %-16s %s\n",
+    // fps is the rate the take was sampled at when read (sampled_fps).
+    std::printf("%6lld  %-20s %-36s %-4s %8.2f %5.0f %7d  %-8s %-16s %s\n",
                 static_cast<long long>(i.id), i.session.c_str(), i.name.c_str(),
-                i.duration_s(), i.fps, i.num_frames,
+                i.source_format.c_str(), i.duration_s(), i.fps, i.num_frames,
                 enc.empty() ? "-" : enc.c_str(), skeleton,
                 LabelsText(i.labels).c_str());
   }

@@ -26,7 +26,8 @@ int RunTrain(int argc, char** argv) {
   po::options_description visible(
       "usage: mocapdb train --data DIR... --out MODEL [options]\n"
       "       mocapdb train --db LIB [--session S] [--activate] [options]\n\n"
-      "Trains a key-framing model on the BVH takes under DIR (recursive), or\n"
+      "Trains a key-framing model on the takes under DIR (recursive: BVH,\n"
+      "and every clip of an FBX or glTF file), or\n"
       "on the library's takes, and writes MODEL. With --db the model is also\n"
       "registered in the library (and made active with --activate).\n"
       "Takes are resampled to --fps, cut into --window second windows, and\n"
@@ -37,8 +38,8 @@ int RunTrain(int argc, char** argv) {
   visible.add_options()("help,h", "show this help")(
       "data",
       po::value<std::vector<std::string>>(&opt.data_paths)->multitoken(),
-      "BVH files or folders")("db", po::value<std::string>(&db),
-                              "train on this library's takes")(
+      "motion files (BVH, FBX, glTF) or folders")(
+      "db", po::value<std::string>(&db), "train on this library's takes")(
       "session", po::value<std::string>(&opt.session),
       "with --db: only this session's takes")(
       "activate", po::bool_switch(&activate),

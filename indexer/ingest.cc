@@ -175,12 +175,19 @@ std::vector<Label> NameLabeler::Labels(const std::string& stem) const {
   return out;
 }
 
+std::string ClipContentHash(const std::string& file_hash, MotionFormat format,
+                            std::size_t index, const std::string& clip) {
+  if (format == MotionFormat::kBvh) return file_hash;
+  return ContentHash(file_hash + "#" + std::to_string(index) + "#" + clip);
+}
+
 namespace ingest_stages {
 
 Result<std::vector<std::string>> CollectFiles(const IngestOptions& opt,
                                               IngestReport* report) {
   std::vector<std::string> missing;
-  Result<std::vector<std::string>> files = CollectBvhFiles(opt.paths, &missing);
+  Result<std::vector<std::string>> files =
+      CollectMotionFiles(opt.paths, &missing, &report->other_files);
   if (!files.ok()) return files.status();
   for (const std::string& m : missing) {
     report->failures.push_back({m, m + ": no such file or folder"});
@@ -246,6 +253,12 @@ Parsed ReadAndPlan(const RunContext& run, const std::string& path,
   *bytes = std::move(read).value();
   p.bytes = static_cast<std::int64_t>(bytes->size());
   p.hash = ContentHash(*bytes);
+  // As ReadMotionFile decides: by the bytes, then by the extension.
+  std::optional<MotionFormat> format =
+      SniffFormat(std::string_view(*bytes).substr(0, 4096));
+  if (!format) format = FormatFromExtension(path);
+  p.format = format.value_or(MotionFormat::kBvh);
+  p.format_known = format.has_value();
   p.kind = Parsed::Kind::kReady;
   if (auto it = run.known.take_by_hash.find(p.hash);
       it != run.known.take_by_hash.end()) {
@@ -253,63 +266,125 @@ Parsed ReadAndPlan(const RunContext& run, const std::string& path,
     p.existing_take = it->second;
     return p;
   }
-  if (auto it = run.known.take_by_path.find(p.abs_path);
-      it != run.known.take_by_path.end()) {
+  // A clip file's bytes already in the library: its clips are checked one by
+  // one once parsed (all in: a duplicate file; some missing: they go in).
+  if (run.known.take_by_source_hash.count(p.hash)) return p;
+  if (auto it = run.known.takes_by_path.find(p.abs_path);
+      it != run.known.takes_by_path.end()) {
     if (opt.on_change == OnChange::kSkip) {
       p.kind = Parsed::Kind::kChangedKept;
-      p.existing_take = it->second.take_id;
+      p.existing_take = it->second.back().take_id;
       return p;
     }
     if (opt.on_change == OnChange::kReplace) {
       p.replaces = true;
-      p.existing_take = it->second.take_id;
-      if (it->second.session_id == run.session_id)
-        p.replaced_name = it->second.name;
+      // In id order: the newest take of each clip name is the one replaced.
+      for (const KnownFiles::AtPath& at : it->second)
+        p.old_clips[at.clip_name] = at;
     }
   }
   return p;
 }
 
+namespace {
+
+// A reader's "this file holds no motion" (a skeleton without animation, or
+// every clip skipped): a note, not a failure.
+bool HoldsNoMotion(const Status& s) {
+  const std::string& m = s.message();
+  return m.find("no animation") != std::string::npos ||
+         m.find("clips skipped") != std::string::npos ||
+         m.find("all clips") != std::string::npos;
+}
+
+}  // namespace
+
 void ParseAndEncode(const RunContext& run, const std::string& bytes,
                     Parsed* p) {
   const IngestOptions& opt = *run.options;
   const std::string& path = p->path;
-  Result<Motion> m = ParseBvh(bytes, path, {}, &p->warnings);
-  if (!m.ok()) {
+  const MotionReadOptions& read_options = opt.read_options;
+  Result<MotionFile> file = ParseMotionBytes(
+      bytes, path, p->format_known ? std::optional(p->format) : std::nullopt,
+      read_options);
+  if (!file.ok()) {
+    if (HoldsNoMotion(file.status())) {
+      p->notes.push_back(file.status().message() + "; nothing to ingest");
+      p->kind = Parsed::Kind::kReady;  // with no clips
+      return;
+    }
     p->kind = Parsed::Kind::kFailed;
-    p->message = m.status().message();
+    p->message = file.status().message();
     return;
   }
+  AddClips(run, std::move(file).value(), p);
+}
+
+void AddClips(const RunContext& run, MotionFile file, Parsed* p) {
+  const IngestOptions& opt = *run.options;
+  const std::string& path = p->path;
+  p->format = file.format;
+  p->format_detail = file.format_detail;
+  for (std::string& w : file.warnings) p->warnings.push_back(std::move(w));
+  for (std::string& n : file.notes) p->notes.push_back(path + ": " + n);
   p->labels = SidecarLabels(path, &p->warnings);
   for (Label& l : run.labeler.Labels(fs::path(path).stem().string()))
     p->labels.push_back(std::move(l));
-  Result<SkeletonMapping> mapping = MapSkeleton(*m, opt.map_options);
-  if (mapping.ok()) {
-    p->mapping = std::move(*mapping);
-  } else if (mapping.status().code() == StatusCode::kInvalidArgument &&
-             !opt.map_options.override_map.empty()) {
-    // A --skeleton-map that does not fit this file is the user's error.
-    p->kind = Parsed::Kind::kFailed;
-    p->message = path + ": " + mapping.status().message();
-    return;
-  } else {
-    p->mapping_problem = mapping.status().message();
-    p->other_skeleton = true;
-    p->warnings.push_back(path +
-                          ": stored but not encodable: " + p->mapping_problem);
-  }
-  if (run.model && p->mapping) {
-    Result<TakeEncoding> e =
-        EncodeTake(*run.model, *m, *p->mapping, opt.stride_s);
-    if (!e.ok()) {
-      p->kind = Parsed::Kind::kFailed;
-      p->message = path + ": encoding failed: " + e.status().message();
-      return;
+  const std::string file_name = fs::path(path).filename().string();
+  std::set<std::string> matched;
+  for (std::size_t i = 0; i < file.clips.size(); ++i) {
+    MotionClip& clip = file.clips[i];
+    ParsedClip c;
+    c.clip_name = clip.name;
+    c.take_name = ClipTakeName(file_name, p->format, clip.name);
+    c.hash = ClipContentHash(p->hash, p->format, i, clip.name);
+    const std::string where =
+        p->format == MotionFormat::kBvh ? path : path + "#" + clip.name;
+    if (p->replaces) {
+      if (auto it = p->old_clips.find(clip.name); it != p->old_clips.end()) {
+        c.replaces = it->second.take_id;
+        if (it->second.session_id == run.session_id)
+          c.replaced_name = it->second.name;
+        matched.insert(clip.name);
+      }
     }
-    p->encoding = std::move(e).value();
+    if (auto it = run.known.take_by_hash.find(c.hash);
+        it != run.known.take_by_hash.end()) {
+      c.duplicate_of = it->second;
+      p->clips.push_back(std::move(c));
+      continue;
+    }
+    Result<SkeletonMapping> mapping = MapSkeleton(clip.motion, opt.map_options);
+    if (mapping.ok()) {
+      c.mapping = std::move(*mapping);
+    } else if (mapping.status().code() == StatusCode::kInvalidArgument &&
+               !opt.map_options.override_map.empty()) {
+      // A --skeleton-map that does not fit this file is the user's error.
+      p->kind = Parsed::Kind::kFailed;
+      p->message = where + ": " + mapping.status().message();
+      return;
+    } else {
+      c.mapping_problem = mapping.status().message();
+      c.other_skeleton = true;
+      p->warnings.push_back(where +
+                            ": stored but not encodable: " + c.mapping_problem);
+    }
+    if (run.model && c.mapping) {
+      Result<TakeEncoding> e =
+          EncodeTake(*run.model, clip.motion, *c.mapping, opt.stride_s);
+      if (!e.ok()) {
+        p->kind = Parsed::Kind::kFailed;
+        p->message = where + ": encoding failed: " + e.status().message();
+        return;
+      }
+      c.encoding = std::move(e).value();
+    }
+    c.storable = MakeStorable(clip.motion);
+    c.motion = std::move(clip.motion);
+    p->clips.push_back(std::move(c));
   }
-  p->storable = MakeStorable(*m);
-  p->motion = std::move(m).value();
+  for (const auto& [name, at] : p->old_clips)
+    if (!matched.count(name)) p->removes.push_back(at.take_id);
   p->kind = Parsed::Kind::kReady;
 }
 
@@ -325,10 +400,16 @@ Status WriteParsed(Library* library, RunContext* run, int file_index,
   const IngestOptions& opt = *run->options;
   Parsed& p = *pp;
   for (const std::string& w : p.warnings) report->notes.push_back({p.path, w});
-  auto duplicate_of = [&](std::int64_t take, const char* where) {
+  for (const std::string& n : p.notes) {
+    report->notes.push_back({p.path, n});
+    if (n.find("nothing to ingest") == std::string::npos)
+      ++report->skipped_clips;
+  }
+  auto duplicate_of = [&](const std::string& what, std::int64_t take,
+                          const char* where) {
     ++report->duplicates;
     report->duplicates_of.push_back(
-        {p.path, "same content as take " + std::to_string(take) + where});
+        {what, "same content as take " + std::to_string(take) + where});
   };
   switch (p.kind) {
     case Parsed::Kind::kFailed:
@@ -336,7 +417,7 @@ Status WriteParsed(Library* library, RunContext* run, int file_index,
       report->failures.push_back({p.path, p.message});
       return Status::Ok();
     case Parsed::Kind::kDuplicate:
-      duplicate_of(*p.existing_take, " already in the library");
+      duplicate_of(p.path, *p.existing_take, " already in the library");
       return Status::Ok();
     case Parsed::Kind::kChangedKept:
       ++report->changed_kept;
@@ -348,67 +429,109 @@ Status WriteParsed(Library* library, RunContext* run, int file_index,
     case Parsed::Kind::kReady:
       break;
   }
-  if (auto it = state->hashes_this_run.find(p.hash);
-      it != state->hashes_this_run.end()) {
-    duplicate_of(it->second, " ingested earlier in this run");
-    return Status::Ok();
-  }
-  const std::string stem = fs::path(p.path).stem().string();
-  std::string name = stem;
-  // A replaced take of this session frees its own name, no other.
-  if (run->names.count(name) && p.replaced_name != name)
-    name = stem + "~" + p.hash.substr(0, 8);
-  NewTake t;
-  t.session_id = run->session_id;
-  t.name = name;
-  t.name_if_taken = stem + "~" + p.hash.substr(0, 8);
-  t.source_path = p.abs_path;
-  t.content_hash = p.hash;
-  t.source_bytes = p.bytes;
-  t.motion = &*p.motion;
-  t.storable = &p.storable;
-  t.labels = p.labels;
-  if (p.mapping) t.mapping = &*p.mapping;
-  t.mapping_problem = p.mapping_problem;
-  if (p.replaces) t.replaces_take = p.existing_take;
-  if (p.encoding) {
-    t.model_id = report->model_id;
-    t.encoding = &*p.encoding;
-  }
-  const auto w0 = std::chrono::steady_clock::now();
-  Result<std::int64_t> id = library->InsertTake(t);
-  report->write_seconds +=
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - w0)
-          .count();
-  if (id.status().code() == StatusCode::kAlreadyExists) {
-    // Another writer stored the same bytes after this run started.
-    ++report->duplicates;
-    report->duplicates_of.push_back({p.path, id.status().message() +
+  std::vector<std::int64_t> removes = std::move(p.removes);
+  bool bytes_counted = false;
+  for (ParsedClip& c : p.clips) {
+    const std::string what =
+        p.format == MotionFormat::kBvh ? p.path : p.path + "#" + c.clip_name;
+    if (c.duplicate_of) {
+      duplicate_of(what, *c.duplicate_of, " already in the library");
+      continue;
+    }
+    if (auto it = state->hashes_this_run.find(c.hash);
+        it != state->hashes_this_run.end()) {
+      duplicate_of(what, it->second, " ingested earlier in this run");
+      continue;
+    }
+    const std::string alternative = c.take_name + "~" + c.hash.substr(0, 8);
+    std::string name = c.take_name;
+    // A replaced take of this session frees its own name, no other.
+    if (run->names.count(name) && c.replaced_name != name) name = alternative;
+    NewTake t;
+    t.session_id = run->session_id;
+    t.name = name;
+    t.name_if_taken = alternative;
+    t.source_path = p.abs_path;
+    t.content_hash = c.hash;
+    t.source_bytes = p.bytes;
+    t.source_format = std::string(MotionFormatName(p.format));
+    t.source_detail = p.format_detail;
+    t.clip_name = c.clip_name;
+    t.source_hash = p.hash;
+    t.sampled_fps = c.motion->fps;
+    t.motion = &*c.motion;
+    t.storable = &c.storable;
+    t.labels = p.labels;
+    if (p.format != MotionFormat::kBvh)
+      t.labels.push_back({"clip", c.clip_name});
+    if (c.mapping) t.mapping = &*c.mapping;
+    t.mapping_problem = c.mapping_problem;
+    t.replaces_take = c.replaces;
+    // The old clips the file no longer holds go with its first new take.
+    t.removes_takes = removes;
+    if (c.encoding) {
+      t.model_id = report->model_id;
+      t.encoding = &*c.encoding;
+    }
+    const auto w0 = std::chrono::steady_clock::now();
+    Result<std::int64_t> id = library->InsertTake(t);
+    report->write_seconds +=
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - w0)
+            .count();
+    if (id.status().code() == StatusCode::kAlreadyExists) {
+      // Another writer stored the same bytes after this run started.
+      ++report->duplicates;
+      report->duplicates_of.push_back({what, id.status().message() +
                                                  " (stored by another writer "
                                                  "during this run)"});
-    return Status::Ok();
+      continue;
+    }
+    if (!id.ok()) return id.status();
+    if (!removes.empty()) {
+      report->removed += static_cast<int>(removes.size());
+      for (const auto& [clip, at] : p.old_clips) {
+        if (std::find(removes.begin(), removes.end(), at.take_id) ==
+            removes.end())
+          continue;
+        report->notes.push_back(
+            {p.path, "clip '" + clip + "' is no longer in the file: take " +
+                         std::to_string(at.take_id) + " (" + at.name +
+                         ") removed"});
+      }
+      removes.clear();
+    }
+    run->names.insert(name);
+    state->hashes_this_run[c.hash] = *id;
+    if (opt.after_commit) opt.after_commit(file_index, *id);
+    ++report->ingested;
+    if (c.replaces) ++report->replaced;
+    report->frames += c.motion->num_frames;
+    if (!bytes_counted) report->bytes += p.bytes;
+    bytes_counted = true;
+    if (c.encoding) {
+      ++report->encoded;
+      if (c.encoding->num_windows() == 0) ++report->too_short;
+      report->windows += c.encoding->num_windows();
+    }
+    if (c.other_skeleton) ++report->other_skeleton;
+    // The motion is in the library: free it before the next clip.
+    c.motion.reset();
+    c.storable = {};
+    c.encoding.reset();
   }
-  if (!id.ok()) return id.status();
-  run->names.insert(name);
-  state->hashes_this_run[p.hash] = *id;
-  if (opt.after_commit) opt.after_commit(file_index, *id);
-  ++report->ingested;
-  if (p.replaces) ++report->replaced;
-  report->frames += p.motion->num_frames;
-  report->bytes += p.bytes;
-  if (p.encoding) {
-    ++report->encoded;
-    if (p.encoding->num_windows() == 0) ++report->too_short;
-    report->windows += p.encoding->num_windows();
+  if (!removes.empty()) {
+    report->notes.push_back(
+        {p.path, std::to_string(removes.size()) +
+                     " clip(s) no longer in the file were kept: no new take "
+                     "of the file went in"});
   }
-  if (p.other_skeleton) ++report->other_skeleton;
   return Status::Ok();
 }
 
 Status UpdateIndexes(Library* library, const RunContext& run,
                      IngestReport* report) {
   if (!run.model || !run.options->update_indexes ||
-      (report->windows == 0 && report->replaced == 0)) {
+      (report->windows == 0 && report->replaced == 0 && report->removed == 0)) {
     return Status::Ok();
   }
   const auto ti = std::chrono::steady_clock::now();

@@ -1,6 +1,7 @@
-// `mocapdb ingest`: BVH files into the library, deduplicated by content,
-// parsed on N threads, written by one thread in file order, one transaction
-// per take (and, with an active model, its windows in that transaction).
+// `mocapdb ingest`: motion files (BVH, FBX, glTF) into the library, one take
+// per clip ("walk_03", "mannequiny.glb#run"), deduplicated by content, parsed
+// on N threads, written by one thread in file order, one transaction per take
+// (and, with an active model, its windows in that transaction).
 #pragma once
 
 #include <cstdint>
@@ -9,6 +10,7 @@
 #include <vector>
 
 #include "engine/base/status.h"
+#include "engine/io/motion_file.h"
 #include "engine/store/library.h"
 #include "indexer/encode.h"
 
@@ -41,6 +43,8 @@ struct IngestOptions {
   bool progress = true;
   // After encoding, bring the model's search index files up to date.
   bool update_indexes = true;
+  // How FBX and glTF are parsed (in a child process by default).
+  MotionReadOptions read_options;
   // Called on the writer thread after each take's transaction committed
   // (index among the files, take id). Lets a caller or test observe a
   // half-done ingest; it must not write to the library.
@@ -48,8 +52,17 @@ struct IngestOptions {
 };
 
 struct IngestReport {
+  // files: motion files found; the other counts are of takes (a clip each),
+  // but for failed and changed_kept, which count files.
   int files = 0, ingested = 0, replaced = 0, duplicates = 0, changed_kept = 0,
       failed = 0;
+  // Clips of changed files that the new bytes no longer hold: removed.
+  int removed = 0;
+  // Clips a reader skipped (under 0.5 s, one key; the notes say which).
+  int skipped_clips = 0;
+  // Files in the folders that are not motion files: counted and named,
+  // never read (a .json sidecar beside a motion file is not one of them).
+  std::vector<std::string> other_files;
   // other_skeleton: stored, but the skeleton cannot be mapped onto the
   // canonical body, so not encodable (the notes say why).
   int encoded = 0, too_short = 0, other_skeleton = 0;
@@ -86,6 +99,12 @@ class NameLabeler {
   std::vector<std::string> keys_;
   std::shared_ptr<const void> regex_;  // std::regex, kept out of the header
 };
+
+// A take's content hash: a BVH's is its file's (ContentHash of the bytes);
+// a clip's is the file's hash with the clip's index and name, so the takes
+// of one file differ and the same bytes at another path are duplicates.
+std::string ClipContentHash(const std::string& file_hash, MotionFormat format,
+                            std::size_t index, const std::string& clip);
 
 // Never aborts for one bad file: failures are reported and the rest go in.
 // Errors are only those that stop the whole run (library, model, options).

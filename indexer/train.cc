@@ -19,6 +19,7 @@
 
 #include "engine/base/file_io.h"
 #include "engine/base/progress.h"
+#include "engine/io/motion_file.h"
 #include "engine/model/features.h"
 #include "engine/motion/analysis.h"
 #include "engine/motion/bvh_reader.h"
@@ -35,6 +36,54 @@ bool HasBvhExtension(const fs::path& p) {
     c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
   return ext == ".bvh";
 }
+
+// --data entries: a BVH file, or one "FILE#CLIP" per clip of an FBX or glTF
+// file (a file that does not read stays one entry: reading it reports why).
+std::vector<std::string> ExpandClipFiles(
+    const std::vector<std::string>& files) {
+  std::vector<std::string> out;
+  for (const std::string& f : files) {
+    if (FormatFromExtension(f).value_or(MotionFormat::kBvh) ==
+        MotionFormat::kBvh) {
+      out.push_back(f);
+      continue;
+    }
+    Result<MotionFile> file = ReadMotionFile(f);
+    if (!file.ok()) {
+      out.push_back(f);
+      continue;
+    }
+    for (const MotionClip& c : file->clips) out.push_back(f + "#" + c.name);
+  }
+  return out;
+}
+
+// Reads --data entries in order, keeping the last FBX/glTF file read, so its
+// clips are parsed once and memory holds one file.
+class DataClipReader {
+ public:
+  Result<Motion> Read(const std::string& entry) {
+    const ClipRef ref = ParseClipRef(entry);
+    if (FormatFromExtension(ref.path).value_or(MotionFormat::kBvh) ==
+        MotionFormat::kBvh) {
+      return ReadBvhFile(ref.path);
+    }
+    if (!file_ || path_ != ref.path) {
+      file_.reset();
+      Result<MotionFile> f = ReadMotionFile(ref.path);
+      if (!f.ok()) return f.status();
+      file_ = std::move(f).value();
+      path_ = ref.path;
+    }
+    Result<const MotionClip*> c = SelectClip(*file_, ref.clip, ref.path);
+    if (!c.ok()) return c.status();
+    return (*c)->motion;
+  }
+
+ private:
+  std::string path_;
+  std::optional<MotionFile> file_;
+};
 
 struct Take {
   std::string path, subject;
@@ -94,17 +143,21 @@ std::string SubjectFromPath(const std::string& path) {
   return std::regex_search(stem, m, kCmu) ? m[1].str() : "";
 }
 
-Result<std::vector<std::string>> CollectBvhFiles(
-    const std::vector<std::string>& paths, std::vector<std::string>* missing) {
-  std::vector<std::string> files;
+namespace {
+
+// Files under `paths` that `keep` accepts; the others found in folders and
+// globs go to `others` (when given).
+Result<std::vector<std::string>> CollectFilesWhere(
+    const std::vector<std::string>& paths, std::vector<std::string>* missing,
+    std::vector<std::string>* others, bool (*keep)(const fs::path&)) {
+  std::vector<std::string> files, rest;
   for (const std::string& p : paths) {
     std::error_code ec;
     if (fs::is_directory(p, ec)) {
       for (auto it = fs::recursive_directory_iterator(p, ec);
            !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
-        if (it->is_regular_file() && HasBvhExtension(it->path())) {
-          files.push_back(it->path().string());
-        }
+        if (!it->is_regular_file()) continue;
+        (keep(it->path()) ? files : rest).push_back(it->path().string());
       }
       if (ec) return IoError(p + ": cannot list: " + ec.message());
       continue;
@@ -119,10 +172,9 @@ Result<std::vector<std::string>> CollectBvhFiles(
       if (glob(p.c_str(), 0, nullptr, &g) == 0) {
         for (std::size_t i = 0; i < g.gl_pathc; ++i) {
           const fs::path m = g.gl_pathv[i];
-          if (fs::is_regular_file(m, ec) && HasBvhExtension(m)) {
-            files.push_back(m.string());
-            ++matched;
-          }
+          if (!fs::is_regular_file(m, ec)) continue;
+          (keep(m) ? files : rest).push_back(m.string());
+          ++matched;
         }
       }
       globfree(&g);
@@ -132,9 +184,45 @@ Result<std::vector<std::string>> CollectBvhFiles(
       missing->push_back(p);
     }
   }
-  std::sort(files.begin(), files.end());
-  files.erase(std::unique(files.begin(), files.end()), files.end());
+  auto sort_unique = [](std::vector<std::string>* v) {
+    std::sort(v->begin(), v->end());
+    v->erase(std::unique(v->begin(), v->end()), v->end());
+  };
+  sort_unique(&files);
+  if (others != nullptr) {
+    // A .json beside a motion file of its stem is that file's sidecar.
+    std::set<std::string> stems;
+    for (const std::string& f : files)
+      stems.insert(fs::path(f).replace_extension().string());
+    for (const std::string& r : rest) {
+      fs::path rp(r);
+      std::string ext = rp.extension().string();
+      for (char& c : ext)
+        c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+      if (ext == ".json" && stems.count(rp.replace_extension().string()))
+        continue;
+      others->push_back(r);
+    }
+    sort_unique(others);
+  }
   return files;
+}
+
+bool IsMotionFilePath(const fs::path& p) {
+  return FormatFromExtension(p.string()).has_value();
+}
+
+}  // namespace
+
+Result<std::vector<std::string>> CollectBvhFiles(
+    const std::vector<std::string>& paths, std::vector<std::string>* missing) {
+  return CollectFilesWhere(paths, missing, nullptr, &HasBvhExtension);
+}
+
+Result<std::vector<std::string>> CollectMotionFiles(
+    const std::vector<std::string>& paths, std::vector<std::string>* missing,
+    std::vector<std::string>* others) {
+  return CollectFilesWhere(paths, missing, others, &IsMotionFilePath);
 }
 
 std::vector<bool> SplitTestTakes(const std::vector<std::string>& names,
@@ -232,14 +320,19 @@ Result<TrainingData> ReadTrainingTakes(const TrainOptions& opt,
     }
     report->files = static_cast<int>(library_takes.size());
   } else {
-    Result<std::vector<std::string>> found = CollectBvhFiles(opt.data_paths);
+    Result<std::vector<std::string>> found =
+        CollectMotionFiles(opt.data_paths, nullptr, nullptr);
     if (!found.ok()) return found.status();
-    files = std::move(found).value();
-    if (files.empty()) return NotFound("no .bvh files under the given --data");
+    files = ExpandClipFiles(*found);
+    if (files.empty()) {
+      return NotFound(
+          "no motion files (.bvh .fbx .glb .gltf) under the given --data");
+    }
     report->files = static_cast<int>(files.size());
   }
   const int min_frames = config.window.min_frames();
   TrainingData data;
+  DataClipReader clip_reader;
   ProgressBar bar("reading", report->files, "takes",
                   opt.progress && StderrIsTerminal());
   for (int done = 0; done < report->files; ++done) {
@@ -249,7 +342,7 @@ Result<TrainingData> ReadTrainingTakes(const TrainOptions& opt,
         from_library ? library_takes[done].name : files[done];
     Result<Motion> raw = from_library
                              ? opt.library->LoadMotion(library_takes[done].id)
-                             : ReadBvhFile(path);
+                             : clip_reader.Read(path);
     if (!raw.ok()) {
       ++report->failed_files;
       report->problems.push_back(raw.status().message());

@@ -90,6 +90,15 @@ Result<std::vector<std::string>> CollectBvhFiles(
     const std::vector<std::string>& paths,
     std::vector<std::string>* missing = nullptr);
 
+// The same for every motion file mocapdb reads (.bvh .fbx .glb .gltf, any
+// case). Files of other types found in folders (or by globs) are appended to
+// `others` when given, except a .json sidecar beside a motion file of its
+// stem; named plain files are kept whatever their type (the reader says
+// what they are).
+Result<std::vector<std::string>> CollectMotionFiles(
+    const std::vector<std::string>& paths, std::vector<std::string>* missing,
+    std::vector<std::string>* others);
+
 // The 80/20 (test_fraction) split of `train` and `eval`: takes are grouped
 // by subject when at least two subjects are known (else each take is its
 // own group); a group is a test group when a hash of (seed, group key)

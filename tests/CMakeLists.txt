@@ -57,7 +57,8 @@ target_compile_definitions(store_tests PRIVATE
 
 # Ingest drives the mocapdb binary too (kill -9 trials, exit codes).
 mocapdb_test(ingest_tests SHARDS 4 COST 40
-  SOURCES indexer/ingest_test.cc indexer/library_fixtures.cc
+  SOURCES indexer/ingest_test.cc indexer/ingest_clips_test.cc
+          indexer/library_fixtures.cc
   LIBS mocapdb_indexer SQLite::SQLite3)
 target_compile_definitions(ingest_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(ingest_tests mocapdb)
