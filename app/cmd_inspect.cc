@@ -15,20 +15,26 @@ namespace mocapdb::cli {
 
 int RunInspect(int argc, char** argv) {
   po::options_description visible(
-      "usage: mocapdb inspect FILE.bvh... [--json] [--skeleton-map "
+      "usage: mocapdb inspect FILE... [--clip NAME] [--json] [--skeleton-map "
       "FILE.json]\n\n"
-      "Describes each BVH file: skeleton tree, channel layouts and Euler\n"
-      "orders, fps, frames, duration, bounding box, detected up axis, a\n"
-      "units guess, and the skeleton's mapping onto the canonical body\n"
-      "(part -> joint, method, confidence, convention, skipped joints).\n"
-      "Malformed files are reported as file:line:column: reason and the exit\n"
-      "code is 1; the other files are still described.\n\n"
+      "Describes each motion file (BVH, FBX, glTF/GLB): its format, its clips\n"
+      "(an FBX animation stack or glTF animation each, with frames and the\n"
+      "rate they are sampled at, and the clips skipped and why), then one\n"
+      "clip (FILE#CLIP or --clip; else the first): skeleton tree, channel\n"
+      "layouts and Euler orders, fps, frames, duration, bounding box,\n"
+      "detected up axis, a units guess, and the skeleton's mapping onto the\n"
+      "canonical body (part -> joint, method, confidence, convention,\n"
+      "skipped joints). Malformed files are reported with their reason\n"
+      "(file:line:column for BVH) and the exit code is 1; the other files\n"
+      "are still described.\n\n"
       "options");
   bool json = false;
-  std::string map_file;
+  std::string map_file, clip;
   visible.add_options()("help,h", "show this help")(
       "json", po::bool_switch(&json),
       "print JSON (one object per file; an array for several files)")(
+      "clip", po::value<std::string>(&clip),
+      "the clip of an FBX or glTF file to describe (name or index)")(
       "skeleton-map", po::value<std::string>(&map_file),
       "JSON object of part -> joint name that overrides the mapping, e.g. "
       "{\"hand_l\": \"LeftWrist\"}");
@@ -45,7 +51,7 @@ int RunInspect(int argc, char** argv) {
   if (!vm.count("file")) {
     std::fprintf(stderr,
                  "mocapdb inspect: no file given; usage: mocapdb inspect "
-                 "FILE.bvh... [--json]\n");
+                 "FILE... [--json]\n");
     return kExitUsage;
   }
   const auto& files = vm["file"].as<std::vector<std::string>>();
@@ -63,7 +69,7 @@ int RunInspect(int argc, char** argv) {
   std::vector<std::string> json_objects;
   for (const std::string& path : files) {
     Result<InspectReport> report =
-        InspectBvhFile(path, skeleton_map ? &*skeleton_map : nullptr);
+        InspectMotionFile(path, clip, skeleton_map ? &*skeleton_map : nullptr);
     if (!report.ok()) {
       std::fprintf(stderr, "%s\n", report.status().message().c_str());
       ++failures;

@@ -22,6 +22,7 @@ namespace {
 struct QueryArgs {
   std::string clip, take, start, end, space = "latent", session, label,
                                       export_dir, match = "part", skeleton_map;
+  std::string clip_name;  // --clip: the clip of a multi-clip FBX/glTF file
   int k = 10, candidates = 0;
   bool exclude_take = false, mirror = false, no_refine = false,
        canonical = false;
@@ -30,8 +31,10 @@ struct QueryArgs {
 void AddQueryOptions(po::options_description* d, QueryArgs* a) {
   d->add_options()("take", po::value<std::string>(&a->take),
                    "query with a library take (id, session/name or name)")(
-      "start", po::value<std::string>(&a->start),
-      "clip start: seconds (2.5) or frames (120f)")(
+      "clip", po::value<std::string>(&a->clip_name),
+      "the clip of an FBX or glTF file holding several (name or index; "
+      "FILE#CLIP also works)")("start", po::value<std::string>(&a->start),
+                               "clip start: seconds (2.5) or frames (120f)")(
       "end", po::value<std::string>(&a->end), "clip end (exclusive)")(
       ",k", po::value<int>(&a->k)->default_value(10), "hits to return")(
       "space", po::value<std::string>(&a->space)->default_value("latent"),
@@ -61,6 +64,7 @@ void AddQueryOptions(po::options_description* d, QueryArgs* a) {
 Result<QueryRequest> ToRequest(const QueryArgs& a) {
   QueryRequest r;
   r.clip_path = a.clip;
+  r.clip_name = a.clip_name;
   r.take = a.take;
   if (!a.start.empty()) {
     Result<ClipTime> t = ParseClipTime(a.start);
@@ -179,15 +183,17 @@ int RunQuery(int argc, char** argv) {
   int threads = 2;
   QueryArgs a;
   po::options_description visible(
-      "usage: mocapdb query [--db LIB] (CLIP.bvh | --take NAME) [--start T "
-      "--end T]\n"
+      "usage: mocapdb query [--db LIB] (FILE[#CLIP] | --take NAME) [--clip "
+      "NAME]\n"
+      "                     [--start T --end T]\n"
       "                     [-k 10] [--space latent|codes|both] "
       "[--exclude-take]\n"
       "                     [--session S] [--label L] [--mirror] [--json] "
       "[--export DIR]\n"
       "       mocapdb query [--db LIB] --batch FILE [--json]\n\n"
       "Finds the library segments most like the clip (0.5 s or more, on any\n"
-      "mappable skeleton). The clip is cut into windows of the longest\n"
+      "mappable skeleton; a BVH, or a clip of an FBX or glTF file). The clip "
+      "is cut into windows of the longest\n"
       "length the library holds that fits it (4, 2, 1 or 0.5 s), each is\n"
       "encoded from its real frames and looked up in the space's index; the\n"
       "neighbours choose candidate takes, each is ranked by aligning the\n"
@@ -264,7 +270,8 @@ int RunQuery(int argc, char** argv) {
     }
     if (r->clip_path.empty() == r->take.empty()) {
       std::fprintf(stderr,
-                   "mocapdb query: give a clip (a BVH file) or --take NAME\n");
+                   "mocapdb query: give a clip (a BVH, FBX or glTF file) or "
+                   "--take NAME\n");
       return kExitUsage;
     }
     requests.push_back(*r);

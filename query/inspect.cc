@@ -117,16 +117,43 @@ nlohmann::json MappingJson(const InspectReport& r) {
           {"warnings", map.warnings}};
 }
 
-Result<InspectReport> InspectBvhFile(const std::string& path,
-                                     const SkeletonMapOverride* skeleton_map) {
-  Result<std::string> text = ReadFileToString(path);
-  if (!text.ok()) return text.status();
+Result<InspectReport> InspectMotionFile(const std::string& path_arg,
+                                        const std::string& clip_arg,
+                                        const SkeletonMapOverride* skeleton_map,
+                                        const MotionReadOptions& read_options) {
+  const ClipRef ref = ParseClipRef(path_arg);
+  const std::string& path = ref.path;
+  const std::string clip_name = clip_arg.empty() ? ref.clip : clip_arg;
+  Result<std::string> bytes = ReadFileToString(path);
+  if (!bytes.ok()) return bytes.status();
+  std::optional<MotionFormat> format =
+      SniffFormat(std::string_view(*bytes).substr(0, 4096));
+  if (!format) format = FormatFromExtension(path);
+  Result<MotionFile> file =
+      ParseMotionBytes(*bytes, path, format, read_options);
+  if (!file.ok()) return file.status();
   InspectReport r;
   r.path = path;
-  r.file_bytes = text->size();
-  Result<Motion> motion = ParseBvh(*text, path, {}, &r.warnings);
-  if (!motion.ok()) return motion.status();
-  r.motion = std::move(motion).value();
+  r.file_bytes = bytes->size();
+  r.format = file->format;
+  r.format_detail = file->format_detail;
+  r.meters_per_unit = file->meters_per_unit;
+  r.notes = file->notes;
+  r.warnings = file->warnings;
+  for (const MotionClip& c : file->clips) {
+    r.clips.push_back(
+        {c.name, c.motion.num_frames, c.motion.fps, c.motion.duration_s()});
+  }
+  // Inspecting a file describes its first clip unless one is named.
+  const MotionClip* chosen = file->clips.empty() ? nullptr : &file->clips[0];
+  if (!clip_name.empty()) {
+    Result<const MotionClip*> c = SelectClip(*file, clip_name, path);
+    if (!c.ok()) return c.status();
+    chosen = *c;
+  }
+  if (chosen == nullptr) return NotFound(path + ": holds no clip");
+  r.clip = chosen->name;
+  r.motion = chosen->motion;
   r.up = DetectUpAxis(r.motion);
   r.units = GuessUnits(r.motion, r.up);
   r.bounds = ComputeBoundingBox(r.motion);
@@ -143,6 +170,11 @@ Result<InspectReport> InspectBvhFile(const std::string& path,
   return r;
 }
 
+Result<InspectReport> InspectBvhFile(const std::string& path,
+                                     const SkeletonMapOverride* skeleton_map) {
+  return InspectMotionFile(path, "", skeleton_map);
+}
+
 std::string FormatInspectText(const InspectReport& r) {
   const Motion& m = r.motion;
   const Skeleton& s = m.skeleton;
@@ -151,9 +183,34 @@ std::string FormatInspectText(const InspectReport& r) {
   std::snprintf(buf, sizeof buf, "file        %s (%llu bytes)\n",
                 r.path.c_str(), static_cast<unsigned long long>(r.file_bytes));
   out += buf;
-  std::snprintf(buf, sizeof buf,
-                "frames      %d at %g fps (Frame Time %.7g s), %.3f s\n",
-                m.num_frames, m.fps, 1.0 / m.fps, m.duration_s());
+  out += "format      " + r.format_detail;
+  if (r.meters_per_unit > 0) {
+    std::snprintf(buf, sizeof buf, "; %.4g m per unit stated",
+                  r.meters_per_unit);
+    out += buf;
+  }
+  out += "\n";
+  if (r.format != MotionFormat::kBvh) {
+    std::snprintf(buf, sizeof buf, "clips       %zu\n", r.clips.size());
+    out += buf;
+    for (const InspectReport::Clip& c : r.clips) {
+      std::snprintf(buf, sizeof buf,
+                    "  %s %-24s %6d frames at %g fps, %.3f s\n",
+                    c.name == r.clip ? "*" : " ", ("'" + c.name + "'").c_str(),
+                    c.frames, c.fps, c.duration_s);
+      out += buf;
+    }
+    for (const std::string& n : r.notes) out += "  skipped: " + n + "\n";
+    out += "clip        '" + r.clip + "' (the one described below)\n";
+  }
+  if (r.format == MotionFormat::kBvh) {
+    std::snprintf(buf, sizeof buf,
+                  "frames      %d at %g fps (Frame Time %.7g s), %.3f s\n",
+                  m.num_frames, m.fps, 1.0 / m.fps, m.duration_s());
+  } else {
+    std::snprintf(buf, sizeof buf, "frames      %d sampled at %g fps, %.3f s\n",
+                  m.num_frames, m.fps, m.duration_s());
+  }
   out += buf;
   std::snprintf(buf, sizeof buf,
                 "skeleton    %d joints, %zu end sites, %d channels; reference "
@@ -211,6 +268,19 @@ std::string FormatInspectJson(const InspectReport& r) {
   nlohmann::json j;
   j["file"] = r.path;
   j["bytes"] = r.file_bytes;
+  j["format"] = MotionFormatName(r.format);
+  j["format_detail"] = r.format_detail;
+  j["meters_per_unit_stated"] = r.meters_per_unit;
+  nlohmann::json clips = nlohmann::json::array();
+  for (const InspectReport::Clip& c : r.clips) {
+    clips.push_back({{"name", c.name},
+                     {"frames", c.frames},
+                     {"fps", c.fps},
+                     {"duration_s", c.duration_s}});
+  }
+  j["clips"] = clips;
+  j["clip"] = r.clip;
+  j["notes"] = r.notes;
   j["frames"] = m.num_frames;
   j["fps"] = m.fps;
   j["frame_time_s"] = 1.0 / m.fps;

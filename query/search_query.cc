@@ -10,6 +10,7 @@
 #include <set>
 #include <unordered_map>
 
+#include "engine/io/motion_file.h"
 #include "engine/model/canonical_motion.h"
 #include "engine/model/features.h"
 #include "engine/model/keyframe_model.h"
@@ -17,6 +18,7 @@
 #include "engine/motion/bvh_writer.h"
 #include "engine/motion/motion_ops.h"
 #include "indexer/encode.h"
+#include "indexer/ingest.h"
 
 namespace mocapdb {
 
@@ -575,14 +577,28 @@ Result<Clip> QueryEngine::Impl::PrepareClip(const QueryRequest& rq,
     clip.own_take = t->id;
     clip.name = t->session + "/" + t->name;
   } else {
-    Result<std::string> bytes = ReadFileToString(rq.clip_path);
+    const ClipRef ref = ParseClipRef(rq.clip_path);
+    if (!ref.clip.empty() && !rq.clip_name.empty() && ref.clip != rq.clip_name)
+      return InvalidArgument(rq.clip_path + ": names clip '" + ref.clip +
+                             "' but --clip asks for '" + rq.clip_name + "'");
+    Result<std::string> bytes = ReadFileToString(ref.path);
     if (!bytes.ok()) return bytes.status();
-    Result<Motion> mo = ParseBvh(*bytes, rq.clip_path);
-    if (!mo.ok()) return mo.status();
-    motion = std::move(*mo);
-    clip.name = rq.clip_path;
+    std::optional<MotionFormat> format =
+        SniffFormat(std::string_view(*bytes).substr(0, 4096));
+    if (!format) format = FormatFromExtension(ref.path);
+    Result<MotionFile> file = ParseMotionBytes(*bytes, ref.path, format);
+    if (!file.ok()) return file.status();
+    Result<const MotionClip*> chosen =
+        SelectClip(*file, ref.clip.empty() ? rq.clip_name : ref.clip, ref.path);
+    if (!chosen.ok()) return chosen.status();
+    const std::size_t index = *chosen - file->clips.data();
+    motion = (*chosen)->motion;
+    clip.name = file->format == MotionFormat::kBvh
+                    ? ref.path
+                    : ref.path + "#" + (*chosen)->name;
     if (rq.exclude_take) {
-      const std::string hash = ContentHash(*bytes);
+      const std::string hash = ClipContentHash(
+          ContentHash(*bytes), file->format, index, (*chosen)->name);
       for (const auto& [id, info] : takes) {
         if (info.content_hash == hash) clip.own_take = id;
       }

@@ -58,9 +58,13 @@ enum class MatchMode {
 Result<MatchMode> ParseMatchMode(const std::string& name);
 
 struct QueryRequest {
-  std::string clip_path;  // a BVH file, or
-  std::string take;       // a library take (id, session/name or name), or
+  // A motion file (BVH, FBX, glTF; "FILE#CLIP" names a clip), or
+  std::string clip_path;
+  std::string take;  // a library take (id, session/name or name), or
   const Motion* clip = nullptr;  // a motion in memory (not owned)
+  // The clip of a clip_path file that holds several (name or index); a file
+  // of several clips without one is an error listing them.
+  std::string clip_name;
   std::optional<ClipTime> start, end;
   int k = 10;
   std::vector<search::Space> spaces = {search::Space::kLatent};
