@@ -214,9 +214,9 @@ int RunQuery(int argc, char** argv) {
       "threads", po::value<int>(&threads)->default_value(2), "CPU threads");
   AddQueryOptions(&visible, &a);
   po::options_description all = visible;
-  all.add_options()("clip", po::value<std::string>(&a.clip));
+  all.add_options()("clip-file", po::value<std::string>(&a.clip));
   po::positional_options_description pos;
-  pos.add("clip", 1);
+  pos.add("clip-file", 1);
   po::variables_map vm;
   int exit_code = kExitOk;
   if (!ParseCommandLine("query", argc, argv, all, visible, &pos, &vm,
@@ -241,7 +241,7 @@ int RunQuery(int argc, char** argv) {
       QueryArgs qa;
       po::options_description d;
       AddQueryOptions(&d, &qa);
-      d.add_options()("clip", po::value<std::string>(&qa.clip));
+      d.add_options()("clip-file", po::value<std::string>(&qa.clip));
       po::variables_map bvm;
       try {
         po::store(
