@@ -1,5 +1,5 @@
 // mocapdb's browser UI: the library, a take's player with its key-frame
-// strip, and queries by a selected range or a dropped BVH file. Canvas 2D,
+// strip, and queries by a selected range or a dropped BVH, FBX or glTF file. Canvas 2D,
 // no libraries. Served by `mocapdb serve` (data from /v1), or saved by
 // `mocapdb browse --html` as one file with its take inlined
 // (window.MOCAPDB_OFFLINE). Everything lives inside this function: no
@@ -70,13 +70,15 @@ const api = {
       throw new ApiError(0, 'network', 'the server did not answer (' + e.message + ')');
     }
     if (res.ok) return res;
-    let code = 'http_' + res.status, message = res.status + ' ' + res.statusText;
+    let code = 'http_' + res.status, message = res.status + ' ' + res.statusText, clips = null;
     try {
       const j = await res.json();
-      if (j && j.error) { code = j.error.code; message = j.error.message; }
+      if (j && j.error) { code = j.error.code; message = j.error.message; clips = j.error.clips; }
     } catch (e) { /* not JSON */ }
     if (res.status === 401) askForToken(message);
-    throw new ApiError(res.status, code, message);
+    const err = new ApiError(res.status, code, message);
+    if (clips) err.clips = clips;  // choose_clip: a multi-clip upload
+    throw err;
   },
   async get(path) {
     const res = await this.call(path, { headers: this.headers() });
@@ -447,7 +449,7 @@ async function showLibrary(params) {
     el('div', { class: 'facts small muted' },
       el('div', { text: facets.takes + ' takes, ' + fmt(seconds / 60, 1) + ' min of motion' }),
       el('div', { text: facets.skeletons.length + ' skeleton' + (facets.skeletons.length === 1 ? '' : 's') }),
-      el('div', { text: 'Drop a BVH file anywhere to search with it.' })));
+      el('div', { text: 'Drop a BVH, FBX or glTF file anywhere to search with it.' })));
 
   const search = el('input', { type: 'search', placeholder: 'Search takes by name…', value: filter.q, id: 'search' });
   const labelSel = el('select', { id: 'label', title: 'label' }, el('option', { value: '', text: 'Any label' }));
@@ -814,7 +816,7 @@ async function showTake(id, params) {
     el('div', { class: 'row' }, el('span', {}, 'range ', selText), el('label', { class: 'check' }, 'hits', k), el('label', { class: 'check' }, 'space', space),
       el('label', { class: 'check' }, mirror, 'mirrored'), el('label', { class: 'check' }, exclude, 'not in this take'),
       session, label, go),
-    el('div', { class: 'drop', text: 'Drag on the timeline to select a range (at least 0.5 s), or drop a BVH file anywhere on the page to search with it.' })));
+    el('div', { class: 'drop', text: 'Drag on the timeline to select a range (at least 0.5 s), or drop a BVH, FBX or glTF file anywhere on the page to search with it.' })));
   const results = el('section', { class: 'results', id: 'results' });
   const compare = el('section', { class: 'compare', id: 'compare' });
   main.append(compare, results);
@@ -873,8 +875,19 @@ async function download(path, name) {
 }
 
 // ---- queries and their hits -------------------------------------------------
-// body: POST /v1/query's JSON, or null with `bvh` (a File) to upload.
-async function runQuery(body, bvh, results, compare, queryClip, button) {
+// The Content-Type of a dropped motion file, by its extension; the server
+// tells other files by their first bytes.
+function uploadType(file) {
+  const ext = (file.name.match(/\.[^.]*$/) || [''])[0].toLowerCase();
+  if (ext === '.bvh') return 'application/x-bvh';
+  if (ext === '.glb') return 'model/gltf-binary';
+  if (ext === '.gltf') return 'model/gltf+json';
+  return 'application/octet-stream';
+}
+
+// body: POST /v1/query's JSON, or null with `bvh` (a File: BVH, FBX, glTF)
+// to upload, and `clip` the clip of a file that holds several.
+async function runQuery(body, bvh, results, compare, queryClip, button, clip) {
   results.textContent = '';
   compare.textContent = '';
   state.hits = []; state.previews = []; state.compare = null;
@@ -884,13 +897,26 @@ async function runQuery(body, bvh, results, compare, queryClip, button) {
   let r;
   try {
     if (bvh) {
-      const text = await bvh.text();
-      r = await api.post('/v1/query?name=' + encodeURIComponent(bvh.name) + '&return_clip=true&k=10', text, 'application/x-bvh');
+      // The bytes as they are: FBX and GLB are binary.
+      const bytes = await bvh.arrayBuffer();
+      r = await api.post('/v1/query?name=' + encodeURIComponent(bvh.name) +
+        (clip != null ? '&clip=' + encodeURIComponent(clip) : '') + '&return_clip=true&k=10', bytes, uploadType(bvh));
     } else {
       r = await api.post('/v1/query', body);
     }
   } catch (e) {
     results.textContent = '';
+    if (e.code === 'choose_clip' && e.clips && bvh) {
+      // A file of several clips: the user picks the one to search with.
+      results.appendChild(el('p', { text: bvh.name + ' holds ' + e.clips.length + ' clips; search with:' }));
+      const list = el('div', { class: 'clip-choice', id: 'clip-choice' });
+      for (const name of e.clips) {
+        list.appendChild(el('button', { class: 'choose-clip', text: name, onclick: () => showUpload(bvh, name) }));
+      }
+      results.appendChild(list);
+      if (button) button.disabled = false;
+      return null;
+    }
     if (e.status !== 401) banner('The query failed: ' + e.message);
     if (button) button.disabled = false;
     return null;
@@ -1008,21 +1034,22 @@ async function openCompare(h, queryClip, compare, card) {
   compare.scrollIntoView({ behavior: 'smooth', block: 'nearest' });
 }
 
-// ---- a dropped BVH file -----------------------------------------------------
+// ---- a dropped motion file (BVH, FBX, glTF) ---------------------------------
 let pendingUpload = null;
-async function showUpload(file) {
+async function showUpload(file, clip) {
   state.view = 'upload';
   document.body.dataset.view = 'upload';
-  crumbs({ text: 'Library', href: '#/' }, { text: 'query: ' + file.name });
+  const shown = clip != null ? file.name + '#' + clip : file.name;
+  crumbs({ text: 'Library', href: '#/' }, { text: 'query: ' + shown });
   const main = $('#main');
   main.textContent = '';
-  main.appendChild(el('div', { class: 'take-head' }, el('h1', { text: 'Motion like ' + file.name }),
+  main.appendChild(el('div', { class: 'take-head' }, el('h1', { text: 'Motion like ' + shown }),
     el('span', { class: 'meta', text: (file.size / 1024).toFixed(0) + ' kB, uploaded to this server for the search only' })));
   const compare = el('section', { class: 'compare', id: 'compare' });
   const results = el('section', { class: 'results', id: 'results' });
   const stageHolder = el('div');
   main.append(stageHolder, compare, results);
-  const r = await runQuery(null, file, results, compare, null, null);
+  const r = await runQuery(null, file, results, compare, null, null, clip);
   if (r && r.clip) {
     const player = new Player(stageHolder, Clip.fromMotion(r.clip), null);
     player.playing = true; player.updateButton();

@@ -153,6 +153,11 @@ std::vector<Field> Fields(const QueryLimits& limits) {
          b->bvh = v.text;
          return Status::Ok();
        }},
+      {"clip", Kind::kText, true,
+       [](const Value& v, QueryBody* b) {
+         b->clip = v.text;
+         return Status::Ok();
+       }},
       {"name", Kind::kText, true,
        [](const Value& v, QueryBody* b) {
          if (!v.text.empty()) b->name = v.text;

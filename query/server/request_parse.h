@@ -39,9 +39,11 @@ struct QueryLimits {
 // What a POST /v1/query asks for, before the clip is loaded.
 struct QueryBody {
   QueryRequest request;  // take, start, end, k, spaces, filters, mirror
-  std::string bvh;       // an uploaded clip (request.take is then empty)
+  // An uploaded file's bytes: BVH, FBX or glTF (request.take is then empty).
+  std::string bvh;
   std::string name = "upload.bvh";  // the upload's name in messages
-  bool return_clip = false;         // add the clip's motion for a player
+  std::string clip;  // the upload's clip (name or index), when it has several
+  bool return_clip = false;  // add the clip's motion for a player
 };
 
 // The body as JSON: {"take": id or "session/name" | "bvh": "HIERARCHY...",

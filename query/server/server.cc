@@ -14,6 +14,7 @@
 #include <thread>
 #include <vector>
 
+#include "engine/io/motion_file.h"
 #include "engine/model/canonical_motion.h"
 #include "engine/motion/analysis.h"
 #include "engine/motion/bvh_reader.h"
@@ -174,6 +175,21 @@ std::string SafeName(const std::string& name) {
     if (c >= 0x20 && c < 0x7f && out.size() < 80) out += c;
   }
   return out.empty() ? "upload.bvh" : out;
+}
+
+// Whether the media type is a motion file upload, and the format it names
+// (`format` stays empty when the bytes must tell: octet-stream, text/plain).
+bool IsUploadType(const std::string& type,
+                  std::optional<MotionFormat>* format) {
+  format->reset();
+  if (type == "application/x-bvh") {
+    *format = MotionFormat::kBvh;
+  } else if (type == "model/gltf-binary" || type == "model/gltf+json") {
+    *format = MotionFormat::kGltf;
+  } else if (type != "application/octet-stream" && type != "text/plain") {
+    return false;
+  }
+  return true;
 }
 
 std::string FileSafe(std::string s) {
@@ -458,6 +474,7 @@ struct Server::Impl {
   struct ApiError {
     int status;
     std::string code, message;
+    std::vector<std::string> clips = {};  // choose_clip: the upload's clips
   };
   // The query's body (and its uploaded clip, parsed), or why not.
   std::optional<ApiError> ReadQuery(const httplib::Request& req,
@@ -924,6 +941,13 @@ void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
   Motion upload;
   if (std::optional<ApiError> e = ReadQuery(req, &body, &upload)) {
     metrics.CountQuery(false);
+    if (!e->clips.empty()) {
+      return SetJson(res, e->status,
+                     {{"error",
+                       {{"code", e->code},
+                        {"message", e->message},
+                        {"clips", e->clips}}}});
+    }
     return SetError(res, e->status, e->code, e->message);
   }
   if (snap->engine == nullptr) {
@@ -968,6 +992,7 @@ std::optional<Server::Impl::ApiError> Server::Impl::ReadQuery(
     const httplib::Request& req, QueryBody* body, Motion* upload) const {
   const std::string type = MediaType(req.get_header_value("Content-Type"));
   Result<QueryBody> b = InvalidArgument("no body");
+  std::optional<MotionFormat> upload_format = MotionFormat::kBvh;
   if (type == "application/json") {
     if (!req.params.empty()) {
       return ApiError{400, "invalid_argument",
@@ -982,26 +1007,63 @@ std::optional<Server::Impl::ApiError> Server::Impl::ReadQuery(
                       std::string("the body is not valid JSON: ") + e.what()};
     }
     b = ParseQueryJson(j, options.limits);
-  } else if (type == "application/x-bvh" || type == "text/plain" ||
-             type == "application/octet-stream") {
+  } else if (std::optional<MotionFormat> named; IsUploadType(type, &named)) {
     if (req.body.empty()) {
-      return ApiError{400, "invalid_argument", "the BVH body is empty"};
+      return ApiError{400, "invalid_argument", "the uploaded body is empty"};
     }
     b = ParseQueryParams(req.params, req.body, options.limits);
+    // The type's format, else the bytes say (an upload has no trusted name).
+    upload_format =
+        named ? named : SniffFormat(std::string_view(req.body).substr(0, 4096));
   } else {
     return ApiError{
         415, "unsupported_media_type",
         "POST /v1/query takes Content-Type application/json ({\"take\": ID, "
-        "\"start_s\": S, \"end_s\": E, ...}) or application/x-bvh (a BVH "
-        "file as the body); got '" +
+        "\"start_s\": S, \"end_s\": E, ...}), or a motion file as the body: "
+        "application/x-bvh, model/gltf-binary, model/gltf+json, or "
+        "application/octet-stream (BVH, FBX or glTF, told by its first "
+        "bytes); got '" +
             (IsValidUtf8(type) ? type.substr(0, 80) : "?") + "'"};
   }
   if (!b.ok()) return ApiError{400, "invalid_argument", b.status().message()};
   *body = std::move(*b);
   if (!body->bvh.empty()) {
-    Result<Motion> m = ParseBvh(body->bvh, SafeName(body->name));
-    if (!m.ok()) return ApiError{400, "bad_bvh", m.status().message()};
-    *upload = std::move(*m);
+    const std::string name = SafeName(body->name);
+    if (!upload_format || *upload_format == MotionFormat::kBvh) {
+      // A JSON "bvh" field, a BVH body, or bytes that match no format: read
+      // as BVH, whose parser says where it stops.
+      Result<Motion> m = ParseBvh(body->bvh, name);
+      if (!m.ok()) return ApiError{400, "bad_bvh", m.status().message()};
+      if (!body->clip.empty()) {
+        return ApiError{400, "invalid_argument",
+                        name +
+                            ": a BVH holds one clip; \"clip\" is for FBX "
+                            "and glTF uploads"};
+      }
+      *upload = std::move(*m);
+      return std::nullopt;
+    }
+    Result<MotionFile> file = ParseMotionBytes(body->bvh, name, upload_format);
+    if (!file.ok()) {
+      return ApiError{400, "bad_motion_file", file.status().message()};
+    }
+    if (body->clip.empty() && file->clips.size() > 1) {
+      ApiError e{400, "choose_clip", ""};
+      for (const MotionClip& c : file->clips) {
+        e.message += (e.clips.empty() ? "" : ", ") + ("'" + c.name + "'");
+        e.clips.push_back(c.name);
+      }
+      e.message =
+          name + " holds " + std::to_string(e.clips.size()) +
+          " clips; choose one with the \"clip\" parameter: " + e.message;
+      return e;
+    }
+    Result<const MotionClip*> clip = SelectClip(*file, body->clip, name);
+    if (!clip.ok()) {
+      return ApiError{400, "invalid_argument", clip.status().message()};
+    }
+    *upload = (*clip)->motion;
+    if (!(*clip)->name.empty()) body->name = name + "#" + (*clip)->name;
   }
   return std::nullopt;
 }

@@ -298,5 +298,46 @@ TEST_F(ServeQuery, QueriesRacingAnIngestSeeOneStateOrTheNext) {
   std::filesystem::remove_all(more);
 }
 
+// FBX and glTF uploads: by their media type, or sniffed from an
+// octet-stream; a file of several clips needs "clip", and without it the
+// 400 lists them.
+TEST_F(ServeQuery, AnUploadedFbxOrGlbIsReadAndItsClipChosen) {
+  const std::string dir = mocapdb::testing::SharedDataDir() + "/interchange";
+  auto read = [](const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(in)), {});
+  };
+  const std::string glb = read(dir + "/open/mannequiny.glb");
+  const std::string fbx = read(dir + "/cmu/cmu_131_01.fbx");
+  ASSERT_FALSE(glb.empty() || fbx.empty());
+  auto c = ClientFor(server_->port());
+  auto r = c->Post("/v1/query?k=3", glb, "model/gltf-binary");
+  ASSERT_TRUE(r);
+  if (r->body.find("not built yet") != std::string::npos)
+    GTEST_SKIP() << "FBX/glTF readers not built";
+  ExpectError(r, 400, "choose_clip");
+  const json e = JsonOf(r);
+  ASSERT_TRUE(e["error"]["clips"].is_array()) << r->body;
+  EXPECT_EQ(e["error"]["clips"].size(), 10u);
+  EXPECT_NE(r->body.find("'run'"), std::string::npos) << r->body;
+  json j = Ok(c->Post("/v1/query?k=3&clip=run&return_clip=true&name=m.glb", glb,
+                      "model/gltf-binary"));
+  EXPECT_FALSE(j["hits"].empty());
+  EXPECT_EQ(j["clip"]["name"], "m.glb#run");
+  // The same bytes as an octet-stream are told by their "glTF" magic.
+  Ok(c->Post("/v1/query?k=3&clip=run", glb, "application/octet-stream"));
+  // An FBX of one clip needs no choice; 4 s of it.
+  j = Ok(c->Post("/v1/query?k=3&end_s=4", fbx, "application/octet-stream"));
+  EXPECT_FALSE(j["hits"].empty());
+  r = c->Post("/v1/query?k=3&clip=nope", glb, "model/gltf-binary");
+  ExpectError(r, 400, "invalid_argument");
+  EXPECT_NE(r->body.find("'idle'"), std::string::npos) << r->body;
+  // Truncated: a clear 400 naming the upload, never a 500.
+  r = c->Post("/v1/query?name=cut.fbx", fbx.substr(0, fbx.size() / 4),
+              "application/octet-stream");
+  ExpectError(r, 400, "bad_motion_file");
+  EXPECT_NE(r->body.find("cut.fbx"), std::string::npos) << r->body;
+}
+
 }  // namespace
 }  // namespace mocapdb
