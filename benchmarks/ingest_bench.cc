@@ -7,8 +7,15 @@
 // WAL checkpoint included) without a model and, with --model FILE, with
 // that model registered and active (encoding at --stride seconds).
 //
+// Then, without a model, the same motion in three formats: the CMU takes as
+// BVH (cmu131/) and as the FBX and GLB files Blender wrote from them
+// (interchange/cmu/), each format a folder of its own; FBX and GLB both with
+// the readers in a child process (the default) and in-process, which is the
+// cost of the isolation.
+//
 //   build/benchmarks/ingest_bench [--data DIR] [--model FILE.mkf]
 //       [--threads N] [--repeats N] [--stride S] [--out FILE.md]
+//       [--formats-repeats N] [--no-formats]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -45,7 +52,7 @@ struct Run {
 
 Result<Run> IngestOnce(const std::string& db, const std::string& data,
                        const std::string& model_path, int threads,
-                       double stride) {
+                       double stride, bool isolate = true) {
   RemoveLibrary(db);
   if (!model_path.empty()) {
     auto lib = Library::Open(db, LibraryMode::kReadWrite);
@@ -66,6 +73,7 @@ Result<Run> IngestOnce(const std::string& db, const std::string& data,
     opt.progress = false;
     // "No model" means none: not the shipped one registered on the way.
     opt.use_default_model = false;
+    opt.read_options.isolate = isolate;
     auto r = Ingest(lib->get(), opt);
     if (!r.ok()) return r.status();
     run.report = *r;
@@ -79,12 +87,44 @@ Result<Run> IngestOnce(const std::string& db, const std::string& data,
   return run;
 }
 
+// A folder of links to the files of one format: `from` files whose names
+// end in `suffix` (and do not contain `except`).
+Result<std::string> LinkFolder(const std::string& name, const std::string& from,
+                               const std::string& suffix,
+                               const std::string& except) {
+  const fs::path dir = fs::temp_directory_path() / ("mocapdb_bench_" + name);
+  std::error_code ec;
+  fs::remove_all(dir, ec);
+  fs::create_directories(dir, ec);
+  if (ec) return IoError(dir.string() + ": " + ec.message());
+  int n = 0;
+  for (const auto& e : fs::directory_iterator(from, ec)) {
+    const std::string f = e.path().filename().string();
+    if (f.size() < suffix.size() ||
+        f.compare(f.size() - suffix.size(), suffix.size(), suffix) != 0 ||
+        (!except.empty() && f.find(except) != std::string::npos))
+      continue;
+    fs::create_symlink(fs::absolute(e.path()), dir / f, ec);
+    if (ec) return IoError(f + ": " + ec.message());
+    ++n;
+  }
+  if (n == 0) return NotFound("no *" + suffix + " files in " + from);
+  return dir.string();
+}
+
+struct FormatRow {
+  std::string name;
+  Run run;
+  std::string failed;  // why the format did not read
+};
+
 }  // namespace
 
 int main(int argc, char** argv) {
   std::string data = std::string(MOCAPDB_DATA_DIR) + "/bandai1/data";
   std::string model, out;
-  int threads = 2, repeats = 3;
+  int threads = 2, repeats = 3, formats_repeats = 5;
+  bool formats = true;
   double stride = kDefaultLibraryStrideS;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -101,11 +141,15 @@ int main(int argc, char** argv) {
       stride = bench::ToReal(a, next());
     else if (a == "--out")
       out = next();
+    else if (a == "--formats-repeats")
+      formats_repeats = static_cast<int>(bench::ToInteger(a, next()));
+    else if (a == "--no-formats")
+      formats = false;
     else {
-      std::fprintf(
-          stderr,
-          "usage: ingest_bench [--data DIR] [--model FILE.mkf] "
-          "[--threads N] [--repeats N] [--stride S] [--out FILE.md]\n");
+      std::fprintf(stderr,
+                   "usage: ingest_bench [--data DIR] [--model FILE.mkf] "
+                   "[--threads N] [--repeats N] [--stride S] [--out FILE.md] "
+                   "[--formats-repeats N] [--no-formats]\n");
       return 2;
     }
   }
@@ -168,6 +212,51 @@ int main(int argc, char** argv) {
     }
     encoded = *e;
   }
+  // ---- the same motion as BVH, FBX and GLB, no model ---------------------
+  std::vector<FormatRow> format_rows;
+  if (formats) {
+    const std::string shared = MOCAPDB_DATA_DIR;
+    struct Source {
+      const char *name, *from, *suffix, *except;
+      bool isolate;
+    };
+    const Source sources[] = {
+        {"BVH (cmu131/*.bvh)", "/cmu131", ".bvh", "", true},
+        {"FBX binary (cmu/*.fbx), isolated", "/interchange/cmu", ".fbx",
+         "_ascii", true},
+        {"FBX binary, in-process", "/interchange/cmu", ".fbx", "_ascii", false},
+        {"GLB (cmu/*.glb), isolated", "/interchange/cmu", ".glb", "", true},
+        {"GLB, in-process", "/interchange/cmu", ".glb", "", false},
+    };
+    int k = 0;
+    for (const Source& src : sources) {
+      auto dir = LinkFolder("fmt" + std::to_string(k++), shared + src.from,
+                            src.suffix, src.except);
+      if (!dir.ok()) {
+        std::fprintf(stderr, "%s\n", dir.status().message().c_str());
+        return 1;
+      }
+      std::optional<Run> best;
+      std::string failed_reason;
+      for (int r = 0; r < formats_repeats; ++r) {
+        auto run = IngestOnce(db, *dir, "", threads, stride, src.isolate);
+        if (!run.ok()) {
+          std::fprintf(stderr, "%s\n", run.status().message().c_str());
+          return 1;
+        }
+        if (run->report.failed > 0 || run->report.ingested == 0) {
+          // A format that does not read is a row saying why, not a figure.
+          best.reset();
+          failed_reason = run->report.failures.empty()
+                              ? "nothing ingested"
+                              : run->report.failures[0].message;
+          break;
+        }
+        if (!best || run->seconds < best->seconds) best = *run;
+      }
+      format_rows.push_back({src.name, best.value_or(Run{}), failed_reason});
+    }
+  }
   RemoveLibrary(db);
 
   const double hours = plain->stats.hours;
@@ -176,7 +265,9 @@ int main(int argc, char** argv) {
   md += "Command: `build/benchmarks/ingest_bench --data " + data +
         (model.empty() ? "" : " --model " + model) + " --threads " +
         std::to_string(threads) + " --repeats " + std::to_string(repeats) +
-        "`\n\n";
+        (formats ? " --formats-repeats " + std::to_string(formats_repeats)
+                 : std::string(" --no-formats")) +
+        (out.empty() ? "" : " --out " + out) + "`\n\n";
   std::snprintf(buf, sizeof buf,
                 "Data: %zu files, %lld frames (%.3f h of motion), %.1f MB of "
                 "BVH. Best of %d runs; a run opens a fresh library, ingests "
@@ -223,6 +314,57 @@ int main(int argc, char** argv) {
     char name[64];
     std::snprintf(name, sizeof name, "ingest + encode (stride %.2f s)", stride);
     row(name, *encoded);
+  }
+  if (!format_rows.empty()) {
+    md += "\n## The same motion as BVH, FBX and GLB (no model)\n\n";
+    std::snprintf(
+        buf, sizeof buf,
+        "The three CMU takes of `cmu131/` and the FBX and GLB files Blender "
+        "3.4.1 wrote from them (`interchange/cmu/`), one folder per format. "
+        "Best of %d runs of open, ingest with %d threads, close (*seconds*: "
+        "all of it, a fresh library's creation and WAL checkpoint included; "
+        "*ingest alone*: Ingest's own time). *Isolated*: "
+        "FBX and glTF are parsed in a child process under a time and memory "
+        "limit (the default); *in-process*: `MotionReadOptions::isolate = "
+        "false`. The ratio is against BVH in the same run.\n\n",
+        formats_repeats, threads);
+    md += buf;
+    md +=
+        "| files | takes | frames | seconds | frames/s | vs. BVH | ingest "
+        "alone, s | its frames/s |\n"
+        "|---|---|---|---|---|---|---|---|\n";
+    const Run& bvh = format_rows.front().run;
+    const double bvh_rate = bvh.report.frames / bvh.seconds;
+    for (const FormatRow& f : format_rows) {
+      if (!f.failed.empty()) {
+        md += "| " + f.name + " | not read: " + f.failed + " | | | | | | |\n";
+        continue;
+      }
+      const double rate = f.run.report.frames / f.run.seconds;
+      std::snprintf(buf, sizeof buf,
+                    "| %s | %d | %lld | %.3f | %.0f | %.2f | %.3f | %.0f |\n",
+                    f.name.c_str(), f.run.report.ingested,
+                    static_cast<long long>(f.run.report.frames), f.run.seconds,
+                    rate, rate / bvh_rate, f.run.report.seconds,
+                    f.run.report.frames / f.run.report.seconds);
+      md += buf;
+    }
+    // Isolation's cost: the isolated run's extra seconds per file.
+    for (std::size_t i = 1; i + 1 < format_rows.size(); i += 2) {
+      if (!format_rows[i].failed.empty() || !format_rows[i + 1].failed.empty())
+        continue;
+      const Run& iso = format_rows[i].run;
+      const Run& in = format_rows[i + 1].run;
+      std::snprintf(
+          buf, sizeof buf,
+          "\n%s: isolation costs %.1f ms per file (%.2fx the in-process "
+          "time).",
+          format_rows[i].name.c_str(),
+          1e3 * (iso.seconds - in.seconds) / std::max(1, iso.report.files),
+          iso.seconds / in.seconds);
+      md += buf;
+    }
+    md += "\n";
   }
   md += "\n## Bytes per hour of motion\n\n";
   md += "| what | bytes | MB per hour | vs. source BVH |\n|---|---|---|---|\n";

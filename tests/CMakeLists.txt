@@ -78,6 +78,12 @@ if(NOT MOCAPDB_SANITIZE)
     MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
   add_test(NAME query_tests COMMAND query_tests)
   set_tests_properties(query_tests PROPERTIES TIMEOUT 900 COST 60)
+
+  # FBX and glTF through ingest, inspect and query on the shared files
+  # (the CMU query encodes 9 takes with the shipped model).
+  mocapdb_test(formats_tests SHARDS 1 COST 30
+    SOURCES query/formats_test.cc
+    LIBS mocapdb_query)
 endif()
 
 if(MOCAPDB_FUZZ)
