@@ -292,9 +292,10 @@ namespace {
 // every clip skipped): a note, not a failure.
 bool HoldsNoMotion(const Status& s) {
   const std::string& m = s.message();
-  return m.find("no animation") != std::string::npos ||
-         m.find("clips skipped") != std::string::npos ||
-         m.find("all clips") != std::string::npos;
+  // engine/io/scene_clips.cc: "FILE: a skeleton of N joints and no
+  // animation[ with keys over 0.5 s or more]; NOTES".
+  return s.code() == StatusCode::kUnsupported &&
+         m.find("joints and no animation") != std::string::npos;
 }
 
 }  // namespace
@@ -303,7 +304,12 @@ void ParseAndEncode(const RunContext& run, const std::string& bytes,
                     Parsed* p) {
   const IngestOptions& opt = *run.options;
   const std::string& path = p->path;
-  const MotionReadOptions& read_options = opt.read_options;
+  MotionReadOptions read_options = opt.read_options;
+  // A .gltf's external buffers sit beside it, as ReadMotionFile looks.
+  if (read_options.base_dir.empty()) {
+    const fs::path dir = fs::path(path).parent_path();
+    read_options.base_dir = dir.empty() ? "." : dir.string();
+  }
   Result<MotionFile> file = ParseMotionBytes(
       bytes, path, p->format_known ? std::optional(p->format) : std::nullopt,
       read_options);

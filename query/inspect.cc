@@ -1,6 +1,7 @@
 #include "query/inspect.h"
 
 #include <cstdio>
+#include <filesystem>
 #include <nlohmann/json.hpp>
 
 #include "engine/motion/bvh_reader.h"
@@ -129,8 +130,13 @@ Result<InspectReport> InspectMotionFile(const std::string& path_arg,
   std::optional<MotionFormat> format =
       SniffFormat(std::string_view(*bytes).substr(0, 4096));
   if (!format) format = FormatFromExtension(path);
+  MotionReadOptions options_with_dir = read_options;
+  if (options_with_dir.base_dir.empty()) {
+    const std::string dir = std::filesystem::path(path).parent_path().string();
+    options_with_dir.base_dir = dir.empty() ? "." : dir;
+  }
   Result<MotionFile> file =
-      ParseMotionBytes(*bytes, path, format, read_options);
+      ParseMotionBytes(*bytes, path, format, options_with_dir);
   if (!file.ok()) return file.status();
   InspectReport r;
   r.path = path;

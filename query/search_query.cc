@@ -586,7 +586,12 @@ Result<Clip> QueryEngine::Impl::PrepareClip(const QueryRequest& rq,
     std::optional<MotionFormat> format =
         SniffFormat(std::string_view(*bytes).substr(0, 4096));
     if (!format) format = FormatFromExtension(ref.path);
-    Result<MotionFile> file = ParseMotionBytes(*bytes, ref.path, format);
+    MotionReadOptions read_options;
+    const std::string dir =
+        std::filesystem::path(ref.path).parent_path().string();
+    read_options.base_dir = dir.empty() ? "." : dir;
+    Result<MotionFile> file =
+        ParseMotionBytes(*bytes, ref.path, format, read_options);
     if (!file.ok()) return file.status();
     Result<const MotionClip*> chosen =
         SelectClip(*file, ref.clip.empty() ? rq.clip_name : ref.clip, ref.path);
