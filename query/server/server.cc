@@ -1028,7 +1028,12 @@ std::optional<Server::Impl::ApiError> Server::Impl::ReadQuery(
   if (!b.ok()) return ApiError{400, "invalid_argument", b.status().message()};
   *body = std::move(*b);
   if (!body->bvh.empty()) {
-    const std::string name = SafeName(body->name);
+    std::string name = SafeName(body->name);
+    // An unnamed upload is named by what its bytes are, for messages.
+    if (body->name == "upload.bvh" && upload_format &&
+        *upload_format != MotionFormat::kBvh)
+      name =
+          *upload_format == MotionFormat::kGltf ? "upload.glb" : "upload.fbx";
     if (!upload_format || *upload_format == MotionFormat::kBvh) {
       // A JSON "bvh" field, a BVH body, or bytes that match no format: read
       // as BVH, whose parser says where it stops.
