@@ -315,7 +315,9 @@ void ParseAndEncode(const RunContext& run, const std::string& bytes,
       read_options);
   if (!file.ok()) {
     if (HoldsNoMotion(file.status())) {
-      p->notes.push_back(file.status().message() + "; nothing to ingest");
+      std::string why = file.status().message();
+      if (why.rfind(path + ": ", 0) == 0) why = why.substr(path.size() + 2);
+      p->notes.push_back(why + "; nothing to ingest");
       p->kind = Parsed::Kind::kReady;  // with no clips
       return;
     }
@@ -332,7 +334,10 @@ void AddClips(const RunContext& run, MotionFile file, Parsed* p) {
   p->format = file.format;
   p->format_detail = file.format_detail;
   for (std::string& w : file.warnings) p->warnings.push_back(std::move(w));
-  for (std::string& n : file.notes) p->notes.push_back(path + ": " + n);
+  // A note's item names the file; the readers' own prefix is dropped.
+  for (std::string& n : file.notes)
+    p->notes.push_back(n.rfind(path + ": ", 0) == 0 ? n.substr(path.size() + 2)
+                                                    : n);
   p->labels = SidecarLabels(path, &p->warnings);
   for (Label& l : run.labeler.Labels(fs::path(path).stem().string()))
     p->labels.push_back(std::move(l));
