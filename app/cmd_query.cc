@@ -24,6 +24,7 @@ struct QueryArgs {
   std::string clip, take, start, end, space = "latent", session, label,
                                       export_dir, match = "part", skeleton_map,
                                       format = "bvh", onto;
+  std::string clip_name;  // --clip: the clip of a multi-clip FBX/glTF file
   int k = 10, candidates = 0;
   bool exclude_take = false, mirror = false, no_refine = false,
        canonical = false;
@@ -32,8 +33,10 @@ struct QueryArgs {
 void AddQueryOptions(po::options_description* d, QueryArgs* a) {
   d->add_options()("take", po::value<std::string>(&a->take),
                    "query with a library take (id, session/name or name)")(
-      "start", po::value<std::string>(&a->start),
-      "clip start: seconds (2.5) or frames (120f)")(
+      "clip", po::value<std::string>(&a->clip_name),
+      "the clip of an FBX or glTF file holding several (name or index; "
+      "FILE#CLIP also works)")("start", po::value<std::string>(&a->start),
+                               "clip start: seconds (2.5) or frames (120f)")(
       "end", po::value<std::string>(&a->end), "clip end (exclusive)")(
       ",k", po::value<int>(&a->k)->default_value(10), "hits to return")(
       "space", po::value<std::string>(&a->space)->default_value("latent"),
@@ -68,6 +71,7 @@ void AddQueryOptions(po::options_description* d, QueryArgs* a) {
 Result<QueryRequest> ToRequest(const QueryArgs& a, const std::string& db) {
   QueryRequest r;
   r.clip_path = a.clip;
+  r.clip_name = a.clip_name;
   r.take = a.take;
   if (!a.start.empty()) {
     Result<ClipTime> t = ParseClipTime(a.start);
@@ -218,8 +222,9 @@ int RunQuery(int argc, char** argv) {
   int threads = 2;
   QueryArgs a;
   po::options_description visible(
-      "usage: mocapdb query [--db LIB] (CLIP.bvh | --take NAME) [--start T "
-      "--end T]\n"
+      "usage: mocapdb query [--db LIB] (FILE[#CLIP] | --take NAME) [--clip "
+      "NAME]\n"
+      "                     [--start T --end T]\n"
       "                     [-k 10] [--space latent|codes|both] "
       "[--exclude-take]\n"
       "                     [--session S] [--label L] [--mirror] [--json] "
@@ -227,7 +232,8 @@ int RunQuery(int argc, char** argv) {
       "                     [--format bvh|glb] [--canonical]\n"
       "       mocapdb query [--db LIB] --batch FILE [--json]\n\n"
       "Finds the library segments most like the clip (0.5 s or more, on any\n"
-      "mappable skeleton). The clip is cut into windows of the longest\n"
+      "mappable skeleton; a BVH, or a clip of an FBX or glTF file). The clip "
+      "is cut into windows of the longest\n"
       "length the library holds that fits it (4, 2, 1 or 0.5 s), each is\n"
       "encoded from its real frames and looked up in the space's index; the\n"
       "neighbours choose candidate takes, each is ranked by aligning the\n"
@@ -248,9 +254,9 @@ int RunQuery(int argc, char** argv) {
       "threads", po::value<int>(&threads)->default_value(2), "CPU threads");
   AddQueryOptions(&visible, &a);
   po::options_description all = visible;
-  all.add_options()("clip", po::value<std::string>(&a.clip));
+  all.add_options()("clip-file", po::value<std::string>(&a.clip));
   po::positional_options_description pos;
-  pos.add("clip", 1);
+  pos.add("clip-file", 1);
   po::variables_map vm;
   int exit_code = kExitOk;
   if (!ParseCommandLine("query", argc, argv, all, visible, &pos, &vm,
@@ -275,7 +281,7 @@ int RunQuery(int argc, char** argv) {
       QueryArgs qa;
       po::options_description d;
       AddQueryOptions(&d, &qa);
-      d.add_options()("clip", po::value<std::string>(&qa.clip));
+      d.add_options()("clip-file", po::value<std::string>(&qa.clip));
       po::variables_map bvm;
       try {
         po::store(
@@ -304,7 +310,8 @@ int RunQuery(int argc, char** argv) {
     }
     if (r->clip_path.empty() == r->take.empty()) {
       std::fprintf(stderr,
-                   "mocapdb query: give a clip (a BVH file) or --take NAME\n");
+                   "mocapdb query: give a clip (a BVH, FBX or glTF file) or "
+                   "--take NAME\n");
       return kExitUsage;
     }
     requests.push_back(*r);

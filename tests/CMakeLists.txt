@@ -88,7 +88,8 @@ target_compile_definitions(store_tests PRIVATE
 
 # Ingest drives the mocapdb binary too (kill -9 trials, exit codes).
 mocapdb_test(ingest_tests SHARDS 4 COST 40
-  SOURCES indexer/ingest_test.cc indexer/library_fixtures.cc
+  SOURCES indexer/ingest_test.cc indexer/ingest_clips_test.cc
+          indexer/library_fixtures.cc
   LIBS mocapdb_indexer SQLite::SQLite3)
 target_compile_definitions(ingest_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(ingest_tests mocapdb)
@@ -108,6 +109,12 @@ if(NOT MOCAPDB_SANITIZE)
     MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
   add_test(NAME query_tests COMMAND query_tests)
   set_tests_properties(query_tests PROPERTIES TIMEOUT 900 COST 60)
+
+  # FBX and glTF through ingest, inspect and query on the shared files
+  # (the CMU query encodes 9 takes with the shipped model).
+  mocapdb_test(formats_tests SHARDS 1 COST 30
+    SOURCES query/formats_test.cc
+    LIBS mocapdb_query)
 endif()
 
 if(MOCAPDB_FUZZ)
