@@ -14,11 +14,12 @@ struct Command {
 };
 
 constexpr Command kCommands[] = {
-    {"inspect", "describe BVH files: skeleton, channels, fps, up axis, units",
+    {"inspect",
+     "describe motion files (BVH, FBX, glTF): clips, skeleton, mapping",
      mocapdb::cli::RunInspect},
     {"synth", "write procedurally animated, labelled BVH takes",
      mocapdb::cli::RunSynth},
-    {"ingest", "add a capture session's BVH files to the library",
+    {"ingest", "add a capture session's BVH, FBX and glTF files to the library",
      mocapdb::cli::RunIngest},
     {"sessions", "list the library's capture sessions",
      mocapdb::cli::RunSessions},
@@ -27,7 +28,7 @@ constexpr Command kCommands[] = {
      mocapdb::cli::RunStats},
     {"backup", "a consistent copy of the library, while it is in use",
      mocapdb::cli::RunBackup},
-    {"train", "train a key-framing model on BVH folders or the library",
+    {"train", "train a key-framing model on motion folders or the library",
      mocapdb::cli::RunTrain},
     {"models", "list the library's models; --activate one",
      mocapdb::cli::RunModels},
@@ -48,7 +49,8 @@ constexpr Command kCommands[] = {
 
 void PrintTour() {
   std::printf(
-      "mocapdb %s — a motion retrieval database for BVH capture libraries\n\n"
+      "mocapdb %s — a motion retrieval database for motion-capture "
+      "libraries\n\n"
       "usage: mocapdb <command> [options]\n\ncommands:\n",
       MOCAPDB_VERSION);
   for (const Command& c : kCommands) {

@@ -14,8 +14,12 @@ bool IsFile(const std::string& path) {
   return !path.empty() && std::filesystem::is_regular_file(path, ec);
 }
 
-Result<MotionRef> FromFile(const ClipRef& ref, const std::string& arg) {
-  Result<MotionFile> file = ReadMotionFile(ref.path);
+// A character needs no frames: a hierarchy alone (Frames: 0) is read too.
+Result<MotionRef> FromFile(const ClipRef& ref, const std::string& arg,
+                           bool allow_no_frames) {
+  MotionReadOptions options;
+  options.bvh.allow_no_frames = allow_no_frames;
+  Result<MotionFile> file = ReadMotionFile(ref.path, options);
   if (!file.ok()) return file.status();
   Result<const MotionClip*> clip = SelectClip(*file, ref.clip, ref.path);
   if (!clip.ok()) return clip.status();
@@ -29,7 +33,7 @@ Result<MotionRef> FromFile(const ClipRef& ref, const std::string& arg) {
 
 Result<MotionRef> LoadMotionRef(const Library* lib, const std::string& ref) {
   const ClipRef clip = ParseClipRef(ref);
-  if (IsFile(clip.path)) return FromFile(clip, ref);
+  if (IsFile(clip.path)) return FromFile(clip, ref, false);
   if (lib == nullptr) {
     return NotFound(ref + ": no such motion file");
   }
@@ -50,7 +54,7 @@ Result<MotionRef> LoadMotionRef(const Library* lib, const std::string& ref) {
 Result<MotionRef> LoadCharacter(const std::string& db_path,
                                 const std::string& ref) {
   const ClipRef clip = ParseClipRef(ref);
-  if (IsFile(clip.path)) return FromFile(clip, ref);
+  if (IsFile(clip.path)) return FromFile(clip, ref, true);
   Result<std::unique_ptr<Library>> lib =
       Library::Open(db_path, LibraryMode::kReadOnly);
   if (!lib.ok()) {
@@ -89,7 +93,9 @@ Result<Motion> CharacterFromBytes(std::string_view bytes,
       if (!text.empty() && text.back() != '\n') text += '\n';
       text += "MOTION\nFrames: 0\nFrame Time: 0.0333333\n";
     }
-    return ParseBvh(text, source_name);
+    BvhReadOptions options;
+    options.allow_no_frames = true;
+    return ParseBvh(text, source_name, options);
   }
   Result<MotionFile> file = ParseMotionBytes(bytes, source_name, format);
   if (!file.ok()) return file.status();

@@ -40,6 +40,7 @@ function readBvh(file) {
     joints: (text.match(/^\s*(ROOT|JOINT) /gm) || []).length,
     frames: Number((text.match(/^Frames:\s*(\d+)/m) || [])[1]),
     frameTime: Number((text.match(/^Frame Time:\s*([\d.eE+-]+)/m) || [])[1]),
+    text,
   };
 }
 
@@ -315,7 +316,7 @@ async function main() {
         await sleep(100);
       }
       if (!ex.path.includes('/export.' + format) || !ex.file.endsWith('.' + format)) fail('a ' + format + ' export asked for ' + ex.path + ' as ' + ex.file);
-      const { root, joints, frames, frameTime } = format === 'glb' ? readGlb(file) : readBvh(file);
+      const { root, joints, frames, frameTime, text } = format === 'glb' ? readGlb(file) : readBvh(file);
       log('export', skeleton, ex.path, root, joints + ' joints', frames + ' frames');
       // The range's length, to a frame either side (its ends round to frames).
       const want = (span[1] - span[0]) / frameTime;
