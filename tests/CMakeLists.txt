@@ -83,6 +83,11 @@ if(MOCAPDB_FUZZ)
   add_executable(bvh_reader_fuzzer fuzz/bvh_reader_fuzzer.cc)
   target_link_libraries(bvh_reader_fuzzer PRIVATE mocapdb_motion)
   target_link_options(bvh_reader_fuzzer PRIVATE -fsanitize=fuzzer)
+  foreach(reader fbx gltf)
+    add_executable(${reader}_reader_fuzzer fuzz/${reader}_reader_fuzzer.cc)
+    target_link_libraries(${reader}_reader_fuzzer PRIVATE mocapdb_io)
+    target_link_options(${reader}_reader_fuzzer PRIVATE -fsanitize=fuzzer)
+  endforeach()
 endif()
 
 mocapdb_test(feature_tests
