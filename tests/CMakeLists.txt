@@ -128,6 +128,11 @@ if(MOCAPDB_FUZZ)
   target_link_libraries(request_parse_fuzzer PRIVATE mocapdb_motion
     nlohmann_json::nlohmann_json)
   target_link_options(request_parse_fuzzer PRIVATE -fsanitize=fuzzer)
+  foreach(reader fbx gltf)
+    add_executable(${reader}_reader_fuzzer fuzz/${reader}_reader_fuzzer.cc)
+    target_link_libraries(${reader}_reader_fuzzer PRIVATE mocapdb_io)
+    target_link_options(${reader}_reader_fuzzer PRIVATE -fsanitize=fuzzer)
+  endforeach()
 endif()
 
 mocapdb_test(feature_tests
