@@ -125,6 +125,7 @@ add_custom_command(
   COMMENT "Embedding schema migrations")
 add_library(mocapdb_store STATIC
   engine/store/library.cc
+  engine/store/library_open.cc
   engine/store/motion_blob.cc
   "${MOCAPDB_MIGRATIONS_INC}"
 )

@@ -13,6 +13,7 @@
 
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/bvh_writer.h"
+#include "engine/store/library_internal.h"
 #include "engine/store/motion_blob.h"
 
 namespace fs = std::filesystem;
@@ -173,7 +174,64 @@ class Stmt {
 
 }  // namespace
 
-struct Library::Impl {
+// The SQLite backend: one library file, one connection.
+class SqliteLibrary final : public Library {
+ public:
+  static Result<std::unique_ptr<Library>> Open(const std::string& path,
+                                               LibraryMode mode);
+  ~SqliteLibrary() override;
+  const char* backend() const override { return "sqlite"; }
+  const std::string& path() const override;
+  int schema_version() const override;
+  Result<std::int64_t> EnsureSession(const SessionSpec& spec) override;
+  Result<KnownFiles> LoadKnownFiles() const override;
+  Result<std::int64_t> InsertTake(const NewTake& take) override;
+  Result<std::vector<SessionInfo>> ListSessions() const override;
+  Result<std::vector<TakeInfo>> ListTakes(
+      const TakeFilter& filter) const override;
+  Result<TakeInfo> FindTake(const std::string& ref) const override;
+  Result<Motion> LoadMotion(std::int64_t take_id) const override;
+  Result<SkeletonMapping> TakeMapping(std::int64_t take_id,
+                                      const Motion& motion) const override;
+  Status StoreMapping(std::int64_t take_id, const SkeletonMapping* mapping,
+                      const std::string& problem) override;
+  Result<Skeleton> LoadSkeleton(std::int64_t skeleton_id) const override;
+  Result<LibraryStats> Stats() const override;
+  Result<std::int64_t> AddModel(const NewModel& model) override;
+  Status SetActiveModel(std::int64_t model_id) override;
+  Result<std::optional<std::int64_t>> ActiveModel() const override;
+  Result<std::vector<ModelRecord>> ListModels() const override;
+  Result<ModelRecord> GetModel(std::int64_t model_id) const override;
+  Result<std::string> ModelBytes(std::int64_t model_id) const override;
+  Result<std::vector<std::int64_t>> TakesNotEncodedBy(
+      std::int64_t model_id) const override;
+  Status StoreEncoding(std::int64_t model_id, std::int64_t take_id,
+                       const TakeEncoding& encoding) override;
+  Result<TakeEncoding> LoadEncoding(std::int64_t model_id,
+                                    std::int64_t take_id) const override;
+  Result<ModelWindows> LoadModelWindows(std::int64_t model_id,
+                                        int frames) const override;
+  Result<std::vector<int>> WindowLengths(std::int64_t model_id) const override;
+  Result<std::int64_t> DataVersion() const override;
+  Result<std::vector<std::string>> CheckConsistency() const override;
+  Result<StoredTake> ReadStoredTake(std::int64_t take_id) const override;
+  Result<StoredEncoding> ReadStoredEncoding(
+      std::int64_t model_id, std::int64_t take_id) const override;
+  Status WriteStoredSession(const SessionInfo& session) override;
+  Status WriteStoredModel(const ModelRecord& model,
+                          const std::string& data) override;
+  Status WriteStoredTake(const StoredTake& take,
+                         const std::vector<StoredEncoding>& encodings) override;
+  Status WriteStoredEncoding(const StoredEncoding& encoding) override;
+
+  struct Impl;
+
+ private:
+  explicit SqliteLibrary(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+struct SqliteLibrary::Impl {
   sqlite3* db = nullptr;
   std::string path;
   LibraryMode mode = LibraryMode::kReadWrite;
@@ -325,6 +383,25 @@ std::string HierarchyText(const Skeleton& skeleton) {
 
 }  // namespace
 
+namespace store_internal {
+// The file-local helpers above, for the PostgreSQL backend (one format of
+// skeleton signature and mapping record for both backends).
+std::string SkeletonSignatureOf(const Skeleton& s) {
+  return SkeletonSignature(s);
+}
+std::string MappingRecordOf(const SkeletonMapping& m) {
+  return MappingRecord(m);
+}
+Result<SkeletonMapping> ParseMappingRecordOf(const std::string& text,
+                                             const std::string& where) {
+  return ParseMappingRecord(text, where);
+}
+Result<std::unique_ptr<Library>> OpenSqliteLibrary(const std::string& path,
+                                                   LibraryMode mode) {
+  return SqliteLibrary::Open(path, mode);
+}
+}  // namespace store_internal
+
 std::string ContentHash(std::string_view bytes) {
   const XXH128_hash_t h = XXH3_128bits(bytes.data(), bytes.size());
   char buf[33];
@@ -334,7 +411,7 @@ std::string ContentHash(std::string_view bytes) {
   return buf;
 }
 
-Status Library::Impl::Migrate() {
+Status SqliteLibrary::Impl::Migrate() {
   Result<std::int64_t> app =
       QueryInt("PRAGMA application_id", "reading header");
   if (!app.ok()) return app.status();
@@ -387,13 +464,14 @@ Status Library::Impl::Migrate() {
   return Status::Ok();
 }
 
-Library::Library(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
-Library::~Library() = default;
-const std::string& Library::path() const { return impl_->path; }
-int Library::schema_version() const { return impl_->schema_version; }
+SqliteLibrary::SqliteLibrary(std::unique_ptr<Impl> impl)
+    : impl_(std::move(impl)) {}
+SqliteLibrary::~SqliteLibrary() = default;
+const std::string& SqliteLibrary::path() const { return impl_->path; }
+int SqliteLibrary::schema_version() const { return impl_->schema_version; }
 
-Result<std::unique_ptr<Library>> Library::Open(const std::string& path,
-                                               LibraryMode mode) {
+Result<std::unique_ptr<Library>> SqliteLibrary::Open(const std::string& path,
+                                                     LibraryMode mode) {
   auto impl = std::make_unique<Impl>();
   impl->path = path;
   impl->mode = mode;
@@ -437,10 +515,10 @@ Result<std::unique_ptr<Library>> Library::Open(const std::string& path,
       return s;
     }
   }
-  return std::unique_ptr<Library>(new Library(std::move(impl)));
+  return std::unique_ptr<Library>(new SqliteLibrary(std::move(impl)));
 }
 
-Result<std::int64_t> Library::EnsureSession(const SessionSpec& spec) {
+Result<std::int64_t> SqliteLibrary::EnsureSession(const SessionSpec& spec) {
   if (spec.name.empty()) return InvalidArgument("a session needs a name");
   std::int64_t id = 0;
   Status st = impl_->Transaction("saving session " + spec.name, [&]() {
@@ -467,7 +545,7 @@ Result<std::int64_t> Library::EnsureSession(const SessionSpec& spec) {
   return id;
 }
 
-Result<KnownFiles> Library::LoadKnownFiles() const {
+Result<KnownFiles> SqliteLibrary::LoadKnownFiles() const {
   KnownFiles k;
   // In id order, so that of several takes from one path (keep-both) the
   // newest is the one kept per path.
@@ -491,7 +569,7 @@ StorableMotion MakeStorable(const Motion& motion) {
   return s;
 }
 
-Result<std::int64_t> Library::Impl::EnsureSkeleton(
+Result<std::int64_t> SqliteLibrary::Impl::EnsureSkeleton(
     const Skeleton& skeleton, const StorableMotion& storable) {
   const std::string& text = storable.hierarchy;
   const std::string& hash = storable.hierarchy_hash;
@@ -515,8 +593,9 @@ Result<std::int64_t> Library::Impl::EnsureSkeleton(
   return sqlite3_last_insert_rowid(db);
 }
 
-Status Library::Impl::InsertWindows(std::int64_t model_id, std::int64_t take_id,
-                                    const TakeEncoding& e) {
+Status SqliteLibrary::Impl::InsertWindows(std::int64_t model_id,
+                                          std::int64_t take_id,
+                                          const TakeEncoding& e) {
   const std::size_t c = e.channels;
   for (const WindowClassEncoding& w : e.classes) {
     const std::size_t n = w.num_windows(), kf = w.keyframes;
@@ -564,7 +643,7 @@ Status Library::Impl::InsertWindows(std::int64_t model_id, std::int64_t take_id,
   return Status::Ok();
 }
 
-Result<std::int64_t> Library::Impl::EnsureMapping(
+Result<std::int64_t> SqliteLibrary::Impl::EnsureMapping(
     std::int64_t skeleton_id, const SkeletonMapping* mapping,
     const std::string& problem) {
   const std::string record =
@@ -598,7 +677,7 @@ Result<std::int64_t> Library::Impl::EnsureMapping(
   return sqlite3_last_insert_rowid(db);
 }
 
-Status Library::Impl::DeleteTake(std::int64_t take_id) {
+Status SqliteLibrary::Impl::DeleteTake(std::int64_t take_id) {
   Stmt del(db, "DELETE FROM takes WHERE id = ?1");
   del.Bind(1, take_id);
   if (int rc = del.Step(); rc != SQLITE_DONE)
@@ -606,7 +685,7 @@ Status Library::Impl::DeleteTake(std::int64_t take_id) {
   return Status::Ok();
 }
 
-Result<std::int64_t> Library::InsertTake(const NewTake& t) {
+Result<std::int64_t> SqliteLibrary::InsertTake(const NewTake& t) {
   if (t.motion == nullptr) return InvalidArgument("InsertTake needs a motion");
   std::int64_t take_id = 0;
   StorableMotion computed;
@@ -687,7 +766,7 @@ Result<std::int64_t> Library::InsertTake(const NewTake& t) {
   return take_id;
 }
 
-Result<std::vector<SessionInfo>> Library::ListSessions() const {
+Result<std::vector<SessionInfo>> SqliteLibrary::ListSessions() const {
   Stmt s(impl_->db,
          "SELECT s.id, s.name, s.subject, s.capture_date, s.notes, "
          "s.created_at, count(t.id), coalesce(sum(t.num_frames), 0), "
@@ -713,7 +792,8 @@ Result<std::vector<SessionInfo>> Library::ListSessions() const {
   return out;
 }
 
-Status Library::Impl::FillTakeDetails(std::vector<TakeInfo>* takes) const {
+Status SqliteLibrary::Impl::FillTakeDetails(
+    std::vector<TakeInfo>* takes) const {
   std::map<std::int64_t, TakeInfo*> by_id;
   for (TakeInfo& t : *takes) by_id[t.id] = &t;
   Stmt l(db,
@@ -766,7 +846,8 @@ TakeInfo ReadTake(const Stmt& s) {
 }
 }  // namespace
 
-Result<std::vector<TakeInfo>> Library::ListTakes(const TakeFilter& f) const {
+Result<std::vector<TakeInfo>> SqliteLibrary::ListTakes(
+    const TakeFilter& f) const {
   std::string sql =
       std::string(kTakeColumns) + "WHERE (?1 = '' OR s.name = ?1)";
   std::string key, value = f.label;
@@ -791,7 +872,7 @@ Result<std::vector<TakeInfo>> Library::ListTakes(const TakeFilter& f) const {
   return out;
 }
 
-Result<TakeInfo> Library::FindTake(const std::string& ref) const {
+Result<TakeInfo> SqliteLibrary::FindTake(const std::string& ref) const {
   std::vector<TakeInfo> found;
   auto run = [&](const std::string& where, auto bind) -> Status {
     Stmt s(impl_->db, (std::string(kTakeColumns) + where).c_str());
@@ -830,7 +911,7 @@ Result<TakeInfo> Library::FindTake(const std::string& ref) const {
   return found.front();
 }
 
-Result<Skeleton> Library::LoadSkeleton(std::int64_t skeleton_id) const {
+Result<Skeleton> SqliteLibrary::LoadSkeleton(std::int64_t skeleton_id) const {
   if (auto it = impl_->skeletons.find(skeleton_id);
       it != impl_->skeletons.end()) {
     return it->second;
@@ -848,7 +929,7 @@ Result<Skeleton> Library::LoadSkeleton(std::int64_t skeleton_id) const {
   return m->skeleton;
 }
 
-Result<Motion> Library::LoadMotion(std::int64_t take_id) const {
+Result<Motion> SqliteLibrary::LoadMotion(std::int64_t take_id) const {
   Stmt s(impl_->db,
          "SELECT t.skeleton_id, t.fps, m.data FROM takes t JOIN take_motion m "
          "ON m.take_id = t.id WHERE t.id = ?1");
@@ -868,7 +949,7 @@ Result<Motion> Library::LoadMotion(std::int64_t take_id) const {
   return m;
 }
 
-Result<LibraryStats> Library::Stats() const {
+Result<LibraryStats> SqliteLibrary::Stats() const {
   LibraryStats st;
   {
     Stmt s(impl_->db,
@@ -915,7 +996,7 @@ Result<LibraryStats> Library::Stats() const {
 
 // ---- models -------------------------------------------------------------
 
-Result<std::int64_t> Library::AddModel(const NewModel& m) {
+Result<std::int64_t> SqliteLibrary::AddModel(const NewModel& m) {
   std::int64_t id = 0;
   Status st = impl_->Transaction("registering model " + m.name, [&]() {
     Stmt s(impl_->db,
@@ -943,7 +1024,7 @@ Result<std::int64_t> Library::AddModel(const NewModel& m) {
   return id;
 }
 
-Status Library::SetActiveModel(std::int64_t model_id) {
+Status SqliteLibrary::SetActiveModel(std::int64_t model_id) {
   if (Result<ModelRecord> m = GetModel(model_id); !m.ok()) return m.status();
   return impl_->Transaction("activating model", [&]() {
     Stmt s(impl_->db,
@@ -956,7 +1037,7 @@ Status Library::SetActiveModel(std::int64_t model_id) {
   });
 }
 
-Result<std::optional<std::int64_t>> Library::ActiveModel() const {
+Result<std::optional<std::int64_t>> SqliteLibrary::ActiveModel() const {
   Stmt s(impl_->db, "SELECT value FROM settings WHERE key = 'active_model'");
   const int rc = s.Step();
   if (rc == SQLITE_DONE) return std::optional<std::int64_t>();
@@ -972,7 +1053,7 @@ Result<std::optional<std::int64_t>> Library::ActiveModel() const {
   return std::optional<std::int64_t>(id);
 }
 
-Result<std::int64_t> Library::DataVersion() const {
+Result<std::int64_t> SqliteLibrary::DataVersion() const {
   Stmt s(impl_->db, "PRAGMA data_version");
   const int rc = s.Step();
   if (rc != SQLITE_ROW) return impl_->Error("reading the data version", rc);
@@ -1010,7 +1091,7 @@ ModelRecord ReadModel(const Stmt& s, std::optional<std::int64_t> active) {
 }
 }  // namespace
 
-Result<std::vector<ModelRecord>> Library::ListModels() const {
+Result<std::vector<ModelRecord>> SqliteLibrary::ListModels() const {
   Result<std::optional<std::int64_t>> active = ActiveModel();
   if (!active.ok()) return active.status();
   Stmt s(impl_->db, (std::string(kModelColumns) + "ORDER BY m.id").c_str());
@@ -1021,7 +1102,7 @@ Result<std::vector<ModelRecord>> Library::ListModels() const {
   return out;
 }
 
-Result<ModelRecord> Library::GetModel(std::int64_t model_id) const {
+Result<ModelRecord> SqliteLibrary::GetModel(std::int64_t model_id) const {
   Result<std::optional<std::int64_t>> active = ActiveModel();
   if (!active.ok()) return active.status();
   Stmt s(impl_->db, (std::string(kModelColumns) + "WHERE m.id = ?1").c_str());
@@ -1035,7 +1116,7 @@ Result<ModelRecord> Library::GetModel(std::int64_t model_id) const {
   return ReadModel(s, *active);
 }
 
-Result<std::string> Library::ModelBytes(std::int64_t model_id) const {
+Result<std::string> SqliteLibrary::ModelBytes(std::int64_t model_id) const {
   Stmt s(impl_->db, "SELECT data FROM models WHERE id = ?1");
   s.Bind(1, model_id);
   const int rc = s.Step();
@@ -1045,7 +1126,7 @@ Result<std::string> Library::ModelBytes(std::int64_t model_id) const {
   return std::string(s.Blob(0));
 }
 
-Result<std::vector<std::int64_t>> Library::TakesNotEncodedBy(
+Result<std::vector<std::int64_t>> SqliteLibrary::TakesNotEncodedBy(
     std::int64_t model_id) const {
   Stmt s(impl_->db,
          "SELECT t.id FROM takes t WHERE NOT EXISTS (SELECT 1 FROM "
@@ -1059,15 +1140,15 @@ Result<std::vector<std::int64_t>> Library::TakesNotEncodedBy(
   return out;
 }
 
-Status Library::StoreEncoding(std::int64_t model_id, std::int64_t take_id,
-                              const TakeEncoding& encoding) {
+Status SqliteLibrary::StoreEncoding(std::int64_t model_id, std::int64_t take_id,
+                                    const TakeEncoding& encoding) {
   return impl_->Transaction("storing windows", [&]() {
     return impl_->InsertWindows(model_id, take_id, encoding);
   });
 }
 
-Result<ModelWindows> Library::LoadModelWindows(std::int64_t model_id,
-                                               int frames) const {
+Result<ModelWindows> SqliteLibrary::LoadModelWindows(std::int64_t model_id,
+                                                     int frames) const {
   ModelWindows w;
   w.frames = frames;
   int unused_kf = 0;
@@ -1119,7 +1200,8 @@ Result<ModelWindows> Library::LoadModelWindows(std::int64_t model_id,
   return w;
 }
 
-Result<std::vector<int>> Library::WindowLengths(std::int64_t model_id) const {
+Result<std::vector<int>> SqliteLibrary::WindowLengths(
+    std::int64_t model_id) const {
   Stmt s(impl_->db,
          "SELECT DISTINCT num_frames FROM windows WHERE model_id = ?1 ORDER "
          "BY num_frames DESC");
@@ -1132,8 +1214,262 @@ Result<std::vector<int>> Library::WindowLengths(std::int64_t model_id) const {
   return out;
 }
 
-Result<SkeletonMapping> Library::TakeMapping(std::int64_t take_id,
-                                             const Motion& motion) const {
+// ---- rows as stored ------------------------------------------------------
+
+Result<StoredTake> SqliteLibrary::ReadStoredTake(std::int64_t take_id) const {
+  Stmt s(impl_->db,
+         "SELECT t.id, t.session_id, t.skeleton_id, t.name, t.source_path, "
+         "t.content_hash, t.ingested_at, t.source_bytes, t.fps, t.num_frames, "
+         "m.data, k.hash, k.signature, k.num_joints, k.hierarchy, p.id, "
+         "p.hash, p.complete, p.convention, p.confidence, p.problem, p.record "
+         "FROM takes t JOIN take_motion m ON m.take_id = t.id JOIN skeletons k "
+         "ON k.id = t.skeleton_id LEFT JOIN mappings p ON p.id = t.mapping_id "
+         "WHERE t.id = ?1");
+  s.Bind(1, take_id);
+  int rc = s.Step();
+  if (rc == SQLITE_DONE) return NotFound("no take " + std::to_string(take_id));
+  if (rc != SQLITE_ROW) return impl_->Error("reading take", rc);
+  StoredTake t;
+  t.id = s.Int(0);
+  t.session_id = s.Int(1);
+  t.skeleton_id = s.Int(2);
+  t.name = s.Text(3);
+  t.source_path = s.Text(4);
+  t.content_hash = s.Text(5);
+  t.ingested_at = s.Text(6);
+  t.source_bytes = s.Int(7);
+  t.fps = s.Double(8);
+  t.num_frames = static_cast<int>(s.Int(9));
+  t.motion = std::string(s.Blob(10));
+  t.skeleton_hash = s.Text(11);
+  t.skeleton_signature = s.Text(12);
+  t.skeleton_joints = static_cast<int>(s.Int(13));
+  t.hierarchy = s.Text(14);
+  if (!s.IsNull(15)) {
+    t.mapping =
+        StoredMapping{s.Int(15),    s.Text(16), s.Int(17) != 0, s.Text(18),
+                      s.Double(19), s.Text(20), s.Text(21)};
+  }
+  Stmt l(impl_->db,
+         "SELECT key, value FROM take_labels WHERE take_id = ?1 ORDER BY key, "
+         "value");
+  l.Bind(1, take_id);
+  while ((rc = l.Step()) == SQLITE_ROW)
+    t.labels.push_back({l.Text(0), l.Text(1)});
+  if (rc != SQLITE_DONE) return impl_->Error("reading labels", rc);
+  return t;
+}
+
+Result<StoredEncoding> SqliteLibrary::ReadStoredEncoding(
+    std::int64_t model_id, std::int64_t take_id) const {
+  StoredEncoding e;
+  e.model_id = model_id;
+  e.take_id = take_id;
+  Stmt m(impl_->db,
+         "SELECT stride_frames, num_windows FROM encoded_takes WHERE "
+         "model_id = ?1 AND take_id = ?2");
+  m.Bind(1, model_id).Bind(2, take_id);
+  int rc = m.Step();
+  if (rc == SQLITE_DONE) {
+    return NotFound("take " + std::to_string(take_id) +
+                    " is not encoded by model " + std::to_string(model_id));
+  }
+  if (rc != SQLITE_ROW) return impl_->Error("reading windows", rc);
+  e.stride_frames = static_cast<int>(m.Int(0));
+  e.num_windows = static_cast<int>(m.Int(1));
+  Stmt w(impl_->db,
+         "SELECT id, num_frames, start_frame, times, codes, latents FROM "
+         "windows WHERE model_id = ?1 AND take_id = ?2 ORDER BY id");
+  w.Bind(1, model_id).Bind(2, take_id);
+  while ((rc = w.Step()) == SQLITE_ROW) {
+    StoredWindow x;
+    x.id = w.Int(0);
+    x.num_frames = static_cast<int>(w.Int(1));
+    x.start_frame = static_cast<int>(w.Int(2));
+    x.times = std::string(w.Blob(3));
+    if (!w.IsNull(4)) x.codes = std::string(w.Blob(4));
+    x.latents = std::string(w.Blob(5));
+    e.windows.push_back(std::move(x));
+  }
+  if (rc != SQLITE_DONE) return impl_->Error("reading windows", rc);
+  return e;
+}
+
+Status SqliteLibrary::WriteStoredSession(const SessionInfo& x) {
+  return impl_->Transaction("copying session " + x.name, [&]() {
+    Stmt s(impl_->db,
+           "INSERT INTO sessions(id, name, subject, capture_date, notes, "
+           "created_at) VALUES (?1, ?2, ?3, ?4, ?5, ?6) ON CONFLICT(id) DO "
+           "NOTHING");
+    s.Bind(1, x.id)
+        .Bind(2, x.name)
+        .Bind(3, x.subject)
+        .Bind(4, x.capture_date)
+        .Bind(5, x.notes)
+        .Bind(6, x.created_at);
+    const int rc = s.Step();
+    return rc == SQLITE_DONE ? Status::Ok()
+                             : impl_->Error("copying session " + x.name, rc);
+  });
+}
+
+Status SqliteLibrary::WriteStoredModel(const ModelRecord& m,
+                                       const std::string& data) {
+  return impl_->Transaction("copying model " + m.name, [&]() {
+    Stmt s(impl_->db,
+           "INSERT INTO models(id, name, variant, spacing, fps, window_frames, "
+           "keyframes, channels, skeleton_signature, config, training_stats, "
+           "data, created_at) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, "
+           "?10, ?11, ?12, ?13) ON CONFLICT(id) DO NOTHING");
+    s.Bind(1, m.id)
+        .Bind(2, m.name)
+        .Bind(3, m.variant)
+        .Bind(4, m.spacing)
+        .Bind(5, m.fps)
+        .Bind(6, m.window_frames)
+        .Bind(7, m.keyframes)
+        .Bind(8, m.channels)
+        .Bind(9, m.skeleton_signature)
+        .Bind(10, m.config_json)
+        .Bind(11, m.training_stats_json)
+        .BindBlob(12, data.data(), data.size())
+        .Bind(13, m.created_at);
+    const int rc = s.Step();
+    return rc == SQLITE_DONE ? Status::Ok()
+                             : impl_->Error("copying model " + m.name, rc);
+  });
+}
+
+namespace {
+// The encoded_takes row and windows of one stored encoding, unless the
+// target has that take's encoding by that model already.
+Status InsertStoredEncoding(SqliteLibrary::Impl* impl,
+                            const StoredEncoding& e) {
+  Stmt mark(impl->db,
+            "INSERT INTO encoded_takes(model_id, take_id, stride_frames, "
+            "num_windows) VALUES (?1, ?2, ?3, ?4) ON CONFLICT DO NOTHING");
+  mark.Bind(1, e.model_id)
+      .Bind(2, e.take_id)
+      .Bind(3, e.stride_frames)
+      .Bind(4, e.num_windows);
+  if (int rc = mark.Step(); rc != SQLITE_DONE)
+    return impl->Error("copying windows", rc);
+  if (sqlite3_changes(impl->db) == 0) return Status::Ok();
+  Stmt& ins = impl->Cached(
+      "INSERT INTO windows(id, model_id, take_id, num_frames, start_frame, "
+      "times, codes, latents) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)");
+  for (const StoredWindow& w : e.windows) {
+    ins.Bind(1, w.id)
+        .Bind(2, e.model_id)
+        .Bind(3, e.take_id)
+        .Bind(4, w.num_frames)
+        .Bind(5, w.start_frame)
+        .BindBlob(6, w.times.data(), w.times.size());
+    if (w.codes) {
+      ins.BindBlob(7, w.codes->data(), w.codes->size());
+    } else {
+      ins.BindNull(7);
+    }
+    ins.BindBlob(8, w.latents.data(), w.latents.size());
+    if (int rc = ins.Step(); rc != SQLITE_DONE)
+      return impl->Error("copying windows", rc);
+    ins.Reset();
+  }
+  return Status::Ok();
+}
+}  // namespace
+
+Status SqliteLibrary::WriteStoredTake(
+    const StoredTake& t, const std::vector<StoredEncoding>& encodings) {
+  Impl* impl = impl_.get();
+  return impl->Transaction("copying take " + t.name, [&]() -> Status {
+    Stmt have(impl->db, "SELECT content_hash FROM takes WHERE id = ?1");
+    have.Bind(1, t.id);
+    if (int rc = have.Step(); rc == SQLITE_ROW) {
+      return Status(StatusCode::kAlreadyExists, impl->path + ": take " +
+                                                    std::to_string(t.id) +
+                                                    " is present already");
+    } else if (rc != SQLITE_DONE) {
+      return impl->Error("copying take " + t.name, rc);
+    }
+    Stmt k(impl->db,
+           "INSERT INTO skeletons(id, hash, signature, num_joints, hierarchy) "
+           "VALUES (?1, ?2, ?3, ?4, ?5) ON CONFLICT(id) DO NOTHING");
+    k.Bind(1, t.skeleton_id)
+        .Bind(2, t.skeleton_hash)
+        .Bind(3, t.skeleton_signature)
+        .Bind(4, t.skeleton_joints)
+        .Bind(5, t.hierarchy);
+    if (int rc = k.Step(); rc != SQLITE_DONE)
+      return impl->Error("copying skeleton", rc);
+    if (t.mapping) {
+      const StoredMapping& m = *t.mapping;
+      Stmt p(impl->db,
+             "INSERT INTO mappings(id, skeleton_id, hash, complete, "
+             "convention, confidence, problem, record) VALUES (?1, ?2, ?3, "
+             "?4, ?5, ?6, ?7, ?8) ON CONFLICT(id) DO NOTHING");
+      p.Bind(1, m.id)
+          .Bind(2, t.skeleton_id)
+          .Bind(3, m.hash)
+          .Bind(4, m.complete ? 1 : 0)
+          .Bind(5, m.convention)
+          .Bind(6, m.confidence)
+          .Bind(7, m.problem)
+          .Bind(8, m.record);
+      if (int rc = p.Step(); rc != SQLITE_DONE)
+        return impl->Error("copying mapping", rc);
+    }
+    Stmt ins(impl->db,
+             "INSERT INTO takes(id, session_id, name, source_path, "
+             "content_hash, source_bytes, skeleton_id, fps, num_frames, "
+             "ingested_at, mapping_id) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, "
+             "?8, ?9, ?10, ?11)");
+    ins.Bind(1, t.id)
+        .Bind(2, t.session_id)
+        .Bind(3, t.name)
+        .Bind(4, t.source_path)
+        .Bind(5, t.content_hash)
+        .Bind(6, t.source_bytes)
+        .Bind(7, t.skeleton_id)
+        .Bind(8, t.fps)
+        .Bind(9, t.num_frames)
+        .Bind(10, t.ingested_at);
+    if (t.mapping) {
+      ins.Bind(11, t.mapping->id);
+    } else {
+      ins.BindNull(11);
+    }
+    if (int rc = ins.Step(); rc != SQLITE_DONE)
+      return impl->Error("copying take " + t.name, rc);
+    Stmt mot(impl->db,
+             "INSERT INTO take_motion(take_id, data) VALUES (?1, ?2)");
+    mot.Bind(1, t.id).BindBlob(2, t.motion.data(), t.motion.size());
+    if (int rc = mot.Step(); rc != SQLITE_DONE)
+      return impl->Error("copying motion of " + t.name, rc);
+    Stmt lab(impl->db,
+             "INSERT OR IGNORE INTO take_labels(take_id, key, value) VALUES "
+             "(?1, ?2, ?3)");
+    for (const Label& l : t.labels) {
+      lab.Bind(1, t.id).Bind(2, l.key).Bind(3, l.value);
+      if (int rc = lab.Step(); rc != SQLITE_DONE)
+        return impl->Error("copying labels of " + t.name, rc);
+      lab.Reset();
+    }
+    for (const StoredEncoding& e : encodings) {
+      if (Status s = InsertStoredEncoding(impl, e); !s.ok()) return s;
+    }
+    return Status::Ok();
+  });
+}
+
+Status SqliteLibrary::WriteStoredEncoding(const StoredEncoding& e) {
+  return impl_->Transaction("copying windows", [&]() {
+    return InsertStoredEncoding(impl_.get(), e);
+  });
+}
+
+Result<SkeletonMapping> SqliteLibrary::TakeMapping(std::int64_t take_id,
+                                                   const Motion& motion) const {
   Stmt s(impl_->db,
          "SELECT m.complete, m.problem, m.record FROM takes t JOIN mappings m "
          "ON m.id = t.mapping_id WHERE t.id = ?1");
@@ -1158,9 +1494,9 @@ Result<SkeletonMapping> Library::TakeMapping(std::int64_t take_id,
   return m;
 }
 
-Status Library::StoreMapping(std::int64_t take_id,
-                             const SkeletonMapping* mapping,
-                             const std::string& problem) {
+Status SqliteLibrary::StoreMapping(std::int64_t take_id,
+                                   const SkeletonMapping* mapping,
+                                   const std::string& problem) {
   return impl_->Transaction("storing the mapping", [&]() -> Status {
     Stmt q(impl_->db, "SELECT skeleton_id FROM takes WHERE id = ?1");
     q.Bind(1, take_id);
@@ -1178,8 +1514,8 @@ Status Library::StoreMapping(std::int64_t take_id,
   });
 }
 
-Result<TakeEncoding> Library::LoadEncoding(std::int64_t model_id,
-                                           std::int64_t take_id) const {
+Result<TakeEncoding> SqliteLibrary::LoadEncoding(std::int64_t model_id,
+                                                 std::int64_t take_id) const {
   // Only the shape: GetModel would also count the model's windows, which
   // is linear in the library and wrong for a per-take read.
   TakeEncoding e;
@@ -1244,7 +1580,7 @@ Result<TakeEncoding> Library::LoadEncoding(std::int64_t model_id,
   return e;
 }
 
-Result<std::vector<std::string>> Library::CheckConsistency() const {
+Result<std::vector<std::string>> SqliteLibrary::CheckConsistency() const {
   std::vector<std::string> problems;
   {
     Stmt s(impl_->db, "PRAGMA integrity_check");

@@ -1,15 +1,20 @@
-// The SQLite library: sessions, takes and their raw motion, skeletons,
-// labels, models and per-(model, window) encodings. sqlite3 stays behind the
-// pimpl; every error comes back as a Status naming the library file.
+// The library: sessions, takes and their raw motion, skeletons, labels,
+// models and per-(model, window) encodings, behind one interface with two
+// backends: an SQLite file (library.cc, the embedded default) and a
+// PostgreSQL database a studio's machines share (pg_library.cc), chosen by
+// the location given to Open. sqlite3 and libpq stay behind it; every error
+// comes back as a Status naming the library.
 //
-// Durability: WAL, synchronous=NORMAL, foreign keys on, and one transaction
-// per take (its row, motion, labels and, when encoded, all
-// of its windows), so a crash or kill leaves either all of a take or none.
+// Durability: one transaction per take (its row, motion, labels and, when
+// encoded, all of its windows), so a crash or kill leaves either all of a
+// take or none. SQLite: WAL, synchronous=NORMAL, foreign keys on.
 //
-// A Library (one SQLite connection) is used by one thread at a time; other
-// threads and processes open their own. Writers queue: a transaction that
-// finds the file locked waits (saying so on stderr after
+// A Library (one connection) is used by one thread at a time; other
+// threads and processes open their own. SQLite writers queue: a transaction
+// that finds the file locked waits (saying so on stderr after
 // kBusyMessageSeconds) up to kBusyTimeoutSeconds, then fails with a message.
+// PostgreSQL writers run concurrently; a take another writer stored
+// meanwhile is kAlreadyExists on both.
 #pragma once
 
 #include <cstdint>
@@ -197,83 +202,145 @@ struct KnownFiles {
   std::map<std::string, AtPath> take_by_path;  // the newest take per path
 };
 
+// Rows exactly as stored (bytes, ids, timestamps), for copying a library
+// between backends (mocapdb copy) without changing a byte.
+struct StoredMapping {
+  std::int64_t id = 0;
+  std::string hash;
+  bool complete = false;
+  std::string convention;
+  double confidence = 0;
+  std::string problem, record;
+};
+struct StoredTake {
+  std::int64_t id = 0, session_id = 0, skeleton_id = 0;
+  std::string name, source_path, content_hash, ingested_at;
+  std::int64_t source_bytes = 0;
+  double fps = 0;
+  int num_frames = 0;
+  std::string motion;  // the motion BLOB (engine/store/motion_blob.h)
+  std::vector<Label> labels;
+  // Its skeletons row.
+  std::string skeleton_hash, skeleton_signature, hierarchy;
+  int skeleton_joints = 0;
+  // Its mappings row; none for a take from before mappings were stored.
+  std::optional<StoredMapping> mapping;
+};
+struct StoredWindow {
+  std::int64_t id = 0;
+  int num_frames = 0, start_frame = 0;
+  std::string times, latents;
+  std::optional<std::string> codes;  // none for AE models
+};
+// A take's encoding by a model: its encoded_takes row and windows rows.
+struct StoredEncoding {
+  std::int64_t model_id = 0, take_id = 0;
+  int stride_frames = 0, num_windows = 0;
+  std::vector<StoredWindow> windows;  // in id order
+};
+
 class Library {
  public:
-  ~Library();
+  virtual ~Library();
   Library(const Library&) = delete;
   Library& operator=(const Library&) = delete;
 
-  // A non-SQLite file, another application's database, a library from a
-  // newer mocapdb, or a damaged file is an error (kCorrupt / kUnsupported),
-  // and the file is left untouched.
-  static Result<std::unique_ptr<Library>> Open(const std::string& path,
+  // `location` is a file path (SQLite) or a postgresql:// (postgres://)
+  // URL. A non-SQLite file, another application's database, a library from
+  // a newer mocapdb, or a damaged file is an error (kCorrupt /
+  // kUnsupported), and the library is left untouched.
+  static Result<std::unique_ptr<Library>> Open(const std::string& location,
                                                LibraryMode mode);
-  const std::string& path() const;
-  int schema_version() const;
+  // "sqlite" or "postgresql".
+  virtual const char* backend() const = 0;
+  // The file, or the URL without its password: for messages.
+  virtual const std::string& path() const = 0;
+  virtual int schema_version() const = 0;
 
   // ---- sessions and takes ---------------------------------------------
   // Creates the session, or updates the non-empty fields of an existing one.
-  Result<std::int64_t> EnsureSession(const SessionSpec& spec);
-  Result<KnownFiles> LoadKnownFiles() const;
+  virtual Result<std::int64_t> EnsureSession(const SessionSpec& spec) = 0;
+  virtual Result<KnownFiles> LoadKnownFiles() const = 0;
   // One transaction: skeleton (deduplicated), take, motion, labels and the
   // optional encoding. Returns the take id. The same content already in the
   // library (checked inside the transaction, so a concurrent writer's take
   // counts) is kAlreadyExists, naming that take; nothing is written.
-  Result<std::int64_t> InsertTake(const NewTake& take);
-  Result<std::vector<SessionInfo>> ListSessions() const;
-  Result<std::vector<TakeInfo>> ListTakes(const TakeFilter& filter = {}) const;
+  virtual Result<std::int64_t> InsertTake(const NewTake& take) = 0;
+  virtual Result<std::vector<SessionInfo>> ListSessions() const = 0;
+  virtual Result<std::vector<TakeInfo>> ListTakes(
+      const TakeFilter& filter = {}) const = 0;
   // By id, by "session/name", or by a name unique in the library.
-  Result<TakeInfo> FindTake(const std::string& ref) const;
-  Result<Motion> LoadMotion(std::int64_t take_id) const;
+  virtual Result<TakeInfo> FindTake(const std::string& ref) const = 0;
+  virtual Result<Motion> LoadMotion(std::int64_t take_id) const = 0;
   // The take's stored mapping; for a take from before mappings were stored,
   // MapSkeleton on `motion` (its motion, loaded by the caller). A take whose
   // skeleton cannot be mapped is kUnsupported with the stored reason.
-  Result<SkeletonMapping> TakeMapping(std::int64_t take_id,
-                                      const Motion& motion) const;
+  virtual Result<SkeletonMapping> TakeMapping(std::int64_t take_id,
+                                              const Motion& motion) const = 0;
   // Stores the mapping (or, when null, the reason it failed) for the take.
-  Status StoreMapping(std::int64_t take_id, const SkeletonMapping* mapping,
-                      const std::string& problem);
-  Result<Skeleton> LoadSkeleton(std::int64_t skeleton_id) const;
-  Result<LibraryStats> Stats() const;
+  virtual Status StoreMapping(std::int64_t take_id,
+                              const SkeletonMapping* mapping,
+                              const std::string& problem) = 0;
+  virtual Result<Skeleton> LoadSkeleton(std::int64_t skeleton_id) const = 0;
+  virtual Result<LibraryStats> Stats() const = 0;
 
   // ---- models and encodings --------------------------------------------
-  Result<std::int64_t> AddModel(const NewModel& model);
-  Status SetActiveModel(std::int64_t model_id);
-  Result<std::optional<std::int64_t>> ActiveModel() const;
-  Result<std::vector<ModelRecord>> ListModels() const;
-  Result<ModelRecord> GetModel(std::int64_t model_id) const;
-  Result<std::string> ModelBytes(std::int64_t model_id) const;
+  virtual Result<std::int64_t> AddModel(const NewModel& model) = 0;
+  virtual Status SetActiveModel(std::int64_t model_id) = 0;
+  virtual Result<std::optional<std::int64_t>> ActiveModel() const = 0;
+  virtual Result<std::vector<ModelRecord>> ListModels() const = 0;
+  virtual Result<ModelRecord> GetModel(std::int64_t model_id) const = 0;
+  virtual Result<std::string> ModelBytes(std::int64_t model_id) const = 0;
   // Takes without a complete encoding by this model, in id order.
-  Result<std::vector<std::int64_t>> TakesNotEncodedBy(
-      std::int64_t model_id) const;
+  virtual Result<std::vector<std::int64_t>> TakesNotEncodedBy(
+      std::int64_t model_id) const = 0;
   // Replaces the take's windows for this model, in one transaction.
-  Status StoreEncoding(std::int64_t model_id, std::int64_t take_id,
-                       const TakeEncoding& encoding);
-  Result<TakeEncoding> LoadEncoding(std::int64_t model_id,
-                                    std::int64_t take_id) const;
+  virtual Status StoreEncoding(std::int64_t model_id, std::int64_t take_id,
+                               const TakeEncoding& encoding) = 0;
+  virtual Result<TakeEncoding> LoadEncoding(std::int64_t model_id,
+                                            std::int64_t take_id) const = 0;
   // All of the model's windows of one length, read in one snapshot
   // (consistent while another process ingests).
-  Result<ModelWindows> LoadModelWindows(std::int64_t model_id,
-                                        int frames) const;
+  virtual Result<ModelWindows> LoadModelWindows(std::int64_t model_id,
+                                                int frames) const = 0;
   // The window lengths the model has stored, longest first.
-  Result<std::vector<int>> WindowLengths(std::int64_t model_id) const;
+  virtual Result<std::vector<int>> WindowLengths(
+      std::int64_t model_id) const = 0;
 
   // A number that changes whenever another connection (this process or
-  // another) commits to the file, and not for this connection's own writes
-  // (SQLite's PRAGMA data_version): a cheap poll for "the library changed".
-  Result<std::int64_t> DataVersion() const;
+  // another) commits: a cheap poll for "the library changed". SQLite: PRAGMA
+  // data_version (not changed by this connection's own writes).
+  // PostgreSQL: the library's generation, a counter every committing
+  // transaction bumps (and announces with NOTIFY mocapdb_library), so it
+  // also moves for this connection's own writes.
+  virtual Result<std::int64_t> DataVersion() const = 0;
 
-  // PRAGMA integrity_check plus mocapdb's own invariants (every take has
-  // its motion, every encoded take has exactly its windows, no orphan
+  // The backend's own integrity check plus mocapdb's invariants (every take
+  // has its motion, every encoded take has exactly its windows, no orphan
   // windows). An empty list means healthy.
-  Result<std::vector<std::string>> CheckConsistency() const;
+  virtual Result<std::vector<std::string>> CheckConsistency() const = 0;
 
-  struct Impl;
+  // ---- rows as stored (mocapdb copy) -------------------------------------
+  virtual Result<StoredTake> ReadStoredTake(std::int64_t take_id) const = 0;
+  virtual Result<StoredEncoding> ReadStoredEncoding(
+      std::int64_t model_id, std::int64_t take_id) const = 0;
+  // Each writes its rows with their ids in one transaction. A row whose id
+  // is present already is left as it is: the caller (copy) checks that it
+  // is the same row. Session, model and take rows must come before the
+  // rows that reference them.
+  virtual Status WriteStoredSession(const SessionInfo& session) = 0;
+  virtual Status WriteStoredModel(const ModelRecord& model,
+                                  const std::string& data) = 0;
+  virtual Status WriteStoredTake(
+      const StoredTake& take, const std::vector<StoredEncoding>& encodings) = 0;
+  virtual Status WriteStoredEncoding(const StoredEncoding& encoding) = 0;
 
- private:
-  explicit Library(std::unique_ptr<Impl> impl);
-  std::unique_ptr<Impl> impl_;
+ protected:
+  Library() = default;
 };
+
+// True for a postgresql:// or postgres:// location.
+bool IsPostgresLocation(const std::string& location);
 
 // XXH3-128 of bytes, as 32 lowercase hex digits.
 std::string ContentHash(std::string_view bytes);

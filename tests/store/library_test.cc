@@ -15,6 +15,12 @@
 
 namespace fs = std::filesystem;
 
+// GCC 12 at -O3 reports a false -Wrestrict inside std::string's operator+
+// once the library's calls are virtual (GCC bug 105329).
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wrestrict"
+#endif
+
 namespace mocapdb {
 namespace {
 
