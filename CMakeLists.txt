@@ -123,15 +123,32 @@ add_custom_command(
           -P ${CMAKE_SOURCE_DIR}/cmake/embed_schema.cmake
   DEPENDS ${MOCAPDB_MIGRATIONS} ${CMAKE_SOURCE_DIR}/cmake/embed_schema.cmake
   COMMENT "Embedding schema migrations")
+# PostgreSQL (libpq) is confined to pg_library.cc, its migrations (the
+# same numbers in PostgreSQL's dialect) from schema/pg/.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)
+file(GLOB MOCAPDB_PG_MIGRATIONS CONFIGURE_DEPENDS
+     "${CMAKE_SOURCE_DIR}/schema/pg/[0-9][0-9][0-9]_*.sql")
+set(MOCAPDB_PG_MIGRATIONS_INC
+    "${CMAKE_BINARY_DIR}/generated/pg_schema_migrations.inc")
+add_custom_command(
+  OUTPUT "${MOCAPDB_PG_MIGRATIONS_INC}"
+  COMMAND ${CMAKE_COMMAND} -DSCHEMA_DIR=${CMAKE_SOURCE_DIR}/schema/pg
+          -DOUT=${MOCAPDB_PG_MIGRATIONS_INC} -DPREFIX=Pg
+          -P ${CMAKE_SOURCE_DIR}/cmake/embed_schema.cmake
+  DEPENDS ${MOCAPDB_PG_MIGRATIONS} ${CMAKE_SOURCE_DIR}/cmake/embed_schema.cmake
+  COMMENT "Embedding PostgreSQL schema migrations")
 add_library(mocapdb_store STATIC
   engine/store/library.cc
   engine/store/library_open.cc
   engine/store/motion_blob.cc
+  engine/store/pg_library.cc
   "${MOCAPDB_MIGRATIONS_INC}"
+  "${MOCAPDB_PG_MIGRATIONS_INC}"
 )
 target_include_directories(mocapdb_store PRIVATE "${CMAKE_BINARY_DIR}/generated")
 target_link_libraries(mocapdb_store PUBLIC mocapdb_features
-                      PRIVATE SQLite::SQLite3 ${XXHASH_LIBRARY})
+                      PRIVATE SQLite::SQLite3 PkgConfig::LIBPQ ${XXHASH_LIBRARY})
 
 # Search: FLANN is header-only and confined to ann_index.cc; it needs lz4
 # (not its pkg-config line, which drags in hdf5).

@@ -1,6 +1,20 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# The throwaway PostgreSQL cluster: started before the tests that need it
+# and stopped (its folder removed) after them, also when they fail. Tests
+# read its URL from MOCAPDB_PG_STATE_DIR/url (tests/test_backends.h).
+set(MOCAPDB_PG_STATE_DIR "${CMAKE_BINARY_DIR}/pg-test")
+add_test(NAME pg_cluster_start
+  COMMAND ${CMAKE_SOURCE_DIR}/scripts/pg-test-cluster.sh start ${MOCAPDB_PG_STATE_DIR})
+add_test(NAME pg_cluster_stop
+  COMMAND ${CMAKE_SOURCE_DIR}/scripts/pg-test-cluster.sh stop ${MOCAPDB_PG_STATE_DIR})
+set_tests_properties(pg_cluster_start PROPERTIES FIXTURES_SETUP pg_cluster
+                     COST 1000)
+set_tests_properties(pg_cluster_stop PROPERTIES FIXTURES_CLEANUP pg_cluster)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(TEST_LIBPQ REQUIRED IMPORTED_TARGET libpq)
+
 # mocapdb_test(NAME [SHARDS N] [COST S] SOURCES... LIBS...): a GoogleTest
 # binary that reads the shared data in place, registered with ctest as N
 # entries (NAME/1ofN ...), each running every N-th case (GoogleTest's
@@ -10,16 +24,18 @@ include(GoogleTest)
 # ASan), which over ~200 cases was a third of CI's test time.
 # `NAME --gtest_filter=...` runs single cases.
 function(mocapdb_test name)
-  cmake_parse_arguments(T "" "SHARDS;COST" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(T "POSTGRES" "SHARDS;COST" "SOURCES;LIBS" ${ARGN})
   if(NOT T_SHARDS)
     set(T_SHARDS 2)
   endif()
   if(NOT T_COST)
     set(T_COST 1)
   endif()
-  add_executable(${name} ${T_SOURCES} test_data.cc)
-  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest_main)
-  target_compile_definitions(${name} PRIVATE MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
+  add_executable(${name} ${T_SOURCES} test_data.cc test_backends.cc)
+  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest_main
+                        PkgConfig::TEST_LIBPQ SQLite::SQLite3 mocapdb_store)
+  target_compile_definitions(${name} PRIVATE MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}"
+                             MOCAPDB_PG_STATE_DIR="${MOCAPDB_PG_STATE_DIR}")
   math(EXPR last "${T_SHARDS} - 1")
   foreach(i RANGE ${last})
     math(EXPR n "${i} + 1")
@@ -27,6 +43,9 @@ function(mocapdb_test name)
     add_test(NAME ${test} COMMAND ${name})
     set_tests_properties(${test} PROPERTIES TIMEOUT 1200 COST ${T_COST}
       ENVIRONMENT "GTEST_TOTAL_SHARDS=${T_SHARDS};GTEST_SHARD_INDEX=${i}")
+    if(T_POSTGRES)
+      set_tests_properties(${test} PROPERTIES FIXTURES_REQUIRED pg_cluster)
+    endif()
   endforeach()
 endfunction()
 
@@ -49,14 +68,14 @@ mocapdb_test(cli_tests SHARDS 3
 target_compile_definitions(cli_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(cli_tests mocapdb)
 
-mocapdb_test(store_tests
+mocapdb_test(store_tests POSTGRES
   SOURCES store/library_test.cc
   LIBS mocapdb_store mocapdb_synth SQLite::SQLite3)
 target_compile_definitions(store_tests PRIVATE
   MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 # Ingest drives the mocapdb binary too (kill -9 trials, exit codes).
-mocapdb_test(ingest_tests SHARDS 4 COST 40
+mocapdb_test(ingest_tests POSTGRES SHARDS 4 COST 40
   SOURCES indexer/ingest_test.cc indexer/library_fixtures.cc
   LIBS mocapdb_indexer SQLite::SQLite3)
 target_compile_definitions(ingest_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
@@ -117,7 +136,7 @@ endif()
 # The HTTP layer against a server on an ephemeral port, without a model: every
 # route and error code, limits, tokens, malformed and slow clients, hot
 # visibility of takes another process ingests. Runs under the sanitizers too.
-mocapdb_test(server_tests SHARDS 3 COST 20
+mocapdb_test(server_tests POSTGRES SHARDS 3 COST 20
   SOURCES server/server_http_test.cc indexer/library_fixtures.cc
   LIBS mocapdb_server mocapdb_indexer PkgConfig::HTTPLIB SQLite::SQLite3
        nlohmann_json::nlohmann_json)

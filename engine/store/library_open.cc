@@ -13,6 +13,8 @@ bool IsPostgresLocation(const std::string& location) {
 
 Result<std::unique_ptr<Library>> Library::Open(const std::string& location,
                                                LibraryMode mode) {
+  if (IsPostgresLocation(location))
+    return store_internal::OpenPostgresLibrary(location, mode);
   return store_internal::OpenSqliteLibrary(location, mode);
 }
 

@@ -1,16 +1,20 @@
 #include "engine/store/library.h"
 
 #include <gtest/gtest.h>
+#include <libpq-fe.h>
 #include <sqlite3.h>
 
+#include <atomic>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <set>
 #include <thread>
 
 #include "engine/motion/bvh_reader.h"
 #include "engine/store/motion_blob.h"
 #include "indexer/synth.h"
+#include "tests/test_backends.h"
 #include "tests/test_data.h"
 
 namespace fs = std::filesystem;
@@ -42,6 +46,24 @@ std::unique_ptr<Library> OpenRw(const std::string& path) {
   EXPECT_TRUE(lib.ok()) << lib.status().message();
   return lib.ok() ? std::move(lib).value() : nullptr;
 }
+
+// The same cases on each backend.
+class LibraryOn : public ::testing::TestWithParam<testing::Backend> {
+ protected:
+  std::string Fresh(const std::string& name) {
+    const std::string where =
+        testing::FreshLibrary(GetParam(), std::string("store_") + name + "_" +
+                                              testing::BackendName(GetParam()));
+    EXPECT_FALSE(where.empty());
+    return where;
+  }
+};
+INSTANTIATE_TEST_SUITE_P(
+    Backends, LibraryOn,
+    ::testing::Values(testing::Backend::kSqlite, testing::Backend::kPostgres),
+    [](const ::testing::TestParamInfo<testing::Backend>& i) {
+      return std::string(testing::BackendName(i.param));
+    });
 
 Motion SynthMotion(const std::string& content, std::uint64_t seed,
                    double seconds = 5) {
@@ -127,8 +149,8 @@ TEST(MotionBlob, CorruptBlobsAreRefused) {
   EXPECT_FALSE(DecodeMotionBlob(blob, other, m.fps).ok());
 }
 
-TEST(Library, CreatesSchemaAndReopens) {
-  const std::string path = FreshPath("create.db");
+TEST_P(LibraryOn, CreatesSchemaAndReopens) {
+  const std::string path = Fresh("create");
   {
     auto lib = OpenRw(path);
     ASSERT_TRUE(lib);
@@ -239,8 +261,8 @@ TEST(Library, Version1LibrariesAreMigrated) {
   EXPECT_TRUE(lib->CheckConsistency()->empty());
 }
 
-TEST(Library, ReadOnlyOpenOfMissingFileSaysHowToCreateOne) {
-  auto r = Library::Open(FreshPath("missing.db"), LibraryMode::kReadOnly);
+TEST_P(LibraryOn, ReadOnlyOpenOfMissingFileSaysHowToCreateOne) {
+  auto r = Library::Open(Fresh("missing"), LibraryMode::kReadOnly);
   ASSERT_FALSE(r.ok());
   EXPECT_EQ(r.status().code(), StatusCode::kNotFound);
   EXPECT_NE(r.status().message().find("mocapdb ingest"), std::string::npos);
@@ -259,30 +281,28 @@ TEST(Library, RefusesNonSqliteFileAndLeavesItUntouched) {
   EXPECT_EQ(fs::file_size(path), text.size());
 }
 
-TEST(Library, RefusesForeignSqliteDatabase) {
-  const std::string path = FreshPath("foreign.db");
-  sqlite3* db = nullptr;
-  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
-  ASSERT_EQ(sqlite3_exec(db, "CREATE TABLE people(name TEXT)", nullptr, nullptr,
-                         nullptr),
-            SQLITE_OK);
-  sqlite3_close(db);
+TEST_P(LibraryOn, RefusesAnotherApplicationsDatabase) {
+  const std::string path = Fresh("foreign");
+  ASSERT_TRUE(testing::ExecSql(path, "CREATE TABLE people(name TEXT)"));
   auto r = Library::Open(path, LibraryMode::kReadWrite);
   ASSERT_FALSE(r.ok());
-  EXPECT_NE(r.status().message().find("SQLite database, but not a mocapdb"),
+  EXPECT_EQ(r.status().code(), StatusCode::kCorrupt);
+  EXPECT_NE(r.status().message().find(
+                GetParam() == testing::Backend::kSqlite
+                    ? "an SQLite database, but not a mocapdb library"
+                    : "a PostgreSQL database with 1 tables, but not a mocapdb "
+                      "library"),
             std::string::npos)
       << r.status().message();
 }
 
-TEST(Library, RefusesLibraryFromNewerVersion) {
-  const std::string path = FreshPath("newer.db");
+TEST_P(LibraryOn, RefusesLibraryFromNewerVersion) {
+  const std::string path = Fresh("newer");
   { ASSERT_TRUE(OpenRw(path)); }
-  sqlite3* db = nullptr;
-  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
-  ASSERT_EQ(
-      sqlite3_exec(db, "PRAGMA user_version = 99", nullptr, nullptr, nullptr),
-      SQLITE_OK);
-  sqlite3_close(db);
+  ASSERT_TRUE(testing::ExecSql(
+      path, GetParam() == testing::Backend::kSqlite
+                ? "PRAGMA user_version = 99"
+                : "UPDATE mocapdb_library SET schema_version = 99"));
   for (LibraryMode mode : {LibraryMode::kReadWrite, LibraryMode::kReadOnly}) {
     auto r = Library::Open(path, mode);
     ASSERT_FALSE(r.ok());
@@ -337,8 +357,8 @@ TEST(Library, DamagedFileIsAnErrorNotACrash) {
   EXPECT_TRUE(reported);
 }
 
-TEST(Library, TakesSessionsLabelsAndStats) {
-  const std::string path = FreshPath("takes.db");
+TEST_P(LibraryOn, TakesSessionsLabelsAndStats) {
+  const std::string path = Fresh("takes");
   auto lib = OpenRw(path);
   ASSERT_TRUE(lib);
   auto s1 = lib->EnsureSession({"day1", "alice", "2026-12-01", "stage A"});
@@ -411,8 +431,8 @@ TEST(Library, TakesSessionsLabelsAndStats) {
 }
 
 // The server polls this to see takes another process ingested.
-TEST(Library, DataVersionChangesWhenAnotherConnectionCommits) {
-  const std::string path = FreshPath("data_version.db");
+TEST_P(LibraryOn, DataVersionChangesWhenAnotherConnectionCommits) {
+  const std::string path = Fresh("data_version");
   auto writer = OpenRw(path);
   ASSERT_TRUE(writer);
   auto reader = Library::Open(path, LibraryMode::kReadOnly);
@@ -427,8 +447,8 @@ TEST(Library, DataVersionChangesWhenAnotherConnectionCommits) {
   EXPECT_EQ(*(*reader)->DataVersion(), *v1);
 }
 
-TEST(Library, DuplicateContentHashIsRefusedAndRollsBackWholeTake) {
-  auto lib = OpenRw(FreshPath("dup.db"));
+TEST_P(LibraryOn, DuplicateContentHashIsRefusedAndRollsBackWholeTake) {
+  auto lib = OpenRw(Fresh("dup"));
   ASSERT_TRUE(lib);
   auto s = lib->EnsureSession({"s", "", "", ""});
   const Motion m = SynthMotion("run", 1);
@@ -455,8 +475,8 @@ TEST(Library, DuplicateContentHashIsRefusedAndRollsBackWholeTake) {
 // A take's mapping is stored with it and comes back exactly; a take whose
 // skeleton cannot be mapped is stored, listed as not encodable, and its
 // mapping is refused with the reason.
-TEST(Library, MappingsAreStoredWithTheirTakes) {
-  auto lib = OpenRw(FreshPath("mapping.db"));
+TEST_P(LibraryOn, MappingsAreStoredWithTheirTakes) {
+  auto lib = OpenRw(Fresh("mapping"));
   ASSERT_TRUE(lib);
   auto s = lib->EnsureSession({"s", "", "", ""});
   const Motion m = SynthMotion("walk", 4);
@@ -509,8 +529,8 @@ TEST(Library, MappingsAreStoredWithTheirTakes) {
   EXPECT_TRUE(lib->TakeMapping(*b, m).ok());
 }
 
-TEST(Library, EncodingsAreStoredWholeAndReplaceable) {
-  auto lib = OpenRw(FreshPath("enc.db"));
+TEST_P(LibraryOn, EncodingsAreStoredWholeAndReplaceable) {
+  auto lib = OpenRw(Fresh("enc"));
   ASSERT_TRUE(lib);
   auto s = lib->EnsureSession({"s", "", "", ""});
   const Motion m = SynthMotion("jump", 2);
@@ -600,6 +620,266 @@ TEST(Library, EncodingsAreStoredWholeAndReplaceable) {
   ASSERT_TRUE(lib->SetActiveModel(*model).ok());
   EXPECT_EQ(**lib->ActiveModel(), *model);
   EXPECT_FALSE(lib->SetActiveModel(*model + 100).ok());
+}
+
+// Several writers (each its own connection, as separate processes would
+// be) storing overlapping takes at once: each take is stored exactly once,
+// every other attempt is kAlreadyExists naming it, and nothing is partial.
+TEST_P(LibraryOn, ConcurrentWritersStoreEachTakeOnce) {
+  const std::string path = Fresh("concurrent");
+  { ASSERT_TRUE(OpenRw(path)); }
+  constexpr int kTakes = 12, kWriters = 4;
+  std::vector<Motion> motions;
+  for (int i = 0; i < kTakes; ++i)
+    motions.push_back(SynthMotion(i % 2 ? "run" : "walk", 40 + i, 3));
+  std::atomic<int> stored{0}, already{0}, failed{0};
+  std::vector<std::string> errors(kWriters);
+  std::vector<std::thread> writers;
+  for (int w = 0; w < kWriters; ++w) {
+    writers.emplace_back([&, w] {
+      auto lib = Library::Open(path, LibraryMode::kReadWrite);
+      if (!lib.ok()) {
+        errors[w] = lib.status().message();
+        ++failed;
+        return;
+      }
+      auto session = (*lib)->EnsureSession({"shared", "", "", ""});
+      if (!session.ok()) {
+        errors[w] = session.status().message();
+        ++failed;
+        return;
+      }
+      // Each writer its own order, so they meet on every take.
+      for (int k = 0; k < kTakes; ++k) {
+        const int i = (k * (w + 1) + w * 5) % kTakes;
+        NewTake t;
+        t.session_id = *session;
+        t.name = "take" + std::to_string(i);
+        t.name_if_taken = t.name + "~" + std::to_string(w);
+        t.source_path = "/stage" + std::to_string(w) + "/" + t.name + ".bvh";
+        t.content_hash = "content" + std::to_string(i);
+        t.motion = &motions[i];
+        t.labels = {{"writer", std::to_string(w)}};
+        auto id = (*lib)->InsertTake(t);
+        if (id.ok()) {
+          ++stored;
+        } else if (id.status().code() == StatusCode::kAlreadyExists &&
+                   id.status().message().find("same content as take") !=
+                       std::string::npos) {
+          ++already;
+        } else {
+          errors[w] = id.status().message();
+          ++failed;
+        }
+      }
+    });
+  }
+  for (std::thread& t : writers) t.join();
+  for (const std::string& e : errors) EXPECT_EQ(e, "");
+  EXPECT_EQ(failed, 0);
+  EXPECT_EQ(stored, kTakes);
+  EXPECT_EQ(already, kTakes * (kWriters - 1));
+  auto lib = OpenRw(path);
+  ASSERT_TRUE(lib);
+  auto st = lib->Stats();
+  ASSERT_TRUE(st.ok());
+  EXPECT_EQ(st->takes, kTakes);
+  EXPECT_EQ(st->sessions, 1);
+  EXPECT_EQ(st->skeletons, 1);
+  auto takes = lib->ListTakes();
+  ASSERT_TRUE(takes.ok());
+  std::set<std::string> hashes;
+  for (const TakeInfo& t : *takes) {
+    hashes.insert(t.content_hash);
+    EXPECT_EQ(t.labels.size(), 1u) << t.name;
+    auto m = lib->LoadMotion(t.id);
+    ASSERT_TRUE(m.ok()) << m.status().message();
+  }
+  EXPECT_EQ(hashes.size(), static_cast<std::size_t>(kTakes));
+  EXPECT_TRUE(lib->CheckConsistency()->empty());
+}
+
+// Rows read as stored and written to another library (either backend) come
+// back byte for byte, ids and timestamps included.
+TEST_P(LibraryOn, StoredRowsCopyToEitherBackendUnchanged) {
+  const std::string from = Fresh("stored_from");
+  auto src = OpenRw(from);
+  ASSERT_TRUE(src);
+  auto s = src->EnsureSession({"day", "bob", "2026-12-02", "notes"});
+  ASSERT_TRUE(s.ok());
+  NewModel nm;
+  nm.name = "m";
+  nm.variant = "vq";
+  nm.spacing = "learned";
+  nm.fps = 29.97;
+  nm.window_frames = 30;
+  nm.keyframes = 2;
+  nm.channels = 2;
+  nm.config_json = "{\"a\": 1}";
+  nm.bytes = std::string("model\0bytes", 11);
+  auto model = src->AddModel(nm);
+  ASSERT_TRUE(model.ok());
+  ASSERT_TRUE(src->SetActiveModel(*model).ok());
+  const Motion m = SynthMotion("walk", 77, 2);
+  Result<SkeletonMapping> mapping = MapSkeleton(m);
+  ASSERT_TRUE(mapping.ok());
+  TakeEncoding e;
+  e.channels = 2;
+  WindowClassEncoding w;
+  w.frames = 30;
+  w.stride_frames = 10;
+  w.keyframes = 2;
+  w.start_frames = {0};  // one window: the stored stride is kept anyway
+  w.times = {0, 1};
+  w.codes = {9, 65535};
+  w.latents = {0.1f, -2.5f, 1e-30f, 3.25f};
+  e.classes = {w};
+  NewTake t;
+  t.session_id = *s;
+  t.name = "a";
+  t.source_path = "/a.bvh";
+  t.content_hash = "abc";
+  t.source_bytes = 123;
+  t.motion = &m;
+  t.mapping = &*mapping;
+  t.labels = {{"content", "walk"}, {"Style", "b"}, {"style", "a"}};
+  t.model_id = *model;
+  t.encoding = &e;
+  auto id = src->InsertTake(t);
+  ASSERT_TRUE(id.ok()) << id.status().message();
+  for (testing::Backend to :
+       {testing::Backend::kSqlite, testing::Backend::kPostgres}) {
+    SCOPED_TRACE(testing::BackendName(to));
+    const std::string where = testing::FreshLibrary(
+        to, std::string("stored_to_") + testing::BackendName(GetParam()) + "_" +
+                testing::BackendName(to));
+    ASSERT_FALSE(where.empty());
+    auto dst = OpenRw(where);
+    ASSERT_TRUE(dst);
+    const auto src_sessions = src->ListSessions();
+    for (const SessionInfo& x : *src_sessions)
+      ASSERT_TRUE(dst->WriteStoredSession(x).ok());
+    const auto src_models = src->ListModels();
+    for (const ModelRecord& r : *src_models)
+      ASSERT_TRUE(dst->WriteStoredModel(r, *src->ModelBytes(r.id)).ok());
+    auto stored = src->ReadStoredTake(*id);
+    ASSERT_TRUE(stored.ok()) << stored.status().message();
+    auto enc = src->ReadStoredEncoding(*model, *id);
+    ASSERT_TRUE(enc.ok()) << enc.status().message();
+    Status wrote = dst->WriteStoredTake(*stored, {*enc});
+    ASSERT_TRUE(wrote.ok()) << wrote.message();
+    EXPECT_EQ(dst->WriteStoredTake(*stored, {*enc}).code(),
+              StatusCode::kAlreadyExists);
+    ASSERT_TRUE(dst->SetActiveModel(*model).ok());
+    auto back = dst->ReadStoredTake(*id);
+    ASSERT_TRUE(back.ok()) << back.status().message();
+    EXPECT_EQ(back->motion, stored->motion);
+    EXPECT_EQ(back->content_hash, stored->content_hash);
+    EXPECT_EQ(back->ingested_at, stored->ingested_at);
+    EXPECT_EQ(back->hierarchy, stored->hierarchy);
+    EXPECT_EQ(back->skeleton_signature, stored->skeleton_signature);
+    EXPECT_EQ(back->labels, stored->labels);
+    EXPECT_EQ(back->fps, stored->fps);
+    ASSERT_TRUE(back->mapping && stored->mapping);
+    EXPECT_EQ(back->mapping->record, stored->mapping->record);
+    EXPECT_EQ(back->mapping->hash, stored->mapping->hash);
+    EXPECT_EQ(back->mapping->confidence, stored->mapping->confidence);
+    auto enc_back = dst->ReadStoredEncoding(*model, *id);
+    ASSERT_TRUE(enc_back.ok());
+    EXPECT_EQ(enc_back->stride_frames, 10);
+    ASSERT_EQ(enc_back->windows.size(), 1u);
+    EXPECT_EQ(enc_back->windows[0].id, enc->windows[0].id);
+    EXPECT_EQ(enc_back->windows[0].latents, enc->windows[0].latents);
+    EXPECT_EQ(enc_back->windows[0].codes, enc->windows[0].codes);
+    EXPECT_EQ(enc_back->windows[0].times, enc->windows[0].times);
+    auto models = dst->ListModels();
+    ASSERT_EQ(models->size(), 1u);
+    EXPECT_EQ((*models)[0].created_at, (*src->ListModels())[0].created_at);
+    EXPECT_EQ((*models)[0].fps, 29.97);
+    EXPECT_TRUE((*models)[0].active);
+    EXPECT_EQ(*dst->ModelBytes(*model), nm.bytes);
+    auto sessions = dst->ListSessions();
+    EXPECT_EQ((*sessions)[0].created_at, (*src->ListSessions())[0].created_at);
+    EXPECT_TRUE(dst->CheckConsistency()->empty());
+    // A take ingested after the copy gets a new id, not a copied one.
+    NewTake later = t;
+    later.name = "later";
+    later.content_hash = "later";
+    later.encoding = nullptr;
+    later.model_id.reset();
+    auto next = dst->InsertTake(later);
+    ASSERT_TRUE(next.ok()) << next.status().message();
+    EXPECT_GT(*next, *id);
+  }
+}
+
+// Each SQLite migration has its PostgreSQL dialect (schema/pg/NNN_*.sql),
+// so both backends are at one schema version.
+TEST(Library, EveryMigrationHasItsPostgresDialect) {
+  std::set<std::string> sqlite, pg;
+  for (const auto& e :
+       fs::directory_iterator(fs::path(MOCAPDB_SOURCE_DIR) / "schema"))
+    if (e.path().extension() == ".sql") sqlite.insert(e.path().filename());
+  for (const auto& e :
+       fs::directory_iterator(fs::path(MOCAPDB_SOURCE_DIR) / "schema" / "pg"))
+    if (e.path().extension() == ".sql") pg.insert(e.path().filename());
+  EXPECT_FALSE(sqlite.empty());
+  EXPECT_EQ(sqlite, pg) << "write schema/pg/NNN_*.sql beside each migration";
+  auto a = OpenRw(testing::FreshLibrary(testing::Backend::kSqlite, "ver"));
+  auto b = OpenRw(testing::FreshLibrary(testing::Backend::kPostgres, "ver"));
+  ASSERT_TRUE(a && b);
+  EXPECT_EQ(a->schema_version(), b->schema_version());
+  EXPECT_EQ(std::string(b->backend()), "postgresql");
+}
+
+TEST(PostgresLibrary, AnUnreachableServerIsAClearErrorWithoutThePassword) {
+  auto r = Library::Open("postgresql://someone:secret@127.0.0.1:1/lib",
+                         LibraryMode::kReadOnly);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kIoError);
+  EXPECT_NE(r.status().message().find("cannot connect to the PostgreSQL "
+                                      "server"),
+            std::string::npos)
+      << r.status().message();
+  EXPECT_NE(r.status().message().find("postgresql://someone:***@127.0.0.1"),
+            std::string::npos)
+      << r.status().message();
+  EXPECT_EQ(r.status().message().find("secret"), std::string::npos);
+}
+
+// A read-only open never writes (the server refuses it), and the generation
+// moves with every commit and is announced (the hook replicas listen on).
+TEST(PostgresLibrary, ReadOnlyNeverWritesAndCommitsAreAnnounced) {
+  const std::string url =
+      testing::FreshLibrary(testing::Backend::kPostgres, "pg_readonly");
+  ASSERT_FALSE(url.empty());
+  auto writer = OpenRw(url);
+  ASSERT_TRUE(writer);
+  auto reader = Library::Open(url, LibraryMode::kReadOnly);
+  ASSERT_TRUE(reader.ok()) << reader.status().message();
+  auto refused = (*reader)->EnsureSession({"nope", "", "", ""});
+  ASSERT_FALSE(refused.ok());
+  EXPECT_NE(refused.status().message().find("read-only"), std::string::npos)
+      << refused.status().message();
+  PGconn* listener = PQconnectdb(url.c_str());
+  ASSERT_EQ(PQstatus(listener), CONNECTION_OK);
+  PQclear(PQexec(listener, "LISTEN mocapdb_library"));
+  const std::int64_t g0 = *(*reader)->DataVersion();
+  ASSERT_TRUE(writer->EnsureSession({"yes", "", "", ""}).ok());
+  const std::int64_t g1 = *(*reader)->DataVersion();
+  EXPECT_EQ(g1, g0 + 1);
+  std::string payload;
+  for (int i = 0; i < 500 && payload.empty(); ++i) {
+    PQconsumeInput(listener);
+    if (PGnotify* n = PQnotifies(listener)) {
+      payload = n->extra;
+      PQfreemem(n);
+    } else {
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+  }
+  PQfinish(listener);
+  EXPECT_EQ(payload, std::to_string(g1));
 }
 
 }  // namespace
