@@ -175,6 +175,7 @@ target_link_libraries(mocapdb_plot PUBLIC mocapdb_motion
                       PRIVATE PkgConfig::Cairo)
 
 add_library(mocapdb_indexer STATIC
+  indexer/copy.cc
   indexer/default_model.cc
   indexer/encode.cc
   indexer/eval_plots.cc
@@ -248,6 +249,7 @@ target_link_libraries(mocapdb_server PUBLIC mocapdb_query
 add_executable(mocapdb
   app/main.cc
   app/cmd_browse.cc
+  app/cmd_copy.cc
   app/cmd_inspect.cc
   app/cmd_eval.cc
   app/cmd_library.cc

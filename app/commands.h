@@ -24,5 +24,6 @@ int RunQuery(int argc, char** argv);
 int RunEval(int argc, char** argv);
 int RunBrowse(int argc, char** argv);
 int RunServe(int argc, char** argv);
+int RunCopy(int argc, char** argv);
 
 }  // namespace mocapdb::cli

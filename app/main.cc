@@ -40,6 +40,8 @@ constexpr Command kCommands[] = {
      mocapdb::cli::RunEval},
     {"serve", "serve the library: HTTP/JSON API and browser UI",
      mocapdb::cli::RunServe},
+    {"copy", "copy a library to another file or PostgreSQL database",
+     mocapdb::cli::RunCopy},
 };
 
 void PrintTour() {

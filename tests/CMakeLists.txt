@@ -77,7 +77,7 @@ target_compile_definitions(store_tests PRIVATE
 # Ingest drives the mocapdb binary too (kill -9 trials, exit codes).
 mocapdb_test(ingest_tests POSTGRES SHARDS 4 COST 40
   SOURCES indexer/ingest_test.cc indexer/library_fixtures.cc
-  LIBS mocapdb_indexer SQLite::SQLite3)
+  LIBS mocapdb_indexer SQLite::SQLite3 nlohmann_json::nlohmann_json)
 target_compile_definitions(ingest_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(ingest_tests mocapdb)
 

@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <fstream>
 #include <mutex>
+#include <nlohmann/json.hpp>
 #include <random>
 #include <set>
 #include <thread>
@@ -20,6 +21,7 @@
 #include "engine/motion/bvh_writer.h"
 #include "indexer/synth.h"
 #include "tests/indexer/library_fixtures.h"
+#include "tests/test_backends.h"
 #include "tests/test_data.h"
 
 namespace fs = std::filesystem;
@@ -467,6 +469,250 @@ TEST(Ingest, ReaderDuringIngestSeesConsistentData) {
   EXPECT_GT(mid, 0);
   EXPECT_GT(reads, 1);
   EXPECT_EQ(LibraryAt(db)->Stats()->takes, kTakes);
+}
+
+// ---- PostgreSQL: many writers on one shared library -----------------------
+
+// Four ingest processes (the mocapdb binary, as on four capture machines)
+// on overlapping folders into one PostgreSQL library: every one exits 0,
+// and each take is stored once.
+TEST(IngestPostgres, FourProcessesOnOverlappingFoldersStoreEachTakeOnce) {
+  const int kTakes = 40;
+  const std::string data = SynthDir("pg_four", kTakes, 29, 1, 3);
+  std::vector<std::string> files;
+  for (const auto& e : fs::directory_iterator(data)) {
+    if (e.path().extension() == ".bvh") files.push_back(e.path().string());
+  }
+  std::sort(files.begin(), files.end());
+  ASSERT_EQ(files.size(), static_cast<std::size_t>(kTakes));
+  // Folder k: takes 10k .. 10k+19 (mod 40): each take in two folders.
+  std::vector<std::string> folders;
+  for (int k = 0; k < 4; ++k) {
+    folders.push_back(FreshDir("pg_four_" + std::to_string(k)));
+    for (int i = 0; i < 20; ++i) {
+      const fs::path f = files[(10 * k + i) % kTakes];
+      fs::create_symlink(f, fs::path(folders.back()) / f.filename());
+    }
+  }
+  const std::string url =
+      testing::FreshLibrary(testing::Backend::kPostgres, "ingest_pg_four");
+  ASSERT_FALSE(url.empty());
+  std::vector<testing_support::RunResult> runs(4);
+  std::vector<std::thread> procs;
+  for (int k = 0; k < 4; ++k) {
+    procs.emplace_back([&, k] {
+      runs[k] = RunBinary(
+          {"ingest", "--db", url, "--session", "stage", "--quiet", folders[k]});
+    });
+  }
+  for (std::thread& t : procs) t.join();
+  for (const auto& r : runs) EXPECT_EQ(r.exit_code, 0) << r.output;
+  auto lib = LibraryAt(url, LibraryMode::kReadOnly);
+  ASSERT_TRUE(lib);
+  auto takes = lib->ListTakes();
+  ASSERT_TRUE(takes.ok());
+  EXPECT_EQ(takes->size(), static_cast<std::size_t>(kTakes));
+  std::set<std::string> hashes, names;
+  for (const TakeInfo& t : *takes) {
+    hashes.insert(t.content_hash);
+    names.insert(t.name);
+    EXPECT_TRUE(lib->LoadMotion(t.id).ok()) << t.name;
+  }
+  EXPECT_EQ(hashes.size(), static_cast<std::size_t>(kTakes));
+  EXPECT_EQ(names.size(), static_cast<std::size_t>(kTakes));
+  EXPECT_TRUE(lib->CheckConsistency()->empty());
+}
+
+// kill -9 of an ingest into PostgreSQL while it writes: the server rolls
+// the open transaction back, so no take is partial; a re-run completes it.
+TEST(IngestPostgres, KilledIngestLeavesNoHalfTakeAndARerunCompletesIt) {
+  const int kTakes = 60, kTrials = 3;
+  const std::string data = SynthDir("pg_kill", kTakes, 31, 2, 4);
+  std::mt19937_64 rng(7);
+  int partial = 0;
+  for (int trial = 0; trial < kTrials; ++trial) {
+    SCOPED_TRACE("trial " + std::to_string(trial));
+    const std::string url = testing::FreshLibrary(
+        testing::Backend::kPostgres, "ingest_pg_kill_" + std::to_string(trial));
+    ASSERT_FALSE(url.empty());
+    { ASSERT_TRUE(LibraryAt(url)); }  // made before the ingest starts
+    auto reader = LibraryAt(url, LibraryMode::kReadOnly);
+    ASSERT_TRUE(reader);
+    std::uniform_int_distribution<int> after(1, kTakes / 2);
+    const int target = after(rng);
+    testing_support::RunAndKill(
+        {"ingest", "--db", url, "--session", "s", "--quiet", data},
+        std::uniform_int_distribution<int>(0, 20)(rng), [&] {
+          auto st = reader->Stats();
+          return st.ok() && st->takes >= target;
+        });
+    auto problems = reader->CheckConsistency();
+    ASSERT_TRUE(problems.ok()) << problems.status().message();
+    EXPECT_TRUE(problems->empty()) << (*problems)[0];
+    const std::int64_t n = reader->Stats()->takes;
+    if (n > 0 && n < kTakes) ++partial;
+    const auto listed = reader->ListTakes();
+    for (const TakeInfo& t : *listed)
+      ASSERT_TRUE(reader->LoadMotion(t.id).ok()) << t.name;
+    auto rerun =
+        RunBinary({"ingest", "--db", url, "--session", "s", "--quiet", data});
+    ASSERT_EQ(rerun.exit_code, 0) << rerun.output;
+    auto st = reader->Stats();
+    EXPECT_EQ(st->takes, kTakes);
+    EXPECT_EQ(st->sessions, 1);
+    EXPECT_TRUE(reader->CheckConsistency()->empty());
+  }
+  // The kills must land mid-ingest to mean something (a reader counts the
+  // committed takes, so a kill comes after `target` of 60).
+  EXPECT_GE(partial, 2);
+}
+
+// A library with takes, a model and windows of two lengths (made up: no
+// network runs here), at `db`.
+void MakeEncodedLibrary(const std::string& db, const std::string& data) {
+  auto lib = LibraryAt(db);
+  ASSERT_TRUE(lib);
+  auto r = Ingest(lib.get(), Options("day", {data}));
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  NewModel nm;
+  nm.name = "made-up";
+  nm.variant = "vq";
+  nm.spacing = "learned";
+  nm.fps = 30;
+  nm.window_frames = 30;
+  nm.keyframes = 3;
+  nm.channels = 4;
+  nm.config_json = "{}";
+  nm.bytes = std::string("\0\1model", 7);
+  auto model = lib->AddModel(nm);
+  ASSERT_TRUE(model.ok());
+  ASSERT_TRUE(lib->SetActiveModel(*model).ok());
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<float> u(-3, 3);
+  const auto listed = lib->ListTakes();
+  ASSERT_TRUE(listed.ok());
+  for (const TakeInfo& t : *listed) {
+    TakeEncoding e;
+    e.channels = 4;
+    for (int frames : {30, 15}) {
+      WindowClassEncoding w;
+      w.frames = frames;
+      w.stride_frames = frames / 3;
+      w.keyframes = 3;
+      for (int s = 0; s + frames <= t.num_frames; s += w.stride_frames) {
+        w.start_frames.push_back(s);
+        for (int k = 0; k < 3; ++k) {
+          w.times.push_back(k / 2.0f);
+          w.codes.push_back(static_cast<std::uint16_t>(rng() % 1024));
+          for (int c = 0; c < 4; ++c) w.latents.push_back(u(rng));
+        }
+      }
+      e.classes.push_back(std::move(w));
+    }
+    ASSERT_TRUE(lib->StoreEncoding(*model, t.id, e).ok());
+  }
+}
+
+// Every take of a and b the same, byte for byte: rows, motion, windows.
+void ExpectSameLibraries(const std::string& a, const std::string& b) {
+  auto x = LibraryAt(a, LibraryMode::kReadOnly);
+  auto y = LibraryAt(b, LibraryMode::kReadOnly);
+  ASSERT_TRUE(x && y);
+  auto xt = x->ListTakes();
+  auto yt = y->ListTakes();
+  ASSERT_TRUE(xt.ok() && yt.ok());
+  ASSERT_EQ(xt->size(), yt->size());
+  std::int64_t windows = 0;
+  for (std::size_t i = 0; i < xt->size(); ++i) {
+    const TakeInfo &p = (*xt)[i], &q = (*yt)[i];
+    ASSERT_EQ(p.id, q.id);
+    EXPECT_EQ(p.content_hash, q.content_hash);
+    EXPECT_EQ(p.encoded_by, q.encoded_by);
+    auto sp = x->ReadStoredTake(p.id);
+    auto sq = y->ReadStoredTake(q.id);
+    ASSERT_TRUE(sp.ok() && sq.ok());
+    EXPECT_EQ(sp->motion, sq->motion) << p.name;
+    EXPECT_EQ(sp->ingested_at, sq->ingested_at);
+    EXPECT_EQ(sp->labels, sq->labels);
+    EXPECT_EQ(sp->hierarchy, sq->hierarchy);
+    ASSERT_EQ(sp->mapping.has_value(), sq->mapping.has_value());
+    if (sp->mapping) {
+      EXPECT_EQ(sp->mapping->record, sq->mapping->record);
+    }
+    for (std::int64_t m : p.encoded_by) {
+      auto ep = x->ReadStoredEncoding(m, p.id);
+      auto eq = y->ReadStoredEncoding(m, q.id);
+      ASSERT_TRUE(ep.ok() && eq.ok());
+      EXPECT_EQ(ep->stride_frames, eq->stride_frames);
+      ASSERT_EQ(ep->windows.size(), eq->windows.size());
+      for (std::size_t w = 0; w < ep->windows.size(); ++w) {
+        EXPECT_EQ(ep->windows[w].id, eq->windows[w].id);
+        EXPECT_EQ(ep->windows[w].latents, eq->windows[w].latents);
+        EXPECT_EQ(ep->windows[w].codes, eq->windows[w].codes);
+        EXPECT_EQ(ep->windows[w].times, eq->windows[w].times);
+      }
+      windows += static_cast<std::int64_t>(ep->windows.size());
+    }
+  }
+  EXPECT_GT(windows, 0);
+  auto mx = x->ListModels();
+  auto my = y->ListModels();
+  ASSERT_EQ(mx->size(), my->size());
+  for (std::size_t i = 0; i < mx->size(); ++i) {
+    EXPECT_EQ(*x->ModelBytes((*mx)[i].id), *y->ModelBytes((*my)[i].id));
+    EXPECT_EQ((*mx)[i].active, (*my)[i].active);
+    EXPECT_EQ((*mx)[i].created_at, (*my)[i].created_at);
+  }
+  EXPECT_TRUE(y->CheckConsistency()->empty());
+  // And what every listing prints.
+  for (const char* cmd : {"takes", "sessions", "models"}) {
+    auto la = RunBinary({cmd, "--db", a, "--json"});
+    auto lb = RunBinary({cmd, "--db", b, "--json"});
+    EXPECT_EQ(la.exit_code, 0) << la.output;
+    EXPECT_EQ(la.output, lb.output) << cmd;
+  }
+}
+
+// mocapdb copy SQLite -> PostgreSQL -> SQLite: each take identical (hash,
+// motion bytes, windows, ids), and the listings too. The first copy is
+// killed half-way and run again: it completes what is missing.
+TEST(CopyCli, SqliteToPostgresAndBackIsIdenticalAndResumes) {
+  const int kTakes = 30;
+  const std::string data = SynthDir("copy_data", kTakes, 37, 2, 4);
+  const std::string first = FreshDir("copy_db") + "/first.db";
+  MakeEncodedLibrary(first, data);
+  const std::string url =
+      testing::FreshLibrary(testing::Backend::kPostgres, "copy_pg");
+  ASSERT_FALSE(url.empty());
+  { ASSERT_TRUE(LibraryAt(url)); }
+  auto watcher = LibraryAt(url, LibraryMode::kReadOnly);
+  testing_support::RunAndKill({"copy", "--from", first, "--to", url, "--quiet"},
+                              0, [&] {
+                                auto st = watcher->Stats();
+                                return st.ok() && st->takes >= 5;
+                              });
+  const std::int64_t after_kill = watcher->Stats()->takes;
+  EXPECT_LT(after_kill, kTakes) << "the kill came after the copy finished";
+  EXPECT_TRUE(watcher->CheckConsistency()->empty());
+  auto resumed = RunBinary({"copy", "--from", first, "--to", url, "--json"});
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.output;
+  auto report = nlohmann::json::parse(resumed.output, nullptr, false);
+  ASSERT_FALSE(report.is_discarded()) << resumed.output;
+  EXPECT_EQ(report["takes_present"], after_kill);
+  EXPECT_EQ(report["takes_copied"], kTakes - after_kill);
+  ExpectSameLibraries(first, url);
+  const std::string back = FreshDir("copy_back") + "/back.db";
+  auto again = RunBinary({"copy", "--from", url, "--to", back, "--quiet"});
+  ASSERT_EQ(again.exit_code, 0) << again.output;
+  ExpectSameLibraries(first, back);
+  // A target holding another library is refused, untouched.
+  const std::string other = FreshDir("copy_other") + "/other.db";
+  MakeEncodedLibrary(other, SynthDir("copy_other_data", 3, 41, 2, 3));
+  auto refused = RunBinary({"copy", "--from", first, "--to", other});
+  EXPECT_NE(refused.exit_code, 0);
+  EXPECT_NE(refused.output.find("is not empty and not a copy of"),
+            std::string::npos)
+      << refused.output;
 }
 
 }  // namespace
