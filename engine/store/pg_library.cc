@@ -320,6 +320,8 @@ class PgLibrary final : public Library {
   // The failure of the transaction's last statement (for its retry).
   mutable PgFailure last_failure_;
   std::map<std::string, std::int64_t> skeleton_ids_;  // committed, by hash
+  // Prepared statements by SQL text (statement names s0, s1, ...).
+  mutable std::map<std::string, std::string> prepared_;
   mutable std::map<std::int64_t, Skeleton> skeletons_;
 };
 
@@ -328,8 +330,23 @@ Result<PgRows> PgLibrary::Run(const char* sql, const PgParams& params,
   std::vector<const char*> values;
   std::vector<int> lengths, formats;
   params.Arrays(&values, &lengths, &formats);
-  PgRows rows(PQexecParams(conn_, sql, params.size(), nullptr, values.data(),
-                           lengths.data(), formats.data(), 1));
+  // Prepared once per connection: the server parses and plans each
+  // statement once (a query's few look-ups are round trips, not plans).
+  auto it = prepared_.find(sql);
+  if (it == prepared_.end()) {
+    const std::string name = "s" + std::to_string(prepared_.size());
+    PgRows made(PQprepare(conn_, name.c_str(), sql, params.size(), nullptr));
+    if (made.get() != nullptr &&
+        PQresultStatus(made.get()) == PGRES_COMMAND_OK) {
+      it = prepared_.emplace(sql, name).first;
+    }
+  }
+  PgRows rows(
+      it != prepared_.end()
+          ? PQexecPrepared(conn_, it->second.c_str(), params.size(),
+                           values.data(), lengths.data(), formats.data(), 1)
+          : PQexecParams(conn_, sql, params.size(), nullptr, values.data(),
+                         lengths.data(), formats.data(), 1));
   const ExecStatusType st =
       rows.get() ? PQresultStatus(rows.get()) : PGRES_FATAL_ERROR;
   if (st == PGRES_TUPLES_OK || st == PGRES_COMMAND_OK) return rows;
