@@ -17,6 +17,7 @@
 #include "query/server/request_parse.h"
 #include "query/web_assets.h"
 #include "tests/server/server_fixtures.h"
+#include "tests/test_backends.h"
 
 namespace mocapdb {
 namespace {
@@ -652,6 +653,45 @@ TEST(ServeCommand, StartsOnAFreePortAndStopsOnSigterm) {
   close(out[0]);
   ASSERT_TRUE(WIFEXITED(status));
   EXPECT_EQ(WEXITSTATUS(status), 0);
+}
+
+// The server on a PostgreSQL library: the same listings, and takes another
+// process ingests appear (the poller follows the library's generation).
+TEST(ServePostgres, ListsTheLibraryAndFollowsIngestsByAnotherProcess) {
+  const std::string url =
+      testing::FreshLibrary(testing::Backend::kPostgres, "serve_pg");
+  ASSERT_FALSE(url.empty());
+  const std::string data = SynthDir("serve_pg", 4, 51, 3, 5);
+  auto r = RunBinary({"ingest", "--db", url, "--session", "day1", "--quiet",
+                      "--no-encode", data});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  server::ServerOptions o;
+  o.library_path = url;
+  auto srv = StartServer(o);
+  ASSERT_NE(srv, nullptr);
+  auto client = ClientFor(srv->port());
+  auto takes = JsonOf(client->Get("/v1/takes"));
+  EXPECT_EQ(takes["total"], 4) << takes.dump();
+  auto first = takes["takes"][0];
+  auto one = JsonOf(client->Get("/v1/takes/" + first["id"].dump()));
+  EXPECT_EQ(one["name"], first["name"]) << one.dump();
+  auto motion = client->Get("/v1/takes/" + first["id"].dump() + "/motion");
+  ASSERT_TRUE(motion);
+  EXPECT_EQ(motion->status, 200) << motion->body;
+  const std::uint64_t generation = srv->snapshot()->generation;
+  const std::string more = SynthDir("serve_pg_more", 3, 52, 3, 4);
+  r = RunBinary({"ingest", "--db", url, "--session", "day2", "--quiet",
+                 "--no-encode", more});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  nlohmann::json j;
+  for (int i = 0; i < 600; ++i) {  // polled every 0.1 s; 60 s is a bound
+    j = JsonOf(client->Get("/v1/takes?session=day2"));
+    if (j["total"] == 3) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  EXPECT_EQ(j["total"], 3) << j.dump();
+  EXPECT_GT(srv->snapshot()->generation, generation);
+  EXPECT_EQ(JsonOf(client->Get("/v1/sessions"))["sessions"].size(), 2u);
 }
 
 }  // namespace
