@@ -113,7 +113,7 @@ mocapdb_test(feature_tests
 # the sanitizer build covers everything that does not train or run the
 # networks (see README, "Sanitizers").
 if(NOT MOCAPDB_SANITIZE)
-mocapdb_test(model_tests SHARDS 6 COST 50
+mocapdb_test(model_tests POSTGRES SHARDS 6 COST 50
   SOURCES model/model_test.cc indexer/train_test.cc
           indexer/ingest_model_test.cc indexer/library_fixtures.cc
           query/query_cli_test.cc query/browse_test.cc

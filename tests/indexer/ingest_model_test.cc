@@ -5,11 +5,13 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <thread>
 
 #include "indexer/default_model.h"
 #include "indexer/encode.h"
 #include "indexer/ingest.h"
 #include "tests/indexer/library_fixtures.h"
+#include "tests/test_backends.h"
 #include "tests/test_data.h"
 
 namespace mocapdb {
@@ -334,6 +336,69 @@ TEST(TrainFromLibrary, RegistersAndActivatesTheModel) {
   EXPECT_FALSE(models->at(0).active);
   EXPECT_TRUE(models->at(1).active);
   EXPECT_EQ(models->at(1).name, kDefaultModelName);
+}
+
+// On PostgreSQL, reindex and train --db --activate while other processes
+// ingest: every process exits 0, every take is stored once and encoded by
+// the first model with exactly the windows an undisturbed run gives
+// (reindex and ingest meet on takes neither has finished), and the trained
+// model is registered and active.
+TEST(IngestModelPostgres, ReindexAndTrainActivateDuringIngests) {
+  const std::string first = SynthDir("pg_enc_first", 20, 61, 3, 6);
+  const std::string second = SynthDir("pg_enc_second", 20, 62, 3, 6);
+  auto prepare = [&](const std::string& db) {
+    testing_support::PrepareLibrary(db, first, true);
+    auto r = RunBinary({"ingest", "--db", db, "--session", "a", "--quiet",
+                        "--no-encode", first});
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+  };
+  // The reference: the same, one step after the other, in SQLite.
+  const std::string ref = FreshDir("pg_enc_ref") + "/ref.db";
+  prepare(ref);
+  ASSERT_EQ(RunBinary({"reindex", "--db", ref, "--quiet"}).exit_code, 0);
+  ASSERT_EQ(
+      RunBinary({"ingest", "--db", ref, "--session", "b", "--quiet", second})
+          .exit_code,
+      0);
+  const std::int64_t expected =
+      LibraryAt(ref, LibraryMode::kReadOnly)->Stats()->per_model.at(0).windows;
+  const std::string url =
+      testing::FreshLibrary(testing::Backend::kPostgres, "ingest_pg_encode");
+  ASSERT_FALSE(url.empty());
+  prepare(url);
+  testing_support::RunResult ingest, reindex, train;
+  std::thread a([&] {
+    ingest =
+        RunBinary({"ingest", "--db", url, "--session", "b", "--quiet", second});
+  });
+  std::thread b([&] {
+    reindex = RunBinary({"reindex", "--db", url, "--quiet"});
+  });
+  std::thread c([&] {
+    train = RunBinary({"train", "--db", url, "--activate", "--epochs", "1",
+                       "--quiet", "--batch", "16", "--stride", "0.5"});
+  });
+  a.join();
+  b.join();
+  c.join();
+  EXPECT_EQ(ingest.exit_code, 0) << ingest.output;
+  EXPECT_EQ(reindex.exit_code, 0) << reindex.output;
+  EXPECT_EQ(train.exit_code, 0) << train.output;
+  // Takes ingested after train activated its model are not encoded by
+  // model 1: encode what is missing, as a user would.
+  ASSERT_EQ(
+      RunBinary({"reindex", "--db", url, "--model", "1", "--quiet"}).exit_code,
+      0);
+  auto lib = LibraryAt(url, LibraryMode::kReadOnly);
+  ASSERT_TRUE(lib);
+  auto st = lib->Stats();
+  ASSERT_TRUE(st.ok());
+  EXPECT_EQ(st->takes, 40);
+  ASSERT_EQ(st->per_model.size(), 2u);
+  EXPECT_EQ(st->per_model[0].encoded_takes, 40);
+  EXPECT_EQ(st->per_model[0].windows, expected);
+  EXPECT_EQ(st->active_model, st->per_model[1].model_id);
+  EXPECT_TRUE(lib->CheckConsistency()->empty());
 }
 
 }  // namespace
