@@ -84,34 +84,37 @@ createdb_ q
 "$bin" copy --from "$work/q.db" --to "$(pg_url q)" --quiet >/dev/null
 take=$("$bin" takes --db "$work/q.db" --json | python3 -c 'import json,sys; print(json.load(sys.stdin)[0]["id"])')
 
-serve_and_query() {  # DB PORT -> "ready_s p50_ms"
-  local t0 t1 pid
+serve_ready() {  # DB PORT -> seconds to /v1/ready (the server stays up)
+  local t0 t1
   t0=$(now)
   "$bin" serve --db "$1" --port "$2" >/dev/null 2>&1 &
-  pid=$!
-  pids+=("$pid")
+  pids+=($!)
   until curl -sf "http://127.0.0.1:$2/v1/ready" >/dev/null; do sleep 0.02; done
   t1=$(now)
-  python3 - "$2" "$take" "$queries" "$(echo "$t1 - $t0" | bc -l)" <<'EOF'
-import json, sys, time, urllib.request
-port, take, n, ready = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
-body = json.dumps({"take": take, "start_s": 0.5, "end_s": 2.5}).encode()
-times = []
-for i in range(n + 5):
-    req = urllib.request.Request(f"http://127.0.0.1:{port}/v1/query", data=body,
-                                 headers={"Content-Type": "application/json"})
-    t = time.perf_counter()
-    urllib.request.urlopen(req).read()
-    if i >= 5:
-        times.append(1000 * (time.perf_counter() - t))
-times.sort()
-print(f"{ready:.3f} {times[len(times) // 2]:.2f}")
-EOF
-  kill "$pid"
-  wait "$pid" 2>/dev/null || true
+  echo "$t1 - $t0" | bc -l
 }
-read -r sready sq <<<"$(serve_and_query "$work/q.db" 18431)"
-read -r pready pq <<<"$(serve_and_query "$(pg_url q)" 18432)"
+sready=$(serve_ready "$work/q.db" 18431)
+pready=$(serve_ready "$(pg_url q)" 18432)
+# Queries alternate between the two servers, so the machine's load falls
+# on both alike; the first 5 of each warm the caches.
+cat > "$work/query.py" <<'EOF'
+import json, sys, time, urllib.request
+take, n = int(sys.argv[1]), int(sys.argv[2])
+body = json.dumps({"take": take, "start_s": 0.5, "end_s": 2.5}).encode()
+times = {18431: [], 18432: []}
+for i in range(n + 5):
+    for port in (18431, 18432):
+        req = urllib.request.Request(f"http://127.0.0.1:{port}/v1/query",
+                                     data=body,
+                                     headers={"Content-Type": "application/json"})
+        t = time.perf_counter()
+        urllib.request.urlopen(req).read()
+        if i >= 5:
+            times[port].append(1000 * (time.perf_counter() - t))
+p50 = {p: sorted(v)[len(v) // 2] for p, v in times.items()}
+print(f"{p50[18431]:.2f} {p50[18432]:.2f}")
+EOF
+read -r sq pq <<<"$(python3 "$work/query.py" "$take" "$queries")"
 
 fps() { echo "$frames / $1" | bc -l | xargs printf '%.0f'; }
 ratio() { echo "$1 / $2" | bc -l | xargs printf '%.2f'; }
@@ -126,7 +129,7 @@ ratio() { echo "$1 / $2" | bc -l | xargs printf '%.2f'; }
   echo "| ingest, 1 process, $takes synth takes, $frames frames (store only), frames/s | $(fps "$s1") | $(fps "$p1") | $(ratio "$(fps "$p1")" "$(fps "$s1")") |"
   echo "| ingest, 4 processes on 4 folders at once, frames/s (all four) | $(fps "$s4") | $(fps "$p4") | $(ratio "$(fps "$p4")" "$(fps "$s4")") |"
   echo "| serve start-to-ready, $((takes / 4)) encoded takes, s | $(printf '%.3f' "$sready") | $(printf '%.3f' "$pready") | $(ratio "$pready" "$sready") |"
-  echo "| query p50 through the server (take $take, 0.5-2.5 s, $queries queries), ms | $sq | $pq | $(ratio "$pq" "$sq") |"
+  echo "| query p50 through the server (take $take, 0.5-2.5 s, $queries queries, alternating between the two servers), ms | $sq | $pq | $(ratio "$pq" "$sq") |"
   echo
   echo "The PostgreSQL library of the serve and query rows is a \`mocapdb copy\`"
   echo "of the SQLite one, so both build the same index in memory."

@@ -17,6 +17,7 @@
 #include <cstdio>
 #include <cstring>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <thread>
 
@@ -985,32 +986,51 @@ Result<std::vector<TakeInfo>> PgLibrary::ListTakes(const TakeFilter& f) const {
 }
 
 Result<TakeInfo> PgLibrary::FindTake(const std::string& ref) const {
-  std::vector<TakeInfo> found;
-  auto run = [&](const std::string& where, const PgParams& p) -> Status {
-    Result<PgRows> r =
-        Query("finding take", (std::string(kPgTakeColumns) + where).c_str(), p);
-    if (!r.ok()) return r.status();
-    for (int i = 0; i < r->size(); ++i) found.push_back(ReadPgTake(*r, i));
-    return Status::Ok();
-  };
-  Status st;
+  // One statement with the take's labels and encodings (as JSON): a query
+  // names its take on every request, so each round trip counts.
+  std::string sql = kPgTakeColumns;
+  sql.insert(
+      sql.find(" FROM takes t"),
+      ", (SELECT coalesce(json_agg(json_build_array(l.key, l.value) ORDER BY "
+      "l.key COLLATE \"C\", l.value COLLATE \"C\"), '[]')::text FROM "
+      "take_labels l WHERE l.take_id = t.id), (SELECT "
+      "coalesce(json_agg(e.model_id ORDER BY e.model_id), '[]')::text FROM "
+      "encoded_takes e WHERE e.take_id = t.id)");
+  PgParams p;
   if (const auto slash = ref.find('/'); slash != std::string::npos) {
-    PgParams p;
     p.Add(ref.substr(0, slash)).Add(ref.substr(slash + 1));
-    st = run("WHERE s.name = $1 AND t.name = $2", p);
+    sql += "WHERE s.name = $1 AND t.name = $2";
   } else {
-    PgParams p;
-    p.Add(ref);
-    st = run("WHERE t.name = $1", p);
-    if (st.ok() && found.empty() && !ref.empty() &&
-        ref.find_first_not_of("0123456789") == std::string::npos &&
-        ref.size() < 19) {
-      PgParams q;
-      q.Add(std::int64_t{std::stoll(ref)});
-      st = run("WHERE t.id = $1", q);
-    }
+    // A name first; digits that name no take are an id (ids start at 1).
+    const bool digits =
+        !ref.empty() && ref.size() < 19 &&
+        ref.find_first_not_of("0123456789") == std::string::npos;
+    p.Add(ref).Add(digits ? std::int64_t{std::stoll(ref)} : std::int64_t{0});
+    sql +=
+        "WHERE t.name = $1 OR (t.id = $2 AND NOT EXISTS (SELECT 1 FROM takes "
+        "n WHERE n.name = $1))";
   }
-  if (!st.ok()) return st;
+  Result<PgRows> r = Query("finding take", sql.c_str(), p);
+  if (!r.ok()) return r.status();
+  std::vector<TakeInfo> found;
+  for (int i = 0; i < r->size(); ++i) {
+    TakeInfo t = ReadPgTake(*r, i);
+    const nlohmann::json labels =
+        nlohmann::json::parse(r->Text(i, 16), nullptr, false);
+    const nlohmann::json models =
+        nlohmann::json::parse(r->Text(i, 17), nullptr, false);
+    if (!labels.is_array() || !models.is_array()) {
+      return Status(
+          StatusCode::kInternal,
+          path_ + ": unreadable details of take " + std::to_string(t.id));
+    }
+    for (const nlohmann::json& l : labels)
+      t.labels.push_back(
+          {l.at(0).get<std::string>(), l.at(1).get<std::string>()});
+    for (const nlohmann::json& m : models)
+      t.encoded_by.push_back(m.get<std::int64_t>());
+    found.push_back(std::move(t));
+  }
   if (found.empty()) {
     return NotFound("no take '" + ref +
                     "' in the library (see 'mocapdb takes'; use SESSION/NAME "
@@ -1022,7 +1042,6 @@ Result<TakeInfo> PgLibrary::FindTake(const std::string& ref) const {
     return InvalidArgument("take name '" + ref +
                            "' is in several sessions; say which:" + sessions);
   }
-  if (Status s = FillTakeDetails(&found); !s.ok()) return s;
   return found.front();
 }
 
