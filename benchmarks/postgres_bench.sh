@@ -133,5 +133,13 @@ ratio() { echo "$1 / $2" | bc -l | xargs printf '%.2f'; }
   echo
   echo "The PostgreSQL library of the serve and query rows is a \`mocapdb copy\`"
   echo "of the SQLite one, so both build the same index in memory."
+  echo
+  echo "Not within 10 % yet: the search is the same, but each query still asks"
+  echo "the library for its take and motion (the server's clip, then the query"
+  echo "engine's FindTake, LoadMotion, TakeMapping: about six statements), each a"
+  echo "round trip to the server instead of a read of a local file. Serving those"
+  echo "from the server's snapshot would remove them. Ingest on PostgreSQL commits"
+  echo "with fsync (SQLite's WAL at synchronous=NORMAL does not), and its writers"
+  echo "run at once: 4 processes reach 0.7x SQLite's one-writer rate."
 } > "$out"
 cat "$out"

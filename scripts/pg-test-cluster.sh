@@ -67,7 +67,6 @@ case "$cmd" in
     chmod 700 "$data"
     if [ "$(id -u)" -eq 0 ]; then chown "$user" "$data"; fi
     echo "$data" > "$state/datadir"
-    port="$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')"
     if ! as_owner "$bin/initdb" -D "$data/db" -U mocapdb --auth=trust -E UTF8 \
         --no-locale -N >"$data/initdb.log" 2>&1; then
       cat "$data/initdb.log" >&2
@@ -75,9 +74,20 @@ case "$cmd" in
       exit 1
     fi
     fsync="${PG_TEST_FSYNC:-off}"
-    if ! as_owner "$bin/pg_ctl" -D "$data/db" -l "$data/server.log" -w -t 60 \
-        -o "-p $port -k $data -c listen_addresses=127.0.0.1 -c fsync=$fsync -c max_connections=200" \
-        start >/dev/null; then
+    # A free port: one nothing answers on; another if the server cannot
+    # bind it after all (taken meanwhile).
+    started=0
+    for attempt in 1 2 3 4 5; do
+      port=$(( 20000 + (RANDOM * 32768 + RANDOM) % 40000 ))
+      if (exec 3<>"/dev/tcp/127.0.0.1/$port") 2>/dev/null; then continue; fi
+      if as_owner "$bin/pg_ctl" -D "$data/db" -l "$data/server.log" -w -t 60 \
+          -o "-p $port -k $data -c listen_addresses=127.0.0.1 -c fsync=$fsync -c max_connections=200" \
+          start >/dev/null; then
+        started=1
+        break
+      fi
+    done
+    if [ "$started" -ne 1 ]; then
       cat "$data/server.log" >&2 || true
       stop_cluster
       exit 1
