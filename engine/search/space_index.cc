@@ -2,8 +2,10 @@
 
 #include <xxhash.h>
 
+#include <cctype>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -11,6 +13,7 @@
 #include <sstream>
 
 #include "engine/base/file_io.h"
+#include "engine/store/library.h"
 
 namespace mocapdb::search {
 
@@ -26,7 +29,27 @@ Result<Space> ParseSpace(const std::string& name) {
 }
 
 std::string IndexDir(const std::string& library_path) {
-  return library_path + ".index";
+  if (!IsPostgresLocation(library_path)) return library_path + ".index";
+  // A PostgreSQL library has no folder of its own: each machine keeps its
+  // indexes in its cache, named by host, port and database (no password).
+  std::string url = library_path;
+  const auto scheme = url.find("://");
+  const auto at = url.find('@', scheme + 3);
+  const auto colon = url.find(':', scheme + 3);
+  if (at != std::string::npos && colon < at) url.erase(colon, at - colon);
+  std::string name;
+  for (char ch : url.substr(scheme + 3))
+    name += std::isalnum(static_cast<unsigned char>(ch)) ? ch : '_';
+  if (name.size() > 80) name.resize(80);
+  const char* dir = std::getenv("MOCAPDB_INDEX_DIR");
+  const char* xdg = std::getenv("XDG_CACHE_HOME");
+  const char* home = std::getenv("HOME");
+  const std::string root =
+      dir != nullptr && *dir != '\0'     ? std::string(dir)
+      : xdg != nullptr && *xdg != '\0'   ? std::string(xdg) + "/mocapdb"
+      : home != nullptr && *home != '\0' ? std::string(home) + "/.cache/mocapdb"
+                                         : std::string("/tmp/mocapdb-index");
+  return root + "/" + name + "-" + ContentHash(url).substr(0, 12) + ".index";
 }
 
 std::string IndexFile(const std::string& dir, std::int64_t model_id,

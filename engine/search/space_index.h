@@ -63,7 +63,9 @@ struct IndexOptions {
 CodesMethod ResolveCodesMethod(const IndexOptions& options, std::size_t n,
                                int codes_per_window);
 
-// "<library>.index": where a library's index files are kept.
+// "<library>.index": where a library's index files are kept; for a
+// PostgreSQL library, a folder per database under $MOCAPDB_INDEX_DIR
+// (default $XDG_CACHE_HOME/mocapdb or ~/.cache/mocapdb).
 std::string IndexDir(const std::string& library_path);
 // One file per model, space and window length.
 std::string IndexFile(const std::string& dir, std::int64_t model_id,
