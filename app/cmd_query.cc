@@ -10,6 +10,7 @@
 #include "app/cli_util.h"
 #include "app/commands.h"
 #include "query/api_json.h"
+#include "query/retarget_export.h"
 #include "query/search_query.h"
 
 namespace po = boost::program_options;
@@ -21,7 +22,9 @@ namespace {
 // The per-query options, shared by the command line and --batch lines.
 struct QueryArgs {
   std::string clip, take, start, end, space = "latent", session, label,
-                                      export_dir, match = "part", skeleton_map;
+                                      export_dir, match = "part", skeleton_map,
+                                      format = "bvh", onto;
+  std::string clip_name;  // --clip: the clip of a multi-clip FBX/glTF file
   int k = 10, candidates = 0;
   bool exclude_take = false, mirror = false, no_refine = false,
        canonical = false;
@@ -30,8 +33,10 @@ struct QueryArgs {
 void AddQueryOptions(po::options_description* d, QueryArgs* a) {
   d->add_options()("take", po::value<std::string>(&a->take),
                    "query with a library take (id, session/name or name)")(
-      "start", po::value<std::string>(&a->start),
-      "clip start: seconds (2.5) or frames (120f)")(
+      "clip", po::value<std::string>(&a->clip_name),
+      "the clip of an FBX or glTF file holding several (name or index; "
+      "FILE#CLIP also works)")("start", po::value<std::string>(&a->start),
+                               "clip start: seconds (2.5) or frames (120f)")(
       "end", po::value<std::string>(&a->end), "clip end (exclusive)")(
       ",k", po::value<int>(&a->k)->default_value(10), "hits to return")(
       "space", po::value<std::string>(&a->space)->default_value("latent"),
@@ -53,14 +58,20 @@ void AddQueryOptions(po::options_description* d, QueryArgs* a) {
       "skeleton-map", po::value<std::string>(&a->skeleton_map),
       "JSON part -> joint map for the clip's skeleton")(
       "export", po::value<std::string>(&a->export_dir),
-      "write each hit as a trimmed BVH into this folder")(
+      "write each hit as a trimmed file into this folder")(
+      "format", po::value<std::string>(&a->format)->default_value("bvh"),
+      "--export as bvh, or glb (glTF 2.0 binary: metres, Y up)")(
       "canonical", po::bool_switch(&a->canonical),
-      "--export on the canonical body instead of each take's skeleton");
+      "--export on the canonical body instead of each take's skeleton")(
+      "onto", po::value<std::string>(&a->onto),
+      "--export retargeted onto this character (a BVH/FBX/glTF file or a "
+      "library take)");
 }
 
-Result<QueryRequest> ToRequest(const QueryArgs& a) {
+Result<QueryRequest> ToRequest(const QueryArgs& a, const std::string& db) {
   QueryRequest r;
   r.clip_path = a.clip;
+  r.clip_name = a.clip_name;
   r.take = a.take;
   if (!a.start.empty()) {
     Result<ClipTime> t = ParseClipTime(a.start);
@@ -88,6 +99,22 @@ Result<QueryRequest> ToRequest(const QueryArgs& a) {
   if (a.canonical && a.export_dir.empty())
     return InvalidArgument("--canonical applies to --export DIR");
   r.export_canonical = a.canonical;
+  Result<ExportFormat> format = ParseExportFormat(a.format);
+  if (!format.ok()) return format.status();
+  if (*format != ExportFormat::kBvh && a.export_dir.empty())
+    return InvalidArgument("--format applies to --export DIR");
+  r.export_format = *format;
+  if (!a.onto.empty()) {
+    if (a.export_dir.empty())
+      return InvalidArgument("--onto applies to --export DIR");
+    if (a.canonical)
+      return InvalidArgument("give --canonical or --onto, not both");
+    Result<MotionRef> character = LoadCharacter(db, a.onto);
+    if (!character.ok()) return character.status();
+    Result<RetargetRig> rig = MakeRetargetRig(character->motion, "target");
+    if (!rig.ok()) return rig.status();
+    r.export_onto = std::make_shared<const RetargetRig>(std::move(*rig));
+  }
   Result<MatchMode> match = ParseMatchMode(a.match);
   if (!match.ok()) return match.status();
   r.match = *match;
@@ -111,12 +138,20 @@ void PrintText(const QueryResult& r, const std::string& what) {
       what.c_str(), r.clip_seconds, r.query_windows,
       r.query_windows == 1 ? "" : "s", r.window_seconds, r.candidates,
       r.candidates == 1 ? "" : "s", r.placed);
+  if (r.far && r.far->far) {
+    std::printf(
+        "far: nothing in the library is close: the best match %.4g is past "
+        "%.4g, the %.0fth percentile of the library's own %d clips (%s) "
+        "against the rest of it\n",
+        r.hits.front().match, r.far->threshold, r.far->percentile,
+        r.far->samples, r.far->calibration.c_str());
+  }
   if (r.hits.empty()) {
     std::printf("no hits\n");
   } else {
-    std::printf("%4s  %-12s %-36s %15s %13s %9s %7s %6s  %s\n", "rank",
-                "session", "take", "start-end (s)", "frames", "distance",
-                "placed", "score", "space");
+    std::printf("%4s  %-12s %-36s %15s %13s %9s %-8s %9s %7s %6s  %s\n", "rank",
+                "session", "take", "start-end (s)", "frames", "match", "by",
+                "distance", "placed", "score", "space");
   }
   for (const QueryHit& h : r.hits) {
     char secs[32], frames[32], placed[32] = "-";
@@ -127,10 +162,18 @@ void PrintText(const QueryResult& r, const std::string& what) {
     } else if (h.frame_distance >= 0) {  // --match whole
       std::snprintf(placed, sizeof placed, "%.4f", h.frame_distance);
     }
-    std::printf("%4d  %-12s %-36s %15s %13s %9.4f %7s %6.3f  %s\n", h.rank,
-                h.session.c_str(), h.take.c_str(), secs, frames, h.distance,
-                placed, h.score, h.space.c_str());
+    std::printf(
+        "%4d  %-12s %-36s %15s %13s %9.4f %-8s %9.4f %7s %6.3f  %s\n", h.rank,
+        h.session.c_str(), h.take.c_str(), secs, frames, h.match,
+        h.match_by == "aligned x frames" ? "aligned*" : h.match_by.c_str(),
+        h.distance, placed, h.score, h.space.c_str());
     if (!h.exported.empty()) std::printf("      -> %s\n", h.exported.c_str());
+  }
+  if (!r.hits.empty()) {
+    std::printf(
+        "match ranks the hits, lower nearer: placed = pose distance at the "
+        "place, aligned = mean distance in the space, aligned* = aligned x "
+        "frame distance (docs/query.md)\n");
   }
   std::printf(
       "timings: load %.1f ms, encode %.1f ms, search %.1f ms, vote %.1f ms, "
@@ -179,15 +222,18 @@ int RunQuery(int argc, char** argv) {
   int threads = 2;
   QueryArgs a;
   po::options_description visible(
-      "usage: mocapdb query [--db LIB] (CLIP.bvh | --take NAME) [--start T "
-      "--end T]\n"
+      "usage: mocapdb query [--db LIB] (FILE[#CLIP] | --take NAME) [--clip "
+      "NAME]\n"
+      "                     [--start T --end T]\n"
       "                     [-k 10] [--space latent|codes|both] "
       "[--exclude-take]\n"
       "                     [--session S] [--label L] [--mirror] [--json] "
       "[--export DIR]\n"
+      "                     [--format bvh|glb] [--canonical]\n"
       "       mocapdb query [--db LIB] --batch FILE [--json]\n\n"
       "Finds the library segments most like the clip (0.5 s or more, on any\n"
-      "mappable skeleton). The clip is cut into windows of the longest\n"
+      "mappable skeleton; a BVH, or a clip of an FBX or glTF file). The clip "
+      "is cut into windows of the longest\n"
       "length the library holds that fits it (4, 2, 1 or 0.5 s), each is\n"
       "encoded from its real frames and looked up in the space's index; the\n"
       "neighbours choose candidate takes, each is ranked by aligning the\n"
@@ -208,9 +254,9 @@ int RunQuery(int argc, char** argv) {
       "threads", po::value<int>(&threads)->default_value(2), "CPU threads");
   AddQueryOptions(&visible, &a);
   po::options_description all = visible;
-  all.add_options()("clip", po::value<std::string>(&a.clip));
+  all.add_options()("clip-file", po::value<std::string>(&a.clip));
   po::positional_options_description pos;
-  pos.add("clip", 1);
+  pos.add("clip-file", 1);
   po::variables_map vm;
   int exit_code = kExitOk;
   if (!ParseCommandLine("query", argc, argv, all, visible, &pos, &vm,
@@ -235,7 +281,7 @@ int RunQuery(int argc, char** argv) {
       QueryArgs qa;
       po::options_description d;
       AddQueryOptions(&d, &qa);
-      d.add_options()("clip", po::value<std::string>(&qa.clip));
+      d.add_options()("clip-file", po::value<std::string>(&qa.clip));
       po::variables_map bvm;
       try {
         po::store(
@@ -247,7 +293,7 @@ int RunQuery(int argc, char** argv) {
                      line_no, e.what());
         return kExitUsage;
       }
-      Result<QueryRequest> r = ToRequest(qa);
+      Result<QueryRequest> r = ToRequest(qa, db);
       if (!r.ok()) {
         std::fprintf(stderr, "mocapdb query: %s:%d: %s\n", batch.c_str(),
                      line_no, r.status().message().c_str());
@@ -257,14 +303,15 @@ int RunQuery(int argc, char** argv) {
       labels.push_back(batch + ":" + std::to_string(line_no) + ": " + line);
     }
   } else {
-    Result<QueryRequest> r = ToRequest(a);
+    Result<QueryRequest> r = ToRequest(a, db);
     if (!r.ok()) {
       std::fprintf(stderr, "mocapdb query: %s\n", r.status().message().c_str());
       return kExitUsage;
     }
     if (r->clip_path.empty() == r->take.empty()) {
       std::fprintf(stderr,
-                   "mocapdb query: give a clip (a BVH file) or --take NAME\n");
+                   "mocapdb query: give a clip (a BVH, FBX or glTF file) or "
+                   "--take NAME\n");
       return kExitUsage;
     }
     requests.push_back(*r);

@@ -4,7 +4,7 @@
 
 namespace mocapdb::cli {
 
-// Documented in README.md ("Exit codes").
+// Documented in README.md and docs/cli.md ("Exit codes").
 enum ExitCode : int {
   kExitOk = 0,
   kExitDataError = 1,  // bad or missing input data; the message says which
@@ -16,6 +16,7 @@ int RunTrain(int argc, char** argv);
 int RunIngest(int argc, char** argv);
 int RunSynth(int argc, char** argv);
 int RunStats(int argc, char** argv);
+int RunBackup(int argc, char** argv);
 int RunSessions(int argc, char** argv);
 int RunTakes(int argc, char** argv);
 int RunModels(int argc, char** argv);
@@ -25,5 +26,6 @@ int RunEval(int argc, char** argv);
 int RunBrowse(int argc, char** argv);
 int RunServe(int argc, char** argv);
 int RunCopy(int argc, char** argv);
+int RunRetarget(int argc, char** argv);
 
 }  // namespace mocapdb::cli

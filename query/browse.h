@@ -11,6 +11,7 @@
 #include "engine/base/status.h"
 #include "engine/motion/motion.h"
 #include "engine/motion/skeleton_map.h"
+#include "engine/plot/canvas.h"
 #include "engine/store/library.h"
 
 namespace mocapdb {
@@ -124,6 +125,19 @@ Status WriteTextFile(const std::string& path, const std::string& text);
 Status WriteReconstructionBvh(const TakeSummary& summary,
                               const std::string& path);
 
+// The same two exports as glTF 2.0 binary (.glb; metres, Y up): the key
+// poses keyed at their real times (frame / fps s, uneven; an importer's
+// LINEAR interpolation between them is the reconstruction), and the
+// reconstruction at every frame. Units and up axis come from `mapping` (the
+// take's, as Library::TakeMapping gives it; null: guessed from the motion),
+// or are the canonical body's after MoveSummaryToCanonicalBody.
+Status WriteKeyframeGlb(const TakeSummary& summary,
+                        const SkeletonMapping* mapping,
+                        const std::string& path);
+Status WriteReconstructionGlb(const TakeSummary& summary,
+                              const SkeletonMapping* mapping,
+                              const std::string& path);
+
 // The contact sheet: key poses as stick figures in rows (same camera and
 // scale, ground line, time and code under each), then the hands' and feet's
 // speeds over the take with the key-frame times marked. Width is fixed
@@ -131,6 +145,20 @@ Status WriteReconstructionBvh(const TakeSummary& summary,
 constexpr int kContactSheetWidth = 1600;
 constexpr int kContactSheetMaxPoses = 96;  // beyond: evenly chosen, said so
 Status WriteContactSheet(const TakeSummary& summary, const std::string& path);
+
+// The speed plot's legend on the sheet: which joints it plots (-1: none
+// found), labelled by body part with the joint's own name, and where each
+// entry goes, in rows right of the plot's title (rows after the first
+// push the plot down by row_height each). Measured with the canvas' font,
+// so long names (mixamorig:LeftHand) wrap instead of overlapping.
+struct ContactSheetLegendLayout {
+  std::vector<int> joints;          // left hand, right hand, left, right foot
+  std::vector<std::string> labels;  // of the entries drawn, "key-frame" last
+  std::vector<LegendBox> boxes;     // baselines from 0 (the first row)
+  int rows = 0;
+  static constexpr double kRowHeight = 20, kLabelSize = 13;
+};
+ContactSheetLegendLayout LayoutContactSheetLegend(const Skeleton& skeleton);
 
 // A self-contained HTML page (no network): the key poses and a playback of
 // the reconstruction next to the original, drawn on a canvas.

@@ -10,6 +10,8 @@
 #include <set>
 #include <unordered_map>
 
+#include "engine/io/gltf_writer.h"
+#include "engine/io/motion_file.h"
 #include "engine/model/canonical_motion.h"
 #include "engine/model/features.h"
 #include "engine/model/keyframe_model.h"
@@ -17,6 +19,8 @@
 #include "engine/motion/bvh_writer.h"
 #include "engine/motion/motion_ops.h"
 #include "indexer/encode.h"
+#include "query/far_thresholds.h"
+#include "indexer/ingest.h"
 
 namespace mocapdb {
 
@@ -96,7 +100,18 @@ struct Candidate {
   double motion_distance = -1;
   double frame_distance = -1;  // FrameDtw, for the re-ranked candidates
   int begin = 0, end = 0;      // the hit, model frames
+  // What ranks it (QueryHit::match): the final order is by this alone.
+  double match = std::numeric_limits<double>::infinity();
+  const char* match_by = "aligned";
 };
+
+// Sorts candidates by their match, the ties in their present order.
+void SortByMatch(std::vector<Candidate>::iterator begin,
+                 std::vector<Candidate>::iterator end) {
+  std::stable_sort(begin, end, [](const Candidate& a, const Candidate& b) {
+    return a.match < b.match;
+  });
+}
 
 // The trajectory's 1/std^2 weights are tiny (over a library its channels
 // spread over metres and turns), so a clip's path counted for little
@@ -285,6 +300,16 @@ Result<MatchMode> ParseMatchMode(const std::string& name) {
   return InvalidArgument("--match must be part or whole, not '" + name + "'");
 }
 
+Result<ExportFormat> ParseExportFormat(const std::string& name) {
+  if (name == "bvh") return ExportFormat::kBvh;
+  if (name == "glb") return ExportFormat::kGlb;
+  return InvalidArgument("--format must be bvh or glb, not '" + name + "'");
+}
+
+const char* ExportExtension(ExportFormat format) {
+  return format == ExportFormat::kGlb ? ".glb" : ".bvh";
+}
+
 // Windows of one length: where they are, and their indexes.
 struct LengthClass {
   int frames = 0, stride = 0;
@@ -316,6 +341,12 @@ struct QueryEngine::Impl {
   mutable std::mutex cache_mutex;
   mutable LruCache<PreparedTake> prepared{kCachedTakes};
   mutable LruCache<FrameTrack> tracks{kCachedTakes};
+  // Far thresholds by calibration key, measured on first use (FarCheck)
+  // under far_mutex and saved to far_file (empty: not saved).
+  std::string far_file;
+  std::uint64_t windows_hash = 0;
+  mutable std::mutex far_mutex;
+  mutable FarThresholds far;
 
   const LengthClass* Class(int frames) const {
     for (const LengthClass& c : classes)
@@ -412,6 +443,12 @@ struct QueryEngine::Impl {
                 const std::vector<Candidate>& candidates,
                 QueryResult* out) const;
   Status Export(const QueryRequest& rq, QueryResult* out) const;
+  // The pipeline, stages 1-8.
+  Result<QueryResult> Execute(const QueryRequest& rq) const;
+  // Whether the best hit of `out` is far (QueryResult::far).
+  Status FarCheck(const QueryRequest& rq, QueryResult* out) const;
+  Result<FarThreshold> Calibrate(MatchMode mode, const std::string& figure,
+                                 Space space, int frames) const;
 };
 
 QueryEngine::QueryEngine(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -548,6 +585,30 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
     impl->lengths.push_back(c.frames);
     impl->classes.push_back(std::move(c));
   }
+  // FNV-1a over every window's take and start: what the thresholds were
+  // measured on.
+  std::uint64_t hash = 1469598103934665603ull;
+  const auto mix = [&hash](std::int64_t v) {
+    for (int b = 0; b < 8; ++b) {
+      hash ^= static_cast<std::uint64_t>(v >> (8 * b)) & 0xff;
+      hash *= 1099511628211ull;
+    }
+  };
+  for (const LengthClass& c : impl->classes) {
+    mix(c.frames);
+    for (std::size_t i = 0; i < c.windows.size(); ++i) {
+      mix(c.windows.take_ids[i]);
+      mix(c.windows.start_frames[i]);
+    }
+  }
+  for (const auto& [alias, source] : impl->alias_of) mix(alias), mix(source);
+  impl->windows_hash = hash;
+  if (io.write) {
+    impl->far_file = FarThresholdFile(
+        io.dir.empty() ? search::IndexDir(path) : io.dir, impl->model_id);
+    impl->far =
+        LoadFarThresholds(impl->far_file, impl->model_id, hash, kFarPercentile);
+  }
   impl->open_ms = MsSince(t0);
   return std::unique_ptr<QueryEngine>(new QueryEngine(std::move(impl)));
 }
@@ -575,14 +636,33 @@ Result<Clip> QueryEngine::Impl::PrepareClip(const QueryRequest& rq,
     clip.own_take = t->id;
     clip.name = t->session + "/" + t->name;
   } else {
-    Result<std::string> bytes = ReadFileToString(rq.clip_path);
+    const ClipRef ref = ParseClipRef(rq.clip_path);
+    if (!ref.clip.empty() && !rq.clip_name.empty() && ref.clip != rq.clip_name)
+      return InvalidArgument(rq.clip_path + ": names clip '" + ref.clip +
+                             "' but --clip asks for '" + rq.clip_name + "'");
+    Result<std::string> bytes = ReadFileToString(ref.path);
     if (!bytes.ok()) return bytes.status();
-    Result<Motion> mo = ParseBvh(*bytes, rq.clip_path);
-    if (!mo.ok()) return mo.status();
-    motion = std::move(*mo);
-    clip.name = rq.clip_path;
+    std::optional<MotionFormat> format =
+        SniffFormat(std::string_view(*bytes).substr(0, 4096));
+    if (!format) format = FormatFromExtension(ref.path);
+    MotionReadOptions read_options;
+    const std::string dir =
+        std::filesystem::path(ref.path).parent_path().string();
+    read_options.base_dir = dir.empty() ? "." : dir;
+    Result<MotionFile> file =
+        ParseMotionBytes(*bytes, ref.path, format, read_options);
+    if (!file.ok()) return file.status();
+    Result<const MotionClip*> chosen =
+        SelectClip(*file, ref.clip.empty() ? rq.clip_name : ref.clip, ref.path);
+    if (!chosen.ok()) return chosen.status();
+    const std::size_t index = *chosen - file->clips.data();
+    motion = (*chosen)->motion;
+    clip.name = file->format == MotionFormat::kBvh
+                    ? ref.path
+                    : ref.path + "#" + (*chosen)->name;
     if (rq.exclude_take) {
-      const std::string hash = ContentHash(*bytes);
+      const std::string hash = ClipContentHash(
+          ContentHash(*bytes), file->format, index, (*chosen)->name);
       for (const auto& [id, info] : takes) {
         if (info.content_hash == hash) clip.own_take = id;
       }
@@ -912,7 +992,10 @@ void QueryEngine::Impl::Align(const QueryRequest& rq, const Clip& clip,
 Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
                                  const ClipWindows& w,
                                  std::vector<Candidate>* candidates) const {
-  if (!rq.refine) return Status::Ok();
+  if (!rq.refine) {
+    for (Candidate& c : *candidates) c.match = c.cost;  // in Align's order
+    return Status::Ok();
+  }
   if (rq.match == MatchMode::kWhole) return RefineWhole(clip, candidates);
   const int q_frames = clip.prepared.num_frames;
   const int refine_radius_frames =
@@ -1011,24 +1094,26 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
   // A clip of one or two windows is ranked by its placed distance, not by
   // the alignment of so few windows (which only chose the candidates):
   // bandai2's held-out takes by their middle 2 s, P@1 0.933 -> 0.967,
-  // P@10 0.711 -> 0.752 (latent).
+  // P@10 0.711 -> 0.752 (latent). One figure orders them all: the placed
+  // distance (below kDuplicateDistance for the clip's own motion), or the
+  // alignment's cost floored at kDuplicateDistance; a clip of few windows
+  // ranks its unplaced candidates last (no figure: they are not hits).
+  // Ties of the alignment (clips of few windows in the codes space) go to
+  // the nearer placed distance.
+  const double inf = std::numeric_limits<double>::infinity();
+  for (Candidate& c : *candidates) {
+    const bool placed = c.motion_distance >= 0;
+    if (placed && (by_motion || c.motion_distance < kDuplicateDistance)) {
+      c.match = c.motion_distance;
+      c.match_by = "placed";
+    } else {
+      c.match = by_motion ? inf : std::max(c.cost, kDuplicateDistance);
+      c.match_by = "aligned";
+    }
+  }
   std::stable_sort(candidates->begin(), candidates->end(),
-                   [by_motion](const Candidate& a, const Candidate& b) {
-                     const bool da = a.motion_distance >= 0 &&
-                                     a.motion_distance < kDuplicateDistance;
-                     const bool db = b.motion_distance >= 0 &&
-                                     b.motion_distance < kDuplicateDistance;
-                     if (da != db) return da;
-                     if (da) return a.motion_distance < b.motion_distance;
-                     if (by_motion) {
-                       const bool ra = a.motion_distance >= 0;
-                       const bool rb = b.motion_distance >= 0;
-                       if (ra != rb) return ra;
-                       if (ra) return a.motion_distance < b.motion_distance;
-                     }
-                     // The alignment's order; its ties (clips of few
-                     // windows in the codes space) by the refined distance.
-                     if (a.cost != b.cost) return a.cost < b.cost;
+                   [](const Candidate& a, const Candidate& b) {
+                     if (a.match != b.match) return a.match < b.match;
                      const double ma = a.motion_distance < 0
                                            ? std::numeric_limits<double>::max()
                                            : a.motion_distance;
@@ -1067,11 +1152,18 @@ Status QueryEngine::Impl::RefineWhole(
     }
     c.frame_distance = it->second;
   }
-  std::stable_sort(candidates->begin(), candidates->begin() + count,
-                   [](const Candidate& a, const Candidate& b) {
-                     return a.cost * a.frame_distance <
-                            b.cost * b.frame_distance;
-                   });
+  // The rest follow in alignment order, each counted at the largest frame
+  // distance measured: never below a re-ranked take (its cost is no lower,
+  // nor its frame distance), so the one figure keeps the order.
+  double worst = 0;
+  for (int i = 0; i < count; ++i)
+    worst = std::max(worst, (*candidates)[i].frame_distance);
+  for (int i = 0; i < static_cast<int>(candidates->size()); ++i) {
+    Candidate& c = (*candidates)[i];
+    c.match = c.cost * (i < count ? c.frame_distance : worst);
+    c.match_by = "aligned x frames";
+  }
+  SortByMatch(candidates->begin(), candidates->end());
   return Status::Ok();
 }
 
@@ -1089,7 +1181,7 @@ void QueryEngine::Impl::Suppress(const QueryRequest& rq, const Clip&,
   const double fps = model->config().window.fps;
   for (const Candidate& c : candidates) {
     if (static_cast<int>(out->hits.size()) >= rq.k) break;
-    if (!std::isfinite(c.cost)) continue;
+    if (!std::isfinite(c.cost) || !std::isfinite(c.match)) continue;
     bool overlaps = false;
     for (const Kept& k : kept) {
       if (k.take != c.take) continue;
@@ -1110,6 +1202,8 @@ void QueryEngine::Impl::Suppress(const QueryRequest& rq, const Clip&,
     h.start_frame = static_cast<int>(std::lround(h.start_s * info.fps));
     h.end_frame = std::min(info.num_frames,
                            static_cast<int>(std::lround(h.end_s * info.fps)));
+    h.match = c.match;
+    h.match_by = c.match_by;
     h.distance = c.cost;
     h.score = c.votes;
     h.motion_distance = c.motion_distance;
@@ -1136,26 +1230,186 @@ Status QueryEngine::Impl::Export(const QueryRequest& rq,
     if (!mo.ok()) return mo.status();
     Result<Motion> seg = TrimFrames(*mo, h.start_frame, h.end_frame);
     if (!seg.ok()) return seg.status();
-    if (rq.export_canonical) {
-      Result<SkeletonMapping> map = [&] {
-        std::lock_guard<std::mutex> db(library_mutex);
-        return library->TakeMapping(Source(h.take_id), *mo);
-      }();
-      if (!map.ok()) return map.status();
-      seg = CanonicalMotion(*seg, *map);
+    const bool glb = rq.export_format == ExportFormat::kGlb;
+    std::optional<Result<SkeletonMapping>> map;
+    if (rq.export_canonical || glb || rq.export_onto != nullptr) {
+      std::lock_guard<std::mutex> db(library_mutex);
+      map = library->TakeMapping(Source(h.take_id), *mo);
+    }
+    if (rq.export_onto != nullptr) {
+      if (!map->ok()) return map->status();
+      Result<RetargetRig> from = MakeRetargetRig(mo->skeleton, **map);
+      if (!from.ok()) return from.status();
+      seg = Retarget(*seg, *from, *rq.export_onto);
+      if (!seg.ok()) return seg.status();
+    } else if (rq.export_canonical) {
+      if (!map->ok()) return map->status();
+      seg = CanonicalMotion(*seg, **map);
       if (!seg.ok()) return seg.status();
     }
     char name[32];
     std::snprintf(name, sizeof name, "%02d_", h.rank);
     h.exported = rq.export_dir + "/" + name + FileSafe(h.session) + "_" +
-                 FileSafe(h.take) + ".bvh";
-    if (Status s = WriteBvhFile(*seg, h.exported); !s.ok()) return s;
+                 FileSafe(h.take) + ExportExtension(rq.export_format);
+    if (glb) {
+      // Units and up from the whole take's mapping; a take that does not
+      // map (not a humanoid) has them guessed from its motion.
+      // Onto a character: its units and up axis.
+      GltfWriteOptions o =
+          rq.export_canonical ? GltfOptionsForCanonicalBody()
+          : rq.export_onto != nullptr
+              ? GltfOptionsForMotion(*seg, &rq.export_onto->mapping)
+              : GltfOptionsForMotion(*mo, map->ok() ? &**map : nullptr);
+      o.name = h.take;
+      o.extras = {{"take", h.take},
+                  {"session", h.session},
+                  {"skeleton", rq.export_canonical         ? "canonical"
+                               : rq.export_onto != nullptr ? "character"
+                                                           : "take"}};
+      if (Status s = WriteGlbFile(*seg, h.exported, o); !s.ok()) return s;
+    } else if (Status s = WriteBvhFile(*seg, h.exported); !s.ok()) {
+      return s;
+    }
   }
   return Status::Ok();
 }
 
+// ---- far: is anything close? -----------------------------------------------
+
+namespace {
+
+// The kind of clip a threshold holds for: the best hit's figure, space and
+// window length, and the match mode.
+std::string FarKey(MatchMode mode, const std::string& figure, Space space,
+                   int frames) {
+  return std::string(mode == MatchMode::kWhole ? "whole" : "part") + "/" +
+         figure + "/" + search::SpaceName(space) + "/" +
+         std::to_string(frames) + "f";
+}
+
+}  // namespace
+
+// Library takes of the kind, spread evenly over them (kFarSamples at most),
+// each queried as the kind of clip the key names with its own take left
+// out: their best matches' kFarPercentile-th percentile. A clip whose best
+// hit comes out of another kind (figure or window length) is not counted.
+Result<FarThreshold> QueryEngine::Impl::Calibrate(MatchMode mode,
+                                                  const std::string& figure,
+                                                  Space space,
+                                                  int frames) const {
+  const LengthClass* cls = Class(frames);
+  if (cls == nullptr) return FarThreshold{};
+  // Clips of 1 window (placed), of 3 or more (aligned), or whole takes:
+  // the take's own window length class is this one.
+  const bool whole = mode == MatchMode::kWhole;
+  int cut = figure == "placed" ? frames : frames + 3 * cls->stride;
+  for (int l : lengths)  // below the next longer windows
+    if (l > frames) cut = std::min(cut, l - 3);
+  std::vector<std::int64_t> eligible;
+  for (const auto& [take, at] : cls->of_take) {
+    if (alias_of.count(take)) continue;
+    const int n = TakeFrames(take);
+    if (whole) {
+      const auto fits = std::find_if(lengths.begin(), lengths.end(),
+                                     [n](int l) { return l <= n; });
+      if (fits != lengths.end() && *fits == frames) eligible.push_back(take);
+    } else if (n >= cut + 2) {
+      eligible.push_back(take);
+    }
+  }
+  std::sort(eligible.begin(), eligible.end());
+  const int count = std::min<int>(kFarSamples, eligible.size());
+  const double fps = model->config().window.fps;
+  std::vector<double> best;
+  for (int i = 0; i < count; ++i) {
+    const std::int64_t take =
+        eligible[count == 1 ? 0
+                            : static_cast<std::size_t>(std::lround(
+                                  static_cast<double>(i) *
+                                  (eligible.size() - 1) / (count - 1)))];
+    QueryRequest rq;
+    rq.take = std::to_string(take);
+    rq.exclude_take = true;
+    rq.spaces = {space};
+    rq.match = mode;
+    rq.refine = figure != "aligned";
+    rq.check_far = false;
+    if (!whole) {
+      // The middle of the take, a frame over the cut so that rounding at
+      // the model's rate keeps its window length.
+      const double len_s = (cut + 1) / fps;
+      const double dur_s = takes.at(take).duration_s();
+      rq.start = ClipTime{std::max(0.0, (dur_s - len_s) / 2), false};
+      rq.end = ClipTime{std::min(dur_s, rq.start->value + len_s), false};
+    }
+    Result<QueryResult> r = Execute(rq);
+    if (!r.ok() || r->hits.empty()) continue;  // e.g. a single-take library
+    const QueryHit& h = r->hits.front();
+    if (h.match_by != figure ||
+        std::lround(r->window_seconds * fps) != frames) {
+      continue;
+    }
+    best.push_back(h.match);
+  }
+  FarThreshold f;
+  f.samples = static_cast<int>(best.size());
+  if (f.samples >= kFarMinSamples)
+    f.value = NearestRankPercentile(best, kFarPercentile);
+  return f;
+}
+
+Status QueryEngine::Impl::FarCheck(const QueryRequest& rq,
+                                   QueryResult* out) const {
+  if (out->hits.empty()) return Status::Ok();
+  const QueryHit& h = out->hits.front();
+  Result<Space> space = search::ParseSpace(h.space);
+  if (!space.ok()) return space.status();
+  const double fps = model->config().window.fps;
+  const int frames = static_cast<int>(std::lround(out->window_seconds * fps));
+  const std::string key = FarKey(rq.match, h.match_by, *space, frames);
+  FarThreshold t;
+  {
+    std::lock_guard<std::mutex> lock(far_mutex);
+    auto it = far.find(key);
+    if (it == far.end()) {
+      Result<FarThreshold> c = Calibrate(rq.match, h.match_by, *space, frames);
+      if (!c.ok()) return c.status();
+      it = far.emplace(key, *c).first;
+      if (!far_file.empty()) {
+        if (Status s = SaveFarThresholds(far_file, model_id, windows_hash,
+                                         kFarPercentile, far);
+            !s.ok()) {
+          out->notes.push_back("the far threshold is not saved: " +
+                               s.message());
+        }
+      }
+    }
+    t = it->second;
+  }
+  if (t.samples < kFarMinSamples) return Status::Ok();
+  QueryResult::Far f;
+  f.far = h.match > t.value;
+  f.threshold = t.value;
+  f.percentile = kFarPercentile;
+  f.samples = t.samples;
+  char what[160];
+  std::snprintf(what, sizeof what, "%s, %s, %s, %.2g s windows",
+                rq.match == MatchMode::kWhole ? "whole takes" : "cuts",
+                h.match_by.c_str(), h.space.c_str(), out->window_seconds);
+  f.calibration = what;
+  out->far = f;
+  return Status::Ok();
+}
+
 Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
-  const Impl& m = *impl_;
+  Result<QueryResult> out = impl_->Execute(rq);
+  if (!out.ok() || !rq.check_far) return out;
+  if (Status s = impl_->FarCheck(rq, &*out); !s.ok()) return s;
+  return out;
+}
+
+Result<QueryResult> QueryEngine::Impl::Execute(const QueryRequest& rq) const {
+  const Impl& m = *this;
   const auto t0 = Clock::now();
   QueryResult out;
   if (rq.k < 1) return InvalidArgument("-k must be at least 1");

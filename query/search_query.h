@@ -21,7 +21,7 @@
 //     matching whole takes, the best are re-ranked by a DTW of their frames
 //     (times the alignment's cost).
 //  7. suppress: overlapping hits of one take are dropped; the top k remain.
-//  8. export: each hit as a trimmed BVH on the take's own skeleton.
+//  8. export: each hit as a trimmed BVH or .glb on the take's own skeleton.
 #pragma once
 
 #include <cstdint>
@@ -33,6 +33,7 @@
 
 #include "engine/base/status.h"
 #include "engine/motion/motion.h"
+#include "engine/motion/retarget.h"
 #include "engine/motion/skeleton_map.h"
 #include "engine/search/space_index.h"
 #include "engine/store/library.h"
@@ -57,10 +58,20 @@ enum class MatchMode {
 };
 Result<MatchMode> ParseMatchMode(const std::string& name);
 
+// The file format of exports: BVH, or glTF 2.0 binary (engine/io/gltf_writer.h:
+// metres, Y up).
+enum class ExportFormat { kBvh, kGlb };
+Result<ExportFormat> ParseExportFormat(const std::string& name);  // bvh, glb
+const char* ExportExtension(ExportFormat format);  // ".bvh", ".glb"
+
 struct QueryRequest {
-  std::string clip_path;  // a BVH file, or
-  std::string take;       // a library take (id, session/name or name), or
+  // A motion file (BVH, FBX, glTF; "FILE#CLIP" names a clip), or
+  std::string clip_path;
+  std::string take;  // a library take (id, session/name or name), or
   const Motion* clip = nullptr;  // a motion in memory (not owned)
+  // The clip of a clip_path file that holds several (name or index); a file
+  // of several clips without one is an error listing them.
+  std::string clip_name;
   std::optional<ClipTime> start, end;
   int k = 10;
   std::vector<search::Space> spaces = {search::Space::kLatent};
@@ -76,14 +87,32 @@ struct QueryRequest {
   // Place the best hits against the stored motion (stage 6). Off: hits sit
   // where the alignment put them.
   bool refine = true;
-  std::string export_dir;  // write each hit as a trimmed BVH here
+  std::string export_dir;  // write each hit as a trimmed file here
+  ExportFormat export_format = ExportFormat::kBvh;
   // ... on the canonical body (CanonicalMotion) instead of the take's own
   // skeleton.
   bool export_canonical = false;
+  // ... retargeted onto this character instead (query/retarget_export.h).
+  std::shared_ptr<const RetargetRig> export_onto;
+  // Say whether the best hit is far (QueryResult::far); the first query of
+  // a kind may calibrate the threshold (kFarSamples queries, then cached).
+  bool check_far = true;
 };
 
 struct QueryHit {
   int rank = 0;
+  // What ranked the hit, lower nearer: hits are in non-decreasing order of
+  // it. Its unit follows match_by:
+  //  "placed": the RMS pose distance at the hit's place (motion_distance):
+  //    clips of 1-2 windows, and any hit within kDuplicateDistance (0.13)
+  //    of the clip (its own motion), which ranks first;
+  //  "aligned": the alignment's mean distance in the space (distance),
+  //    floored at 0.13 when placed hits are ranked (below the placed ones);
+  //  "aligned x frames": matching whole takes, distance * frame_distance;
+  //    a take past the kWholeRefineTakes re-ranked ones counts the largest
+  //    frame_distance measured in the query.
+  double match = 0;
+  std::string match_by;
   std::int64_t take_id = 0;
   std::string session, take;
   double start_s = 0, end_s = 0;
@@ -119,7 +148,27 @@ struct QueryResult {
   int candidates = 0;         // takes aligned
   int placed = 0;  // of them compared with their motion (refine stage)
   std::vector<std::string> notes;
+  // Whether the best hit is far from anything the library holds: its match
+  // past `threshold`, the kFarPercentile-th percentile of the best match of
+  // `samples` library clips of the same kind queried against the rest of
+  // the library (each leaving its own take out). Unset: no hits, or too few
+  // takes of that kind to calibrate with.
+  struct Far {
+    bool far = false;
+    double threshold = 0;
+    double percentile = 0;
+    int samples = 0;
+    std::string calibration;  // the kind of clip: mode, figure, space, window
+  };
+  std::optional<Far> far;
 };
+
+// The far threshold's percentile of the library's own leave-own-take-out
+// nearest matches, and how many clips it is measured on (at least
+// kFarMinSamples, or no threshold).
+constexpr double kFarPercentile = 95;
+constexpr int kFarSamples = 64;
+constexpr int kFarMinSamples = 8;
 
 struct QueryEngineOptions {
   std::optional<std::int64_t> model_id;  // default: the active model

@@ -57,6 +57,37 @@ mocapdb_test(motion_tests
           motion/canonical_body_test.cc
   LIBS mocapdb_motion)
 
+# The .glb writer, read back by tinygltf (a parser sharing no code with the
+# writer; mocapdb's copy, engine/io/tinygltf_config.h) and posed in the test.
+mocapdb_test(gltf_writer_tests SHARDS 1
+  SOURCES io/gltf_writer_test.cc
+  LIBS mocapdb_io mocapdb_tinygltf)
+
+# The same exports read back by mocapdb's own glTF reader.
+mocapdb_test(gltf_roundtrip_tests SHARDS 1
+  SOURCES io/gltf_roundtrip_test.cc
+  LIBS mocapdb_io mocapdb_features mocapdb_tinygltf)
+add_dependencies(gltf_roundtrip_tests mocapdb-reader)
+
+# The same exports imported by Debian's Blender glTF importer, headless
+# (tests/blender/check_glb_import.py), and by three.js's GLTFLoader in Node
+# (tests/three/, scripts/install-three.sh); a missing importer is a failure
+# naming the install command, never a skip.
+find_program(MOCAPDB_BLENDER_PROGRAM blender)
+find_program(MOCAPDB_GLTF_NODE_PROGRAM node)
+mocapdb_test(gltf_import_tests SHARDS 2 COST 15
+  SOURCES io/gltf_import_test.cc
+  LIBS mocapdb_io mocapdb_features nlohmann_json::nlohmann_json)
+target_compile_definitions(gltf_import_tests PRIVATE
+  MOCAPDB_BLENDER="${MOCAPDB_BLENDER_PROGRAM}"
+  MOCAPDB_NODE="${MOCAPDB_GLTF_NODE_PROGRAM}"
+  MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+
+# Retargeting between the synth conventions and the shared CMU takes.
+mocapdb_test(retarget_tests
+  SOURCES motion/retarget_test.cc
+  LIBS mocapdb_motion mocapdb_synth)
+
 # The skeleton mapper on the shared takes and on every synth convention.
 mocapdb_test(skeleton_map_tests
   SOURCES motion/skeleton_map_test.cc
@@ -76,7 +107,8 @@ target_compile_definitions(store_tests PRIVATE
 
 # Ingest drives the mocapdb binary too (kill -9 trials, exit codes).
 mocapdb_test(ingest_tests POSTGRES SHARDS 4 COST 40
-  SOURCES indexer/ingest_test.cc indexer/library_fixtures.cc
+  SOURCES indexer/ingest_test.cc indexer/ingest_clips_test.cc
+          indexer/library_fixtures.cc
   LIBS mocapdb_indexer SQLite::SQLite3 nlohmann_json::nlohmann_json)
 target_compile_definitions(ingest_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(ingest_tests mocapdb)
@@ -96,12 +128,25 @@ if(NOT MOCAPDB_SANITIZE)
     MOCAPDB_DATA_DIR="${MOCAPDB_DATA_DIR}")
   add_test(NAME query_tests COMMAND query_tests)
   set_tests_properties(query_tests PROPERTIES TIMEOUT 900 COST 60)
+
+  # FBX and glTF through ingest, inspect and query on the shared files
+  # (the CMU query encodes 9 takes with the shipped model).
+  mocapdb_test(formats_tests SHARDS 1 COST 30
+    SOURCES query/formats_test.cc
+    LIBS mocapdb_query)
 endif()
 
 if(MOCAPDB_FUZZ)
   add_executable(bvh_reader_fuzzer fuzz/bvh_reader_fuzzer.cc)
   target_link_libraries(bvh_reader_fuzzer PRIVATE mocapdb_motion)
   target_link_options(bvh_reader_fuzzer PRIVATE -fsanitize=fuzzer)
+  # The server's request parsers, compiled in (the server library would pull
+  # LibTorch and FLANN into the fuzz build).
+  add_executable(request_parse_fuzzer fuzz/request_parse_fuzzer.cc
+    ${CMAKE_SOURCE_DIR}/query/server/request_parse.cc)
+  target_link_libraries(request_parse_fuzzer PRIVATE mocapdb_motion
+    nlohmann_json::nlohmann_json)
+  target_link_options(request_parse_fuzzer PRIVATE -fsanitize=fuzzer)
 endif()
 
 mocapdb_test(feature_tests
@@ -111,14 +156,14 @@ mocapdb_test(feature_tests
 
 # LibTorch is not built with sanitizers, and its tests are slow under them:
 # the sanitizer build covers everything that does not train or run the
-# networks (see README, "Sanitizers").
+# networks (see docs/building.md, "Sanitizers").
 if(NOT MOCAPDB_SANITIZE)
 mocapdb_test(model_tests POSTGRES SHARDS 6 COST 50
   SOURCES model/model_test.cc indexer/train_test.cc
           indexer/ingest_model_test.cc indexer/library_fixtures.cc
           query/query_cli_test.cc query/browse_test.cc
   LIBS mocapdb_indexer mocapdb_query mocapdb_torch SQLite::SQLite3 ${TORCH_LIBRARIES} ${XXHASH_LIBRARY}
-       nlohmann_json::nlohmann_json PkgConfig::Cairo)
+       nlohmann_json::nlohmann_json PkgConfig::Cairo mocapdb_tinygltf)
 target_include_directories(model_tests SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
 target_compile_definitions(model_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(model_tests mocapdb)
@@ -132,6 +177,13 @@ target_compile_definitions(quickstart_tests PRIVATE
 add_dependencies(quickstart_tests mocapdb)
 endif()
 
+# mocapdb retarget end to end (files, library takes, errors).
+mocapdb_test(retarget_cli_tests SHARDS 1
+  SOURCES app/retarget_cli_test.cc indexer/library_fixtures.cc
+  LIBS mocapdb_indexer SQLite::SQLite3 nlohmann_json::nlohmann_json)
+target_compile_definitions(retarget_cli_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
+add_dependencies(retarget_cli_tests mocapdb)
+
 # ---- mocapdb serve ------------------------------------------------------------
 # The HTTP layer against a server on an ephemeral port, without a model: every
 # route and error code, limits, tokens, malformed and slow clients, hot
@@ -139,9 +191,19 @@ endif()
 mocapdb_test(server_tests POSTGRES SHARDS 3 COST 20
   SOURCES server/server_http_test.cc indexer/library_fixtures.cc
   LIBS mocapdb_server mocapdb_indexer PkgConfig::HTTPLIB SQLite::SQLite3
-       nlohmann_json::nlohmann_json)
+       nlohmann_json::nlohmann_json mocapdb_tinygltf)
 target_compile_definitions(server_tests PRIVATE MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
 add_dependencies(server_tests mocapdb)
+
+# The server under abuse: malformed and slow clients, huge heads, bodies
+# and values, concurrent uploads at the body limit, its memory.
+mocapdb_test(server_abuse_tests SHARDS 2 COST 30
+  SOURCES server/server_abuse_test.cc indexer/library_fixtures.cc
+  LIBS mocapdb_server mocapdb_indexer PkgConfig::HTTPLIB SQLite::SQLite3
+       nlohmann_json::nlohmann_json)
+target_compile_definitions(server_abuse_tests PRIVATE
+  MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
+add_dependencies(server_abuse_tests mocapdb)
 
 if(NOT MOCAPDB_SANITIZE)
   # Queries through the server (a random model encodes: LibTorch runs).
@@ -165,4 +227,39 @@ if(NOT MOCAPDB_SANITIZE)
     MOCAPDB_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
     MOCAPDB_ARTIFACTS="${CMAKE_BINARY_DIR}/test-artifacts")
   add_dependencies(web_tests mocapdb)
+
+  # The Blender add-on in Debian's headless Blender against `mocapdb serve`
+  # (tests/blender/): find, apply hit 1, bones against the server's BVH; the
+  # zip installed as a user does; the modal path in the UI under Xvfb. Fails
+  # with the install command when Blender is missing. About 80 s.
+  add_test(NAME blender_addon_test
+    COMMAND bash ${CMAKE_SOURCE_DIR}/tests/blender/run_addon_test.sh
+            $<TARGET_FILE:mocapdb> ${MOCAPDB_DATA_DIR})
+  set_tests_properties(blender_addon_test PROPERTIES COST 80 TIMEOUT 400)
+  # Its HTTP client and BVH parser without Blender (early 401s, timeouts,
+  # refused connections, the server's error messages, parse errors).
+  find_program(MOCAPDB_PYTHON3 python3 REQUIRED)
+  add_test(NAME blender_client_test
+    COMMAND ${MOCAPDB_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/blender/client_test.py
+            ${MOCAPDB_DATA_DIR}/cmu131/131_01.bvh)
 endif()
+
+# The contact sheet's legend: measured text, no overlaps (cairo only).
+mocapdb_test(plot_tests
+  SOURCES plot/legend_test.cc
+  LIBS mocapdb_query mocapdb_synth)
+
+# Backups while another process ingests; stats --check on damaged BLOBs.
+mocapdb_test(integrity_tests COST 20
+  SOURCES store/integrity_test.cc indexer/library_fixtures.cc
+  LIBS mocapdb_indexer SQLite::SQLite3)
+target_compile_definitions(integrity_tests PRIVATE
+  MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
+add_dependencies(integrity_tests mocapdb)
+
+# The FBX and glTF readers on the shared interchange files, their isolation
+# in the mocapdb-reader child, and the game-rig mapping.
+mocapdb_test(io_tests SHARDS 2 COST 10
+  SOURCES io/interchange_test.cc
+  LIBS mocapdb_io)
+add_dependencies(io_tests mocapdb-reader)

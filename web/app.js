@@ -1,5 +1,5 @@
 // mocapdb's browser UI: the library, a take's player with its key-frame
-// strip, and queries by a selected range or a dropped BVH file. Canvas 2D,
+// strip, and queries by a selected range or a dropped BVH, FBX or glTF file. Canvas 2D,
 // no libraries. Served by `mocapdb serve` (data from /v1), or saved by
 // `mocapdb browse --html` as one file with its take inlined
 // (window.MOCAPDB_OFFLINE). Everything lives inside this function: no
@@ -70,20 +70,25 @@ const api = {
       throw new ApiError(0, 'network', 'the server did not answer (' + e.message + ')');
     }
     if (res.ok) return res;
-    let code = 'http_' + res.status, message = res.status + ' ' + res.statusText;
+    let code = 'http_' + res.status, message = res.status + ' ' + res.statusText, clips = null;
     try {
       const j = await res.json();
-      if (j && j.error) { code = j.error.code; message = j.error.message; }
+      if (j && j.error) { code = j.error.code; message = j.error.message; clips = j.error.clips; }
     } catch (e) { /* not JSON */ }
     if (res.status === 401) askForToken(message);
-    throw new ApiError(res.status, code, message);
+    const err = new ApiError(res.status, code, message);
+    if (clips) err.clips = clips;  // choose_clip: a multi-clip upload
+    throw err;
   },
   async get(path) {
     const res = await this.call(path, { headers: this.headers() });
     return res.json();
   },
-  async blob(path) {
-    const res = await this.call(path, { headers: this.headers() });
+  async blob(path, body) {
+    const init = { headers: this.headers() };
+    // A body (a character's skeleton file) makes it a POST.
+    if (body !== undefined) Object.assign(init, { method: 'POST', body, headers: this.headers({ 'Content-Type': 'application/octet-stream' }) });
+    const res = await this.call(path, init);
     return res.blob();
   },
   async post(path, body, type) {
@@ -447,7 +452,7 @@ async function showLibrary(params) {
     el('div', { class: 'facts small muted' },
       el('div', { text: facets.takes + ' takes, ' + fmt(seconds / 60, 1) + ' min of motion' }),
       el('div', { text: facets.skeletons.length + ' skeleton' + (facets.skeletons.length === 1 ? '' : 's') }),
-      el('div', { text: 'Drop a BVH file anywhere to search with it.' })));
+      el('div', { text: 'Drop a BVH, FBX or glTF file anywhere to search with it.' })));
 
   const search = el('input', { type: 'search', placeholder: 'Search takes by name…', value: filter.q, id: 'search' });
   const labelSel = el('select', { id: 'label', title: 'label' }, el('option', { value: '', text: 'Any label' }));
@@ -761,24 +766,49 @@ async function showTake(id, params) {
   main.textContent = '';
   const labels = [];
   for (const [k, vs] of Object.entries(take.labels)) for (const v of vs) labels.push(el('span', { class: 'chip', title: k, text: k + ': ' + v }));
-  const exportBtn = OFFLINE ? null : el('button', { id: 'export-take', text: 'Export BVH', title: 'the whole take, or the selected range' });
+  const exportBtn = OFFLINE ? null : el('button', { id: 'export-take', text: 'Export', title: 'the whole take, or the selected range' });
+  // BVH, or glTF 2.0 binary (.glb: metres, Y up; Blender, three.js, game engines).
+  const exportFormat = OFFLINE ? null : el('select', { id: 'export-format', title: 'BVH, or glTF 2.0 binary (.glb, metres, Y up)' },
+    el('option', { value: 'bvh', text: 'BVH' }), el('option', { value: 'glb', text: 'glTF (.glb)' }));
+  if (exportFormat) {
+    if (storedGet('exportFormat') === 'glb') exportFormat.value = 'glb';
+    exportFormat.addEventListener('change', () => storedSet('exportFormat', exportFormat.value));
+  }
   // The canonical body needs the take's skeleton to map onto it.
   const exportSkeleton = OFFLINE ? null : el('select', { id: 'export-skeleton', title: take.encodable
     ? 'export on the take\'s own skeleton, or retargeted onto the canonical body (22 joints, the one the model reads)'
     : 'the canonical body needs a skeleton that maps onto it: ' + (take.mapping_problem || 'this one does not') },
   el('option', { value: 'take', text: 'take\'s skeleton' }),
-  el('option', { value: 'canonical', text: 'canonical body', disabled: !take.encodable }));
+  el('option', { value: 'canonical', text: 'canonical body', disabled: !take.encodable }),
+  el('option', { value: 'onto', text: 'onto…', disabled: !take.encodable }));
+  // "onto…": a library take's skeleton (its id), or a character file
+  // (BVH, FBX, glTF) chosen or dropped on the box; the server retargets.
+  const ontoBox = OFFLINE ? null : el('span', { id: 'export-onto-box', class: 'onto', hidden: true },
+    el('input', { type: 'text', id: 'export-onto', size: '6', placeholder: 'take id', title: 'retarget onto this library take\'s skeleton' }),
+    el('input', { type: 'file', id: 'export-onto-file', accept: '.bvh,.fbx,.glb,.gltf', title: 'or a character file (BVH, FBX, glTF): its skeleton; drop one here' }));
+  if (ontoBox) {
+    ontoBox.addEventListener('dragover', (e) => { e.preventDefault(); e.stopPropagation(); });
+    ontoBox.addEventListener('drop', (e) => {
+      e.preventDefault(); e.stopPropagation();
+      const f = e.dataTransfer && e.dataTransfer.files[0];
+      if (f) { state.ontoFile = f; $('#export-onto').value = ''; $('#export-onto-file').title = 'dropped: ' + f.name; }
+    });
+    ontoBox.querySelector('#export-onto-file').addEventListener('change', (e) => { state.ontoFile = e.target.files[0] || null; });
+  }
   // The choice is kept from take to take (a user exporting for one rig).
   if (exportSkeleton) {
     if (take.encodable && storedGet('exportSkeleton') === 'canonical') exportSkeleton.value = 'canonical';
-    exportSkeleton.addEventListener('change', () => storedSet('exportSkeleton', exportSkeleton.value));
+    exportSkeleton.addEventListener('change', () => {
+      storedSet('exportSkeleton', exportSkeleton.value);
+      ontoBox.hidden = exportSkeleton.value !== 'onto';
+    });
   }
   main.appendChild(el('div', { class: 'take-head' },
     el('h1', { id: 'title', text: take.name }), el('span', { class: 'chip session', text: take.session }), labels,
     el('span', { class: 'meta', text: secs(take.duration_s) + ' · ' + take.fps + ' fps · ' + take.frames + ' frames · ' +
       (take.skeleton ? take.skeleton.names.length + ' points' : '') +
       (keyframes ? ' · ' + keyframes.keyframes.length + ' key-frames (' + fmt(keyframes.keyframes_per_s) + ' per s), model "' + keyframes.model.name + '"' : '') }),
-    el('span', { class: 'spacer' }), exportSkeleton, exportBtn));
+    el('span', { class: 'spacer' }), exportSkeleton, ontoBox, exportFormat, exportBtn));
   const clip = Clip.fromMotion(motion);
   const player = new Player(main, clip, keyframes);
   if (noKeys && $('#no-keyframes')) $('#no-keyframes').textContent = noKeys;
@@ -794,9 +824,11 @@ async function showTake(id, params) {
   exportBtn.addEventListener('click', () => {
     const sel = player.selection;
     const canonical = exportOnCanonical();
-    const params = (sel ? ['start=' + sel[0], 'end=' + sel[1]] : []).concat(canonical ? ['canonical=true'] : []);
-    download('/v1/takes/' + take.id + '/export.bvh' + (params.length ? '?' + params.join('&') : ''),
-      take.name + (sel ? '_' + sel[0] + '-' + sel[1] : '') + (canonical ? '_canonical' : '') + '.bvh');
+    const onto = exportOnto();
+    const params = (sel ? ['start=' + sel[0], 'end=' + sel[1]] : []).concat(canonical ? ['canonical=true'] : []).concat(onto.query);
+    const ext = exportExtension();
+    download('/v1/takes/' + take.id + '/export' + ext + (params.length ? '?' + params.join('&') : ''),
+      take.name + (sel ? '_' + sel[0] + '-' + sel[1] : '') + (canonical ? '_canonical' : '') + onto.suffix + ext, onto.body);
   });
 
   // The query panel: the selected range of this take.
@@ -814,7 +846,7 @@ async function showTake(id, params) {
     el('div', { class: 'row' }, el('span', {}, 'range ', selText), el('label', { class: 'check' }, 'hits', k), el('label', { class: 'check' }, 'space', space),
       el('label', { class: 'check' }, mirror, 'mirrored'), el('label', { class: 'check' }, exclude, 'not in this take'),
       session, label, go),
-    el('div', { class: 'drop', text: 'Drag on the timeline to select a range (at least 0.5 s), or drop a BVH file anywhere on the page to search with it.' })));
+    el('div', { class: 'drop', text: 'Drag on the timeline to select a range (at least 0.5 s), or drop a BVH, FBX or glTF file anywhere on the page to search with it.' })));
   const results = el('section', { class: 'results', id: 'results' });
   const compare = el('section', { class: 'compare', id: 'compare' });
   main.append(compare, results);
@@ -851,16 +883,33 @@ function storedSet(key, value) {
   try { localStorage.setItem('mocapdb.' + key, value); } catch (e) { /* not kept */ }
 }
 
-// The take page's export skeleton select, which hits' BVH buttons follow too
+// The take page's export format select (hits' export buttons follow it
+// too): ".bvh" or ".glb", the route's and the file's extension.
+function exportExtension() {
+  const s = $('#export-format');
+  return s && s.value === 'glb' ? '.glb' : '.bvh';
+}
+
+// The "onto…" export target: {query: [...], body, suffix}; a file wins
+// over a take id. Empty when the select is not on "onto…".
+function exportOnto() {
+  const s = $('#export-skeleton');
+  if (!s || s.value !== 'onto') return { query: [], body: undefined, suffix: '' };
+  if (state.ontoFile) return { query: [], body: state.ontoFile, suffix: '_onto_' + state.ontoFile.name.replace(/\.[^.]*$/, '') };
+  const id = ($('#export-onto') || {}).value || '';
+  return /^\d+$/.test(id.trim()) ? { query: ['onto=' + id.trim()], body: undefined, suffix: '_onto_' + id.trim() } : { query: [], body: undefined, suffix: '' };
+}
+
+// The take page's export skeleton select, which hits' export buttons follow too
 // (hits were found through the model, so their takes map onto the body).
 function exportOnCanonical() {
   const s = $('#export-skeleton');
   return !!s && s.value === 'canonical';
 }
 
-async function download(path, name) {
+async function download(path, name, body) {
   try {
-    const blob = await api.blob(path);
+    const blob = await api.blob(path, body);
     const url = URL.createObjectURL(blob);
     const file = name.replace(/[^\w.\-]+/g, '_');
     state.lastExport = { path, file, bytes: blob.size };
@@ -873,8 +922,19 @@ async function download(path, name) {
 }
 
 // ---- queries and their hits -------------------------------------------------
-// body: POST /v1/query's JSON, or null with `bvh` (a File) to upload.
-async function runQuery(body, bvh, results, compare, queryClip, button) {
+// The Content-Type of a dropped motion file, by its extension; the server
+// tells other files by their first bytes.
+function uploadType(file) {
+  const ext = (file.name.match(/\.[^.]*$/) || [''])[0].toLowerCase();
+  if (ext === '.bvh') return 'application/x-bvh';
+  if (ext === '.glb') return 'model/gltf-binary';
+  if (ext === '.gltf') return 'model/gltf+json';
+  return 'application/octet-stream';
+}
+
+// body: POST /v1/query's JSON, or null with `bvh` (a File: BVH, FBX, glTF)
+// to upload, and `clip` the clip of a file that holds several.
+async function runQuery(body, bvh, results, compare, queryClip, button, clip) {
   results.textContent = '';
   compare.textContent = '';
   state.hits = []; state.previews = []; state.compare = null;
@@ -884,13 +944,26 @@ async function runQuery(body, bvh, results, compare, queryClip, button) {
   let r;
   try {
     if (bvh) {
-      const text = await bvh.text();
-      r = await api.post('/v1/query?name=' + encodeURIComponent(bvh.name) + '&return_clip=true&k=10', text, 'application/x-bvh');
+      // The bytes as they are: FBX and GLB are binary.
+      const bytes = await bvh.arrayBuffer();
+      r = await api.post('/v1/query?name=' + encodeURIComponent(bvh.name) +
+        (clip != null ? '&clip=' + encodeURIComponent(clip) : '') + '&return_clip=true&k=10', bytes, uploadType(bvh));
     } else {
       r = await api.post('/v1/query', body);
     }
   } catch (e) {
     results.textContent = '';
+    if (e.code === 'choose_clip' && e.clips && bvh) {
+      // A file of several clips: the user picks the one to search with.
+      results.appendChild(el('p', { text: bvh.name + ' holds ' + e.clips.length + ' clips; search with:' }));
+      const list = el('div', { class: 'clip-choice', id: 'clip-choice' });
+      for (const name of e.clips) {
+        list.appendChild(el('button', { class: 'choose-clip', text: name, onclick: () => showUpload(bvh, name) }));
+      }
+      results.appendChild(list);
+      if (button) button.disabled = false;
+      return null;
+    }
     if (e.status !== 401) banner('The query failed: ' + e.message);
     if (button) button.disabled = false;
     return null;
@@ -907,6 +980,13 @@ async function runQuery(body, bvh, results, compare, queryClip, button) {
     el('h2', { text: r.hits.length + ' hit' + (r.hits.length === 1 ? '' : 's') + ' for ' + what }),
     el('span', { class: 'muted small', text: fmt(r.timings_ms.total, 1) + ' ms in the engine · ' + r.query_windows + ' query window' + (r.query_windows === 1 ? '' : 's') + ' · space ' + (body ? body.space : 'latent') }),
     r.notes.length ? el('span', { class: 'notes', text: r.notes.join('; ') }) : null));
+  if (r.far && r.hits.length) {
+    const t = r.far_threshold;
+    results.appendChild(el('div', { class: 'far-banner', id: 'far', role: 'status',
+      title: 'the threshold is the ' + fmt(t.percentile, 0) + 'th percentile of the best match of ' + t.samples + ' of the library\'s own clips (' + t.calibration + '), each queried against the rest of the library',
+      text: 'Nothing in the library is close to this clip: the best match ' + fmt(r.hits[0].match, 3) + ' is past ' + fmt(t.value, 3) +
+        ', the distance within which ' + fmt(t.percentile, 0) + '% of the library\'s own clips find another take. The hits below are the nearest there are.' }));
+  }
   if (!r.hits.length) {
     results.appendChild(el('div', { class: 'panel empty', text: 'No hits: the filters may leave nothing to find.' }));
     return r;
@@ -914,8 +994,22 @@ async function runQuery(body, bvh, results, compare, queryClip, button) {
   const grid = el('div', { class: 'grid', id: 'hits' });
   results.appendChild(grid);
   r.hits.forEach((h, i) => grid.appendChild(hitCard(h, i, queryClip, compare)));
-  state.hits = r.hits.map((h) => ({ take_id: h.take_id, start_s: h.start_s, end_s: h.end_s, score: h.score }));
+  state.hits = r.hits.map((h) => ({ take_id: h.take_id, start_s: h.start_s, end_s: h.end_s, score: h.score, match: h.match }));
+  state.far = !!r.far;
   return r;
+}
+
+// What a hit's match (the figure the hits are ordered by, lower nearer)
+// measures; docs/query.md.
+function matchTitle(h) {
+  const what = {
+    placed: 'the pose distance between the clip and the hit at its place',
+    aligned: 'the mean distance in the ' + h.space + ' space along the alignment of the clip with the take',
+    'aligned x frames': 'the alignment\'s distance times the distance of the two takes\' frames',
+  }[h.match_by] || h.match_by;
+  return 'what ranks the hits, lower nearer: ' + what + ' · distance ' + fmt(h.distance, 3) +
+    (h.motion_distance !== undefined ? ' · placed ' + fmt(h.motion_distance, 3) : '') +
+    (h.frame_distance !== undefined ? ' · frames ' + fmt(h.frame_distance, 3) : '');
 }
 
 function hitCard(h, i, queryClip, compare) {
@@ -925,14 +1019,17 @@ function hitCard(h, i, queryClip, compare) {
       el('div', { class: 'title', title: h.session + ' / ' + h.take }, el('span', { class: 'rank', text: '#' + h.rank }), el('span', { class: 'name', text: h.take })),
       el('div', { class: 'sub', text: h.session + ' · ' + secs(h.start_s) + ' – ' + secs(h.end_s) }),
       el('div', { class: 'score', title: 'score ' + fmt(h.score, 3) }, el('div')),
-      el('div', { class: 'sub', text: 'score ' + fmt(h.score, 3) + ' · distance ' + fmt(h.distance, 3) })),
+      el('div', { class: 'sub match', title: matchTitle(h), text: 'match ' + fmt(h.match, 3) + ' (' + h.match_by + ') · score ' + fmt(h.score, 3) })),
     el('div', { class: 'actions' },
       el('button', { text: 'Compare', class: 'compare-btn', onclick: () => openCompare(h, queryClip, compare, card) }),
       el('button', { text: 'Open', onclick: () => { location.hash = '#/take/' + h.take_id + '?start=' + fmt(h.start_s) + '&end=' + fmt(h.end_s); } }),
-      el('button', { text: 'BVH', class: 'export-hit', title: 'export the hit as BVH (on the skeleton chosen beside Export BVH, on a take page)', onclick: () => {
+      el('button', { text: 'Export', class: 'export-hit', title: 'export the hit (as BVH or .glb, on the skeleton chosen beside Export, on a take page)', onclick: () => {
         const canonical = exportOnCanonical();
-        download('/v1/takes/' + h.take_id + '/export.bvh?start=' + h.start_s + '&end=' + h.end_s + (canonical ? '&canonical=true' : ''),
-          h.take + '_' + fmt(h.start_s) + '-' + fmt(h.end_s) + (canonical ? '_canonical' : '') + '.bvh');
+        const onto = exportOnto();
+        const ext = exportExtension();
+        download('/v1/takes/' + h.take_id + '/export' + ext + '?start=' + h.start_s + '&end=' + h.end_s + (canonical ? '&canonical=true' : '') +
+          onto.query.map((q) => '&' + q).join(''),
+          h.take + '_' + fmt(h.start_s) + '-' + fmt(h.end_s) + (canonical ? '_canonical' : '') + onto.suffix + ext, onto.body);
       } })));
   $('.score > div', card).style.width = Math.max(2, Math.min(100, h.score * 100)) + '%';
   canvas.addEventListener('click', () => openCompare(h, queryClip, compare, card));
@@ -1008,21 +1105,22 @@ async function openCompare(h, queryClip, compare, card) {
   compare.scrollIntoView({ behavior: 'smooth', block: 'nearest' });
 }
 
-// ---- a dropped BVH file -----------------------------------------------------
+// ---- a dropped motion file (BVH, FBX, glTF) ---------------------------------
 let pendingUpload = null;
-async function showUpload(file) {
+async function showUpload(file, clip) {
   state.view = 'upload';
   document.body.dataset.view = 'upload';
-  crumbs({ text: 'Library', href: '#/' }, { text: 'query: ' + file.name });
+  const shown = clip != null ? file.name + '#' + clip : file.name;
+  crumbs({ text: 'Library', href: '#/' }, { text: 'query: ' + shown });
   const main = $('#main');
   main.textContent = '';
-  main.appendChild(el('div', { class: 'take-head' }, el('h1', { text: 'Motion like ' + file.name }),
+  main.appendChild(el('div', { class: 'take-head' }, el('h1', { text: 'Motion like ' + shown }),
     el('span', { class: 'meta', text: (file.size / 1024).toFixed(0) + ' kB, uploaded to this server for the search only' })));
   const compare = el('section', { class: 'compare', id: 'compare' });
   const results = el('section', { class: 'results', id: 'results' });
   const stageHolder = el('div');
   main.append(stageHolder, compare, results);
-  const r = await runQuery(null, file, results, compare, null, null);
+  const r = await runQuery(null, file, results, compare, null, null, clip);
   if (r && r.clip) {
     const player = new Player(stageHolder, Clip.fromMotion(r.clip), null);
     player.playing = true; player.updateButton();

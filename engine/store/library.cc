@@ -214,6 +214,7 @@ class SqliteLibrary final : public Library {
   Result<std::vector<int>> WindowLengths(std::int64_t model_id) const override;
   Result<std::int64_t> DataVersion() const override;
   Result<std::vector<std::string>> CheckConsistency() const override;
+  Result<BackupReport> Backup(const std::string& out_path) const override;
   Result<StoredTake> ReadStoredTake(std::int64_t take_id) const override;
   Result<StoredEncoding> ReadStoredEncoding(
       std::int64_t model_id, std::int64_t take_id) const override;
@@ -381,6 +382,17 @@ std::string HierarchyText(const Skeleton& skeleton) {
   return WriteBvh(empty);
 }
 
+// mocapdb_hash(blob): ContentHash of its bytes, for migrations that hash
+// stored rows (schema/004). Deterministic, so SQLite may reuse its results.
+void SqlContentHash(sqlite3_context* ctx, int, sqlite3_value** argv);
+
+Status RegisterSqlFunctions(sqlite3* db, const std::string& path);
+
+// Every take's motion BLOB against take_motion.data_hash, then decoded
+// (its own checksum, its skeleton's shape); problems named by take.
+Status CheckStoredMotions(const Library& library, sqlite3* db,
+                          std::vector<std::string>* problems);
+
 }  // namespace
 
 namespace store_internal {
@@ -492,6 +504,7 @@ Result<std::unique_ptr<Library>> SqliteLibrary::Open(const std::string& path,
   if (rc != SQLITE_OK) return impl->Error("opening", rc);
   sqlite3_extended_result_codes(impl->db, 1);
   sqlite3_busy_handler(impl->db, &Impl::WaitWhileBusy, impl.get());
+  if (Status s = RegisterSqlFunctions(impl->db, path); !s.ok()) return s;
   // The header check first: anything but an SQLite file fails here, before
   // any pragma could write to it.
   if (Result<std::int64_t> r = impl->QueryInt(
@@ -550,12 +563,16 @@ Result<KnownFiles> SqliteLibrary::LoadKnownFiles() const {
   // In id order, so that of several takes from one path (keep-both) the
   // newest is the one kept per path.
   Stmt s(impl_->db,
-         "SELECT id, content_hash, source_path, session_id, name FROM takes "
-         "ORDER BY id");
+         "SELECT id, content_hash, source_path, session_id, name, "
+         "clip_name, source_hash FROM takes ORDER BY id");
   int rc;
   while ((rc = s.Step()) == SQLITE_ROW) {
     k.take_by_hash[s.Text(1)] = s.Int(0);
-    k.take_by_path[s.Text(2)] = {s.Int(0), s.Text(1), s.Int(3), s.Text(4)};
+    k.take_by_source_hash[s.Text(6)] = s.Int(0);
+    const KnownFiles::AtPath at{s.Int(0), s.Text(1), s.Int(3), s.Text(4),
+                                s.Text(5)};
+    k.take_by_path[s.Text(2)] = at;
+    k.takes_by_path[s.Text(2)].push_back(at);
   }
   if (rc != SQLITE_DONE) return impl_->Error("listing takes", rc);
   return k;
@@ -566,6 +583,7 @@ StorableMotion MakeStorable(const Motion& motion) {
   s.motion_blob = EncodeMotionBlob(motion);
   s.hierarchy = HierarchyText(motion.skeleton);
   s.hierarchy_hash = ContentHash(s.hierarchy);
+  s.motion_hash = ContentHash(s.motion_blob);
   return s;
 }
 
@@ -697,6 +715,9 @@ Result<std::int64_t> SqliteLibrary::InsertTake(const NewTake& t) {
     if (t.replaces_take) {
       if (Status s = impl_->DeleteTake(*t.replaces_take); !s.ok()) return s;
     }
+    for (std::int64_t gone : t.removes_takes) {
+      if (Status s = impl_->DeleteTake(gone); !s.ok()) return s;
+    }
     // Inside the write lock: what another writer stored meanwhile counts.
     Stmt& same = impl_->Cached(
         "SELECT t.id, s.name, t.name FROM takes t JOIN sessions s ON "
@@ -728,8 +749,10 @@ Result<std::int64_t> SqliteLibrary::InsertTake(const NewTake& t) {
     if (!mapping.ok()) return mapping.status();
     Stmt& ins = impl_->Cached(
         "INSERT INTO takes(session_id, name, source_path, content_hash, "
-        "source_bytes, skeleton_id, fps, num_frames, mapping_id) "
-        "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)");
+        "source_bytes, skeleton_id, fps, num_frames, mapping_id, "
+        "source_format, source_detail, clip_name, source_hash, sampled_fps) "
+        "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, "
+        "?14)");
     ins.Bind(1, t.session_id)
         .Bind(2, name)
         .Bind(3, t.source_path)
@@ -738,13 +761,22 @@ Result<std::int64_t> SqliteLibrary::InsertTake(const NewTake& t) {
         .Bind(6, *skel)
         .Bind(7, t.motion->fps)
         .Bind(8, t.motion->num_frames)
-        .Bind(9, *mapping);
+        .Bind(9, *mapping)
+        .Bind(10,
+              t.source_format.empty() ? std::string("bvh") : t.source_format)
+        .Bind(11, t.source_detail)
+        .Bind(12, t.clip_name)
+        .Bind(13, t.source_hash.empty() ? t.content_hash : t.source_hash)
+        .Bind(14, t.sampled_fps > 0 ? t.sampled_fps : t.motion->fps);
     if (int rc = ins.Step(); rc != SQLITE_DONE)
       return impl_->Error("storing take " + t.name, rc);
     take_id = sqlite3_last_insert_rowid(impl_->db);
-    Stmt& mot =
-        impl_->Cached("INSERT INTO take_motion(take_id, data) VALUES (?1, ?2)");
+    Stmt& mot = impl_->Cached(
+        "INSERT INTO take_motion(take_id, data, data_hash) VALUES (?1, ?2, "
+        "?3)");
     mot.Bind(1, take_id).BindBlob(2, blob.data(), blob.size());
+    mot.Bind(3, storable.motion_hash.empty() ? ContentHash(blob)
+                                             : storable.motion_hash);
     if (int rc = mot.Step(); rc != SQLITE_DONE)
       return impl_->Error("storing motion of " + t.name, rc);
     Stmt& lab = impl_->Cached(
@@ -789,6 +821,13 @@ Result<std::vector<SessionInfo>> SqliteLibrary::ListSessions() const {
     out.push_back(std::move(i));
   }
   if (rc != SQLITE_DONE) return impl_->Error("listing sessions", rc);
+  std::vector<store_internal::TakeDuration> durations;
+  Stmt d(impl_->db,
+         "SELECT session_id, num_frames, fps FROM takes ORDER BY id");
+  while ((rc = d.Step()) == SQLITE_ROW)
+    durations.push_back({d.Int(0), d.Int(1), d.Double(2)});
+  if (rc != SQLITE_DONE) return impl_->Error("listing sessions", rc);
+  store_internal::SumSessionSeconds(durations, &out);
   return out;
 }
 
@@ -818,8 +857,9 @@ namespace {
 constexpr const char* kTakeColumns =
     "SELECT t.id, t.session_id, s.name, t.name, t.source_path, "
     "t.content_hash, t.source_bytes, t.skeleton_id, t.fps, t.num_frames, "
-    "t.ingested_at, m.id, m.complete, m.convention, m.confidence, m.problem "
-    "FROM takes t JOIN sessions s ON s.id = t.session_id "
+    "t.ingested_at, m.id, m.complete, m.convention, m.confidence, m.problem, "
+    "t.source_format, t.source_detail, t.clip_name, t.source_hash, "
+    "t.sampled_fps FROM takes t JOIN sessions s ON s.id = t.session_id "
     "LEFT JOIN mappings m ON m.id = t.mapping_id ";
 
 TakeInfo ReadTake(const Stmt& s) {
@@ -835,6 +875,11 @@ TakeInfo ReadTake(const Stmt& s) {
   t.fps = s.Double(8);
   t.num_frames = static_cast<int>(s.Int(9));
   t.ingested_at = s.Text(10);
+  t.source_format = s.Text(16);
+  t.source_detail = s.Text(17);
+  t.clip_name = s.Text(18);
+  t.source_hash = s.Text(19);
+  t.sampled_fps = s.Double(20);
   t.mapped = !s.IsNull(11);
   if (t.mapped) {
     t.encodable = s.Int(12) != 0;
@@ -922,8 +967,11 @@ Result<Skeleton> SqliteLibrary::LoadSkeleton(std::int64_t skeleton_id) const {
   if (rc == SQLITE_DONE)
     return NotFound("skeleton " + std::to_string(skeleton_id) + " missing");
   if (rc != SQLITE_ROW) return impl_->Error("reading skeleton", rc);
+  BvhReadOptions hierarchy_only;  // stored as a BVH file of 0 frames
+  hierarchy_only.allow_no_frames = true;
   Result<Motion> m = ParseBvh(
-      s.Text(0), impl_->path + ": skeleton " + std::to_string(skeleton_id));
+      s.Text(0), impl_->path + ": skeleton " + std::to_string(skeleton_id),
+      hierarchy_only);
   if (!m.ok()) return Status(StatusCode::kCorrupt, m.status().message());
   impl_->skeletons[skeleton_id] = m->skeleton;
   return m->skeleton;
@@ -1221,7 +1269,9 @@ Result<StoredTake> SqliteLibrary::ReadStoredTake(std::int64_t take_id) const {
          "SELECT t.id, t.session_id, t.skeleton_id, t.name, t.source_path, "
          "t.content_hash, t.ingested_at, t.source_bytes, t.fps, t.num_frames, "
          "m.data, k.hash, k.signature, k.num_joints, k.hierarchy, p.id, "
-         "p.hash, p.complete, p.convention, p.confidence, p.problem, p.record "
+         "p.hash, p.complete, p.convention, p.confidence, p.problem, p.record, "
+         "t.source_format, t.source_detail, t.clip_name, t.source_hash, "
+         "t.sampled_fps, m.data_hash "
          "FROM takes t JOIN take_motion m ON m.take_id = t.id JOIN skeletons k "
          "ON k.id = t.skeleton_id LEFT JOIN mappings p ON p.id = t.mapping_id "
          "WHERE t.id = ?1");
@@ -1250,6 +1300,12 @@ Result<StoredTake> SqliteLibrary::ReadStoredTake(std::int64_t take_id) const {
         StoredMapping{s.Int(15),    s.Text(16), s.Int(17) != 0, s.Text(18),
                       s.Double(19), s.Text(20), s.Text(21)};
   }
+  t.source_format = s.Text(22);
+  t.source_detail = s.Text(23);
+  t.clip_name = s.Text(24);
+  t.source_hash = s.Text(25);
+  t.sampled_fps = s.Double(26);
+  if (!s.IsNull(27)) t.motion_hash = s.Text(27);
   Stmt l(impl_->db,
          "SELECT key, value FROM take_labels WHERE take_id = ?1 ORDER BY key, "
          "value");
@@ -1422,8 +1478,9 @@ Status SqliteLibrary::WriteStoredTake(
     Stmt ins(impl->db,
              "INSERT INTO takes(id, session_id, name, source_path, "
              "content_hash, source_bytes, skeleton_id, fps, num_frames, "
-             "ingested_at, mapping_id) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, "
-             "?8, ?9, ?10, ?11)");
+             "ingested_at, mapping_id, source_format, source_detail, "
+             "clip_name, source_hash, sampled_fps) VALUES (?1, ?2, ?3, ?4, "
+             "?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)");
     ins.Bind(1, t.id)
         .Bind(2, t.session_id)
         .Bind(3, t.name)
@@ -1439,11 +1496,22 @@ Status SqliteLibrary::WriteStoredTake(
     } else {
       ins.BindNull(11);
     }
+    ins.Bind(12, t.source_format)
+        .Bind(13, t.source_detail)
+        .Bind(14, t.clip_name)
+        .Bind(15, t.source_hash)
+        .Bind(16, t.sampled_fps);
     if (int rc = ins.Step(); rc != SQLITE_DONE)
       return impl->Error("copying take " + t.name, rc);
     Stmt mot(impl->db,
-             "INSERT INTO take_motion(take_id, data) VALUES (?1, ?2)");
+             "INSERT INTO take_motion(take_id, data, data_hash) VALUES (?1, "
+             "?2, ?3)");
     mot.Bind(1, t.id).BindBlob(2, t.motion.data(), t.motion.size());
+    if (t.motion_hash) {
+      mot.Bind(3, *t.motion_hash);
+    } else {
+      mot.BindNull(3);
+    }
     if (int rc = mot.Step(); rc != SQLITE_DONE)
       return impl->Error("copying motion of " + t.name, rc);
     Stmt lab(impl->db,
@@ -1614,7 +1682,147 @@ Result<std::vector<std::string>> SqliteLibrary::CheckConsistency() const {
     if (!n.ok()) return n.status();
     if (*n != 0) problems.push_back(std::to_string(*n) + " " + c.what);
   }
+  if (Status st = CheckStoredMotions(*this, impl_->db, &problems); !st.ok())
+    return st;
   return problems;
+}
+
+// ---- integrity and backups ---------------------------------------------
+
+namespace {
+
+void SqlContentHash(sqlite3_context* ctx, int, sqlite3_value** argv) {
+  const void* p = sqlite3_value_blob(argv[0]);
+  const int n = sqlite3_value_bytes(argv[0]);
+  const std::string h = ContentHash(std::string_view(
+      p ? static_cast<const char*>(p) : "", static_cast<std::size_t>(n)));
+  sqlite3_result_text(ctx, h.data(), static_cast<int>(h.size()),
+                      SQLITE_TRANSIENT);
+}
+
+Status RegisterSqlFunctions(sqlite3* db, const std::string& path) {
+  const int rc = sqlite3_create_function(
+      db, "mocapdb_hash", 1, SQLITE_UTF8 | SQLITE_DETERMINISTIC, nullptr,
+      &SqlContentHash, nullptr, nullptr);
+  if (rc != SQLITE_OK) {
+    return IoError(path + ": registering mocapdb_hash: " + sqlite3_errmsg(db));
+  }
+  return Status::Ok();
+}
+
+Status CheckStoredMotions(const Library& library, sqlite3* db,
+                          std::vector<std::string>* problems) {
+  Stmt s(db,
+         "SELECT t.id, se.name, t.name, t.skeleton_id, t.fps, m.data, "
+         "m.data_hash FROM takes t JOIN sessions se ON se.id = t.session_id "
+         "JOIN take_motion m ON m.take_id = t.id ORDER BY t.id");
+  int rc;
+  while ((rc = s.Step()) == SQLITE_ROW) {
+    const std::string who = "take " + std::to_string(s.Int(0)) + " '" +
+                            s.Text(1) + "/" + s.Text(2) + "': ";
+    const std::string_view blob = s.Blob(5);
+    if (s.IsNull(6)) {
+      problems->push_back(who + "its stored motion has no hash");
+      continue;
+    }
+    if (ContentHash(blob) != s.Text(6)) {
+      problems->push_back(who +
+                          "its stored motion does not match its hash (the "
+                          "BLOB was changed after it was written)");
+      continue;
+    }
+    Result<Skeleton> skeleton = library.LoadSkeleton(s.Int(3));
+    if (!skeleton.ok()) {
+      problems->push_back(who + skeleton.status().message());
+      continue;
+    }
+    Result<Motion> m = DecodeMotionBlob(blob, *skeleton, s.Double(4));
+    if (!m.ok()) {
+      problems->push_back(
+          who + "its stored motion is unreadable: " + m.status().message());
+    }
+  }
+  if (rc != SQLITE_DONE) {
+    return IoError(library.path() +
+                   ": checking stored motion: " + sqlite3_errmsg(db));
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+Result<Library::BackupReport> SqliteLibrary::Backup(
+    const std::string& out_path) const {
+  const auto t0 = std::chrono::steady_clock::now();
+  std::error_code ec;
+  if (fs::exists(out_path, ec)) {
+    return Status(StatusCode::kAlreadyExists,
+                  out_path + ": exists; back up to a new file");
+  }
+  const std::string tmp = out_path + ".partial";
+  for (const char* suffix : {"", "-journal", "-wal", "-shm"})
+    fs::remove(tmp + suffix, ec);
+  sqlite3* dest = nullptr;
+  int rc = sqlite3_open_v2(tmp.c_str(), &dest,
+                           SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr);
+  const auto fail = [&](const std::string& what) -> Status {
+    const std::string reason =
+        dest != nullptr ? sqlite3_errmsg(dest) : sqlite3_errstr(rc);
+    sqlite3_close_v2(dest);
+    dest = nullptr;
+    for (const char* suffix : {"", "-journal", "-wal", "-shm"})
+      fs::remove(tmp + suffix, ec);
+    return IoError(out_path + ": " + what + ": " + reason);
+  };
+  if (rc != SQLITE_OK) return fail("creating the backup");
+  // The copy need not be durable page by page: it is fsynced by its last
+  // step and only renamed into place once whole.
+  sqlite3_exec(dest, "PRAGMA synchronous = OFF", nullptr, nullptr, nullptr);
+  sqlite3_backup* b = sqlite3_backup_init(dest, "main", impl_->db, "main");
+  if (b == nullptr) return fail("starting the backup");
+  // All pages in one step: one read transaction on the source, so the copy
+  // is one snapshot; a writer on another connection (WAL) is not blocked.
+  // Stepping a few pages at a time would restart whenever another process
+  // commits, which under a steady ingest may never finish.
+  do {
+    rc = sqlite3_backup_step(b, -1);
+    if (rc == SQLITE_BUSY || rc == SQLITE_LOCKED)
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  } while (rc == SQLITE_BUSY || rc == SQLITE_LOCKED || rc == SQLITE_OK);
+  const int step_rc = rc;
+  rc = sqlite3_backup_finish(b);
+  if (step_rc != SQLITE_DONE) {
+    rc = step_rc;
+    return fail("copying " + impl_->path);
+  }
+  if (rc != SQLITE_OK) return fail("finishing the backup");
+  BackupReport report;
+  {
+    Stmt q(dest, "PRAGMA quick_check");
+    if (q.Step() != SQLITE_ROW || q.Text(0) != "ok")
+      return fail("the copy fails SQLite's quick_check");
+    Stmt n(dest,
+           "SELECT (SELECT count(*) FROM takes), (SELECT count(*) FROM "
+           "models)");
+    if (n.Step() != SQLITE_ROW) return fail("counting the copy's takes");
+    report.takes = n.Int(0);
+    report.models = n.Int(1);
+  }
+  if ((rc = sqlite3_close(dest)) != SQLITE_OK) {
+    return fail("closing the backup");
+  }
+  dest = nullptr;
+  fs::rename(tmp, out_path, ec);
+  if (ec) {
+    fs::remove(tmp, ec);
+    return IoError(out_path +
+                   ": renaming the finished backup: " + ec.message());
+  }
+  report.bytes = static_cast<std::int64_t>(fs::file_size(out_path, ec));
+  report.seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+          .count();
+  return report;
 }
 
 }  // namespace mocapdb

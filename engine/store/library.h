@@ -61,6 +61,12 @@ struct TakeInfo {
   std::int64_t id = 0, session_id = 0, skeleton_id = 0;
   std::string session, name, source_path, content_hash, ingested_at;
   std::int64_t source_bytes = 0;
+  // Where in which file it came from (schema 003): "bvh", "fbx", "gltf";
+  // the reader's detail ("FBX 7400 binary"; '' before 003); the clip's name
+  // ('' for a BVH); the hash of the whole file (content_hash identifies the
+  // take); the rate the clip was sampled at when read.
+  std::string source_format, source_detail, clip_name, source_hash;
+  double sampled_fps = 0;
   double fps = 0;
   int num_frames = 0;
   double duration_s() const {
@@ -124,6 +130,7 @@ struct ModelWindows {
 // hash), computable on any thread before the write.
 struct StorableMotion {
   std::string motion_blob, hierarchy, hierarchy_hash;
+  std::string motion_hash;  // ContentHash(motion_blob): take_motion.data_hash
 };
 StorableMotion MakeStorable(const Motion& motion);
 
@@ -134,6 +141,10 @@ struct NewTake {
   // time the transaction runs (another writer may have added one).
   std::string name_if_taken;
   std::int64_t source_bytes = 0;
+  // As in TakeInfo. An empty source_format is "bvh", an empty source_hash
+  // is content_hash (a BVH); a zero sampled_fps is the motion's fps.
+  std::string source_format, source_detail, clip_name, source_hash;
+  double sampled_fps = 0;
   const Motion* motion = nullptr;  // not owned
   // Optional precomputed MakeStorable(*motion); computed when null.
   const StorableMotion* storable = nullptr;
@@ -141,6 +152,9 @@ struct NewTake {
   // When set, this take (a changed file at a known path) is deleted in the
   // same transaction.
   std::optional<std::int64_t> replaces_take;
+  // Takes deleted in the same transaction besides (clips gone from a
+  // changed file).
+  std::vector<std::int64_t> removes_takes;
   // When set, the encoding is stored in the same transaction.
   std::optional<std::int64_t> model_id;
   const TakeEncoding* encoding = nullptr;
@@ -192,14 +206,19 @@ struct TakeFilter {
 // What ingest needs to know up front to skip work: content hashes and source
 // paths already in the library.
 struct KnownFiles {
-  std::map<std::string, std::int64_t> take_by_hash;
+  std::map<std::string, std::int64_t> take_by_hash;  // by content_hash
+  // A take from each file's bytes (source_hash), whatever its clips.
+  std::map<std::string, std::int64_t> take_by_source_hash;
   struct AtPath {
     std::int64_t take_id;
     std::string content_hash;
     std::int64_t session_id;
     std::string name;
+    std::string clip_name;  // '' for a BVH
   };
   std::map<std::string, AtPath> take_by_path;  // the newest take per path
+  // Every take per path in id order: a clip file has one per clip.
+  std::map<std::string, std::vector<AtPath>> takes_by_path;
 };
 
 // Rows exactly as stored (bytes, ids, timestamps), for copying a library
@@ -218,7 +237,12 @@ struct StoredTake {
   std::int64_t source_bytes = 0;
   double fps = 0;
   int num_frames = 0;
+  // Schema 003's source columns, as in TakeInfo.
+  std::string source_format, source_detail, clip_name, source_hash;
+  double sampled_fps = 0;
   std::string motion;  // the motion BLOB (engine/store/motion_blob.h)
+  // take_motion.data_hash (schema 004); none where a damaged row lost it.
+  std::optional<std::string> motion_hash;
   std::vector<Label> labels;
   // Its skeletons row.
   std::string skeleton_hash, skeleton_signature, hierarchy;
@@ -315,10 +339,25 @@ class Library {
   // also moves for this connection's own writes.
   virtual Result<std::int64_t> DataVersion() const = 0;
 
-  // The backend's own integrity check plus mocapdb's invariants (every take
-  // has its motion, every encoded take has exactly its windows, no orphan
-  // windows). An empty list means healthy.
+  // The backend's own integrity check (SQLite: PRAGMA integrity_check)
+  // plus mocapdb's invariants (every take has its motion, every encoded take
+  // has exactly its windows, no orphan windows), and every take's stored
+  // motion against its hash and its own checksum, named by take id and
+  // session/name. An empty list means healthy. (Model files are checked by
+  // CheckLibrary, indexer/check.h.)
   virtual Result<std::vector<std::string>> CheckConsistency() const = 0;
+
+  // A consistent copy of the library at out_path (which must not exist).
+  // SQLite: by its online backup API, one read snapshot, so it holds whole
+  // takes only while other processes ingest or serve; written beside
+  // out_path and renamed into place once it passes SQLite's quick_check.
+  // PostgreSQL: kUnsupported, naming pg_dump and `mocapdb copy` (a server
+  // database is backed up by the server's own tools).
+  struct BackupReport {
+    std::int64_t takes = 0, models = 0, bytes = 0;
+    double seconds = 0;
+  };
+  virtual Result<BackupReport> Backup(const std::string& out_path) const = 0;
 
   // ---- rows as stored (mocapdb copy) -------------------------------------
   virtual Result<StoredTake> ReadStoredTake(std::int64_t take_id) const = 0;

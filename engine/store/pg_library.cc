@@ -273,6 +273,7 @@ class PgLibrary final : public Library {
   Result<std::vector<int>> WindowLengths(std::int64_t model_id) const override;
   Result<std::int64_t> DataVersion() const override;
   Result<std::vector<std::string>> CheckConsistency() const override;
+  Result<BackupReport> Backup(const std::string& out_path) const override;
   Result<StoredTake> ReadStoredTake(std::int64_t take_id) const override;
   Result<StoredEncoding> ReadStoredEncoding(
       std::int64_t model_id, std::int64_t take_id) const override;
@@ -300,6 +301,8 @@ class PgLibrary final : public Library {
   template <typename Fn>
   Status Transaction(const std::string& what, Fn&& fn);
   Status Migrate();
+  Status BackfillMotionHashes();
+  Status CheckStoredMotions(std::vector<std::string>* problems) const;
   Status CopyIn(const std::string& what, const char* sql,
                 const std::string& rows);
   Result<std::int64_t> EnsureSkeleton(const Skeleton& skeleton,
@@ -588,6 +591,9 @@ Status PgLibrary::Migrate() {
       }
       if (now_v >= m.version) return Status::Ok();
       if (Status e = Exec(what, m.sql); !e.ok()) return e;
+      if (m.version == 4) {
+        if (Status e = BackfillMotionHashes(); !e.ok()) return e;
+      }
       PgParams p;
       p.Add(static_cast<std::int64_t>(kLibraryApplicationId)).Add(m.version);
       Result<PgRows> r = Query(
@@ -602,6 +608,34 @@ Status PgLibrary::Migrate() {
     schema_version_ = m.version;
   }
   return Status::Ok();
+}
+
+// Schema 4 on PostgreSQL: the rows stored before it get their hash here
+// (SQLite's dialect calls mocapdb_hash() in SQL; PostgreSQL has no XXH3).
+// In batches by take id, inside the migration's transaction.
+Status PgLibrary::BackfillMotionHashes() {
+  std::int64_t after = 0;
+  for (;;) {
+    PgParams p;
+    p.Add(after);
+    Result<PgRows> r =
+        Query("hashing stored motion",
+              "SELECT take_id, data FROM take_motion WHERE take_id > $1 AND "
+              "data_hash IS NULL ORDER BY take_id LIMIT 256",
+              p);
+    if (!r.ok()) return r.status();
+    if (r->size() == 0) return Status::Ok();
+    for (int i = 0; i < r->size(); ++i) {
+      PgParams u;
+      u.Add(ContentHash(r->Bytes(i, 1))).Add(r->Int(i, 0));
+      if (Result<PgRows> w = Query(
+              "hashing stored motion",
+              "UPDATE take_motion SET data_hash = $1 WHERE take_id = $2", u);
+          !w.ok())
+        return w.status();
+      after = r->Int(i, 0);
+    }
+  }
 }
 
 // ---- sessions and takes ---------------------------------------------------
@@ -632,13 +666,18 @@ Result<std::int64_t> PgLibrary::EnsureSession(const SessionSpec& spec) {
 Result<KnownFiles> PgLibrary::LoadKnownFiles() const {
   Result<PgRows> r = Query("listing takes",
                            "SELECT id, content_hash, source_path, session_id, "
-                           "name FROM takes ORDER BY id");
+                           "name, clip_name, source_hash FROM takes ORDER BY "
+                           "id");
   if (!r.ok()) return r.status();
+  // In id order: of several takes from one path the newest is kept per path.
   KnownFiles k;
   for (int i = 0; i < r->size(); ++i) {
     k.take_by_hash[r->Text(i, 1)] = r->Int(i, 0);
-    k.take_by_path[r->Text(i, 2)] = {r->Int(i, 0), r->Text(i, 1), r->Int(i, 3),
-                                     r->Text(i, 4)};
+    k.take_by_source_hash[r->Text(i, 6)] = r->Int(i, 0);
+    const KnownFiles::AtPath at{r->Int(i, 0), r->Text(i, 1), r->Int(i, 3),
+                                r->Text(i, 4), r->Text(i, 5)};
+    k.take_by_path[r->Text(i, 2)] = at;
+    k.takes_by_path[r->Text(i, 2)].push_back(at);
   }
   return k;
 }
@@ -787,9 +826,11 @@ Result<std::int64_t> PgLibrary::InsertTake(const NewTake& t) {
                       ") already in the library");
   };
   Status st = Transaction("storing " + t.source_path, [&]() -> Status {
-    if (t.replaces_take) {
+    std::vector<std::int64_t> gone = t.removes_takes;
+    if (t.replaces_take) gone.insert(gone.begin(), *t.replaces_take);
+    for (std::int64_t id : gone) {
       PgParams p;
-      p.Add(*t.replaces_take);
+      p.Add(id);
       if (Result<PgRows> r =
               Query("replacing take", "DELETE FROM takes WHERE id = $1", p);
           !r.ok())
@@ -814,11 +855,18 @@ Result<std::int64_t> PgLibrary::InsertTake(const NewTake& t) {
           .Add(*skel)
           .Add(t.motion->fps)
           .Add(t.motion->num_frames)
-          .Add(*mapping);
+          .Add(*mapping)
+          .Add(t.source_format.empty() ? std::string("bvh") : t.source_format)
+          .Add(t.source_detail)
+          .Add(t.clip_name)
+          .Add(t.source_hash.empty() ? t.content_hash : t.source_hash)
+          .Add(t.sampled_fps > 0 ? t.sampled_fps : t.motion->fps);
       return Query("storing take " + name,
                    "INSERT INTO takes(session_id, name, source_path, "
                    "content_hash, source_bytes, skeleton_id, fps, num_frames, "
-                   "mapping_id) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) "
+                   "mapping_id, source_format, source_detail, clip_name, "
+                   "source_hash, sampled_fps) VALUES ($1, $2, $3, $4, $5, $6, "
+                   "$7, $8, $9, $10, $11, $12, $13, $14) "
                    "ON CONFLICT DO NOTHING RETURNING id",
                    p);
     };
@@ -841,10 +889,14 @@ Result<std::int64_t> PgLibrary::InsertTake(const NewTake& t) {
     }
     take_id = ins->Int(0, 0);
     PgParams mot;
-    mot.Add(take_id).Bytes(storable.motion_blob);
-    if (Result<PgRows> r = Query(
-            "storing motion of " + t.name,
-            "INSERT INTO take_motion(take_id, data) VALUES ($1, $2)", mot);
+    mot.Add(take_id)
+        .Bytes(storable.motion_blob)
+        .Add(storable.motion_hash.empty() ? ContentHash(storable.motion_blob)
+                                          : storable.motion_hash);
+    if (Result<PgRows> r = Query("storing motion of " + t.name,
+                                 "INSERT INTO take_motion(take_id, data, "
+                                 "data_hash) VALUES ($1, $2, $3)",
+                                 mot);
         !r.ok())
       return r.status();
     for (const Label& l : t.labels) {
@@ -890,6 +942,14 @@ Result<std::vector<SessionInfo>> PgLibrary::ListSessions() const {
     s.seconds = r->Double(i, 8);
     out.push_back(std::move(s));
   }
+  Result<PgRows> d =
+      Query("listing sessions",
+            "SELECT session_id, num_frames, fps FROM takes ORDER BY id");
+  if (!d.ok()) return d.status();
+  std::vector<store_internal::TakeDuration> durations;
+  for (int i = 0; i < d->size(); ++i)
+    durations.push_back({d->Int(i, 0), d->Int(i, 1), d->Double(i, 2)});
+  store_internal::SumSessionSeconds(durations, &out);
   return out;
 }
 
@@ -931,8 +991,9 @@ namespace {
 constexpr const char* kPgTakeColumns =
     "SELECT t.id, t.session_id, s.name, t.name, t.source_path, "
     "t.content_hash, t.source_bytes, t.skeleton_id, t.fps, t.num_frames, "
-    "t.ingested_at, m.id, m.complete, m.convention, m.confidence, m.problem "
-    "FROM takes t JOIN sessions s ON s.id = t.session_id "
+    "t.ingested_at, m.id, m.complete, m.convention, m.confidence, m.problem, "
+    "t.source_format, t.source_detail, t.clip_name, t.source_hash, "
+    "t.sampled_fps FROM takes t JOIN sessions s ON s.id = t.session_id "
     "LEFT JOIN mappings m ON m.id = t.mapping_id ";
 
 TakeInfo ReadPgTake(const PgRows& r, int i) {
@@ -948,6 +1009,11 @@ TakeInfo ReadPgTake(const PgRows& r, int i) {
   t.fps = r.Double(i, 8);
   t.num_frames = static_cast<int>(r.Int(i, 9));
   t.ingested_at = r.Text(i, 10);
+  t.source_format = r.Text(i, 16);
+  t.source_detail = r.Text(i, 17);
+  t.clip_name = r.Text(i, 18);
+  t.source_hash = r.Text(i, 19);
+  t.sampled_fps = r.Double(i, 20);
   t.mapped = !r.IsNull(i, 11);
   if (t.mapped) {
     t.encodable = r.Int(i, 12) != 0;
@@ -1016,9 +1082,9 @@ Result<TakeInfo> PgLibrary::FindTake(const std::string& ref) const {
   for (int i = 0; i < r->size(); ++i) {
     TakeInfo t = ReadPgTake(*r, i);
     const nlohmann::json labels =
-        nlohmann::json::parse(r->Text(i, 16), nullptr, false);
+        nlohmann::json::parse(r->Text(i, 21), nullptr, false);
     const nlohmann::json models =
-        nlohmann::json::parse(r->Text(i, 17), nullptr, false);
+        nlohmann::json::parse(r->Text(i, 22), nullptr, false);
     if (!labels.is_array() || !models.is_array()) {
       return Status(
           StatusCode::kInternal,
@@ -1055,8 +1121,11 @@ Result<Skeleton> PgLibrary::LoadSkeleton(std::int64_t skeleton_id) const {
   if (!r.ok()) return r.status();
   if (r->size() == 0)
     return NotFound("skeleton " + std::to_string(skeleton_id) + " missing");
+  BvhReadOptions hierarchy_only;  // stored as a BVH file of 0 frames
+  hierarchy_only.allow_no_frames = true;
   Result<Motion> m = ParseBvh(
-      r->Text(0, 0), path_ + ": skeleton " + std::to_string(skeleton_id));
+      r->Text(0, 0), path_ + ": skeleton " + std::to_string(skeleton_id),
+      hierarchy_only);
   if (!m.ok()) return Status(StatusCode::kCorrupt, m.status().message());
   skeletons_[skeleton_id] = m->skeleton;
   return m->skeleton;
@@ -1521,7 +1590,70 @@ Result<std::vector<std::string>> PgLibrary::CheckConsistency() const {
     if (const std::int64_t n = r->Int(0, 0); n != 0)
       problems.push_back(std::to_string(n) + " " + c.what);
   }
+  if (Status st = CheckStoredMotions(&problems); !st.ok()) return st;
   return problems;
+}
+
+// Every take's motion against take_motion.data_hash, then decoded (its own
+// checksum, its skeleton's shape); problems named by take. In batches by
+// take id, so a large library is not held in memory at once.
+Status PgLibrary::CheckStoredMotions(std::vector<std::string>* problems) const {
+  std::int64_t after = 0;
+  for (;;) {
+    PgParams p;
+    p.Add(after);
+    Result<PgRows> r = Query(
+        "checking stored motion",
+        "SELECT t.id, se.name, t.name, t.skeleton_id, t.fps, m.data, "
+        "m.data_hash FROM takes t JOIN sessions se ON se.id = t.session_id "
+        "JOIN take_motion m ON m.take_id = t.id WHERE t.id > $1 ORDER BY t.id "
+        "LIMIT 256",
+        p);
+    if (!r.ok()) return r.status();
+    if (r->size() == 0) return Status::Ok();
+    for (int i = 0; i < r->size(); ++i) {
+      after = r->Int(i, 0);
+      const std::string who = "take " + std::to_string(after) + " '" +
+                              r->Text(i, 1) + "/" + r->Text(i, 2) + "': ";
+      const std::string_view blob = r->Bytes(i, 5);
+      if (r->IsNull(i, 6)) {
+        problems->push_back(who + "its stored motion has no hash");
+        continue;
+      }
+      if (ContentHash(blob) != r->Text(i, 6)) {
+        problems->push_back(who +
+                            "its stored motion does not match its hash (the "
+                            "bytes were changed after they were written)");
+        continue;
+      }
+      Result<Skeleton> skeleton = LoadSkeleton(r->Int(i, 3));
+      if (!skeleton.ok()) {
+        problems->push_back(who + skeleton.status().message());
+        continue;
+      }
+      Result<Motion> m = DecodeMotionBlob(blob, *skeleton, r->Double(i, 4));
+      if (!m.ok()) {
+        problems->push_back(
+            who + "its stored motion is unreadable: " + m.status().message());
+      }
+    }
+  }
+}
+
+// A server database is backed up by the server's tools: pg_dump takes one
+// consistent snapshot of every table (and pg_basebackup/WAL archiving a
+// point-in-time copy), which a client-side copy could not match without
+// holding one long transaction open. `mocapdb copy` moves it into a file.
+Result<Library::BackupReport> PgLibrary::Backup(
+    const std::string& out_path) const {
+  return Unsupported(
+      path_ +
+      ": mocapdb backup copies SQLite libraries; back up a PostgreSQL "
+      "library with the server's tools (pg_dump --format=custom --file=" +
+      out_path +
+      ".dump DBNAME, restored with pg_restore), or copy it into an SQLite "
+      "file with 'mocapdb copy --from " +
+      path_ + " --to " + out_path + "'");
 }
 
 // ---- rows as stored ---------------------------------------------------------
@@ -1534,7 +1666,9 @@ Result<StoredTake> PgLibrary::ReadStoredTake(std::int64_t take_id) const {
       "SELECT t.id, t.session_id, t.skeleton_id, t.name, t.source_path, "
       "t.content_hash, t.ingested_at, t.source_bytes, t.fps, t.num_frames, "
       "m.data, k.hash, k.signature, k.num_joints, k.hierarchy, p.id, p.hash, "
-      "p.complete, p.convention, p.confidence, p.problem, p.record FROM "
+      "p.complete, p.convention, p.confidence, p.problem, p.record, "
+      "t.source_format, t.source_detail, t.clip_name, t.source_hash, "
+      "t.sampled_fps, m.data_hash FROM "
       "takes t JOIN take_motion m ON m.take_id = t.id JOIN skeletons k ON "
       "k.id = t.skeleton_id LEFT JOIN mappings p ON p.id = t.mapping_id "
       "WHERE t.id = $1",
@@ -1562,6 +1696,12 @@ Result<StoredTake> PgLibrary::ReadStoredTake(std::int64_t take_id) const {
         r->Int(0, 15),    r->Text(0, 16), r->Int(0, 17) != 0, r->Text(0, 18),
         r->Double(0, 19), r->Text(0, 20), r->Text(0, 21)};
   }
+  t.source_format = r->Text(0, 22);
+  t.source_detail = r->Text(0, 23);
+  t.clip_name = r->Text(0, 24);
+  t.source_hash = r->Text(0, 25);
+  t.sampled_fps = r->Double(0, 26);
+  if (!r->IsNull(0, 27)) t.motion_hash = r->Text(0, 27);
   Result<PgRows> l =
       Query("reading labels",
             "SELECT key, value FROM take_labels WHERE take_id "
@@ -1771,21 +1911,33 @@ Status PgLibrary::WriteStoredTake(
     } else {
       p.Null();
     }
+    p.Add(t.source_format)
+        .Add(t.source_detail)
+        .Add(t.clip_name)
+        .Add(t.source_hash)
+        .Add(t.sampled_fps);
     if (Result<PgRows> r = Query(
             "copying take " + t.name,
             "INSERT INTO takes(id, session_id, name, source_path, "
             "content_hash, source_bytes, skeleton_id, fps, num_frames, "
-            "ingested_at, mapping_id) VALUES ($1, $2, $3, $4, $5, $6, $7, "
-            "$8, $9, $10, $11)",
+            "ingested_at, mapping_id, source_format, source_detail, "
+            "clip_name, source_hash, sampled_fps) VALUES ($1, $2, $3, $4, "
+            "$5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16)",
             p);
         !r.ok())
       return r.status();
     if (Status s = AdvanceSequence("takes"); !s.ok()) return s;
     PgParams mot;
     mot.Add(t.id).Bytes(t.motion);
-    if (Result<PgRows> r = Query(
-            "copying motion of " + t.name,
-            "INSERT INTO take_motion(take_id, data) VALUES ($1, $2)", mot);
+    if (t.motion_hash) {
+      mot.Add(*t.motion_hash);
+    } else {
+      mot.Null();
+    }
+    if (Result<PgRows> r = Query("copying motion of " + t.name,
+                                 "INSERT INTO take_motion(take_id, data, "
+                                 "data_hash) VALUES ($1, $2, $3)",
+                                 mot);
         !r.ok())
       return r.status();
     for (const Label& l : t.labels) {

@@ -1,19 +1,25 @@
 #include "query/server/server.h"
 
 #include <arpa/inet.h>
+#include <malloc.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
 #include <cstring>
 #include <mutex>
+#include <optional>
 #include <thread>
 #include <vector>
 
+#include "engine/io/gltf_writer.h"
+#include "engine/io/motion_file.h"
 #include "engine/model/canonical_motion.h"
 #include "engine/motion/analysis.h"
 #include "engine/motion/bvh_reader.h"
@@ -22,6 +28,8 @@
 #include "query/api_json.h"
 #include "query/browse.h"
 #include "query/player.h"
+#include "query/retarget_export.h"
+#include "query/search_query.h"
 #include "query/server/metrics.h"
 #include "query/server/task_queue.h"
 #include "query/web_assets.h"
@@ -133,8 +141,8 @@ std::string RouteOf(const std::string& path) {
   }
   if (s.size() >= 3 && s[1] == "takes") {
     if (s.size() == 3) return "/v1/takes/{id}";
-    if (s.size() == 4 &&
-        (s[3] == "motion" || s[3] == "keyframes" || s[3] == "export.bvh")) {
+    if (s.size() == 4 && (s[3] == "motion" || s[3] == "keyframes" ||
+                          s[3] == "export.bvh" || s[3] == "export.glb")) {
       return "/v1/takes/{id}/" + s[3];
     }
   }
@@ -176,6 +184,21 @@ std::string SafeName(const std::string& name) {
   return out.empty() ? "upload.bvh" : out;
 }
 
+// Whether the media type is a motion file upload, and the format it names
+// (`format` stays empty when the bytes must tell: octet-stream, text/plain).
+bool IsUploadType(const std::string& type,
+                  std::optional<MotionFormat>* format) {
+  format->reset();
+  if (type == "application/x-bvh") {
+    *format = MotionFormat::kBvh;
+  } else if (type == "model/gltf-binary" || type == "model/gltf+json") {
+    *format = MotionFormat::kGltf;
+  } else if (type != "application/octet-stream" && type != "text/plain") {
+    return false;
+  }
+  return true;
+}
+
 std::string FileSafe(std::string s) {
   for (char& c : s) {
     if (!std::isalnum(static_cast<unsigned char>(c)) && c != '-' && c != '_' &&
@@ -184,6 +207,96 @@ std::string FileSafe(std::string s) {
     }
   }
   return s;
+}
+
+// cpp-httplib's Stream over a GuardedSocket.
+class GuardedStream : public httplib::Stream {
+ public:
+  explicit GuardedStream(GuardedSocket* socket) : s_(socket) {}
+  bool is_readable() const override { return s_->Readable(); }
+  bool is_writable() const override { return !s_->refused(); }
+  ssize_t read(char* ptr, size_t size) override { return s_->Read(ptr, size); }
+  ssize_t write(const char* ptr, size_t size) override {
+    return s_->Write(ptr, size);
+  }
+  void get_remote_ip_and_port(std::string& ip, int& port) const override {
+    Address(getpeername, ip, port);
+  }
+  void get_local_ip_and_port(std::string& ip, int& port) const override {
+    Address(getsockname, ip, port);
+  }
+  socket_t socket() const override { return s_->fd(); }
+
+ private:
+  template <typename Get>
+  void Address(Get get, std::string& ip, int& port) const {
+    sockaddr_storage a{};
+    socklen_t n = sizeof a;
+    port = 0;
+    if (get(s_->fd(), reinterpret_cast<sockaddr*>(&a), &n) != 0) return;
+    char text[INET6_ADDRSTRLEN] = "";
+    if (a.ss_family == AF_INET) {
+      const auto* v4 = reinterpret_cast<const sockaddr_in*>(&a);
+      inet_ntop(AF_INET, &v4->sin_addr, text, sizeof text);
+      port = ntohs(v4->sin_port);
+    } else if (a.ss_family == AF_INET6) {
+      const auto* v6 = reinterpret_cast<const sockaddr_in6*>(&a);
+      inet_ntop(AF_INET6, &v6->sin6_addr, text, sizeof text);
+      port = ntohs(v6->sin6_port);
+    }
+    ip = text;
+  }
+  GuardedSocket* s_;
+};
+
+// The connection being served on this thread (for the handlers' hooks).
+thread_local GuardedSocket* t_socket = nullptr;
+
+// cpp-httplib's server with each connection read through a GuardedSocket
+// (conn_guard.h): cpp-httplib's keep-alive loop, redone over that socket.
+class GuardedHttp : public httplib::Server {
+ public:
+  GuardLimits limits;
+  GuardStats stats;
+
+ private:
+  bool process_and_close_socket(socket_t sock) override {
+    GuardedSocket socket(
+        sock, limits, &stats,
+        static_cast<double>(read_timeout_sec_) + read_timeout_usec_ * 1e-6,
+        static_cast<double>(write_timeout_sec_) + write_timeout_usec_ * 1e-6);
+    GuardedStream stream(&socket);
+    t_socket = &socket;
+    // The shed lane answers at once: it waits for nobody's request long.
+    const double idle = BoundedTaskQueue::InShedLane()
+                            ? 1.0
+                            : static_cast<double>(keep_alive_timeout_sec_);
+    bool ok = false;
+    for (std::size_t left = keep_alive_max_count_;
+         svr_sock_ != INVALID_SOCKET && left > 0 && socket.WaitForRequest(idle);
+         --left) {
+      socket.BeginHead();
+      bool closed = false;
+      ok = process_request(stream, /*close_connection=*/left == 1, closed,
+                           nullptr);
+      if (!ok || closed || socket.refused()) break;
+    }
+    t_socket = nullptr;
+    shutdown(sock, SHUT_RDWR);
+    close(sock);
+    return ok;
+  }
+};
+
+// The declared body of a request: its Content-Length, -1 when chunked, 0
+// when none or unreadable (cpp-httplib then answers it).
+long long DeclaredBody(const httplib::Request& req) {
+  const std::string te = req.get_header_value("Transfer-Encoding");
+  if (te.find("chunked") != std::string::npos) return -1;
+  const std::string cl = req.get_header_value("Content-Length");
+  long long n = 0;
+  const auto [end, ec] = std::from_chars(cl.data(), cl.data() + cl.size(), n);
+  return ec == std::errc() && end == cl.data() + cl.size() && n > 0 ? n : 0;
 }
 
 // Read-only library connections for request threads (a Library is used by
@@ -232,17 +345,33 @@ class LibraryPool {
 };
 
 // cpp-httplib's task queue interface over the bounded pool.
+// Where the server finds the current queue (null when there is none).
+struct QueueSlot {
+  std::mutex mu;
+  class HttplibQueue* queue = nullptr;
+};
+
 class HttplibQueue : public httplib::TaskQueue {
  public:
-  HttplibQueue(int workers, int capacity, std::shared_ptr<QueueStats> stats)
-      : queue_(workers, capacity, capacity, std::move(stats)) {}
+  HttplibQueue(int workers, int capacity, std::shared_ptr<QueueStats> stats,
+               QueueSlot* slot)
+      : queue_(workers, capacity, capacity, std::move(stats)), slot_(slot) {
+    std::lock_guard<std::mutex> lock(slot_->mu);
+    slot_->queue = this;
+  }
+  ~HttplibQueue() override {
+    std::lock_guard<std::mutex> lock(slot_->mu);
+    slot_->queue = nullptr;
+  }
   void enqueue(std::function<void()> fn) override {
     queue_.Enqueue(std::move(fn));
   }
   void shutdown() override { queue_.Shutdown(); }
+  BoundedTaskQueue& queue() { return queue_; }
 
  private:
   BoundedTaskQueue queue_;
+  QueueSlot* slot_;
 };
 
 // The URL parameters of a GET route: each known at most once, none unknown.
@@ -422,9 +551,12 @@ struct Server::Impl {
   ServerOptions options;
   std::unique_ptr<SnapshotKeeper> keeper;
   std::unique_ptr<LibraryPool> pool;
-  httplib::Server http;
+  GuardedHttp http;
   Metrics metrics;
   std::shared_ptr<QueueStats> queue_stats = std::make_shared<QueueStats>();
+  QueueSlot queue_slot;
+  // Runs fn once on every connection worker (the keeper's warm-up).
+  void OnWorkers(std::function<void()> fn);
   int port = 0;
   int threads = 0;
   Clock::time_point started = Clock::now();
@@ -452,12 +584,14 @@ struct Server::Impl {
                    httplib::Response& res);
   void Keyframes(const std::string& id, const httplib::Request& req,
                  httplib::Response& res);
-  void Export(const std::string& id, const httplib::Request& req,
-              httplib::Response& res);
+  // GET /v1/takes/{id}/export.bvh or export.glb (glb: glTF 2.0 binary).
+  void Export(const std::string& id, ExportFormat format,
+              const httplib::Request& req, httplib::Response& res);
   void Query(const httplib::Request& req, httplib::Response& res);
   struct ApiError {
     int status;
     std::string code, message;
+    std::vector<std::string> clips = {};  // choose_clip: the upload's clips
   };
   // The query's body (and its uploaded clip, parsed), or why not.
   std::optional<ApiError> ReadQuery(const httplib::Request& req,
@@ -470,9 +604,11 @@ struct Server::Impl {
 };
 
 void Server::Impl::Install() {
+  http.limits = options.guard;
   http.new_task_queue = [this] {
-    return new HttplibQueue(
-        threads, options.queue > 0 ? options.queue : 4 * threads, queue_stats);
+    return new HttplibQueue(threads,
+                            options.queue > 0 ? options.queue : 4 * threads,
+                            queue_stats, &queue_slot);
   };
   http.set_read_timeout(options.read_timeout_s, 0);
   http.set_write_timeout(options.write_timeout_s, 0);
@@ -504,6 +640,20 @@ void Server::Impl::Install() {
                                   : "the token is not this server's");
             return httplib::Server::HandlerResponse::Handled;
           }
+        }
+        // Last, so that a refused request holds no large-body slot.
+        const long long body = DeclaredBody(req);
+        if (t_socket != nullptr &&
+            !t_socket->BeginBody(
+                static_cast<unsigned long long>(body) > options.max_body_bytes
+                    ? 0  // cpp-httplib answers 413 without reading it
+                    : body)) {
+          res.set_header("Connection", "close");
+          res.set_header("Retry-After", "1");
+          SetError(res, 503, "busy",
+                   "the server is reading as many large uploads as it takes "
+                   "at once; retry shortly");
+          return httplib::Server::HandlerResponse::Handled;
         }
         return httplib::Server::HandlerResponse::Unhandled;
       });
@@ -557,6 +707,7 @@ void Server::Impl::Install() {
 
 void Server::Impl::Dispatch(const httplib::Request& req,
                             httplib::Response& res) {
+  if (t_socket != nullptr) t_socket->EndBody();
   res.set_header("X-Content-Type-Options", "nosniff");
   res.set_header("Referrer-Policy", "no-referrer");
   if (!IsValidUtf8(req.path)) {
@@ -597,13 +748,22 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
              "no route " + req.path.substr(0, 200) +
                  "; see GET /v1/health, /v1/ready, /v1/metrics, "
                  "/v1/sessions, /v1/takes, /v1/takes/{id}[/motion|/keyframes|"
-                 "/export.bvh] and POST /v1/query");
+                 "/export.bvh|/export.glb] and POST /v1/query");
     return;
   }
   const bool post = route == "/v1/query";
+  // The export takes a GET, or a POST whose body is the target skeleton.
+  const bool export_route = route == "/v1/takes/{id}/export.bvh" ||
+                            route == "/v1/takes/{id}/export.glb";
+  if (export_route && req.method == "POST") {
+    return Export(
+        seg[2],
+        seg[3] == "export.glb" ? ExportFormat::kGlb : ExportFormat::kBvh, req,
+        res);
+  }
   if (req.method != (post ? "POST" : "GET") &&
       !(req.method == "HEAD" && !post)) {
-    res.set_header("Allow", post ? "POST" : "GET");
+    res.set_header("Allow", post ? "POST" : export_route ? "GET, POST" : "GET");
     SetError(
         res, 405, "method_not_allowed",
         route + " takes " + (post ? "POST" : "GET") + ", not " + req.method);
@@ -618,7 +778,10 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
     if (route == "/v1/takes/{id}") return Take(seg[2], req, res);
     if (route == "/v1/takes/{id}/motion") return MotionRoute(seg[2], req, res);
     if (route == "/v1/takes/{id}/keyframes") return Keyframes(seg[2], req, res);
-    if (route == "/v1/takes/{id}/export.bvh") return Export(seg[2], req, res);
+    if (route == "/v1/takes/{id}/export.bvh")
+      return Export(seg[2], ExportFormat::kBvh, req, res);
+    if (route == "/v1/takes/{id}/export.glb")
+      return Export(seg[2], ExportFormat::kGlb, req, res);
   }
   return Query(req, res);
 }
@@ -643,10 +806,17 @@ void Server::Impl::Ready(httplib::Response& res) {
   if (snap->engine != nullptr) {
     j["model"] = snap->engine->model_id();
     j["engine_open_ms"] = snap->engine_open_ms;
+    j["warm_queries"] = snap->warm_queries;
+    j["warm_ms"] = snap->warm_ms;
     SetJson(res, 200, j);
     return;
   }
-  j["error"] = {{"code", "not_ready"}, {"message", snap->not_ready}};
+  const bool warming = keeper->stats().warming.load();
+  j["warming"] = warming;
+  j["error"] = {{"code", "not_ready"},
+                {"message", warming ? "the model and indexes are loaded and "
+                                      "being warmed by first queries"
+                                    : snap->not_ready}};
   SetJson(res, 503, j);
 }
 
@@ -676,6 +846,14 @@ void Server::Impl::MetricsText(httplib::Response& res) {
        static_cast<double>(ks.failures.load())},
       {"mocapdb_library_last_reload_ms", "Duration of the last reload.",
        ks.last_reload_ms.load()},
+      {"mocapdb_engine_warming",
+       "1 while a new engine answers its warm-up queries, unpublished.",
+       ks.warming.load() ? 1.0 : 0.0},
+      {"mocapdb_engine_warm_queries_total",
+       "Warm-up queries run on new engines since start.",
+       static_cast<double>(ks.warm_queries.load())},
+      {"mocapdb_engine_warm_ms", "What the served engine's warm-up cost.",
+       snap->warm_ms},
       {"mocapdb_http_connections_queued", "Connections waiting for a worker.",
        static_cast<double>(queue_stats->queued.load())},
       {"mocapdb_http_connections_active", "Connections being served.",
@@ -685,6 +863,18 @@ void Server::Impl::MetricsText(httplib::Response& res) {
        static_cast<double>(queue_stats->shed.load())},
       {"mocapdb_http_workers", "Connection worker threads.",
        static_cast<double>(threads)},
+      {"mocapdb_http_heads_too_large_total",
+       "Connections answered 431: request line and headers past the bound.",
+       static_cast<double>(http.stats.heads_too_large.load())},
+      {"mocapdb_http_slow_heads_total",
+       "Connections answered 408: headers not in within the head timeout.",
+       static_cast<double>(http.stats.slow_heads.load())},
+      {"mocapdb_http_slow_bodies_total",
+       "Connections answered 408: a body not in within the body timeout.",
+       static_cast<double>(http.stats.slow_bodies.load())},
+      {"mocapdb_http_large_bodies_refused_total",
+       "Requests answered 503: too many large bodies being read at once.",
+       static_cast<double>(http.stats.large_bodies_refused.load())},
   };
   res.status = 200;
   res.set_content(metrics.Render(g), "text/plain; version=0.0.4");
@@ -878,9 +1068,10 @@ void Server::Impl::Keyframes(const std::string& id, const httplib::Request& req,
   res.set_content(*body, "application/json");
 }
 
-void Server::Impl::Export(const std::string& id, const httplib::Request& req,
-                          httplib::Response& res) {
-  if (Status s = CheckParams(req, {"start", "end", "canonical"}); !s.ok())
+void Server::Impl::Export(const std::string& id, ExportFormat format,
+                          const httplib::Request& req, httplib::Response& res) {
+  if (Status s = CheckParams(req, {"start", "end", "canonical", "onto"});
+      !s.ok())
     return SetStatusError(res, s);
   Result<bool> canonical = ParseFlag(
       req.has_param("canonical") ? req.get_param_value("canonical") : "false",
@@ -897,20 +1088,88 @@ void Server::Impl::Export(const std::string& id, const httplib::Request& req,
   if (!whole.ok()) return SetStatusError(res, whole.status());
   Result<Motion> part = TrimToRange(*whole, *range);
   if (!part.ok()) return SetStatusError(res, part.status());
-  if (*canonical) {
-    Result<SkeletonMapping> map = (*lib)->TakeMapping(t->id, *whole);
-    if (!map.ok()) return SetStatusError(res, map.status());
-    part = CanonicalMotion(*part, *map);
+  // Onto another skeleton: a library take's (?onto=ID) or the body's.
+  const bool posted = req.method == "POST";
+  const bool onto = posted || req.has_param("onto");
+  if (onto && *canonical) {
+    return SetError(res, 400, "invalid_argument",
+                    "give canonical=true or a target skeleton, not both");
+  }
+  if (posted && req.has_param("onto")) {
+    return SetError(res, 400, "invalid_argument",
+                    "give the target skeleton as ?onto=TAKE_ID or as the "
+                    "POST body, not both");
+  }
+  std::string onto_name;
+  std::optional<RetargetRig> onto_rig;  // a .glb takes its units and up axis
+  if (onto) {
+    Result<Motion> character = [&]() -> Result<Motion> {
+      if (posted) return CharacterFromBytes(req.body, "the posted skeleton");
+      Result<std::int64_t> v =
+          ParseId(req.get_param_value("onto"), "onto (a take id)");
+      if (!v.ok()) return v.status();
+      const TakeInfo* target = snap->FindTake(*v);
+      if (target == nullptr) {
+        return NotFound("onto: no take with id " + std::to_string(*v) +
+                        " in the library");
+      }
+      onto_name = "_onto_" + FileSafe(target->name);
+      return (*lib)->LoadMotion(target->id);
+    }();
+    if (!character.ok()) {
+      if (character.status().code() == StatusCode::kNotFound)
+        return SetError(res, 404, "not_found", character.status().message());
+      return SetStatusError(res, character.status());
+    }
+    if (posted) onto_name = "_retargeted";
+    Result<RetargetRig> rig = MakeRetargetRig(*character, "target");
+    if (!rig.ok()) {
+      return SetError(res, 422, "unmappable_skeleton", rig.status().message());
+    }
+    Result<SkeletonMapping> take_map = (*lib)->TakeMapping(t->id, *whole);
+    if (!take_map.ok()) return SetStatusError(res, take_map.status());
+    Result<RetargetRig> from = MakeRetargetRig(whole->skeleton, *take_map);
+    if (!from.ok()) return SetStatusError(res, from.status());
+    part = Retarget(*part, *from, *rig);
     if (!part.ok()) return SetStatusError(res, part.status());
+    onto_rig = std::move(rig).value();
+  }
+  const bool glb = format == ExportFormat::kGlb;
+  std::optional<Result<SkeletonMapping>> map;
+  if (*canonical || glb) map = (*lib)->TakeMapping(t->id, *whole);
+  if (*canonical) {
+    if (!map->ok()) return SetStatusError(res, map->status());
+    part = CanonicalMotion(*part, **map);
+    if (!part.ok()) return SetStatusError(res, part.status());
+  }
+  std::string body;
+  if (glb) {
+    // Units and up from the take's mapping (guessed when it has none).
+    GltfWriteOptions o =
+        *canonical ? GltfOptionsForCanonicalBody()
+        : onto_rig ? GltfOptionsForMotion(*part, &onto_rig->mapping)
+                   : GltfOptionsForMotion(*whole, map->ok() ? &**map : nullptr);
+    o.name = t->name;
+    o.extras = {{"take", t->name},
+                {"session", t->session},
+                {"skeleton", *canonical ? "canonical"
+                             : onto_rig ? "character"
+                                        : "take"}};
+    Result<std::string> bytes = WriteGlb(*part, o);
+    if (!bytes.ok()) return SetStatusError(res, bytes.status());
+    body = std::move(bytes).value();
+  } else {
+    body = WriteBvh(*part);
   }
   char span[64];
   std::snprintf(span, sizeof span, "_%.2f-%.2f", range->start_s, range->end_s);
   res.set_header("Content-Disposition",
                  "attachment; filename=\"" + FileSafe(t->session) + "_" +
                      FileSafe(t->name) + span +
-                     (*canonical ? "_canonical" : "") + ".bvh\"");
+                     (*canonical ? "_canonical" : "") + onto_name +
+                     ExportExtension(format) + "\"");
   res.status = 200;
-  res.set_content(WriteBvh(*part), "application/octet-stream");
+  res.set_content(body, glb ? "model/gltf-binary" : "application/octet-stream");
 }
 
 // POST /v1/query in stages: read the body (content type, fields, an
@@ -924,6 +1183,13 @@ void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
   Motion upload;
   if (std::optional<ApiError> e = ReadQuery(req, &body, &upload)) {
     metrics.CountQuery(false);
+    if (!e->clips.empty()) {
+      return SetJson(res, e->status,
+                     {{"error",
+                       {{"code", e->code},
+                        {"message", e->message},
+                        {"clips", e->clips}}}});
+    }
     return SetError(res, e->status, e->code, e->message);
   }
   if (snap->engine == nullptr) {
@@ -968,40 +1234,78 @@ std::optional<Server::Impl::ApiError> Server::Impl::ReadQuery(
     const httplib::Request& req, QueryBody* body, Motion* upload) const {
   const std::string type = MediaType(req.get_header_value("Content-Type"));
   Result<QueryBody> b = InvalidArgument("no body");
+  std::optional<MotionFormat> upload_format = MotionFormat::kBvh;
   if (type == "application/json") {
     if (!req.params.empty()) {
       return ApiError{400, "invalid_argument",
                       "with a JSON body, give every field in the body, not "
                       "as URL parameters"};
     }
-    json j;
-    try {
-      j = json::parse(req.body);
-    } catch (const json::parse_error& e) {
-      return ApiError{400, "bad_json",
-                      std::string("the body is not valid JSON: ") + e.what()};
-    }
-    b = ParseQueryJson(j, options.limits);
-  } else if (type == "application/x-bvh" || type == "text/plain" ||
-             type == "application/octet-stream") {
+    b = ParseQueryJsonText(req.body, options.limits);
+    if (!b.ok() && b.status().code() == StatusCode::kParseError)
+      return ApiError{400, "bad_json", b.status().message()};
+  } else if (std::optional<MotionFormat> named; IsUploadType(type, &named)) {
     if (req.body.empty()) {
-      return ApiError{400, "invalid_argument", "the BVH body is empty"};
+      return ApiError{400, "invalid_argument", "the uploaded body is empty"};
     }
     b = ParseQueryParams(req.params, req.body, options.limits);
+    // The type's format, else the bytes say (an upload has no trusted name).
+    upload_format =
+        named ? named : SniffFormat(std::string_view(req.body).substr(0, 4096));
   } else {
     return ApiError{
         415, "unsupported_media_type",
         "POST /v1/query takes Content-Type application/json ({\"take\": ID, "
-        "\"start_s\": S, \"end_s\": E, ...}) or application/x-bvh (a BVH "
-        "file as the body); got '" +
+        "\"start_s\": S, \"end_s\": E, ...}), or a motion file as the body: "
+        "application/x-bvh, model/gltf-binary, model/gltf+json, or "
+        "application/octet-stream (BVH, FBX or glTF, told by its first "
+        "bytes); got '" +
             (IsValidUtf8(type) ? type.substr(0, 80) : "?") + "'"};
   }
   if (!b.ok()) return ApiError{400, "invalid_argument", b.status().message()};
   *body = std::move(*b);
   if (!body->bvh.empty()) {
-    Result<Motion> m = ParseBvh(body->bvh, SafeName(body->name));
-    if (!m.ok()) return ApiError{400, "bad_bvh", m.status().message()};
-    *upload = std::move(*m);
+    std::string name = SafeName(body->name);
+    // An unnamed upload is named by what its bytes are, for messages.
+    if (body->name == "upload.bvh" && upload_format &&
+        *upload_format != MotionFormat::kBvh)
+      name =
+          *upload_format == MotionFormat::kGltf ? "upload.glb" : "upload.fbx";
+    if (!upload_format || *upload_format == MotionFormat::kBvh) {
+      // A JSON "bvh" field, a BVH body, or bytes that match no format: read
+      // as BVH, whose parser says where it stops.
+      Result<Motion> m = ParseBvh(body->bvh, name);
+      if (!m.ok()) return ApiError{400, "bad_bvh", m.status().message()};
+      if (!body->clip.empty()) {
+        return ApiError{400, "invalid_argument",
+                        name +
+                            ": a BVH holds one clip; \"clip\" is for FBX "
+                            "and glTF uploads"};
+      }
+      *upload = std::move(*m);
+      return std::nullopt;
+    }
+    Result<MotionFile> file = ParseMotionBytes(body->bvh, name, upload_format);
+    if (!file.ok()) {
+      return ApiError{400, "bad_motion_file", file.status().message()};
+    }
+    if (body->clip.empty() && file->clips.size() > 1) {
+      ApiError e{400, "choose_clip", ""};
+      for (const MotionClip& c : file->clips) {
+        e.message += (e.clips.empty() ? "" : ", ") + ("'" + c.name + "'");
+        e.clips.push_back(c.name);
+      }
+      e.message =
+          name + " holds " + std::to_string(e.clips.size()) +
+          " clips; choose one with the \"clip\" parameter: " + e.message;
+      return e;
+    }
+    Result<const MotionClip*> clip = SelectClip(*file, body->clip, name);
+    if (!clip.ok()) {
+      return ApiError{400, "invalid_argument", clip.status().message()};
+    }
+    *upload = (*clip)->motion;
+    if (!(*clip)->name.empty()) body->name = name + "#" + (*clip)->name;
   }
   return std::nullopt;
 }
@@ -1035,10 +1339,25 @@ Result<json> Server::Impl::ClipJson(const QueryRequest& rq,
   return j;
 }
 
+void Server::Impl::OnWorkers(std::function<void()> fn) {
+  // The listener creates the queue as it starts; the poller may be first.
+  for (int i = 0; i < 500 && !stopping; ++i) {
+    {
+      std::lock_guard<std::mutex> lock(queue_slot.mu);
+      if (queue_slot.queue != nullptr) {
+        queue_slot.queue->queue().RunOnEveryWorker(std::move(fn), 30);
+        return;
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+}
+
 // ---- lifetime
 // -------------------------------------------------------------------
 
 void Server::Impl::PollLoop() {
+  bool trim_after_poll = false;
   // Listings first (the library pages work at once), then the model.
   keeper->Refresh(true, false);
   keeper->Refresh(true, true);
@@ -1051,7 +1370,15 @@ void Server::Impl::PollLoop() {
                        [&] { return stopping.load(); });
     }
     if (stopping) break;
+    const std::int64_t opens = keeper->stats().engine_opens.load();
+    if (trim_after_poll) {
+      // The engine replaced a poll ago is freed by now (its last query
+      // ended): give its pages back, which glibc's per-thread arenas keep.
+      malloc_trim(0);
+      trim_after_poll = false;
+    }
     keeper->Refresh();
+    trim_after_poll = keeper->stats().engine_opens.load() != opens;
   }
 }
 
@@ -1069,8 +1396,9 @@ Result<std::unique_ptr<Server>> Server::Create(const ServerOptions& options) {
           ? options.threads
           : std::max(32,
                      8 * static_cast<int>(std::thread::hardware_concurrency()));
-  Result<std::unique_ptr<SnapshotKeeper>> keeper =
-      SnapshotKeeper::Open(options.library_path, options.engine);
+  Result<std::unique_ptr<SnapshotKeeper>> keeper = SnapshotKeeper::Open(
+      options.library_path, options.engine, options.before_warm,
+      [m = impl.get()](std::function<void()> fn) { m->OnWorkers(fn); });
   if (!keeper.ok()) return keeper.status();
   impl->keeper = std::move(keeper).value();
   impl->pool = std::make_unique<LibraryPool>(options.library_path);

@@ -95,6 +95,57 @@ TEST(Ingest, BadFilesAreReportedWithLineAndGoodOnesGoIn) {
   EXPECT_EQ(lib->Stats()->takes, 6);
 }
 
+// A take with no frames and values no capture holds (engine/motion/
+// value_bounds.h) are refused with file:line:column; the rest go in, and
+// the CLI reports them with exit code 1.
+TEST(Ingest, EmptyTakesAndOutOfBoundValuesAreReportedAndSkipped) {
+  const std::string data = SynthDir("bounds", 5, 11);
+  const std::string header =
+      "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition "
+      "Yposition Zposition Zrotation Xrotation Yrotation\n  End Site\n  {\n"
+      "    OFFSET 0 1 0\n  }\n}\nMOTION\n";
+  std::ofstream(data + "/no_frames.bvh")
+      << header << "Frames: 0\nFrame Time: 0.0333333\n";
+  std::ofstream(data + "/huge_angle.bvh")
+      << header << "Frames: 2\nFrame Time: 0.0333333\n0 90 0 0 0 0\n"
+      << "0 90 0 1e308 0 0\n";
+  std::ofstream(data + "/far_away.bvh")
+      << header << "Frames: 1\nFrame Time: 0.0333333\n0 -3e9 0 0 0 0\n";
+  const std::string db = FreshDir("bounds_db") + "/lib.db";
+  {
+    auto lib = LibraryAt(db);
+    IngestOptions o = Options("s", {data});
+    o.encode = false;
+    auto r = Ingest(lib.get(), o);
+    ASSERT_TRUE(r.ok()) << r.status().message();
+    EXPECT_EQ(r->ingested, 5);
+    EXPECT_EQ(r->failed, 3);
+    std::set<std::string> messages;
+    for (const auto& f : r->failures)
+      messages.insert(f.message.substr(f.message.rfind('/') + 1));
+    EXPECT_EQ(messages,
+              (std::set<std::string>{
+                  "far_away.bvh:14:3: position '-3e9' in frame 1 (Yposition "
+                  "of joint 'Hips') is past the bound of 1e7 units (no "
+                  "capture produces it)",
+                  "huge_angle.bvh:15:8: rotation '1e308' in frame 2 "
+                  "(Zrotation of joint 'Hips') is past the bound of 1e5 "
+                  "degrees (no capture produces it)",
+                  "no_frames.bvh:12:9: 'Frames: 0': the take has no motion (a "
+                  "take needs at least one frame)"}));
+    EXPECT_EQ(lib->Stats()->takes, 5);
+    EXPECT_TRUE(lib->CheckConsistency()->empty());
+  }
+  auto cli = RunBinary(
+      {"ingest", "--db", db, "--session", "s", "--quiet", "--no-encode", data});
+  EXPECT_EQ(cli.exit_code, 1) << cli.output;
+  EXPECT_NE(cli.output.find("no_frames.bvh:12:9: 'Frames: 0'"),
+            std::string::npos)
+      << cli.output;
+  EXPECT_NE(cli.output.find("5 already present"), std::string::npos)
+      << cli.output;
+}
+
 TEST(Ingest, CliExitCodesAndSummary) {
   const std::string data = SynthDir("cli", 4, 9);
   const std::string db = FreshDir("cli_db") + "/lib.db";
@@ -635,6 +686,13 @@ void ExpectSameLibraries(const std::string& a, const std::string& b) {
     EXPECT_EQ(sp->ingested_at, sq->ingested_at);
     EXPECT_EQ(sp->labels, sq->labels);
     EXPECT_EQ(sp->hierarchy, sq->hierarchy);
+    EXPECT_EQ(sp->source_format, sq->source_format) << p.name;
+    EXPECT_EQ(sp->source_detail, sq->source_detail) << p.name;
+    EXPECT_EQ(sp->clip_name, sq->clip_name) << p.name;
+    EXPECT_EQ(sp->source_hash, sq->source_hash) << p.name;
+    EXPECT_EQ(sp->sampled_fps, sq->sampled_fps) << p.name;
+    EXPECT_EQ(sp->motion_hash, sq->motion_hash) << p.name;
+    EXPECT_TRUE(sp->motion_hash.has_value()) << p.name;
     ASSERT_EQ(sp->mapping.has_value(), sq->mapping.has_value());
     if (sp->mapping) {
       EXPECT_EQ(sp->mapping->record, sq->mapping->record);
@@ -681,6 +739,28 @@ TEST(CopyCli, SqliteToPostgresAndBackIsIdenticalAndResumes) {
   const std::string data = SynthDir("copy_data", kTakes, 37, 2, 4);
   const std::string first = FreshDir("copy_db") + "/first.db";
   MakeEncodedLibrary(first, data);
+  // And clip takes of FBX and glTF files (schema 003's source columns),
+  // read in place from the shared data.
+  const std::string interchange = testing::SharedDataDir() + "/interchange";
+  auto clips = RunBinary(
+      {"ingest", "--db", first, "--session", "clips", "--quiet", "--no-encode",
+       interchange + "/cmu/cmu_131_01.fbx", interchange + "/cmu/cmu_131_02.glb",
+       interchange + "/open/RobotExpressive.glb"});
+  ASSERT_EQ(clips.exit_code, 0) << clips.output;
+  {
+    auto lib = LibraryAt(first, LibraryMode::kReadOnly);
+    ASSERT_TRUE(lib);
+    std::set<std::string> formats;
+    int clip_takes = 0;
+    const auto listed = lib->ListTakes();
+    ASSERT_TRUE(listed.ok());
+    for (const TakeInfo& t : *listed) {
+      formats.insert(t.source_format);
+      if (!t.clip_name.empty()) ++clip_takes;
+    }
+    EXPECT_EQ(formats, (std::set<std::string>{"bvh", "fbx", "gltf"}));
+    EXPECT_GE(clip_takes, 3);
+  }
   const std::string url =
       testing::FreshLibrary(testing::Backend::kPostgres, "copy_pg");
   ASSERT_FALSE(url.empty());
@@ -698,8 +778,10 @@ TEST(CopyCli, SqliteToPostgresAndBackIsIdenticalAndResumes) {
   ASSERT_EQ(resumed.exit_code, 0) << resumed.output;
   auto report = nlohmann::json::parse(resumed.output, nullptr, false);
   ASSERT_FALSE(report.is_discarded()) << resumed.output;
+  const std::int64_t all_takes =
+      LibraryAt(first, LibraryMode::kReadOnly)->Stats()->takes;
   EXPECT_EQ(report["takes_present"], after_kill);
-  EXPECT_EQ(report["takes_copied"], kTakes - after_kill);
+  EXPECT_EQ(report["takes_copied"], all_takes - after_kill);
   ExpectSameLibraries(first, url);
   const std::string back = FreshDir("copy_back") + "/back.db";
   auto again = RunBinary({"copy", "--from", url, "--to", back, "--quiet"});

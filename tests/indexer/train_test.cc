@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -295,6 +296,81 @@ TEST(TrainTest, ANonFiniteLossIsRestored) {
   EXPECT_EQ(r->divergences, 1);
   EXPECT_TRUE(std::isfinite(r->last.validation.recon));
   EXPECT_TRUE(std::isfinite(r->last.train.total));
+}
+
+// EvaluateModel's stages on their own: the takes as training reads them
+// (a broken file reported, not fatal), and the windows of the test split,
+// each the rows ExtractWindow gives at its take and start.
+TEST(EvalStages, ReadAndCutAsTrainingSplits) {
+  EvalOptions eo;
+  const auto files = ::mocapdb::testing::BandaiFiles();
+  for (std::size_t i = 0; i < files.size(); i += 20)
+    eo.data_paths.push_back(files[i]);
+  eo.data_paths.push_back(
+      ::mocapdb::testing::WriteTempFile("eval_broken.bvh", "HIERARCHY\nROOT"));
+  ModelConfig config;
+  config.window.window_s = 2;
+  EvalReport report;
+  report.frames = config.window.frames();
+  Result<std::vector<EvalTake>> takes = ReadEvalTakes(config, eo, &report);
+  ASSERT_TRUE(takes.ok()) << takes.status().message();
+  const int readable = static_cast<int>(eo.data_paths.size()) - 1;
+  EXPECT_EQ(static_cast<int>(takes->size()) + report.skipped_takes,
+            readable + 1);
+  ASSERT_EQ(report.problems.size(), 1u);
+  EXPECT_NE(report.problems[0].find("eval_broken.bvh:2:"), std::string::npos);
+  Result<EvalWindows> w = CutEvalWindows(*takes, config, eo, &report);
+  ASSERT_TRUE(w.ok()) << w.status().message();
+  std::vector<std::string> names, subjects;
+  for (const EvalTake& t : *takes) {
+    names.push_back(t.name);
+    subjects.push_back(t.subject);
+  }
+  std::string split_by;
+  const std::vector<bool> test =
+      SplitTestTakes(names, subjects, eo.seed, eo.test_fraction, &split_by);
+  EXPECT_EQ(report.split_by, split_by);
+  int expected = 0;
+  for (std::size_t i = 0; i < takes->size(); ++i) {
+    if (test[i])
+      expected += static_cast<int>(
+          WindowStarts(
+              (*takes)[i].prepared.num_frames, report.frames,
+              static_cast<int>(std::lround(eo.stride_s * config.window.fps)))
+              .size());
+  }
+  EXPECT_GT(expected, 0);
+  EXPECT_EQ(w->size(), expected);
+  EXPECT_EQ(report.windows, expected);
+  std::vector<float> rows(static_cast<std::size_t>(w->frames) * kFeatureDim);
+  for (int i = 0; i < w->size(); i += 7) {
+    ExtractWindow(w->where[i].take->prepared, w->where[i].start, w->frames,
+                  rows.data());
+    EXPECT_TRUE(std::equal(rows.begin(), rows.end(), w->window(i))) << i;
+  }
+}
+
+TEST(TrainStages, TheSummaryLineGivesTheBestAndLastEpochs) {
+  TrainReport r;
+  r.epochs = 3;
+  r.best_epoch = 2;
+  r.validation.recon = 0.5;
+  r.usage = {40, 64, 30.3};
+  r.last.validation.recon = 0.625;
+  r.last.usage = {38, 64, 29};
+  r.steps = 120;
+  r.seconds = 61.4;
+  r.windows_per_s = 250;
+  EXPECT_EQ(TrainSummaryText(r, "m.mkf"),
+            "wrote m.mkf: the best of 3 epochs, epoch 2: validation recon "
+            "0.5000, codes used 40/64 (perplexity 30.3); last epoch: "
+            "validation recon 0.6250, codes used 38; 120 steps in 61 s (250 "
+            "windows/s)");
+  r.divergences = 1;
+  r.lr_scale = 0.5;
+  EXPECT_NE(TrainSummaryText(r, "m.mkf")
+                .find("; 1 divergence(s) restored (learning rate x0.5)"),
+            std::string::npos);
 }
 
 TEST(TrainTest, SubjectsComeFromCmuStyleNames) {

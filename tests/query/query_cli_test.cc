@@ -12,10 +12,13 @@
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/bvh_writer.h"
 #include "engine/motion/canonical_body.h"
+#include "engine/motion/forward_kinematics.h"
 #include "engine/motion/motion_ops.h"
 #include "engine/search/space_index.h"
+#include "indexer/synth.h"
 #include "query/search_query.h"
 #include "tests/indexer/library_fixtures.h"
+#include "tests/io/glb_pose.h"
 #include "tests/test_data.h"
 
 namespace mocapdb {
@@ -84,9 +87,11 @@ TEST_F(QueryCli, JsonHasTheDocumentedKeys) {
   ASSERT_LE(j["hits"].size(), 3u);
   for (const char* key :
        {"rank", "session", "take", "start_s", "end_s", "start_frame",
-        "end_frame", "distance", "score", "space"}) {
+        "end_frame", "match", "match_by", "distance", "score", "space"}) {
     EXPECT_TRUE(j["hits"][0].contains(key)) << key;
   }
+  for (const char* key : {"far", "far_threshold"})
+    EXPECT_TRUE(j.contains(key)) << key;
   for (const char* key :
        {"load", "encode", "search", "vote", "align", "refine", "total"}) {
     EXPECT_TRUE(j["timings_ms"].contains(key)) << key;
@@ -123,6 +128,95 @@ TEST_F(QueryCli, ShortClipsAreReadWithShorterWindows) {
     EXPECT_NEAR(j["hits"][0]["start_s"].get<double>(), 1.0, 0.1) << end;
     EXPECT_EQ(j["notes"].dump().find("padded"), std::string::npos);
   }
+}
+
+// Every hit carries the figure it was ranked by, in the JSON and the text
+// table, never rising down the list; the result says whether the best hit
+// is far, with the threshold it was judged by.
+TEST_F(QueryCli, EachHitShowsTheMatchItIsRankedBy) {
+  const std::string take = FirstTake();
+  const std::vector<std::vector<std::string>> queries = {
+      {"--take", take, "--start", "1", "--end", "2"},
+      {"--take", take, "--start", "0.5", "--end", "5", "--space", "both"},
+      {"--take", take, "--match", "whole", "--no-refine"},
+      {"--take", take, "--match", "whole", "--space", "codes"},
+      {"--take", take, "--match", "whole", "--exclude-take"}};
+  for (std::vector<std::string> q : queries) {
+    q.insert(q.end(), {"-k", "12"});
+    const std::string what = json(q).dump();
+    const json j = Query(q);
+    ASSERT_FALSE(j["hits"].empty()) << what;
+    double last = -1;
+    for (const json& h : j["hits"]) {
+      const double m = h["match"].get<double>();
+      EXPECT_GE(m, last) << what << " " << h.dump();
+      last = m;
+      const std::string by = h["match_by"];
+      EXPECT_TRUE(by == "placed" || by == "aligned" || by == "aligned x frames")
+          << by;
+      if (by == "placed") {
+        EXPECT_EQ(m, h["motion_distance"].get<double>());
+      }
+    }
+    // 12 synthetic takes of 5-9 s: each of these kinds has the 8 clips a
+    // threshold needs (not so 3-window cuts of 4 s windows, 5.5 s long).
+    ASSERT_TRUE(j["far"].is_boolean()) << what << " " << j["far"].dump();
+    const json& t = j["far_threshold"];
+    EXPECT_EQ(t["percentile"], kFarPercentile);
+    EXPECT_GE(t["samples"].get<int>(), kFarMinSamples);
+    EXPECT_EQ(j["far"].get<bool>(),
+              j["hits"][0]["match"].get<double>() > t["value"].get<double>());
+    std::vector<std::string> args = {"query", "--db", *db_};
+    args.insert(args.end(), q.begin(), q.end());
+    const auto text = RunBinary(args);
+    ASSERT_EQ(text.exit_code, 0) << text.output;
+    EXPECT_NE(text.output.find("  match by "), std::string::npos)
+        << text.output;
+    char first[32];
+    std::snprintf(first, sizeof first, " %.4f ",
+                  j["hits"][0]["match"].get<double>());
+    EXPECT_NE(text.output.find(first), std::string::npos)
+        << first << " not in\n"
+        << text.output;
+    EXPECT_EQ(text.output.find("far: nothing") != std::string::npos,
+              j["far"].get<bool>())
+        << text.output;
+  }
+}
+
+// A query past the threshold is told so, in the JSON and the text: here
+// the cached threshold of whole takes is set below any other take's match
+// (the file is read by the next engine, so by the next command).
+TEST_F(QueryCli, AFarQueryGetsTheNote) {
+  const std::vector<std::string> q = {"--take", FirstTake(), "--match", "whole",
+                                      "--exclude-take"};
+  const json before = Query(q);
+  ASSERT_EQ(before["far"], false) << before.dump();
+  const std::string file =
+      search::IndexDir(*db_) + "/model-1-far.json";  // FarThresholdFile
+  const json saved = json::parse(std::ifstream(file), nullptr, false);
+  ASSERT_TRUE(saved.is_object()) << file;
+  json edited = saved;
+  int set = 0;
+  for (auto& [key, t] : edited["thresholds"].items()) {
+    if (key.rfind("whole/", 0) == 0) t["value"] = 1e-6, ++set;
+  }
+  ASSERT_GT(set, 0) << saved.dump();
+  std::ofstream(file) << edited.dump();
+  const json j = Query(q);
+  std::vector<std::string> args = {"query", "--db", *db_};
+  args.insert(args.end(), q.begin(), q.end());
+  const auto text = RunBinary(args);
+  std::ofstream(file) << saved.dump();
+  ASSERT_EQ(j["far"], true) << j.dump();
+  EXPECT_EQ(j["far_threshold"]["value"], 1e-6);
+  EXPECT_NE(
+      j["far_threshold"]["calibration"].get<std::string>().find("whole takes"),
+      std::string::npos);
+  ASSERT_EQ(text.exit_code, 0) << text.output;
+  EXPECT_NE(text.output.find("far: nothing in the library is close"),
+            std::string::npos)
+      << text.output;
 }
 
 // A clip of one or two windows is ranked by its placed distance: refined
@@ -280,6 +374,56 @@ TEST_F(QueryCli, ExportWritesEachHitAsABvhOfItsSegment) {
   }
 }
 
+// --format glb: the same hits as .glb files, posed (tinygltf and glTF's
+// rules) where the BVH export of the same query puts every joint, cm -> m.
+TEST_F(QueryCli, ExportGlbWritesTheHitsAsGltf) {
+  const std::string dir = FreshDir("query_cli_glb" + std::to_string(getpid()));
+  const std::vector<std::string> q = {"--take", FirstTake(), "--start", "1",
+                                      "--end",  "5",         "-k",      "3"};
+  std::vector<std::string> args = q;
+  for (const char* a : {"--export", "", "--format", "glb"}) args.push_back(a);
+  args[q.size() + 1] = dir + "/glb";
+  const json j = Query(args);
+  args = q;
+  args.push_back("--export");
+  args.push_back(dir + "/bvh");
+  const json b = Query(args);
+  ASSERT_FALSE(j["hits"].empty());
+  ASSERT_EQ(j["hits"].size(), b["hits"].size());
+  for (std::size_t i = 0; i < j["hits"].size(); ++i) {
+    const std::string file = j["hits"][i]["exported"];
+    EXPECT_EQ(std::filesystem::path(file).extension(), ".glb");
+    std::ifstream in(file, std::ios::binary);
+    const std::string bytes((std::istreambuf_iterator<char>(in)), {});
+    testing::GlbTake g;
+    std::string why;
+    ASSERT_TRUE(testing::LoadGlb(bytes, &g, &why)) << file << ": " << why;
+    auto m = ReadBvhFile(b["hits"][i]["exported"].get<std::string>());
+    ASSERT_TRUE(m.ok()) << m.status().message();
+    ASSERT_EQ(g.num_keys(), m->num_frames);
+    ASSERT_EQ(static_cast<int>(g.names.size()), m->num_joints());
+    EXPECT_EQ(g.names[0], m->skeleton.joints[0].name);
+    const GlobalPositions gp = ComputeGlobalPositions(*m);
+    double worst = 0;
+    for (int f = 0; f < m->num_frames; ++f) {
+      const auto p = g.PoseAtKey(f);
+      for (int jt = 0; jt < m->num_joints(); ++jt)
+        worst = std::max(worst, (p[jt] - 0.01 * gp.at(f, jt)).norm());
+    }
+    EXPECT_LE(worst, 1e-3) << file;
+  }
+  auto r = RunBinary({"query", "--db", *db_, "--take", FirstTake(), "--export",
+                      dir, "--format", "fbx"});
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--format must be bvh or glb"), std::string::npos)
+      << r.output;
+  r = RunBinary(
+      {"query", "--db", *db_, "--take", FirstTake(), "--format", "glb"});
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--format applies to --export"), std::string::npos)
+      << r.output;
+}
+
 TEST_F(QueryCli, ExportCanonicalWritesTheHitsOnTheCanonicalBody) {
   const std::string dir =
       FreshDir("query_cli_export_canonical" + std::to_string(getpid()));
@@ -299,6 +443,34 @@ TEST_F(QueryCli, ExportCanonicalWritesTheHitsOnTheCanonicalBody) {
       RunBinary({"query", "--db", *db_, "--take", FirstTake(), "--canonical"});
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_NE(r.output.find("--canonical applies to --export"), std::string::npos)
+      << r.output;
+}
+
+// --export --onto: each hit on a character's skeleton (the UE mannequin,
+// a BVH file), its segment's frame count kept.
+TEST_F(QueryCli, ExportOntoWritesTheHitsOnTheCharacter) {
+  const std::string dir =
+      FreshDir("query_cli_export_onto" + std::to_string(getpid()));
+  Result<Motion> ue = SynthesizeTake("walk", "normal", 1, 30, 2, "unreal");
+  ASSERT_TRUE(ue.ok());
+  const std::string character = dir + "/ue.bvh";
+  ASSERT_TRUE(WriteBvhFile(*ue, character).ok());
+  const json j =
+      Query({"--take", FirstTake(), "--start", "1", "--end", "5", "-k", "2",
+             "--export", dir + "/hits", "--onto", character});
+  ASSERT_FALSE(j["hits"].empty());
+  for (const auto& h : j["hits"]) {
+    auto m = ReadBvhFile(h["exported"].get<std::string>());
+    ASSERT_TRUE(m.ok()) << m.status().message();
+    EXPECT_EQ(m->num_frames,
+              h["end_frame"].get<int>() - h["start_frame"].get<int>());
+    ASSERT_EQ(m->num_joints(), ue->num_joints());
+    EXPECT_EQ(m->skeleton.joints[1].name, "pelvis");
+  }
+  auto r = RunBinary(
+      {"query", "--db", *db_, "--take", FirstTake(), "--onto", character});
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--onto applies to --export"), std::string::npos)
       << r.output;
 }
 

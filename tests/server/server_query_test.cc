@@ -6,8 +6,10 @@
 #include <sys/wait.h>
 
 #include <atomic>
+#include <condition_variable>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <set>
 #include <thread>
 
@@ -85,6 +87,69 @@ TEST_F(ServeQuery, ReadyNamesTheModelAndItsWindows) {
   EXPECT_EQ(j["ready"], true);
   EXPECT_EQ(j["model"], 1);
   EXPECT_GT(j["windows"].get<int>(), 0);
+  // Ready only once the warm-up queries answered: a 4 s range and a whole
+  // take (every synthetic take is under 120 s).
+  EXPECT_EQ(j["warm_queries"], 2);
+  EXPECT_GT(j["warm_ms"].get<double>(), 0);
+}
+
+TEST_F(ServeQuery, ReadyWaitsUntilTheNewEngineIsWarm) {
+  // A second server whose warm-up is held at its start: the model and
+  // indexes are loaded, but /v1/ready must still say not ready.
+  std::mutex mu;
+  std::condition_variable cv;
+  bool release = false;
+  std::atomic<int> warmups{0};
+  server::ServerOptions o;
+  o.library_path = *db_;
+  o.port = 0;
+  o.threads = 4;
+  o.before_warm = [&] {
+    ++warmups;
+    std::unique_lock<std::mutex> lock(mu);
+    cv.wait_for(lock, std::chrono::seconds(60), [&] { return release; });
+  };
+  auto s = server::Server::Create(o);
+  ASSERT_TRUE(s.ok()) << s.status().message();
+  const auto let_go = [&] {
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      release = true;
+    }
+    cv.notify_all();
+  };
+  ASSERT_TRUE((*s)->Start().ok());
+  for (int i = 0; i < 3000 && warmups == 0; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  ASSERT_EQ(warmups.load(), 1);
+  auto client = ClientFor((*s)->port());
+  auto r = client->Get("/v1/ready");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 503) << r->body;
+  const json waiting = JsonOf(r);
+  EXPECT_EQ(waiting["warming"], true) << r->body;
+  EXPECT_NE(waiting["error"]["message"].get<std::string>().find("warmed"),
+            std::string::npos);
+  auto m = client->Get("/v1/metrics");
+  ASSERT_TRUE(m);
+  EXPECT_NE(m->body.find("mocapdb_engine_warming 1\n"), std::string::npos);
+  EXPECT_NE(m->body.find("mocapdb_ready 0\n"), std::string::npos);
+  // A query now waits for nothing: it is refused as not ready.
+  ExpectError(client->Post("/v1/query", R"({"take": 1, "end_s": 1})",
+                           "application/json"),
+              503, "not_ready");
+  let_go();
+  ASSERT_TRUE((*s)->WaitLoaded(120));
+  r = client->Get("/v1/ready");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200) << r->body;
+  EXPECT_EQ(JsonOf(r)["warm_queries"], 2);
+  m = client->Get("/v1/metrics");
+  ASSERT_TRUE(m);
+  EXPECT_NE(m->body.find("mocapdb_engine_warming 0\n"), std::string::npos);
+  EXPECT_NE(m->body.find("mocapdb_engine_warm_queries_total 2\n"),
+            std::string::npos);
+  (*s)->Stop();
 }
 
 TEST_F(ServeQuery, ATakeRangeAnswersAsTheCliDoes) {
@@ -113,15 +178,27 @@ TEST_F(ServeQuery, ATakeRangeAnswersAsTheCliDoes) {
   ASSERT_EQ(c["hits"].size(), j["hits"].size());
   for (std::size_t i = 0; i < c["hits"].size(); ++i) {
     for (const char* key : {"rank", "take_id", "take", "session", "space",
-                            "start_frame", "end_frame"})
+                            "start_frame", "end_frame", "match_by"})
       EXPECT_EQ(c["hits"][i][key], j["hits"][i][key]) << i << " " << key;
-    for (const char* key : {"start_s", "end_s", "distance", "score"})
+    for (const char* key : {"start_s", "end_s", "match", "distance", "score"})
       EXPECT_NEAR(c["hits"][i][key].get<double>(),
                   j["hits"][i][key].get<double>(), 1e-4)
           << i << " " << key;
   }
   EXPECT_EQ(c["clip_seconds"], j["clip_seconds"]);
   EXPECT_EQ(c["query_windows"], j["query_windows"]);
+  // What ranked them, never rising; and whether nothing is close, judged
+  // by the same threshold (both measure it on the same library).
+  for (std::size_t i = 1; i < j["hits"].size(); ++i)
+    EXPECT_GE(j["hits"][i]["match"].get<double>(),
+              j["hits"][i - 1]["match"].get<double>())
+        << i;
+  ASSERT_TRUE(j["far"].is_boolean()) << j.dump();
+  EXPECT_EQ(c["far"], j["far"]);
+  EXPECT_NEAR(c["far_threshold"]["value"].get<double>(),
+              j["far_threshold"]["value"].get<double>(), 1e-6);
+  for (const char* key : {"percentile", "samples", "calibration"})
+    EXPECT_EQ(c["far_threshold"][key], j["far_threshold"][key]) << key;
 }
 
 TEST_F(ServeQuery, ByNameWithFiltersAndExclusion) {
@@ -296,6 +373,51 @@ TEST_F(ServeQuery, QueriesRacingAnIngestSeeOneStateOrTheNext) {
   ASSERT_FALSE(j["hits"].empty());
   for (const json& h : j["hits"]) EXPECT_EQ(h["session"], "race");
   std::filesystem::remove_all(more);
+}
+
+// FBX and glTF uploads: by their media type, or sniffed from an
+// octet-stream; a file of several clips needs "clip", and without it the
+// 400 lists them.
+TEST_F(ServeQuery, AnUploadedFbxOrGlbIsReadAndItsClipChosen) {
+  const std::string dir = mocapdb::testing::SharedDataDir() + "/interchange";
+  auto read = [](const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(in)), {});
+  };
+  const std::string glb = read(dir + "/open/mannequiny.glb");
+  const std::string fbx = read(dir + "/cmu/cmu_131_01.fbx");
+  ASSERT_FALSE(glb.empty() || fbx.empty());
+  auto c = ClientFor(server_->port());
+  auto r = c->Post("/v1/query?k=3", glb, "model/gltf-binary");
+  ASSERT_TRUE(r);
+  if (r->body.find("not built yet") != std::string::npos)
+    GTEST_SKIP() << "FBX/glTF readers not built";
+  ExpectError(r, 400, "choose_clip");
+  const json e = JsonOf(r);
+  ASSERT_TRUE(e["error"]["clips"].is_array()) << r->body;
+  // Every clip the reader gives (6 with the readers as merged).
+  ASSERT_GE(e["error"]["clips"].size(), 2u);
+  std::string clip = e["error"]["clips"][0];
+  for (const json& name : e["error"]["clips"])
+    if (name.get<std::string>().rfind("run", 0) == 0) clip = name;
+  EXPECT_NE(r->body.find("'" + clip + "'"), std::string::npos) << r->body;
+  EXPECT_NE(r->body.find("upload.glb holds"), std::string::npos) << r->body;
+  json j = Ok(c->Post("/v1/query?k=3&return_clip=true&name=m.glb&clip=" + clip,
+                      glb, "model/gltf-binary"));
+  EXPECT_EQ(j["clip"]["name"], "m.glb#" + clip);
+  // The same bytes as an octet-stream are told by their "glTF" magic.
+  Ok(c->Post("/v1/query?k=3&clip=" + clip, glb, "application/octet-stream"));
+  // An FBX of one clip needs no choice; 4 s of it.
+  j = Ok(c->Post("/v1/query?k=3&end_s=4", fbx, "application/octet-stream"));
+  EXPECT_FALSE(j["hits"].empty());
+  r = c->Post("/v1/query?k=3&clip=nope", glb, "model/gltf-binary");
+  ExpectError(r, 400, "invalid_argument");
+  EXPECT_NE(r->body.find("'" + clip + "'"), std::string::npos) << r->body;
+  // Truncated: a clear 400 naming the upload, never a 500.
+  r = c->Post("/v1/query?name=cut.fbx", fbx.substr(0, fbx.size() / 4),
+              "application/octet-stream");
+  ExpectError(r, 400, "bad_motion_file");
+  EXPECT_NE(r->body.find("cut.fbx"), std::string::npos) << r->body;
 }
 
 }  // namespace

@@ -154,7 +154,7 @@ TEST_P(LibraryOn, CreatesSchemaAndReopens) {
   {
     auto lib = OpenRw(path);
     ASSERT_TRUE(lib);
-    EXPECT_EQ(lib->schema_version(), 2);
+    EXPECT_EQ(lib->schema_version(), 4);
   }
   auto ro = Library::Open(path, LibraryMode::kReadOnly);
   ASSERT_TRUE(ro.ok()) << ro.status().message();
@@ -244,11 +244,17 @@ TEST(Library, Version1LibrariesAreMigrated) {
   EXPECT_NE(ro.status().message().find("needs upgrading"), std::string::npos);
   auto lib = OpenRw(path);
   ASSERT_TRUE(lib);
-  EXPECT_EQ(lib->schema_version(), 2);
+  EXPECT_EQ(lib->schema_version(), 4);
   auto takes = lib->ListTakes();
   ASSERT_TRUE(takes.ok());
   ASSERT_EQ(takes->size(), 1u);
   EXPECT_FALSE(takes->front().mapped);
+  // Schema 003: an old take is a BVH whose file hash is its content hash,
+  // sampled at its own rate.
+  EXPECT_EQ(takes->front().source_format, "bvh");
+  EXPECT_EQ(takes->front().clip_name, "");
+  EXPECT_EQ(takes->front().source_hash, "h");
+  EXPECT_DOUBLE_EQ(takes->front().sampled_fps, 30);
   auto motion = lib->LoadMotion(1);
   ASSERT_TRUE(motion.ok()) << motion.status().message();
   EXPECT_TRUE(lib->TakeMapping(1, *motion).ok());
@@ -258,7 +264,8 @@ TEST(Library, Version1LibrariesAreMigrated) {
   ASSERT_EQ(w->size(), 1u);
   EXPECT_EQ(w->latents,
             std::vector<float>(latents_of_v1(), latents_of_v1() + 8));
-  EXPECT_TRUE(lib->CheckConsistency()->empty());
+  // Schema 4 hashed the motion stored before it: the check finds it whole.
+  EXPECT_EQ(*lib->CheckConsistency(), std::vector<std::string>{});
 }
 
 TEST_P(LibraryOn, ReadOnlyOpenOfMissingFileSaysHowToCreateOne) {
@@ -324,7 +331,7 @@ TEST(Library, DamagedFileIsAnErrorNotACrash) {
       t.session_id = *s;
       t.name = "take" + std::to_string(i);
       t.source_path = "/x/" + t.name;
-      t.content_hash = "h" + std::to_string(i);
+      t.content_hash = std::string("h").append(std::to_string(i));
       t.motion = &m;
       ASSERT_TRUE(lib->InsertTake(t).ok());
     }
@@ -355,6 +362,81 @@ TEST(Library, DamagedFileIsAnErrorNotACrash) {
   auto check = (*lib)->CheckConsistency();
   if (!check.ok() || !check->empty()) reported = true;
   EXPECT_TRUE(reported);
+}
+
+// Schema 003: several takes from one file, each with its clip, format and
+// sampled rate; a take's removal list deletes other takes in its
+// transaction (clips gone from a changed file).
+TEST_P(LibraryOn, ClipTakesRecordTheirSourceAndRemoveGoneClips) {
+  auto lib = OpenRw(Fresh("clips"));
+  ASSERT_TRUE(lib);
+  auto session = lib->EnsureSession({"s", "", "", ""});
+  ASSERT_TRUE(session.ok());
+  const Motion walk = SynthMotion("walk", 21), run = SynthMotion("run", 22);
+  std::vector<std::int64_t> ids;
+  for (const auto& [clip, motion] :
+       {std::pair{"walk", &walk}, std::pair{"run", &run}}) {
+    NewTake t;
+    t.session_id = *session;
+    t.name = std::string("a.glb#") + clip;
+    t.source_path = "/data/a.glb";
+    t.content_hash = std::string("clip-") + clip;
+    t.source_hash = "file-a";
+    t.source_format = "gltf";
+    t.source_detail = "glTF 2.0 (.glb)";
+    t.clip_name = clip;
+    t.sampled_fps = 24;
+    t.source_bytes = 500;
+    t.motion = motion;
+    auto id = lib->InsertTake(t);
+    ASSERT_TRUE(id.ok()) << id.status().message();
+    ids.push_back(*id);
+  }
+  auto found = lib->FindTake("s/a.glb#run");
+  ASSERT_TRUE(found.ok()) << found.status().message();
+  EXPECT_EQ(found->source_format, "gltf");
+  EXPECT_EQ(found->source_detail, "glTF 2.0 (.glb)");
+  EXPECT_EQ(found->clip_name, "run");
+  EXPECT_EQ(found->source_hash, "file-a");
+  EXPECT_DOUBLE_EQ(found->sampled_fps, 24);
+  auto known = lib->LoadKnownFiles();
+  ASSERT_TRUE(known.ok());
+  ASSERT_EQ(known->takes_by_path.at("/data/a.glb").size(), 2u);
+  EXPECT_EQ(known->takes_by_path.at("/data/a.glb")[1].clip_name, "run");
+  EXPECT_EQ(known->take_by_source_hash.count("file-a"), 1u);
+  // The changed file now holds only "walk": it replaces the old walk and
+  // removes the old run in one transaction.
+  NewTake t;
+  t.session_id = *session;
+  t.name = "a.glb#walk";
+  t.source_path = "/data/a.glb";
+  t.content_hash = "clip-walk-2";
+  t.source_hash = "file-a2";
+  t.source_format = "gltf";
+  t.clip_name = "walk";
+  t.motion = &walk;
+  t.replaces_take = ids[0];
+  t.removes_takes = {ids[1]};
+  ASSERT_TRUE(lib->InsertTake(t).ok());
+  auto takes = lib->ListTakes();
+  ASSERT_TRUE(takes.ok());
+  ASSERT_EQ(takes->size(), 1u);
+  EXPECT_EQ(takes->front().name, "a.glb#walk");
+  EXPECT_EQ(takes->front().source_hash, "file-a2");
+  // A BVH without them: its file hash is its content hash, its rate its fps.
+  NewTake b;
+  b.session_id = *session;
+  b.name = "w";
+  b.source_path = "/data/w.bvh";
+  b.content_hash = "hash-w";
+  b.motion = &walk;
+  ASSERT_TRUE(lib->InsertTake(b).ok());
+  auto w = lib->FindTake("s/w");
+  ASSERT_TRUE(w.ok());
+  EXPECT_EQ(w->source_format, "bvh");
+  EXPECT_EQ(w->source_hash, "hash-w");
+  EXPECT_DOUBLE_EQ(w->sampled_fps, walk.fps);
+  EXPECT_TRUE(lib->CheckConsistency()->empty());
 }
 
 TEST_P(LibraryOn, TakesSessionsLabelsAndStats) {
@@ -780,6 +862,12 @@ TEST_P(LibraryOn, StoredRowsCopyToEitherBackendUnchanged) {
     EXPECT_EQ(back->skeleton_signature, stored->skeleton_signature);
     EXPECT_EQ(back->labels, stored->labels);
     EXPECT_EQ(back->fps, stored->fps);
+    EXPECT_EQ(back->source_format, stored->source_format);
+    EXPECT_EQ(back->source_hash, stored->source_hash);
+    EXPECT_EQ(back->sampled_fps, stored->sampled_fps);
+    ASSERT_TRUE(stored->motion_hash.has_value());
+    EXPECT_EQ(back->motion_hash, stored->motion_hash);
+    EXPECT_EQ(*stored->motion_hash, ContentHash(stored->motion));
     ASSERT_TRUE(back->mapping && stored->mapping);
     EXPECT_EQ(back->mapping->record, stored->mapping->record);
     EXPECT_EQ(back->mapping->hash, stored->mapping->hash);
@@ -880,6 +968,89 @@ TEST(PostgresLibrary, ReadOnlyNeverWritesAndCommitsAreAnnounced) {
   }
   PQfinish(listener);
   EXPECT_EQ(payload, std::to_string(g1));
+}
+
+// Schema 004 on PostgreSQL: a take's motion bytes changed behind the
+// library's back are named by the check; backup refuses and names the
+// server's tool and mocapdb copy.
+TEST(PostgresLibrary, TheCheckNamesDamagedMotionAndBackupNamesPgDump) {
+  const std::string url =
+      testing::FreshLibrary(testing::Backend::kPostgres, "pg_damage");
+  ASSERT_FALSE(url.empty());
+  auto lib = OpenRw(url);
+  ASSERT_TRUE(lib);
+  auto session = lib->EnsureSession({"s", "", "", ""});
+  ASSERT_TRUE(session.ok());
+  const Motion walk = SynthMotion("walk", 31);
+  NewTake t;
+  t.session_id = *session;
+  t.name = "w";
+  t.source_path = "/data/w.bvh";
+  t.content_hash = "hash-w";
+  t.motion = &walk;
+  auto id = lib->InsertTake(t);
+  ASSERT_TRUE(id.ok()) << id.status().message();
+  EXPECT_EQ(*lib->CheckConsistency(), std::vector<std::string>{});
+  PGconn* c = PQconnectdb(url.c_str());
+  ASSERT_EQ(PQstatus(c), CONNECTION_OK);
+  PQclear(PQexec(c,
+                 "UPDATE take_motion SET data = overlay(data placing "
+                 "'\\xff'::bytea from 40)"));
+  PQfinish(c);
+  auto problems = lib->CheckConsistency();
+  ASSERT_TRUE(problems.ok()) << problems.status().message();
+  ASSERT_EQ(problems->size(), 1u);
+  EXPECT_NE((*problems)[0].find("take " + std::to_string(*id) + " 's/w'"),
+            std::string::npos)
+      << (*problems)[0];
+  EXPECT_NE((*problems)[0].find("does not match its hash"), std::string::npos)
+      << (*problems)[0];
+  auto backup = lib->Backup(::testing::TempDir() + "/pg_backup.db");
+  ASSERT_FALSE(backup.ok());
+  EXPECT_EQ(backup.status().code(), StatusCode::kUnsupported);
+  EXPECT_NE(backup.status().message().find("pg_dump"), std::string::npos);
+  EXPECT_NE(backup.status().message().find("mocapdb copy --from"),
+            std::string::npos);
+}
+
+// A library made at schema 3 gets each stored motion's hash on opening
+// (PostgreSQL has no XXH3 in SQL: the library computes it).
+TEST(PostgresLibrary, SchemaFourHashesTheMotionStoredBeforeIt) {
+  const std::string url =
+      testing::FreshLibrary(testing::Backend::kPostgres, "pg_v3");
+  ASSERT_FALSE(url.empty());
+  std::string blob;
+  {
+    auto lib = OpenRw(url);
+    ASSERT_TRUE(lib);
+    auto session = lib->EnsureSession({"s", "", "", ""});
+    const Motion walk = SynthMotion("walk", 32);
+    NewTake t;
+    t.session_id = *session;
+    t.name = "w";
+    t.source_path = "/data/w.bvh";
+    t.content_hash = "hash-w";
+    t.motion = &walk;
+    ASSERT_TRUE(lib->InsertTake(t).ok());
+    blob = EncodeMotionBlob(walk);
+  }
+  // Back to version 3: no hash column.
+  PGconn* c = PQconnectdb(url.c_str());
+  ASSERT_EQ(PQstatus(c), CONNECTION_OK);
+  PGresult* r = PQexec(c,
+                       "ALTER TABLE take_motion DROP COLUMN data_hash; UPDATE "
+                       "mocapdb_library SET schema_version = 3");
+  ASSERT_EQ(PQresultStatus(r), PGRES_COMMAND_OK) << PQerrorMessage(c);
+  PQclear(r);
+  PQfinish(c);
+  auto lib = OpenRw(url);
+  ASSERT_TRUE(lib);
+  EXPECT_EQ(lib->schema_version(), 4);
+  EXPECT_EQ(*lib->CheckConsistency(), std::vector<std::string>{});
+  auto stored = lib->ReadStoredTake(lib->ListTakes()->front().id);
+  ASSERT_TRUE(stored.ok());
+  ASSERT_TRUE(stored->motion_hash.has_value());
+  EXPECT_EQ(*stored->motion_hash, ContentHash(blob));
 }
 
 }  // namespace
