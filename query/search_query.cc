@@ -19,8 +19,8 @@
 #include "engine/motion/bvh_writer.h"
 #include "engine/motion/motion_ops.h"
 #include "indexer/encode.h"
-#include "query/far_thresholds.h"
 #include "indexer/ingest.h"
+#include "query/far_thresholds.h"
 
 namespace mocapdb {
 
@@ -271,6 +271,51 @@ class LruCache {
 
 // Library takes kept prepared (and their frame tracks) across queries.
 constexpr std::size_t kCachedTakes = 1024;
+// Library takes kept as query clips (their stored motion and mapping).
+constexpr std::size_t kCachedClipTakes = 256;
+
+// A library take as a query's clip: what PrepareClip (and the server's
+// player) would otherwise read from the library on every query of it.
+struct StoredClip {
+  TakeInfo info;
+  Motion motion;
+  SkeletonMapping mapping;
+};
+
+// FindTake's rule over the engine's listing (SESSION/NAME; a name; digits
+// that name no take are an id). nullopt: not listed (a take added since the
+// engine opened), so the library decides; ambiguity is an error as there.
+Result<std::optional<std::int64_t>> FindListedTake(
+    const std::map<std::int64_t, TakeInfo>& takes,
+    const std::map<std::int64_t, std::int64_t>& aliases,
+    const std::string& ref) {
+  const auto slash = ref.find('/');
+  std::vector<const TakeInfo*> found;
+  for (const auto& [id, t] : takes) {
+    if (aliases.count(id)) continue;  // a benchmark copy, not a library take
+    if (slash != std::string::npos ? (t.session == ref.substr(0, slash) &&
+                                      t.name == ref.substr(slash + 1))
+                                   : t.name == ref)
+      found.push_back(&t);
+  }
+  if (found.size() > 1) {
+    std::string sessions;
+    for (const TakeInfo* t : found)
+      sessions += " " + t->session + "/" + t->name;
+    return InvalidArgument("take name '" + ref +
+                           "' is in several sessions; say which:" + sessions);
+  }
+  if (found.size() == 1) return std::optional<std::int64_t>(found[0]->id);
+  const bool digits = slash == std::string::npos && !ref.empty() &&
+                      ref.size() < 19 &&
+                      ref.find_first_not_of("0123456789") == std::string::npos;
+  if (digits) {
+    const std::int64_t id = std::stoll(ref);
+    if (takes.count(id) && !aliases.count(id))
+      return std::optional<std::int64_t>(id);
+  }
+  return std::optional<std::int64_t>();
+}
 
 }  // namespace
 
@@ -341,6 +386,7 @@ struct QueryEngine::Impl {
   mutable std::mutex cache_mutex;
   mutable LruCache<PreparedTake> prepared{kCachedTakes};
   mutable LruCache<FrameTrack> tracks{kCachedTakes};
+  mutable LruCache<StoredClip> clip_takes{kCachedClipTakes};
   // Far thresholds by calibration key, measured on first use (FarCheck)
   // under far_mutex and saved to far_file (empty: not saved).
   std::string far_file;
@@ -387,6 +433,38 @@ struct QueryEngine::Impl {
     auto shared = std::make_shared<const PreparedTake>(std::move(*p));
     std::lock_guard<std::mutex> lock(cache_mutex);
     return prepared.Insert(take, std::move(shared));
+  }
+
+  // A library take named as a query's clip, cached like Prepared: takes
+  // never change (a changed file is a new take id), and the engine is
+  // replaced when the library's windows do. Only a take the engine does
+  // not list asks the library (FindTake) before loading.
+  Result<std::shared_ptr<const StoredClip>> ClipTake(
+      const std::string& ref) const {
+    Result<std::optional<std::int64_t>> listed =
+        FindListedTake(takes, alias_of, ref);
+    if (!listed.ok()) return listed.status();
+    if (*listed) {
+      std::lock_guard<std::mutex> lock(cache_mutex);
+      if (auto hit = clip_takes.Find(**listed)) return hit;
+    }
+    auto c = std::make_shared<StoredClip>();
+    std::lock_guard<std::mutex> db(library_mutex);
+    if (*listed) {
+      c->info = takes.at(**listed);
+    } else {
+      Result<TakeInfo> t = library->FindTake(ref);
+      if (!t.ok()) return t.status();
+      c->info = std::move(*t);
+    }
+    Result<Motion> mo = library->LoadMotion(c->info.id);
+    if (!mo.ok()) return mo.status();
+    Result<SkeletonMapping> m = library->TakeMapping(c->info.id, *mo);
+    if (!m.ok()) return m.status();
+    c->motion = std::move(*mo);
+    c->mapping = std::move(*m);
+    std::lock_guard<std::mutex> lock(cache_mutex);
+    return clip_takes.Insert(c->info.id, std::move(c));
   }
 
   // A library take's whole FrameTrack, cached like Prepared.
@@ -459,6 +537,13 @@ const std::vector<std::string>& QueryEngine::notes() const {
 double QueryEngine::open_ms() const { return impl_->open_ms; }
 std::int64_t QueryEngine::model_id() const { return impl_->model_id; }
 const Library& QueryEngine::library() const { return *impl_->library; }
+
+Result<std::shared_ptr<const Motion>> QueryEngine::TakeMotion(
+    const std::string& ref) const {
+  Result<std::shared_ptr<const StoredClip>> c = impl_->ClipTake(ref);
+  if (!c.ok()) return c.status();
+  return std::shared_ptr<const Motion>(*c, &(*c)->motion);
+}
 const KeyframeModel& QueryEngine::model() const { return *impl_->model; }
 const std::vector<int>& QueryEngine::window_lengths() const {
   return impl_->lengths;
@@ -624,17 +709,12 @@ Result<Clip> QueryEngine::Impl::PrepareClip(const QueryRequest& rq,
     motion = *rq.clip;
     clip.name = "the clip";
   } else if (!rq.take.empty()) {
-    std::lock_guard<std::mutex> db(library_mutex);
-    Result<TakeInfo> t = library->FindTake(rq.take);
-    if (!t.ok()) return t.status();
-    Result<Motion> mo = library->LoadMotion(t->id);
-    if (!mo.ok()) return mo.status();
-    Result<SkeletonMapping> m = library->TakeMapping(t->id, *mo);
-    if (!m.ok()) return m.status();
-    mapping = std::move(*m);
-    motion = std::move(*mo);
-    clip.own_take = t->id;
-    clip.name = t->session + "/" + t->name;
+    Result<std::shared_ptr<const StoredClip>> c = ClipTake(rq.take);
+    if (!c.ok()) return c.status();
+    mapping = (*c)->mapping;
+    motion = (*c)->motion;
+    clip.own_take = (*c)->info.id;
+    clip.name = (*c)->info.session + "/" + (*c)->info.name;
   } else {
     const ClipRef ref = ParseClipRef(rq.clip_path);
     if (!ref.clip.empty() && !rq.clip_name.empty() && ref.clip != rq.clip_name)

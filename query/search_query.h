@@ -220,6 +220,11 @@ class QueryEngine {
   double open_ms() const;
   std::int64_t model_id() const;
   const Library& library() const;
+  // A library take's stored motion (id, SESSION/NAME or name, as
+  // Library::FindTake), cached by take id with a bound: a server's player
+  // and its queries of one take read it from the library once.
+  Result<std::shared_ptr<const Motion>> TakeMotion(
+      const std::string& ref) const;
   const KeyframeModel& model() const;
   // The window lengths the library holds (longest first), and the index of
   // `space` over the windows of one of them (null when absent).

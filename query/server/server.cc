@@ -596,7 +596,9 @@ struct Server::Impl {
   // The query's body (and its uploaded clip, parsed), or why not.
   std::optional<ApiError> ReadQuery(const httplib::Request& req,
                                     QueryBody* body, Motion* upload) const;
-  Result<json> ClipJson(const QueryRequest& rq, const std::string& name);
+  // `engine` (may be null) serves a library take from its cache.
+  Result<json> ClipJson(const QueryRequest& rq, const std::string& name,
+                        const QueryEngine* engine);
 
   // The take of a path's {id} in the snapshot, or an error response.
   const TakeInfo* TakeOrError(const Snapshot& snap, const std::string& id,
@@ -1221,7 +1223,7 @@ void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
                   {"takes", snap->takes.size()},
                   {"windows", snap->windows}};
   if (body.return_clip) {
-    Result<json> clip = ClipJson(rq, SafeName(body.name));
+    Result<json> clip = ClipJson(rq, SafeName(body.name), snap->engine.get());
     if (!clip.ok()) return SetStatusError(res, clip.status());
     j["clip"] = std::move(*clip);
   }
@@ -1312,10 +1314,16 @@ std::optional<Server::Impl::ApiError> Server::Impl::ReadQuery(
 
 // The queried clip as the player draws it: the range, at most 30 fps.
 Result<json> Server::Impl::ClipJson(const QueryRequest& rq,
-                                    const std::string& upload_name) {
+                                    const std::string& upload_name,
+                                    const QueryEngine* engine) {
   Motion shown;
   if (rq.clip != nullptr) {
     shown = *rq.clip;
+  } else if (engine != nullptr) {
+    // The engine's cached copy: no round trip to the library per query.
+    Result<std::shared_ptr<const Motion>> m = engine->TakeMotion(rq.take);
+    if (!m.ok()) return m.status();
+    shown = **m;
   } else {
     Result<LibraryPool::Lease> lib = pool->Acquire();
     if (!lib.ok()) return lib.status();
