@@ -800,8 +800,14 @@ void Server::Impl::Health(httplib::Response& res) {
 
 void Server::Impl::Ready(httplib::Response& res) {
   const std::shared_ptr<const Snapshot> snap = keeper->Current();
+  // generation: snapshots this process built; library_generation: the
+  // library's own counter (Library::DataVersion) the listings were read at,
+  // and engine_generation the one its search windows were (replicas of one
+  // PostgreSQL library compare these).
   json j = {{"ready", snap->engine != nullptr},
             {"generation", snap->generation},
+            {"library_generation", snap->data_version},
+            {"engine_generation", snap->engine_data_version},
             {"sessions", snap->sessions.size()},
             {"takes", snap->takes.size()},
             {"windows", snap->windows}};
@@ -838,6 +844,13 @@ void Server::Impl::MetricsText(httplib::Response& res) {
        static_cast<double>(snap->windows)},
       {"mocapdb_library_generation", "Snapshots built since start.",
        static_cast<double>(snap->generation)},
+      {"mocapdb_library_data_version",
+       "The library's generation (DataVersion) the served listings were read "
+       "at.",
+       static_cast<double>(snap->data_version)},
+      {"mocapdb_engine_data_version",
+       "The library's generation the served search windows were read at.",
+       static_cast<double>(snap->engine_data_version)},
       {"mocapdb_library_reloads_total", "Snapshot swaps since start.",
        static_cast<double>(ks.reloads.load())},
       {"mocapdb_library_engine_opens_total",
@@ -933,7 +946,8 @@ void Server::Impl::Takes(const httplib::Request& req, httplib::Response& res) {
           {{"takes", takes},
            {"total", total},
            {"next_cursor", more ? json(std::to_string(last)) : json(nullptr)},
-           {"generation", snap->generation}});
+           {"generation", snap->generation},
+           {"library_generation", snap->data_version}});
 }
 
 const TakeInfo* Server::Impl::TakeOrError(const Snapshot& snap,
@@ -1220,6 +1234,8 @@ void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
   j["model"] = snap->engine->model_id();
   j["timings_ms"]["engine_open"] = snap->engine_open_ms;
   j["library"] = {{"generation", snap->generation},
+                  {"library_generation", snap->data_version},
+                  {"engine_generation", snap->engine_data_version},
                   {"takes", snap->takes.size()},
                   {"windows", snap->windows}};
   if (body.return_clip) {

@@ -121,7 +121,24 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
     last_error_ = s.message();
     return s;
   };
-  Result<std::shared_ptr<Snapshot>> next = ReadListings(*version);
+  // The listings are several statements: read them again until no commit
+  // came between them (the version is the same after as before), so a
+  // snapshot labelled with a generation holds exactly that generation.
+  // Under a steady ingest this may not settle; then the label is a lower
+  // bound and the next poll reads again.
+  std::int64_t listed_version = *version;
+  auto read_whole = [&]() -> Result<std::shared_ptr<Snapshot>> {
+    Result<std::shared_ptr<Snapshot>> r = ReadListings(listed_version);
+    for (int attempt = 0; r.ok() && attempt < 4; ++attempt) {
+      Result<std::int64_t> after = poll_->DataVersion();
+      if (!after.ok()) return after.status();
+      if (*after == listed_version) break;
+      listed_version = *after;
+      r = ReadListings(listed_version);
+    }
+    return r;
+  };
+  Result<std::shared_ptr<Snapshot>> next = read_whole();
   if (!next.ok()) return fail(next.status());
   std::shared_ptr<Snapshot> s = *next;
   // The engine is kept while its model's windows are the same: the same
@@ -143,6 +160,7 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
   if (reuse) {
     s->engine = old->engine;
     s->windows = old->windows;
+    s->engine_data_version = old->engine_data_version;
     s->engine_open_ms = old->engine_open_ms;
     s->warm_queries = old->warm_queries;
     s->warm_ms = old->warm_ms;
@@ -178,6 +196,7 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
         s->engine = old->engine;
         s->windows = old->windows;
         s->encoded = old->encoded;
+        s->engine_data_version = old->engine_data_version;
         fail(engine.status());
       } else {
         s->not_ready = engine.status().message();
@@ -206,13 +225,15 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
       s->warm_ms = warm.ms;
       s->engine_open_ms = shared->open_ms();
       s->windows = static_cast<std::int64_t>(shared->num_windows());
+      s->engine_data_version = *version;
       s->engine = std::move(shared);
       // The listings again, now that the engine has read its state: every
       // take it can return is in them (takes are only added or replaced).
-      Result<std::shared_ptr<Snapshot>> after = ReadListings(*version);
+      Result<std::shared_ptr<Snapshot>> after = read_whole();
       if (after.ok()) {
         (*after)->engine = s->engine;
         (*after)->windows = s->windows;
+        (*after)->engine_data_version = s->engine_data_version;
         (*after)->engine_open_ms = s->engine_open_ms;
         (*after)->warm_queries = s->warm_queries;
         (*after)->warm_ms = s->warm_ms;

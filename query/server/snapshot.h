@@ -33,6 +33,9 @@ struct SkeletonFacet {
 struct Snapshot {
   std::uint64_t generation = 0;   // 1, 2, ... in this process
   std::int64_t data_version = 0;  // Library::DataVersion when it was read
+  // DataVersion read before the engine's windows were (its library
+  // generation; older than data_version while the engine is stale).
+  std::int64_t engine_data_version = 0;
   std::vector<SessionInfo> sessions;
   std::vector<TakeInfo> takes;  // id order
   std::vector<SkeletonFacet> skeletons;

@@ -7,9 +7,11 @@
 #include <signal.h>
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <filesystem>
+#include <map>
 #include <set>
 #include <thread>
 
@@ -807,6 +809,176 @@ TEST(ServePostgres, ListsTheLibraryAndFollowsIngestsByAnotherProcess) {
   EXPECT_EQ(j["total"], 3) << j.dump();
   EXPECT_GT(srv->snapshot()->generation, generation);
   EXPECT_EQ(JsonOf(client->Get("/v1/sessions"))["sessions"].size(), 2u);
+}
+
+// A `mocapdb serve` process on a free port, stopped by SIGTERM at the end.
+class ServeProcess {
+ public:
+  explicit ServeProcess(std::vector<std::string> args) {
+    args.insert(args.begin(), {MOCAPDB_BINARY, "serve", "--port", "0"});
+    int out[2];
+    if (pipe(out) != 0) return;
+    std::fflush(stdout);
+    pid_ = fork();
+    if (pid_ == 0) {
+      dup2(out[1], 1);
+      close(out[0]);
+      std::vector<char*> argv;
+      for (std::string& a : args) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      execv(MOCAPDB_BINARY, argv.data());
+      _exit(127);
+    }
+    close(out[1]);
+    fd_ = out[0];
+    std::string line;
+    char c = 0;
+    while (read(fd_, &c, 1) == 1 && c != '\n') line += c;
+    const std::size_t at = line.find("http://127.0.0.1:");
+    if (at != std::string::npos) port_ = std::stoi(line.substr(at + 17));
+  }
+  ~ServeProcess() {
+    if (pid_ > 0) {
+      kill(pid_, SIGTERM);
+      int status = 0;
+      waitpid(pid_, &status, 0);
+    }
+    if (fd_ >= 0) close(fd_);
+  }
+  int port() const { return port_; }
+
+ private:
+  pid_t pid_ = -1;
+  int fd_ = -1;
+  int port_ = 0;
+};
+
+// Issue 32's replicas: two serve processes on one PostgreSQL library both
+// reach the library's new generation within --poll + 1 s of an ingest in a
+// third process, and every answer meanwhile is one whole generation: the
+// same generation always lists the same takes, a later one a superset, and
+// each listed take is whole (its frames as the library finally holds them).
+TEST(ServePostgres, TwoReplicasFollowAnIngestInAThirdProcess) {
+  const std::string url =
+      testing::FreshLibrary(testing::Backend::kPostgres, "serve_replicas");
+  ASSERT_FALSE(url.empty());
+  auto r = RunBinary({"ingest", "--db", url, "--session", "day1", "--quiet",
+                      "--no-encode", SynthDir("replicas_a", 3, 61, 3, 4)});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  constexpr double kPoll = 0.5;
+  ServeProcess a({"--db", url, "--poll", "0.5"});
+  ServeProcess b({"--db", url, "--poll", "0.5"});
+  ASSERT_GT(a.port(), 0);
+  ASSERT_GT(b.port(), 0);
+  const int ports[2] = {a.port(), b.port()};
+  for (int port : ports) {
+    auto c = ClientFor(port);
+    json j;
+    const auto total = [&j] {
+      return j.is_object() ? j.value("total", 0) : -1;
+    };
+    for (int i = 0; i < 300 && total() != 3; ++i) {
+      j = JsonOf(c->Get("/v1/takes"));
+      if (total() != 3)
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    ASSERT_EQ(j["total"], 3) << j.dump();
+  }
+  // Each replica's answers while the third process ingests: generation ->
+  // "session/name:frames" of every take listed.
+  using Listing = std::set<std::string>;
+  std::vector<std::vector<std::pair<std::int64_t, Listing>>> seen(2);
+  std::atomic<bool> stop{false};
+  std::vector<std::thread> watchers;
+  for (int i = 0; i < 2; ++i) {
+    watchers.emplace_back([&, i] {
+      auto c = ClientFor(ports[i]);
+      while (!stop) {
+        const json j = JsonOf(c->Get("/v1/takes?limit=100"));
+        if (!j.contains("library_generation")) continue;
+        Listing l;
+        for (const json& t : j["takes"]) {
+          l.insert(t["session"].get<std::string>() + "/" +
+                   t["name"].get<std::string>() + ":" +
+                   std::to_string(t["frames"].get<int>()));
+        }
+        seen[i].emplace_back(j["library_generation"].get<std::int64_t>(),
+                             std::move(l));
+      }
+    });
+  }
+  r = RunBinary({"ingest", "--db", url, "--session", "day2", "--quiet",
+                 "--no-encode", SynthDir("replicas_b", 4, 62, 3, 4)});
+  const auto ingested = std::chrono::steady_clock::now();
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  auto lib = Library::Open(url, LibraryMode::kReadOnly);
+  ASSERT_TRUE(lib.ok()) << lib.status().message();
+  const std::int64_t final_generation = *(*lib)->DataVersion();
+  double reached_s[2] = {-1, -1};
+  for (int i = 0; i < 2; ++i) {
+    auto c = ClientFor(ports[i]);
+    for (int k = 0; k < 1000; ++k) {
+      const json j = JsonOf(c->Get("/v1/ready"));
+      if (j.is_object() &&
+          j.value("library_generation", std::int64_t{0}) >= final_generation) {
+        reached_s[i] = std::chrono::duration<double>(
+                           std::chrono::steady_clock::now() - ingested)
+                           .count();
+        break;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  stop = true;
+  for (std::thread& t : watchers) t.join();
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_GE(reached_s[i], 0)
+        << "replica " << i << " never reached " << final_generation;
+    EXPECT_LE(reached_s[i], kPoll + 1.0) << "replica " << i;
+  }
+  Listing final_listing;
+  const auto listed = (*lib)->ListTakes();
+  ASSERT_TRUE(listed.ok());
+  for (const TakeInfo& t : *listed) {
+    final_listing.insert(t.session + "/" + t.name + ":" +
+                         std::to_string(t.num_frames));
+  }
+  ASSERT_EQ(final_listing.size(), 7u);
+  for (int i = 0; i < 2; ++i) {
+    ASSERT_FALSE(seen[i].empty());
+    std::map<std::int64_t, Listing> by_generation;
+    for (const auto& [g, l] : seen[i]) {
+      auto [it, fresh] = by_generation.emplace(g, l);
+      EXPECT_EQ(it->second, l) << "replica " << i << ": generation " << g
+                               << " answered with two listings";
+      for (const std::string& take : l)
+        EXPECT_TRUE(final_listing.count(take)) << take << " is not whole";
+    }
+    const Listing* before = nullptr;
+    for (const auto& [g, l] : by_generation) {
+      if (before != nullptr) {
+        EXPECT_TRUE(
+            std::includes(l.begin(), l.end(), before->begin(), before->end()))
+            << "replica " << i << ": generation " << g << " lost takes";
+      }
+      before = &l;
+    }
+    std::printf(
+        "replica %d: generation %lld after %.2f s; %zu answers "
+        "from %zu generations\n",
+        i, static_cast<long long>(final_generation), reached_s[i],
+        seen[i].size(), by_generation.size());
+    EXPECT_EQ(by_generation.rbegin()->second, final_listing);
+    EXPECT_GE(by_generation.rbegin()->first, final_generation);
+  }
+  // /v1/metrics names the generation too.
+  auto m = ClientFor(a.port())->Get("/v1/metrics");
+  ASSERT_TRUE(m);
+  EXPECT_NE(m->body.find("mocapdb_library_data_version " +
+                         std::to_string(final_generation)),
+            std::string::npos)
+      << m->body;
 }
 
 }  // namespace
