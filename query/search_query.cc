@@ -463,8 +463,9 @@ struct QueryEngine::Impl {
     if (!m.ok()) return m.status();
     c->motion = std::move(*mo);
     c->mapping = std::move(*m);
+    const std::int64_t id = c->info.id;  // before c is moved from
     std::lock_guard<std::mutex> lock(cache_mutex);
-    return clip_takes.Insert(c->info.id, std::move(c));
+    return clip_takes.Insert(id, std::move(c));
   }
 
   // A library take's whole FrameTrack, cached like Prepared.
