@@ -116,6 +116,37 @@ print(f"{p50[18431]:.2f} {p50[18432]:.2f}")
 EOF
 read -r sq pq <<<"$(python3 "$work/query.py" "$take" "$queries")"
 
+# Reload: one more encoded take ingested into each library by another
+# process; each server's poll sees the new generation and opens a new
+# engine (model, every window read, index files grown by the new windows).
+"$bin" synth "$work/more" --takes 1 --seed 999 >/dev/null
+cat > "$work/reload.py" <<'EOF'
+import json, subprocess, sys, time, urllib.request
+bin_, port, db, more = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4]
+def ready():
+    with urllib.request.urlopen(f"http://127.0.0.1:{port}/v1/ready") as r:
+        return json.load(r)
+def metric(name):
+    with urllib.request.urlopen(f"http://127.0.0.1:{port}/v1/metrics") as r:
+        for line in r.read().decode().splitlines():
+            if line.startswith(name + " "):
+                return float(line.split()[1])
+before = ready()
+subprocess.run([bin_, "ingest", "--db", db, "--session", "more", "--quiet",
+                more], check=True, stdout=subprocess.DEVNULL)
+t0 = time.perf_counter()
+while True:
+    r = ready()
+    if r["windows"] > before["windows"]:
+        break
+    time.sleep(0.01)
+print(f"{1000 * (time.perf_counter() - t0):.0f} "
+      f"{metric('mocapdb_library_last_reload_ms'):.0f} "
+      f"{r['engine_open_ms']:.0f}")
+EOF
+read -r sseen sreload sopen <<<"$(python3 "$work/reload.py" "$bin" 18431 "$work/q.db" "$work/more")"
+read -r pseen preload popen <<<"$(python3 "$work/reload.py" "$bin" 18432 "$(pg_url q)" "$work/more")"
+
 fps() { echo "$frames / $1" | bc -l | xargs printf '%.0f'; }
 ratio() { echo "$1 / $2" | bc -l | xargs printf '%.2f'; }
 {
@@ -130,16 +161,20 @@ ratio() { echo "$1 / $2" | bc -l | xargs printf '%.2f'; }
   echo "| ingest, 4 processes on 4 folders at once, frames/s (all four) | $(fps "$s4") | $(fps "$p4") | $(ratio "$(fps "$p4")" "$(fps "$s4")") |"
   echo "| serve start-to-ready, $((takes / 4)) encoded takes, s | $(printf '%.3f' "$sready") | $(printf '%.3f' "$pready") | $(ratio "$pready" "$sready") |"
   echo "| query p50 through the server (take $take, 0.5-2.5 s, $queries queries, alternating between the two servers), ms | $sq | $pq | $(ratio "$pq" "$sq") |"
+  echo "| reload after another process ingests 1 encoded take: the new engine's open (model, every window, index files grown), ms | $sopen | $popen | $(ratio "$popen" "$sopen") |"
+  echo "| ... the whole reload (listings, engine open, warm-up), ms | $sreload | $preload | $(ratio "$preload" "$sreload") |"
+  echo "| ... from the ingest's exit to the new windows in /v1/ready (--poll 1), ms | $sseen | $pseen | $(ratio "$pseen" "$sseen") |"
   echo
   echo "The PostgreSQL library of the serve and query rows is a \`mocapdb copy\`"
   echo "of the SQLite one, so both build the same index in memory."
   echo
-  echo "Not within 10 % yet: the search is the same, but each query still asks"
-  echo "the library for its take and motion (the server's clip, then the query"
-  echo "engine's FindTake, LoadMotion, TakeMapping: about six statements), each a"
-  echo "round trip to the server instead of a read of a local file. Serving those"
-  echo "from the server's snapshot would remove them. Ingest on PostgreSQL commits"
-  echo "with fsync (SQLite's WAL at synchronous=NORMAL does not), and its writers"
-  echo "run at once: 4 processes reach 0.7x SQLite's one-writer rate."
+  echo "A query of a library take reads the take's motion and mapping once per"
+  echo "engine (QueryEngine::TakeMotion, cached by take id, 256 takes; refined"
+  echo "candidates were cached already, 1024 takes), so after the first query"
+  echo "neither backend asks the library anything: what is left is the same"
+  echo "search on the same index. Ingest on PostgreSQL commits with fsync"
+  echo "(SQLite's WAL at synchronous=NORMAL does not), and its writers run at"
+  echo "once. A reload reads every window of the model again and loads the"
+  echo "model; the index files are grown by the new windows, not rebuilt."
 } > "$out"
 cat "$out"
