@@ -128,7 +128,7 @@ int RunIngest(int argc, char** argv) {
         a.push_back({{"path", i.path}, {"message", i.message}});
       return a;
     };
-    json j = {{"db", db},
+    json j = {{"db", lib->path()},  // a URL's password redacted
               {"session", opt.session.name},
               {"files", rep.files},
               {"ingested", rep.ingested},
@@ -181,8 +181,8 @@ int RunIngest(int argc, char** argv) {
         "%s: session '%s': %d ingested (%d replaced), %d already "
         "present, %d changed and kept, %d failed, of %d motion files; %lld "
         "frames, %s in %.2f s (%.0f frames/s)\n",
-        db.c_str(), opt.session.name.c_str(), rep.ingested, rep.replaced,
-        rep.duplicates, rep.changed_kept, rep.failed, rep.files,
+        lib->path().c_str(), opt.session.name.c_str(), rep.ingested,
+        rep.replaced, rep.duplicates, rep.changed_kept, rep.failed, rep.files,
         static_cast<long long>(rep.frames), HumanBytes(rep.bytes).c_str(),
         rep.seconds, rep.frames / std::max(rep.seconds, 1e-9));
     if (rep.removed > 0 || rep.skipped_clips > 0) {
@@ -216,7 +216,7 @@ int RunIngest(int argc, char** argv) {
       std::printf(
           "no active model: takes are stored but not encoded; train one with "
           "'mocapdb train --db %s --activate'\n",
-          db.c_str());
+          lib->path().c_str());
     }
   }
   if (rep.files == 0 && rep.failed == 0) {
@@ -366,7 +366,7 @@ int RunStats(int argc, char** argv) {
                         {"encoded_takes", m.encoded_takes},
                         {"encoding_bytes", m.encoding_bytes}});
     }
-    json j = {{"db", a.db},
+    json j = {{"db", lib->path()},  // a URL's password redacted
               {"schema_version", lib->schema_version()},
               {"sessions", st->sessions},
               {"takes", st->takes},
@@ -384,7 +384,7 @@ int RunStats(int argc, char** argv) {
     if (check) j["problems"] = problems;
     std::printf("%s\n", j.dump(2).c_str());
   } else {
-    std::printf("library     %s (schema %d, %s on disk)\n", a.db.c_str(),
+    std::printf("library     %s (schema %d, %s on disk)\n", lib->path().c_str(),
                 lib->schema_version(), HumanBytes(st->db_bytes).c_str());
     std::printf("sessions    %lld\n", static_cast<long long>(st->sessions));
     std::printf(
@@ -449,7 +449,7 @@ int RunBackup(int argc, char** argv) {
     return kExitDataError;
   }
   if (a.json) {
-    std::printf("%s\n", json({{"db", a.db},
+    std::printf("%s\n", json({{"db", lib->path()},
                               {"out", out},
                               {"takes", r->takes},
                               {"models", r->models},
