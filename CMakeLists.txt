@@ -223,6 +223,7 @@ add_library(mocapdb_query STATIC
   query/inspect.cc
   query/retarget_export.cc
   query/search_query.cc
+  query/shard_windows.cc
 )
 target_link_libraries(mocapdb_query PUBLIC mocapdb_motion mocapdb_search
                       mocapdb_indexer mocapdb_plot PRIVATE nlohmann_json::nlohmann_json)
@@ -255,6 +256,7 @@ add_library(mocapdb_server STATIC
   query/server/request_parse.cc
   query/server/conn_guard.cc
   query/server/warmup.cc
+  query/server/front.cc
 )
 target_link_libraries(mocapdb_server PUBLIC mocapdb_query
                       PRIVATE PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
@@ -274,7 +276,7 @@ target_compile_definitions(mocapdb PRIVATE
   MOCAPDB_VERSION="${PROJECT_VERSION}")
 target_link_libraries(mocapdb PRIVATE mocapdb_query mocapdb_indexer
                       Boost::program_options nlohmann_json::nlohmann_json)
-target_sources(mocapdb PRIVATE app/cmd_serve.cc)
+target_sources(mocapdb PRIVATE app/cmd_serve.cc app/cmd_front.cc)
 target_link_libraries(mocapdb PRIVATE mocapdb_server)
 
 if(MOCAPDB_BUILD_TESTS)

@@ -18,9 +18,11 @@ int RunServe(int argc, char** argv) {
   server::ServerOptions o;
   o.library_path = DefaultDbPath();
   double max_body_mb = 16;
+  std::string shard;
   po::options_description visible(
       "usage: mocapdb serve [--db LIB] [--host 127.0.0.1] [--port 8080] "
       "[--threads N]\n"
+      "                     [--shard i/N]\n"
       "                     [--token T | --insecure] [--max-body-mb 16]\n\n"
       "Serves the library: an HTTP/JSON API under /v1 and the browser UI at\n"
       "/ (open http://HOST:PORT/). The model and search indexes load once;\n"
@@ -45,7 +47,10 @@ int RunServe(int argc, char** argv) {
       "max-body-mb", po::value<double>(&max_body_mb)->default_value(16),
       "largest request body (an uploaded BVH), MB")(
       "poll", po::value<double>(&o.poll_s)->default_value(1.0),
-      "seconds between checks for takes ingested by other processes");
+      "seconds between checks for takes ingested by other processes")(
+      "shard", po::value<std::string>(&shard),
+      "i/N: search only the takes of hash range i of N (0 to N-1), for "
+      "'mocapdb front' (docs/scaling.md)");
   po::variables_map vm;
   int exit_code = kExitOk;
   if (!ParseCommandLine("serve", argc, argv, visible, visible, nullptr, &vm,
@@ -67,6 +72,15 @@ int RunServe(int argc, char** argv) {
     return kExitUsage;
   }
   o.max_body_bytes = static_cast<std::size_t>(max_body_mb * (1 << 20));
+  if (!shard.empty()) {
+    Result<ShardSpec> spec = ParseShardSpec(shard);
+    if (!spec.ok()) {
+      std::fprintf(stderr, "mocapdb serve: %s\n",
+                   spec.status().message().c_str());
+      return kExitUsage;
+    }
+    o.engine.shard = *spec;
+  }
   // SIGINT/SIGTERM are taken by sigwait below, on this thread: block them
   // before any other thread starts, so none of those gets them.
   sigset_t stop_signals;

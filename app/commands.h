@@ -25,6 +25,7 @@ int RunQuery(int argc, char** argv);
 int RunEval(int argc, char** argv);
 int RunBrowse(int argc, char** argv);
 int RunServe(int argc, char** argv);
+int RunFront(int argc, char** argv);
 int RunRetarget(int argc, char** argv);
 
 }  // namespace mocapdb::cli

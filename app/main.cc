@@ -44,6 +44,8 @@ constexpr Command kCommands[] = {
      mocapdb::cli::RunEval},
     {"serve", "serve the library: HTTP/JSON API and browser UI",
      mocapdb::cli::RunServe},
+    {"front", "one query endpoint over the shards of a library",
+     mocapdb::cli::RunFront},
 };
 
 void PrintTour() {

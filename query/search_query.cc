@@ -9,6 +9,7 @@
 #include <mutex>
 #include <set>
 #include <unordered_map>
+#include <unordered_set>
 
 #include "engine/io/gltf_writer.h"
 #include "engine/io/motion_file.h"
@@ -525,15 +526,28 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
             [](const ModelWindows& a, const ModelWindows& b) {
               return a.frames > b.frames;
             });
+  Result<std::vector<TakeInfo>> takes = impl->library->ListTakes();
+  if (!takes.ok()) return takes.status();
+  if (!o.shard.whole()) {
+    std::unordered_set<std::int64_t> mine;
+    for (const TakeInfo& t : *takes)
+      if (InShard(t, o.shard)) mine.insert(t.id);
+    for (ModelWindows& w : loaded)
+      KeepWindows(&w, [&mine](std::int64_t take) { return mine.count(take); });
+  }
   std::size_t total = 0;
   for (const ModelWindows& w : loaded) total += w.size();
+  if (total == 0 && !o.shard.whole()) {
+    return NotFound(path + ": shard " + o.shard.Name() +
+                    " holds no window of model " +
+                    std::to_string(impl->model_id) +
+                    " (no encoded take's content hash falls in its range)");
+  }
   if (total == 0) {
     return NotFound(path + ": model " + std::to_string(impl->model_id) +
                     " has encoded no windows; run 'mocapdb reindex --db " +
                     path + "'");
   }
-  Result<std::vector<TakeInfo>> takes = impl->library->ListTakes();
-  if (!takes.ok()) return takes.status();
   for (TakeInfo& t : *takes) impl->takes.emplace(t.id, std::move(t));
   if (o.take_aliases != nullptr) {
     for (const auto& [alias, source] : *o.take_aliases) {
@@ -557,6 +571,11 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
   search::IndexOptions io = o.index;
   io.threads = o.threads;
   if (o.windows_override != nullptr) io.write = false;
+  if (!o.shard.whole() && io.dir.empty()) {
+    io.dir = search::IndexDir(path) + "/shard-" +
+             std::to_string(o.shard.index) + "-of-" +
+             std::to_string(o.shard.count);
+  }
   const std::vector<float> codebook = impl->model->Codebook();
   for (ModelWindows& w : loaded) {
     if (w.size() == 0) continue;

@@ -37,6 +37,7 @@
 #include "engine/motion/skeleton_map.h"
 #include "engine/search/space_index.h"
 #include "engine/store/library.h"
+#include "query/shard_windows.h"
 
 namespace mocapdb {
 
@@ -184,6 +185,9 @@ struct QueryEngineOptions {
   // library take (alias -> that take): each is listed, aligned and ranked as
   // a take of its own, and reads the library take's motion and info.
   const std::map<std::int64_t, std::int64_t>* take_aliases = nullptr;
+  // Search only the takes of this shard (query/shard_windows.h); its index
+  // files go to "<IndexDir>/shard-I-of-N" unless index.dir says otherwise.
+  ShardSpec shard;
 };
 
 // Up to this many of a clip's windows look up neighbours (stage 3): the

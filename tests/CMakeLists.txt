@@ -196,6 +196,15 @@ if(NOT MOCAPDB_SANITIZE)
     MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
   add_dependencies(server_query_tests mocapdb)
 
+  # The shard simulation: serve --shard, the front's merge, dead shards.
+  mocapdb_test(shard_tests SHARDS 2 COST 30
+    SOURCES server/shard_test.cc indexer/library_fixtures.cc
+    LIBS mocapdb_server mocapdb_indexer PkgConfig::HTTPLIB SQLite::SQLite3
+         nlohmann_json::nlohmann_json)
+  target_compile_definitions(shard_tests PRIVATE
+    MOCAPDB_BINARY="$<TARGET_FILE:mocapdb>")
+  add_dependencies(shard_tests mocapdb)
+
   # The UI in Debian's headless Chromium (tests/web/browser_test.mjs over the
   # DevTools protocol); screenshots go to test-artifacts/screenshots.
   find_program(MOCAPDB_NODE_PROGRAM node REQUIRED)

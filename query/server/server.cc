@@ -803,6 +803,7 @@ void Server::Impl::Ready(httplib::Response& res) {
             {"sessions", snap->sessions.size()},
             {"takes", snap->takes.size()},
             {"windows", snap->windows}};
+  if (!options.engine.shard.whole()) j["shard"] = options.engine.shard.Name();
   if (snap->engine != nullptr) {
     j["model"] = snap->engine->model_id();
     j["engine_open_ms"] = snap->engine_open_ms;
@@ -1220,6 +1221,8 @@ void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
   j["library"] = {{"generation", snap->generation},
                   {"takes", snap->takes.size()},
                   {"windows", snap->windows}};
+  if (!options.engine.shard.whole())
+    j["library"]["shard"] = options.engine.shard.Name();
   if (body.return_clip) {
     Result<json> clip = ClipJson(rq, SafeName(body.name));
     if (!clip.ok()) return SetStatusError(res, clip.status());

@@ -1,0 +1,469 @@
+#include "query/server/front.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+#include <limits>
+#include <set>
+#include <thread>
+
+#include "query/server/server.h"
+
+// After Eigen (through server.h): a system header httplib pulls in
+// defines names that Eigen's products use.
+#include <httplib.h>
+
+namespace mocapdb::server {
+
+using nlohmann::json;
+
+namespace {
+
+using FrontClock = std::chrono::steady_clock;
+
+double FrontMsSince(FrontClock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(FrontClock::now() - t0)
+      .count();
+}
+
+void FrontError(httplib::Response& res, int status, const std::string& code,
+                const std::string& message, json extra = json::object()) {
+  extra["error"] = {{"code", code}, {"message", message}};
+  res.status = status;
+  res.set_content(extra.dump(), "application/json");
+}
+
+// A shard's error message from its JSON error body, else the status.
+std::string ReplyError(const ShardReply& r) {
+  if (!r.error.empty()) return r.error;
+  json j = json::parse(r.body, nullptr, false);
+  if (j.is_object() && j.contains("error") && j["error"].is_object() &&
+      j["error"].contains("message") && j["error"]["message"].is_string()) {
+    return "HTTP " + std::to_string(r.status) + ": " +
+           j["error"]["message"].get<std::string>();
+  }
+  return "HTTP " + std::to_string(r.status);
+}
+
+bool SameFrontToken(const std::string& a, const std::string& b) {
+  if (a.size() != b.size()) return false;
+  unsigned char d = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) d |= a[i] ^ b[i];
+  return d == 0;
+}
+
+// The hits asked for: "k" of a JSON body or of the URL parameters (the
+// shards check its range), else the engine's default.
+int RequestedK(const httplib::Request& req) {
+  long k = 10;
+  json j = json::parse(req.body, nullptr, false);
+  if (j.is_object() && j.contains("k") && j["k"].is_number_integer()) {
+    k = j["k"].get<long>();
+  } else if (req.has_param("k")) {
+    k = std::strtol(req.get_param_value("k").c_str(), nullptr, 10);
+  }
+  return static_cast<int>(std::clamp<long>(k, 1, 100000));
+}
+
+}  // namespace
+
+Result<std::vector<std::string>> ParseShardUrls(const std::string& list) {
+  std::vector<std::string> urls;
+  std::size_t at = 0;
+  while (at <= list.size()) {
+    std::size_t comma = list.find(',', at);
+    if (comma == std::string::npos) comma = list.size();
+    std::string url = list.substr(at, comma - at);
+    while (!url.empty() && url.back() == '/') url.pop_back();
+    const std::size_t colon = url.rfind(':');
+    if (url.rfind("http://", 0) != 0 || colon == std::string::npos ||
+        colon < 7 || url.find('/', 7) != std::string::npos ||
+        url.size() == colon + 1 ||
+        url.find_first_not_of("0123456789", colon + 1) != std::string::npos) {
+      return InvalidArgument("--shards: '" + url +
+                             "' is not http://HOST:PORT (give the shards as "
+                             "a comma-separated list)");
+    }
+    urls.push_back(url);
+    at = comma + 1;
+  }
+  if (urls.empty()) return InvalidArgument("--shards: give at least one URL");
+  return urls;
+}
+
+Merged MergeQueryReplies(const std::vector<ShardReply>& replies, int k,
+                         double deadline_s) {
+  Merged m;
+  json hits = json::array(), shards = json::array(), notes = json::array();
+  std::set<std::string> seen_notes, models, window_lengths;
+  int answered = 0;
+  long long candidates = 0, placed_total = 0, windows = 0;
+  double shards_max_ms = 0;
+  json first;  // the first answer: the clip's figures, the same on every shard
+  const ShardReply* user_error = nullptr;
+  for (std::size_t i = 0; i < replies.size(); ++i) {
+    const ShardReply& r = replies[i];
+    json entry = {{"shard", i},
+                  {"url", r.url},
+                  {"answered", false},
+                  {"status", r.status},
+                  {"ms", r.ms}};
+    json j;
+    if (r.status == 200) j = json::parse(r.body, nullptr, false);
+    if (r.status == 200 && j.is_object() && j.contains("hits") &&
+        j["hits"].is_array()) {
+      ++answered;
+      entry["answered"] = true;
+      entry["hits"] = j["hits"].size();
+      for (json& h : j["hits"]) {
+        h["shard"] = i;
+        hits.push_back(std::move(h));
+      }
+      if (j.contains("notes") && j["notes"].is_array()) {
+        for (const json& n : j["notes"])
+          if (n.is_string() && seen_notes.insert(n.get<std::string>()).second)
+            notes.push_back(n);
+      }
+      candidates += j.value("candidates", 0LL);
+      placed_total += j.value("placed", 0LL);
+      if (j.contains("model")) models.insert(j["model"].dump());
+      if (j.contains("window_s")) window_lengths.insert(j["window_s"].dump());
+      if (j.contains("library") && j["library"].is_object())
+        windows += j["library"].value("windows", 0LL);
+      if (j.contains("timings_ms") && j["timings_ms"].is_object()) {
+        const double t = j["timings_ms"].value("server", 0.0);
+        entry["server_ms"] = t;
+        shards_max_ms = std::max(shards_max_ms, t);
+      }
+      if (first.is_null()) first = std::move(j);
+    } else {
+      entry["error"] = ReplyError(r);
+      if (r.status >= 400 && r.status < 500 && r.status != 408 &&
+          r.status != 429 && user_error == nullptr) {
+        user_error = &r;
+      }
+    }
+    shards.push_back(std::move(entry));
+  }
+  const int total = static_cast<int>(replies.size());
+  if (answered == 0) {
+    if (user_error != nullptr) {
+      // The request itself is wrong (every shard reads it the same way).
+      json j = json::parse(user_error->body, nullptr, false);
+      if (!j.is_object()) j = json::object();
+      j["shards"] = shards;
+      m.status = user_error->status;
+      m.body = std::move(j);
+      return m;
+    }
+    m.status = 503;
+    std::string why;
+    for (const json& s : shards) {
+      if (!why.empty()) why += "; ";
+      why += s["url"].get<std::string>() + ": " + s["error"].get<std::string>();
+    }
+    m.body = {{"error",
+               {{"code", "no_shard_answered"},
+                {"message", "none of the " + std::to_string(total) +
+                                " shards answered within " +
+                                std::to_string(deadline_s) + " s: " + why}}},
+              {"shards", shards},
+              {"shards_answered", 0},
+              {"shards_total", total},
+              {"partial", true}};
+    return m;
+  }
+  // Each shard's hits are in order of `match`; a take is on one shard, so
+  // the union needs no suppression across shards, only the engine's order:
+  // match, then the placed distance (unplaced last), then the alignment's
+  // distance, then the take (search_query.cc, stage 6), so that the order
+  // does not depend on which shard answered first.
+  const auto placed = [](const json& h) {
+    return h.contains("motion_distance") ? h["motion_distance"].get<double>()
+                                         : std::numeric_limits<double>::max();
+  };
+  std::stable_sort(hits.begin(), hits.end(), [&](const json& a, const json& b) {
+    const double ma = a.value("match", 0.0), mb = b.value("match", 0.0);
+    if (ma != mb) return ma < mb;
+    if (placed(a) != placed(b)) return placed(a) < placed(b);
+    const double da = a.value("distance", 0.0), db = b.value("distance", 0.0);
+    if (da != db) return da < db;
+    const long long ta = a.value("take_id", 0LL), tb = b.value("take_id", 0LL);
+    if (ta != tb) return ta < tb;
+    return a.value("start_frame", 0) < b.value("start_frame", 0);
+  });
+  if (static_cast<int>(hits.size()) > k)
+    hits.erase(hits.begin() + k, hits.end());
+  for (std::size_t i = 0; i < hits.size(); ++i) hits[i]["rank"] = i + 1;
+  if (answered < total) {
+    notes.push_back(std::to_string(total - answered) + " of " +
+                    std::to_string(total) +
+                    " shards did not answer: the hits are from the others' "
+                    "takes only (see \"shards\")");
+  }
+  if (models.size() > 1 || window_lengths.size() > 1) {
+    notes.push_back(
+        "the shards answered with different models or window lengths: their "
+        "match figures are not comparable (restart them on one library)");
+  }
+  notes.push_back(
+      "far: not judged across shards (each shard's threshold is measured on "
+      "its own takes only)");
+  m.body = {{"hits", hits},
+            {"far", nullptr},
+            {"far_threshold", nullptr},
+            {"clip_seconds", first.value("clip_seconds", 0.0)},
+            {"window_s", first.value("window_s", 0.0)},
+            {"query_windows", first.value("query_windows", 0)},
+            {"candidates", candidates},
+            {"placed", placed_total},
+            {"notes", notes},
+            {"model", first.contains("model") ? first["model"] : json()},
+            {"library",
+             {{"windows", windows},
+              {"takes", first.contains("library")
+                            ? first["library"].value("takes", 0LL)
+                            : 0LL}}},
+            {"shards", shards},
+            {"shards_answered", answered},
+            {"shards_total", total},
+            {"partial", answered < total},
+            {"timings_ms", {{"shards_max", shards_max_ms}}}};
+  return m;
+}
+
+struct Front::Impl {
+  FrontOptions options;
+  httplib::Server http;
+  std::thread listener;
+  int port = 0;
+
+  // The request to every shard at once; each reply after the deadline
+  // counts as no answer.
+  std::vector<ShardReply> FanOut(const std::string& method,
+                                 const std::string& path,
+                                 const httplib::Request& req) const;
+  ShardReply Ask(const std::string& url, const std::string& method,
+                 const std::string& path, const httplib::Request& req,
+                 double timeout_s) const;
+  void Install();
+};
+
+ShardReply Front::Impl::Ask(const std::string& url, const std::string& method,
+                            const std::string& path,
+                            const httplib::Request& req,
+                            double timeout_s) const {
+  ShardReply r;
+  r.url = url;
+  const auto t0 = FrontClock::now();
+  httplib::Client c(url);
+  const auto sec = static_cast<time_t>(timeout_s);
+  const auto usec = static_cast<time_t>((timeout_s - sec) * 1e6);
+  c.set_connection_timeout(sec, usec);
+  c.set_read_timeout(sec, usec);
+  c.set_write_timeout(sec, usec);
+  c.set_keep_alive(false);
+  if (!options.shard_token.empty())
+    c.set_bearer_token_auth(options.shard_token);
+  httplib::Result res =
+      method == "POST" ? c.Post(path, req.body,
+                                req.get_header_value("Content-Type").empty()
+                                    ? "application/json"
+                                    : req.get_header_value("Content-Type"))
+                       : c.Get(path);
+  r.ms = FrontMsSince(t0);
+  if (!res) {
+    r.error = "no answer: " + httplib::to_string(res.error());
+    return r;
+  }
+  if (r.ms > timeout_s * 1000) {
+    r.error = "answered after the deadline (" + std::to_string(r.ms) + " ms)";
+    return r;
+  }
+  r.status = res->status;
+  r.body = std::move(res->body);
+  return r;
+}
+
+std::vector<ShardReply> Front::Impl::FanOut(const std::string& method,
+                                            const std::string& path,
+                                            const httplib::Request& req) const {
+  std::vector<ShardReply> replies(options.shards.size());
+  std::vector<std::thread> threads;
+  threads.reserve(options.shards.size());
+  for (std::size_t i = 0; i < options.shards.size(); ++i) {
+    threads.emplace_back([&, i] {
+      replies[i] =
+          Ask(options.shards[i], method, path, req, options.deadline_s);
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  return replies;
+}
+
+namespace {
+
+// The request's path with its URL parameters, as the shards get it.
+std::string PathWithParams(const httplib::Request& req) {
+  std::string q;
+  for (const auto& [key, value] : req.params) {
+    q += q.empty() ? "?" : "&";
+    q += httplib::detail::encode_query_param(key) + "=" +
+         httplib::detail::encode_query_param(value);
+  }
+  return req.path + q;
+}
+
+}  // namespace
+
+void Front::Impl::Install() {
+  http.new_task_queue = [this] {
+    return new httplib::ThreadPool(static_cast<std::size_t>(options.threads));
+  };
+  http.set_payload_max_length(options.max_body_bytes);
+  http.set_tcp_nodelay(true);
+  http.set_pre_routing_handler(
+      [this](const httplib::Request& req, httplib::Response& res) {
+        if (!options.token.empty() && req.path.rfind("/v1/", 0) == 0 &&
+            req.path != "/v1/health") {
+          const std::string auth = req.get_header_value("Authorization");
+          if (auth.rfind("Bearer ", 0) != 0 ||
+              !SameFrontToken(auth.substr(7), options.token)) {
+            res.set_header("WWW-Authenticate", "Bearer");
+            FrontError(res, 401, "unauthorized",
+                       "this front needs a token: send 'Authorization: Bearer "
+                       "TOKEN'");
+            return httplib::Server::HandlerResponse::Handled;
+          }
+        }
+        return httplib::Server::HandlerResponse::Unhandled;
+      });
+  http.Get("/v1/health",
+           [this](const httplib::Request&, httplib::Response& res) {
+             res.set_content(json({{"status", "ok"},
+                                   {"role", "front"},
+                                   {"shards", options.shards.size()}})
+                                 .dump(),
+                             "application/json");
+           });
+  http.Get("/v1/ready", [this](const httplib::Request& req,
+                               httplib::Response& res) {
+    const std::vector<ShardReply> replies = FanOut("GET", "/v1/ready", req);
+    json shards = json::array();
+    bool all = true;
+    long long windows = 0;
+    for (std::size_t i = 0; i < replies.size(); ++i) {
+      const ShardReply& r = replies[i];
+      json entry = {{"shard", i}, {"url", r.url}, {"ready", r.status == 200}};
+      json j = json::parse(r.body, nullptr, false);
+      if (r.status == 200 && j.is_object()) {
+        windows += j.value("windows", 0LL);
+        entry["windows"] = j.value("windows", 0LL);
+        if (j.contains("shard")) entry["range"] = j["shard"];
+      } else {
+        entry["error"] = ReplyError(r);
+        all = false;
+      }
+      shards.push_back(std::move(entry));
+    }
+    json body = {{"ready", all}, {"windows", windows}, {"shards", shards}};
+    if (!all) {
+      body["error"] = {
+          {"code", "not_ready"},
+          {"message", "not every shard is ready (see \"shards\")"}};
+    }
+    res.status = all ? 200 : 503;
+    res.set_content(body.dump(), "application/json");
+  });
+  http.Post("/v1/query", [this](const httplib::Request& req,
+                                httplib::Response& res) {
+    const auto t0 = FrontClock::now();
+    const std::vector<ShardReply> replies =
+        FanOut("POST", PathWithParams(req), req);
+    Merged m = MergeQueryReplies(replies, RequestedK(req), options.deadline_s);
+    if (m.status == 200) m.body["timings_ms"]["front"] = FrontMsSince(t0);
+    if (m.status == 503) res.set_header("Retry-After", "1");
+    res.status = m.status;
+    res.set_content(m.body.dump(), "application/json");
+  });
+  // Listings and motion: every shard holds the whole library's.
+  http.Get(
+      "/v1/.*", [this](const httplib::Request& req, httplib::Response& res) {
+        std::string why;
+        for (const std::string& url : options.shards) {
+          ShardReply r =
+              Ask(url, "GET", PathWithParams(req), req, options.deadline_s);
+          if (r.status > 0 && r.status < 500) {
+            res.status = r.status;
+            res.set_content(r.body, "application/json");
+            return;
+          }
+          why += (why.empty() ? "" : "; ") + url + ": " + ReplyError(r);
+        }
+        FrontError(res, 503, "no_shard_answered", "no shard answered: " + why);
+      });
+  http.set_error_handler([](const httplib::Request& req,
+                            httplib::Response& res) {
+    if (!res.body.empty()) return;
+    if (res.status == 404) {
+      FrontError(res, 404, "not_found",
+                 req.method + " " + req.path +
+                     ": the front answers POST /v1/query, GET /v1/health, "
+                     "/v1/ready and the shards' other GET routes under /v1");
+    } else if (res.status == 413) {
+      FrontError(res, 413, "too_large", "the request body is too large");
+    }
+  });
+}
+
+Front::Front(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Front::~Front() { Stop(); }
+
+Result<std::unique_ptr<Front>> Front::Create(const FrontOptions& options) {
+  if (options.shards.empty()) {
+    return InvalidArgument("a front needs at least one shard URL");
+  }
+  if (!IsLoopbackHost(options.host) && options.token.empty() &&
+      !options.insecure) {
+    return InvalidArgument("--host " + options.host +
+                           " is not a loopback address: give --token (or "
+                           "--insecure to serve without one)");
+  }
+  if (!(options.deadline_s > 0) || options.threads < 1) {
+    return InvalidArgument("the deadline must be above 0 s and threads >= 1");
+  }
+  auto impl = std::make_unique<Impl>();
+  impl->options = options;
+  impl->Install();
+  return std::unique_ptr<Front>(new Front(std::move(impl)));
+}
+
+Status Front::Start() {
+  Impl& m = *impl_;
+  if (m.options.port == 0) {
+    m.port = m.http.bind_to_any_port(m.options.host);
+    if (m.port <= 0) {
+      return IoError("could not bind to " + m.options.host +
+                     " on any port: " + std::strerror(errno));
+    }
+  } else {
+    if (!m.http.bind_to_port(m.options.host, m.options.port)) {
+      return IoError("could not bind to " + m.options.host + ":" +
+                     std::to_string(m.options.port) +
+                     " (in use, or not an address of this machine)");
+    }
+    m.port = m.options.port;
+  }
+  m.listener = std::thread([&m] { m.http.listen_after_bind(); });
+  return Status::Ok();
+}
+
+int Front::port() const { return impl_->port; }
+
+void Front::Stop() {
+  if (!impl_) return;
+  impl_->http.stop();
+  if (impl_->listener.joinable()) impl_->listener.join();
+}
+
+}  // namespace mocapdb::server

@@ -1,0 +1,64 @@
+// A shard of a library's search: the takes whose content hash falls in one
+// of N hash ranges (`serve --shard i/N`). Every take is on exactly one
+// shard, on any backend and in any process, because the shard is a pure
+// function of the take's content hash (stable across re-ingest and copy).
+#pragma once
+
+#include <algorithm>
+#include <cstdint>
+#include <string>
+
+#include "engine/base/status.h"
+#include "engine/store/library.h"
+
+namespace mocapdb {
+
+struct ShardSpec {
+  int index = 0;  // 0 .. count-1
+  int count = 1;
+  bool whole() const { return count == 1; }
+  std::string Name() const;  // "i/N"
+};
+
+// "i/N" with 0 <= i < N <= kMaxShards.
+constexpr int kMaxShards = 1024;
+Result<ShardSpec> ParseShardSpec(const std::string& text);
+
+// FNV-1a (64 bit) of the content hash's text, then modulo `count`.
+int ShardOfHash(const std::string& content_hash, int count);
+bool InShard(const TakeInfo& take, const ShardSpec& shard);
+
+// Keeps only the windows whose take `keep` accepts, in their order.
+template <typename Keep>
+void KeepWindows(ModelWindows* w, Keep&& keep) {
+  const std::size_t kf = static_cast<std::size_t>(w->keyframes);
+  const std::size_t lat = kf * static_cast<std::size_t>(w->channels);
+  const bool codes = !w->codes.empty();
+  std::size_t out = 0;
+  for (std::size_t i = 0; i < w->size(); ++i) {
+    if (!keep(w->take_ids[i])) continue;
+    if (out != i) {
+      w->window_ids[out] = w->window_ids[i];
+      w->take_ids[out] = w->take_ids[i];
+      w->start_frames[out] = w->start_frames[i];
+      std::copy_n(w->latents.begin() + i * lat, lat,
+                  w->latents.begin() + out * lat);
+      if (codes) {
+        std::copy_n(w->codes.begin() + i * kf, kf, w->codes.begin() + out * kf);
+      }
+    }
+    ++out;
+  }
+  w->window_ids.resize(out);
+  w->take_ids.resize(out);
+  w->start_frames.resize(out);
+  w->latents.resize(out * lat);
+  if (codes) w->codes.resize(out * kf);
+  w->window_ids.shrink_to_fit();
+  w->take_ids.shrink_to_fit();
+  w->start_frames.shrink_to_fit();
+  w->latents.shrink_to_fit();
+  w->codes.shrink_to_fit();
+}
+
+}  // namespace mocapdb

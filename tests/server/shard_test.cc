@@ -1,0 +1,428 @@
+// The shard simulation: `serve --shard i/N` searches one hash range of the
+// library's takes, and `mocapdb front` fans a query out to the shards and
+// merges their hits. Over a small synthetic library (a random model: no
+// trained figure is asserted), the front's top-k equals one node's; a
+// killed, stuck or missing shard is reported, with a 200 of the others'
+// hits, or a 503 when none answers.
+#include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+
+#include <chrono>
+#include <filesystem>
+#include <set>
+#include <thread>
+
+#include "query/server/front.h"
+#include "query/shard_windows.h"
+#include "tests/server/server_fixtures.h"
+
+namespace mocapdb {
+namespace {
+
+using nlohmann::json;
+using testing_support::ClientFor;
+using testing_support::FreshDir;
+using testing_support::JsonOf;
+using testing_support::RunBinary;
+using testing_support::StartServer;
+using testing_support::SynthDir;
+
+constexpr int kShards = 3;
+
+std::string UrlOf(int port) {
+  return "http://127.0.0.1:" + std::to_string(port);
+}
+
+// A port nothing listens on (bound once, then released).
+int FreePort() {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
+  socklen_t len = sizeof a;
+  getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
+  close(fd);
+  return ntohs(a.sin_port);
+}
+
+std::unique_ptr<server::Front> StartFront(std::vector<std::string> shards,
+                                          double deadline_s = 60) {
+  server::FrontOptions o;
+  o.shards = std::move(shards);
+  o.port = 0;
+  o.deadline_s = deadline_s;
+  o.threads = 4;
+  auto f = server::Front::Create(o);
+  EXPECT_TRUE(f.ok()) << f.status().message();
+  if (!f.ok()) return nullptr;
+  Status st = (*f)->Start();
+  EXPECT_TRUE(st.ok()) << st.message();
+  return std::move(f).value();
+}
+
+// The front's hits against one node's: the same takes in the same order
+// with the same match figure (`exact`), else no worse at any rank. A shard
+// refines and places its own best candidates, so the union over shards
+// places more than one node does: a hit one node left where the alignment
+// put it may come placed (or placed from other seeds), and a short
+// codes-space clip (its two codes tie many takes) may find better hits than
+// one node's 64 placed candidates (docs/scaling.md). Returns the hits of
+// the same take and range.
+int CompareHits(const json& front, const json& one, const std::string& q,
+                bool exact) {
+  EXPECT_EQ(front["hits"].size(), one["hits"].size()) << q;
+  const std::size_t n = std::min(front["hits"].size(), one["hits"].size());
+  int same_range = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const json& f = front["hits"][i];
+    const json& o = one["hits"][i];
+    EXPECT_EQ(f["rank"], static_cast<int>(i) + 1);
+    same_range += f["take_id"] == o["take_id"] &&
+                  f["start_frame"] == o["start_frame"] &&
+                  f["end_frame"] == o["end_frame"];
+    if (!exact) {
+      EXPECT_LE(f["match"].get<double>(), o["match"].get<double>() + 1e-9)
+          << q << " hit " << i;
+      continue;
+    }
+    EXPECT_EQ(f["take_id"], o["take_id"]) << q << " hit " << i;
+    // The same computation on one take's windows: equal to rounding.
+    EXPECT_NEAR(f["match"].get<double>(), o["match"].get<double>(), 1e-9)
+        << q << " hit " << i;
+  }
+  return same_range;
+}
+
+class Shards : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    const std::string tag = "shards_" + std::to_string(getpid());
+    data_ = new std::string(SynthDir(tag, 24, 11, 5, 9));
+    db_ = new std::string(FreshDir(tag + "_db") + "/lib.db");
+    testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/true);
+    auto r = RunBinary(
+        {"ingest", "--db", *db_, "--session", "synth", "--quiet", *data_});
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    server::ServerOptions o;
+    o.library_path = *db_;
+    whole_ = StartServer(o).release();
+    ASSERT_NE(whole_, nullptr);
+    ASSERT_NE(whole_->snapshot()->engine, nullptr)
+        << whole_->snapshot()->not_ready;
+    shards_ = new std::vector<std::unique_ptr<server::Server>>;
+    for (int i = 0; i < kShards; ++i) {
+      o.engine.shard = ShardSpec{i, kShards};
+      shards_->push_back(StartServer(o));
+      ASSERT_NE(shards_->back(), nullptr);
+      ASSERT_NE(shards_->back()->snapshot()->engine, nullptr)
+          << "shard " << i << ": " << shards_->back()->snapshot()->not_ready;
+    }
+    front_ = StartFront(Urls()).release();
+    ASSERT_NE(front_, nullptr);
+  }
+  static void TearDownTestSuite() {
+    delete front_;
+    delete shards_;
+    delete whole_;
+    std::filesystem::remove_all(*data_);
+    std::filesystem::remove_all(std::filesystem::path(*db_).parent_path());
+    delete data_;
+    delete db_;
+  }
+  static std::vector<std::string> Urls() {
+    std::vector<std::string> urls;
+    for (const auto& s : *shards_) urls.push_back(UrlOf(s->port()));
+    return urls;
+  }
+  static json Ask(int port, const json& body, int status = 200) {
+    auto r =
+        ClientFor(port)->Post("/v1/query", body.dump(), "application/json");
+    EXPECT_TRUE(r) << "no answer from port " << port;
+    if (!r) return json();
+    EXPECT_EQ(r->status, status) << r->body;
+    return JsonOf(r);
+  }
+  // Query ranges over several takes: (take id, start, end), whole takes.
+  static std::vector<json> Queries() {
+    std::vector<json> out;
+    const auto snap = whole_->snapshot();
+    for (std::size_t i = 0; i < snap->takes.size(); i += 5) {
+      const TakeInfo& t = snap->takes[i];
+      out.push_back({{"take", std::to_string(t.id)},
+                     {"start_s", 1.0},
+                     {"end_s", 4.0},
+                     {"k", 10}});
+      out.push_back({{"take", std::to_string(t.id)},
+                     {"start_s", 0.5},
+                     {"end_s", 1.5},
+                     {"k", 5},
+                     {"space", "codes"}});
+    }
+    return out;
+  }
+  static std::string* data_;
+  static std::string* db_;
+  static server::Server* whole_;
+  static std::vector<std::unique_ptr<server::Server>>* shards_;
+  static server::Front* front_;
+};
+std::string* Shards::data_ = nullptr;
+std::string* Shards::db_ = nullptr;
+server::Server* Shards::whole_ = nullptr;
+std::vector<std::unique_ptr<server::Server>>* Shards::shards_ = nullptr;
+server::Front* Shards::front_ = nullptr;
+
+TEST(ShardSpec, ParsesAndRejects) {
+  auto s = ParseShardSpec("2/4");
+  ASSERT_TRUE(s.ok()) << s.status().message();
+  EXPECT_EQ(s->index, 2);
+  EXPECT_EQ(s->count, 4);
+  EXPECT_EQ(s->Name(), "2/4");
+  for (const char* bad :
+       {"4/4", "-1/4", "1/0", "1", "a/4", "1/4x", "/4", "1/2000"}) {
+    auto r = ParseShardSpec(bad);
+    ASSERT_FALSE(r.ok()) << bad;
+    EXPECT_NE(r.status().message().find("i/N"), std::string::npos)
+        << r.status().message();
+  }
+}
+
+TEST(ShardSpec, EveryTakeIsOnExactlyOneShardAndTheHashIsStable) {
+  // FNV-1a of the text: a fixed value, so shards agree across processes,
+  // builds and backends.
+  EXPECT_EQ(ShardOfHash("", 1000), 1469598103934665603ull % 1000);
+  std::vector<int> per(4, 0);
+  for (int i = 0; i < 400; ++i) {
+    TakeInfo t;
+    t.content_hash = "hash-" + std::to_string(i);
+    int on = 0;
+    for (int s = 0; s < 4; ++s) on += InShard(t, ShardSpec{s, 4}) ? 1 : 0;
+    EXPECT_EQ(on, 1) << t.content_hash;
+    ++per[ShardOfHash(t.content_hash, 4)];
+  }
+  // Balanced within a binomial spread (100 +- 3 sd of 8.7).
+  for (int n : per) EXPECT_NEAR(n, 100, 27);
+}
+
+TEST(FrontMerge, OrdersByMatchKeepsKAndSaysWhoAnswered) {
+  std::vector<server::ShardReply> replies(3);
+  replies[0] = {"http://a:1", 200, "", 5,
+                json({{"hits",
+                       {{{"take_id", 1}, {"start_frame", 0}, {"match", 0.5}},
+                        {{"take_id", 1}, {"start_frame", 90}, {"match", 2.0}}}},
+                      {"candidates", 64},
+                      {"library", {{"windows", 100}, {"takes", 9}}}})
+                    .dump()};
+  replies[1] = {"http://b:2", 200, "", 6,
+                json({{"hits",
+                       {{{"take_id", 7}, {"start_frame", 30}, {"match", 0.1}},
+                        {{"take_id", 8}, {"start_frame", 0}, {"match", 0.5}}}},
+                      {"candidates", 64},
+                      {"library", {{"windows", 50}, {"takes", 9}}}})
+                    .dump()};
+  replies[2] = {"http://c:3", 0, "no answer: Connection", 1, ""};
+  server::Merged m = server::MergeQueryReplies(replies, 3, 2.0);
+  EXPECT_EQ(m.status, 200);
+  ASSERT_EQ(m.body["hits"].size(), 3u) << m.body.dump();
+  // 0.1, then the tie at 0.5 by take id, then 2.0 is cut by k.
+  EXPECT_EQ(m.body["hits"][0]["take_id"], 7);
+  EXPECT_EQ(m.body["hits"][1]["take_id"], 1);
+  EXPECT_EQ(m.body["hits"][2]["take_id"], 8);
+  EXPECT_EQ(m.body["hits"][2]["rank"], 3);
+  EXPECT_EQ(m.body["hits"][0]["shard"], 1);
+  EXPECT_EQ(m.body["candidates"], 128);
+  EXPECT_EQ(m.body["library"]["windows"], 150);
+  EXPECT_EQ(m.body["shards_answered"], 2);
+  EXPECT_EQ(m.body["shards_total"], 3);
+  EXPECT_EQ(m.body["partial"], true);
+  EXPECT_EQ(m.body["shards"][2]["answered"], false);
+  EXPECT_NE(m.body["shards"][2]["error"].get<std::string>().find("no answer"),
+            std::string::npos);
+  EXPECT_TRUE(m.body["far"].is_null());
+
+  // A request every shard rejects is the shards' 400, not a 503.
+  const std::string bad =
+      json({{"error", {{"code", "invalid_argument"}, {"message", "k"}}}})
+          .dump();
+  std::vector<server::ShardReply> rejected = {{"http://a:1", 400, "", 1, bad},
+                                              {"http://c:3", 0, "down", 1, ""}};
+  m = server::MergeQueryReplies(rejected, 3, 2.0);
+  EXPECT_EQ(m.status, 400);
+  EXPECT_EQ(m.body["error"]["code"], "invalid_argument");
+  // None answered at all.
+  m = server::MergeQueryReplies({{"http://c:3", 0, "down", 1, ""}}, 3, 2.0);
+  EXPECT_EQ(m.status, 503);
+  EXPECT_EQ(m.body["error"]["code"], "no_shard_answered");
+  EXPECT_NE(m.body["error"]["message"].get<std::string>().find("http://c:3"),
+            std::string::npos);
+}
+
+TEST(FrontUrls, ParsesAndRejects) {
+  auto u = server::ParseShardUrls("http://127.0.0.1:81,http://h:82/");
+  ASSERT_TRUE(u.ok()) << u.status().message();
+  EXPECT_EQ(*u,
+            (std::vector<std::string>{"http://127.0.0.1:81", "http://h:82"}));
+  for (const char* bad : {"", "127.0.0.1:81", "http://h", "http://h:81/v1",
+                          "http://h:81,,http://h:82", "https://h:81"}) {
+    EXPECT_FALSE(server::ParseShardUrls(bad).ok()) << bad;
+  }
+}
+
+TEST_F(Shards, TheShardsPartitionTheLibrarysWindows) {
+  std::size_t sum = 0;
+  std::set<std::int64_t> seen;
+  for (const auto& s : *shards_) {
+    const auto snap = s->snapshot();
+    ASSERT_NE(snap->engine, nullptr);
+    EXPECT_GT(snap->windows, 0);  // 24 takes over 3 ranges: none is empty
+    sum += snap->engine->num_windows();
+    // Each shard lists the whole library (listings are not sharded).
+    EXPECT_EQ(snap->takes.size(), whole_->snapshot()->takes.size());
+  }
+  EXPECT_EQ(sum, whole_->snapshot()->engine->num_windows());
+  auto r = ClientFor(front_->port())->Get("/v1/ready");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200) << r->body;
+  const json ready = JsonOf(r);
+  EXPECT_EQ(ready["windows"], whole_->snapshot()->windows);
+  ASSERT_EQ(ready["shards"].size(), static_cast<std::size_t>(kShards));
+  EXPECT_EQ(ready["shards"][1]["range"], "1/3");
+}
+
+TEST_F(Shards, TheFrontsTopKIsOneNodesTopK) {
+  int compared = 0, same_range = 0;
+  for (const json& q : Queries()) {
+    const json one = Ask(whole_->port(), q);
+    const json front = Ask(front_->port(), q);
+    ASSERT_TRUE(one.contains("hits") && front.contains("hits"))
+        << q.dump() << "\n"
+        << front.dump();
+    EXPECT_EQ(front["partial"], false) << front.dump();
+    EXPECT_EQ(front["shards_answered"], kShards);
+    EXPECT_EQ(front["window_s"], one["window_s"]);
+    const bool exact = !q.contains("space");  // the 3 s latent queries
+    const int same = CompareHits(front, one, q.dump(), exact);
+    if (exact) {
+      same_range += same;
+      compared += static_cast<int>(one["hits"].size());
+    }
+  }
+  std::printf("3 s latent queries: %d of %d hits in the same range\n",
+              same_range, compared);
+  EXPECT_GE(compared, 40);
+  // Measured: 46 of 50 on this library (random model, seed 11).
+  EXPECT_GE(same_range, compared * 8 / 10);
+  // Listings go through to a shard, which lists the whole library.
+  auto r = ClientFor(front_->port())->Get("/v1/takes?limit=500");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200) << r->body;
+  EXPECT_EQ(JsonOf(r)["takes"].size(), whole_->snapshot()->takes.size());
+  // Bad input is the shards' 400.
+  const json bad = Ask(front_->port(), {{"take", "no such take"}}, 400);
+  EXPECT_EQ(bad["error"]["code"], "unknown_take") << bad.dump();
+}
+
+TEST_F(Shards, AKilledShardIsReportedAndTheOthersAnswer) {
+  // The last shard as a process of its own (the CLI's --shard), then kill -9.
+  const int port = FreePort();
+  const pid_t pid = testing_support::Spawn(
+      {"serve", "--db", *db_, "--port", std::to_string(port), "--shard",
+       std::to_string(kShards - 1) + "/" + std::to_string(kShards)});
+  ASSERT_GT(pid, 0);
+  bool ready = false;
+  for (int i = 0; i < 1200 && !ready; ++i) {  // up to 120 s
+    auto r = ClientFor(port)->Get("/v1/ready");
+    ready = r && r->status == 200;
+    if (!ready) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  ASSERT_TRUE(ready);
+  std::vector<std::string> urls = Urls();
+  urls.back() = UrlOf(port);
+  auto front = StartFront(urls);
+  ASSERT_NE(front, nullptr);
+  const json q = Queries().front();
+  const json one = Ask(whole_->port(), q);
+  CompareHits(Ask(front->port(), q), one, q.dump(), true);
+
+  kill(pid, SIGKILL);
+  waitpid(pid, nullptr, 0);
+  const json partial = Ask(front->port(), q);
+  EXPECT_EQ(partial["partial"], true) << partial.dump();
+  EXPECT_EQ(partial["shards_answered"], kShards - 1);
+  const json& dead = partial["shards"][kShards - 1];
+  EXPECT_EQ(dead["answered"], false);
+  EXPECT_EQ(dead["url"], UrlOf(port));
+  EXPECT_FALSE(dead["error"].get<std::string>().empty());
+  // The hits are the others' share of one node's, in its order.
+  std::vector<std::int64_t> expected, got;
+  const auto snap = whole_->snapshot();
+  for (const json& h : one["hits"]) {
+    const TakeInfo* t = snap->FindTake(h["take_id"].get<std::int64_t>());
+    ASSERT_NE(t, nullptr);
+    if (!InShard(*t, ShardSpec{kShards - 1, kShards}))
+      expected.push_back(t->id);
+  }
+  for (const json& h : partial["hits"]) {
+    const TakeInfo* t = snap->FindTake(h["take_id"].get<std::int64_t>());
+    ASSERT_NE(t, nullptr);
+    EXPECT_FALSE(InShard(*t, ShardSpec{kShards - 1, kShards}));
+    got.push_back(t->id);
+  }
+  ASSERT_GE(got.size(), expected.size());
+  EXPECT_TRUE(std::equal(expected.begin(), expected.end(), got.begin()))
+      << partial.dump();
+  bool noted = false;
+  for (const json& n : partial["notes"])
+    noted |= n.get<std::string>().find("did not answer") != std::string::npos;
+  EXPECT_TRUE(noted) << partial["notes"].dump();
+  auto r = ClientFor(front->port())->Get("/v1/ready");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 503) << r->body;
+
+  // No shard at all: 503, each one named.
+  auto none = StartFront({UrlOf(port), UrlOf(FreePort())});
+  const json down = Ask(none->port(), q, 503);
+  EXPECT_EQ(down["error"]["code"], "no_shard_answered") << down.dump();
+  EXPECT_EQ(down["shards_answered"], 0);
+  EXPECT_NE(down["error"]["message"].get<std::string>().find(UrlOf(port)),
+            std::string::npos);
+}
+
+TEST_F(Shards, AStuckShardIsCutOffAtTheDeadline) {
+  // Listens but never accepts: the connection waits in the backlog.
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ASSERT_EQ(bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+  ASSERT_EQ(listen(fd, 16), 0);
+  socklen_t len = sizeof a;
+  getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
+  std::vector<std::string> urls = Urls();
+  urls.push_back(UrlOf(ntohs(a.sin_port)));
+  // 3 s: far above a warm query of this library on the shards (tens of
+  // ms), so only the stuck one misses it.
+  auto front = StartFront(urls, 3);
+  const json q = Queries().front();
+  (void)Ask(front_->port(), q);  // the shards' first query of the kind
+  const auto t0 = std::chrono::steady_clock::now();
+  const json reply = Ask(front->port(), q);
+  const double s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+          .count();
+  close(fd);
+  EXPECT_EQ(reply["partial"], true) << reply.dump();
+  EXPECT_EQ(reply["shards_answered"], kShards);
+  EXPECT_EQ(reply["shards"][kShards]["answered"], false);
+  CompareHits(reply, Ask(whole_->port(), q), q.dump(), true);
+  // Cut off at the deadline, not waited for (measured 3.0 s).
+  EXPECT_GE(s, 2.9);
+  EXPECT_LT(s, 6);
+}
+
+}  // namespace
+}  // namespace mocapdb
