@@ -106,6 +106,10 @@ def main():
     ap.add_argument("--port", type=int, default=18300)
     ap.add_argument("--deadline", type=float, default=30)
     ap.add_argument("--out", default="benchmarks/results/shards.md")
+    # One node asked for this many hits (its first 10 compared): k sets its
+    # candidates (max(64, 6k)) and placed ones (max(16, 2k)), so k = 40
+    # gives one node about what 4 shards of k = 10 align and place together.
+    ap.add_argument("--one-k", type=int, default=10)
     a = ap.parse_args()
     # The servers' output, for when one fails: beside the temporary files.
     log = open(os.path.join(os.environ.get("TMPDIR", "/tmp"),
@@ -130,7 +134,11 @@ def main():
     one = start(one_cmd, log)
     one_load_s, one_ready = wait_ready(p0, one)
     one_rss = rss_mb(one.pid)
-    one_out, one_ms = run_queries(p0, queries)
+    one_out, one_ms = run_queries(
+        p0, [dict(q, k=a.one_k) for q in queries])
+    for status, body in one_out:
+        if status == 200:
+            body["hits"] = body["hits"][:10]
     one_rss_after = rss_mb(one.pid)
     stop([one])
 
@@ -188,7 +196,8 @@ def main():
         f"{windows:,} windows (model {one_ready.get('model')}), "
         f"{stats['db_bytes'] / 2**30:.2f} GiB on disk. Queries: "
         f"{len(queries)} ranges of 3 s from random takes (seed {a.seed}), "
-        "latent, k = 10, one client, sequential; each process warmed on the "
+        f"latent, k = 10 (one node: k = {a.one_k}, its first 10 compared), "
+        "one client, sequential; each process warmed on the "
         "first 20 first. The one node ran alone, then the shards and the "
         "front; all on this 2-core machine shared with other sessions "
         f"(load average {os.getloadavg()[0]:.1f} at the end), at nice 10.",
