@@ -26,6 +26,7 @@ int RunEval(int argc, char** argv);
 int RunBrowse(int argc, char** argv);
 int RunServe(int argc, char** argv);
 int RunCopy(int argc, char** argv);
+int RunFront(int argc, char** argv);
 int RunRetarget(int argc, char** argv);
 
 }  // namespace mocapdb::cli

@@ -47,6 +47,8 @@ constexpr Command kCommands[] = {
      mocapdb::cli::RunServe},
     {"copy", "copy a library to another file or PostgreSQL database",
      mocapdb::cli::RunCopy},
+    {"front", "one query endpoint over the shards of a library",
+     mocapdb::cli::RunFront},
 };
 
 void PrintTour() {
