@@ -71,16 +71,23 @@ class CmuInterchange : public ::testing::TestWithParam<std::string> {};
 // stated unit the GLB's joints sit where the BVH's do, within 1 mm, every
 // frame (measured: 0.03-0.06 mm).
 //
-// The FBX files do not: Blender's FBX exporter simplifies its baked curves
-// (bake_anim_simplify_factor 1.0 by default) and drops keys whose linear
-// interpolation it deems close enough. Evidence, independent of Assimp: the
-// Hips translation curves of cmu_131_01.fbx (KeyAttrFlags 0x6104, linear;
-// 783/473/455 keys of 994 frames), evaluated linearly straight from the
-// file's KeyTime/KeyValueFloat arrays, are 8.75 cm off the BVH at frame 471
-// on one axis, the 8.745 cm mocapdb reads there. So the writer is lossy and
-// the reader exact; the bound below is the measured worst over all joints
-// (10.8, 10.2, 22.5 cm for 131_01..03) with a margin, and the Hips case
-// pins the reader to the file's own value.
+// The FBX files do not, and the writer is the reason (checked twice):
+// - Every key of every AnimationCurve in the three files has KeyAttrFlags
+//   0x6104: interpolation LINEAR (0x4; the 0x100/0x2000/0x4000 tangent bits
+//   mean nothing for linear keys) and zero slopes in KeyAttrDataFloat, so
+//   lerping the keys, as Assimp does, is FBX's own evaluation.
+// - Blender's exporter simplifies its baked curves (factor 1.0): it drops a
+//   sample within 0.1% of (|value| + |last key|) of the last kept key
+//   (fbx_utils.py, simplify). 131_01's Hips sit ~29 BVH units from the origin,
+//   so a 0.047 rise is dropped: its Y curve keeps frames 463 and 479 only, and
+//   the lerp misses the BVH by 8.75 cm at frame 471.
+// - Blender 3.4.1's own FBX importer reads the same: 8.745 cm off the BVH
+//   there (mocapdb 8.746), worst 10.78/10.16/22.55 cm over all joints and
+//   frames (mocapdb 10.77/10.17/22.52); Blender and mocapdb agree within
+//   0.9 mm at that frame, within 8.6 mm anywhere (Blender drifts late in
+//   131_01; mocapdb equals the file's keys on keyed frames).
+// So the bounds below are the measured worst per take with a 5% margin,
+// and the Hips case pins the reader to the file's own value.
 TEST_P(CmuInterchange, SameWorldPositionsAsTheBvh) {
   const std::string take = GetParam();
   Result<Motion> bvh =
@@ -97,7 +104,9 @@ TEST_P(CmuInterchange, SameWorldPositionsAsTheBvh) {
     const Diff d = CompareByName(*bvh, m, f.meters_per_unit);
     EXPECT_EQ(d.joints, bvh->num_joints()) << path;
     EXPECT_GE(d.frames, bvh->num_frames - 1) << path;
-    EXPECT_LT(d.max, ext == ".glb" ? 1e-3 : 0.25)
+    const std::map<std::string, double> fbx_bound = {
+        {"131_01", 0.113}, {"131_02", 0.107}, {"131_03", 0.237}};
+    EXPECT_LT(d.max, ext == ".glb" ? 1e-3 : fbx_bound.at(take))
         << path << ": worst " << d.worst;
     if (ext == ".fbx" && take == "131_01") {
       const GlobalPositions pb = ComputeGlobalPositions(*bvh);
