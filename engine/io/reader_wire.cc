@@ -17,6 +17,12 @@ constexpr std::uint32_t kWireEnd = 0x21444e45;  // "END!"
 constexpr std::size_t kMaxWireString = 1 << 20;
 constexpr std::uint32_t kMaxWireNotes = 100000;
 constexpr std::uint32_t kMaxWireClips = 100000;
+// The arrays go as raw memory: 4 and 3 doubles, no padding.
+static_assert(sizeof(Eigen::Quaterniond) == 4 * sizeof(double));
+static_assert(sizeof(Eigen::Vector3d) == 3 * sizeof(double));
+constexpr std::string_view kRequestMagic = "MDBRQST1";
+constexpr std::uint32_t kRequestVersion = 1;
+constexpr std::size_t kMaxRequestString = 1 << 16;
 
 class Writer {
  public:
@@ -37,6 +43,9 @@ class Writer {
   }
   void Vec(const Eigen::Vector3d& v) {
     for (int i = 0; i < 3; ++i) Pod(v[i]);
+  }
+  void Bytes(const void* data, std::size_t n) {
+    out_.append(static_cast<const char*>(data), n);
   }
   std::string& out() { return out_; }
 
@@ -84,6 +93,14 @@ class Reader {
       return Fail(std::string("non-finite value at ") + what);
     return true;
   }
+  // n raw bytes into `to` (bulk arrays; the caller checks the values).
+  bool Bytes(void* to, std::size_t n, const char* what) {
+    if (!error_.empty()) return false;
+    if (in_.size() < n) return Fail(std::string("truncated at ") + what);
+    std::memcpy(to, in_.data(), n);
+    in_.remove_prefix(n);
+    return true;
+  }
   bool Fail(std::string why) {
     if (error_.empty()) error_ = std::move(why);
     return false;
@@ -115,9 +132,18 @@ void PutMotion(const Motion& m, Writer* w) {
     w->Pod<std::int32_t>(e.parent);
     w->Vec(e.offset);
   }
-  for (const Eigen::Quaterniond& q : m.rotations)
-    for (int i = 0; i < 4; ++i) w->Pod(q.coeffs()[i]);
-  for (const Eigen::Vector3d& t : m.translations) w->Vec(t);
+  // The arrays as they are in memory (x, y, z, w; x, y, z): one copy each.
+  w->Bytes(m.rotations.data(), m.rotations.size() * sizeof(Eigen::Quaterniond));
+  w->Bytes(m.translations.data(),
+           m.translations.size() * sizeof(Eigen::Vector3d));
+}
+
+// Bytes of the wire a motion takes, to size the answer once.
+std::size_t MotionWireBytes(const Motion& m) {
+  std::size_t n = 64 + m.rotations.size() * (sizeof(Eigen::Quaterniond) +
+                                             sizeof(Eigen::Vector3d));
+  for (const Joint& j : m.skeleton.joints) n += 48 + j.name.size();
+  return n + 28 * m.skeleton.end_sites.size();
 }
 
 bool GetJoint(Reader* r, int index, Joint* j) {
@@ -178,13 +204,15 @@ bool GetMotion(Reader* r, Motion* m) {
   m->num_frames = frames;
   m->rotations.resize(cells);
   m->translations.resize(cells);
-  for (Eigen::Quaterniond& q : m->rotations) {
-    for (int i = 0; i < 4; ++i)
-      if (!r->Pod(&q.coeffs()[i], "rotation")) return false;
+  if (!r->Bytes(m->rotations.data(), cells * sizeof(Eigen::Quaterniond),
+                "rotations") ||
+      !r->Bytes(m->translations.data(), cells * sizeof(Eigen::Vector3d),
+                "translations"))
+    return false;
+  for (const Eigen::Quaterniond& q : m->rotations)
     if (!q.coeffs().allFinite()) return r->Fail("non-finite rotation");
-  }
-  for (Eigen::Vector3d& t : m->translations)
-    if (!r->Vec(&t, "translation")) return false;
+  for (const Eigen::Vector3d& t : m->translations)
+    if (!t.allFinite()) return r->Fail("non-finite translation");
   return true;
 }
 
@@ -192,6 +220,12 @@ bool GetMotion(Reader* r, Motion* m) {
 
 std::string EncodeReadResult(const Result<MotionFile>& result) {
   Writer w;
+  if (result.ok()) {
+    std::size_t n = 4096;
+    for (const MotionClip& c : result->clips)
+      n += c.name.size() + MotionWireBytes(c.motion);
+    w.out().reserve(n);
+  }
   w.out().append(kWireMagic);
   w.Pod(kWireVersion);
   w.Pod<std::uint8_t>(result.ok() ? 1 : 0);
@@ -275,6 +309,51 @@ Result<MotionFile> DecodeReadResult(std::string_view bytes,
   if (!r.Pod(&end, "end")) return bad(r.error());
   if (end != kWireEnd || r.left() != 0) return bad("trailing bytes");
   return f;
+}
+
+std::string EncodeReadRequest(const ReadRequest& request) {
+  Writer w;
+  w.out().append(kRequestMagic);
+  w.Pod(kRequestVersion);
+  w.Pod<std::uint8_t>(static_cast<std::uint8_t>(request.format));
+  w.Pod<std::int64_t>(request.cpu_s);
+  w.Str(request.source.substr(0, kMaxRequestString));
+  w.Str(request.base_dir.substr(0, kMaxRequestString));
+  w.Str(request.fault.substr(0, kMaxRequestString));
+  w.Pod(kWireEnd);
+  return std::move(w.out());
+}
+
+Result<ReadRequest> DecodeReadRequest(std::string_view bytes) {
+  auto bad = [](const std::string& why) {
+    return Status(StatusCode::kInternal, "a malformed read request (" + why +
+                                             "): mocapdb-reader is a helper "
+                                             "of mocapdb, not a command");
+  };
+  if (bytes.substr(0, kRequestMagic.size()) != kRequestMagic)
+    return bad("bad magic");
+  Reader r(bytes.substr(kRequestMagic.size()));
+  std::uint32_t version = 0, end = 0;
+  std::uint8_t format = 0;
+  std::int64_t cpu = 0;
+  ReadRequest q;
+  if (!r.Pod(&version, "version")) return bad(r.error());
+  if (version != kRequestVersion)
+    return bad("version " + std::to_string(version));
+  if (!r.Pod(&format, "format") || !r.Pod(&cpu, "cpu") ||
+      !r.Str(&q.source, "source") || !r.Str(&q.base_dir, "base dir") ||
+      !r.Str(&q.fault, "fault") || !r.Pod(&end, "end"))
+    return bad(r.error());
+  if (format != static_cast<std::uint8_t>(MotionFormat::kFbx) &&
+      format != static_cast<std::uint8_t>(MotionFormat::kGltf))
+    return bad("format");
+  if (end != kWireEnd || r.left() != 0) return bad("trailing bytes");
+  if (q.source.size() > kMaxRequestString ||
+      q.base_dir.size() > kMaxRequestString || cpu < 0 || cpu > 1'000'000)
+    return bad("sizes");
+  q.format = static_cast<MotionFormat>(format);
+  q.cpu_s = cpu;
+  return q;
 }
 
 }  // namespace mocapdb

@@ -9,6 +9,7 @@
 #include <map>
 #include <set>
 
+#include "engine/io/isolated_reader.h"
 #include "engine/io/motion_file.h"
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/forward_kinematics.h"
@@ -362,6 +363,56 @@ TEST(Isolation, MisbehavingChildFailsOneFileOnly) {
     Result<MotionFile> next = ReadMotionFile(path);
     EXPECT_TRUE(next.ok()) << next.status().message();
   }
+}
+
+// One child reads file after file; one that failed is never reused: a
+// reused child's failure is checked in a fresh child, then both are gone.
+TEST(Isolation, ChildReadsFileAfterFileAndIsDroppedAfterAFailure) {
+  const std::string glb = Interchange("cmu/cmu_131_01.glb");
+  MustRead(glb, MotionReadOptions{});  // a child idle in the pool
+  const IsolationStats s0 = GetIsolationStats();
+  ASSERT_GE(s0.idle, 1);
+  for (const char* f :
+       {"cmu/cmu_131_02.fbx", "cmu/cmu_131_03.glb", "cmu/cmu_131_01.fbx"}) {
+    const MotionFile a = MustRead(Interchange(f));
+    const MotionFile b = MustRead(Interchange(f), MotionReadOptions{});
+    ASSERT_EQ(a.clips.size(), 1u);
+    ASSERT_EQ(b.clips.size(), 1u);
+    EXPECT_EQ(a.clips[0].motion.rotations, b.clips[0].motion.rotations) << f;
+    EXPECT_EQ(a.clips[0].motion.translations, b.clips[0].motion.translations)
+        << f;
+  }
+  const IsolationStats s1 = GetIsolationStats();
+  EXPECT_EQ(s1.spawned, s0.spawned);
+  EXPECT_EQ(s1.reused, s0.reused + 3);
+
+  MotionReadOptions crash;
+  crash.child_fault_for_tests = "crash";
+  Result<MotionFile> f = ReadMotionFile(glb, crash);
+  ASSERT_FALSE(f.ok());
+  EXPECT_NE(f.status().message().find("crashed (signal 11, SIGSEGV)"),
+            std::string::npos)
+      << f.status().message();
+  const IsolationStats s2 = GetIsolationStats();
+  EXPECT_EQ(s2.retried, s1.retried + 1);
+  EXPECT_EQ(s2.spawned, s1.spawned + 1);  // the fresh child of the retry
+  EXPECT_EQ(s2.idle, s1.idle - 1);        // neither went back
+
+  // The next read starts a child; a parse error is a failure too: the
+  // reused child that gave it and the fresh one that confirmed it are gone.
+  EXPECT_TRUE(ReadMotionFile(glb).ok());
+  const IsolationStats s3 = GetIsolationStats();
+  EXPECT_EQ(s3.spawned, s2.spawned + 1);
+  ASSERT_EQ(s3.idle, s2.idle + 1);
+  Result<MotionFile> old =
+      ReadMotionFile(Interchange("open/blender_279_sausage_6100_ascii.fbx"));
+  ASSERT_FALSE(old.ok());
+  EXPECT_NE(old.status().message().find("older than FBX 7.1"),
+            std::string::npos);
+  const IsolationStats s4 = GetIsolationStats();
+  EXPECT_EQ(s4.retried, s3.retried + 1);
+  EXPECT_EQ(s4.idle, s3.idle - 1);
+  EXPECT_TRUE(ReadMotionFile(glb).ok());
 }
 
 }  // namespace
