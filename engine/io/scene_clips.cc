@@ -73,13 +73,25 @@ V Hermite(const V& p0, const V& m0, const V& p1, const V& m1, double s,
 }
 
 // Index k of the interval [times[k], times[k+1]] holding t and its fraction;
-// clamped: k = -1 before the first key, k = n-1 after the last.
-std::pair<long, double> Locate(const std::vector<double>& times, double t) {
+// clamped: k = -1 before the first key, k = n-1 after the last. `cursor`
+// (may be null) is the last k found: clips are sampled forward in time, so
+// the next k is usually the same or a step on, without a binary search.
+std::pair<long, double> Locate(const std::vector<double>& times, double t,
+                               std::size_t* cursor) {
   const auto n = static_cast<long>(times.size());
   if (t <= times.front()) return {-1, 0.0};
   if (t >= times.back()) return {n - 1, 0.0};
-  const auto it = std::upper_bound(times.begin(), times.end(), t);
-  const long k = static_cast<long>(it - times.begin()) - 1;
+  long k = -1;
+  if (cursor != nullptr && *cursor + 1 < times.size() && times[*cursor] <= t) {
+    k = static_cast<long>(*cursor);
+    for (int step = 0; step < 4 && times[k + 1] <= t; ++step) ++k;
+    if (times[k + 1] <= t) k = -1;  // far ahead: search
+  }
+  if (k < 0) {
+    const auto it = std::upper_bound(times.begin(), times.end(), t);
+    k = static_cast<long>(it - times.begin()) - 1;
+  }
+  if (cursor != nullptr) *cursor = static_cast<std::size_t>(k);
   const double dt = times[k + 1] - times[k];
   return {k, dt > 0 ? (t - times[k]) / dt : 0.0};
 }
@@ -160,22 +172,31 @@ Plan MakePlan(const SceneGraph& scene, const std::vector<int>& nodes) {
   return plan;
 }
 
-Trs NodeAt(const SceneNode& node, const NodeTracks* tracks, double t) {
+// A node's tracks in one clip, with a cursor per track.
+struct NodeSampler {
+  const NodeTracks* tracks = nullptr;
+  std::size_t cursor[3] = {0, 0, 0};
+};
+
+Trs NodeAt(const SceneNode& node, NodeSampler* sampler, double t) {
   Trs x{node.translation, node.rotation, node.scale};
+  const NodeTracks* tracks = sampler ? sampler->tracks : nullptr;
   if (tracks != nullptr) {
     if (!tracks->translation.empty())
-      x.t = SampleVector(tracks->translation, t);
-    if (!tracks->rotation.empty()) x.r = SampleRotation(tracks->rotation, t);
-    if (!tracks->scale.empty()) x.s = SampleVector(tracks->scale, t);
+      x.t = SampleVector(tracks->translation, t, &sampler->cursor[0]);
+    if (!tracks->rotation.empty())
+      x.r = SampleRotation(tracks->rotation, t, &sampler->cursor[1]);
+    if (!tracks->scale.empty())
+      x.s = SampleVector(tracks->scale, t, &sampler->cursor[2]);
   }
   return x;
 }
 
-// The joint's local transform at t (tracks_of null: the rest pose).
+// The joint's local transform at t (samplers null: the rest pose).
 Trs JointAt(const SceneGraph& scene, const JointPlan& jp,
-            const std::vector<const NodeTracks*>* tracks_of, double t) {
+            std::vector<NodeSampler>* samplers, double t) {
   auto node_at = [&](int n) {
-    return NodeAt(scene.nodes[n], tracks_of ? (*tracks_of)[n] : nullptr, t);
+    return NodeAt(scene.nodes[n], samplers ? &(*samplers)[n] : nullptr, t);
   };
   if (jp.chain.size() == 1) return node_at(jp.chain[0]);
   Eigen::Affine3d m = Eigen::Affine3d::Identity();
@@ -186,14 +207,14 @@ Trs JointAt(const SceneGraph& scene, const JointPlan& jp,
 // Poses every joint at t: rotations and translations with the ancestors'
 // scales folded into the translations (a Motion has no scale).
 void PoseAt(const SceneGraph& scene, const Plan& plan,
-            const std::vector<const NodeTracks*>* tracks_of, double t,
+            std::vector<NodeSampler>* samplers, double t,
             std::vector<Eigen::Vector3d>* cum_scale, Eigen::Quaterniond* rot,
             Eigen::Vector3d* trans) {
   const std::size_t nj = plan.joints.size();
   cum_scale->resize(nj);
   for (std::size_t j = 0; j < nj; ++j) {
     const JointPlan& jp = plan.joints[j];
-    const Trs x = JointAt(scene, jp, tracks_of, t);
+    const Trs x = JointAt(scene, jp, samplers, t);
     if (jp.parent < 0) {
       rot[j] = scene.to_y_up * x.r;
       trans[j] = scene.to_y_up * x.t;
@@ -221,12 +242,13 @@ std::string UniqueName(std::string name, int node,
 
 }  // namespace
 
-Eigen::Vector3d SampleVector(const KeyTrack& track, double t) {
+Eigen::Vector3d SampleVector(const KeyTrack& track, double t,
+                             std::size_t* cursor) {
   const bool cubic = track.interpolation == KeyInterpolation::kCubicSpline;
   auto value = [&](long k) -> Eigen::Vector3d {
     return track.values[cubic ? 3 * k + 1 : k].head<3>();
   };
-  const auto [k, s] = Locate(track.times, t);
+  const auto [k, s] = Locate(track.times, t, cursor);
   const long n = static_cast<long>(track.times.size());
   if (k < 0) return value(0);
   if (k >= n - 1) return value(n - 1);
@@ -245,12 +267,13 @@ Eigen::Vector3d SampleVector(const KeyTrack& track, double t) {
   return value(k);
 }
 
-Eigen::Quaterniond SampleRotation(const KeyTrack& track, double t) {
+Eigen::Quaterniond SampleRotation(const KeyTrack& track, double t,
+                                  std::size_t* cursor) {
   const bool cubic = track.interpolation == KeyInterpolation::kCubicSpline;
   auto value = [&](long k) -> const Eigen::Vector4d& {
     return track.values[cubic ? 3 * k + 1 : k];
   };
-  const auto [k, s] = Locate(track.times, t);
+  const auto [k, s] = Locate(track.times, t, cursor);
   const long n = static_cast<long>(track.times.size());
   if (k < 0) return ToQuat(value(0));
   if (k >= n - 1) return ToQuat(value(n - 1));
@@ -490,8 +513,8 @@ Status SampleSceneClips(const SceneGraph& scene, std::string_view source,
                         " joint-frames mocapdb samples");
     }
     const int frames = static_cast<int>(frames_d);
-    std::vector<const NodeTracks*> tracks_of(scene.nodes.size(), nullptr);
-    for (const NodeTracks& tr : clip.tracks) tracks_of[tr.node] = &tr;
+    std::vector<NodeSampler> samplers(scene.nodes.size());
+    for (const NodeTracks& tr : clip.tracks) samplers[tr.node].tracks = &tr;
 
     Motion m;
     m.skeleton = skeleton;
@@ -499,14 +522,19 @@ Status SampleSceneClips(const SceneGraph& scene, std::string_view source,
     m.Resize(frames);
     std::vector<Eigen::Vector3d> cum;
     std::vector<char> moves(nj, 0);
+    std::vector<double> move_tol2(nj);  // squared: no root per joint-frame
+    for (int j = 0; j < nj; ++j) {
+      const double tol = 1e-6 * std::max(1.0, skeleton.joints[j].offset.norm());
+      move_tol2[j] = tol * tol;
+    }
     for (int f = 0; f < frames; ++f) {
       const double t = span.t0 + f / fps;
-      PoseAt(scene, plan, &tracks_of, t, &cum, &m.rotations[m.index(f, 0)],
+      PoseAt(scene, plan, &samplers, t, &cum, &m.rotations[m.index(f, 0)],
              &m.translations[m.index(f, 0)]);
       for (int j = 0; j < nj; ++j) {
         const Eigen::Vector3d& off = skeleton.joints[j].offset;
-        if ((m.translation(f, j) - off).norm() >
-            1e-6 * std::max(1.0, off.norm()))
+        if (!moves[j] &&
+            (m.translation(f, j) - off).squaredNorm() > move_tol2[j])
           moves[j] = 1;
         if (!nonuniform_warned &&
             (cum[j].cwiseAbs().maxCoeff() - cum[j].cwiseAbs().minCoeff()) >

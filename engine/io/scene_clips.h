@@ -95,8 +95,12 @@ Status SampleSceneClips(const SceneGraph& scene, std::string_view source,
                         MotionFile* file);
 
 // Exposed for tests: a track's value at time t (seconds), clamped to its
-// ends; rotations normalised, slerped on the near hemisphere.
-Eigen::Vector3d SampleVector(const KeyTrack& track, double t);
-Eigen::Quaterniond SampleRotation(const KeyTrack& track, double t);
+// ends; rotations normalised, slerped on the near hemisphere. `cursor`
+// (optional, start at 0) carries the key found to the next call, which is
+// then O(1) when t moves forward by less than a few keys.
+Eigen::Vector3d SampleVector(const KeyTrack& track, double t,
+                             std::size_t* cursor = nullptr);
+Eigen::Quaterniond SampleRotation(const KeyTrack& track, double t,
+                                  std::size_t* cursor = nullptr);
 
 }  // namespace mocapdb

@@ -11,6 +11,7 @@
 
 #include "engine/io/isolated_reader.h"
 #include "engine/io/motion_file.h"
+#include "engine/io/scene_clips.h"
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/forward_kinematics.h"
 #include "engine/motion/rotations.h"
@@ -413,6 +414,28 @@ TEST(Isolation, ChildReadsFileAfterFileAndIsDroppedAfterAFailure) {
   EXPECT_EQ(s4.retried, s3.retried + 1);
   EXPECT_EQ(s4.idle, s3.idle - 1);
   EXPECT_TRUE(ReadMotionFile(glb).ok());
+}
+
+// The sampling cursor is only a shortcut: forward, backward, jumping or
+// standing still, every sample equals the one found by binary search.
+TEST(SceneSampling, CursorGivesTheSameSamples) {
+  KeyTrack tr;
+  for (int k = 0; k < 50; ++k) {
+    tr.times.push_back(0.1 * k + 0.03 * (k % 3));
+    tr.values.push_back(
+        Eigen::Vector4d(std::sin(k), std::cos(k), 0.5 * k, 1.0 + 0.1 * k));
+  }
+  std::size_t cursor_v = 0, cursor_r = 0;
+  std::vector<double> ts;
+  for (double t = -0.2; t < 5.2; t += 0.013) ts.push_back(t);  // forward
+  for (double t : {4.0, 1.0, 1.0, 3.333, 0.05, 4.99, 6.0, -1.0, 2.5})
+    ts.push_back(t);  // back, jumps, repeats, past both ends
+  for (double t : ts) {
+    EXPECT_EQ(SampleVector(tr, t, &cursor_v), SampleVector(tr, t)) << t;
+    EXPECT_EQ(SampleRotation(tr, t, &cursor_r).coeffs(),
+              SampleRotation(tr, t).coeffs())
+        << t;
+  }
 }
 
 }  // namespace
