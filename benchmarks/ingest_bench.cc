@@ -23,9 +23,11 @@
 #include <filesystem>
 #include <fstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "benchmarks/bench_util.h"
+#include "engine/io/isolated_reader.h"
 #include "engine/model/keyframe_model.h"
 #include "engine/motion/bvh_reader.h"
 #include "engine/store/library.h"
@@ -88,10 +90,10 @@ Result<Run> IngestOnce(const std::string& db, const std::string& data,
 }
 
 // A folder of links to the files of one format: `from` files whose names
-// end in `suffix` (and do not contain `except`).
+// end in `suffix` (and do not contain `except`), each linked `copies` times.
 Result<std::string> LinkFolder(const std::string& name, const std::string& from,
                                const std::string& suffix,
-                               const std::string& except) {
+                               const std::string& except, int copies) {
   const fs::path dir = fs::temp_directory_path() / ("mocapdb_bench_" + name);
   std::error_code ec;
   fs::remove_all(dir, ec);
@@ -104,23 +106,40 @@ Result<std::string> LinkFolder(const std::string& name, const std::string& from,
         f.compare(f.size() - suffix.size(), suffix.size(), suffix) != 0 ||
         (!except.empty() && f.find(except) != std::string::npos))
       continue;
-    fs::create_symlink(fs::absolute(e.path()), dir / f, ec);
-    if (ec) return IoError(f + ": " + ec.message());
+    for (int c = 0; c < copies; ++c) {
+      const std::string link = copies == 1 ? f : std::to_string(c) + "_" + f;
+      fs::create_symlink(fs::absolute(e.path()), dir / link, ec);
+      if (ec) return IoError(link + ": " + ec.message());
+    }
     ++n;
   }
   if (n == 0) return NotFound("no *" + suffix + " files in " + from);
   return dir.string();
 }
 
+// The 1-minute load average (/proc/loadavg), -1 when unknown: the machine
+// is shared, and the figures are only as steady as it was.
+double LoadAverage() {
+  std::ifstream in("/proc/loadavg");
+  double load = -1;
+  in >> load;
+  return load;
+}
+
 struct FormatRow {
   std::string name;
   Run run;
   std::string failed;  // why the format did not read
+  Run first;           // the first run (an isolated one starts its children)
+  bool isolate = false;
+  long long spawned = 0, reused = 0;  // the reader pool over all its runs
+  int copies = 1;  // each file read this many times (one take kept)
 };
 
 }  // namespace
 
 int main(int argc, char** argv) {
+  const double load_start = LoadAverage();
   std::string data = std::string(MOCAPDB_DATA_DIR) + "/bandai1/data";
   std::string model, out;
   int threads = 2, repeats = 3, formats_repeats = 5;
@@ -219,25 +238,36 @@ int main(int argc, char** argv) {
     struct Source {
       const char *name, *from, *suffix, *except;
       bool isolate;
+      int copies;
     };
+    // Pairs after BVH: isolated, then in-process. The x10 rows are a batch
+    // of 30 files (each linked ten times), which a pool amortises.
     const Source sources[] = {
-        {"BVH (cmu131/*.bvh)", "/cmu131", ".bvh", "", true},
+        {"BVH (cmu131/*.bvh)", "/cmu131", ".bvh", "", true, 1},
         {"FBX binary (cmu/*.fbx), isolated", "/interchange/cmu", ".fbx",
-         "_ascii", true},
-        {"FBX binary, in-process", "/interchange/cmu", ".fbx", "_ascii", false},
-        {"GLB (cmu/*.glb), isolated", "/interchange/cmu", ".glb", "", true},
-        {"GLB, in-process", "/interchange/cmu", ".glb", "", false},
+         "_ascii", true, 1},
+        {"FBX binary, in-process", "/interchange/cmu", ".fbx", "_ascii", false,
+         1},
+        {"GLB (cmu/*.glb), isolated", "/interchange/cmu", ".glb", "", true, 1},
+        {"GLB, in-process", "/interchange/cmu", ".glb", "", false, 1},
+        {"FBX binary x10 (30 files), isolated", "/interchange/cmu", ".fbx",
+         "_ascii", true, 10},
+        {"FBX binary x10, in-process", "/interchange/cmu", ".fbx", "_ascii",
+         false, 10},
     };
     int k = 0;
     for (const Source& src : sources) {
       auto dir = LinkFolder("fmt" + std::to_string(k++), shared + src.from,
-                            src.suffix, src.except);
+                            src.suffix, src.except, src.copies);
       if (!dir.ok()) {
         std::fprintf(stderr, "%s\n", dir.status().message().c_str());
         return 1;
       }
-      std::optional<Run> best;
+      std::optional<Run> best, first;
       std::string failed_reason;
+      // Every isolated row starts with no child, as `mocapdb ingest` does.
+      StopIdleReaders();
+      const IsolationStats before = GetIsolationStats();
       for (int r = 0; r < formats_repeats; ++r) {
         auto run = IngestOnce(db, *dir, "", threads, stride, src.isolate);
         if (!run.ok()) {
@@ -252,9 +282,14 @@ int main(int argc, char** argv) {
                               : run->report.failures[0].message;
           break;
         }
+        if (!first) first = *run;
         if (!best || run->seconds < best->seconds) best = *run;
       }
-      format_rows.push_back({src.name, best.value_or(Run{}), failed_reason});
+      const IsolationStats after = GetIsolationStats();
+      format_rows.push_back({src.name, best.value_or(Run{}), failed_reason,
+                             first.value_or(Run{}), src.isolate,
+                             after.spawned - before.spawned,
+                             after.reused - before.reused, src.copies});
     }
   }
   RemoveLibrary(db);
@@ -268,6 +303,12 @@ int main(int argc, char** argv) {
         (formats ? " --formats-repeats " + std::to_string(formats_repeats)
                  : std::string(" --no-formats")) +
         (out.empty() ? "" : " --out " + out) + "`\n\n";
+  std::snprintf(buf, sizeof buf,
+                "Machine: %u hardware threads, load average %.1f at the "
+                "start and %.1f at the end (the figures are as noisy as "
+                "the machine was).\n\n",
+                std::thread::hardware_concurrency(), load_start, LoadAverage());
+  md += buf;
   std::snprintf(buf, sizeof buf,
                 "Data: %zu files, %lld frames (%.3f h of motion), %.1f MB of "
                 "BVH. Best of %d runs; a run opens a fresh library, ingests "
@@ -325,28 +366,40 @@ int main(int argc, char** argv) {
         "all of it, a fresh library's creation and WAL checkpoint included; "
         "*ingest alone*: Ingest's own time). *Isolated*: "
         "FBX and glTF are parsed in a child process under a time and memory "
-        "limit (the default); *in-process*: `MotionReadOptions::isolate = "
-        "false`. The ratio is against BVH in the same run.\n\n",
+        "limit (the default), by a pool of persistent reader children (one "
+        "a thread) that the runs of a row share; *in-process*: "
+        "`MotionReadOptions::isolate = false`. *First run*: the first of the "
+        "runs; an isolated row's first run starts its children, as every "
+        "`mocapdb ingest` does. *x10*: each FBX file linked ten times, a "
+        "batch of 30 files, all read, 3 takes kept (the others are "
+        "duplicates); *frames* are the frames read. The ratio is against BVH "
+        "in the same run.\n\n",
         formats_repeats, threads);
     md += buf;
     md +=
         "| files | takes | frames | seconds | frames/s | vs. BVH | ingest "
-        "alone, s | its frames/s |\n"
-        "|---|---|---|---|---|---|---|---|\n";
+        "alone, s | its frames/s | first run: ingest alone, s | its "
+        "frames/s |\n"
+        "|---|---|---|---|---|---|---|---|---|---|\n";
     const Run& bvh = format_rows.front().run;
     const double bvh_rate = bvh.report.frames / bvh.seconds;
     for (const FormatRow& f : format_rows) {
       if (!f.failed.empty()) {
-        md += "| " + f.name + " | not read: " + f.failed + " | | | | | | |\n";
+        md +=
+            "| " + f.name + " | not read: " + f.failed + " | | | | | | | | |\n";
         continue;
       }
-      const double rate = f.run.report.frames / f.run.seconds;
-      std::snprintf(buf, sizeof buf,
-                    "| %s | %d | %lld | %.3f | %.0f | %.2f | %.3f | %.0f |\n",
-                    f.name.c_str(), f.run.report.ingested,
-                    static_cast<long long>(f.run.report.frames), f.run.seconds,
-                    rate, rate / bvh_rate, f.run.report.seconds,
-                    f.run.report.frames / f.run.report.seconds);
+      // Frames read: a copy is parsed in full before it is found to be a
+      // duplicate of a take already written.
+      const double read = static_cast<double>(f.run.report.frames) * f.copies;
+      const double rate = read / f.run.seconds;
+      std::snprintf(
+          buf, sizeof buf,
+          "| %s | %d | %.0f | %.3f | %.0f | %.2f | %.3f | %.0f | %.3f | %.0f "
+          "|\n",
+          f.name.c_str(), f.run.report.ingested, read, f.run.seconds, rate,
+          rate / bvh_rate, f.run.report.seconds, read / f.run.report.seconds,
+          f.first.report.seconds, read / f.first.report.seconds);
       md += buf;
     }
     // Isolation's cost: the isolated run's extra seconds per file.
@@ -358,10 +411,16 @@ int main(int argc, char** argv) {
       std::snprintf(
           buf, sizeof buf,
           "\n%s: isolation costs %.1f ms per file (%.2fx the in-process "
-          "time).",
+          "time); in the first run %.1f ms per file, against the best "
+          "in-process run. %lld children started over %d runs of %d files; "
+          "%lld reads by a child that had read before.\n",
           format_rows[i].name.c_str(),
           1e3 * (iso.seconds - in.seconds) / std::max(1, iso.report.files),
-          iso.seconds / in.seconds);
+          iso.seconds / in.seconds,
+          1e3 * (format_rows[i].first.seconds - in.seconds) /
+              std::max(1, iso.report.files),
+          format_rows[i].spawned, formats_repeats, iso.report.files,
+          format_rows[i].reused);
       md += buf;
     }
     md += "\n";

@@ -203,6 +203,14 @@ class ReaderPool {
     std::lock_guard<std::mutex> lock(mu_);
     return static_cast<long long>(idle_.size());
   }
+  void Clear() {
+    std::vector<std::unique_ptr<Child>> all;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      all.swap(idle_);
+    }
+    for (auto& c : all) Discard(std::move(c));
+  }
 
   std::atomic<long long> spawned{0}, reused{0}, retried{0};
 
@@ -495,6 +503,8 @@ IsolationStats GetIsolationStats() {
   return IsolationStats{p.spawned.load(), p.reused.load(), p.retried.load(),
                         p.Idle()};
 }
+
+void StopIdleReaders() { Pool().Clear(); }
 
 Result<MotionFile> ReadIsolated(std::string_view bytes, std::string_view source,
                                 MotionFormat format,

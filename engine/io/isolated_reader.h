@@ -48,6 +48,10 @@ struct IsolationStats {
 };
 IsolationStats GetIsolationStats();
 
+// Stops the idle children (the next read starts one, as a new process
+// would). Reads in flight are not affected.
+void StopIdleReaders();
+
 // One read request to the helper: the bytes travel beside it as a memfd.
 struct ReadRequest {
   MotionFormat format = MotionFormat::kFbx;

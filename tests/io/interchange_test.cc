@@ -414,6 +414,9 @@ TEST(Isolation, ChildReadsFileAfterFileAndIsDroppedAfterAFailure) {
   EXPECT_EQ(s4.retried, s3.retried + 1);
   EXPECT_EQ(s4.idle, s3.idle - 1);
   EXPECT_TRUE(ReadMotionFile(glb).ok());
+  StopIdleReaders();
+  EXPECT_EQ(GetIsolationStats().idle, 0);
+  EXPECT_TRUE(ReadMotionFile(glb).ok());
 }
 
 // The sampling cursor is only a shortcut: forward, backward, jumping or
