@@ -50,6 +50,11 @@ constexpr int kInputFd = 3, kAnswerFd = 4;
 // this much memory after one (an idle child keeps its heap).
 constexpr int kMaxFilesPerChild = 500;
 constexpr long long kMaxIdleRssBytes = 512ll << 20;
+// An idle child's answer memfd keeps its largest answer's pages, and our
+// buffer its capacity: past these, the child is retired or the buffer
+// freed (a long-running server keeps its idle children).
+constexpr long long kMaxIdleAnswerBytes = 64ll << 20;
+constexpr std::size_t kMaxIdleBufferBytes = 16u << 20;
 constexpr std::size_t kMaxIdleChildren = 16;
 
 std::string FormatSeconds(double s) {
@@ -185,9 +190,10 @@ class ReaderPool {
     struct stat st {};
     if (c->files >= kMaxFilesPerChild ||
         ResidentBytes(c->pid) > kMaxIdleRssBytes ||
-        ::fstat(c->answer.get(), &st) != 0 || st.st_size > kMaxIdleRssBytes)
+        ::fstat(c->answer.get(), &st) != 0 || st.st_size > kMaxIdleAnswerBytes)
       return Discard(std::move(c));
-    if (c->buffer.capacity() > (64u << 20)) std::string().swap(c->buffer);
+    if (c->buffer.capacity() > kMaxIdleBufferBytes)
+      std::string().swap(c->buffer);
     std::unique_ptr<Child> evicted;
     {
       std::lock_guard<std::mutex> lock(mu_);
