@@ -1,5 +1,6 @@
-// mocapdb-reader: the child process that parses one FBX or glTF file for
-// mocapdb under a time and memory limit (engine/io/isolated_reader.h).
+// mocapdb-reader: the child process that parses FBX and glTF files for
+// mocapdb, one request after another, under a memory limit and a time
+// limit per file (engine/io/isolated_reader.h).
 #include "engine/io/isolated_reader.h"
 
 int main(int argc, char** argv) { return mocapdb::RunReaderChild(argc, argv); }
