@@ -589,7 +589,12 @@ bool WriteFrame(const std::string& wire) {
 }
 
 [[noreturn]] void Fault(const std::string& kind, std::size_t memory) {
-  if (kind == "crash") ::raise(SIGSEGV);
+  if (kind == "crash") {
+    // The default action, as an uninstrumented parser's crash has (ASan's
+    // handler would report it and exit 1).
+    ::signal(SIGSEGV, SIG_DFL);
+    ::raise(SIGSEGV);
+  }
   if (kind == "hang")
     while (true) ::pause();
   if (kind == "oom") {
