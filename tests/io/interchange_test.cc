@@ -9,7 +9,9 @@
 #include <map>
 #include <set>
 
+#include "engine/io/isolated_reader.h"
 #include "engine/io/motion_file.h"
+#include "engine/io/scene_clips.h"
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/forward_kinematics.h"
 #include "engine/motion/rotations.h"
@@ -71,16 +73,23 @@ class CmuInterchange : public ::testing::TestWithParam<std::string> {};
 // stated unit the GLB's joints sit where the BVH's do, within 1 mm, every
 // frame (measured: 0.03-0.06 mm).
 //
-// The FBX files do not: Blender's FBX exporter simplifies its baked curves
-// (bake_anim_simplify_factor 1.0 by default) and drops keys whose linear
-// interpolation it deems close enough. Evidence, independent of Assimp: the
-// Hips translation curves of cmu_131_01.fbx (KeyAttrFlags 0x6104, linear;
-// 783/473/455 keys of 994 frames), evaluated linearly straight from the
-// file's KeyTime/KeyValueFloat arrays, are 8.75 cm off the BVH at frame 471
-// on one axis, the 8.745 cm mocapdb reads there. So the writer is lossy and
-// the reader exact; the bound below is the measured worst over all joints
-// (10.8, 10.2, 22.5 cm for 131_01..03) with a margin, and the Hips case
-// pins the reader to the file's own value.
+// The FBX files do not, and the writer is the reason (checked twice):
+// - Every key of every AnimationCurve in the three files has KeyAttrFlags
+//   0x6104: interpolation LINEAR (0x4; the 0x100/0x2000/0x4000 tangent bits
+//   mean nothing for linear keys) and zero slopes in KeyAttrDataFloat, so
+//   lerping the keys, as Assimp does, is FBX's own evaluation.
+// - Blender's exporter simplifies its baked curves (factor 1.0): it drops a
+//   sample within 0.1% of (|value| + |last key|) of the last kept key
+//   (fbx_utils.py, simplify). 131_01's Hips sit ~29 BVH units from the origin,
+//   so a 0.047 rise is dropped: its Y curve keeps frames 463 and 479 only, and
+//   the lerp misses the BVH by 8.75 cm at frame 471.
+// - Blender 3.4.1's own FBX importer reads the same: 8.745 cm off the BVH
+//   there (mocapdb 8.746), worst 10.78/10.16/22.55 cm over all joints and
+//   frames (mocapdb 10.77/10.17/22.52); Blender and mocapdb agree within
+//   0.9 mm at that frame, within 8.6 mm anywhere (Blender drifts late in
+//   131_01; mocapdb equals the file's keys on keyed frames).
+// So the bounds below are the measured worst per take with a 5% margin,
+// and the Hips case pins the reader to the file's own value.
 TEST_P(CmuInterchange, SameWorldPositionsAsTheBvh) {
   const std::string take = GetParam();
   Result<Motion> bvh =
@@ -97,7 +106,9 @@ TEST_P(CmuInterchange, SameWorldPositionsAsTheBvh) {
     const Diff d = CompareByName(*bvh, m, f.meters_per_unit);
     EXPECT_EQ(d.joints, bvh->num_joints()) << path;
     EXPECT_GE(d.frames, bvh->num_frames - 1) << path;
-    EXPECT_LT(d.max, ext == ".glb" ? 1e-3 : 0.25)
+    const std::map<std::string, double> fbx_bound = {
+        {"131_01", 0.113}, {"131_02", 0.107}, {"131_03", 0.237}};
+    EXPECT_LT(d.max, ext == ".glb" ? 1e-3 : fbx_bound.at(take))
         << path << ": worst " << d.worst;
     if (ext == ".fbx" && take == "131_01") {
       const GlobalPositions pb = ComputeGlobalPositions(*bvh);
@@ -352,6 +363,81 @@ TEST(Isolation, MisbehavingChildFailsOneFileOnly) {
     EXPECT_EQ(f.status().message().rfind(path, 0), 0u) << f.status().message();
     Result<MotionFile> next = ReadMotionFile(path);
     EXPECT_TRUE(next.ok()) << next.status().message();
+  }
+}
+
+// One child reads file after file; one that failed is never reused: a
+// reused child's failure is checked in a fresh child, then both are gone.
+TEST(Isolation, ChildReadsFileAfterFileAndIsDroppedAfterAFailure) {
+  const std::string glb = Interchange("cmu/cmu_131_01.glb");
+  MustRead(glb, MotionReadOptions{});  // a child idle in the pool
+  const IsolationStats s0 = GetIsolationStats();
+  ASSERT_GE(s0.idle, 1);
+  for (const char* f :
+       {"cmu/cmu_131_02.fbx", "cmu/cmu_131_03.glb", "cmu/cmu_131_01.fbx"}) {
+    const MotionFile a = MustRead(Interchange(f));
+    const MotionFile b = MustRead(Interchange(f), MotionReadOptions{});
+    ASSERT_EQ(a.clips.size(), 1u);
+    ASSERT_EQ(b.clips.size(), 1u);
+    EXPECT_EQ(a.clips[0].motion.rotations, b.clips[0].motion.rotations) << f;
+    EXPECT_EQ(a.clips[0].motion.translations, b.clips[0].motion.translations)
+        << f;
+  }
+  const IsolationStats s1 = GetIsolationStats();
+  EXPECT_EQ(s1.spawned, s0.spawned);
+  EXPECT_EQ(s1.reused, s0.reused + 3);
+
+  MotionReadOptions crash;
+  crash.child_fault_for_tests = "crash";
+  Result<MotionFile> f = ReadMotionFile(glb, crash);
+  ASSERT_FALSE(f.ok());
+  EXPECT_NE(f.status().message().find("crashed (signal 11, SIGSEGV)"),
+            std::string::npos)
+      << f.status().message();
+  const IsolationStats s2 = GetIsolationStats();
+  EXPECT_EQ(s2.retried, s1.retried + 1);
+  EXPECT_EQ(s2.spawned, s1.spawned + 1);  // the fresh child of the retry
+  EXPECT_EQ(s2.idle, s1.idle - 1);        // neither went back
+
+  // The next read starts a child; a parse error is a failure too: the
+  // reused child that gave it and the fresh one that confirmed it are gone.
+  EXPECT_TRUE(ReadMotionFile(glb).ok());
+  const IsolationStats s3 = GetIsolationStats();
+  EXPECT_EQ(s3.spawned, s2.spawned + 1);
+  ASSERT_EQ(s3.idle, s2.idle + 1);
+  Result<MotionFile> old =
+      ReadMotionFile(Interchange("open/blender_279_sausage_6100_ascii.fbx"));
+  ASSERT_FALSE(old.ok());
+  EXPECT_NE(old.status().message().find("older than FBX 7.1"),
+            std::string::npos);
+  const IsolationStats s4 = GetIsolationStats();
+  EXPECT_EQ(s4.retried, s3.retried + 1);
+  EXPECT_EQ(s4.idle, s3.idle - 1);
+  EXPECT_TRUE(ReadMotionFile(glb).ok());
+  StopIdleReaders();
+  EXPECT_EQ(GetIsolationStats().idle, 0);
+  EXPECT_TRUE(ReadMotionFile(glb).ok());
+}
+
+// The sampling cursor is only a shortcut: forward, backward, jumping or
+// standing still, every sample equals the one found by binary search.
+TEST(SceneSampling, CursorGivesTheSameSamples) {
+  KeyTrack tr;
+  for (int k = 0; k < 50; ++k) {
+    tr.times.push_back(0.1 * k + 0.03 * (k % 3));
+    tr.values.push_back(
+        Eigen::Vector4d(std::sin(k), std::cos(k), 0.5 * k, 1.0 + 0.1 * k));
+  }
+  std::size_t cursor_v = 0, cursor_r = 0;
+  std::vector<double> ts;
+  for (double t = -0.2; t < 5.2; t += 0.013) ts.push_back(t);  // forward
+  for (double t : {4.0, 1.0, 1.0, 3.333, 0.05, 4.99, 6.0, -1.0, 2.5})
+    ts.push_back(t);  // back, jumps, repeats, past both ends
+  for (double t : ts) {
+    EXPECT_EQ(SampleVector(tr, t, &cursor_v), SampleVector(tr, t)) << t;
+    EXPECT_EQ(SampleRotation(tr, t, &cursor_r).coeffs(),
+              SampleRotation(tr, t).coeffs())
+        << t;
   }
 }
 
