@@ -89,7 +89,7 @@ TEST(IngestClips, AChangedFileReplacesItsClipsAndGoneClipsAreRemoved) {
   auto takes = TakesByName(lib.get());
   ASSERT_EQ(takes.size(), 2u);
   ASSERT_TRUE(takes.count("a.glb#walk") && takes.count("a.glb#run"));
-  const TakeInfo& w = takes["a.glb#walk"];
+  const TakeInfo w = takes["a.glb#walk"];
   EXPECT_EQ(w.source_format, "gltf");
   EXPECT_EQ(w.source_detail, "glTF 2.0 (.glb)");
   EXPECT_EQ(w.clip_name, "walk");
