@@ -241,6 +241,6 @@ add_dependencies(integrity_tests mocapdb)
 # The FBX and glTF readers on the shared interchange files, their isolation
 # in the mocapdb-reader child, and the game-rig mapping.
 mocapdb_test(io_tests SHARDS 2 COST 10
-  SOURCES io/interchange_test.cc
-  LIBS mocapdb_io)
+  SOURCES io/interchange_test.cc io/game_rig_mapping_test.cc
+  LIBS mocapdb_io mocapdb_features)
 add_dependencies(io_tests mocapdb-reader)

@@ -271,6 +271,59 @@ bool SplitTrunk(const Model& m, int junction, Trunk* t) {
   return true;
 }
 
+// A game rig's legs may end at the shin (RobotExpressive: UpperLeg ->
+// LowerLeg, its feet IK controls elsewhere), too short for a limb chain.
+// Only when no full trunk is found: a joint with a spine branch (the arms
+// leave further up) and two children of two or more joints named like legs.
+// Names are required here; an unnamed two-joint branch is no leg.
+constexpr int kShortLegDepth = 2;
+
+Trunk FindShortLegTrunk(const Model& m) {
+  using namespace skeleton_names;
+  Trunk t;
+  for (int j = 0; j < m.nj; ++j) {
+    int spine = -1;
+    std::vector<std::pair<double, int>> legs;  // names, joint
+    for (int c : m.kids[j]) {
+      if (m.depth[c] >= kLimbDepth && SubtreeHasJunction(m, c)) {
+        if (spine >= 0) {
+          spine = -2;  // two spines: not this joint
+          break;
+        }
+        spine = c;
+        continue;
+      }
+      if (m.depth[c] < kShortLegDepth) continue;
+      const double leg =
+          BranchNameScore(m, c, {kRoleThigh, kRoleShin, kRoleFoot, kRoleToe});
+      const double arm = BranchNameScore(
+          m, c, {kRoleUpperArm, kRoleForearm, kRoleHand, kRoleHead});
+      if (leg > 0 && leg > arm) legs.push_back({leg, c});
+    }
+    if (spine < 0 || legs.size() < 2) continue;
+    std::stable_sort(
+        legs.begin(), legs.end(),
+        [](const auto& a, const auto& b) { return a.first > b.first; });
+    // The pelvis: the junction, or its spine child when that is named so
+    // (RobotExpressive's Body -> Hips -> Abdomen, the legs leaving Body).
+    const bool child_named = m.names[spine].role[kRolePelvis] > 0 &&
+                             m.names[j].role[kRolePelvis] <= 0;
+    t.hips = child_named ? spine : j;
+    t.junction = j;
+    t.spine = child_named ? -1 : spine;
+    if (child_named) {
+      // The spine starts above the named pelvis.
+      const std::vector<int> up = LimbChildren(m, spine);
+      if (up.size() != 1) continue;
+      t.spine = up[0];
+    }
+    t.legs[0] = legs[0].second;
+    t.legs[1] = legs[1].second;
+    return t;
+  }
+  return Trunk();
+}
+
 Trunk FindTrunk(const Model& m, int pelvis_override) {
   Trunk t;
   // Named (or overridden) pelvis joints first, kept even when the legs
@@ -305,6 +358,10 @@ Trunk FindTrunk(const Model& m, int pelvis_override) {
     attempt.hips = hips;
     attempt.junction = junction;
     return attempt;
+  }
+  if (pelvis_override < 0) {
+    Trunk short_legs = FindShortLegTrunk(m);
+    if (short_legs.hips >= 0) return short_legs;
   }
   if (t.hips >= 0 && t.legs[0] >= 0) {
     t.error = "only one leg chain leaves the hips ('" +
@@ -603,6 +660,31 @@ ChainLabels LabelLimb(const Model& m, const std::vector<ChainPt>& pts,
   return best;
 }
 
+// A leg of two or three points (thigh, shin, maybe a foot joint): the
+// labels in order, the rest unmapped. Only from FindShortLegTrunk, whose
+// legs are named, so the names' say is kept for the checks.
+ChainLabels LabelShortLeg(const Model& m, const std::vector<ChainPt>& pts) {
+  using namespace skeleton_names;
+  ChainLabels out;
+  const Role roles[3] = {kRoleThigh, kRoleShin, kRoleFoot};
+  out.name_total = 0;
+  for (int k = 0; k < 3 && k < static_cast<int>(pts.size()); ++k) {
+    if (pts[k].site) break;  // a foot is a joint, never an end site
+    out.idx[k] = k;
+    const double say = NameSay(m, roles[k], pts[k]);
+    out.named[k] = say > 0;
+    out.name_total += say;
+  }
+  return out;
+}
+
+// The last label a limb has (the hand or toe; a short leg's shin or foot).
+int LastLabel(const ChainLabels& l) {
+  for (int k = 3; k >= 0; --k)
+    if (l.idx[k] >= 0) return l.idx[k];
+  return -1;
+}
+
 // Side a chain's names give: the majority of its joints' side tokens.
 Side NameSide(const Model& m, const std::vector<ChainPt>& pts) {
   int left = 0, right = 0;
@@ -830,6 +912,7 @@ struct Limb {
   double lateral = 0;  // along the body's left axis, geometry pose
   bool usable = false;
   bool by_geometry = false;  // side decided by geometry alone
+  std::string short_reason;  // a leg without foot or toe: why
 };
 
 constexpr BodyPart kArmParts[2][4] = {
@@ -847,7 +930,7 @@ Vec FacingDirection(const Model& m, const Limb* legs, const Vec& up,
   double foot_len = 0;
   for (int i = 0; i < 2; ++i) {
     const Limb& l = legs[i];
-    if (!l.usable) continue;
+    if (!l.usable || l.labels.idx[3] < 0) continue;
     const int foot = l.pts[l.labels.idx[2]].point;
     const int toe = l.pts[l.labels.idx[3]].point;
     fwd += Horizontal(m.pos(toe) - m.pos(foot), up);
@@ -864,7 +947,7 @@ Vec FacingDirection(const Model& m, const Limb* legs, const Vec& up,
         &motion->translations[motion->index(f, 0)], pts.data(), rot.data());
     for (int i = 0; i < 2; ++i) {
       const Limb& l = legs[i];
-      if (!l.usable) continue;
+      if (!l.usable || l.labels.idx[2] < 0) continue;
       const Vec hip = pts[l.pts[l.labels.idx[0]].point];
       const Vec knee = pts[l.pts[l.labels.idx[1]].point];
       const Vec ankle = pts[l.pts[l.labels.idx[2]].point];
@@ -1041,21 +1124,94 @@ double UnitsFromLegLength(double leg) {
   return best_err < std::log(1.6) ? best : 0;
 }
 
-// A quadruped in its rest pose: spine horizontal, and the limbs leaving the
-// chest point down like the legs (a humanoid's arms do so only when the
-// spine stands above the legs, which ChoosePose would have called standing).
-bool LooksQuadruped(const Model& m, const Trunk& t, const Limb* arms,
-                    const Limb* legs) {
+// A quadruped: the spine horizontal, and the limbs leaving the chest point
+// down like the legs (a humanoid's arms do so only when the spine stands
+// above the legs, which ChoosePose would have called standing). With
+// frames, in at least half of the sampled frames (the pose geometry comes
+// from is the most upright one: Fox's Survey rears its head in frame 21).
+bool QuadrupedPose(const std::vector<Vec>& pts, const Trunk& t,
+                   const Limb* arms, const Limb* legs, double* spine_leg) {
   auto end_of = [&](const Limb& l) {
-    return m.pos(l.pts[l.labels.idx[3]].point);
+    return pts[l.pts[LastLabel(l.labels)].point];
   };
-  const Vec spine = m.pos(t.chest) - m.pos(t.hips);
-  const Vec leg = 0.5 * (end_of(legs[0]) + end_of(legs[1])) - m.pos(t.hips);
-  const Vec arm = 0.5 * (end_of(arms[0]) + end_of(arms[1])) - m.pos(t.chest);
+  const Vec spine = pts[t.chest] - pts[t.hips];
+  const Vec leg = 0.5 * (end_of(legs[0]) + end_of(legs[1])) - pts[t.hips];
+  const Vec arm = 0.5 * (end_of(arms[0]) + end_of(arms[1])) - pts[t.chest];
   if (spine.norm() <= 0 || leg.norm() <= 0 || arm.norm() <= 0) return false;
-  const double spine_leg = spine.normalized().dot(leg.normalized());
+  *spine_leg = spine.normalized().dot(leg.normalized());
   const double arm_leg = arm.normalized().dot(leg.normalized());
-  return std::abs(spine_leg) < 0.5 && arm_leg > 0.7;
+  return std::abs(*spine_leg) < 0.6 && arm_leg > 0.7;
+}
+
+// Of the frames tested, how many look like a quadruped's; the median
+// spine-to-legs angle (degrees) in *angle.
+std::pair<int, int> QuadrupedFrames(const Model& m, const Trunk& t,
+                                    const Limb* arms, const Limb* legs,
+                                    const Motion* motion, double* angle) {
+  std::vector<double> angles;
+  int yes = 0;
+  auto test = [&](const std::vector<Vec>& pts) {
+    double c = 0;
+    if (QuadrupedPose(pts, t, arms, legs, &c)) ++yes;
+    angles.push_back(std::acos(std::clamp(c, -1.0, 1.0)) * 180 / M_PI);
+  };
+  if (motion != nullptr && motion->num_frames > 0 &&
+      motion->num_joints() == m.nj) {
+    std::vector<Vec> pts(m.nj + m.ne);
+    std::vector<Eigen::Quaterniond> rot(m.nj);
+    for (int f : SampleFrameIndices(motion->num_frames, kGeometryFrames)) {
+      ForwardKinematicsFrameWithEndSites(
+          *m.s, &motion->rotations[motion->index(f, 0)],
+          &motion->translations[motion->index(f, 0)], pts.data(), rot.data());
+      test(pts);
+    }
+  } else {
+    test(m.geo);
+  }
+  std::sort(angles.begin(), angles.end());
+  *angle = angles.empty() ? 0 : angles[angles.size() / 2];
+  return {yes, static_cast<int>(angles.size())};
+}
+
+// Length of a limb along its labelled points (an arm from the upper arm).
+double LimbLength(const Model& m, const Limb& l, bool arm) {
+  double len = 0;
+  int prev = -1;
+  for (int k = arm ? 1 : 0; k < 4; ++k) {
+    if (l.labels.idx[k] < 0) continue;
+    const int p = l.pts[l.labels.idx[k]].point;
+    if (prev >= 0) len += Dist(m, prev, p);
+    prev = p;
+  }
+  return len;
+}
+
+// Why the body is a quadruped's, or "" when it is not one: in the pose
+// geometry comes from (no standing pose was found), a horizontal spine and
+// four limbs of similar length pointing down (Fox.glb: front legs 42 and
+// hind legs 53 cm, the spine 90 degrees from the legs).
+std::string QuadrupedReason(const Model& m, const Trunk& t, const Limb* arms,
+                            const Limb* legs, const Motion* motion) {
+  double angle = 0;
+  const auto [yes, tested] = QuadrupedFrames(m, t, arms, legs, motion, &angle);
+  if (tested == 0 || 2 * yes < tested) return "";
+  const double front =
+      0.5 * (LimbLength(m, arms[0], true) + LimbLength(m, arms[1], true));
+  const double hind =
+      0.5 * (LimbLength(m, legs[0], false) + LimbLength(m, legs[1], false));
+  if (!(front > 0 && hind > 0) ||
+      std::abs(std::log(front / hind)) > std::log(2.0))
+    return "";
+  const std::string where = motion != nullptr
+                                ? std::to_string(yes) + " of " +
+                                      std::to_string(tested) + " frames sampled"
+                                : m.pose_source;
+  return "four limbs of similar length (front " + Fmt("%.3g", front) +
+         ", hind " + Fmt("%.3g", hind) +
+         " file units) point down and the spine lies across the legs (" +
+         Fmt("%.0f", angle) +
+         " degrees from them; a standing humanoid's is near 180) in " + where +
+         ": a quadruped";
 }
 
 // Why each unused joint was left out, for SkeletonMapping::skipped.
@@ -1081,7 +1237,7 @@ std::vector<std::string> SkippedJoints(const Model& m, const Trunk& t,
   for (const auto& [j, reason] : spine.skipped) note(j, reason);
   auto limb = [&](const Limb& l, bool arm) {
     if (!l.usable) return;
-    const int last = l.labels.idx[3];
+    const int last = LastLabel(l.labels);
     for (int q = 0; q < static_cast<int>(l.pts.size()); ++q) {
       const ChainPt& p = l.pts[q];
       if (p.site) continue;
@@ -1124,6 +1280,27 @@ std::vector<std::string> SkippedJoints(const Model& m, const Trunk& t,
   return out;
 }
 
+BodyPart PartAt(int index) { return AllBodyParts()[index]; }
+
+// Index of the lowest part mapped on both legs (foot, else shin, else
+// thigh), -1 for none; left side's.
+int LowestLegPart(const SkeletonMapping& map) {
+  for (BodyPart p : {P::kFootL, P::kShinL, P::kThighL}) {
+    if (map.parts[PartIndex(p)].joint >= 0 &&
+        map.parts[PartIndex(MirrorPart(p))].joint >= 0)
+      return PartIndex(p);
+  }
+  return -1;
+}
+
+// Index of the head, else the highest spine part mapped; -1 for none.
+int HighestSpinePart(const SkeletonMapping& map) {
+  for (BodyPart p : {P::kHead, P::kNeck, P::kSpineUpper}) {
+    if (map.parts[PartIndex(p)].joint >= 0) return PartIndex(p);
+  }
+  return -1;
+}
+
 // Up axis, leg length, units, consistency checks, confidence, convention.
 void FinishMapping(const Model& m, const Pose& pose, const Motion* motion,
                    Check* check, SkeletonMapping* map) {
@@ -1140,10 +1317,13 @@ void FinishMapping(const Model& m, const Pose& pose, const Motion* motion,
           &motion->translations[motion->index(f, 0)], pts.data(), rot.data());
       const auto parts = PartPositions(*map, pts.data());
       // Feet to head: the legs stay upright while the torso bows, so a
-      // short clip of a bow is not taken to be lying down.
+      // short clip of a bow is not taken to be lying down. (A partial
+      // mapping: the lowest leg part mapped, the highest spine part.)
+      const int low = LowestLegPart(*map), high = HighestSpinePart(*map);
+      if (low < 0 || high < 0) continue;
       const Vec feet =
-          0.5 * (parts[PartIndex(P::kFootL)] + parts[PartIndex(P::kFootR)]);
-      up_sum += parts[PartIndex(P::kHead)] - feet;
+          0.5 * (parts[low] + parts[PartIndex(MirrorPart(PartAt(low)))]);
+      up_sum += parts[high] - feet;
     }
     up_from = "the frames";
   } else if (pose.standing) {
@@ -1179,8 +1359,18 @@ void FinishMapping(const Model& m, const Pose& pose, const Motion* motion,
     const BodyPart thigh = s == 0 ? P::kThighL : P::kThighR;
     const BodyPart shin = s == 0 ? P::kShinL : P::kShinR;
     const BodyPart foot = s == 0 ? P::kFootL : P::kFootR;
-    double len = (at(shin) - at(thigh)).norm() + (at(foot) - at(shin)).norm();
     const int foot_joint = map->parts[PartIndex(foot)].joint;
+    if (foot_joint < 0) {
+      // A leg ending at the shin: the thigh in the canonical proportion.
+      const double thigh_len = (at(shin) - at(thigh)).norm();
+      const double canonical =
+          (CanonicalRestPosition(shin) - CanonicalRestPosition(thigh)).norm();
+      legs_len[s] = map->parts[PartIndex(shin)].joint >= 0
+                        ? thigh_len * kCanonicalLegLengthM / canonical
+                        : 0;
+      continue;
+    }
+    double len = (at(shin) - at(thigh)).norm() + (at(foot) - at(shin)).norm();
     const Vec down = (at(foot) - at(shin)).normalized();
     double ankle = 0;
     if (foot_joint >= 0 && foot_joint < m.nj &&
@@ -1201,6 +1391,12 @@ void FinishMapping(const Model& m, const Pose& pose, const Motion* motion,
     check->warnings.push_back("leg length " + Fmt("%.4g", map->leg_length) +
                               " file units matches no common unit");
   }
+  // Parts a check needs may be missing in a partial mapping: it is skipped.
+  auto mapped = [&](std::initializer_list<BodyPart> ps) {
+    for (BodyPart p : ps)
+      if (map->parts[PartIndex(p)].joint < 0) return false;
+    return true;
+  };
   auto ratio_check = [&](double a, double b, const char* what) {
     if (a > 0 && b > 0 && std::abs(std::log(a / b)) > std::log(1.15)) {
       check->Fail(std::string("left and right ") + what +
@@ -1208,19 +1404,23 @@ void FinishMapping(const Model& m, const Pose& pose, const Motion* motion,
                   Fmt("%.3g", b) + ")");
     }
   };
-  ratio_check((at(P::kShinL) - at(P::kThighL)).norm() +
-                  (at(P::kFootL) - at(P::kShinL)).norm(),
-              (at(P::kShinR) - at(P::kThighR)).norm() +
-                  (at(P::kFootR) - at(P::kShinR)).norm(),
-              "legs");
-  ratio_check((at(P::kForearmL) - at(P::kUpperArmL)).norm() +
-                  (at(P::kHandL) - at(P::kForearmL)).norm(),
-              (at(P::kForearmR) - at(P::kUpperArmR)).norm() +
-                  (at(P::kHandR) - at(P::kForearmR)).norm(),
-              "arms");
+  if (mapped(
+          {P::kThighL, P::kShinL, P::kFootL, P::kThighR, P::kShinR, P::kFootR}))
+    ratio_check((at(P::kShinL) - at(P::kThighL)).norm() +
+                    (at(P::kFootL) - at(P::kShinL)).norm(),
+                (at(P::kShinR) - at(P::kThighR)).norm() +
+                    (at(P::kFootR) - at(P::kShinR)).norm(),
+                "legs");
+  if (mapped({P::kUpperArmL, P::kForearmL, P::kHandL, P::kUpperArmR,
+              P::kForearmR, P::kHandR}))
+    ratio_check((at(P::kForearmL) - at(P::kUpperArmL)).norm() +
+                    (at(P::kHandL) - at(P::kForearmL)).norm(),
+                (at(P::kForearmR) - at(P::kUpperArmR)).norm() +
+                    (at(P::kHandR) - at(P::kForearmR)).norm(),
+                "arms");
   if (pose.standing) {
     for (BodyPart f : {P::kFootL, P::kFootR}) {
-      if ((at(f) - at(P::kPelvis)).dot(up) >= 0) {
+      if (mapped({f, P::kPelvis}) && (at(f) - at(P::kPelvis)).dot(up) >= 0) {
         check->Fail(std::string(BodyPartName(f)) +
                     " is not below the pelvis in " + m.pose_source);
       }
@@ -1256,6 +1456,7 @@ struct Analysis {
   bool legs_sided = false, arms_sided = false;
   Check check;
   std::vector<std::string> problems;  // why parts may end up missing
+  std::string not_humanoid;           // why, when it is not one
 
   void Problem(const std::string& p) {
     if (!p.empty() &&
@@ -1312,14 +1513,26 @@ void FindStructure(Analysis* a, int pelvis_override, const Motion* motion) {
 
 // Stage 4: each chain's labels; chains whose names contradict an arm or a
 // leg, animal limbs and a quadruped's front legs are refused.
-void LabelLimbs(Analysis* a) {
+void LabelLimbs(Analysis* a, const Motion* motion) {
   const Model& m = a->m;
   for (int i = 0; i < 2; ++i) {
     for (Limb* l : {&a->legs[i], &a->arms[i]}) {
-      if (l->pts.size() < 4) continue;
       const bool arm = l == &a->arms[i];
-      l->labels = LabelLimb(m, l->pts, arm ? LimbKind::kArm : LimbKind::kLeg,
-                            arm ? a->t.chest : a->t.hips, a->pose.up);
+      // An arm needs upper arm, forearm and hand (the clavicle may be
+      // interpolated: CesiumMan's arms are three joints, no end site).
+      if (l->pts.size() < (arm ? 3u : 2u)) continue;
+      if (!arm && l->pts.size() < 4) {
+        l->labels = LabelShortLeg(m, l->pts);
+        const bool foot = l->labels.idx[2] >= 0;
+        l->short_reason = "the leg '" + m.s->joints[l->root].name +
+                          "' ends at the " + (foot ? "foot" : "shin") + " ('" +
+                          PointName(*m.s, l->pts[LastLabel(l->labels)].point) +
+                          "')";
+        a->Problem(l->short_reason);
+      } else {
+        l->labels = LabelLimb(m, l->pts, arm ? LimbKind::kArm : LimbKind::kLeg,
+                              arm ? a->t.chest : a->t.hips, a->pose.up);
+      }
       l->usable = l->labels.idx[1] >= 0;
       l->name_side = NameSide(m, l->pts);
       const std::string& root = m.s->joints[l->root].name;
@@ -1330,20 +1543,23 @@ void LabelLimbs(Analysis* a) {
       }
       for (const ChainPt& p : l->pts) {
         if (l->usable && !p.site && m.names[p.point].animal) {
-          a->Problem("the chain from '" + root +
-                     "' is named like an animal's limb");
+          const std::string why =
+              "the chain from '" + root + "' is named like an animal's limb";
+          a->Problem(why);
+          if (a->not_humanoid.empty()) a->not_humanoid = why;
           l->usable = false;
         }
       }
     }
   }
   if (a->arms[0].usable && a->arms[1].usable && a->legs[0].usable &&
-      a->legs[1].usable && !a->pose.standing &&
-      LooksQuadruped(m, a->t, a->arms, a->legs)) {
-    a->Problem(
-        "the spine is horizontal and the limbs leaving the chest point down "
-        "like the legs: not a humanoid (a quadruped?)");
-    a->arms[0].usable = a->arms[1].usable = false;
+      a->legs[1].usable && !a->pose.standing) {
+    const std::string why = QuadrupedReason(m, a->t, a->arms, a->legs, motion);
+    if (!why.empty()) {
+      a->Problem("not a humanoid: " + why);
+      a->not_humanoid = why;
+      a->arms[0].usable = a->arms[1].usable = false;
+    }
   }
 }
 
@@ -1364,14 +1580,21 @@ void DecideSides(Analysis* a, const Motion* motion) {
     if (!l->usable) continue;
     const bool arm = l == &a->arms[0] || l == &a->arms[1];
     double lat = 0;
+    int n = 0;
     for (int k = arm ? 1 : 0; k < (arm ? 4 : 3); ++k) {
+      if (l->labels.idx[k] < 0) continue;  // a short leg's foot
       lat +=
           (m.pos(l->pts[l->labels.idx[k]].point) - m.pos(a->t.hips)).dot(left);
+      ++n;
     }
-    l->lateral = lat / 3;
+    l->lateral = n > 0 ? lat / n : 0;
     if (!arm) {
-      leg_scale += Dist(m, l->pts[l->labels.idx[0]].point,
-                        l->pts[l->labels.idx[2]].point);
+      // Thigh to ankle; a leg ending at the shin: twice the thigh.
+      const int ankle = l->labels.idx[2];
+      leg_scale += ankle >= 0 ? Dist(m, l->pts[l->labels.idx[0]].point,
+                                     l->pts[ankle].point)
+                              : 2 * Dist(m, l->pts[l->labels.idx[0]].point,
+                                         l->pts[l->labels.idx[1]].point);
     }
   }
   std::string error;
@@ -1504,8 +1727,8 @@ void InterpolateMissing(SkeletonMapping* map) {
   Interpolate(map, P::kClavicleR, P::kSpineUpper, P::kUpperArmR);
 }
 
-Status MissingPartsError(const SkeletonMapping& map,
-                         const std::vector<std::string>& problems) {
+// "missing parts a, b, c".
+std::string MissingPartsText(const SkeletonMapping& map) {
   std::string missing;
   for (BodyPart part : AllBodyParts()) {
     if (map.parts[PartIndex(part)].joint < 0) {
@@ -1513,11 +1736,42 @@ Status MissingPartsError(const SkeletonMapping& map,
           (missing.empty() ? "" : ", ") + std::string(BodyPartName(part));
     }
   }
+  return "missing parts " + missing;
+}
+
+Status MissingPartsError(const SkeletonMapping& map,
+                         const std::vector<std::string>& problems) {
   std::string why;
   for (const std::string& p : problems) why += "; " + p;
-  return InvalidArgument(
-      "cannot map the skeleton onto the canonical body: missing parts " +
-      missing + why + " (map them with --skeleton-map FILE.json)");
+  int mapped = 0;
+  for (const PartSource& p : map.parts) mapped += p.joint >= 0;
+  const std::string has = mapped > 0
+                              ? "; " + std::to_string(mapped) + " of " +
+                                    std::to_string(kNumBodyParts) +
+                                    " parts map (mocapdb inspect shows them)"
+                              : "";
+  return InvalidArgument("cannot map the skeleton onto the canonical body: " +
+                         MissingPartsText(map) + why + has +
+                         " (map them with --skeleton-map FILE.json)");
+}
+
+// Each missing part with why: "foot_l (the leg 'UpperLeg.L' ends at the
+// shin ('LowerLeg.L'))" from its leg; else the first problem found.
+std::vector<std::string> MissingParts(
+    const SkeletonMapping& map, const Limb* legs,
+    const std::vector<std::string>& problems) {
+  std::vector<std::string> out;
+  for (BodyPart part : AllBodyParts()) {
+    if (map.parts[PartIndex(part)].joint >= 0) continue;
+    std::string why = problems.empty() ? "" : problems.front();
+    for (int s = 0; s < 2; ++s)
+      for (int k = 0; k < 4; ++k)
+        if (kLegParts[s][k] == part && !legs[s].short_reason.empty())
+          why = legs[s].short_reason;
+    out.push_back(std::string(BodyPartName(part)) +
+                  (why.empty() ? "" : " (" + why + ")"));
+  }
+  return out;
 }
 
 }  // namespace
@@ -1620,13 +1874,25 @@ Result<SkeletonMapping> MapSkeleton(const Skeleton& skeleton,
   Analysis a;
   a.m = BuildModel(skeleton);
   FindStructure(&a, pelvis_override, motion);
-  LabelLimbs(&a);
+  LabelLimbs(&a, motion);
   DecideSides(&a, motion);
   SkeletonMapping map = FillParts(&a);
   ApplyOverrides(*overrides, skeleton, &map);
   InterpolateMissing(&map);
-  if (!map.complete()) return MissingPartsError(map, a.problems);
-  for (const std::string& p : a.problems) a.check.Fail(p);
+  if (!a.not_humanoid.empty()) {
+    return InvalidArgument(
+        "cannot map the skeleton onto the canonical body: not a humanoid: " +
+        a.not_humanoid + "; " + MissingPartsText(map));
+  }
+  if (!map.complete() && !options.allow_partial)
+    return MissingPartsError(map, a.problems);
+  if (map.complete()) {
+    for (const std::string& p : a.problems) a.check.Fail(p);
+  } else {
+    map.missing = MissingParts(map, a.legs, a.problems);
+    for (const std::string& p : a.problems)
+      a.check.warnings.push_back("partial mapping: " + p);
+  }
   map.skipped = SkippedJoints(a.m, a.t, a.spine, a.legs, a.arms, map);
   FinishMapping(a.m, a.pose, motion, &a.check, &map);
   return map;

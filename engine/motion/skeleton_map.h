@@ -61,6 +61,9 @@ struct SkeletonMapping {
   // "unreal", "humanik", "max", "rokoko", "optitrack", "xsens", "accad",
   // "sfu", "totalcapture", "mocapdb" (the synth default), or "unknown".
   std::string convention = "unknown";
+  // Parts with no source (only with MapOptions::allow_partial), each with
+  // why, e.g. "foot_l (the leg 'UpperLeg.L' ends at the shin)".
+  std::vector<std::string> missing;
   std::vector<std::string>
       skipped;  // source joints not used, each "name (reason)"
   std::vector<std::string> warnings;
@@ -101,6 +104,12 @@ struct MapOptions {
   // along local X); must be a motion on the skeleton being mapped. Also
   // gives the world up axis of the take.
   const Motion* motion = nullptr;
+  // Return what maps when parts are missing (a game rig whose legs end at
+  // the shin) instead of an error: complete() is false, `missing` names the
+  // rest and each missing part counts 0 in the confidence. Such a mapping
+  // cannot be encoded (the features need every part); `inspect` shows it.
+  // A skeleton that is not a humanoid (a quadruped) is an error either way.
+  bool allow_partial = false;
 };
 
 Result<SkeletonMapping> MapSkeleton(const Skeleton& skeleton,

@@ -239,8 +239,10 @@ NameInfo AnalyseName(std::string_view name, std::string_view prefix) {
   for (std::size_t i = 0; i < words.size(); ++i) {
     const std::string& w = words[i];
     std::string lw = AsciiLower(w);
+    // A split label only when it is the whole name: in "leg_joint_L_1"
+    // (CesiumMan) the L is a side and the 1 a number.
     if (IsVertebra(w) ||
-        (i + 1 < words.size() && w.size() == 1 &&
+        (words.size() == 2 && i == 0 && w.size() == 1 &&
          IsVertebra(w + words[i + 1]) && (w == "L" || w == "T" || w == "C"))) {
       // "L5", "T12": a spine segment, not a side.
       tokens.push_back("vertebra");
