@@ -67,8 +67,15 @@ std::string MappingText(const InspectReport& r) {
                 map.up_sign > 0 ? "+" : "-", "XYZ"[map.up_axis], map.leg_length,
                 units.c_str());
   std::string out = buf;
+  if (!map.complete()) {
+    out += "  partial: " + std::to_string(kNumBodyParts - map.missing.size()) +
+           " of " + std::to_string(kNumBodyParts) +
+           " parts; not encodable (the model needs every part)\n";
+    for (const std::string& m : map.missing) out += "  missing: " + m + "\n";
+  }
   for (BodyPart part : AllBodyParts()) {
     const PartSource& p = map.parts[PartIndex(part)];
+    if (p.joint < 0) continue;
     std::snprintf(buf, sizeof buf, "  %-12s %s (%s)\n",
                   std::string(BodyPartName(part)).c_str(),
                   PartSourceText(s, p).c_str(), p.method.c_str());
@@ -104,11 +111,13 @@ nlohmann::json MappingJson(const InspectReport& r) {
     }
     parts.push_back(o);
   }
-  return {{"ok", true},
+  return {{"ok", map.complete()},
           {"canonical_body_version", kCanonicalBodyVersion},
           {"convention", map.convention},
           {"confidence", map.confidence},
           {"complete", map.complete()},
+          {"missing", map.missing},
+          {"error", r.mapping_error},
           {"up_axis",
            std::string(map.up_sign > 0 ? "+" : "-") + "XYZ"[map.up_axis]},
           {"leg_length", map.leg_length},
@@ -175,6 +184,11 @@ Result<InspectReport> InspectMotionFile(const std::string& path_arg,
     r.mapping = std::move(mapping).value();
   } else {
     r.mapping_error = mapping.status().message();
+    // What does map (a game rig whose legs end at the shin), shown as a
+    // partial mapping; a take on it is stored but not encodable.
+    options.allow_partial = true;
+    Result<SkeletonMapping> partial = MapSkeleton(r.motion, options);
+    if (partial.ok()) r.mapping = std::move(partial).value();
   }
   return r;
 }

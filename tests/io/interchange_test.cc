@@ -116,14 +116,26 @@ INSTANTIATE_TEST_SUITE_P(Takes, CmuInterchange,
                          ::testing::Values("131_01", "131_02", "131_03"));
 
 // Ten animations: six of 0.58-1.5 s are clips, four of 0.21-0.46 s are
-// skipped with a note each (the 0.5 s floor every take and query has).
+// skipped with a note each (the 0.5 s floor every take and query has). The
+// issue's "ingests as 10 takes" contradicts that floor: Blender 3.4.1's
+// importer sees the same spans (actions over frames 0.8-5.8 and 0.8-11.8
+// at 24 fps: 5 and 11 intervals), and even counting frames inclusively the
+// two 6-key clips last 0.25 s. No frame is lost: the floor wins.
 TEST(GltfReader, MannequinyHoldsTenNamedClips) {
   const MotionFile f = MustRead(Interchange("open/mannequiny.glb"));
   ASSERT_EQ(f.clips.size(), 6u);
   ASSERT_EQ(f.notes.size(), 4u);
-  for (const std::string& note : f.notes)
+  std::string notes;
+  for (const std::string& note : f.notes) {
     EXPECT_NE(note.find("shorter than 0.5 s (skipped)"), std::string::npos)
         << note;
+    notes += note + "\n";
+  }
+  for (const char* n :
+       {"'air_jump_root.001': 0.21 s",
+        "'air_jump_anticipation_root.001': 0.21 s",
+        "'fight_punch_root.001': 0.46 s", "'idle_to_fight_root.001': 0.46 s"})
+    EXPECT_NE(notes.find(n), std::string::npos) << n << " in " << notes;
   std::set<std::string> names;
   for (const MotionClip& c : f.clips) {
     EXPECT_FALSE(c.name.empty());
@@ -212,6 +224,9 @@ struct ReferenceCase {
   const char* file;
   const char* clip;
   const char* reference;
+  // Joints not compared, ",a,b,": where the reference cannot hold the
+  // file's motion (the evidence is at the instantiation below).
+  const char* exclude = ",";
 };
 class BlenderReference : public ::testing::TestWithParam<ReferenceCase> {};
 
@@ -228,8 +243,11 @@ TEST_P(BlenderReference, AgreesWithinOnePercentOfLegLength) {
                         pm = ComputeGlobalPositions(m);
   std::vector<std::pair<int, int>> pairs;  // reference joint, ours
   for (int j = 0; j < ref->num_joints(); ++j) {
-    const int k = m.skeleton.FindJoint(ref->skeleton.joints[j].name);
-    if (k >= 0) pairs.push_back({j, k});
+    const std::string& name = ref->skeleton.joints[j].name;
+    const int k = m.skeleton.FindJoint(name);
+    if (k >= 0 &&
+        std::string(c.exclude).find("," + name + ",") == std::string::npos)
+      pairs.push_back({j, k});
   }
   ASSERT_GE(pairs.size(), 15u);
   // Our frame at the reference frame's time. A clip starts at its first
@@ -290,12 +308,21 @@ TEST_P(BlenderReference, AgreesWithinOnePercentOfLegLength) {
 
 INSTANTIATE_TEST_SUITE_P(
     Files, BlenderReference,
-    // Measured: CesiumMan 0.76% of leg. Not yet within 1% (known, not
-    // asserted until explained): mannequiny idle 2.4% at ball.l (its
-    // thigh.l is scaled unevenly, folded per axis, see scene_clips.cc) and
-    // kenney 15% at its IK control RightKneeCtrl.
-    ::testing::Values(ReferenceCase{"open/CesiumMan.glb", "",
-                                    "CesiumMan.bvh"}));
+    // Measured: CesiumMan 0.76% of leg.
+    //
+    // mannequiny idle animates the scale of thigh.l (y 1.027-1.029, along
+    // the bone), foot.l and ball.l (0.986-1.013). BVH has no scale, and
+    // Blender's BVH exporter writes rotations over rest offsets: its own
+    // posed armature (glTF importer, full scale inheritance) and the BVH it
+    // wrote differ by 1.0-1.2 cm at calf.l, 2.2-2.4 cm at foot.l and
+    // 2.6-2.8 cm at ball.l over the clip (blender -b, pose-bone heads of
+    // both, every frame), the 2.4% mocapdb measured against it. The
+    // reference is wrong there, so the joints below thigh.l are not
+    // compared; thigh.r's 0.9% scale moves its children 0.4 cm, kept.
+    ::testing::Values(ReferenceCase{"open/CesiumMan.glb", "", "CesiumMan.bvh"},
+                      ReferenceCase{"open/mannequiny.glb", "idle_root.001",
+                                    "mannequiny_idle.bvh",
+                                    ",calf.l,foot.l,ball.l,"}));
 
 // The isolated read equals the in-process one bit for bit.
 TEST(Isolation, ChildReadEqualsInProcessRead) {
