@@ -1,11 +1,11 @@
 #include "engine/motion/skeleton_map_names.h"
 
-#include "engine/base/text.h"
-
 #include <algorithm>
 #include <cctype>
 #include <map>
 #include <set>
+
+#include "engine/base/text.h"
 
 namespace mocapdb::skeleton_names {
 namespace {
