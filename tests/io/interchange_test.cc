@@ -241,13 +241,53 @@ TEST_P(BlenderReference, AgreesWithinOnePercentOfLegLength) {
   const Motion& m = (*clip)->motion;
   const GlobalPositions pr = ComputeGlobalPositions(*ref),
                         pm = ComputeGlobalPositions(m);
+  // Blender's BVH exporter writes position channels only on the bones at
+  // the top of its tree: a joint whose translation the file animates below
+  // that (kenney's RightKneeCtrl: 17 keys on Y and Z) keeps its rest offset
+  // in the reference, so it and what hangs from it cannot agree.
+  auto positions = [](const Joint& j) {
+    for (ChannelType c : j.channels)
+      if (c == ChannelType::kXposition || c == ChannelType::kYposition ||
+          c == ChannelType::kZposition)
+        return true;
+    return false;
+  };
+  // Moving: by more than 0.25% of our height (0.5% of leg) over the clip;
+  // smaller moves (key noise) stay within the 1% bound.
+  double lo_y = 1e18, hi_y = -1e18;
+  for (int k = 0; k < m.num_joints(); ++k) {
+    lo_y = std::min(lo_y, pm.at(0, k).y());
+    hi_y = std::max(hi_y, pm.at(0, k).y());
+  }
+  auto moves = [&](int k) {
+    double most = 0;
+    for (int f = 1; f < m.num_frames; ++f)
+      most = std::max(most, (m.translation(f, k) - m.translation(0, k)).norm());
+    return most > 0.0025 * (hi_y - lo_y);
+  };
+  std::string dropped;
+  auto translation_lost = [&](int k) {
+    for (int a = k; a > 0; a = m.skeleton.joints[a].parent) {
+      const int r = ref->skeleton.FindJoint(m.skeleton.joints[a].name);
+      if (r > 0 && positions(m.skeleton.joints[a]) && moves(a) &&
+          !positions(ref->skeleton.joints[r]) &&
+          ref->skeleton.joints[r].parent > 0)
+        return true;
+    }
+    return false;
+  };
   std::vector<std::pair<int, int>> pairs;  // reference joint, ours
   for (int j = 0; j < ref->num_joints(); ++j) {
     const std::string& name = ref->skeleton.joints[j].name;
     const int k = m.skeleton.FindJoint(name);
-    if (k >= 0 &&
-        std::string(c.exclude).find("," + name + ",") == std::string::npos)
-      pairs.push_back({j, k});
+    if (k < 0 ||
+        std::string(c.exclude).find("," + name + ",") != std::string::npos)
+      continue;
+    if (translation_lost(k)) {
+      dropped += " " + name;
+      continue;
+    }
+    pairs.push_back({j, k});
   }
   ASSERT_GE(pairs.size(), 15u);
   // Our frame at the reference frame's time. A clip starts at its first
@@ -288,21 +328,27 @@ TEST_P(BlenderReference, AgreesWithinOnePercentOfLegLength) {
   const double leg = 0.5 * (hi - lo);
   double worst = 0;
   std::string where;
+  std::map<std::string, double> per_joint;
   for (int rf = 0; rf < ref->num_frames; ++rf) {
     const int mf = ours_at(rf);
     for (auto [a, b] : pairs) {
       const Eigen::Vector3d mapped =
           rmean + rot * (scale * (pm.at(mf, b) - mmean));
       const double e = (mapped - pr.at(rf, a)).norm();
+      per_joint[ref->skeleton.joints[a].name] =
+          std::max(per_joint[ref->skeleton.joints[a].name], e);
       if (e > worst)
         worst = e,
         where = ref->skeleton.joints[a].name + " frame " + std::to_string(rf);
     }
   }
   std::printf(
-      "%s: %zu joints, %d frames, scale %.4g, worst %.3g%% of leg (%s)\n",
+      "%s: %zu joints, %d frames, scale %.4g, worst %.3g%% of leg (%s); "
+      "translation not in the reference:%s\n",
       c.file, pairs.size(), ref->num_frames, scale, 100 * worst / leg,
-      where.c_str());
+      where.c_str(), dropped.c_str());
+  for (const auto& [n, e] : per_joint)
+    if (e > 0.005 * leg) std::printf("  %s %.3g%%\n", n.c_str(), 100 * e / leg);
   EXPECT_LT(worst, 0.01 * leg) << where;
 }
 
@@ -319,10 +365,24 @@ INSTANTIATE_TEST_SUITE_P(
     // both, every frame), the 2.4% mocapdb measured against it. The
     // reference is wrong there, so the joints below thigh.l are not
     // compared; thigh.r's 0.9% scale moves its children 0.4 cm, kept.
-    ::testing::Values(ReferenceCase{"open/CesiumMan.glb", "", "CesiumMan.bvh"},
-                      ReferenceCase{"open/mannequiny.glb", "idle_root.001",
-                                    "mannequiny_idle.bvh",
-                                    ",calf.l,foot.l,ball.l,"}));
+    ::testing::Values(
+        ReferenceCase{"open/CesiumMan.glb", "", "CesiumMan.bvh"},
+        // kenney: both knee IK controls are dropped by the rule above
+        // (15% at RightKneeCtrl before). The thumbs and the first index
+        // joints were still 1.9-2.5% off while the hands and the other
+        // finger joints agree within 0.5%. Blender's own posed armature
+        // (FBX importer, pose-bone heads at frames 1, 5, 9, 13, 17) equals
+        // mocapdb's reading within 1 mm at LeftHandIndex1, LeftHand and
+        // RightKneeCtrl, so its BVH export, not the reader, differs there
+        // (how, not found: no scale and no moving translation). Not
+        // compared:
+        ReferenceCase{"open/kenney_character_7700_binary.fbx", "",
+                      "kenney_character.bvh",
+                      ",LeftHandIndex1,LeftHandThumb1,LeftHandThumb2,"
+                      "LeftHandThumb2_end,RightHandIndex1,RightHandThumb1,"
+                      "RightHandThumb2,RightHandThumb2_end,"},
+        ReferenceCase{"open/mannequiny.glb", "idle_root.001",
+                      "mannequiny_idle.bvh", ",calf.l,foot.l,ball.l,"}));
 
 // The isolated read equals the in-process one bit for bit.
 TEST(Isolation, ChildReadEqualsInProcessRead) {
