@@ -453,6 +453,7 @@ void FindArms(const Model& m, Trunk* t) {
 struct Pose {
   Vec up = Vec::UnitY();  // unit, pelvis -> head in this pose
   bool standing = false;
+  bool rest_standing = false;  // the rest pose itself stands
 };
 
 double StandingScore(const std::vector<Vec>& pts, int hips, int head,
@@ -474,6 +475,7 @@ Pose ChoosePose(Model* m, const Motion* motion, int hips, int head, int foot_a,
   // cos 120 deg: each leg points at least 120 degrees away from the spine.
   constexpr double kStanding = 0.5;
   double score = StandingScore(m->rest, hips, head, foot_a, foot_b);
+  pose.rest_standing = score >= kStanding;
   if (score < kStanding && motion != nullptr && motion->num_frames > 0 &&
       motion->num_joints() == m->nj) {
     std::vector<Vec> pts(m->nj + m->ne);
@@ -1125,10 +1127,10 @@ double UnitsFromLegLength(double leg) {
 }
 
 // A quadruped: the spine horizontal, and the limbs leaving the chest point
-// down like the legs (a humanoid's arms do so only when the spine stands
-// above the legs, which ChoosePose would have called standing). With
-// frames, in at least half of the sampled frames (the pose geometry comes
-// from is the most upright one: Fox's Survey rears its head in frame 21).
+// down like the legs. Tried only when the rest pose does not stand (a
+// crawling human's T-pose does); with frames, in at least half of the
+// sampled frames (one upright frame is no humanoid: Fox's Survey rears its
+// head in frame 21, its Run has standing frames).
 bool QuadrupedPose(const std::vector<Vec>& pts, const Trunk& t,
                    const Limb* arms, const Limb* legs, double* spine_leg) {
   auto end_of = [&](const Limb& l) {
@@ -1138,9 +1140,16 @@ bool QuadrupedPose(const std::vector<Vec>& pts, const Trunk& t,
   const Vec leg = 0.5 * (end_of(legs[0]) + end_of(legs[1])) - pts[t.hips];
   const Vec arm = 0.5 * (end_of(arms[0]) + end_of(arms[1])) - pts[t.chest];
   if (spine.norm() <= 0 || leg.norm() <= 0 || arm.norm() <= 0) return false;
-  *spine_leg = spine.normalized().dot(leg.normalized());
-  const double arm_leg = arm.normalized().dot(leg.normalized());
-  return std::abs(*spine_leg) < 0.6 && arm_leg > 0.7;
+  // Down: the mean of the front and hind limbs, so that a gallop's legs
+  // reaching back and forth still point down; arms raised against the legs
+  // give no direction.
+  // The mean of two arms spread in a T-pose is no direction: legs alone.
+  const Vec down = arm.norm() < 0.2 * leg.norm()
+                       ? leg.normalized()
+                       : Vec(leg.normalized() + arm.normalized());
+  if (down.norm() < 0.5) return false;
+  *spine_leg = spine.normalized().dot(down.normalized());
+  return std::abs(*spine_leg) < 0.6;
 }
 
 // Of the frames tested, how many look like a quadruped's; the median
@@ -1188,19 +1197,21 @@ double LimbLength(const Model& m, const Limb& l, bool arm) {
 
 // Why the body is a quadruped's, or "" when it is not one: in the pose
 // geometry comes from (no standing pose was found), a horizontal spine and
-// four limbs of similar length pointing down (Fox.glb: front legs 42 and
-// hind legs 53 cm, the spine 90 degrees from the legs).
+// four limbs of similar length (within 1.5x: a human's arm is half its
+// leg) pointing down (Fox.glb: front legs 42 and hind legs 53 cm).
 std::string QuadrupedReason(const Model& m, const Trunk& t, const Limb* arms,
                             const Limb* legs, const Motion* motion) {
   double angle = 0;
   const auto [yes, tested] = QuadrupedFrames(m, t, arms, legs, motion, &angle);
-  if (tested == 0 || 2 * yes < tested) return "";
+  // More than half the frames, and the median frame too (Bandai's and
+  // LAFAN1's humans pass in 8 of 16 frames, medians 133 and 170 degrees).
+  if (tested == 0 || 2 * yes <= tested || std::abs(angle - 90) > 37) return "";
   const double front =
       0.5 * (LimbLength(m, arms[0], true) + LimbLength(m, arms[1], true));
   const double hind =
       0.5 * (LimbLength(m, legs[0], false) + LimbLength(m, legs[1], false));
   if (!(front > 0 && hind > 0) ||
-      std::abs(std::log(front / hind)) > std::log(2.0))
+      std::abs(std::log(front / hind)) > std::log(1.5))
     return "";
   const std::string where = motion != nullptr
                                 ? std::to_string(yes) + " of " +
@@ -1208,10 +1219,11 @@ std::string QuadrupedReason(const Model& m, const Trunk& t, const Limb* arms,
                                 : m.pose_source;
   return "four limbs of similar length (front " + Fmt("%.3g", front) +
          ", hind " + Fmt("%.3g", hind) +
-         " file units) point down and the spine lies across the legs (" +
+         " file units) point down and the spine lies across them (" +
          Fmt("%.0f", angle) +
-         " degrees from them; a standing humanoid's is near 180) in " + where +
-         ": a quadruped";
+         " degrees from where they point; a standing humanoid's is near "
+         "180) in " +
+         where + ": a quadruped";
 }
 
 // Why each unused joint was left out, for SkeletonMapping::skipped.
@@ -1553,7 +1565,7 @@ void LabelLimbs(Analysis* a, const Motion* motion) {
     }
   }
   if (a->arms[0].usable && a->arms[1].usable && a->legs[0].usable &&
-      a->legs[1].usable && !a->pose.standing) {
+      a->legs[1].usable && !a->pose.rest_standing) {
     const std::string why = QuadrupedReason(m, a->t, a->arms, a->legs, motion);
     if (!why.empty()) {
       a->Problem("not a humanoid: " + why);

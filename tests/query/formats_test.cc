@@ -120,8 +120,41 @@ TEST(Formats, FoxIsIngestedAndListedAsNotEncodable) {
   for (const TakeInfo& t : *takes) {
     EXPECT_TRUE(t.mapped);
     EXPECT_FALSE(t.encodable) << t.name;
-    EXPECT_FALSE(t.mapping_problem.empty());
+    EXPECT_NE(t.mapping_problem.find("not a humanoid"), std::string::npos)
+        << t.mapping_problem;
   }
+}
+
+// A game rig mapping in part is stored, not encodable, its missing parts
+// named; CesiumMan maps completely and is encodable.
+TEST(Formats, GameRigsAreListedByWhatTheirMappingLacks) {
+  SKIP_WITHOUT_READERS();
+  const std::string dir = Fresh("rigs");
+  auto lib = Open(dir + "/lib.db");
+  auto r =
+      Ingest(lib.get(), StoreOnly({Interchange() + "/open/RobotExpressive.glb",
+                                   Interchange() + "/open/CesiumMan.glb"}));
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  EXPECT_EQ(r->failed, 0);
+  auto takes = lib->ListTakes();
+  ASSERT_TRUE(takes.ok());
+  int robot = 0, cesium = 0;
+  for (const TakeInfo& t : *takes) {
+    if (t.name.find("RobotExpressive") != std::string::npos) {
+      ++robot;
+      EXPECT_FALSE(t.encodable) << t.name;
+      EXPECT_NE(t.mapping_problem.find("missing parts foot_l, toe_l, foot_r, "
+                                       "toe_r; the leg 'UpperLeg.L' ends at "
+                                       "the shin"),
+                std::string::npos)
+          << t.mapping_problem;
+    } else {
+      ++cesium;
+      EXPECT_TRUE(t.encodable) << t.name << ": " << t.mapping_problem;
+    }
+  }
+  EXPECT_EQ(robot, 12);  // 14 animations, Sitting and Standing under 0.5 s
+  EXPECT_EQ(cesium, 1);
 }
 
 TEST(Formats, AMixedFolderIngestsItsMotionFilesAndNamesTheRest) {
