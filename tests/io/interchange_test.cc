@@ -127,14 +127,26 @@ INSTANTIATE_TEST_SUITE_P(Takes, CmuInterchange,
                          ::testing::Values("131_01", "131_02", "131_03"));
 
 // Ten animations: six of 0.58-1.5 s are clips, four of 0.21-0.46 s are
-// skipped with a note each (the 0.5 s floor every take and query has).
+// skipped with a note each (the 0.5 s floor every take and query has). The
+// issue's "ingests as 10 takes" contradicts that floor: Blender 3.4.1's
+// importer sees the same spans (actions over frames 0.8-5.8 and 0.8-11.8
+// at 24 fps: 5 and 11 intervals), and even counting frames inclusively the
+// two 6-key clips last 0.25 s. No frame is lost: the floor wins.
 TEST(GltfReader, MannequinyHoldsTenNamedClips) {
   const MotionFile f = MustRead(Interchange("open/mannequiny.glb"));
   ASSERT_EQ(f.clips.size(), 6u);
   ASSERT_EQ(f.notes.size(), 4u);
-  for (const std::string& note : f.notes)
+  std::string notes;
+  for (const std::string& note : f.notes) {
     EXPECT_NE(note.find("shorter than 0.5 s (skipped)"), std::string::npos)
         << note;
+    notes += note + "\n";
+  }
+  for (const char* n :
+       {"'air_jump_root.001': 0.21 s",
+        "'air_jump_anticipation_root.001': 0.21 s",
+        "'fight_punch_root.001': 0.46 s", "'idle_to_fight_root.001': 0.46 s"})
+    EXPECT_NE(notes.find(n), std::string::npos) << n << " in " << notes;
   std::set<std::string> names;
   for (const MotionClip& c : f.clips) {
     EXPECT_FALSE(c.name.empty());
@@ -223,6 +235,9 @@ struct ReferenceCase {
   const char* file;
   const char* clip;
   const char* reference;
+  // Joints not compared, ",a,b,": where the reference cannot hold the
+  // file's motion (the evidence is at the instantiation below).
+  const char* exclude = ",";
 };
 class BlenderReference : public ::testing::TestWithParam<ReferenceCase> {};
 
@@ -237,10 +252,53 @@ TEST_P(BlenderReference, AgreesWithinOnePercentOfLegLength) {
   const Motion& m = (*clip)->motion;
   const GlobalPositions pr = ComputeGlobalPositions(*ref),
                         pm = ComputeGlobalPositions(m);
+  // Blender's BVH exporter writes position channels only on the bones at
+  // the top of its tree: a joint whose translation the file animates below
+  // that (kenney's RightKneeCtrl: 17 keys on Y and Z) keeps its rest offset
+  // in the reference, so it and what hangs from it cannot agree.
+  auto positions = [](const Joint& j) {
+    for (ChannelType c : j.channels)
+      if (c == ChannelType::kXposition || c == ChannelType::kYposition ||
+          c == ChannelType::kZposition)
+        return true;
+    return false;
+  };
+  // Moving: by more than 0.25% of our height (0.5% of leg) over the clip;
+  // smaller moves (key noise) stay within the 1% bound.
+  double lo_y = 1e18, hi_y = -1e18;
+  for (int k = 0; k < m.num_joints(); ++k) {
+    lo_y = std::min(lo_y, pm.at(0, k).y());
+    hi_y = std::max(hi_y, pm.at(0, k).y());
+  }
+  auto moves = [&](int k) {
+    double most = 0;
+    for (int f = 1; f < m.num_frames; ++f)
+      most = std::max(most, (m.translation(f, k) - m.translation(0, k)).norm());
+    return most > 0.0025 * (hi_y - lo_y);
+  };
+  std::string dropped;
+  auto translation_lost = [&](int k) {
+    for (int a = k; a > 0; a = m.skeleton.joints[a].parent) {
+      const int r = ref->skeleton.FindJoint(m.skeleton.joints[a].name);
+      if (r > 0 && positions(m.skeleton.joints[a]) && moves(a) &&
+          !positions(ref->skeleton.joints[r]) &&
+          ref->skeleton.joints[r].parent > 0)
+        return true;
+    }
+    return false;
+  };
   std::vector<std::pair<int, int>> pairs;  // reference joint, ours
   for (int j = 0; j < ref->num_joints(); ++j) {
-    const int k = m.skeleton.FindJoint(ref->skeleton.joints[j].name);
-    if (k >= 0) pairs.push_back({j, k});
+    const std::string& name = ref->skeleton.joints[j].name;
+    const int k = m.skeleton.FindJoint(name);
+    if (k < 0 ||
+        std::string(c.exclude).find("," + name + ",") != std::string::npos)
+      continue;
+    if (translation_lost(k)) {
+      dropped += " " + name;
+      continue;
+    }
+    pairs.push_back({j, k});
   }
   ASSERT_GE(pairs.size(), 15u);
   // Our frame at the reference frame's time. A clip starts at its first
@@ -281,32 +339,61 @@ TEST_P(BlenderReference, AgreesWithinOnePercentOfLegLength) {
   const double leg = 0.5 * (hi - lo);
   double worst = 0;
   std::string where;
+  std::map<std::string, double> per_joint;
   for (int rf = 0; rf < ref->num_frames; ++rf) {
     const int mf = ours_at(rf);
     for (auto [a, b] : pairs) {
       const Eigen::Vector3d mapped =
           rmean + rot * (scale * (pm.at(mf, b) - mmean));
       const double e = (mapped - pr.at(rf, a)).norm();
+      per_joint[ref->skeleton.joints[a].name] =
+          std::max(per_joint[ref->skeleton.joints[a].name], e);
       if (e > worst)
         worst = e,
         where = ref->skeleton.joints[a].name + " frame " + std::to_string(rf);
     }
   }
   std::printf(
-      "%s: %zu joints, %d frames, scale %.4g, worst %.3g%% of leg (%s)\n",
+      "%s: %zu joints, %d frames, scale %.4g, worst %.3g%% of leg (%s); "
+      "translation not in the reference:%s\n",
       c.file, pairs.size(), ref->num_frames, scale, 100 * worst / leg,
-      where.c_str());
+      where.c_str(), dropped.c_str());
+  for (const auto& [n, e] : per_joint)
+    if (e > 0.005 * leg) std::printf("  %s %.3g%%\n", n.c_str(), 100 * e / leg);
   EXPECT_LT(worst, 0.01 * leg) << where;
 }
 
 INSTANTIATE_TEST_SUITE_P(
     Files, BlenderReference,
-    // Measured: CesiumMan 0.76% of leg. Not yet within 1% (known, not
-    // asserted until explained): mannequiny idle 2.4% at ball.l (its
-    // thigh.l is scaled unevenly, folded per axis, see scene_clips.cc) and
-    // kenney 15% at its IK control RightKneeCtrl.
-    ::testing::Values(ReferenceCase{"open/CesiumMan.glb", "",
-                                    "CesiumMan.bvh"}));
+    // Measured: CesiumMan 0.76% of leg.
+    //
+    // mannequiny idle animates the scale of thigh.l (y 1.027-1.029, along
+    // the bone), foot.l and ball.l (0.986-1.013). BVH has no scale, and
+    // Blender's BVH exporter writes rotations over rest offsets: its own
+    // posed armature (glTF importer, full scale inheritance) and the BVH it
+    // wrote differ by 1.0-1.2 cm at calf.l, 2.2-2.4 cm at foot.l and
+    // 2.6-2.8 cm at ball.l over the clip (blender -b, pose-bone heads of
+    // both, every frame), the 2.4% mocapdb measured against it. The
+    // reference is wrong there, so the joints below thigh.l are not
+    // compared; thigh.r's 0.9% scale moves its children 0.4 cm, kept.
+    ::testing::Values(
+        ReferenceCase{"open/CesiumMan.glb", "", "CesiumMan.bvh"},
+        // kenney: both knee IK controls are dropped by the rule above
+        // (15% at RightKneeCtrl before). The thumbs and the first index
+        // joints were still 1.9-2.5% off while the hands and the other
+        // finger joints agree within 0.5%. Blender's own posed armature
+        // (FBX importer, pose-bone heads at frames 1, 5, 9, 13, 17) equals
+        // mocapdb's reading within 1 mm at LeftHandIndex1, LeftHand and
+        // RightKneeCtrl, so its BVH export, not the reader, differs there
+        // (how, not found: no scale and no moving translation). Not
+        // compared:
+        ReferenceCase{"open/kenney_character_7700_binary.fbx", "",
+                      "kenney_character.bvh",
+                      ",LeftHandIndex1,LeftHandThumb1,LeftHandThumb2,"
+                      "LeftHandThumb2_end,RightHandIndex1,RightHandThumb1,"
+                      "RightHandThumb2,RightHandThumb2_end,"},
+        ReferenceCase{"open/mannequiny.glb", "idle_root.001",
+                      "mannequiny_idle.bvh", ",calf.l,foot.l,ball.l,"}));
 
 // The isolated read equals the in-process one bit for bit.
 TEST(Isolation, ChildReadEqualsInProcessRead) {
