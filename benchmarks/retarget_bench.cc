@@ -7,7 +7,9 @@
 // (% of A's leg) and foot slide and height in contact before and after.
 //
 //   retarget_bench [--seconds S] [--seed N] [--out FILE.md]
+//   retarget_bench --parts A B   (per part errors of one pair, both runs)
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -17,6 +19,7 @@
 #include <vector>
 
 #include "benchmarks/bench_util.h"
+#include "engine/motion/forward_kinematics.h"
 #include "engine/motion/retarget.h"
 #include "indexer/synth.h"
 
@@ -29,6 +32,7 @@ struct Args {
   int seed = 7;
   std::string out = "benchmarks/results/retarget.md";
   std::string command;
+  std::string part_a, part_b;  // --parts: one pair in detail
 };
 
 bool ParseArgs(int argc, char** argv, Args* a) {
@@ -43,13 +47,16 @@ bool ParseArgs(int argc, char** argv, Args* a) {
       a->seed =
           static_cast<int>(bench::ToInteger(k, bench::NextArg(argc, argv, &i)));
       a->command.append(" ").append(argv[i]);
+    } else if (k == "--parts") {
+      a->part_a = bench::NextArg(argc, argv, &i);
+      a->part_b = bench::NextArg(argc, argv, &i);
     } else if (k == "--out") {
       a->out = bench::NextArg(argc, argv, &i);
       a->command.append(" ").append(a->out);
     } else {
       std::fprintf(stderr,
                    "usage: retarget_bench [--seconds S] [--seed N] "
-                   "[--out FILE.md]\n");
+                   "[--out FILE.md] [--parts A B]\n");
       return false;
     }
   }
@@ -68,7 +75,113 @@ std::string Fixed(double v, int digits) {
   return buf;
 }
 
+// Per part: mean world distance of motion a against b on the rig, in leg
+// lengths of the rig (MeanPartDistance part by part).
+std::array<double, kNumBodyParts> PartErrors(const Motion& a, const Motion& b,
+                                             const RetargetRig& rig) {
+  const auto xa = ComputePartPositions(a, rig.mapping);
+  const auto xb = ComputePartPositions(b, rig.mapping);
+  std::array<double, kNumBodyParts> e{};
+  const std::size_t n = std::min(xa.size(), xb.size());
+  for (std::size_t f = 0; f < n; ++f) {
+    for (int p = 0; p < kNumBodyParts; ++p)
+      e[p] += (xa[f][p] - xb[f][p]).norm() / (n * rig.leg_units);
+  }
+  return e;
+}
+
+// Per joint of a motion pair on one skeleton: mean world position distance
+// (leg lengths of the rig) and mean world rotation difference (degrees).
+void JointErrors(const Motion& a, const Motion& b, const RetargetRig& rig,
+                 std::vector<double>* pos, std::vector<double>* deg,
+                 double weight) {
+  const int nj = a.num_joints(), n = std::min(a.num_frames, b.num_frames);
+  pos->resize(nj, 0);
+  deg->resize(nj, 0);
+  std::vector<Eigen::Vector3d> pa(nj), pb(nj);
+  std::vector<Eigen::Quaterniond> ga(nj), gb(nj);
+  for (int f = 0; f < n; ++f) {
+    ForwardKinematicsFrame(a.skeleton, &a.rotations[a.index(f, 0)],
+                           &a.translations[a.index(f, 0)], pa.data(),
+                           ga.data());
+    ForwardKinematicsFrame(b.skeleton, &b.rotations[b.index(f, 0)],
+                           &b.translations[b.index(f, 0)], pb.data(),
+                           gb.data());
+    for (int j = 0; j < nj; ++j) {
+      (*pos)[j] += weight * (pa[j] - pb[j]).norm() / (n * rig.leg_units);
+      (*deg)[j] += weight * ga[j].angularDistance(gb[j]) * 180 / M_PI / n;
+    }
+  }
+}
+
 }  // namespace
+
+// The per part table of one pair: A -> B against B direct and A -> B -> A
+// against A, feet off and on, % of the leg (mean over the takes).
+int PrintPartTable(const std::vector<Convention>& conv, const Args& args) {
+  const auto find = [&](const std::string& name) {
+    for (std::size_t i = 0; i < conv.size(); ++i) {
+      if (conv[i].name == name) return static_cast<int>(i);
+    }
+    return -1;
+  };
+  const int a = find(args.part_a), b = find(args.part_b);
+  if (a < 0 || b < 0) {
+    std::fprintf(stderr, "--parts: unknown convention\n");
+    return 2;
+  }
+  RetargetOptions off;
+  off.plant_feet = off.match_ground = false;
+  std::array<std::array<double, kNumBodyParts>, 4> e{};
+  std::vector<double> jpos, jdeg, tpos, tdeg;  // feet off
+  for (int run = 0; run < 2; ++run) {
+    const RetargetOptions o = run == 0 ? off : RetargetOptions{};
+    for (std::size_t t = 0; t < conv[a].takes.size(); ++t) {
+      Result<Motion> out =
+          Retarget(conv[a].takes[t], conv[a].rig, conv[b].rig, o);
+      if (!out.ok()) return 1;
+      Result<Motion> back = Retarget(*out, conv[b].rig, conv[a].rig, o);
+      if (!back.ok()) return 1;
+      const auto pe = PartErrors(*out, conv[b].takes[t], conv[b].rig);
+      if (run == 0) {
+        const double w = 1.0 / conv[a].takes.size();
+        JointErrors(*out, conv[b].takes[t], conv[b].rig, &jpos, &jdeg, w);
+        JointErrors(*back, conv[a].takes[t], conv[a].rig, &tpos, &tdeg, w);
+      }
+      const auto te = PartErrors(*back, conv[a].takes[t], conv[a].rig);
+      for (int p = 0; p < kNumBodyParts; ++p) {
+        e[run][p] += 100 * pe[p] / conv[a].takes.size();
+        e[2 + run][p] += 100 * te[p] / conv[a].takes.size();
+      }
+    }
+  }
+  std::printf(
+      "%s -> %s, %% of the leg\n| part | A->B off | A->B on | "
+      "A->B->A off | A->B->A on |\n|---|---|---|---|---|\n",
+      args.part_a.c_str(), args.part_b.c_str());
+  std::array<double, 4> mean{};
+  for (int p = 0; p < kNumBodyParts; ++p) {
+    std::printf("| %s |", std::string(BodyPartName(PartAt(p))).c_str());
+    for (int c = 0; c < 4; ++c) {
+      std::printf(" %.2f |", e[c][p]);
+      mean[c] += e[c][p] / kNumBodyParts;
+    }
+    std::printf("\n");
+  }
+  std::printf("| mean | %.2f | %.2f | %.2f | %.2f |\n", mean[0], mean[1],
+              mean[2], mean[3]);
+  const auto joints = [](const Skeleton& s, const std::vector<double>& pos,
+                         const std::vector<double>& deg, const char* what) {
+    std::printf("\n%s, feet off, per joint: | joint | %% leg | deg |\n", what);
+    for (int j = 0; j < s.num_joints(); ++j) {
+      std::printf("| %s | %.2f | %.2f |\n", s.joints[j].name.c_str(),
+                  100 * pos[j], deg[j]);
+    }
+  };
+  joints(conv[b].rig.skeleton, jpos, jdeg, "A -> B against B direct");
+  joints(conv[a].rig.skeleton, tpos, tdeg, "A -> B -> A against A");
+  return 0;
+}
 
 // Every ordered pair under one set of options.
 struct Tables {
@@ -202,6 +315,7 @@ int main(int argc, char** argv) {
     c.rig = std::move(*rig);
     conv.push_back(std::move(c));
   }
+  if (!args.part_a.empty()) return PrintPartTable(conv, args);
   RetargetOptions off;
   off.plant_feet = off.match_ground = false;
   const Tables bare = RunPairs(conv, off);
