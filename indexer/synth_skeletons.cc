@@ -5,8 +5,10 @@
 #include <cctype>
 #include <cmath>
 #include <map>
+#include <optional>
 
 #include "engine/motion/forward_kinematics.h"
+#include "engine/motion/retarget_math.h"
 #include "engine/motion/rotations.h"
 
 namespace mocapdb::synth_skeletons {
@@ -662,6 +664,9 @@ struct Built {
   std::vector<Vec> tpose_pos;    // T-pose positions, canonical axes, cm
   // Per joint: unit T-pose vectors to the parts below it, and those parts.
   std::vector<std::vector<std::pair<Vec, int>>> targets;
+  // Per joint: for the pelvis and the chest, the turn of their landmark
+  // frame in the T-pose (see CentreFrame); the identity elsewhere.
+  std::vector<Mat> landmark;
   Mat to_file;  // canonical axes -> the file's axes
   double file_cm = 1;
   double leg_bones_cm = 0;  // thigh -> shin -> foot, T-pose
@@ -921,6 +926,54 @@ void TransferTargets(const Layout& l, Built* b) {
   }
 }
 
+// The pelvis' and the chest's frame from landmarks, as the retargeter
+// (engine/motion/retarget.cc) calibrates them: the pelvis' up from the
+// hips' centre to the first spine point above it, the chest's from its own
+// point to the clavicles' middle (the upper arms' where the clavicles sit
+// on the chest's point), left from the right thigh (upper arm) to the left.
+// `at` holds the parts' T-pose points (canonical axes), empty for a part
+// without a joint. The turn taking that frame to the canonical axes.
+Mat CentreFrame(int part,
+                const std::array<std::optional<Vec>, kNumBodyParts>& at) {
+  const Vec own = *at[part];
+  auto next_point = [&](int p) -> std::optional<Vec> {
+    for (std::optional<BodyPart> c = BodyPartChainChild(PartAt(p)); c;
+         c = BodyPartChainChild(*c)) {
+      const auto& v = at[PartIndex(*c)];
+      if (v && (*v - own).norm() > 1e-9) return v;
+    }
+    return std::nullopt;
+  };
+  Vec up, left;
+  if (part == PEL) {
+    const Vec hips = 0.5 * (*at[THI] + *at[THI + 4]);
+    up = next_point(PEL).value_or(own) - hips;
+    left = *at[THI] - *at[THI + 4];
+  } else {
+    Vec mid = 0.5 * (*at[UAR] + *at[UAR + 4]);
+    if (at[CLA] && at[CLA + 4]) {
+      const Vec c = 0.5 * (*at[CLA] + *at[CLA + 4]);
+      if ((c - own).norm() > 1e-6 * (*at[CLA] - *at[CLA + 4]).norm()) mid = c;
+    }
+    up = mid - own;
+    left = *at[UAR] - *at[UAR + 4];
+  }
+  return FrameToCanonical(up, left).toRotationMatrix();
+}
+
+// Built::landmark from the T-pose.
+void LandmarkFrames(const Layout& l, Built* b) {
+  std::array<std::optional<Vec>, kNumBodyParts> at;
+  for (int i = 0; i < l.n; ++i) {
+    if (b->part[i] >= 0 && !at[b->part[i]]) at[b->part[i]] = b->tpose_pos[i];
+  }
+  b->landmark.assign(l.n, Mat::Identity());
+  for (int i = 0; i < l.n; ++i) {
+    if (b->part[i] == PEL || b->part[i] == SPU)
+      b->landmark[i] = CentreFrame(b->part[i], at);
+  }
+}
+
 // The leg's bones in the T-pose: thigh -> shin -> foot, cm.
 Result<double> LegBonesLength(const Def& d, const Layout& l, const Built& b) {
   int thigh = -1, shin = -1, foot = -1;
@@ -958,6 +1011,7 @@ Result<Built> Build(const Def& d) {
   for (int i = 0; i < l.n; ++i)
     b.tpose_frame[i] = l.lower[i].transpose() * frame[i];
   TransferTargets(l, &b);
+  LandmarkFrames(l, &b);
   Result<double> leg = LegBonesLength(d, l, b);
   if (!leg.ok()) return leg.status();
   b.leg_bones_cm = *leg;
@@ -1009,6 +1063,17 @@ Result<Motion> Retarget(const Motion& src, const std::string& name) {
   constexpr double kDefaultLegBonesCm = 84.0;
   const double k = b.leg_bones_cm / kDefaultLegBonesCm;
 
+  // The default skeleton's landmark frames (its rest is its T-pose).
+  std::array<std::optional<Vec>, kNumBodyParts> rest;
+  for (int p = 0; p < kNumBodyParts; ++p) {
+    const int parent = src.skeleton.joints[p].parent;
+    rest[p] = src.skeleton.joints[p].offset +
+              (parent < 0 ? Vec::Zero() : *rest[parent]);
+  }
+  std::array<Mat, kNumBodyParts> default_landmark;
+  default_landmark[PEL] = CentreFrame(PEL, rest);
+  default_landmark[SPU] = CentreFrame(SPU, rest);
+
   Motion out;
   out.skeleton = b.skeleton;
   out.fps = src.fps;
@@ -1035,6 +1100,18 @@ Result<Motion> Retarget(const Motion& src, const std::string& name) {
                   ? Mat::Identity()
                   : Mat(world[parent] * b.tpose_frame[parent].transpose());
         }
+      } else if (b.part[i] < 0) {
+        // A helper, twist or finger joint below a part keeps its rest pose
+        // under its parent: every segment from a part to the next is one
+        // rigid bone of the default skeleton (CMU's LHipJoint sits on the
+        // pelvis' bone to the thigh), so aiming it there would bend a bone
+        // that does not bend.
+        r = world[parent] * b.tpose_frame[parent].transpose();
+      } else if (b.part[i] == PEL || b.part[i] == SPU) {
+        // The pelvis and the chest turn as the default's do, from frames
+        // of their landmarks (hips and spine; neck and shoulders).
+        r = g[a].toRotationMatrix() * default_landmark[b.part[i]].transpose() *
+            b.landmark[i];
       } else {
         const Mat ga = g[a].toRotationMatrix();
         const auto& t = b.targets[i];

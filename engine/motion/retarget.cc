@@ -72,6 +72,24 @@ std::vector<Vec> PosedPoints(const Skeleton& s, const std::vector<Quat>& g,
   return pts;
 }
 
+// The chest's landmark above it: the clavicles' middle where the
+// clavicles have joints off the chest's point (bound to the chest, as the
+// hips to the pelvis), else the upper arms' middle (CMU's collars sit on the
+// chest's point). Where the shoulders sit above the spine is then the
+// source's, and so is the features' spine (hips to shoulders).
+Vec ShoulderCentre(const SkeletonMapping& m, const std::vector<Vec>& pts) {
+  const int chest = OwnPoint(m, kChest);
+  const int cl = OwnPoint(m, PartIndex(P::kClavicleL));
+  const int cr = OwnPoint(m, PartIndex(P::kClavicleR));
+  if (cl >= 0 && cr >= 0 && chest >= 0) {
+    const Vec mid = 0.5 * (pts[cl] + pts[cr]);
+    if ((mid - pts[chest]).norm() > 1e-6 * (pts[cl] - pts[cr]).norm())
+      return mid;
+  }
+  return 0.5 * (pts[OwnPoint(m, PartIndex(P::kUpperArmL))] +
+                pts[OwnPoint(m, PartIndex(P::kUpperArmR))]);
+}
+
 // The canonical T-pose of a rig: each joint's world rotation (stage of
 // MakeRetargetRig; carrier, aim and aim_offset already set).
 std::vector<Quat> CalibrateTPose(const RetargetRig& rig,
@@ -93,12 +111,9 @@ std::vector<Quat> CalibrateTPose(const RetargetRig& rig,
       const Vec up = (spine >= 0 ? pt(spine) : pts[j]) - hips;
       r[j] = FrameToCanonical(up, pt(kThigh[0]) - pt(kThigh[1]));
     } else if (p == kChest) {
-      const int neck = NextPointPart(m, pts, kChest, OwnPoint(m, kChest));
-      const Vec up = neck >= 0
-                         ? Vec(pt(neck) - pts[j])
-                         : Vec(rig.to_canonical.conjugate() * Vec::UnitY());
       r[j] = FrameToCanonical(
-          up, pt(PartIndex(P::kUpperArmL)) - pt(PartIndex(P::kUpperArmR)));
+          ShoulderCentre(m, pts) - pts[j],
+          pt(PartIndex(P::kUpperArmL)) - pt(PartIndex(P::kUpperArmR)));
     } else if (rig.aim[p] >= 0) {
       const Vec want = CanonicalRestPosition(PartAt(rig.aim[p])) -
                        CanonicalRestPosition(PartAt(p));
