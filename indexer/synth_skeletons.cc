@@ -667,12 +667,16 @@ struct Built {
   // Per joint: for the pelvis and the chest, the turn of their landmark
   // frame in the T-pose (see CentreFrame); the identity elsewhere.
   std::vector<Mat> landmark;
+  // Per toe joint: the T-pose direction to its tip (the first point below
+  // it), canonical axes; zero elsewhere or without a tip.
+  std::vector<Vec> tip;
   Mat to_file;  // canonical axes -> the file's axes
   double file_cm = 1;
   double leg_bones_cm = 0;  // thigh -> shin -> foot, T-pose
   RootMotion root = RootMotion::kPelvis;
   int pelvis = -1;
   std::array<int, 2> thigh{-1, -1};  // left, right; below the pelvis
+  std::array<int, 2> foot{-1, -1};   // left, right
 };
 
 Mat Rz(double deg) {
@@ -738,6 +742,8 @@ Result<Layout> ResolveTree(const Def& d, Built* b) {
     if (d.joints[i].part == PEL) b->pelvis = i;
     if (d.joints[i].part == THI) b->thigh[0] = i;
     if (d.joints[i].part == THI + 4) b->thigh[1] = i;
+    if (d.joints[i].part == FOO) b->foot[0] = i;
+    if (d.joints[i].part == FOO + 4) b->foot[1] = i;
   }
   for (const E& e : d.ends) {
     const auto it = l.index.find(e.parent);
@@ -961,6 +967,26 @@ Mat CentreFrame(int part,
   return FrameToCanonical(up, left).toRotationMatrix();
 }
 
+// Built::tip from the T-pose.
+void ToeTips(const Layout& l, Built* b) {
+  b->tip.assign(l.n, Vec::Zero());
+  for (int i = 0; i < l.n; ++i) {
+    if (b->part[i] != TOE && b->part[i] != TOE + 4) continue;
+    std::vector<int> queue = {i};  // breadth first: joints, then end sites
+    for (std::size_t q = 0; q < queue.size() && b->tip[i].norm() == 0; ++q) {
+      const int j = queue[q];
+      for (int c : l.kids[j]) queue.push_back(c);
+      for (std::size_t e = 0; e < l.end_parent.size(); ++e) {
+        const Vec v = l.end_tpose[e] - b->tpose_pos[i];
+        if (l.end_parent[e] == j && v.norm() > 1e-9 && j == i)
+          b->tip[i] = v.normalized();
+      }
+      if (j != i && (b->tpose_pos[j] - b->tpose_pos[i]).norm() > 1e-9)
+        b->tip[i] = (b->tpose_pos[j] - b->tpose_pos[i]).normalized();
+    }
+  }
+}
+
 // Built::landmark from the T-pose.
 void LandmarkFrames(const Layout& l, Built* b) {
   std::array<std::optional<Vec>, kNumBodyParts> at;
@@ -1012,10 +1038,36 @@ Result<Built> Build(const Def& d) {
     b.tpose_frame[i] = l.lower[i].transpose() * frame[i];
   TransferTargets(l, &b);
   LandmarkFrames(l, &b);
+  ToeTips(l, &b);
   Result<double> leg = LegBonesLength(d, l, b);
   if (!leg.ok()) return leg.status();
   b.leg_bones_cm = *leg;
   return b;
+}
+
+// The points (joints, then end sites, as ForwardKinematicsFrameWithEndSites
+// lists them) at or below `joint`: a foot's sole is the lowest of them.
+std::vector<int> SubtreePoints(const Skeleton& s, int joint) {
+  const int nj = s.num_joints();
+  std::vector<char> below(nj, 0);
+  std::vector<int> out;
+  for (int j = joint; j < nj; ++j) {
+    below[j] =
+        j == joint || (s.joints[j].parent >= 0 && below[s.joints[j].parent]);
+    if (below[j]) out.push_back(j);
+  }
+  for (std::size_t e = 0; e < s.end_sites.size(); ++e) {
+    if (below[s.end_sites[e].parent]) out.push_back(nj + static_cast<int>(e));
+  }
+  return out;
+}
+
+// How high a foot's point stands above its sole (the lowest point below it),
+// canonical up.
+double AboveSole(const std::vector<Vec>& pts, const std::vector<int>& sole) {
+  double low = pts[sole[0]].y();
+  for (int i : sole) low = std::min(low, pts[i].y());
+  return pts[sole[0]].y() - low;
 }
 
 }  // namespace
@@ -1056,10 +1108,8 @@ Result<Motion> Retarget(const Motion& src, const std::string& name) {
   if (!built.ok()) return built.status();
   const Built& b = *built;
   const int n = b.skeleton.num_joints();
-  // The default skeleton's thigh and shin bones, 42 + 42 cm. Scaling by them
-  // (not by the lowest point under the foot) keeps every convention's ankle
-  // as high above the ground as the default's: CMU's toe joint lies 3 cm
-  // above its ankle's ground, and the feet sank 6 cm.
+  // The default skeleton's thigh and shin bones, 42 + 42 cm: the scale of
+  // the motion (the soles are then put on the ground, below).
   constexpr double kDefaultLegBonesCm = 84.0;
   const double k = b.leg_bones_cm / kDefaultLegBonesCm;
 
@@ -1070,6 +1120,12 @@ Result<Motion> Retarget(const Motion& src, const std::string& name) {
     rest[p] = src.skeleton.joints[p].offset +
               (parent < 0 ? Vec::Zero() : *rest[parent]);
   }
+  // The default's toe tip (its end site; the same on both sides).
+  Vec default_tip = Vec::Zero();
+  for (const EndSite& e : src.skeleton.end_sites) {
+    if (e.parent == TOE && e.offset.norm() > 1e-9)
+      default_tip = e.offset.normalized();
+  }
   std::array<Mat, kNumBodyParts> default_landmark;
   default_landmark[PEL] = CentreFrame(PEL, rest);
   default_landmark[SPU] = CentreFrame(SPU, rest);
@@ -1078,13 +1134,26 @@ Result<Motion> Retarget(const Motion& src, const std::string& name) {
   out.skeleton = b.skeleton;
   out.fps = src.fps;
   out.Resize(src.num_frames);
-  std::vector<Vec> x(kNumBodyParts);
+  std::vector<Vec> x(kNumBodyParts + src.skeleton.end_sites.size());
   std::vector<Eigen::Quaterniond> g(kNumBodyParts);
   std::vector<Mat> world(n);
+  std::vector<Vec> pts(n + b.skeleton.end_sites.size());  // pelvis-relative
+  // Per frame: the pelvis joint without the ground lift, its parent's turn,
+  // and per foot (left, right) the default's ankle (its leg lengths) and
+  // both ankles' heights above their soles.
+  std::vector<Vec> pelvis_at(src.num_frames);
+  std::vector<Mat> parent_world(src.num_frames, Mat::Identity());
+  std::array<std::vector<Vec>, 2> ankle;
+  std::array<std::vector<double>, 2> above_default, above_here;
+  const std::array<std::vector<int>, 2> sole_default = {
+      SubtreePoints(src.skeleton, FOO), SubtreePoints(src.skeleton, FOO + 4)};
+  const std::array<std::vector<int>, 2> sole_here = {
+      SubtreePoints(b.skeleton, b.foot[0]),
+      SubtreePoints(b.skeleton, b.foot[1])};
   for (int f = 0; f < src.num_frames; ++f) {
-    ForwardKinematicsFrame(src.skeleton, &src.rotations[src.index(f, 0)],
-                           &src.translations[src.index(f, 0)], x.data(),
-                           g.data());
+    ForwardKinematicsFrameWithEndSites(
+        src.skeleton, &src.rotations[src.index(f, 0)],
+        &src.translations[src.index(f, 0)], x.data(), g.data());
     for (int i = 0; i < n; ++i) {
       const int a = b.anchor[i];
       const int parent = b.skeleton.joints[i].parent;
@@ -1115,7 +1184,13 @@ Result<Motion> Retarget(const Motion& src, const std::string& name) {
       } else {
         const Mat ga = g[a].toRotationMatrix();
         const auto& t = b.targets[i];
-        if (t.empty()) {
+        if (b.tip[i].norm() > 0 && default_tip.norm() > 0) {
+          // A toe's tip points as the default's (the sole is under it).
+          r = Eigen::Quaterniond::FromTwoVectors(ga * b.tip[i],
+                                                 g[a] * default_tip)
+                  .toRotationMatrix() *
+              ga;
+        } else if (t.empty()) {
           r = ga;
         } else if (t.size() == 1) {
           const Vec want = (x[t[0].second] - x[a]).normalized();
@@ -1149,8 +1224,47 @@ Result<Motion> Retarget(const Motion& src, const std::string& name) {
         hip_offset += 0.5 * turn * (b.tpose_pos[j] - b.tpose_pos[p]);
       }
     }
-    const Vec pelvis = k * 0.5 * (x[THI] + x[THI + 4]) - hip_offset;
-    // Translations: the root, and the pelvis under a root above it.
+    pelvis_at[f] = k * 0.5 * (x[THI] + x[THI + 4]) - hip_offset;
+    // The pelvis' parent chain is the root alone in every convention.
+    if (b.pelvis > 0)
+      parent_world[f] = world[b.skeleton.joints[b.pelvis].parent];
+    // The feet: the convention's points from its joint turns (any origin).
+    for (int i = 0; i < n; ++i) {
+      const int p = b.skeleton.joints[i].parent;
+      pts[i] = p < 0 ? Vec::Zero()
+                     : Vec(pts[p] +
+                           world[p] * b.skeleton.joints[i].offset * b.file_cm);
+    }
+    for (std::size_t e = 0; e < b.skeleton.end_sites.size(); ++e) {
+      const EndSite& site = b.skeleton.end_sites[e];
+      pts[n + e] =
+          pts[site.parent] + world[site.parent] * site.offset * b.file_cm;
+    }
+    for (int side = 0; side < 2; ++side) {
+      ankle[side].push_back(x[FOO + 4 * side] / kDefaultLegBonesCm);
+      above_default[side].push_back(AboveSole(x, sole_default[side]));
+      above_here[side].push_back(AboveSole(pts, sole_here[side]));
+    }
+  }
+  // Soles on the ground: lift the body by how much higher the convention's
+  // ankles stand above their soles than the default's (scaled), on average
+  // over the frames the default's feet stand (retarget.cc lifts a retarget
+  // by the same rule; scaling alone sank CMU's tiptoes 7 cm).
+  double lift = 0;
+  for (int pass = 0, count = 0; pass < 2 && count == 0; ++pass) {
+    for (int side = 0; side < 2; ++side) {
+      const std::vector<bool> contact = DetectContacts(ankle[side], src.fps);
+      for (int f = 0; f < src.num_frames; ++f) {
+        if (pass == 0 && !contact[f]) continue;  // pass 1: every frame
+        lift += above_here[side][f] - k * above_default[side][f];
+        ++count;
+      }
+    }
+    if (count > 0) lift /= count;
+  }
+  // Translations: the root, and the pelvis under a root above it.
+  for (int f = 0; f < src.num_frames; ++f) {
+    const Vec pelvis = pelvis_at[f] + Vec(0, lift, 0);
     Vec root_pos = Vec::Zero();
     if (b.root == RootMotion::kGround)
       root_pos = Vec(pelvis.x(), 0, pelvis.z());
@@ -1158,11 +1272,8 @@ Result<Motion> Retarget(const Motion& src, const std::string& name) {
       out.translation(f, 0) = b.to_file * pelvis / b.file_cm;
     } else {
       out.translation(f, 0) = b.to_file * root_pos / b.file_cm;
-      const int p = b.skeleton.joints[b.pelvis].parent;
-      // The pelvis' parent chain is the root alone in every convention.
-      const Mat parent_world = world[p];
       out.translation(f, b.pelvis) =
-          parent_world.transpose() * (pelvis - root_pos) / b.file_cm;
+          parent_world[f].transpose() * (pelvis - root_pos) / b.file_cm;
     }
   }
   return out;

@@ -32,7 +32,10 @@ Result<std::vector<int>> ConventionParts(const std::string& name);
 // The default-skeleton take `motion` (SynthSkeleton(): its 22 joints are
 // the 22 canonical parts, in order) on the convention: the same world
 // motion of the parts, up to the convention's proportions (scaled by leg
-// length), units, up axis, rest pose and local joint axes.
+// length), units, up axis, rest pose and local joint axes; its soles on the
+// ground where the default's stand. Bones point as the default's; joints
+// that carry no part keep their rest pose under their parent; the pelvis
+// and the chest turn by frames of their landmarks (as retarget.h's).
 Result<Motion> Retarget(const Motion& motion, const std::string& name);
 
 }  // namespace mocapdb::synth_skeletons

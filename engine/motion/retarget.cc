@@ -42,6 +42,26 @@ int NextPointPart(const SkeletonMapping& m, const std::vector<Vec>& pts,
   return -1;
 }
 
+// From a joint to the first point below it (breadth first, joints then end
+// sites) that lies off it: a toe's tip. Zero when there is none.
+Vec TipOffset(const Skeleton& s, const std::vector<Vec>& pts, int joint) {
+  const int nj = s.num_joints();
+  std::vector<int> queue = {joint};
+  for (std::size_t q = 0; q < queue.size(); ++q) {
+    const int j = queue[q];
+    if (j != joint && (pts[j] - pts[joint]).norm() > 1e-9)
+      return pts[j] - pts[joint];
+    if (j >= nj) continue;
+    for (int c = j + 1; c < nj; ++c) {
+      if (s.joints[c].parent == j) queue.push_back(c);
+    }
+    for (std::size_t e = 0; e < s.end_sites.size(); ++e) {
+      if (s.end_sites[e].parent == j) queue.push_back(nj + static_cast<int>(e));
+    }
+  }
+  return Vec::Zero();
+}
+
 // Points (joints, then end sites) of the skeleton at rest: every local
 // rotation the identity, every translation its offset.
 std::vector<Vec> RestPoints(const Skeleton& s) {
@@ -118,37 +138,51 @@ std::vector<Quat> CalibrateTPose(const RetargetRig& rig,
       const Vec want = CanonicalRestPosition(PartAt(rig.aim[p])) -
                        CanonicalRestPosition(PartAt(p));
       r[j] = (SwingBetween(base * rig.aim_offset[p], want) * base).normalized();
+    } else if (p == kToe[0] || p == kToe[1]) {
+      // The toe's tip points forward, level (the sole is under it).
+      r[j] = (SwingBetween(base * rig.aim_offset[p], Vec::UnitZ()) * base)
+                 .normalized();
     }
   }
   return r;
 }
 
-// The ankle's height above the lowest point of the foot (its joint, the toe
-// and everything below the foot joint) in the T-pose, averaged over sides.
-double AnkleHeight(const RetargetRig& rig, const std::vector<Quat>& tpose) {
+// Per foot: the foot's point, then every point that can be its sole (the
+// toe's point, every joint below the foot joint and their end sites).
+std::array<std::vector<int>, 2> SolePoints(const RetargetRig& rig) {
   const Skeleton& s = rig.skeleton;
   const int nj = s.num_joints();
-  const std::vector<Vec> pts = PosedPoints(s, tpose, Vec::Zero());
-  double sum = 0;
+  std::array<std::vector<int>, 2> out;
   for (int side = 0; side < 2; ++side) {
     const int foot = OwnPoint(rig.mapping, kFoot[side]);
-    const int toe = OwnPoint(rig.mapping, kToe[side]);
-    double low = std::min(pts[foot].y(), pts[toe].y());
-    if (foot < nj) {
-      std::vector<bool> below(nj, false);
-      below[foot] = true;
-      for (int j = foot + 1; j < nj; ++j) {
-        const int p = s.joints[j].parent;
-        below[j] = p >= 0 && below[p];
-        if (below[j]) low = std::min(low, pts[j].y());
-      }
-      for (std::size_t e = 0; e < s.end_sites.size(); ++e) {
-        if (below[s.end_sites[e].parent]) low = std::min(low, pts[nj + e].y());
-      }
+    out[side] = {foot, OwnPoint(rig.mapping, kToe[side])};
+    if (foot >= nj) continue;
+    std::vector<bool> below(nj, false);
+    below[foot] = true;
+    for (int j = foot + 1; j < nj; ++j) {
+      const int p = s.joints[j].parent;
+      below[j] = p >= 0 && below[p];
+      if (below[j]) out[side].push_back(j);
     }
-    sum += pts[foot].y() - low;
+    for (std::size_t e = 0; e < s.end_sites.size(); ++e) {
+      if (below[s.end_sites[e].parent])
+        out[side].push_back(nj + static_cast<int>(e));
+    }
   }
-  return 0.5 * sum;
+  return out;
+}
+
+// The height (along `turn`'s +Y) of a foot's point above its sole, and of
+// the sole, in the points' units.
+struct FootHeights {
+  double ankle_above_sole = 0, sole = 0;
+};
+FootHeights MeasureFoot(const std::vector<Vec>& pts,
+                        const std::vector<int>& sole, const Quat& turn) {
+  const auto up = [&](int i) { return (turn * pts[i]).y(); };
+  double low = up(sole[0]);
+  for (int i : sole) low = std::min(low, up(i));
+  return {up(sole[0]) - low, low};
 }
 
 // Where a joint at `joint` on the way from a carrier at `anchor` to a part
@@ -267,10 +301,14 @@ void SourceFrame(const Motion& m, int f, std::vector<Quat>* world,
                                      pts->data(), world->data());
 }
 
-// Ankle positions of a motion on its rig, canonical axes, leg lengths.
-std::array<std::vector<Vec>, 2> AnkleTracks(const Motion& motion,
-                                            const RetargetRig& rig) {
-  std::array<std::vector<Vec>, 2> out;
+// Per foot, frame by frame: the ankle (canonical axes) and the sole's
+// height (its lowest point), leg lengths of the rig.
+struct FootTracks {
+  std::array<std::vector<Vec>, 2> ankle;
+  std::array<std::vector<double>, 2> sole;
+};
+FootTracks MakeFootTracks(const Motion& motion, const RetargetRig& rig) {
+  FootTracks out;
   const int nj = motion.num_joints();
   std::vector<Quat> world(nj);
   std::vector<Vec> pts(nj + motion.skeleton.end_sites.size());
@@ -278,11 +316,113 @@ std::array<std::vector<Vec>, 2> AnkleTracks(const Motion& motion,
   for (int f = 0; f < motion.num_frames; ++f) {
     SourceFrame(motion, f, &world, &pts);
     for (int side = 0; side < 2; ++side) {
-      out[side].push_back(
-          scale * (rig.to_canonical * pts[OwnPoint(rig.mapping, kFoot[side])]));
+      out.ankle[side].push_back(scale *
+                                (rig.to_canonical * pts[rig.sole[side][0]]));
+      out.sole[side].push_back(
+          scale * MeasureFoot(pts, rig.sole[side], rig.to_canonical).sole);
     }
   }
   return out;
+}
+
+// One frame on the target before placement (canonical axes, the root at
+// its rest offset): world rotations `g` and the points of joints and end
+// sites `pts`, from the source's part turns `q` and part points `sp` (target
+// units).
+void TransferFrame(const RetargetRig& from, const RetargetRig& onto,
+                   const std::array<Quat, kNumBodyParts>& q,
+                   const std::array<Vec, kNumBodyParts>& sp,
+                   std::vector<Quat>* g, std::vector<Vec>* pts) {
+  const Skeleton& ts = onto.skeleton;
+  const int nj = ts.num_joints();
+  std::vector<Quat>& gw = *g;
+  std::vector<Vec>& pw = *pts;
+  // Rotations, parents first: carriers from their part, joints on the way
+  // to a part aimed at it, the rest at rest.
+  for (int j = 0; j < nj; ++j) {
+    const int parent = ts.joints[j].parent;
+    pw[j] = parent < 0 ? Vec(onto.to_canonical * ts.joints[0].offset)
+                       : Vec(pw[parent] + gw[parent] * ts.joints[j].offset);
+    const int p = onto.part_of_joint[j];
+    if (p < 0) {
+      gw[j] = parent < 0 ? onto.to_canonical : gw[parent];
+      const int c = onto.path_aim[j];
+      if (c >= 0) {
+        const int a = onto.path_anchor[j];
+        // The segment from the carrier's part turns as the source's turns
+        // beyond its carrier (rigid there: rigid here). Measured against
+        // the source's direction taken as it is: real CMU (131_01) onto
+        // Bandai and back 6.1 % -> see docs/retarget.md.
+        const Vec src_rest = q[a] * (from.tpose_parts[c] - from.tpose_parts[a]);
+        const Quat extra = SwingBetween(src_rest, sp[c] - sp[a]);
+        const Vec dir =
+            extra * (q[a] * (onto.tpose_parts[c] - onto.tpose_parts[a]));
+        const Vec want = PathAim(pw[onto.carrier[a]], pw[j],
+                                 onto.path_offset[j].norm(), dir);
+        gw[j] = (SwingBetween(gw[j] * onto.path_offset[j], want) * gw[j])
+                    .normalized();
+      }
+      continue;
+    }
+    gw[j] = q[p] * onto.tpose_world[j];
+    const int a = onto.aim[p];
+    if (a >= 0 && !(from.carrier[p] >= 0 && from.aim[p] == a)) {
+      gw[j] = SwingBetween(gw[j] * onto.aim_offset[p], sp[a] - sp[p]) * gw[j];
+    }
+    gw[j].normalize();
+  }
+  for (std::size_t e = 0; e < ts.end_sites.size(); ++e) {
+    const EndSite& site = ts.end_sites[e];
+    pw[nj + e] = pw[site.parent] + gw[site.parent] * site.offset;
+  }
+}
+
+// One source frame: part turns from the T-pose and part points, canonical
+// axes scaled by k into target units.
+void SourceParts(const Motion& source, const RetargetRig& from, int f, double k,
+                 std::vector<Quat>* sworld, std::vector<Vec>* spts,
+                 std::array<Quat, kNumBodyParts>* q,
+                 std::array<Vec, kNumBodyParts>* sp) {
+  SourceFrame(source, f, sworld, spts);
+  *q = PartTurns(from, *sworld);
+  *sp = PartPositions(from.mapping, spts->data());
+  for (Vec& v : *sp) v = k * (from.to_canonical * v);
+}
+
+// How far to lift the target so that its soles stand where the source's
+// stand (scaled): the mean, over the frames each foot is in contact (every
+// frame when none is), of how much higher the target's ankle stands above
+// its sole than the source's. The feet's poses, not the rest's, decide:
+// CMU's long foot pointed as the default's stands on its toes.
+double GroundLift(const Motion& source, const RetargetRig& from,
+                  const RetargetRig& onto, double k,
+                  const std::array<std::vector<bool>, 2>& contacts) {
+  std::vector<Quat> sworld(source.num_joints()), g(onto.skeleton.num_joints());
+  std::vector<Vec> spts(source.num_joints() + source.skeleton.end_sites.size());
+  std::vector<Vec> tpts(onto.skeleton.num_joints() +
+                        onto.skeleton.end_sites.size());
+  std::array<Quat, kNumBodyParts> q;
+  std::array<Vec, kNumBodyParts> sp;
+  for (int pass = 0; pass < 2; ++pass) {
+    double sum = 0;
+    int count = 0;
+    for (int f = 0; f < source.num_frames; ++f) {
+      const bool any = contacts[0][f] || contacts[1][f];
+      if (pass == 0 && !any) continue;
+      SourceParts(source, from, f, k, &sworld, &spts, &q, &sp);
+      TransferFrame(from, onto, q, sp, &g, &tpts);
+      for (int side = 0; side < 2; ++side) {
+        if (pass == 0 && !contacts[side][f]) continue;
+        sum += MeasureFoot(tpts, onto.sole[side], Quat::Identity())
+                   .ankle_above_sole -
+               k * MeasureFoot(spts, from.sole[side], from.to_canonical)
+                       .ankle_above_sole;
+        ++count;
+      }
+    }
+    if (count > 0) return sum / count;
+  }
+  return 0;
 }
 
 }  // namespace
@@ -311,6 +451,8 @@ Result<RetargetRig> MakeRetargetRig(const Skeleton& skeleton,
     rig.aim[p] = NextPointPart(mapping, pts, p, pt);
     if (rig.aim[p] >= 0)
       rig.aim_offset[p] = pts[OwnPoint(mapping, rig.aim[p])] - pts[pt];
+    if (p == kToe[0] || p == kToe[1])
+      rig.aim_offset[p] = TipOffset(skeleton, pts, pt);
   }
   FindPaths(&rig, pts);
   for (int j = 0; j < nj; ++j) {
@@ -334,7 +476,7 @@ Result<RetargetRig> MakeRetargetRig(const Skeleton& skeleton,
     return InvalidArgument("the skeleton's legs have no length");
   }
   rig.leg_units = legs;
-  rig.ankle_height = AnkleHeight(rig, rig.tpose_world);
+  rig.sole = SolePoints(rig);
   const std::vector<Vec> posed =
       PosedPoints(skeleton, rig.tpose_world, Vec::Zero());
   rig.tpose_parts = PartPositions(mapping, posed.data());
@@ -361,28 +503,27 @@ Result<RetargetRig> MakeRetargetRig(const Motion& motion,
 
 std::array<std::vector<bool>, 2> FootContacts(const Motion& motion,
                                               const RetargetRig& rig) {
-  const auto ankles = AnkleTracks(motion, rig);
-  return {DetectContacts(ankles[0], motion.fps),
-          DetectContacts(ankles[1], motion.fps)};
+  const FootTracks t = MakeFootTracks(motion, rig);
+  return {DetectContacts(t.ankle[0], motion.fps),
+          DetectContacts(t.ankle[1], motion.fps)};
 }
 
 FootFigures MeasureFeet(const Motion& motion, const RetargetRig& rig,
                         const std::array<std::vector<bool>, 2>& given) {
-  const auto ankles = AnkleTracks(motion, rig);
+  const FootTracks t = MakeFootTracks(motion, rig);
   std::array<std::vector<bool>, 2> contacts = given;
   for (int side = 0; side < 2; ++side) {
     if (contacts[side].empty())
-      contacts[side] = DetectContacts(ankles[side], motion.fps);
+      contacts[side] = DetectContacts(t.ankle[side], motion.fps);
   }
   FootFigures out;
-  const double ankle = rig.ankle_height / rig.leg_units;
   double height = 0;
   int n = 0;
   for (int side = 0; side < 2; ++side) {
-    out.slide += 0.5 * ContactSlide(ankles[side], contacts[side], motion.fps);
-    for (std::size_t f = 0; f < ankles[side].size(); ++f) {
+    out.slide += 0.5 * ContactSlide(t.ankle[side], contacts[side], motion.fps);
+    for (std::size_t f = 0; f < t.sole[side].size(); ++f) {
       if (f < contacts[side].size() && contacts[side][f]) {
-        height += ankles[side][f].y() - ankle;
+        height += t.sole[side][f];
         ++n;
       }
     }
@@ -400,10 +541,10 @@ Result<Motion> Retarget(const Motion& source, const RetargetRig& from,
   const Skeleton& ts = onto.skeleton;
   const int nj = ts.num_joints();
   const double k = onto.leg_units / from.leg_units;
-  const Vec lift = options.match_ground
-                       ? Vec(0, onto.ankle_height - k * from.ankle_height, 0)
-                       : Vec::Zero();
   const std::array<std::vector<bool>, 2> contacts = FootContacts(source, from);
+  const Vec lift = options.match_ground
+                       ? Vec(0, GroundLift(source, from, onto, k, contacts), 0)
+                       : Vec::Zero();
   std::array<std::vector<double>, 2> weights;
   const int ramp = std::max(1, static_cast<int>(std::lround(0.1 * source.fps)));
   for (int side = 0; side < 2; ++side)
@@ -425,51 +566,11 @@ Result<Motion> Retarget(const Motion& source, const RetargetRig& from,
   std::vector<Quat> local(nj);
   const Quat to_file = onto.to_canonical.conjugate();
   for (int f = 0; f < source.num_frames; ++f) {
-    SourceFrame(source, f, &sworld, &spts);
-    const std::array<Quat, kNumBodyParts> q = PartTurns(from, sworld);
-    std::array<Vec, kNumBodyParts> sp =
-        PartPositions(from.mapping, spts.data());
-    for (Vec& v : sp) v = k * (from.to_canonical * v);  // target units
-    // Rotations, parents first: carriers from their part, joints on the way
-    // to a part aimed at it, the rest at rest.
+    std::array<Quat, kNumBodyParts> q;
+    std::array<Vec, kNumBodyParts> sp;
+    SourceParts(source, from, f, k, &sworld, &spts, &q, &sp);
+    TransferFrame(from, onto, q, sp, &g, &tpts);
     std::vector<Vec>& pts = tpts;
-    for (int j = 0; j < nj; ++j) {
-      const int parent = ts.joints[j].parent;
-      pts[j] = parent < 0 ? Vec(onto.to_canonical * ts.joints[0].offset)
-                          : Vec(pts[parent] + g[parent] * ts.joints[j].offset);
-      const int p = onto.part_of_joint[j];
-      if (p < 0) {
-        g[j] = parent < 0 ? onto.to_canonical : g[parent];
-        const int c = onto.path_aim[j];
-        if (c >= 0) {
-          const int a = onto.path_anchor[j];
-          // The segment from the carrier's part turns as the source's turns
-          // beyond its carrier (rigid there: rigid here). Measured against
-          // the source's direction taken as it is: real CMU (131_01) onto
-          // Bandai and back 6.1 % -> see docs/retarget.md.
-          const Vec src_rest =
-              q[a] * (from.tpose_parts[c] - from.tpose_parts[a]);
-          const Quat extra = SwingBetween(src_rest, sp[c] - sp[a]);
-          const Vec dir =
-              extra * (q[a] * (onto.tpose_parts[c] - onto.tpose_parts[a]));
-          const Vec want = PathAim(pts[onto.carrier[a]], pts[j],
-                                   onto.path_offset[j].norm(), dir);
-          g[j] = (SwingBetween(g[j] * onto.path_offset[j], want) * g[j])
-                     .normalized();
-        }
-        continue;
-      }
-      g[j] = q[p] * onto.tpose_world[j];
-      const int a = onto.aim[p];
-      if (a >= 0 && !(from.carrier[p] >= 0 && from.aim[p] == a)) {
-        g[j] = SwingBetween(g[j] * onto.aim_offset[p], sp[a] - sp[p]) * g[j];
-      }
-      g[j].normalize();
-    }
-    for (std::size_t e = 0; e < ts.end_sites.size(); ++e) {
-      const EndSite& site = ts.end_sites[e];
-      pts[nj + e] = pts[site.parent] + g[site.parent] * site.offset;
-    }
     // Placement: the hips' centre where the source's is, scaled.
     const auto point = [&](int part) {
       return pts[OwnPoint(onto.mapping, part)];

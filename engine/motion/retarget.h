@@ -49,7 +49,9 @@ struct RetargetRig {
   std::array<int, kNumBodyParts> carrier{};
   std::array<int, kNumBodyParts> aim{};
   // Per part with an aim: the vector from its carrier to the aimed part's
-  // point in the carrier's own frame (the rest pose), skeleton units.
+  // point in the carrier's own frame (the rest pose), skeleton units; for
+  // the toes, to their tip (the first point below them), which the T-pose
+  // levels forwards.
   std::array<Eigen::Vector3d, kNumBodyParts> aim_offset{};
   // The joint that moves the body: the pelvis when it has position channels
   // (a root above it then stays at rest), else the root.
@@ -70,9 +72,10 @@ struct RetargetRig {
   std::vector<Eigen::Quaterniond> tpose_world;
   // Thigh + shin bone lengths (mean of both sides), skeleton units.
   double leg_units = 0;
-  // Ankle (the foot part's point) above the lowest point of the foot in the
-  // T-pose, skeleton units: where the sole is.
-  double ankle_height = 0;
+  // Per foot (left, right): the foot part's point (the ankle), then the
+  // points its sole may be (toe, joints and end sites below the foot): the
+  // lowest of them, frame by frame.
+  std::array<std::vector<int>, 2> sole;
   // Joints that carry no part and keep their rest rotation, by name.
   std::vector<std::string> kept_at_rest;
 };

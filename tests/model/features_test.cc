@@ -187,11 +187,12 @@ TEST(InterpolationTest, KeysAreHitExactlyAndDirectionsStayUnit) {
 // same window rows: bone directions within a few degrees, the trajectory
 // within a few hundredths of a leg length. Measured (seed 11, 4 s walk, the
 // largest mean over frames of any convention against the default; printed
-// below): limbs 0.37 deg, spine 1.36 deg, neck and head 1.36 deg, pelvis
-// height below 0.0001 leg lengths, ground position 0.021, heading 0.009 rad.
-// Bounds: about 2x those (before feature version 3 and the synth's hip
-// placement, unreal's head was 18.2 deg off and optitrack's pelvis height
-// 0.054, with a 0.053 ground position).
+// below): limbs 0.46 deg, spine 0.21 deg, neck and head 0.21 deg, pelvis
+// height 0.045 leg lengths, ground position 0.021, heading 0.009 rad.
+// Bounds: about 2x those, the height's 0.06 (the synth takes stand on their
+// soles: a foot whose ankle stands higher above its sole lifts the hips, by
+// up to 4 cm here; before, the generator scaled ankles and let soles sink or
+// float, and the height matched to 0.0001).
 TEST(FeaturesTest, EveryConventionGivesTheSameFeatures) {
   const std::vector<std::string> conventions = {
       "bandai", "cmu",     "lafan1", "pfnn",   "mixamo",    "smpl",
@@ -241,7 +242,7 @@ TEST(FeaturesTest, EveryConventionGivesTheSameFeatures) {
             n;
       worst_channel[ch] = std::max(worst_channel[ch], mean);
       EXPECT_LT(mean, ch == kFeatureHeading  ? 0.02
-                      : ch == kFeatureHeight ? 0.01
+                      : ch == kFeatureHeight ? 0.06
                                              : 0.05)
           << c << " trajectory channel " << ch;
     }
