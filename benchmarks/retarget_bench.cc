@@ -320,7 +320,10 @@ int main(int argc, char** argv) {
   off.plant_feet = off.match_ground = false;
   const Tables bare = RunPairs(conv, off);
   const Tables feet = RunPairs(conv, RetargetOptions{});
-  if (!bare.ok || !feet.ok) return 1;
+  RetargetOptions no_ik;
+  no_ik.plant_feet = false;
+  const Tables lift = RunPairs(conv, no_ik);
+  if (!bare.ok || !feet.ok || !lift.ok) return 1;
   const int n = static_cast<int>(conv.size());
   const double seconds = bench::Since(t0);
 
@@ -335,35 +338,53 @@ int main(int argc, char** argv) {
      << " conventions; each ordered pair retargets the take on A onto B's "
         "skeleton and compares it with the take generated on B directly. "
         "Figures: mean world distance of the 22 canonical parts, per cent "
-        "of the target's leg (thigh + shin bones). Two runs: the transfer "
-        "alone (feet off: the hips placed by scale, as the generator places "
-        "B), and the default (foot-contact IK, and the body lifted so that "
-        "B's soles stand where A's stand, which the generator does not do). "
-        "Run time "
+        "of the target's leg (thigh + shin bones). Three runs: the default "
+        "(the body lifted so that B's soles stand where A's stand, as the "
+        "generator stands every convention on its soles, and foot-contact "
+        "IK), the lift without the IK, and the transfer alone (`--no-feet`: "
+        "the hips placed by scale, so B's soles float or sink by how much "
+        "higher its ankles stand above them than A's; that, a constant per "
+        "take, is all that run's difference). Run time "
      << Fixed(seconds, 1) << " s.\n\n"
-     << "| figure | feet off | default (feet on) | bound "
-        "|\n|---|---|---|---|\n";
+     << "| figure | feet off (--no-feet) | lift, no IK | default | bound "
+        "|\n|---|---|---|---|---|\n";
   const auto row = [&](const std::string& what, const std::string& a,
                        const std::string& b, const char* bound) {
     md << "| " << what << " | " << a << " | " << b << " | " << bound << " |\n";
   };
-  row("A -> B against B direct, mean of " + std::to_string(n * n) + " pairs",
-      Fixed(bare.mean_pair, 2) + " %", Fixed(feet.mean_pair, 2) + " %", "");
-  row("A -> B, pairs within 3 %", std::to_string(bare.pairs_within),
-      std::to_string(feet.pairs_within), std::to_string(n * n).c_str());
-  row("A -> B, worst pair",
-      Fixed(bare.worst_pair, 2) + " % (" + bare.worst_pair_name + ")",
-      Fixed(feet.worst_pair, 2) + " % (" + feet.worst_pair_name + ")", "3 %");
-  row("A -> A (the identity), worst convention",
-      Fixed(bare.worst_identity, 6) + " mm",
-      Fixed(feet.worst_identity, 6) + " mm", "0.1 mm");
-  row("A -> B -> A, mean", Fixed(bare.mean_trip, 3) + " %",
-      Fixed(feet.mean_trip, 3) + " %", "");
-  row("A -> B -> A, within 1 %", std::to_string(bare.trips_within),
-      std::to_string(feet.trips_within), std::to_string(n * n).c_str());
-  row("A -> B -> A, worst",
-      Fixed(bare.worst_trip, 3) + " % (" + bare.worst_trip_name + ")",
-      Fixed(feet.worst_trip, 3) + " % (" + feet.worst_trip_name + ")", "1 %");
+  const auto row3 = [&](const std::string& what, const std::string& a,
+                        const std::string& b, const std::string& c,
+                        const char* bound) {
+    row(what, a, b + " | " + c, bound);
+  };
+  const auto three = [&](auto f) {
+    return std::array<std::string, 3>{f(bare), f(lift), f(feet)};
+  };
+  const auto put = [&](const std::string& what,
+                       const std::array<std::string, 3>& v, const char* bound) {
+    row3(what, v[0], v[1], v[2], bound);
+  };
+  put("A -> B against B direct, mean of " + std::to_string(n * n) + " pairs",
+      three([](const Tables& t) { return Fixed(t.mean_pair, 2) + " %"; }), "");
+  put("A -> B, pairs within 3 %",
+      three([](const Tables& t) { return std::to_string(t.pairs_within); }),
+      std::to_string(n * n).c_str());
+  put("A -> B, worst pair", three([](const Tables& t) {
+        return Fixed(t.worst_pair, 2) + " % (" + t.worst_pair_name + ")";
+      }),
+      "3 %");
+  put("A -> A (the identity), worst convention",
+      three([](const Tables& t) { return Fixed(t.worst_identity, 6) + " mm"; }),
+      "0.1 mm");
+  put("A -> B -> A, mean",
+      three([](const Tables& t) { return Fixed(t.mean_trip, 3) + " %"; }), "");
+  put("A -> B -> A, within 1 %",
+      three([](const Tables& t) { return std::to_string(t.trips_within); }),
+      std::to_string(n * n).c_str());
+  put("A -> B -> A, worst", three([](const Tables& t) {
+        return Fixed(t.worst_trip, 3) + " % (" + t.worst_trip_name + ")";
+      }),
+      "1 %");
   md << "\nFoot contact (the source's contacts; leg lengths of the skeleton "
         "measured, mean over all pairs and takes): ankle slide in contact "
         "and the sole's mean height above the ground in contact.\n\n"
