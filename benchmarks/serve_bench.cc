@@ -107,12 +107,17 @@ std::unique_ptr<httplib::Client> Client(int port) {
 struct FirstQuery {
   double first_ms = 0, next_p50_ms = 0;
   int next = 0;
+  // The server's own stage timings (timings_ms) of the first query and the
+  // median of the next ones per stage: where a gap between them lies.
+  std::map<std::string, double> first_stages, next_stages;
+  bool first_calibrated = false;
 };
 FirstQuery FirstQueries(int port, const std::vector<Target>& targets,
                         int next) {
   FirstQuery out;
   auto client = Client(port);
   std::vector<double> lat;
+  std::map<std::string, std::vector<double>> stages;
   for (int i = 0; i <= next; ++i) {
     // From the last take backwards: the warm-up queried the first one.
     const Target& t = targets[targets.size() - 1 - i % targets.size()];
@@ -127,14 +132,26 @@ FirstQuery FirstQueries(int port, const std::vector<Target>& targets,
     const double ms =
         std::chrono::duration<double, std::milli>(Clock::now() - q0).count();
     if (!r || r->status != 200) continue;
+    const json j = json::parse(r->body, nullptr, false);
     if (i == 0) {
       out.first_ms = ms;
+      out.first_calibrated = j.value("far_calibrated", false);
     } else {
       lat.push_back(ms);
+    }
+    if (!j.is_object() || !j.contains("timings_ms")) continue;
+    for (const auto& [stage, v] : j["timings_ms"].items()) {
+      if (!v.is_number()) continue;
+      if (i == 0) {
+        out.first_stages[stage] = v.get<double>();
+      } else {
+        stages[stage].push_back(v.get<double>());
+      }
     }
   }
   out.next = static_cast<int>(lat.size());
   out.next_p50_ms = Percentile(lat, 0.5);
+  for (auto& [stage, v] : stages) out.next_stages[stage] = Percentile(v, 0.5);
   return out;
 }
 
@@ -504,8 +521,8 @@ int main(int argc, char** argv) {
     for (;;) {
       auto r = client->Get("/v1/ready");
       if (r && r->status == 200) break;
-      if (Since(t0) > 120) {
-        std::fprintf(stderr, "serve_bench: not ready after 120 s\n");
+      if (Since(t0) > 300) {
+        std::fprintf(stderr, "serve_bench: not ready after 300 s\n");
         return 1;
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
@@ -543,6 +560,18 @@ int main(int argc, char** argv) {
                   fq.next_p50_ms > 0 ? fq.first_ms / fq.next_p50_ms : 0.0,
                   ready.value("warm_queries", 0), ready.value("warm_ms", 0.0));
     md << line;
+    md << "The server's stages (its `timings_ms`) of the first query and "
+          "the median of the next ones; the first query "
+       << (fq.first_calibrated ? "calibrated" : "did not calibrate")
+       << " a far threshold:\n\n| stage | first ms | next p50 ms |\n"
+          "|---|---:|---:|\n";
+    for (const auto& [stage, ms] : fq.first_stages) {
+      const auto it = fq.next_stages.find(stage);
+      std::snprintf(line, sizeof line, "| %s | %.2f | %.2f |\n", stage.c_str(),
+                    ms, it == fq.next_stages.end() ? 0.0 : it->second);
+      md << line;
+    }
+    md << "\n";
   }
 
   // ---- routes alone, then queries while another process ingests

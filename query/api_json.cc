@@ -60,7 +60,9 @@ json QueryResultJson(const QueryResult& r) {
             {"vote", r.timings.vote_ms},
             {"align", r.timings.align_ms},
             {"refine", r.timings.refine_ms},
-            {"total", r.timings.total_ms}}}};
+            {"far", r.timings.far_ms},
+            {"total", r.timings.total_ms}}},
+          {"far_calibrated", r.timings.far_calibrated}};
 }
 
 json TakeSummaryJson(const TakeSummary& s) {

@@ -1,6 +1,7 @@
 #include "query/search_query.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -8,6 +9,7 @@
 #include <map>
 #include <mutex>
 #include <set>
+#include <thread>
 #include <unordered_map>
 
 #include "engine/io/gltf_writer.h"
@@ -19,8 +21,8 @@
 #include "engine/motion/bvh_writer.h"
 #include "engine/motion/motion_ops.h"
 #include "indexer/encode.h"
-#include "query/far_thresholds.h"
 #include "indexer/ingest.h"
+#include "query/far_thresholds.h"
 
 namespace mocapdb {
 
@@ -261,6 +263,18 @@ class LruCache {
     }
     return order_.front().second;
   }
+  // Drops the values whose key `keep` refuses.
+  template <typename Keep>
+  void Retain(Keep&& keep) {
+    for (auto it = order_.begin(); it != order_.end();) {
+      if (keep(it->first)) {
+        ++it;
+      } else {
+        where_.erase(it->first);
+        it = order_.erase(it);
+      }
+    }
+  }
 
  private:
   using Entry = std::pair<std::int64_t, std::shared_ptr<const Value>>;
@@ -271,6 +285,17 @@ class LruCache {
 
 // Library takes kept prepared (and their frame tracks) across queries.
 constexpr std::size_t kCachedTakes = 1024;
+
+// Library takes at the model's rate, prepared, and their frame tracks
+// (RefineWhole), kept across queries (a batch or a server revisits the same
+// takes) and shared by the successive engines of one model (a server's
+// reloads: a take never changes under its id), so that a new engine neither
+// reads them again nor holds a second copy beside the old engine's.
+struct TakeCaches {
+  std::mutex mu;  // guards both; held only to look up and insert
+  LruCache<PreparedTake> prepared{kCachedTakes};
+  LruCache<FrameTrack> tracks{kCachedTakes};
+};
 
 }  // namespace
 
@@ -321,7 +346,8 @@ struct LengthClass {
 
 struct QueryEngine::Impl {
   std::unique_ptr<Library> library;
-  std::unique_ptr<KeyframeModel> model;
+  // Shared with the engine it was opened after, when of the same model.
+  std::shared_ptr<KeyframeModel> model;
   std::int64_t model_id = 0;
   std::vector<LengthClass> classes;  // longest first
   std::vector<int> lengths;
@@ -335,18 +361,14 @@ struct QueryEngine::Impl {
   // One SQLite connection serves every thread that runs queries: calls on
   // it after Open hold this mutex (Run may be called concurrently).
   mutable std::mutex library_mutex;
-  // Library takes at the model's rate, prepared, and their frame tracks
-  // (RefineWhole); kept across queries (a batch or a server revisits the
-  // same takes). Both guarded by cache_mutex.
-  mutable std::mutex cache_mutex;
-  mutable LruCache<PreparedTake> prepared{kCachedTakes};
-  mutable LruCache<FrameTrack> tracks{kCachedTakes};
+  std::shared_ptr<TakeCaches> caches = std::make_shared<TakeCaches>();
   // Far thresholds by calibration key, measured on first use (FarCheck)
   // under far_mutex and saved to far_file (empty: not saved).
   std::string far_file;
   std::uint64_t windows_hash = 0;
   mutable std::mutex far_mutex;
   mutable FarThresholds far;
+  mutable std::atomic<int> far_on_query{0};
 
   const LengthClass* Class(int frames) const {
     for (const LengthClass& c : classes)
@@ -368,8 +390,8 @@ struct QueryEngine::Impl {
       std::int64_t copy_or_take) const {
     const std::int64_t take = Source(copy_or_take);
     {
-      std::lock_guard<std::mutex> lock(cache_mutex);
-      if (auto hit = prepared.Find(take)) return hit;
+      std::lock_guard<std::mutex> lock(caches->mu);
+      if (auto hit = caches->prepared.Find(take)) return hit;
     }
     Result<Motion> m = [&] {
       std::lock_guard<std::mutex> db(library_mutex);
@@ -385,8 +407,8 @@ struct QueryEngine::Impl {
         PrepareMotion(*m, model->config().window.fps, &*mapping);
     if (!p.ok()) return p.status();
     auto shared = std::make_shared<const PreparedTake>(std::move(*p));
-    std::lock_guard<std::mutex> lock(cache_mutex);
-    return prepared.Insert(take, std::move(shared));
+    std::lock_guard<std::mutex> lock(caches->mu);
+    return caches->prepared.Insert(take, std::move(shared));
   }
 
   // A library take's whole FrameTrack, cached like Prepared.
@@ -394,15 +416,15 @@ struct QueryEngine::Impl {
       std::int64_t copy_or_take) const {
     const std::int64_t take = Source(copy_or_take);
     {
-      std::lock_guard<std::mutex> lock(cache_mutex);
-      if (auto hit = tracks.Find(take)) return hit;
+      std::lock_guard<std::mutex> lock(caches->mu);
+      if (auto hit = caches->tracks.Find(take)) return hit;
     }
     Result<std::shared_ptr<const PreparedTake>> p = Prepared(take);
     if (!p.ok()) return p.status();
     auto shared = std::make_shared<const FrameTrack>(
         MakeFrameTrack(**p, 0, (*p)->num_frames));
-    std::lock_guard<std::mutex> lock(cache_mutex);
-    return tracks.Insert(take, std::move(shared));
+    std::lock_guard<std::mutex> lock(caches->mu);
+    return caches->tracks.Insert(take, std::move(shared));
   }
 
   bool Allowed(const QueryRequest& rq, const Clip& clip,
@@ -476,7 +498,8 @@ std::size_t QueryEngine::num_windows() const {
 }
 
 Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
-    const std::string& path, const QueryEngineOptions& o) {
+    const std::string& path, const QueryEngineOptions& o,
+    const QueryEngine* previous) {
   const auto t0 = Clock::now();
   auto impl = std::make_unique<Impl>();
   impl->threads = o.threads;
@@ -500,10 +523,16 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
     }
     impl->model_id = **active;
   }
-  Result<std::unique_ptr<KeyframeModel>> model =
-      LoadLibraryModel(*impl->library, impl->model_id);
-  if (!model.ok()) return model.status();
-  impl->model = std::move(*model);
+  const Impl* before = previous != nullptr ? previous->impl_.get() : nullptr;
+  if (before != nullptr && before->model_id == impl->model_id) {
+    impl->model = before->model;
+    impl->caches = before->caches;
+  } else {
+    Result<std::unique_ptr<KeyframeModel>> model =
+        LoadLibraryModel(*impl->library, impl->model_id);
+    if (!model.ok()) return model.status();
+    impl->model = std::move(*model);
+  }
   SetModelThreads(o.threads);
   const WindowSpec& spec = impl->model->config().window;
 
@@ -549,6 +578,15 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
       impl->takes.emplace(alias, std::move(copy));
       impl->alias_of[alias] = source;
     }
+  }
+  {
+    // Takes gone from the library (replaced: a new id) leave the caches.
+    std::lock_guard<std::mutex> lock(impl->caches->mu);
+    const auto kept = [&](std::int64_t take) {
+      return impl->takes.count(take) > 0;
+    };
+    impl->caches->prepared.Retain(kept);
+    impl->caches->tracks.Retain(kept);
   }
   {
     const FeatureStats stats = impl->model->normalisation();
@@ -1374,6 +1412,8 @@ Status QueryEngine::Impl::FarCheck(const QueryRequest& rq,
     if (it == far.end()) {
       Result<FarThreshold> c = Calibrate(rq.match, h.match_by, *space, frames);
       if (!c.ok()) return c.status();
+      ++far_on_query;
+      out->timings.far_calibrated = true;
       it = far.emplace(key, *c).first;
       if (!far_file.empty()) {
         if (Status s = SaveFarThresholds(far_file, model_id, windows_hash,
@@ -1401,10 +1441,91 @@ Status QueryEngine::Impl::FarCheck(const QueryRequest& rq,
   return Status::Ok();
 }
 
+int QueryEngine::WarmTakeCache() const {
+  // The takes the indexes hold (a take with no windows is never a hit);
+  // one that cannot be prepared is left to the query that meets it.
+  std::set<std::int64_t> indexed;
+  for (const LengthClass& c : impl_->classes)
+    for (const auto& [take, at] : c.of_take)
+      if (impl_->alias_of.count(take) == 0) indexed.insert(take);
+  int n = 0;
+  for (std::int64_t take : indexed) {
+    if (n == static_cast<int>(kCachedTakes)) break;
+    if (impl_->Prepared(take).ok()) ++n;
+  }
+  return n;
+}
+
+int QueryEngine::far_calibrations_on_query() const {
+  return impl_->far_on_query.load();
+}
+
+Result<int> QueryEngine::CalibrateFar(
+    int threads, const std::vector<MatchMode>& modes) const {
+  const Impl& m = *impl_;
+  struct Kind {
+    MatchMode mode;
+    const char* figure;
+    Space space;
+    int frames;
+    std::string key;
+  };
+  std::vector<Kind> todo;
+  {
+    std::lock_guard<std::mutex> lock(m.far_mutex);
+    for (const LengthClass& c : m.classes) {
+      for (const auto& [space, index] : c.indexes) {
+        for (const auto& [mode, figure] :
+             {std::pair{MatchMode::kPart, "placed"},
+              std::pair{MatchMode::kPart, "aligned"},
+              std::pair{MatchMode::kWhole, "aligned x frames"}}) {
+          if (std::find(modes.begin(), modes.end(), mode) == modes.end())
+            continue;
+          std::string key = FarKey(mode, figure, space, c.frames);
+          if (m.far.count(key) == 0)
+            todo.push_back({mode, figure, space, c.frames, std::move(key)});
+        }
+      }
+    }
+  }
+  // Kinds in parallel (queries of one engine may run at once); each
+  // stores its own result slot, merged under the lock at the end.
+  std::vector<Result<FarThreshold>> got(todo.size(), FarThreshold{});
+  std::atomic<std::size_t> next{0};
+  const auto work = [&] {
+    for (std::size_t i = next++; i < todo.size(); i = next++) {
+      got[i] = m.Calibrate(todo[i].mode, todo[i].figure, todo[i].space,
+                           todo[i].frames);
+    }
+  };
+  const int n = std::clamp(threads > 0 ? threads : m.threads, 1,
+                           std::max<int>(1, todo.size()));
+  std::vector<std::thread> pool;
+  for (int t = 1; t < n; ++t) pool.emplace_back(work);
+  work();
+  for (std::thread& t : pool) t.join();
+  std::lock_guard<std::mutex> lock(m.far_mutex);
+  for (std::size_t i = 0; i < todo.size(); ++i) {
+    if (!got[i].ok()) return got[i].status();
+    m.far.emplace(todo[i].key, *got[i]);
+  }
+  if (!todo.empty() && !m.far_file.empty()) {
+    if (Status s = SaveFarThresholds(m.far_file, m.model_id, m.windows_hash,
+                                     kFarPercentile, m.far);
+        !s.ok()) {
+      return s;
+    }
+  }
+  return static_cast<int>(todo.size());
+}
+
 Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
   Result<QueryResult> out = impl_->Execute(rq);
   if (!out.ok() || !rq.check_far) return out;
+  const auto t = Clock::now();
   if (Status s = impl_->FarCheck(rq, &*out); !s.ok()) return s;
+  out->timings.far_ms = MsSince(t);
+  out->timings.total_ms += out->timings.far_ms;
   return out;
 }
 

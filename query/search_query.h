@@ -137,6 +137,10 @@ struct QueryHit {
 struct QueryTimings {
   double load_ms = 0, encode_ms = 0, search_ms = 0, vote_ms = 0, align_ms = 0,
          refine_ms = 0, total_ms = 0;
+  // The far check after the pipeline (in total_ms), with a calibration
+  // when this query was the first of its kind (far_calibrated).
+  double far_ms = 0;
+  bool far_calibrated = false;
 };
 
 struct QueryResult {
@@ -210,8 +214,12 @@ constexpr int kPlacedCodesCandidates = 64;
 class QueryEngine {
  public:
   ~QueryEngine();
+  // `previous` (an engine of the same library, e.g. the one a server
+  // reloads from; read during Open only): of the same model, its model and
+  // take caches are shared with the new engine instead of loaded again.
   static Result<std::unique_ptr<QueryEngine>> Open(
-      const std::string& library_path, const QueryEngineOptions& options);
+      const std::string& library_path, const QueryEngineOptions& options,
+      const QueryEngine* previous = nullptr);
   // Thread-safe: several threads may run queries on one engine at once.
   Result<QueryResult> Run(const QueryRequest& request) const;
 
@@ -226,6 +234,24 @@ class QueryEngine {
   const std::vector<int>& window_lengths() const;
   const search::SpaceIndex* index(search::Space space, int frames) const;
   std::size_t num_windows() const;  // over every length
+
+  // Measures the far threshold of every kind of clip the engine answers in
+  // `modes` (part matching: placed and aligned; whole matching; each
+  // indexed space and window length) that it does not hold yet, on
+  // `threads` threads (0: the engine's), and saves them: a server's first
+  // query of a kind then costs what the next ones do. Returns the kinds
+  // measured.
+  Result<int> CalibrateFar(int threads = 0,
+                           const std::vector<MatchMode>& modes = {
+                               MatchMode::kPart, MatchMode::kWhole}) const;
+  // Reads and prepares the indexed takes (at most the cache's 1024) into
+  // the take cache that refinement reads: a first query otherwise spends
+  // ~100 ms of its refine stage loading its candidates' motion (bandai1).
+  // Returns the takes now cached.
+  int WarmTakeCache() const;
+  // Queries that calibrated a threshold themselves (the first of a kind
+  // CalibrateFar did not measure), since Open.
+  int far_calibrations_on_query() const;
 
   struct Impl;
 

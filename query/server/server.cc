@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
+#include <cstdlib>
 #include <cstring>
 #include <mutex>
 #include <optional>
@@ -854,6 +855,12 @@ void Server::Impl::MetricsText(httplib::Response& res) {
        static_cast<double>(ks.warm_queries.load())},
       {"mocapdb_engine_warm_ms", "What the served engine's warm-up cost.",
        snap->warm_ms},
+      {"mocapdb_engine_far_calibrations_on_query",
+       "Queries on the served engine that calibrated a far threshold "
+       "themselves (0 when the warm-up measured every kind).",
+       snap->engine != nullptr
+           ? static_cast<double>(snap->engine->far_calibrations_on_query())
+           : 0.0},
       {"mocapdb_http_connections_queued", "Connections waiting for a worker.",
        static_cast<double>(queue_stats->queued.load())},
       {"mocapdb_http_connections_active", "Connections being served.",
@@ -1385,8 +1392,24 @@ void Server::Impl::PollLoop() {
 Server::Server(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 Server::~Server() { Stop(); }
 
+namespace {
+
+// glibc gives each thread that allocates under contention an arena of its
+// own, up to 8 per core, and keeps what is freed in each: a server's 32+
+// workers, LibTorch's threads and each reload's calibration thread spread
+// an engine's memory over many arenas that rarely return it. One arena a
+// core bounds that (MALLOC_ARENA_MAX in the environment wins).
+void BoundMallocArenas() {
+  if (std::getenv("MALLOC_ARENA_MAX") != nullptr) return;
+  const int cores = static_cast<int>(std::thread::hardware_concurrency());
+  mallopt(M_ARENA_MAX, std::max(2, cores));
+}
+
+}  // namespace
+
 Result<std::unique_ptr<Server>> Server::Create(const ServerOptions& options) {
   if (Status s = CheckExposure(options); !s.ok()) return s;
+  BoundMallocArenas();
   if (options.port < 0 || options.port > 65535)
     return InvalidArgument("--port must be from 0 to 65535");
   auto impl = std::make_unique<Impl>();

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <thread>
 
 #include "query/server/warmup.h"
 
@@ -167,7 +168,7 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
     ++stats_.engine_opens;
     const auto open_start = std::chrono::steady_clock::now();
     Result<std::unique_ptr<QueryEngine>> engine =
-        QueryEngine::Open(path_, engine_options_);
+        QueryEngine::Open(path_, engine_options_, old->engine.get());
     last_open_ = std::chrono::steady_clock::now();
     last_open_ms_ =
         std::chrono::duration<double, std::milli>(last_open_ - open_start)
@@ -188,7 +189,14 @@ Status SnapshotKeeper::Refresh(bool force, bool with_engine) {
       // answers) until a query on it costs what the next ones will.
       stats_.warming = true;
       if (before_warm_) before_warm_();
-      WarmResult warm = WarmEngine(**engine, s->takes, s->encoded);
+      // The first engine's far calibration has every core (nothing else
+      // answers yet); a reload's leaves the old engine all but one.
+      const int far_threads =
+          old->engine == nullptr
+              ? std::max(1,
+                         static_cast<int>(std::thread::hardware_concurrency()))
+              : 1;
+      WarmResult warm = WarmEngine(**engine, s->takes, s->encoded, far_threads);
       std::shared_ptr<const QueryEngine> shared(std::move(*engine));
       const std::vector<QueryRequest> warm_rq =
           WarmRequests(s->takes, s->encoded);

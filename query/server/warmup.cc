@@ -33,9 +33,22 @@ std::vector<QueryRequest> WarmRequests(const std::vector<TakeInfo>& takes,
 
 WarmResult WarmEngine(const QueryEngine& engine,
                       const std::vector<TakeInfo>& takes,
-                      const std::set<std::int64_t>& encoded) {
+                      const std::set<std::int64_t>& encoded, int far_threads) {
   WarmResult w;
   const auto t0 = std::chrono::steady_clock::now();
+  // Refinement reads the library's motion: read it once, here (the cache
+  // is shared with later engines of the model, which find it full).
+  w.cached_takes = engine.WarmTakeCache();
+  const auto t_far = std::chrono::steady_clock::now();
+  Result<int> kinds = engine.CalibrateFar(far_threads, {MatchMode::kPart});
+  if (kinds.ok()) {
+    w.far_kinds = *kinds;
+  } else {
+    w.error = kinds.status().message();
+  }
+  w.far_ms = std::chrono::duration<double, std::milli>(
+                 std::chrono::steady_clock::now() - t_far)
+                 .count();
   for (const QueryRequest& rq : WarmRequests(takes, encoded)) {
     Result<QueryResult> r = engine.Run(rq);
     if (r.ok()) {

@@ -16,9 +16,12 @@
 namespace mocapdb::server {
 
 struct WarmResult {
-  int queries = 0;    // that ran and answered
-  double ms = 0;      // all of them
-  std::string error;  // the first failure (warming is best effort)
+  int queries = 0;       // that ran and answered
+  double ms = 0;         // all of them, far calibration included
+  int far_kinds = 0;     // far thresholds measured (QueryEngine::CalibrateFar)
+  double far_ms = 0;     // what measuring them cost
+  int cached_takes = 0;  // takes read into the take cache first
+  std::string error;     // the first failure (warming is best effort)
 };
 
 // The queries a first user sends, on the first encoded take of at least
@@ -26,9 +29,16 @@ struct WarmResult {
 std::vector<QueryRequest> WarmRequests(const std::vector<TakeInfo>& takes,
                                        const std::set<std::int64_t>& encoded);
 
-// Runs them on `engine`; no take: nothing runs.
+// Fills the engine's take cache (QueryEngine::WarmTakeCache), measures the
+// engine's far thresholds not yet known for every kind of clip
+// the API asks (part matching: it has no whole mode; the first query of a
+// kind would otherwise calibrate its own, 2-3 s on bandai1), then runs the
+// requests on `engine`; no take: no request runs.
+// `far_threads`: calibration threads (a reload's warm-up takes one, to leave
+// the old engine's queries the rest).
 WarmResult WarmEngine(const QueryEngine& engine,
                       const std::vector<TakeInfo>& takes,
-                      const std::set<std::int64_t>& encoded);
+                      const std::set<std::int64_t>& encoded,
+                      int far_threads = 1);
 
 }  // namespace mocapdb::server

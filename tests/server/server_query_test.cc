@@ -152,6 +152,38 @@ TEST_F(ServeQuery, ReadyWaitsUntilTheNewEngineIsWarm) {
   (*s)->Stop();
 }
 
+TEST_F(ServeQuery, NoQueryAfterReadyCalibratesAFarThreshold) {
+  // The warm-up measured the far threshold of every kind of clip the API
+  // asks (each window length, placed and aligned hits, both spaces): no
+  // query pays a calibration (64 library queries) itself.
+  const json t = LongestTake();
+  const double duration = t["duration_s"].get<double>();
+  std::set<std::string> kinds;
+  for (double len : {0.6, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0}) {
+    if (len > duration) continue;
+    for (const char* space : {"latent", "codes"}) {
+      for (bool exclude : {false, true}) {
+        const json j = Ok(Query({{"take", t["id"]},
+                                 {"start_s", 0},
+                                 {"end_s", len},
+                                 {"space", space},
+                                 {"exclude_take", exclude}}));
+        EXPECT_EQ(j["far_calibrated"], false)
+            << len << " s, " << space << ", exclude " << exclude;
+        ASSERT_TRUE(j["timings_ms"].contains("far"));
+        if (j["far_threshold"].is_object())
+          kinds.insert(j["far_threshold"]["calibration"].get<std::string>());
+      }
+    }
+  }
+  // Several kinds were asked (window lengths x figures x spaces).
+  EXPECT_GE(kinds.size(), 6u);
+  auto m = ClientFor(server_->port())->Get("/v1/metrics");
+  ASSERT_TRUE(m);
+  EXPECT_NE(m->body.find("mocapdb_engine_far_calibrations_on_query 0\n"),
+            std::string::npos);
+}
+
 TEST_F(ServeQuery, ATakeRangeAnswersAsTheCliDoes) {
   const json t = LongestTake();
   const json j = Ok(Query({{"take", t["id"]},
