@@ -61,7 +61,7 @@ std::unique_ptr<Library> Open(const std::string& path) {
 
 IngestOptions StoreOnly(std::vector<std::string> paths) {
   IngestOptions o;
-  o.session.name = "s";
+  o.session.name = "formats";
   o.paths = std::move(paths);
   o.progress = false;
   o.encode = false;
