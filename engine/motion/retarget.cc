@@ -113,7 +113,8 @@ Vec ShoulderCentre(const SkeletonMapping& m, const std::vector<Vec>& pts) {
 // The canonical T-pose of a rig: each joint's world rotation (stage of
 // MakeRetargetRig; carrier, aim and aim_offset already set).
 std::vector<Quat> CalibrateTPose(const RetargetRig& rig,
-                                 const std::vector<Vec>& pts) {
+                                 const std::vector<Vec>& pts,
+                                 const std::array<Vec, 2>& ankle_side) {
   const Skeleton& s = rig.skeleton;
   const SkeletonMapping& m = rig.mapping;
   std::vector<Quat> r(s.num_joints());
@@ -137,6 +138,16 @@ std::vector<Quat> CalibrateTPose(const RetargetRig& rig,
     } else if (rig.aim[p] >= 0) {
       const Vec want = CanonicalRestPosition(PartAt(rig.aim[p])) -
                        CanonicalRestPosition(PartAt(p));
+      const int side = p == kFoot[0] ? 0 : p == kFoot[1] ? 1 : -1;
+      if (side >= 0 && ankle_side[side].norm() > 0) {
+        // The foot's twist from its ankle's plane, not from the leg above:
+        // a tipless toe turns in the foot's frame (see AnkleSides).
+        const Vec knee = CanonicalRestPosition(PartAt(kShin[side])) -
+                         CanonicalRestPosition(PartAt(p));
+        r[j] = AlignTwoDirections(rig.aim_offset[p], ankle_side[side], want,
+                                  want.cross(knee));
+        continue;
+      }
       r[j] = (SwingBetween(base * rig.aim_offset[p], want) * base).normalized();
     } else if (p == kToe[0] || p == kToe[1]) {
       // The toe's tip points forward, level (the sole is under it).
@@ -301,6 +312,62 @@ void SourceFrame(const Motion& m, int f, std::vector<Quat>* world,
                                      pts->data(), world->data());
 }
 
+// Per foot, in the foot joint's own axes: the normal of the plane of its
+// toe and its knee seen from the ankle, (toe - ankle) x (knee - ankle); zero
+// where unknown. From the rest pose where its ankle is bent, else summed
+// over the frames of `motion` (may be null). Bone-local rigs (Bandai) rest
+// with the shin and the foot in one line, and the smallest swing from the
+// leg above (a 180 degree turn at Bandai's hip, about any axis) twisted the
+// synth Bandai's feet 90 degrees: its tipless toes, turning in that frame,
+// swung a target's toe tips sideways (bandai -> mixamo 3.19 % of the leg).
+std::array<Vec, 2> AnkleSides(const RetargetRig& rig,
+                              const std::vector<Vec>& rest,
+                              const Motion* motion) {
+  const Skeleton& s = rig.skeleton;
+  const SkeletonMapping& m = rig.mapping;
+  const int nj = s.num_joints();
+  std::array<Vec, 2> out = {Vec::Zero(), Vec::Zero()};
+  std::array<std::array<int, 3>, 2> at{};  // ankle joint, toe, knee points
+  std::array<bool, 2> open = {false, false};
+  const auto plane = [](const std::vector<Vec>& x,
+                        const std::array<int, 3>& i) {
+    return Vec((x[i[1]] - x[i[0]]).cross(x[i[2]] - x[i[0]]));
+  };
+  for (int side = 0; side < 2; ++side) {
+    const int foot = rig.carrier[kFoot[side]], aim = rig.aim[kFoot[side]];
+    if (foot < 0 || aim < 0) continue;
+    at[side] = {foot, OwnPoint(m, aim), OwnPoint(m, kShin[side])};
+    if (at[side][2] < 0) continue;
+    const Vec n = plane(rest, at[side]);
+    const double size = (rest[at[side][1]] - rest[foot]).norm() *
+                        (rest[at[side][2]] - rest[foot]).norm();
+    if (n.norm() >= 0.1 * size && size > 0) {
+      out[side] = n.normalized();
+    } else {
+      open[side] = true;
+    }
+  }
+  if (motion == nullptr || motion->num_frames == 0 ||
+      motion->num_joints() != nj || !(open[0] || open[1])) {
+    return out;
+  }
+  std::array<Vec, 2> sum = {Vec::Zero(), Vec::Zero()};
+  std::vector<Quat> world(nj);
+  std::vector<Vec> pts(nj + s.end_sites.size());
+  for (int f = 0; f < motion->num_frames; ++f) {
+    SourceFrame(*motion, f, &world, &pts);
+    for (int side = 0; side < 2; ++side) {
+      if (open[side])
+        sum[side] += world[at[side][0]].conjugate() * plane(pts, at[side]);
+    }
+  }
+  for (int side = 0; side < 2; ++side) {
+    if (open[side] && sum[side].norm() > 1e-12)
+      out[side] = sum[side].normalized();
+  }
+  return out;
+}
+
 // Per foot, frame by frame: the ankle (canonical axes) and the sole's
 // height (its lowest point), leg lengths of the rig.
 struct FootTracks {
@@ -427,8 +494,11 @@ double GroundLift(const Motion& source, const RetargetRig& from,
 
 }  // namespace
 
-Result<RetargetRig> MakeRetargetRig(const Skeleton& skeleton,
-                                    const SkeletonMapping& mapping) {
+namespace {
+
+Result<RetargetRig> BuildRetargetRig(const Skeleton& skeleton,
+                                     const SkeletonMapping& mapping,
+                                     const Motion* motion) {
   if (!mapping.complete()) return MissingParts(mapping);
   if (mapping.num_joints != skeleton.num_joints()) {
     return InvalidArgument(
@@ -464,7 +534,7 @@ Result<RetargetRig> MakeRetargetRig(const Skeleton& skeleton,
   if (pelvis > 0 && skeleton.joints[pelvis].num_position_channels() == 0)
     rig.mover = 0;
   if (pelvis < 0) return MissingParts(mapping);
-  rig.tpose_world = CalibrateTPose(rig, pts);
+  rig.tpose_world = CalibrateTPose(rig, pts, AnkleSides(rig, pts, motion));
   double legs = 0;
   for (int side = 0; side < 2; ++side) {
     const Vec& t = pts[OwnPoint(mapping, kThigh[side])];
@@ -483,6 +553,13 @@ Result<RetargetRig> MakeRetargetRig(const Skeleton& skeleton,
   return rig;
 }
 
+}  // namespace
+
+Result<RetargetRig> MakeRetargetRig(const Skeleton& skeleton,
+                                    const SkeletonMapping& mapping) {
+  return BuildRetargetRig(skeleton, mapping, nullptr);
+}
+
 Result<RetargetRig> MakeRetargetRig(const Motion& motion,
                                     const std::string& what,
                                     const MapOptions& options) {
@@ -493,7 +570,8 @@ Result<RetargetRig> MakeRetargetRig(const Motion& motion,
     return Status(mapping.status().code(),
                   what + " skeleton: " + mapping.status().message());
   }
-  Result<RetargetRig> rig = MakeRetargetRig(motion.skeleton, *mapping);
+  Result<RetargetRig> rig =
+      BuildRetargetRig(motion.skeleton, *mapping, &motion);
   if (!rig.ok()) {
     return Status(rig.status().code(),
                   what + " skeleton: " + rig.status().message());

@@ -5,8 +5,10 @@
 // arms out along X): every joint that carries a part turns, from its rest
 // pose, so that its bone points at its next mapped part as the canonical
 // rest pose does (the pelvis and the chest take the frame of their spine
-// and left-right axis). A part's motion is its world rotation relative to
-// that T-pose: Q_p(t) = G_source(t) * T_source^-1, and the target joint for
+// and left-right axis; a foot also takes the plane of its knee, ankle and
+// toe, from the rest or, where the rest lines them up as bone-local rigs
+// do, from the motion's frames). A part's motion is its world rotation relative
+// to that T-pose: Q_p(t) = G_source(t) * T_source^-1, and the target joint for
 // p gets Q_p(t) * T_target, so A-pose, T-pose, bone-along-X and Z-up rigs
 // all meet in one pose. Where the two skeletons split a chain differently
 // (two spine joints against three) the bone is swung onto the source's

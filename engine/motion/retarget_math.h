@@ -41,6 +41,34 @@ inline Eigen::Quaterniond SwingBetween(const Eigen::Vector3d& from,
   return Eigen::Quaterniond::FromTwoVectors(from, to);
 }
 
+// The turn taking direction `aim` onto `to_aim` exactly and the plane of
+// `aim` and `side` onto the plane of `to_aim` and `to_side` (each side on
+// the same hand of its aim). Where either side lies along its aim, the
+// smallest turn of the aim alone (SwingBetween).
+inline Eigen::Quaterniond AlignTwoDirections(const Eigen::Vector3d& aim,
+                                             const Eigen::Vector3d& side,
+                                             const Eigen::Vector3d& to_aim,
+                                             const Eigen::Vector3d& to_side) {
+  const auto basis = [](const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                        Eigen::Matrix3d* m) {
+    const Eigen::Vector3d x = a.normalized();
+    Eigen::Vector3d y = b - b.dot(x) * x;
+    if (!(y.norm() > 1e-9 * (1 + b.norm()))) return false;
+    y.normalize();
+    m->col(0) = x;
+    m->col(1) = y;
+    m->col(2) = x.cross(y);
+    return true;
+  };
+  Eigen::Matrix3d from, to;
+  if (aim.norm() < 1e-12 || to_aim.norm() < 1e-12 || !basis(aim, side, &from) ||
+      !basis(to_aim, to_side, &to)) {
+    return SwingBetween(aim, to_aim);
+  }
+  return Eigen::Quaterniond(Eigen::Matrix3d(to * from.transpose()))
+      .normalized();
+}
+
 // World turns that bring the end `c` of the chain a -> b -> c (hip, knee,
 // ankle) onto `target`, the bone lengths kept: `lower` turns the lower bone
 // about b (bending within the chain's plane, or about `bend_axis` when the

@@ -9,6 +9,7 @@
 
 #include "engine/motion/bvh_reader.h"
 #include "engine/motion/bvh_writer.h"
+#include "engine/motion/forward_kinematics.h"
 #include "engine/motion/retarget_math.h"
 #include "indexer/synth.h"
 #include "tests/test_data.h"
@@ -56,6 +57,19 @@ TEST(RetargetMathTest, FrameToCanonicalTurnsUpAndLeft) {
               0, 1e-12);
 }
 
+TEST(RetargetMathTest, AlignTwoDirectionsKeepsTheAimAndThePlane) {
+  using V = Eigen::Vector3d;
+  const V aim(1, 0, 0), side(0.5, 2, 0), to_aim(0, -1, 1), to_side(3, 0, 0);
+  const Eigen::Quaterniond q = AlignTwoDirections(aim, side, to_aim, to_side);
+  EXPECT_NEAR((q * aim - to_aim.normalized()).norm(), 0, 1e-12);
+  // The side's part off the aim lands on the target side's, same hand.
+  const V off = q * V(0, 1, 0);
+  EXPECT_NEAR((off - V(1, 0, 0)).norm(), 0, 1e-12);
+  // A side along its aim leaves the smallest swing.
+  const Eigen::Quaterniond s = AlignTwoDirections(aim, 2 * aim, to_aim, side);
+  EXPECT_NEAR(s.angularDistance(SwingBetween(aim, to_aim)), 0, 1e-12);
+}
+
 TEST(RetargetMathTest, ContactSlideCountsOnlyContactFrames) {
   std::vector<Eigen::Vector3d> p = {{0, 0, 0}, {0.1, 0, 0}, {0.2, 0.5, 0}};
   EXPECT_NEAR(ContactSlide(p, {true, true, false}, 30), 0.1 * 30, 1e-12);
@@ -97,16 +111,16 @@ TEST(RetargetTest, RoundTripComesBack) {
 // Every ordered pair of the 13 conventions (a 4 s walk, the default options)
 // against the issue's bounds: A -> B within 3 % of B's leg of the walk
 // generated on B, A -> B -> A within 1 % of A's, A -> A within 0.1 mm.
-// Measured: worst pair 3.002 % (bandai -> mixamo, the one miss: a
-// bones-along-X source's foot roll is not calibrated, so the target's toe
-// tip rolls and its sole is lifted wrong; bound 3.5 % for it until that is
-// fixed), worst round trip 0.0026 %, identity 0.000000 mm; 1.5 s.
-// retarget_bench has the tables over five contents.
+// Measured: worst pair 1.279 % (pfnn -> mixamo: its tipless toe's T-pose
+// pitch; margin 1.7 points; bandai -> mixamo was 3.002 % until the feet's
+// twist came from the ankle's plane), worst round trip 0.0026 %, identity
+// 0.000000 mm; 0.5 s. retarget_bench has the tables over five contents.
 TEST(RetargetTest, EveryPairWithinTheIssuesBounds) {
   std::vector<std::pair<std::string, Take>> takes;
   for (const SynthSkeletonInfo& info : SynthSkeletons())
     takes.push_back({info.name, Synth(info.name)});
   double worst_pair = 0, worst_trip = 0, worst_mm = 0;
+  std::string worst_name;
   for (const auto& [a, ta] : takes) {
     for (const auto& [b, tb] : takes) {
       Result<Motion> there = Retarget(ta.motion, ta.rig, tb.rig);
@@ -115,9 +129,9 @@ TEST(RetargetTest, EveryPairWithinTheIssuesBounds) {
       ASSERT_TRUE(back.ok()) << back.status().message();
       const double pair = 100 * MeanPartDistance(*there, tb.motion, tb.rig);
       const double trip = 100 * MeanPartDistance(*back, ta.motion, ta.rig);
-      const bool known_miss = a == "bandai" && b == "mixamo";
-      EXPECT_LE(pair, known_miss ? 3.5 : 3.0) << a << " -> " << b;
+      EXPECT_LE(pair, 3.0) << a << " -> " << b;
       EXPECT_LE(trip, 1.0) << a << " -> " << b << " -> " << a;
+      if (pair > worst_pair) worst_name = a + " -> " + b;
       worst_pair = std::max(worst_pair, pair);
       worst_trip = std::max(worst_trip, trip);
       if (a == b) {
@@ -128,8 +142,8 @@ TEST(RetargetTest, EveryPairWithinTheIssuesBounds) {
       }
     }
   }
-  std::printf("worst pair %.3f %%, round trip %.4f %%, identity %.6f mm\n",
-              worst_pair, worst_trip, worst_mm);
+  std::printf("worst pair %.3f %% (%s), round trip %.4f %%, identity %.6f mm\n",
+              worst_pair, worst_name.c_str(), worst_trip, worst_mm);
 }
 
 // Fingers, twist bones and IK helpers of the UE mannequin keep their rest
@@ -194,11 +208,75 @@ TEST(RetargetTest, SharedCmuTakeOntoOtherRigsAndBack) {
     ASSERT_TRUE(out.ok());
     Result<Motion> back = Retarget(*out, b.rig, *from);
     ASSERT_TRUE(back.ok());
-    EXPECT_LE(100 * MeanPartDistance(*back, *src, *from), 2.0) << name;
+    const double trip = 100 * MeanPartDistance(*back, *src, *from);
+    std::printf("%s: round trip %.2f %% of the leg, slide %.4f -> %.4f leg/s\n",
+                name, trip, report.source.slide, report.output.slide);
+    EXPECT_LE(trip, 2.0) << name;
     EXPECT_GT(report.contact_frames, 100);
     EXPECT_LE(report.output.slide, report.source.slide + 0.005) << name;
     EXPECT_NEAR(report.output.height, report.source.height, 0.005) << name;
   }
+}
+
+// How far a Mixamo motion's toe tips leave the plane of knee, ankle and
+// toe: the mean |sine| of the angle, both feet, every frame.
+double ToeTipsOffTheAnklePlane(const Motion& m) {
+  const Skeleton& s = m.skeleton;
+  const auto joint = [&](const std::string& name) {
+    for (int j = 0; j < s.num_joints(); ++j) {
+      if (s.joints[j].name == "mixamorig:" + name) return j;
+    }
+    ADD_FAILURE() << "no joint " << name;
+    return 0;
+  };
+  const int knee[2] = {joint("LeftLeg"), joint("RightLeg")};
+  const int ankle[2] = {joint("LeftFoot"), joint("RightFoot")};
+  const int toe[2] = {joint("LeftToeBase"), joint("RightToeBase")};
+  const int tip[2] = {joint("LeftToe_End"), joint("RightToe_End")};
+  std::vector<Eigen::Vector3d> pts(s.num_joints());
+  std::vector<Eigen::Quaterniond> world(s.num_joints());
+  double off = 0;
+  for (int f = 0; f < m.num_frames; ++f) {
+    ForwardKinematicsFrame(s, &m.rotations[m.index(f, 0)],
+                           &m.translations[m.index(f, 0)], pts.data(),
+                           world.data());
+    for (int side = 0; side < 2; ++side) {
+      const Eigen::Vector3d& a = pts[ankle[side]];
+      const Eigen::Vector3d n =
+          (pts[toe[side]] - a).cross(pts[knee[side]] - a).normalized();
+      const Eigen::Vector3d d = (pts[tip[side]] - pts[toe[side]]).normalized();
+      off += std::abs(d.dot(n)) / (2.0 * m.num_frames);
+    }
+  }
+  return off;
+}
+
+// A Bandai source (bones along local X: its rest pose lines the shin and
+// the foot up, and its toes have no tip) onto Mixamo: the target's toe tips
+// stay in the ankle's plane. The foot's twist comes from that plane (the
+// motion's, as the rest has none); the smallest swing from the leg above
+// (a 180 degree turn at the hip, any axis) turned the synth Bandai's toes
+// about the foot by 90 degrees and suited the real file's axes by chance.
+// Measured (mean |sine|): synth 0.00000 (0.42 before), real 0.015 (0.005).
+TEST(RetargetTest, ToesOfABoneLocalSourceStayInTheAnklesPlane) {
+  const Take b = Synth("mixamo");
+  const Take synth = Synth("bandai");
+  Result<Motion> out = Retarget(synth.motion, synth.rig, b.rig);
+  ASSERT_TRUE(out.ok()) << out.status().message();
+  const double synth_off = ToeTipsOffTheAnklePlane(*out);
+  std::printf("toe tips off the ankle's plane: synth %.5f\n", synth_off);
+  EXPECT_LE(synth_off, 0.05);
+  const std::vector<std::string> files = testing::BandaiFiles();
+  if (files.empty()) GTEST_SKIP() << "no shared data";
+  Result<Motion> src = ReadBvhFile(files[0]);
+  ASSERT_TRUE(src.ok()) << src.status().message();
+  Result<RetargetRig> from = MakeRetargetRig(*src, "source");
+  ASSERT_TRUE(from.ok()) << from.status().message();
+  out = Retarget(*src, *from, b.rig);
+  ASSERT_TRUE(out.ok()) << out.status().message();
+  const double real_off = ToeTipsOffTheAnklePlane(*out);
+  std::printf("toe tips off the ankle's plane: real %.5f\n", real_off);
+  EXPECT_LE(real_off, 0.05);
 }
 
 }  // namespace
