@@ -388,7 +388,15 @@ struct LengthClass {
   ModelWindows windows;  // take ids and start frames (vectors freed)
   // Window positions of each take, by start frame.
   std::unordered_map<std::int64_t, std::vector<std::int64_t>> of_take;
-  std::map<Space, std::unique_ptr<SpaceIndex>> indexes;
+  std::map<Space, std::shared_ptr<const SpaceIndex>> indexes;
+  // The index of each space over this class's first `windows` windows,
+  // shared by the engines opened after this one (immutable: searched by
+  // them all); what they added after is in their own `indexes`.
+  struct Shared {
+    std::shared_ptr<const SpaceIndex> index;
+    std::size_t windows = 0;
+  };
+  std::map<Space, Shared> shared;
 };
 
 struct QueryEngine::Impl {
@@ -404,6 +412,10 @@ struct QueryEngine::Impl {
   double open_ms = 0;
   int threads = 2;
   std::vector<float> feature_weight;  // 1 / std^2 per channel
+  // The windows searched: the shard's, or a benchmark's override (whose
+  // indexes a later engine must not share).
+  std::string shard;
+  bool windows_override = false;
 
   // One SQLite connection serves every thread that runs queries: calls on
   // it after Open hold this mutex (Run may be called concurrently).
@@ -553,6 +565,53 @@ struct QueryEngine::Impl {
                                  Space space, int frames) const;
 };
 
+namespace {
+
+// Opens the index of `space` over a class's windows w into c: when `prior`
+// (the class of the engine before, of the same model and shard) indexed a
+// prefix of w that w has not outgrown twice over (when a file would be
+// rebuilt), its index of that prefix is shared and only the windows after
+// it are indexed (in memory); otherwise the index is opened from its file
+// (search::OpenSpaceIndex), and shared with the engines after this one.
+Status OpenClassIndex(const std::string& path, std::int64_t model_id,
+                      Space space, const ModelWindows& w,
+                      const std::vector<float>& codebook,
+                      const search::IndexOptions& io, const LengthClass* prior,
+                      LengthClass* c, std::vector<std::string>* notes) {
+  const auto it = prior != nullptr
+                      ? prior->shared.find(space)
+                      : std::map<Space, LengthClass::Shared>::const_iterator();
+  if (prior != nullptr && it != prior->shared.end()) {
+    const std::size_t n0 = it->second.windows;
+    const std::vector<std::int64_t>& ids = prior->windows.window_ids;
+    const bool prefix =
+        n0 <= ids.size() && n0 <= w.size() && n0 * 2 >= w.size() &&
+        std::equal(ids.begin(), ids.begin() + n0, w.window_ids.begin());
+    if (prefix) {
+      c->shared[space] = it->second;
+      if (w.size() == n0) {
+        c->indexes[space] = it->second.index;
+        return Status::Ok();
+      }
+      Result<std::unique_ptr<SpaceIndex>> added =
+          search::BuildAddedIndex(space, w, n0, codebook, io);
+      if (!added.ok()) return added.status();
+      c->indexes[space] =
+          search::AppendedIndex(it->second.index, std::move(*added));
+      return Status::Ok();
+    }
+  }
+  Result<std::unique_ptr<SpaceIndex>> index =
+      search::OpenSpaceIndex(path, model_id, space, w, codebook, io, notes);
+  if (!index.ok()) return index.status();
+  std::shared_ptr<const SpaceIndex> shared = std::move(*index);
+  c->shared[space] = {shared, w.size()};
+  c->indexes[space] = std::move(shared);
+  return Status::Ok();
+}
+
+}  // namespace
+
 QueryEngine::QueryEngine(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 QueryEngine::~QueryEngine() = default;
 const std::vector<std::string>& QueryEngine::notes() const {
@@ -700,18 +759,27 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
              std::to_string(o.shard.index) + "-of-" +
              std::to_string(o.shard.count);
   }
+  impl->shard = o.shard.Name();
+  impl->windows_override = o.windows_override != nullptr;
+  // A reload's engine shares the indexes of the windows the engine before
+  // it had (of the same model and shard) and indexes only the new ones.
+  const bool shares = before != nullptr && before->model_id == impl->model_id &&
+                      !before->windows_override && !impl->windows_override &&
+                      before->shard == impl->shard;
   const std::vector<float> codebook = impl->model->Codebook();
   for (ModelWindows& w : loaded) {
     if (w.size() == 0) continue;
     LengthClass c;
     c.frames = w.frames;
     c.stride = ClassStrideFrames(spec, w.frames, kDefaultLibraryStrideS);
+    const LengthClass* prior = shares ? before->Class(w.frames) : nullptr;
     for (Space space : o.spaces) {
       if (space == Space::kCodes && codebook.empty()) continue;  // AE model
-      Result<std::unique_ptr<SpaceIndex>> index = search::OpenSpaceIndex(
-          path, impl->model_id, space, w, codebook, io, &impl->notes);
-      if (!index.ok()) return index.status();
-      c.indexes[space] = std::move(*index);
+      if (Status s = OpenClassIndex(path, impl->model_id, space, w, codebook,
+                                    io, prior, &c, &impl->notes);
+          !s.ok()) {
+        return s;
+      }
     }
     for (std::size_t i = 0; i < w.size(); ++i) {
       c.of_take[w.take_ids[i]].push_back(static_cast<std::int64_t>(i));

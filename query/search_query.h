@@ -218,9 +218,12 @@ constexpr int kPlacedCodesCandidates = 64;
 class QueryEngine {
  public:
   ~QueryEngine();
-  // `previous` (an engine of the same library, e.g. the one a server
-  // reloads from; read during Open only): of the same model, its model and
-  // take caches are shared with the new engine instead of loaded again.
+  // `previous` (an engine of the same library and options, e.g. the one a
+  // server reloads from): of the same model, its model and take caches are
+  // shared with the new engine instead of loaded again, and so are its
+  // indexes of the windows both hold (the library's windows then grew at
+  // their end, to at most twice the shared index): only the new windows
+  // are indexed, searched beside them (search::AppendedIndex).
   static Result<std::unique_ptr<QueryEngine>> Open(
       const std::string& library_path, const QueryEngineOptions& options,
       const QueryEngine* previous = nullptr);

@@ -479,6 +479,197 @@ Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
       new FlannSpaceIndex(space, std::move(ann)));
 }
 
+namespace {
+
+// Exact k-NN over a few vectors held in memory: the windows a reload adds.
+class ExactSpaceIndex : public SpaceIndex {
+ public:
+  ExactSpaceIndex(Space space, std::vector<float> vectors, int dim)
+      : space_(space),
+        dim_(dim),
+        vectors_(std::move(vectors)),
+        norms_(SquaredNorms(vectors_.data(), vectors_.size() / dim, dim)) {}
+  Space space() const override { return space_; }
+  std::string method() const override { return "exact"; }
+  std::vector<SpaceHit> Search(const float* q, int k) const override {
+    return SearchExact(q, k);
+  }
+  std::vector<SpaceHit> SearchExact(const float* q, int k) const override {
+    return ToHits(
+        ExactKnn(vectors_.data(), norms_.data(), size(), dim_, q, 1, k)[0]);
+  }
+  std::vector<SpaceHit> SearchAmong(
+      const float* q, int k,
+      const std::vector<std::int64_t>& points) const override {
+    TopK top(k);
+    for (std::int64_t p : points) top.Push(p, SquaredDistance(p, q));
+    return ToHits(top.Take());
+  }
+  std::unique_ptr<Distances> DistancesFrom(const float* q) const override {
+    struct D : Distances {
+      const ExactSpaceIndex* index;
+      const float* query;
+      float operator()(std::int64_t p) const override {
+        return std::sqrt(index->SquaredDistance(p, query));
+      }
+    };
+    auto d = std::make_unique<D>();
+    d->index = this;
+    d->query = q;
+    return d;
+  }
+  std::size_t size() const override { return norms_.size(); }
+  std::size_t memory_bytes() const override {
+    return (vectors_.size() + norms_.size()) * sizeof(float);
+  }
+  std::string describe() const override {
+    return "exact scan of " + std::to_string(size()) + " windows";
+  }
+  float SquaredDistance(std::int64_t p, const float* q) const {
+    const float* v = vectors_.data() + static_cast<std::size_t>(p) * dim_;
+    float sum = 0;
+    for (int i = 0; i < dim_; ++i) sum += (v[i] - q[i]) * (v[i] - q[i]);
+    return sum;
+  }
+
+ private:
+  Space space_;
+  int dim_;
+  std::vector<float> vectors_;
+  std::vector<float> norms_;
+};
+
+// Two sorted hit lists, the first's points before the second's (shifted by
+// `offset`): the k nearest of both, ties to the lower point.
+std::vector<SpaceHit> MergeHits(const std::vector<SpaceHit>& a,
+                                const std::vector<SpaceHit>& b,
+                                std::int64_t offset, int k) {
+  std::vector<SpaceHit> out;
+  out.reserve(std::min<std::size_t>(a.size() + b.size(), std::max(k, 0)));
+  std::size_t i = 0, j = 0;
+  while (static_cast<int>(out.size()) < k && (i < a.size() || j < b.size())) {
+    if (j == b.size() || (i < a.size() && a[i].distance <= b[j].distance)) {
+      out.push_back(a[i++]);
+    } else {
+      out.push_back({b[j].point + offset, b[j].distance});
+      ++j;
+    }
+  }
+  return out;
+}
+
+class AppendedSpaceIndex : public SpaceIndex {
+ public:
+  AppendedSpaceIndex(std::shared_ptr<const SpaceIndex> base,
+                     std::unique_ptr<SpaceIndex> added)
+      : base_(std::move(base)),
+        added_(std::move(added)),
+        offset_(static_cast<std::int64_t>(base_->size())) {}
+  Space space() const override { return base_->space(); }
+  std::string method() const override { return base_->method(); }
+  std::vector<SpaceHit> Search(const float* q, int k) const override {
+    return MergeHits(base_->Search(q, k), added_->Search(q, k), offset_, k);
+  }
+  std::vector<SpaceHit> SearchExact(const float* q, int k) const override {
+    return MergeHits(base_->SearchExact(q, k), added_->SearchExact(q, k),
+                     offset_, k);
+  }
+  std::vector<SpaceHit> SearchAmong(
+      const float* q, int k,
+      const std::vector<std::int64_t>& points) const override {
+    std::vector<std::int64_t> in_base, in_added;
+    for (std::int64_t p : points) {
+      if (p < offset_) {
+        in_base.push_back(p);
+      } else {
+        in_added.push_back(p - offset_);
+      }
+    }
+    return MergeHits(base_->SearchAmong(q, k, in_base),
+                     added_->SearchAmong(q, k, in_added), offset_, k);
+  }
+  std::unique_ptr<Distances> DistancesFrom(const float* q) const override {
+    struct D : Distances {
+      std::unique_ptr<Distances> base, added;
+      std::int64_t offset = 0;
+      float operator()(std::int64_t p) const override {
+        return p < offset ? (*base)(p) : (*added)(p - offset);
+      }
+    };
+    auto d = std::make_unique<D>();
+    d->base = base_->DistancesFrom(q);
+    d->added = added_->DistancesFrom(q);
+    d->offset = offset_;
+    return d;
+  }
+  std::size_t size() const override { return base_->size() + added_->size(); }
+  // The shared part counts here and in every engine that holds it.
+  std::size_t memory_bytes() const override {
+    return base_->memory_bytes() + added_->memory_bytes();
+  }
+  std::string describe() const override {
+    return base_->describe() + "; " + std::to_string(added_->size()) +
+           " windows added since: " + added_->describe();
+  }
+
+ private:
+  std::shared_ptr<const SpaceIndex> base_;
+  std::unique_ptr<SpaceIndex> added_;
+  std::int64_t offset_;
+};
+
+}  // namespace
+
+Result<std::unique_ptr<SpaceIndex>> BuildAddedIndex(
+    Space space, const ModelWindows& w, std::size_t from,
+    const std::vector<float>& codebook, const IndexOptions& o) {
+  const int kf = w.keyframes, c = w.channels, dim = kf * c;
+  const std::size_t n = w.size();
+  if (from >= n) return InvalidArgument("no windows added to index");
+  const std::size_t added = n - from;
+  if (space == Space::kCodes) {
+    if (codebook.empty() || w.codes.size() != n * kf) {
+      return Unsupported(
+          "model has no codebook (an AE model): use --space "
+          "latent");
+    }
+    const int cb_size = static_cast<int>(codebook.size() / c);
+    std::vector<std::uint16_t> codes(w.codes.begin() + from * kf,
+                                     w.codes.end());
+    for (std::uint16_t code : codes) {
+      if (code >= cb_size) {
+        return Status(StatusCode::kCorrupt, "a window has code " +
+                                                std::to_string(code) +
+                                                ", outside the codebook");
+      }
+    }
+    return std::unique_ptr<SpaceIndex>(new AdcSpaceIndex(
+        PqScanner(codebook, cb_size, c, kf), std::move(codes), o.threads));
+  }
+  if (w.latents.size() != n * static_cast<std::size_t>(dim)) {
+    return InvalidArgument("the windows' latents are not loaded");
+  }
+  const float* first = w.latents.data() + from * dim;
+  if (added < kExactAddedWindows) {
+    return std::unique_ptr<SpaceIndex>(new ExactSpaceIndex(
+        space, std::vector<float>(first, first + added * dim), dim));
+  }
+  Result<std::unique_ptr<AnnIndex>> ann =
+      AnnIndex::Build(first, added, dim, o.ann, o.seed);
+  if (!ann.ok()) return ann.status();
+  Result<AnnTuning> t =
+      (*ann)->Tune(10, o.target_recall, o.tune_queries, o.seed);
+  if (!t.ok()) return t.status();
+  return std::unique_ptr<SpaceIndex>(
+      new FlannSpaceIndex(space, std::move(*ann)));
+}
+
+std::unique_ptr<SpaceIndex> AppendedIndex(
+    std::shared_ptr<const SpaceIndex> base, std::unique_ptr<SpaceIndex> added) {
+  return std::make_unique<AppendedSpaceIndex>(std::move(base),
+                                              std::move(added));
+}
+
 Result<std::vector<std::string>> UpdateSearchIndexes(
     const Library& library, std::int64_t model_id,
     const std::vector<float>& codebook, const IndexOptions& options) {

@@ -116,6 +116,27 @@ Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
     const ModelWindows& windows, const std::vector<float>& codebook,
     const IndexOptions& options, std::vector<std::string>* notes);
 
+// Below this many windows an added index (BuildAddedIndex) is an exact scan;
+// from there a tuned FLANN index (latent) as OpenSpaceIndex builds.
+constexpr std::size_t kExactAddedWindows = 4096;
+
+// The index of `space` over windows [from, w.size()) of w (its points
+// counted from `from`), in memory only: the windows a reload adds beside an
+// index of the ones before them that another engine shares. The codes space
+// is always the exact ADC scan; the latent space an exact scan below
+// kExactAddedWindows, else FLANN. Distances are those OpenSpaceIndex's
+// indexes give (L2 in the space), so hits of both merge by distance.
+Result<std::unique_ptr<SpaceIndex>> BuildAddedIndex(
+    Space space, const ModelWindows& w, std::size_t from,
+    const std::vector<float>& codebook, const IndexOptions& options);
+
+// `base`'s windows, then `added`'s (point p of added is base->size() + p),
+// searched together and merged by distance: exact searches stay exact, and
+// an approximate one finds at least what each part finds. `base` is shared
+// with other engines and is never modified (it is searched concurrently).
+std::unique_ptr<SpaceIndex> AppendedIndex(
+    std::shared_ptr<const SpaceIndex> base, std::unique_ptr<SpaceIndex> added);
+
 // Brings the model's index files up to date with the library's windows
 // (after ingest or reindex): builds missing ones, appends new windows,
 // rebuilds stale ones. codebook: as for OpenSpaceIndex. Returns what was

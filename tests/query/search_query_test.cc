@@ -229,6 +229,96 @@ TEST(SearchQuery, AOneWindowClipIsPlacedInMoreTakesInTheCodesSpace) {
 // dependencies in the global scope, so the backend's pin of OpenBLAS's own
 // pool to one thread reached OpenBLAS (the pool fought the model's batch
 // slices; torch_model.cc). Opened RTLD_LOCAL, the symbol is not found.
+// A reload's engine (opened after another of the library and model) shares
+// the indexes of the windows the one before had and indexes only the new
+// ones; it answers as an engine opened afresh: the same hits in the codes
+// space (its full scan is exact), the same best hit in the latent space
+// (FLANN there), and the same indexed windows.
+TEST(SearchQuery, AReloadSharesTheIndexesOfTheWindowsItHad) {
+  const QueryEngine& a = *shared->engine;
+  {
+    auto same = QueryEngine::Open(shared->db, {}, &a);
+    ASSERT_TRUE(same.ok()) << same.status().message();
+    for (int frames : a.window_lengths()) {
+      for (Space space : {Space::kLatent, Space::kCodes})
+        EXPECT_EQ((*same)->index(space, frames), a.index(space, frames));
+    }
+  }
+  // The library grown by a session of 3 takes, in a copy.
+  const std::string db = shared->dir + "/grown.db";
+  std::filesystem::copy_file(shared->db, db);
+  const std::string takes_dir = shared->dir + "/grown-takes";
+  SynthOptions so;
+  so.takes = 3;
+  so.seed = 7;
+  ASSERT_TRUE(WriteSynthTakes(takes_dir, so).ok());
+  {
+    auto lib = Library::Open(db, LibraryMode::kReadWrite);
+    ASSERT_TRUE(lib.ok());
+    IngestOptions o;
+    o.session.name = "grown";
+    o.paths = {takes_dir};
+    o.progress = false;
+    auto report = Ingest(lib->get(), o);
+    ASSERT_TRUE(report.ok()) << report.status().message();
+    ASSERT_EQ(report->failed, 0);
+  }
+  auto reloaded = QueryEngine::Open(db, {}, &a);
+  auto fresh = QueryEngine::Open(db, {});
+  ASSERT_TRUE(reloaded.ok() && fresh.ok());
+  ASSERT_GT((*fresh)->num_windows(), a.num_windows());
+  EXPECT_EQ((*reloaded)->num_windows(), (*fresh)->num_windows());
+  for (int frames : a.window_lengths()) {
+    for (Space space : {Space::kLatent, Space::kCodes}) {
+      ASSERT_NE((*reloaded)->index(space, frames), nullptr);
+      EXPECT_EQ((*reloaded)->index(space, frames)->size(),
+                (*fresh)->index(space, frames)->size());
+      EXPECT_NE((*reloaded)
+                    ->index(space, frames)
+                    ->describe()
+                    .find("windows added since"),
+                std::string::npos);
+    }
+  }
+  std::vector<QueryRequest> requests;
+  for (const Cut& c : MakeCuts(10, 5, {1, 2, 4})) {
+    QueryRequest rq;
+    rq.take = std::to_string(c.take.id);
+    rq.start = ClipTime{c.start_s, false};
+    rq.end = ClipTime{c.start_s + c.length_s, false};
+    requests.push_back(rq);
+  }
+  auto lib = Library::Open(db, LibraryMode::kReadOnly);
+  ASSERT_TRUE(lib.ok());
+  auto new_takes = (*lib)->ListTakes();
+  ASSERT_TRUE(new_takes.ok());
+  for (const TakeInfo& t : *new_takes) {
+    if (t.session != "grown") continue;
+    QueryRequest rq;
+    rq.take = std::to_string(t.id);
+    requests.push_back(rq);
+  }
+  for (QueryRequest rq : requests) {
+    rq.k = 5;
+    rq.check_far = false;
+    for (Space space : {Space::kLatent, Space::kCodes}) {
+      rq.spaces = {space};
+      auto x = (*reloaded)->Run(rq);
+      auto y = (*fresh)->Run(rq);
+      ASSERT_TRUE(x.ok() && y.ok());
+      ASSERT_FALSE(x->hits.empty());
+      ASSERT_EQ(x->hits.size(), y->hits.size());
+      const std::size_t compared = space == Space::kCodes ? x->hits.size() : 1;
+      for (std::size_t i = 0; i < compared; ++i) {
+        EXPECT_EQ(x->hits[i].take_id, y->hits[i].take_id)
+            << rq.take << " " << search::SpaceName(space) << " rank " << i;
+        EXPECT_EQ(x->hits[i].start_frame, y->hits[i].start_frame);
+        EXPECT_NEAR(x->hits[i].match, y->hits[i].match, 1e-4);
+      }
+    }
+  }
+}
+
 TEST(SearchQuery, TheModelBackendPinsOpenBlasToOneThread) {
   using GetThreads = int (*)();
   const auto get = reinterpret_cast<GetThreads>(

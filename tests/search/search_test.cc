@@ -601,6 +601,97 @@ TEST_F(IndexFiles, DistancesFromEqualExactDistances) {
   }
 }
 
+// A reload's engine shares the index of the windows it had and indexes
+// only the new ones (AppendedIndex over BuildAddedIndex): exact searches,
+// the codes' full scan, SearchAmong and DistancesFrom answer as one index
+// over all the windows would, and the shared index is left as it was.
+TEST_F(IndexFiles, AnAppendedIndexAnswersAsOneOverAllWindows) {
+  CodedSet set;
+  ModelWindows w = FakeWindows(3500, 1, 1);
+  w.keyframes = CodedSet::kKf;
+  w.channels = CodedSet::kC;
+  w.codes = set.Draw(3500);
+  w.latents = set.Queries(w.codes);
+  ModelWindows first = w;  // the 3000 windows the engine before had
+  first.window_ids.resize(3000);
+  first.take_ids.resize(3000);
+  first.start_frames.resize(3000);
+  first.latents.resize(3000 * CodedSet::kKf * CodedSet::kC);
+  first.codes.resize(3000 * CodedSet::kKf);
+  const std::vector<float> queries = set.Queries(set.Draw(20));
+  const int dim = CodedSet::kKf * CodedSet::kC;
+  IndexOptions whole_options = options_;
+  whole_options.dir = dir_ + "/whole";
+  for (Space space : {Space::kLatent, Space::kCodes}) {
+    std::vector<std::string> notes;
+    auto base = OpenSpaceIndex(dir_ + "/lib.db", 3, space, first, set.codebook,
+                               options_, &notes);
+    auto whole = OpenSpaceIndex(dir_ + "/lib.db", 3, space, w, set.codebook,
+                                whole_options, &notes);
+    ASSERT_TRUE(base.ok() && whole.ok());
+    std::shared_ptr<const SpaceIndex> shared = std::move(*base);
+    auto added = BuildAddedIndex(space, w, 3000, set.codebook, options_);
+    ASSERT_TRUE(added.ok()) << added.status().message();
+    EXPECT_EQ((*added)->method(), space == Space::kLatent ? "exact" : "adc");
+    const std::unique_ptr<SpaceIndex> appended =
+        AppendedIndex(shared, std::move(*added));
+    ASSERT_EQ(appended->size(), 3500u);
+    EXPECT_EQ(appended->method(), (*whole)->method());
+    const std::vector<std::int64_t> among = {5, 700, 2999, 3000, 3001, 3499};
+    for (int q = 0; q < 20; ++q) {
+      const float* query = queries.data() + q * dim;
+      const std::vector<SpaceHit> a = appended->SearchExact(query, 15);
+      const std::vector<SpaceHit> b = (*whole)->SearchExact(query, 15);
+      ASSERT_EQ(a.size(), b.size());
+      for (std::size_t i = 0; i < a.size(); ++i) {
+        EXPECT_EQ(a[i].point, b[i].point) << SpaceName(space) << " " << i;
+        EXPECT_NEAR(a[i].distance, b[i].distance, 1e-3);
+      }
+      if (space == Space::kCodes) {  // the full scan is exact
+        const std::vector<SpaceHit> sa = appended->Search(query, 15);
+        const std::vector<SpaceHit> sb = (*whole)->Search(query, 15);
+        ASSERT_EQ(sa.size(), sb.size());
+        for (std::size_t i = 0; i < sa.size(); ++i)
+          EXPECT_EQ(sa[i].point, sb[i].point) << i;
+      }
+      const std::vector<SpaceHit> ma = appended->SearchAmong(query, 4, among);
+      const std::vector<SpaceHit> mb = (*whole)->SearchAmong(query, 4, among);
+      ASSERT_EQ(ma.size(), 4u);
+      ASSERT_EQ(ma.size(), mb.size());
+      for (std::size_t i = 0; i < ma.size(); ++i)
+        EXPECT_EQ(ma[i].point, mb[i].point) << i;
+      const auto da = appended->DistancesFrom(query);
+      const auto db = (*whole)->DistancesFrom(query);
+      for (std::int64_t p : among)
+        EXPECT_NEAR((*da)(p), (*db)(p), 1e-3) << SpaceName(space) << " " << p;
+    }
+    // An added window is found at its own place, first.
+    const std::vector<SpaceHit> own =
+        appended->Search(w.latents.data() + 3210 * dim, 5);
+    if (space == Space::kLatent) {
+      ASSERT_FALSE(own.empty());
+      EXPECT_EQ(own[0].point, 3210);
+      EXPECT_NEAR(own[0].distance, 0, 1e-3);
+    }
+    EXPECT_EQ(shared->size(), 3000u);
+  }
+}
+
+// From kExactAddedWindows added windows on, the latent part is FLANN, tuned.
+TEST_F(IndexFiles, ManyAddedWindowsGetAFlannIndex) {
+  const ModelWindows w = FakeWindows(kExactAddedWindows + 500, 1, 1);
+  auto added = BuildAddedIndex(Space::kLatent, w, 100, {}, options_);
+  ASSERT_TRUE(added.ok()) << added.status().message();
+  EXPECT_EQ((*added)->method(), "flann");
+  EXPECT_EQ((*added)->size(), kExactAddedWindows + 400);
+  // Window 140 of w is point 40 of the added index.
+  const std::vector<SpaceHit> own =
+      (*added)->Search(w.latents.data() + 140 * 32, 3);
+  ASSERT_FALSE(own.empty());
+  EXPECT_EQ(own[0].point, 40);
+  EXPECT_NEAR(own[0].distance, 0, 1e-3);
+}
+
 TEST_F(IndexFiles, AnotherModelsFileIsNotUsed) {
   const ModelWindows w = FakeWindows(300, 1, 1);
   Open(w);
