@@ -82,11 +82,12 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data,
     }
     case 3: {
       // The shape check never lets through what the parser then refuses
-      // for depth: an accepted text parses, or fails as bad JSON.
+      // for depth: an accepted text parses, or fails as bad JSON. (The
+      // message's start is matched: a parse error may quote the text.)
       if (s::CheckJsonShape(text, 32, 1000).ok()) {
         auto b = s::ParseQueryJsonText(text, limits);
         if (!b.ok() &&
-            b.status().message().find("nests deeper") != std::string::npos)
+            b.status().message().rfind("the JSON body nests deeper", 0) == 0)
           __builtin_trap();
       }
       break;
