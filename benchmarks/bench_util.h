@@ -1,9 +1,13 @@
 // Small timing helpers shared by the benchmark programs.
 #pragma once
 
+#include <sys/types.h>
+
 #include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <fstream>
 #include <string>
 
 namespace mocapdb::bench {
@@ -44,6 +48,26 @@ inline double ToReal(const std::string& flag, const std::string& text) {
     std::exit(2);
   }
   return v;
+}
+
+// The 1-minute load average (-1 when unknown): other work on the machine
+// shares its cores, so every result file states it.
+inline double LoadAverage() {
+  std::ifstream in("/proc/loadavg");
+  double load = -1;
+  in >> load;
+  return load;
+}
+
+// A field of /proc/PID/status in kB ("VmRSS:", "VmHWM:"); -1 when absent.
+inline std::int64_t StatusKb(pid_t pid, const char* key) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind(key, 0) == 0)
+      return std::stoll(line.substr(line.find(':') + 1));
+  }
+  return -1;
 }
 
 }  // namespace mocapdb::bench

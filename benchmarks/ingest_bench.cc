@@ -38,6 +38,7 @@
 namespace fs = std::filesystem;
 using namespace mocapdb;
 using bench::Clock;
+using bench::LoadAverage;
 using bench::Since;
 
 namespace {
@@ -119,13 +120,6 @@ Result<std::string> LinkFolder(const std::string& name, const std::string& from,
 
 // The 1-minute load average (/proc/loadavg), -1 when unknown: the machine
 // is shared, and the figures are only as steady as it was.
-double LoadAverage() {
-  std::ifstream in("/proc/loadavg");
-  double load = -1;
-  in >> load;
-  return load;
-}
-
 struct FormatRow {
   std::string name;
   Run run;

@@ -52,6 +52,7 @@
 namespace fs = std::filesystem;
 using namespace mocapdb;
 using bench::Clock;
+using bench::LoadAverage;
 using bench::Since;
 using search::Space;
 
@@ -97,13 +98,6 @@ std::string CpuModel() {
 }
 
 // The 1-minute load average: the lead's builds share the 2 cores.
-double LoadAverage() {
-  std::ifstream in("/proc/loadavg");
-  double l = -1;
-  in >> l;
-  return l;
-}
-
 Result<std::string> BuildLibrary(const Args& a, const std::string& dir) {
   const std::string db = dir + "/bench.db";
   for (const char* s : {"", "-wal", "-shm"}) fs::remove(db + s);

@@ -53,7 +53,9 @@
 namespace fs = std::filesystem;
 using namespace mocapdb;
 using bench::Clock;
+using bench::LoadAverage;
 using bench::Since;
+using bench::StatusKb;
 using nlohmann::json;
 
 namespace {
@@ -321,24 +323,6 @@ class IngestLoop {
   std::atomic<int> rounds_{0}, takes_{0}, failures_{0};
   std::thread thread_;
 };
-
-std::int64_t StatusKb(pid_t pid, const char* key) {
-  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.rfind(key, 0) == 0)
-      return std::stoll(line.substr(line.find(':') + 1));
-  }
-  return -1;
-}
-
-// The 1-minute load average: other work on the machine shares its cores.
-double LoadAverage() {
-  std::ifstream in("/proc/loadavg");
-  double l = -1;
-  in >> l;
-  return l;
-}
 
 std::vector<Target> Targets(const std::string& db, double min_s) {
   std::vector<Target> out;

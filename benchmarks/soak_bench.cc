@@ -43,6 +43,7 @@
 namespace fs = std::filesystem;
 using mocapdb::bench::Clock;
 using mocapdb::bench::Since;
+using mocapdb::bench::StatusKb;
 using nlohmann::json;
 
 namespace {
@@ -71,16 +72,6 @@ int Run(const std::string& binary, const std::vector<std::string>& args) {
   int status = 0;
   waitpid(pid, &status, 0);
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128;
-}
-
-std::int64_t StatusKb(pid_t pid, const char* key) {
-  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.rfind(key, 0) == 0)
-      return std::stoll(line.substr(line.find(':') + 1));
-  }
-  return -1;
 }
 
 int OpenFds(pid_t pid) {

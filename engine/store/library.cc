@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <iterator>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <thread>
@@ -1658,26 +1659,13 @@ Result<std::vector<std::string>> SqliteLibrary::CheckConsistency() const {
     }
     if (rc != SQLITE_DONE) return impl_->Error("checking integrity", rc);
   }
-  struct Check {
-    const char* what;
-    const char* sql;
-  };
-  const Check checks[] = {
-      {"takes without motion",
-       "SELECT count(*) FROM takes t WHERE NOT EXISTS (SELECT 1 FROM "
-       "take_motion m WHERE m.take_id = t.id)"},
-      {"encoded takes whose window count differs",
-       "SELECT count(*) FROM encoded_takes e WHERE e.num_windows != (SELECT "
-       "count(*) FROM windows w WHERE w.model_id = e.model_id AND w.take_id = "
-       "e.take_id)"},
-      {"windows of takes not marked encoded",
-       "SELECT count(*) FROM windows w WHERE NOT EXISTS (SELECT 1 FROM "
-       "encoded_takes e WHERE e.model_id = w.model_id AND e.take_id = "
-       "w.take_id)"},
-      {"foreign key violations",
-       "SELECT count(*) FROM pragma_foreign_key_check"},
-  };
-  for (const Check& c : checks) {
+  // SQLite enforces foreign keys per connection: check them too.
+  std::vector<store_internal::InvariantCheck> checks(
+      std::begin(store_internal::kInvariantChecks),
+      std::end(store_internal::kInvariantChecks));
+  checks.push_back({"foreign key violations",
+                    "SELECT count(*) FROM pragma_foreign_key_check"});
+  for (const store_internal::InvariantCheck& c : checks) {
     Result<std::int64_t> n = impl_->QueryInt(c.sql, "checking consistency");
     if (!n.ok()) return n.status();
     if (*n != 0) problems.push_back(std::to_string(*n) + " " + c.what);

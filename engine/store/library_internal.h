@@ -29,6 +29,26 @@ struct TakeDuration {
 void SumSessionSeconds(const std::vector<TakeDuration>& takes_in_id_order,
                        std::vector<SessionInfo>* sessions);
 
+// mocapdb's own invariants, as queries both dialects accept: each counts
+// the rows that break `what` (0 when the library is consistent).
+struct InvariantCheck {
+  const char* what;
+  const char* sql;
+};
+inline constexpr InvariantCheck kInvariantChecks[] = {
+    {"takes without motion",
+     "SELECT count(*) FROM takes t WHERE NOT EXISTS (SELECT 1 FROM "
+     "take_motion m WHERE m.take_id = t.id)"},
+    {"encoded takes whose window count differs",
+     "SELECT count(*) FROM encoded_takes e WHERE e.num_windows != (SELECT "
+     "count(*) FROM windows w WHERE w.model_id = e.model_id AND w.take_id = "
+     "e.take_id)"},
+    {"windows of takes not marked encoded",
+     "SELECT count(*) FROM windows w WHERE NOT EXISTS (SELECT 1 FROM "
+     "encoded_takes e WHERE e.model_id = w.model_id AND e.take_id = "
+     "w.take_id)"},
+};
+
 Result<std::unique_ptr<Library>> OpenSqliteLibrary(const std::string& path,
                                                    LibraryMode mode);
 // `url` is a postgresql:// URL (libpq's connection URI).

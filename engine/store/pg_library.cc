@@ -1566,25 +1566,9 @@ Result<TakeEncoding> PgLibrary::LoadEncoding(std::int64_t model_id,
 Result<std::vector<std::string>> PgLibrary::CheckConsistency() const {
   // The server keeps its own pages whole (WAL; checksums when initdb -k);
   // foreign keys are always enforced. These are mocapdb's invariants.
-  struct Check {
-    const char* what;
-    const char* sql;
-  };
-  const Check checks[] = {
-      {"takes without motion",
-       "SELECT count(*) FROM takes t WHERE NOT EXISTS (SELECT 1 FROM "
-       "take_motion m WHERE m.take_id = t.id)"},
-      {"encoded takes whose window count differs",
-       "SELECT count(*) FROM encoded_takes e WHERE e.num_windows != (SELECT "
-       "count(*) FROM windows w WHERE w.model_id = e.model_id AND w.take_id = "
-       "e.take_id)"},
-      {"windows of takes not marked encoded",
-       "SELECT count(*) FROM windows w WHERE NOT EXISTS (SELECT 1 FROM "
-       "encoded_takes e WHERE e.model_id = w.model_id AND e.take_id = "
-       "w.take_id)"},
-  };
   std::vector<std::string> problems;
-  for (const Check& c : checks) {
+  for (const store_internal::InvariantCheck& c :
+       store_internal::kInvariantChecks) {
     Result<PgRows> r = Query("checking consistency", c.sql);
     if (!r.ok()) return r.status();
     if (const std::int64_t n = r->Int(0, 0); n != 0)

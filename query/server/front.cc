@@ -7,6 +7,7 @@
 #include <set>
 #include <thread>
 
+#include "query/server/bind.h"
 #include "query/server/server.h"
 
 // After Eigen (through server.h): a system header httplib pulls in
@@ -440,20 +441,9 @@ Result<std::unique_ptr<Front>> Front::Create(const FrontOptions& options) {
 
 Status Front::Start() {
   Impl& m = *impl_;
-  if (m.options.port == 0) {
-    m.port = m.http.bind_to_any_port(m.options.host);
-    if (m.port <= 0) {
-      return IoError("could not bind to " + m.options.host +
-                     " on any port: " + std::strerror(errno));
-    }
-  } else {
-    if (!m.http.bind_to_port(m.options.host, m.options.port)) {
-      return IoError("could not bind to " + m.options.host + ":" +
-                     std::to_string(m.options.port) +
-                     " (in use, or not an address of this machine)");
-    }
-    m.port = m.options.port;
-  }
+  Result<int> port = BindListener(m.http, m.options.host, m.options.port);
+  if (!port.ok()) return port.status();
+  m.port = *port;
   m.listener = std::thread([&m] { m.http.listen_after_bind(); });
   return Status::Ok();
 }

@@ -31,6 +31,7 @@
 #include "query/player.h"
 #include "query/retarget_export.h"
 #include "query/search_query.h"
+#include "query/server/bind.h"
 #include "query/server/metrics.h"
 #include "query/server/task_queue.h"
 #include "query/web_assets.h"
@@ -1458,20 +1459,9 @@ Result<std::unique_ptr<Server>> Server::Create(const ServerOptions& options) {
 
 Status Server::Start() {
   Impl& m = *impl_;
-  if (m.options.port == 0) {
-    m.port = m.http.bind_to_any_port(m.options.host);
-    if (m.port <= 0) {
-      return IoError("could not bind to " + m.options.host +
-                     " on any port: " + std::strerror(errno));
-    }
-  } else {
-    if (!m.http.bind_to_port(m.options.host, m.options.port)) {
-      return IoError("could not bind to " + m.options.host + ":" +
-                     std::to_string(m.options.port) +
-                     " (in use, or not an address of this machine)");
-    }
-    m.port = m.options.port;
-  }
+  Result<int> port = BindListener(m.http, m.options.host, m.options.port);
+  if (!port.ok()) return port.status();
+  m.port = *port;
   RaiseListenBacklog(m.port, 1024);
   m.listener = std::thread([&m] { m.http.listen_after_bind(); });
   m.poller = std::thread([&m] { m.PollLoop(); });
