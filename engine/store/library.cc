@@ -413,6 +413,41 @@ Result<std::unique_ptr<Library>> OpenSqliteLibrary(const std::string& path,
                                                    LibraryMode mode) {
   return SqliteLibrary::Open(path, mode);
 }
+
+bool AppendWindowRow(int frames, int start_frame, std::string_view times,
+                     std::string_view codes, std::string_view latents,
+                     TakeEncoding* e) {
+  if (e->classes.empty() || e->classes.back().frames != frames) {
+    WindowClassEncoding k;
+    k.frames = frames;
+    k.keyframes = static_cast<int>(times.size() / 4);
+    e->classes.push_back(std::move(k));
+  }
+  WindowClassEncoding& w = e->classes.back();
+  const std::size_t kf = w.keyframes;
+  const std::size_t c = e->channels;
+  if (kf == 0 || times.size() != kf * 4 || latents.size() != kf * c * 4 ||
+      (!codes.empty() && codes.size() != kf * 2))
+    return false;
+  w.start_frames.push_back(start_frame);
+  const std::size_t i = w.start_frames.size() - 1;
+  w.times.resize((i + 1) * kf);
+  std::memcpy(w.times.data() + i * kf, times.data(), times.size());
+  w.latents.resize((i + 1) * kf * c);
+  std::memcpy(w.latents.data() + i * kf * c, latents.data(), latents.size());
+  if (!codes.empty()) {
+    w.codes.resize((i + 1) * kf);
+    std::memcpy(w.codes.data() + i * kf, codes.data(), codes.size());
+  }
+  return true;
+}
+
+void SetWindowStrides(TakeEncoding* e) {
+  for (WindowClassEncoding& w : e->classes) {
+    w.stride_frames =
+        w.num_windows() > 1 ? w.start_frames[1] - w.start_frames[0] : 0;
+  }
+}
 }  // namespace store_internal
 
 std::string ContentHash(std::string_view bytes) {
@@ -1610,42 +1645,18 @@ Result<TakeEncoding> SqliteLibrary::LoadEncoding(std::int64_t model_id,
          "WHERE model_id = ?1 AND take_id = ?2 ORDER BY num_frames DESC, "
          "start_frame");
   s.Bind(1, model_id).Bind(2, take_id);
-  const std::size_t c = e.channels;
   int rc;
   while ((rc = s.Step()) == SQLITE_ROW) {
-    const int frames = static_cast<int>(s.Int(0));
-    const std::string_view times = s.Blob(2), codes = s.Blob(3),
-                           latents = s.Blob(4);
-    if (e.classes.empty() || e.classes.back().frames != frames) {
-      WindowClassEncoding k;
-      k.frames = frames;
-      k.keyframes = static_cast<int>(times.size() / 4);
-      e.classes.push_back(std::move(k));
-    }
-    WindowClassEncoding& w = e.classes.back();
-    const std::size_t kf = w.keyframes;
-    if (kf == 0 || times.size() != kf * 4 || latents.size() != kf * c * 4 ||
-        (!codes.empty() && codes.size() != kf * 2)) {
+    if (!store_internal::AppendWindowRow(static_cast<int>(s.Int(0)),
+                                         static_cast<int>(s.Int(1)), s.Blob(2),
+                                         s.Blob(3), s.Blob(4), &e)) {
       return Status(StatusCode::kCorrupt, impl_->path + ": a window of take " +
                                               std::to_string(take_id) +
                                               " has the wrong size");
     }
-    w.start_frames.push_back(static_cast<int>(s.Int(1)));
-    const std::size_t i = w.start_frames.size() - 1;
-    w.times.resize((i + 1) * kf);
-    std::memcpy(w.times.data() + i * kf, times.data(), times.size());
-    w.latents.resize((i + 1) * kf * c);
-    std::memcpy(w.latents.data() + i * kf * c, latents.data(), latents.size());
-    if (!codes.empty()) {
-      w.codes.resize((i + 1) * kf);
-      std::memcpy(w.codes.data() + i * kf, codes.data(), codes.size());
-    }
   }
   if (rc != SQLITE_DONE) return impl_->Error("reading windows", rc);
-  for (WindowClassEncoding& w : e.classes) {
-    w.stride_frames =
-        w.num_windows() > 1 ? w.start_frames[1] - w.start_frames[0] : 0;
-  }
+  store_internal::SetWindowStrides(&e);
   return e;
 }
 

@@ -4,6 +4,7 @@
 
 #include <memory>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "engine/store/library.h"
@@ -28,6 +29,15 @@ struct TakeDuration {
 };
 void SumSessionSeconds(const std::vector<TakeDuration>& takes_in_id_order,
                        std::vector<SessionInfo>* sessions);
+
+// One row of the windows table (ordered by num_frames DESC, start_frame)
+// appended to `e`, a class per window length; false when its BLOBs' sizes
+// do not fit its class (a corrupt row). Both backends store the same bytes.
+bool AppendWindowRow(int frames, int start_frame, std::string_view times,
+                     std::string_view codes, std::string_view latents,
+                     TakeEncoding* e);
+// Each class's stride, from its first two windows, once every row is in.
+void SetWindowStrides(TakeEncoding* e);
 
 // mocapdb's own invariants, as queries both dialects accept: each counts
 // the rows that break `what` (0 when the library is consistent).

@@ -1526,40 +1526,16 @@ Result<TakeEncoding> PgLibrary::LoadEncoding(std::int64_t model_id,
       "start_frame",
       p);
   if (!r.ok()) return r.status();
-  const std::size_t c = e.channels;
   for (int row = 0; row < r->size(); ++row) {
-    const int frames = static_cast<int>(r->Int(row, 0));
-    const std::string_view times = r->Bytes(row, 2), codes = r->Bytes(row, 3),
-                           latents = r->Bytes(row, 4);
-    if (e.classes.empty() || e.classes.back().frames != frames) {
-      WindowClassEncoding k;
-      k.frames = frames;
-      k.keyframes = static_cast<int>(times.size() / 4);
-      e.classes.push_back(std::move(k));
-    }
-    WindowClassEncoding& w = e.classes.back();
-    const std::size_t kf = w.keyframes;
-    if (kf == 0 || times.size() != kf * 4 || latents.size() != kf * c * 4 ||
-        (!codes.empty() && codes.size() != kf * 2)) {
+    if (!store_internal::AppendWindowRow(
+            static_cast<int>(r->Int(row, 0)), static_cast<int>(r->Int(row, 1)),
+            r->Bytes(row, 2), r->Bytes(row, 3), r->Bytes(row, 4), &e)) {
       return Status(StatusCode::kCorrupt, path_ + ": a window of take " +
                                               std::to_string(take_id) +
                                               " has the wrong size");
     }
-    w.start_frames.push_back(static_cast<int>(r->Int(row, 1)));
-    const std::size_t i = w.start_frames.size() - 1;
-    w.times.resize((i + 1) * kf);
-    std::memcpy(w.times.data() + i * kf, times.data(), times.size());
-    w.latents.resize((i + 1) * kf * c);
-    std::memcpy(w.latents.data() + i * kf * c, latents.data(), latents.size());
-    if (!codes.empty()) {
-      w.codes.resize((i + 1) * kf);
-      std::memcpy(w.codes.data() + i * kf, codes.data(), codes.size());
-    }
   }
-  for (WindowClassEncoding& w : e.classes) {
-    w.stride_frames =
-        w.num_windows() > 1 ? w.start_frames[1] - w.start_frames[0] : 0;
-  }
+  store_internal::SetWindowStrides(&e);
   return e;
 }
 
