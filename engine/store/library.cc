@@ -210,8 +210,9 @@ class SqliteLibrary final : public Library {
                        const TakeEncoding& encoding) override;
   Result<TakeEncoding> LoadEncoding(std::int64_t model_id,
                                     std::int64_t take_id) const override;
-  Result<ModelWindows> LoadModelWindows(std::int64_t model_id,
-                                        int frames) const override;
+  Result<ModelWindows> LoadModelWindows(
+      std::int64_t model_id, int frames,
+      std::int64_t vectors_after_id) const override;
   Result<std::vector<int>> WindowLengths(std::int64_t model_id) const override;
   Result<std::int64_t> DataVersion() const override;
   Result<std::vector<std::string>> CheckConsistency() const override;
@@ -440,6 +441,56 @@ bool AppendWindowRow(int frames, int start_frame, std::string_view times,
     std::memcpy(w.codes.data() + i * kf, codes.data(), codes.size());
   }
   return true;
+}
+
+bool WindowRowReader::Add(std::int64_t id, std::int64_t take_id,
+                          std::int64_t start_frame, bool with_vectors,
+                          std::string_view codes, std::string_view latents,
+                          std::int64_t times_bytes, std::int64_t codes_bytes) {
+  ModelWindows& w = *w_;
+  if (w.window_ids.empty()) {
+    kf_ = static_cast<std::size_t>(std::max<std::int64_t>(0, times_bytes)) / 4;
+    kfc_ = kf_ * static_cast<std::size_t>(w.channels);
+    w.keyframes = static_cast<int>(kf_);
+    has_codes_ = codes_bytes > 0;
+  }
+  if (kf_ == 0 || static_cast<std::size_t>(times_bytes) != kf_ * 4 ||
+      (codes_bytes != 0 && static_cast<std::size_t>(codes_bytes) != kf_ * 2) ||
+      (with_vectors &&
+       (latents.size() != kfc_ * 4 ||
+        codes.size() != static_cast<std::size_t>(codes_bytes)))) {
+    error_ = "has the wrong size";
+    return false;
+  }
+  if (has_codes_ != (codes_bytes > 0)) {
+    error_ = "lacks the codes its model's other windows have";
+    return false;
+  }
+  if (with_vectors && !vectors_) {
+    vectors_ = true;
+    w.vectors_from = w.window_ids.size();
+  } else if (!with_vectors && vectors_) {
+    error_ = "is out of id order";  // the caller's query is wrong
+    return false;
+  }
+  w.window_ids.push_back(id);
+  w.take_ids.push_back(take_id);
+  w.start_frames.push_back(static_cast<int>(start_frame));
+  if (with_vectors) {
+    const std::size_t at = w.latents.size();
+    w.latents.resize(at + kfc_);
+    std::memcpy(w.latents.data() + at, latents.data(), latents.size());
+    if (has_codes_) {
+      const std::size_t c = w.codes.size();
+      w.codes.resize(c + kf_);
+      std::memcpy(w.codes.data() + c, codes.data(), codes.size());
+    }
+  }
+  return true;
+}
+
+void WindowRowReader::Finish() {
+  if (!vectors_) w_->vectors_from = w_->window_ids.size();
 }
 
 void SetWindowStrides(TakeEncoding* e) {
@@ -1231,8 +1282,8 @@ Status SqliteLibrary::StoreEncoding(std::int64_t model_id, std::int64_t take_id,
   });
 }
 
-Result<ModelWindows> SqliteLibrary::LoadModelWindows(std::int64_t model_id,
-                                                     int frames) const {
+Result<ModelWindows> SqliteLibrary::LoadModelWindows(
+    std::int64_t model_id, int frames, std::int64_t vectors_after_id) const {
   ModelWindows w;
   w.frames = frames;
   int unused_kf = 0;
@@ -1243,44 +1294,22 @@ Result<ModelWindows> SqliteLibrary::LoadModelWindows(std::int64_t model_id,
   // One statement is one read transaction: a concurrent ingest's takes are
   // either wholly in it or not at all.
   Stmt s(impl_->db,
-         "SELECT id, take_id, start_frame, codes, latents, length(times) FROM "
-         "windows WHERE model_id = ?1 AND num_frames = ?2 ORDER BY id");
-  s.Bind(1, model_id).Bind(2, frames);
-  bool has_codes = true;
-  std::size_t kf = 0, kfc = 0;
+         "SELECT id, take_id, start_frame, CASE WHEN id > ?3 THEN codes END, "
+         "CASE WHEN id > ?3 THEN latents END, length(times), "
+         "coalesce(length(codes), 0) FROM windows WHERE model_id = ?1 AND "
+         "num_frames = ?2 ORDER BY id");
+  s.Bind(1, model_id).Bind(2, frames).Bind(3, vectors_after_id);
+  store_internal::WindowRowReader reader(&w);
   while ((rc = s.Step()) == SQLITE_ROW) {
-    const std::string_view codes = s.Blob(3), latents = s.Blob(4);
-    if (w.window_ids.empty()) {
-      kf = static_cast<std::size_t>(s.Int(5)) / 4;
-      kfc = kf * w.channels;
-      w.keyframes = static_cast<int>(kf);
-      has_codes = !codes.empty();
-    }
-    if (kf == 0 || latents.size() != kfc * 4 ||
-        static_cast<std::size_t>(s.Int(5)) != kf * 4 ||
-        (!codes.empty() && codes.size() != kf * 2)) {
+    if (!reader.Add(s.Int(0), s.Int(1), s.Int(2), s.Int(0) > vectors_after_id,
+                    s.Blob(3), s.Blob(4), s.Int(5), s.Int(6))) {
       return Status(StatusCode::kCorrupt, impl_->path + ": window " +
-                                              std::to_string(s.Int(0)) +
-                                              " has the wrong size");
-    }
-    if (has_codes == codes.empty()) {
-      return Status(StatusCode::kCorrupt,
-                    impl_->path + ": window " + std::to_string(s.Int(0)) +
-                        " lacks the codes its model's other windows have");
-    }
-    w.window_ids.push_back(s.Int(0));
-    w.take_ids.push_back(s.Int(1));
-    w.start_frames.push_back(static_cast<int>(s.Int(2)));
-    const std::size_t at = w.latents.size();
-    w.latents.resize(at + kfc);
-    std::memcpy(w.latents.data() + at, latents.data(), latents.size());
-    if (has_codes) {
-      const std::size_t c = w.codes.size();
-      w.codes.resize(c + kf);
-      std::memcpy(w.codes.data() + c, codes.data(), codes.size());
+                                              std::to_string(s.Int(0)) + " " +
+                                              reader.error());
     }
   }
   if (rc != SQLITE_DONE) return impl_->Error("reading windows", rc);
+  reader.Finish();
   return w;
 }
 

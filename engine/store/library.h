@@ -120,9 +120,13 @@ struct ModelWindows {
   int frames = 0;  // window length at the model's fps
   int keyframes = 0, channels = 0;
   std::vector<std::int64_t> window_ids, take_ids;
-  std::vector<int> start_frames;     // at the model's fps
-  std::vector<float> latents;        // [window][KF][C]
-  std::vector<std::uint16_t> codes;  // [window][KF]; empty for AE models
+  std::vector<int> start_frames;  // at the model's fps
+  // Vectors of windows [vectors_from, size()): a reload reads only those of
+  // the windows it has not indexed (Library::LoadModelWindows).
+  std::size_t vectors_from = 0;
+  std::vector<float> latents;        // [window - vectors_from][KF][C]
+  std::vector<std::uint16_t> codes;  // [window - vectors_from][KF]; empty
+                                     // for AE models
   std::size_t size() const { return window_ids.size(); }
 };
 
@@ -324,9 +328,15 @@ class Library {
   virtual Result<TakeEncoding> LoadEncoding(std::int64_t model_id,
                                             std::int64_t take_id) const = 0;
   // All of the model's windows of one length, read in one snapshot
-  // (consistent while another process ingests).
-  virtual Result<ModelWindows> LoadModelWindows(std::int64_t model_id,
-                                                int frames) const = 0;
+  // (consistent while another process ingests); the vectors only of the
+  // windows whose id is above vectors_after_id (0: all).
+  virtual Result<ModelWindows> LoadModelWindows(
+      std::int64_t model_id, int frames,
+      std::int64_t vectors_after_id) const = 0;
+  Result<ModelWindows> LoadModelWindows(std::int64_t model_id,
+                                        int frames) const {
+    return LoadModelWindows(model_id, frames, 0);
+  }
   // The window lengths the model has stored, longest first.
   virtual Result<std::vector<int>> WindowLengths(
       std::int64_t model_id) const = 0;

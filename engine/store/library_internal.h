@@ -39,6 +39,26 @@ bool AppendWindowRow(int frames, int start_frame, std::string_view times,
 // Each class's stride, from its first two windows, once every row is in.
 void SetWindowStrides(TakeEncoding* e);
 
+// Rows of LoadModelWindows (ordered by id) into a ModelWindows whose
+// channels are set: with_vectors for the windows whose codes and latents
+// were selected; false when a row's sizes do not fit (error() says how).
+class WindowRowReader {
+ public:
+  explicit WindowRowReader(ModelWindows* w) : w_(w) {}
+  bool Add(std::int64_t id, std::int64_t take_id, std::int64_t start_frame,
+           bool with_vectors, std::string_view codes, std::string_view latents,
+           std::int64_t times_bytes, std::int64_t codes_bytes);
+  // Call after the last row: windows with no vectors read end the list.
+  void Finish();
+  const char* error() const { return error_; }
+
+ private:
+  ModelWindows* w_;
+  std::size_t kf_ = 0, kfc_ = 0;
+  bool has_codes_ = true, vectors_ = false;
+  const char* error_ = "";
+};
+
 // mocapdb's own invariants, as queries both dialects accept: each counts
 // the rows that break `what` (0 when the library is consistent).
 struct InvariantCheck {

@@ -268,8 +268,9 @@ class PgLibrary final : public Library {
                        const TakeEncoding& encoding) override;
   Result<TakeEncoding> LoadEncoding(std::int64_t model_id,
                                     std::int64_t take_id) const override;
-  Result<ModelWindows> LoadModelWindows(std::int64_t model_id,
-                                        int frames) const override;
+  Result<ModelWindows> LoadModelWindows(
+      std::int64_t model_id, int frames,
+      std::int64_t vectors_after_id) const override;
   Result<std::vector<int>> WindowLengths(std::int64_t model_id) const override;
   Result<std::int64_t> DataVersion() const override;
   Result<std::vector<std::string>> CheckConsistency() const override;
@@ -1427,63 +1428,41 @@ Status PgLibrary::ModelShape(std::int64_t model_id, int* keyframes,
   return Status::Ok();
 }
 
-Result<ModelWindows> PgLibrary::LoadModelWindows(std::int64_t model_id,
-                                                 int frames) const {
+Result<ModelWindows> PgLibrary::LoadModelWindows(
+    std::int64_t model_id, int frames, std::int64_t vectors_after_id) const {
   ModelWindows w;
   w.frames = frames;
   int unused_kf = 0;
   if (Status st = ModelShape(model_id, &unused_kf, &w.channels); !st.ok())
     return st;
   PgParams p;
-  p.Add(model_id).Add(frames);
+  p.Add(model_id).Add(frames).Add(vectors_after_id);
   // One statement is one snapshot: a concurrent ingest's takes are either
   // wholly in it or not at all.
   Result<PgRows> r = Query(
       "reading windows",
-      "SELECT id, take_id, start_frame, codes, latents, octet_length(times) "
-      "FROM windows WHERE model_id = $1 AND num_frames = $2 ORDER BY id",
+      "SELECT id, take_id, start_frame, CASE WHEN id > $3 THEN codes END, "
+      "CASE WHEN id > $3 THEN latents END, octet_length(times), "
+      "coalesce(octet_length(codes), 0) FROM windows WHERE model_id = $1 AND "
+      "num_frames = $2 ORDER BY id",
       p);
   if (!r.ok()) return r.status();
-  bool has_codes = true;
-  std::size_t kf = 0, kfc = 0;
   const int n = r->size();
+  w.window_ids.reserve(n);
+  w.take_ids.reserve(n);
+  w.start_frames.reserve(n);
+  store_internal::WindowRowReader reader(&w);
   for (int i = 0; i < n; ++i) {
-    const std::string_view codes = r->Bytes(i, 3), latents = r->Bytes(i, 4);
-    const std::size_t times_bytes = static_cast<std::size_t>(r->Int(i, 5));
-    if (i == 0) {
-      kf = times_bytes / 4;
-      kfc = kf * w.channels;
-      w.keyframes = static_cast<int>(kf);
-      has_codes = !r->IsNull(i, 3);
-      w.window_ids.reserve(n);
-      w.take_ids.reserve(n);
-      w.start_frames.reserve(n);
-      w.latents.reserve(n * kfc);
-      if (has_codes) w.codes.reserve(n * kf);
-    }
-    if (kf == 0 || latents.size() != kfc * 4 || times_bytes != kf * 4 ||
-        (!codes.empty() && codes.size() != kf * 2)) {
-      return Status(StatusCode::kCorrupt, path_ + ": window " +
-                                              std::to_string(r->Int(i, 0)) +
-                                              " has the wrong size");
-    }
-    if (has_codes == r->IsNull(i, 3)) {
-      return Status(StatusCode::kCorrupt,
-                    path_ + ": window " + std::to_string(r->Int(i, 0)) +
-                        " lacks the codes its model's other windows have");
-    }
-    w.window_ids.push_back(r->Int(i, 0));
-    w.take_ids.push_back(r->Int(i, 1));
-    w.start_frames.push_back(static_cast<int>(r->Int(i, 2)));
-    const std::size_t at = w.latents.size();
-    w.latents.resize(at + kfc);
-    std::memcpy(w.latents.data() + at, latents.data(), latents.size());
-    if (has_codes) {
-      const std::size_t c = w.codes.size();
-      w.codes.resize(c + kf);
-      std::memcpy(w.codes.data() + c, codes.data(), codes.size());
+    const std::int64_t id = r->Int(i, 0);
+    if (!reader.Add(id, r->Int(i, 1), r->Int(i, 2), id > vectors_after_id,
+                    r->Bytes(i, 3), r->Bytes(i, 4), r->Int(i, 5),
+                    r->Int(i, 6))) {
+      return Status(
+          StatusCode::kCorrupt,
+          path_ + ": window " + std::to_string(id) + " " + reader.error());
     }
   }
+  reader.Finish();
   return w;
 }
 

@@ -681,6 +681,25 @@ TEST_P(LibraryOn, EncodingsAreStoredWholeAndReplaceable) {
   EXPECT_EQ(w30->keyframes, 2);
   EXPECT_EQ(w30->latents, shorter.latents);
   EXPECT_EQ(lib->LoadModelWindows(*model, 120)->size(), 3u);
+  // A reload reads the vectors only of windows past an id: every window is
+  // listed, the vectors of those after it only.
+  auto all = lib->LoadModelWindows(*model, 120);
+  ASSERT_EQ(all->vectors_from, 0u);
+  for (std::size_t skip : {0u, 1u, 3u}) {
+    const std::int64_t after = skip == 0 ? 0 : all->window_ids[skip - 1];
+    auto part = lib->LoadModelWindows(*model, 120, after);
+    ASSERT_TRUE(part.ok()) << part.status().message();
+    EXPECT_EQ(part->window_ids, all->window_ids);
+    EXPECT_EQ(part->take_ids, all->take_ids);
+    EXPECT_EQ(part->start_frames, all->start_frames);
+    EXPECT_EQ(part->keyframes, 4);
+    EXPECT_EQ(part->vectors_from, skip);
+    EXPECT_EQ(part->latents, std::vector<float>(all->latents.begin() + skip * 8,
+                                                all->latents.end()));
+    EXPECT_EQ(part->codes,
+              std::vector<std::uint16_t>(all->codes.begin() + skip * 4,
+                                         all->codes.end()));
+  }
   EXPECT_TRUE(lib->TakesNotEncodedBy(*model)->empty());
   // Replacing with fewer windows leaves exactly those.
   e.classes = {shorter};
