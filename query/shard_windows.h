@@ -34,26 +34,33 @@ void KeepWindows(ModelWindows* w, Keep&& keep) {
   const std::size_t kf = static_cast<std::size_t>(w->keyframes);
   const std::size_t lat = kf * static_cast<std::size_t>(w->channels);
   const bool codes = !w->codes.empty();
-  std::size_t out = 0;
+  const std::size_t from = w->vectors_from;  // window i's vectors at i - from
+  std::size_t out = 0, out_from = 0;
   for (std::size_t i = 0; i < w->size(); ++i) {
     if (!keep(w->take_ids[i])) continue;
+    if (i < from) ++out_from;
     if (out != i) {
       w->window_ids[out] = w->window_ids[i];
       w->take_ids[out] = w->take_ids[i];
       w->start_frames[out] = w->start_frames[i];
-      std::copy_n(w->latents.begin() + i * lat, lat,
-                  w->latents.begin() + out * lat);
+    }
+    if (i >= from && out - out_from != i - from) {
+      const std::size_t src = i - from, dst = out - out_from;
+      std::copy_n(w->latents.begin() + src * lat, lat,
+                  w->latents.begin() + dst * lat);
       if (codes) {
-        std::copy_n(w->codes.begin() + i * kf, kf, w->codes.begin() + out * kf);
+        std::copy_n(w->codes.begin() + src * kf, kf,
+                    w->codes.begin() + dst * kf);
       }
     }
     ++out;
   }
+  w->vectors_from = out_from;
   w->window_ids.resize(out);
   w->take_ids.resize(out);
   w->start_frames.resize(out);
-  w->latents.resize(out * lat);
-  if (codes) w->codes.resize(out * kf);
+  w->latents.resize((out - out_from) * lat);
+  if (codes) w->codes.resize((out - out_from) * kf);
   w->window_ids.shrink_to_fit();
   w->take_ids.shrink_to_fit();
   w->start_frames.shrink_to_fit();

@@ -392,6 +392,8 @@ Result<std::unique_ptr<SpaceIndex>> OpenSpaceIndex(
     return NotFound("model " + std::to_string(model_id) +
                     " has encoded no windows yet; run 'mocapdb reindex'");
   }
+  if (w.vectors_from != 0)
+    return InvalidArgument("the windows' vectors are not all loaded");
   const std::string dir = o.dir.empty() ? IndexDir(library_path) : o.dir;
   const std::string file = IndexFile(dir, model_id, space, w.frames);
   const std::string what = std::string(SpaceName(space)) + " index of model " +
@@ -626,15 +628,19 @@ Result<std::unique_ptr<SpaceIndex>> BuildAddedIndex(
   const int kf = w.keyframes, c = w.channels, dim = kf * c;
   const std::size_t n = w.size();
   if (from >= n) return InvalidArgument("no windows added to index");
+  if (from < w.vectors_from)
+    return InvalidArgument("the added windows' vectors are not loaded");
   const std::size_t added = n - from;
+  const std::size_t loaded = n - w.vectors_from;   // windows with vectors
+  const std::size_t skip = from - w.vectors_from;  // of those, not added
   if (space == Space::kCodes) {
-    if (codebook.empty() || w.codes.size() != n * kf) {
+    if (codebook.empty() || w.codes.size() != loaded * kf) {
       return Unsupported(
           "model has no codebook (an AE model): use --space "
           "latent");
     }
     const int cb_size = static_cast<int>(codebook.size() / c);
-    std::vector<std::uint16_t> codes(w.codes.begin() + from * kf,
+    std::vector<std::uint16_t> codes(w.codes.begin() + skip * kf,
                                      w.codes.end());
     for (std::uint16_t code : codes) {
       if (code >= cb_size) {
@@ -646,10 +652,10 @@ Result<std::unique_ptr<SpaceIndex>> BuildAddedIndex(
     return std::unique_ptr<SpaceIndex>(new AdcSpaceIndex(
         PqScanner(codebook, cb_size, c, kf), std::move(codes), o.threads));
   }
-  if (w.latents.size() != n * static_cast<std::size_t>(dim)) {
+  if (w.latents.size() != loaded * static_cast<std::size_t>(dim)) {
     return InvalidArgument("the windows' latents are not loaded");
   }
-  const float* first = w.latents.data() + from * dim;
+  const float* first = w.latents.data() + skip * dim;
   if (added < kExactAddedWindows) {
     return std::unique_ptr<SpaceIndex>(new ExactSpaceIndex(
         space, std::vector<float>(first, first + added * dim), dim));

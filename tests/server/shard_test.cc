@@ -208,6 +208,40 @@ TEST(ShardSpec, EveryTakeIsOnExactlyOneShardAndTheHashIsStable) {
   for (int n : per) EXPECT_NEAR(n, 100, 27);
 }
 
+// A shard keeps its takes' windows; vectors read only past some window
+// (a reload's) stay with their windows.
+TEST(ShardWindows, KeepsTheWindowsOfItsTakesWithTheirVectors) {
+  for (std::size_t from : {0u, 2u, 5u, 6u}) {
+    ModelWindows w;
+    w.keyframes = 1;
+    w.channels = 2;
+    w.window_ids = {1, 2, 3, 4, 5, 6};
+    w.take_ids = {10, 11, 10, 11, 10, 11};
+    w.start_frames = {0, 0, 8, 8, 16, 16};
+    w.vectors_from = from;
+    for (std::size_t i = from; i < 6; ++i) {
+      w.latents.push_back(i);
+      w.latents.push_back(-static_cast<float>(i));
+      w.codes.push_back(static_cast<std::uint16_t>(100 + i));
+    }
+    KeepWindows(&w, [](std::int64_t take) { return take == 10; });
+    EXPECT_EQ(w.window_ids, (std::vector<std::int64_t>{1, 3, 5}));
+    EXPECT_EQ(w.start_frames, (std::vector<int>{0, 8, 16}));
+    const std::size_t kept_without = (from + 1) / 2;  // of windows 0, 2, 4
+    EXPECT_EQ(w.vectors_from, kept_without) << from;
+    std::vector<float> latents;
+    std::vector<std::uint16_t> codes;
+    for (std::size_t i : {0u, 2u, 4u}) {
+      if (i < from) continue;
+      latents.push_back(i);
+      latents.push_back(-static_cast<float>(i));
+      codes.push_back(static_cast<std::uint16_t>(100 + i));
+    }
+    EXPECT_EQ(w.latents, latents) << from;
+    EXPECT_EQ(w.codes, codes) << from;
+  }
+}
+
 TEST(FrontMerge, OrdersByMatchKeepsKAndSaysWhoAnswered) {
   std::vector<server::ShardReply> replies(3);
   replies[0] = {"http://a:1", 200, "", 5,
