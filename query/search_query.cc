@@ -339,7 +339,7 @@ Result<std::optional<std::int64_t>> FindListedTake(
 // reads them again nor holds a second copy beside the old engine's.
 struct TakeCaches {
   std::mutex mu;  // guards the three; held only to look up and insert
-  LruCache<PreparedTake> prepared{kCachedTakes};
+  LruCache<PreparedTake> prepared{kCachedTakes};  // without track.parts
   LruCache<FrameTrack> tracks{kCachedTakes};
   LruCache<StoredClip> clip_takes{kCachedClipTakes};
 };
@@ -445,6 +445,7 @@ struct QueryEngine::Impl {
   // The cache lock is held only to look up and insert: loading and
   // preparing run outside it, so concurrent queries (a server's) refining
   // different takes overlap; two may prepare one take, the first is kept.
+  // The take comes back without its BodyTrack's positions (see CacheTake).
   Result<std::shared_ptr<const PreparedTake>> Prepared(
       std::int64_t copy_or_take) const {
     const std::int64_t take = Source(copy_or_take);
@@ -452,6 +453,13 @@ struct QueryEngine::Impl {
       std::lock_guard<std::mutex> lock(caches->mu);
       if (auto hit = caches->prepared.Find(take)) return hit;
     }
+    Result<PreparedTake> p = PrepareStored(take);
+    if (!p.ok()) return p.status();
+    return CacheTake(take, std::move(*p)).first;
+  }
+
+  // A library take read from the library and prepared at the model's rate.
+  Result<PreparedTake> PrepareStored(std::int64_t take) const {
     Result<Motion> m = [&] {
       std::lock_guard<std::mutex> db(library_mutex);
       return library->LoadMotion(take);
@@ -462,20 +470,32 @@ struct QueryEngine::Impl {
       return library->TakeMapping(take, *m);
     }();
     if (!mapping.ok()) return mapping.status();
-    Result<PreparedTake> p =
-        PrepareMotion(*m, model->config().window.fps, &*mapping);
-    if (!p.ok()) return p.status();
-    auto shared = std::make_shared<const PreparedTake>(std::move(*p));
+    return PrepareMotion(*m, model->config().window.fps, &*mapping);
+  }
+
+  // Caches a freshly prepared take as its frame track (RefineWhole) and the
+  // take without track.parts: refinement reads only rows and headings, and
+  // the positions were 60 % of a cached take's bytes (528 of 876 B a frame).
+  std::pair<std::shared_ptr<const PreparedTake>,
+            std::shared_ptr<const FrameTrack>>
+  CacheTake(std::int64_t take, PreparedTake p) const {
+    auto track =
+        std::make_shared<const FrameTrack>(MakeFrameTrack(p, 0, p.num_frames));
+    std::vector<Eigen::Vector3d>().swap(p.track.parts);
+    auto lean = std::make_shared<const PreparedTake>(std::move(p));
     std::lock_guard<std::mutex> lock(caches->mu);
-    return caches->prepared.Insert(take, std::move(shared));
+    return {caches->prepared.Insert(take, std::move(lean)),
+            caches->tracks.Insert(take, std::move(track))};
   }
 
   // A library take named as a query's clip, cached like Prepared: takes
   // never change (a changed file is a new take id), and the engine is
   // replaced when the library's windows do. Only a take the engine does
   // not list asks the library (FindTake) before loading.
-  Result<std::shared_ptr<const StoredClip>> ClipTake(
-      const std::string& ref) const {
+  // keep: cache the take once read (a calibration's sample does not: it
+  // would fill the cache with takes nobody asked for, a library's worth).
+  Result<std::shared_ptr<const StoredClip>> ClipTake(const std::string& ref,
+                                                     bool keep = true) const {
     Result<std::optional<std::int64_t>> listed =
         FindListedTake(takes, alias_of, ref);
     if (!listed.ok()) return listed.status();
@@ -498,12 +518,14 @@ struct QueryEngine::Impl {
     if (!m.ok()) return m.status();
     c->motion = std::move(*mo);
     c->mapping = std::move(*m);
+    if (!keep) return std::shared_ptr<const StoredClip>(std::move(c));
     const std::int64_t id = c->info.id;  // before c is moved from
     std::lock_guard<std::mutex> lock(caches->mu);
     return caches->clip_takes.Insert(id, std::move(c));
   }
 
-  // A library take's whole FrameTrack, cached like Prepared.
+  // A library take's whole FrameTrack, cached like Prepared (a cached
+  // take has no positions to make it from: a miss prepares the take again).
   Result<std::shared_ptr<const FrameTrack>> Track(
       std::int64_t copy_or_take) const {
     const std::int64_t take = Source(copy_or_take);
@@ -511,12 +533,9 @@ struct QueryEngine::Impl {
       std::lock_guard<std::mutex> lock(caches->mu);
       if (auto hit = caches->tracks.Find(take)) return hit;
     }
-    Result<std::shared_ptr<const PreparedTake>> p = Prepared(take);
+    Result<PreparedTake> p = PrepareStored(take);
     if (!p.ok()) return p.status();
-    auto shared = std::make_shared<const FrameTrack>(
-        MakeFrameTrack(**p, 0, (*p)->num_frames));
-    std::lock_guard<std::mutex> lock(caches->mu);
-    return caches->tracks.Insert(take, std::move(shared));
+    return CacheTake(take, std::move(*p)).second;
   }
 
   bool Allowed(const QueryRequest& rq, const Clip& clip,
@@ -539,7 +558,8 @@ struct QueryEngine::Impl {
            1;
   }
 
-  Result<Clip> PrepareClip(const QueryRequest& rq, QueryResult* out) const;
+  Result<Clip> PrepareClip(const QueryRequest& rq, QueryResult* out,
+                           bool keep_clip) const;
   Result<ClipWindows> EncodeClip(const Clip& clip, QueryResult* out) const;
   Result<std::map<Space, std::vector<std::vector<SpaceHit>>>> Search(
       const QueryRequest& rq, const Clip& clip, const ClipWindows& w,
@@ -558,7 +578,9 @@ struct QueryEngine::Impl {
                 QueryResult* out) const;
   Status Export(const QueryRequest& rq, QueryResult* out) const;
   // The pipeline, stages 1-8.
-  Result<QueryResult> Execute(const QueryRequest& rq) const;
+  // keep_clip: cache a library take named as the clip (ClipTake).
+  Result<QueryResult> Execute(const QueryRequest& rq,
+                              bool keep_clip = true) const;
   // Whether the best hit of `out` is far (QueryResult::far).
   Status FarCheck(const QueryRequest& rq, QueryResult* out) const;
   Result<FarThreshold> Calibrate(MatchMode mode, const std::string& figure,
@@ -567,39 +589,84 @@ struct QueryEngine::Impl {
 
 namespace {
 
+// The index of `space` that `prior` shares and w can build on: its prefix of
+// w's windows, not outgrown twice over (when a file would be rebuilt).
+const LengthClass::Shared* SharedPrefix(const LengthClass* prior, Space space,
+                                        const ModelWindows& w) {
+  if (prior == nullptr) return nullptr;
+  const auto it = prior->shared.find(space);
+  if (it == prior->shared.end()) return nullptr;
+  const std::size_t n0 = it->second.windows;
+  const std::vector<std::int64_t>& ids = prior->windows.window_ids;
+  const bool prefix =
+      n0 <= ids.size() && n0 <= w.size() && n0 * 2 >= w.size() &&
+      w.vectors_from <= n0 &&
+      std::equal(ids.begin(), ids.begin() + n0, w.window_ids.begin());
+  return prefix ? &it->second : nullptr;
+}
+
+// The id of the last window whose vectors a reload need not read: the end
+// of the shortest prefix `prior` shares among `spaces` (0: read them all).
+std::int64_t SharedVectorsEnd(const LengthClass* prior,
+                              const std::vector<Space>& spaces,
+                              bool has_codes) {
+  if (prior == nullptr) return 0;
+  std::size_t n0 = prior->windows.size();
+  for (Space space : spaces) {
+    if (space == Space::kCodes && !has_codes) continue;
+    const auto it = prior->shared.find(space);
+    if (it == prior->shared.end()) return 0;
+    n0 = std::min(n0, it->second.windows);
+  }
+  return n0 == 0 ? 0 : prior->windows.window_ids[n0 - 1];
+}
+
 // Opens the index of `space` over a class's windows w into c: when `prior`
-// (the class of the engine before, of the same model and shard) indexed a
-// prefix of w that w has not outgrown twice over (when a file would be
-// rebuilt), its index of that prefix is shared and only the windows after
-// it are indexed (in memory); otherwise the index is opened from its file
-// (search::OpenSpaceIndex), and shared with the engines after this one.
+// (the class of the engine before, of the same model and shard) shares a
+// prefix of w (SharedPrefix), its index of that prefix is shared and only
+// the windows after it are indexed (in memory); otherwise the index is
+// opened from its file (search::OpenSpaceIndex, which needs every window's
+// vectors), and shared with the engines after this one.
+// Reads again, with every vector, a class whose vectors were read only past
+// the prior engine's shared prefix when that prefix cannot be shared after
+// all (a take replaced inside it, or outgrown twice over); `keep` filters
+// the windows as the first read was (the listed takes, the shard's).
+template <typename Keep>
+Status LoadUnsharedVectors(const Library& library, std::int64_t model_id,
+                           const LengthClass* prior,
+                           const std::vector<Space>& spaces, bool has_codes,
+                           Keep&& keep, ModelWindows* w) {
+  if (w->vectors_from == 0) return Status::Ok();
+  for (Space space : spaces) {
+    if (space == Space::kCodes && !has_codes) continue;
+    if (SharedPrefix(prior, space, *w) == nullptr) {
+      Result<ModelWindows> all = library.LoadModelWindows(model_id, w->frames);
+      if (!all.ok()) return all.status();
+      KeepWindows(&*all, keep);
+      *w = std::move(*all);
+      return Status::Ok();
+    }
+  }
+  return Status::Ok();
+}
+
 Status OpenClassIndex(const std::string& path, std::int64_t model_id,
                       Space space, const ModelWindows& w,
                       const std::vector<float>& codebook,
                       const search::IndexOptions& io, const LengthClass* prior,
                       LengthClass* c, std::vector<std::string>* notes) {
-  const auto it = prior != nullptr
-                      ? prior->shared.find(space)
-                      : std::map<Space, LengthClass::Shared>::const_iterator();
-  if (prior != nullptr && it != prior->shared.end()) {
-    const std::size_t n0 = it->second.windows;
-    const std::vector<std::int64_t>& ids = prior->windows.window_ids;
-    const bool prefix =
-        n0 <= ids.size() && n0 <= w.size() && n0 * 2 >= w.size() &&
-        std::equal(ids.begin(), ids.begin() + n0, w.window_ids.begin());
-    if (prefix) {
-      c->shared[space] = it->second;
-      if (w.size() == n0) {
-        c->indexes[space] = it->second.index;
-        return Status::Ok();
-      }
-      Result<std::unique_ptr<SpaceIndex>> added =
-          search::BuildAddedIndex(space, w, n0, codebook, io);
-      if (!added.ok()) return added.status();
-      c->indexes[space] =
-          search::AppendedIndex(it->second.index, std::move(*added));
+  if (const LengthClass::Shared* shared = SharedPrefix(prior, space, w)) {
+    const std::size_t n0 = shared->windows;
+    c->shared[space] = *shared;
+    if (w.size() == n0) {
+      c->indexes[space] = shared->index;
       return Status::Ok();
     }
+    Result<std::unique_ptr<SpaceIndex>> added =
+        search::BuildAddedIndex(space, w, n0, codebook, io);
+    if (!added.ok()) return added.status();
+    c->indexes[space] = search::AppendedIndex(shared->index, std::move(*added));
+    return Status::Ok();
   }
   Result<std::unique_ptr<SpaceIndex>> index =
       search::OpenSpaceIndex(path, model_id, space, w, codebook, io, notes);
@@ -682,6 +749,14 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
   SetModelThreads(o.threads);
   const WindowSpec& spec = impl->model->config().window;
 
+  const std::vector<float> codebook = impl->model->Codebook();
+  // A reload's engine shares the indexes of the windows the engine before
+  // it had (of the same model and shard) and indexes only the new ones, so
+  // it reads the vectors of those only.
+  const bool shares = before != nullptr && before->model_id == impl->model_id &&
+                      !before->windows_override &&
+                      o.windows_override == nullptr &&
+                      before->shard == o.shard.Name();
   std::vector<ModelWindows> loaded;
   if (o.windows_override != nullptr) {
     loaded = *o.windows_override;
@@ -690,8 +765,12 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
         impl->library->WindowLengths(impl->model_id);
     if (!lengths.ok()) return lengths.status();
     for (int frames : *lengths) {
-      Result<ModelWindows> w =
-          impl->library->LoadModelWindows(impl->model_id, frames);
+      const std::int64_t vectors_after =
+          shares ? SharedVectorsEnd(before->Class(frames), o.spaces,
+                                    !codebook.empty())
+                 : 0;
+      Result<ModelWindows> w = impl->library->LoadModelWindows(
+          impl->model_id, frames, vectors_after);
       if (!w.ok()) return w.status();
       loaded.push_back(std::move(*w));
     }
@@ -702,8 +781,8 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
             });
   Result<std::vector<TakeInfo>> takes = impl->library->ListTakes();
   if (!takes.ok()) return takes.status();
+  std::unordered_set<std::int64_t> mine;  // the shard's takes
   if (!o.shard.whole()) {
-    std::unordered_set<std::int64_t> mine;
     for (const TakeInfo& t : *takes)
       if (InShard(t, o.shard)) mine.insert(t.id);
     for (ModelWindows& w : loaded)
@@ -746,6 +825,7 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
     };
     impl->caches->prepared.Retain(kept);
     impl->caches->tracks.Retain(kept);
+    impl->caches->clip_takes.Retain(kept);
   }
   {
     const FeatureStats stats = impl->model->normalisation();
@@ -761,18 +841,22 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
   }
   impl->shard = o.shard.Name();
   impl->windows_override = o.windows_override != nullptr;
-  // A reload's engine shares the indexes of the windows the engine before
-  // it had (of the same model and shard) and indexes only the new ones.
-  const bool shares = before != nullptr && before->model_id == impl->model_id &&
-                      !before->windows_override && !impl->windows_override &&
-                      before->shard == impl->shard;
-  const std::vector<float> codebook = impl->model->Codebook();
   for (ModelWindows& w : loaded) {
     if (w.size() == 0) continue;
     LengthClass c;
     c.frames = w.frames;
     c.stride = ClassStrideFrames(spec, w.frames, kDefaultLibraryStrideS);
     const LengthClass* prior = shares ? before->Class(w.frames) : nullptr;
+    if (Status s = LoadUnsharedVectors(
+            *impl->library, impl->model_id, prior, o.spaces, !codebook.empty(),
+            [&](std::int64_t take) {
+              return impl->takes.count(take) > 0 &&
+                     (o.shard.whole() || mine.count(take) > 0);
+            },
+            &w);
+        !s.ok()) {
+      return s;
+    }
     for (Space space : o.spaces) {
       if (space == Space::kCodes && codebook.empty()) continue;  // AE model
       if (Status s = OpenClassIndex(path, impl->model_id, space, w, codebook,
@@ -827,7 +911,8 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
 // ---- 1. prepare -------------------------------------------------------------
 
 Result<Clip> QueryEngine::Impl::PrepareClip(const QueryRequest& rq,
-                                            QueryResult* out) const {
+                                            QueryResult* out,
+                                            bool keep_clip) const {
   Clip clip;
   Motion motion;
   std::optional<SkeletonMapping> mapping;
@@ -835,7 +920,7 @@ Result<Clip> QueryEngine::Impl::PrepareClip(const QueryRequest& rq,
     motion = *rq.clip;
     clip.name = "the clip";
   } else if (!rq.take.empty()) {
-    Result<std::shared_ptr<const StoredClip>> c = ClipTake(rq.take);
+    Result<std::shared_ptr<const StoredClip>> c = ClipTake(rq.take, keep_clip);
     if (!c.ok()) return c.status();
     mapping = (*c)->mapping;
     motion = (*c)->motion;
@@ -1548,7 +1633,7 @@ Result<FarThreshold> QueryEngine::Impl::Calibrate(MatchMode mode,
       rq.start = ClipTime{std::max(0.0, (dur_s - len_s) / 2), false};
       rq.end = ClipTime{std::min(dur_s, rq.start->value + len_s), false};
     }
-    Result<QueryResult> r = Execute(rq);
+    Result<QueryResult> r = Execute(rq, /*keep_clip=*/false);
     if (!r.ok() || r->hits.empty()) continue;  // e.g. a single-take library
     const QueryHit& h = r->hits.front();
     if (h.match_by != figure ||
@@ -1697,7 +1782,8 @@ Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
   return out;
 }
 
-Result<QueryResult> QueryEngine::Impl::Execute(const QueryRequest& rq) const {
+Result<QueryResult> QueryEngine::Impl::Execute(const QueryRequest& rq,
+                                               bool keep_clip) const {
   const Impl& m = *this;
   const auto t0 = Clock::now();
   QueryResult out;
@@ -1705,7 +1791,7 @@ Result<QueryResult> QueryEngine::Impl::Execute(const QueryRequest& rq) const {
   if (rq.clip_path.empty() + rq.take.empty() + (rq.clip == nullptr) != 2) {
     return InvalidArgument("give one clip: a BVH file or --take NAME");
   }
-  Result<Clip> clip = m.PrepareClip(rq, &out);
+  Result<Clip> clip = m.PrepareClip(rq, &out, keep_clip);
   if (!clip.ok()) return clip.status();
   out.timings.load_ms = MsSince(t0);
 

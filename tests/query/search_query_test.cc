@@ -319,6 +319,86 @@ TEST(SearchQuery, AReloadSharesTheIndexesOfTheWindowsItHad) {
   }
 }
 
+// A reload reads the vectors only of the windows it did not have; when a
+// take inside what it had is replaced (its windows gone), nothing is shared
+// and every vector is read again: it answers as an engine opened afresh.
+TEST(SearchQuery, AReloadAfterAReplacedTakeReadsEveryWindowAgain) {
+  const std::string db = shared->dir + "/replaced.db";
+  std::filesystem::copy_file(shared->db, db);
+  const std::string takes_dir = shared->dir + "/replaced-takes";
+  SynthOptions so;
+  so.takes = 2;
+  so.seed = 11;
+  ASSERT_TRUE(WriteSynthTakes(takes_dir, so).ok());
+  const auto ingest = [&] {
+    auto lib = Library::Open(db, LibraryMode::kReadWrite);
+    EXPECT_TRUE(lib.ok());
+    IngestOptions o;
+    o.session.name = "replaced";
+    o.paths = {takes_dir};
+    o.progress = false;
+    auto report = Ingest(lib->get(), o);
+    EXPECT_TRUE(report.ok()) << report.status().message();
+    return report.ok() ? *report : IngestReport{};
+  };
+  ASSERT_EQ(ingest().ingested, 2);
+  auto before = QueryEngine::Open(db, {});
+  ASSERT_TRUE(before.ok()) << before.status().message();
+  // One file's motion changes (the first frame's root height): its take is
+  // replaced, and its windows, the last the engine before had, are gone.
+  std::string first;
+  for (const auto& e : std::filesystem::directory_iterator(takes_dir))
+    if (e.path().extension() == ".bvh" &&
+        (first.empty() || e.path().string() < first))
+      first = e.path().string();
+  std::string text;
+  {
+    std::ifstream in(first);
+    text.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  const std::size_t frame_time = text.find("Frame Time:");
+  ASSERT_NE(frame_time, std::string::npos);
+  const std::size_t row = text.find('\n', frame_time) + 1;
+  const std::size_t height = text.find(' ', row) + 1;
+  const std::size_t height_end = text.find(' ', height);
+  const double cm = std::stod(text.substr(height, height_end - height));
+  text.replace(height, height_end - height, std::to_string(cm + 10));
+  std::ofstream(first, std::ios::binary | std::ios::trunc) << text;
+  ASSERT_EQ(ingest().replaced, 1);
+
+  auto reloaded = QueryEngine::Open(db, {}, before->get());
+  auto fresh = QueryEngine::Open(db, {});
+  ASSERT_TRUE(reloaded.ok() && fresh.ok()) << reloaded.status().message();
+  EXPECT_EQ((*reloaded)->num_windows(), (*fresh)->num_windows());
+  for (int frames : (*fresh)->window_lengths()) {
+    for (Space space : {Space::kLatent, Space::kCodes}) {
+      const search::SpaceIndex* x = (*reloaded)->index(space, frames);
+      ASSERT_NE(x, nullptr);
+      EXPECT_NE(x, (*before)->index(space, frames));
+      EXPECT_EQ(x->size(), (*fresh)->index(space, frames)->size());
+      EXPECT_EQ(x->describe().find("windows added since"), std::string::npos);
+    }
+  }
+  for (const Cut& c : MakeCuts(6, 9, {1, 2})) {
+    QueryRequest rq;
+    rq.take = std::to_string(c.take.id);
+    rq.start = ClipTime{c.start_s, false};
+    rq.end = ClipTime{c.start_s + c.length_s, false};
+    rq.k = 5;
+    rq.check_far = false;
+    rq.spaces = {Space::kCodes};  // its full scan is exact: same hits
+    auto x = (*reloaded)->Run(rq);
+    auto y = (*fresh)->Run(rq);
+    ASSERT_TRUE(x.ok() && y.ok());
+    ASSERT_EQ(x->hits.size(), y->hits.size());
+    for (std::size_t i = 0; i < x->hits.size(); ++i) {
+      EXPECT_EQ(x->hits[i].take_id, y->hits[i].take_id) << rq.take;
+      EXPECT_EQ(x->hits[i].start_frame, y->hits[i].start_frame);
+      EXPECT_NEAR(x->hits[i].match, y->hits[i].match, 1e-4);
+    }
+  }
+}
+
 TEST(SearchQuery, TheModelBackendPinsOpenBlasToOneThread) {
   using GetThreads = int (*)();
   const auto get = reinterpret_cast<GetThreads>(
