@@ -22,7 +22,7 @@ int RunServe(int argc, char** argv) {
   po::options_description visible(
       "usage: mocapdb serve [--db LIB] [--host 127.0.0.1] [--port 8080] "
       "[--threads N]\n"
-      "                     [--shard i/N]\n"
+      "                     [--shard i/N] [--exact]\n"
       "                     [--token T | --insecure] [--max-body-mb 16]\n\n"
       "Serves the library: an HTTP/JSON API under /v1 and the browser UI at\n"
       "/ (open http://HOST:PORT/). The model and search indexes load once;\n"
@@ -50,7 +50,10 @@ int RunServe(int argc, char** argv) {
       "seconds between checks for takes ingested by other processes")(
       "shard", po::value<std::string>(&shard),
       "i/N: search only the takes of hash range i of N (0 to N-1), for "
-      "'mocapdb front' (docs/scaling.md)");
+      "'mocapdb front' (docs/scaling.md)")(
+      "exact", po::bool_switch(&o.engine.exact),
+      "search each space by an exact scan of its stored vectors, not its "
+      "approximate index (a front over exact shards gives one node's hits)");
   po::variables_map vm;
   int exit_code = kExitOk;
   if (!ParseCommandLine("serve", argc, argv, visible, visible, nullptr, &vm,

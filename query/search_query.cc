@@ -92,21 +92,7 @@ struct ClipWindows {
   }
 };
 
-// A take the votes proposed, then aligned, refined and placed.
-struct Candidate {
-  std::int64_t take = 0;
-  Space space = Space::kLatent;
-  double votes = 0;     // summed best similarity per searched window
-  int offset = 0;       // library frame where the clip's frame 0 lands
-  int vote_offset = 0;  // where the votes put it, before the alignment
-  double cost = std::numeric_limits<double>::infinity();
-  double motion_distance = -1;
-  double frame_distance = -1;  // FrameDtw, for the re-ranked candidates
-  int begin = 0, end = 0;      // the hit, model frames
-  // What ranks it (QueryHit::match): the final order is by this alone.
-  double match = std::numeric_limits<double>::infinity();
-  const char* match_by = "aligned";
-};
+using Candidate = QueryCandidate;
 
 // Sorts candidates by their match, the ties in their present order.
 void SortByMatch(std::vector<Candidate>::iterator begin,
@@ -416,6 +402,7 @@ struct QueryEngine::Impl {
   // indexes a later engine must not share).
   std::string shard;
   bool windows_override = false;
+  bool exact = false;  // QueryEngineOptions::exact
 
   // One SQLite connection serves every thread that runs queries: calls on
   // it after Open hold this mutex (Run may be called concurrently).
@@ -540,6 +527,16 @@ struct QueryEngine::Impl {
   }
 
   Result<Clip> PrepareClip(const QueryRequest& rq, QueryResult* out) const;
+  // Stages 1-2 (each round of a front's repeats them).
+  struct Encoded {
+    Clip clip;
+    ClipWindows windows;
+  };
+  Result<Encoded> PrepareAndEncode(const QueryRequest& rq,
+                                   QueryResult* out) const;
+  // Candidates of takes with windows of the clip's length here.
+  Status CheckCandidates(const ClipWindows& w,
+                         const std::vector<Candidate>& candidates) const;
   Result<ClipWindows> EncodeClip(const Clip& clip, QueryResult* out) const;
   Result<std::map<Space, std::vector<std::vector<SpaceHit>>>> Search(
       const QueryRequest& rq, const Clip& clip, const ClipWindows& w,
@@ -551,8 +548,13 @@ struct QueryEngine::Impl {
              std::vector<Candidate>* candidates) const;
   Status Refine(const QueryRequest& rq, const Clip& clip, const ClipWindows& w,
                 std::vector<Candidate>* candidates) const;
-  Status RefineWhole(const Clip& clip,
-                     std::vector<Candidate>* candidates) const;
+  Status PlaceCandidate(const Clip& clip, const ClipWindows& w,
+                        const RefinePlan& plan, Candidate* c) const;
+  Status PlaceWhole(const Clip& clip, int count,
+                    std::vector<Candidate>* candidates) const;
+  NeighbourLists Neighbours(
+      const QueryRequest& rq, const Clip& clip, const ClipWindows& w,
+      const std::map<Space, std::vector<std::vector<SpaceHit>>>& found) const;
   void Suppress(const QueryRequest& rq, const Clip& clip,
                 const std::vector<Candidate>& candidates,
                 QueryResult* out) const;
@@ -649,6 +651,7 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
   const auto t0 = Clock::now();
   auto impl = std::make_unique<Impl>();
   impl->threads = o.threads;
+  impl->exact = o.exact;
   Result<std::unique_ptr<Library>> lib =
       Library::Open(path, LibraryMode::kReadOnly);
   if (!lib.ok()) return lib.status();
@@ -824,6 +827,86 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
   return std::unique_ptr<QueryEngine>(new QueryEngine(std::move(impl)));
 }
 
+// ---- 4. vote (the pure stage) ---------------------------------------------
+
+std::vector<QueryCandidate> VoteCandidates(const QueryRequest& rq,
+                                           const VoteClip& clip,
+                                           const NeighbourLists& found) {
+  std::vector<Candidate> out;
+  const int want = rq.candidates > 0 ? rq.candidates : std::max(64, 6 * rq.k);
+  // Part matching keeps up to this many places per take (periodic motion
+  // matches every cycle; the ranking below picks among them).
+  const int places = rq.match == MatchMode::kWhole ? 1 : 3;
+  const int apart = std::max(1, clip.clip_frames / 2);
+  for (const auto& [space, lists] : found) {
+    struct Vote {
+      int offset, window;
+      float similarity;
+    };
+    std::unordered_map<std::int64_t, std::vector<Vote>> by_take;
+    for (std::size_t q = 0; q < lists.size(); ++q) {
+      const std::vector<QueryNeighbour>& hits = lists[q];
+      if (hits.empty()) continue;
+      const float ref = hits.back().distance * 1.0001f + 1e-12f;
+      for (const QueryNeighbour& h : hits) {
+        if (!h.allowed) continue;
+        by_take[h.take].push_back({h.start - clip.starts[clip.searched[q]],
+                                   static_cast<int>(q),
+                                   std::max(0.0f, 1 - h.distance / ref)});
+      }
+    }
+    // Per take: places seeded by the strongest votes at least half a clip
+    // apart; each place scores the mean over searched windows of the best
+    // vote each gave within half a clip of it.
+    struct Place {
+      int offset;
+      std::vector<float> best;
+      double score = 0;
+    };
+    std::vector<std::pair<double, std::vector<Candidate>>> takes;
+    for (auto& [take, votes] : by_take) {
+      std::sort(votes.begin(), votes.end(), [](const Vote& a, const Vote& b) {
+        return a.similarity > b.similarity;
+      });
+      std::vector<Place> found_places;
+      for (const Vote& v : votes) {
+        Place* near = nullptr;
+        for (Place& p : found_places) {
+          if (std::abs(p.offset - v.offset) <= apart) near = &p;
+        }
+        if (near == nullptr) {
+          if (static_cast<int>(found_places.size()) >= places) continue;
+          found_places.push_back(
+              {v.offset, std::vector<float>(lists.size(), 0.0f)});
+          near = &found_places.back();
+        }
+        near->best[v.window] = std::max(near->best[v.window], v.similarity);
+      }
+      std::vector<Candidate> cs;
+      double top = 0;
+      for (Place& p : found_places) {
+        Candidate c;
+        c.take = take;
+        c.space = space;
+        for (float b : p.best) c.votes += b;
+        c.votes /= static_cast<double>(lists.size());
+        c.offset = p.offset;
+        top = std::max(top, c.votes);
+        cs.push_back(c);
+      }
+      takes.push_back({top, std::move(cs)});
+    }
+    // The `want` takes with the strongest place, all their places.
+    std::sort(takes.begin(), takes.end(), [](const auto& a, const auto& b) {
+      return a.first != b.first ? a.first > b.first
+                                : a.second.front().take < b.second.front().take;
+    });
+    if (static_cast<int>(takes.size()) > want) takes.resize(want);
+    for (auto& [score, cs] : takes) out.insert(out.end(), cs.begin(), cs.end());
+  }
+  return out;
+}
+
 // ---- 1. prepare -------------------------------------------------------------
 
 Result<Clip> QueryEngine::Impl::PrepareClip(const QueryRequest& rq,
@@ -992,19 +1075,35 @@ Result<ClipWindows> QueryEngine::Impl::EncodeClip(const Clip& clip,
 // Neighbours asked for in all, spread over the clip's searched windows.
 constexpr int kNeighbourBudget = 256;
 
+namespace {
+
+bool Filtered(const QueryRequest& rq) {
+  return rq.exclude_take || !rq.session.empty() || !rq.label.empty();
+}
+
+// Neighbours each searched window asks for. A clip of few windows (a short
+// clip) asks each for more: its own place must be among them even where
+// many takes look alike (standing still) or share codes (the 2 key-frames
+// of a 0.5 s window).
+int PerWindow(const QueryRequest& rq, const ClipWindows& w) {
+  const int spread = kNeighbourBudget / static_cast<int>(w.searched.size());
+  return std::max({rq.neighbours_per_window, 3 * rq.k, spread}) *
+         (Filtered(rq) ? 4 : 1);
+}
+
+// What stage 4 reads of the clip's windows.
+VoteClip VoteInput(const ClipWindows& w, const Clip& clip) {
+  return {clip.prepared.num_frames, w.starts, w.searched};
+}
+
+}  // namespace
+
 Result<std::map<Space, std::vector<std::vector<SpaceHit>>>>
 QueryEngine::Impl::Search(const QueryRequest& rq, const Clip& clip,
                           const ClipWindows& w, QueryResult* out) const {
   const LengthClass& cls = *Class(w.frames);
-  const bool filtered =
-      rq.exclude_take || !rq.session.empty() || !rq.label.empty();
-  // A clip of few windows (a short clip) asks each for more neighbours:
-  // its own place must be among them even where many takes look alike
-  // (standing still) or share codes (the 2 key-frames of a 0.5 s window).
-  const int spread = kNeighbourBudget / static_cast<int>(w.searched.size());
-  const int per_window =
-      std::max({rq.neighbours_per_window, 3 * rq.k, spread}) *
-      (filtered ? 4 : 1);
+  const bool filtered = Filtered(rq);
+  const int per_window = PerWindow(rq, w);
   std::map<Space, std::vector<std::vector<SpaceHit>>> found;
   for (Space space : rq.spaces) {
     auto it = cls.indexes.find(space);
@@ -1015,8 +1114,10 @@ QueryEngine::Impl::Search(const QueryRequest& rq, const Clip& clip,
           (space == Space::kCodes ? " (an AE model has no codes)" : ""));
     }
     auto& lists = found[space];
-    for (int q : w.searched)
-      lists.push_back(it->second->Search(w.latents(q), per_window));
+    for (int q : w.searched) {
+      lists.push_back(exact ? it->second->SearchExact(w.latents(q), per_window)
+                            : it->second->Search(w.latents(q), per_window));
+    }
   }
   if (!filtered) return found;
   // A selective filter (a small session, a rare label) can leave few or none
@@ -1058,79 +1159,28 @@ QueryEngine::Impl::Search(const QueryRequest& rq, const Clip& clip,
 std::vector<Candidate> QueryEngine::Impl::Vote(
     const QueryRequest& rq, const Clip& clip, const ClipWindows& w,
     const std::map<Space, std::vector<std::vector<SpaceHit>>>& found) const {
+  return VoteCandidates(rq, VoteInput(w, clip), Neighbours(rq, clip, w, found));
+}
+
+// The index's hits as stage 4 reads them: take, start, filter, window id.
+NeighbourLists QueryEngine::Impl::Neighbours(
+    const QueryRequest& rq, const Clip& clip, const ClipWindows& w,
+    const std::map<Space, std::vector<std::vector<SpaceHit>>>& found) const {
   const LengthClass& cls = *Class(w.frames);
-  std::vector<Candidate> out;
-  const int want = rq.candidates > 0 ? rq.candidates : std::max(64, 6 * rq.k);
-  // Part matching keeps up to this many places per take (periodic motion
-  // matches every cycle; the ranking below picks among them).
-  const int places = rq.match == MatchMode::kWhole ? 1 : 3;
-  const int apart = std::max(1, clip.prepared.num_frames / 2);
+  NeighbourLists out;
   for (const auto& [space, lists] : found) {
-    struct Vote {
-      int offset, window;
-      float similarity;
-    };
-    std::unordered_map<std::int64_t, std::vector<Vote>> by_take;
-    for (std::size_t q = 0; q < lists.size(); ++q) {
-      const std::vector<SpaceHit>& hits = lists[q];
-      if (hits.empty()) continue;
-      const float ref = hits.back().distance * 1.0001f + 1e-12f;
+    auto& to = out[space];
+    for (const std::vector<SpaceHit>& hits : lists) {
+      std::vector<QueryNeighbour> list;
+      list.reserve(hits.size());
       for (const SpaceHit& h : hits) {
         const std::int64_t take = cls.windows.take_ids[h.point];
-        if (!Allowed(rq, clip, take)) continue;
-        by_take[take].push_back(
-            {cls.windows.start_frames[h.point] - w.starts[w.searched[q]],
-             static_cast<int>(q), std::max(0.0f, 1 - h.distance / ref)});
+        list.push_back({take, cls.windows.start_frames[h.point], h.distance,
+                        Allowed(rq, clip, take),
+                        cls.windows.window_ids[h.point]});
       }
+      to.push_back(std::move(list));
     }
-    // Per take: places seeded by the strongest votes at least half a clip
-    // apart; each place scores the mean over searched windows of the best
-    // vote each gave within half a clip of it.
-    struct Place {
-      int offset;
-      std::vector<float> best;
-      double score = 0;
-    };
-    std::vector<std::pair<double, std::vector<Candidate>>> takes;
-    for (auto& [take, votes] : by_take) {
-      std::sort(votes.begin(), votes.end(), [](const Vote& a, const Vote& b) {
-        return a.similarity > b.similarity;
-      });
-      std::vector<Place> found_places;
-      for (const Vote& v : votes) {
-        Place* near = nullptr;
-        for (Place& p : found_places) {
-          if (std::abs(p.offset - v.offset) <= apart) near = &p;
-        }
-        if (near == nullptr) {
-          if (static_cast<int>(found_places.size()) >= places) continue;
-          found_places.push_back(
-              {v.offset, std::vector<float>(lists.size(), 0.0f)});
-          near = &found_places.back();
-        }
-        near->best[v.window] = std::max(near->best[v.window], v.similarity);
-      }
-      std::vector<Candidate> cs;
-      double top = 0;
-      for (Place& p : found_places) {
-        Candidate c;
-        c.take = take;
-        c.space = space;
-        for (float b : p.best) c.votes += b;
-        c.votes /= static_cast<double>(lists.size());
-        c.offset = p.offset;
-        top = std::max(top, c.votes);
-        cs.push_back(c);
-      }
-      takes.push_back({top, std::move(cs)});
-    }
-    // The `want` takes with the strongest place, all their places.
-    std::sort(takes.begin(), takes.end(), [](const auto& a, const auto& b) {
-      return a.first != b.first ? a.first > b.first
-                                : a.second.front().take < b.second.front().take;
-    });
-    if (static_cast<int>(takes.size()) > want) takes.resize(want);
-    for (auto& [score, cs] : takes) out.insert(out.end(), cs.begin(), cs.end());
   }
   return out;
 }
@@ -1185,6 +1235,10 @@ void QueryEngine::Impl::Align(const QueryRequest& rq, const Clip& clip,
       c.end = std::min(take_frames, c.offset + clip_frames);
     }
   }
+  SortAligned(candidates);
+}
+
+void SortAligned(std::vector<QueryCandidate>* candidates) {
   std::sort(candidates->begin(), candidates->end(),
             [](const Candidate& a, const Candidate& b) {
               if (a.cost != b.cost) return a.cost < b.cost;
@@ -1198,103 +1252,170 @@ void QueryEngine::Impl::Align(const QueryRequest& rq, const Clip& clip,
 Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
                                  const ClipWindows& w,
                                  std::vector<Candidate>* candidates) const {
-  if (!rq.refine) {
-    for (Candidate& c : *candidates) c.match = c.cost;  // in Align's order
-    return Status::Ok();
+  const RefinePlan plan = PlanRefine(rq, static_cast<int>(w.starts.size()),
+                                     clip.prepared.num_frames, *candidates);
+  if (rq.refine && rq.match == MatchMode::kWhole) {
+    if (Status s = PlaceWhole(clip, plan.count, candidates); !s.ok()) return s;
+  } else if (rq.refine) {
+    for (int ci = 0; ci < plan.count; ++ci) {
+      Status s = PlaceCandidate(clip, w, plan, &(*candidates)[ci]);
+      if (!s.ok()) return s;
+    }
   }
-  if (rq.match == MatchMode::kWhole) return RefineWhole(clip, candidates);
+  RankRefined(rq, plan, candidates);
+  return Status::Ok();
+}
+
+// Stage 6 for one planned candidate (part matching): the clip placed
+// against the take's motion near the alignment's offset and the votes'.
+Status QueryEngine::Impl::PlaceCandidate(const Clip& clip, const ClipWindows& w,
+                                         const RefinePlan& plan,
+                                         Candidate* c) const {
   const int q_frames = clip.prepared.num_frames;
   const int refine_radius_frames =
       static_cast<int>(std::lround(2.0 * model->config().window.fps));
   const int short_clip_frames = refine_radius_frames;       // 2 s
   const int whole_take_frames = 30 * refine_radius_frames;  // 1 minute
+  Result<std::shared_ptr<const PreparedTake>> take = Prepared(c->take);
+  if (!take.ok()) return take.status();
+  const int take_frames = (*take)->num_frames;
+  // Offsets place the clip's frame 0 on the take. A take shorter than the
+  // clip is compared whole against the part of the clip it covers
+  // (negative offsets).
+  const bool contained = take_frames >= q_frames;
+  const int n = std::min(q_frames, take_frames);
+  const int first = contained ? 0 : take_frames - q_frames;
+  const int last = contained ? take_frames - q_frames : 0;
+  // The alignment can sit a cycle of periodic motion (a walk) off the
+  // true place, or more: search 2 s (or half the clip) either side of it
+  // and of where the votes put the clip.
+  const int radius = std::max({w.stride, refine_radius_frames, q_frames / 2});
+  std::vector<std::pair<int, int>> ranges;  // [lo, hi], within [first, last]
+  for (int at : {c->offset, c->vote_offset}) {
+    const int lo = std::clamp(at - radius, first, last);
+    const int hi = std::clamp(at + radius, first, last);
+    if (!ranges.empty() && lo <= ranges[0].second && hi >= ranges[0].first) {
+      ranges[0] = {std::min(lo, ranges[0].first),
+                   std::max(hi, ranges[0].second)};
+    } else {
+      ranges.push_back({lo, hi});
+    }
+  }
+  std::vector<std::vector<std::pair<int, int>>> searches = {ranges};
+  // A clip of 2 s or less has few windows to place it by, and its place
+  // in its own take can lie further off than that (bandai1, codes space:
+  // 5 of 200 cuts came back on their take, 0.2-4.4 s off): it is also
+  // placed over the whole take, with seeds of its own, in the best
+  // aligned takes (and those tied with the last of them: two codes of a
+  // 0.5 s window tie many takes) and in every take of at most a minute.
+  if (q_frames <= short_clip_frames &&
+      (c->cost <= plan.whole_cost_bound || take_frames <= whole_take_frames)) {
+    searches.push_back({{first, last}});
+  }
+  const auto dist = [&](int o, int step, double bound) {
+    return PoseDistance(clip.prepared, std::max(0, -o), **take, std::max(0, o),
+                        n, step, feature_weight, bound);
+  };
+  // Coarse every 3 frames on every 4th frame, then every frame near the
+  // three best coarse offsets of each search (on every 2nd frame):
+  // periodic motion (a walk) has near-equal minima a cycle apart.
+  const double inf = std::numeric_limits<double>::infinity();
+  std::vector<int> seeds;
+  for (const auto& search_ranges : searches) {
+    std::vector<std::pair<double, int>> coarse;
+    for (const auto& [lo, hi] : search_ranges)
+      for (int o = lo; o <= hi; o += 3) coarse.push_back({dist(o, 4, inf), o});
+    const std::size_t top = std::min<std::size_t>(3, coarse.size());
+    std::partial_sort(coarse.begin(), coarse.begin() + top, coarse.end());
+    for (std::size_t i = 0; i < top; ++i) seeds.push_back(coarse[i].second);
+  }
+  int best = c->offset;
+  double best_d = inf;
+  for (int s : seeds) {
+    for (int o = std::max(first, s - 2); o <= std::min(last, s + 2); ++o) {
+      const double d = dist(o, 2, best_d);
+      if (d < best_d) best_d = d, best = o;
+    }
+  }
+  c->offset = best;
+  c->motion_distance = std::sqrt(dist(best, 1, inf));
+  c->begin = std::max(0, best);
+  c->end = std::min(take_frames, best + q_frames);
+  return Status::Ok();
+}
+
+// ---- 6. refine (the pure choices) ------------------------------------------
+
+namespace {
+
+// Candidates re-ranked by whole matching: those of the first
+// kWholeRefineTakes distinct takes in alignment order.
+int WholeRefineCount(const std::vector<QueryCandidate>& aligned) {
+  std::set<std::int64_t> takes;  // a take in both spaces: once
+  int count = 0;
+  for (; count < static_cast<int>(aligned.size()); ++count) {
+    const std::int64_t take = aligned[count].take;
+    if (!takes.count(take)) {
+      if (static_cast<int>(takes.size()) == kWholeRefineTakes) break;
+      takes.insert(take);
+    }
+  }
+  return count;
+}
+
+// The rest follow in alignment order, each counted at the largest frame
+// distance measured: never below a re-ranked take (its cost is no lower,
+// nor its frame distance), so the one figure keeps the order.
+void RankWhole(int count, std::vector<QueryCandidate>* candidates) {
+  double worst = 0;
+  for (int i = 0; i < count; ++i)
+    worst = std::max(worst, (*candidates)[i].frame_distance);
+  for (int i = 0; i < static_cast<int>(candidates->size()); ++i) {
+    Candidate& c = (*candidates)[i];
+    c.match = c.cost * (i < count ? c.frame_distance : worst);
+    c.match_by = "aligned x frames";
+  }
+  SortByMatch(candidates->begin(), candidates->end());
+}
+
+}  // namespace
+
+RefinePlan PlanRefine(const QueryRequest& rq, int query_windows,
+                      int clip_frames,
+                      const std::vector<QueryCandidate>& aligned) {
+  RefinePlan plan;
+  if (!rq.refine) return plan;
+  if (rq.match == MatchMode::kWhole) {
+    plan.count = WholeRefineCount(aligned);
+    return plan;
+  }
+  const int q_frames = clip_frames;
   // A short clip is cheap to place and ambiguous (standing still looks the
   // same in every take): more candidates are placed, up to 64 for 1 s.
   // A clip of a window or two is ranked by its placement (below); in the
   // codes space their alignment ties many takes, so more are placed.
-  const bool by_motion =
-      static_cast<int>(w.starts.size()) <= kRankByPlacementWindows;
+  plan.by_motion = query_windows <= kRankByPlacementWindows;
   const bool codes = std::find(rq.spaces.begin(), rq.spaces.end(),
                                Space::kCodes) != rq.spaces.end();
-  const int count = std::min<int>(
-      static_cast<int>(candidates->size()),
+  plan.count = std::min<int>(
+      static_cast<int>(aligned.size()),
       std::max({16, 2 * rq.k, std::min(64, 16 * 120 / std::max(1, q_frames)),
-                by_motion && codes ? kPlacedCodesCandidates : 0}));
+                plan.by_motion && codes ? kPlacedCodesCandidates : 0}));
   // Candidates are in alignment order: the best kWholeTakeRefineCandidates
   // and those tied with the last of them cost at most this.
-  const double whole_cost_bound =
-      count > kWholeTakeRefineCandidates
-          ? (*candidates)[kWholeTakeRefineCandidates - 1].cost
-          : std::numeric_limits<double>::infinity();
-  for (int ci = 0; ci < count; ++ci) {
-    Candidate& c = (*candidates)[ci];
-    Result<std::shared_ptr<const PreparedTake>> take = Prepared(c.take);
-    if (!take.ok()) return take.status();
-    const int take_frames = (*take)->num_frames;
-    // Offsets place the clip's frame 0 on the take. A take shorter than the
-    // clip is compared whole against the part of the clip it covers
-    // (negative offsets).
-    const bool contained = take_frames >= q_frames;
-    const int n = std::min(q_frames, take_frames);
-    const int first = contained ? 0 : take_frames - q_frames;
-    const int last = contained ? take_frames - q_frames : 0;
-    // The alignment can sit a cycle of periodic motion (a walk) off the
-    // true place, or more: search 2 s (or half the clip) either side of it
-    // and of where the votes put the clip.
-    const int radius = std::max({w.stride, refine_radius_frames, q_frames / 2});
-    std::vector<std::pair<int, int>> ranges;  // [lo, hi], within [first, last]
-    for (int at : {c.offset, c.vote_offset}) {
-      const int lo = std::clamp(at - radius, first, last);
-      const int hi = std::clamp(at + radius, first, last);
-      if (!ranges.empty() && lo <= ranges[0].second && hi >= ranges[0].first) {
-        ranges[0] = {std::min(lo, ranges[0].first),
-                     std::max(hi, ranges[0].second)};
-      } else {
-        ranges.push_back({lo, hi});
-      }
-    }
-    std::vector<std::vector<std::pair<int, int>>> searches = {ranges};
-    // A clip of 2 s or less has few windows to place it by, and its place
-    // in its own take can lie further off than that (bandai1, codes space:
-    // 5 of 200 cuts came back on their take, 0.2-4.4 s off): it is also
-    // placed over the whole take, with seeds of its own, in the best
-    // aligned takes (and those tied with the last of them: two codes of a
-    // 0.5 s window tie many takes) and in every take of at most a minute.
-    if (q_frames <= short_clip_frames &&
-        (c.cost <= whole_cost_bound || take_frames <= whole_take_frames)) {
-      searches.push_back({{first, last}});
-    }
-    const auto dist = [&](int o, int step, double bound) {
-      return PoseDistance(clip.prepared, std::max(0, -o), **take,
-                          std::max(0, o), n, step, feature_weight, bound);
-    };
-    // Coarse every 3 frames on every 4th frame, then every frame near the
-    // three best coarse offsets of each search (on every 2nd frame):
-    // periodic motion (a walk) has near-equal minima a cycle apart.
-    const double inf = std::numeric_limits<double>::infinity();
-    std::vector<int> seeds;
-    for (const auto& search_ranges : searches) {
-      std::vector<std::pair<double, int>> coarse;
-      for (const auto& [lo, hi] : search_ranges)
-        for (int o = lo; o <= hi; o += 3)
-          coarse.push_back({dist(o, 4, inf), o});
-      const std::size_t top = std::min<std::size_t>(3, coarse.size());
-      std::partial_sort(coarse.begin(), coarse.begin() + top, coarse.end());
-      for (std::size_t i = 0; i < top; ++i) seeds.push_back(coarse[i].second);
-    }
-    int best = c.offset;
-    double best_d = inf;
-    for (int s : seeds) {
-      for (int o = std::max(first, s - 2); o <= std::min(last, s + 2); ++o) {
-        const double d = dist(o, 2, best_d);
-        if (d < best_d) best_d = d, best = o;
-      }
-    }
-    c.offset = best;
-    c.motion_distance = std::sqrt(dist(best, 1, inf));
-    c.begin = std::max(0, best);
-    c.end = std::min(take_frames, best + q_frames);
+  if (plan.count > kWholeTakeRefineCandidates)
+    plan.whole_cost_bound = aligned[kWholeTakeRefineCandidates - 1].cost;
+  return plan;
+}
+
+void RankRefined(const QueryRequest& rq, const RefinePlan& plan,
+                 std::vector<QueryCandidate>* candidates) {
+  if (!rq.refine) {
+    for (Candidate& c : *candidates) c.match = c.cost;  // in Align's order
+    return;
   }
+  if (rq.match == MatchMode::kWhole) return RankWhole(plan.count, candidates);
+  const bool by_motion = plan.by_motion;
   // A place where the clip is the take's own motion (a cut of it, or a
   // copy) ranks first, nearest first; everything else by its alignment.
   // A clip of one or two windows is ranked by its placed distance, not by
@@ -1328,7 +1449,6 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
                                            : b.motion_distance;
                      return ma < mb;
                    });
-  return Status::Ok();
 }
 
 // Whole matching: the kWholeRefineTakes best-aligned takes are re-ranked by
@@ -1337,18 +1457,16 @@ Status QueryEngine::Impl::Refine(const QueryRequest& rq, const Clip& clip,
 // Measured (retrieval_bench --only whole, all of bandai2, 300 queries, shipped
 // 24-epoch model): latent P@1 0.987 -> 0.997, mAP@10 0.968 -> 0.971; by the
 // frames alone 1.000 there but bandai1's whole takes P@1 0.776 -> 0.685 (the
-// product: 0.806).
-Status QueryEngine::Impl::RefineWhole(
-    const Clip& clip, std::vector<Candidate>* candidates) const {
+// product: 0.806). This places the first `count` (PlanRefine).
+Status QueryEngine::Impl::PlaceWhole(const Clip& clip, int count,
+                                     std::vector<Candidate>* candidates) const {
   const PreparedTake& q = clip.prepared;
   const FrameTrack clip_track = MakeFrameTrack(q, 0, q.num_frames);
   std::map<std::int64_t, double> by_take;  // a take in both spaces: once
-  int count = 0;  // candidates re-ranked: those of the first distinct takes
-  for (; count < static_cast<int>(candidates->size()); ++count) {
-    Candidate& c = (*candidates)[count];
+  for (int i = 0; i < count && i < static_cast<int>(candidates->size()); ++i) {
+    Candidate& c = (*candidates)[i];
     auto it = by_take.find(c.take);
     if (it == by_take.end()) {
-      if (static_cast<int>(by_take.size()) == kWholeRefineTakes) break;
       Result<std::shared_ptr<const FrameTrack>> track = Track(c.take);
       if (!track.ok()) return track.status();
       it =
@@ -1358,18 +1476,6 @@ Status QueryEngine::Impl::RefineWhole(
     }
     c.frame_distance = it->second;
   }
-  // The rest follow in alignment order, each counted at the largest frame
-  // distance measured: never below a re-ranked take (its cost is no lower,
-  // nor its frame distance), so the one figure keeps the order.
-  double worst = 0;
-  for (int i = 0; i < count; ++i)
-    worst = std::max(worst, (*candidates)[i].frame_distance);
-  for (int i = 0; i < static_cast<int>(candidates->size()); ++i) {
-    Candidate& c = (*candidates)[i];
-    c.match = c.cost * (i < count ? c.frame_distance : worst);
-    c.match_by = "aligned x frames";
-  }
-  SortByMatch(candidates->begin(), candidates->end());
   return Status::Ok();
 }
 
@@ -1379,12 +1485,18 @@ Status QueryEngine::Impl::RefineWhole(
 void QueryEngine::Impl::Suppress(const QueryRequest& rq, const Clip&,
                                  const std::vector<Candidate>& candidates,
                                  QueryResult* out) const {
+  SuppressOverlaps(rq, model->config().window.fps, candidates, takes, out);
+}
+
+void SuppressOverlaps(const QueryRequest& rq, double fps,
+                      const std::vector<QueryCandidate>& candidates,
+                      const std::map<std::int64_t, TakeInfo>& takes,
+                      QueryResult* out) {
   struct Kept {
     std::int64_t take;
     int begin, end;  // model frames
   };
   std::vector<Kept> kept;
-  const double fps = model->config().window.fps;
   for (const Candidate& c : candidates) {
     if (static_cast<int>(out->hits.size()) >= rq.k) break;
     if (!std::isfinite(c.cost) || !std::isfinite(c.match)) continue;
@@ -1687,6 +1799,96 @@ Result<int> QueryEngine::CalibrateFar(
   return static_cast<int>(todo.size());
 }
 
+namespace {
+
+Status CheckRequest(const QueryRequest& rq) {
+  if (rq.k < 1) return InvalidArgument("-k must be at least 1");
+  if (rq.clip_path.empty() + rq.take.empty() + (rq.clip == nullptr) != 2) {
+    return InvalidArgument("give one clip: a BVH file or --take NAME");
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+// ---- the rounds of an exact front -------------------------------------------
+
+const TakeInfo* QueryEngine::ListedTake(std::int64_t id) const {
+  const auto it = impl_->takes.find(id);
+  return it == impl_->takes.end() ? nullptr : &it->second;
+}
+
+Result<QueryEngine::Impl::Encoded> QueryEngine::Impl::PrepareAndEncode(
+    const QueryRequest& rq, QueryResult* out) const {
+  if (Status s = CheckRequest(rq); !s.ok()) return s;
+  Result<Clip> clip = PrepareClip(rq, out);
+  if (!clip.ok()) return clip.status();
+  Result<ClipWindows> w = EncodeClip(*clip, out);
+  if (!w.ok()) return w.status();
+  return Encoded{std::move(*clip), std::move(*w)};
+}
+
+Status QueryEngine::Impl::CheckCandidates(
+    const ClipWindows& w, const std::vector<Candidate>& candidates) const {
+  const LengthClass& cls = *Class(w.frames);
+  for (const Candidate& c : candidates) {
+    if (!cls.of_take.count(c.take) || !cls.indexes.count(c.space)) {
+      return InvalidArgument("candidate take " + std::to_string(c.take) +
+                             " has no " + search::SpaceName(c.space) +
+                             " windows of " + std::to_string(w.frames) +
+                             " frames here (not this shard's)");
+    }
+  }
+  return Status::Ok();
+}
+
+Result<ShardNeighbours> QueryEngine::Neighbours(const QueryRequest& rq) const {
+  const Impl& m = *impl_;
+  ShardNeighbours out;
+  Result<Impl::Encoded> e = m.PrepareAndEncode(rq, &out.info);
+  if (!e.ok()) return e.status();
+  auto found = m.Search(rq, e->clip, e->windows, &out.info);
+  if (!found.ok()) return found.status();
+  out.clip = VoteInput(e->windows, e->clip);
+  out.window_frames = e->windows.frames;
+  out.per_window = PerWindow(rq, e->windows);
+  out.found = m.Neighbours(rq, e->clip, e->windows, *found);
+  out.fps = m.model->config().window.fps;
+  return out;
+}
+
+Result<std::vector<QueryCandidate>> QueryEngine::AlignCandidates(
+    const QueryRequest& rq, std::vector<QueryCandidate> candidates) const {
+  const Impl& m = *impl_;
+  QueryResult info;
+  Result<Impl::Encoded> e = m.PrepareAndEncode(rq, &info);
+  if (!e.ok()) return e.status();
+  if (Status s = m.CheckCandidates(e->windows, candidates); !s.ok()) return s;
+  m.Align(rq, e->clip, e->windows, &candidates);
+  return candidates;
+}
+
+Result<std::vector<QueryCandidate>> QueryEngine::PlaceCandidates(
+    const QueryRequest& rq, const RefinePlan& plan,
+    std::vector<QueryCandidate> candidates) const {
+  const Impl& m = *impl_;
+  QueryResult info;
+  Result<Impl::Encoded> e = m.PrepareAndEncode(rq, &info);
+  if (!e.ok()) return e.status();
+  if (Status s = m.CheckCandidates(e->windows, candidates); !s.ok()) return s;
+  if (rq.match == MatchMode::kWhole) {
+    Status s =
+        m.PlaceWhole(e->clip, static_cast<int>(candidates.size()), &candidates);
+    if (!s.ok()) return s;
+    return candidates;
+  }
+  for (Candidate& c : candidates) {
+    if (Status s = m.PlaceCandidate(e->clip, e->windows, plan, &c); !s.ok())
+      return s;
+  }
+  return candidates;
+}
+
 Result<QueryResult> QueryEngine::Run(const QueryRequest& rq) const {
   Result<QueryResult> out = impl_->Execute(rq);
   if (!out.ok() || !rq.check_far) return out;
@@ -1701,10 +1903,7 @@ Result<QueryResult> QueryEngine::Impl::Execute(const QueryRequest& rq) const {
   const Impl& m = *this;
   const auto t0 = Clock::now();
   QueryResult out;
-  if (rq.k < 1) return InvalidArgument("-k must be at least 1");
-  if (rq.clip_path.empty() + rq.take.empty() + (rq.clip == nullptr) != 2) {
-    return InvalidArgument("give one clip: a BVH file or --take NAME");
-  }
+  if (Status s = CheckRequest(rq); !s.ok()) return s;
   Result<Clip> clip = m.PrepareClip(rq, &out);
   if (!clip.ok()) return clip.status();
   out.timings.load_ms = MsSince(t0);

@@ -25,6 +25,7 @@
 #pragma once
 
 #include <cstdint>
+#include <limits>
 #include <map>
 #include <memory>
 #include <optional>
@@ -192,6 +193,10 @@ struct QueryEngineOptions {
   // Search only the takes of this shard (query/shard_windows.h); its index
   // files go to "<IndexDir>/shard-I-of-N" unless index.dir says otherwise.
   ShardSpec shard;
+  // Search each space by an exact scan of its stored vectors (SearchExact)
+  // instead of its approximate index: what makes a front over shards give
+  // one node's hits exactly (verification; slower on large libraries).
+  bool exact = false;
 };
 
 // Up to this many of a clip's windows look up neighbours (stage 3): the
@@ -213,6 +218,89 @@ constexpr int kRankByPlacementWindows = 2;
 // takes by their middle 2 s, codes, P@10 0.933 -> 0.949 and 0.933 -> 0.950
 // (retrieval_bench, seeds 1 and 2), 5.7 -> 7.0 ms a query.
 constexpr int kPlacedCodesCandidates = 64;
+
+// ---- the stages a front over shards shares with one node -----------------
+// An exact front (query/server/front.cc) runs the pipeline's global
+// decisions (vote, the order of the alignment, what refinement places, the
+// final order and suppression) on the shards' partial answers with these
+// same functions, which QueryEngine's own pipeline calls.
+
+// A take the votes proposed (stage 4), then aligned (5) and placed (6).
+struct QueryCandidate {
+  std::int64_t take = 0;
+  search::Space space = search::Space::kLatent;
+  double votes = 0;     // summed best similarity per searched window
+  int offset = 0;       // library frame where the clip's frame 0 lands
+  int vote_offset = 0;  // where the votes put it, before the alignment
+  double cost = std::numeric_limits<double>::infinity();
+  double motion_distance = -1;
+  double frame_distance = -1;  // FrameDtw, for the re-ranked candidates
+  int begin = 0, end = 0;      // the hit, model frames
+  // What ranks it (QueryHit::match): the final order is by this alone.
+  double match = std::numeric_limits<double>::infinity();
+  const char* match_by = "aligned";  // one of kMatchBy
+};
+// The figures a match is by (QueryHit::match_by).
+constexpr const char* kMatchBy[] = {"placed", "aligned", "aligned x frames"};
+
+// A library window among a query window's nearest (stage 3).
+struct QueryNeighbour {
+  std::int64_t take = 0;
+  int start = 0;  // model frame
+  float distance = 0;
+  bool allowed = true;      // the request's filters allow its take
+  std::int64_t window = 0;  // the window's id: ties of distance go by it
+};
+using NeighbourLists =
+    std::map<search::Space, std::vector<std::vector<QueryNeighbour>>>;
+
+// What stage 4 reads of the clip's windows.
+struct VoteClip {
+  int clip_frames = 0;        // the prepared clip's frames
+  std::vector<int> starts;    // every window's start
+  std::vector<int> searched;  // the windows whose neighbours are `found`
+};
+// Stage 4: each list's neighbours (in order of distance) vote for their
+// takes; the max(64, 6k) takes with the strongest place, all their places.
+std::vector<QueryCandidate> VoteCandidates(const QueryRequest& rq,
+                                           const VoteClip& clip,
+                                           const NeighbourLists& found);
+// Stage 5's order: by cost, then take, then space.
+void SortAligned(std::vector<QueryCandidate>* candidates);
+
+// Stage 6's choices over the aligned candidates (in SortAligned's order).
+struct RefinePlan {
+  int count = 0;  // the first `count` are placed (whole: re-ranked)
+  // Part matching: a short clip is also placed over the whole take in
+  // candidates costing at most this.
+  double whole_cost_bound = std::numeric_limits<double>::infinity();
+  bool by_motion = false;  // a clip of few windows ranks by placement
+};
+RefinePlan PlanRefine(const QueryRequest& rq, int query_windows,
+                      int clip_frames,
+                      const std::vector<QueryCandidate>& aligned);
+// Stage 6's ranking once the planned candidates are placed: each one's
+// match, then the order by it.
+void RankRefined(const QueryRequest& rq, const RefinePlan& plan,
+                 std::vector<QueryCandidate>* candidates);
+// Stage 7: the first k candidates that do not overlap one kept before on
+// their take, as hits; `info` gives a take's listing.
+void SuppressOverlaps(const QueryRequest& rq, double fps,
+                      const std::vector<QueryCandidate>& candidates,
+                      const std::map<std::int64_t, TakeInfo>& info,
+                      QueryResult* out);
+
+// A shard's part of a query (round 1 of an exact front): the clip's
+// windows as stage 4 reads them and each space's nearest windows per
+// searched window, from this engine's windows only.
+struct ShardNeighbours {
+  VoteClip clip;
+  int window_frames = 0;
+  int per_window = 0;  // neighbours asked per list (the same on any shard)
+  NeighbourLists found;
+  double fps = 0;    // the model's
+  QueryResult info;  // clip_seconds, window_seconds, query_windows, notes
+};
 
 // The library, its model and its indexes, loaded once for many queries.
 class QueryEngine {
@@ -264,6 +352,21 @@ class QueryEngine {
   // Queries that calibrated a threshold themselves (the first of a kind
   // CalibrateFar did not measure), since Open.
   int far_calibrations_on_query() const;
+
+  // The rounds of an exact front, each on this engine's takes (a shard's);
+  // each prepares and encodes the clip again. Round 1: stages 1-3.
+  Result<ShardNeighbours> Neighbours(const QueryRequest& rq) const;
+  // Round 2: stage 5 on candidates of this engine's takes (cost, offsets,
+  // the hit's range), in SortAligned's order.
+  Result<std::vector<QueryCandidate>> AlignCandidates(
+      const QueryRequest& rq, std::vector<QueryCandidate> candidates) const;
+  // Round 3: stage 6's placing of the candidates the plan chose (part:
+  // motion_distance, offsets, range; whole: frame_distance), in order.
+  Result<std::vector<QueryCandidate>> PlaceCandidates(
+      const QueryRequest& rq, const RefinePlan& plan,
+      std::vector<QueryCandidate> candidates) const;
+  // The engine's listing of a take (null: not listed).
+  const TakeInfo* ListedTake(std::int64_t id) const;
 
   struct Impl;
 
