@@ -276,6 +276,7 @@ add_library(mocapdb_server STATIC
   query/server/conn_guard.cc
   query/server/warmup.cc
   query/server/front.cc
+  query/server/shard_rounds.cc
 )
 target_link_libraries(mocapdb_server PUBLIC mocapdb_query
                       PRIVATE PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)

@@ -265,6 +265,17 @@ std::vector<Field> Fields(const QueryLimits& limits) {
          }
          return Status::Ok();
        }},
+      {"match", Kind::kText, true,
+       [](const Value& v, QueryBody* b) {
+         if (v.text != "part" && v.text != "whole") {
+           return InvalidArgument(
+               "\"match\" must be \"part\" or \"whole\", not " +
+               Quoted(v.text));
+         }
+         b->request.match =
+             v.text == "whole" ? MatchMode::kWhole : MatchMode::kPart;
+         return Status::Ok();
+       }},
       {"mirror", Kind::kFlag, true,
        [](const Value& v, QueryBody* b) {
          b->request.mirror = v.flag;

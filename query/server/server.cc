@@ -33,6 +33,7 @@
 #include "query/search_query.h"
 #include "query/server/bind.h"
 #include "query/server/metrics.h"
+#include "query/server/shard_rounds.h"
 #include "query/server/task_queue.h"
 #include "query/web_assets.h"
 // Last: <resolv.h>, which it includes, defines _res, a name Eigen uses.
@@ -140,6 +141,10 @@ std::string RouteOf(const std::string& path) {
          {"health", "ready", "metrics", "sessions", "takes", "query"}) {
       if (s[1] == r) return "/v1/" + s[1];
     }
+  }
+  if (s.size() == 3 && s[1] == "shard" &&
+      (s[2] == "neighbours" || s[2] == "align" || s[2] == "place")) {
+    return "/v1/shard/" + s[2];
   }
   if (s.size() >= 3 && s[1] == "takes") {
     if (s.size() == 3) return "/v1/takes/{id}";
@@ -590,6 +595,9 @@ struct Server::Impl {
   void Export(const std::string& id, ExportFormat format,
               const httplib::Request& req, httplib::Response& res);
   void Query(const httplib::Request& req, httplib::Response& res);
+  // POST /v1/shard/{neighbours,align,place}: a round of an exact front.
+  void ShardRound(const std::string& round, const httplib::Request& req,
+                  httplib::Response& res);
   struct ApiError {
     int status;
     std::string code, message;
@@ -755,7 +763,8 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
                  "/export.bvh|/export.glb] and POST /v1/query");
     return;
   }
-  const bool post = route == "/v1/query";
+  const bool shard_round = route.rfind("/v1/shard/", 0) == 0;
+  const bool post = route == "/v1/query" || shard_round;
   // The export takes a GET, or a POST whose body is the target skeleton.
   const bool export_route = route == "/v1/takes/{id}/export.bvh" ||
                             route == "/v1/takes/{id}/export.glb";
@@ -787,6 +796,7 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
     if (route == "/v1/takes/{id}/export.glb")
       return Export(seg[2], ExportFormat::kGlb, req, res);
   }
+  if (shard_round) return ShardRound(seg[2], req, res);
   return Query(req, res);
 }
 
@@ -1257,6 +1267,111 @@ void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
   j["timings_ms"]["server"] =
       std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
   SetJson(res, 200, j);
+}
+
+// A round of an exact front (query/server/front.cc): {"query": the body
+// of POST /v1/query, read as that route reads it, "candidates": [...],
+// "plan": {...}}. Any serve answers (a whole library is a shard of one);
+// each round prepares and encodes the clip again.
+void Server::Impl::ShardRound(const std::string& round,
+                              const httplib::Request& req,
+                              httplib::Response& res) {
+  const auto t0 = Clock::now();
+  if (MediaType(req.get_header_value("Content-Type")) != "application/json") {
+    return SetError(
+        res, 415, "unsupported_media_type",
+        "POST /v1/shard/" + round + " takes Content-Type application/json");
+  }
+  if (Status s = CheckJsonShape(req.body, options.limits.max_json_depth,
+                                options.limits.max_json_values * 64);
+      !s.ok()) {
+    return SetError(res, 400, "bad_json", s.message());
+  }
+  json j = json::parse(req.body, nullptr, false);
+  if (j.is_discarded()) {
+    return SetError(res, 400, "bad_json", "the body is not valid JSON");
+  }
+  if (!j.is_object() || !j.contains("query") || !j["query"].is_object()) {
+    return SetError(res, 400, "invalid_argument",
+                    "give {\"query\": {the body of POST /v1/query}, ...}");
+  }
+  for (const auto& [key, value] : j.items()) {
+    if (key != "query" && key != "candidates" && key != "plan") {
+      return SetError(res, 400, "invalid_argument",
+                      "unknown field \"" + key.substr(0, 64) +
+                          "\"; known: query, candidates, plan");
+    }
+  }
+  httplib::Request inner;
+  inner.body = j["query"].dump();
+  inner.set_header("Content-Type", "application/json");
+  QueryBody body;
+  Motion upload;
+  if (std::optional<ApiError> e = ReadQuery(inner, &body, &upload))
+    return SetError(res, e->status, e->code, e->message);
+  std::vector<QueryCandidate> candidates;
+  if (round != "neighbours") {
+    Result<std::vector<QueryCandidate>> c =
+        CandidatesFromJson(j.contains("candidates") ? j["candidates"] : json());
+    if (!c.ok())
+      return SetError(res, 400, "invalid_argument", c.status().message());
+    candidates = std::move(*c);
+  }
+  RefinePlan plan;
+  if (round == "place") {
+    Result<RefinePlan> p =
+        PlanFromJson(j.contains("plan") ? j["plan"] : json());
+    if (!p.ok())
+      return SetError(res, 400, "invalid_argument", p.status().message());
+    plan = *p;
+  }
+  const std::shared_ptr<const Snapshot> snap = keeper->Current();
+  if (snap->engine == nullptr) {
+    res.set_header("Retry-After", "1");
+    return SetError(res, 503, "not_ready", snap->not_ready);
+  }
+  QueryRequest rq = body.request;
+  if (!body.bvh.empty()) {
+    rq.clip = &upload;
+    rq.take.clear();
+  }
+  rq.clip_path.clear();
+  rq.export_dir.clear();
+  const QueryEngine& engine = *snap->engine;
+  json out;
+  const auto fail = [&](const Status& s) {
+    if (s.code() == StatusCode::kNotFound)
+      return SetError(res, 400, "unknown_take", s.message());
+    return SetStatusError(res, s);
+  };
+  if (round == "neighbours") {
+    Result<ShardNeighbours> n = engine.Neighbours(rq);
+    if (!n.ok()) return fail(n.status());
+    out = NeighboursJson(*n);
+  } else {
+    Result<std::vector<QueryCandidate>> done =
+        round == "align"
+            ? engine.AlignCandidates(rq, std::move(candidates))
+            : engine.PlaceCandidates(rq, plan, std::move(candidates));
+    if (!done.ok()) return fail(done.status());
+    out["candidates"] = CandidatesJson(*done);
+    if (round == "align") {
+      // The listing Suppress reads of each candidate's take.
+      json takes = json::object();
+      for (const QueryCandidate& c : *done) {
+        if (const TakeInfo* t = engine.ListedTake(c.take))
+          takes[std::to_string(c.take)] = TakeListingJson(*t);
+      }
+      out["takes"] = std::move(takes);
+    }
+  }
+  out["model"] = engine.model_id();
+  out["library"] = {{"takes", snap->takes.size()}, {"windows", snap->windows}};
+  if (!options.engine.shard.whole())
+    out["library"]["shard"] = options.engine.shard.Name();
+  out["server_ms"] =
+      std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+  SetJson(res, 200, out);
 }
 
 std::optional<Server::Impl::ApiError> Server::Impl::ReadQuery(
