@@ -17,15 +17,18 @@ int RunFront(int argc, char** argv) {
   server::FrontOptions o;
   std::string shards;
   double max_body_mb = 16;
+  std::string merge = "exact";
   po::options_description visible(
       "usage: mocapdb front --shards URL,URL,... [--host 127.0.0.1] "
       "[--port 8090]\n"
       "                     [--deadline 2] [--token T | --insecure] "
-      "[--shard-token T]\n\n"
+      "[--shard-token T] [--merge exact|hits]\n\n"
       "Answers POST /v1/query over the shards of one library (each a\n"
-      "'mocapdb serve --shard i/N'): the query goes to every shard at once,\n"
-      "and the hits of those that answer within --deadline seconds are\n"
-      "merged by their match figure. The reply's \"shards\" says which\n"
+      "'mocapdb serve --shard i/N'). By default as one node would: the\n"
+      "shards' nearest windows are merged and voted on here, the shards\n"
+      "align and place the chosen candidates (three rounds, each within\n"
+      "--deadline seconds). --merge hits: one round, each shard answers\n"
+      "the query and their hits are merged. The reply's \"shards\" says which\n"
       "answered; a query is a 200 with \"partial\": true when some did not\n"
       "and a 503 when none did. GET /v1/ready is 200 when every shard is\n"
       "ready; other GET routes under /v1 go to the first shard that\n"
@@ -48,7 +51,10 @@ int RunFront(int argc, char** argv) {
       "shard-token", po::value<std::string>(&o.shard_token),
       "the token the shards require")(
       "max-body-mb", po::value<double>(&max_body_mb)->default_value(16),
-      "largest request body (an uploaded clip), MB");
+      "largest request body (an uploaded clip), MB")(
+      "merge", po::value<std::string>(&merge)->default_value("exact"),
+      "exact: the front runs the pipeline's global stages; hits: merge the "
+      "shards' finished hits");
   po::variables_map vm;
   int exit_code = kExitOk;
   if (!ParseCommandLine("front", argc, argv, visible, visible, nullptr, &vm,
@@ -62,6 +68,11 @@ int RunFront(int argc, char** argv) {
     return kExitUsage;
   }
   o.shards = std::move(*urls);
+  if (merge != "exact" && merge != "hits") {
+    std::fprintf(stderr, "mocapdb front: --merge must be exact or hits\n");
+    return kExitUsage;
+  }
+  o.merge_hits = merge == "hits";
   if (!(o.deadline_s > 0 && o.deadline_s <= 600) || o.threads < 1 ||
       o.threads > 1024 || !(max_body_mb > 0 && max_body_mb <= 4096)) {
     std::fprintf(stderr,

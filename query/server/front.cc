@@ -4,11 +4,17 @@
 #include <chrono>
 #include <cstring>
 #include <limits>
+#include <map>
+#include <optional>
 #include <set>
 #include <thread>
+#include <tuple>
 
+#include "query/api_json.h"
 #include "query/server/bind.h"
+#include "query/server/request_parse.h"
 #include "query/server/server.h"
+#include "query/server/shard_rounds.h"
 
 // After Eigen (through server.h): a system header httplib pulls in
 // defines names that Eigen's products use.
@@ -244,6 +250,13 @@ struct Front::Impl {
   std::vector<ShardReply> FanOut(const std::string& method,
                                  const std::string& path,
                                  const httplib::Request& req) const;
+  // A JSON body to each shard that has one (others: no request, status 0
+  // and an empty error), at once.
+  std::vector<ShardReply> Round(
+      const std::string& path,
+      const std::vector<std::optional<std::string>>& bodies) const;
+  // POST /v1/query as one node answers it (front.h).
+  void ExactQuery(const httplib::Request& req, httplib::Response& res) const;
   ShardReply Ask(const std::string& url, const std::string& method,
                  const std::string& path, const httplib::Request& req,
                  double timeout_s) const;
@@ -302,6 +315,26 @@ std::vector<ShardReply> Front::Impl::FanOut(const std::string& method,
   return replies;
 }
 
+std::vector<ShardReply> Front::Impl::Round(
+    const std::string& path,
+    const std::vector<std::optional<std::string>>& bodies) const {
+  std::vector<ShardReply> replies(options.shards.size());
+  std::vector<std::thread> threads;
+  for (std::size_t i = 0; i < options.shards.size(); ++i) {
+    replies[i].url = options.shards[i];
+    if (!bodies[i]) continue;
+    threads.emplace_back([&, i] {
+      httplib::Request req;
+      req.body = *bodies[i];
+      req.set_header("Content-Type", "application/json");
+      replies[i] =
+          Ask(options.shards[i], "POST", path, req, options.deadline_s);
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  return replies;
+}
+
 namespace {
 
 // The request's path with its URL parameters, as the shards get it.
@@ -316,6 +349,321 @@ std::string PathWithParams(const httplib::Request& req) {
 }
 
 }  // namespace
+
+namespace {
+
+// One shard's part in an exact query, over its rounds.
+struct ShardState {
+  bool answered = true;  // every round it was asked
+  int status = 0;
+  double ms = 0, server_ms = 0;
+  std::string error;
+  int hits = 0;
+};
+
+// A round's reply as JSON, or null with why recorded in `state`.
+json RoundAnswer(const ShardReply& r, const std::string& round,
+                 ShardState* state) {
+  state->ms += r.ms;
+  state->status = r.status;
+  if (r.status == 200) {
+    json j = json::parse(r.body, nullptr, false);
+    if (j.is_object()) {
+      state->server_ms += j.value("server_ms", 0.0);
+      return j;
+    }
+    state->error = round + ": the reply is not JSON";
+  } else {
+    state->error = round + ": " + ReplyError(r);
+  }
+  state->answered = false;
+  return json();
+}
+
+// The library's nearest windows of each list: the nearest of the shards'
+// nearest, by distance, then window id (the order of one node's exact scan:
+// its windows in id order, ties to the first), the first `per_window`.
+NeighbourLists MergeNeighbours(const std::vector<const ShardNeighbours*>& parts,
+                               int per_window) {
+  NeighbourLists out;
+  for (const auto& [space, lists] : parts.front()->found) {
+    auto& to = out[space];
+    for (std::size_t q = 0; q < lists.size(); ++q) {
+      std::vector<QueryNeighbour> all;
+      for (const ShardNeighbours* p : parts) {
+        const auto it = p->found.find(space);
+        if (it == p->found.end() || q >= it->second.size()) continue;
+        all.insert(all.end(), it->second[q].begin(), it->second[q].end());
+      }
+      std::stable_sort(all.begin(), all.end(),
+                       [](const QueryNeighbour& a, const QueryNeighbour& b) {
+                         if (a.distance != b.distance)
+                           return a.distance < b.distance;
+                         return a.window < b.window;
+                       });
+      if (static_cast<int>(all.size()) > per_window) all.resize(per_window);
+      to.push_back(std::move(all));
+    }
+  }
+  return out;
+}
+
+// A candidate's place in Vote's order: a take's places in one space lie
+// more than half a clip apart, so (take, space, votes' offset) names one.
+using CandidateKey = std::tuple<std::int64_t, int, int>;
+CandidateKey KeyOf(const QueryCandidate& c, bool aligned) {
+  return {c.take, static_cast<int>(c.space),
+          aligned ? c.vote_offset : c.offset};
+}
+
+}  // namespace
+
+void Front::Impl::ExactQuery(const httplib::Request& req,
+                             httplib::Response& res) const {
+  const auto t0 = FrontClock::now();
+  const int n = static_cast<int>(options.shards.size());
+  // The front reads the request only for the pipeline's choices (k, the
+  // match mode, the spaces); the shards check it against their limits.
+  QueryLimits lax;
+  lax.max_k = 100000;
+  lax.max_json_values = 100000;
+  Result<QueryBody> body = ParseQueryJsonText(req.body, lax);
+  if (!body.ok()) {
+    if (body.status().code() == StatusCode::kParseError)
+      return FrontError(res, 400, "bad_json", body.status().message());
+    return FrontError(res, 400, "invalid_argument", body.status().message());
+  }
+  const QueryRequest& rq = body->request;
+  const json query = json::parse(req.body);
+  std::vector<ShardState> state(n);
+  const auto send = [&](const std::string& round,
+                        const std::vector<std::optional<json>>& extra) {
+    std::vector<std::optional<std::string>> bodies(n);
+    for (int i = 0; i < n; ++i) {
+      if (!state[i].answered || !extra[i]) continue;
+      json b = *extra[i];
+      b["query"] = query;
+      bodies[i] = b.dump();
+    }
+    return Round("/v1/shard/" + round, bodies);
+  };
+
+  // Round 1: every shard's nearest windows.
+  auto t = FrontClock::now();
+  const std::vector<ShardReply> first =
+      send("neighbours", std::vector<std::optional<json>>(n, json::object()));
+  std::vector<ShardNeighbours> parts(n);
+  std::vector<const ShardNeighbours*> answered;
+  json models = json::array();
+  long long windows = 0, takes_listed = 0;
+  for (int i = 0; i < n; ++i) {
+    json j = RoundAnswer(first[i], "neighbours", &state[i]);
+    if (j.is_null()) continue;
+    Result<ShardNeighbours> p = NeighboursFromJson(j);
+    if (!p.ok()) {
+      state[i].answered = false;
+      state[i].error = "neighbours: " + p.status().message();
+      continue;
+    }
+    parts[i] = std::move(*p);
+    const ShardNeighbours& a = parts[i];
+    if (!answered.empty()) {
+      const ShardNeighbours& b = *answered.front();
+      if (a.window_frames != b.window_frames || a.per_window != b.per_window ||
+          a.clip.starts != b.clip.starts ||
+          a.clip.searched != b.clip.searched ||
+          a.clip.clip_frames != b.clip.clip_frames ||
+          j.value("model", json()) != models.front()) {
+        state[i].answered = false;
+        state[i].error =
+            "neighbours: read the clip otherwise than the first shard (another "
+            "model or other window lengths: restart the shards on one library)";
+        continue;
+      }
+    }
+    answered.push_back(&a);
+    models.push_back(j.value("model", json()));
+    if (j.contains("library") && j["library"].is_object()) {
+      windows += j["library"].value("windows", 0LL);
+      takes_listed = j["library"].value("takes", 0LL);
+    }
+  }
+  if (answered.empty()) {
+    // No shard answered: its error (every shard reads a request alike), or
+    // a 503 naming each, as the one-round merge says it.
+    Merged m = MergeQueryReplies(first, rq.k, options.deadline_s);
+    if (m.status == 503) res.set_header("Retry-After", "1");
+    res.status = m.status;
+    res.set_content(m.body.dump(), "application/json");
+    return;
+  }
+  const double neighbours_ms = FrontMsSince(t);
+
+  // The library's nearest windows, voted on as one node votes.
+  t = FrontClock::now();
+  const ShardNeighbours& clip = *answered.front();
+  std::map<std::int64_t, int> shard_of;  // a take's windows: on one shard
+  for (int i = 0; i < n; ++i) {
+    if (!state[i].answered) continue;
+    for (const auto& [space, lists] : parts[i].found)
+      for (const auto& list : lists)
+        for (const QueryNeighbour& h : list) shard_of[h.take] = i;
+  }
+  const NeighbourLists found = MergeNeighbours(answered, clip.per_window);
+  const std::vector<QueryCandidate> voted =
+      VoteCandidates(rq, clip.clip, found);
+  const double vote_ms = FrontMsSince(t);
+
+  // Round 2: each shard aligns the candidates on its takes.
+  t = FrontClock::now();
+  std::vector<std::optional<json>> align(n);
+  for (const QueryCandidate& c : voted) {
+    const int i = shard_of.at(c.take);
+    if (!align[i]) align[i] = json{{"candidates", json::array()}};
+    (*align[i])["candidates"].push_back(CandidateJson(c));
+  }
+  const std::vector<ShardReply> second = send("align", align);
+  std::map<CandidateKey, QueryCandidate> aligned_by_key;
+  std::map<std::int64_t, TakeInfo> listing;
+  for (int i = 0; i < n; ++i) {
+    if (!align[i] || !state[i].answered) continue;
+    json j = RoundAnswer(second[i], "align", &state[i]);
+    if (j.is_null()) continue;
+    Result<std::vector<QueryCandidate>> cs =
+        CandidatesFromJson(j.value("candidates", json()));
+    if (!cs.ok()) {
+      state[i].answered = false;
+      state[i].error = "align: " + cs.status().message();
+      continue;
+    }
+    for (const QueryCandidate& c : *cs) aligned_by_key[KeyOf(c, true)] = c;
+    if (j.contains("takes") && j["takes"].is_object()) {
+      for (const auto& [id, info] : j["takes"].items()) {
+        Result<TakeInfo> ti = TakeListingFromJson(info);
+        if (ti.ok()) listing[ti->id] = std::move(*ti);
+      }
+    }
+  }
+  // In Vote's order, then Align's sort: the order one node's sort makes.
+  std::vector<QueryCandidate> candidates;
+  for (const QueryCandidate& c : voted) {
+    if (!state[shard_of.at(c.take)].answered) continue;
+    const auto it = aligned_by_key.find(KeyOf(c, false));
+    if (it != aligned_by_key.end() && listing.count(c.take))
+      candidates.push_back(it->second);
+  }
+  SortAligned(&candidates);
+  const double align_ms = FrontMsSince(t);
+
+  // Round 3: the shards place the candidates refinement chose.
+  t = FrontClock::now();
+  RefinePlan plan = PlanRefine(rq, static_cast<int>(clip.clip.starts.size()),
+                               clip.clip.clip_frames, candidates);
+  if (rq.refine && plan.count > 0) {
+    std::vector<std::optional<json>> place(n);
+    std::vector<std::vector<int>> where(n);  // positions in `candidates`
+    for (int ci = 0; ci < plan.count; ++ci) {
+      const int i = shard_of.at(candidates[ci].take);
+      if (!place[i])
+        place[i] =
+            json{{"candidates", json::array()}, {"plan", PlanJson(plan)}};
+      (*place[i])["candidates"].push_back(CandidateJson(candidates[ci]));
+      where[i].push_back(ci);
+    }
+    const std::vector<ShardReply> third = send("place", place);
+    for (int i = 0; i < n; ++i) {
+      if (!place[i] || !state[i].answered) continue;
+      json j = RoundAnswer(third[i], "place", &state[i]);
+      if (j.is_null()) continue;
+      Result<std::vector<QueryCandidate>> cs =
+          CandidatesFromJson(j.value("candidates", json()));
+      if (!cs.ok() || cs->size() != where[i].size()) {
+        state[i].answered = false;
+        state[i].error =
+            "place: " + (cs.ok() ? std::string("a reply of ") + "another length"
+                                 : cs.status().message());
+        continue;
+      }
+      for (std::size_t k = 0; k < where[i].size(); ++k)
+        candidates[where[i][k]] = (*cs)[k];
+    }
+    // A shard that failed here leaves with all its candidates (its hits
+    // are missing, as when it fails earlier); the plan counts the rest.
+    std::vector<QueryCandidate> kept;
+    int count = 0;
+    for (int ci = 0; ci < static_cast<int>(candidates.size()); ++ci) {
+      if (!state[shard_of.at(candidates[ci].take)].answered) continue;
+      count += ci < plan.count;
+      kept.push_back(candidates[ci]);
+    }
+    candidates = std::move(kept);
+    plan.count = count;
+  }
+  const double place_ms = FrontMsSince(t);
+
+  QueryResult result;
+  result.clip_seconds = clip.info.clip_seconds;
+  result.window_seconds = clip.info.window_seconds;
+  result.query_windows = clip.info.query_windows;
+  result.candidates = static_cast<int>(voted.size());
+  RankRefined(rq, plan, &candidates);
+  result.placed = static_cast<int>(
+      std::count_if(candidates.begin(), candidates.end(), [](const auto& c) {
+        return c.motion_distance >= 0 || c.frame_distance >= 0;
+      }));
+  SuppressOverlaps(rq, clip.fps, candidates, listing, &result);
+  std::set<std::string> seen;
+  for (const ShardNeighbours* p : answered)
+    for (const std::string& note : p->info.notes)
+      if (seen.insert(note).second) result.notes.push_back(note);
+  int ok = 0;
+  for (const ShardState& s : state) ok += s.answered;
+  if (ok < n) {
+    result.notes.push_back(
+        std::to_string(n - ok) + " of " + std::to_string(n) +
+        " shards did not answer every round: the hits are from the others' "
+        "takes only (see \"shards\")");
+  }
+  result.notes.push_back(
+      "far: not judged across shards (each shard's threshold is measured on "
+      "its own takes only)");
+  json j = QueryResultJson(result);
+  for (json& h : j["hits"]) {
+    const int i = shard_of.at(h.value("take_id", 0LL));
+    h["shard"] = i;
+    ++state[i].hits;
+  }
+  json shards = json::array();
+  double shards_max = 0;
+  for (int i = 0; i < n; ++i) {
+    const ShardState& s = state[i];
+    json e = {{"shard", i},
+              {"url", options.shards[i]},
+              {"answered", s.answered},
+              {"status", s.status},
+              {"ms", s.ms},
+              {"server_ms", s.server_ms},
+              {"hits", s.hits}};
+    if (!s.answered) e["error"] = s.error;
+    shards_max = std::max(shards_max, s.server_ms);
+    shards.push_back(std::move(e));
+  }
+  j["far"] = nullptr;
+  j["far_threshold"] = nullptr;
+  j["merge"] = "exact";
+  j["model"] = models.front();
+  j["library"] = {{"windows", windows}, {"takes", takes_listed}};
+  j["shards"] = std::move(shards);
+  j["shards_answered"] = ok;
+  j["shards_total"] = n;
+  j["partial"] = ok < n;
+  j["timings_ms"] = {
+      {"neighbours", neighbours_ms}, {"vote", vote_ms},
+      {"align", align_ms},           {"place", place_ms},
+      {"shards_max", shards_max},    {"front", FrontMsSince(t0)}};
+  res.status = 200;
+  res.set_content(j.dump(), "application/json");
+}
 
 void Front::Impl::Install() {
   http.new_task_queue = [this] {
@@ -378,6 +726,11 @@ void Front::Impl::Install() {
   });
   http.Post("/v1/query", [this](const httplib::Request& req,
                                 httplib::Response& res) {
+    // An uploaded file (not JSON) is merged by hits: the rounds resend
+    // the query as JSON.
+    const std::string type = req.get_header_value("Content-Type");
+    if (!options.merge_hits && type.rfind("application/json", 0) == 0)
+      return ExactQuery(req, res);
     const auto t0 = FrontClock::now();
     const std::vector<ShardReply> replies =
         FanOut("POST", PathWithParams(req), req);

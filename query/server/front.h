@@ -1,14 +1,23 @@
 // `mocapdb front`: one query fanned out to the shards of a library
 // (`mocapdb serve --shard i/N`, query/shard_windows.h), answered as one.
 //
-// POST /v1/query goes to every shard at once with a deadline; the hits of
-// the shards that answered are merged by their `match` figure (each shard
-// ranks its own takes by it, and a take is on one shard only, so the
-// best k of the union are the best k of the library: docs/scaling.md says
-// where that is exact and where it is not), and the reply says which
-// shards answered ("shards", "partial"). Some shards: 200 with the hits of
-// those; none: 503. Other GET routes under /v1 (takes, motion, ...) go to
-// the first shard that answers: every shard lists the whole library.
+// POST /v1/query (by default, the exact front): round 1 asks every shard
+// for its nearest windows of each query window; the front keeps the
+// library's nearest (the nearest of the shards' nearest) and votes the
+// candidates as one node does; round 2 has each shard align the candidates
+// on its takes; the front orders them and chooses those refinement places;
+// round 3 has their shards place them; the front ranks and suppresses as
+// one node does (search_query.h: the stages both call). With exact search
+// on the shards (serve --exact) the hits are one node's exactly.
+//
+// With --merge hits, POST /v1/query goes to every shard at once with a
+// deadline; the hits of the shards that answered are merged by their `match`
+// figure (each shard ranks its own takes by it, and a take is on one shard
+// only, so the best k of the union are the best k of the library:
+// docs/scaling.md says where that is exact and where it is not), and the reply
+// says which shards answered ("shards", "partial"). Some shards: 200 with the
+// hits of those; none: 503. Other GET routes under /v1 (takes, motion, ...) go
+// to the first shard that answers: every shard lists the whole library.
 #pragma once
 
 #include <memory>
@@ -28,6 +37,11 @@ struct FrontOptions {
   bool insecure = false;    // a non-loopback host without a token
   std::string shard_token;  // sent to the shards
   double deadline_s = 2.0;  // a shard answering later is not waited for
+                            // (per round of the exact front)
+  // POST /v1/query: false, the exact front (the shards' nearest windows,
+  // then the pipeline's global choices on the front, in three rounds);
+  // true, one round: each shard answers the query, their hits merged.
+  bool merge_hits = false;
   int threads = 32;
   std::size_t max_body_bytes = std::size_t{16} << 20;
 };
