@@ -50,8 +50,10 @@ int FreePort() {
 }
 
 std::unique_ptr<server::Front> StartFront(std::vector<std::string> shards,
-                                          double deadline_s = 60) {
+                                          double deadline_s = 60,
+                                          bool merge_hits = false) {
   server::FrontOptions o;
+  o.merge_hits = merge_hits;
   o.shards = std::move(shards);
   o.port = 0;
   o.deadline_s = deadline_s;
@@ -326,6 +328,49 @@ TEST_F(Shards, TheFrontsTopKIsOneNodesTopK) {
   EXPECT_EQ(bad["error"]["code"], "unknown_take") << bad.dump();
 }
 
+// Approximate indexes on the shards (no --exact): the exact front still
+// takes one node's global choices, so it gives one node's hits wherever
+// the shards' indexes find one node's neighbours; the one-round merge
+// (--merge hits) aligns and places N times the candidates, so it can be
+// nearer than both at a rank (docs/scaling.md): counted, not asserted.
+TEST_F(Shards, TheExactFrontAgainstTheOneRoundMerge) {
+  auto merge = StartFront(Urls(), 60, /*merge_hits=*/true);
+  ASSERT_NE(merge, nullptr);
+  int nearer = 0, farther = 0, same = 0, codes_hits = 0;
+  for (const json& q : Queries()) {
+    const json one = Ask(whole_->port(), q);
+    const json front = Ask(front_->port(), q);
+    const json merged = Ask(merge->port(), q);
+    EXPECT_EQ(front["merge"], "exact");
+    EXPECT_FALSE(merged.contains("merge"));
+    const std::size_t n = std::min(front["hits"].size(), merged["hits"].size());
+    for (std::size_t i = 0; i < n; ++i) {
+      const double f = front["hits"][i]["match"].get<double>();
+      const double m = merged["hits"][i]["match"].get<double>();
+      nearer += f < m - 1e-9;
+      farther += f > m + 1e-9;
+      same += std::abs(f - m) <= 1e-9;
+    }
+    // The codes space is an exact scan below 800,000 codes (this library):
+    // the exact front is one node there, hit for hit.
+    if (q.contains("space")) {
+      ASSERT_EQ(front["hits"].size(), one["hits"].size()) << q.dump();
+      for (std::size_t i = 0; i < one["hits"].size(); ++i) {
+        EXPECT_EQ(front["hits"][i]["take_id"], one["hits"][i]["take_id"]);
+        EXPECT_EQ(front["hits"][i]["start_frame"],
+                  one["hits"][i]["start_frame"]);
+        EXPECT_EQ(front["hits"][i]["match"], one["hits"][i]["match"]);
+        ++codes_hits;
+      }
+    }
+  }
+  std::printf(
+      "exact front against the one-round merge, by rank: the same match %d, "
+      "nearer %d, farther %d; %d codes hits as one node's\n",
+      same, nearer, farther, codes_hits);
+  EXPECT_GT(codes_hits, 0);
+}
+
 TEST_F(Shards, AKilledShardIsReportedAndTheOthersAnswer) {
   // The last shard as a process of its own (the CLI's --shard), then kill -9.
   const int port = FreePort();
@@ -422,6 +467,205 @@ TEST_F(Shards, AStuckShardIsCutOffAtTheDeadline) {
   // Cut off at the deadline, not waited for (measured 3.0 s).
   EXPECT_GE(s, 2.9);
   EXPECT_LT(s, 6);
+}
+
+// ---- the exact front over exact shards: one node's hits, field by field --
+
+class ExactShards : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    const std::string tag = "exact_shards_" + std::to_string(getpid());
+    data_ = new std::string(SynthDir(tag, 24, 11, 5, 9));
+    db_ = new std::string(FreshDir(tag + "_db") + "/lib.db");
+    testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/true);
+    auto r = RunBinary(
+        {"ingest", "--db", *db_, "--session", "synth", "--quiet", *data_});
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    server::ServerOptions o;
+    o.library_path = *db_;
+    o.engine.exact = true;
+    servers_ = new std::vector<std::unique_ptr<server::Server>>;
+    servers_->push_back(StartServer(o));  // one node
+    for (int n : {2, 3}) {
+      for (int i = 0; i < n; ++i) {
+        o.engine.shard = ShardSpec{i, n};
+        servers_->push_back(StartServer(o));
+      }
+    }
+    for (const auto& s : *servers_) {
+      ASSERT_NE(s, nullptr);
+      ASSERT_NE(s->snapshot()->engine, nullptr) << s->snapshot()->not_ready;
+    }
+    fronts_ = new std::vector<std::unique_ptr<server::Front>>;
+    fronts_->push_back(StartFront({Url(1), Url(2)}));
+    fronts_->push_back(StartFront({Url(3), Url(4), Url(5)}));
+  }
+  static void TearDownTestSuite() {
+    delete fronts_;
+    delete servers_;
+    std::filesystem::remove_all(*data_);
+    std::filesystem::remove_all(std::filesystem::path(*db_).parent_path());
+    delete data_;
+    delete db_;
+  }
+  static std::string Url(int server) {
+    return UrlOf((*servers_)[server]->port());
+  }
+  static int OnePort() { return servers_->front()->port(); }
+  // Part matching (3 s and 1 s clips) and whole takes, in both spaces.
+  static std::vector<json> Queries() {
+    std::vector<json> out;
+    const auto snap = servers_->front()->snapshot();
+    for (std::size_t i = 0; i < snap->takes.size(); i += 6) {
+      const std::string take = std::to_string(snap->takes[i].id);
+      for (const char* space : {"latent", "codes"}) {
+        out.push_back({{"take", take},
+                       {"start_s", 1.0},
+                       {"end_s", 4.0},
+                       {"k", 10},
+                       {"space", space}});
+        out.push_back({{"take", take},
+                       {"start_s", 0.5},
+                       {"end_s", 1.5},
+                       {"k", 5},
+                       {"space", space}});
+        out.push_back(
+            {{"take", take}, {"k", 5}, {"space", space}, {"match", "whole"}});
+      }
+    }
+    return out;
+  }
+  static std::string* data_;
+  static std::string* db_;
+  static std::vector<std::unique_ptr<server::Server>>* servers_;
+  static std::vector<std::unique_ptr<server::Front>>* fronts_;
+};
+std::string* ExactShards::data_ = nullptr;
+std::string* ExactShards::db_ = nullptr;
+std::vector<std::unique_ptr<server::Server>>* ExactShards::servers_ = nullptr;
+std::vector<std::unique_ptr<server::Front>>* ExactShards::fronts_ = nullptr;
+
+json AskQuery(int port, const json& body, int status = 200) {
+  auto r = ClientFor(port)->Post("/v1/query", body.dump(), "application/json");
+  EXPECT_TRUE(r) << "no answer from port " << port;
+  if (!r) return json();
+  EXPECT_EQ(r->status, status) << r->body;
+  return JsonOf(r);
+}
+
+TEST_F(ExactShards, TheFrontGivesOneNodesHitsFieldByField) {
+  int queries = 0, hits = 0;
+  for (const json& q : Queries()) {
+    const json one = AskQuery(OnePort(), q);
+    ASSERT_TRUE(one.contains("hits")) << one.dump();
+    for (std::size_t f = 0; f < fronts_->size(); ++f) {
+      const json front = AskQuery((*fronts_)[f]->port(), q);
+      const std::string what =
+          q.dump() + " over " + std::to_string(f + 2) + " shards";
+      ASSERT_TRUE(front.contains("hits")) << what << "\n" << front.dump();
+      EXPECT_EQ(front["merge"], "exact");
+      EXPECT_EQ(front["partial"], false) << what;
+      EXPECT_EQ(front["window_s"], one["window_s"]) << what;
+      EXPECT_EQ(front["query_windows"], one["query_windows"]) << what;
+      EXPECT_EQ(front["candidates"], one["candidates"]) << what;
+      EXPECT_EQ(front["placed"], one["placed"]) << what;
+      ASSERT_EQ(front["hits"].size(), one["hits"].size())
+          << what << "\nfront " << front["hits"].dump() << "\none "
+          << one["hits"].dump();
+      for (std::size_t i = 0; i < one["hits"].size(); ++i) {
+        json h = front["hits"][i];
+        EXPECT_TRUE(h.contains("shard"));
+        h.erase("shard");
+        const json& o = one["hits"][i];
+        // Every field: take, session, range (frames and seconds), match and
+        // its figure, distance, score, placed and frame distances, space.
+        for (const auto& [key, value] : o.items())
+          EXPECT_EQ(h.value(key, json()), value)
+              << what << " hit " << i << " field " << key;
+        EXPECT_EQ(h.size(), o.size()) << what << " hit " << i;
+      }
+      hits += static_cast<int>(one["hits"].size());
+    }
+    ++queries;
+  }
+  std::printf("%d queries, %d hits compared, identical\n", queries, hits);
+  EXPECT_GE(queries, 24);
+}
+
+// A shard that answers round 1 and then fails (a proxy to a real shard that
+// refuses the align round): the others' hits, partial, with a note.
+TEST_F(ExactShards, AShardFailingBetweenRoundsMakesTheAnswerPartial) {
+  httplib::Server proxy;
+  const int target = (*servers_)[5]->port();
+  proxy.Post("/v1/shard/neighbours", [target](const httplib::Request& req,
+                                              httplib::Response& res) {
+    auto r = ClientFor(target)->Post(req.path, req.body, "application/json");
+    res.status = r ? r->status : 502;
+    res.set_content(r ? r->body : "", "application/json");
+  });
+  proxy.Post("/v1/shard/.*", [](const httplib::Request&,
+                                httplib::Response& res) {
+    res.status = 503;
+    res.set_content(R"({"error": {"code": "gone", "message": "shard died"}})",
+                    "application/json");
+  });
+  const int port = proxy.bind_to_any_port("127.0.0.1");
+  std::thread t([&] { proxy.listen_after_bind(); });
+  auto front = StartFront({Url(3), Url(4), UrlOf(port)});
+  const json q = Queries().front();
+  const json reply = AskQuery(front->port(), q);
+  proxy.stop();
+  t.join();
+  EXPECT_EQ(reply["partial"], true) << reply.dump();
+  EXPECT_EQ(reply["shards_answered"], 2);
+  EXPECT_EQ(reply["shards"][2]["answered"], false);
+  const std::string error = reply["shards"][2].value("error", "");
+  EXPECT_NE(error.find("align"), std::string::npos) << error;
+  EXPECT_NE(error.find("shard died"), std::string::npos) << error;
+  bool noted = false;
+  for (const json& n : reply["notes"])
+    noted |= n.get<std::string>().find("did not answer") != std::string::npos;
+  EXPECT_TRUE(noted) << reply["notes"].dump();
+  ASSERT_FALSE(reply["hits"].empty());
+  const auto snap = servers_->front()->snapshot();
+  for (const json& h : reply["hits"]) {
+    EXPECT_NE(h["shard"], 2);
+    const TakeInfo* take = snap->FindTake(h["take_id"].get<std::int64_t>());
+    ASSERT_NE(take, nullptr);
+    EXPECT_FALSE(InShard(*take, ShardSpec{2, 3}));
+  }
+}
+
+TEST_F(ExactShards, TheShardRoutesCheckTheirInput) {
+  const int port = (*servers_)[1]->port();
+  const auto post = [&](const std::string& path, const std::string& body) {
+    return ClientFor(port)->Post(path, body, "application/json");
+  };
+  testing_support::ExpectError(post("/v1/shard/neighbours", "{not json"), 400,
+                               "bad_json");
+  testing_support::ExpectError(post("/v1/shard/align", R"({"k": 3})"), 400,
+                               "invalid_argument");
+  testing_support::ExpectError(
+      post("/v1/shard/align",
+           R"({"query": {"take": "1"}, "candidates": [{"take": "x"}]})"),
+      400, "invalid_argument");
+  testing_support::ExpectError(
+      post("/v1/shard/place", R"({"query": {"take": "1"}, "candidates": []})"),
+      400, "invalid_argument");  // no plan
+  // A candidate of a take on another shard.
+  std::int64_t elsewhere = 0;
+  for (const TakeInfo& t : servers_->front()->snapshot()->takes)
+    if (!InShard(t, ShardSpec{0, 2})) elsewhere = t.id;
+  ASSERT_NE(elsewhere, 0);
+  const json body = {
+      {"query",
+       {{"take", std::to_string(elsewhere)}, {"start_s", 1}, {"end_s", 4}}},
+      {"candidates", {{{"take", elsewhere}, {"space", "latent"}}}}};
+  testing_support::ExpectError(post("/v1/shard/align", body.dump()), 400,
+                               "invalid_argument");
+  auto r = ClientFor(port)->Get("/v1/shard/align");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 405);
 }
 
 }  // namespace
