@@ -6,8 +6,13 @@ top-10 hits are identical (same takes and ranges). One node runs alone, then
 the shards and the front (never both at once: they would share the CPU).
 Writes benchmarks/results/shards.md with the exact command.
 
+With --exact, the whole comparison runs a second time with every serve
+started with --exact (an exact scan of each space): the front over shards
+must then give one node's hits exactly (identical top-10s: all of them).
+
   benchmarks/shard_bench.py --bin build/mocapdb --db LIB [--shards 4]
-      [--queries 200] [--seed 1] [--port 18300] [--out FILE]
+      [--queries 200] [--seed 1] [--port 18300] [--out FILE] [--exact]
+      [--merge exact|hits]
 """
 import argparse
 import json
@@ -96,69 +101,46 @@ def hit_keys(body):
             for h in (body or {}).get("hits", [])]
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--bin", required=True)
-    ap.add_argument("--db", required=True)
-    ap.add_argument("--shards", type=int, default=4)
-    ap.add_argument("--queries", type=int, default=200)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--port", type=int, default=18300)
-    ap.add_argument("--deadline", type=float, default=30)
-    ap.add_argument("--out", default="benchmarks/results/shards.md")
-    # One node asked for this many hits (its first 10 compared): k sets its
-    # candidates (max(64, 6k)) and placed ones (max(16, 2k)), so k = 40
-    # gives one node about what 4 shards of k = 10 align and place together.
-    ap.add_argument("--one-k", type=int, default=10)
-    a = ap.parse_args()
-    # The servers' output, for when one fails: beside the temporary files.
-    log = open(os.path.join(os.environ.get("TMPDIR", "/tmp"),
-                            "shard_bench.log"), "w")
-    stats = json.loads(subprocess.check_output(
-        [a.bin, "stats", "--db", a.db, "--json"]))
-    takes = json.loads(subprocess.check_output(
-        [a.bin, "takes", "--db", a.db, "--json"]))
-    if isinstance(takes, dict):
-        takes = takes.get("takes", [])
-    rng = random.Random(a.seed)
-    long_takes = [t for t in takes if t.get("duration_s", 0) >= 4]
-    queries = []
-    for t in rng.sample(long_takes, min(a.queries, len(long_takes))):
-        s = rng.uniform(0, t["duration_s"] - 3)
-        queries.append({"take": str(t["id"]), "start_s": round(s, 3),
-                        "end_s": round(s + 3, 3), "k": 10})
-
-    # One node over the whole library.
+def measure(a, queries, log, exact):
+    """One node alone, then the shards and the front, on the queries."""
+    flags = ["--exact"] if exact else []
+    m = {}
     p0 = a.port
-    one_cmd = [a.bin, "serve", "--db", a.db, "--port", str(p0)]
-    one = start(one_cmd, log)
-    one_load_s, one_ready = wait_ready(p0, one)
-    one_rss = rss_mb(one.pid)
-    one_out, one_ms = run_queries(
+    one = start([a.bin, "serve", "--db", a.db, "--port", str(p0)] + flags,
+                log)
+    m["one_load_s"], m["one_ready"] = wait_ready(p0, one)
+    m["one_rss"] = rss_mb(one.pid)
+    m["one_out"], m["one_ms"] = run_queries(
         p0, [dict(q, k=a.one_k) for q in queries])
-    for status, body in one_out:
+    for status, body in m["one_out"]:
         if status == 200:
             body["hits"] = body["hits"][:10]
-    one_rss_after = rss_mb(one.pid)
+    m["one_rss_after"] = rss_mb(one.pid)
     stop([one])
 
-    # N shards and the front.
     shard_cmds = [[a.bin, "serve", "--db", a.db, "--port", str(p0 + 1 + i),
-                   "--shard", f"{i}/{a.shards}"] for i in range(a.shards)]
+                   "--shard", f"{i}/{a.shards}"] + flags
+                  for i in range(a.shards)]
     shards = [start(c, log) for c in shard_cmds]
-    shard_load = [wait_ready(p0 + 1 + i, p) for i, p in enumerate(shards)]
-    shard_rss = [rss_mb(p.pid) for p in shards]
+    m["shard_load"] = [wait_ready(p0 + 1 + i, p) for i, p in enumerate(shards)]
+    m["shard_rss"] = [rss_mb(p.pid) for p in shards]
     urls = ",".join(f"http://127.0.0.1:{p0 + 1 + i}" for i in range(a.shards))
-    front_cmd = [a.bin, "front", "--shards", urls, "--port",
-                 str(p0 + 100), "--deadline", str(a.deadline)]
-    front = start(front_cmd, log)
+    front = start([a.bin, "front", "--shards", urls, "--port", str(p0 + 100),
+                   "--deadline", str(a.deadline), "--merge", a.merge], log)
     wait_ready(p0 + 100, front)
-    front_out, front_ms = run_queries(p0 + 100, queries)
-    shard_rss_after = [rss_mb(p.pid) for p in shards]
-    front_rss = rss_mb(front.pid)
+    m["front_out"], m["front_ms"] = run_queries(p0 + 100, queries)
+    m["shard_rss_after"] = [rss_mb(p.pid) for p in shards]
+    m["front_rss"] = rss_mb(front.pid)
     stop([front] + shards)
+    return m
 
-    ok = [i for i in range(len(queries))
+
+def report(a, title, m):
+    """One run's table and top-10 comparison, as markdown lines."""
+    one_out, front_out = m["one_out"], m["front_out"]
+    one_ms, front_ms = m["one_ms"], m["front_ms"]
+    shard_load = m["shard_load"]
+    ok = [i for i in range(len(one_out))
           if one_out[i][0] == 200 and front_out[i][0] == 200]
     identical = sum(hit_keys(one_out[i][1]) == hit_keys(front_out[i][1])
                     for i in ok)
@@ -177,49 +159,41 @@ def main():
                 front_worse += 1
     partial = sum(bool(front_out[i][1].get("partial")) for i in ok)
     shard_server = [max(s.get("server_ms", 0) for s in front_out[i][1]["shards"])
-                    for i in ok]
-    one_server = [one_out[i][1]["timings_ms"]["server"] for i in ok]
-    windows = one_ready.get("windows", 0)
-
-    cmd = " ".join(shlex.quote(x) for x in sys.argv)
+                    for i in ok] or [0]
+    one_server = [one_out[i][1]["timings_ms"]["server"] for i in ok] or [0]
+    windows = m["one_ready"].get("windows", 0)
     lines = [
-        "# The shard simulation: one node against "
-        f"{a.shards} shards behind a front",
-        "",
-        "Made by (library built by `benchmarks/shard_library.sh`):",
-        "",
-        "```",
-        cmd,
-        "```",
-        "",
-        f"Library: {stats['takes']} takes, {stats['hours']:.1f} h of motion, "
-        f"{windows:,} windows (model {one_ready.get('model')}), "
-        f"{stats['db_bytes'] / 2**30:.2f} GiB on disk. Queries: "
-        f"{len(queries)} ranges of 3 s from random takes (seed {a.seed}), "
-        f"latent, k = 10 (one node: k = {a.one_k}, its first 10 compared), "
-        "one client, sequential; each process warmed on the "
-        "first 20 first. The one node ran alone, then the shards and the "
-        "front; all on this 2-core machine shared with other sessions "
-        f"(load average {os.getloadavg()[0]:.1f} at the end), at nice 10.",
+        f"## {title}",
         "",
         "| | processes | windows each | ready after (s) | RSS at ready "
         "(MiB) | RSS after the queries (MiB) | p50 (ms) | p99 (ms) |",
         "|---|---|---|---|---|---|---|---|",
-        f"| one node | 1 | {windows:,} | {one_load_s:.0f} | {one_rss:.0f} | "
-        f"{one_rss_after:.0f} | {pct(one_ms, 50):.1f} | "
-        f"{pct(one_ms, 99):.1f} |",
+        f"| one node | 1 | {windows:,} | {m['one_load_s']:.0f} | "
+        f"{m['one_rss']:.0f} | {m['one_rss_after']:.0f} | "
+        f"{pct(one_ms, 50):.1f} | {pct(one_ms, 99):.1f} |",
         f"| front over {a.shards} shards | {a.shards} + 1 | "
         + " / ".join(f"{s[1].get('windows', 0):,}" for s in shard_load)
         + f" | {max(s[0] for s in shard_load):.0f} | "
-        + " / ".join(f"{r:.0f}" for r in shard_rss) + " | "
-        + " / ".join(f"{r:.0f}" for r in shard_rss_after)
-        + f" (front {front_rss:.0f}) | {pct(front_ms, 50):.1f} | "
+        + " / ".join(f"{r:.0f}" for r in m["shard_rss"]) + " | "
+        + " / ".join(f"{r:.0f}" for r in m["shard_rss_after"])
+        + f" (front {m['front_rss']:.0f}) | {pct(front_ms, 50):.1f} | "
         f"{pct(front_ms, 99):.1f} |",
         "",
         f"Server-side time (the engine's own): one node p50 "
         f"{pct(one_server, 50):.1f} ms; the slowest shard of each query p50 "
-        f"{pct(shard_server, 50):.1f} ms, p99 {pct(shard_server, 99):.1f} ms. "
+        f"{pct(shard_server, 50):.1f} ms, p99 {pct(shard_server, 99):.1f} ms "
+        "(the exact front: summed over its rounds). "
         f"Front over one node, p50: {pct(front_ms, 50) / pct(one_ms, 50):.2f}x.",
+    ]
+    rounds = [front_out[i][1].get("timings_ms", {}) for i in ok]
+    if rounds and "neighbours" in rounds[0]:
+        lines.append("")
+        lines.append(
+            "The exact front's rounds, p50 (ms, the front's wall time): " +
+            ", ".join(f"{r} {pct([t.get(r, 0) for t in rounds], 50):.1f}"
+                      for r in ("neighbours", "vote", "align", "place",
+                                "front")) + ".")
+    lines += [
         "",
         f"Top-10 against one node, {len(ok)} queries answered by both "
         f"({partial} partial): **{identical} identical** (same takes and "
@@ -229,6 +203,76 @@ def main():
         f"higher {front_worse} times.",
         "",
     ]
+    return lines
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--bin", required=True)
+    ap.add_argument("--db", required=True)
+    ap.add_argument("--shards", type=int, default=4)
+    ap.add_argument("--queries", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--port", type=int, default=18300)
+    ap.add_argument("--deadline", type=float, default=30)
+    ap.add_argument("--out", default="benchmarks/results/shards.md")
+    # One node asked for this many hits (its first 10 compared): k sets its
+    # candidates (max(64, 6k)) and placed ones (max(16, 2k)), so k = 40
+    # gives one node about what 4 shards of k = 10 align and place together.
+    ap.add_argument("--one-k", type=int, default=10)
+    # Also run every serve with --exact and compare again.
+    ap.add_argument("--exact", action="store_true")
+    ap.add_argument("--merge", choices=["exact", "hits"], default="exact")
+    a = ap.parse_args()
+    # The servers' output, for when one fails: beside the temporary files.
+    log = open(os.path.join(os.environ.get("TMPDIR", "/tmp"),
+                            "shard_bench.log"), "w")
+    stats = json.loads(subprocess.check_output(
+        [a.bin, "stats", "--db", a.db, "--json"]))
+    takes = json.loads(subprocess.check_output(
+        [a.bin, "takes", "--db", a.db, "--json"]))
+    if isinstance(takes, dict):
+        takes = takes.get("takes", [])
+    rng = random.Random(a.seed)
+    long_takes = [t for t in takes if t.get("duration_s", 0) >= 4]
+    queries = []
+    for t in rng.sample(long_takes, min(a.queries, len(long_takes))):
+        s = rng.uniform(0, t["duration_s"] - 3)
+        queries.append({"take": str(t["id"]), "start_s": round(s, 3),
+                        "end_s": round(s + 3, 3), "k": 10})
+
+    runs = [("Approximate search (the spaces' indexes)",
+             measure(a, queries, log, exact=False))]
+    if a.exact:
+        runs.append(("Exact search (every serve --exact)",
+                     measure(a, queries, log, exact=True)))
+    first = runs[0][1]
+    windows = first["one_ready"].get("windows", 0)
+    cmd = " ".join(shlex.quote(x) for x in sys.argv)
+    lines = [
+        "# The shard simulation: one node against "
+        f"{a.shards} shards behind a front",
+        "",
+        "Made by (the large library: `benchmarks/shard_library.sh`):",
+        "",
+        "```",
+        cmd,
+        "```",
+        "",
+        f"Library: {stats['takes']} takes, {stats['hours']:.1f} h of motion, "
+        f"{windows:,} windows (model {first['one_ready'].get('model')}), "
+        f"{stats['db_bytes'] / 2**30:.2f} GiB on disk. Queries: "
+        f"{len(queries)} ranges of 3 s from random takes (seed {a.seed}), "
+        f"latent, k = 10 (one node: k = {a.one_k}, its first 10 compared), "
+        "one client, sequential; each process warmed on the "
+        "first 20 first. The one node ran alone, then the shards and the "
+        f"front (`--merge {a.merge}`); all on this 2-core machine shared "
+        "with other sessions "
+        f"(load average {os.getloadavg()[0]:.1f} at the end), at nice 10.",
+        "",
+    ]
+    for title, m in runs:
+        lines += report(a, title, m)
     with open(a.out, "w") as f:
         f.write("\n".join(lines))
     print("\n".join(lines))

@@ -1,9 +1,12 @@
 // The shard simulation: `serve --shard i/N` searches one hash range of the
-// library's takes, and `mocapdb front` fans a query out to the shards and
-// merges their hits. Over a small synthetic library (a random model: no
-// trained figure is asserted), the front's top-k equals one node's; a
-// killed, stuck or missing shard is reported, with a 200 of the others'
-// hits, or a 503 when none answers.
+// library's takes, and `mocapdb front` answers a query over the shards:
+// by default in three rounds (the shards' nearest windows, then their
+// alignment and placing of the candidates the front chose as one node
+// would), or by merging the shards' hits (--merge hits). Over a small
+// synthetic library (a random model: no trained figure is asserted), exact
+// shards give one node's hits field by field; a killed, stuck, missing or
+// failing shard is reported, with a 200 of the others' hits, or a 503 when
+// none answers.
 #include <gtest/gtest.h>
 #include <netinet/in.h>
 #include <signal.h>
