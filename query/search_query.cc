@@ -827,86 +827,6 @@ Result<std::unique_ptr<QueryEngine>> QueryEngine::Open(
   return std::unique_ptr<QueryEngine>(new QueryEngine(std::move(impl)));
 }
 
-// ---- 4. vote (the pure stage) ---------------------------------------------
-
-std::vector<QueryCandidate> VoteCandidates(const QueryRequest& rq,
-                                           const VoteClip& clip,
-                                           const NeighbourLists& found) {
-  std::vector<Candidate> out;
-  const int want = rq.candidates > 0 ? rq.candidates : std::max(64, 6 * rq.k);
-  // Part matching keeps up to this many places per take (periodic motion
-  // matches every cycle; the ranking below picks among them).
-  const int places = rq.match == MatchMode::kWhole ? 1 : 3;
-  const int apart = std::max(1, clip.clip_frames / 2);
-  for (const auto& [space, lists] : found) {
-    struct Vote {
-      int offset, window;
-      float similarity;
-    };
-    std::unordered_map<std::int64_t, std::vector<Vote>> by_take;
-    for (std::size_t q = 0; q < lists.size(); ++q) {
-      const std::vector<QueryNeighbour>& hits = lists[q];
-      if (hits.empty()) continue;
-      const float ref = hits.back().distance * 1.0001f + 1e-12f;
-      for (const QueryNeighbour& h : hits) {
-        if (!h.allowed) continue;
-        by_take[h.take].push_back({h.start - clip.starts[clip.searched[q]],
-                                   static_cast<int>(q),
-                                   std::max(0.0f, 1 - h.distance / ref)});
-      }
-    }
-    // Per take: places seeded by the strongest votes at least half a clip
-    // apart; each place scores the mean over searched windows of the best
-    // vote each gave within half a clip of it.
-    struct Place {
-      int offset;
-      std::vector<float> best;
-      double score = 0;
-    };
-    std::vector<std::pair<double, std::vector<Candidate>>> takes;
-    for (auto& [take, votes] : by_take) {
-      std::sort(votes.begin(), votes.end(), [](const Vote& a, const Vote& b) {
-        return a.similarity > b.similarity;
-      });
-      std::vector<Place> found_places;
-      for (const Vote& v : votes) {
-        Place* near = nullptr;
-        for (Place& p : found_places) {
-          if (std::abs(p.offset - v.offset) <= apart) near = &p;
-        }
-        if (near == nullptr) {
-          if (static_cast<int>(found_places.size()) >= places) continue;
-          found_places.push_back(
-              {v.offset, std::vector<float>(lists.size(), 0.0f)});
-          near = &found_places.back();
-        }
-        near->best[v.window] = std::max(near->best[v.window], v.similarity);
-      }
-      std::vector<Candidate> cs;
-      double top = 0;
-      for (Place& p : found_places) {
-        Candidate c;
-        c.take = take;
-        c.space = space;
-        for (float b : p.best) c.votes += b;
-        c.votes /= static_cast<double>(lists.size());
-        c.offset = p.offset;
-        top = std::max(top, c.votes);
-        cs.push_back(c);
-      }
-      takes.push_back({top, std::move(cs)});
-    }
-    // The `want` takes with the strongest place, all their places.
-    std::sort(takes.begin(), takes.end(), [](const auto& a, const auto& b) {
-      return a.first != b.first ? a.first > b.first
-                                : a.second.front().take < b.second.front().take;
-    });
-    if (static_cast<int>(takes.size()) > want) takes.resize(want);
-    for (auto& [score, cs] : takes) out.insert(out.end(), cs.begin(), cs.end());
-  }
-  return out;
-}
-
 // ---- 1. prepare -------------------------------------------------------------
 
 Result<Clip> QueryEngine::Impl::PrepareClip(const QueryRequest& rq,
@@ -1181,6 +1101,84 @@ NeighbourLists QueryEngine::Impl::Neighbours(
       }
       to.push_back(std::move(list));
     }
+  }
+  return out;
+}
+
+std::vector<QueryCandidate> VoteCandidates(const QueryRequest& rq,
+                                           const VoteClip& clip,
+                                           const NeighbourLists& found) {
+  std::vector<Candidate> out;
+  const int want = rq.candidates > 0 ? rq.candidates : std::max(64, 6 * rq.k);
+  // Part matching keeps up to this many places per take (periodic motion
+  // matches every cycle; the ranking below picks among them).
+  const int places = rq.match == MatchMode::kWhole ? 1 : 3;
+  const int apart = std::max(1, clip.clip_frames / 2);
+  for (const auto& [space, lists] : found) {
+    struct Vote {
+      int offset, window;
+      float similarity;
+    };
+    std::unordered_map<std::int64_t, std::vector<Vote>> by_take;
+    for (std::size_t q = 0; q < lists.size(); ++q) {
+      const std::vector<QueryNeighbour>& hits = lists[q];
+      if (hits.empty()) continue;
+      const float ref = hits.back().distance * 1.0001f + 1e-12f;
+      for (const QueryNeighbour& h : hits) {
+        if (!h.allowed) continue;
+        by_take[h.take].push_back({h.start - clip.starts[clip.searched[q]],
+                                   static_cast<int>(q),
+                                   std::max(0.0f, 1 - h.distance / ref)});
+      }
+    }
+    // Per take: places seeded by the strongest votes at least half a clip
+    // apart; each place scores the mean over searched windows of the best
+    // vote each gave within half a clip of it.
+    struct Place {
+      int offset;
+      std::vector<float> best;
+      double score = 0;
+    };
+    std::vector<std::pair<double, std::vector<Candidate>>> takes;
+    for (auto& [take, votes] : by_take) {
+      std::sort(votes.begin(), votes.end(), [](const Vote& a, const Vote& b) {
+        return a.similarity > b.similarity;
+      });
+      std::vector<Place> found_places;
+      for (const Vote& v : votes) {
+        Place* near = nullptr;
+        for (Place& p : found_places) {
+          if (std::abs(p.offset - v.offset) <= apart) near = &p;
+        }
+        if (near == nullptr) {
+          if (static_cast<int>(found_places.size()) >= places) continue;
+          found_places.push_back(
+              {v.offset, std::vector<float>(lists.size(), 0.0f)});
+          near = &found_places.back();
+        }
+        near->best[v.window] = std::max(near->best[v.window], v.similarity);
+      }
+      std::vector<Candidate> cs;
+      double top = 0;
+      for (Place& p : found_places) {
+        Candidate c;
+        c.take = take;
+        c.space = space;
+        for (float b : p.best) c.votes += b;
+        c.votes /= static_cast<double>(lists.size());
+        c.offset = p.offset;
+        top = std::max(top, c.votes);
+        cs.push_back(c);
+      }
+      takes.push_back({top, std::move(cs)});
+    }
+    // The `want` takes with the strongest place, all their places.
+    std::sort(takes.begin(), takes.end(), [](const auto& a, const auto& b) {
+      return a.first != b.first ? a.first > b.first
+                                : a.second.front().take < b.second.front().take;
+    });
+    if (static_cast<int>(takes.size()) > want) takes.resize(want);
+    for (auto& [score, cs] : takes) out.insert(out.end(), cs.begin(), cs.end());
   }
   return out;
 }

@@ -401,6 +401,13 @@ NeighbourLists MergeNeighbours(const std::vector<const ShardNeighbours*>& parts,
                            return a.distance < b.distance;
                          return a.window < b.window;
                        });
+      // A window listed twice (shards that overlap) counts once.
+      all.erase(
+          std::unique(all.begin(), all.end(),
+                      [](const QueryNeighbour& a, const QueryNeighbour& b) {
+                        return a.window == b.window && a.distance == b.distance;
+                      }),
+          all.end());
       if (static_cast<int>(all.size()) > per_window) all.resize(per_window);
       to.push_back(std::move(all));
     }
@@ -433,8 +440,13 @@ void Front::Impl::ExactQuery(const httplib::Request& req,
       return FrontError(res, 400, "bad_json", body.status().message());
     return FrontError(res, 400, "invalid_argument", body.status().message());
   }
+  if (!req.params.empty()) {
+    return FrontError(res, 400, "invalid_argument",
+                      "with a JSON body, give every field in the body, not "
+                      "as URL parameters");
+  }
   const QueryRequest& rq = body->request;
-  const json query = json::parse(req.body);
+  const json query = json::parse(req.body, nullptr, false);
   std::vector<ShardState> state(n);
   const auto send = [&](const std::string& round,
                         const std::vector<std::optional<json>>& extra) {

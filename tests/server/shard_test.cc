@@ -669,6 +669,15 @@ TEST_F(ExactShards, TheShardRoutesCheckTheirInput) {
   auto r = ClientFor(port)->Get("/v1/shard/align");
   ASSERT_TRUE(r);
   EXPECT_EQ(r->status, 405);
+  // The front reads a query's JSON itself before its rounds.
+  const int front = fronts_->front()->port();
+  testing_support::ExpectError(
+      ClientFor(front)->Post("/v1/query", "{not json", "application/json"), 400,
+      "bad_json");
+  testing_support::ExpectError(
+      ClientFor(front)->Post("/v1/query", R"({"take": "1", "k": "x"})",
+                             "application/json"),
+      400, "invalid_argument");
 }
 
 }  // namespace
