@@ -178,6 +178,20 @@ std::string MediaType(const std::string& header) {
   return t;
 }
 
+// The engine's request for a parsed query body: the uploaded clip (parsed
+// into `upload`, which must outlive it) replaces the take; paths on the
+// server never come from a request.
+QueryRequest EngineRequest(const QueryBody& body, const Motion& upload) {
+  QueryRequest rq = body.request;
+  if (!body.bvh.empty()) {
+    rq.clip = &upload;
+    rq.take.clear();
+  }
+  rq.clip_path.clear();
+  rq.export_dir.clear();
+  return rq;
+}
+
 // An upload's name for messages: its last path component, printable ASCII,
 // at most 80 characters.
 std::string SafeName(const std::string& name) {
@@ -1232,14 +1246,7 @@ void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
     res.set_header("Retry-After", "1");
     return SetError(res, 503, "not_ready", snap->not_ready);
   }
-  QueryRequest rq = body.request;
-  if (!body.bvh.empty()) {
-    rq.clip = &upload;
-    rq.take.clear();
-  }
-  // Never from a request: files on the server.
-  rq.clip_path.clear();
-  rq.export_dir.clear();
+  const QueryRequest rq = EngineRequest(body, upload);
   Result<QueryResult> r = snap->engine->Run(rq);
   metrics.CountQuery(r.ok());
   if (!r.ok()) {
@@ -1330,13 +1337,7 @@ void Server::Impl::ShardRound(const std::string& round,
     res.set_header("Retry-After", "1");
     return SetError(res, 503, "not_ready", snap->not_ready);
   }
-  QueryRequest rq = body.request;
-  if (!body.bvh.empty()) {
-    rq.clip = &upload;
-    rq.take.clear();
-  }
-  rq.clip_path.clear();
-  rq.export_dir.clear();
+  const QueryRequest rq = EngineRequest(body, upload);
   const QueryEngine& engine = *snap->engine;
   json out;
   const auto fail = [&](const Status& s) {

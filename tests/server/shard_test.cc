@@ -102,16 +102,25 @@ int CompareHits(const json& front, const json& one, const std::string& q,
   return same_range;
 }
 
+// The shard suites' library: 24 synthetic takes (5-9 s) ingested with the
+// shipped model; *data is their folder, *db the library.
+void MakeShardLibrary(const std::string& tag, std::string* data,
+                      std::string* db) {
+  *data = SynthDir(tag, 24, 11, 5, 9);
+  *db = FreshDir(tag + "_db") + "/lib.db";
+  testing_support::PrepareLibrary(*db, *data, /*with_model=*/true);
+  auto r = RunBinary(
+      {"ingest", "--db", *db, "--session", "synth", "--quiet", *data});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+}
+
 class Shards : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     const std::string tag = "shards_" + std::to_string(getpid());
-    data_ = new std::string(SynthDir(tag, 24, 11, 5, 9));
-    db_ = new std::string(FreshDir(tag + "_db") + "/lib.db");
-    testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/true);
-    auto r = RunBinary(
-        {"ingest", "--db", *db_, "--session", "synth", "--quiet", *data_});
-    ASSERT_EQ(r.exit_code, 0) << r.output;
+    data_ = new std::string;
+    db_ = new std::string;
+    ASSERT_NO_FATAL_FAILURE(MakeShardLibrary(tag, data_, db_));
     server::ServerOptions o;
     o.library_path = *db_;
     whole_ = StartServer(o).release();
@@ -512,12 +521,9 @@ class ExactShards : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     const std::string tag = "exact_shards_" + std::to_string(getpid());
-    data_ = new std::string(SynthDir(tag, 24, 11, 5, 9));
-    db_ = new std::string(FreshDir(tag + "_db") + "/lib.db");
-    testing_support::PrepareLibrary(*db_, *data_, /*with_model=*/true);
-    auto r = RunBinary(
-        {"ingest", "--db", *db_, "--session", "synth", "--quiet", *data_});
-    ASSERT_EQ(r.exit_code, 0) << r.output;
+    data_ = new std::string;
+    db_ = new std::string;
+    ASSERT_NO_FATAL_FAILURE(MakeShardLibrary(tag, data_, db_));
     server::ServerOptions o;
     o.library_path = *db_;
     o.engine.exact = true;
