@@ -423,12 +423,272 @@ CandidateKey KeyOf(const QueryCandidate& c, bool aligned) {
           aligned ? c.vote_offset : c.offset};
 }
 
+// One POST /v1/query through the exact front's rounds, a stage each:
+// Neighbours (round 1) -> Vote -> Align (round 2) -> Place (round 3) ->
+// Answer. A shard that fails a round leaves with its takes (`state`).
+class ExactRun {
+ public:
+  ExactRun(const Front::Impl& front, const QueryRequest& rq, json query)
+      : front_(front),
+        rq_(rq),
+        query_(std::move(query)),
+        n_(static_cast<int>(front.options.shards.size())),
+        state_(n_),
+        parts_(n_) {}
+
+  // Round 1: every shard's nearest windows; false when none answered
+  // (first_replies() says why).
+  bool Neighbours() {
+    const auto t = FrontClock::now();
+    first_ = Send("neighbours",
+                  std::vector<std::optional<json>>(n_, json::object()));
+    for (int i = 0; i < n_; ++i) {
+      json j = RoundAnswer(first_[i], "neighbours", &state_[i]);
+      if (j.is_null()) continue;
+      Result<ShardNeighbours> p = NeighboursFromJson(j);
+      if (!p.ok()) {
+        state_[i].answered = false;
+        state_[i].error = "neighbours: " + p.status().message();
+        continue;
+      }
+      parts_[i] = std::move(*p);
+      const ShardNeighbours& a = parts_[i];
+      if (!answered_.empty()) {
+        const ShardNeighbours& b = *answered_.front();
+        if (a.window_frames != b.window_frames ||
+            a.per_window != b.per_window || a.clip.starts != b.clip.starts ||
+            a.clip.searched != b.clip.searched ||
+            a.clip.clip_frames != b.clip.clip_frames ||
+            j.value("model", json()) != models_.front()) {
+          state_[i].answered = false;
+          state_[i].error =
+              "neighbours: read the clip otherwise than the first shard "
+              "(another model or other window lengths: restart the shards on "
+              "one library)";
+          continue;
+        }
+      }
+      answered_.push_back(&a);
+      models_.push_back(j.value("model", json()));
+      if (j.contains("library") && j["library"].is_object()) {
+        windows_ += j["library"].value("windows", 0LL);
+        takes_listed_ = j["library"].value("takes", 0LL);
+      }
+    }
+    neighbours_ms_ = FrontMsSince(t);
+    return !answered_.empty();
+  }
+  const std::vector<ShardReply>& first_replies() const { return first_; }
+
+  // The library's nearest windows, voted on as one node votes.
+  void Vote() {
+    const auto t = FrontClock::now();
+    for (int i = 0; i < n_; ++i) {
+      if (!state_[i].answered) continue;
+      for (const auto& [space, lists] : parts_[i].found)
+        for (const auto& list : lists)
+          for (const QueryNeighbour& h : list) shard_of_[h.take] = i;
+    }
+    const NeighbourLists found = MergeNeighbours(answered_, clip().per_window);
+    voted_ = VoteCandidates(rq_, clip().clip, found);
+    vote_ms_ = FrontMsSince(t);
+  }
+
+  // Round 2: each shard aligns the candidates on its takes; they come back
+  // in Vote's order, then Align's sort: the order one node's sort makes.
+  void Align() {
+    const auto t = FrontClock::now();
+    std::vector<std::optional<json>> align(n_);
+    for (const QueryCandidate& c : voted_) {
+      const int i = shard_of_.at(c.take);
+      if (!align[i]) align[i] = json{{"candidates", json::array()}};
+      (*align[i])["candidates"].push_back(CandidateJson(c));
+    }
+    const std::vector<ShardReply> second = Send("align", align);
+    std::map<CandidateKey, QueryCandidate> aligned_by_key;
+    for (int i = 0; i < n_; ++i) {
+      if (!align[i] || !state_[i].answered) continue;
+      json j = RoundAnswer(second[i], "align", &state_[i]);
+      if (j.is_null()) continue;
+      Result<std::vector<QueryCandidate>> cs =
+          CandidatesFromJson(j.value("candidates", json()));
+      if (!cs.ok()) {
+        state_[i].answered = false;
+        state_[i].error = "align: " + cs.status().message();
+        continue;
+      }
+      for (const QueryCandidate& c : *cs) aligned_by_key[KeyOf(c, true)] = c;
+      if (j.contains("takes") && j["takes"].is_object()) {
+        for (const auto& [id, info] : j["takes"].items()) {
+          Result<TakeInfo> ti = TakeListingFromJson(info);
+          if (ti.ok()) listing_[ti->id] = std::move(*ti);
+        }
+      }
+    }
+    for (const QueryCandidate& c : voted_) {
+      if (!state_[shard_of_.at(c.take)].answered) continue;
+      const auto it = aligned_by_key.find(KeyOf(c, false));
+      if (it != aligned_by_key.end() && listing_.count(c.take))
+        candidates_.push_back(it->second);
+    }
+    SortAligned(&candidates_);
+    align_ms_ = FrontMsSince(t);
+  }
+
+  // Round 3: the shards place the candidates refinement chose.
+  void Place() {
+    const auto t = FrontClock::now();
+    plan_ = PlanRefine(rq_, static_cast<int>(clip().clip.starts.size()),
+                       clip().clip.clip_frames, candidates_);
+    if (rq_.refine && plan_.count > 0) {
+      std::vector<std::optional<json>> place(n_);
+      std::vector<std::vector<int>> where(n_);  // positions in candidates_
+      for (int ci = 0; ci < plan_.count; ++ci) {
+        const int i = shard_of_.at(candidates_[ci].take);
+        if (!place[i])
+          place[i] =
+              json{{"candidates", json::array()}, {"plan", PlanJson(plan_)}};
+        (*place[i])["candidates"].push_back(CandidateJson(candidates_[ci]));
+        where[i].push_back(ci);
+      }
+      const std::vector<ShardReply> third = Send("place", place);
+      for (int i = 0; i < n_; ++i) {
+        if (!place[i] || !state_[i].answered) continue;
+        json j = RoundAnswer(third[i], "place", &state_[i]);
+        if (j.is_null()) continue;
+        Result<std::vector<QueryCandidate>> cs =
+            CandidatesFromJson(j.value("candidates", json()));
+        if (!cs.ok() || cs->size() != where[i].size()) {
+          state_[i].answered = false;
+          state_[i].error =
+              "place: " + (cs.ok() ? std::string("a reply of another length")
+                                   : cs.status().message());
+          continue;
+        }
+        for (std::size_t k = 0; k < where[i].size(); ++k)
+          candidates_[where[i][k]] = (*cs)[k];
+      }
+      // A shard that failed here leaves with all its candidates (its hits
+      // are missing, as when it fails earlier); the plan counts the rest.
+      std::vector<QueryCandidate> kept;
+      int count = 0;
+      for (int ci = 0; ci < static_cast<int>(candidates_.size()); ++ci) {
+        if (!state_[shard_of_.at(candidates_[ci].take)].answered) continue;
+        count += ci < plan_.count;
+        kept.push_back(candidates_[ci]);
+      }
+      candidates_ = std::move(kept);
+      plan_.count = count;
+    }
+    place_ms_ = FrontMsSince(t);
+  }
+
+  // Ranked and suppressed as one node does, in serve's shape plus the
+  // shards' part (front.h); t0: when the request came in.
+  json Answer(FrontClock::time_point t0) {
+    QueryResult result;
+    result.clip_seconds = clip().info.clip_seconds;
+    result.window_seconds = clip().info.window_seconds;
+    result.query_windows = clip().info.query_windows;
+    result.candidates = static_cast<int>(voted_.size());
+    RankRefined(rq_, plan_, &candidates_);
+    result.placed = static_cast<int>(std::count_if(
+        candidates_.begin(), candidates_.end(), [](const auto& c) {
+          return c.motion_distance >= 0 || c.frame_distance >= 0;
+        }));
+    SuppressOverlaps(rq_, clip().fps, candidates_, listing_, &result);
+    std::set<std::string> seen;
+    for (const ShardNeighbours* p : answered_)
+      for (const std::string& note : p->info.notes)
+        if (seen.insert(note).second) result.notes.push_back(note);
+    int ok = 0;
+    for (const ShardState& s : state_) ok += s.answered;
+    if (ok < n_) {
+      result.notes.push_back(
+          std::to_string(n_ - ok) + " of " + std::to_string(n_) +
+          " shards did not answer every round: the hits are from the others' "
+          "takes only (see \"shards\")");
+    }
+    result.notes.push_back(
+        "far: not judged across shards (each shard's threshold is measured "
+        "on its own takes only)");
+    json j = QueryResultJson(result);
+    for (json& h : j["hits"]) {
+      const int i = shard_of_.at(h.value("take_id", 0LL));
+      h["shard"] = i;
+      ++state_[i].hits;
+    }
+    json shards = json::array();
+    double shards_max = 0;
+    for (int i = 0; i < n_; ++i) {
+      const ShardState& s = state_[i];
+      json e = {{"shard", i},
+                {"url", front_.options.shards[i]},
+                {"answered", s.answered},
+                {"status", s.status},
+                {"ms", s.ms},
+                {"server_ms", s.server_ms},
+                {"hits", s.hits}};
+      if (!s.answered) e["error"] = s.error;
+      shards_max = std::max(shards_max, s.server_ms);
+      shards.push_back(std::move(e));
+    }
+    j["far"] = nullptr;
+    j["far_threshold"] = nullptr;
+    j["merge"] = "exact";
+    j["model"] = models_.front();
+    j["library"] = {{"windows", windows_}, {"takes", takes_listed_}};
+    j["shards"] = std::move(shards);
+    j["shards_answered"] = ok;
+    j["shards_total"] = n_;
+    j["partial"] = ok < n_;
+    j["timings_ms"] = {
+        {"neighbours", neighbours_ms_}, {"vote", vote_ms_},
+        {"align", align_ms_},           {"place", place_ms_},
+        {"shards_max", shards_max},     {"front", FrontMsSince(t0)}};
+    return j;
+  }
+
+ private:
+  // The first shard that answered round 1 read the clip as they all did.
+  const ShardNeighbours& clip() const { return *answered_.front(); }
+
+  // The round's body to each shard still in and given `extra` (the query
+  // added), at once.
+  std::vector<ShardReply> Send(const std::string& round,
+                               const std::vector<std::optional<json>>& extra) {
+    std::vector<std::optional<std::string>> bodies(n_);
+    for (int i = 0; i < n_; ++i) {
+      if (!state_[i].answered || !extra[i]) continue;
+      json b = *extra[i];
+      b["query"] = query_;
+      bodies[i] = b.dump();
+    }
+    return front_.Round("/v1/shard/" + round, bodies);
+  }
+
+  const Front::Impl& front_;
+  const QueryRequest& rq_;
+  const json query_;
+  const int n_;
+  std::vector<ShardState> state_;
+  std::vector<ShardNeighbours> parts_;
+  std::vector<const ShardNeighbours*> answered_;  // into parts_
+  std::vector<ShardReply> first_;
+  json models_ = json::array();
+  long long windows_ = 0, takes_listed_ = 0;
+  std::map<std::int64_t, int> shard_of_;  // a take's windows: on one shard
+  std::vector<QueryCandidate> voted_, candidates_;
+  std::map<std::int64_t, TakeInfo> listing_;
+  RefinePlan plan_;
+  double neighbours_ms_ = 0, vote_ms_ = 0, align_ms_ = 0, place_ms_ = 0;
+};
+
 }  // namespace
 
 void Front::Impl::ExactQuery(const httplib::Request& req,
                              httplib::Response& res) const {
   const auto t0 = FrontClock::now();
-  const int n = static_cast<int>(options.shards.size());
   // The front reads the request only for the pipeline's choices (k, the
   // match mode, the spaces); the shards check it against their limits.
   QueryLimits lax;
@@ -445,236 +705,23 @@ void Front::Impl::ExactQuery(const httplib::Request& req,
                       "with a JSON body, give every field in the body, not "
                       "as URL parameters");
   }
-  const QueryRequest& rq = body->request;
-  const json query = json::parse(req.body, nullptr, false);
-  std::vector<ShardState> state(n);
-  const auto send = [&](const std::string& round,
-                        const std::vector<std::optional<json>>& extra) {
-    std::vector<std::optional<std::string>> bodies(n);
-    for (int i = 0; i < n; ++i) {
-      if (!state[i].answered || !extra[i]) continue;
-      json b = *extra[i];
-      b["query"] = query;
-      bodies[i] = b.dump();
-    }
-    return Round("/v1/shard/" + round, bodies);
-  };
-
-  // Round 1: every shard's nearest windows.
-  auto t = FrontClock::now();
-  const std::vector<ShardReply> first =
-      send("neighbours", std::vector<std::optional<json>>(n, json::object()));
-  std::vector<ShardNeighbours> parts(n);
-  std::vector<const ShardNeighbours*> answered;
-  json models = json::array();
-  long long windows = 0, takes_listed = 0;
-  for (int i = 0; i < n; ++i) {
-    json j = RoundAnswer(first[i], "neighbours", &state[i]);
-    if (j.is_null()) continue;
-    Result<ShardNeighbours> p = NeighboursFromJson(j);
-    if (!p.ok()) {
-      state[i].answered = false;
-      state[i].error = "neighbours: " + p.status().message();
-      continue;
-    }
-    parts[i] = std::move(*p);
-    const ShardNeighbours& a = parts[i];
-    if (!answered.empty()) {
-      const ShardNeighbours& b = *answered.front();
-      if (a.window_frames != b.window_frames || a.per_window != b.per_window ||
-          a.clip.starts != b.clip.starts ||
-          a.clip.searched != b.clip.searched ||
-          a.clip.clip_frames != b.clip.clip_frames ||
-          j.value("model", json()) != models.front()) {
-        state[i].answered = false;
-        state[i].error =
-            "neighbours: read the clip otherwise than the first shard (another "
-            "model or other window lengths: restart the shards on one library)";
-        continue;
-      }
-    }
-    answered.push_back(&a);
-    models.push_back(j.value("model", json()));
-    if (j.contains("library") && j["library"].is_object()) {
-      windows += j["library"].value("windows", 0LL);
-      takes_listed = j["library"].value("takes", 0LL);
-    }
-  }
-  if (answered.empty()) {
+  ExactRun run(*this, body->request, json::parse(req.body, nullptr, false));
+  if (!run.Neighbours()) {
     // No shard answered: its error (every shard reads a request alike), or
     // a 503 naming each, as the one-round merge says it.
-    Merged m = MergeQueryReplies(first, rq.k, options.deadline_s);
+    Merged m = MergeQueryReplies(run.first_replies(), body->request.k,
+                                 options.deadline_s);
     if (m.status == 503) res.set_header("Retry-After", "1");
     res.status = m.status;
     res.set_content(m.body.dump(), "application/json");
     return;
   }
-  const double neighbours_ms = FrontMsSince(t);
-
-  // The library's nearest windows, voted on as one node votes.
-  t = FrontClock::now();
-  const ShardNeighbours& clip = *answered.front();
-  std::map<std::int64_t, int> shard_of;  // a take's windows: on one shard
-  for (int i = 0; i < n; ++i) {
-    if (!state[i].answered) continue;
-    for (const auto& [space, lists] : parts[i].found)
-      for (const auto& list : lists)
-        for (const QueryNeighbour& h : list) shard_of[h.take] = i;
-  }
-  const NeighbourLists found = MergeNeighbours(answered, clip.per_window);
-  const std::vector<QueryCandidate> voted =
-      VoteCandidates(rq, clip.clip, found);
-  const double vote_ms = FrontMsSince(t);
-
-  // Round 2: each shard aligns the candidates on its takes.
-  t = FrontClock::now();
-  std::vector<std::optional<json>> align(n);
-  for (const QueryCandidate& c : voted) {
-    const int i = shard_of.at(c.take);
-    if (!align[i]) align[i] = json{{"candidates", json::array()}};
-    (*align[i])["candidates"].push_back(CandidateJson(c));
-  }
-  const std::vector<ShardReply> second = send("align", align);
-  std::map<CandidateKey, QueryCandidate> aligned_by_key;
-  std::map<std::int64_t, TakeInfo> listing;
-  for (int i = 0; i < n; ++i) {
-    if (!align[i] || !state[i].answered) continue;
-    json j = RoundAnswer(second[i], "align", &state[i]);
-    if (j.is_null()) continue;
-    Result<std::vector<QueryCandidate>> cs =
-        CandidatesFromJson(j.value("candidates", json()));
-    if (!cs.ok()) {
-      state[i].answered = false;
-      state[i].error = "align: " + cs.status().message();
-      continue;
-    }
-    for (const QueryCandidate& c : *cs) aligned_by_key[KeyOf(c, true)] = c;
-    if (j.contains("takes") && j["takes"].is_object()) {
-      for (const auto& [id, info] : j["takes"].items()) {
-        Result<TakeInfo> ti = TakeListingFromJson(info);
-        if (ti.ok()) listing[ti->id] = std::move(*ti);
-      }
-    }
-  }
-  // In Vote's order, then Align's sort: the order one node's sort makes.
-  std::vector<QueryCandidate> candidates;
-  for (const QueryCandidate& c : voted) {
-    if (!state[shard_of.at(c.take)].answered) continue;
-    const auto it = aligned_by_key.find(KeyOf(c, false));
-    if (it != aligned_by_key.end() && listing.count(c.take))
-      candidates.push_back(it->second);
-  }
-  SortAligned(&candidates);
-  const double align_ms = FrontMsSince(t);
-
-  // Round 3: the shards place the candidates refinement chose.
-  t = FrontClock::now();
-  RefinePlan plan = PlanRefine(rq, static_cast<int>(clip.clip.starts.size()),
-                               clip.clip.clip_frames, candidates);
-  if (rq.refine && plan.count > 0) {
-    std::vector<std::optional<json>> place(n);
-    std::vector<std::vector<int>> where(n);  // positions in `candidates`
-    for (int ci = 0; ci < plan.count; ++ci) {
-      const int i = shard_of.at(candidates[ci].take);
-      if (!place[i])
-        place[i] =
-            json{{"candidates", json::array()}, {"plan", PlanJson(plan)}};
-      (*place[i])["candidates"].push_back(CandidateJson(candidates[ci]));
-      where[i].push_back(ci);
-    }
-    const std::vector<ShardReply> third = send("place", place);
-    for (int i = 0; i < n; ++i) {
-      if (!place[i] || !state[i].answered) continue;
-      json j = RoundAnswer(third[i], "place", &state[i]);
-      if (j.is_null()) continue;
-      Result<std::vector<QueryCandidate>> cs =
-          CandidatesFromJson(j.value("candidates", json()));
-      if (!cs.ok() || cs->size() != where[i].size()) {
-        state[i].answered = false;
-        state[i].error =
-            "place: " + (cs.ok() ? std::string("a reply of ") + "another length"
-                                 : cs.status().message());
-        continue;
-      }
-      for (std::size_t k = 0; k < where[i].size(); ++k)
-        candidates[where[i][k]] = (*cs)[k];
-    }
-    // A shard that failed here leaves with all its candidates (its hits
-    // are missing, as when it fails earlier); the plan counts the rest.
-    std::vector<QueryCandidate> kept;
-    int count = 0;
-    for (int ci = 0; ci < static_cast<int>(candidates.size()); ++ci) {
-      if (!state[shard_of.at(candidates[ci].take)].answered) continue;
-      count += ci < plan.count;
-      kept.push_back(candidates[ci]);
-    }
-    candidates = std::move(kept);
-    plan.count = count;
-  }
-  const double place_ms = FrontMsSince(t);
-
-  QueryResult result;
-  result.clip_seconds = clip.info.clip_seconds;
-  result.window_seconds = clip.info.window_seconds;
-  result.query_windows = clip.info.query_windows;
-  result.candidates = static_cast<int>(voted.size());
-  RankRefined(rq, plan, &candidates);
-  result.placed = static_cast<int>(
-      std::count_if(candidates.begin(), candidates.end(), [](const auto& c) {
-        return c.motion_distance >= 0 || c.frame_distance >= 0;
-      }));
-  SuppressOverlaps(rq, clip.fps, candidates, listing, &result);
-  std::set<std::string> seen;
-  for (const ShardNeighbours* p : answered)
-    for (const std::string& note : p->info.notes)
-      if (seen.insert(note).second) result.notes.push_back(note);
-  int ok = 0;
-  for (const ShardState& s : state) ok += s.answered;
-  if (ok < n) {
-    result.notes.push_back(
-        std::to_string(n - ok) + " of " + std::to_string(n) +
-        " shards did not answer every round: the hits are from the others' "
-        "takes only (see \"shards\")");
-  }
-  result.notes.push_back(
-      "far: not judged across shards (each shard's threshold is measured on "
-      "its own takes only)");
-  json j = QueryResultJson(result);
-  for (json& h : j["hits"]) {
-    const int i = shard_of.at(h.value("take_id", 0LL));
-    h["shard"] = i;
-    ++state[i].hits;
-  }
-  json shards = json::array();
-  double shards_max = 0;
-  for (int i = 0; i < n; ++i) {
-    const ShardState& s = state[i];
-    json e = {{"shard", i},
-              {"url", options.shards[i]},
-              {"answered", s.answered},
-              {"status", s.status},
-              {"ms", s.ms},
-              {"server_ms", s.server_ms},
-              {"hits", s.hits}};
-    if (!s.answered) e["error"] = s.error;
-    shards_max = std::max(shards_max, s.server_ms);
-    shards.push_back(std::move(e));
-  }
-  j["far"] = nullptr;
-  j["far_threshold"] = nullptr;
-  j["merge"] = "exact";
-  j["model"] = models.front();
-  j["library"] = {{"windows", windows}, {"takes", takes_listed}};
-  j["shards"] = std::move(shards);
-  j["shards_answered"] = ok;
-  j["shards_total"] = n;
-  j["partial"] = ok < n;
-  j["timings_ms"] = {
-      {"neighbours", neighbours_ms}, {"vote", vote_ms},
-      {"align", align_ms},           {"place", place_ms},
-      {"shards_max", shards_max},    {"front", FrontMsSince(t0)}};
+  run.Vote();
+  run.Align();
+  run.Place();
+  const json answer = run.Answer(t0);
   res.status = 200;
-  res.set_content(j.dump(), "application/json");
+  res.set_content(answer.dump(), "application/json");
 }
 
 void Front::Impl::Install() {
