@@ -318,6 +318,161 @@ std::optional<FbxHeader> ReadFbxHeader(std::string_view bytes) {
   return std::nullopt;
 }
 
+namespace {
+
+// The record structure of a binary FBX, walked as Assimp's tokenizer walks
+// it (FBXBinaryTokenizer.cpp) but bounds-checked first: Assimp 5.2 checks
+// some of these after reading past them, and on others aborts in an
+// ai_assert (found by fbx_reader_fuzzer). Rules every FBX writer keeps:
+// records nest inside their parent, properties fill their list exactly,
+// nested lists end in a zero sentinel record.
+class FbxBinaryWalker {
+ public:
+  FbxBinaryWalker(std::string_view bytes, bool wide)
+      : data_(bytes), wide_(wide) {}
+
+  // "" when well formed, else the reason (with its byte offset).
+  std::string Walk() {
+    std::size_t at = kFbxBinaryHeaderBytes;
+    while (at < data_.size()) {
+      bool null_record = false;
+      if (!Record(&at, data_.size(), 0, &null_record)) return error_;
+      if (null_record) break;  // the footer follows; Assimp ignores it
+    }
+    return "";
+  }
+
+ private:
+  static constexpr std::size_t kFbxBinaryHeaderBytes = 27;
+  static constexpr int kMaxDepth = 64;  // real files nest under 10
+
+  bool Fail(const std::string& why, std::size_t at) {
+    error_ = why + " at byte " + std::to_string(at);
+    return false;
+  }
+  bool Word(std::size_t* at, std::size_t end, std::uint64_t* out) {
+    const std::size_t n = wide_ ? 8 : 4;
+    return Fixed(at, end, n, out);
+  }
+  bool Fixed(std::size_t* at, std::size_t end, std::size_t n,
+             std::uint64_t* out) {
+    if (*at > end || end - *at < n) return Fail("a record is cut short", *at);
+    std::uint64_t v = 0;
+    for (std::size_t b = 0; b < n; ++b)
+      v |=
+          static_cast<std::uint64_t>(static_cast<unsigned char>(data_[*at + b]))
+          << (8 * b);
+    *at += n;
+    *out = v;
+    return true;
+  }
+  bool Skip(std::size_t* at, std::size_t end, std::uint64_t n) {
+    if (*at > end || end - *at < n)
+      return Fail("a property runs past its record", *at);
+    *at += static_cast<std::size_t>(n);
+    return true;
+  }
+
+  // One property of a record whose property list ends at `end`.
+  bool Property(std::size_t* at, std::size_t end) {
+    std::uint64_t type = 0;
+    if (!Fixed(at, end, 1, &type)) return false;
+    std::uint64_t len = 0, encoding = 0, packed = 0;
+    switch (static_cast<char>(type)) {
+      case 'C':
+        return Skip(at, end, 1);
+      case 'Y':
+        return Skip(at, end, 2);
+      case 'I':
+      case 'F':
+        return Skip(at, end, 4);
+      case 'D':
+      case 'L':
+        return Skip(at, end, 8);
+      case 'S':
+      case 'R':
+        return Fixed(at, end, 4, &len) && Skip(at, end, len);
+      case 'b':  // Assimp takes the rest of the list
+        *at = end;
+        return true;
+      case 'f':
+      case 'd':
+      case 'l':
+      case 'i':
+      case 'c': {
+        if (!Fixed(at, end, 4, &len) || !Fixed(at, end, 4, &encoding) ||
+            !Fixed(at, end, 4, &packed))
+          return false;
+        const char t = static_cast<char>(type);
+        const std::uint64_t stride = t == 'c'                 ? 1
+                                     : (t == 'f' || t == 'i') ? 4
+                                                              : 8;
+        if (encoding == 0 && len * stride != packed)
+          return Fail("an array's size differs from its length", *at);
+        if (encoding > 1) return Fail("an array has an unknown encoding", *at);
+        return Skip(at, end, packed);
+      }
+      default:
+        return Fail(
+            "a property has the unknown type code " + std::to_string(type),
+            *at - 1);
+    }
+  }
+
+  // The record at *at, inside a list that ends at `end`.
+  bool Record(std::size_t* at, std::size_t end, int depth, bool* null_record) {
+    if (depth > kMaxDepth) return Fail("records nest too deep", *at);
+    const std::size_t start = *at;
+    std::uint64_t record_end = 0, count = 0, list_bytes = 0, name = 0;
+    if (!Word(at, end, &record_end)) return false;
+    if (record_end == 0) {
+      *null_record = true;
+      return true;
+    }
+    if (record_end > end || record_end <= start)
+      return Fail("a record's end lies outside its parent", start);
+    const std::size_t rend = static_cast<std::size_t>(record_end);
+    if (!Word(at, rend, &count) || !Word(at, rend, &list_bytes) ||
+        !Fixed(at, rend, 1, &name) || !Skip(at, rend, name))
+      return false;
+    if (data_.substr(*at - name, name).find('\0') != std::string_view::npos)
+      return Fail("a record's name holds a NUL byte", start);
+    if (rend - *at < list_bytes)
+      return Fail("a record's properties run past it", start);
+    const std::size_t list_end = *at + static_cast<std::size_t>(list_bytes);
+    for (std::uint64_t i = 0; i < count; ++i) {
+      if (*at >= list_end && i < count)
+        return Fail("a record has fewer properties than it says", start);
+      if (!Property(at, list_end)) return false;
+    }
+    if (*at != list_end)
+      return Fail("a record's properties do not fill their list", start);
+    if (*at < rend) {  // nested records, then a zero sentinel record
+      const std::size_t sentinel = wide_ ? 25 : 13;
+      if (rend - *at < sentinel)
+        return Fail("a record ends without its sentinel", start);
+      const std::size_t nested_end = rend - sentinel;
+      while (*at < nested_end) {
+        bool null_child = false;
+        if (!Record(at, nested_end, depth + 1, &null_child)) return false;
+        if (null_child) return Fail("a nested record list ends early", *at);
+      }
+      if (*at != nested_end ||
+          data_.substr(nested_end, sentinel).find_first_not_of('\0') !=
+              std::string_view::npos)
+        return Fail("a record's sentinel is not zero", nested_end);
+      *at = rend;
+    }
+    return true;
+  }
+
+  std::string_view data_;
+  bool wide_;  // FBX 7.5 and later: 64-bit offsets and counts
+  std::string error_;
+};
+
+}  // namespace
+
 Result<MotionFile> ParseFbx(std::string_view bytes, std::string_view source) {
   const std::string src(source);
   const std::optional<FbxHeader> header = ReadFbxHeader(bytes);
@@ -331,6 +486,11 @@ Result<MotionFile> ParseFbx(std::string_view bytes, std::string_view source) {
                        std::to_string(header->version) +
                        ") is older than FBX 7.1, the oldest mocapdb reads; "
                        "re-export it as FBX 2011 (7.1) or later");
+  }
+  if (header->binary) {
+    const std::string why =
+        FbxBinaryWalker(bytes, header->version >= 7500).Walk();
+    if (!why.empty()) return ParseError(src + ": malformed FBX: " + why);
   }
   try {
     return ParseWithAssimp(bytes, source, *header);

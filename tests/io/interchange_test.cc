@@ -6,6 +6,8 @@
 
 #include <cmath>
 #include <cstdio>
+#include <fstream>
+#include <iterator>
 #include <map>
 #include <set>
 
@@ -213,6 +215,64 @@ TEST(FbxReader, NegativeFilesGetTheirMessages) {
     EXPECT_NE(f.status().message().find(c.file), std::string::npos)
         << f.status().message();
   }
+}
+
+// A binary FBX's records are checked before Assimp reads them: Assimp 5.2
+// aborts (an ai_assert) or reads past the buffer on some broken ones (the
+// fuzzer found one). Each broken copy of a real file gets the reason and
+// where; the file itself still reads.
+TEST(FbxReader, BrokenBinaryRecordsAreRefusedBeforeAssimp) {
+  std::string bytes;
+  {
+    std::ifstream in(Interchange("cmu/cmu_131_01.fbx"), std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  ASSERT_GT(bytes.size(), 1000u);
+  ASSERT_TRUE(ParseMotionBytes(bytes, "whole.fbx", {}, InProcess()).ok());
+  const auto put32 = [](std::string* b, std::size_t at, std::uint32_t v) {
+    for (int i = 0; i < 4; ++i) (*b)[at + i] = static_cast<char>(v >> (8 * i));
+  };
+  // FBX 7.4: the first record's end offset at byte 27, its property list
+  // length at 35, its name's length at 39.
+  struct Case {
+    std::size_t at;
+    std::uint32_t value;
+    const char* says;
+  } cases[] = {
+      {27, static_cast<std::uint32_t>(bytes.size() + 100),
+       "a record's end lies outside its parent at byte 27"},
+      {27, 20, "a record's end lies outside its parent at byte 27"},
+      {35, 1u << 30, "a record's properties run past it at byte 27"},
+  };
+  for (const Case& c : cases) {
+    std::string broken = bytes;
+    put32(&broken, c.at, c.value);
+    Result<MotionFile> f =
+        ParseMotionBytes(broken, "broken.fbx", {}, InProcess());
+    ASSERT_FALSE(f.ok()) << c.says;
+    EXPECT_EQ(f.status().code(), StatusCode::kParseError);
+    EXPECT_EQ(f.status().message(),
+              std::string("broken.fbx: malformed FBX: ") + c.says);
+  }
+  // Records nested past any real file's depth.
+  std::string deep = bytes.substr(0, 27);
+  const int levels = 100;
+  const std::size_t record = 13 + 1;  // header, a 1-byte name, no properties
+  const std::size_t total = 27 + levels * (record + 13);
+  for (int d = 0; d < levels; ++d) {
+    const std::size_t end = total - static_cast<std::size_t>(d) * 13;
+    std::string r(12, '\0');  // end, no properties, an empty list
+    put32(&r, 0, static_cast<std::uint32_t>(end));
+    r += '\x01';  // a 1-byte name
+    r += 'N';
+    deep += r;
+  }
+  deep += std::string(static_cast<std::size_t>(levels) * 13, '\0');
+  Result<MotionFile> f = ParseMotionBytes(deep, "deep.fbx", {}, InProcess());
+  ASSERT_FALSE(f.ok());
+  EXPECT_NE(f.status().message().find("malformed FBX: records nest too deep"),
+            std::string::npos)
+      << f.status().message();
 }
 
 TEST(FbxReader, KenneyTakeAt24Fps) {
