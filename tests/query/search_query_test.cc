@@ -47,6 +47,19 @@ struct Shared {
 
 Shared* shared = nullptr;
 
+// Ingests the motion files of `dir` into the library at `db` as `session`.
+Result<IngestReport> IngestFolder(const std::string& db,
+                                  const std::string& session,
+                                  const std::string& dir) {
+  auto lib = Library::Open(db, LibraryMode::kReadWrite);
+  if (!lib.ok()) return lib.status();
+  IngestOptions o;
+  o.session.name = session;
+  o.paths = {dir};
+  o.progress = false;
+  return Ingest(lib->get(), o);
+}
+
 class BandaiLibrary : public ::testing::Environment {
  public:
   void SetUp() override {
@@ -253,13 +266,7 @@ TEST(SearchQuery, AReloadSharesTheIndexesOfTheWindowsItHad) {
   so.seed = 7;
   ASSERT_TRUE(WriteSynthTakes(takes_dir, so).ok());
   {
-    auto lib = Library::Open(db, LibraryMode::kReadWrite);
-    ASSERT_TRUE(lib.ok());
-    IngestOptions o;
-    o.session.name = "grown";
-    o.paths = {takes_dir};
-    o.progress = false;
-    auto report = Ingest(lib->get(), o);
+    auto report = IngestFolder(db, "grown", takes_dir);
     ASSERT_TRUE(report.ok()) << report.status().message();
     ASSERT_EQ(report->failed, 0);
   }
@@ -331,13 +338,7 @@ TEST(SearchQuery, AReloadAfterAReplacedTakeReadsEveryWindowAgain) {
   so.seed = 11;
   ASSERT_TRUE(WriteSynthTakes(takes_dir, so).ok());
   const auto ingest = [&] {
-    auto lib = Library::Open(db, LibraryMode::kReadWrite);
-    EXPECT_TRUE(lib.ok());
-    IngestOptions o;
-    o.session.name = "replaced";
-    o.paths = {takes_dir};
-    o.progress = false;
-    auto report = Ingest(lib->get(), o);
+    auto report = IngestFolder(db, "replaced", takes_dir);
     EXPECT_TRUE(report.ok()) << report.status().message();
     return report.ok() ? *report : IngestReport{};
   };
