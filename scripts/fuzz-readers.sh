@@ -81,16 +81,18 @@ run_fbx() {  # run_fbx SEEDS...
     fi
     case "$(basename "$c")" in
       crash-*)
-        frame=$(ASAN_OPTIONS=detect_leaks=0 ./tests/fbx_reader_fuzzer "$c" 2>&1 |
-          grep -E '^ +#[0-9]+ ' |
+        # Replaying a crash exits with libFuzzer's error code (77): under
+        # pipefail that must not end the script, so keep the trace first.
+        ASAN_OPTIONS=detect_leaks=0 ./tests/fbx_reader_fuzzer "$c" > replay.log 2>&1 || true
+        frame=$(grep -E '^ +#[0-9]+ ' replay.log |
           grep -vE 'libc\.so|fuzzer::|__sanitizer|LLVMFuzzer|in (abort|raise|__pthread_kill)' |
-          head -1)
+          head -1 || true)
         if [[ "$frame" == *libassimp.so* ]]; then
           assimp=$((assimp + 1))
         else
           ours=$((ours + 1))
           echo "crash outside Assimp: $c"
-          ASAN_OPTIONS=detect_leaks=0 ./tests/fbx_reader_fuzzer "$c" 2>&1 | tail -40
+          tail -40 replay.log
         fi ;;
       *) other=$((other + 1)) ;;
     esac
