@@ -1,8 +1,11 @@
 #include "query/server/request_parse.h"
 
+#include <algorithm>
+#include <cctype>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <limits>
 #include <vector>
 
@@ -43,6 +46,86 @@ bool IsValidUtf8(std::string_view s) {
     i += n + 1;
   }
   return true;
+}
+
+std::string MediaType(const std::string& header) {
+  std::string t = header.substr(0, header.find(';'));
+  t.erase(std::remove_if(t.begin(), t.end(),
+                         [](unsigned char c) { return std::isspace(c); }),
+          t.end());
+  for (char& c : t) c = static_cast<char>(std::tolower(c));
+  return t;
+}
+
+bool IsUploadType(const std::string& media_type,
+                  std::optional<MotionFormat>* format) {
+  format->reset();
+  if (media_type == "application/x-bvh") {
+    *format = MotionFormat::kBvh;
+  } else if (media_type == "model/gltf-binary" ||
+             media_type == "model/gltf+json") {
+    *format = MotionFormat::kGltf;
+  } else if (media_type != "application/octet-stream" &&
+             media_type != "text/plain") {
+    return false;
+  }
+  return true;
+}
+
+namespace {
+constexpr char kBase64[] =
+    "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+}  // namespace
+
+std::string Base64Encode(std::string_view bytes) {
+  std::string out;
+  out.reserve((bytes.size() + 2) / 3 * 4);
+  for (std::size_t i = 0; i < bytes.size(); i += 3) {
+    const std::size_t n = std::min<std::size_t>(3, bytes.size() - i);
+    std::uint32_t v = 0;
+    for (std::size_t k = 0; k < 3; ++k) {
+      v = (v << 8) | (k < n ? static_cast<unsigned char>(bytes[i + k]) : 0u);
+    }
+    for (std::size_t k = 0; k < 4; ++k)
+      out += k <= n ? kBase64[(v >> (18 - 6 * k)) & 63] : '=';
+  }
+  return out;
+}
+
+Result<std::string> Base64Decode(std::string_view text, std::string_view what) {
+  if (text.size() % 4 != 0) {
+    return InvalidArgument(std::string(what) + " is not base64: its length (" +
+                           std::to_string(text.size()) +
+                           ") is not a multiple of 4");
+  }
+  std::string out;
+  out.reserve(text.size() / 4 * 3);
+  for (std::size_t i = 0; i < text.size(); i += 4) {
+    std::uint32_t v = 0;
+    int pad = 0;
+    for (std::size_t k = 0; k < 4; ++k) {
+      const char c = text[i + k];
+      const char* at = c == '\0' ? nullptr : std::strchr(kBase64, c);
+      // '=' only as the last one or two characters of the text.
+      if (c == '=' && i + 4 == text.size() && k >= 2 &&
+          (k == 3 || text[i + 3] == '=')) {
+        ++pad;
+        v <<= 6;
+        continue;
+      }
+      if (at == nullptr || pad > 0) {
+        return InvalidArgument(std::string(what) +
+                               " is not base64: a character that is not "
+                               "A-Z, a-z, 0-9, + or / at offset " +
+                               std::to_string(i + k));
+      }
+      v = (v << 6) | static_cast<std::uint32_t>(at - kBase64);
+    }
+    out += static_cast<char>((v >> 16) & 0xFF);
+    if (pad < 2) out += static_cast<char>((v >> 8) & 0xFF);
+    if (pad < 1) out += static_cast<char>(v & 0xFF);
+  }
+  return out;
 }
 
 std::string HumanNumber(double v) {
@@ -209,6 +292,12 @@ Status CheckText(const std::string& name, const std::string& v,
   return Status::Ok();
 }
 
+Status BvhAndFileError() {
+  return InvalidArgument(
+      "give the clip once: \"bvh\" (BVH text) or \"file_base64\" (any "
+      "motion file), not both");
+}
+
 std::vector<Field> Fields(const QueryLimits& limits) {
   return {
       {"take", Kind::kTake, false,
@@ -218,7 +307,19 @@ std::vector<Field> Fields(const QueryLimits& limits) {
        }},
       {"bvh", Kind::kText, false,
        [](const Value& v, QueryBody* b) {
+         if (b->format_from_bytes) return BvhAndFileError();
          b->bvh = v.text;
+         return Status::Ok();
+       }},
+      {"file_base64", Kind::kText, false,
+       [](const Value& v, QueryBody* b) {
+         if (!b->bvh.empty()) return BvhAndFileError();
+         Result<std::string> bytes = Base64Decode(v.text, "\"file_base64\"");
+         if (!bytes.ok()) return bytes.status();
+         if (bytes->empty())
+           return InvalidArgument("\"file_base64\" must not be empty");
+         b->bvh = std::move(*bytes);
+         b->format_from_bytes = true;
          return Status::Ok();
        }},
       {"clip", Kind::kText, true,
@@ -319,8 +420,9 @@ Status CheckBody(const QueryBody& b, const QueryLimits& limits) {
   if (b.request.take.empty() == b.bvh.empty()) {
     return InvalidArgument(
         "give one clip: \"take\" (a take id or \"session/name\") with "
-        "\"start_s\" and \"end_s\", or an uploaded BVH (\"bvh\", or the file "
-        "itself as the body with Content-Type application/x-bvh)");
+        "\"start_s\" and \"end_s\", or an uploaded file (\"bvh\", "
+        "\"file_base64\", or the file itself as the body with Content-Type "
+        "application/x-bvh or application/octet-stream)");
   }
   const double start = b.request.start ? b.request.start->value : 0;
   if (b.request.end && b.request.end->value <= start) {
@@ -387,7 +489,7 @@ Result<QueryBody> ParseQueryJson(const json& body, const QueryLimits& limits) {
       case Kind::kText:
         if (!value.is_string()) return InvalidArgument(name + " must be text");
         v.text = value.get<std::string>();
-        if (key != "bvh") {
+        if (key != "bvh" && key != "file_base64") {
           if (Status s = CheckText(key, v.text, limits); !s.ok()) return s;
         }
         break;
@@ -492,6 +594,48 @@ Result<QueryBody> ParseQueryParams(
     if (Status s = field->set(v, &out); !s.ok()) return s;
   }
   if (Status s = CheckBody(out, limits); !s.ok()) return s;
+  return out;
+}
+
+Result<json> UploadAsQueryJson(
+    const std::multimap<std::string, std::string>& params,
+    std::string_view bytes, bool bvh_text, const QueryLimits& limits) {
+  // The same checks and messages as the upload itself gets.
+  Result<QueryBody> body =
+      ParseQueryParams(params, std::string(bytes.substr(0, 1)), limits);
+  if (!body.ok()) return body.status();
+  json out = json::object();
+  for (const Field& f : Fields(limits)) {
+    const auto it = params.find(f.name);
+    if (it == params.end()) continue;
+    const std::string& text = it->second;
+    switch (f.kind) {
+      case Kind::kNumber: {
+        double v = 0;
+        std::from_chars(text.data(), text.data() + text.size(), v);
+        out[f.name] = v;
+        break;
+      }
+      case Kind::kInteger: {
+        std::int64_t v = 0;
+        std::from_chars(text.data(), text.data() + text.size(), v);
+        out[f.name] = v;
+        break;
+      }
+      case Kind::kFlag:
+        out[f.name] = *ParseFlag(text, f.name);
+        break;
+      case Kind::kText:
+      case Kind::kTake:
+        out[f.name] = text;
+        break;
+    }
+  }
+  if (bvh_text && IsValidUtf8(bytes)) {
+    out["bvh"] = std::string(bytes);
+  } else {
+    out["file_base64"] = Base64Encode(bytes);
+  }
   return out;
 }
 

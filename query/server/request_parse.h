@@ -13,6 +13,7 @@
 #include <string_view>
 
 #include "engine/base/status.h"
+#include "engine/io/motion_file.h"
 #include "query/search_query.h"
 
 namespace mocapdb::server {
@@ -49,6 +50,21 @@ std::string HumanNumber(double v);
 Status CheckJsonShape(std::string_view text, int max_depth,
                       std::size_t max_values);
 
+// The media type of a Content-Type header: lowercase, parameters dropped.
+std::string MediaType(const std::string& header);
+
+// Whether a media type (MediaType's) is a motion file upload, and the
+// format it names (`format` stays empty when the bytes must tell:
+// application/octet-stream, text/plain).
+bool IsUploadType(const std::string& media_type,
+                  std::optional<MotionFormat>* format);
+
+// RFC 4648 base64 with padding. Decode refuses any other character, a
+// length that is not a multiple of 4 and misplaced padding, naming `what`
+// and the offset.
+std::string Base64Encode(std::string_view bytes);
+Result<std::string> Base64Decode(std::string_view text, std::string_view what);
+
 // What a POST /v1/query asks for, before the clip is loaded.
 struct QueryBody {
   QueryRequest request;  // take, start, end, k, spaces, filters, mirror
@@ -56,10 +72,14 @@ struct QueryBody {
   std::string bvh;
   std::string name = "upload.bvh";  // the upload's name in messages
   std::string clip;  // the upload's clip (name or index), when it has several
+  // "file_base64": the bytes tell their format (as an octet-stream upload);
+  // else a JSON "bvh" or a BVH body is read as BVH.
+  bool format_from_bytes = false;
   bool return_clip = false;  // add the clip's motion for a player
 };
 
-// The body as JSON: {"take": id or "session/name" | "bvh": "HIERARCHY...",
+// The body as JSON: {"take": id or "session/name" | "bvh": "HIERARCHY..." |
+// "file_base64": any motion file's bytes, "clip",
 // "start_s", "end_s", "k", "space": "latent"|"codes"|"both", "mirror",
 // "session", "label", "exclude_take", "name", "return_clip"}. Unknown
 // fields are an error that lists the known ones.
@@ -75,5 +95,13 @@ Result<QueryBody> ParseQueryJsonText(std::string_view text,
 Result<QueryBody> ParseQueryParams(
     const std::multimap<std::string, std::string>& params, std::string bvh,
     const QueryLimits& limits);
+
+// An uploaded file's query (its URL parameters and bytes) as the JSON body
+// that asks the same: each parameter typed as its field, the bytes as "bvh"
+// when `bvh_text` (a BVH media type) and they are UTF-8, else as
+// "file_base64". Fails as ParseQueryParams does.
+Result<nlohmann::json> UploadAsQueryJson(
+    const std::multimap<std::string, std::string>& params,
+    std::string_view bytes, bool bvh_text, const QueryLimits& limits);
 
 }  // namespace mocapdb::server

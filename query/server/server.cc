@@ -168,16 +168,6 @@ bool SameToken(const std::string& a, const std::string& b) {
   return diff == 0;
 }
 
-// The media type of a Content-Type header: lowercase, parameters dropped.
-std::string MediaType(const std::string& header) {
-  std::string t = header.substr(0, header.find(';'));
-  t.erase(std::remove_if(t.begin(), t.end(),
-                         [](unsigned char c) { return std::isspace(c); }),
-          t.end());
-  for (char& c : t) c = static_cast<char>(std::tolower(c));
-  return t;
-}
-
 // The engine's request for a parsed query body: the uploaded clip (parsed
 // into `upload`, which must outlive it) replaces the take; paths on the
 // server never come from a request.
@@ -203,21 +193,6 @@ std::string SafeName(const std::string& name) {
     if (c >= 0x20 && c < 0x7f && out.size() < 80) out += c;
   }
   return out.empty() ? "upload.bvh" : out;
-}
-
-// Whether the media type is a motion file upload, and the format it names
-// (`format` stays empty when the bytes must tell: octet-stream, text/plain).
-bool IsUploadType(const std::string& type,
-                  std::optional<MotionFormat>* format) {
-  format->reset();
-  if (type == "application/x-bvh") {
-    *format = MotionFormat::kBvh;
-  } else if (type == "model/gltf-binary" || type == "model/gltf+json") {
-    *format = MotionFormat::kGltf;
-  } else if (type != "application/octet-stream" && type != "text/plain") {
-    return false;
-  }
-  return true;
 }
 
 std::string FileSafe(std::string s) {
@@ -1389,6 +1364,9 @@ std::optional<Server::Impl::ApiError> Server::Impl::ReadQuery(
     b = ParseQueryJsonText(req.body, options.limits);
     if (!b.ok() && b.status().code() == StatusCode::kParseError)
       return ApiError{400, "bad_json", b.status().message()};
+    // "file_base64": the bytes say, as they do for an octet-stream.
+    if (b.ok() && b->format_from_bytes)
+      upload_format = SniffFormat(std::string_view(b->bvh).substr(0, 4096));
   } else if (std::optional<MotionFormat> named; IsUploadType(type, &named)) {
     if (req.body.empty()) {
       return ApiError{400, "invalid_argument", "the uploaded body is empty"};

@@ -1,8 +1,8 @@
 // libFuzzer target for the server's request parsers (request_parse.h): any
-// bytes, as a JSON body, as URL
-// parameters with a BVH body, or as single values, must give a value or an
-// error, never a crash, hang or sanitizer report; an accepted query body
-// must hold what the parser promises (k in range, the range ordered, text
+// bytes, as a JSON body, as URL parameters with a BVH body (and the front's
+// conversion of them to JSON), or as single values (and base64), must give a
+// value or an error, never a crash, hang or sanitizer report; an accepted query
+// body must hold what the parser promises (k in range, the range ordered, text
 // within its bounds and UTF-8).
 #include <cstddef>
 #include <cstdint>
@@ -64,8 +64,20 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data,
       break;
     }
     case 1: {
-      auto b = s::ParseQueryParams(Params(text), "HIERARCHY", limits);
+      const auto params = Params(text);
+      auto b = s::ParseQueryParams(params, "HIERARCHY", limits);
       if (b.ok()) CheckBody(*b, limits);
+      // The front's conversion: accepted exactly when the upload is, into
+      // a JSON body that asks the same.
+      auto j = s::UploadAsQueryJson(params, "HIERARCHY", true, limits);
+      if (j.ok() != b.ok()) __builtin_trap();
+      if (j.ok()) {
+        auto again = s::ParseQueryJson(*j, limits);
+        if (!again.ok() || again->request.k != b->request.k ||
+            again->bvh != b->bvh || again->clip != b->clip ||
+            again->request.mirror != b->request.mirror)
+          __builtin_trap();
+      }
       break;
     }
     case 2: {
@@ -78,6 +90,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data,
         __builtin_trap();
       (void)s::ParseFlag(text, "f");
       (void)s::IsValidUtf8(text);
+      if (*s::Base64Decode(s::Base64Encode(text), "b") != text)
+        __builtin_trap();
+      if (auto d = s::Base64Decode(text, "b");
+          d.ok() && d->size() > text.size())
+        __builtin_trap();
       break;
     }
     case 3: {

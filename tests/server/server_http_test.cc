@@ -736,6 +736,97 @@ TEST(ServeRequestParse, ValuesAreCheckedStrictly) {
   EXPECT_FALSE(ParseQueryParams({{"k", "1"}, {"k", "2"}}, "X", limits).ok());
 }
 
+// Base64 both ways (RFC 4648's test vectors and every byte value), strict
+// on what it decodes; "file_base64" carries any motion file in a JSON body.
+TEST(ServeRequestParse, Base64AndFileUploadsInJson) {
+  using namespace server;
+  const std::vector<std::pair<std::string, std::string>> vectors = {
+      {"", ""},
+      {"f", "Zg=="},
+      {"fo", "Zm8="},
+      {"foo", "Zm9v"},
+      {"foob", "Zm9vYg=="},
+      {"fooba", "Zm9vYmE="},
+      {"foobar", "Zm9vYmFy"}};
+  for (const auto& [plain, coded] : vectors) {
+    EXPECT_EQ(Base64Encode(plain), coded);
+    EXPECT_EQ(*Base64Decode(coded, "x"), plain);
+  }
+  std::string every;
+  for (int i = 0; i < 256; ++i) every += static_cast<char>(i);
+  for (std::size_t n = 250; n <= 256; ++n)
+    EXPECT_EQ(*Base64Decode(Base64Encode(every.substr(0, n)), "x"),
+              every.substr(0, n));
+  const std::vector<std::pair<std::string, std::string>> bad = {
+      {"Zm9", "not a multiple of 4"},
+      {"Zm9v\n", "not a multiple of 4"},
+      {"Zm 9", "at offset 2"},
+      {"Z===", "at offset 1"},
+      {"Zg==Zm9v", "at offset 2"},
+      {"Zm=v", "at offset 2"},
+      {std::string("Zm9\0", 4), "at offset 3"}};
+  for (const auto& [text, why] : bad) {
+    Result<std::string> d = Base64Decode(text, "\"file_base64\"");
+    ASSERT_FALSE(d.ok()) << text;
+    EXPECT_NE(d.status().message().find(why), std::string::npos)
+        << d.status().message();
+    EXPECT_EQ(d.status().message().rfind("\"file_base64\" is not base64", 0),
+              0u)
+        << d.status().message();
+  }
+  QueryLimits limits;
+  auto f = ParseQueryJson(
+      json{{"file_base64", Base64Encode("glTF\x02")}, {"clip", "run"}}, limits);
+  ASSERT_TRUE(f.ok()) << f.status().message();
+  EXPECT_EQ(f->bvh, "glTF\x02");
+  EXPECT_TRUE(f->format_from_bytes);
+  EXPECT_EQ(f->clip, "run");
+  auto both = ParseQueryJson(
+      json{{"bvh", "HIERARCHY"}, {"file_base64", Base64Encode("x")}}, limits);
+  ASSERT_FALSE(both.ok());
+  EXPECT_NE(both.status().message().find("not both"), std::string::npos);
+  EXPECT_FALSE(ParseQueryJson(json{{"file_base64", ""}}, limits).ok());
+  EXPECT_FALSE(
+      ParseQueryJson(json{{"file_base64", "Zg=="}, {"take", 1}}, limits).ok());
+
+  // An upload's parameters and bytes as the JSON body asking the same.
+  const std::multimap<std::string, std::string> params = {
+      {"k", "4"},       {"mirror", ""},     {"start_s", "0.5"},
+      {"end_s", "2.5"}, {"space", "codes"}, {"name", "a.bvh"}};
+  auto j = UploadAsQueryJson(params, "HIERARCHY\n", true, limits);
+  ASSERT_TRUE(j.ok()) << j.status().message();
+  EXPECT_EQ(*j, json({{"k", 4},
+                      {"mirror", true},
+                      {"start_s", 0.5},
+                      {"end_s", 2.5},
+                      {"space", "codes"},
+                      {"name", "a.bvh"},
+                      {"bvh", "HIERARCHY\n"}}));
+  auto again = ParseQueryJson(*j, limits);
+  ASSERT_TRUE(again.ok()) << again.status().message();
+  EXPECT_EQ(again->request.k, 4);
+  EXPECT_TRUE(again->request.mirror);
+  EXPECT_FALSE(again->format_from_bytes);
+  // Binary bytes, or a type that does not say BVH: base64, format sniffed.
+  const std::string glb("glTF\x02\x00\xff", 7);
+  for (bool bvh_type : {true, false}) {
+    auto g = UploadAsQueryJson({{"clip", "run"}}, glb, bvh_type, limits);
+    ASSERT_TRUE(g.ok());
+    EXPECT_EQ((*g)["file_base64"], Base64Encode(glb));
+    EXPECT_FALSE(g->contains("bvh"));
+  }
+  EXPECT_TRUE(UploadAsQueryJson({}, "HIERARCHY", false, limits)
+                  ->contains("file_base64"));
+  // The upload's own errors.
+  auto k = UploadAsQueryJson({{"k", "x"}}, "HIERARCHY", true, limits);
+  ASSERT_FALSE(k.ok());
+  EXPECT_NE(k.status().message().find("\"k\" must be a whole number"),
+            std::string::npos)
+      << k.status().message();
+  EXPECT_FALSE(
+      UploadAsQueryJson({{"take", "1"}}, "HIERARCHY", true, limits).ok());
+}
+
 // The command itself: prints where it listens, answers, and stops cleanly
 // on SIGTERM (exit code 0).
 TEST(ServeCommand, StartsOnAFreePortAndStopsOnSigterm) {

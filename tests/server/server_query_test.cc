@@ -14,6 +14,7 @@
 #include <thread>
 
 #include "engine/motion/bvh_reader.h"
+#include "query/server/request_parse.h"
 #include "tests/server/server_fixtures.h"
 #include "tests/test_data.h"
 
@@ -437,8 +438,14 @@ TEST_F(ServeQuery, AnUploadedFbxOrGlbIsReadAndItsClipChosen) {
   json j = Ok(c->Post("/v1/query?k=3&return_clip=true&name=m.glb&clip=" + clip,
                       glb, "model/gltf-binary"));
   EXPECT_EQ(j["clip"]["name"], "m.glb#" + clip);
-  // The same bytes as an octet-stream are told by their "glTF" magic.
-  Ok(c->Post("/v1/query?k=3&clip=" + clip, glb, "application/octet-stream"));
+  // The same bytes as an octet-stream are told by their "glTF" magic, and
+  // so are they as "file_base64" in a JSON body: the same hits.
+  const json raw = Ok(
+      c->Post("/v1/query?k=3&clip=" + clip, glb, "application/octet-stream"));
+  const json in_json = Ok(Query(
+      {{"file_base64", server::Base64Encode(glb)}, {"clip", clip}, {"k", 3}}));
+  EXPECT_EQ(in_json["hits"], raw["hits"]);
+  ExpectError(Query({{"file_base64", "not base64!"}}), 400, "invalid_argument");
   // An FBX of one clip needs no choice; 4 s of it.
   j = Ok(c->Post("/v1/query?k=3&end_s=4", fbx, "application/octet-stream"));
   EXPECT_FALSE(j["hits"].empty());
