@@ -256,7 +256,8 @@ struct Front::Impl {
       const std::string& path,
       const std::vector<std::optional<std::string>>& bodies) const;
   // POST /v1/query as one node answers it (front.h).
-  void ExactQuery(const httplib::Request& req, httplib::Response& res) const;
+  // The three rounds for a query body's JSON text (an upload converted).
+  void ExactQuery(const std::string& body_text, httplib::Response& res) const;
   ShardReply Ask(const std::string& url, const std::string& method,
                  const std::string& path, const httplib::Request& req,
                  double timeout_s) const;
@@ -686,26 +687,30 @@ class ExactRun {
 
 }  // namespace
 
-void Front::Impl::ExactQuery(const httplib::Request& req,
+// Room in a shard's body limit for the candidates and plan the align and
+// place rounds add to the query (a few hundred candidates, ~200 B each).
+constexpr std::size_t kRoundHeadroomBytes = std::size_t{1} << 20;
+
+// The front reads a request only for the pipeline's choices (k, the match
+// mode, the spaces); the shards check it against their own limits.
+QueryLimits FrontLimits() {
+  QueryLimits lax;
+  lax.max_k = std::numeric_limits<int>::max();
+  lax.max_clip_s = 1e7;
+  lax.max_json_values = 100000;
+  return lax;
+}
+
+void Front::Impl::ExactQuery(const std::string& body_text,
                              httplib::Response& res) const {
   const auto t0 = FrontClock::now();
-  // The front reads the request only for the pipeline's choices (k, the
-  // match mode, the spaces); the shards check it against their limits.
-  QueryLimits lax;
-  lax.max_k = 100000;
-  lax.max_json_values = 100000;
-  Result<QueryBody> body = ParseQueryJsonText(req.body, lax);
+  Result<QueryBody> body = ParseQueryJsonText(body_text, FrontLimits());
   if (!body.ok()) {
     if (body.status().code() == StatusCode::kParseError)
       return FrontError(res, 400, "bad_json", body.status().message());
     return FrontError(res, 400, "invalid_argument", body.status().message());
   }
-  if (!req.params.empty()) {
-    return FrontError(res, 400, "invalid_argument",
-                      "with a JSON body, give every field in the body, not "
-                      "as URL parameters");
-  }
-  ExactRun run(*this, body->request, json::parse(req.body, nullptr, false));
+  ExactRun run(*this, body->request, json::parse(body_text, nullptr, false));
   if (!run.Neighbours()) {
     // No shard answered: its error (every shard reads a request alike), or
     // a 503 naming each, as the one-round merge says it.
@@ -785,16 +790,44 @@ void Front::Impl::Install() {
   });
   http.Post("/v1/query", [this](const httplib::Request& req,
                                 httplib::Response& res) {
-    // An uploaded file (not JSON) is merged by hits: the rounds resend
-    // the query as JSON.
-    const std::string type = req.get_header_value("Content-Type");
-    if (!options.merge_hits && type.rfind("application/json", 0) == 0)
-      return ExactQuery(req, res);
+    const std::string type = MediaType(req.get_header_value("Content-Type"));
+    std::optional<MotionFormat> named;
+    std::string note;  // why an upload goes the one-round way
+    if (!options.merge_hits && type == "application/json") {
+      if (!req.params.empty()) {
+        return FrontError(res, 400, "invalid_argument",
+                          "with a JSON body, give every field in the body, "
+                          "not as URL parameters");
+      }
+      return ExactQuery(req.body, res);
+    }
+    if (!options.merge_hits && IsUploadType(type, &named) &&
+        !req.body.empty()) {
+      // The rounds resend the query as JSON: the upload becomes the JSON
+      // body that asks the same ("bvh" or "file_base64").
+      // Parameters it cannot convert go to the shards as they are, whose
+      // 400 names them as one node's does.
+      Result<json> q = UploadAsQueryJson(
+          req.params, req.body, named == MotionFormat::kBvh, FrontLimits());
+      if (q.ok()) {
+        std::string text = q->dump();
+        // A shard takes a body as large as the front does; the align and
+        // place rounds add their candidates to the query.
+        if (text.size() + kRoundHeadroomBytes <= options.max_body_bytes)
+          return ExactQuery(text, res);
+        note =
+            "the upload was merged in one round (each shard's own hits): "
+            "as JSON it is " +
+            HumanNumber(static_cast<double>(text.size()) / (1 << 20)) +
+            " MB, too large to resend to the shards in three rounds";
+      }
+    }
     const auto t0 = FrontClock::now();
     const std::vector<ShardReply> replies =
         FanOut("POST", PathWithParams(req), req);
     Merged m = MergeQueryReplies(replies, RequestedK(req), options.deadline_s);
     if (m.status == 200) m.body["timings_ms"]["front"] = FrontMsSince(t0);
+    if (m.status == 200 && !note.empty()) m.body["notes"].push_back(note);
     if (m.status == 503) res.set_header("Retry-After", "1");
     res.status = m.status;
     res.set_content(m.body.dump(), "application/json");

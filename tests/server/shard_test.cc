@@ -13,14 +13,17 @@
 #include <sys/socket.h>
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
+#include <fstream>
 #include <set>
 #include <thread>
 
 #include "query/server/front.h"
 #include "query/shard_windows.h"
 #include "tests/server/server_fixtures.h"
+#include "tests/test_data.h"
 
 namespace mocapdb {
 namespace {
@@ -596,6 +599,34 @@ json AskQuery(int port, const json& body, int status = 200) {
   return JsonOf(r);
 }
 
+// An exact front's answer against one node's: the three rounds, whole, and
+// every hit identical field by field.
+void ExpectOneNodesAnswer(const json& front, const json& one,
+                          const std::string& what) {
+  ASSERT_TRUE(front.contains("hits")) << what << "\n" << front.dump();
+  EXPECT_EQ(front["merge"], "exact") << what;
+  EXPECT_EQ(front["partial"], false) << what;
+  EXPECT_EQ(front["window_s"], one["window_s"]) << what;
+  EXPECT_EQ(front["query_windows"], one["query_windows"]) << what;
+  EXPECT_EQ(front["candidates"], one["candidates"]) << what;
+  EXPECT_EQ(front["placed"], one["placed"]) << what;
+  ASSERT_EQ(front["hits"].size(), one["hits"].size())
+      << what << "\nfront " << front["hits"].dump() << "\none "
+      << one["hits"].dump();
+  for (std::size_t i = 0; i < one["hits"].size(); ++i) {
+    json h = front["hits"][i];
+    EXPECT_TRUE(h.contains("shard"));
+    h.erase("shard");
+    const json& o = one["hits"][i];
+    // Every field: take, session, range (frames and seconds), match and
+    // its figure, distance, score, placed and frame distances, space.
+    for (const auto& [key, value] : o.items())
+      EXPECT_EQ(h.value(key, json()), value)
+          << what << " hit " << i << " field " << key;
+    EXPECT_EQ(h.size(), o.size()) << what << " hit " << i;
+  }
+}
+
 TEST_F(ExactShards, TheFrontGivesOneNodesHitsFieldByField) {
   int queries = 0, hits = 0;
   for (const json& q : Queries()) {
@@ -603,36 +634,100 @@ TEST_F(ExactShards, TheFrontGivesOneNodesHitsFieldByField) {
     ASSERT_TRUE(one.contains("hits")) << one.dump();
     for (std::size_t f = 0; f < fronts_->size(); ++f) {
       const json front = AskQuery((*fronts_)[f]->port(), q);
-      const std::string what =
-          q.dump() + " over " + std::to_string(f + 2) + " shards";
-      ASSERT_TRUE(front.contains("hits")) << what << "\n" << front.dump();
-      EXPECT_EQ(front["merge"], "exact");
-      EXPECT_EQ(front["partial"], false) << what;
-      EXPECT_EQ(front["window_s"], one["window_s"]) << what;
-      EXPECT_EQ(front["query_windows"], one["query_windows"]) << what;
-      EXPECT_EQ(front["candidates"], one["candidates"]) << what;
-      EXPECT_EQ(front["placed"], one["placed"]) << what;
-      ASSERT_EQ(front["hits"].size(), one["hits"].size())
-          << what << "\nfront " << front["hits"].dump() << "\none "
-          << one["hits"].dump();
-      for (std::size_t i = 0; i < one["hits"].size(); ++i) {
-        json h = front["hits"][i];
-        EXPECT_TRUE(h.contains("shard"));
-        h.erase("shard");
-        const json& o = one["hits"][i];
-        // Every field: take, session, range (frames and seconds), match and
-        // its figure, distance, score, placed and frame distances, space.
-        for (const auto& [key, value] : o.items())
-          EXPECT_EQ(h.value(key, json()), value)
-              << what << " hit " << i << " field " << key;
-        EXPECT_EQ(h.size(), o.size()) << what << " hit " << i;
-      }
+      ExpectOneNodesAnswer(
+          front, one, q.dump() + " over " + std::to_string(f + 2) + " shards");
       hits += static_cast<int>(one["hits"].size());
     }
     ++queries;
   }
   std::printf("%d queries, %d hits compared, identical\n", queries, hits);
   EXPECT_GE(queries, 24);
+}
+
+// A file uploaded as the body (as the Blender add-on and the browser send
+// it) takes the three rounds too: a BVH resent as "bvh", a GLB as
+// "file_base64". Parameters the front cannot convert get one node's 400.
+TEST_F(ExactShards, AnUploadedFileGetsOneNodesHits) {
+  std::vector<std::string> bvhs;
+  for (const auto& e : std::filesystem::directory_iterator(*data_))
+    if (e.path().extension() == ".bvh") bvhs.push_back(e.path());
+  std::sort(bvhs.begin(), bvhs.end());
+  ASSERT_GE(bvhs.size(), 3u);
+  const auto read = [](const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(in)), {});
+  };
+  struct Upload {
+    std::string path, bytes, type;
+  };
+  std::vector<Upload> uploads;
+  for (std::size_t i = 0; i < 3; ++i) {
+    uploads.push_back(
+        {"/v1/query?k=5&start_s=1&end_s=4&name=a.bvh" +
+             std::string(i == 1 ? "&space=codes" : ""),
+         read(bvhs[i * 7]),
+         i == 2 ? "application/octet-stream" : "application/x-bvh"});
+  }
+  const std::string glb = read(mocapdb::testing::SharedDataDir() +
+                               "/interchange/open/mannequiny.glb");
+  ASSERT_FALSE(glb.empty());
+  // Its clips are named in the 400 that asks for one.
+  auto choose =
+      ClientFor(OnePort())->Post("/v1/query", glb, "model/gltf-binary");
+  ASSERT_TRUE(choose);
+  const json clips = JsonOf(choose)["error"].value("clips", json::array());
+  std::string clip;
+  for (const json& name : clips)
+    if (name.get<std::string>().rfind("run", 0) == 0) clip = name;
+  if (!clip.empty())  // the whole clip (under 1 s)
+    uploads.push_back({"/v1/query?k=5&clip=" + clip, glb, "model/gltf-binary"});
+  for (const Upload& u : uploads) {
+    auto r = ClientFor(OnePort())->Post(u.path, u.bytes, u.type);
+    ASSERT_TRUE(r);
+    if (r->body.find("not built yet") != std::string::npos) continue;
+    ASSERT_EQ(r->status, 200) << u.path << " " << r->body;
+    const json one = JsonOf(r);
+    ASSERT_FALSE(one["hits"].empty()) << u.path;
+    for (std::size_t f = 0; f < fronts_->size(); ++f) {
+      auto fr = ClientFor((*fronts_)[f]->port())->Post(u.path, u.bytes, u.type);
+      ASSERT_TRUE(fr);
+      ASSERT_EQ(fr->status, 200) << fr->body;
+      ExpectOneNodesAnswer(JsonOf(fr), one,
+                           u.path + " (" + u.type + ") over " +
+                               std::to_string(f + 2) + " shards");
+    }
+  }
+  // A parameter the front cannot read: the shards' own 400, word for word.
+  const std::string bad = "/v1/query?k=many";
+  auto one = ClientFor(OnePort())->Post(bad, uploads[0].bytes, uploads[0].type);
+  auto front = ClientFor(fronts_->front()->port())
+                   ->Post(bad, uploads[0].bytes, uploads[0].type);
+  ASSERT_TRUE(one && front);
+  testing_support::ExpectError(front, 400, "invalid_argument");
+  EXPECT_EQ(JsonOf(front)["error"]["message"], JsonOf(one)["error"]["message"]);
+
+  // An upload too large to resend as JSON within the shards' body limit
+  // (the front's, less the rounds' headroom) is merged in one round, noted.
+  server::FrontOptions o;
+  o.shards = {Url(1), Url(2)};
+  o.port = 0;
+  o.deadline_s = 60;
+  o.max_body_bytes = uploads[0].bytes.size() + (std::size_t{1} << 19);
+  auto small = server::Front::Create(o);
+  ASSERT_TRUE(small.ok()) << small.status().message();
+  ASSERT_TRUE((*small)->Start().ok());
+  auto big = ClientFor((*small)->port())
+                 ->Post(uploads[0].path, uploads[0].bytes, uploads[0].type);
+  ASSERT_TRUE(big);
+  ASSERT_EQ(big->status, 200) << big->body;
+  const json merged = JsonOf(big);
+  EXPECT_FALSE(merged.contains("merge")) << merged.dump();
+  EXPECT_FALSE(merged["hits"].empty());
+  bool noted = false;
+  for (const json& n : merged["notes"])
+    noted |=
+        n.get<std::string>().find("merged in one round") != std::string::npos;
+  EXPECT_TRUE(noted) << merged["notes"].dump();
 }
 
 // A shard that answers round 1 and then fails (a proxy to a real shard that
