@@ -32,8 +32,9 @@ int RunFront(int argc, char** argv) {
       "the query and their hits are merged. The reply's \"shards\" says which\n"
       "answered; a query is a 200 with \"partial\": true when some did not\n"
       "and a 503 when none did. GET /v1/ready is 200 when every shard is\n"
-      "ready; other GET routes under /v1 go to the first shard that\n"
-      "answers. See docs/scaling.md.\n\noptions");
+      "ready on one model; other GET routes under /v1 and the exports onto\n"
+      "a posted skeleton go to the first shard that answers. The browser UI\n"
+      "is at /. See docs/scaling.md.\n\noptions");
   visible.add_options()("help,h", "show this help")(
       "shards", po::value<std::string>(&shards),
       "the shards' base URLs, comma-separated: http://HOST:PORT,...")(

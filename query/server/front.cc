@@ -1,6 +1,7 @@
 #include "query/server/front.h"
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cstring>
 #include <limits>
@@ -15,6 +16,7 @@
 #include "query/server/request_parse.h"
 #include "query/server/server.h"
 #include "query/server/shard_rounds.h"
+#include "query/server/ui_files.h"
 
 // After Eigen (through server.h): a system header httplib pulls in
 // defines names that Eigen's products use.
@@ -255,14 +257,37 @@ struct Front::Impl {
   std::vector<ShardReply> Round(
       const std::string& path,
       const std::vector<std::optional<std::string>>& bodies) const;
-  // POST /v1/query as one node answers it (front.h).
-  // The three rounds for a query body's JSON text (an upload converted).
+  // POST /v1/query as one node answers it (front.h): the three rounds for
+  // a query body's JSON text (an upload converted).
   void ExactQuery(const std::string& body_text, httplib::Response& res) const;
+  // The answer of the first shard that gives one below 500, as it is.
+  void Forward(const std::string& method, const httplib::Request& req,
+               httplib::Response& res) const;
   ShardReply Ask(const std::string& url, const std::string& method,
                  const std::string& path, const httplib::Request& req,
                  double timeout_s) const;
   void Install();
 };
+
+namespace {
+
+std::string LowerCase(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::tolower(c));
+  return s;
+}
+
+// The request's path with its URL parameters, as the shards get it.
+std::string PathWithParams(const httplib::Request& req) {
+  std::string q;
+  for (const auto& [key, value] : req.params) {
+    q += q.empty() ? "?" : "&";
+    q += httplib::detail::encode_query_param(key) + "=" +
+         httplib::detail::encode_query_param(value);
+  }
+  return req.path + q;
+}
+
+}  // namespace
 
 ShardReply Front::Impl::Ask(const std::string& url, const std::string& method,
                             const std::string& path,
@@ -297,7 +322,39 @@ ShardReply Front::Impl::Ask(const std::string& url, const std::string& method,
   }
   r.status = res->status;
   r.body = std::move(res->body);
+  for (const auto& [name, value] : res->headers) {
+    const std::string lower = LowerCase(name);
+    if (lower != "content-length" && lower != "transfer-encoding" &&
+        lower != "connection" && lower != "keep-alive" &&
+        lower != "content-encoding")
+      r.headers.emplace_back(name, value);
+  }
   return r;
+}
+
+void Front::Impl::Forward(const std::string& method,
+                          const httplib::Request& req,
+                          httplib::Response& res) const {
+  std::string why;
+  for (const std::string& url : options.shards) {
+    ShardReply r =
+        Ask(url, method, PathWithParams(req), req, options.deadline_s);
+    if (r.status > 0 && r.status < 500) {
+      std::string type = "application/json";
+      for (const auto& [name, value] : r.headers) {
+        if (LowerCase(name) == "content-type") {
+          type = value;
+        } else {
+          res.set_header(name, value);
+        }
+      }
+      res.status = r.status;
+      res.set_content(std::move(r.body), type);
+      return;
+    }
+    why += (why.empty() ? "" : "; ") + url + ": " + ReplyError(r);
+  }
+  FrontError(res, 503, "no_shard_answered", "no shard answered: " + why);
 }
 
 std::vector<ShardReply> Front::Impl::FanOut(const std::string& method,
@@ -335,21 +392,6 @@ std::vector<ShardReply> Front::Impl::Round(
   for (std::thread& t : threads) t.join();
   return replies;
 }
-
-namespace {
-
-// The request's path with its URL parameters, as the shards get it.
-std::string PathWithParams(const httplib::Request& req) {
-  std::string q;
-  for (const auto& [key, value] : req.params) {
-    q += q.empty() ? "?" : "&";
-    q += httplib::detail::encode_query_param(key) + "=" +
-         httplib::detail::encode_query_param(value);
-  }
-  return req.path + q;
-}
-
-}  // namespace
 
 namespace {
 
@@ -471,6 +513,7 @@ class ExactRun {
       }
       answered_.push_back(&a);
       models_.push_back(j.value("model", json()));
+      if (clip_json_.is_null() && j.contains("clip")) clip_json_ = j["clip"];
       if (j.contains("library") && j["library"].is_object()) {
         windows_ += j["library"].value("windows", 0LL);
         takes_listed_ = j["library"].value("takes", 0LL);
@@ -639,6 +682,7 @@ class ExactRun {
     j["merge"] = "exact";
     j["model"] = models_.front();
     j["library"] = {{"windows", windows_}, {"takes", takes_listed_}};
+    if (!clip_json_.is_null()) j["clip"] = clip_json_;
     j["shards"] = std::move(shards);
     j["shards_answered"] = ok;
     j["shards_total"] = n_;
@@ -677,6 +721,7 @@ class ExactRun {
   std::vector<const ShardNeighbours*> answered_;  // into parts_
   std::vector<ShardReply> first_;
   json models_ = json::array();
+  json clip_json_;  // "return_clip": the first shard's copy of the clip
   long long windows_ = 0, takes_listed_ = 0;
   std::map<std::int64_t, int> shard_of_;  // a take's windows: on one shard
   std::vector<QueryCandidate> voted_, candidates_;
@@ -765,6 +810,9 @@ void Front::Impl::Install() {
     json shards = json::array();
     bool all = true;
     long long windows = 0;
+    // Every shard lists the whole library; the first ready one's counts.
+    json takes, sessions, first_model;
+    std::set<std::string> models;  // as JSON text
     for (std::size_t i = 0; i < replies.size(); ++i) {
       const ShardReply& r = replies[i];
       json entry = {{"shard", i}, {"url", r.url}, {"ready", r.status == 200}};
@@ -772,6 +820,13 @@ void Front::Impl::Install() {
       if (r.status == 200 && j.is_object()) {
         windows += j.value("windows", 0LL);
         entry["windows"] = j.value("windows", 0LL);
+        const json model = j.value("model", json());
+        entry["model"] = model;
+        entry["library_generation"] = j.value("library_generation", json());
+        if (models.insert(model.dump()).second && first_model.is_null())
+          first_model = model;
+        if (takes.is_null()) takes = j.value("takes", json());
+        if (sessions.is_null()) sessions = j.value("sessions", json());
         if (j.contains("shard")) entry["range"] = j["shard"];
       } else {
         entry["error"] = ReplyError(r);
@@ -779,13 +834,25 @@ void Front::Impl::Install() {
       }
       shards.push_back(std::move(entry));
     }
-    json body = {{"ready", all}, {"windows", windows}, {"shards", shards}};
+    json body = {{"ready", all && models.size() == 1},
+                 {"sessions", sessions},
+                 {"takes", takes},
+                 {"windows", windows},
+                 {"shards", shards}};
+    if (models.size() == 1) body["model"] = first_model;
     if (!all) {
       body["error"] = {
           {"code", "not_ready"},
           {"message", "not every shard is ready (see \"shards\")"}};
+    } else if (models.size() > 1) {
+      // Their windows would not compare: the exact front refuses the mix.
+      body["error"] = {{"code", "not_ready"},
+                       {"message",
+                        "the shards serve different models (see \"shards\"): "
+                        "activate one model on the library and let them "
+                        "reload"}};
     }
-    res.status = all ? 200 : 503;
+    res.status = body["ready"].get<bool>() ? 200 : 503;
     res.set_content(body.dump(), "application/json");
   });
   http.Post("/v1/query", [this](const httplib::Request& req,
@@ -832,22 +899,23 @@ void Front::Impl::Install() {
     res.status = m.status;
     res.set_content(m.body.dump(), "application/json");
   });
-  // Listings and motion: every shard holds the whole library's.
-  http.Get(
-      "/v1/.*", [this](const httplib::Request& req, httplib::Response& res) {
-        std::string why;
-        for (const std::string& url : options.shards) {
-          ShardReply r =
-              Ask(url, "GET", PathWithParams(req), req, options.deadline_s);
-          if (r.status > 0 && r.status < 500) {
-            res.status = r.status;
-            res.set_content(r.body, "application/json");
-            return;
-          }
-          why += (why.empty() ? "" : "; ") + url + ": " + ReplyError(r);
-        }
-        FrontError(res, 503, "no_shard_answered", "no shard answered: " + why);
-      });
+  // Listings, motion and exports (also onto a posted skeleton): every
+  // shard holds the whole library's.
+  http.Get("/v1/.*",
+           [this](const httplib::Request& req, httplib::Response& res) {
+             Forward("GET", req, res);
+           });
+  http.Post(R"(/v1/takes/\d+/export\.(bvh|glb))",
+            [this](const httplib::Request& req, httplib::Response& res) {
+              Forward("POST", req, res);
+            });
+  // The browser UI, whose API calls then come to the front.
+  http.Get(".*", [](const httplib::Request& req, httplib::Response& res) {
+    if (ServeUiFile(req, res) != UiFile::kServed) {
+      FrontError(res, 404, "not_found",
+                 "no such page; the UI is at / and the API under /v1");
+    }
+  });
   http.set_error_handler([](const httplib::Request& req,
                             httplib::Response& res) {
     if (!res.body.empty()) return;
@@ -855,11 +923,22 @@ void Front::Impl::Install() {
       FrontError(res, 404, "not_found",
                  req.method + " " + req.path +
                      ": the front answers POST /v1/query, GET /v1/health, "
-                     "/v1/ready and the shards' other GET routes under /v1");
+                     "/v1/ready, the shards' other GET routes under /v1, "
+                     "POST /v1/takes/{id}/export.{bvh,glb} and the UI at /");
     } else if (res.status == 413) {
-      FrontError(res, 413, "too_large", "the request body is too large");
+      FrontError(res, 413, "too_large",
+                 "the request body is larger than this front accepts "
+                 "(--max-body-mb)");
+    } else if (res.status >= 400) {
+      FrontError(res, res.status, "bad_request",
+                 "the request could not be read (HTTP " +
+                     std::to_string(res.status) + ")");
     }
   });
+  http.set_exception_handler(
+      [](const httplib::Request&, httplib::Response& res, std::exception_ptr) {
+        FrontError(res, 500, "internal", "the front failed on this request");
+      });
 }
 
 Front::Front(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}

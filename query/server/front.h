@@ -16,13 +16,15 @@
 // only, so the best k of the union are the best k of the library:
 // docs/scaling.md says where that is exact and where it is not), and the reply
 // says which shards answered ("shards", "partial"). Some shards: 200 with the
-// hits of those; none: 503. Other GET routes under /v1 (takes, motion, ...) go
-// to the first shard that answers: every shard lists the whole library.
+// hits of those; none: 503. Other GET routes under /v1 (takes, motion, ...)
+// and the exports onto a posted skeleton go to the first shard that answers:
+// every shard lists the whole library. The front serves the browser UI at /.
 #pragma once
 
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "engine/base/status.h"
@@ -53,6 +55,10 @@ struct ShardReply {
   std::string error;  // why there is no usable answer
   double ms = 0;
   std::string body;
+  // The answer's headers but the connection's own (Content-Length, ...):
+  // Content-Type, an export's Content-Disposition, the f32 motion's
+  // X-Mocapdb-*.
+  std::vector<std::pair<std::string, std::string>> headers;
 };
 
 // The merged reply to a query: the HTTP status and the JSON body. `k` is

@@ -35,6 +35,7 @@
 #include "query/server/metrics.h"
 #include "query/server/shard_rounds.h"
 #include "query/server/task_queue.h"
+#include "query/server/ui_files.h"
 #include "query/web_assets.h"
 // Last: <resolv.h>, which it includes, defines _res, a name Eigen uses.
 #include <httplib.h>
@@ -721,24 +722,17 @@ void Server::Impl::Dispatch(const httplib::Request& req,
     Api(seg, req, res);
     return;
   }
-  // The UI: only the compiled-in files, by exact name.
-  const WebAsset* asset = AssetOf(req.path);
-  if (asset == nullptr) {
-    SetError(res, 404, "not_found",
-             "no such page; the UI is at / and the API under /v1");
-    return;
+  switch (ServeUiFile(req, res)) {
+    case UiFile::kServed:
+      return;
+    case UiFile::kNotFound:
+      return SetError(res, 404, "not_found",
+                      "no such page; the UI is at / and the API under /v1");
+    case UiFile::kNotGet:
+      res.set_header("Allow", "GET");
+      return SetError(res, 405, "method_not_allowed",
+                      "the UI's files are GET only");
   }
-  if (req.method != "GET" && req.method != "HEAD") {
-    res.set_header("Allow", "GET");
-    SetError(res, 405, "method_not_allowed", "the UI's files are GET only");
-    return;
-  }
-  res.set_header("Cache-Control", "no-cache");
-  res.set_header("Content-Security-Policy",
-                 "default-src 'self'; img-src 'self' data: blob:; "
-                 "style-src 'self'; script-src 'self'; connect-src 'self'; "
-                 "frame-ancestors 'none'");
-  res.set_content(std::string(asset->body), asset->content_type);
 }
 
 void Server::Impl::Api(const std::vector<std::string>& seg,
@@ -1324,6 +1318,13 @@ void Server::Impl::ShardRound(const std::string& round,
     Result<ShardNeighbours> n = engine.Neighbours(rq);
     if (!n.ok()) return fail(n.status());
     out = NeighboursJson(*n);
+    // The player's copy of the clip, for the front's answer (the first
+    // round only: every shard reads the clip alike).
+    if (body.return_clip) {
+      Result<json> clip = ClipJson(rq, SafeName(body.name), &engine);
+      if (!clip.ok()) return fail(clip.status());
+      out["clip"] = std::move(*clip);
+    }
   } else {
     Result<std::vector<QueryCandidate>> done =
         round == "align"

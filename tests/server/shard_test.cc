@@ -259,23 +259,36 @@ TEST(ShardWindows, KeepsTheWindowsOfItsTakesWithTheirVectors) {
   }
 }
 
+server::ShardReply Reply(std::string url, int status, std::string error,
+                         double ms, std::string body) {
+  server::ShardReply r;
+  r.url = std::move(url);
+  r.status = status;
+  r.error = std::move(error);
+  r.ms = ms;
+  r.body = std::move(body);
+  return r;
+}
+
 TEST(FrontMerge, OrdersByMatchKeepsKAndSaysWhoAnswered) {
   std::vector<server::ShardReply> replies(3);
-  replies[0] = {"http://a:1", 200, "", 5,
-                json({{"hits",
-                       {{{"take_id", 1}, {"start_frame", 0}, {"match", 0.5}},
-                        {{"take_id", 1}, {"start_frame", 90}, {"match", 2.0}}}},
-                      {"candidates", 64},
-                      {"library", {{"windows", 100}, {"takes", 9}}}})
-                    .dump()};
-  replies[1] = {"http://b:2", 200, "", 6,
-                json({{"hits",
-                       {{{"take_id", 7}, {"start_frame", 30}, {"match", 0.1}},
-                        {{"take_id", 8}, {"start_frame", 0}, {"match", 0.5}}}},
-                      {"candidates", 64},
-                      {"library", {{"windows", 50}, {"takes", 9}}}})
-                    .dump()};
-  replies[2] = {"http://c:3", 0, "no answer: Connection", 1, ""};
+  replies[0] =
+      Reply("http://a:1", 200, "", 5,
+            json({{"hits",
+                   {{{"take_id", 1}, {"start_frame", 0}, {"match", 0.5}},
+                    {{"take_id", 1}, {"start_frame", 90}, {"match", 2.0}}}},
+                  {"candidates", 64},
+                  {"library", {{"windows", 100}, {"takes", 9}}}})
+                .dump());
+  replies[1] =
+      Reply("http://b:2", 200, "", 6,
+            json({{"hits",
+                   {{{"take_id", 7}, {"start_frame", 30}, {"match", 0.1}},
+                    {{"take_id", 8}, {"start_frame", 0}, {"match", 0.5}}}},
+                  {"candidates", 64},
+                  {"library", {{"windows", 50}, {"takes", 9}}}})
+                .dump());
+  replies[2] = Reply("http://c:3", 0, "no answer: Connection", 1, "");
   server::Merged m = server::MergeQueryReplies(replies, 3, 2.0);
   EXPECT_EQ(m.status, 200);
   ASSERT_EQ(m.body["hits"].size(), 3u) << m.body.dump();
@@ -299,13 +312,15 @@ TEST(FrontMerge, OrdersByMatchKeepsKAndSaysWhoAnswered) {
   const std::string bad =
       json({{"error", {{"code", "invalid_argument"}, {"message", "k"}}}})
           .dump();
-  std::vector<server::ShardReply> rejected = {{"http://a:1", 400, "", 1, bad},
-                                              {"http://c:3", 0, "down", 1, ""}};
+  std::vector<server::ShardReply> rejected = {
+      Reply("http://a:1", 400, "", 1, bad),
+      Reply("http://c:3", 0, "down", 1, "")};
   m = server::MergeQueryReplies(rejected, 3, 2.0);
   EXPECT_EQ(m.status, 400);
   EXPECT_EQ(m.body["error"]["code"], "invalid_argument");
   // None answered at all.
-  m = server::MergeQueryReplies({{"http://c:3", 0, "down", 1, ""}}, 3, 2.0);
+  m = server::MergeQueryReplies({Reply("http://c:3", 0, "down", 1, "")}, 3,
+                                2.0);
   EXPECT_EQ(m.status, 503);
   EXPECT_EQ(m.body["error"]["code"], "no_shard_answered");
   EXPECT_NE(m.body["error"]["message"].get<std::string>().find("http://c:3"),
@@ -382,6 +397,86 @@ TEST_F(Shards, TheFrontsTopKIsOneNodesTopK) {
 // the shards' indexes find one node's neighbours; the one-round merge
 // (--merge hits) aligns and places N times the candidates, so it can be
 // nearer than both at a rank (docs/scaling.md): counted, not asserted.
+// A studio points the browser and Blender at the front: it serves the UI,
+// and what the UI and the add-on fetch (listings, motion as f32, exports,
+// an export onto a posted skeleton) comes through as one node's, headers
+// and bytes.
+TEST_F(Shards, TheFrontServesTheUiAndPassesFilesThroughAsTheyAre) {
+  auto front = ClientFor(front_->port());
+  auto one = ClientFor(whole_->port());
+  for (const char* page : {"/", "/app.js", "/app.css"}) {
+    auto f = front->Get(page);
+    auto o = one->Get(page);
+    ASSERT_TRUE(f && o) << page;
+    EXPECT_EQ(f->status, 200) << page;
+    EXPECT_EQ(f->body, o->body) << page;
+    for (const char* h : {"Content-Type", "Content-Security-Policy",
+                          "X-Content-Type-Options", "Cache-Control"})
+      EXPECT_EQ(f->get_header_value(h), o->get_header_value(h))
+          << page << " " << h;
+  }
+  testing_support::ExpectError(front->Get("/nope.js"), 404, "not_found");
+  // A request httplib cannot read is an error in the one shape, too.
+  const std::string raw = testing_support::RawExchange(
+      front_->port(), "POST /v1/query HTTP/1.1\r\nHost: x\r\n\r\n", 5);
+  EXPECT_EQ(raw.rfind("HTTP/1.1 400", 0), 0u) << raw;
+  EXPECT_NE(raw.find("\"bad_request\""), std::string::npos) << raw;
+
+  const auto snap = whole_->snapshot();
+  const std::string base = "/v1/takes/" + std::to_string(snap->takes[0].id);
+  // Another take's file as the target skeleton.
+  const std::string skeleton = [&] {
+    for (const auto& e : std::filesystem::directory_iterator(*data_)) {
+      if (e.path().extension() != ".bvh") continue;
+      std::ifstream in(e.path());
+      return std::string((std::istreambuf_iterator<char>(in)), {});
+    }
+    return std::string();
+  }();
+  ASSERT_FALSE(skeleton.empty());
+  struct Ask {
+    std::string path, body;  // a body makes it a POST
+  };
+  for (const Ask& a :
+       std::vector<Ask>{{base + "/motion?start=1&end=3&fps=10&format=f32", ""},
+                        {base + "/export.bvh?start=1&end=2.5", ""},
+                        {base + "/export.glb?start=1&end=2.5", ""},
+                        {base + "/keyframes", ""},
+                        {base + "/export.bvh?start=1&end=2.5", skeleton},
+                        {base + "/export.glb?start=0&end=2", skeleton}}) {
+    const auto send = [&](httplib::Client& c) {
+      return a.body.empty()
+                 ? c.Get(a.path)
+                 : c.Post(a.path, a.body, "application/octet-stream");
+    };
+    auto f = send(*front);
+    auto o = send(*one);
+    const std::string what = (a.body.empty() ? "GET " : "POST ") + a.path;
+    ASSERT_TRUE(f && o) << what;
+    ASSERT_EQ(o->status, 200) << what << " " << o->body;
+    EXPECT_EQ(f->status, 200) << what << " " << f->body.substr(0, 300);
+    EXPECT_EQ(f->body, o->body) << what;
+    for (const char* h :
+         {"Content-Type", "Content-Disposition", "X-Mocapdb-Frames",
+          "X-Mocapdb-Points", "X-Mocapdb-Fps", "X-Mocapdb-Start-Frame"})
+      EXPECT_EQ(f->get_header_value(h), o->get_header_value(h))
+          << what << " " << h;
+  }
+  // The UI's status line: the library's takes and the model.
+  auto f = front->Get("/v1/ready");
+  auto o = one->Get("/v1/ready");
+  ASSERT_TRUE(f && o);
+  EXPECT_EQ(f->status, 200) << f->body;
+  const json fr = JsonOf(f), orr = JsonOf(o);
+  EXPECT_EQ(fr["ready"], true);
+  EXPECT_EQ(fr["takes"], orr["takes"]);
+  EXPECT_EQ(fr["sessions"], orr["sessions"]);
+  EXPECT_EQ(fr["model"], orr["model"]);
+  EXPECT_EQ(fr["windows"], orr["windows"]);
+  ASSERT_EQ(fr["shards"].size(), static_cast<std::size_t>(kShards));
+  EXPECT_EQ(fr["shards"][0]["model"], orr["model"]);
+}
+
 TEST_F(Shards, TheExactFrontAgainstTheOneRoundMerge) {
   auto merge = StartFront(Urls(), 60, /*merge_hits=*/true);
   ASSERT_NE(merge, nullptr);
@@ -575,8 +670,11 @@ class ExactShards : public ::testing::Test {
                        {"end_s", 1.5},
                        {"k", 5},
                        {"space", space}});
-        out.push_back(
-            {{"take", take}, {"k", 5}, {"space", space}, {"match", "whole"}});
+        out.push_back({{"take", take},
+                       {"k", 5},
+                       {"space", space},
+                       {"match", "whole"},
+                       {"return_clip", true}});
       }
     }
     return out;
@@ -610,6 +708,8 @@ void ExpectOneNodesAnswer(const json& front, const json& one,
   EXPECT_EQ(front["query_windows"], one["query_windows"]) << what;
   EXPECT_EQ(front["candidates"], one["candidates"]) << what;
   EXPECT_EQ(front["placed"], one["placed"]) << what;
+  // "return_clip": the player's copy of the clip, as one node gives it.
+  EXPECT_EQ(front.value("clip", json()), one.value("clip", json())) << what;
   ASSERT_EQ(front["hits"].size(), one["hits"].size())
       << what << "\nfront " << front["hits"].dump() << "\none "
       << one["hits"].dump();
@@ -664,7 +764,7 @@ TEST_F(ExactShards, AnUploadedFileGetsOneNodesHits) {
   for (std::size_t i = 0; i < 3; ++i) {
     uploads.push_back(
         {"/v1/query?k=5&start_s=1&end_s=4&name=a.bvh" +
-             std::string(i == 1 ? "&space=codes" : ""),
+             std::string(i == 1 ? "&space=codes" : "&return_clip=true"),
          read(bvhs[i * 7]),
          i == 2 ? "application/octet-stream" : "application/x-bvh"});
   }
@@ -680,7 +780,8 @@ TEST_F(ExactShards, AnUploadedFileGetsOneNodesHits) {
   for (const json& name : clips)
     if (name.get<std::string>().rfind("run", 0) == 0) clip = name;
   if (!clip.empty())  // the whole clip (under 1 s)
-    uploads.push_back({"/v1/query?k=5&clip=" + clip, glb, "model/gltf-binary"});
+    uploads.push_back({"/v1/query?k=5&return_clip=true&clip=" + clip, glb,
+                       "model/gltf-binary"});
   for (const Upload& u : uploads) {
     auto r = ClientFor(OnePort())->Post(u.path, u.bytes, u.type);
     ASSERT_TRUE(r);
@@ -688,6 +789,8 @@ TEST_F(ExactShards, AnUploadedFileGetsOneNodesHits) {
     ASSERT_EQ(r->status, 200) << u.path << " " << r->body;
     const json one = JsonOf(r);
     ASSERT_FALSE(one["hits"].empty()) << u.path;
+    EXPECT_EQ(one.contains("clip"),
+              u.path.find("return_clip") != std::string::npos);
     for (std::size_t f = 0; f < fronts_->size(); ++f) {
       auto fr = ClientFor((*fronts_)[f]->port())->Post(u.path, u.bytes, u.type);
       ASSERT_TRUE(fr);
