@@ -232,7 +232,7 @@ if(NOT MOCAPDB_SANITIZE)
   # The UI in Debian's headless Chromium (tests/web/browser_test.mjs over the
   # DevTools protocol); screenshots go to test-artifacts/screenshots.
   find_program(MOCAPDB_NODE_PROGRAM node REQUIRED)
-  mocapdb_test(web_tests SHARDS 1 COST 25
+  mocapdb_test(web_tests SHARDS 2 COST 25
     SOURCES web/web_test.cc indexer/library_fixtures.cc
     LIBS mocapdb_indexer SQLite::SQLite3)
   target_compile_definitions(web_tests PRIVATE
