@@ -585,8 +585,8 @@ struct QueryEngine::Impl {
                               bool keep_clip = true) const;
   // Whether the best hit of `out` is far (QueryResult::far).
   Status FarCheck(const QueryRequest& rq, QueryResult* out) const;
-  Result<FarThreshold> Calibrate(MatchMode mode, const std::string& figure,
-                                 Space space, int frames) const;
+  std::vector<FarSample> FarEligible(const FarKind& kind) const;
+  Result<FarThreshold> Calibrate(const FarKind& kind) const;
 };
 
 namespace {
@@ -1690,20 +1690,97 @@ std::string FarKey(MatchMode mode, const std::string& figure, Space space,
 
 }  // namespace
 
-// Library takes of the kind, spread evenly over them (kFarSamples at most),
-// each queried as the kind of clip the key names with its own take left
-// out: their best matches' kFarPercentile-th percentile. A clip whose best
-// hit comes out of another kind (figure or window length) is not counted.
-Result<FarThreshold> QueryEngine::Impl::Calibrate(MatchMode mode,
-                                                  const std::string& figure,
-                                                  Space space,
-                                                  int frames) const {
+std::string FarKindKey(const FarKind& kind) {
+  return FarKey(kind.mode, kind.figure, kind.space, kind.frames);
+}
+
+Result<FarKind> ParseFarKindKey(std::string_view key) {
+  const auto bad = [&] {
+    std::string shown(key.substr(0, 80));
+    shown.insert(0, 1, '\'');
+    shown +=
+        "' is not a far calibration kind (part|whole/FIGURE/latent|codes/Nf)";
+    return InvalidArgument(shown);
+  };
+  std::vector<std::string> parts;
+  std::size_t at = 0;
+  while (parts.size() < 5) {
+    const std::size_t slash = key.find('/', at);
+    parts.emplace_back(key.substr(at, slash - at));
+    if (slash == std::string_view::npos) break;
+    at = slash + 1;
+  }
+  if (parts.size() != 4 || (parts[0] != "part" && parts[0] != "whole"))
+    return bad();
+  FarKind kind;
+  kind.mode = parts[0] == "whole" ? MatchMode::kWhole : MatchMode::kPart;
+  kind.figure = parts[1];
+  Result<Space> space = search::ParseSpace(parts[2]);
+  if (!space.ok()) return bad();
+  kind.space = *space;
+  const std::string& f = parts[3];
+  if (f.size() < 2 || f.size() > 6 || f.back() != 'f') return bad();
+  kind.frames = 0;
+  for (std::size_t i = 0; i + 1 < f.size(); ++i) {
+    if (f[i] < '0' || f[i] > '9') return bad();
+    kind.frames = kind.frames * 10 + (f[i] - '0');
+  }
+  if (kind.frames < 1 || FarKindKey(kind) != key) return bad();
+  return kind;
+}
+
+std::vector<std::size_t> FarSampleIndices(std::size_t eligible) {
+  const std::size_t count = std::min<std::size_t>(kFarSamples, eligible);
+  std::vector<std::size_t> out;
+  for (std::size_t i = 0; i < count; ++i) {
+    out.push_back(count == 1 ? 0
+                             : static_cast<std::size_t>(
+                                   std::lround(static_cast<double>(i) *
+                                               (eligible - 1) / (count - 1))));
+  }
+  return out;
+}
+
+bool FarSampleCounts(const QueryResult& r, const FarKind& kind, double fps) {
+  return !r.hits.empty() && r.hits.front().match_by == kind.figure &&
+         std::lround(r.window_seconds * fps) == kind.frames;
+}
+
+FarThreshold FarThresholdOf(const std::vector<double>& best) {
+  FarThreshold f;
+  f.samples = static_cast<int>(best.size());
+  if (f.samples >= kFarMinSamples)
+    f.value = NearestRankPercentile(best, kFarPercentile);
+  return f;
+}
+
+void JudgeFar(MatchMode mode, const FarThreshold& t, QueryResult* result) {
+  if (t.samples < kFarMinSamples || result->hits.empty()) return;
+  const QueryHit& h = result->hits.front();
+  QueryResult::Far f;
+  f.far = h.match > t.value;
+  f.threshold = t.value;
+  f.percentile = kFarPercentile;
+  f.samples = t.samples;
+  char what[160];
+  std::snprintf(what, sizeof what, "%s, %s, %s, %.2g s windows",
+                mode == MatchMode::kWhole ? "whole takes" : "cuts",
+                h.match_by.c_str(), h.space.c_str(), result->window_seconds);
+  f.calibration = what;
+  result->far = f;
+}
+
+// Library takes of the kind, each as the kind of clip the key names with
+// its own take left out, in take order.
+std::vector<FarSample> QueryEngine::Impl::FarEligible(
+    const FarKind& kind) const {
+  const int frames = kind.frames;
   const LengthClass* cls = Class(frames);
-  if (cls == nullptr) return FarThreshold{};
+  if (cls == nullptr) return {};
   // Clips of 1 window (placed), of 3 or more (aligned), or whole takes:
   // the take's own window length class is this one.
-  const bool whole = mode == MatchMode::kWhole;
-  int cut = figure == "placed" ? frames : frames + 3 * cls->stride;
+  const bool whole = kind.mode == MatchMode::kWhole;
+  int cut = kind.figure == "placed" ? frames : frames + 3 * cls->stride;
   for (int l : lengths)  // below the next longer windows
     if (l > frames) cut = std::min(cut, l - 3);
   std::vector<std::int64_t> eligible;
@@ -1719,21 +1796,17 @@ Result<FarThreshold> QueryEngine::Impl::Calibrate(MatchMode mode,
     }
   }
   std::sort(eligible.begin(), eligible.end());
-  const int count = std::min<int>(kFarSamples, eligible.size());
   const double fps = model->config().window.fps;
-  std::vector<double> best;
-  for (int i = 0; i < count; ++i) {
-    const std::int64_t take =
-        eligible[count == 1 ? 0
-                            : static_cast<std::size_t>(std::lround(
-                                  static_cast<double>(i) *
-                                  (eligible.size() - 1) / (count - 1)))];
-    QueryRequest rq;
+  std::vector<FarSample> out;
+  for (std::int64_t take : eligible) {
+    FarSample sample;
+    sample.take = take;
+    QueryRequest& rq = sample.request;
     rq.take = std::to_string(take);
     rq.exclude_take = true;
-    rq.spaces = {space};
-    rq.match = mode;
-    rq.refine = figure != "aligned";
+    rq.spaces = {kind.space};
+    rq.match = kind.mode;
+    rq.refine = kind.figure != "aligned";
     rq.check_far = false;
     if (!whole) {
       // The middle of the take, a frame over the cut so that rounding at
@@ -1743,20 +1816,25 @@ Result<FarThreshold> QueryEngine::Impl::Calibrate(MatchMode mode,
       rq.start = ClipTime{std::max(0.0, (dur_s - len_s) / 2), false};
       rq.end = ClipTime{std::min(dur_s, rq.start->value + len_s), false};
     }
-    Result<QueryResult> r = Execute(rq, /*keep_clip=*/false);
-    if (!r.ok() || r->hits.empty()) continue;  // e.g. a single-take library
-    const QueryHit& h = r->hits.front();
-    if (h.match_by != figure ||
-        std::lround(r->window_seconds * fps) != frames) {
-      continue;
-    }
-    best.push_back(h.match);
+    out.push_back(std::move(sample));
   }
-  FarThreshold f;
-  f.samples = static_cast<int>(best.size());
-  if (f.samples >= kFarMinSamples)
-    f.value = NearestRankPercentile(best, kFarPercentile);
-  return f;
+  return out;
+}
+
+// The eligible takes spread evenly (kFarSamples at most), their best
+// matches' kFarPercentile-th percentile. A clip whose best hit comes out of
+// another kind (figure or window length) is not counted.
+Result<FarThreshold> QueryEngine::Impl::Calibrate(const FarKind& kind) const {
+  const std::vector<FarSample> eligible = FarEligible(kind);
+  const double fps = model->config().window.fps;
+  std::vector<double> best;
+  for (std::size_t i : FarSampleIndices(eligible.size())) {
+    Result<QueryResult> r = Execute(eligible[i].request, /*keep_clip=*/false);
+    // Not ok or no hits: e.g. a single-take library.
+    if (r.ok() && FarSampleCounts(*r, kind, fps))
+      best.push_back(r->hits.front().match);
+  }
+  return FarThresholdOf(best);
 }
 
 Status QueryEngine::Impl::FarCheck(const QueryRequest& rq,
@@ -1773,7 +1851,8 @@ Status QueryEngine::Impl::FarCheck(const QueryRequest& rq,
     std::lock_guard<std::mutex> lock(far_mutex);
     auto it = far.find(key);
     if (it == far.end()) {
-      Result<FarThreshold> c = Calibrate(rq.match, h.match_by, *space, frames);
+      Result<FarThreshold> c =
+          Calibrate(FarKind{rq.match, h.match_by, *space, frames});
       if (!c.ok()) return c.status();
       ++far_on_query;
       out->timings.far_calibrated = true;
@@ -1789,18 +1868,7 @@ Status QueryEngine::Impl::FarCheck(const QueryRequest& rq,
     }
     t = it->second;
   }
-  if (t.samples < kFarMinSamples) return Status::Ok();
-  QueryResult::Far f;
-  f.far = h.match > t.value;
-  f.threshold = t.value;
-  f.percentile = kFarPercentile;
-  f.samples = t.samples;
-  char what[160];
-  std::snprintf(what, sizeof what, "%s, %s, %s, %.2g s windows",
-                rq.match == MatchMode::kWhole ? "whole takes" : "cuts",
-                h.match_by.c_str(), h.space.c_str(), out->window_seconds);
-  f.calibration = what;
-  out->far = f;
+  JudgeFar(rq.match, t, out);
   return Status::Ok();
 }
 
@@ -1823,33 +1891,39 @@ int QueryEngine::far_calibrations_on_query() const {
   return impl_->far_on_query.load();
 }
 
+std::vector<FarKind> QueryEngine::FarKinds(
+    const std::vector<MatchMode>& modes) const {
+  std::vector<FarKind> out;
+  for (const LengthClass& c : impl_->classes) {
+    for (const auto& [space, index] : c.indexes) {
+      for (const auto& [mode, figure] :
+           {std::pair{MatchMode::kPart, "placed"},
+            std::pair{MatchMode::kPart, "aligned"},
+            std::pair{MatchMode::kWhole, "aligned x frames"}}) {
+        if (std::find(modes.begin(), modes.end(), mode) != modes.end())
+          out.push_back({mode, figure, space, c.frames});
+      }
+    }
+  }
+  return out;
+}
+
+std::vector<FarSample> QueryEngine::FarEligible(const FarKind& kind) const {
+  return impl_->FarEligible(kind);
+}
+
+double QueryEngine::model_fps() const {
+  return impl_->model->config().window.fps;
+}
+
 Result<int> QueryEngine::CalibrateFar(
     int threads, const std::vector<MatchMode>& modes) const {
   const Impl& m = *impl_;
-  struct Kind {
-    MatchMode mode;
-    const char* figure;
-    Space space;
-    int frames;
-    std::string key;
-  };
-  std::vector<Kind> todo;
+  std::vector<FarKind> todo;
   {
     std::lock_guard<std::mutex> lock(m.far_mutex);
-    for (const LengthClass& c : m.classes) {
-      for (const auto& [space, index] : c.indexes) {
-        for (const auto& [mode, figure] :
-             {std::pair{MatchMode::kPart, "placed"},
-              std::pair{MatchMode::kPart, "aligned"},
-              std::pair{MatchMode::kWhole, "aligned x frames"}}) {
-          if (std::find(modes.begin(), modes.end(), mode) == modes.end())
-            continue;
-          std::string key = FarKey(mode, figure, space, c.frames);
-          if (m.far.count(key) == 0)
-            todo.push_back({mode, figure, space, c.frames, std::move(key)});
-        }
-      }
-    }
+    for (FarKind& kind : FarKinds(modes))
+      if (m.far.count(FarKindKey(kind)) == 0) todo.push_back(std::move(kind));
   }
   // Kinds in parallel (queries of one engine may run at once); each
   // stores its own result slot, merged under the lock at the end.
@@ -1857,8 +1931,7 @@ Result<int> QueryEngine::CalibrateFar(
   std::atomic<std::size_t> next{0};
   const auto work = [&] {
     for (std::size_t i = next++; i < todo.size(); i = next++) {
-      got[i] = m.Calibrate(todo[i].mode, todo[i].figure, todo[i].space,
-                           todo[i].frames);
+      got[i] = m.Calibrate(todo[i]);
     }
   };
   const int n = std::clamp(threads > 0 ? threads : m.threads, 1,
@@ -1870,7 +1943,7 @@ Result<int> QueryEngine::CalibrateFar(
   std::lock_guard<std::mutex> lock(m.far_mutex);
   for (std::size_t i = 0; i < todo.size(); ++i) {
     if (!got[i].ok()) return got[i].status();
-    m.far.emplace(todo[i].key, *got[i]);
+    m.far.emplace(FarKindKey(todo[i]), *got[i]);
   }
   if (!todo.empty() && !m.far_file.empty()) {
     if (Status s = SaveFarThresholds(m.far_file, m.model_id, m.windows_hash,

@@ -30,6 +30,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "engine/base/status.h"
@@ -38,6 +39,7 @@
 #include "engine/motion/skeleton_map.h"
 #include "engine/search/space_index.h"
 #include "engine/store/library.h"
+#include "query/far_thresholds.h"
 #include "query/shard_windows.h"
 
 namespace mocapdb {
@@ -175,6 +177,38 @@ struct QueryResult {
 constexpr double kFarPercentile = 95;
 constexpr int kFarSamples = 64;
 constexpr int kFarMinSamples = 8;
+
+// A kind of clip a far threshold holds for (QueryResult::Far::calibration):
+// the match mode, the figure that ranks the best hit ("placed", "aligned",
+// "aligned x frames"), its space and the window length (frames at the
+// model's rate). Its key: "part/placed/latent/60f".
+struct FarKind {
+  MatchMode mode = MatchMode::kPart;
+  std::string figure;
+  search::Space space = search::Space::kLatent;
+  int frames = 0;
+};
+std::string FarKindKey(const FarKind& kind);
+Result<FarKind> ParseFarKindKey(std::string_view key);
+
+// A library take a calibration may sample, as the clip it queries: the
+// kind's clip of the take (the middle, or the whole take), its own take
+// left out, no far check.
+struct FarSample {
+  std::int64_t take = 0;
+  QueryRequest request;
+};
+// Which of `eligible` samples (in take order) a calibration queries: at most
+// kFarSamples, spread evenly. A sample's answer counts when its best hit is
+// ranked by the kind's figure and read with its window length (`fps`: the
+// model's window rate); the threshold is the counted best matches'
+// kFarPercentile-th percentile, with at least kFarMinSamples.
+std::vector<std::size_t> FarSampleIndices(std::size_t eligible);
+bool FarSampleCounts(const QueryResult& r, const FarKind& kind, double fps);
+FarThreshold FarThresholdOf(const std::vector<double>& best);
+// Sets result->far: the best hit against the threshold of its kind (none
+// with fewer than kFarMinSamples samples or no hits).
+void JudgeFar(MatchMode mode, const FarThreshold& t, QueryResult* result);
 
 struct QueryEngineOptions {
   std::optional<std::int64_t> model_id;  // default: the active model
@@ -344,6 +378,13 @@ class QueryEngine {
   Result<int> CalibrateFar(int threads = 0,
                            const std::vector<MatchMode>& modes = {
                                MatchMode::kPart, MatchMode::kWhole}) const;
+  // The kinds CalibrateFar measures (in `modes`), and a kind's samples on
+  // this engine's takes: a front calibrates over its shards with them as
+  // one node does over its library.
+  std::vector<FarKind> FarKinds(const std::vector<MatchMode>& modes = {
+                                    MatchMode::kPart, MatchMode::kWhole}) const;
+  std::vector<FarSample> FarEligible(const FarKind& kind) const;
+  double model_fps() const;  // the model's window rate, frames a second
   // Reads and prepares the indexed takes (at most the cache's 1024) into
   // the take cache that refinement reads: a first query otherwise spends
   // ~100 ms of its refine stage loading its candidates' motion (bandai1).

@@ -947,6 +947,48 @@ TEST(FarThresholds, PercentileByNearestRank) {
   EXPECT_EQ(NearestRankPercentile({5, 1, 3}, 50), 3);
 }
 
+// The pieces a front calibrates with: kinds by key, the samples chosen.
+TEST(FarThresholds, KindsBySampleAndKey) {
+  for (const char* key : {"part/placed/latent/60f", "part/aligned/codes/120f",
+                          "whole/aligned x frames/latent/30f"}) {
+    Result<FarKind> k = ParseFarKindKey(key);
+    ASSERT_TRUE(k.ok()) << key << ": " << k.status().message();
+    EXPECT_EQ(FarKindKey(*k), key);
+  }
+  EXPECT_EQ(ParseFarKindKey("whole/placed/codes/15f")->mode, MatchMode::kWhole);
+  EXPECT_EQ(ParseFarKindKey("part/placed/codes/15f")->frames, 15);
+  for (const char* bad :
+       {"", "part", "part/placed/latent", "half/placed/latent/60f",
+        "part/placed/pixels/60f", "part/placed/latent/60",
+        "part/placed/latent/f", "part/placed/latent/-6f",
+        "part/placed/latent/0f", "part/placed/latent/060f",
+        "part/placed/latent/60f/x"}) {
+    Result<FarKind> k = ParseFarKindKey(bad);
+    ASSERT_FALSE(k.ok()) << bad;
+    EXPECT_NE(k.status().message().find("not a far calibration kind"),
+              std::string::npos);
+  }
+  // At most kFarSamples, spread from the first to the last, in order.
+  EXPECT_TRUE(FarSampleIndices(0).empty());
+  EXPECT_EQ(FarSampleIndices(1), std::vector<std::size_t>{0});
+  EXPECT_EQ(FarSampleIndices(3), (std::vector<std::size_t>{0, 1, 2}));
+  const std::vector<std::size_t> many = FarSampleIndices(1000);
+  ASSERT_EQ(many.size(), static_cast<std::size_t>(kFarSamples));
+  EXPECT_EQ(many.front(), 0u);
+  EXPECT_EQ(many.back(), 999u);
+  EXPECT_TRUE(std::is_sorted(many.begin(), many.end()));
+  EXPECT_EQ(std::set<std::size_t>(many.begin(), many.end()).size(),
+            many.size());
+  // Fewer than kFarMinSamples counted: no threshold.
+  EXPECT_EQ(FarThresholdOf(std::vector<double>(kFarMinSamples - 1, 1.0)).value,
+            0);
+  std::vector<double> best;
+  for (int i = 1; i <= 20; ++i) best.push_back(i);
+  const FarThreshold t = FarThresholdOf(best);
+  EXPECT_EQ(t.samples, 20);
+  EXPECT_EQ(t.value, 19);  // ceil(0.95 * 20) = 19
+}
+
 // ---- mocapdb eval on the same model ---------------------------------------
 
 EvalReport Evaluate(int max_windows) {
