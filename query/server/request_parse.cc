@@ -397,6 +397,11 @@ std::vector<Field> Fields(const QueryLimits& limits) {
          b->request.label = v.text;
          return Status::Ok();
        }},
+      {"refine", Kind::kFlag, true,
+       [](const Value& v, QueryBody* b) {
+         b->request.refine = v.flag;
+         return Status::Ok();
+       }},
       {"return_clip", Kind::kFlag, true,
        [](const Value& v, QueryBody* b) {
          b->return_clip = v.flag;

@@ -81,7 +81,7 @@ struct QueryBody {
 // The body as JSON: {"take": id or "session/name" | "bvh": "HIERARCHY..." |
 // "file_base64": any motion file's bytes, "clip",
 // "start_s", "end_s", "k", "space": "latent"|"codes"|"both", "mirror",
-// "session", "label", "exclude_take", "name", "return_clip"}. Unknown
+// "session", "label", "exclude_take", "refine", "name", "return_clip"}. Unknown
 // fields are an error that lists the known ones.
 Result<QueryBody> ParseQueryJson(const nlohmann::json& body,
                                  const QueryLimits& limits);

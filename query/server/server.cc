@@ -144,7 +144,8 @@ std::string RouteOf(const std::string& path) {
     }
   }
   if (s.size() == 3 && s[1] == "shard" &&
-      (s[2] == "neighbours" || s[2] == "align" || s[2] == "place")) {
+      (s[2] == "neighbours" || s[2] == "align" || s[2] == "place" ||
+       s[2] == "far")) {
     return "/v1/shard/" + s[2];
   }
   if (s.size() >= 3 && s[1] == "takes") {
@@ -585,6 +586,9 @@ struct Server::Impl {
   void Export(const std::string& id, ExportFormat format,
               const httplib::Request& req, httplib::Response& res);
   void Query(const httplib::Request& req, httplib::Response& res);
+  // GET /v1/shard/far[?kind=KEY]: the far calibration's kinds and a
+  // kind's samples on this shard's takes, for an exact front.
+  void FarSamples(const httplib::Request& req, httplib::Response& res);
   // POST /v1/shard/{neighbours,align,place}: a round of an exact front.
   void ShardRound(const std::string& round, const httplib::Request& req,
                   httplib::Response& res);
@@ -746,7 +750,8 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
                  "/export.bvh|/export.glb] and POST /v1/query");
     return;
   }
-  const bool shard_round = route.rfind("/v1/shard/", 0) == 0;
+  const bool shard_round =
+      route.rfind("/v1/shard/", 0) == 0 && route != "/v1/shard/far";
   const bool post = route == "/v1/query" || shard_round;
   // The export takes a GET, or a POST whose body is the target skeleton.
   const bool export_route = route == "/v1/takes/{id}/export.bvh" ||
@@ -769,6 +774,7 @@ void Server::Impl::Api(const std::vector<std::string>& seg,
     if (route == "/v1/health") return Health(res);
     if (route == "/v1/ready") return Ready(res);
     if (route == "/v1/metrics") return MetricsText(res);
+    if (route == "/v1/shard/far") return FarSamples(req, res);
     if (route == "/v1/sessions") return Sessions(req, res);
     if (route == "/v1/takes") return Takes(req, res);
     if (route == "/v1/takes/{id}") return Take(seg[2], req, res);
@@ -1245,6 +1251,55 @@ void Server::Impl::Query(const httplib::Request& req, httplib::Response& res) {
   SetJson(res, 200, j);
 }
 
+// {"model", "fps", "kinds": [KEY, ...], "library": {..., "engine_generation"}}
+// and with ?kind=KEY "samples": [{"take": id, "query": the body of POST
+// /v1/query that samples it}], in take order (QueryEngine::FarEligible).
+void Server::Impl::FarSamples(const httplib::Request& req,
+                              httplib::Response& res) {
+  const std::shared_ptr<const Snapshot> snap = keeper->Current();
+  if (snap->engine == nullptr) {
+    res.set_header("Retry-After", "1");
+    return SetError(res, 503, "not_ready", snap->not_ready);
+  }
+  const QueryEngine& engine = *snap->engine;
+  json kinds = json::array();
+  for (const FarKind& k : engine.FarKinds()) kinds.push_back(FarKindKey(k));
+  json out = {{"model", engine.model_id()},
+              {"fps", engine.model_fps()},
+              {"kinds", kinds},
+              {"library",
+               {{"takes", snap->takes.size()},
+                {"windows", snap->windows},
+                {"engine_generation", snap->engine_data_version}}}};
+  for (const auto& [key, value] : req.params) {
+    if (key != "kind") {
+      return SetError(
+          res, 400, "invalid_argument",
+          "unknown parameter \"" + key.substr(0, 64) + "\"; known: kind");
+    }
+  }
+  if (req.has_param("kind")) {
+    Result<FarKind> kind = ParseFarKindKey(req.get_param_value("kind"));
+    if (!kind.ok())
+      return SetError(res, 400, "invalid_argument", kind.status().message());
+    json samples = json::array();
+    for (const FarSample& f : engine.FarEligible(*kind)) {
+      const QueryRequest& rq = f.request;
+      json q = {{"take", rq.take},
+                {"exclude_take", rq.exclude_take},
+                {"space", search::SpaceName(rq.spaces.front())},
+                {"match", rq.match == MatchMode::kWhole ? "whole" : "part"},
+                {"refine", rq.refine},
+                {"k", rq.k}};
+      if (rq.start) q["start_s"] = rq.start->value;
+      if (rq.end) q["end_s"] = rq.end->value;
+      samples.push_back({{"take", f.take}, {"query", std::move(q)}});
+    }
+    out["samples"] = std::move(samples);
+  }
+  SetJson(res, 200, out);
+}
+
 // A round of an exact front (query/server/front.cc): {"query": the body
 // of POST /v1/query, read as that route reads it, "candidates": [...],
 // "plan": {...}}. Any serve answers (a whole library is a shard of one);
@@ -1343,7 +1398,9 @@ void Server::Impl::ShardRound(const std::string& round,
     }
   }
   out["model"] = engine.model_id();
-  out["library"] = {{"takes", snap->takes.size()}, {"windows", snap->windows}};
+  out["library"] = {{"takes", snap->takes.size()},
+                    {"windows", snap->windows},
+                    {"engine_generation", snap->engine_data_version}};
   if (!options.engine.shard.whole())
     out["library"]["shard"] = options.engine.shard.Name();
   out["server_ms"] =

@@ -727,11 +727,14 @@ TEST(ServeRequestParse, ValuesAreCheckedStrictly) {
   ASSERT_FALSE(unknown.ok());
   EXPECT_NE(unknown.status().message().find("unknown field 'export'"),
             std::string::npos);
-  auto p = ParseQueryParams({{"k", "4"}, {"mirror", ""}, {"start_s", "0.5"}},
-                            "HIERARCHY", limits);
+  auto p = ParseQueryParams(
+      {{"k", "4"}, {"mirror", ""}, {"start_s", "0.5"}, {"refine", "false"}},
+      "HIERARCHY", limits);
   ASSERT_TRUE(p.ok()) << p.status().message();
   EXPECT_EQ(p->request.k, 4);
   EXPECT_TRUE(p->request.mirror);
+  EXPECT_FALSE(p->request.refine);
+  EXPECT_TRUE(ParseQueryJson(json{{"take", 1}}, limits)->request.refine);
   EXPECT_FALSE(ParseQueryParams({{"take", "1"}}, "HIERARCHY", limits).ok());
   EXPECT_FALSE(ParseQueryParams({{"k", "1"}, {"k", "2"}}, "X", limits).ok());
 }
