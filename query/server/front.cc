@@ -1,11 +1,13 @@
 #include "query/server/front.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cctype>
 #include <chrono>
 #include <cstring>
 #include <limits>
 #include <map>
+#include <mutex>
 #include <optional>
 #include <set>
 #include <thread>
@@ -267,6 +269,37 @@ struct Front::Impl {
                  const std::string& path, const httplib::Request& req,
                  double timeout_s) const;
   void Install();
+
+  // Far thresholds by kind (FarKindKey) of one library state (the model
+  // and the shards' engine generations), measured over the shards as one
+  // node measures them over its library; held while one is measured.
+  mutable std::mutex far_mu;
+  mutable std::string far_state;
+  mutable std::map<std::string, FarThreshold> far;
+  // The threshold of `key` in library `state`, if measured; a threshold
+  // measured in `state` (a new state forgets the old one's).
+  std::optional<FarThreshold> KnownFar(const std::string& state,
+                                       const std::string& key) const {
+    std::lock_guard<std::mutex> lock(far_mu);
+    if (far_state != state) return std::nullopt;
+    const auto it = far.find(key);
+    if (it == far.end()) return std::nullopt;
+    return it->second;
+  }
+  void KeepFar(const std::string& state, const std::string& key,
+               const FarThreshold& t) const {
+    std::lock_guard<std::mutex> lock(far_mu);
+    if (far_state != state) {
+      far.clear();
+      far_state = state;
+    }
+    far.emplace(key, t);
+  }
+  // Measures every kind once the shards answer, so that a first query of
+  // a kind costs what the next ones do (serve warms before ready alike).
+  void WarmFar();
+  std::thread far_warmer;
+  std::atomic<bool> stopping{false};
 };
 
 namespace {
@@ -517,6 +550,8 @@ class ExactRun {
       if (j.contains("library") && j["library"].is_object()) {
         windows_ += j["library"].value("windows", 0LL);
         takes_listed_ = j["library"].value("takes", 0LL);
+        generations_.push_back(
+            j["library"].value("engine_generation", json()).dump());
       }
     }
     neighbours_ms_ = FrontMsSince(t);
@@ -629,7 +664,8 @@ class ExactRun {
 
   // Ranked and suppressed as one node does, in serve's shape plus the
   // shards' part (front.h); t0: when the request came in.
-  json Answer(FrontClock::time_point t0) {
+  // The ranked, suppressed hits as one node's QueryResult.
+  QueryResult Ranked() {
     QueryResult result;
     result.clip_seconds = clip().info.clip_seconds;
     result.window_seconds = clip().info.window_seconds;
@@ -653,9 +689,31 @@ class ExactRun {
           " shards did not answer every round: the hits are from the others' "
           "takes only (see \"shards\")");
     }
-    result.notes.push_back(
-        "far: not judged across shards (each shard's threshold is measured "
-        "on its own takes only)");
+    return result;
+  }
+
+  // Whether every shard answered every round (a partial answer's hits are
+  // not the library's).
+  bool whole() const {
+    for (const ShardState& s : state_)
+      if (!s.answered) return false;
+    return true;
+  }
+  int window_frames() const { return clip().window_frames; }
+  // The library's state the answer comes from: the model and every
+  // shard's engine generation (a far threshold is of one state).
+  std::string LibraryState() const {
+    std::string s = models_.empty() ? "" : models_.front().dump();
+    for (const std::string& g : generations_) {
+      s += '/';
+      s += g;
+    }
+    return s;
+  }
+
+  json Answer(QueryResult result, FrontClock::time_point t0) {
+    int ok = 0;
+    for (const ShardState& s : state_) ok += s.answered;
     json j = QueryResultJson(result);
     for (json& h : j["hits"]) {
       const int i = shard_of_.at(h.value("take_id", 0LL));
@@ -677,8 +735,6 @@ class ExactRun {
       shards_max = std::max(shards_max, s.server_ms);
       shards.push_back(std::move(e));
     }
-    j["far"] = nullptr;
-    j["far_threshold"] = nullptr;
     j["merge"] = "exact";
     j["model"] = models_.front();
     j["library"] = {{"windows", windows_}, {"takes", takes_listed_}};
@@ -687,10 +743,14 @@ class ExactRun {
     j["shards_answered"] = ok;
     j["shards_total"] = n_;
     j["partial"] = ok < n_;
-    j["timings_ms"] = {
-        {"neighbours", neighbours_ms_}, {"vote", vote_ms_},
-        {"align", align_ms_},           {"place", place_ms_},
-        {"shards_max", shards_max},     {"front", FrontMsSince(t0)}};
+    j["timings_ms"] = {{"neighbours", neighbours_ms_},
+                       {"vote", vote_ms_},
+                       {"align", align_ms_},
+                       {"place", place_ms_},
+                       {"shards_max", shards_max},
+                       {"far", result.timings.far_ms},
+                       {"far_calibrated", result.timings.far_calibrated},
+                       {"front", FrontMsSince(t0)}};
     return j;
   }
 
@@ -722,6 +782,7 @@ class ExactRun {
   std::vector<ShardReply> first_;
   json models_ = json::array();
   json clip_json_;  // "return_clip": the first shard's copy of the clip
+  std::vector<std::string> generations_;  // per answering shard, as JSON
   long long windows_ = 0, takes_listed_ = 0;
   std::map<std::int64_t, int> shard_of_;  // a take's windows: on one shard
   std::vector<QueryCandidate> voted_, candidates_;
@@ -729,8 +790,6 @@ class ExactRun {
   RefinePlan plan_;
   double neighbours_ms_ = 0, vote_ms_ = 0, align_ms_ = 0, place_ms_ = 0;
 };
-
-}  // namespace
 
 // Room in a shard's body limit for the candidates and plan the align and
 // place rounds add to the query (a few hundred candidates, ~200 B each).
@@ -745,6 +804,84 @@ QueryLimits FrontLimits() {
   lax.max_json_values = 100000;
   return lax;
 }
+
+// One node's calibration of `kind` (QueryEngine::Impl::Calibrate) over the
+// shards: their eligible takes merged in take order, the same samples
+// chosen, each queried through the three rounds. Fails when a shard does
+// not list its samples or leaves a round (the threshold would not be the
+// library's).
+Result<FarThreshold> CalibrateOverShards(const Front::Impl& front,
+                                         const FarKind& kind) {
+  const std::string key = FarKindKey(kind);
+  const std::vector<ShardReply> replies = front.FanOut(
+      "GET", "/v1/shard/far?kind=" + httplib::detail::encode_query_param(key),
+      httplib::Request());
+  std::vector<std::pair<std::int64_t, json>> samples;
+  double fps = 0;
+  for (const ShardReply& r : replies) {
+    const json j = json::parse(r.body, nullptr, false);
+    if (r.status != 200 || !j.is_object() || !j.contains("samples") ||
+        !j["samples"].is_array()) {
+      return IoError(r.url + " did not list its samples (" + ReplyError(r) +
+                     ")");
+    }
+    fps = j.value("fps", 0.0);
+    for (const json& sample : j["samples"]) {
+      if (!sample.is_object() || !sample.contains("query")) continue;
+      samples.emplace_back(sample.value("take", 0LL), sample["query"]);
+    }
+  }
+  std::stable_sort(
+      samples.begin(), samples.end(),
+      [](const auto& a, const auto& b) { return a.first < b.first; });
+  std::vector<double> best;
+  for (std::size_t i : FarSampleIndices(samples.size())) {
+    if (front.stopping) return IoError("the front is stopping");
+    Result<QueryBody> body = ParseQueryJson(samples[i].second, FrontLimits());
+    if (!body.ok()) continue;
+    ExactRun run(front, body->request, samples[i].second);
+    // A sample no shard answers (a single-take library) does not count, as
+    // on one node.
+    if (!run.Neighbours()) continue;
+    run.Vote();
+    run.Align();
+    run.Place();
+    if (!run.whole())
+      return IoError("a shard left the rounds while it was measured");
+    const QueryResult r = run.Ranked();
+    if (FarSampleCounts(r, kind, fps)) best.push_back(r.hits.front().match);
+  }
+  return FarThresholdOf(best);
+}
+
+// Sets result->far as one node does (QueryEngine::Impl::FarCheck): the best
+// hit against the threshold of its kind, measured on first use.
+void JudgeFarOverShards(const Front::Impl& front, const QueryRequest& rq,
+                        const ExactRun& run, QueryResult* result) {
+  if (!rq.check_far || result->hits.empty() || !run.whole()) return;
+  const QueryHit& h = result->hits.front();
+  Result<search::Space> space = search::ParseSpace(h.space);
+  if (!space.ok()) return;
+  const FarKind kind{rq.match, h.match_by, *space, run.window_frames()};
+  const std::string key = FarKindKey(kind);
+  const std::string state = run.LibraryState();
+  std::optional<FarThreshold> known = front.KnownFar(state, key);
+  if (!known) {
+    // Measured unlocked (other queries go on); the same figures whoever
+    // measures them.
+    Result<FarThreshold> t = CalibrateOverShards(front, kind);
+    if (!t.ok()) {
+      result->notes.push_back("far: not judged: " + t.status().message());
+      return;
+    }
+    result->timings.far_calibrated = true;
+    front.KeepFar(state, key, *t);
+    known = *t;
+  }
+  JudgeFar(rq.match, *known, result);
+}
+
+}  // namespace
 
 void Front::Impl::ExactQuery(const std::string& body_text,
                              httplib::Response& res) const {
@@ -769,7 +906,11 @@ void Front::Impl::ExactQuery(const std::string& body_text,
   run.Vote();
   run.Align();
   run.Place();
-  const json answer = run.Answer(t0);
+  QueryResult result = run.Ranked();
+  const auto far_t0 = FrontClock::now();
+  JudgeFarOverShards(*this, body->request, run, &result);
+  result.timings.far_ms = FrontMsSince(far_t0);
+  const json answer = run.Answer(std::move(result), t0);
   res.status = 200;
   res.set_content(answer.dump(), "application/json");
 }
@@ -969,15 +1110,57 @@ Status Front::Start() {
   if (!port.ok()) return port.status();
   m.port = *port;
   m.listener = std::thread([&m] { m.http.listen_after_bind(); });
+  if (!m.options.merge_hits) m.far_warmer = std::thread([&m] { m.WarmFar(); });
   return Status::Ok();
+}
+
+void Front::Impl::WarmFar() {
+  // Until every shard lists the kinds it answers (they may still be
+  // loading), then each kind; a query may measure one first.
+  std::vector<std::string> kinds;
+  std::string state;
+  while (!stopping) {
+    const std::vector<ShardReply> replies =
+        FanOut("GET", "/v1/shard/far", httplib::Request());
+    kinds.clear();
+    state.clear();
+    for (const ShardReply& r : replies) {
+      const json j = json::parse(r.body, nullptr, false);
+      if (r.status != 200 || !j.is_object() || !j.contains("kinds")) {
+        state.clear();
+        break;
+      }
+      if (state.empty()) {
+        state = j.value("model", json()).dump();
+        for (const json& k : j["kinds"])
+          if (k.is_string()) kinds.push_back(k.get<std::string>());
+      }
+      state += '/';
+      state += j.value("library", json::object())
+                   .value("engine_generation", json())
+                   .dump();
+    }
+    if (!state.empty()) break;
+    for (int i = 0; i < 10 && !stopping; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  for (const std::string& key : kinds) {
+    if (stopping) return;
+    Result<FarKind> kind = ParseFarKindKey(key);
+    if (!kind.ok() || KnownFar(state, key)) continue;
+    Result<FarThreshold> t = CalibrateOverShards(*this, *kind);
+    if (t.ok()) KeepFar(state, key, *t);
+  }
 }
 
 int Front::port() const { return impl_->port; }
 
 void Front::Stop() {
   if (!impl_) return;
+  impl_->stopping = true;
   impl_->http.stop();
   if (impl_->listener.joinable()) impl_->listener.join();
+  if (impl_->far_warmer.joinable()) impl_->far_warmer.join();
 }
 
 }  // namespace mocapdb::server

@@ -708,6 +708,9 @@ void ExpectOneNodesAnswer(const json& front, const json& one,
   EXPECT_EQ(front["query_windows"], one["query_windows"]) << what;
   EXPECT_EQ(front["candidates"], one["candidates"]) << what;
   EXPECT_EQ(front["placed"], one["placed"]) << what;
+  // Far: judged against the threshold one node measures, over the shards.
+  EXPECT_EQ(front["far"], one["far"]) << what;
+  EXPECT_EQ(front["far_threshold"], one["far_threshold"]) << what;
   // "return_clip": the player's copy of the clip, as one node gives it.
   EXPECT_EQ(front.value("clip", json()), one.value("clip", json())) << what;
   ASSERT_EQ(front["hits"].size(), one["hits"].size())
@@ -728,10 +731,12 @@ void ExpectOneNodesAnswer(const json& front, const json& one,
 }
 
 TEST_F(ExactShards, TheFrontGivesOneNodesHitsFieldByField) {
-  int queries = 0, hits = 0;
+  int queries = 0, hits = 0, judged = 0, far = 0;
   for (const json& q : Queries()) {
     const json one = AskQuery(OnePort(), q);
     ASSERT_TRUE(one.contains("hits")) << one.dump();
+    judged += !one["far"].is_null();
+    far += one["far"] == true;
     for (std::size_t f = 0; f < fronts_->size(); ++f) {
       const json front = AskQuery((*fronts_)[f]->port(), q);
       ExpectOneNodesAnswer(
@@ -740,8 +745,13 @@ TEST_F(ExactShards, TheFrontGivesOneNodesHitsFieldByField) {
     }
     ++queries;
   }
-  std::printf("%d queries, %d hits compared, identical\n", queries, hits);
+  std::printf(
+      "%d queries, %d hits compared, identical; far judged for %d "
+      "(%d far)\n",
+      queries, hits, judged, far);
   EXPECT_GE(queries, 24);
+  // Most kinds have the 8 samples a threshold needs in 24 takes.
+  EXPECT_GE(judged, queries / 2);
 }
 
 // A file uploaded as the body (as the Blender add-on and the browser send

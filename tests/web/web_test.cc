@@ -181,8 +181,9 @@ TEST(BrowserUi, LibraryTakePlayQueryPreviewsCompareAndTheOfflinePage) {
 
 // A studio opens the UI on the front over the library's shards: the same
 // steps (listing, playback, exports onto other skeletons, range and dropped
-// file queries, previews, compare) through it. The front does not judge
-// far (docs/scaling.md), so the dropped clip's banner is not checked here.
+// file queries, previews, compare) through it. The front measures its own
+// far thresholds (the serve test above forces one through the cache file),
+// so the dropped clip's banner is checked against serve only.
 TEST(BrowserUi, TheSameStepsThroughAFrontOverTwoShards) {
   ASSERT_NO_FATAL_FAILURE(NeedBrowser());
   const std::string tag = "web_front_" + std::to_string(getpid());
