@@ -499,6 +499,33 @@ CandidateKey KeyOf(const QueryCandidate& c, bool aligned) {
           aligned ? c.vote_offset : c.offset};
 }
 
+// The library state a far threshold is of: the model and each shard's
+// engine generation, in shard order (each as JSON text).
+std::string LibraryStateOf(const json& model,
+                           const std::vector<std::string>& generations) {
+  std::string s = model.dump();
+  for (const std::string& g : generations) {
+    s += '/';
+    s += g;
+  }
+  return s;
+}
+
+// A round's candidates from a shard's answer `j`, or nullopt with the shard
+// marked out of the query (and why). `expected`: the count it must hold.
+std::optional<std::vector<QueryCandidate>> RoundCandidates(
+    const json& j, const std::string& round, ShardState* state,
+    std::optional<std::size_t> expected = std::nullopt) {
+  Result<std::vector<QueryCandidate>> cs =
+      CandidatesFromJson(j.value("candidates", json()));
+  if (cs.ok() && (!expected || cs->size() == *expected)) return std::move(*cs);
+  state->answered = false;
+  state->error = round + ": " +
+                 (cs.ok() ? std::string("a reply of another length")
+                          : cs.status().message());
+  return std::nullopt;
+}
+
 // One POST /v1/query through the exact front's rounds, a stage each:
 // Neighbours (round 1) -> Vote -> Align (round 2) -> Place (round 3) ->
 // Answer. A shard that fails a round leaves with its takes (`state`).
@@ -589,13 +616,8 @@ class ExactRun {
       if (!align[i] || !state_[i].answered) continue;
       json j = RoundAnswer(second[i], "align", &state_[i]);
       if (j.is_null()) continue;
-      Result<std::vector<QueryCandidate>> cs =
-          CandidatesFromJson(j.value("candidates", json()));
-      if (!cs.ok()) {
-        state_[i].answered = false;
-        state_[i].error = "align: " + cs.status().message();
-        continue;
-      }
+      const auto cs = RoundCandidates(j, "align", &state_[i]);
+      if (!cs) continue;
       for (const QueryCandidate& c : *cs) aligned_by_key[KeyOf(c, true)] = c;
       if (j.contains("takes") && j["takes"].is_object()) {
         for (const auto& [id, info] : j["takes"].items()) {
@@ -635,15 +657,9 @@ class ExactRun {
         if (!place[i] || !state_[i].answered) continue;
         json j = RoundAnswer(third[i], "place", &state_[i]);
         if (j.is_null()) continue;
-        Result<std::vector<QueryCandidate>> cs =
-            CandidatesFromJson(j.value("candidates", json()));
-        if (!cs.ok() || cs->size() != where[i].size()) {
-          state_[i].answered = false;
-          state_[i].error =
-              "place: " + (cs.ok() ? std::string("a reply of another length")
-                                   : cs.status().message());
-          continue;
-        }
+        const auto cs =
+            RoundCandidates(j, "place", &state_[i], where[i].size());
+        if (!cs) continue;
         for (std::size_t k = 0; k < where[i].size(); ++k)
           candidates_[where[i][k]] = (*cs)[k];
       }
@@ -662,9 +678,7 @@ class ExactRun {
     place_ms_ = FrontMsSince(t);
   }
 
-  // Ranked and suppressed as one node does, in serve's shape plus the
-  // shards' part (front.h); t0: when the request came in.
-  // The ranked, suppressed hits as one node's QueryResult.
+  // Ranked and suppressed as one node does.
   QueryResult Ranked() {
     QueryResult result;
     result.clip_seconds = clip().info.clip_seconds;
@@ -681,8 +695,7 @@ class ExactRun {
     for (const ShardNeighbours* p : answered_)
       for (const std::string& note : p->info.notes)
         if (seen.insert(note).second) result.notes.push_back(note);
-    int ok = 0;
-    for (const ShardState& s : state_) ok += s.answered;
+    const int ok = answered();
     if (ok < n_) {
       result.notes.push_back(
           std::to_string(n_ - ok) + " of " + std::to_string(n_) +
@@ -692,28 +705,26 @@ class ExactRun {
     return result;
   }
 
-  // Whether every shard answered every round (a partial answer's hits are
-  // not the library's).
-  bool whole() const {
-    for (const ShardState& s : state_)
-      if (!s.answered) return false;
-    return true;
+  // The shards that answered every round; whole() when all did (a partial
+  // answer's hits are not the library's).
+  int answered() const {
+    return static_cast<int>(
+        std::count_if(state_.begin(), state_.end(),
+                      [](const ShardState& s) { return s.answered; }));
   }
+  bool whole() const { return answered() == n_; }
   int window_frames() const { return clip().window_frames; }
   // The library's state the answer comes from: the model and every
   // shard's engine generation (a far threshold is of one state).
   std::string LibraryState() const {
-    std::string s = models_.empty() ? "" : models_.front().dump();
-    for (const std::string& g : generations_) {
-      s += '/';
-      s += g;
-    }
-    return s;
+    return LibraryStateOf(models_.empty() ? json() : models_.front(),
+                          generations_);
   }
 
-  json Answer(QueryResult result, FrontClock::time_point t0) {
-    int ok = 0;
-    for (const ShardState& s : state_) ok += s.answered;
+  // In serve's shape plus the shards' part (front.h); t0: when the request
+  // came in.
+  json Answer(const QueryResult& result, FrontClock::time_point t0) {
+    const int ok = answered();
     json j = QueryResultJson(result);
     for (json& h : j["hits"]) {
       const int i = shard_of_.at(h.value("take_id", 0LL));
@@ -854,6 +865,23 @@ Result<FarThreshold> CalibrateOverShards(const Front::Impl& front,
   return FarThresholdOf(best);
 }
 
+// The threshold of `kind` in library `state`: the one kept, else measured
+// (unlocked: other queries go on; the same figures whoever measures them)
+// and kept. *measured says which.
+Result<FarThreshold> FarOverShards(const Front::Impl& front,
+                                   const std::string& state,
+                                   const FarKind& kind, bool* measured) {
+  const std::string key = FarKindKey(kind);
+  *measured = false;
+  if (std::optional<FarThreshold> known = front.KnownFar(state, key))
+    return *known;
+  Result<FarThreshold> t = CalibrateOverShards(front, kind);
+  if (!t.ok()) return t.status();
+  *measured = true;
+  front.KeepFar(state, key, *t);
+  return *t;
+}
+
 // Sets result->far as one node does (QueryEngine::Impl::FarCheck): the best
 // hit against the threshold of its kind, measured on first use.
 void JudgeFarOverShards(const Front::Impl& front, const QueryRequest& rq,
@@ -863,22 +891,13 @@ void JudgeFarOverShards(const Front::Impl& front, const QueryRequest& rq,
   Result<search::Space> space = search::ParseSpace(h.space);
   if (!space.ok()) return;
   const FarKind kind{rq.match, h.match_by, *space, run.window_frames()};
-  const std::string key = FarKindKey(kind);
-  const std::string state = run.LibraryState();
-  std::optional<FarThreshold> known = front.KnownFar(state, key);
-  if (!known) {
-    // Measured unlocked (other queries go on); the same figures whoever
-    // measures them.
-    Result<FarThreshold> t = CalibrateOverShards(front, kind);
-    if (!t.ok()) {
-      result->notes.push_back("far: not judged: " + t.status().message());
-      return;
-    }
-    result->timings.far_calibrated = true;
-    front.KeepFar(state, key, *t);
-    known = *t;
+  Result<FarThreshold> t = FarOverShards(front, run.LibraryState(), kind,
+                                         &result->timings.far_calibrated);
+  if (!t.ok()) {
+    result->notes.push_back("far: not judged: " + t.status().message());
+    return;
   }
-  JudgeFar(rq.match, *known, result);
+  JudgeFar(rq.match, *t, result);
 }
 
 }  // namespace
@@ -910,7 +929,7 @@ void Front::Impl::ExactQuery(const std::string& body_text,
   const auto far_t0 = FrontClock::now();
   JudgeFarOverShards(*this, body->request, run, &result);
   result.timings.far_ms = FrontMsSince(far_t0);
-  const json answer = run.Answer(std::move(result), t0);
+  const json answer = run.Answer(result, t0);
   res.status = 200;
   res.set_content(answer.dump(), "application/json");
 }
@@ -1123,33 +1142,32 @@ void Front::Impl::WarmFar() {
     const std::vector<ShardReply> replies =
         FanOut("GET", "/v1/shard/far", httplib::Request());
     kinds.clear();
-    state.clear();
+    json model;
+    std::vector<std::string> generations;
     for (const ShardReply& r : replies) {
       const json j = json::parse(r.body, nullptr, false);
-      if (r.status != 200 || !j.is_object() || !j.contains("kinds")) {
-        state.clear();
-        break;
-      }
-      if (state.empty()) {
-        state = j.value("model", json()).dump();
+      if (r.status != 200 || !j.is_object() || !j.contains("kinds")) break;
+      if (generations.empty()) {
+        model = j.value("model", json());
         for (const json& k : j["kinds"])
           if (k.is_string()) kinds.push_back(k.get<std::string>());
       }
-      state += '/';
-      state += j.value("library", json::object())
-                   .value("engine_generation", json())
-                   .dump();
+      generations.push_back(j.value("library", json::object())
+                                .value("engine_generation", json())
+                                .dump());
     }
-    if (!state.empty()) break;
+    if (generations.size() == replies.size()) {
+      state = LibraryStateOf(model, generations);
+      break;
+    }
     for (int i = 0; i < 10 && !stopping; ++i)
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
   }
   for (const std::string& key : kinds) {
     if (stopping) return;
     Result<FarKind> kind = ParseFarKindKey(key);
-    if (!kind.ok() || KnownFar(state, key)) continue;
-    Result<FarThreshold> t = CalibrateOverShards(*this, *kind);
-    if (t.ok()) KeepFar(state, key, *t);
+    bool measured = false;
+    if (kind.ok()) (void)FarOverShards(*this, state, *kind, &measured);
   }
 }
 

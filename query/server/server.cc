@@ -125,17 +125,11 @@ std::vector<std::string> Split(const std::string& path) {
   return out;
 }
 
-// The UI file a path names: "/" is index.html, "/app.js" app.js.
-const WebAsset* AssetOf(const std::string& path) {
-  if (path.empty() || path[0] != '/') return nullptr;
-  return FindWebAsset(path == "/" ? std::string("index.html") : path.substr(1));
-}
-
 // The route pattern a path belongs to, for metrics and method checks.
 std::string RouteOf(const std::string& path) {
   const std::vector<std::string> s = Split(path);
   if (s.empty() || s[0] != "v1") {
-    return AssetOf(path) != nullptr ? "/ (ui)" : "other";
+    return UiAsset(path) != nullptr ? "/ (ui)" : "other";
   }
   if (s.size() == 2) {
     for (const char* r :

@@ -10,17 +10,21 @@ namespace mocapdb::server {
 
 enum class UiFile { kServed, kNotFound, kNotGet };
 
-// Answers `req` with the UI file its path names ("/" is index.html, "/app.js"
-// app.js; only those files, by exact name) and the UI's headers. On
+// The UI file a path names ("/" is index.html, "/app.js" app.js; only those
+// files, by exact name), or null.
+inline const WebAsset* UiAsset(const std::string& path) {
+  if (path.empty() || path[0] != '/') return nullptr;
+  return FindWebAsset(path == "/" ? std::string("index.html") : path.substr(1));
+}
+
+// Answers `req` with the UI file its path names (UiAsset) and the UI's
+// headers. On
 // kNotFound and kNotGet nothing is set: the caller answers in its error
 // shape. Request/Response are cpp-httplib's (a template keeps httplib.h out
 // of this header).
 template <typename Request, typename Response>
 UiFile ServeUiFile(const Request& req, Response& res) {
-  const std::string& path = req.path;
-  if (path.empty() || path[0] != '/') return UiFile::kNotFound;
-  const WebAsset* asset =
-      FindWebAsset(path == "/" ? std::string("index.html") : path.substr(1));
+  const WebAsset* asset = UiAsset(req.path);
   if (asset == nullptr) return UiFile::kNotFound;
   if (req.method != "GET" && req.method != "HEAD") return UiFile::kNotGet;
   res.set_header("X-Content-Type-Options", "nosniff");
