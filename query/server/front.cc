@@ -754,6 +754,8 @@ class ExactRun {
     j["shards_answered"] = ok;
     j["shards_total"] = n_;
     j["partial"] = ok < n_;
+    // "total": the whole query, as serve's "total" is (the UI shows it).
+    const double front_ms = FrontMsSince(t0);
     j["timings_ms"] = {{"neighbours", neighbours_ms_},
                        {"vote", vote_ms_},
                        {"align", align_ms_},
@@ -761,7 +763,8 @@ class ExactRun {
                        {"shards_max", shards_max},
                        {"far", result.timings.far_ms},
                        {"far_calibrated", result.timings.far_calibrated},
-                       {"front", FrontMsSince(t0)}};
+                       {"front", front_ms},
+                       {"total", front_ms}};
     return j;
   }
 
@@ -1053,7 +1056,11 @@ void Front::Impl::Install() {
     const std::vector<ShardReply> replies =
         FanOut("POST", PathWithParams(req), req);
     Merged m = MergeQueryReplies(replies, RequestedK(req), options.deadline_s);
-    if (m.status == 200) m.body["timings_ms"]["front"] = FrontMsSince(t0);
+    if (m.status == 200) {
+      const double front_ms = FrontMsSince(t0);
+      m.body["timings_ms"]["front"] = front_ms;
+      m.body["timings_ms"]["total"] = front_ms;
+    }
     if (m.status == 200 && !note.empty()) m.body["notes"].push_back(note);
     if (m.status == 503) res.set_header("Retry-After", "1");
     res.status = m.status;

@@ -708,6 +708,8 @@ void ExpectOneNodesAnswer(const json& front, const json& one,
   EXPECT_EQ(front["query_windows"], one["query_windows"]) << what;
   EXPECT_EQ(front["candidates"], one["candidates"]) << what;
   EXPECT_EQ(front["placed"], one["placed"]) << what;
+  // The figure the UI shows as the query's time.
+  EXPECT_GT(front["timings_ms"].value("total", 0.0), 0) << what;
   // Far: judged against the threshold one node measures, over the shards.
   EXPECT_EQ(front["far"], one["far"]) << what;
   EXPECT_EQ(front["far_threshold"], one["far_threshold"]) << what;

@@ -213,6 +213,10 @@ async function main() {
     await waitFor('the page to load', 'document.readyState === "complete"');
   };
   const screenshot = async (name) => {
+    // A figure a person reads must not be a broken one.
+    const shown = await evaluate('document.body.innerText');
+    const broken = /\b(NaN|undefined|null)\b/.exec(shown || '');
+    if (broken) fail(name + ': the page shows "' + broken[0] + '": ' + shown.slice(Math.max(0, broken.index - 80), broken.index + 40));
     const metrics = await page('Page.getLayoutMetrics');
     const h = Math.min(4000, Math.ceil(metrics.cssContentSize.height));
     const shot = await page('Page.captureScreenshot', {
